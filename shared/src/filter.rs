@@ -1,0 +1,228 @@
+//! The exact forward (HMM) filter over environment states.
+//!
+//! Given any set of sensors' view actions and observations, step by step, the
+//! filter keeps the posterior `P(s_t | y_{0:t})` over environment states,
+//! scaled to sum to one after every step so that long horizons never
+//! underflow; the scale factors accumulate into the log-likelihood.
+//! From it come the posterior over the type `Z`, `H(Z | y)`, the MAP type and,
+//! when enabled, the exact trajectory entropy `H(X_e | y)` by the recursion of
+//! Hernando, Crespi & Cybenko (2005).
+//!
+//! A sensor that reports nothing at a step (a crashed node, a dropped message)
+//! is simply left out of that step's observations: a missing observation
+//! carries no information, which is the same as marginalising it out.
+
+use std::vec;
+use std::vec::Vec;
+
+use crate::entropy::{argmax, entropy_bits};
+use crate::model::{Model, OutsideView};
+use crate::{Observation, ViewAction};
+
+/// One sensor's contribution to one time step.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct SensorObservation {
+    /// Position of the sensor in [`Model::sensors`].
+    pub sensor: usize,
+    /// The view it chose at this step.
+    pub action: ViewAction,
+    /// What it observed.
+    pub observation: Observation,
+}
+
+/// Why a filter step failed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum FilterError {
+    /// An observation outside the chosen view.
+    #[error("step {step}: {source}")]
+    OutsideView {
+        /// Zero-based time step.
+        step: usize,
+        /// The offending observation.
+        source: OutsideView,
+    },
+    /// The observations have probability zero under the model.
+    #[error("step {step}: the observations so far are impossible under the model")]
+    Impossible {
+        /// Zero-based time step.
+        step: usize,
+    },
+    /// A sensor position outside the model.
+    #[error("step {step}: no sensor at position {sensor}")]
+    UnknownSensor {
+        /// Zero-based time step.
+        step: usize,
+        /// The position given.
+        sensor: usize,
+    },
+}
+
+/// Forward filter state. Reusable across episodes with [`ForwardFilter::reset`].
+#[derive(Clone, Debug)]
+pub struct ForwardFilter<'m> {
+    model: &'m Model,
+    /// Normalised `P(s_t | y_{0:t})`.
+    alpha: Vec<f64>,
+    scratch: Vec<f64>,
+    /// Per state: `H(S_{0:t-1} | S_t = s, y_{0:t})` in bits, when tracked.
+    history_entropy: Option<(Vec<f64>, Vec<f64>)>,
+    type_posterior: Vec<f64>,
+    log2_likelihood: f64,
+    steps: usize,
+}
+
+impl<'m> ForwardFilter<'m> {
+    /// A filter that tracks the type posterior only.
+    pub fn new(model: &'m Model) -> Self {
+        ForwardFilter {
+            model,
+            alpha: vec![0.0; model.state_count()],
+            scratch: vec![0.0; model.state_count()],
+            history_entropy: None,
+            type_posterior: vec![0.0; model.type_count()],
+            log2_likelihood: 0.0,
+            steps: 0,
+        }
+    }
+
+    /// A filter that also tracks the trajectory entropy `H(X_e | y)`.
+    pub fn with_trajectory_entropy(model: &'m Model) -> Self {
+        let mut f = Self::new(model);
+        f.history_entropy = Some((vec![0.0; model.state_count()], vec![0.0; model.state_count()]));
+        f
+    }
+
+    /// Forgets all observations: back to before step 0.
+    pub fn reset(&mut self) {
+        self.steps = 0;
+        self.log2_likelihood = 0.0;
+    }
+
+    /// Number of steps taken.
+    pub fn steps(&self) -> usize {
+        self.steps
+    }
+
+    /// Advances one time step (the first call uses the initial distribution)
+    /// and conditions on this step's observations.
+    ///
+    /// # Errors
+    /// On an impossible observation the filter is left in an unspecified
+    /// state; [`reset`](Self::reset) it before reuse.
+    pub fn step(&mut self, observations: &[SensorObservation]) -> Result<(), FilterError> {
+        let step = self.steps;
+        if step == 0 {
+            self.alpha.copy_from_slice(self.model.initial());
+            if let Some((h, _)) = &mut self.history_entropy {
+                h.fill(0.0);
+            }
+        } else {
+            self.predict();
+        }
+        for o in observations {
+            if o.sensor >= self.model.sensors().len() {
+                return Err(FilterError::UnknownSensor { step, sensor: o.sensor });
+            }
+            self.model
+                .apply_emission(o.sensor, o.action, o.observation, &mut self.alpha)
+                .map_err(|source| FilterError::OutsideView { step, source })?;
+        }
+        let total: f64 = self.alpha.iter().sum();
+        if !(total > 0.0) {
+            return Err(FilterError::Impossible { step });
+        }
+        let inv = 1.0 / total;
+        self.alpha.iter_mut().for_each(|a| *a *= inv);
+        self.log2_likelihood += total.log2();
+        self.steps += 1;
+        Ok(())
+    }
+
+    fn predict(&mut self) {
+        let model = self.model;
+        self.scratch.fill(0.0);
+        match &mut self.history_entropy {
+            None => {
+                for (s, &a) in self.alpha.iter().enumerate() {
+                    if a == 0.0 {
+                        continue;
+                    }
+                    let (to, p) = model.transitions(s);
+                    for (&t, &p) in to.iter().zip(p) {
+                        self.scratch[t as usize] += a * p;
+                    }
+                }
+            }
+            Some((h, acc)) => {
+                // h'(s') = Σ_s q(s|s') (h(s) − log q(s|s')), q(s|s') = w(s,s') / d(s'),
+                // w = α(s) P(s'|s), d = Σ_s w, rearranged as (Σ w (h − log w)) / d + log d.
+                acc.fill(0.0);
+                for (s, &a) in self.alpha.iter().enumerate() {
+                    if a == 0.0 {
+                        continue;
+                    }
+                    let (to, p) = model.transitions(s);
+                    for (&t, &p) in to.iter().zip(p) {
+                        let w = a * p;
+                        self.scratch[t as usize] += w;
+                        acc[t as usize] += w * (h[s] - w.log2());
+                    }
+                }
+                for ((hs, &num), &d) in h.iter_mut().zip(acc.iter()).zip(&self.scratch) {
+                    *hs = if d > 0.0 { num / d + d.log2() } else { 0.0 };
+                }
+            }
+        }
+        std::mem::swap(&mut self.alpha, &mut self.scratch);
+    }
+
+    /// `P(s_t | y_{0:t})` over states, after the last step.
+    pub fn state_posterior(&self) -> &[f64] {
+        &self.alpha
+    }
+
+    /// `log2 P(y_{0:t} | a_{0:t})`: the log-likelihood of the observations given the actions.
+    pub fn log2_likelihood(&self) -> f64 {
+        self.log2_likelihood
+    }
+
+    /// `P(Z | y_{0:t})`. Before the first step this is the prior.
+    pub fn type_posterior(&mut self) -> &[f64] {
+        if self.steps == 0 {
+            self.type_posterior.copy_from_slice(self.model.priors());
+        } else {
+            let nf = self.model.free_cell_count();
+            for (z, p) in self.type_posterior.iter_mut().enumerate() {
+                *p = self.alpha[z * nf..(z + 1) * nf].iter().sum();
+            }
+        }
+        &self.type_posterior
+    }
+
+    /// `H(Z | y_{0:t})` in bits.
+    pub fn type_entropy_bits(&mut self) -> f64 {
+        entropy_bits(self.type_posterior())
+    }
+
+    /// The most probable type (lowest index on ties).
+    pub fn map_type(&mut self) -> usize {
+        argmax(self.type_posterior()).unwrap_or(0)
+    }
+
+    /// `H(S_{0:t} | y_{0:t})` in bits, or `None` when the filter was built
+    /// without trajectory tracking. `0` before the first step.
+    pub fn trajectory_entropy_bits(&self) -> Option<f64> {
+        let (h, _) = self.history_entropy.as_ref()?;
+        if self.steps == 0 {
+            return Some(0.0);
+        }
+        let v: f64 = self
+            .alpha
+            .iter()
+            .zip(h)
+            .filter(|(&p, _)| p > 0.0)
+            .map(|(&p, &hs)| p * (hs - p.log2()))
+            .sum();
+        Some(v.max(0.0))
+    }
+}

@@ -1,0 +1,612 @@
+//! The factored Dec-POMDP of a scenario (the paper's Assumption 2), compiled
+//! into flat tables.
+//!
+//! The environment agent's state is `(cell, type)`; its chain `P_e` is stored
+//! sparsely (at most five successors per state: four moves and staying) and is
+//! block-diagonal in the type, which never changes. Each sensor's emission
+//! `E_i(o | s_e, a_i)` depends only on the environment state and the sensor's
+//! own view action. Sensors have no local state of their own.
+//!
+//! Every state index `s` satisfies `s = type * free_cell_count + free_cell`,
+//! where free cells are numbered in ascending grid-index order.
+
+use std::string::String;
+use std::vec::Vec;
+use std::{vec, format};
+
+use rand::Rng;
+
+use crate::scenario::{RobotPolicy, Scenario, ScenarioError};
+use crate::{Observation, ViewAction};
+
+/// A compiled scenario.
+#[derive(Clone, Debug)]
+pub struct Model {
+    width: u16,
+    height: u16,
+    horizon: usize,
+    free_cells: Vec<u16>,
+    free_index: Vec<u32>,
+    type_names: Vec<String>,
+    priors: Vec<f64>,
+    goals: Vec<u16>,
+    initial: Vec<f64>,
+    initial_cdf: Vec<f64>,
+    row_start: Vec<u32>,
+    successor: Vec<u32>,
+    probability: Vec<f64>,
+    sensors: Vec<SensorModel>,
+    fingerprint: u64,
+}
+
+/// One candidate sensor's emission model.
+#[derive(Clone, Debug)]
+pub struct SensorModel {
+    /// The id users select it by.
+    pub id: u32,
+    /// Its cell `(x, y)`.
+    pub cell: (u16, u16),
+    /// Chebyshev radius of each view.
+    pub radius: u16,
+    /// Detection probability inside the chosen view.
+    pub detection: f64,
+    /// False-alarm probability when not detected.
+    pub false_alarm: f64,
+    views: [View; 4],
+}
+
+#[derive(Clone, Debug)]
+struct View {
+    /// Grid indices of the free cells in view, ascending.
+    cells: Vec<u16>,
+    /// Per free cell: whether it is in view.
+    in_view: Vec<bool>,
+    /// Per free cell: probability of the null observation.
+    null_likelihood: Vec<f64>,
+}
+
+impl SensorModel {
+    /// Grid indices of the free cells the view `action` covers, ascending.
+    pub fn view_cells(&self, action: ViewAction) -> &[u16] {
+        &self.views[action.index()].cells
+    }
+}
+
+/// An observation the model gives probability zero for this view.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("observation {observation:?} lies outside the view {action} of sensor {sensor_id}")]
+pub struct OutsideView {
+    /// Id of the sensor.
+    pub sensor_id: u32,
+    /// The view it chose.
+    pub action: ViewAction,
+    /// What it reported.
+    pub observation: Observation,
+}
+
+/// The robot's moves, in the order the value iteration considers them.
+const MOVES: [(i64, i64); 5] = [(0, -1), (0, 1), (1, 0), (-1, 0), (0, 0)];
+
+impl Model {
+    /// Validates `scenario` and compiles it.
+    pub fn new(scenario: &Scenario) -> Result<Model, ScenarioError> {
+        scenario.validate()?;
+        let (width, height) = (scenario.grid.width, scenario.grid.height);
+        let cell_count = width as usize * height as usize;
+        let grid_index = |c: [i64; 2]| (c[1] as usize * width as usize + c[0] as usize) as u16;
+        let mut blocked = vec![false; cell_count];
+        for &o in &scenario.grid.obstacles {
+            blocked[grid_index(o) as usize] = true;
+        }
+        let free_cells: Vec<u16> = (0..cell_count as u16).filter(|&i| !blocked[i as usize]).collect();
+        let mut free_index = vec![u32::MAX; cell_count];
+        for (f, &g) in free_cells.iter().enumerate() {
+            free_index[g as usize] = f as u32;
+        }
+        let nf = free_cells.len();
+        let types = &scenario.types;
+
+        // Per free cell and move: the outcome distribution (free cell, probability).
+        let slip = scenario.motion.slip;
+        let outcomes: Vec<Vec<Vec<(u32, f64)>>> = free_cells
+            .iter()
+            .map(|&g| {
+                let (x, y) = ((g % width) as i64, (g / width) as i64);
+                let target = |dx: i64, dy: i64| -> u32 {
+                    let (nx, ny) = (x + dx, y + dy);
+                    if nx < 0 || ny < 0 || nx >= width as i64 || ny >= height as i64 {
+                        return free_index[g as usize];
+                    }
+                    let n = free_index[(ny as usize) * width as usize + nx as usize];
+                    if n == u32::MAX { free_index[g as usize] } else { n }
+                };
+                MOVES
+                    .iter()
+                    .map(|&(dx, dy)| {
+                        let mut out: Vec<(u32, f64)> = Vec::with_capacity(3);
+                        let mut add = |to: u32, p: f64| {
+                            if p <= 0.0 {
+                                return;
+                            }
+                            match out.iter_mut().find(|(t, _)| *t == to) {
+                                Some(e) => e.1 += p,
+                                None => out.push((to, p)),
+                            }
+                        };
+                        if (dx, dy) == (0, 0) {
+                            add(target(0, 0), 1.0);
+                        } else {
+                            add(target(dx, dy), 1.0 - 2.0 * slip);
+                            add(target(dy, dx), slip);
+                            add(target(-dy, -dx), slip);
+                        }
+                        out
+                    })
+                    .collect()
+            })
+            .collect();
+
+        let mut goals = Vec::with_capacity(types.len());
+        // Per type and free cell: distribution over successor free cells.
+        let mut chains: Vec<Vec<Vec<(u32, f64)>>> = Vec::with_capacity(types.len());
+        for t in types {
+            let goal = free_index[grid_index(t.goal) as usize] as usize;
+            goals.push(grid_index(t.goal));
+            let values = shortest_path_values(&outcomes, goal);
+            let mut chain = Vec::with_capacity(nf);
+            for f in 0..nf {
+                if f == goal || !values[f].is_finite() {
+                    chain.push(vec![(f as u32, 1.0)]);
+                    continue;
+                }
+                let q: Vec<f64> = outcomes[f]
+                    .iter()
+                    .map(|o| 1.0 + o.iter().map(|&(to, p)| p * values[to as usize]).sum::<f64>())
+                    .collect();
+                let q_min = q.iter().cloned().fold(f64::INFINITY, f64::min);
+                let weights: Vec<f64> = q
+                    .iter()
+                    .map(|&qa| match scenario.robot_policy {
+                        RobotPolicy::Softmax { temperature } => (-(qa - q_min) / temperature).exp(),
+                        RobotPolicy::Argmax => {
+                            if qa <= q_min + 1e-9 { 1.0 } else { 0.0 }
+                        }
+                    })
+                    .collect();
+                let total: f64 = weights.iter().sum();
+                let mut next: Vec<(u32, f64)> = Vec::new();
+                for (m, w) in weights.iter().enumerate() {
+                    for &(to, p) in &outcomes[f][m] {
+                        let p = p * w / total;
+                        if p <= 0.0 {
+                            continue;
+                        }
+                        match next.iter_mut().find(|(t, _)| *t == to) {
+                            Some(e) => e.1 += p,
+                            None => next.push((to, p)),
+                        }
+                    }
+                }
+                next.sort_by_key(|e| e.0);
+                chain.push(next);
+            }
+            chains.push(chain);
+        }
+
+        let mut row_start = Vec::with_capacity(types.len() * nf + 1);
+        let mut successor = Vec::new();
+        let mut probability = Vec::new();
+        row_start.push(0);
+        for (z, chain) in chains.iter().enumerate() {
+            for row in chain {
+                for &(to, p) in row {
+                    successor.push((z * nf) as u32 + to);
+                    probability.push(p);
+                }
+                row_start.push(successor.len() as u32);
+            }
+        }
+
+        let starts = scenario.start_cells_unchecked();
+        let start_total: f64 = starts.iter().map(|s| s.1).sum();
+        let mut initial = vec![0.0; types.len() * nf];
+        for (z, t) in types.iter().enumerate() {
+            for &(c, w) in &starts {
+                let f = free_index[grid_index(c) as usize] as usize;
+                initial[z * nf + f] += t.prior * w / start_total;
+            }
+        }
+        let mut acc = 0.0;
+        let initial_cdf = initial
+            .iter()
+            .map(|p| {
+                acc += p;
+                acc
+            })
+            .collect();
+
+        let sensors = scenario
+            .sensors
+            .iter()
+            .map(|s| {
+                let (x, y) = (s.cell[0], s.cell[1]);
+                let r = s.range.radius();
+                let views = ViewAction::ALL.map(|a| {
+                    let (sx, sy) = a.signs();
+                    let mut cells: Vec<u16> = Vec::new();
+                    for j in 0..=r {
+                        for i in 0..=r {
+                            let (cx, cy) = (x + sx as i64 * i, y + sy as i64 * j);
+                            if cx < 0 || cy < 0 || cx >= width as i64 || cy >= height as i64 {
+                                continue;
+                            }
+                            let g = grid_index([cx, cy]);
+                            if !blocked[g as usize] {
+                                cells.push(g);
+                            }
+                        }
+                    }
+                    cells.sort_unstable();
+                    let mut in_view = vec![false; nf];
+                    for &g in &cells {
+                        in_view[free_index[g as usize] as usize] = true;
+                    }
+                    let null_likelihood = in_view
+                        .iter()
+                        .map(|&v| (1.0 - s.false_alarm) * if v { 1.0 - s.detection } else { 1.0 })
+                        .collect();
+                    View { cells, in_view, null_likelihood }
+                });
+                SensorModel {
+                    id: s.id,
+                    cell: (x as u16, y as u16),
+                    radius: r as u16,
+                    detection: s.detection,
+                    false_alarm: s.false_alarm,
+                    views,
+                }
+            })
+            .collect();
+
+        Ok(Model {
+            width,
+            height,
+            horizon: scenario.horizon as usize,
+            free_cells,
+            free_index,
+            type_names: types.iter().map(|t| t.name.clone()).collect(),
+            priors: types.iter().map(|t| t.prior).collect(),
+            goals,
+            initial,
+            initial_cdf,
+            row_start,
+            successor,
+            probability,
+            sensors,
+            fingerprint: scenario.fingerprint(),
+        })
+    }
+
+    /// Grid width.
+    pub fn width(&self) -> u16 {
+        self.width
+    }
+    /// Grid height.
+    pub fn height(&self) -> u16 {
+        self.height
+    }
+    /// Number of time steps `T`: states `s_0 … s_{T-1}`, one observation per sensor and step.
+    pub fn horizon(&self) -> usize {
+        self.horizon
+    }
+    /// The scenario's fingerprint ([`Scenario::fingerprint`]).
+    pub fn fingerprint(&self) -> u64 {
+        self.fingerprint
+    }
+    /// Number of free cells.
+    pub fn free_cell_count(&self) -> usize {
+        self.free_cells.len()
+    }
+    /// Grid indices of the free cells, ascending.
+    pub fn free_cells(&self) -> &[u16] {
+        &self.free_cells
+    }
+    /// Free-cell number of a grid index, or `None` for obstacles and indices off the grid.
+    pub fn free_index(&self, grid_index: u16) -> Option<usize> {
+        match self.free_index.get(grid_index as usize) {
+            Some(&f) if f != u32::MAX => Some(f as usize),
+            _ => None,
+        }
+    }
+    /// Number of robot types.
+    pub fn type_count(&self) -> usize {
+        self.type_names.len()
+    }
+    /// Names of the robot types, in scenario order.
+    pub fn type_names(&self) -> &[String] {
+        &self.type_names
+    }
+    /// Prior of each type.
+    pub fn priors(&self) -> &[f64] {
+        &self.priors
+    }
+    /// Goal grid index of each type.
+    pub fn goals(&self) -> &[u16] {
+        &self.goals
+    }
+    /// Number of environment states, `type_count * free_cell_count`.
+    pub fn state_count(&self) -> usize {
+        self.initial.len()
+    }
+    /// The type of state `s`.
+    pub fn state_type(&self, s: usize) -> usize {
+        s / self.free_cells.len()
+    }
+    /// The grid index of state `s`'s cell.
+    pub fn state_cell(&self, s: usize) -> u16 {
+        self.free_cells[s % self.free_cells.len()]
+    }
+    /// The initial distribution over states.
+    pub fn initial(&self) -> &[f64] {
+        &self.initial
+    }
+    /// Successors of state `s` and their probabilities (they sum to one).
+    pub fn transitions(&self, s: usize) -> (&[u32], &[f64]) {
+        let (a, b) = (self.row_start[s] as usize, self.row_start[s + 1] as usize);
+        (&self.successor[a..b], &self.probability[a..b])
+    }
+    /// Number of non-zero transition probabilities.
+    pub fn transition_count(&self) -> usize {
+        self.successor.len()
+    }
+    /// The candidate sensors, in scenario order.
+    pub fn sensors(&self) -> &[SensorModel] {
+        &self.sensors
+    }
+    /// Position of the sensor with this id.
+    pub fn sensor_index(&self, id: u32) -> Option<usize> {
+        self.sensors.iter().position(|s| s.id == id)
+    }
+    /// Size of every sensor's observation alphabet: null plus one symbol per grid cell.
+    pub fn observation_count(&self) -> usize {
+        self.width as usize * self.height as usize + 1
+    }
+
+    /// `E_i(o | s, a)` for sensor position `sensor`.
+    pub fn emission(&self, sensor: usize, action: ViewAction, s: usize, o: Observation) -> f64 {
+        let sm = &self.sensors[sensor];
+        let view = &sm.views[action.index()];
+        let f = s % self.free_cells.len();
+        match o.cell() {
+            None => view.null_likelihood[f],
+            Some(c) => {
+                if view.cells.binary_search(&c).is_err() {
+                    return 0.0;
+                }
+                let miss = if view.in_view[f] { 1.0 - sm.detection } else { 1.0 };
+                let hit = if view.in_view[f] && self.free_cells[f] == c { sm.detection } else { 0.0 };
+                hit + miss * sm.false_alarm / view.cells.len() as f64
+            }
+        }
+    }
+
+    /// Multiplies `alpha` (over states) by the likelihood of observation `o`
+    /// of sensor position `sensor` under view `action`.
+    ///
+    /// # Errors
+    /// [`OutsideView`] when `o` names a cell outside the view: the model gives
+    /// it probability zero for every state.
+    pub fn apply_emission(&self, sensor: usize, action: ViewAction, o: Observation, alpha: &mut [f64]) -> Result<(), OutsideView> {
+        let sm = &self.sensors[sensor];
+        let view = &sm.views[action.index()];
+        let nf = self.free_cells.len();
+        match o.cell() {
+            None => {
+                for block in alpha.chunks_exact_mut(nf) {
+                    for (a, l) in block.iter_mut().zip(&view.null_likelihood) {
+                        *a *= l;
+                    }
+                }
+            }
+            Some(c) => {
+                let outside = OutsideView { sensor_id: sm.id, action, observation: o };
+                if view.cells.binary_search(&c).is_err() {
+                    return Err(outside);
+                }
+                let fc = self.free_index(c).ok_or(outside)?;
+                if sm.false_alarm == 0.0 {
+                    for block in alpha.chunks_exact_mut(nf) {
+                        let keep = block[fc] * sm.detection;
+                        block.fill(0.0);
+                        block[fc] = keep;
+                    }
+                } else {
+                    let base = sm.false_alarm / view.cells.len() as f64;
+                    for block in alpha.chunks_exact_mut(nf) {
+                        for (f, a) in block.iter_mut().enumerate() {
+                            let miss = if view.in_view[f] { 1.0 - sm.detection } else { 1.0 };
+                            let hit = if f == fc { sm.detection } else { 0.0 };
+                            *a *= hit + miss * base;
+                        }
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Draws `s_0`.
+    pub fn sample_initial<R: Rng + ?Sized>(&self, rng: &mut R) -> usize {
+        let u: f64 = rng.random();
+        let total = *self.initial_cdf.last().unwrap_or(&1.0);
+        let i = self.initial_cdf.partition_point(|&c| c <= u * total);
+        // Guard rounding at the top end, and skip zero-probability states.
+        let mut i = i.min(self.initial.len() - 1);
+        while self.initial[i] == 0.0 && i > 0 {
+            i -= 1;
+        }
+        i
+    }
+
+    /// Draws `s_{t+1}` given `s_t = s`.
+    pub fn sample_next<R: Rng + ?Sized>(&self, s: usize, rng: &mut R) -> usize {
+        let u: f64 = rng.random();
+        let (to, p) = self.transitions(s);
+        let mut acc = 0.0;
+        for (t, p) in to.iter().zip(p) {
+            acc += p;
+            if u < acc {
+                return *t as usize;
+            }
+        }
+        *to.last().expect("every state has a successor") as usize
+    }
+
+    /// Draws sensor position `sensor`'s observation of state `s` under view `action`.
+    /// Always consumes exactly two uniforms from `rng`.
+    pub fn sample_observation<R: Rng + ?Sized>(&self, sensor: usize, action: ViewAction, s: usize, rng: &mut R) -> Observation {
+        let (u_detect, u_false): (f64, f64) = (rng.random(), rng.random());
+        let sm = &self.sensors[sensor];
+        let view = &sm.views[action.index()];
+        let f = s % self.free_cells.len();
+        if view.in_view[f] && u_detect < sm.detection {
+            return Observation(self.free_cells[f] + 1);
+        }
+        if u_false < sm.false_alarm && !view.cells.is_empty() {
+            let k = ((u_false / sm.false_alarm) * view.cells.len() as f64) as usize;
+            return Observation(view.cells[k.min(view.cells.len() - 1)] + 1);
+        }
+        Observation::NULL
+    }
+
+    /// `(x, y)` of a grid index.
+    pub fn cell_xy(&self, grid_index: u16) -> (u16, u16) {
+        (grid_index % self.width, grid_index / self.width)
+    }
+
+    /// A short description of a state, e.g. `"normal@(3,4)"`.
+    pub fn describe_state(&self, s: usize) -> String {
+        let (x, y) = self.cell_xy(self.state_cell(s));
+        format!("{}@({x},{y})", self.type_names[self.state_type(s)])
+    }
+}
+
+/// Expected number of steps to `goal` under the best policy, per free cell
+/// (infinite where the goal cannot be reached), by Gauss–Seidel value iteration.
+fn shortest_path_values(outcomes: &[Vec<Vec<(u32, f64)>>], goal: usize) -> Vec<f64> {
+    let n = outcomes.len();
+    // Cells that can reach the goal: backwards search over positive-probability moves.
+    let mut reaches = vec![false; n];
+    reaches[goal] = true;
+    let mut changed = true;
+    while changed {
+        changed = false;
+        for f in 0..n {
+            if !reaches[f] && outcomes[f].iter().any(|o| o.iter().any(|&(t, p)| p > 0.0 && reaches[t as usize] && t as usize != f)) {
+                reaches[f] = true;
+                changed = true;
+            }
+        }
+    }
+    let mut v: Vec<f64> = (0..n).map(|f| if reaches[f] { 0.0 } else { f64::INFINITY }).collect();
+    for _ in 0..1_000_000 {
+        let mut delta: f64 = 0.0;
+        for f in 0..n {
+            if f == goal || !reaches[f] {
+                continue;
+            }
+            let best = outcomes[f]
+                .iter()
+                .filter_map(|o| {
+                    let stay: f64 = o.iter().filter(|e| e.0 as usize == f).map(|e| e.1).sum();
+                    if stay >= 1.0 {
+                        return None;
+                    }
+                    // Solve v = 1 + stay·v + Σ_{t≠f} p·v(t) for v: exact for self-loops.
+                    let rest: f64 = o.iter().filter(|e| e.0 as usize != f).map(|e| e.1 * v[e.0 as usize]).sum();
+                    Some((1.0 + rest) / (1.0 - stay))
+                })
+                .fold(f64::INFINITY, f64::min);
+            delta = delta.max((best - v[f]).abs());
+            v[f] = best;
+        }
+        if delta < 1e-12 {
+            break;
+        }
+    }
+    v
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scenario::builtin;
+
+    #[test]
+    fn rows_are_distributions() {
+        for (name, _) in crate::scenario::BUILTIN {
+            let m = Model::new(&builtin(name).unwrap()).unwrap();
+            assert!((m.initial().iter().sum::<f64>() - 1.0).abs() < 1e-12, "{name}");
+            for s in 0..m.state_count() {
+                let (to, p) = m.transitions(s);
+                assert!(!to.is_empty());
+                assert!((p.iter().sum::<f64>() - 1.0).abs() < 1e-12, "{name} state {s}");
+                // The type never changes.
+                assert!(to.iter().all(|&t| m.state_type(t as usize) == m.state_type(s)));
+            }
+        }
+    }
+
+    #[test]
+    fn deterministic_argmax_walks_a_shortest_path() {
+        let mut sc = builtin("paper-det-small").unwrap();
+        sc.robot_policy = RobotPolicy::Argmax;
+        let m = Model::new(&sc).unwrap();
+        // From every start cell the robot needs at least its Manhattan distance
+        // and, moving greedily, reaches the goal within the grid's BFS distance.
+        let nf = m.free_cell_count();
+        for z in 0..m.type_count() {
+            let goal = m.free_index(m.goals()[z]).unwrap();
+            let s = z * nf + goal;
+            assert_eq!(m.transitions(s), (&[s as u32][..], &[1.0][..]), "goal is absorbing");
+        }
+        // Start (0,4), normal goal (9,1): BFS distance 3+1+... along the map is 12.
+        let mut s = m.free_index(4 * 10).unwrap();
+        let mut steps = 0;
+        while m.state_cell(s) != m.goals()[0] {
+            let (to, _) = m.transitions(s);
+            s = to[0] as usize;
+            steps += 1;
+            assert!(steps < 50);
+        }
+        assert_eq!(steps, 12);
+    }
+
+    #[test]
+    fn emission_matches_sampling_frequencies() {
+        use rand::SeedableRng;
+        let m = Model::new(&builtin("tiny").unwrap()).unwrap();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        for sensor in 0..m.sensors().len() {
+            for a in ViewAction::ALL {
+                for s in 0..m.state_count() {
+                    let n = 20_000;
+                    let mut counts = std::collections::HashMap::new();
+                    for _ in 0..n {
+                        *counts.entry(m.sample_observation(sensor, a, s, &mut rng)).or_insert(0usize) += 1;
+                    }
+                    let mut total = m.emission(sensor, a, s, Observation::NULL);
+                    for c in 0..(m.observation_count() - 1) as u16 {
+                        total += m.emission(sensor, a, s, Observation(c + 1));
+                    }
+                    assert!((total - 1.0).abs() < 1e-12);
+                    for (o, k) in counts {
+                        let p = m.emission(sensor, a, s, o);
+                        let f = k as f64 / n as f64;
+                        assert!((p - f).abs() < 0.015, "sensor {sensor} {a} state {s} {o:?}: {p} vs {f}");
+                    }
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,526 @@
+//! The scenario file format (TOML), its validation, and the built-in scenarios.
+//!
+//! The format is specified in `docs/scenario-format.md`. Parsing refuses
+//! unknown fields; [`Scenario::validate`] then checks every cross-field rule
+//! and names the offending field and value in its [`ScenarioError`]. A
+//! scenario that validates always compiles into a [`Model`](crate::model::Model).
+
+use std::collections::HashSet;
+use std::fmt;
+use std::string::{String, ToString};
+use std::vec::Vec;
+use std::{format, vec};
+
+use serde::{Deserialize, Serialize};
+
+/// Largest accepted grid side, so that every observation fits a `u16`.
+pub const MAX_GRID_SIDE: u16 = 200;
+/// Largest accepted horizon.
+pub const MAX_HORIZON: u32 = 1000;
+/// Radius of the `"small"` sensing range.
+pub const SMALL_RADIUS: u16 = 2;
+/// Radius of the `"large"` sensing range.
+pub const LARGE_RADIUS: u16 = 3;
+
+/// A grid cell `[x, y]`, `x` east, `y` south, both from 0.
+pub type CellCoord = [i64; 2];
+
+/// A whole scenario: the world, the robot's behaviour and the candidate sensors.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scenario {
+    /// Short name, shown in reports.
+    pub name: String,
+    /// Free text.
+    #[serde(default)]
+    pub description: String,
+    /// Number of time steps; each selected sensor makes one observation per step.
+    pub horizon: u32,
+    /// Size and obstacles.
+    pub grid: Grid,
+    /// Motion noise.
+    pub motion: Motion,
+    /// How the robot picks its moves towards its goal.
+    pub robot_policy: RobotPolicy,
+    /// Distribution of the robot's first cell.
+    pub start: Start,
+    /// Robot types: the hidden quantity `Z`.
+    pub types: Vec<RobotType>,
+    /// Candidate sensors.
+    #[serde(default)]
+    pub sensors: Vec<Sensor>,
+}
+
+/// Grid size and obstacle cells.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Grid {
+    /// Number of columns.
+    pub width: u16,
+    /// Number of rows.
+    pub height: u16,
+    /// Cells the robot can never enter. Moving into one leaves the robot in place.
+    #[serde(default)]
+    pub obstacles: Vec<CellCoord>,
+}
+
+/// Motion noise of the robot.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Motion {
+    /// Probability of each of the two moves orthogonal to the intended one;
+    /// the intended move happens with `1 - 2 * slip`. `0` is deterministic.
+    pub slip: f64,
+}
+
+/// The robot's stochastic shortest-path policy, computed by value iteration
+/// on the expected number of steps to its type's goal.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "lowercase", deny_unknown_fields)]
+pub enum RobotPolicy {
+    /// `π(a | s) ∝ exp(-(Q(s, a) - min Q(s, ·)) / temperature)`.
+    Softmax {
+        /// Positive temperature, in steps.
+        temperature: f64,
+    },
+    /// Uniform over the moves that minimise `Q(s, ·)` (ties within 1e-9).
+    Argmax,
+}
+
+/// Distribution of the robot's first cell.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase", deny_unknown_fields)]
+pub enum Start {
+    /// Uniform over the free cells of this column.
+    Column(i64),
+    /// Over these cells, proportional to the weights.
+    Cells(Vec<WeightedCell>),
+}
+
+/// One start cell and its (unnormalised) weight.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WeightedCell {
+    /// The cell.
+    pub cell: CellCoord,
+    /// Non-negative weight.
+    pub weight: f64,
+}
+
+/// One robot type: a value of the hidden quantity `Z`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotType {
+    /// Unique name.
+    pub name: String,
+    /// Prior probability; the priors sum to one.
+    pub prior: f64,
+    /// Absorbing goal cell the robot heads for.
+    pub goal: CellCoord,
+}
+
+/// A candidate sensor.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Sensor {
+    /// Unique id, the name users select it by.
+    pub id: u32,
+    /// Where it stands.
+    pub cell: CellCoord,
+    /// Size of each quadrant view.
+    pub range: Range,
+    /// Probability of detecting the robot when it is inside the chosen view.
+    pub detection: f64,
+    /// Probability of reporting a uniformly random cell of the chosen view when
+    /// the robot was not detected.
+    #[serde(default)]
+    pub false_alarm: f64,
+}
+
+/// Sensing range: the Chebyshev radius of each quadrant view.
+///
+/// A view of radius `r` in direction `(sx, sy)` holds the free cells
+/// `(x + sx·i, y + sy·j)` with `0 <= i, j <= r`, so neighbouring views share the
+/// sensor's row and column.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Range {
+    /// Radius [`SMALL_RADIUS`].
+    Small,
+    /// Radius [`LARGE_RADIUS`].
+    Large,
+    /// An explicit radius.
+    Radius(i64),
+}
+
+impl Range {
+    /// The radius in cells.
+    pub fn radius(self) -> i64 {
+        match self {
+            Range::Small => SMALL_RADIUS as i64,
+            Range::Large => LARGE_RADIUS as i64,
+            Range::Radius(r) => r,
+        }
+    }
+}
+
+impl Serialize for Range {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        match self {
+            Range::Small => s.serialize_str("small"),
+            Range::Large => s.serialize_str("large"),
+            Range::Radius(r) => s.serialize_i64(*r),
+        }
+    }
+}
+
+impl<'de> Deserialize<'de> for Range {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V;
+        impl serde::de::Visitor<'_> for V {
+            type Value = Range;
+            fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+                f.write_str("\"small\", \"large\" or a positive integer radius")
+            }
+            fn visit_str<E: serde::de::Error>(self, v: &str) -> Result<Range, E> {
+                match v {
+                    "small" => Ok(Range::Small),
+                    "large" => Ok(Range::Large),
+                    _ => Err(E::invalid_value(serde::de::Unexpected::Str(v), &self)),
+                }
+            }
+            fn visit_i64<E: serde::de::Error>(self, v: i64) -> Result<Range, E> {
+                Ok(Range::Radius(v))
+            }
+            fn visit_u64<E: serde::de::Error>(self, v: u64) -> Result<Range, E> {
+                Ok(Range::Radius(i64::try_from(v).unwrap_or(i64::MAX)))
+            }
+        }
+        d.deserialize_any(V)
+    }
+}
+
+/// Why a scenario was refused. Every variant names the offending field
+/// (as a path such as `sensors[2].cell`) and the value found there.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum ScenarioError {
+    /// Not TOML, or not the scenario format (unknown field, wrong type, missing field).
+    #[error("{0}")]
+    Parse(String),
+    /// The grid is empty or larger than [`MAX_GRID_SIDE`].
+    #[error("grid: size {width}x{height} is outside 1..={max} per side")]
+    GridSize {
+        /// Width given.
+        width: u16,
+        /// Height given.
+        height: u16,
+        /// Largest accepted side.
+        max: u16,
+    },
+    /// `horizon` is 0 or above [`MAX_HORIZON`].
+    #[error("horizon: {0} is outside 1..={MAX_HORIZON}")]
+    Horizon(u32),
+    /// A cell lies outside the grid.
+    #[error("{field}: cell [{}, {}] is off the {width}x{height} grid", cell[0], cell[1])]
+    CellOffGrid {
+        /// Field path.
+        field: String,
+        /// The cell.
+        cell: CellCoord,
+        /// Grid width.
+        width: u16,
+        /// Grid height.
+        height: u16,
+    },
+    /// A cell that must be free is an obstacle.
+    #[error("{field}: cell [{}, {}] is an obstacle", cell[0], cell[1])]
+    CellOnObstacle {
+        /// Field path.
+        field: String,
+        /// The cell.
+        cell: CellCoord,
+    },
+    /// The same cell or name appears twice in a list.
+    #[error("{field}: {value} already appears at {first}")]
+    Duplicate {
+        /// Field path of the second occurrence.
+        field: String,
+        /// The repeated value.
+        value: String,
+        /// Field path of the first occurrence.
+        first: String,
+    },
+    /// A number is outside its allowed range.
+    #[error("{field}: {value} is outside {expected}")]
+    OutOfRange {
+        /// Field path.
+        field: String,
+        /// The number given.
+        value: f64,
+        /// The allowed range, in words.
+        expected: &'static str,
+    },
+    /// A list that must not be empty is.
+    #[error("{field}: {why}")]
+    Empty {
+        /// Field path.
+        field: String,
+        /// What is missing.
+        why: &'static str,
+    },
+    /// The priors of the types do not sum to one.
+    #[error("types[*].prior: priors sum to {sum}, not 1")]
+    PriorSum {
+        /// The sum found.
+        sum: f64,
+    },
+    /// A start cell cannot reach a type's goal.
+    #[error("types[{type_index}].goal: [{}, {}] of type '{type_name}' is unreachable from start cell [{}, {}]", goal[0], goal[1], from[0], from[1])]
+    GoalUnreachable {
+        /// Index of the type.
+        type_index: usize,
+        /// Its name.
+        type_name: String,
+        /// Its goal.
+        goal: CellCoord,
+        /// A start cell with positive weight that cannot reach it.
+        from: CellCoord,
+    },
+}
+
+impl Scenario {
+    /// Parses TOML text and validates it.
+    pub fn from_toml(text: &str) -> Result<Scenario, ScenarioError> {
+        let scenario: Scenario = toml::from_str(text).map_err(|e| ScenarioError::Parse(e.to_string()))?;
+        scenario.validate()?;
+        Ok(scenario)
+    }
+
+    /// The scenario as TOML text that [`Scenario::from_toml`] accepts.
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).expect("a scenario always serialises to TOML")
+    }
+
+    /// A fingerprint of everything that defines the model (all but `name` and
+    /// `description`): CRC-64/XZ of its canonical TOML. Plans and controller
+    /// blobs carry it so that a controller is never run against another world.
+    pub fn fingerprint(&self) -> u64 {
+        let mut canonical = self.clone();
+        canonical.name.clear();
+        canonical.description.clear();
+        crc::Crc::<u64>::new(&crc::CRC_64_XZ).checksum(canonical.to_toml().as_bytes())
+    }
+
+    /// Position of the sensor with this id in [`Scenario::sensors`].
+    pub fn sensor_index(&self, id: u32) -> Option<usize> {
+        self.sensors.iter().position(|s| s.id == id)
+    }
+
+    /// Checks every rule of `docs/scenario-format.md`, in document order,
+    /// and reports the first one broken.
+    pub fn validate(&self) -> Result<(), ScenarioError> {
+        let Grid { width, height, .. } = self.grid;
+        if width == 0 || height == 0 || width > MAX_GRID_SIDE || height > MAX_GRID_SIDE {
+            return Err(ScenarioError::GridSize { width, height, max: MAX_GRID_SIDE });
+        }
+        if self.horizon == 0 || self.horizon > MAX_HORIZON {
+            return Err(ScenarioError::Horizon(self.horizon));
+        }
+        let mut obstacles = HashSet::new();
+        for (i, &c) in self.grid.obstacles.iter().enumerate() {
+            let field = format!("grid.obstacles[{i}]");
+            self.check_on_grid(&field, c)?;
+            if !obstacles.insert(c) {
+                let first = self.grid.obstacles.iter().position(|&o| o == c).unwrap_or(0);
+                return Err(ScenarioError::Duplicate {
+                    field,
+                    value: format!("[{}, {}]", c[0], c[1]),
+                    first: format!("grid.obstacles[{first}]"),
+                });
+            }
+        }
+        let free = |field: &str, c: CellCoord| -> Result<(), ScenarioError> {
+            self.check_on_grid(field, c)?;
+            if obstacles.contains(&c) {
+                return Err(ScenarioError::CellOnObstacle { field: field.to_string(), cell: c });
+            }
+            Ok(())
+        };
+        if !(self.motion.slip.is_finite() && (0.0..0.5).contains(&self.motion.slip)) {
+            // 0.5 would leave the intended move probability 0: a corridor could trap the robot.
+            return Err(ScenarioError::OutOfRange { field: "motion.slip".to_string(), value: self.motion.slip, expected: "[0, 0.5)" });
+        }
+        if let RobotPolicy::Softmax { temperature } = self.robot_policy {
+            if !(temperature.is_finite() && temperature > 0.0) {
+                return Err(ScenarioError::OutOfRange {
+                    field: "robot_policy.temperature".to_string(),
+                    value: temperature,
+                    expected: "(0, inf)",
+                });
+            }
+        }
+        let start_cells = self.start_cells_unchecked();
+        match &self.start {
+            Start::Column(x) => {
+                if *x < 0 || *x >= width as i64 {
+                    return Err(ScenarioError::OutOfRange {
+                        field: "start.column".to_string(),
+                        value: *x as f64,
+                        expected: "the grid's columns",
+                    });
+                }
+                if start_cells.is_empty() {
+                    return Err(ScenarioError::Empty {
+                        field: "start.column".to_string(),
+                        why: "every cell of this column is an obstacle",
+                    });
+                }
+            }
+            Start::Cells(cells) => {
+                if cells.is_empty() {
+                    return Err(ScenarioError::Empty { field: "start.cells".to_string(), why: "no start cell given" });
+                }
+                let mut seen = HashSet::new();
+                let mut total = 0.0;
+                for (i, wc) in cells.iter().enumerate() {
+                    let field = format!("start.cells[{i}].cell");
+                    free(&field, wc.cell)?;
+                    if !seen.insert(wc.cell) {
+                        let first = cells.iter().position(|o| o.cell == wc.cell).unwrap_or(0);
+                        return Err(ScenarioError::Duplicate {
+                            field,
+                            value: format!("[{}, {}]", wc.cell[0], wc.cell[1]),
+                            first: format!("start.cells[{first}].cell"),
+                        });
+                    }
+                    if !(wc.weight.is_finite() && wc.weight >= 0.0) {
+                        return Err(ScenarioError::OutOfRange {
+                            field: format!("start.cells[{i}].weight"),
+                            value: wc.weight,
+                            expected: "[0, inf)",
+                        });
+                    }
+                    total += wc.weight;
+                }
+                if total <= 0.0 {
+                    return Err(ScenarioError::Empty { field: "start.cells".to_string(), why: "all weights are zero" });
+                }
+            }
+        }
+        if self.types.is_empty() {
+            return Err(ScenarioError::Empty { field: "types".to_string(), why: "at least one robot type is needed" });
+        }
+        let mut sum = 0.0;
+        for (i, t) in self.types.iter().enumerate() {
+            if t.name.is_empty() {
+                return Err(ScenarioError::Empty { field: format!("types[{i}].name"), why: "the name is empty" });
+            }
+            if let Some(first) = self.types[..i].iter().position(|o| o.name == t.name) {
+                return Err(ScenarioError::Duplicate {
+                    field: format!("types[{i}].name"),
+                    value: format!("'{}'", t.name),
+                    first: format!("types[{first}].name"),
+                });
+            }
+            check_probability(&format!("types[{i}].prior"), t.prior, 1.0, "[0, 1]")?;
+            sum += t.prior;
+            free(&format!("types[{i}].goal"), t.goal)?;
+        }
+        if (sum - 1.0).abs() > 1e-9 {
+            return Err(ScenarioError::PriorSum { sum });
+        }
+        for (i, s) in self.sensors.iter().enumerate() {
+            if let Some(first) = self.sensors[..i].iter().position(|o| o.id == s.id) {
+                return Err(ScenarioError::Duplicate {
+                    field: format!("sensors[{i}].id"),
+                    value: s.id.to_string(),
+                    first: format!("sensors[{first}].id"),
+                });
+            }
+            free(&format!("sensors[{i}].cell"), s.cell)?;
+            let r = s.range.radius();
+            if !(1..=MAX_GRID_SIDE as i64).contains(&r) {
+                return Err(ScenarioError::OutOfRange {
+                    field: format!("sensors[{i}].range"),
+                    value: r as f64,
+                    expected: "1..=200",
+                });
+            }
+            check_probability(&format!("sensors[{i}].detection"), s.detection, 1.0, "[0, 1]")?;
+            check_probability(&format!("sensors[{i}].false_alarm"), s.false_alarm, 1.0, "[0, 1]")?;
+        }
+        // Reachability: the grid's moves are reversible, so one search from
+        // each goal decides it for every start cell.
+        for (i, t) in self.types.iter().enumerate() {
+            let reach = self.reachable_from(t.goal, &obstacles);
+            for &(c, w) in &start_cells {
+                if w > 0.0 && !reach.contains(&c) {
+                    return Err(ScenarioError::GoalUnreachable {
+                        type_index: i,
+                        type_name: t.name.clone(),
+                        goal: t.goal,
+                        from: c,
+                    });
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Start cells and weights (unnormalised), without checks.
+    pub(crate) fn start_cells_unchecked(&self) -> Vec<(CellCoord, f64)> {
+        match &self.start {
+            Start::Column(x) => (0..self.grid.height as i64)
+                .map(|y| [*x, y])
+                .filter(|c| !self.grid.obstacles.contains(c))
+                .map(|c| (c, 1.0))
+                .collect(),
+            Start::Cells(cells) => cells.iter().map(|wc| (wc.cell, wc.weight)).collect(),
+        }
+    }
+
+    fn check_on_grid(&self, field: &str, c: CellCoord) -> Result<(), ScenarioError> {
+        let (w, h) = (self.grid.width, self.grid.height);
+        if c[0] < 0 || c[1] < 0 || c[0] >= w as i64 || c[1] >= h as i64 {
+            return Err(ScenarioError::CellOffGrid { field: field.to_string(), cell: c, width: w, height: h });
+        }
+        Ok(())
+    }
+
+    fn reachable_from(&self, from: CellCoord, obstacles: &HashSet<CellCoord>) -> HashSet<CellCoord> {
+        let mut seen = HashSet::from([from]);
+        let mut stack = vec![from];
+        while let Some([x, y]) = stack.pop() {
+            for n in [[x + 1, y], [x - 1, y], [x, y + 1], [x, y - 1]] {
+                if self.check_on_grid("", n).is_ok() && !obstacles.contains(&n) && seen.insert(n) {
+                    stack.push(n);
+                }
+            }
+        }
+        seen
+    }
+}
+
+fn check_probability(field: &str, v: f64, max: f64, expected: &'static str) -> Result<(), ScenarioError> {
+    if v.is_finite() && (0.0..=max).contains(&v) {
+        Ok(())
+    } else {
+        Err(ScenarioError::OutOfRange { field: field.to_string(), value: v, expected })
+    }
+}
+
+/// The built-in scenarios: `(name, TOML text)`. See `docs/paper-reconstruction.md`.
+pub const BUILTIN: [(&str, &str); 5] = [
+    ("paper-det-small", include_str!("../scenarios/paper-det-small.toml")),
+    ("paper-det-large", include_str!("../scenarios/paper-det-large.toml")),
+    ("paper-stoch-small", include_str!("../scenarios/paper-stoch-small.toml")),
+    ("paper-stoch-large", include_str!("../scenarios/paper-stoch-large.toml")),
+    ("tiny", include_str!("../scenarios/tiny.toml")),
+];
+
+/// The built-in scenario with this name.
+pub fn builtin(name: &str) -> Option<Scenario> {
+    BUILTIN
+        .iter()
+        .find(|(n, _)| *n == name)
+        .map(|(_, text)| Scenario::from_toml(text).expect("built-in scenarios are valid"))
+}
