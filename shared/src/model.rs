@@ -207,7 +207,7 @@ impl Model {
             }
         }
 
-        let starts = scenario.start_cells_unchecked();
+        let starts = scenario.start_cells();
         let start_total: f64 = starts.iter().map(|s| s.1).sum();
         let mut initial = vec![0.0; types.len() * nf];
         for (z, t) in types.iter().enumerate() {

@@ -18,9 +18,9 @@ pub const MAX_GRID_SIDE: u16 = 200;
 /// Largest accepted horizon.
 pub const MAX_HORIZON: u32 = 1000;
 /// Radius of the `"small"` sensing range.
-pub const SMALL_RADIUS: u16 = 2;
+pub const SMALL_RADIUS: u16 = 1;
 /// Radius of the `"large"` sensing range.
-pub const LARGE_RADIUS: u16 = 3;
+pub const LARGE_RADIUS: u16 = 2;
 
 /// A grid cell `[x, y]`, `x` east, `y` south, both from 0.
 pub type CellCoord = [i64; 2];
@@ -268,7 +268,7 @@ pub enum ScenarioError {
         why: &'static str,
     },
     /// The priors of the types do not sum to one.
-    #[error("types[*].prior: priors sum to {sum}, not 1")]
+    #[error("types[*].prior: priors sum to {sum:.6}, not 1")]
     PriorSum {
         /// The sum found.
         sum: f64,
@@ -358,7 +358,7 @@ impl Scenario {
                 });
             }
         }
-        let start_cells = self.start_cells_unchecked();
+        let start_cells = self.start_cells();
         match &self.start {
             Start::Column(x) => {
                 if *x < 0 || *x >= width as i64 {
@@ -466,8 +466,9 @@ impl Scenario {
         Ok(())
     }
 
-    /// Start cells and weights (unnormalised), without checks.
-    pub(crate) fn start_cells_unchecked(&self) -> Vec<(CellCoord, f64)> {
+    /// Start cells and their unnormalised weights. For a `column` start these
+    /// are the column's free cells, weight 1 each. Checked by [`Scenario::validate`].
+    pub fn start_cells(&self) -> Vec<(CellCoord, f64)> {
         match &self.start {
             Start::Column(x) => (0..self.grid.height as i64)
                 .map(|y| [*x, y])

@@ -1,0 +1,183 @@
+//! Sensing policies: what a sensor does next, given its own history.
+//!
+//! A [`SensingPolicy`] is immutable and shared between threads; everything a
+//! policy remembers within an episode lives in a caller-owned memory slice, so
+//! one policy object serves any number of parallel episodes without locks or
+//! allocation.
+
+use std::fmt;
+use std::str::FromStr;
+
+use shared::{Observation, ViewAction};
+
+/// A sensor's decision rule `π(a_t | o_{0:t-1}, a_{0:t-1})`.
+///
+/// Protocol per episode: [`reset`](Self::reset) the memory, then at every step
+/// call [`action_probabilities`](Self::action_probabilities), draw an action,
+/// observe, and call [`observe`](Self::observe) with both.
+pub trait SensingPolicy: Send + Sync {
+    /// A name for reports, e.g. `fixed:NW`.
+    fn describe(&self) -> String;
+    /// Number of `f32` of per-episode memory this policy needs.
+    fn memory_len(&self) -> usize;
+    /// Puts `memory` (of length [`memory_len`](Self::memory_len)) in the
+    /// state before the first step.
+    fn reset(&self, memory: &mut [f32]);
+    /// The distribution of the next action. Entries are non-negative and sum to one.
+    fn action_probabilities(&self, memory: &[f32]) -> [f64; ViewAction::COUNT];
+    /// Records the action taken and the observation it produced.
+    fn observe(&self, memory: &mut [f32], action: ViewAction, observation: Observation);
+}
+
+/// A random view each step, uniformly.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Uniform;
+
+impl SensingPolicy for Uniform {
+    fn describe(&self) -> String {
+        "uniform".into()
+    }
+    fn memory_len(&self) -> usize {
+        0
+    }
+    fn reset(&self, _: &mut [f32]) {}
+    fn action_probabilities(&self, _: &[f32]) -> [f64; 4] {
+        [0.25; 4]
+    }
+    fn observe(&self, _: &mut [f32], _: ViewAction, _: Observation) {}
+}
+
+/// The same view at every step.
+#[derive(Clone, Copy, Debug)]
+pub struct Fixed(pub ViewAction);
+
+impl SensingPolicy for Fixed {
+    fn describe(&self) -> String {
+        format!("fixed:{}", self.0)
+    }
+    fn memory_len(&self) -> usize {
+        0
+    }
+    fn reset(&self, _: &mut [f32]) {}
+    fn action_probabilities(&self, _: &[f32]) -> [f64; 4] {
+        let mut p = [0.0; 4];
+        p[self.0.index()] = 1.0;
+        p
+    }
+    fn observe(&self, _: &mut [f32], _: ViewAction, _: Observation) {}
+}
+
+/// NW, NE, SE, SW, NW, … : a clockwise sweep, one quadrant per step.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Cycle;
+
+const CLOCKWISE: [ViewAction; 4] = [ViewAction::NW, ViewAction::NE, ViewAction::SE, ViewAction::SW];
+
+impl SensingPolicy for Cycle {
+    fn describe(&self) -> String {
+        "cycle".into()
+    }
+    fn memory_len(&self) -> usize {
+        1
+    }
+    fn reset(&self, memory: &mut [f32]) {
+        memory[0] = 0.0;
+    }
+    fn action_probabilities(&self, memory: &[f32]) -> [f64; 4] {
+        let mut p = [0.0; 4];
+        p[CLOCKWISE[memory[0] as usize % 4].index()] = 1.0;
+        p
+    }
+    fn observe(&self, memory: &mut [f32], _: ViewAction, _: Observation) {
+        memory[0] = ((memory[0] as usize + 1) % 4) as f32;
+    }
+}
+
+/// The built-in simple policies, as named on the command line.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SimplePolicy {
+    /// `uniform`
+    Uniform,
+    /// `fixed:NW|NE|SW|SE`
+    Fixed(ViewAction),
+    /// `cycle`
+    Cycle,
+}
+
+impl SimplePolicy {
+    /// The policy object.
+    pub fn build(self) -> Box<dyn SensingPolicy> {
+        match self {
+            SimplePolicy::Uniform => Box::new(Uniform),
+            SimplePolicy::Fixed(a) => Box::new(Fixed(a)),
+            SimplePolicy::Cycle => Box::new(Cycle),
+        }
+    }
+}
+
+impl fmt::Display for SimplePolicy {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.build().describe())
+    }
+}
+
+impl FromStr for SimplePolicy {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "uniform" => Ok(SimplePolicy::Uniform),
+            "cycle" => Ok(SimplePolicy::Cycle),
+            _ => match s.strip_prefix("fixed:") {
+                Some(a) => a
+                    .parse()
+                    .map(SimplePolicy::Fixed)
+                    .map_err(|e| format!("policy '{s}': {e}")),
+                None => Err(format!("unknown policy '{s}': expected uniform, cycle or fixed:NW|NE|SW|SE")),
+            },
+        }
+    }
+}
+
+/// Samples an action from `p` with the uniform draw `u ∈ [0, 1)`.
+pub fn draw_action(p: &[f64; 4], u: f64) -> ViewAction {
+    let mut acc = 0.0;
+    let mut last = ViewAction::NW;
+    for a in ViewAction::ALL {
+        if p[a.index()] <= 0.0 {
+            continue;
+        }
+        acc += p[a.index()];
+        last = a;
+        if u < acc {
+            return a;
+        }
+    }
+    last
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parse_and_behave() {
+        assert_eq!("uniform".parse(), Ok(SimplePolicy::Uniform));
+        assert_eq!("fixed:sw".parse(), Ok(SimplePolicy::Fixed(ViewAction::SW)));
+        assert!("fixed:N".parse::<SimplePolicy>().is_err());
+        assert!("greedy".parse::<SimplePolicy>().is_err());
+        let c = Cycle;
+        let mut m = [0.0f32];
+        c.reset(&mut m);
+        let mut seen = vec![];
+        for _ in 0..5 {
+            let a = draw_action(&c.action_probabilities(&m), 0.3);
+            seen.push(a);
+            c.observe(&mut m, a, Observation::NULL);
+        }
+        use ViewAction::*;
+        assert_eq!(seen, vec![NW, NE, SE, SW, NW]);
+        assert_eq!(draw_action(&[0.0, 0.5, 0.0, 0.5], 0.99), SE);
+        assert_eq!(draw_action(&[0.0, 0.5, 0.0, 0.5], 0.0), NE);
+        assert_eq!(draw_action(&[0.0, 0.5, 0.0, 0.5], 1.0), SE);
+    }
+}

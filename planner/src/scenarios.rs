@@ -1,0 +1,131 @@
+//! Finding scenarios by name or path, choosing sensors, and drawing maps.
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use anyhow::{bail, Context, Result};
+use shared::model::Model;
+use shared::scenario::{builtin, Scenario, BUILTIN};
+
+/// The built-in scenario called `name_or_path`, or else the scenario file at that path.
+pub fn load(name_or_path: &str) -> Result<Scenario> {
+    if let Some(s) = builtin(name_or_path) {
+        return Ok(s);
+    }
+    let path = Path::new(name_or_path);
+    if !path.exists() {
+        let names: Vec<&str> = BUILTIN.iter().map(|b| b.0).collect();
+        bail!("no built-in scenario or file named '{name_or_path}' (built-ins: {})", names.join(", "));
+    }
+    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    Scenario::from_toml(&text).with_context(|| format!("scenario file {}", path.display()))
+}
+
+/// Parses a sensor-id list — `none`, `all`, `0,3,5`, `0-4` or a mix such as `0-2,5` —
+/// against the scenario's sensors. Returns ids in the order given.
+///
+/// # Errors
+/// An id the scenario does not have, a repeated id, or a malformed item.
+pub fn parse_sensor_ids(spec: &str, scenario: &Scenario) -> Result<Vec<u32>> {
+    let spec = spec.trim();
+    if spec == "none" || spec.is_empty() {
+        return Ok(Vec::new());
+    }
+    if spec == "all" {
+        return Ok(scenario.sensors.iter().map(|s| s.id).collect());
+    }
+    let mut ids = Vec::new();
+    for item in spec.split(',') {
+        let item = item.trim();
+        let parse = |s: &str| -> Result<u32> {
+            s.trim().parse::<u32>().with_context(|| format!("sensor list '{spec}': '{s}' is not a sensor id"))
+        };
+        let range = match item.split_once('-') {
+            Some((a, b)) => {
+                let (a, b) = (parse(a)?, parse(b)?);
+                if a > b {
+                    bail!("sensor list '{spec}': range '{item}' is empty");
+                }
+                a..=b
+            }
+            None => {
+                let a = parse(item)?;
+                a..=a
+            }
+        };
+        for id in range {
+            if scenario.sensor_index(id).is_none() {
+                let known: Vec<String> = scenario.sensors.iter().map(|s| s.id.to_string()).collect();
+                bail!("sensor list '{spec}': scenario '{}' has no sensor {id} (it has {})", scenario.name, known.join(","));
+            }
+            if ids.contains(&id) {
+                bail!("sensor list '{spec}': sensor {id} appears twice");
+            }
+            ids.push(id);
+        }
+    }
+    Ok(ids)
+}
+
+/// An ASCII map of the scenario: `#` obstacle, `S` start cell, `A`, `B`, …
+/// the goal of the first, second, … type, digits the sensors (ids 0–9; `*`
+/// for others). Followed by a legend and a sensor table.
+pub fn render_map(scenario: &Scenario, model: &Model) -> String {
+    let (w, h) = (model.width() as i64, model.height() as i64);
+    let mut grid = vec![vec!['.'; w as usize]; h as usize];
+    for o in &scenario.grid.obstacles {
+        grid[o[1] as usize][o[0] as usize] = '#';
+    }
+    for (c, weight) in scenario.start_cells() {
+        if weight > 0.0 {
+            grid[c[1] as usize][c[0] as usize] = 'S';
+        }
+    }
+    for (i, t) in scenario.types.iter().enumerate() {
+        grid[t.goal[1] as usize][t.goal[0] as usize] = (b'A' + (i % 26) as u8) as char;
+    }
+    for s in &scenario.sensors {
+        grid[s.cell[1] as usize][s.cell[0] as usize] = if s.id < 10 { (b'0' + s.id as u8) as char } else { '*' };
+    }
+    let mut out = String::new();
+    let _ = writeln!(out, "{} — {}x{}, horizon {}, fingerprint {:016x}", scenario.name, w, h, scenario.horizon, scenario.fingerprint());
+    let _ = write!(out, "     ");
+    for x in 0..w {
+        let _ = write!(out, "{:>2}", x % 100);
+    }
+    out.push('\n');
+    for (y, row) in grid.iter().enumerate() {
+        let _ = write!(out, "  {y:>2} ");
+        for c in row {
+            let _ = write!(out, " {c}");
+        }
+        out.push('\n');
+    }
+    let _ = writeln!(out, "\n  # obstacle   S start cell   x east, y south");
+    for (i, t) in scenario.types.iter().enumerate() {
+        let _ = writeln!(
+            out,
+            "  {} goal of type '{}' (prior {}) at [{}, {}]",
+            (b'A' + (i % 26) as u8) as char,
+            t.name,
+            t.prior,
+            t.goal[0],
+            t.goal[1]
+        );
+    }
+    let _ = writeln!(out, "\n  sensor  cell      radius  detection  false-alarm  view cells NW/NE/SW/SE");
+    for (s, sm) in scenario.sensors.iter().zip(model.sensors()) {
+        let views: Vec<String> = shared::ViewAction::ALL.iter().map(|&a| sm.view_cells(a).len().to_string()).collect();
+        let cell = format!("[{}, {}]", s.cell[0], s.cell[1]);
+        let _ = writeln!(
+            out,
+            "  {:>6}  {cell:<8}  {:>6}  {:>9}  {:>11}  {}",
+            s.id,
+            sm.radius,
+            s.detection,
+            s.false_alarm,
+            views.join("/"),
+        );
+    }
+    out
+}

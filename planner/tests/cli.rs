@@ -1,0 +1,110 @@
+//! The `imas2` command line, as a user runs it.
+
+use std::process::{Command, Output};
+
+fn imas2(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_imas2")).args(args).output().expect("imas2 runs")
+}
+
+fn stdout(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+fn temp_path(name: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("imas2-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join(name)
+}
+
+#[test]
+fn scenario_list_export_validate_show() {
+    let o = imas2(&["scenario", "list"]);
+    assert!(o.status.success());
+    let names: Vec<String> = stdout(&o).lines().map(|l| l.split('\t').next().unwrap().to_string()).collect();
+    for n in ["paper-det-small", "paper-det-large", "paper-stoch-small", "paper-stoch-large"] {
+        assert!(names.iter().any(|x| x == n), "{names:?}");
+    }
+    for name in &names {
+        let exported = imas2(&["scenario", "export", name]);
+        assert!(exported.status.success());
+        let path = temp_path(&format!("{name}.toml"));
+        std::fs::write(&path, &exported.stdout).unwrap();
+        let v = imas2(&["scenario", "validate", path.to_str().unwrap()]);
+        assert!(v.status.success(), "{}", stderr(&v));
+        let shown = imas2(&["scenario", "show", path.to_str().unwrap()]);
+        assert!(shown.status.success());
+        assert!(stdout(&shown).contains("fingerprint"));
+    }
+    let map = stdout(&imas2(&["scenario", "show", "paper-det-small"]));
+    // Row 1 holds sensors 0, 7 and 2 and the normal goal A; obstacles at x = 3.
+    assert!(map.contains("   1  S 0 . # . 7 . 2 . A"), "{map}");
+}
+
+#[test]
+fn validate_reports_the_field() {
+    let text = String::from_utf8(imas2(&["scenario", "export", "tiny"]).stdout).unwrap();
+    let path = temp_path("bad.toml");
+    std::fs::write(&path, text.replacen("detection = 0.7", "detection = 1.7", 1)).unwrap();
+    let o = imas2(&["scenario", "validate", path.to_str().unwrap()]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("sensors[0].detection: 1.7"), "{}", stderr(&o));
+    let o = imas2(&["scenario", "show", "no-such-scenario"]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("paper-det-small"), "lists the built-ins: {}", stderr(&o));
+}
+
+#[test]
+fn evaluate_json_is_deterministic_and_complete() {
+    let args = ["evaluate", "--scenario", "paper-stoch-large", "--sensors", "0,3,5", "--policy", "uniform", "--samples", "3000", "--seed", "9", "--json"];
+    let a = imas2(&args);
+    assert!(a.status.success(), "{}", stderr(&a));
+    let mut threaded = args.to_vec();
+    threaded.extend(["--threads", "1"]);
+    let b = imas2(&threaded);
+    assert_eq!(stdout(&a), stdout(&b), "same seed, other thread count: identical JSON");
+    let v: serde_json::Value = serde_json::from_str(&stdout(&a)).unwrap();
+    for field in ["entropy_bits", "std_error", "accuracy", "samples", "sensors", "objective", "confusion"] {
+        assert!(v.get(field).is_some(), "missing {field}");
+    }
+    assert_eq!(v["samples"], 3000);
+    assert_eq!(v["sensors"], serde_json::json!([0, 3, 5]));
+    assert_eq!(v["objective"], "type");
+    let h = v["entropy_bits"].as_f64().unwrap();
+    assert!(h > 0.0 && h < 1.0);
+    let total: u64 = v["confusion"].as_array().unwrap().iter().flat_map(|r| r.as_array().unwrap()).map(|x| x.as_u64().unwrap()).sum();
+    assert_eq!(total, 3000);
+    let other = imas2(&["evaluate", "--scenario", "paper-stoch-large", "--sensors", "0,3,5", "--samples", "3000", "--seed", "10", "--json"]);
+    assert_ne!(stdout(&a), stdout(&other));
+}
+
+#[test]
+fn evaluate_prior_and_trajectory() {
+    let o = imas2(&["evaluate", "--scenario", "paper-det-small", "--sensors", "none", "--samples", "50", "--json"]);
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["entropy_bits"].as_f64().unwrap(), 1.0);
+    let o = imas2(&["evaluate", "--scenario", "tiny", "--sensors", "0-2", "--policy", "fixed:NE,cycle,fixed:SE", "--objective", "trajectory", "--samples", "20000", "--exact", "--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let (mc, se, ex) = (v["entropy_bits"].as_f64().unwrap(), v["std_error"].as_f64().unwrap(), v["exact"]["entropy_bits"].as_f64().unwrap());
+    assert!((mc - ex).abs() < 4.0 * se, "{mc} ± {se} vs {ex}");
+}
+
+#[test]
+fn bad_arguments_are_named() {
+    let cases: [(&[&str], &str); 5] = [
+        (&["evaluate", "--scenario", "paper-det-small", "--sensors", "0,12"], "no sensor 12"),
+        (&["evaluate", "--scenario", "paper-det-small", "--sensors", "0,0"], "sensor 0 appears twice"),
+        (&["evaluate", "--scenario", "paper-det-small", "--sensors", "0,x"], "'x' is not a sensor id"),
+        (&["evaluate", "--scenario", "paper-det-small", "--sensors", "0,1", "--policy", "fixed:up"], "fixed:up"),
+        (&["evaluate", "--scenario", "paper-det-small", "--sensors", "0,1", "--policy", "cycle,cycle,cycle"], "3 policies given for 2 sensors"),
+    ];
+    for (args, expected) in cases {
+        let o = imas2(args);
+        assert!(!o.status.success(), "{args:?}");
+        assert!(stderr(&o).contains(expected), "{args:?}: {}", stderr(&o));
+    }
+}

@@ -1,0 +1,130 @@
+//! The Monte-Carlo estimator against exact enumeration, and the set-function
+//! properties the paper proves for fixed policies, checked exactly.
+
+use planner::episode::Participant;
+use planner::evaluate::{evaluate, Objective};
+use planner::exact::exact;
+use planner::policy::{Cycle, Fixed, SensingPolicy, Uniform};
+use shared::model::Model;
+use shared::scenario::builtin;
+use shared::ViewAction;
+
+fn tiny(horizon: u32) -> Model {
+    let mut s = builtin("tiny").unwrap();
+    s.horizon = horizon;
+    Model::new(&s).unwrap()
+}
+
+#[test]
+fn monte_carlo_converges_to_the_exact_value() {
+    let model = tiny(4);
+    let (u, ne, c, se) = (Uniform, Fixed(ViewAction::NE), Cycle, Fixed(ViewAction::SE));
+    let cases: Vec<(Vec<(usize, &dyn SensingPolicy)>, Objective)> = vec![
+        (vec![(0, &ne), (1, &c)], Objective::Type),
+        (vec![(1, &u)], Objective::Type),
+        (vec![(0, &c), (2, &se)], Objective::Trajectory),
+        (vec![(0, &ne), (1, &c), (2, &se)], Objective::Type),
+    ];
+    for (set, objective) in cases {
+        let participants: Vec<Participant<'_>> = set.iter().map(|&(sensor, policy)| Participant { sensor, policy }).collect();
+        let truth = exact(&model, &participants, objective, 2_000_000).unwrap();
+        assert!((truth.total_probability - 1.0).abs() < 1e-9, "leaf probabilities sum to {}", truth.total_probability);
+        let mc = evaluate(&model, &participants, objective, 100_000, 3).unwrap();
+        let z = (mc.entropy_bits - truth.entropy_bits) / mc.std_error;
+        assert!(z.abs() < 4.0, "{objective:?}: MC {} ± {} vs exact {}", mc.entropy_bits, mc.std_error, truth.entropy_bits);
+        let za = (mc.accuracy - truth.accuracy) / mc.accuracy_std_error;
+        assert!(za.abs() < 4.0, "accuracy: MC {} vs exact {}", mc.accuracy, truth.accuracy);
+        // The estimator is not degenerate: sensors carry information here.
+        assert!(truth.entropy_bits < if objective == Objective::Type { 0.97 } else { 6.0 });
+    }
+}
+
+#[test]
+fn no_sensor_leaves_the_prior_entropy_on_every_paper_scenario() {
+    for name in ["paper-det-small", "paper-det-large", "paper-stoch-small", "paper-stoch-large"] {
+        let model = Model::new(&builtin(name).unwrap()).unwrap();
+        let e = evaluate(&model, &[], Objective::Type, 500, 1).unwrap();
+        assert!((e.entropy_bits - 1.0).abs() < 1e-12, "{name}: {}", e.entropy_bits);
+        assert!(e.std_error < 1e-12);
+        // And any sensor lowers it.
+        let p = Uniform;
+        let one = evaluate(&model, &[Participant { sensor: 4, policy: &p }], Objective::Type, 2000, 1).unwrap();
+        assert!(one.entropy_bits < 0.99, "{name}: {}", one.entropy_bits);
+    }
+}
+
+#[test]
+fn results_do_not_depend_on_the_thread_count() {
+    let model = Model::new(&builtin("paper-stoch-large").unwrap()).unwrap();
+    let (u, c) = (Uniform, Cycle);
+    let participants = [Participant { sensor: 2, policy: &u }, Participant { sensor: 4, policy: &c }, Participant { sensor: 8, policy: &u }];
+    let run = |threads| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(|| evaluate(&model, &participants, Objective::Trajectory, 3000, 42).unwrap())
+    };
+    let one = run(1);
+    assert_eq!(one, run(2));
+    assert_eq!(one, run(5));
+    let other_seed = rayon::ThreadPoolBuilder::new()
+        .num_threads(2)
+        .build()
+        .unwrap()
+        .install(|| evaluate(&model, &participants, Objective::Trajectory, 3000, 43).unwrap());
+    assert_ne!(one, other_seed);
+}
+
+/// Exact objective values of every subset of the tiny scenario's three
+/// sensors, indexed by bit mask.
+fn all_subsets(model: &Model, policies: [&dyn SensingPolicy; 3], objective: Objective) -> Vec<f64> {
+    (0u32..8)
+        .map(|mask| {
+            let participants: Vec<Participant<'_>> =
+                (0..3).filter(|i| mask & (1 << i) != 0).map(|i| Participant { sensor: i, policy: policies[i] }).collect();
+            exact(model, &participants, objective, 5_000_000).unwrap().entropy_bits
+        })
+        .collect()
+}
+
+#[test]
+fn adding_a_sensor_never_raises_entropy_and_trajectory_gains_diminish() {
+    let model = tiny(3);
+    let (ne, sw, se, c) = (Fixed(ViewAction::NE), Fixed(ViewAction::SW), Fixed(ViewAction::SE), Cycle);
+    let policy_sets: [[&dyn SensingPolicy; 3]; 3] = [[&ne, &sw, &se], [&c, &c, &c], [&se, &c, &ne]];
+    let mut type_violations = 0;
+    for policies in policy_sets {
+        for objective in [Objective::Type, Objective::Trajectory] {
+            let h = all_subsets(&model, policies, objective);
+            for u in 0..8usize {
+                for j in 0..3 {
+                    let bj = 1 << j;
+                    if u & bj != 0 {
+                        continue;
+                    }
+                    // Monotone: more sensors, less entropy (Prop. / Lemma 4 and 5).
+                    assert!(h[u | bj] <= h[u] + 1e-12, "{objective:?}: H({:03b}) = {} > H({u:03b}) = {}", u | bj, h[u | bj], h[u]);
+                    for k in 0..3 {
+                        let bk = 1 << k;
+                        if k == j || u & bk != 0 {
+                            continue;
+                        }
+                        let gain_small = h[u] - h[u | bj];
+                        let gain_large = h[u | bk] - h[u | bk | bj];
+                        match objective {
+                            // Lemma 4: I(X_e; Y_A) is submodular for fixed policies.
+                            Objective::Trajectory => assert!(
+                                gain_large <= gain_small + 1e-12,
+                                "gain of {j} grew from {gain_small} to {gain_large} when {k} joined {u:03b}"
+                            ),
+                            // Lemma 5 gives only ε-approximate submodularity for Z.
+                            Objective::Type => type_violations += (gain_large > gain_small + 1e-12) as usize,
+                        }
+                    }
+                }
+            }
+        }
+    }
+    eprintln!("type objective: {type_violations} local diminishing-gain violations on the tiny scenario");
+}
