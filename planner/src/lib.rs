@@ -18,5 +18,7 @@ pub mod analysis;
 pub mod episode;
 pub mod evaluate;
 pub mod exact;
+pub mod fastmath;
+pub mod lstm;
 pub mod policy;
 pub mod scenarios;
