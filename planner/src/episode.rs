@@ -17,7 +17,21 @@ use shared::{Observation, ViewAction};
 use crate::policy::{draw_action, SensingPolicy};
 
 /// Role of the robot's stream; sensor roles are their ids (below 2^32).
-const ROBOT_ROLE: u64 = 1 << 32;
+pub const ROBOT_ROLE: u64 = 1 << 32;
+
+/// The robot's trajectory `s_0 … s_{T-1}` in episode `index` of `seed`,
+/// written into `states`. It depends on nothing else.
+pub fn sample_robot(model: &Model, seed: u64, index: u64, states: &mut Vec<usize>) {
+    states.clear();
+    let mut robot = stream(seed, ROBOT_ROLE, index);
+    let mut s = model.sample_initial(&mut robot);
+    for t in 0..model.horizon() {
+        if t > 0 {
+            s = model.sample_next(s, &mut robot);
+        }
+        states.push(s);
+    }
+}
 
 /// The random stream of one role in one episode.
 pub fn stream(seed: u64, role: u64, episode: u64) -> ChaCha8Rng {
@@ -70,10 +84,9 @@ impl Sampler {
     pub fn sample_into(&mut self, model: &Model, participants: &[Participant<'_>], seed: u64, index: u64, out: &mut Episode) {
         let horizon = model.horizon();
         let n = participants.len();
-        out.states.clear();
+        sample_robot(model, seed, index, &mut out.states);
         out.actions.clear();
         out.observations.clear();
-        let mut robot = stream(seed, ROBOT_ROLE, index);
         self.memories.resize_with(n, Vec::new);
         self.rngs.clear();
         for (k, p) in participants.iter().enumerate() {
@@ -82,12 +95,8 @@ impl Sampler {
             p.policy.reset(m);
             self.rngs.push(stream(seed, model.sensors()[p.sensor].id as u64, index));
         }
-        let mut s = model.sample_initial(&mut robot);
         for t in 0..horizon {
-            if t > 0 {
-                s = model.sample_next(s, &mut robot);
-            }
-            out.states.push(s);
+            let s = out.states[t];
             for (k, p) in participants.iter().enumerate() {
                 let rng = &mut self.rngs[k];
                 let probs = p.policy.action_probabilities(&self.memories[k]);

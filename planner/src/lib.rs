@@ -15,10 +15,15 @@
 #![deny(missing_docs)]
 
 pub mod analysis;
+pub mod baseline;
 pub mod episode;
 pub mod evaluate;
 pub mod exact;
+pub mod experiment;
 pub mod fastmath;
 pub mod lstm;
+pub mod plan;
 pub mod policy;
 pub mod scenarios;
+pub mod train;
+pub mod weights;

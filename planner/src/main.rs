@@ -8,7 +8,11 @@ use anyhow::{bail, Context, Result};
 use clap::{Args, Parser, Subcommand};
 use planner::episode::Participant;
 use planner::evaluate::{evaluate, Evaluation, Objective};
+use planner::baseline::Selector;
+use planner::experiment::Budget;
+use planner::plan::{PlanConfig, Progress};
 use planner::policy::{SensingPolicy, SimplePolicy};
+use planner::train::{Estimator, TrainConfig};
 use planner::scenarios::{load, parse_sensor_ids, render_map};
 use serde::Serialize;
 use shared::model::Model;
@@ -32,6 +36,170 @@ enum Command {
     /// Empirical checks of the paper's set-function properties.
     #[command(subcommand)]
     Analyze(AnalyzeCommand),
+    /// IMAS²: select k sensors greedily, training each candidate's LSTM policy.
+    Plan(PlanArgs),
+    /// Baselines: independent policy gradient on a fixed set, and brute force over all sets.
+    #[command(subcommand)]
+    Baseline(BaselineCommand),
+    /// Regenerate the paper's experiments on our reconstruction.
+    #[command(subcommand)]
+    Experiment(ExperimentCommand),
+}
+
+#[derive(Args, Clone)]
+struct TrainArgs {
+    /// Policy-gradient iterations per training (N).
+    #[arg(long, default_value_t = 1000)]
+    iterations: usize,
+    /// Episodes per iteration (M).
+    #[arg(long, default_value_t = 100)]
+    samples: usize,
+    /// Adam learning rate.
+    #[arg(long, default_value_t = 1e-3)]
+    learning_rate: f32,
+    /// Gradient estimator: the paper's, or with a leave-one-out baseline.
+    #[arg(long, value_enum, default_value_t = Estimator::Paper)]
+    estimator: Estimator,
+    /// What to infer.
+    #[arg(long, value_enum, default_value_t = Objective::Type)]
+    objective: Objective,
+    /// LSTM hidden width.
+    #[arg(long, default_value_t = 64)]
+    hidden: usize,
+    /// Embedding width.
+    #[arg(long, default_value_t = 64)]
+    embedding: usize,
+    /// Episodes scoring each trained candidate, and in the final evaluation.
+    #[arg(long, default_value_t = 2000)]
+    eval_samples: usize,
+    /// Seed of every random draw.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Worker threads (default: all cores). Results do not depend on it.
+    #[arg(long)]
+    threads: Option<usize>,
+    /// No progress bar.
+    #[arg(long)]
+    quiet: bool,
+}
+
+impl TrainArgs {
+    fn config(&self) -> TrainConfig {
+        TrainConfig {
+            iterations: self.iterations,
+            samples: self.samples,
+            learning_rate: self.learning_rate,
+            estimator: self.estimator,
+            objective: self.objective,
+            embedding: self.embedding,
+            hidden: self.hidden,
+        }
+    }
+    fn progress(&self) -> Progress {
+        if self.quiet { Progress::Quiet } else { Progress::Bar }
+    }
+}
+
+#[derive(Args)]
+struct PlanArgs {
+    /// Built-in scenario name or TOML file.
+    #[arg(long)]
+    scenario: String,
+    /// Candidate sensor ids (`0-4`, `0,2,5`, `all`).
+    #[arg(long, default_value = "all")]
+    candidates: String,
+    /// Sensors to select.
+    #[arg(long)]
+    k: usize,
+    /// Output directory.
+    #[arg(long)]
+    out: std::path::PathBuf,
+    /// Continue an interrupted run in --out from its checkpoints.
+    #[arg(long)]
+    resume: bool,
+    /// Print plan.json instead of a summary.
+    #[arg(long)]
+    json: bool,
+    #[command(flatten)]
+    train: TrainArgs,
+}
+
+#[derive(Subcommand)]
+enum BaselineCommand {
+    /// Independent policy gradient: train all policies of one set at once.
+    Ipg(IpgArgs),
+    /// IPG on every k-subset of the candidates; the best found, and the greedy/optimum ratio.
+    BruteForce(BruteForceArgs),
+}
+
+#[derive(Args)]
+struct IpgArgs {
+    /// Built-in scenario name or TOML file.
+    #[arg(long)]
+    scenario: String,
+    /// The sensor set, e.g. `1,3,5,6,7`.
+    #[arg(long, conflicts_with = "selector")]
+    set: Option<String>,
+    /// Choose the set: `random` (seeded by --seed) or `visibility` (greedy maximum view coverage).
+    #[arg(long, value_enum)]
+    selector: Option<Selector>,
+    /// Set size for --selector.
+    #[arg(long)]
+    k: Option<usize>,
+    /// Candidates the selector picks from.
+    #[arg(long, default_value = "all")]
+    candidates: String,
+    /// Output directory (baseline.json, policies, curve).
+    #[arg(long)]
+    out: Option<std::path::PathBuf>,
+    /// Print baseline.json instead of a summary.
+    #[arg(long)]
+    json: bool,
+    #[command(flatten)]
+    train: TrainArgs,
+}
+
+#[derive(Args)]
+struct BruteForceArgs {
+    /// Built-in scenario name or TOML file.
+    #[arg(long)]
+    scenario: String,
+    /// Candidate sensor ids.
+    #[arg(long, default_value = "0-4")]
+    candidates: String,
+    /// Set size.
+    #[arg(long, default_value_t = 3)]
+    k: usize,
+    /// Output directory: brute-force.json, and the IMAS² plan it compares with under imas2/.
+    #[arg(long)]
+    out: std::path::PathBuf,
+    /// Print brute-force.json instead of a summary.
+    #[arg(long)]
+    json: bool,
+    #[command(flatten)]
+    train: TrainArgs,
+}
+
+#[derive(Subcommand)]
+enum ExperimentCommand {
+    /// Table 1 and the entropy-vs-sensors study, as markdown and JSON, beside the paper's numbers.
+    Paper {
+        /// Output directory.
+        #[arg(long)]
+        out: std::path::PathBuf,
+        /// `quick` (minutes) or `paper` (N = 1000, M = 100).
+        #[arg(long, value_enum, default_value_t = Budget::Quick)]
+        budget: Budget,
+        /// Seed of every random draw.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Worker threads (default: all cores).
+        #[arg(long)]
+        threads: Option<usize>,
+        /// No progress bars.
+        #[arg(long)]
+        quiet: bool,
+    },
 }
 
 #[derive(Subcommand)]
@@ -59,7 +227,7 @@ enum ScenarioCommand {
 struct CommonEval {
     /// Built-in scenario name or TOML file.
     #[arg(long)]
-    scenario: String,
+    scenario: Option<String>,
     /// Episodes to sample.
     #[arg(long, default_value_t = 2000)]
     samples: usize,
@@ -82,11 +250,14 @@ struct EvaluateArgs {
     #[command(flatten)]
     common: CommonEval,
     /// Sensor ids: `none`, `all`, `0,3,5`, `0-4`.
-    #[arg(long)]
-    sensors: String,
+    #[arg(long, conflicts_with = "plan")]
+    sensors: Option<String>,
     /// `uniform`, `cycle` or `fixed:NW|NE|SW|SE`; one for all sensors, or a comma list, one per sensor.
-    #[arg(long, default_value = "uniform")]
+    #[arg(long, default_value = "uniform", conflicts_with = "plan")]
     policy: String,
+    /// Evaluate the trained policies of this plan directory instead (its scenario and selected sensors).
+    #[arg(long, conflicts_with = "scenario")]
+    plan: Option<std::path::PathBuf>,
     /// Also enumerate every observation sequence for the exact value (tiny scenarios only).
     #[arg(long)]
     exact: bool,
@@ -125,9 +296,19 @@ fn run(cli: Cli) -> Result<ExitCode> {
     match cli.command {
         Command::Scenario(c) => scenario_command(c),
         Command::Evaluate(a) => with_threads(a.common.threads, || evaluate_command(&a)),
+        Command::Plan(a) => with_threads(a.train.threads, || plan_command(&a)),
+        Command::Baseline(BaselineCommand::Ipg(a)) => with_threads(a.train.threads, || ipg_command(&a)),
+        Command::Baseline(BaselineCommand::BruteForce(a)) => with_threads(a.train.threads, || brute_force_command(&a)),
+        Command::Experiment(ExperimentCommand::Paper { out, budget, seed, threads, quiet }) => with_threads(threads, || {
+            let progress = if quiet { Progress::Quiet } else { Progress::Bar };
+            let report = planner::experiment::paper(&out, budget, seed, progress)?;
+            print!("{}", report.markdown);
+            eprintln!("wrote {}/experiment.md and experiment.json", out.display());
+            Ok(ExitCode::SUCCESS)
+        }),
         Command::Analyze(AnalyzeCommand::Submodularity { common, candidates, policy, max_set_size }) => {
             with_threads(common.threads, || {
-                let scenario = load(&common.scenario)?;
+                let scenario = load(common.scenario.as_deref().context("--scenario is required")?)?;
                 let model = Model::new(&scenario)?;
                 let ids = parse_sensor_ids(&candidates, &scenario)?;
                 let policy = policy.build();
@@ -228,9 +409,29 @@ struct ExactReport {
 
 fn evaluate_command(a: &EvaluateArgs) -> Result<ExitCode> {
     let c = &a.common;
-    let scenario = load(&c.scenario)?;
+    if c.samples == 0 {
+        bail!("--samples must be at least 1");
+    }
+    if let Some(dir) = &a.plan {
+        let (plan, scenario, policies) = planner::plan::load_plan(dir)?;
+        let started = Instant::now();
+        let evaluation = planner::plan::evaluate_plan(&scenario, &policies, plan.objective, c.samples, c.seed)?;
+        let elapsed = started.elapsed();
+        let ids = plan.selected.clone();
+        let report = EvaluateReport {
+            scenario: &scenario.name,
+            scenario_fingerprint: plan.scenario_fingerprint.clone(),
+            sensors: &ids,
+            policies: ids.iter().map(|_| "lstm".to_string()).collect(),
+            seed: c.seed,
+            evaluation: &evaluation,
+            exact: None,
+        };
+        return print_evaluation(&report, c, elapsed);
+    }
+    let scenario = load(c.scenario.as_deref().context("--scenario (or --plan) is required")?)?;
     let model = Model::new(&scenario)?;
-    let ids = parse_sensor_ids(&a.sensors, &scenario)?;
+    let ids = parse_sensor_ids(a.sensors.as_deref().context("--sensors is required with --scenario (`none` for no sensor)")?, &scenario)?;
     let specs: Vec<&str> = a.policy.split(',').map(str::trim).collect();
     if specs.len() != 1 && specs.len() != ids.len() {
         bail!("--policy: {} policies given for {} sensors (give one, or one per sensor)", specs.len(), ids.len());
@@ -244,9 +445,6 @@ fn evaluate_command(a: &EvaluateArgs) -> Result<ExitCode> {
         .zip(&policies)
         .map(|(&id, p)| Participant { sensor: model.sensor_index(id).expect("checked ids"), policy: p.as_ref() })
         .collect();
-    if c.samples == 0 {
-        bail!("--samples must be at least 1");
-    }
     let started = Instant::now();
     let evaluation = evaluate(&model, &participants, c.objective, c.samples, c.seed)?;
     let elapsed = started.elapsed();
@@ -265,6 +463,12 @@ fn evaluate_command(a: &EvaluateArgs) -> Result<ExitCode> {
         evaluation: &evaluation,
         exact,
     };
+    print_evaluation(&report, c, elapsed)
+}
+
+fn print_evaluation(report: &EvaluateReport<'_>, c: &CommonEval, elapsed: std::time::Duration) -> Result<ExitCode> {
+    let evaluation = report.evaluation;
+    let ids = report.sensors;
     let mut out = std::io::stdout().lock();
     if c.json {
         writeln!(out, "{}", serde_json::to_string_pretty(&report)?)?;
@@ -275,7 +479,7 @@ fn evaluate_command(a: &EvaluateArgs) -> Result<ExitCode> {
         Objective::Trajectory => "H(X_e|Y)",
     };
     let sensors = if ids.is_empty() { "none".to_string() } else { ids.iter().map(|i| i.to_string()).collect::<Vec<_>>().join(",") };
-    writeln!(out, "scenario {}, sensors {sensors} ({}), {} episodes, seed {}", scenario.name, report.policies.join(","), c.samples, c.seed)?;
+    writeln!(out, "scenario {}, sensors {sensors} ({}), {} episodes, seed {}", report.scenario, report.policies.join(","), c.samples, c.seed)?;
     writeln!(out, "{what} = {:.4} ± {:.4} bits", evaluation.entropy_bits, evaluation.std_error)?;
     writeln!(out, "MAP accuracy = {:.1} % ± {:.1}", 100.0 * evaluation.accuracy, 100.0 * evaluation.accuracy_std_error)?;
     if let Some(e) = &report.exact {
@@ -296,5 +500,81 @@ fn evaluate_command(a: &EvaluateArgs) -> Result<ExitCode> {
         writeln!(out)?;
     }
     eprintln!("({:.3} s, {:.0} episodes/s)", elapsed.as_secs_f64(), c.samples as f64 / elapsed.as_secs_f64());
+    Ok(ExitCode::SUCCESS)
+}
+
+fn plan_command(a: &PlanArgs) -> Result<ExitCode> {
+    let scenario = load(&a.scenario)?;
+    let candidates = parse_sensor_ids(&a.candidates, &scenario)?;
+    let config = PlanConfig { candidates, k: a.k, train: a.train.config(), eval_samples: a.train.eval_samples, seed: a.train.seed };
+    let report = planner::plan::plan(&a.out, &scenario, &config, a.resume, a.train.progress())?;
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+        return Ok(ExitCode::SUCCESS);
+    }
+    let what = match report.objective {
+        Objective::Type => "H(Z|Y)",
+        Objective::Trajectory => "H(X_e|Y)",
+    };
+    println!("scenario {}: selected {:?} from {:?} ({} bits with no sensor)", report.scenario, report.selected, report.candidates, fmt4(report.prior_entropy_bits));
+    for r in &report.rounds {
+        let others: Vec<String> = r.candidates.iter().map(|c| format!("{}:{}", c.sensor, fmt4(c.entropy_bits))).collect();
+        println!("  round {}: sensor {} -> {what} = {} bits, gain {} bits   [{}]", r.round, r.chosen, fmt4(r.entropy_bits), fmt4(r.gain_bits), others.join(" "));
+    }
+    println!("  certificate: {}", report.certificate.statement);
+    let e = &report.evaluation;
+    println!(
+        "final evaluation ({} episodes): {what} = {} ± {} bits, accuracy {:.1} %",
+        e.samples, fmt4(e.entropy_bits), fmt4(e.std_error), 100.0 * e.accuracy
+    );
+    println!("{:.2} ms per iteration (median), {:.1} s wall; plan in {}", report.ms_per_iteration, report.wall_seconds, a.out.display());
+    Ok(ExitCode::SUCCESS)
+}
+
+fn fmt4(x: f64) -> String {
+    format!("{x:.4}")
+}
+
+fn ipg_command(a: &IpgArgs) -> Result<ExitCode> {
+    let scenario = load(&a.scenario)?;
+    let set = match (&a.set, a.selector) {
+        (Some(s), None) => parse_sensor_ids(s, &scenario)?,
+        (None, Some(sel)) => {
+            let k = a.k.context("--k is required with --selector")?;
+            let candidates = parse_sensor_ids(&a.candidates, &scenario)?;
+            planner::baseline::select(&scenario, &candidates, k, sel, a.train.seed)?
+        }
+        _ => bail!("give exactly one of --set or --selector"),
+    };
+    let selector = a.selector.map(|s| format!("{s:?}").to_lowercase()).unwrap_or_else(|| "set".into());
+    let report = planner::baseline::ipg(a.out.as_deref(), &scenario, &set, &selector, &a.train.config(), a.train.eval_samples, a.train.seed, a.train.progress())?;
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        let e = &report.evaluation;
+        println!(
+            "IPG on {} set {:?}: H = {} ± {} bits, accuracy {:.1} %, {:.2} ms per iteration",
+            selector, report.set, fmt4(e.entropy_bits), fmt4(e.std_error), 100.0 * e.accuracy, report.ms_per_iteration
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn brute_force_command(a: &BruteForceArgs) -> Result<ExitCode> {
+    let scenario = load(&a.scenario)?;
+    let candidates = parse_sensor_ids(&a.candidates, &scenario)?;
+    let report = planner::baseline::brute_force(&a.out, &scenario, &candidates, a.k, &a.train.config(), a.train.eval_samples, a.train.seed, a.train.progress())?;
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        for s in &report.sets {
+            println!("  {:?}: {} ± {} bits", s.set, fmt4(s.entropy_bits), fmt4(s.std_error));
+        }
+        println!("best set {:?}: {} bits; IMAS² {:?}: {} bits", report.best_set, fmt4(report.best_entropy_bits), report.greedy_set, fmt4(report.greedy_entropy_bits));
+        println!(
+            "greedy / best IPG set entropy reduction: {:.3}; greedy / best found: {:.3}",
+            report.greedy_to_best_ipg_ratio, report.greedy_to_optimum_ratio
+        );
+    }
     Ok(ExitCode::SUCCESS)
 }

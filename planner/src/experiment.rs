@@ -1,0 +1,241 @@
+//! `imas2 experiment paper`: the paper's Table 1 and entropy-vs-sensors study
+//! on our reconstruction, with the paper's numbers beside ours.
+//!
+//! Every run goes into its own subdirectory and is resumed if present, so an
+//! interrupted experiment continues where it stopped.
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use anyhow::Result;
+use serde::Serialize;
+use shared::scenario::builtin;
+
+use crate::baseline::{ipg, select, BaselineReport, Selector};
+use crate::evaluate::Objective;
+use crate::plan::{plan, PlanConfig, PlanReport, Progress};
+use crate::train::{Estimator, TrainConfig};
+use crate::weights::write_atomically;
+
+/// How much training each run gets.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Budget {
+    /// N = 100 iterations of M = 50 episodes, 1000 evaluation episodes: minutes on two cores.
+    Quick,
+    /// The paper's N = 1000, M = 100; 2000 evaluation episodes.
+    Paper,
+}
+
+impl Budget {
+    /// Training settings and evaluation episodes.
+    pub fn settings(self) -> (TrainConfig, usize) {
+        let paper = TrainConfig::paper(Objective::Type, Estimator::Paper);
+        match self {
+            Budget::Quick => (TrainConfig { iterations: 100, samples: 50, ..paper }, 1000),
+            Budget::Paper => (paper, 2000),
+        }
+    }
+}
+
+/// Table 1 of the paper: stochastic dynamics, large range, 5 of 9.
+const PAPER_TABLE1: [(&str, f64, f64, f64); 4] = [
+    ("IMAS²", 0.493, 0.860, 1.58),
+    ("Fixed set {1,3,5,6,7}, IPG", 0.525, 0.755, 7.62),
+    ("Random set, IPG", 0.558, 0.707, 7.63),
+    ("Visibility set, IPG", 0.502, 0.841, 7.63),
+];
+
+/// The paper's entropy with 3 and 5 sensors (section 5, figures 3b and 3c).
+fn paper_study(scenario: &str) -> (f64, f64) {
+    match scenario {
+        "paper-det-small" => (0.53, 0.32),
+        "paper-stoch-small" => (0.70, 0.48),
+        "paper-det-large" => (0.32, 0.09),
+        _ => (0.43, 0.24),
+    }
+}
+
+/// One row of the study.
+#[derive(Clone, Debug, Serialize)]
+pub struct StudyRow {
+    /// Scenario.
+    pub scenario: String,
+    /// `3 of 5` etc.
+    pub setup: String,
+    /// Selected sensors.
+    pub selected: Vec<u32>,
+    /// Entropy after each round, bits.
+    pub entropy_by_round: Vec<f64>,
+    /// Final evaluation entropy, bits.
+    pub entropy_bits: f64,
+    /// Its standard error.
+    pub std_error: f64,
+    /// Accuracy.
+    pub accuracy: f64,
+    /// Whether every round lowered the entropy.
+    pub falls_every_round: bool,
+    /// Whether the gains did not increase (Prop. 1).
+    pub gains_non_increasing: bool,
+    /// The paper's value for this setup, where it gives one.
+    pub paper_entropy_bits: Option<f64>,
+}
+
+/// The whole experiment.
+#[derive(Clone, Debug, Serialize)]
+pub struct ExperimentReport {
+    /// Budget used.
+    pub budget: Budget,
+    /// Seed.
+    pub seed: u64,
+    /// IMAS² on paper-stoch-large, 5 of 9.
+    pub table1_imas2: PlanReport,
+    /// The three IPG baselines.
+    pub table1_baselines: Vec<BaselineReport>,
+    /// The study.
+    pub study: Vec<StudyRow>,
+    /// Checks of the paper's trends, in words.
+    pub trends: Vec<String>,
+    /// The report as markdown.
+    #[serde(skip)]
+    pub markdown: String,
+}
+
+/// Runs everything into `out`.
+pub fn paper(out: &Path, budget: Budget, seed: u64, progress: Progress) -> Result<ExperimentReport> {
+    let (train, eval_samples) = budget.settings();
+    let all: Vec<u32> = (0..9).collect();
+    let stoch_large = builtin("paper-stoch-large").expect("built-in");
+    let config = |candidates: Vec<u32>, k| PlanConfig { candidates, k, train, eval_samples, seed };
+
+    let imas2 = plan(&out.join("table1/imas2"), &stoch_large, &config(all.clone(), 5), true, progress)?;
+    let random = select(&stoch_large, &all, 5, Selector::Random, seed)?;
+    let visibility = select(&stoch_large, &all, 5, Selector::Visibility, seed)?;
+    let baselines = vec![
+        ipg(Some(&out.join("table1/ipg-fixed")), &stoch_large, &[1, 3, 5, 6, 7], "set", &train, eval_samples, seed, progress)?,
+        ipg(Some(&out.join("table1/ipg-random")), &stoch_large, &random, "random", &train, eval_samples, seed, progress)?,
+        ipg(Some(&out.join("table1/ipg-visibility")), &stoch_large, &visibility, "visibility", &train, eval_samples, seed, progress)?,
+    ];
+
+    let mut study = Vec::new();
+    for name in ["paper-det-small", "paper-stoch-small", "paper-det-large", "paper-stoch-large"] {
+        let scenario = builtin(name).expect("built-in");
+        for (n, k) in [(5u32, 3usize), (7, 4), (9, 5)] {
+            let dir = out.join(format!("study/{name}-{k}of{n}"));
+            let report = if name == "paper-stoch-large" && n == 9 {
+                imas2.clone()
+            } else {
+                plan(&dir, &scenario, &config((0..n).collect(), k), true, progress)?
+            };
+            let by_round: Vec<f64> = report.rounds.iter().map(|r| r.entropy_bits).collect();
+            let (p3, p5) = paper_study(name);
+            study.push(StudyRow {
+                scenario: name.into(),
+                setup: format!("{k} of {n}"),
+                selected: report.selected.clone(),
+                falls_every_round: report.rounds.iter().all(|r| r.gain_bits > 0.0),
+                gains_non_increasing: report.certificate.gains_non_increasing,
+                entropy_by_round: by_round,
+                entropy_bits: report.evaluation.entropy_bits,
+                std_error: report.evaluation.std_error,
+                accuracy: report.evaluation.accuracy,
+                paper_entropy_bits: match k {
+                    3 => Some(p3),
+                    5 => Some(p5),
+                    _ => None,
+                },
+            });
+        }
+    }
+
+    let trends = trends(&imas2, &baselines, &study);
+    let markdown = markdown(budget, seed, &imas2, &baselines, &study, &trends);
+    let report = ExperimentReport { budget, seed, table1_imas2: imas2, table1_baselines: baselines, study, trends, markdown };
+    write_atomically(&out.join("experiment.json"), serde_json::to_string_pretty(&report)?.as_bytes())?;
+    write_atomically(&out.join("experiment.md"), report.markdown.as_bytes())?;
+    Ok(report)
+}
+
+fn trends(imas2: &PlanReport, baselines: &[BaselineReport], study: &[StudyRow]) -> Vec<String> {
+    let mut t = Vec::new();
+    let yes = |b: bool| if b { "holds" } else { "DOES NOT HOLD" };
+    let falls = study.iter().filter(|r| r.falls_every_round).count();
+    t.push(format!("entropy falls every round: {} ({falls} of {} runs)", yes(falls == study.len()), study.len()));
+    let dim = study.iter().filter(|r| r.gains_non_increasing).count();
+    t.push(format!("gains diminish every round (Prop. 1): {} ({dim} of {} runs)", yes(dim == study.len()), study.len()));
+    let get = |s: &str, setup: &str| study.iter().find(|r| r.scenario == s && r.setup == setup).map(|r| r.entropy_bits).unwrap_or(f64::NAN);
+    let setups = ["3 of 5", "4 of 7", "5 of 9"];
+    let large_lt_small = setups.iter().all(|s| get("paper-det-large", s) < get("paper-det-small", s) && get("paper-stoch-large", s) < get("paper-stoch-small", s));
+    t.push(format!("large range < small range: {}", yes(large_lt_small)));
+    let det_lt_stoch = setups.iter().all(|s| get("paper-det-small", s) < get("paper-stoch-small", s) && get("paper-det-large", s) < get("paper-stoch-large", s));
+    t.push(format!("deterministic < stochastic: {}", yes(det_lt_stoch)));
+    for b in baselines {
+        let (de, da) = (imas2.evaluation.entropy_bits - b.evaluation.entropy_bits, imas2.evaluation.accuracy - b.evaluation.accuracy);
+        let se = (imas2.evaluation.std_error.powi(2) + b.evaluation.std_error.powi(2)).sqrt();
+        t.push(format!(
+            "IMAS² vs IPG on the {} set {:?}: entropy {:+.4} bits (± {:.4}), accuracy {:+.1} points: {}",
+            b.selector,
+            b.set,
+            de,
+            se,
+            100.0 * da,
+            yes(de < 0.0 && da > 0.0)
+        ));
+    }
+    t
+}
+
+fn markdown(budget: Budget, seed: u64, imas2: &PlanReport, baselines: &[BaselineReport], study: &[StudyRow], trends: &[String]) -> String {
+    let (train, eval) = budget.settings();
+    let mut m = String::new();
+    let _ = writeln!(m, "# IMAS² on the reconstructed paper scenarios\n");
+    let _ = writeln!(
+        m,
+        "Budget `{budget:?}`: N = {} iterations, M = {} episodes, lr = {}, hidden {}, {eval} evaluation episodes, seed {seed}. \
+Our scenarios reconstruct a lost layout (docs/paper-reconstruction.md): compare trends, not digits. \
+Times are ours on this machine (milliseconds), the paper's on an i7-12700 (seconds).\n",
+        train.iterations, train.samples, train.learning_rate, train.hidden
+    );
+    let _ = writeln!(m, "## Table 1: paper-stoch-large, 5 of 9\n");
+    let _ = writeln!(m, "| method | set | H(Z\\|Y) bits | accuracy | ms / iteration | paper: H | paper: accuracy | paper: s / iteration |");
+    let _ = writeln!(m, "|---|---|---|---|---|---|---|---|");
+    let e = &imas2.evaluation;
+    let p = PAPER_TABLE1[0];
+    let _ = writeln!(
+        m,
+        "| IMAS² | {:?} | {:.3} ± {:.3} | {:.1} % | {:.2} | {} | {:.1} % | {} |",
+        imas2.selected, e.entropy_bits, e.std_error, 100.0 * e.accuracy, imas2.ms_per_iteration, p.1, 100.0 * p.2, p.3
+    );
+    for (b, p) in baselines.iter().zip(&PAPER_TABLE1[1..]) {
+        let e = &b.evaluation;
+        let _ = writeln!(
+            m,
+            "| IPG, {} set | {:?} | {:.3} ± {:.3} | {:.1} % | {:.2} | {} | {:.1} % | {} |",
+            b.selector, b.set, e.entropy_bits, e.std_error, 100.0 * e.accuracy, b.ms_per_iteration, p.1, 100.0 * p.2, p.3
+        );
+    }
+    let _ = writeln!(m, "\nIMAS²'s time is per candidate training iteration; IPG's per iteration of all five policies together.\n");
+    let _ = writeln!(m, "## Entropy vs number of sensors\n");
+    let _ = writeln!(m, "| scenario | setup | selected | H after each round (bits) | final H(Z\\|Y) | accuracy | paper |");
+    let _ = writeln!(m, "|---|---|---|---|---|---|---|");
+    for r in study {
+        let rounds: Vec<String> = r.entropy_by_round.iter().map(|h| format!("{h:.3}")).collect();
+        let _ = writeln!(
+            m,
+            "| {} | {} | {:?} | {} | {:.3} ± {:.3} | {:.1} % | {} |",
+            r.scenario,
+            r.setup,
+            r.selected,
+            rounds.join(" → "),
+            r.entropy_bits,
+            r.std_error,
+            100.0 * r.accuracy,
+            r.paper_entropy_bits.map(|p| format!("{p}")).unwrap_or_else(|| "—".into())
+        );
+    }
+    let _ = writeln!(m, "\n## The paper's trends on our reconstruction\n");
+    for t in trends {
+        let _ = writeln!(m, "- {t}");
+    }
+    m
+}

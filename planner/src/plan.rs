@@ -1,0 +1,411 @@
+//! IMAS² (the paper's Algorithm 1, with the argmax over `N \ K^(i−1)`):
+//! greedy sensor selection with a policy trained for every candidate of
+//! every round, checkpointed so that an interrupted run resumes exactly.
+//!
+//! Round `i` trains every remaining candidate beside the `i − 1` frozen
+//! policies chosen so far (in parallel over candidates; each training is
+//! single-threaded and seeded by the round and the sensor id, so results do
+//! not depend on the thread count or the order in which candidates finish),
+//! scores each trained candidate's joint objective on the same `E` evaluation
+//! episodes, and keeps the lowest (ties: the lower sensor id).
+//!
+//! Output directory:
+//! - `plan.json` — the selection, every round's scores and gains, the
+//!   certificate check, the final evaluation; see [`PlanReport`].
+//! - `scenario.toml` — the scenario the plan was made for.
+//! - `policies/sensor-<id>.safetensors` — each selected policy.
+//! - `training_curves.csv` — `round,sensor,iteration,entropy_bits` for every candidate.
+//! - `checkpoints/round-<i>/sensor-<id>.{safetensors,json}` — one per trained
+//!   candidate; the JSON is written last and marks the checkpoint complete.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use shared::entropy::entropy_bits;
+use shared::model::Model;
+use shared::scenario::Scenario;
+
+use crate::evaluate::{Evaluation, Objective, Outcome};
+use crate::lstm::Lstm;
+use crate::train::{evaluate_on_pool, median, train_candidate, Pool, TrainConfig};
+use crate::weights::{self, write_atomically, WeightsInfo};
+
+/// Purposes of derived seeds.
+pub(crate) const TRAIN: u64 = 1;
+pub(crate) const INIT: u64 = 2;
+pub(crate) const EVAL: u64 = 3;
+pub(crate) const FINAL: u64 = 4;
+
+/// A seed for one purpose, derived from the user's seed (SplitMix64 mixing).
+pub fn derive_seed(seed: u64, purpose: u64, index: u64) -> u64 {
+    fn mix(mut z: u64) -> u64 {
+        z = z.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        z ^ (z >> 31)
+    }
+    mix(seed ^ mix(purpose ^ mix(index)))
+}
+
+/// Everything that determines a plan's result.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PlanConfig {
+    /// Candidate sensor ids, in the order given.
+    pub candidates: Vec<u32>,
+    /// Number of sensors to select.
+    pub k: usize,
+    /// Training hyper-parameters of every candidate.
+    pub train: TrainConfig,
+    /// Episodes scoring each trained candidate, and in the final evaluation.
+    pub eval_samples: usize,
+    /// The user's seed.
+    pub seed: u64,
+}
+
+/// One candidate's result in one round.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CandidateScore {
+    /// Sensor id.
+    pub sensor: u32,
+    /// Joint objective with the frozen sensors, on the round's evaluation episodes, bits.
+    pub entropy_bits: f64,
+    /// Its standard error.
+    pub std_error: f64,
+    /// MAP accuracy on the same episodes.
+    pub accuracy: f64,
+    /// Mean training estimate over the last 10 % of iterations, bits.
+    pub final_training_entropy_bits: f64,
+    /// Median wall time of one training iteration, ms (not deterministic).
+    pub ms_per_iteration: f64,
+}
+
+/// One greedy round.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Round {
+    /// 1-based round number.
+    pub round: usize,
+    /// The sensor selected.
+    pub chosen: u32,
+    /// Joint objective after adding it, bits.
+    pub entropy_bits: f64,
+    /// Marginal gain `Δ_i`: the previous round's objective minus this one, bits.
+    pub gain_bits: f64,
+    /// Every candidate trained this round.
+    pub candidates: Vec<CandidateScore>,
+}
+
+/// The check of Prop. 1 and Theorem 1 on the measured gains.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Certificate {
+    /// Prop. 1: `Δ_{i+1} ≤ Δ_i` for every round.
+    pub gains_non_increasing: bool,
+    /// `(k + 1) / k`.
+    pub ratio_bound: f64,
+    /// `Δ_i / Δ_{i+1}` for `i = 1 … k−1`.
+    pub ratios: Vec<f64>,
+    /// Whether every gain is positive and every ratio within the bound.
+    pub holds: bool,
+    /// What holding means for this objective.
+    pub statement: String,
+}
+
+/// `plan.json`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PlanReport {
+    /// Format tag, `imas2-plan/1`.
+    pub format: String,
+    /// Scenario name.
+    pub scenario: String,
+    /// Scenario fingerprint, hex.
+    pub scenario_fingerprint: String,
+    /// Candidate sensor ids.
+    pub candidates: Vec<u32>,
+    /// Sensors selected.
+    pub k: usize,
+    /// Objective.
+    pub objective: Objective,
+    /// All settings.
+    pub config: PlanConfig,
+    /// Selected sensor ids, in selection order.
+    pub selected: Vec<u32>,
+    /// Objective with no sensor (`H(Z)` exactly for the type; estimated for the trajectory), bits.
+    pub prior_entropy_bits: f64,
+    /// Every round.
+    pub rounds: Vec<Round>,
+    /// Prop. 1 / Theorem 1 check.
+    pub certificate: Certificate,
+    /// The selected policies on fresh episodes.
+    pub evaluation: Evaluation,
+    /// Selected policies' weights, relative to the plan directory.
+    pub policies: Vec<PolicyFile>,
+    /// Median ms per training iteration over all candidates (the only
+    /// fields, with `wall_seconds`, that differ between identical runs).
+    pub ms_per_iteration: f64,
+    /// Wall time of this invocation, s.
+    pub wall_seconds: f64,
+}
+
+/// Where a selected policy is stored.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PolicyFile {
+    /// Sensor id.
+    pub sensor: u32,
+    /// Path relative to the plan directory.
+    pub weights: String,
+}
+
+#[derive(Serialize, Deserialize)]
+struct Checkpoint {
+    score: CandidateScore,
+    curve: Vec<f64>,
+}
+
+/// How `plan` reports progress.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Progress {
+    /// A progress bar on stderr.
+    Bar,
+    /// Nothing.
+    Quiet,
+}
+
+/// Runs IMAS² into `dir`. With `resume`, reuses the checkpoints a previous run
+/// with the same scenario and configuration left there.
+pub fn plan(dir: &Path, scenario: &Scenario, config: &PlanConfig, resume: bool, progress: Progress) -> Result<PlanReport> {
+    let started = Instant::now();
+    let model = Model::new(scenario)?;
+    check_config(&model, config)?;
+    prepare_dir(dir, scenario, config, resume)?;
+    let train = config.train;
+    let n_train = train.iterations * train.samples;
+    let eval_seed = derive_seed(config.seed, EVAL, 0);
+
+    let total: u64 = (0..config.k).map(|i| ((config.candidates.len() - i) * train.iterations) as u64).sum();
+    let bar = match progress {
+        Progress::Bar => ProgressBar::with_draw_target(Some(total), ProgressDrawTarget::stderr()),
+        Progress::Quiet => ProgressBar::hidden(),
+    };
+    bar.set_style(
+        ProgressStyle::with_template("{msg} [{bar:30}] {human_pos}/{human_len} iterations, {elapsed} elapsed, ETA {eta}")
+            .expect("valid template")
+            .progress_chars("=> "),
+    );
+
+    let mut selected: Vec<(u32, Lstm)> = Vec::new();
+    let mut rounds = Vec::new();
+    let mut curves = String::from("round,sensor,iteration,entropy_bits\n");
+    let empty_eval = Pool::generate(&model, eval_seed, &[], 0, config.eval_samples);
+    let prior = match train.objective {
+        Objective::Type => entropy_bits(model.priors()),
+        Objective::Trajectory => mean(&evaluate_on_pool(&model, train.objective, &empty_eval, &[])).0,
+    };
+    let mut previous = prior;
+    let mut ms = Vec::new();
+    for round in 1..=config.k {
+        let frozen: Vec<(usize, &Lstm)> = selected.iter().map(|(id, l)| (model.sensor_index(*id).expect("checked"), l)).collect();
+        let remaining: Vec<u32> = config.candidates.iter().copied().filter(|c| !selected.iter().any(|s| s.0 == *c)).collect();
+        bar.set_message(format!("round {round}/{}: {} candidates", config.k, remaining.len()));
+        let round_dir = dir.join("checkpoints").join(format!("round-{round}"));
+        // A round whose checkpoints are all there needs no training pool.
+        let all_done = remaining.iter().all(|&c| checkpoint_paths(&round_dir, c).1.exists());
+        let train_pool = if all_done { None } else { Some(Pool::generate(&model, derive_seed(config.seed, TRAIN, round as u64), &frozen, 0, n_train)) };
+        let eval_pool = Pool::generate(&model, eval_seed, &frozen, 0, config.eval_samples);
+        let results: Vec<(CandidateScore, Vec<f64>, Lstm)> = remaining
+            .par_iter()
+            .map(|&c| -> Result<(CandidateScore, Vec<f64>, Lstm)> {
+                let (weights_path, json_path) = checkpoint_paths(&round_dir, c);
+                if json_path.exists() {
+                    let cp: Checkpoint = serde_json::from_slice(&std::fs::read(&json_path)?).with_context(|| format!("checkpoint {}", json_path.display()))?;
+                    let (lstm, info) = weights::load(&weights_path)?;
+                    if info.sensor != c || info.scenario_fingerprint != model.fingerprint() {
+                        bail!("checkpoint {} belongs to another sensor or scenario", weights_path.display());
+                    }
+                    bar.inc(train.iterations as u64);
+                    return Ok((cp.score, cp.curve, lstm));
+                }
+                let sensor = model.sensor_index(c).expect("checked");
+                let pool = train_pool.as_ref().expect("generated when a checkpoint is missing");
+                let trained = train_candidate(&model, pool, sensor, &train, derive_seed(config.seed, INIT, round as u64), &|| bar.inc(1));
+                let outcomes = evaluate_on_pool(&model, train.objective, &eval_pool, &[(sensor, &trained.lstm)]);
+                let e = Evaluation::from_outcomes(&model, train.objective, &outcomes);
+                let tail = (trained.curve.len() / 10).max(1);
+                let score = CandidateScore {
+                    sensor: c,
+                    entropy_bits: e.entropy_bits,
+                    std_error: e.std_error,
+                    accuracy: e.accuracy,
+                    final_training_entropy_bits: trained.curve[trained.curve.len() - tail..].iter().sum::<f64>() / tail as f64,
+                    ms_per_iteration: trained.ms_per_iteration,
+                };
+                let info = WeightsInfo { sensor: c, scenario_fingerprint: model.fingerprint(), shape: trained.lstm.shape() };
+                weights::save(&weights_path, &trained.lstm, &info)?;
+                let cp = Checkpoint { score: score.clone(), curve: trained.curve.clone() };
+                write_atomically(&json_path, &serde_json::to_vec(&cp)?)?;
+                Ok((score, trained.curve, trained.lstm))
+            })
+            .collect::<Result<_>>()?;
+        let best = results
+            .iter()
+            .enumerate()
+            .min_by(|a, b| a.1 .0.entropy_bits.total_cmp(&b.1 .0.entropy_bits).then(a.1 .0.sensor.cmp(&b.1 .0.sensor)))
+            .map(|(i, _)| i)
+            .expect("at least one candidate remains");
+        for (score, curve, _) in &results {
+            ms.push(score.ms_per_iteration);
+            for (it, h) in curve.iter().enumerate() {
+                curves.push_str(&format!("{round},{},{it},{h}\n", score.sensor));
+            }
+        }
+        let chosen = results[best].0.clone();
+        rounds.push(Round {
+            round,
+            chosen: chosen.sensor,
+            entropy_bits: chosen.entropy_bits,
+            gain_bits: previous - chosen.entropy_bits,
+            candidates: results.iter().map(|r| r.0.clone()).collect(),
+        });
+        previous = chosen.entropy_bits;
+        let lstm = results.into_iter().nth(best).expect("best exists").2;
+        selected.push((chosen.sensor, lstm));
+    }
+    bar.finish_and_clear();
+
+    let mut policies = Vec::new();
+    for (id, lstm) in &selected {
+        let rel = format!("policies/sensor-{id}.safetensors");
+        weights::save(&dir.join(&rel), lstm, &WeightsInfo { sensor: *id, scenario_fingerprint: model.fingerprint(), shape: lstm.shape() })?;
+        policies.push(PolicyFile { sensor: *id, weights: rel });
+    }
+    write_atomically(&dir.join("training_curves.csv"), curves.as_bytes())?;
+    let final_pool = Pool::generate(&model, derive_seed(config.seed, FINAL, 0), &[], 0, config.eval_samples);
+    let with: Vec<(usize, &Lstm)> = selected.iter().map(|(id, l)| (model.sensor_index(*id).expect("checked"), l)).collect();
+    let evaluation = Evaluation::from_outcomes(&model, train.objective, &evaluate_on_pool(&model, train.objective, &final_pool, &with));
+    let report = PlanReport {
+        format: "imas2-plan/1".into(),
+        scenario: scenario.name.clone(),
+        scenario_fingerprint: format!("{:016x}", model.fingerprint()),
+        candidates: config.candidates.clone(),
+        k: config.k,
+        objective: train.objective,
+        config: config.clone(),
+        selected: selected.iter().map(|s| s.0).collect(),
+        prior_entropy_bits: prior,
+        certificate: certificate(&rounds, config.k, train.objective),
+        rounds,
+        evaluation,
+        policies,
+        ms_per_iteration: median(&mut ms),
+        wall_seconds: started.elapsed().as_secs_f64(),
+    };
+    write_atomically(&dir.join("plan.json"), serde_json::to_string_pretty(&report)?.as_bytes())?;
+    Ok(report)
+}
+
+fn checkpoint_paths(round_dir: &Path, sensor: u32) -> (PathBuf, PathBuf) {
+    (round_dir.join(format!("sensor-{sensor}.safetensors")), round_dir.join(format!("sensor-{sensor}.json")))
+}
+
+fn mean(outcomes: &[Outcome]) -> (f64, f64) {
+    let n = outcomes.len().max(1) as f64;
+    let m = outcomes.iter().map(|o| o.entropy_bits).sum::<f64>() / n;
+    (m, outcomes.iter().filter(|o| o.true_type == o.map_type).count() as f64 / n)
+}
+
+fn check_config(model: &Model, config: &PlanConfig) -> Result<()> {
+    if config.candidates.is_empty() {
+        bail!("--candidates: no candidate sensor");
+    }
+    if config.k == 0 || config.k > config.candidates.len() {
+        bail!("--k: {} is outside 1..={} (the number of candidates)", config.k, config.candidates.len());
+    }
+    for c in &config.candidates {
+        if model.sensor_index(*c).is_none() {
+            bail!("--candidates: the scenario has no sensor {c}");
+        }
+    }
+    let t = &config.train;
+    if t.iterations == 0 || t.samples < 2 || config.eval_samples < 2 {
+        bail!("--iterations must be at least 1, --samples and --eval-samples at least 2");
+    }
+    if !(t.learning_rate.is_finite() && t.learning_rate > 0.0) {
+        bail!("--learning-rate: {} is not a positive number", t.learning_rate);
+    }
+    Ok(())
+}
+
+/// Creates the directory, or on `resume` checks that it holds the same plan.
+fn prepare_dir(dir: &Path, scenario: &Scenario, config: &PlanConfig, resume: bool) -> Result<()> {
+    let config_path = dir.join("config.json");
+    let config_json = serde_json::to_string_pretty(config)?;
+    let scenario_toml = scenario.to_toml();
+    if config_path.exists() {
+        if !resume {
+            bail!("{} already holds a plan: pass --resume to continue it, or choose another --out", dir.display());
+        }
+        let old: PlanConfig = serde_json::from_slice(&std::fs::read(&config_path)?).with_context(|| format!("reading {}", config_path.display()))?;
+        if &old != config {
+            bail!("--resume: {} was started with other settings ({}); use the same arguments or another --out", dir.display(), config_path.display());
+        }
+        let old_scenario = std::fs::read_to_string(dir.join("scenario.toml")).context("reading scenario.toml of the plan")?;
+        if Scenario::from_toml(&old_scenario)?.fingerprint() != scenario.fingerprint() {
+            bail!("--resume: {} was started for another scenario", dir.display());
+        }
+        return Ok(());
+    }
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    write_atomically(&dir.join("scenario.toml"), scenario_toml.as_bytes())?;
+    write_atomically(&config_path, config_json.as_bytes())?;
+    Ok(())
+}
+
+fn certificate(rounds: &[Round], k: usize, objective: Objective) -> Certificate {
+    let gains: Vec<f64> = rounds.iter().map(|r| r.gain_bits).collect();
+    let bound = (k as f64 + 1.0) / k as f64;
+    let ratios: Vec<f64> = gains.windows(2).map(|w| w[0] / w[1]).collect();
+    let non_increasing = gains.windows(2).all(|w| w[1] <= w[0]);
+    let holds = gains.iter().all(|&g| g > 0.0) && ratios.iter().all(|&r| r <= bound);
+    let statement = match (objective, holds) {
+        (Objective::Trajectory, true) => "Theorem 1's condition holds on the measured gains: the selection achieves at least (1 - 1/e) of the optimal information gain I(X_e; Y)".to_string(),
+        (Objective::Trajectory, false) => "Theorem 1's condition fails on the measured gains: no (1 - 1/e) guarantee for this run".to_string(),
+        (Objective::Type, h) => format!(
+            "Theorem 1's condition {} on the measured gains, but the theorem assumes a submodular objective and I(Z; Y) is only approximately submodular (Lemma 5): no (1 - 1/e) guarantee follows for the type objective",
+            if h { "holds" } else { "fails" }
+        ),
+    };
+    Certificate { gains_non_increasing: non_increasing, ratio_bound: bound, ratios, holds, statement }
+}
+
+/// Loads a finished plan: its report, scenario and selected policies.
+pub fn load_plan(dir: &Path) -> Result<(PlanReport, Scenario, Vec<(u32, Lstm)>)> {
+    let report: PlanReport = serde_json::from_slice(&std::fs::read(dir.join("plan.json")).with_context(|| format!("reading {}/plan.json", dir.display()))?)
+        .with_context(|| format!("parsing {}/plan.json", dir.display()))?;
+    let text = std::fs::read_to_string(dir.join("scenario.toml")).with_context(|| format!("reading {}/scenario.toml", dir.display()))?;
+    let scenario = Scenario::from_toml(&text).with_context(|| format!("{}/scenario.toml", dir.display()))?;
+    if format!("{:016x}", scenario.fingerprint()) != report.scenario_fingerprint {
+        bail!("{}/scenario.toml does not match the plan's scenario fingerprint {}", dir.display(), report.scenario_fingerprint);
+    }
+    let mut policies = Vec::new();
+    for p in &report.policies {
+        let (lstm, info) = weights::load(&dir.join(&p.weights))?;
+        if info.sensor != p.sensor || info.scenario_fingerprint != scenario.fingerprint() {
+            bail!("{}: weights belong to sensor {} of scenario {:016x}", p.weights, info.sensor, info.scenario_fingerprint);
+        }
+        policies.push((p.sensor, lstm));
+    }
+    Ok((report, scenario, policies))
+}
+
+/// Evaluates a plan's policies on `samples` episodes of `seed`.
+pub fn evaluate_plan(scenario: &Scenario, policies: &[(u32, Lstm)], objective: Objective, samples: usize, seed: u64) -> Result<Evaluation> {
+    let model = Model::new(scenario)?;
+    let pool = Pool::generate(&model, seed, &[], 0, samples);
+    let with: Vec<(usize, &Lstm)> = policies
+        .iter()
+        .map(|(id, l)| Ok((model.sensor_index(*id).with_context(|| format!("the scenario has no sensor {id}"))?, l)))
+        .collect::<Result<_>>()?;
+    Ok(Evaluation::from_outcomes(&model, objective, &evaluate_on_pool(&model, objective, &pool, &with)))
+}

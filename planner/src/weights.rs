@@ -1,0 +1,124 @@
+//! LSTM weights as safetensors files, readable from PyTorch.
+//!
+//! Tensor names and shapes are those of a PyTorch module with attributes
+//! `embedding = nn.Embedding(vocab, E)`, `lstm = nn.LSTM(E, H)`,
+//! `head = nn.Linear(H, 4)`, so `module.load_state_dict(safetensors.torch.load_file(path))`
+//! works. The metadata records what the tensors alone do not say: the sensor,
+//! the scenario fingerprint and the token encoding.
+
+use std::collections::HashMap;
+use std::path::Path;
+
+use anyhow::{bail, Context, Result};
+use safetensors::tensor::{Dtype, SafeTensors, TensorView};
+
+use crate::lstm::{Lstm, LstmShape};
+
+/// What a weights file says besides the tensors.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct WeightsInfo {
+    /// The sensor id the policy belongs to.
+    pub sensor: u32,
+    /// Fingerprint of the scenario it was trained on.
+    pub scenario_fingerprint: u64,
+    /// Sizes.
+    pub shape: LstmShape,
+}
+
+const TOKEN_ENCODING: &str = "0 = start; after action a (NW=0, NE=1, SW=2, SE=3) and observation o (0 = null, 1 + y*width + x = detected there): 1 + a*observations + o";
+
+/// Serialises `lstm` with its metadata.
+pub fn to_bytes(lstm: &Lstm, info: &WeightsInfo) -> Result<Vec<u8>> {
+    let shape = lstm.shape();
+    let bytes: Vec<Vec<u8>> = shape
+        .tensors()
+        .iter()
+        .map(|(_, _, range)| lstm.parameters()[range.clone()].iter().flat_map(|x| x.to_le_bytes()).collect())
+        .collect();
+    let views: Vec<(&str, TensorView<'_>)> = shape
+        .tensors()
+        .into_iter()
+        .zip(&bytes)
+        .map(|((name, dims, _), b)| Ok((name, TensorView::new(Dtype::F32, dims, b)?)))
+        .collect::<Result<_, safetensors::SafeTensorError>>()?;
+    let metadata = HashMap::from([
+        ("format".to_string(), "imas2-lstm-policy/1".to_string()),
+        ("sensor".to_string(), info.sensor.to_string()),
+        ("scenario_fingerprint".to_string(), format!("{:016x}", info.scenario_fingerprint)),
+        ("observations".to_string(), shape.observations.to_string()),
+        ("embedding".to_string(), shape.embedding.to_string()),
+        ("hidden".to_string(), shape.hidden.to_string()),
+        ("token_encoding".to_string(), TOKEN_ENCODING.to_string()),
+        ("gate_order".to_string(), "i, f, g, o (PyTorch)".to_string()),
+    ]);
+    Ok(safetensors::serialize(views, Some(metadata))?)
+}
+
+/// Parses a weights file.
+pub fn from_bytes(bytes: &[u8]) -> Result<(Lstm, WeightsInfo)> {
+    let (_, header) = SafeTensors::read_metadata(bytes).context("not a safetensors file")?;
+    let meta = header.metadata().clone().unwrap_or_default();
+    let field = |k: &str| -> Result<&String> { meta.get(k).with_context(|| format!("metadata field '{k}' missing")) };
+    if field("format")? != "imas2-lstm-policy/1" {
+        bail!("metadata 'format' is '{}', expected 'imas2-lstm-policy/1'", field("format")?);
+    }
+    let num = |k: &str| -> Result<usize> { field(k)?.parse().with_context(|| format!("metadata field '{k}' is not a number")) };
+    let shape = LstmShape { observations: num("observations")?, embedding: num("embedding")?, hidden: num("hidden")? };
+    let info = WeightsInfo {
+        sensor: num("sensor")? as u32,
+        scenario_fingerprint: u64::from_str_radix(field("scenario_fingerprint")?, 16).context("metadata 'scenario_fingerprint'")?,
+        shape,
+    };
+    let st = SafeTensors::deserialize(bytes)?;
+    let mut params = vec![0.0f32; shape.parameter_count()];
+    for (name, dims, range) in shape.tensors() {
+        let t = st.tensor(name).with_context(|| format!("tensor '{name}'"))?;
+        if t.dtype() != Dtype::F32 || t.shape() != dims.as_slice() {
+            bail!("tensor '{name}': {:?} {:?}, expected F32 {dims:?}", t.dtype(), t.shape());
+        }
+        for (p, c) in params[range].iter_mut().zip(t.data().chunks_exact(4)) {
+            *p = f32::from_le_bytes([c[0], c[1], c[2], c[3]]);
+        }
+    }
+    Ok((Lstm::from_parameters(shape, params).map_err(anyhow::Error::msg)?, info))
+}
+
+/// Writes atomically (temporary file, then rename), so an interrupted run never leaves half a file.
+pub fn save(path: &Path, lstm: &Lstm, info: &WeightsInfo) -> Result<()> {
+    write_atomically(path, &to_bytes(lstm, info)?)
+}
+
+/// Reads a weights file.
+pub fn load(path: &Path) -> Result<(Lstm, WeightsInfo)> {
+    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    from_bytes(&bytes).with_context(|| format!("weights file {}", path.display()))
+}
+
+/// Writes `bytes` to `path` through a temporary file in the same directory.
+pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    let tmp = path.with_extension("partial");
+    std::fs::write(&tmp, bytes).with_context(|| format!("writing {}", tmp.display()))?;
+    std::fs::rename(&tmp, path).with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    #[test]
+    fn round_trip() {
+        let shape = LstmShape { observations: 7, embedding: 3, hidden: 4 };
+        let lstm = Lstm::init(shape, &mut rand_chacha::ChaCha8Rng::seed_from_u64(1));
+        let info = WeightsInfo { sensor: 5, scenario_fingerprint: 0xdead_beef_0123_4567, shape };
+        let bytes = to_bytes(&lstm, &info).unwrap();
+        let (back, back_info) = from_bytes(&bytes).unwrap();
+        assert_eq!(back, lstm);
+        assert_eq!(back_info, info);
+        assert!(from_bytes(&bytes[..bytes.len() - 4]).is_err());
+    }
+}

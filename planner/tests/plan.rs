@@ -1,0 +1,96 @@
+//! `imas2 plan`: determinism across thread counts, and resuming after a kill.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("imas2-plan-test-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+fn args(out: &Path) -> Vec<String> {
+    [
+        "plan", "--scenario", "paper-det-small", "--candidates", "2-5", "--k", "2", "--iterations", "60", "--samples", "40",
+        "--eval-samples", "300", "--seed", "5", "--quiet", "--out",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .chain([out.to_str().unwrap().to_string()])
+    .collect()
+}
+
+/// plan.json without the two wall-clock fields.
+fn deterministic_part(out: &Path) -> serde_json::Value {
+    let mut v: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("plan.json")).unwrap()).unwrap();
+    let o = v.as_object_mut().unwrap();
+    assert!(o.remove("ms_per_iteration").unwrap().as_f64().unwrap() > 0.0);
+    o.remove("wall_seconds").unwrap();
+    for round in o["rounds"].as_array_mut().unwrap() {
+        for c in round["candidates"].as_array_mut().unwrap() {
+            c.as_object_mut().unwrap().remove("ms_per_iteration");
+        }
+    }
+    v
+}
+
+#[test]
+fn same_plan_for_any_thread_count_and_after_an_interrupted_run() {
+    let exe = env!("CARGO_BIN_EXE_imas2");
+    let a = dir("one-thread");
+    let status = Command::new(exe).args(args(&a)).args(["--threads", "1"]).status().unwrap();
+    assert!(status.success());
+    let reference = deterministic_part(&a);
+    let v = &reference;
+    assert_eq!(v["selected"].as_array().unwrap().len(), 2);
+    assert_eq!(v["rounds"][0]["candidates"].as_array().unwrap().len(), 4);
+    assert_eq!(v["rounds"][1]["candidates"].as_array().unwrap().len(), 3);
+    for field in ["scenario", "scenario_fingerprint", "candidates", "k", "certificate", "evaluation"] {
+        assert!(v.get(field).is_some(), "plan.json lacks {field}");
+    }
+    for f in ["entropy_bits", "std_error", "accuracy", "confusion"] {
+        assert!(v["evaluation"].get(f).is_some(), "evaluation lacks {f}");
+    }
+    let h1 = v["rounds"][0]["entropy_bits"].as_f64().unwrap();
+    let h2 = v["rounds"][1]["entropy_bits"].as_f64().unwrap();
+    assert!(h2 < h1 && h1 < 1.0, "entropy falls: {h1} then {h2}");
+    let curves = std::fs::read_to_string(a.join("training_curves.csv")).unwrap();
+    assert_eq!(curves.lines().count(), 1 + (4 + 3) * 60);
+
+    let b = dir("two-threads");
+    assert!(Command::new(exe).args(args(&b)).args(["--threads", "2"]).status().unwrap().success());
+    assert_eq!(deterministic_part(&b), reference, "thread count changed the plan");
+
+    // Kill -9 as soon as the first candidate's checkpoint is complete, then resume.
+    let c = dir("interrupted");
+    let mut child = Command::new(exe).args(args(&c)).stdout(Stdio::null()).spawn().unwrap();
+    let marker = c.join("checkpoints/round-1");
+    let started = Instant::now();
+    loop {
+        let done = std::fs::read_dir(&marker).map(|d| d.flatten().any(|e| e.path().extension().is_some_and(|x| x == "json"))).unwrap_or(false);
+        if done {
+            break;
+        }
+        assert!(started.elapsed() < Duration::from_secs(120), "no checkpoint appeared");
+        assert!(child.try_wait().unwrap().is_none(), "the run ended before any checkpoint was seen");
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert!(!c.join("plan.json").exists(), "the run was killed before it finished");
+    let again = Command::new(exe).args(args(&c)).output().unwrap();
+    assert!(!again.status.success(), "a second run without --resume is refused");
+    assert!(String::from_utf8_lossy(&again.stderr).contains("--resume"));
+    assert!(Command::new(exe).args(args(&c)).arg("--resume").status().unwrap().success());
+    assert_eq!(deterministic_part(&c), reference, "the resumed run differs");
+
+    // evaluate --plan reads the plan back.
+    let e = Command::new(exe).args(["evaluate", "--plan", a.to_str().unwrap(), "--samples", "200", "--seed", "3", "--json"]).output().unwrap();
+    assert!(e.status.success(), "{}", String::from_utf8_lossy(&e.stderr));
+    let ev: serde_json::Value = serde_json::from_slice(&e.stdout).unwrap();
+    assert_eq!(ev["sensors"], reference["selected"]);
+    for d in [a, b, c] {
+        let _ = std::fs::remove_dir_all(d);
+    }
+}
