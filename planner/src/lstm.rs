@@ -203,33 +203,59 @@ impl Lstm {
                 1,
             );
         }
-        for (k, &row) in rows.iter().enumerate() {
+        let cells = Cells { table, rows, c_prev, c, h, gates, tanh_c, probs };
+        // The pointwise work dominates once the GEMM is done; compile it a
+        // second time for AVX2 and pick at run time. Without FMA contraction
+        // both versions round identically.
+        #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2, checked just above.
+            unsafe { self.cells_avx2(cells) };
+            return;
+        }
+        self.cells(cells);
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn cells_avx2(&self, cells: Cells<'_>) {
+        self.cells(cells)
+    }
+
+    /// Adds each episode's input row to its gates, applies the gate
+    /// non-linearities, updates the cell and hidden state, and runs the head.
+    #[inline(always)]
+    fn cells(&self, x: Cells<'_>) {
+        let hd = self.shape.hidden;
+        let g4 = 4 * hd;
+        for (k, &row) in x.rows.iter().enumerate() {
             let row = row as usize;
-            let input = &table.rows[row * g4..(row + 1) * g4];
-            let gk = &mut gates[k * g4..(k + 1) * g4];
-            for (g, x) in gk.iter_mut().zip(input) {
-                *g += x;
+            let input = &x.table.rows[row * g4..(row + 1) * g4];
+            let gk = &mut x.gates[k * g4..(k + 1) * g4];
+            for (g, i) in gk.iter_mut().zip(input) {
+                *g += i;
             }
             let (ifg, o) = gk.split_at_mut(3 * hd);
             let (i_f, g) = ifg.split_at_mut(2 * hd);
-            i_f.iter_mut().for_each(|x| *x = fastmath::sigmoid(*x));
-            g.iter_mut().for_each(|x| *x = fastmath::tanh(*x));
-            o.iter_mut().for_each(|x| *x = fastmath::sigmoid(*x));
+            i_f.iter_mut().for_each(|v| *v = fastmath::sigmoid(*v));
+            g.iter_mut().for_each(|v| *v = fastmath::tanh(*v));
+            o.iter_mut().for_each(|v| *v = fastmath::sigmoid(*v));
             let (ig, fg) = (&i_f[..hd], &i_f[hd..]);
-            let cp = &c_prev[k * hd..(k + 1) * hd];
-            let ck = &mut c[k * hd..(k + 1) * hd];
-            let tk = &mut tanh_c[k * hd..(k + 1) * hd];
-            let hk = &mut h[k * hd..(k + 1) * hd];
+            let cp = &x.c_prev[k * hd..(k + 1) * hd];
+            let ck = &mut x.c[k * hd..(k + 1) * hd];
+            let tk = &mut x.tanh_c[k * hd..(k + 1) * hd];
+            let hk = &mut x.h[k * hd..(k + 1) * hd];
             for j in 0..hd {
                 ck[j] = fg[j] * cp[j] + ig[j] * g[j];
                 tk[j] = fastmath::tanh(ck[j]);
                 hk[j] = o[j] * tk[j];
             }
-            self.head(hk, &mut probs[k * ACTIONS..(k + 1) * ACTIONS]);
+            self.head(hk, &mut x.probs[k * ACTIONS..(k + 1) * ACTIONS]);
         }
     }
 
     /// `softmax(W_out · h + b_out)`.
+    #[inline(always)]
     fn head(&self, h: &[f32], probs: &mut [f32]) {
         let w = &self.params[self.offsets.w_out..self.offsets.b_out];
         let bias = &self.params[self.offsets.b_out..self.offsets.total];
@@ -237,7 +263,7 @@ impl Lstm {
         let mut logits = [0.0f32; ACTIONS];
         for a in 0..ACTIONS {
             let row = &w[a * hd..(a + 1) * hd];
-            logits[a] = bias[a] + row.iter().zip(h).map(|(x, y)| x * y).sum::<f32>();
+            logits[a] = bias[a] + fastmath::dot(row, h);
         }
         let max = logits.iter().cloned().fold(f32::NEG_INFINITY, f32::max);
         let mut total = 0.0;
@@ -381,6 +407,18 @@ impl Lstm {
     }
 }
 
+/// The per-episode buffers of one [`Lstm::step`].
+struct Cells<'a> {
+    table: &'a InputTable,
+    rows: &'a [u32],
+    c_prev: &'a [f32],
+    c: &'a mut [f32],
+    h: &'a mut [f32],
+    gates: &'a mut [f32],
+    tanh_c: &'a mut [f32],
+    probs: &'a mut [f32],
+}
+
 /// The projected input `W_ih · emb[token] + b_ih + b_hh` of each distinct
 /// token met so far. Valid for one parameter vector: [`clear`](Self::clear)
 /// it whenever the parameters change.
@@ -449,8 +487,7 @@ impl InputTable {
         let w = &lstm.params[o.w_ih..o.w_hh];
         let (b1, b2) = (&lstm.params[o.b_ih..o.b_hh], &lstm.params[o.b_hh..o.w_out]);
         for r in 0..g4 {
-            let dot: f32 = w[r * e..(r + 1) * e].iter().zip(emb).map(|(x, y)| x * y).sum();
-            self.rows.push(dot + b1[r] + b2[r]);
+            self.rows.push(fastmath::dot(&w[r * e..(r + 1) * e], emb) + b1[r] + b2[r]);
         }
         let row = self.tokens.len();
         self.slot[token as usize] = row as u32;
@@ -484,14 +521,16 @@ impl Trace {
         self.batch = batch;
         self.hidden = hidden;
         self.steps = 0;
-        self.h.clear();
-        self.h.resize(batch * hidden, 0.0);
-        self.c.clear();
-        self.c.resize(batch * hidden, 0.0);
-        self.gates.clear();
-        self.tanh_c.clear();
+        // Buffers keep their length between batches: every entry is written
+        // before it is read, so only the initial state needs zeroing.
+        let n = batch * hidden;
+        for v in [&mut self.h, &mut self.c] {
+            if v.len() < n {
+                v.resize(n, 0.0);
+            }
+            v[..n].fill(0.0);
+        }
         self.probs.clear();
-        self.rows.clear();
     }
 
     fn h(&self, t: usize) -> &[f32] {
@@ -510,18 +549,18 @@ impl Trace {
         let (b, hd) = (self.batch, self.hidden);
         let n = b * hd;
         let t = self.steps;
-        self.h.resize((t + 2) * n, 0.0);
-        self.c.resize((t + 2) * n, 0.0);
-        self.gates.resize((t + 1) * 4 * n, 0.0);
-        self.tanh_c.resize((t + 1) * n, 0.0);
+        grow(&mut self.h, (t + 2) * n);
+        grow(&mut self.c, (t + 2) * n);
+        grow(&mut self.gates, (t + 1) * 4 * n);
+        grow(&mut self.tanh_c, (t + 1) * n);
         self.probs.resize((t + 1) * b * ACTIONS, 0.0);
-        self.rows.resize((t + 1) * b, 0);
-        table.rows_for(lstm, tokens, &mut self.rows[t * b..]);
+        grow(&mut self.rows, (t + 1) * b);
+        table.rows_for(lstm, tokens, &mut self.rows[t * b..(t + 1) * b]);
         let (h_prev, h) = self.h.split_at_mut((t + 1) * n);
         let (c_prev, c) = self.c.split_at_mut((t + 1) * n);
         lstm.step(
             table,
-            &self.rows[t * b..],
+            &self.rows[t * b..(t + 1) * b],
             &h_prev[t * n..],
             &c_prev[t * n..],
             &mut h[..n],
@@ -532,6 +571,12 @@ impl Trace {
         );
         self.steps += 1;
         &self.probs[t * b * ACTIONS..]
+    }
+}
+
+fn grow<T: Copy + Default>(v: &mut Vec<T>, len: usize) {
+    if v.len() < len {
+        v.resize(len, T::default());
     }
 }
 
@@ -630,5 +675,39 @@ impl crate::policy::SensingPolicy for FrozenLstm {
     }
     fn observe(&self, memory: &mut [f32], action: ViewAction, observation: Observation) {
         self.advance(memory, token(action, observation, self.lstm.shape.observations));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    /// The AVX2 build of the pointwise kernel rounds exactly like the portable one.
+    #[test]
+    #[cfg(target_arch = "x86_64")]
+    fn avx2_and_portable_kernels_agree_bit_for_bit() {
+        if !std::is_x86_feature_detected!("avx2") {
+            return;
+        }
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
+        let shape = LstmShape { observations: 9, embedding: 16, hidden: 24 };
+        let lstm = Lstm::init(shape, &mut rng);
+        let table = InputTable::complete(&lstm);
+        let b = 13;
+        let rows: Vec<u32> = (0..b).map(|k| (k * 5 % shape.vocabulary()) as u32).collect();
+        let c_prev: Vec<f32> = (0..b * 24).map(|_| rng.random_range(-3.0..3.0)).collect();
+        let gates0: Vec<f32> = (0..b * 96).map(|_| rng.random_range(-6.0..6.0)).collect();
+        let run = |avx: bool| {
+            let (mut c, mut h, mut gates, mut tanh_c, mut probs) = (vec![0.0; b * 24], vec![0.0; b * 24], gates0.clone(), vec![0.0; b * 24], vec![0.0; b * 4]);
+            let cells = Cells { table: &table, rows: &rows, c_prev: &c_prev, c: &mut c, h: &mut h, gates: &mut gates, tanh_c: &mut tanh_c, probs: &mut probs };
+            if avx {
+                unsafe { lstm.cells_avx2(cells) }
+            } else {
+                lstm.cells(cells)
+            }
+            (c, h, gates, tanh_c, probs)
+        };
+        assert_eq!(run(true), run(false));
     }
 }

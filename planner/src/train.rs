@@ -330,38 +330,84 @@ pub fn initial_network(model: &Model, config: &TrainConfig, sensor: usize, init_
     Lstm::init(config.shape(model), &mut stream(init_seed, id, 0))
 }
 
+/// One candidate's training state: network, optimiser and reusable buffers.
+pub struct CandidateTrainer<'a> {
+    model: &'a Model,
+    pool: &'a Pool,
+    sensor: usize,
+    config: TrainConfig,
+    lstm: Lstm,
+    adam: Adam,
+    rollout: Rollout,
+    work: BackwardWork,
+    grad: Vec<f32>,
+    filter: ForwardFilter<'a>,
+    step: Vec<SensorObservation>,
+    dlogits: Vec<f32>,
+}
+
+impl<'a> CandidateTrainer<'a> {
+    /// A fresh network for the candidate at model position `sensor`, beside the pool's frozen sensors.
+    pub fn new(model: &'a Model, pool: &'a Pool, sensor: usize, config: &TrainConfig, init_seed: u64) -> Self {
+        let lstm = initial_network(model, config, sensor, init_seed);
+        let n = lstm.parameters().len();
+        CandidateTrainer {
+            model,
+            pool,
+            sensor,
+            config: *config,
+            adam: Adam::new(n, config.learning_rate),
+            lstm,
+            rollout: Rollout::default(),
+            work: BackwardWork::default(),
+            grad: vec![0.0; n],
+            filter: config.objective.filter(model),
+            step: Vec::new(),
+            dlogits: Vec::new(),
+        }
+    }
+
+    /// Iteration `it`: samples pool episodes `it·M … (it+1)·M − 1` with the
+    /// current policy, estimates the gradient and takes one Adam step.
+    /// Returns the batch estimate of the objective, bits.
+    ///
+    /// # Panics
+    /// If the pool does not hold those episodes.
+    pub fn iteration(&mut self, it: usize) -> f64 {
+        let (model, pool, m) = (self.model, self.pool, self.config.samples);
+        let first = it * m;
+        assert!(pool.len() >= first + m, "pool of {} episodes has no iteration {it} of {m}", pool.len());
+        self.rollout.run(model, &self.lstm, self.sensor, pool.seed, pool.episode_index(first)..pool.episode_index(first + m), |b, t| pool.state(first + b, t));
+        let h: Vec<f64> = (0..m)
+            .map(|b| score(model, self.config.objective, pool, first + b, &[(self.sensor, &self.rollout)], b, &mut self.filter, &mut self.step).entropy_bits)
+            .collect();
+        dlogits(&self.rollout, &weights(self.config.estimator, &h), &mut self.dlogits);
+        self.grad.fill(0.0);
+        self.lstm.backward(&self.rollout.trace, &self.rollout.table, &self.dlogits, &mut self.grad, &mut self.work);
+        self.adam.step(self.lstm.parameters_mut(), &self.grad);
+        h.iter().sum::<f64>() / m as f64
+    }
+
+    /// The network as trained so far.
+    pub fn network(&self) -> &Lstm {
+        &self.lstm
+    }
+}
+
 /// Trains the candidate at model position `sensor` beside the pool's frozen
-/// sensors. The pool must hold at least `iterations · samples` episodes.
-/// Calls `progress` after every iteration.
-///
-/// # Panics
-/// If the pool is too small.
+/// sensors for `config.iterations` iterations; the pool must hold
+/// `iterations · samples` episodes. Calls `progress` after every iteration.
 pub fn train_candidate(model: &Model, pool: &Pool, sensor: usize, config: &TrainConfig, init_seed: u64, progress: &(dyn Fn() + Sync)) -> Trained {
-    let m = config.samples;
-    assert!(pool.len() >= config.iterations * m, "pool of {} episodes is smaller than {} × {}", pool.len(), config.iterations, m);
-    let mut lstm = initial_network(model, config, sensor, init_seed);
-    let mut adam = Adam::new(lstm.parameters().len(), config.learning_rate);
-    let (mut rollout, mut work) = (Rollout::default(), BackwardWork::default());
-    let mut grad = vec![0.0f32; lstm.parameters().len()];
-    let (mut filter, mut step, mut dl) = (config.objective.filter(model), Vec::new(), Vec::new());
+    let mut trainer = CandidateTrainer::new(model, pool, sensor, config, init_seed);
     let mut curve = Vec::with_capacity(config.iterations);
     let mut times = Vec::with_capacity(config.iterations);
     for it in 0..config.iterations {
         let started = Instant::now();
-        let first = it * m;
-        rollout.run(model, &lstm, sensor, pool.seed, pool.episode_index(first)..pool.episode_index(first + m), |b, t| pool.state(first + b, t));
-        let h: Vec<f64> = (0..m)
-            .map(|b| score(model, config.objective, pool, first + b, &[(sensor, &rollout)], b, &mut filter, &mut step).entropy_bits)
-            .collect();
-        curve.push(h.iter().sum::<f64>() / m as f64);
-        dlogits(&rollout, &weights(config.estimator, &h), &mut dl);
-        grad.fill(0.0);
-        lstm.backward(&rollout.trace, &rollout.table, &dl, &mut grad, &mut work);
-        adam.step(lstm.parameters_mut(), &grad);
+        curve.push(trainer.iteration(it));
         times.push(started.elapsed().as_secs_f64() * 1e3);
         progress();
     }
-    Trained { lstm, curve, ms_per_iteration: median(&mut times) }
+    Trained { lstm: trainer.lstm, curve, ms_per_iteration: median(&mut times) }
 }
 
 /// Independent policy gradient (the paper's IPG baseline): all `sensors`

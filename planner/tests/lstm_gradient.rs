@@ -164,3 +164,28 @@ fn one_episode_and_a_batch_agree_bit_for_bit() {
         }
     }
 }
+
+#[test]
+fn a_reused_trace_gives_what_a_fresh_one_gives() {
+    let mut rng = ChaCha8Rng::seed_from_u64(8);
+    let shape = LstmShape { observations: 11, embedding: 8, hidden: 16 };
+    let lstm = Lstm::init(shape, &mut rng);
+    let (big, _, _) = random_batch(shape, 40, 12, &mut rng);
+    let (small, _, _) = random_batch(shape, 6, 5, &mut rng);
+    let run = |trace: &mut Trace, table: &mut InputTable, seqs: &[Vec<u32>]| -> Vec<f32> {
+        table.clear();
+        trace.start(seqs.len(), shape.hidden);
+        let mut out = vec![];
+        for t in 0..seqs[0].len() {
+            let step: Vec<u32> = seqs.iter().map(|s| s[t]).collect();
+            out.extend_from_slice(trace.step(&lstm, table, &step));
+        }
+        out
+    };
+    let (mut reused, mut table) = (Trace::default(), InputTable::default());
+    run(&mut reused, &mut table, &big);
+    let again = run(&mut reused, &mut table, &small);
+    let fresh = run(&mut Trace::default(), &mut InputTable::default(), &small);
+    assert_eq!(again, fresh);
+    assert_eq!(reused.probs.len(), 6 * 5 * ACTIONS);
+}

@@ -1,0 +1,63 @@
+//! One policy-gradient iteration (sampling, filter, LSTM forward, BPTT, Adam)
+//! at paper size and around it, on one core.
+
+use criterion::{criterion_group, criterion_main, Criterion};
+use planner::evaluate::Objective;
+use planner::lstm::Lstm;
+use planner::train::{initial_network, CandidateTrainer, Estimator, Pool, TrainConfig};
+use shared::model::Model;
+use shared::scenario::builtin;
+
+const POOL_ITERATIONS: usize = 20;
+
+fn setup(horizon: u32, frozen: &[u32], config: &TrainConfig) -> (Model, Vec<(usize, Lstm)>) {
+    let mut s = builtin("paper-stoch-large").unwrap();
+    s.horizon = horizon;
+    let model = Model::new(&s).unwrap();
+    let nets = frozen.iter().map(|&id| {
+        let p = model.sensor_index(id).unwrap();
+        (p, initial_network(&model, config, p, 11))
+    }).collect();
+    (model, nets)
+}
+
+fn bench_iteration(c: &mut Criterion, name: &str, horizon: u32, frozen: &[u32], config: TrainConfig) {
+    let (model, nets) = setup(horizon, frozen, &config);
+    let with: Vec<(usize, &Lstm)> = nets.iter().map(|(p, l)| (*p, l)).collect();
+    let pool = Pool::generate(&model, 1, &with, 0, POOL_ITERATIONS * config.samples);
+    let candidate = model.sensor_index(4).unwrap();
+    let mut trainer = CandidateTrainer::new(&model, &pool, candidate, &config, 3);
+    let mut it = 0;
+    c.bench_function(name, |b| {
+        b.iter(|| {
+            trainer.iteration(it % POOL_ITERATIONS);
+            it += 1;
+        })
+    });
+}
+
+fn iterations(c: &mut Criterion) {
+    rayon::ThreadPoolBuilder::new().num_threads(1).build_global().ok();
+    let paper = TrainConfig::paper(Objective::Type, Estimator::Paper);
+    bench_iteration(c, "pg_iteration/paper_M100_T15_H64_4_frozen", 15, &[2, 3, 6, 8], paper);
+    bench_iteration(c, "pg_iteration/M100_T15_H64_0_frozen", 15, &[], paper);
+    bench_iteration(c, "pg_iteration/M100_T15_H64_2_frozen", 15, &[2, 3], paper);
+    bench_iteration(c, "pg_iteration/M50_T15_H64_4_frozen", 15, &[2, 3, 6, 8], TrainConfig { samples: 50, ..paper });
+    bench_iteration(c, "pg_iteration/M200_T15_H64_4_frozen", 15, &[2, 3, 6, 8], TrainConfig { samples: 200, ..paper });
+    bench_iteration(c, "pg_iteration/M100_T30_H64_4_frozen", 30, &[2, 3, 6, 8], paper);
+    bench_iteration(c, "pg_iteration/M100_T15_H32_4_frozen", 15, &[2, 3, 6, 8], TrainConfig { hidden: 32, embedding: 32, ..paper });
+    bench_iteration(c, "pg_iteration/M100_T15_H128_4_frozen", 15, &[2, 3, 6, 8], TrainConfig { hidden: 128, embedding: 128, ..paper });
+    bench_iteration(c, "pg_iteration/trajectory_M100_T15_H64_4_frozen", 15, &[2, 3, 6, 8], TrainConfig { objective: Objective::Trajectory, ..paper });
+
+    // What the pool saves: sampling 100 episodes of 4 frozen LSTM sensors.
+    let (model, nets) = setup(15, &[2, 3, 6, 8], &paper);
+    let with: Vec<(usize, &Lstm)> = nets.iter().map(|(p, l)| (*p, l)).collect();
+    c.bench_function("pool/100_episodes_4_frozen_lstms", |b| b.iter(|| Pool::generate(&model, 2, &with, 0, 100)));
+}
+
+criterion_group! {
+    name = benches;
+    config = Criterion::default().sample_size(20).measurement_time(std::time::Duration::from_secs(4));
+    targets = iterations
+}
+criterion_main!(benches);
