@@ -83,7 +83,7 @@ pub struct BaselineReport {
     pub scenario: String,
     /// Scenario fingerprint, hex.
     pub scenario_fingerprint: String,
-    /// `set`, `random` or `visibility`.
+    /// `fixed` (given on the command line), `random` or `visibility`.
     pub selector: String,
     /// The sensors trained.
     pub set: Vec<u32>,
@@ -258,7 +258,7 @@ pub fn brute_force(
     let sets: Vec<SetScore> = subsets
         .par_iter()
         .map(|set| {
-            let r = ipg_with_bar(None, scenario, set, "set", config, eval_samples, seed, &b)?;
+            let r = ipg_with_bar(None, scenario, set, "fixed", config, eval_samples, seed, &b)?;
             Ok(SetScore { set: set.clone(), entropy_bits: r.evaluation.entropy_bits, std_error: r.evaluation.std_error, accuracy: r.evaluation.accuracy })
         })
         .collect::<Result<_>>()?;

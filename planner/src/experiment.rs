@@ -112,7 +112,7 @@ pub fn paper(out: &Path, budget: Budget, seed: u64, progress: Progress) -> Resul
     let random = select(&stoch_large, &all, 5, Selector::Random, seed)?;
     let visibility = select(&stoch_large, &all, 5, Selector::Visibility, seed)?;
     let baselines = vec![
-        ipg(Some(&out.join("table1/ipg-fixed")), &stoch_large, &[1, 3, 5, 6, 7], "set", &train, eval_samples, seed, progress)?,
+        ipg(Some(&out.join("table1/ipg-fixed")), &stoch_large, &[1, 3, 5, 6, 7], "fixed", &train, eval_samples, seed, progress)?,
         ipg(Some(&out.join("table1/ipg-random")), &stoch_large, &random, "random", &train, eval_samples, seed, progress)?,
         ipg(Some(&out.join("table1/ipg-visibility")), &stoch_large, &visibility, "visibility", &train, eval_samples, seed, progress)?,
     ];

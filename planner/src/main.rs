@@ -546,7 +546,7 @@ fn ipg_command(a: &IpgArgs) -> Result<ExitCode> {
         }
         _ => bail!("give exactly one of --set or --selector"),
     };
-    let selector = a.selector.map(|s| format!("{s:?}").to_lowercase()).unwrap_or_else(|| "set".into());
+    let selector = a.selector.map(|s| format!("{s:?}").to_lowercase()).unwrap_or_else(|| "fixed".into());
     let report = planner::baseline::ipg(a.out.as_deref(), &scenario, &set, &selector, &a.train.config(), a.train.eval_samples, a.train.seed, a.train.progress())?;
     if a.json {
         println!("{}", serde_json::to_string_pretty(&report)?);

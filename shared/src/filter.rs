@@ -128,7 +128,7 @@ impl<'m> ForwardFilter<'m> {
                 .map_err(|source| FilterError::OutsideView { step, source })?;
         }
         let total: f64 = self.alpha.iter().sum();
-        if !(total > 0.0) {
+        if total.is_nan() || total <= 0.0 {
             return Err(FilterError::Impossible { step });
         }
         let inv = 1.0 / total;

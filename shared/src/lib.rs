@@ -23,6 +23,7 @@
 extern crate std;
 
 mod action;
+pub mod blob;
 mod observation;
 
 pub use action::{ParseViewActionError, ViewAction};

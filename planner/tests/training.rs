@@ -1,0 +1,74 @@
+//! Training does what it claims: the entropy of a trained policy is lower than
+//! the untrained one's, and the baselines run end to end.
+
+use planner::baseline::{brute_force, ipg, select, Selector};
+use planner::evaluate::Objective;
+use planner::plan::Progress;
+use planner::train::{evaluate_on_pool, initial_network, train_candidate, Estimator, Pool, TrainConfig};
+use shared::model::Model;
+use shared::scenario::builtin;
+
+fn mean_entropy(o: &[planner::evaluate::Outcome]) -> f64 {
+    o.iter().map(|o| o.entropy_bits).sum::<f64>() / o.len() as f64
+}
+
+#[test]
+fn training_lowers_the_entropy_for_both_estimators_and_objectives() {
+    let model = Model::new(&builtin("paper-det-small").unwrap()).unwrap();
+    let sensor = model.sensor_index(4).unwrap();
+    let eval = Pool::generate(&model, 77, &[], 0, 3000);
+    for (objective, estimator) in [(Objective::Type, Estimator::Baseline), (Objective::Type, Estimator::Paper), (Objective::Trajectory, Estimator::Baseline)] {
+        let config = TrainConfig { iterations: 250, samples: 100, learning_rate: 3e-3, estimator, objective, embedding: 32, hidden: 32 };
+        let pool = Pool::generate(&model, 5, &[], 0, config.iterations * config.samples);
+        let before = initial_network(&model, &config, sensor, 1);
+        let trained = train_candidate(&model, &pool, sensor, &config, 1, &|| {});
+        let h0 = evaluate_on_pool(&model, objective, &eval, &[(sensor, &before)]);
+        let h1 = evaluate_on_pool(&model, objective, &eval, &[(sensor, &trained.lstm)]);
+        let (h0, h1) = (mean_entropy(&h0), mean_entropy(&h1));
+        // Common random numbers make the difference precise; demand a clear drop.
+        assert!(h1 < h0 - 0.02, "{objective:?}/{estimator:?}: {h0} -> {h1}");
+        assert_eq!(trained.curve.len(), 250);
+    }
+}
+
+#[test]
+fn selectors() {
+    let s = builtin("paper-stoch-large").unwrap();
+    let all: Vec<u32> = (0..9).collect();
+    let v = select(&s, &all, 5, Selector::Visibility, 0).unwrap();
+    assert_eq!(v.len(), 5);
+    // Greedy coverage starts with a sensor whose four views cover the most cells: sensor 4 or 5 sit in open ground.
+    let model = Model::new(&s).unwrap();
+    let cover = |id: u32| {
+        let sm = &model.sensors()[model.sensor_index(id).unwrap()];
+        shared::ViewAction::ALL.iter().flat_map(|&a| sm.view_cells(a).to_vec()).collect::<std::collections::BTreeSet<_>>().len()
+    };
+    let best_single = all.iter().map(|&i| cover(i)).max().unwrap();
+    assert_eq!(cover(v[0]), best_single);
+    let r1 = select(&s, &all, 5, Selector::Random, 3).unwrap();
+    assert_eq!(r1, select(&s, &all, 5, Selector::Random, 3).unwrap(), "seeded");
+    let mut sorted = r1.clone();
+    sorted.sort();
+    sorted.dedup();
+    assert_eq!(sorted.len(), 5, "distinct sensors");
+    assert!(select(&s, &all, 10, Selector::Random, 3).is_err());
+}
+
+#[test]
+fn ipg_and_brute_force_run_end_to_end() {
+    let s = builtin("paper-det-small").unwrap();
+    let config = TrainConfig { iterations: 20, samples: 30, learning_rate: 1e-3, estimator: Estimator::Paper, objective: Objective::Type, embedding: 16, hidden: 16 };
+    let out = std::env::temp_dir().join(format!("imas2-bf-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    let r = ipg(Some(&out.join("ipg")), &s, &[2, 4], "fixed", &config, 400, 1, Progress::Quiet).unwrap();
+    assert_eq!(r.curve.len(), 20);
+    assert!(out.join("ipg/baseline.json").exists() && out.join("ipg/policies/sensor-4.safetensors").exists());
+    assert!(r.evaluation.entropy_bits < 1.0);
+    let bf = brute_force(&out.join("bf"), &s, &[2, 4, 6], 2, &config, 400, 1, Progress::Quiet).unwrap();
+    assert_eq!(bf.sets.len(), 3);
+    let best = bf.sets.iter().map(|x| x.entropy_bits).fold(f64::INFINITY, f64::min);
+    assert_eq!(bf.best_entropy_bits, best);
+    assert!(bf.greedy_to_optimum_ratio > 0.0 && bf.greedy_to_optimum_ratio <= 1.0 + 1e-12);
+    assert_eq!(bf.greedy_set.len(), 2);
+    let _ = std::fs::remove_dir_all(&out);
+}

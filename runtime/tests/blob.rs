@@ -1,0 +1,236 @@
+//! The decoder refuses every class of malformed blob; valid blobs round-trip;
+//! readings map back to the cells they were made from.
+
+use proptest::prelude::*;
+use runtime::{decode, BlobError, Controller, Expected, StepError, Table};
+use shared::blob::{encode, reading_for_cell, ControllerBody, Reading, SensorPose, CRC, PROBABILITY_ONE};
+use shared::{Observation, ViewAction};
+
+fn pose() -> SensorPose {
+    SensorPose { cell_x: 4, cell_y: 4, grid_width: 10, grid_height: 10, cell_size_mm: 1000, heading_mrad: 0 }
+}
+
+struct Tables {
+    classes: Vec<u8>,
+    transitions: Vec<u8>,
+    probabilities: Vec<u8>,
+}
+
+fn probabilities(rows: &[[u16; 4]]) -> Vec<u8> {
+    rows.iter().flat_map(|r| r.iter().flat_map(|p| p.to_le_bytes())).collect()
+}
+
+fn tables() -> Tables {
+    let classes = (0..4 * 101).map(|i| (i % 3) as u8).collect();
+    let transitions = vec![1, 2, 0, 2, 0, 1];
+    let probabilities = probabilities(&[[65535, 0, 0, 0], [16384, 16384, 16384, 16383], [0, 0, 30000, 35535]]);
+    Tables { classes, transitions, probabilities }
+}
+
+fn body(t: &Tables) -> ControllerBody<'_> {
+    ControllerBody {
+        scenario_fingerprint: 0x1122_3344_5566_7788,
+        sensor_id: 4,
+        pose: pose(),
+        observation_count: 101,
+        node_count: 2 + 1,
+        class_count: 2,
+        initial_node: 0,
+        classes: &t.classes,
+        transitions: &t.transitions,
+        probabilities: &t.probabilities,
+    }
+}
+
+/// Re-seals a tampered blob with a correct CRC, so the error behind it shows.
+fn reseal(mut blob: Vec<u8>) -> Vec<u8> {
+    let n = blob.len() - 4;
+    let crc = CRC.checksum(&blob[..n]);
+    blob[n..].copy_from_slice(&crc.to_le_bytes());
+    blob
+}
+
+#[test]
+fn valid_blob_decodes_and_runs() {
+    let mut t = tables();
+    t.classes.iter_mut().for_each(|c| *c %= 2);
+    let b = body(&t);
+    let blob = encode(&b);
+    assert_eq!(decode(&blob).unwrap(), b);
+    let mut c = Controller::from_blob(&blob).unwrap();
+    assert_eq!(c.reset(1), ViewAction::NW, "node 0 always looks NW");
+    let s = c.step(Reading::NOTHING).unwrap();
+    assert_eq!(s.observation, Observation::NULL);
+    // (NW, null) is class 0 → node transitions[0·2 + 0] = 1.
+    assert_eq!(c.node(), 1);
+}
+
+#[test]
+fn every_error_class() {
+    let mut t = tables();
+    t.classes.iter_mut().for_each(|c| *c %= 2);
+    let good = encode(&body(&t));
+    let err = |b: &[u8]| decode(b).unwrap_err();
+
+    assert_eq!(err(&good[..5]), BlobError::TooShort { len: 5 });
+    let mut m = good.clone();
+    m[0] = b'X';
+    assert!(matches!(err(&m), BlobError::BadMagic { found } if found[0] == b'X'));
+    let mut v = good.clone();
+    v[4] = 9;
+    assert_eq!(err(&v), BlobError::UnknownVersion { found: 9 });
+    let mut flip = good.clone();
+    flip[20] ^= 0x10;
+    assert!(matches!(err(&flip), BlobError::CrcMismatch { .. }));
+    // Cut inside the body, re-sealed: truncation.
+    let mut cut = good[..good.len() - 40].to_vec();
+    cut.extend_from_slice(&[0; 4]);
+    assert_eq!(err(&reseal(cut)), BlobError::Truncated);
+    // Garbage where the body should be.
+    let mut junk = good[..6].to_vec();
+    junk.extend_from_slice(&[0xff; 12]);
+    junk.extend_from_slice(&[0; 4]);
+    assert!(matches!(err(&reseal(junk)), BlobError::Malformed | BlobError::Truncated));
+    // An extra byte before the CRC.
+    let mut trailing = good[..good.len() - 4].to_vec();
+    trailing.push(7);
+    trailing.extend_from_slice(&[0; 4]);
+    assert!(matches!(err(&reseal(trailing)), BlobError::TrailingBytes { count: 1, .. }));
+
+    fn refused<'a>(t: &'a Tables, f: impl Fn(&mut ControllerBody<'a>)) -> BlobError {
+        let mut b = body(t);
+        f(&mut b);
+        decode(&encode(&b)).unwrap_err()
+    }
+    let bad_classes: Vec<u8> = (0..404).map(|i| if i == 17 { 2 } else { 0 }).collect();
+    let bad_transitions = [1u8, 2, 0, 3, 0, 1];
+    let bad_p = probabilities(&[[65535, 0, 0, 0], [16384, 16384, 16384, 16384], [0, 0, 30000, 35535]]);
+    let with = |f: &dyn Fn(&mut ControllerBody<'_>)| refused(&t, f);
+    assert_eq!(with(&|b| b.node_count = 0), BlobError::BadCount { field: "node_count", value: 0 });
+    assert_eq!(with(&|b| b.class_count = 0), BlobError::BadCount { field: "class_count", value: 0 });
+    assert_eq!(with(&|b| b.pose.cell_size_mm = 0), BlobError::BadPose);
+    assert_eq!(with(&|b| b.pose.cell_x = 10), BlobError::BadPose);
+    assert_eq!(with(&|b| b.observation_count = 100), BlobError::BadPose);
+    assert_eq!(refused(&t, |b| b.classes = &b.classes[1..]), BlobError::TableSize { table: Table::Classes, expected: 404, found: 403 });
+    assert_eq!(refused(&t, |b| b.transitions = &b.transitions[..5]), BlobError::TableSize { table: Table::Transitions, expected: 6, found: 5 });
+    assert_eq!(refused(&t, |b| b.probabilities = &b.probabilities[..16]), BlobError::TableSize { table: Table::Probabilities, expected: 24, found: 16 });
+    assert_eq!(with(&|b| b.initial_node = 3), BlobError::NodeOutOfRange { entry: None, value: 3 });
+    assert_eq!(refused(&t, |b| b.classes = &bad_classes), BlobError::ClassOutOfRange { entry: 17, value: 2 });
+    assert_eq!(refused(&t, |b| b.transitions = &bad_transitions), BlobError::NodeOutOfRange { entry: Some(3), value: 3 });
+    assert_eq!(refused(&t, |b| b.probabilities = &bad_p), BlobError::ProbabilitiesDoNotSumToOne { node: 1, sum: 65536 });
+
+    let expect = |e: Expected| Controller::from_blob_expecting(&good, e).map(|_| ()).unwrap_err();
+    assert_eq!(
+        expect(Expected { scenario_fingerprint: Some(1), sensor_id: None }),
+        BlobError::WrongScenario { expected: 1, found: 0x1122_3344_5566_7788 }
+    );
+    assert_eq!(expect(Expected { scenario_fingerprint: None, sensor_id: Some(5) }), BlobError::WrongSensor { expected: 5, found: 4 });
+    assert!(Controller::from_blob_expecting(&good, Expected { scenario_fingerprint: Some(0x1122_3344_5566_7788), sensor_id: Some(4) }).is_ok());
+    // Every message names what is wrong.
+    assert!(format!("{}", BlobError::ClassOutOfRange { entry: 17, value: 2 }).contains("classes[17]"));
+}
+
+#[test]
+fn readings_map_back_to_their_cells() {
+    for heading in [0, 1571, -2000, 3141, 6283, -12_000] {
+        for (sx, sy) in [(0u16, 0u16), (4, 4), (9, 3), (5, 9)] {
+            let p = SensorPose { cell_x: sx, cell_y: sy, grid_width: 10, grid_height: 10, cell_size_mm: 750, heading_mrad: heading };
+            let t = tables();
+            let mut b = body(&t);
+            b.pose = p;
+            let mut tt = tables();
+            tt.classes.iter_mut().for_each(|c| *c %= 2);
+            b.classes = &tt.classes;
+            let blob = encode(&b);
+            let c = Controller::from_blob(&blob).unwrap();
+            for y in 0..10u16 {
+                for x in 0..10u16 {
+                    let r = reading_for_cell(&p, x, y);
+                    assert_eq!(c.observation(r), Ok(Observation(1 + y * 10 + x)), "sensor ({sx},{sy}) heading {heading}: cell ({x},{y}) reading {r:?}");
+                }
+            }
+            assert_eq!(c.observation(Reading::NOTHING), Ok(Observation::NULL));
+            let far = Reading { detected: true, range_mm: 20_000, bearing_mrad: 0 };
+            assert_eq!(c.observation(far), Err(StepError::ReadingOffGrid));
+            let huge = Reading { detected: true, range_mm: u32::MAX, bearing_mrad: i32::MIN };
+            assert_eq!(c.observation(huge), Err(StepError::ReadingOffGrid));
+        }
+    }
+}
+
+#[test]
+fn actions_follow_the_stored_probabilities() {
+    let mut t = tables();
+    t.classes.iter_mut().for_each(|c| *c = 0);
+    t.transitions = vec![1, 1, 1, 1, 1, 1];
+    let blob = encode(&body(&t));
+    let mut c = Controller::from_blob(&blob).unwrap();
+    c.reset(12345);
+    let mut counts = [0usize; 4];
+    let n = 200_000;
+    for _ in 0..n {
+        counts[c.observe(Observation::NULL).unwrap().action.index()] += 1;
+    }
+    for (k, &count) in counts.iter().enumerate() {
+        let expected = [16384.0, 16384.0, 16384.0, 16383.0][k] / 65535.0;
+        assert!((count as f64 / n as f64 - expected).abs() < 0.005, "action {k}: {count}");
+    }
+    assert_eq!(c.observe(Observation(101)), Err(StepError::ObservationOutOfRange { observation: 101 }));
+    // Same seed, same stream.
+    let mut d = Controller::from_blob(&blob).unwrap();
+    let (a, b) = (c.reset(9), d.reset(9));
+    assert_eq!(a, b);
+    for _ in 0..100 {
+        assert_eq!(c.observe(Observation::NULL), d.observe(Observation::NULL));
+    }
+}
+
+fn arb_controller() -> impl Strategy<Value = (u16, u16, u8, u8, Vec<u8>, Vec<u8>, Vec<[u16; 4]>, u64, u32)> {
+    (1u16..12, 1u16..12, 1u8..40, 1u8..20).prop_flat_map(|(w, h, nodes, classes)| {
+        let obs = (w as usize) * (h as usize) + 1;
+        (
+            Just(w),
+            Just(h),
+            Just(nodes),
+            Just(classes),
+            proptest::collection::vec(0..classes, 4 * obs),
+            proptest::collection::vec(0..nodes, nodes as usize * classes as usize),
+            proptest::collection::vec(
+                (0u16..=PROBABILITY_ONE, 0u16..=PROBABILITY_ONE, 0u16..=PROBABILITY_ONE).prop_map(|(a, b, c)| {
+                    let mut v = [a, b, c];
+                    v.sort();
+                    [v[0], v[1] - v[0], v[2] - v[1], PROBABILITY_ONE - v[2]]
+                }),
+                nodes as usize,
+            ),
+            any::<u64>(),
+            any::<u32>(),
+        )
+    })
+}
+
+proptest! {
+    #[test]
+    fn encode_decode_round_trip((w, h, nodes, classes, cls, trans, probs, fp, id) in arb_controller()) {
+        let p = probabilities(&probs);
+        let b = ControllerBody {
+            scenario_fingerprint: fp,
+            sensor_id: id,
+            pose: SensorPose { cell_x: w - 1, cell_y: 0, grid_width: w, grid_height: h, cell_size_mm: 500, heading_mrad: -7 },
+            observation_count: w * h + 1,
+            node_count: nodes,
+            class_count: classes,
+            initial_node: nodes - 1,
+            classes: &cls,
+            transitions: &trans,
+            probabilities: &p,
+        };
+        let blob = encode(&b);
+        prop_assert_eq!(decode(&blob), Ok(b));
+        // Any single flipped bit is caught.
+        let mut bad = blob.clone();
+        let i = (fp as usize) % bad.len();
+        bad[i] ^= 1 << (id % 8);
+        prop_assert!(decode(&bad).is_err());
+    }
+}
