@@ -16,11 +16,13 @@
 
 pub mod analysis;
 pub mod baseline;
+pub mod distill;
 pub mod episode;
 pub mod evaluate;
 pub mod exact;
 pub mod experiment;
 pub mod fastmath;
+pub mod graph;
 pub mod lstm;
 pub mod plan;
 pub mod policy;

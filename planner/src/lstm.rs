@@ -533,6 +533,16 @@ impl Trace {
         self.probs.clear();
     }
 
+    /// The hidden state after step `t` (`batch × hidden`).
+    pub fn hidden(&self, t: usize) -> &[f32] {
+        self.h(t + 1)
+    }
+
+    /// The cell state after step `t` (`batch × hidden`).
+    pub fn cell_state(&self, t: usize) -> &[f32] {
+        self.c(t + 1)
+    }
+
     fn h(&self, t: usize) -> &[f32] {
         let n = self.batch * self.hidden;
         &self.h[t * n..(t + 1) * n]

@@ -44,6 +44,68 @@ enum Command {
     /// Regenerate the paper's experiments on our reconstruction.
     #[command(subcommand)]
     Experiment(ExperimentCommand),
+    /// Distil a plan's LSTM policies into finite-state controller blobs (DIR/blobs/, DIR/fidelity.json).
+    Distill(DistillArgs),
+    /// Show a controller blob's header and tables; exits non-zero with the decoder's error on a bad blob.
+    Inspect {
+        /// The .fsc file.
+        file: std::path::PathBuf,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Write a controller blob's graph as Graphviz (dot) or Cassandra's policy graph (pg).
+    ExportGraph {
+        /// The .fsc file.
+        file: std::path::PathBuf,
+        /// Output format.
+        #[arg(long, value_enum, default_value_t = GraphFormat::Dot)]
+        format: GraphFormat,
+    },
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum GraphFormat {
+    /// Graphviz.
+    Dot,
+    /// Cassandra's .pg policy graph (argmax action per node, classes as observations).
+    Pg,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum Controllers {
+    /// The trained LSTM policies.
+    Lstm,
+    /// The distilled blobs, run by the runtime crate.
+    Fsc,
+}
+
+#[derive(Args)]
+struct DistillArgs {
+    /// Plan directory.
+    #[arg(long)]
+    plan: std::path::PathBuf,
+    /// Largest number of nodes per controller.
+    #[arg(long, default_value_t = 32)]
+    max_nodes: usize,
+    /// Largest number of observation classes per controller.
+    #[arg(long, default_value_t = 32)]
+    max_classes: usize,
+    /// Rollout episodes for clustering (and as many held out for fidelity).
+    #[arg(long, default_value_t = 2000)]
+    rollouts: usize,
+    /// Episodes of the LSTM-vs-FSC plan evaluation.
+    #[arg(long, default_value_t = 4000)]
+    eval_samples: usize,
+    /// Seed.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Worker threads (default: all cores).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Print fidelity.json.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(Args, Clone)]
@@ -258,6 +320,9 @@ struct EvaluateArgs {
     /// Evaluate the trained policies of this plan directory instead (its scenario and selected sensors).
     #[arg(long, conflicts_with = "scenario")]
     plan: Option<std::path::PathBuf>,
+    /// With --plan: the LSTM policies, or the distilled blobs run by the runtime.
+    #[arg(long, value_enum, default_value_t = Controllers::Lstm, requires = "plan")]
+    controllers: Controllers,
     /// Also enumerate every observation sequence for the exact value (tiny scenarios only).
     #[arg(long)]
     exact: bool,
@@ -297,6 +362,38 @@ fn run(cli: Cli) -> Result<ExitCode> {
         Command::Scenario(c) => scenario_command(c),
         Command::Evaluate(a) => with_threads(a.common.threads, || evaluate_command(&a)),
         Command::Plan(a) => with_threads(a.train.threads, || plan_command(&a)),
+        Command::Distill(a) => with_threads(a.threads, || {
+            let config = planner::distill::DistillConfig { max_nodes: a.max_nodes, max_classes: a.max_classes, rollouts: a.rollouts, seed: a.seed };
+            if !(1..=255).contains(&a.max_nodes) || !(1..=255).contains(&a.max_classes) || a.rollouts == 0 || a.eval_samples < 2 {
+                bail!("--max-nodes and --max-classes must be in 1..=255, --rollouts at least 1, --eval-samples at least 2");
+            }
+            let r = planner::distill::distill_plan(&a.plan, &config, a.eval_samples, a.seed)?;
+            if a.json {
+                println!("{}", serde_json::to_string_pretty(&r)?);
+            } else {
+                for s in &r.sensors {
+                    println!(
+                        "sensor {}: {} nodes, {} classes, {} bytes; action agreement {:.1} %, mean TV {:.3}  -> {}",
+                        s.sensor, s.nodes, s.classes, s.bytes, 100.0 * s.actions.argmax_agreement, s.actions.mean_total_variation, s.blob
+                    );
+                }
+                println!(
+                    "plan ({} episodes): LSTM {:.4} ± {:.4} bits ({:.1} %), FSC {:.4} ± {:.4} bits ({:.1} %); ΔH = {:+.4} ± {:.4} bits",
+                    r.samples, r.lstm.entropy_bits, r.lstm.std_error, 100.0 * r.lstm.accuracy, r.fsc.entropy_bits, r.fsc.std_error, 100.0 * r.fsc.accuracy, r.delta_entropy_bits, r.delta_std_error
+                );
+            }
+            Ok(ExitCode::SUCCESS)
+        }),
+        Command::Inspect { file, json } => inspect_command(&file, json),
+        Command::ExportGraph { file, format } => {
+            let bytes = std::fs::read(&file).with_context(|| format!("reading {}", file.display()))?;
+            let body = runtime::decode(&bytes).map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
+            print!("{}", match format {
+                GraphFormat::Dot => planner::graph::dot(&body),
+                GraphFormat::Pg => planner::graph::pg(&body),
+            });
+            Ok(ExitCode::SUCCESS)
+        }
         Command::Baseline(BaselineCommand::Ipg(a)) => with_threads(a.train.threads, || ipg_command(&a)),
         Command::Baseline(BaselineCommand::BruteForce(a)) => with_threads(a.train.threads, || brute_force_command(&a)),
         Command::Experiment(ExperimentCommand::Paper { out, budget, seed, threads, quiet }) => with_threads(threads, || {
@@ -415,14 +512,22 @@ fn evaluate_command(a: &EvaluateArgs) -> Result<ExitCode> {
     if let Some(dir) = &a.plan {
         let (plan, scenario, policies) = planner::plan::load_plan(dir)?;
         let started = Instant::now();
-        let evaluation = planner::plan::evaluate_plan(&scenario, &policies, plan.objective, c.samples, c.seed)?;
+        let evaluation = match a.controllers {
+            Controllers::Lstm => planner::plan::evaluate_plan(&scenario, &policies, plan.objective, c.samples, c.seed)?,
+            Controllers::Fsc => {
+                let model = Model::new(&scenario)?;
+                let blobs = planner::distill::load_blobs(dir, &model, &plan.selected)?;
+                planner::distill::evaluate_controllers(&model, &blobs, plan.objective, c.samples, c.seed)?
+            }
+        };
         let elapsed = started.elapsed();
         let ids = plan.selected.clone();
+        let kind = if a.controllers == Controllers::Fsc { "fsc" } else { "lstm" };
         let report = EvaluateReport {
             scenario: &scenario.name,
             scenario_fingerprint: plan.scenario_fingerprint.clone(),
             sensors: &ids,
-            policies: ids.iter().map(|_| "lstm".to_string()).collect(),
+            policies: ids.iter().map(|_| kind.to_string()).collect(),
             seed: c.seed,
             evaluation: &evaluation,
             exact: None,
@@ -575,6 +680,24 @@ fn brute_force_command(a: &BruteForceArgs) -> Result<ExitCode> {
             "greedy / best IPG set entropy reduction: {:.3}; greedy / best found: {:.3}",
             report.greedy_to_best_ipg_ratio, report.greedy_to_optimum_ratio
         );
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn inspect_command(file: &std::path::Path, json: bool) -> Result<ExitCode> {
+    let bytes = std::fs::read(file).with_context(|| format!("reading {}", file.display()))?;
+    let body = match runtime::decode(&bytes) {
+        Ok(b) => b,
+        Err(e) => {
+            eprintln!("{}: invalid controller blob: {e}", file.display());
+            return Ok(ExitCode::FAILURE);
+        }
+    };
+    let summary = planner::graph::summary(&body, bytes.len());
+    if json {
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+    } else {
+        print!("{}", planner::graph::describe(&summary));
     }
     Ok(ExitCode::SUCCESS)
 }

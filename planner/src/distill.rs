@@ -1,0 +1,554 @@
+//! Distilling a trained LSTM policy into a finite-state controller (FSC)
+//! small enough for a microcontroller.
+//!
+//! Method:
+//! 1. **Nodes.** Roll the LSTM out alone (its behaviour depends only on its own
+//!    history) over `rollouts` episodes and cluster the hidden states it visits
+//!    with k-means (k-means++ seeding from the given seed) into at most
+//!    `max_nodes` nodes. The start state is its own point mass, so it always
+//!    becomes a node: the initial node.
+//! 2. **Transitions.** For every node and every token (view taken, observation
+//!    received), run one LSTM step from the node's mean hidden and cell state
+//!    and take the nearest node: a next-node vector per token, defined for
+//!    every token, seen or not.
+//! 3. **Classes.** Tokens with identical next-node vectors are merged
+//!    losslessly. If more than `max_classes` groups remain, the
+//!    `max_classes` most frequent in the rollouts keep their own class and
+//!    every other token joins the class whose vector is nearest in
+//!    visit-weighted Hamming distance.
+//! 4. **Actions.** Each node's action distribution is the mean LSTM
+//!    distribution over the rollout states in it, quantised to units of
+//!    1/65535 by largest remainder.
+//!
+//! Fidelity is measured, not assumed: [`fidelity`] compares the FSC with the
+//! LSTM on held-out rollouts (same histories), and the plan-level entropy is
+//! compared in the `distill` command.
+
+use anyhow::{bail, Result};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use shared::blob::{encode, reading_for_cell, ControllerBody, Reading, SensorPose, PROBABILITY_ONE};
+use shared::filter::SensorObservation;
+use shared::model::Model;
+use shared::{Observation, ViewAction};
+
+use crate::episode::{sample_robot, stream};
+use crate::evaluate::{Evaluation, Objective, Outcome};
+
+use crate::lstm::{token, FrozenLstm, Lstm, ACTIONS};
+use crate::policy::SensingPolicy;
+use crate::train::{Pool, Rollout};
+
+/// Side of a grid cell in the sensor front-end's units, millimetres.
+pub const CELL_SIZE_MM: u32 = 1000;
+
+/// Distillation settings.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct DistillConfig {
+    /// Largest number of nodes (1..=255).
+    pub max_nodes: usize,
+    /// Largest number of observation classes (1..=255).
+    pub max_classes: usize,
+    /// Rollout episodes for clustering.
+    pub rollouts: usize,
+    /// Seed of the rollouts and of k-means.
+    pub seed: u64,
+}
+
+/// A finite-state controller, in plain tables.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Fsc {
+    /// Number of nodes.
+    pub node_count: usize,
+    /// Number of classes.
+    pub class_count: usize,
+    /// Node before the first step.
+    pub initial_node: usize,
+    /// Class of token `(a, o)` at `a · observations + o`.
+    pub classes: Vec<u8>,
+    /// Next node at `n · class_count + c`.
+    pub transitions: Vec<u8>,
+    /// Per node: P(NW, NE, SW, SE) in units of 1/65535, summing to 65535.
+    pub probabilities: Vec<[u16; 4]>,
+}
+
+impl Fsc {
+    /// The blob for sensor position `sensor` of `model`.
+    pub fn to_blob(&self, model: &Model, sensor: usize) -> Vec<u8> {
+        let s = &model.sensors()[sensor];
+        let probabilities: Vec<u8> = self.probabilities.iter().flat_map(|r| r.iter().flat_map(|p| p.to_le_bytes())).collect();
+        encode(&ControllerBody {
+            scenario_fingerprint: model.fingerprint(),
+            sensor_id: s.id,
+            pose: pose(model, sensor),
+            observation_count: model.observation_count() as u16,
+            node_count: self.node_count as u8,
+            class_count: self.class_count as u8,
+            initial_node: self.initial_node as u8,
+            classes: &self.classes,
+            transitions: &self.transitions,
+            probabilities: &probabilities,
+        })
+    }
+}
+
+/// The pose a blob of sensor position `sensor` carries: its cell, the grid,
+/// [`CELL_SIZE_MM`], heading 0 (the sensor's x axis points east).
+pub fn pose(model: &Model, sensor: usize) -> SensorPose {
+    let s = &model.sensors()[sensor];
+    SensorPose {
+        cell_x: s.cell.0,
+        cell_y: s.cell.1,
+        grid_width: model.width(),
+        grid_height: model.height(),
+        cell_size_mm: CELL_SIZE_MM,
+        heading_mrad: 0,
+    }
+}
+
+/// Hidden states, cell states, action distributions and next tokens visited by the LSTM.
+struct Visits {
+    hidden: Vec<f32>,
+    cell: Vec<f32>,
+    probs: Vec<f32>,
+    /// Token fed after each visit (`u32::MAX` after the last step).
+    next_token: Vec<u32>,
+}
+
+fn visits(model: &Model, sensor: usize, lstm: &Lstm, episodes: usize, seed: u64) -> Visits {
+    let pool = Pool::generate(model, seed, &[], 0, episodes);
+    let hd = lstm.shape().hidden;
+    let n_obs = model.observation_count();
+    let mut v = Visits { hidden: Vec::new(), cell: Vec::new(), probs: Vec::new(), next_token: Vec::new() };
+    let chunk = 256;
+    let mut rollout = Rollout::default();
+    for start in (0..episodes).step_by(chunk) {
+        let len = chunk.min(episodes - start);
+        rollout.run(model, lstm, sensor, pool.seed(), pool.episode_index(start)..pool.episode_index(start + len), |b, t| pool.state(start + b, t));
+        for t in 0..model.horizon() {
+            let (h, c) = (rollout.trace.hidden(t), rollout.trace.cell_state(t));
+            for b in 0..len {
+                v.hidden.extend_from_slice(&h[b * hd..(b + 1) * hd]);
+                v.cell.extend_from_slice(&c[b * hd..(b + 1) * hd]);
+                let p = &rollout.trace.probs[(t * len + b) * ACTIONS..(t * len + b + 1) * ACTIONS];
+                v.probs.extend_from_slice(p);
+                let i = t * len + b;
+                v.next_token.push(if t + 1 < model.horizon() { token(rollout.actions[i], rollout.observations[i], n_obs) } else { u32::MAX });
+            }
+        }
+    }
+    v
+}
+
+fn distance2(a: &[f32], b: &[f32]) -> f32 {
+    a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum()
+}
+
+fn nearest(point: &[f32], centroids: &[f32], dim: usize) -> usize {
+    let mut best = (0, f32::INFINITY);
+    for (k, c) in centroids.chunks_exact(dim).enumerate() {
+        let d = distance2(point, c);
+        if d < best.1 {
+            best = (k, d);
+        }
+    }
+    best.0
+}
+
+/// k-means with k-means++ seeding; returns centroids (`k × dim`) and assignments.
+fn kmeans(points: &[f32], dim: usize, k: usize, rng: &mut ChaCha8Rng) -> (Vec<f32>, Vec<usize>) {
+    let n = points.len() / dim;
+    let point = |i: usize| &points[i * dim..(i + 1) * dim];
+    let mut centroids: Vec<f32> = point(rng.random_range(0..n)).to_vec();
+    let mut d2: Vec<f32> = (0..n).map(|i| distance2(point(i), &centroids)).collect();
+    while centroids.len() / dim < k {
+        let total: f64 = d2.iter().map(|&x| x as f64).sum();
+        if total <= 0.0 {
+            break; // Fewer distinct points than k.
+        }
+        let mut u = rng.random::<f64>() * total;
+        let mut pick = n - 1;
+        for (i, &x) in d2.iter().enumerate() {
+            u -= x as f64;
+            if u <= 0.0 && x > 0.0 {
+                pick = i;
+                break;
+            }
+        }
+        let c = point(pick).to_vec();
+        for (i, d) in d2.iter_mut().enumerate() {
+            *d = d.min(distance2(point(i), &c));
+        }
+        centroids.extend(c);
+    }
+    let k = centroids.len() / dim;
+    let mut assign = vec![0usize; n];
+    for _ in 0..50 {
+        let mut changed = false;
+        for i in 0..n {
+            let a = nearest(point(i), &centroids, dim);
+            changed |= a != assign[i];
+            assign[i] = a;
+        }
+        let mut sums = vec![0.0f64; k * dim];
+        let mut counts = vec![0usize; k];
+        for i in 0..n {
+            counts[assign[i]] += 1;
+            for (s, &x) in sums[assign[i] * dim..(assign[i] + 1) * dim].iter_mut().zip(point(i)) {
+                *s += x as f64;
+            }
+        }
+        for j in 0..k {
+            if counts[j] > 0 {
+                for (c, s) in centroids[j * dim..(j + 1) * dim].iter_mut().zip(&sums[j * dim..(j + 1) * dim]) {
+                    *c = (*s / counts[j] as f64) as f32;
+                }
+            }
+        }
+        if !changed {
+            break;
+        }
+    }
+    (centroids, assign)
+}
+
+/// Quantises a distribution to four `u16` summing to 65535 (largest remainder).
+pub fn quantise(p: [f64; 4]) -> [u16; 4] {
+    let total: f64 = p.iter().sum();
+    let scaled: Vec<f64> = p.iter().map(|x| x / total * PROBABILITY_ONE as f64).collect();
+    let mut q: [u16; 4] = [0; 4];
+    for i in 0..4 {
+        q[i] = scaled[i].floor() as u16;
+    }
+    let mut rest = PROBABILITY_ONE as i64 - q.iter().map(|&x| x as i64).sum::<i64>();
+    let mut order: Vec<usize> = (0..4).collect();
+    order.sort_by(|&a, &b| (scaled[b] - scaled[b].floor()).total_cmp(&(scaled[a] - scaled[a].floor())).then(a.cmp(&b)));
+    for &i in order.iter().cycle() {
+        if rest == 0 {
+            break;
+        }
+        q[i] += 1;
+        rest -= 1;
+    }
+    q
+}
+
+/// Distils `lstm`, the policy of sensor position `sensor`.
+pub fn distill(model: &Model, sensor: usize, lstm: &Lstm, config: &DistillConfig) -> Fsc {
+    let hd = lstm.shape().hidden;
+    let n_obs = model.observation_count();
+    let v = visits(model, sensor, lstm, config.rollouts, config.seed);
+    let n = v.next_token.len();
+    let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
+    let (centroids, assign) = kmeans(&v.hidden, hd, config.max_nodes.clamp(1, 255), &mut rng);
+    let nodes = centroids.len() / hd;
+    // Mean cell state, action distribution and visits per node.
+    let mut cell = vec![0.0f64; nodes * hd];
+    let mut probs = vec![[0.0f64; 4]; nodes];
+    let mut visits_per_node = vec![0usize; nodes];
+    for i in 0..n {
+        let k = assign[i];
+        visits_per_node[k] += 1;
+        for (c, &x) in cell[k * hd..(k + 1) * hd].iter_mut().zip(&v.cell[i * hd..(i + 1) * hd]) {
+            *c += x as f64;
+        }
+        for a in 0..4 {
+            probs[k][a] += v.probs[i * ACTIONS + a] as f64;
+        }
+    }
+    // Step 0 of every episode is the start state.
+    let initial_node = assign[0];
+    let frozen = FrozenLstm::new(lstm.clone());
+    let vocab = ACTIONS * n_obs;
+    // next[u][k]: node reached from node k on token 1 + u.
+    let mut next = vec![vec![0u8; nodes]; vocab];
+    let mut memory = vec![0.0f32; frozen.memory_len()];
+    for k in 0..nodes {
+        for (u, row) in next.iter_mut().enumerate() {
+            memory[..hd].copy_from_slice(&centroids[k * hd..(k + 1) * hd]);
+            for (m, c) in memory[hd..2 * hd].iter_mut().zip(&cell[k * hd..(k + 1) * hd]) {
+                *m = (*c / visits_per_node[k].max(1) as f64) as f32;
+            }
+            let (a, o) = (ViewAction::from_index(u / n_obs).expect("u < 4·n_obs"), Observation((u % n_obs) as u16));
+            frozen.observe(&mut memory, a, o);
+            row[k] = nearest(&memory[..hd], &centroids, hd) as u8;
+        }
+    }
+    // Token frequencies in the rollouts.
+    let mut freq = vec![0usize; vocab];
+    for &t in &v.next_token {
+        if t != u32::MAX {
+            freq[t as usize - 1] += 1;
+        }
+    }
+    // Group identical vectors, most frequent group first (ties: first token).
+    let mut groups: Vec<(Vec<u8>, usize, usize)> = Vec::new(); // (vector, frequency, first token)
+    let mut group_of = vec![0usize; vocab];
+    for u in 0..vocab {
+        match groups.iter().position(|g| g.0 == next[u]) {
+            Some(g) => {
+                groups[g].1 += freq[u];
+                group_of[u] = g;
+            }
+            None => {
+                group_of[u] = groups.len();
+                groups.push((next[u].clone(), freq[u], u));
+            }
+        }
+    }
+    let mut order: Vec<usize> = (0..groups.len()).collect();
+    order.sort_by(|&a, &b| groups[b].1.cmp(&groups[a].1).then(groups[a].2.cmp(&groups[b].2)));
+    let max_classes = config.max_classes.clamp(1, 255);
+    let kept: Vec<usize> = order.iter().copied().take(max_classes).collect();
+    let weight: Vec<f64> = visits_per_node.iter().map(|&c| c as f64 + 1e-3).collect();
+    let class_of_group: Vec<usize> = (0..groups.len())
+        .map(|g| match kept.iter().position(|&k| k == g) {
+            Some(c) => c,
+            None => {
+                let cost = |c: usize| -> f64 { groups[g].0.iter().zip(&groups[kept[c]].0).zip(&weight).filter(|((a, b), _)| a != b).map(|(_, w)| w).sum() };
+                (0..kept.len()).min_by(|&a, &b| cost(a).total_cmp(&cost(b))).expect("at least one class")
+            }
+        })
+        .collect();
+    let class_count = kept.len();
+    let classes: Vec<u8> = (0..vocab).map(|u| class_of_group[group_of[u]] as u8).collect();
+    let mut transitions = vec![0u8; nodes * class_count];
+    for (c, &g) in kept.iter().enumerate() {
+        for k in 0..nodes {
+            transitions[k * class_count + c] = groups[g].0[k];
+        }
+    }
+    let probabilities = (0..nodes)
+        .map(|k| {
+            if visits_per_node[k] == 0 {
+                quantise([0.25; 4])
+            } else {
+                quantise(probs[k])
+            }
+        })
+        .collect();
+    Fsc { node_count: nodes, class_count, initial_node, classes, transitions, probabilities }
+}
+
+/// How closely an FSC follows its LSTM.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ActionFidelity {
+    /// Steps where both pick the same most-likely action.
+    pub argmax_agreement: f64,
+    /// Mean total-variation distance between the two action distributions.
+    pub mean_total_variation: f64,
+    /// Steps compared.
+    pub steps: usize,
+}
+
+/// Compares `fsc` with `lstm` on `episodes` held-out rollouts of the LSTM:
+/// both see the same history at every step.
+pub fn fidelity(model: &Model, sensor: usize, lstm: &Lstm, fsc: &Fsc, episodes: usize, seed: u64) -> ActionFidelity {
+    let v = visits(model, sensor, lstm, episodes, seed);
+    let n_obs = model.observation_count();
+    let horizon = model.horizon();
+    let argmax = |p: &[f64]| (0..4).max_by(|&a, &b| p[a].total_cmp(&p[b]).then(b.cmp(&a))).expect("4 actions");
+    let (mut agree, mut tv, mut steps) = (0usize, 0.0f64, 0usize);
+    // Visits are stored step-major per chunk; regroup into episodes through next_token order.
+    let chunk = 256;
+    for start in (0..episodes).step_by(chunk) {
+        let len = chunk.min(episodes - start);
+        let base = start * horizon;
+        for b in 0..len {
+            let mut node = fsc.initial_node;
+            for t in 0..horizon {
+                let i = base + t * len + b;
+                let lp: Vec<f64> = v.probs[i * ACTIONS..(i + 1) * ACTIONS].iter().map(|&x| x as f64).collect();
+                let fp: Vec<f64> = fsc.probabilities[node].iter().map(|&x| x as f64 / PROBABILITY_ONE as f64).collect();
+                agree += (argmax(&lp) == argmax(&fp)) as usize;
+                tv += 0.5 * lp.iter().zip(&fp).map(|(a, b)| (a - b).abs()).sum::<f64>();
+                steps += 1;
+                let tok = v.next_token[i];
+                if tok != u32::MAX {
+                    let u = tok as usize - 1;
+                    let class = fsc.classes[(u / n_obs) * n_obs + u % n_obs] as usize;
+                    node = fsc.transitions[node * fsc.class_count + class] as usize;
+                }
+            }
+        }
+    }
+    ActionFidelity { argmax_agreement: agree as f64 / steps as f64, mean_total_variation: tv / steps as f64, steps }
+}
+
+/// Estimates the objective with every sensor run by its controller blob
+/// through the `runtime` crate, exactly as a sensor would: the controller
+/// picks views, the model draws an observation, the front-end reading for it
+/// goes into `Controller::step`, and the filter fuses the symbols.
+///
+/// Robot trajectories are those of every other evaluation with this seed;
+/// each controller's action stream is seeded per episode from its sensor's
+/// stream.
+pub fn evaluate_controllers(model: &Model, blobs: &[(usize, Vec<u8>)], objective: Objective, samples: usize, seed: u64) -> Result<Evaluation> {
+    let controllers: Vec<(usize, runtime::Controller<'_>, SensorPose)> = blobs
+        .iter()
+        .map(|(sensor, blob)| {
+            let expected = runtime::Expected { scenario_fingerprint: Some(model.fingerprint()), sensor_id: Some(model.sensors()[*sensor].id) };
+            let c = runtime::Controller::from_blob_expecting(blob, expected).map_err(|e| anyhow::anyhow!("blob of sensor {}: {e}", model.sensors()[*sensor].id))?;
+            Ok((*sensor, c, pose(model, *sensor)))
+        })
+        .collect::<Result<_>>()?;
+    let outcomes: Vec<Outcome> = (0..samples as u64)
+        .into_par_iter()
+        .map_init(
+            || (controllers.clone(), objective.filter(model), Vec::new(), Vec::new()),
+            |(ctrls, filter, step, states), e| -> Result<Outcome> {
+                sample_robot(model, seed, e, states);
+                let mut rngs: Vec<ChaCha8Rng> = ctrls.iter().map(|(s, _, _)| stream(seed, model.sensors()[*s].id as u64, e)).collect();
+                let mut actions: Vec<ViewAction> = ctrls.iter_mut().zip(&mut rngs).map(|((_, c, _), rng)| c.reset(rng.random::<u32>())).collect();
+                filter.reset();
+                for &s in states.iter() {
+                    step.clear();
+                    for (((sensor, c, pose), rng), action) in ctrls.iter_mut().zip(&mut rngs).zip(&mut actions) {
+                        let o = model.sample_observation(*sensor, *action, s, rng);
+                        let reading = match o.cell() {
+                            None => Reading::NOTHING,
+                            Some(cell) => {
+                                let (x, y) = model.cell_xy(cell);
+                                reading_for_cell(pose, x, y)
+                            }
+                        };
+                        let out = c.step(reading).map_err(|err| anyhow::anyhow!("sensor {}: {err:?}", model.sensors()[*sensor].id))?;
+                        if out.observation != o {
+                            bail!("sensor {}: the runtime read {:?} as {:?}", model.sensors()[*sensor].id, o, out.observation);
+                        }
+                        step.push(SensorObservation { sensor: *sensor, action: *action, observation: o });
+                        *action = out.action;
+                    }
+                    filter.step(step)?;
+                }
+                Ok(Outcome { entropy_bits: objective.entropy_bits(filter), true_type: model.state_type(states[0]), map_type: filter.map_type() })
+            },
+        )
+        .collect::<Result<_>>()?;
+    Ok(Evaluation::from_outcomes(model, objective, &outcomes))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn quantisation_sums_to_one() {
+        for p in [[0.25; 4], [1.0, 0.0, 0.0, 0.0], [0.1, 0.2, 0.3, 0.4], [1e-9, 0.5, 0.5 - 1e-9, 0.0], [1.0, 1.0, 1.0, 0.0]] {
+            let q = quantise(p);
+            assert_eq!(q.iter().map(|&x| x as u32).sum::<u32>(), 65535, "{p:?} -> {q:?}");
+            let total: f64 = p.iter().sum();
+            for i in 0..4 {
+                assert!((q[i] as f64 / 65535.0 - p[i] / total).abs() < 2.0 / 65535.0);
+            }
+        }
+    }
+}
+
+/// One sensor's distillation result.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SensorFidelity {
+    /// Sensor id.
+    pub sensor: u32,
+    /// Blob path relative to the plan directory.
+    pub blob: String,
+    /// Nodes.
+    pub nodes: usize,
+    /// Observation classes.
+    pub classes: usize,
+    /// Blob size.
+    pub bytes: usize,
+    /// Agreement with the LSTM on held-out rollouts.
+    pub actions: ActionFidelity,
+}
+
+/// An evaluation summary.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Score {
+    /// Objective, bits.
+    pub entropy_bits: f64,
+    /// Standard error.
+    pub std_error: f64,
+    /// MAP accuracy.
+    pub accuracy: f64,
+}
+
+impl From<&Evaluation> for Score {
+    fn from(e: &Evaluation) -> Score {
+        Score { entropy_bits: e.entropy_bits, std_error: e.std_error, accuracy: e.accuracy }
+    }
+}
+
+/// `fidelity.json`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FidelityReport {
+    /// Settings.
+    pub config: DistillConfig,
+    /// Per selected sensor.
+    pub sensors: Vec<SensorFidelity>,
+    /// Episodes of the plan-level comparison.
+    pub samples: usize,
+    /// Seed of the plan-level comparison (the same robot trajectories for both).
+    pub seed: u64,
+    /// The plan with its LSTM policies.
+    pub lstm: Score,
+    /// The plan with every sensor run from its blob by the runtime.
+    pub fsc: Score,
+    /// `fsc − lstm` entropy, bits.
+    pub delta_entropy_bits: f64,
+    /// Standard error of the difference (the two runs share trajectories, so this is conservative).
+    pub delta_std_error: f64,
+}
+
+/// Distils every selected policy of the plan in `dir`: writes
+/// `blobs/sensor-<id>.fsc` and `fidelity.json`.
+pub fn distill_plan(dir: &std::path::Path, config: &DistillConfig, samples: usize, seed: u64) -> Result<FidelityReport> {
+    let (plan, scenario, policies) = crate::plan::load_plan(dir)?;
+    let model = Model::new(&scenario)?;
+    let mut sensors = Vec::new();
+    let mut blobs = Vec::new();
+    let distilled: Vec<(u32, usize, Fsc)> = policies
+        .par_iter()
+        .map(|(id, lstm)| {
+            let sensor = model.sensor_index(*id).expect("plans name scenario sensors");
+            (*id, sensor, distill(&model, sensor, lstm, config))
+        })
+        .collect();
+    for ((id, sensor, fsc), (_, lstm)) in distilled.iter().zip(&policies) {
+        let blob = fsc.to_blob(&model, *sensor);
+        let rel = format!("blobs/sensor-{id}.fsc");
+        crate::weights::write_atomically(&dir.join(&rel), &blob)?;
+        // Held-out rollouts: another seed than the clustering's.
+        let actions = fidelity(&model, *sensor, lstm, fsc, config.rollouts.max(500), config.seed ^ 0x5eed_f00d);
+        sensors.push(SensorFidelity { sensor: *id, blob: rel, nodes: fsc.node_count, classes: fsc.class_count, bytes: blob.len(), actions });
+        blobs.push((*sensor, blob));
+    }
+    let lstm = crate::plan::evaluate_plan(&scenario, &policies, plan.objective, samples, seed)?;
+    let fsc = evaluate_controllers(&model, &blobs, plan.objective, samples, seed)?;
+    let report = FidelityReport {
+        config: *config,
+        sensors,
+        samples,
+        seed,
+        delta_entropy_bits: fsc.entropy_bits - lstm.entropy_bits,
+        delta_std_error: (fsc.std_error.powi(2) + lstm.std_error.powi(2)).sqrt(),
+        lstm: (&lstm).into(),
+        fsc: (&fsc).into(),
+    };
+    crate::weights::write_atomically(&dir.join("fidelity.json"), serde_json::to_string_pretty(&report)?.as_bytes())?;
+    Ok(report)
+}
+
+/// Reads the blobs `distill_plan` wrote for the plan's selected sensors.
+pub fn load_blobs(dir: &std::path::Path, model: &Model, selected: &[u32]) -> Result<Vec<(usize, Vec<u8>)>> {
+    selected
+        .iter()
+        .map(|id| {
+            let path = dir.join(format!("blobs/sensor-{id}.fsc"));
+            let blob = std::fs::read(&path).map_err(|e| anyhow::anyhow!("reading {}: {e} (run `imas2 distill --plan {}` first)", path.display(), dir.display()))?;
+            Ok((model.sensor_index(*id).ok_or_else(|| anyhow::anyhow!("the scenario has no sensor {id}"))?, blob))
+        })
+        .collect()
+}
