@@ -1,0 +1,62 @@
+//! Distillation on a small plan: blobs decode, the runtime reproduces the
+//! observations, and the FSC plan stays close to the LSTM plan.
+
+use std::process::Command;
+
+use planner::distill::{distill_plan, evaluate_controllers, load_blobs, DistillConfig};
+use planner::evaluate::Objective;
+use planner::plan::{plan, PlanConfig, Progress};
+use planner::train::{Estimator, TrainConfig};
+use shared::model::Model;
+use shared::scenario::builtin;
+
+#[test]
+fn small_plan_distils_faithfully() {
+    let dir = std::env::temp_dir().join(format!("imas2-distill-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let scenario = builtin("paper-det-small").unwrap();
+    let train = TrainConfig { iterations: 80, samples: 50, learning_rate: 3e-3, estimator: Estimator::Baseline, objective: Objective::Type, embedding: 32, hidden: 32 };
+    let report = plan(&dir, &scenario, &PlanConfig { candidates: vec![2, 4, 6], k: 2, train, eval_samples: 500, seed: 3 }, false, Progress::Quiet).unwrap();
+    let config = DistillConfig { max_nodes: 16, max_classes: 24, rollouts: 600, seed: 1 };
+    let f = distill_plan(&dir, &config, 4000, 11).unwrap();
+    assert_eq!(f.sensors.len(), 2);
+    for s in &f.sensors {
+        assert!(s.nodes <= 16 && s.classes <= 24);
+        assert!(s.bytes <= 4096);
+        assert!(s.actions.argmax_agreement > 0.7, "sensor {}: agreement {}", s.sensor, s.actions.argmax_agreement);
+        let blob = std::fs::read(dir.join(&s.blob)).unwrap();
+        assert_eq!(runtime::decode(&blob).unwrap().sensor_id, s.sensor);
+    }
+    assert!(f.delta_entropy_bits.abs() < 0.05 + 3.0 * f.delta_std_error, "ΔH = {} ± {}", f.delta_entropy_bits, f.delta_std_error);
+
+    // The CLI's fsc evaluation is the same computation.
+    let model = Model::new(&scenario).unwrap();
+    let blobs = load_blobs(&dir, &model, &report.selected).unwrap();
+    let again = evaluate_controllers(&model, &blobs, Objective::Type, 4000, 11).unwrap();
+    assert_eq!(again.entropy_bits, f.fsc.entropy_bits);
+    let exe = env!("CARGO_BIN_EXE_imas2");
+    let o = Command::new(exe).args(["evaluate", "--plan", dir.to_str().unwrap(), "--controllers", "fsc", "--samples", "4000", "--seed", "11", "--json"]).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["entropy_bits"].as_f64().unwrap(), f.fsc.entropy_bits);
+
+    // inspect and export-graph.
+    let blob_path = dir.join(&f.sensors[0].blob);
+    let o = Command::new(exe).args(["inspect", blob_path.to_str().unwrap(), "--json"]).output().unwrap();
+    assert!(o.status.success());
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["sensor"], f.sensors[0].sensor);
+    assert_eq!(v["nodes"].as_u64().unwrap() as usize, f.sensors[0].nodes);
+    let dot = Command::new(exe).args(["export-graph", blob_path.to_str().unwrap(), "--format", "dot"]).output().unwrap();
+    assert!(String::from_utf8_lossy(&dot.stdout).starts_with("digraph"));
+    let pg = Command::new(exe).args(["export-graph", blob_path.to_str().unwrap(), "--format", "pg"]).output().unwrap();
+    assert_eq!(String::from_utf8_lossy(&pg.stdout).lines().count(), f.sensors[0].nodes);
+    let mut bad = std::fs::read(&blob_path).unwrap();
+    bad[10] ^= 0xff;
+    let bad_path = dir.join("bad.fsc");
+    std::fs::write(&bad_path, &bad).unwrap();
+    let o = Command::new(exe).args(["inspect", bad_path.to_str().unwrap()]).output().unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("CRC-32"), "{}", String::from_utf8_lossy(&o.stderr));
+    let _ = std::fs::remove_dir_all(&dir);
+}
