@@ -33,3 +33,8 @@ pub use decode::{decode, BlobError, Expected, Table};
 pub use prng::XorShift32;
 pub use shared::blob::{ControllerBody, Reading, SensorPose};
 pub use shared::{Observation, ViewAction};
+
+/// CRC-32/ISO-HDLC of `bytes`, the checksum that closes every blob.
+pub fn crc32(bytes: &[u8]) -> u32 {
+    shared::blob::CRC.checksum(bytes)
+}
