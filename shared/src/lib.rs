@@ -33,6 +33,8 @@ pub use observation::Observation;
 pub mod entropy;
 #[cfg(feature = "std")]
 pub mod filter;
+#[cfg(feature = "ipc")]
+pub mod messages;
 #[cfg(feature = "std")]
 pub mod model;
 #[cfg(feature = "std")]

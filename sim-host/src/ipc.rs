@@ -1,0 +1,393 @@
+//! The multi-process link: one `sensor-node` process per controller, in
+//! lockstep over iceoryx2 shared memory.
+//!
+//! Services (all under a configuration prefix unique to the run, so parallel
+//! runs never meet): per node `k`, a request publish-subscribe service
+//! `node-k/request` and its event `node-k/wake`; for all nodes together, the
+//! response service `responses` and its event `responses/wake`. Every limit
+//! (publishers, subscribers, buffers, notifiers, nodes) is set explicitly.
+//! Both sides sleep in a `WaitSet` on the event with a deadline: no busy
+//! polling.
+
+use std::io::Read;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use anyhow::{anyhow, bail, Context, Result};
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use shared::blob::Reading;
+use shared::messages::{NodeRequest, NodeResponse};
+use shared::{Observation, ViewAction};
+
+use crate::{Fault, Link, Reply};
+
+/// Files of this project in the shared-memory directory start with this.
+pub const PREFIX_STEM: &str = "imas2_";
+
+/// The iceoryx2 configuration of a run: default settings, our prefix.
+pub fn config(prefix: &str) -> Result<Config> {
+    let mut c = Config::default();
+    c.global.prefix = FileName::new(prefix.as_bytes()).map_err(|e| anyhow!("prefix '{prefix}': {e:?}"))?;
+    Ok(c)
+}
+
+/// A prefix no other run uses: stem, process id, start time.
+pub fn unique_prefix() -> String {
+    let nanos = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_nanos()).unwrap_or(0);
+    format!("{PREFIX_STEM}{}_{}_", std::process::id(), nanos % 1_000_000_000_000)
+}
+
+/// Removes shared-memory files left by runs whose host process is gone
+/// (a crashed or killed earlier run). Returns how many were removed.
+pub fn clean_stale(dir: &Path) -> usize {
+    let Ok(entries) = std::fs::read_dir(dir) else { return 0 };
+    let mut removed = 0;
+    for e in entries.flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        let Some(rest) = name.strip_prefix(PREFIX_STEM) else { continue };
+        let Some(pid) = rest.split('_').next().and_then(|p| p.parse::<u32>().ok()) else { continue };
+        if !Path::new(&format!("/proc/{pid}")).exists() && std::fs::remove_file(e.path()).is_ok() {
+            removed += 1;
+        }
+    }
+    removed
+}
+
+/// The service names of node `k`.
+pub fn request_service(k: usize) -> String {
+    format!("imas2/node-{k}/request")
+}
+/// The wake-up event of node `k`.
+pub fn request_event(k: usize) -> String {
+    format!("imas2/node-{k}/wake")
+}
+/// The response service.
+pub const RESPONSE_SERVICE: &str = "imas2/responses";
+/// The response wake-up event.
+pub const RESPONSE_EVENT: &str = "imas2/responses/wake";
+
+/// Limits of the services, set by the host, which creates them.
+pub fn max_publishers(nodes: usize) -> usize {
+    // Restarted nodes need fresh publisher slots before the dead ones are reclaimed.
+    2 * nodes + 2
+}
+
+fn service_name(s: &str) -> Result<ServiceName> {
+    ServiceName::new(s).map_err(|e| anyhow!("service name '{s}': {e:?}"))
+}
+
+struct NodeProcess {
+    sensor: u32,
+    blob: PathBuf,
+    child: Option<Child>,
+    publisher: Publisher<ipc::Service, NodeRequest, ()>,
+    notifier: Notifier<ipc::Service>,
+    alive: bool,
+}
+
+/// The host side of the multi-process link.
+pub struct IpcLink {
+    prefix: String,
+    fingerprint: u64,
+    node_exe: PathBuf,
+    deadline: Duration,
+    restart: bool,
+    nodes: Vec<NodeProcess>,
+    subscriber: Subscriber<ipc::Service, NodeResponse, ()>,
+    listener: &'static Listener<ipc::Service>,
+    waitset: &'static WaitSet<ipc::Service>,
+    guard: WaitSetGuard<'static, 'static, ipc::Service>,
+    faults: Vec<Fault>,
+    episode: u32,
+    _node: Node<ipc::Service>,
+}
+
+impl IpcLink {
+    /// Creates the services and starts one `node_exe` per blob; returns once
+    /// every node is ready.
+    ///
+    /// # Errors
+    /// A node that exits before it is ready (for instance on a corrupt or
+    /// mismatched blob) is reported with its sensor id and its own message.
+    pub fn start(blobs: &[(u32, PathBuf)], fingerprint: u64, node_exe: &Path, deadline: Duration, restart: bool) -> Result<IpcLink> {
+        clean_stale(Path::new("/dev/shm"));
+        let prefix = unique_prefix();
+        let cfg = config(&prefix)?;
+        let node = NodeBuilder::new().config(&cfg).create::<ipc::Service>().map_err(|e| anyhow!("iceoryx2 node: {e:?}"))?;
+        let n = blobs.len();
+        let responses = node
+            .service_builder(&service_name(RESPONSE_SERVICE)?)
+            .publish_subscribe::<NodeResponse>()
+            .max_publishers(max_publishers(n))
+            .max_subscribers(1)
+            .subscriber_max_buffer_size(4 * n + 8)
+            .history_size(0)
+            .max_nodes(max_publishers(n) + 2)
+            .create()
+            .map_err(|e| anyhow!("response service: {e:?}"))?;
+        let subscriber = responses.subscriber_builder().create().map_err(|e| anyhow!("response subscriber: {e:?}"))?;
+        let wake = node
+            .service_builder(&service_name(RESPONSE_EVENT)?)
+            .event()
+            .max_notifiers(max_publishers(n))
+            .max_listeners(1)
+            .max_nodes(max_publishers(n) + 2)
+            .create()
+            .map_err(|e| anyhow!("response event: {e:?}"))?;
+        let listener: &'static Listener<ipc::Service> = Box::leak(Box::new(wake.listener_builder().create().map_err(|e| anyhow!("listener: {e:?}"))?));
+        let waitset: &'static WaitSet<ipc::Service> = Box::leak(Box::new(WaitSetBuilder::new().create::<ipc::Service>().map_err(|e| anyhow!("waitset: {e:?}"))?));
+        let guard = waitset.attach_notification(listener).map_err(|e| anyhow!("waitset attach: {e:?}"))?;
+        let mut nodes = Vec::with_capacity(n);
+        for (k, (sensor, blob)) in blobs.iter().enumerate() {
+            let req = node
+                .service_builder(&service_name(&request_service(k))?)
+                .publish_subscribe::<NodeRequest>()
+                .max_publishers(1)
+                .max_subscribers(2)
+                .subscriber_max_buffer_size(8)
+                .history_size(0)
+                .max_nodes(4)
+                .create()
+                .map_err(|e| anyhow!("request service of node {k}: {e:?}"))?;
+            let ev = node
+                .service_builder(&service_name(&request_event(k))?)
+                .event()
+                .max_notifiers(1)
+                .max_listeners(2)
+                .max_nodes(4)
+                .create()
+                .map_err(|e| anyhow!("request event of node {k}: {e:?}"))?;
+            nodes.push(NodeProcess {
+                sensor: *sensor,
+                blob: blob.clone(),
+                child: None,
+                publisher: req.publisher_builder().create().map_err(|e| anyhow!("publisher: {e:?}"))?,
+                notifier: ev.notifier_builder().create().map_err(|e| anyhow!("notifier: {e:?}"))?,
+                alive: false,
+            });
+        }
+        let mut link = IpcLink { prefix, fingerprint, node_exe: node_exe.to_path_buf(), deadline, restart, nodes, subscriber, listener, waitset, guard, faults: Vec::new(), episode: 0, _node: node };
+        for k in 0..n {
+            link.spawn(k)?;
+        }
+        link.await_ready(&(0..n).collect::<Vec<_>>())?;
+        Ok(link)
+    }
+
+    /// Process ids of the nodes (`None` for a dead one).
+    pub fn pids(&self) -> Vec<Option<u32>> {
+        self.nodes.iter().map(|p| p.child.as_ref().filter(|_| p.alive).map(|c| c.id())).collect()
+    }
+
+    fn spawn(&mut self, k: usize) -> Result<()> {
+        let p = &mut self.nodes[k];
+        let child = Command::new(&self.node_exe)
+            .args(["--prefix", &self.prefix, "--index", &k.to_string(), "--sensor", &p.sensor.to_string()])
+            .args(["--fingerprint", &format!("{:016x}", self.fingerprint), "--blob"])
+            .arg(&p.blob)
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .with_context(|| format!("starting {} for sensor {}", self.node_exe.display(), p.sensor))?;
+        p.child = Some(child);
+        p.alive = false;
+        Ok(())
+    }
+
+    /// Waits for READY from `which`; a node that exits first is an error with its message.
+    fn await_ready(&mut self, which: &[usize]) -> Result<()> {
+        let start = Instant::now();
+        let limit = Duration::from_secs(10);
+        let mut pending: Vec<usize> = which.to_vec();
+        while !pending.is_empty() {
+            self.wait(Duration::from_millis(50));
+            while let Some(sample) = self.subscriber.receive().map_err(|e| anyhow!("receive: {e:?}"))? {
+                let r = *sample;
+                if r.kind == NodeResponse::READY {
+                    pending.retain(|&k| k != r.node as usize);
+                    if let Some(p) = self.nodes.get_mut(r.node as usize) {
+                        p.alive = true;
+                    }
+                }
+            }
+            for &k in &pending {
+                let p = &mut self.nodes[k];
+                if let Some(child) = p.child.as_mut() {
+                    if let Some(status) = child.try_wait()? {
+                        let mut msg = String::new();
+                        if let Some(mut e) = child.stderr.take() {
+                            let _ = e.read_to_string(&mut msg);
+                        }
+                        bail!("sensor node {k} (sensor {}, blob {}) exited before it was ready ({status}): {}", p.sensor, p.blob.display(), msg.trim());
+                    }
+                }
+            }
+            if start.elapsed() > limit {
+                bail!("sensor nodes {pending:?} were not ready within {limit:?}");
+            }
+        }
+        Ok(())
+    }
+
+    fn wait(&self, timeout: Duration) {
+        let guard = &self.guard;
+        let listener = self.listener;
+        let _ = self.waitset.wait_and_process_once_with_timeout(
+            |id| {
+                if id.has_event_from(guard) {
+                    let _ = listener.try_wait(|_| {});
+                }
+                CallbackProgression::Continue
+            },
+            timeout,
+        );
+    }
+
+    fn send(&mut self, k: usize, request: NodeRequest) -> bool {
+        let p = &self.nodes[k];
+        p.publisher.send_copy(request).is_ok() && p.notifier.notify().is_ok()
+    }
+
+    /// Sends `requests` to the nodes that have one and collects the answers to `(episode, step)`.
+    fn exchange(&mut self, episode: u32, step: u32, requests: Vec<Option<NodeRequest>>) -> Vec<Reply> {
+        let n = self.nodes.len();
+        let mut replies = vec![Reply::Missing; n];
+        let mut waiting = vec![false; n];
+        for (k, r) in requests.into_iter().enumerate() {
+            if let Some(r) = r {
+                if self.nodes[k].alive && self.send(k, r) {
+                    waiting[k] = true;
+                }
+            }
+        }
+        let start = Instant::now();
+        while waiting.iter().any(|&w| w) {
+            let left = self.deadline.saturating_sub(start.elapsed());
+            if left.is_zero() {
+                break;
+            }
+            self.wait(left);
+            while let Ok(Some(sample)) = self.subscriber.receive() {
+                let r = *sample;
+                let k = r.node as usize;
+                if k >= n {
+                    continue;
+                }
+                if r.episode != episode || r.step != step || !waiting[k] {
+                    self.faults.push(Fault {
+                        episode,
+                        step: (step != u32::MAX).then_some(step),
+                        node: k,
+                        sensor: self.nodes[k].sensor,
+                        kind: "wrong_step".into(),
+                        detail: format!("answer for episode {} step {} ignored", r.episode, r.step as i64),
+                    });
+                    continue;
+                }
+                waiting[k] = false;
+                replies[k] = match (r.kind, ViewAction::from_index(r.action as usize)) {
+                    (NodeResponse::ACTION, Some(action)) => Reply::Answer { observation: (step != u32::MAX).then_some(Observation(r.observation as u16)), action },
+                    (NodeResponse::ERROR, _) => Reply::Refused,
+                    _ => Reply::Missing,
+                };
+            }
+        }
+        for k in (0..n).filter(|&k| waiting[k]) {
+            let p = &mut self.nodes[k];
+            let exited = p.child.as_mut().and_then(|c| c.try_wait().ok().flatten());
+            let (kind, detail) = match exited {
+                Some(status) => {
+                    p.alive = false;
+                    ("exited", format!("process exited ({status}); its sensor is left out"))
+                }
+                None => ("timeout", format!("no answer within {:?}", self.deadline)),
+            };
+            self.faults.push(Fault { episode, step: (step != u32::MAX).then_some(step), node: k, sensor: p.sensor, kind: kind.into(), detail });
+        }
+        replies
+    }
+
+    /// Asks every node to exit and waits for them.
+    pub fn shutdown(&mut self) {
+        for k in 0..self.nodes.len() {
+            let _ = self.send(k, NodeRequest { kind: NodeRequest::QUIT, episode: 0, step: 0, seed: 0, detected: 0, range_mm: 0, bearing_mrad: 0 });
+        }
+        for p in &mut self.nodes {
+            if let Some(mut c) = p.child.take() {
+                let t = Instant::now();
+                while t.elapsed() < Duration::from_secs(2) {
+                    if let Ok(Some(_)) = c.try_wait() {
+                        break;
+                    }
+                    std::thread::sleep(Duration::from_millis(5));
+                }
+                let _ = c.kill();
+                let _ = c.wait();
+            }
+        }
+    }
+}
+
+impl Drop for IpcLink {
+    fn drop(&mut self) {
+        self.shutdown();
+    }
+}
+
+impl Link for IpcLink {
+    fn begin_episode(&mut self, episode: u32) {
+        self.episode = episode;
+        if !self.restart {
+            return;
+        }
+        let dead: Vec<usize> = (0..self.nodes.len()).filter(|&k| !self.nodes[k].alive).collect();
+        for &k in &dead {
+            if let Some(mut c) = self.nodes[k].child.take() {
+                let _ = c.kill();
+                let _ = c.wait();
+            }
+            let ok = self.spawn(k).and_then(|_| self.await_ready(&[k]));
+            let detail = match &ok {
+                Ok(()) => "respawned".to_string(),
+                Err(e) => format!("respawn failed: {e}"),
+            };
+            self.faults.push(Fault { episode, step: None, node: k, sensor: self.nodes[k].sensor, kind: "restarted".into(), detail });
+        }
+    }
+
+    fn reset(&mut self, episode: u32, seeds: &[u32]) -> Vec<Reply> {
+        let requests = seeds
+            .iter()
+            .map(|&seed| Some(NodeRequest { kind: NodeRequest::RESET, episode, step: u32::MAX, seed, detected: 0, range_mm: 0, bearing_mrad: 0 }))
+            .collect();
+        self.exchange(episode, u32::MAX, requests)
+    }
+
+    fn step(&mut self, episode: u32, step: u32, readings: &[Option<Reading>]) -> Vec<Reply> {
+        let requests = readings
+            .iter()
+            .map(|r| {
+                r.map(|r| NodeRequest {
+                    kind: NodeRequest::STEP,
+                    episode,
+                    step,
+                    seed: 0,
+                    detected: r.detected as u32,
+                    range_mm: r.range_mm,
+                    bearing_mrad: r.bearing_mrad,
+                })
+            })
+            .collect();
+        self.exchange(episode, step, requests)
+    }
+
+    fn take_faults(&mut self) -> Vec<Fault> {
+        std::mem::take(&mut self.faults)
+    }
+}

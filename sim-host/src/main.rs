@@ -1,0 +1,116 @@
+//! `sim-host`: runs a distilled plan's controllers, one `sensor-node` process
+//! each (or in this process with `--in-process`), and fuses their observations.
+
+use std::io::Write;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+use anyhow::{bail, Context, Result};
+use clap::Parser;
+use shared::model::Model;
+use sim_host::{simulate, InProcess, Link, Summary};
+
+#[derive(Parser)]
+#[command(name = "sim-host", version, about = "Hardware-in-the-loop simulation of a distilled IMAS² plan.")]
+struct Args {
+    /// Plan directory (with blobs/ from `imas2 distill`).
+    #[arg(long)]
+    plan: PathBuf,
+    /// Episodes.
+    #[arg(long, default_value_t = 1000)]
+    episodes: usize,
+    /// Seed of the world (robot and sensor draws).
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Print the summary as JSON.
+    #[arg(long)]
+    json: bool,
+    /// Run the controllers in this process instead of one process each.
+    #[arg(long)]
+    in_process: bool,
+    /// Per-episode log, JSON lines, flushed after every episode.
+    #[arg(long)]
+    log: Option<PathBuf>,
+    /// Respawn a node that died, at the next episode.
+    #[arg(long)]
+    restart: bool,
+    /// How long to wait for every node's answer to a step.
+    #[arg(long, default_value_t = 250)]
+    deadline_ms: u64,
+    /// The sensor-node executable (default: beside this one).
+    #[arg(long)]
+    node_exe: Option<PathBuf>,
+}
+
+fn main() -> ExitCode {
+    match run(Args::parse()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(a: Args) -> Result<()> {
+    if a.episodes == 0 {
+        bail!("--episodes must be at least 1");
+    }
+    let (plan, scenario, _) = planner::plan::load_plan(&a.plan)?;
+    let model = Model::new(&scenario)?;
+    let sensors: Vec<usize> = plan.selected.iter().map(|id| model.sensor_index(*id).context("plan names a sensor the scenario lacks")).collect::<Result<_>>()?;
+    let mut log_file = match &a.log {
+        Some(p) => Some(std::io::BufWriter::new(std::fs::File::create(p).with_context(|| format!("creating {}", p.display()))?)),
+        None => None,
+    };
+    let log: Option<&mut dyn Write> = log_file.as_mut().map(|f| f as &mut dyn Write);
+    let summary = if a.in_process {
+        let blobs: Vec<(u32, Vec<u8>)> = plan
+            .selected
+            .iter()
+            .map(|id| {
+                let p = a.plan.join(format!("blobs/sensor-{id}.fsc"));
+                Ok((*id, std::fs::read(&p).with_context(|| format!("reading {} (run `imas2 distill` first)", p.display()))?))
+            })
+            .collect::<Result<_>>()?;
+        let mut link = InProcess::new(&blobs, model.fingerprint())?;
+        run_link(&model, &sensors, &mut link, &plan, &a, log, "in-process")?
+    } else {
+        let exe = match &a.node_exe {
+            Some(p) => p.clone(),
+            None => std::env::current_exe()?.with_file_name("sensor-node"),
+        };
+        let blobs: Vec<(u32, PathBuf)> = plan.selected.iter().map(|id| (*id, a.plan.join(format!("blobs/sensor-{id}.fsc")))).collect();
+        for (id, p) in &blobs {
+            if !p.exists() {
+                bail!("{} is missing for sensor {id} (run `imas2 distill --plan {}` first)", p.display(), a.plan.display());
+            }
+        }
+        let mut link = sim_host::ipc::IpcLink::start(&blobs, model.fingerprint(), &exe, Duration::from_millis(a.deadline_ms), a.restart)?;
+        for (k, pid) in link.pids().iter().enumerate() {
+            eprintln!("node {k}: sensor {}, pid {}", plan.selected[k], pid.map(|p| p.to_string()).unwrap_or_else(|| "-".into()));
+        }
+        run_link(&model, &sensors, &mut link, &plan, &a, log, "multi-process")?
+    };
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+    } else {
+        println!(
+            "{} episodes ({}), sensors {:?}: H = {:.4} ± {:.4} bits, accuracy {:.1} %, {} faults",
+            summary.episodes, summary.mode, summary.sensors, summary.entropy_bits, summary.std_error, 100.0 * summary.accuracy, summary.faults.len()
+        );
+        println!(
+            "step latency p50 {:.1} µs, p90 {:.1} µs, p99 {:.1} µs; {:.0} episodes/s",
+            summary.latency.p50_us, summary.latency.p90_us, summary.latency.p99_us, summary.episodes_per_second
+        );
+        for f in summary.faults.iter().take(20) {
+            println!("  fault: episode {} step {:?} node {} (sensor {}): {} — {}", f.episode, f.step, f.node, f.sensor, f.kind, f.detail);
+        }
+    }
+    Ok(())
+}
+
+fn run_link(model: &Model, sensors: &[usize], link: &mut dyn Link, plan: &planner::plan::PlanReport, a: &Args, log: Option<&mut dyn Write>, mode: &str) -> Result<Summary> {
+    simulate(model, sensors, link, plan.objective, a.episodes, a.seed, log, mode)
+}
