@@ -22,6 +22,7 @@
 #![deny(missing_docs)]
 
 pub mod ipc;
+pub mod node;
 
 use std::io::Write;
 use std::time::Instant;

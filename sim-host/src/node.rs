@@ -1,0 +1,134 @@
+//! The sensor-node process: one sensor's controller, run by the `runtime`
+//! crate exactly as on firmware, answering the simulator host over iceoryx2.
+//!
+//! [`main`] exits 2, with the decoder's error on stderr, when the blob is
+//! corrupt or belongs to another scenario or sensor.
+
+use std::process::ExitCode;
+use std::time::{Duration, Instant};
+
+use anyhow::{anyhow, Context, Result};
+use clap::Parser;
+use iceoryx2::prelude::*;
+use shared::blob::Reading;
+use shared::messages::{NodeRequest, NodeResponse};
+use crate::ipc::{config, request_event, request_service, RESPONSE_EVENT, RESPONSE_SERVICE};
+
+/// Command line of a sensor node (the host builds it).
+#[derive(Parser)]
+#[command(name = "sensor-node", about = "One sensor controller process of the simulator (started by sim-host).")]
+pub struct Args {
+    /// iceoryx2 prefix of the run.
+    #[arg(long)]
+    prefix: String,
+    /// Node index.
+    #[arg(long)]
+    index: u32,
+    /// Expected sensor id.
+    #[arg(long)]
+    sensor: u32,
+    /// Expected scenario fingerprint, hex.
+    #[arg(long)]
+    fingerprint: String,
+    /// The controller blob.
+    #[arg(long)]
+    blob: std::path::PathBuf,
+    /// Fault injection for tests: from this step on, answer with a wrong step number.
+    #[arg(long, hide = true)]
+    answer_wrong_step_at: Option<u32>,
+}
+
+/// Runs a sensor node from the process's command line.
+pub fn main() -> ExitCode {
+    let args = Args::parse();
+    let blob = match std::fs::read(&args.blob) {
+        Ok(b) => b,
+        Err(e) => {
+            eprintln!("blob {}: {e}", args.blob.display());
+            return ExitCode::from(2);
+        }
+    };
+    let fingerprint = u64::from_str_radix(&args.fingerprint, 16).ok();
+    let controller = match runtime::Controller::from_blob_expecting(&blob, runtime::Expected { scenario_fingerprint: fingerprint, sensor_id: Some(args.sensor) }) {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("blob {}: {e}", args.blob.display());
+            return ExitCode::from(2);
+        }
+    };
+    match serve(&args, controller) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("sensor-node {}: {e:#}", args.index);
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn name(s: &str) -> Result<ServiceName> {
+    ServiceName::new(s).map_err(|e| anyhow!("service name '{s}': {e:?}"))
+}
+
+fn serve(args: &Args, mut controller: runtime::Controller<'_>) -> Result<()> {
+    let cfg = config(&args.prefix)?;
+    let node = NodeBuilder::new().config(&cfg).create::<ipc::Service>().map_err(|e| anyhow!("iceoryx2 node: {e:?}"))?;
+    let k = args.index as usize;
+    let requests = node.service_builder(&name(&request_service(k))?).publish_subscribe::<NodeRequest>().open().map_err(|e| anyhow!("request service: {e:?}"))?;
+    let subscriber = requests.subscriber_builder().create().map_err(|e| anyhow!("subscriber: {e:?}"))?;
+    let wake = node.service_builder(&name(&request_event(k))?).event().open().map_err(|e| anyhow!("request event: {e:?}"))?;
+    let listener = wake.listener_builder().create().map_err(|e| anyhow!("listener: {e:?}"))?;
+    let responses = node.service_builder(&name(RESPONSE_SERVICE)?).publish_subscribe::<NodeResponse>().open().map_err(|e| anyhow!("response service: {e:?}"))?;
+    let publisher = responses.publisher_builder().create().map_err(|e| anyhow!("publisher: {e:?}"))?;
+    let host_wake = node.service_builder(&name(RESPONSE_EVENT)?).event().open().map_err(|e| anyhow!("response event: {e:?}"))?;
+    let notifier = host_wake.notifier_builder().create().map_err(|e| anyhow!("notifier: {e:?}"))?;
+    let answer = |r: NodeResponse| -> Result<()> {
+        publisher.send_copy(r).map_err(|e| anyhow!("send: {e:?}"))?;
+        notifier.notify().map_err(|e| anyhow!("notify: {e:?}"))?;
+        Ok(())
+    };
+    answer(NodeResponse { node: args.index, kind: NodeResponse::READY, episode: u32::MAX, step: u32::MAX, observation: 0, action: 0 })?;
+    let waitset = WaitSetBuilder::new().create::<ipc::Service>().map_err(|e| anyhow!("waitset: {e:?}"))?;
+    let guard = waitset.attach_notification(&listener).map_err(|e| anyhow!("attach: {e:?}"))?;
+    // A host that stops sending for this long is gone.
+    let idle_limit = Duration::from_secs(30);
+    let mut last = Instant::now();
+    loop {
+        waitset
+            .wait_and_process_once_with_timeout(
+                |id| {
+                    if id.has_event_from(&guard) {
+                        let _ = listener.try_wait(|_| {});
+                    }
+                    CallbackProgression::Continue
+                },
+                Duration::from_secs(1),
+            )
+            .map_err(|e| anyhow!("wait: {e:?}"))?;
+        while let Some(sample) = subscriber.receive().map_err(|e| anyhow!("receive: {e:?}"))? {
+            last = Instant::now();
+            let q = *sample;
+            let mut r = NodeResponse { node: args.index, kind: NodeResponse::ACTION, episode: q.episode, step: q.step, observation: 0, action: 0 };
+            match q.kind {
+                NodeRequest::RESET => r.action = controller.reset(q.seed).index() as u32,
+                NodeRequest::STEP => {
+                    let reading = Reading { detected: q.detected != 0, range_mm: q.range_mm, bearing_mrad: q.bearing_mrad };
+                    match controller.step(reading) {
+                        Ok(s) => {
+                            r.observation = s.observation.0 as u32;
+                            r.action = s.action.index() as u32;
+                        }
+                        Err(_) => r.kind = NodeResponse::ERROR,
+                    }
+                }
+                _ => return Ok(()),
+            }
+            if args.answer_wrong_step_at.is_some_and(|s| q.kind == NodeRequest::STEP && q.step >= s) {
+                r.step = r.step.wrapping_sub(1);
+            }
+            answer(r).context("answering the host")?;
+        }
+        if last.elapsed() > idle_limit {
+            return Ok(());
+        }
+    }
+}

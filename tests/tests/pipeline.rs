@@ -1,0 +1,51 @@
+//! The whole pipeline: a small plan, distilled, simulated with one process
+//! per sensor over iceoryx2 — identical to the in-process run and to the
+//! planner's own evaluation of the blobs.
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use planner::distill::{distill_plan, evaluate_controllers, load_blobs, DistillConfig};
+use planner::evaluate::Objective;
+use planner::plan::{plan, PlanConfig, Progress};
+use planner::train::{Estimator, TrainConfig};
+use shared::model::Model;
+use shared::scenario::builtin;
+use sim_host::ipc::IpcLink;
+use sim_host::{simulate, InProcess};
+
+#[test]
+fn plan_distil_simulate_multi_process_equals_in_process() {
+    let dir = std::env::temp_dir().join(format!("imas2-e2e-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let scenario = builtin("paper-stoch-small").unwrap();
+    let train = TrainConfig { iterations: 40, samples: 40, learning_rate: 3e-3, estimator: Estimator::Baseline, objective: Objective::Type, embedding: 16, hidden: 16 };
+    let report = plan(&dir, &scenario, &PlanConfig { candidates: vec![2, 4, 5, 6], k: 3, train, eval_samples: 300, seed: 2 }, false, Progress::Quiet).unwrap();
+    distill_plan(&dir, &DistillConfig { max_nodes: 12, max_classes: 16, rollouts: 300, seed: 1 }, 500, 1).unwrap();
+
+    let model = Model::new(&scenario).unwrap();
+    let sensors: Vec<usize> = report.selected.iter().map(|id| model.sensor_index(*id).unwrap()).collect();
+    let blobs: Vec<(u32, Vec<u8>)> = report.selected.iter().map(|id| (*id, std::fs::read(dir.join(format!("blobs/sensor-{id}.fsc"))).unwrap())).collect();
+    let episodes = 150;
+
+    let mut log_in = Vec::new();
+    let mut inproc = InProcess::new(&blobs, model.fingerprint()).unwrap();
+    let a = simulate(&model, &sensors, &mut inproc, Objective::Type, episodes, 9, Some(&mut log_in), "in-process").unwrap();
+
+    let paths: Vec<(u32, PathBuf)> = report.selected.iter().map(|id| (*id, dir.join(format!("blobs/sensor-{id}.fsc")))).collect();
+    let exe = PathBuf::from(env!("CARGO_BIN_EXE_e2e-sensor-node"));
+    let mut link = IpcLink::start(&paths, model.fingerprint(), &exe, Duration::from_secs(2), false).unwrap();
+    assert!(link.pids().iter().all(|p| p.is_some()), "one process per sensor");
+    let mut log_multi = Vec::new();
+    let b = simulate(&model, &sensors, &mut link, Objective::Type, episodes, 9, Some(&mut log_multi), "multi-process").unwrap();
+    drop(link);
+
+    assert!(a.faults.is_empty() && b.faults.is_empty(), "{:?}", b.faults);
+    assert_eq!(String::from_utf8(log_in).unwrap(), String::from_utf8(log_multi).unwrap(), "identical per-episode logs");
+    assert_eq!((a.entropy_bits, a.std_error, a.accuracy, &a.confusion, &a.sensors, a.episodes), (b.entropy_bits, b.std_error, b.accuracy, &b.confusion, &b.sensors, b.episodes));
+    // And the planner's host-side evaluation of the same blobs agrees exactly.
+    let ev = evaluate_controllers(&model, &load_blobs(&dir, &model, &report.selected).unwrap(), Objective::Type, episodes, 9).unwrap();
+    assert_eq!(ev.entropy_bits, a.entropy_bits);
+    assert!(b.latency.p50_us > 0.0 && b.episodes_per_second > 0.0);
+    let _ = std::fs::remove_dir_all(&dir);
+}
