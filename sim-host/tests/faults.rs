@@ -1,0 +1,148 @@
+//! Faults and bad input: a node killed mid-run, a corrupt blob, a node that
+//! answers for the wrong step, stale shared memory from a crashed run.
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::sync::OnceLock;
+use std::time::{Duration, Instant};
+
+use planner::distill::{distill_plan, DistillConfig};
+use planner::evaluate::Objective;
+use planner::plan::{plan, PlanConfig, Progress};
+use planner::train::{Estimator, TrainConfig};
+use shared::scenario::builtin;
+
+/// A small distilled plan, made once for all tests of this file.
+fn plan_dir() -> &'static Path {
+    static DIR: OnceLock<PathBuf> = OnceLock::new();
+    DIR.get_or_init(|| {
+        let dir = std::env::temp_dir().join(format!("imas2-faults-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let train = TrainConfig { iterations: 30, samples: 30, learning_rate: 3e-3, estimator: Estimator::Baseline, objective: Objective::Type, embedding: 16, hidden: 16 };
+        plan(&dir, &builtin("paper-det-small").unwrap(), &PlanConfig { candidates: vec![2, 4, 6], k: 3, train, eval_samples: 200, seed: 4 }, false, Progress::Quiet).unwrap();
+        distill_plan(&dir, &DistillConfig { max_nodes: 8, max_classes: 8, rollouts: 200, seed: 1 }, 200, 1).unwrap();
+        dir
+    })
+}
+
+fn copy_plan(name: &str) -> PathBuf {
+    let to = std::env::temp_dir().join(format!("imas2-faults-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&to);
+    let status = Command::new("cp").arg("-r").arg(plan_dir()).arg(&to).status().unwrap();
+    assert!(status.success());
+    to
+}
+
+fn sim_host() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_sim-host"));
+    c.args(["--node-exe", env!("CARGO_BIN_EXE_sensor-node")]);
+    c
+}
+
+#[test]
+fn a_killed_node_is_a_fault_and_is_respawned_with_restart() {
+    let dir = copy_plan("kill");
+    let log = dir.join("episodes.jsonl");
+    let mut child = sim_host()
+        .args(["--plan", dir.to_str().unwrap(), "--episodes", "400", "--seed", "3", "--json", "--restart", "--deadline-ms", "300", "--log", log.to_str().unwrap()])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // "node 1: sensor 4, pid 1234"
+    let stderr = BufReader::new(child.stderr.take().unwrap());
+    let mut pid = None;
+    for line in stderr.lines() {
+        let line = line.unwrap();
+        if line.starts_with("node 1:") {
+            pid = line.rsplit(' ').next().and_then(|p| p.parse::<u32>().ok());
+            break;
+        }
+    }
+    let pid = pid.expect("sim-host names its nodes' pids");
+    let started = Instant::now();
+    while std::fs::read_to_string(&log).map(|s| s.lines().count()).unwrap_or(0) < 20 {
+        assert!(started.elapsed() < Duration::from_secs(60), "no episodes logged");
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    assert!(Command::new("kill").args(["-9", &pid.to_string()]).status().unwrap().success());
+    let out = child.wait_with_output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stdout));
+    let summary: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let faults = summary["faults"].as_array().unwrap();
+    let kinds: Vec<&str> = faults.iter().filter(|f| f["node"] == 1).map(|f| f["kind"].as_str().unwrap()).collect();
+    assert!(kinds.contains(&"exited"), "{kinds:?}");
+    assert!(kinds.contains(&"restarted"), "{kinds:?}");
+    assert!(faults.iter().all(|f| f["node"] == 1), "only the killed node faulted: {faults:?}");
+    // No finished episode is lost, and the others carried on.
+    let lines: Vec<serde_json::Value> = std::fs::read_to_string(&log).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert_eq!(lines.len(), 400);
+    assert_eq!(summary["episodes"], 400);
+    let killed = lines.iter().find(|l| !l["faults"].as_array().unwrap().is_empty()).expect("an episode records the fault");
+    let sensor1 = &killed["sensors"][1]["observations"];
+    assert!(sensor1.as_array().unwrap().iter().any(|o| o.is_null()), "the dead node's observations are missing, not invented");
+    // After the restart the node is used again.
+    let last = lines.last().unwrap();
+    assert!(last["sensors"][1]["observations"].as_array().unwrap().iter().all(|o| !o.is_null()));
+}
+
+#[test]
+fn a_corrupt_blob_is_reported_before_any_episode() {
+    let dir = copy_plan("corrupt");
+    let blobs: Vec<PathBuf> = std::fs::read_dir(dir.join("blobs")).unwrap().map(|e| e.unwrap().path()).collect();
+    let victim = blobs.iter().find(|p| p.to_string_lossy().ends_with("sensor-4.fsc")).unwrap();
+    let mut bytes = std::fs::read(victim).unwrap();
+    bytes[12] ^= 0x40;
+    std::fs::write(victim, &bytes).unwrap();
+    let log = dir.join("episodes.jsonl");
+    let out = sim_host().args(["--plan", dir.to_str().unwrap(), "--episodes", "5", "--log", log.to_str().unwrap()]).output().unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("sensor 4") && err.contains("CRC-32"), "{err}");
+    assert_eq!(std::fs::read_to_string(&log).unwrap_or_default().lines().count(), 0, "no episode ran");
+    // A blob of another sensor under this sensor's name.
+    let dir = copy_plan("swapped");
+    std::fs::copy(dir.join("blobs/sensor-2.fsc"), dir.join("blobs/sensor-4.fsc")).unwrap();
+    let out = sim_host().args(["--plan", dir.to_str().unwrap(), "--episodes", "5"]).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("expected sensor 4"), "{err}");
+}
+
+#[test]
+fn answers_for_the_wrong_step_are_faults_not_observations() {
+    let dir = copy_plan("late");
+    // A wrapper that makes node 2 answer with a wrong step number from step 5 on.
+    let script = dir.join("node.sh");
+    std::fs::write(
+        &script,
+        format!("#!/bin/sh\ncase \"$*\" in *\"--index 2 \"*) exec {} \"$@\" --answer-wrong-step-at 5;; esac\nexec {} \"$@\"\n", env!("CARGO_BIN_EXE_sensor-node"), env!("CARGO_BIN_EXE_sensor-node")),
+    )
+    .unwrap();
+    Command::new("chmod").arg("+x").arg(&script).status().unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_sim-host"))
+        .args(["--plan", dir.to_str().unwrap(), "--episodes", "3", "--json", "--deadline-ms", "100", "--node-exe", script.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let summary: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let faults = summary["faults"].as_array().unwrap();
+    assert!(faults.iter().any(|f| f["node"] == 2 && f["kind"] == "wrong_step"), "{faults:?}");
+    assert!(faults.iter().all(|f| f["node"] == 2), "{faults:?}");
+}
+
+#[test]
+fn stale_shared_memory_of_dead_runs_is_removed() {
+    let dir = std::env::temp_dir().join(format!("imas2-shm-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    // pid 999999999 does not exist; our own pid does.
+    let dead = dir.join("imas2_999999999_12_iox2_service_x");
+    let alive = dir.join(format!("imas2_{}_12_iox2_service_y", std::process::id()));
+    let other = dir.join("someone_else");
+    for f in [&dead, &alive, &other] {
+        std::fs::write(f, b"x").unwrap();
+    }
+    assert_eq!(sim_host::ipc::clean_stale(&dir), 1);
+    assert!(!dead.exists() && alive.exists() && other.exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}
