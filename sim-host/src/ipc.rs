@@ -42,8 +42,15 @@ pub fn unique_prefix() -> String {
     format!("{PREFIX_STEM}{}_{}_", std::process::id(), nanos % 1_000_000_000_000)
 }
 
-/// Removes shared-memory files left by runs whose host process is gone
-/// (a crashed or killed earlier run). Returns how many were removed.
+/// Where iceoryx2 keeps its files: shared memory, and the configuration's
+/// root directory (event sockets and management files).
+pub fn resource_dirs() -> Vec<PathBuf> {
+    let root = Config::default().global.root_path().to_string();
+    vec![PathBuf::from("/dev/shm"), PathBuf::from(root)]
+}
+
+/// Removes files of this project left in `dir` by runs whose host process is
+/// gone (a crashed or killed earlier run). Returns how many were removed.
 pub fn clean_stale(dir: &Path) -> usize {
     let Ok(entries) = std::fs::read_dir(dir) else { return 0 };
     let mut removed = 0;
@@ -99,9 +106,11 @@ pub struct IpcLink {
     restart: bool,
     nodes: Vec<NodeProcess>,
     subscriber: Subscriber<ipc::Service, NodeResponse, ()>,
-    listener: &'static Listener<ipc::Service>,
-    waitset: &'static WaitSet<ipc::Service>,
+    // Field order matters: the guard borrows the waitset and the listener, so it
+    // is declared (and therefore dropped) before the boxes it points into.
     guard: WaitSetGuard<'static, 'static, ipc::Service>,
+    waitset: Box<WaitSet<ipc::Service>>,
+    listener: Box<Listener<ipc::Service>>,
     faults: Vec<Fault>,
     episode: u32,
     _node: Node<ipc::Service>,
@@ -115,7 +124,9 @@ impl IpcLink {
     /// A node that exits before it is ready (for instance on a corrupt or
     /// mismatched blob) is reported with its sensor id and its own message.
     pub fn start(blobs: &[(u32, PathBuf)], fingerprint: u64, node_exe: &Path, deadline: Duration, restart: bool) -> Result<IpcLink> {
-        clean_stale(Path::new("/dev/shm"));
+        for dir in resource_dirs() {
+            clean_stale(&dir);
+        }
         let prefix = unique_prefix();
         let cfg = config(&prefix)?;
         let node = NodeBuilder::new().config(&cfg).create::<ipc::Service>().map_err(|e| anyhow!("iceoryx2 node: {e:?}"))?;
@@ -139,9 +150,14 @@ impl IpcLink {
             .max_nodes(max_publishers(n) + 2)
             .create()
             .map_err(|e| anyhow!("response event: {e:?}"))?;
-        let listener: &'static Listener<ipc::Service> = Box::leak(Box::new(wake.listener_builder().create().map_err(|e| anyhow!("listener: {e:?}"))?));
-        let waitset: &'static WaitSet<ipc::Service> = Box::leak(Box::new(WaitSetBuilder::new().create::<ipc::Service>().map_err(|e| anyhow!("waitset: {e:?}"))?));
-        let guard = waitset.attach_notification(listener).map_err(|e| anyhow!("waitset attach: {e:?}"))?;
+        let listener = Box::new(wake.listener_builder().create().map_err(|e| anyhow!("listener: {e:?}"))?);
+        let waitset = Box::new(WaitSetBuilder::new().create::<ipc::Service>().map_err(|e| anyhow!("waitset: {e:?}"))?);
+        // SAFETY: both boxes live in the IpcLink beside the guard, are never
+        // moved out or replaced, and are dropped after it (field order), so the
+        // references stay valid for as long as the guard exists.
+        let (w, l): (&'static WaitSet<ipc::Service>, &'static Listener<ipc::Service>) =
+            unsafe { (&*(waitset.as_ref() as *const WaitSet<ipc::Service>), &*(listener.as_ref() as *const Listener<ipc::Service>)) };
+        let guard = w.attach_notification(l).map_err(|e| anyhow!("waitset attach: {e:?}"))?;
         let mut nodes = Vec::with_capacity(n);
         for (k, (sensor, blob)) in blobs.iter().enumerate() {
             let req = node
@@ -171,7 +187,7 @@ impl IpcLink {
                 alive: false,
             });
         }
-        let mut link = IpcLink { prefix, fingerprint, node_exe: node_exe.to_path_buf(), deadline, restart, nodes, subscriber, listener, waitset, guard, faults: Vec::new(), episode: 0, _node: node };
+        let mut link = IpcLink { prefix, fingerprint, node_exe: node_exe.to_path_buf(), deadline, restart, nodes, subscriber, guard, waitset, listener, faults: Vec::new(), episode: 0, _node: node };
         for k in 0..n {
             link.spawn(k)?;
         }
@@ -237,7 +253,7 @@ impl IpcLink {
 
     fn wait(&self, timeout: Duration) {
         let guard = &self.guard;
-        let listener = self.listener;
+        let listener = &self.listener;
         let _ = self.waitset.wait_and_process_once_with_timeout(
             |id| {
                 if id.has_event_from(guard) {
