@@ -26,6 +26,7 @@ pub mod graph;
 pub mod lstm;
 pub mod plan;
 pub mod policy;
+pub mod report;
 pub mod scenarios;
 pub mod train;
 pub mod weights;

@@ -69,6 +69,14 @@ enum Command {
         #[arg(long, default_value_t = 0)]
         seed: u64,
     },
+    /// The whole pipeline: plan, distil, multi-process simulation (sim-host), report. Every stage resumes from --out.
+    Run(RunArgs),
+    /// Write DIR/report/index.html (and report.json) from what the stages left in DIR.
+    Report {
+        /// Run or plan directory.
+        #[arg(long)]
+        dir: std::path::PathBuf,
+    },
     /// Write a controller blob's graph as Graphviz (dot) or Cassandra's policy graph (pg).
     ExportGraph {
         /// The .fsc file.
@@ -93,6 +101,34 @@ enum Controllers {
     Lstm,
     /// The distilled blobs, run by the runtime crate.
     Fsc,
+}
+
+#[derive(Args)]
+struct RunArgs {
+    /// Built-in scenario name or TOML file.
+    #[arg(long)]
+    scenario: String,
+    /// Candidate sensor ids.
+    #[arg(long, default_value = "all")]
+    candidates: String,
+    /// Sensors to select.
+    #[arg(long)]
+    k: usize,
+    /// Output directory.
+    #[arg(long)]
+    out: std::path::PathBuf,
+    /// `quick` (minutes) or `paper` (N = 1000, M = 100).
+    #[arg(long, value_enum, default_value_t = Budget::Quick)]
+    budget: Budget,
+    /// Seed of every random draw.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Simulated episodes.
+    #[arg(long, default_value_t = 1000)]
+    episodes: usize,
+    /// No progress bars.
+    #[arg(long)]
+    quiet: bool,
 }
 
 #[derive(Args)]
@@ -400,6 +436,12 @@ fn run(cli: Cli) -> Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }),
         Command::Inspect { file, json } => inspect_command(&file, json),
+        Command::Run(a) => run_command(&a),
+        Command::Report { dir } => {
+            let index = planner::report::write_report(&dir)?;
+            println!("{}", index.display());
+            Ok(ExitCode::SUCCESS)
+        }
         Command::Golden { plan, out, episodes, seed } => {
             let (report, scenario, _) = planner::plan::load_plan(&plan)?;
             let model = Model::new(&scenario)?;
@@ -732,5 +774,58 @@ fn inspect_command(file: &std::path::Path, json: bool) -> Result<ExitCode> {
     } else {
         print!("{}", planner::graph::describe(&summary));
     }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn run_command(a: &RunArgs) -> Result<ExitCode> {
+    let scenario = load(&a.scenario)?;
+    let candidates = parse_sensor_ids(&a.candidates, &scenario)?;
+    let (train, eval_samples) = a.budget.settings();
+    let progress = if a.quiet { Progress::Quiet } else { Progress::Bar };
+    let dir = &a.out;
+    eprintln!("[1/4] plan: IMAS², {} of {:?}, {:?} budget", a.k, candidates, a.budget);
+    let config = PlanConfig { candidates, k: a.k, train, eval_samples, seed: a.seed };
+    let plan = planner::plan::plan(dir, &scenario, &config, true, progress)?;
+    eprintln!("[2/4] distil into finite-state controllers");
+    if !dir.join("fidelity.json").exists() {
+        let rollouts = if a.budget == Budget::Quick { 1000 } else { 2000 };
+        planner::distill::distill_plan(dir, &planner::distill::DistillConfig { max_nodes: 32, max_classes: 32, rollouts, seed: a.seed }, 2 * eval_samples, a.seed)?;
+    }
+    eprintln!("[3/4] simulate: one sensor-node process per controller, {} episodes", a.episodes);
+    let sim_json = dir.join("simulation.json");
+    if !sim_json.exists() {
+        let exe = std::env::current_exe()?.with_file_name("sim-host");
+        if !exe.exists() {
+            bail!("{} not found: build it beside imas2 with `cargo build --release -p sim-host`", exe.display());
+        }
+        let out = std::process::Command::new(&exe)
+            .args(["--plan".as_ref(), dir.as_os_str(), "--episodes".as_ref(), a.episodes.to_string().as_ref(), "--seed".as_ref(), a.seed.to_string().as_ref(), "--json".as_ref(), "--log".as_ref(), dir.join("episodes.jsonl").as_os_str()])
+            .stderr(std::process::Stdio::inherit())
+            .output()
+            .with_context(|| format!("running {}", exe.display()))?;
+        if !out.status.success() {
+            bail!("sim-host failed ({})", out.status);
+        }
+        planner::weights::write_atomically(&sim_json, &out.stdout)?;
+    }
+    eprintln!("[4/4] report");
+    let index = planner::report::write_report(dir)?;
+    let sim: serde_json::Value = serde_json::from_slice(&std::fs::read(&sim_json)?)?;
+    println!("scenario {}: selected {:?}", plan.scenario, plan.selected);
+    println!(
+        "  planner: H(Z|Y) = {:.4} ± {:.4} bits, accuracy {:.1} % ({} episodes)",
+        plan.evaluation.entropy_bits, plan.evaluation.std_error, 100.0 * plan.evaluation.accuracy, plan.evaluation.samples
+    );
+    println!(
+        "  simulation ({} episodes, {} faults): H = {:.4} ± {:.4} bits, accuracy {:.1} %, step p50 {:.0} µs",
+        sim["episodes"],
+        sim["faults"].as_array().map(|f| f.len()).unwrap_or(0),
+        sim["entropy_bits"].as_f64().unwrap_or(f64::NAN),
+        sim["std_error"].as_f64().unwrap_or(f64::NAN),
+        100.0 * sim["accuracy"].as_f64().unwrap_or(f64::NAN),
+        sim["latency"]["p50_us"].as_f64().unwrap_or(f64::NAN)
+    );
+    println!("  certificate: {}", plan.certificate.statement);
+    println!("  report: {}", index.display());
     Ok(ExitCode::SUCCESS)
 }

@@ -288,7 +288,10 @@ impl IpcLink {
             if left.is_zero() {
                 break;
             }
-            self.wait(left);
+            // Sleep on the event, but never longer than a short slice: once, under
+            // heavy load from concurrent runs, wake-ups of the host's listener were
+            // seen to go missing, and a lost wake-up must not cost a whole deadline.
+            self.wait(left.min(Duration::from_millis(5)));
             while let Ok(Some(sample)) = self.subscriber.receive() {
                 let r = *sample;
                 let k = r.node as usize;

@@ -1,0 +1,368 @@
+//! The HTML report of a run directory: `DIR/report/index.html` with SVG
+//! pictures, and the same numbers in `DIR/report/report.json`.
+//!
+//! Reads what the stages left: `plan.json`, `scenario.toml`,
+//! `training_curves.csv`, and when present `fidelity.json`, `blobs/` and
+//! `simulation.json` (the `sim-host --json` summary).
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use anyhow::{Context, Result};
+use plotters::prelude::*;
+use serde_json::json;
+use shared::model::Model;
+use shared::ViewAction;
+
+use crate::plan::PlanReport;
+use crate::weights::write_atomically;
+
+const PALETTE: [RGBColor; 10] = [
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+    RGBColor(214, 39, 40),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(127, 127, 127),
+    RGBColor(188, 189, 34),
+    RGBColor(23, 190, 207),
+];
+
+fn hex(c: RGBColor) -> String {
+    format!("#{:02x}{:02x}{:02x}", c.0, c.1, c.2)
+}
+
+/// The grid with obstacles, start cells, goals, all candidates, and the
+/// selected sensors numbered in selection order with their view regions.
+fn map_svg(scenario: &shared::scenario::Scenario, model: &Model, selected: &[u32]) -> String {
+    let cell = 44.0;
+    let (w, h) = (model.width() as f64, model.height() as f64);
+    let (left, top) = (30.0, 30.0);
+    let legend = 260.0;
+    let mut s = format!(
+        "<svg xmlns='http://www.w3.org/2000/svg' width='{}' height='{}' font-family='sans-serif' font-size='12'>\n<rect width='100%' height='100%' fill='white'/>\n",
+        left + w * cell + legend,
+        top + h * cell + 30.0
+    );
+    for x in 0..model.width() {
+        let _ = writeln!(s, "<text x='{}' y='{}' text-anchor='middle' fill='#555'>{x}</text>", left + (x as f64 + 0.5) * cell, top - 10.0);
+    }
+    for y in 0..model.height() {
+        let _ = writeln!(s, "<text x='{}' y='{}' text-anchor='middle' fill='#555'>{y}</text>", left - 14.0, top + (y as f64 + 0.6) * cell);
+    }
+    let starts: Vec<[i64; 2]> = scenario.start_cells().into_iter().filter(|c| c.1 > 0.0).map(|c| c.0).collect();
+    for y in 0..model.height() as i64 {
+        for x in 0..model.width() as i64 {
+            let fill = if scenario.grid.obstacles.contains(&[x, y]) {
+                "#444"
+            } else if starts.contains(&[x, y]) {
+                "#dff5df"
+            } else {
+                "#fafafa"
+            };
+            let _ = writeln!(s, "<rect x='{}' y='{}' width='{cell}' height='{cell}' fill='{fill}' stroke='#ccc'/>", left + x as f64 * cell, top + y as f64 * cell);
+        }
+    }
+    // View regions of the selected sensors (union of the four quadrants).
+    for (order, id) in selected.iter().enumerate() {
+        let sm = &model.sensors()[model.sensor_index(*id).expect("selected sensors exist")];
+        let color = hex(PALETTE[order % PALETTE.len()]);
+        let mut cells: Vec<u16> = ViewAction::ALL.iter().flat_map(|&a| sm.view_cells(a).to_vec()).collect();
+        cells.sort_unstable();
+        cells.dedup();
+        for c in cells {
+            let (x, y) = model.cell_xy(c);
+            let _ = writeln!(s, "<rect x='{}' y='{}' width='{cell}' height='{cell}' fill='{color}' fill-opacity='0.18'/>", left + x as f64 * cell, top + y as f64 * cell);
+        }
+    }
+    for (i, t) in scenario.types.iter().enumerate() {
+        let (cx, cy) = (left + (t.goal[0] as f64 + 0.5) * cell, top + (t.goal[1] as f64 + 0.5) * cell);
+        let fill = if i == 0 { "#c0392b" } else { "white" };
+        let _ = writeln!(s, "<polygon points='{},{} {},{} {},{}' fill='{fill}' stroke='#c0392b' stroke-width='2'/>", cx - 8.0, cy - 14.0, cx + 12.0, cy - 7.0, cx - 8.0, cy);
+        let _ = writeln!(s, "<line x1='{}' y1='{}' x2='{}' y2='{}' stroke='#c0392b' stroke-width='2'/>", cx - 8.0, cy - 14.0, cx - 8.0, cy + 14.0);
+    }
+    for sensor in &scenario.sensors {
+        let (cx, cy) = (left + (sensor.cell[0] as f64 + 0.5) * cell, top + (sensor.cell[1] as f64 + 0.5) * cell);
+        match selected.iter().position(|&x| x == sensor.id) {
+            Some(order) => {
+                let color = hex(PALETTE[order % PALETTE.len()]);
+                let _ = writeln!(s, "<circle cx='{cx}' cy='{cy}' r='15' fill='{color}' stroke='black' stroke-width='1.5'/>");
+                let _ = writeln!(s, "<text x='{cx}' y='{}' text-anchor='middle' fill='white' font-weight='bold'>{}</text>", cy + 4.0, sensor.id);
+                let _ = writeln!(s, "<text x='{}' y='{}' font-size='11' font-weight='bold'>#{}</text>", cx + 12.0, cy - 10.0, order + 1);
+            }
+            None => {
+                let _ = writeln!(s, "<circle cx='{cx}' cy='{cy}' r='12' fill='white' stroke='#777' stroke-dasharray='3,2'/>");
+                let _ = writeln!(s, "<text x='{cx}' y='{}' text-anchor='middle' fill='#555'>{}</text>", cy + 4.0, sensor.id);
+            }
+        }
+    }
+    let lx = left + w * cell + 20.0;
+    let blue = hex(PALETTE[0]);
+    let mut items: Vec<(Box<dyn Fn(f64) -> String>, String)> = vec![
+        (Box::new(move |y| format!("<rect x='{lx}' y='{}' width='18' height='14' fill='#444'/>", y - 8.0)), "obstacle".into()),
+        (Box::new(move |y| format!("<rect x='{lx}' y='{}' width='18' height='14' fill='#dff5df' stroke='#ccc'/>", y - 8.0)), "start cell".into()),
+    ];
+    for (i, t) in scenario.types.iter().enumerate() {
+        let fill = if i == 0 { "#c0392b" } else { "white" };
+        items.push((Box::new(move |y| format!("<rect x='{lx}' y='{}' width='18' height='14' fill='{fill}' stroke='#c0392b'/>", y - 8.0)), format!("goal of type '{}'", t.name)));
+    }
+    items.push((Box::new(move |y| format!("<circle cx='{}' cy='{y}' r='8' fill='white' stroke='#777' stroke-dasharray='3,2'/>", lx + 9.0)), "candidate sensor (id)".into()));
+    let b = blue.clone();
+    items.push((Box::new(move |y| format!("<circle cx='{}' cy='{y}' r='8' fill='{b}' stroke='black'/>", lx + 9.0)), "selected (#selection order)".into()));
+    items.push((Box::new(move |y| format!("<rect x='{lx}' y='{}' width='18' height='14' fill='{blue}' fill-opacity='0.25'/>", y - 8.0)), "its view cells (all 4 views)".into()));
+    for (i, (swatch, text)) in items.iter().enumerate() {
+        let y = top + 10.0 + 24.0 * i as f64;
+        let _ = writeln!(s, "{}<text x='{}' y='{}'>{}</text>", swatch(y), lx + 28.0, y + 4.0, esc(text));
+    }
+    s.push_str("</svg>\n");
+    s
+}
+
+fn moving_average(v: &[f64], window: usize) -> Vec<f64> {
+    let mut out = Vec::with_capacity(v.len());
+    let mut sum = 0.0;
+    for i in 0..v.len() {
+        sum += v[i];
+        if i >= window {
+            sum -= v[i - window];
+        }
+        out.push(sum / (i + 1).min(window) as f64);
+    }
+    out
+}
+
+/// Training curves, one panel per round.
+fn curves_svg(plan: &PlanReport, csv: &str) -> Result<String> {
+    let mut by: std::collections::BTreeMap<(usize, u32), Vec<f64>> = Default::default();
+    for line in csv.lines().skip(1) {
+        let f: Vec<&str> = line.split(',').collect();
+        if f.len() == 4 {
+            by.entry((f[0].parse()?, f[1].parse()?)).or_default().push(f[3].parse()?);
+        }
+    }
+    let rounds = plan.rounds.len().max(1);
+    let cols = rounds.min(3);
+    let rows = rounds.div_ceil(cols);
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (420 * cols as u32, 300 * rows as u32)).into_drawing_area();
+        root.fill(&WHITE)?;
+        let panels = root.split_evenly((rows, cols));
+        let ymax = by.values().flatten().cloned().fold(0.0f64, f64::max).max(0.05) * 1.05;
+        for (r, panel) in plan.rounds.iter().zip(panels.iter()) {
+            let series: Vec<(&u32, &Vec<f64>)> = by.iter().filter(|((round, _), _)| *round == r.round).map(|((_, s), v)| (s, v)).collect();
+            let n = series.iter().map(|s| s.1.len()).max().unwrap_or(1);
+            let mut chart = ChartBuilder::on(panel)
+                .caption(format!("round {} (chose sensor {})", r.round, r.chosen), ("sans-serif", 16))
+                .margin(8)
+                .x_label_area_size(32)
+                .y_label_area_size(48)
+                .build_cartesian_2d(0..n, 0.0..ymax)?;
+            chart.configure_mesh().x_desc("iteration").y_desc("H(Z|Y) bits").label_style(("sans-serif", 12)).draw()?;
+            for (i, (sensor, v)) in series.iter().enumerate() {
+                let color = PALETTE[i % PALETTE.len()];
+                let width = if **sensor == r.chosen { 3 } else { 1 };
+                let smooth = moving_average(v, (v.len() / 25).max(1));
+                chart
+                    .draw_series(LineSeries::new(smooth.into_iter().enumerate(), color.stroke_width(width)))?
+                    .label(format!("sensor {sensor}"))
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], color.stroke_width(2)));
+            }
+            chart.configure_series_labels().background_style(WHITE.mix(0.85)).border_style(BLACK).label_font(("sans-serif", 11)).position(SeriesLabelPosition::UpperRight).draw()?;
+        }
+        root.present()?;
+    }
+    Ok(svg)
+}
+
+/// Entropy and marginal gain against the number of selected sensors.
+fn greedy_svg(plan: &PlanReport) -> Result<String> {
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (640, 340)).into_drawing_area();
+        root.fill(&WHITE)?;
+        let k = plan.rounds.len();
+        let mut points = vec![(0usize, plan.prior_entropy_bits)];
+        points.extend(plan.rounds.iter().map(|r| (r.round, r.entropy_bits)));
+        let ymax = plan.prior_entropy_bits.max(0.05) * 1.1;
+        let mut chart = ChartBuilder::on(&root)
+            .caption("greedy progress", ("sans-serif", 18))
+            .margin(12)
+            .x_label_area_size(36)
+            .y_label_area_size(52)
+            .build_cartesian_2d(0..k, 0.0..ymax)?;
+        chart.configure_mesh().x_desc("sensors selected").y_desc("bits").x_labels(k + 1).label_style(("sans-serif", 12)).draw()?;
+        chart
+            .draw_series(plan.rounds.iter().map(|r| Rectangle::new([(r.round, 0.0), (r.round, r.gain_bits.max(0.0))], PALETTE[1].stroke_width(14))))?
+            .label("marginal gain Δ_i")
+            .legend(|(x, y)| Rectangle::new([(x, y - 5), (x + 14, y + 5)], PALETTE[1].filled()));
+        chart
+            .draw_series(LineSeries::new(points.clone(), PALETTE[0].stroke_width(3)))?
+            .label("H after i sensors")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], PALETTE[0].stroke_width(3)));
+        chart.draw_series(points.iter().map(|&(x, y)| Circle::new((x, y), 4, PALETTE[0].filled())))?;
+        chart.configure_series_labels().background_style(WHITE.mix(0.85)).border_style(BLACK).position(SeriesLabelPosition::UpperRight).draw()?;
+        root.present()?;
+    }
+    Ok(svg)
+}
+
+/// A confusion matrix as a heat map with counts.
+fn confusion_svg(names: &[String], confusion: &[Vec<u64>], title: &str) -> String {
+    let n = names.len();
+    let (cell, left, top) = (90.0, 110.0, 60.0);
+    let mut s = format!(
+        "<svg xmlns='http://www.w3.org/2000/svg' width='{}' height='{}' font-family='sans-serif' font-size='13'>\n<rect width='100%' height='100%' fill='white'/>\n<text x='{}' y='22' text-anchor='middle' font-size='15'>{title}</text>\n",
+        left + n as f64 * cell + 20.0,
+        top + n as f64 * cell + 40.0,
+        left + n as f64 * cell / 2.0
+    );
+    let _ = writeln!(s, "<text x='{}' y='44' text-anchor='middle' fill='#555'>estimated type</text>", left + n as f64 * cell / 2.0);
+    let _ = writeln!(s, "<text x='16' y='{}' transform='rotate(-90 16 {})' text-anchor='middle' fill='#555'>true type</text>", top + n as f64 * cell / 2.0, top + n as f64 * cell / 2.0);
+    for (i, row) in confusion.iter().enumerate() {
+        let total: u64 = row.iter().sum::<u64>().max(1);
+        let _ = writeln!(s, "<text x='{}' y='{}' text-anchor='end'>{}</text>", left - 8.0, top + (i as f64 + 0.55) * cell, names[i]);
+        for (j, &v) in row.iter().enumerate() {
+            let share = v as f64 / total as f64;
+            let shade = (255.0 - 200.0 * share) as u8;
+            let _ = writeln!(s, "<rect x='{}' y='{}' width='{cell}' height='{cell}' fill='rgb({shade},{shade},255)' stroke='#888'/>", left + j as f64 * cell, top + i as f64 * cell);
+            let color = if share > 0.6 { "white" } else { "black" };
+            let _ = writeln!(s, "<text x='{}' y='{}' text-anchor='middle' fill='{color}'>{v}</text>", left + (j as f64 + 0.5) * cell, top + (i as f64 + 0.45) * cell);
+            let _ = writeln!(s, "<text x='{}' y='{}' text-anchor='middle' fill='{color}' font-size='11'>{:.1} %</text>", left + (j as f64 + 0.5) * cell, top + (i as f64 + 0.68) * cell, 100.0 * share);
+        }
+    }
+    for (j, name) in names.iter().enumerate() {
+        let _ = writeln!(s, "<text x='{}' y='{}' text-anchor='middle'>{name}</text>", left + (j as f64 + 0.5) * cell, top + n as f64 * cell + 18.0);
+    }
+    s.push_str("</svg>\n");
+    s
+}
+
+fn esc(s: &str) -> String {
+    s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;")
+}
+
+/// Writes `DIR/report/`. Returns the path of `index.html`.
+pub fn write_report(dir: &Path) -> Result<std::path::PathBuf> {
+    let (plan, scenario, _) = crate::plan::load_plan(dir)?;
+    let model = Model::new(&scenario)?;
+    let out = dir.join("report");
+    std::fs::create_dir_all(out.join("graphs"))?;
+    let csv = std::fs::read_to_string(dir.join("training_curves.csv")).context("reading training_curves.csv")?;
+    write_atomically(&out.join("map.svg"), map_svg(&scenario, &model, &plan.selected).as_bytes())?;
+    write_atomically(&out.join("curves.svg"), curves_svg(&plan, &csv)?.as_bytes())?;
+    write_atomically(&out.join("greedy.svg"), greedy_svg(&plan)?.as_bytes())?;
+    let fidelity: Option<serde_json::Value> = std::fs::read(dir.join("fidelity.json")).ok().and_then(|b| serde_json::from_slice(&b).ok());
+    let simulation: Option<serde_json::Value> = std::fs::read(dir.join("simulation.json")).ok().and_then(|b| serde_json::from_slice(&b).ok());
+    let e = &plan.evaluation;
+    let (confusion, confusion_title): (Vec<Vec<u64>>, String) = match &simulation {
+        Some(sim) => (serde_json::from_value(sim["confusion"].clone())?, format!("simulation, {} episodes", sim["episodes"])),
+        None => (e.confusion.clone(), format!("planner evaluation, {} episodes", e.samples)),
+    };
+    write_atomically(&out.join("confusion.svg"), confusion_svg(model.type_names(), &confusion, &confusion_title).as_bytes())?;
+
+    let mut graphs = Vec::new();
+    let has_dot = std::process::Command::new("dot").arg("-V").output().is_ok();
+    for id in &plan.selected {
+        let path = dir.join(format!("blobs/sensor-{id}.fsc"));
+        let Ok(bytes) = std::fs::read(&path) else { continue };
+        let body = runtime::decode(&bytes).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        let dot_path = out.join(format!("graphs/sensor-{id}.dot"));
+        write_atomically(&dot_path, crate::graph::dot(&body).as_bytes())?;
+        let svg_path = out.join(format!("graphs/sensor-{id}.svg"));
+        let rendered = has_dot && std::process::Command::new("dot").arg("-Tsvg").arg(&dot_path).arg("-o").arg(&svg_path).status().map(|s| s.success()).unwrap_or(false);
+        graphs.push((*id, rendered));
+    }
+
+    let mut h = String::new();
+    let _ = write!(
+        h,
+        "<!doctype html><html><head><meta charset='utf-8'><title>IMAS² report: {name}</title><style>\
+body{{font-family:sans-serif;max-width:1300px;margin:24px auto;padding:0 16px;color:#222}}\
+table{{border-collapse:collapse;margin:8px 0 20px}}td,th{{border:1px solid #ccc;padding:4px 10px;text-align:right}}\
+th{{background:#f0f0f0}}td:first-child,th:first-child{{text-align:left}}img{{max-width:100%;border:1px solid #eee}}\
+.ok{{color:#1a7f37}}.bad{{color:#b3261e}}</style></head><body>\n<h1>IMAS² report: {name}</h1>\n",
+        name = esc(&plan.scenario)
+    );
+    let _ = writeln!(
+        h,
+        "<p>Selected <b>{:?}</b> of candidates {:?} (k = {}), objective <code>{:?}</code>. With no sensor H = {:.4} bits; with the selection \
+<b>{:.4} ± {:.4} bits</b>, MAP accuracy <b>{:.1} %</b> ({} evaluation episodes). Scenario fingerprint {}.</p>",
+        plan.selected, plan.candidates, plan.k, plan.objective, plan.prior_entropy_bits, e.entropy_bits, e.std_error, 100.0 * e.accuracy, e.samples, plan.scenario_fingerprint
+    );
+    let _ = writeln!(h, "<h2>The world and the selection</h2><img src='map.svg' alt='grid map'>");
+    let _ = writeln!(h, "<h2>Greedy progress</h2><img src='greedy.svg' alt='greedy progress'>");
+    let cert = &plan.certificate;
+    let _ = writeln!(
+        h,
+        "<p>Gains non-increasing (Prop. 1): <b class='{}'>{}</b>. Ratios Δ<sub>i</sub>/Δ<sub>i+1</sub> = {:?} against the bound (k+1)/k = {:.3}: <b class='{}'>{}</b>. {}</p>",
+        if cert.gains_non_increasing { "ok" } else { "bad" },
+        if cert.gains_non_increasing { "yes" } else { "no" },
+        cert.ratios.iter().map(|r| (r * 1000.0).round() / 1000.0).collect::<Vec<_>>(),
+        cert.ratio_bound,
+        if cert.holds { "ok" } else { "bad" },
+        if cert.holds { "condition holds" } else { "condition fails" },
+        esc(&cert.statement)
+    );
+    let _ = writeln!(h, "<table><tr><th>round</th><th>chosen</th><th>H (bits)</th><th>gain (bits)</th><th>every candidate: sensor H</th></tr>");
+    for r in &plan.rounds {
+        let all: Vec<String> = r.candidates.iter().map(|c| format!("{} {:.3}", c.sensor, c.entropy_bits)).collect();
+        let _ = writeln!(h, "<tr><td>{}</td><td>{}</td><td>{:.4}</td><td>{:.4}</td><td>{}</td></tr>", r.round, r.chosen, r.entropy_bits, r.gain_bits, all.join(", "));
+    }
+    let _ = writeln!(h, "</table><h2>Training curves</h2><p>Batch estimate of H(Z|Y) per policy-gradient iteration (moving average), every candidate of every round; the chosen one is thicker. Median {:.2} ms per iteration.</p><img src='curves.svg' alt='training curves'>", plan.ms_per_iteration);
+    let _ = writeln!(h, "<h2>Inference</h2><img src='confusion.svg' alt='confusion matrix'>");
+    if let Some(sim) = &simulation {
+        let _ = writeln!(
+            h,
+            "<p>Hardware-in-the-loop simulation ({}): {} episodes, H = {:.4} ± {:.4} bits, accuracy {:.1} %, {} faults, step latency p50 {:.1} µs / p99 {:.1} µs, {:.0} episodes/s.</p>",
+            sim["mode"].as_str().unwrap_or("?"),
+            sim["episodes"],
+            sim["entropy_bits"].as_f64().unwrap_or(f64::NAN),
+            sim["std_error"].as_f64().unwrap_or(f64::NAN),
+            100.0 * sim["accuracy"].as_f64().unwrap_or(f64::NAN),
+            sim["faults"].as_array().map(|f| f.len()).unwrap_or(0),
+            sim["latency"]["p50_us"].as_f64().unwrap_or(f64::NAN),
+            sim["latency"]["p99_us"].as_f64().unwrap_or(f64::NAN),
+            sim["episodes_per_second"].as_f64().unwrap_or(f64::NAN)
+        );
+    }
+    if let Some(f) = &fidelity {
+        let _ = writeln!(h, "<h2>Distilled controllers: LSTM vs FSC</h2><table><tr><th>sensor</th><th>nodes</th><th>classes</th><th>bytes</th><th>action agreement</th><th>mean TV distance</th><th>graph</th></tr>");
+        for s in f["sensors"].as_array().into_iter().flatten() {
+            let id = s["sensor"].as_u64().unwrap_or(0) as u32;
+            let link = match graphs.iter().find(|g| g.0 == id) {
+                Some((_, true)) => format!("<a href='graphs/sensor-{id}.svg'>svg</a> · <a href='graphs/sensor-{id}.dot'>dot</a>"),
+                Some((_, false)) => format!("<a href='graphs/sensor-{id}.dot'>dot</a> (install graphviz to render)"),
+                None => "—".into(),
+            };
+            let _ = writeln!(
+                h,
+                "<tr><td>{id}</td><td>{}</td><td>{}</td><td>{}</td><td>{:.1} %</td><td>{:.3}</td><td>{link}</td></tr>",
+                s["nodes"], s["classes"], s["bytes"], 100.0 * s["actions"]["argmax_agreement"].as_f64().unwrap_or(f64::NAN), s["actions"]["mean_total_variation"].as_f64().unwrap_or(f64::NAN)
+            );
+        }
+        let _ = writeln!(
+            h,
+            "</table><p>Plan with LSTMs: {:.4} ± {:.4} bits; with FSC blobs run by the runtime: {:.4} ± {:.4} bits; ΔH = {:+.4} ± {:.4} bits ({} episodes, same seed).</p>",
+            f["lstm"]["entropy_bits"].as_f64().unwrap_or(f64::NAN),
+            f["lstm"]["std_error"].as_f64().unwrap_or(f64::NAN),
+            f["fsc"]["entropy_bits"].as_f64().unwrap_or(f64::NAN),
+            f["fsc"]["std_error"].as_f64().unwrap_or(f64::NAN),
+            f["delta_entropy_bits"].as_f64().unwrap_or(f64::NAN),
+            f["delta_std_error"].as_f64().unwrap_or(f64::NAN),
+            f["samples"]
+        );
+    }
+    h.push_str("</body></html>\n");
+    let index = out.join("index.html");
+    write_atomically(&index, h.as_bytes())?;
+    let numbers = json!({
+        "scenario": plan.scenario, "selected": plan.selected, "prior_entropy_bits": plan.prior_entropy_bits,
+        "rounds": plan.rounds, "certificate": plan.certificate, "evaluation": plan.evaluation,
+        "ms_per_iteration": plan.ms_per_iteration, "fidelity": fidelity, "simulation": simulation,
+    });
+    write_atomically(&out.join("report.json"), serde_json::to_string_pretty(&numbers)?.as_bytes())?;
+    Ok(index)
+}
