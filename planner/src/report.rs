@@ -184,18 +184,25 @@ fn greedy_svg(plan: &PlanReport) -> Result<String> {
         let root = SVGBackend::with_string(&mut svg, (640, 340)).into_drawing_area();
         root.fill(&WHITE)?;
         let k = plan.rounds.len();
-        let mut points = vec![(0usize, plan.prior_entropy_bits)];
-        points.extend(plan.rounds.iter().map(|r| (r.round, r.entropy_bits)));
+        let mut points = vec![(0.0f64, plan.prior_entropy_bits)];
+        points.extend(plan.rounds.iter().map(|r| (r.round as f64, r.entropy_bits)));
         let ymax = plan.prior_entropy_bits.max(0.05) * 1.1;
         let mut chart = ChartBuilder::on(&root)
             .caption("greedy progress", ("sans-serif", 18))
             .margin(12)
             .x_label_area_size(36)
             .y_label_area_size(52)
-            .build_cartesian_2d(0..k, 0.0..ymax)?;
-        chart.configure_mesh().x_desc("sensors selected").y_desc("bits").x_labels(k + 1).label_style(("sans-serif", 12)).draw()?;
+            .build_cartesian_2d(-0.3..k as f64 + 0.5, 0.0..ymax)?;
         chart
-            .draw_series(plan.rounds.iter().map(|r| Rectangle::new([(r.round, 0.0), (r.round, r.gain_bits.max(0.0))], PALETTE[1].stroke_width(14))))?
+            .configure_mesh()
+            .x_desc("sensors selected")
+            .y_desc("bits")
+            .x_labels(k + 2)
+            .x_label_formatter(&|x| if (x - x.round()).abs() < 1e-6 && *x >= 0.0 { format!("{}", x.round()) } else { String::new() })
+            .label_style(("sans-serif", 12))
+            .draw()?;
+        chart
+            .draw_series(plan.rounds.iter().map(|r| Rectangle::new([(r.round as f64 - 0.18, 0.0), (r.round as f64 + 0.18, r.gain_bits.max(0.0))], PALETTE[1].mix(0.8).filled())))?
             .label("marginal gain Δ_i")
             .legend(|(x, y)| Rectangle::new([(x, y - 5), (x + 14, y + 5)], PALETTE[1].filled()));
         chart

@@ -1,0 +1,33 @@
+//! The report of a small plan: every picture is written, is SVG, and is referenced by index.html.
+
+use planner::distill::{distill_plan, DistillConfig};
+use planner::evaluate::Objective;
+use planner::plan::{plan, PlanConfig, Progress};
+use planner::train::{Estimator, TrainConfig};
+use shared::scenario::builtin;
+
+#[test]
+fn report_has_every_picture() {
+    let dir = std::env::temp_dir().join(format!("imas2-report-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let train = TrainConfig { iterations: 20, samples: 30, learning_rate: 3e-3, estimator: Estimator::Paper, objective: Objective::Type, embedding: 16, hidden: 16 };
+    let p = plan(&dir, &builtin("paper-det-large").unwrap(), &PlanConfig { candidates: vec![2, 3, 4], k: 2, train, eval_samples: 200, seed: 1 }, false, Progress::Quiet).unwrap();
+    distill_plan(&dir, &DistillConfig { max_nodes: 6, max_classes: 6, rollouts: 100, seed: 1 }, 200, 1).unwrap();
+    let index = planner::report::write_report(&dir).unwrap();
+    let html = std::fs::read_to_string(&index).unwrap();
+    for svg in ["map.svg", "curves.svg", "greedy.svg", "confusion.svg"] {
+        assert!(html.contains(&format!("src='{svg}'")), "index.html shows {svg}");
+        let text = std::fs::read_to_string(dir.join("report").join(svg)).unwrap();
+        assert!(text.trim_start().starts_with("<svg") && text.trim_end().ends_with("</svg>"), "{svg} is an SVG document");
+    }
+    for id in &p.selected {
+        assert!(dir.join(format!("report/graphs/sensor-{id}.dot")).exists());
+        assert!(html.contains(&format!("graphs/sensor-{id}.")));
+    }
+    let map = std::fs::read_to_string(dir.join("report/map.svg")).unwrap();
+    assert!(map.contains(&format!("#{}", 1)) && map.contains("goal of type 'normal'"));
+    let numbers: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("report/report.json")).unwrap()).unwrap();
+    assert_eq!(numbers["selected"], serde_json::json!(p.selected));
+    assert!(numbers["fidelity"]["sensors"].as_array().unwrap().len() == 2);
+    let _ = std::fs::remove_dir_all(&dir);
+}
