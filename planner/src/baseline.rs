@@ -6,7 +6,7 @@ use std::path::Path;
 use std::time::Instant;
 
 use anyhow::{bail, Result};
-use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use indicatif::ProgressBar;
 use rand::{Rng, SeedableRng};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -101,18 +101,6 @@ pub struct BaselineReport {
     pub wall_seconds: f64,
 }
 
-fn bar(progress: Progress, total: u64, message: String) -> ProgressBar {
-    let bar = match progress {
-        Progress::Bar => ProgressBar::with_draw_target(Some(total), ProgressDrawTarget::stderr()),
-        Progress::Quiet => ProgressBar::hidden(),
-    };
-    bar.set_style(
-        ProgressStyle::with_template("{msg} [{bar:30}] {human_pos}/{human_len} iterations, ETA {eta}").expect("valid template").progress_chars("=> "),
-    );
-    bar.set_message(message);
-    bar
-}
-
 /// Trains `set` by IPG and evaluates it; writes `baseline.json`, the policies and the curve to `out` if given.
 #[allow(clippy::too_many_arguments)]
 pub fn ipg(
@@ -125,7 +113,7 @@ pub fn ipg(
     seed: u64,
     progress: Progress,
 ) -> Result<BaselineReport> {
-    let b = bar(progress, config.iterations as u64, format!("IPG {set:?}"));
+    let b = progress.bar(config.iterations as u64, format!("IPG {set:?}"));
     let report = ipg_with_bar(out, scenario, set, selector, config, eval_samples, seed, &b)?;
     b.finish_and_clear();
     Ok(report)
@@ -254,7 +242,7 @@ pub fn brute_force(
         true,
         progress,
     )?;
-    let b = bar(progress, (subsets.len() * config.iterations) as u64, format!("IPG on {} sets", subsets.len()));
+    let b = progress.bar((subsets.len() * config.iterations) as u64, format!("IPG on {} sets", subsets.len()));
     let sets: Vec<SetScore> = subsets
         .par_iter()
         .map(|set| {

@@ -164,13 +164,30 @@ struct Checkpoint {
     curve: Vec<f64>,
 }
 
-/// How `plan` reports progress.
+/// How long-running commands report progress.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Progress {
     /// A progress bar on stderr.
     Bar,
     /// Nothing.
     Quiet,
+}
+
+impl Progress {
+    /// A bar over `total` iterations (hidden when quiet), with ETA.
+    pub fn bar(self, total: u64, message: String) -> ProgressBar {
+        let bar = match self {
+            Progress::Bar => ProgressBar::with_draw_target(Some(total), ProgressDrawTarget::stderr()),
+            Progress::Quiet => ProgressBar::hidden(),
+        };
+        bar.set_style(
+            ProgressStyle::with_template("{msg} [{bar:30}] {human_pos}/{human_len} iterations, {elapsed} elapsed, ETA {eta}")
+                .expect("valid template")
+                .progress_chars("=> "),
+        );
+        bar.set_message(message);
+        bar
+    }
 }
 
 /// Runs IMAS² into `dir`. With `resume`, reuses the checkpoints a previous run
@@ -185,15 +202,7 @@ pub fn plan(dir: &Path, scenario: &Scenario, config: &PlanConfig, resume: bool, 
     let eval_seed = derive_seed(config.seed, EVAL, 0);
 
     let total: u64 = (0..config.k).map(|i| ((config.candidates.len() - i) * train.iterations) as u64).sum();
-    let bar = match progress {
-        Progress::Bar => ProgressBar::with_draw_target(Some(total), ProgressDrawTarget::stderr()),
-        Progress::Quiet => ProgressBar::hidden(),
-    };
-    bar.set_style(
-        ProgressStyle::with_template("{msg} [{bar:30}] {human_pos}/{human_len} iterations, {elapsed} elapsed, ETA {eta}")
-            .expect("valid template")
-            .progress_chars("=> "),
-    );
+    let bar = progress.bar(total, String::new());
 
     let mut selected: Vec<(u32, Lstm)> = Vec::new();
     let mut rounds = Vec::new();
