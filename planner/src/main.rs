@@ -126,6 +126,12 @@ struct RunArgs {
     /// Simulated episodes.
     #[arg(long, default_value_t = 1000)]
     episodes: usize,
+    /// Also train IPG baselines on the random and visibility sets (and --baseline-set), for a Table 1-style comparison.
+    #[arg(long)]
+    baselines: bool,
+    /// A fixed set for the IPG baseline, e.g. `1,3,5,6,7` (implies --baselines).
+    #[arg(long)]
+    baseline_set: Option<String>,
     /// No progress bars.
     #[arg(long)]
     quiet: bool,
@@ -807,6 +813,22 @@ fn run_command(a: &RunArgs) -> Result<ExitCode> {
             bail!("sim-host failed ({})", out.status);
         }
         planner::weights::write_atomically(&sim_json, &out.stdout)?;
+    }
+    if a.baselines || a.baseline_set.is_some() {
+        eprintln!("[+] IPG baselines on the same budgets and evaluation episodes");
+        let mut sets = vec![
+            ("random", planner::baseline::select(&scenario, &config.candidates, a.k, Selector::Random, a.seed)?),
+            ("visibility", planner::baseline::select(&scenario, &config.candidates, a.k, Selector::Visibility, a.seed)?),
+        ];
+        if let Some(spec) = &a.baseline_set {
+            sets.insert(0, ("fixed", parse_sensor_ids(spec, &scenario)?));
+        }
+        for (name, set) in sets {
+            let out = dir.join("baselines").join(name);
+            if !out.join("baseline.json").exists() {
+                planner::baseline::ipg(Some(&out), &scenario, &set, name, &train, eval_samples, a.seed, progress)?;
+            }
+        }
     }
     eprintln!("[4/4] report");
     let index = planner::report::write_report(dir)?;

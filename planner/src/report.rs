@@ -335,6 +335,23 @@ th{{background:#f0f0f0}}td:first-child,th:first-child{{text-align:left}}img{{max
             sim["episodes_per_second"].as_f64().unwrap_or(f64::NAN)
         );
     }
+    let mut baselines: Vec<crate::baseline::BaselineReport> = Vec::new();
+    if let Ok(entries) = std::fs::read_dir(dir.join("baselines")) {
+        let mut paths: Vec<_> = entries.flatten().map(|e| e.path().join("baseline.json")).filter(|p| p.exists()).collect();
+        paths.sort();
+        for p in paths {
+            baselines.push(serde_json::from_slice(&std::fs::read(&p)?).with_context(|| format!("reading {}", p.display()))?);
+        }
+    }
+    if !baselines.is_empty() {
+        let _ = writeln!(h, "<h2>IMAS² against independent policy gradient (Table 1 style)</h2><table><tr><th>method</th><th>set</th><th>H(Z|Y) bits</th><th>accuracy</th><th>ms / iteration</th></tr>");
+        let _ = writeln!(h, "<tr><td>IMAS²</td><td>{:?}</td><td>{:.4} ± {:.4}</td><td>{:.1} %</td><td>{:.2} (per candidate)</td></tr>", plan.selected, e.entropy_bits, e.std_error, 100.0 * e.accuracy, plan.ms_per_iteration);
+        for b in &baselines {
+            let be = &b.evaluation;
+            let _ = writeln!(h, "<tr><td>IPG, {} set</td><td>{:?}</td><td>{:.4} ± {:.4}</td><td>{:.1} %</td><td>{:.2} (all policies)</td></tr>", esc(&b.selector), b.set, be.entropy_bits, be.std_error, 100.0 * be.accuracy, b.ms_per_iteration);
+        }
+        let _ = writeln!(h, "</table><p>Same training budget, same final evaluation episodes (seed {}).</p>", plan.config.seed);
+    }
     if let Some(f) = &fidelity {
         let _ = writeln!(h, "<h2>Distilled controllers: LSTM vs FSC</h2><table><tr><th>sensor</th><th>nodes</th><th>classes</th><th>bytes</th><th>action agreement</th><th>mean TV distance</th><th>graph</th></tr>");
         for s in f["sensors"].as_array().into_iter().flatten() {
@@ -368,7 +385,7 @@ th{{background:#f0f0f0}}td:first-child,th:first-child{{text-align:left}}img{{max
     let numbers = json!({
         "scenario": plan.scenario, "selected": plan.selected, "prior_entropy_bits": plan.prior_entropy_bits,
         "rounds": plan.rounds, "certificate": plan.certificate, "evaluation": plan.evaluation,
-        "ms_per_iteration": plan.ms_per_iteration, "fidelity": fidelity, "simulation": simulation,
+        "ms_per_iteration": plan.ms_per_iteration, "fidelity": fidelity, "simulation": simulation, "baselines": baselines,
     });
     write_atomically(&out.join("report.json"), serde_json::to_string_pretty(&numbers)?.as_bytes())?;
     Ok(index)

@@ -13,6 +13,7 @@ fn report_has_every_picture() {
     let train = TrainConfig { iterations: 20, samples: 30, learning_rate: 3e-3, estimator: Estimator::Paper, objective: Objective::Type, embedding: 16, hidden: 16 };
     let p = plan(&dir, &builtin("paper-det-large").unwrap(), &PlanConfig { candidates: vec![2, 3, 4], k: 2, train, eval_samples: 200, seed: 1 }, false, Progress::Quiet).unwrap();
     distill_plan(&dir, &DistillConfig { max_nodes: 6, max_classes: 6, rollouts: 100, seed: 1 }, 200, 1).unwrap();
+    planner::baseline::ipg(Some(&dir.join("baselines/fixed")), &builtin("paper-det-large").unwrap(), &[3, 4], "fixed", &train, 200, 1, Progress::Quiet).unwrap();
     let index = planner::report::write_report(&dir).unwrap();
     let html = std::fs::read_to_string(&index).unwrap();
     for svg in ["map.svg", "curves.svg", "greedy.svg", "confusion.svg"] {
@@ -24,6 +25,7 @@ fn report_has_every_picture() {
         assert!(dir.join(format!("report/graphs/sensor-{id}.dot")).exists());
         assert!(html.contains(&format!("graphs/sensor-{id}.")));
     }
+    assert!(html.contains("IPG, fixed set") && html.contains("[3, 4]"), "the Table 1-style comparison is shown");
     let map = std::fs::read_to_string(dir.join("report/map.svg")).unwrap();
     assert!(map.contains(&format!("#{}", 1)) && map.contains("goal of type 'normal'"));
     let numbers: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("report/report.json")).unwrap()).unwrap();
