@@ -28,5 +28,7 @@ pub mod plan;
 pub mod policy;
 pub mod report;
 pub mod scenarios;
+#[cfg(feature = "torch")]
+pub mod torch_lstm;
 pub mod train;
 pub mod weights;
