@@ -48,6 +48,12 @@ fn iterations(c: &mut Criterion) {
     bench_iteration(c, "pg_iteration/M100_T15_H32_4_frozen", 15, &[2, 3, 6, 8], TrainConfig { hidden: 32, embedding: 32, ..paper });
     bench_iteration(c, "pg_iteration/M100_T15_H128_4_frozen", 15, &[2, 3, 6, 8], TrainConfig { hidden: 128, embedding: 128, ..paper });
     bench_iteration(c, "pg_iteration/trajectory_M100_T15_H64_4_frozen", 15, &[2, 3, 6, 8], TrainConfig { objective: Objective::Trajectory, ..paper });
+    #[cfg(feature = "torch")]
+    {
+        tch::set_num_threads(1);
+        let torch = TrainConfig { backend: planner::train::Backend::TorchCpu, ..paper };
+        bench_iteration(c, "pg_iteration/paper_M100_T15_H64_4_frozen_torch_cpu", 15, &[2, 3, 6, 8], torch);
+    }
 
     // What the pool saves: sampling 100 episodes of 4 frozen LSTM sensors.
     let (model, nets) = setup(15, &[2, 3, 6, 8], &paper);

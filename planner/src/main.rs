@@ -12,7 +12,7 @@ use planner::baseline::Selector;
 use planner::experiment::Budget;
 use planner::plan::{PlanConfig, Progress};
 use planner::policy::{SensingPolicy, SimplePolicy};
-use planner::train::{Estimator, TrainConfig};
+use planner::train::{Backend, Estimator, TrainConfig};
 use planner::scenarios::{load, parse_sensor_ids, render_map};
 use serde::Serialize;
 use shared::model::Model;
@@ -191,6 +191,12 @@ struct TrainArgs {
     /// Episodes scoring each trained candidate, and in the final evaluation.
     #[arg(long, default_value_t = 2000)]
     eval_samples: usize,
+    /// Gradient implementation: the native BPTT, or libtorch (needs a build with `--features torch`).
+    #[arg(long, value_enum, default_value_t = BackendArg::Native)]
+    backend: BackendArg,
+    /// Device of the torch backend.
+    #[arg(long, value_enum, default_value_t = DeviceArg::Cpu)]
+    device: DeviceArg,
     /// Seed of every random draw.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -212,11 +218,32 @@ impl TrainArgs {
             objective: self.objective,
             embedding: self.embedding,
             hidden: self.hidden,
+            backend: match (self.backend, self.device) {
+                (BackendArg::Native, _) => Backend::Native,
+                (BackendArg::Torch, DeviceArg::Cpu) => Backend::TorchCpu,
+                (BackendArg::Torch, DeviceArg::Cuda) => Backend::TorchCuda,
+            },
         }
     }
     fn progress(&self) -> Progress {
         if self.quiet { Progress::Quiet } else { Progress::Bar }
     }
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum BackendArg {
+    /// Hand-written BPTT.
+    Native,
+    /// libtorch autograd.
+    Torch,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum DeviceArg {
+    /// CPU.
+    Cpu,
+    /// The first CUDA device.
+    Cuda,
 }
 
 #[derive(Args)]
@@ -690,6 +717,7 @@ fn print_evaluation(report: &EvaluateReport<'_>, c: &CommonEval, elapsed: std::t
 }
 
 fn plan_command(a: &PlanArgs) -> Result<ExitCode> {
+    a.train.config().backend.check().map_err(anyhow::Error::msg)?;
     let scenario = load(&a.scenario)?;
     let candidates = parse_sensor_ids(&a.candidates, &scenario)?;
     let config = PlanConfig { candidates, k: a.k, train: a.train.config(), eval_samples: a.train.eval_samples, seed: a.train.seed };
@@ -722,6 +750,9 @@ fn fmt4(x: f64) -> String {
 }
 
 fn ipg_command(a: &IpgArgs) -> Result<ExitCode> {
+    if a.train.config().backend != Backend::Native {
+        bail!("--backend torch is only implemented for `imas2 plan`");
+    }
     let scenario = load(&a.scenario)?;
     let set = match (&a.set, a.selector) {
         (Some(s), None) => parse_sensor_ids(s, &scenario)?,
@@ -747,6 +778,9 @@ fn ipg_command(a: &IpgArgs) -> Result<ExitCode> {
 }
 
 fn brute_force_command(a: &BruteForceArgs) -> Result<ExitCode> {
+    if a.train.config().backend != Backend::Native {
+        bail!("--backend torch is only implemented for `imas2 plan`");
+    }
     let scenario = load(&a.scenario)?;
     let candidates = parse_sensor_ids(&a.candidates, &scenario)?;
     let report = planner::baseline::brute_force(&a.out, &scenario, &candidates, a.k, &a.train.config(), a.train.eval_samples, a.train.seed, a.train.progress())?;

@@ -77,3 +77,19 @@ impl TorchLstm {
         (logp, grad)
     }
 }
+
+/// `(log-probabilities, ∇J)` for a native [`Rollout`](crate::train::Rollout)
+/// of `lstm`, rebuilt from its recorded actions and observations.
+pub fn rollout_gradient(lstm: &Lstm, rollout: &crate::train::Rollout, observations: usize, weights: &[f32], device: Device) -> (Vec<f32>, Vec<f32>) {
+    let batch = rollout.trace.batch;
+    let steps = rollout.trace.steps;
+    let mut tokens = vec![crate::lstm::START_TOKEN; batch];
+    for t in 1..steps {
+        for b in 0..batch {
+            let i = (t - 1) * batch + b;
+            tokens.push(crate::lstm::token(rollout.actions[i], rollout.observations[i], observations));
+        }
+    }
+    let actions: Vec<u8> = rollout.actions.iter().map(|a| a.index() as u8).collect();
+    TorchLstm::from_native(lstm, device).gradient(&tokens, &actions, batch, weights)
+}

@@ -46,6 +46,40 @@ pub enum Estimator {
     Baseline,
 }
 
+/// Which implementation computes the policy gradient.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Backend {
+    /// The hand-written BPTT of [`crate::lstm`].
+    #[default]
+    Native,
+    /// libtorch autograd on the CPU (feature `torch`).
+    TorchCpu,
+    /// libtorch autograd on a CUDA device (feature `torch`).
+    TorchCuda,
+}
+
+impl Backend {
+    /// An error unless this build and machine can run the backend.
+    pub fn check(self) -> Result<(), String> {
+        match self {
+            Backend::Native => Ok(()),
+            #[cfg(feature = "torch")]
+            Backend::TorchCpu => Ok(()),
+            #[cfg(feature = "torch")]
+            Backend::TorchCuda => {
+                if tch::Cuda::is_available() {
+                    Ok(())
+                } else {
+                    Err("--device cuda: libtorch sees no CUDA device".into())
+                }
+            }
+            #[cfg(not(feature = "torch"))]
+            _ => Err("--backend torch: this build has no libtorch; run scripts/setup-libtorch.sh, then build with `--features torch`".into()),
+        }
+    }
+}
+
 /// Hyper-parameters of one training.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct TrainConfig {
@@ -63,12 +97,15 @@ pub struct TrainConfig {
     pub embedding: usize,
     /// LSTM hidden width.
     pub hidden: usize,
+    /// Gradient implementation.
+    #[serde(default)]
+    pub backend: Backend,
 }
 
 impl TrainConfig {
     /// The paper's settings: N = 1000, M = 100, lr = 0.001, widths 64.
     pub fn paper(objective: Objective, estimator: Estimator) -> TrainConfig {
-        TrainConfig { iterations: 1000, samples: 100, learning_rate: 1e-3, estimator, objective, embedding: 64, hidden: 64 }
+        TrainConfig { iterations: 1000, samples: 100, learning_rate: 1e-3, estimator, objective, embedding: 64, hidden: 64, backend: Backend::Native }
     }
 
     /// The LSTM shape for `model`.
@@ -381,9 +418,22 @@ impl<'a> CandidateTrainer<'a> {
         let h: Vec<f64> = (0..m)
             .map(|b| score(model, self.config.objective, pool, first + b, &[(self.sensor, &self.rollout)], b, &mut self.filter, &mut self.step).entropy_bits)
             .collect();
-        dlogits(&self.rollout, &weights(self.config.estimator, &h), &mut self.dlogits);
-        self.grad.fill(0.0);
-        self.lstm.backward(&self.rollout.trace, &self.rollout.table, &self.dlogits, &mut self.grad, &mut self.work);
+        let w = weights(self.config.estimator, &h);
+        match self.config.backend {
+            Backend::Native => {
+                dlogits(&self.rollout, &w, &mut self.dlogits);
+                self.grad.fill(0.0);
+                self.lstm.backward(&self.rollout.trace, &self.rollout.table, &self.dlogits, &mut self.grad, &mut self.work);
+            }
+            #[cfg(feature = "torch")]
+            Backend::TorchCpu | Backend::TorchCuda => {
+                let device = if self.config.backend == Backend::TorchCuda { tch::Device::Cuda(0) } else { tch::Device::Cpu };
+                let w: Vec<f32> = w.iter().map(|&x| x as f32).collect();
+                self.grad = crate::torch_lstm::rollout_gradient(&self.lstm, &self.rollout, model.observation_count(), &w, device).1;
+            }
+            #[cfg(not(feature = "torch"))]
+            Backend::TorchCpu | Backend::TorchCuda => unreachable!("Backend::check refuses torch backends without the feature"),
+        }
         self.adam.step(self.lstm.parameters_mut(), &self.grad);
         h.iter().sum::<f64>() / m as f64
     }

@@ -65,3 +65,28 @@ fn log_probabilities_and_gradients_agree() {
     assert!(e_grad <= 1e-4, "gradients differ: {e_grad}");
     assert!(native_grad.iter().any(|g| *g != 0.0));
 }
+
+#[test]
+fn short_trainings_with_either_backend_reach_the_same_entropy() {
+    use planner::train::{evaluate_on_pool, train_candidate, Backend};
+    tch::set_num_threads(1);
+    let model = Model::new(&builtin("paper-det-small").unwrap()).unwrap();
+    let sensor = model.sensor_index(4).unwrap();
+    let base = TrainConfig { iterations: 150, samples: 50, learning_rate: 3e-3, embedding: 32, hidden: 32, ..TrainConfig::paper(Objective::Type, Estimator::Baseline) };
+    let pool = Pool::generate(&model, 5, &[], 0, base.iterations * base.samples);
+    let eval = Pool::generate(&model, 77, &[], 0, 3000);
+    let mut results = Vec::new();
+    for backend in [Backend::Native, Backend::TorchCpu] {
+        let trained = train_candidate(&model, &pool, sensor, &TrainConfig { backend, ..base }, 1, &|| {});
+        let o = evaluate_on_pool(&model, Objective::Type, &eval, &[(sensor, &trained.lstm)]);
+        let h: Vec<f64> = o.iter().map(|o| o.entropy_bits).collect();
+        let mean = h.iter().sum::<f64>() / h.len() as f64;
+        let se = (h.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (h.len() - 1) as f64 / h.len() as f64).sqrt();
+        eprintln!("{backend:?}: H = {mean:.4} ± {se:.4} bits after training, {:.2} ms per iteration", trained.ms_per_iteration);
+        results.push((mean, se, trained.curve[0]));
+    }
+    let (a, b) = (results[0], results[1]);
+    assert_eq!(a.2, b.2, "the first iteration sees the same batch and the same initial policy");
+    assert!((a.0 - b.0).abs() < 3.0 * (a.1 * a.1 + b.1 * b.1).sqrt() + 0.01, "native {} vs torch {}", a.0, b.0);
+    assert!(a.0 < 0.56 && b.0 < 0.56, "both trained (untrained: about 0.565)");
+}

@@ -19,7 +19,7 @@ fn plan_dir() -> &'static Path {
     DIR.get_or_init(|| {
         let dir = std::env::temp_dir().join(format!("imas2-faults-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
-        let train = TrainConfig { iterations: 30, samples: 30, learning_rate: 3e-3, estimator: Estimator::Baseline, objective: Objective::Type, embedding: 16, hidden: 16 };
+        let train = TrainConfig { iterations: 30, samples: 30, learning_rate: 3e-3, estimator: Estimator::Baseline, objective: Objective::Type, embedding: 16, hidden: 16, backend: Default::default() };
         plan(&dir, &builtin("paper-det-small").unwrap(), &PlanConfig { candidates: vec![2, 4, 6], k: 3, train, eval_samples: 200, seed: 4 }, false, Progress::Quiet).unwrap();
         distill_plan(&dir, &DistillConfig { max_nodes: 8, max_classes: 8, rollouts: 200, seed: 1 }, 200, 1).unwrap();
         dir
