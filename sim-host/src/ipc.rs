@@ -92,6 +92,8 @@ struct NodeProcess {
     sensor: u32,
     blob: PathBuf,
     child: Option<Child>,
+    /// The end of the node's stderr, drained by a thread so a chatty node never blocks on a full pipe.
+    stderr: std::sync::Arc<std::sync::Mutex<String>>,
     publisher: Publisher<ipc::Service, NodeRequest, ()>,
     notifier: Notifier<ipc::Service>,
     alive: bool,
@@ -124,6 +126,7 @@ impl IpcLink {
     /// A node that exits before it is ready (for instance on a corrupt or
     /// mismatched blob) is reported with its sensor id and its own message.
     pub fn start(blobs: &[(u32, PathBuf)], fingerprint: u64, node_exe: &Path, deadline: Duration, restart: bool) -> Result<IpcLink> {
+        set_log_level(LogLevel::Error);
         for dir in resource_dirs() {
             clean_stale(&dir);
         }
@@ -182,6 +185,7 @@ impl IpcLink {
                 sensor: *sensor,
                 blob: blob.clone(),
                 child: None,
+                stderr: Default::default(),
                 publisher: req.publisher_builder().create().map_err(|e| anyhow!("publisher: {e:?}"))?,
                 notifier: ev.notifier_builder().create().map_err(|e| anyhow!("notifier: {e:?}"))?,
                 alive: false,
@@ -202,7 +206,7 @@ impl IpcLink {
 
     fn spawn(&mut self, k: usize) -> Result<()> {
         let p = &mut self.nodes[k];
-        let child = Command::new(&self.node_exe)
+        let mut child = Command::new(&self.node_exe)
             .args(["--prefix", &self.prefix, "--index", &k.to_string(), "--sensor", &p.sensor.to_string()])
             .args(["--fingerprint", &format!("{:016x}", self.fingerprint), "--blob"])
             .arg(&p.blob)
@@ -211,6 +215,27 @@ impl IpcLink {
             .stderr(Stdio::piped())
             .spawn()
             .with_context(|| format!("starting {} for sensor {}", self.node_exe.display(), p.sensor))?;
+        let buffer = std::sync::Arc::new(std::sync::Mutex::new(String::new()));
+        if let Some(mut pipe) = child.stderr.take() {
+            let sink = buffer.clone();
+            std::thread::spawn(move || {
+                let mut chunk = [0u8; 4096];
+                while let Ok(n) = pipe.read(&mut chunk) {
+                    if n == 0 {
+                        break;
+                    }
+                    if let Ok(mut s) = sink.lock() {
+                        s.push_str(&String::from_utf8_lossy(&chunk[..n]));
+                        if s.len() > 16_384 {
+                            let cut = s.len() - 8_192;
+                            let cut = (cut..s.len()).find(|&i| s.is_char_boundary(i)).unwrap_or(s.len());
+                            s.drain(..cut);
+                        }
+                    }
+                }
+            });
+        }
+        p.stderr = buffer;
         p.child = Some(child);
         p.alive = false;
         Ok(())
@@ -236,10 +261,9 @@ impl IpcLink {
                 let p = &mut self.nodes[k];
                 if let Some(child) = p.child.as_mut() {
                     if let Some(status) = child.try_wait()? {
-                        let mut msg = String::new();
-                        if let Some(mut e) = child.stderr.take() {
-                            let _ = e.read_to_string(&mut msg);
-                        }
+                        // Give the draining thread a moment to collect the last words.
+                        std::thread::sleep(Duration::from_millis(50));
+                        let msg = p.stderr.lock().map(|s| s.clone()).unwrap_or_default();
                         bail!("sensor node {k} (sensor {}, blob {}) exited before it was ready ({status}): {}", p.sensor, p.blob.display(), msg.trim());
                     }
                 }

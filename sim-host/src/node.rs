@@ -70,6 +70,7 @@ fn name(s: &str) -> Result<ServiceName> {
 }
 
 fn serve(args: &Args, mut controller: runtime::Controller<'_>) -> Result<()> {
+    set_log_level(LogLevel::Error);
     let cfg = config(&args.prefix)?;
     let node = NodeBuilder::new().config(&cfg).create::<ipc::Service>().map_err(|e| anyhow!("iceoryx2 node: {e:?}"))?;
     let k = args.index as usize;
@@ -101,7 +102,9 @@ fn serve(args: &Args, mut controller: runtime::Controller<'_>) -> Result<()> {
                     }
                     CallbackProgression::Continue
                 },
-                Duration::from_secs(1),
+                // Short slices: a lost wake-up (seen under heavy load) then costs
+                // milliseconds, not the host's whole deadline.
+                Duration::from_millis(5),
             )
             .map_err(|e| anyhow!("wait: {e:?}"))?;
         while let Some(sample) = subscriber.receive().map_err(|e| anyhow!("receive: {e:?}"))? {

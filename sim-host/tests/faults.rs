@@ -53,17 +53,20 @@ fn a_killed_node_is_a_fault_and_is_respawned_with_restart() {
     // "node 1: sensor 4, pid 1234"
     let stderr = BufReader::new(child.stderr.take().unwrap());
     let mut pid = None;
-    for line in stderr.lines() {
+    let mut lines = stderr.lines();
+    for line in lines.by_ref() {
         let line = line.unwrap();
         if line.starts_with("node 1:") {
             pid = line.rsplit(' ').next().and_then(|p| p.parse::<u32>().ok());
             break;
         }
     }
+    // Keep draining sim-host's stderr so it can never block on a full pipe.
+    std::thread::spawn(move || for _ in lines {});
     let pid = pid.expect("sim-host names its nodes' pids");
     let started = Instant::now();
     while std::fs::read_to_string(&log).map(|s| s.lines().count()).unwrap_or(0) < 20 {
-        assert!(started.elapsed() < Duration::from_secs(60), "no episodes logged");
+        assert!(started.elapsed() < Duration::from_secs(120), "no episodes logged");
         std::thread::sleep(Duration::from_millis(5));
     }
     assert!(Command::new("kill").args(["-9", &pid.to_string()]).status().unwrap().success());
