@@ -103,12 +103,13 @@ enum Controllers {
     Fsc,
 }
 
+/// What to select from, how many, and where the results go (`plan` and `run`).
 #[derive(Args)]
-struct RunArgs {
+struct SelectionArgs {
     /// Built-in scenario name or TOML file.
     #[arg(long)]
     scenario: String,
-    /// Candidate sensor ids.
+    /// Candidate sensor ids (`0-4`, `0,2,5`, `all`).
     #[arg(long, default_value = "all")]
     candidates: String,
     /// Sensors to select.
@@ -117,6 +118,21 @@ struct RunArgs {
     /// Output directory.
     #[arg(long)]
     out: std::path::PathBuf,
+}
+
+impl SelectionArgs {
+    /// The scenario and the candidate ids.
+    fn resolve(&self) -> Result<(Scenario, Vec<u32>)> {
+        let scenario = load(&self.scenario)?;
+        let candidates = parse_sensor_ids(&self.candidates, &scenario)?;
+        Ok((scenario, candidates))
+    }
+}
+
+#[derive(Args)]
+struct RunArgs {
+    #[command(flatten)]
+    selection: SelectionArgs,
     /// `quick` (minutes) or `paper` (N = 1000, M = 100).
     #[arg(long, value_enum, default_value_t = Budget::Quick)]
     budget: Budget,
@@ -248,18 +264,8 @@ enum DeviceArg {
 
 #[derive(Args)]
 struct PlanArgs {
-    /// Built-in scenario name or TOML file.
-    #[arg(long)]
-    scenario: String,
-    /// Candidate sensor ids (`0-4`, `0,2,5`, `all`).
-    #[arg(long, default_value = "all")]
-    candidates: String,
-    /// Sensors to select.
-    #[arg(long)]
-    k: usize,
-    /// Output directory.
-    #[arg(long)]
-    out: std::path::PathBuf,
+    #[command(flatten)]
+    selection: SelectionArgs,
     /// Continue an interrupted run in --out from its checkpoints.
     #[arg(long)]
     resume: bool,
@@ -718,10 +724,9 @@ fn print_evaluation(report: &EvaluateReport<'_>, c: &CommonEval, elapsed: std::t
 
 fn plan_command(a: &PlanArgs) -> Result<ExitCode> {
     a.train.config().backend.check().map_err(anyhow::Error::msg)?;
-    let scenario = load(&a.scenario)?;
-    let candidates = parse_sensor_ids(&a.candidates, &scenario)?;
-    let config = PlanConfig { candidates, k: a.k, train: a.train.config(), eval_samples: a.train.eval_samples, seed: a.train.seed };
-    let report = planner::plan::plan(&a.out, &scenario, &config, a.resume, a.train.progress())?;
+    let (scenario, candidates) = a.selection.resolve()?;
+    let config = PlanConfig { candidates, k: a.selection.k, train: a.train.config(), eval_samples: a.train.eval_samples, seed: a.train.seed };
+    let report = planner::plan::plan(&a.selection.out, &scenario, &config, a.resume, a.train.progress())?;
     if a.json {
         println!("{}", serde_json::to_string_pretty(&report)?);
         return Ok(ExitCode::SUCCESS);
@@ -741,7 +746,7 @@ fn plan_command(a: &PlanArgs) -> Result<ExitCode> {
         "final evaluation ({} episodes): {what} = {} ± {} bits, accuracy {:.1} %",
         e.samples, fmt4(e.entropy_bits), fmt4(e.std_error), 100.0 * e.accuracy
     );
-    println!("{:.2} ms per iteration (median), {:.1} s wall; plan in {}", report.ms_per_iteration, report.wall_seconds, a.out.display());
+    println!("{:.2} ms per iteration (median), {:.1} s wall; plan in {}", report.ms_per_iteration, report.wall_seconds, a.selection.out.display());
     Ok(ExitCode::SUCCESS)
 }
 
@@ -818,13 +823,13 @@ fn inspect_command(file: &std::path::Path, json: bool) -> Result<ExitCode> {
 }
 
 fn run_command(a: &RunArgs) -> Result<ExitCode> {
-    let scenario = load(&a.scenario)?;
-    let candidates = parse_sensor_ids(&a.candidates, &scenario)?;
+    let (scenario, candidates) = a.selection.resolve()?;
+    let k = a.selection.k;
     let (train, eval_samples) = a.budget.settings();
     let progress = if a.quiet { Progress::Quiet } else { Progress::Bar };
-    let dir = &a.out;
-    eprintln!("[1/4] plan: IMAS², {} of {:?}, {:?} budget", a.k, candidates, a.budget);
-    let config = PlanConfig { candidates, k: a.k, train, eval_samples, seed: a.seed };
+    let dir = &a.selection.out;
+    eprintln!("[1/4] plan: IMAS², {k} of {:?}, {:?} budget", candidates, a.budget);
+    let config = PlanConfig { candidates, k, train, eval_samples, seed: a.seed };
     let plan = planner::plan::plan(dir, &scenario, &config, true, progress)?;
     eprintln!("[2/4] distil into finite-state controllers");
     if !dir.join("fidelity.json").exists() {
@@ -851,8 +856,8 @@ fn run_command(a: &RunArgs) -> Result<ExitCode> {
     if a.baselines || a.baseline_set.is_some() {
         eprintln!("[+] IPG baselines on the same budgets and evaluation episodes");
         let mut sets = vec![
-            ("random", planner::baseline::select(&scenario, &config.candidates, a.k, Selector::Random, a.seed)?),
-            ("visibility", planner::baseline::select(&scenario, &config.candidates, a.k, Selector::Visibility, a.seed)?),
+            ("random", planner::baseline::select(&scenario, &config.candidates, k, Selector::Random, a.seed)?),
+            ("visibility", planner::baseline::select(&scenario, &config.candidates, k, Selector::Visibility, a.seed)?),
         ];
         if let Some(spec) = &a.baseline_set {
             sets.insert(0, ("fixed", parse_sensor_ids(spec, &scenario)?));
