@@ -53,6 +53,10 @@ fn iterations(c: &mut Criterion) {
         tch::set_num_threads(1);
         let torch = TrainConfig { backend: planner::train::Backend::TorchCpu, ..paper };
         bench_iteration(c, "pg_iteration/paper_M100_T15_H64_4_frozen_torch_cpu", 15, &[2, 3, 6, 8], torch);
+        // Where libtorch's per-operator overhead is spread over more work.
+        let large = TrainConfig { samples: 1000, hidden: 128, embedding: 128, ..paper };
+        bench_iteration(c, "pg_iteration/large_M1000_T15_H128_4_frozen", 15, &[2, 3, 6, 8], large);
+        bench_iteration(c, "pg_iteration/large_M1000_T15_H128_4_frozen_torch_cpu", 15, &[2, 3, 6, 8], TrainConfig { backend: planner::train::Backend::TorchCpu, ..large });
     }
 
     // What the pool saves: sampling 100 episodes of 4 frozen LSTM sensors.

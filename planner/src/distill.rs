@@ -135,7 +135,7 @@ fn visits(model: &Model, sensor: usize, lstm: &Lstm, episodes: usize, seed: u64)
                 let p = &rollout.trace.probs[(t * len + b) * ACTIONS..(t * len + b + 1) * ACTIONS];
                 v.probs.extend_from_slice(p);
                 let i = t * len + b;
-                v.next_token.push(if t + 1 < model.horizon() { token(rollout.actions[i], rollout.observations[i], n_obs) } else { u32::MAX });
+                v.next_token.push(if t + 1 < model.horizon() { token(rollout.record.actions[i], rollout.record.observations[i], n_obs) } else { u32::MAX });
             }
         }
     }

@@ -101,6 +101,8 @@ enum Controllers {
     Lstm,
     /// The distilled blobs, run by the runtime crate.
     Fsc,
+    /// The trained LSTM policies, stepped one episode at a time through libtorch (feature `torch`): a check of `lstm`.
+    LstmTorch,
 }
 
 /// What to select from, how many, and where the results go (`plan` and `run`).
@@ -225,7 +227,19 @@ struct TrainArgs {
 }
 
 impl TrainArgs {
-    fn config(&self) -> TrainConfig {
+    /// The training configuration, once this build and machine can run its backend.
+    fn config(&self) -> Result<TrainConfig> {
+        let config = self.unchecked_config();
+        config.backend.check().map_err(anyhow::Error::msg)?;
+        #[cfg(feature = "torch")]
+        if config.backend == Backend::TorchCpu {
+            // Candidates already train in parallel, one per worker thread.
+            tch::set_num_threads(1);
+        }
+        Ok(config)
+    }
+
+    fn unchecked_config(&self) -> TrainConfig {
         TrainConfig {
             iterations: self.iterations,
             samples: self.samples,
@@ -633,10 +647,15 @@ fn evaluate_command(a: &EvaluateArgs) -> Result<ExitCode> {
                 let blobs = planner::distill::load_blobs(dir, &model, &plan.selected)?;
                 planner::distill::evaluate_controllers(&model, &blobs, plan.objective, c.samples, c.seed)?
             }
+            Controllers::LstmTorch => evaluate_on_torch(&scenario, &policies, plan.objective, c.samples, c.seed)?,
         };
         let elapsed = started.elapsed();
         let ids = plan.selected.clone();
-        let kind = if a.controllers == Controllers::Fsc { "fsc" } else { "lstm" };
+        let kind = match a.controllers {
+            Controllers::Lstm => "lstm",
+            Controllers::Fsc => "fsc",
+            Controllers::LstmTorch => "lstm-torch",
+        };
         let report = EvaluateReport {
             scenario: &scenario.name,
             scenario_fingerprint: plan.scenario_fingerprint.clone(),
@@ -685,6 +704,18 @@ fn evaluate_command(a: &EvaluateArgs) -> Result<ExitCode> {
     print_evaluation(&report, c, elapsed)
 }
 
+/// The plan's LSTMs stepped through libtorch, where this build has it.
+fn evaluate_on_torch(scenario: &shared::scenario::Scenario, policies: &[(u32, planner::lstm::Lstm)], objective: Objective, samples: usize, seed: u64) -> Result<planner::evaluate::Evaluation> {
+    Backend::TorchCpu.check().map_err(anyhow::Error::msg)?;
+    #[cfg(feature = "torch")]
+    return planner::torch_lstm::evaluate_plan(scenario, policies, objective, samples, seed);
+    #[cfg(not(feature = "torch"))]
+    {
+        let _ = (scenario, policies, objective, samples, seed);
+        unreachable!("Backend::check refuses torch backends without the feature")
+    }
+}
+
 fn print_evaluation(report: &EvaluateReport<'_>, c: &CommonEval, elapsed: std::time::Duration) -> Result<ExitCode> {
     let evaluation = report.evaluation;
     let ids = report.sensors;
@@ -723,9 +754,9 @@ fn print_evaluation(report: &EvaluateReport<'_>, c: &CommonEval, elapsed: std::t
 }
 
 fn plan_command(a: &PlanArgs) -> Result<ExitCode> {
-    a.train.config().backend.check().map_err(anyhow::Error::msg)?;
+    let train = a.train.config()?;
     let (scenario, candidates) = a.selection.resolve()?;
-    let config = PlanConfig { candidates, k: a.selection.k, train: a.train.config(), eval_samples: a.train.eval_samples, seed: a.train.seed };
+    let config = PlanConfig { candidates, k: a.selection.k, train, eval_samples: a.train.eval_samples, seed: a.train.seed };
     let report = planner::plan::plan(&a.selection.out, &scenario, &config, a.resume, a.train.progress())?;
     if a.json {
         println!("{}", serde_json::to_string_pretty(&report)?);
@@ -755,9 +786,7 @@ fn fmt4(x: f64) -> String {
 }
 
 fn ipg_command(a: &IpgArgs) -> Result<ExitCode> {
-    if a.train.config().backend != Backend::Native {
-        bail!("--backend torch is only implemented for `imas2 plan`");
-    }
+    let train = a.train.config()?;
     let scenario = load(&a.scenario)?;
     let set = match (&a.set, a.selector) {
         (Some(s), None) => parse_sensor_ids(s, &scenario)?,
@@ -769,7 +798,7 @@ fn ipg_command(a: &IpgArgs) -> Result<ExitCode> {
         _ => bail!("give exactly one of --set or --selector"),
     };
     let selector = a.selector.map(|s| format!("{s:?}").to_lowercase()).unwrap_or_else(|| "fixed".into());
-    let report = planner::baseline::ipg(a.out.as_deref(), &scenario, &set, &selector, &a.train.config(), a.train.eval_samples, a.train.seed, a.train.progress())?;
+    let report = planner::baseline::ipg(a.out.as_deref(), &scenario, &set, &selector, &train, a.train.eval_samples, a.train.seed, a.train.progress())?;
     if a.json {
         println!("{}", serde_json::to_string_pretty(&report)?);
     } else {
@@ -783,12 +812,10 @@ fn ipg_command(a: &IpgArgs) -> Result<ExitCode> {
 }
 
 fn brute_force_command(a: &BruteForceArgs) -> Result<ExitCode> {
-    if a.train.config().backend != Backend::Native {
-        bail!("--backend torch is only implemented for `imas2 plan`");
-    }
+    let train = a.train.config()?;
     let scenario = load(&a.scenario)?;
     let candidates = parse_sensor_ids(&a.candidates, &scenario)?;
-    let report = planner::baseline::brute_force(&a.out, &scenario, &candidates, a.k, &a.train.config(), a.train.eval_samples, a.train.seed, a.train.progress())?;
+    let report = planner::baseline::brute_force(&a.out, &scenario, &candidates, a.k, &train, a.train.eval_samples, a.train.seed, a.train.progress())?;
     if a.json {
         println!("{}", serde_json::to_string_pretty(&report)?);
     } else {

@@ -1,95 +1,272 @@
-//! The LSTM sensing policy on libtorch (feature `torch`, host only): the same
-//! network as [`crate::lstm`], built from the same flat parameters, with
-//! gradients by autograd. It serves as an independent check of the
-//! hand-written back-propagation (see `tests/torch_parity.rs`) and as the
-//! gradient backend of `imas2 plan --backend torch`.
+//! The LSTM sensing policy on libtorch (feature `torch`, host only).
+//!
+//! This module provides the same network as [`crate::lstm`], built from the
+//! same flat parameters in PyTorch's layout, in three forms:
+//! - [`TorchLstm`]: the parameters as tensors, with a single-step cell
+//!   (`lstm_cell`) and a whole-batch, whole-horizon log-likelihood through
+//!   libtorch's fused LSTM (cuDNN on a GPU), differentiated by autograd;
+//! - [`TorchLearner`]: a [`Learner`] that keeps the parameters and Adam's
+//!   moments resident on the device for the whole training
+//!   (`imas2 plan|baseline … --backend torch [--device cuda]`);
+//! - [`TorchPolicy`]: a [`SensingPolicy`], like the native
+//!   [`FrozenLstm`](crate::lstm::FrozenLstm), for evaluation
+//!   (`imas2 evaluate --plan DIR --controllers lstm-torch`).
+//!
+//! A key design decision made here is that sampling stays on the host:
+//! every step's action probabilities come back from the device, and the
+//! draws go through [`Draws`], the same code the native backend uses, so the
+//! two backends see the same random numbers and differ only in floating-point
+//! rounding. Observations are sampled from the model on the host anyway, so
+//! one transfer of `batch × 4` floats per step is the price.
 //!
 //! Install libtorch with `scripts/setup-libtorch.sh`; `.cargo/config.toml`
 //! points `LIBTORCH` at it and `build.rs` adds an rpath.
 
+use std::ops::Range;
+use std::sync::Mutex;
+
+use anyhow::Context;
+use shared::model::Model;
+use shared::scenario::Scenario;
+use shared::{Observation, ViewAction};
+use tch::nn::{self, OptimizerConfig};
 use tch::{Device, Kind, Tensor};
 
-use crate::lstm::{Lstm, LstmShape, ACTIONS};
+use crate::episode::Participant;
+use crate::evaluate::{Evaluation, Objective};
+use crate::lstm::{token, Lstm, LstmShape, ACTIONS, START_TOKEN};
+use crate::policy::SensingPolicy;
+use crate::train::{Draws, Learner, Record};
 
-/// An LSTM whose parameters are libtorch tensors.
+/// An LSTM whose parameters are libtorch tensors on one device.
+///
+/// Invariant: `params` holds the seven tensors of [`LstmShape::tensors`], in
+/// that order and shape.
 pub struct TorchLstm {
     shape: LstmShape,
     params: Vec<Tensor>,
     device: Device,
 }
 
+fn to_vec(t: &Tensor) -> Vec<f32> {
+    Vec::<f32>::try_from(t.detach().to_device(Device::Cpu).to_kind(Kind::Float).contiguous().view(-1)).expect("a float tensor converts to Vec<f32>")
+}
+
+fn index_tensor(values: impl Iterator<Item = i64>, device: Device) -> Tensor {
+    Tensor::from_slice(&values.collect::<Vec<i64>>()).to_device(device)
+}
+
 impl TorchLstm {
     /// Copies `lstm`'s parameters to `device`, with gradients enabled.
     pub fn from_native(lstm: &Lstm, device: Device) -> TorchLstm {
+        Self::build(lstm, device, |_, t| t.set_requires_grad(true))
+    }
+
+    /// Copies `lstm`'s parameters into `store` as its trainable variables.
+    fn in_store(lstm: &Lstm, store: &nn::VarStore) -> TorchLstm {
+        let root = store.root();
+        Self::build(lstm, store.device(), |name, t| root.var_copy(&name.replace('.', "_"), &t))
+    }
+
+    fn build(lstm: &Lstm, device: Device, mut make: impl FnMut(&str, Tensor) -> Tensor) -> TorchLstm {
         let shape = lstm.shape();
         let params = shape
             .tensors()
             .into_iter()
-            .map(|(_, dims, range)| {
+            .map(|(name, dims, range)| {
                 let dims: Vec<i64> = dims.iter().map(|&d| d as i64).collect();
-                Tensor::from_slice(&lstm.parameters()[range]).reshape(dims.as_slice()).to_device(device).set_requires_grad(true)
+                make(name, Tensor::from_slice(&lstm.parameters()[range]).reshape(dims.as_slice()).to_device(device))
             })
             .collect();
         TorchLstm { shape, params, device }
     }
 
-    /// `log π(a_t | history)` for a batch: `tokens` and `actions` are
-    /// step-major (`t · batch + b`); returns a `[steps, batch]` tensor.
-    pub fn log_probs(&self, tokens: &[u32], actions: &[u8], batch: usize) -> Tensor {
-        let steps = tokens.len() / batch;
-        let [emb, w_ih, w_hh, b_ih, b_hh, w_out, b_out] = &self.params[..] else { unreachable!("seven tensors") };
-        let hd = self.shape.hidden as i64;
-        let opts = (Kind::Float, self.device);
-        let mut h = Tensor::zeros([batch as i64, hd], opts);
-        let mut c = Tensor::zeros([batch as i64, hd], opts);
-        let mut out = Vec::with_capacity(steps);
-        for t in 0..steps {
-            let tok: Vec<i64> = tokens[t * batch..(t + 1) * batch].iter().map(|&x| x as i64).collect();
-            let x = emb.index_select(0, &Tensor::from_slice(&tok).to_device(self.device));
-            let gates = x.matmul(&w_ih.tr()) + b_ih + h.matmul(&w_hh.tr()) + b_hh;
-            let g = gates.chunk(4, 1);
-            let (i, f, cand, o) = (g[0].sigmoid(), g[1].sigmoid(), g[2].tanh(), g[3].sigmoid());
-            c = f * &c + i * cand;
-            h = o * c.tanh();
-            let logp = (h.matmul(&w_out.tr()) + b_out).log_softmax(-1, Kind::Float);
-            let a: Vec<i64> = actions[t * batch..(t + 1) * batch].iter().map(|&x| x as i64).collect();
-            out.push(logp.gather(1, &Tensor::from_slice(&a).to_device(self.device).unsqueeze(1), false).squeeze_dim(1));
-        }
-        Tensor::stack(&out, 0)
+    /// The parameters as a native network.
+    pub fn to_native(&self) -> Lstm {
+        let flat: Vec<f32> = self.params.iter().flat_map(to_vec).collect();
+        Lstm::from_parameters(self.shape, flat).expect("the invariant keeps the native layout")
     }
 
-    /// `(log-probabilities, ∇J)` for `J = Σ_b w_b Σ_t log π(a_t^b)`, the
-    /// gradient in the native flat parameter layout.
+    /// The network's shape.
+    pub fn shape(&self) -> LstmShape {
+        self.shape
+    }
+
+    fn parts(&self) -> [&Tensor; 7] {
+        let [emb, w_ih, w_hh, b_ih, b_hh, w_out, b_out] = &self.params[..] else { unreachable!("seven tensors, by the invariant") };
+        [emb, w_ih, w_hh, b_ih, b_hh, w_out, b_out]
+    }
+
+    /// One step for a batch: `tokens` (`[B]`, int64) and the state `(h, c)`
+    /// (`[B, hidden]`) → the next `(h, c)` and the action probabilities `[B, 4]`.
+    pub fn cell(&self, tokens: &Tensor, h: &Tensor, c: &Tensor) -> (Tensor, Tensor, Tensor) {
+        let [emb, w_ih, w_hh, b_ih, b_hh, w_out, b_out] = self.parts();
+        let x = emb.index_select(0, tokens);
+        let (h, c) = x.lstm_cell(&[h, c], w_ih, w_hh, Some(b_ih), Some(b_hh));
+        let probs = h.linear(w_out, Some(b_out)).softmax(-1, Kind::Float);
+        (h, c, probs)
+    }
+
+    /// `log π(a_t | history)` for a batch with libtorch's fused LSTM over the
+    /// whole horizon: `tokens` and `actions` are step-major (`t · batch + b`);
+    /// returns a `[steps, batch]` tensor.
+    pub fn log_probs(&self, tokens: &[u32], actions: &[u8], batch: usize) -> Tensor {
+        let steps = (tokens.len() / batch) as i64;
+        let [emb, w_ih, w_hh, b_ih, b_hh, w_out, b_out] = self.parts();
+        let (b, hd) = (batch as i64, self.shape.hidden as i64);
+        let tokens = index_tensor(tokens.iter().map(|&x| x as i64), self.device);
+        let actions = index_tensor(actions.iter().map(|&x| x as i64), self.device).view([steps, b, 1]);
+        let x = emb.index_select(0, &tokens).view([steps, b, self.shape.embedding as i64]);
+        let zeros = Tensor::zeros([1, b, hd], (Kind::Float, self.device));
+        let (out, _, _) = x.lstm(&[&zeros, &zeros], &[w_ih, w_hh, b_ih, b_hh], true, 1, 0.0, true, false, false);
+        let logp = out.linear(w_out, Some(b_out)).log_softmax(-1, Kind::Float);
+        logp.gather(2, &actions, false).squeeze_dim(2)
+    }
+
+    /// `(log-probabilities, ∇J)` for `J = Σ_b w_b Σ_t log π(a_t^b)`, both in
+    /// the native layouts (step-major; flat parameters).
     pub fn gradient(&mut self, tokens: &[u32], actions: &[u8], batch: usize, weights: &[f32]) -> (Vec<f32>, Vec<f32>) {
         for p in &mut self.params {
             let _ = p.grad().f_zero_();
         }
         let lp = self.log_probs(tokens, actions, batch);
         let w = Tensor::from_slice(weights).to_device(self.device).unsqueeze(0);
-        let j = (&lp * w).sum(Kind::Float);
-        j.backward();
-        let logp: Vec<f32> = Vec::<f32>::try_from(lp.detach().to_device(Device::Cpu).flatten(0, -1)).unwrap_or_default();
-        let mut grad = Vec::with_capacity(self.shape.parameter_count());
-        for p in &self.params {
-            grad.extend(Vec::<f32>::try_from(p.grad().to_device(Device::Cpu).flatten(0, -1)).unwrap_or_default());
-        }
-        debug_assert_eq!(ACTIONS, 4);
-        (logp, grad)
+        (&lp * w).sum(Kind::Float).backward();
+        let grad = self.params.iter().flat_map(|p| to_vec(&p.grad())).collect();
+        (to_vec(&lp), grad)
     }
 }
 
-/// `(log-probabilities, ∇J)` for a native [`Rollout`](crate::train::Rollout)
-/// of `lstm`, rebuilt from its recorded actions and observations.
-pub fn rollout_gradient(lstm: &Lstm, rollout: &crate::train::Rollout, observations: usize, weights: &[f32], device: Device) -> (Vec<f32>, Vec<f32>) {
-    let batch = rollout.trace.batch;
-    let steps = rollout.trace.steps;
-    let mut tokens = vec![crate::lstm::START_TOKEN; batch];
-    for t in 1..steps {
-        for b in 0..batch {
-            let i = (t - 1) * batch + b;
-            tokens.push(crate::lstm::token(rollout.actions[i], rollout.observations[i], observations));
+/// Actions of a record as the class indices the log-likelihood gathers.
+fn action_indices(record: &Record) -> Vec<u8> {
+    record.actions.iter().map(|a| a.index() as u8).collect()
+}
+
+/// `(log-probabilities, ∇J)` of `lstm` on the episodes in `record`, by libtorch.
+pub fn record_gradient(lstm: &Lstm, record: &Record, weights: &[f32], device: Device) -> (Vec<f32>, Vec<f32>) {
+    let tokens = record.tokens(lstm.shape().observations);
+    TorchLstm::from_native(lstm, device).gradient(&tokens, &action_indices(record), record.batch, weights)
+}
+
+/// A [`Learner`] on libtorch: parameters and Adam state (libtorch's own Adam,
+/// PyTorch's defaults, as the native one) stay on the device between
+/// iterations; only tokens, actions, weights and the per-step probabilities
+/// cross.
+pub struct TorchLearner {
+    // Owns the variables `net` and `optimizer` refer to.
+    _store: nn::VarStore,
+    net: TorchLstm,
+    optimizer: nn::Optimizer,
+    draws: Draws,
+    record: Record,
+}
+
+impl TorchLearner {
+    /// Starts from `lstm` on `device`.
+    ///
+    /// # Panics
+    /// If libtorch cannot allocate on `device` (e.g. no CUDA device; callers
+    /// check with [`Backend::check`](crate::train::Backend::check)).
+    pub fn new(lstm: &Lstm, learning_rate: f32, device: Device) -> TorchLearner {
+        let store = nn::VarStore::new(device);
+        let net = TorchLstm::in_store(lstm, &store);
+        let optimizer = nn::Adam::default().build(&store, learning_rate as f64).expect("Adam over the store's variables");
+        TorchLearner { _store: store, net, optimizer, draws: Draws::default(), record: Record::default() }
+    }
+}
+
+impl Learner for TorchLearner {
+    fn act(&mut self, model: &Model, sensor: usize, seed: u64, episodes: Range<u64>, state: &dyn Fn(usize, usize) -> usize) {
+        let _no_grad = tch::no_grad_guard();
+        self.draws.start(model, sensor, seed, episodes, &mut self.record);
+        let zeros = Tensor::zeros([self.record.batch as i64, self.net.shape.hidden as i64], (Kind::Float, self.net.device));
+        let (mut h, mut c) = (zeros.shallow_clone(), zeros);
+        for t in 0..model.horizon() {
+            let tokens = index_tensor(self.draws.tokens().iter().map(|&x| x as i64), self.net.device);
+            let (h2, c2, probs) = self.net.cell(&tokens, &h, &c);
+            (h, c) = (h2, c2);
+            self.draws.step(model, t, &to_vec(&probs), state, &mut self.record);
         }
     }
-    let actions: Vec<u8> = rollout.actions.iter().map(|a| a.index() as u8).collect();
-    TorchLstm::from_native(lstm, device).gradient(&tokens, &actions, batch, weights)
+
+    fn record(&self) -> &Record {
+        &self.record
+    }
+
+    fn descend(&mut self, w: &[f64]) {
+        let tokens = self.record.tokens(self.net.shape.observations);
+        let lp = self.net.log_probs(&tokens, &action_indices(&self.record), self.record.batch);
+        let w: Vec<f32> = w.iter().map(|&x| x as f32).collect();
+        let w = Tensor::from_slice(&w).to_device(self.net.device).unsqueeze(0);
+        self.optimizer.backward_step(&(lp * w).sum(Kind::Float));
+    }
+
+    fn network(&self) -> Lstm {
+        self.net.to_native()
+    }
+}
+
+/// A trained LSTM acting through libtorch, one step at a time, on the CPU:
+/// the [`SensingPolicy`] counterpart of [`FrozenLstm`](crate::lstm::FrozenLstm),
+/// with the same per-episode memory layout (`h`, `c`, action probabilities).
+///
+/// libtorch tensors are not `Sync`, so calls are serialised by a lock: this
+/// policy is a check of the native one, not a fast path.
+pub struct TorchPolicy {
+    net: Mutex<TorchLstm>,
+    shape: LstmShape,
+}
+
+impl TorchPolicy {
+    /// `lstm`'s parameters on the CPU, without gradients.
+    pub fn new(lstm: &Lstm) -> TorchPolicy {
+        let net = TorchLstm::build(lstm, Device::Cpu, |_, t| t);
+        TorchPolicy { shape: net.shape, net: Mutex::new(net) }
+    }
+
+    fn advance(&self, memory: &mut [f32], token: u32) {
+        let hd = self.shape.hidden;
+        let net = self.net.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+        let _no_grad = tch::no_grad_guard();
+        let h = Tensor::from_slice(&memory[..hd]).view([1, hd as i64]);
+        let c = Tensor::from_slice(&memory[hd..2 * hd]).view([1, hd as i64]);
+        let (h, c, probs) = net.cell(&Tensor::from_slice(&[token as i64]), &h, &c);
+        memory[..hd].copy_from_slice(&to_vec(&h));
+        memory[hd..2 * hd].copy_from_slice(&to_vec(&c));
+        memory[2 * hd..].copy_from_slice(&to_vec(&probs));
+    }
+}
+
+impl SensingPolicy for TorchPolicy {
+    fn describe(&self) -> String {
+        format!("lstm-torch(hidden {})", self.shape.hidden)
+    }
+    fn memory_len(&self) -> usize {
+        2 * self.shape.hidden + ACTIONS
+    }
+    fn reset(&self, memory: &mut [f32]) {
+        memory.fill(0.0);
+        self.advance(memory, START_TOKEN);
+    }
+    fn action_probabilities(&self, memory: &[f32]) -> [f64; ACTIONS] {
+        let p = &memory[2 * self.shape.hidden..];
+        [p[0] as f64, p[1] as f64, p[2] as f64, p[3] as f64]
+    }
+    fn observe(&self, memory: &mut [f32], action: ViewAction, observation: Observation) {
+        self.advance(memory, token(action, observation, self.shape.observations));
+    }
+}
+
+/// [`crate::plan::evaluate_plan`] with every LSTM stepped through
+/// [`TorchPolicy`] and the general episode sampler
+/// ([`crate::evaluate::evaluate`]) instead of the native batched rollout: the
+/// same episodes, so the two agree up to rounding.
+pub fn evaluate_plan(scenario: &Scenario, policies: &[(u32, Lstm)], objective: Objective, samples: usize, seed: u64) -> anyhow::Result<Evaluation> {
+    let model = Model::new(scenario)?;
+    let nets: Vec<(usize, TorchPolicy)> = policies
+        .iter()
+        .map(|(id, l)| Ok((model.sensor_index(*id).with_context(|| format!("the scenario has no sensor {id}"))?, TorchPolicy::new(l))))
+        .collect::<anyhow::Result<_>>()?;
+    let participants: Vec<Participant<'_>> = nets.iter().map(|(sensor, policy)| Participant { sensor: *sensor, policy }).collect();
+    Ok(crate::evaluate::evaluate(&model, &participants, objective, samples, seed)?)
 }

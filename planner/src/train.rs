@@ -154,8 +154,8 @@ impl Pool {
                     rollout.run(model, lstm, sensor, seed, episodes.clone(), |b, t| states[b * horizon + t] as usize);
                     for b in 0..len {
                         for t in 0..horizon {
-                            actions[(b * horizon + t) * n + k] = rollout.actions[t * len + b];
-                            observations[(b * horizon + t) * n + k] = rollout.observations[t * len + b];
+                            actions[(b * horizon + t) * n + k] = rollout.record.actions[t * len + b];
+                            observations[(b * horizon + t) * n + k] = rollout.record.observations[t * len + b];
                         }
                     }
                 }
@@ -218,63 +218,115 @@ impl Pool {
     }
 }
 
-/// One LSTM acting in a batch of episodes: its sampled actions and
-/// observations (step-major: entry `t · B + b`) and the recorded trace.
+/// What one sensor did in a batch of episodes, step-major: entry `t · batch + b`
+/// is step `t` of batch episode `b`.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct Record {
+    /// Episodes in the batch.
+    pub batch: usize,
+    /// Actions taken.
+    pub actions: Vec<ViewAction>,
+    /// Observations received.
+    pub observations: Vec<Observation>,
+}
+
+impl Record {
+    /// The tokens the policy was fed, step-major: the start token at step 0,
+    /// then the previous step's (action, observation).
+    pub fn tokens(&self, observations: usize) -> Vec<u32> {
+        let steps = self.actions.len() / self.batch.max(1);
+        let mut tokens = vec![START_TOKEN; self.batch];
+        let fed = (steps.saturating_sub(1)) * self.batch;
+        tokens.extend(self.actions[..fed].iter().zip(&self.observations[..fed]).map(|(&a, &o)| token(a, o, observations)));
+        tokens
+    }
+}
+
+/// The per-episode random streams of a batch and the tokens they produce.
+///
+/// Every backend samples through this one type, so given the same action
+/// probabilities all backends draw the same actions and observations, and
+/// they draw exactly as [`crate::episode::Sampler`] does.
+#[derive(Default)]
+pub struct Draws {
+    rngs: Vec<ChaCha8Rng>,
+    tokens: Vec<u32>,
+    sensor: usize,
+}
+
+impl Draws {
+    /// Starts `episodes` of `seed` for model sensor `sensor`: clears `record`
+    /// and sets every episode's first token to the start token.
+    pub fn start(&mut self, model: &Model, sensor: usize, seed: u64, episodes: Range<u64>, record: &mut Record) {
+        let id = model.sensors()[sensor].id as u64;
+        self.sensor = sensor;
+        self.rngs.clear();
+        self.rngs.extend(episodes.map(|e| stream(seed, id, e)));
+        self.tokens.clear();
+        self.tokens.resize(self.rngs.len(), START_TOKEN);
+        record.batch = self.rngs.len();
+        record.actions.clear();
+        record.observations.clear();
+    }
+
+    /// The tokens to feed at the coming step, one per episode.
+    pub fn tokens(&self) -> &[u32] {
+        &self.tokens
+    }
+
+    /// Step `t`: draws each episode's action from `probs` (`batch × 4`),
+    /// samples its observation with the robot in `state(b, t)`, appends both
+    /// to `record` and sets the next tokens.
+    pub fn step(&mut self, model: &Model, t: usize, probs: &[f32], state: impl Fn(usize, usize) -> usize, record: &mut Record) {
+        let n_obs = model.observation_count();
+        for (k, rng) in self.rngs.iter_mut().enumerate() {
+            let p = &probs[k * ACTIONS..(k + 1) * ACTIONS];
+            let p = [p[0] as f64, p[1] as f64, p[2] as f64, p[3] as f64];
+            let action = draw_action(&p, rng.random());
+            let o = model.sample_observation(self.sensor, action, state(k, t), rng);
+            record.actions.push(action);
+            record.observations.push(o);
+            self.tokens[k] = token(action, o, n_obs);
+        }
+    }
+}
+
+/// One native LSTM acting in a batch of episodes: what it did and the
+/// recorded forward pass.
 #[derive(Default)]
 pub struct Rollout {
     /// The forward pass, for back-propagation.
     pub trace: Trace,
     /// Input rows of the tokens met.
     pub table: InputTable,
-    /// Actions taken.
-    pub actions: Vec<ViewAction>,
-    /// Observations received.
-    pub observations: Vec<Observation>,
-    tokens: Vec<u32>,
-    rngs: Vec<ChaCha8Rng>,
+    /// Actions and observations.
+    pub record: Record,
+    draws: Draws,
 }
 
 impl Rollout {
     /// Runs `lstm` as sensor position `sensor` over `episodes` of `seed`,
     /// the robot being in `state(b, t)` at step `t` of batch episode `b`.
-    /// Draws from the sensor's own stream exactly as [`crate::episode::Sampler`] does.
     pub fn run(&mut self, model: &Model, lstm: &Lstm, sensor: usize, seed: u64, episodes: Range<u64>, state: impl Fn(usize, usize) -> usize) {
         let b = (episodes.end - episodes.start) as usize;
-        let horizon = model.horizon();
-        let id = model.sensors()[sensor].id as u64;
-        let n_obs = model.observation_count();
         self.table.clear();
         self.trace.start(b, lstm.shape().hidden);
-        self.actions.clear();
-        self.observations.clear();
-        self.rngs.clear();
-        self.rngs.extend(episodes.map(|e| stream(seed, id, e)));
-        self.tokens.clear();
-        self.tokens.resize(b, START_TOKEN);
-        for t in 0..horizon {
-            let probs = self.trace.step(lstm, &mut self.table, &self.tokens);
-            for k in 0..b {
-                let p = &probs[k * ACTIONS..(k + 1) * ACTIONS];
-                let p = [p[0] as f64, p[1] as f64, p[2] as f64, p[3] as f64];
-                let rng = &mut self.rngs[k];
-                let action = draw_action(&p, rng.random());
-                let o = model.sample_observation(sensor, action, state(k, t), rng);
-                self.actions.push(action);
-                self.observations.push(o);
-                self.tokens[k] = token(action, o, n_obs);
-            }
+        self.draws.start(model, sensor, seed, episodes, &mut self.record);
+        for t in 0..model.horizon() {
+            let probs = self.trace.step(lstm, &mut self.table, self.draws.tokens());
+            self.draws.step(model, t, probs, &state, &mut self.record);
         }
     }
 }
 
 /// Filters pool episode `e` with the pooled sensors plus `extra`
-/// (sensor position and its rollout, in which `e` is batch episode `b`).
+/// (sensor position and its record, in which `e` is batch episode `b`).
 pub fn score(
     model: &Model,
     objective: Objective,
     pool: &Pool,
     e: usize,
-    extra: &[(usize, &Rollout)],
+    extra: &[(usize, &Record)],
     b: usize,
     filter: &mut ForwardFilter<'_>,
     step: &mut Vec<SensorObservation>,
@@ -287,7 +339,7 @@ pub fn score(
             step.push(SensorObservation { sensor, action, observation });
         }
         for &(sensor, r) in extra {
-            let i = t * r.trace.batch + b;
+            let i = t * r.batch + b;
             step.push(SensorObservation { sensor, action: r.actions[i], observation: r.observations[i] });
         }
         filter.step(step).expect("sampled observations are possible under the model");
@@ -315,7 +367,7 @@ pub fn evaluate_on_pool(model: &Model, objective: Objective, pool: &Pool, extra:
                     r
                 })
                 .collect();
-            let with: Vec<(usize, &Rollout)> = extra.iter().map(|e| e.0).zip(&rollouts).collect();
+            let with: Vec<(usize, &Record)> = extra.iter().map(|e| e.0).zip(rollouts.iter().map(|r| &r.record)).collect();
             let mut filter = objective.filter(model);
             let mut step = Vec::new();
             (0..len).map(|b| score(model, objective, pool, start + b, &with, b, &mut filter, &mut step)).collect()
@@ -352,7 +404,7 @@ fn dlogits(rollout: &Rollout, w: &[f64], out: &mut Vec<f32>) {
     let b = rollout.trace.batch;
     out.clear();
     out.resize(rollout.trace.probs.len(), 0.0);
-    for (i, (&a, p)) in rollout.actions.iter().zip(rollout.trace.probs.chunks_exact(ACTIONS)).enumerate() {
+    for (i, (&a, p)) in rollout.record.actions.iter().zip(rollout.trace.probs.chunks_exact(ACTIONS)).enumerate() {
         let wb = w[i % b] as f32;
         for k in 0..ACTIONS {
             let onehot = if k == a.index() { 1.0 } else { 0.0 };
@@ -367,41 +419,93 @@ pub fn initial_network(model: &Model, config: &TrainConfig, sensor: usize, init_
     Lstm::init(config.shape(model), &mut stream(init_seed, id, 0))
 }
 
-/// One candidate's training state: network, optimiser and reusable buffers.
-pub struct CandidateTrainer<'a> {
-    model: &'a Model,
-    pool: &'a Pool,
-    sensor: usize,
-    config: TrainConfig,
+/// A sensing policy under training, in one [`Backend`].
+///
+/// Each iteration, [`act`](Self::act) runs the policy in a batch of
+/// episodes, then [`descend`](Self::descend) takes one Adam step along
+/// `∇ Σ_b w_b Σ_t log π(a_t^b | history)` over that batch, which with the
+/// weights of the [`Estimator`] is the estimate of `∇ H(Z | Y)`. Both backends
+/// draw through [`Draws`] and use Adam with PyTorch's defaults, so they
+/// differ only in floating-point rounding.
+pub trait Learner {
+    /// Runs the policy as model sensor `sensor` in `episodes` of `seed`,
+    /// the robot being in `state(b, t)` at step `t` of batch episode `b`.
+    fn act(&mut self, model: &Model, sensor: usize, seed: u64, episodes: Range<u64>, state: &dyn Fn(usize, usize) -> usize);
+    /// What the last [`act`](Self::act) recorded.
+    fn record(&self) -> &Record;
+    /// One optimiser step on the last batch with per-episode weights `w`.
+    fn descend(&mut self, w: &[f64]);
+    /// The current parameters as a native network.
+    fn network(&self) -> Lstm;
+}
+
+/// The hand-written BPTT of [`crate::lstm`].
+struct NativeLearner {
     lstm: Lstm,
     adam: Adam,
     rollout: Rollout,
     work: BackwardWork,
     grad: Vec<f32>,
+    dlogits: Vec<f32>,
+}
+
+impl Learner for NativeLearner {
+    fn act(&mut self, model: &Model, sensor: usize, seed: u64, episodes: Range<u64>, state: &dyn Fn(usize, usize) -> usize) {
+        self.rollout.run(model, &self.lstm, sensor, seed, episodes, state);
+    }
+    fn record(&self) -> &Record {
+        &self.rollout.record
+    }
+    fn descend(&mut self, w: &[f64]) {
+        dlogits(&self.rollout, w, &mut self.dlogits);
+        self.grad.fill(0.0);
+        self.lstm.backward(&self.rollout.trace, &self.rollout.table, &self.dlogits, &mut self.grad, &mut self.work);
+        self.adam.step(self.lstm.parameters_mut(), &self.grad);
+    }
+    fn network(&self) -> Lstm {
+        self.lstm.clone()
+    }
+}
+
+/// A learner for `lstm` in `config`'s backend.
+///
+/// # Panics
+/// If the backend is a torch one and this build lacks the `torch` feature
+/// (callers check with [`Backend::check`] first).
+pub fn learner(lstm: Lstm, config: &TrainConfig) -> Box<dyn Learner> {
+    match config.backend {
+        Backend::Native => {
+            let n = lstm.parameters().len();
+            Box::new(NativeLearner { adam: Adam::new(n, config.learning_rate), lstm, rollout: Rollout::default(), work: BackwardWork::default(), grad: vec![0.0; n], dlogits: Vec::new() })
+        }
+        #[cfg(feature = "torch")]
+        Backend::TorchCpu => Box::new(crate::torch_lstm::TorchLearner::new(&lstm, config.learning_rate, tch::Device::Cpu)),
+        #[cfg(feature = "torch")]
+        Backend::TorchCuda => Box::new(crate::torch_lstm::TorchLearner::new(&lstm, config.learning_rate, tch::Device::Cuda(0))),
+        #[cfg(not(feature = "torch"))]
+        Backend::TorchCpu | Backend::TorchCuda => panic!("{}", Backend::check(config.backend).unwrap_err()),
+    }
+}
+
+/// One candidate's training state: its learner and reusable buffers.
+pub struct CandidateTrainer<'a> {
+    model: &'a Model,
+    pool: &'a Pool,
+    sensor: usize,
+    config: TrainConfig,
+    learner: Box<dyn Learner>,
     filter: ForwardFilter<'a>,
     step: Vec<SensorObservation>,
-    dlogits: Vec<f32>,
 }
 
 impl<'a> CandidateTrainer<'a> {
     /// A fresh network for the candidate at model position `sensor`, beside the pool's frozen sensors.
+    ///
+    /// # Panics
+    /// As [`learner`].
     pub fn new(model: &'a Model, pool: &'a Pool, sensor: usize, config: &TrainConfig, init_seed: u64) -> Self {
-        let lstm = initial_network(model, config, sensor, init_seed);
-        let n = lstm.parameters().len();
-        CandidateTrainer {
-            model,
-            pool,
-            sensor,
-            config: *config,
-            adam: Adam::new(n, config.learning_rate),
-            lstm,
-            rollout: Rollout::default(),
-            work: BackwardWork::default(),
-            grad: vec![0.0; n],
-            filter: config.objective.filter(model),
-            step: Vec::new(),
-            dlogits: Vec::new(),
-        }
+        let learner = learner(initial_network(model, config, sensor, init_seed), config);
+        CandidateTrainer { model, pool, sensor, config: *config, learner, filter: config.objective.filter(model), step: Vec::new() }
     }
 
     /// Iteration `it`: samples pool episodes `it·M … (it+1)·M − 1` with the
@@ -414,33 +518,18 @@ impl<'a> CandidateTrainer<'a> {
         let (model, pool, m) = (self.model, self.pool, self.config.samples);
         let first = it * m;
         assert!(pool.len() >= first + m, "pool of {} episodes has no iteration {it} of {m}", pool.len());
-        self.rollout.run(model, &self.lstm, self.sensor, pool.seed, pool.episode_index(first)..pool.episode_index(first + m), |b, t| pool.state(first + b, t));
+        self.learner.act(model, self.sensor, pool.seed, pool.episode_index(first)..pool.episode_index(first + m), &|b, t| pool.state(first + b, t));
+        let record = self.learner.record();
         let h: Vec<f64> = (0..m)
-            .map(|b| score(model, self.config.objective, pool, first + b, &[(self.sensor, &self.rollout)], b, &mut self.filter, &mut self.step).entropy_bits)
+            .map(|b| score(model, self.config.objective, pool, first + b, &[(self.sensor, record)], b, &mut self.filter, &mut self.step).entropy_bits)
             .collect();
-        let w = weights(self.config.estimator, &h);
-        match self.config.backend {
-            Backend::Native => {
-                dlogits(&self.rollout, &w, &mut self.dlogits);
-                self.grad.fill(0.0);
-                self.lstm.backward(&self.rollout.trace, &self.rollout.table, &self.dlogits, &mut self.grad, &mut self.work);
-            }
-            #[cfg(feature = "torch")]
-            Backend::TorchCpu | Backend::TorchCuda => {
-                let device = if self.config.backend == Backend::TorchCuda { tch::Device::Cuda(0) } else { tch::Device::Cpu };
-                let w: Vec<f32> = w.iter().map(|&x| x as f32).collect();
-                self.grad = crate::torch_lstm::rollout_gradient(&self.lstm, &self.rollout, model.observation_count(), &w, device).1;
-            }
-            #[cfg(not(feature = "torch"))]
-            Backend::TorchCpu | Backend::TorchCuda => unreachable!("Backend::check refuses torch backends without the feature"),
-        }
-        self.adam.step(self.lstm.parameters_mut(), &self.grad);
+        self.learner.descend(&weights(self.config.estimator, &h));
         h.iter().sum::<f64>() / m as f64
     }
 
     /// The network as trained so far.
-    pub fn network(&self) -> &Lstm {
-        &self.lstm
+    pub fn network(&self) -> Lstm {
+        self.learner.network()
     }
 }
 
@@ -457,46 +546,42 @@ pub fn train_candidate(model: &Model, pool: &Pool, sensor: usize, config: &Train
         times.push(started.elapsed().as_secs_f64() * 1e3);
         progress();
     }
-    Trained { lstm: trainer.lstm, curve, ms_per_iteration: median(&mut times) }
+    Trained { lstm: trainer.network(), curve, ms_per_iteration: median(&mut times) }
 }
 
 /// Independent policy gradient (the paper's IPG baseline): all `sensors`
 /// train at once, each on its own log-probability term, against the joint
 /// `H(Z | y)`. `robot` is a pool without sensors holding at least
 /// `iterations · samples` episodes.
+///
+/// # Panics
+/// As [`learner`], or if `robot` is too short or holds sensors.
 pub fn train_independent(model: &Model, robot: &Pool, sensors: &[usize], config: &TrainConfig, init_seed: u64, progress: &(dyn Fn() + Sync)) -> Vec<Trained> {
     let m = config.samples;
     assert!(robot.len() >= config.iterations * m && robot.sensors().is_empty());
-    let mut nets: Vec<Lstm> = sensors.iter().map(|&s| initial_network(model, config, s, init_seed)).collect();
-    let mut adams: Vec<Adam> = nets.iter().map(|n| Adam::new(n.parameters().len(), config.learning_rate)).collect();
-    let mut rollouts: Vec<Rollout> = sensors.iter().map(|_| Rollout::default()).collect();
-    let mut work = BackwardWork::default();
-    let mut grad = vec![0.0f32; nets[0].parameters().len()];
-    let (mut filter, mut step, mut dl) = (config.objective.filter(model), Vec::new(), Vec::new());
+    let mut learners: Vec<Box<dyn Learner>> = sensors.iter().map(|&s| learner(initial_network(model, config, s, init_seed), config)).collect();
+    let (mut filter, mut step) = (config.objective.filter(model), Vec::new());
     let mut curve = Vec::with_capacity(config.iterations);
     let mut times = Vec::with_capacity(config.iterations);
     for it in 0..config.iterations {
         let started = Instant::now();
         let first = it * m;
         let episodes = robot.episode_index(first)..robot.episode_index(first + m);
-        for ((r, net), &s) in rollouts.iter_mut().zip(&nets).zip(sensors) {
-            r.run(model, net, s, robot.seed, episodes.clone(), |b, t| robot.state(first + b, t));
+        for (l, &s) in learners.iter_mut().zip(sensors) {
+            l.act(model, s, robot.seed, episodes.clone(), &|b, t| robot.state(first + b, t));
         }
-        let with: Vec<(usize, &Rollout)> = sensors.iter().copied().zip(rollouts.iter()).collect();
+        let with: Vec<(usize, &Record)> = sensors.iter().copied().zip(learners.iter().map(|l| l.record())).collect();
         let h: Vec<f64> = (0..m).map(|b| score(model, config.objective, robot, first + b, &with, b, &mut filter, &mut step).entropy_bits).collect();
         curve.push(h.iter().sum::<f64>() / m as f64);
         let w = weights(config.estimator, &h);
-        for ((net, adam), r) in nets.iter_mut().zip(&mut adams).zip(&rollouts) {
-            dlogits(r, &w, &mut dl);
-            grad.fill(0.0);
-            net.backward(&r.trace, &r.table, &dl, &mut grad, &mut work);
-            adam.step(net.parameters_mut(), &grad);
+        for l in &mut learners {
+            l.descend(&w);
         }
         times.push(started.elapsed().as_secs_f64() * 1e3);
         progress();
     }
     let ms = median(&mut times);
-    nets.into_iter().map(|lstm| Trained { lstm, curve: curve.clone(), ms_per_iteration: ms }).collect()
+    learners.into_iter().map(|l| Trained { lstm: l.network(), curve: curve.clone(), ms_per_iteration: ms }).collect()
 }
 
 /// Median of `v` (sorted in place); 0 when empty.
@@ -539,6 +624,30 @@ mod tests {
             }
             assert_eq!(*o, score_episode(&model, &participants, &episode, Objective::Type, &mut filter, &mut buf).unwrap());
         }
+    }
+
+    #[test]
+    fn record_tokens_are_what_the_policy_was_fed() {
+        let model = Model::new(&builtin("paper-stoch-small").unwrap()).unwrap();
+        let config = TrainConfig { embedding: 8, hidden: 8, ..TrainConfig::paper(Objective::Type, Estimator::Paper) };
+        let lstm = initial_network(&model, &config, 3, 2);
+        let pool = Pool::generate(&model, 1, &[], 0, 7);
+        let mut rollout = Rollout::default();
+        rollout.run(&model, &lstm, 3, 1, 0..7, |b, t| pool.state(b, t));
+        let tokens = rollout.record.tokens(model.observation_count());
+        assert_eq!(tokens.len(), 7 * model.horizon());
+        for b in 0..7 {
+            assert_eq!(tokens[b], START_TOKEN);
+            for t in 1..model.horizon() {
+                let i = (t - 1) * 7 + b;
+                assert_eq!(tokens[t * 7 + b], token(rollout.record.actions[i], rollout.record.observations[i], model.observation_count()));
+            }
+        }
+        // The trace saw the same rows: its table holds exactly the distinct tokens.
+        let mut distinct = tokens.clone();
+        distinct.sort_unstable();
+        distinct.dedup();
+        assert_eq!(rollout.table.len(), distinct.len());
     }
 
     #[test]

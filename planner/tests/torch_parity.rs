@@ -4,7 +4,7 @@
 #![cfg(feature = "torch")]
 
 use planner::evaluate::Objective;
-use planner::lstm::{token, BackwardWork, ACTIONS, START_TOKEN};
+use planner::lstm::{BackwardWork, ACTIONS};
 use planner::torch_lstm::TorchLstm;
 use planner::train::{initial_network, score, Estimator, Pool, Rollout, TrainConfig};
 use shared::model::Model;
@@ -29,24 +29,17 @@ fn log_probabilities_and_gradients_agree() {
     rollout.run(&model, &lstm, sensor, pool.seed(), 0..m as u64, |b, t| pool.state(b, t));
     // The paper's weights H(Z|y)/M for this batch.
     let (mut filter, mut step) = (Objective::Type.filter(&model), Vec::new());
-    let h: Vec<f64> = (0..m).map(|b| score(&model, Objective::Type, &pool, b, &[(sensor, &rollout)], b, &mut filter, &mut step).entropy_bits).collect();
+    let h: Vec<f64> = (0..m).map(|b| score(&model, Objective::Type, &pool, b, &[(sensor, &rollout.record)], b, &mut filter, &mut step).entropy_bits).collect();
     let weights: Vec<f32> = h.iter().map(|x| (x / m as f64) as f32).collect();
 
-    let steps = model.horizon();
-    let n_obs = model.observation_count();
-    let mut tokens = vec![START_TOKEN; m];
-    for t in 1..steps {
-        for b in 0..m {
-            let i = (t - 1) * m + b;
-            tokens.push(token(rollout.actions[i], rollout.observations[i], n_obs));
-        }
-    }
-    let actions: Vec<u8> = rollout.actions.iter().map(|a| a.index() as u8).collect();
+    let record = &rollout.record;
+    let tokens = record.tokens(model.observation_count());
+    let actions: Vec<u8> = record.actions.iter().map(|a| a.index() as u8).collect();
 
     // Native.
-    let native_logp: Vec<f32> = rollout.actions.iter().zip(rollout.trace.probs.chunks_exact(ACTIONS)).map(|(a, p)| p[a.index()].ln()).collect();
+    let native_logp: Vec<f32> = record.actions.iter().zip(rollout.trace.probs.chunks_exact(ACTIONS)).map(|(a, p)| p[a.index()].ln()).collect();
     let mut dl = vec![0.0f32; rollout.trace.probs.len()];
-    for (i, (a, p)) in rollout.actions.iter().zip(rollout.trace.probs.chunks_exact(ACTIONS)).enumerate() {
+    for (i, (a, p)) in record.actions.iter().zip(rollout.trace.probs.chunks_exact(ACTIONS)).enumerate() {
         for k in 0..ACTIONS {
             dl[i * ACTIONS + k] = weights[i % m] * (if k == a.index() { 1.0 } else { 0.0 } - p[k]);
         }
@@ -89,4 +82,132 @@ fn short_trainings_with_either_backend_reach_the_same_entropy() {
     assert_eq!(a.2, b.2, "the first iteration sees the same batch and the same initial policy");
     assert!((a.0 - b.0).abs() < 3.0 * (a.1 * a.1 + b.1 * b.1).sqrt() + 0.01, "native {} vs torch {}", a.0, b.0);
     assert!(a.0 < 0.56 && b.0 < 0.56, "both trained (untrained: about 0.565)");
+}
+
+/// Both learners, started from the same network on the same episodes, draw
+/// the same actions and take the same first Adam step.
+#[test]
+fn learners_act_and_step_alike() {
+    use planner::train::{learner, Backend};
+    tch::set_num_threads(1);
+    let model = Model::new(&builtin("paper-stoch-large").unwrap()).unwrap();
+    let config = TrainConfig { learning_rate: 1e-2, ..TrainConfig::paper(Objective::Type, Estimator::Baseline) };
+    let sensor = model.sensor_index(6).unwrap();
+    let start = initial_network(&model, &config, sensor, 8);
+    let m = 200;
+    let pool = Pool::generate(&model, 4, &[], 0, m);
+    let weights: Vec<f64> = (0..m).map(|b| ((b * 37 % 11) as f64 - 5.0) / 50.0).collect();
+    let mut after = Vec::new();
+    let mut records = Vec::new();
+    for backend in [Backend::Native, Backend::TorchCpu] {
+        let mut l = learner(start.clone(), &TrainConfig { backend, ..config });
+        l.act(&model, sensor, pool.seed(), 0..m as u64, &|b, t| pool.state(b, t));
+        records.push(l.record().clone());
+        l.descend(&weights);
+        after.push(l.network());
+    }
+    let differing = (0..m).filter(|&b| (0..model.horizon()).any(|t| records[0].actions[t * m + b] != records[1].actions[t * m + b])).count();
+    eprintln!("{differing} of {m} episodes drew a different action");
+    assert!(differing <= m / 100, "{differing} of {m} episodes differ");
+    assert_eq!(records[0].batch, m);
+    assert_eq!(records[0].actions.len(), m * model.horizon());
+    if differing == 0 {
+        let step = |l: &planner::lstm::Lstm| -> Vec<f32> { l.parameters().iter().zip(start.parameters()).map(|(a, b)| a - b).collect() };
+        let (native, torch) = (step(&after[0]), step(&after[1]));
+        let e = relative(&native, &torch);
+        eprintln!("first Adam step: relative difference {e:.2e}");
+        assert!(e <= 1e-3, "first steps differ: {e}");
+        assert!(native.iter().any(|d| *d != 0.0));
+    }
+}
+
+/// The torch network through the [`SensingPolicy`] trait steps exactly
+/// like the native [`FrozenLstm`].
+#[test]
+fn torch_policy_steps_like_the_frozen_lstm() {
+    use planner::lstm::FrozenLstm;
+    use planner::policy::{draw_action, SensingPolicy};
+    use planner::torch_lstm::TorchPolicy;
+    use rand::{Rng, SeedableRng};
+    let model = Model::new(&builtin("paper-stoch-small").unwrap()).unwrap();
+    let config = TrainConfig { embedding: 24, hidden: 16, ..TrainConfig::paper(Objective::Type, Estimator::Paper) };
+    let lstm = initial_network(&model, &config, 2, 5);
+    let (native, torch) = (FrozenLstm::new(lstm.clone()), TorchPolicy::new(&lstm));
+    assert_eq!(native.memory_len(), torch.memory_len());
+    let (mut a, mut b) = (vec![0.0; native.memory_len()], vec![0.0; torch.memory_len()]);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+    let mut worst = 0.0f64;
+    for _episode in 0..20 {
+        native.reset(&mut a);
+        torch.reset(&mut b);
+        for _t in 0..model.horizon() {
+            let (p, q) = (native.action_probabilities(&a), torch.action_probabilities(&b));
+            worst = p.iter().zip(&q).map(|(x, y)| (x - y).abs()).fold(worst, f64::max);
+            let action = draw_action(&p, rng.random());
+            let observation = shared::Observation(rng.random_range(0..model.observation_count() as u16));
+            native.observe(&mut a, action, observation);
+            torch.observe(&mut b, action, observation);
+        }
+    }
+    eprintln!("largest probability difference {worst:.2e}");
+    assert!(worst <= 1e-5, "{worst}");
+}
+
+/// A weights file written by the planner is read by libtorch's own
+/// safetensors reader into the PyTorch names, shapes and values.
+#[test]
+fn weights_load_in_libtorch() {
+    use planner::weights::{load, save, WeightsInfo};
+    let model = Model::new(&builtin("paper-det-small").unwrap()).unwrap();
+    let config = TrainConfig { embedding: 8, hidden: 12, ..TrainConfig::paper(Objective::Type, Estimator::Paper) };
+    let lstm = initial_network(&model, &config, 3, 2);
+    let dir = std::env::temp_dir().join(format!("imas2-torch-weights-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("sensor.safetensors");
+    save(&path, &lstm, &WeightsInfo { sensor: 3, scenario_fingerprint: 1, shape: lstm.shape() }).unwrap();
+    let tensors = tch::Tensor::read_safetensors(&path).unwrap();
+    for (name, dims, range) in lstm.shape().tensors() {
+        let (_, t) = tensors.iter().find(|(n, _)| n == name).unwrap_or_else(|| panic!("{name} missing"));
+        assert_eq!(t.size(), dims.iter().map(|&d| d as i64).collect::<Vec<_>>(), "{name}");
+        assert_eq!(Vec::<f32>::try_from(t.flatten(0, -1)).unwrap(), lstm.parameters()[range].to_vec(), "{name}");
+    }
+    // And back: the libtorch network converts to the same native one.
+    let back = planner::torch_lstm::TorchLstm::from_native(&load(&path).unwrap().0, tch::Device::Cpu).to_native();
+    assert_eq!(back.parameters(), lstm.parameters());
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// Evaluating a plan's LSTMs through libtorch, episode by episode, gives the
+/// native batched evaluation.
+#[test]
+fn plan_evaluation_agrees_between_backends() {
+    let scenario = builtin("paper-stoch-small").unwrap();
+    let model = Model::new(&scenario).unwrap();
+    let config = TrainConfig { embedding: 16, hidden: 16, ..TrainConfig::paper(Objective::Type, Estimator::Paper) };
+    let policies: Vec<(u32, planner::lstm::Lstm)> = [2u32, 5].iter().map(|&id| (id, initial_network(&model, &config, model.sensor_index(id).unwrap(), id as u64))).collect();
+    let native = planner::plan::evaluate_plan(&scenario, &policies, Objective::Type, 400, 3).unwrap();
+    let torch = planner::torch_lstm::evaluate_plan(&scenario, &policies, Objective::Type, 400, 3).unwrap();
+    eprintln!("native {} bits, torch {} bits", native.entropy_bits, torch.entropy_bits);
+    assert!((native.entropy_bits - torch.entropy_bits).abs() <= 1e-4, "{} vs {}", native.entropy_bits, torch.entropy_bits);
+    assert_eq!(native.accuracy, torch.accuracy);
+}
+
+/// The IPG baseline trains on either backend: the same first batch, and
+/// after a short training entropies that agree within noise.
+#[test]
+fn independent_training_runs_on_either_backend() {
+    use planner::train::{train_independent, Backend};
+    tch::set_num_threads(1);
+    let model = Model::new(&builtin("paper-det-small").unwrap()).unwrap();
+    let sensors = [model.sensor_index(2).unwrap(), model.sensor_index(4).unwrap()];
+    let base = TrainConfig { iterations: 60, samples: 50, learning_rate: 3e-3, embedding: 16, hidden: 16, ..TrainConfig::paper(Objective::Type, Estimator::Baseline) };
+    let robot = Pool::generate(&model, 6, &[], 0, base.iterations * base.samples);
+    let curves: Vec<Vec<f64>> = [Backend::Native, Backend::TorchCpu]
+        .into_iter()
+        .map(|backend| train_independent(&model, &robot, &sensors, &TrainConfig { backend, ..base }, 2, &|| {}).remove(0).curve)
+        .collect();
+    assert_eq!(curves[0][0], curves[1][0], "same initial policies on the same batch");
+    let tail = |c: &[f64]| c[40..].iter().sum::<f64>() / 20.0;
+    eprintln!("last 20 iterations: native {:.4}, torch {:.4} bits", tail(&curves[0]), tail(&curves[1]));
+    assert!((tail(&curves[0]) - tail(&curves[1])).abs() < 0.05);
 }
