@@ -7,6 +7,8 @@ fn main() {
             let lib = std::path::Path::new(&dir).join("lib");
             let lib = lib.canonicalize().unwrap_or(lib);
             println!("cargo:rustc-link-arg=-Wl,-rpath,{}", lib.display());
+            // Where `torch_lstm::load_cuda` finds libtorch_cuda.so at run time.
+            println!("cargo:rustc-env=IMAS2_LIBTORCH_LIB={}", lib.display());
         }
     }
 }

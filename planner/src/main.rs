@@ -209,7 +209,7 @@ struct TrainArgs {
     /// Episodes scoring each trained candidate, and in the final evaluation.
     #[arg(long, default_value_t = 2000)]
     eval_samples: usize,
-    /// Gradient implementation: the native BPTT, or libtorch (needs a build with `--features torch`).
+    /// Policy implementation during training: the native LSTM and BPTT, or libtorch (needs a build with `--features torch`).
     #[arg(long, value_enum, default_value_t = BackendArg::Native)]
     backend: BackendArg,
     /// Device of the torch backend.
@@ -229,7 +229,21 @@ struct TrainArgs {
 impl TrainArgs {
     /// The training configuration, once this build and machine can run its backend.
     fn config(&self) -> Result<TrainConfig> {
-        let config = self.unchecked_config();
+        let config = TrainConfig {
+            iterations: self.iterations,
+            samples: self.samples,
+            learning_rate: self.learning_rate,
+            estimator: self.estimator,
+            objective: self.objective,
+            embedding: self.embedding,
+            hidden: self.hidden,
+            backend: match (self.backend, self.device) {
+                (BackendArg::Native, DeviceArg::Cpu) => Backend::Native,
+                (BackendArg::Native, DeviceArg::Cuda) => bail!("--device cuda needs --backend torch (the native backend runs on the CPU)"),
+                (BackendArg::Torch, DeviceArg::Cpu) => Backend::TorchCpu,
+                (BackendArg::Torch, DeviceArg::Cuda) => Backend::TorchCuda,
+            },
+        };
         config.backend.check().map_err(anyhow::Error::msg)?;
         #[cfg(feature = "torch")]
         if config.backend == Backend::TorchCpu {
@@ -239,22 +253,6 @@ impl TrainArgs {
         Ok(config)
     }
 
-    fn unchecked_config(&self) -> TrainConfig {
-        TrainConfig {
-            iterations: self.iterations,
-            samples: self.samples,
-            learning_rate: self.learning_rate,
-            estimator: self.estimator,
-            objective: self.objective,
-            embedding: self.embedding,
-            hidden: self.hidden,
-            backend: match (self.backend, self.device) {
-                (BackendArg::Native, _) => Backend::Native,
-                (BackendArg::Torch, DeviceArg::Cpu) => Backend::TorchCpu,
-                (BackendArg::Torch, DeviceArg::Cuda) => Backend::TorchCuda,
-            },
-        }
-    }
     fn progress(&self) -> Progress {
         if self.quiet { Progress::Quiet } else { Progress::Bar }
     }

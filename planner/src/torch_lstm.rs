@@ -270,3 +270,31 @@ pub fn evaluate_plan(scenario: &Scenario, policies: &[(u32, Lstm)], objective: O
     let participants: Vec<Participant<'_>> = nets.iter().map(|(sensor, policy)| Participant { sensor: *sensor, policy }).collect();
     Ok(crate::evaluate::evaluate(&model, &participants, objective, samples, seed)?)
 }
+
+/// Loads libtorch's CUDA library into the process, once.
+///
+/// The linker drops `libtorch_cuda.so` from binaries that call none of its
+/// symbols directly, and libtorch then reports no CUDA device. Linking it
+/// unconditionally instead would stop every binary from starting on machines
+/// without the CUDA libraries, which the default `setup-libtorch.sh` does not
+/// install. So `--device cuda` loads it here, and a missing library becomes
+/// an error that names it.
+pub fn load_cuda() -> Result<(), String> {
+    static LOADED: std::sync::OnceLock<Result<(), String>> = std::sync::OnceLock::new();
+    LOADED
+        .get_or_init(|| {
+            let dir = option_env!("IMAS2_LIBTORCH_LIB").ok_or("this build did not record where libtorch is (LIBTORCH unset at build time)")?;
+            let path = std::path::Path::new(dir).join("libtorch_cuda.so");
+            use libloading::os::unix::{Library, RTLD_GLOBAL, RTLD_NOW};
+            // SAFETY: libtorch_cuda.so's initialisers only register CUDA kernels and hooks with the
+            // libtorch already loaded; it stays loaded for the life of the process (the handle is leaked).
+            match unsafe { Library::open(Some(&path), RTLD_NOW | RTLD_GLOBAL) } {
+                Ok(library) => {
+                    std::mem::forget(library);
+                    Ok(())
+                }
+                Err(e) => Err(format!("cannot load {}: {e}; install the CUDA libraries with `bash scripts/setup-libtorch.sh --cuda`", path.display())),
+            }
+        })
+        .clone()
+}

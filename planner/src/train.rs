@@ -68,6 +68,7 @@ impl Backend {
             Backend::TorchCpu => Ok(()),
             #[cfg(feature = "torch")]
             Backend::TorchCuda => {
+                crate::torch_lstm::load_cuda().map_err(|e| format!("--device cuda: {e}"))?;
                 if tch::Cuda::is_available() {
                     Ok(())
                 } else {
