@@ -6,7 +6,7 @@
 //! works. The metadata records what the tensors alone do not say: the sensor,
 //! the scenario fingerprint and the token encoding.
 
-use std::collections::HashMap;
+use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
 
 use anyhow::{bail, Context, Result};
@@ -51,7 +51,34 @@ pub fn to_bytes(lstm: &Lstm, info: &WeightsInfo) -> Result<Vec<u8>> {
         ("token_encoding".to_string(), TOKEN_ENCODING.to_string()),
         ("gate_order".to_string(), "i, f, g, o (PyTorch)".to_string()),
     ]);
-    Ok(safetensors::serialize(views, Some(metadata))?)
+    sort_header(safetensors::serialize(views, Some(metadata))?)
+}
+
+/// The safetensors header with its JSON keys in sorted order.
+#[derive(serde::Serialize, serde::Deserialize)]
+struct SortedHeader {
+    #[serde(rename = "__metadata__")]
+    metadata: BTreeMap<String, String>,
+    #[serde(flatten)]
+    tensors: BTreeMap<String, serde_json::Value>,
+}
+
+/// Rewrites the header of a serialised file with sorted keys.
+///
+/// `safetensors` takes the metadata as a `HashMap`, whose iteration order
+/// changes from process to process, so equal weights would give different
+/// bytes. Only the order of keys changes, so the header keeps its length
+/// (padding with spaces, as the format allows) and every data offset stays valid.
+fn sort_header(mut bytes: Vec<u8>) -> Result<Vec<u8>> {
+    let len = u64::from_le_bytes(bytes[..8].try_into().expect("eight bytes")) as usize;
+    let header: SortedHeader = serde_json::from_slice(&bytes[8..8 + len]).context("re-reading the safetensors header")?;
+    let sorted = serde_json::to_vec(&header)?;
+    if sorted.len() > len {
+        bail!("the sorted safetensors header is longer ({} bytes) than the original ({len})", sorted.len());
+    }
+    bytes[8..8 + sorted.len()].copy_from_slice(&sorted);
+    bytes[8 + sorted.len()..8 + len].fill(b' ');
+    Ok(bytes)
 }
 
 /// Parses a weights file.
@@ -120,5 +147,23 @@ mod tests {
         assert_eq!(back, lstm);
         assert_eq!(back_info, info);
         assert!(from_bytes(&bytes[..bytes.len() - 4]).is_err());
+    }
+
+    /// Every `HashMap` gets its own iteration order, so without sorting these would differ.
+    #[test]
+    fn equal_weights_give_equal_bytes() {
+        let shape = LstmShape { observations: 5, embedding: 2, hidden: 3 };
+        let lstm = Lstm::init(shape, &mut rand_chacha::ChaCha8Rng::seed_from_u64(2));
+        let info = WeightsInfo { sensor: 1, scenario_fingerprint: 7, shape };
+        let first = to_bytes(&lstm, &info).unwrap();
+        for _ in 0..20 {
+            assert_eq!(to_bytes(&lstm, &info).unwrap(), first);
+        }
+        let len = u64::from_le_bytes(first[..8].try_into().unwrap()) as usize;
+        let header = std::str::from_utf8(&first[8..8 + len]).unwrap();
+        let keys = ["embedding", "format", "gate_order", "hidden", "observations", "scenario_fingerprint", "sensor", "token_encoding"];
+        let at: Vec<usize> = keys.iter().map(|k| header.find(&format!("\"{k}\":")).unwrap()).collect();
+        assert!(at.windows(2).all(|w| w[0] < w[1]), "{header}");
+        assert_eq!(from_bytes(&first).unwrap().0, lstm);
     }
 }

@@ -61,6 +61,13 @@ fn same_plan_for_any_thread_count_and_after_an_interrupted_run() {
     let b = dir("two-threads");
     assert!(Command::new(exe).args(args(&b)).args(["--threads", "2"]).status().unwrap().success());
     assert_eq!(deterministic_part(&b), reference, "thread count changed the plan");
+    let policies = |d: &std::path::Path| -> Vec<(std::ffi::OsString, Vec<u8>)> {
+        let mut files: Vec<_> = std::fs::read_dir(d.join("policies")).unwrap().flatten().map(|e| (e.file_name(), std::fs::read(e.path()).unwrap())).collect();
+        files.sort();
+        files
+    };
+    assert_eq!(policies(&a).len(), 2);
+    assert!(policies(&a) == policies(&b), "thread count changed the weights files");
 
     // Kill -9 as soon as the first candidate's checkpoint is complete, then resume.
     let c = dir("interrupted");
