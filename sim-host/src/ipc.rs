@@ -6,7 +6,7 @@
 //! `node-k/request` and its event `node-k/wake`; for all nodes together, the
 //! response service `responses` and its event `responses/wake`. Every limit
 //! (publishers, subscribers, buffers, notifiers, nodes) is set explicitly.
-//! Both sides sleep in a `WaitSet` on the event with a deadline: no busy
+//! Both sides sleep on the event's listener with a deadline: no busy
 //! polling.
 
 use std::io::Read;
@@ -108,11 +108,7 @@ pub struct IpcLink {
     restart: bool,
     nodes: Vec<NodeProcess>,
     subscriber: Subscriber<ipc::Service, NodeResponse, ()>,
-    // Field order matters: the guard borrows the waitset and the listener, so it
-    // is declared (and therefore dropped) before the boxes it points into.
-    guard: WaitSetGuard<'static, 'static, ipc::Service>,
-    waitset: Box<WaitSet<ipc::Service>>,
-    listener: Box<Listener<ipc::Service>>,
+    listener: Listener<ipc::Service>,
     faults: Vec<Fault>,
     episode: u32,
     _node: Node<ipc::Service>,
@@ -153,14 +149,7 @@ impl IpcLink {
             .max_nodes(max_publishers(n) + 2)
             .create()
             .map_err(|e| anyhow!("response event: {e:?}"))?;
-        let listener = Box::new(wake.listener_builder().create().map_err(|e| anyhow!("listener: {e:?}"))?);
-        let waitset = Box::new(WaitSetBuilder::new().create::<ipc::Service>().map_err(|e| anyhow!("waitset: {e:?}"))?);
-        // SAFETY: both boxes live in the IpcLink beside the guard, are never
-        // moved out or replaced, and are dropped after it (field order), so the
-        // references stay valid for as long as the guard exists.
-        let (w, l): (&'static WaitSet<ipc::Service>, &'static Listener<ipc::Service>) =
-            unsafe { (&*(waitset.as_ref() as *const WaitSet<ipc::Service>), &*(listener.as_ref() as *const Listener<ipc::Service>)) };
-        let guard = w.attach_notification(l).map_err(|e| anyhow!("waitset attach: {e:?}"))?;
+        let listener = wake.listener_builder().create().map_err(|e| anyhow!("listener: {e:?}"))?;
         let mut nodes = Vec::with_capacity(n);
         for (k, (sensor, blob)) in blobs.iter().enumerate() {
             let req = node
@@ -191,7 +180,7 @@ impl IpcLink {
                 alive: false,
             });
         }
-        let mut link = IpcLink { prefix, fingerprint, node_exe: node_exe.to_path_buf(), deadline, restart, nodes, subscriber, guard, waitset, listener, faults: Vec::new(), episode: 0, _node: node };
+        let mut link = IpcLink { prefix, fingerprint, node_exe: node_exe.to_path_buf(), deadline, restart, nodes, subscriber, listener, faults: Vec::new(), episode: 0, _node: node };
         for k in 0..n {
             link.spawn(k)?;
         }
@@ -275,18 +264,17 @@ impl IpcLink {
         Ok(())
     }
 
+    /// Sleeps until a node notifies or `timeout` passes.
+    ///
+    /// This waits on the listener itself, not on a `WaitSet`: iceoryx2's
+    /// listener skips the socket when its shared state already says
+    /// "notified", and notifiers skip sending in that state. A `WaitSet` only
+    /// watches the socket, so once a drain had consumed a datagram sent
+    /// after the state was reset (two nodes answering at the same moment),
+    /// the state stayed "notified" with an empty socket, every later
+    /// notification was skipped, and each step waited for its timeout.
     fn wait(&self, timeout: Duration) {
-        let guard = &self.guard;
-        let listener = &self.listener;
-        let _ = self.waitset.wait_and_process_once_with_timeout(
-            |id| {
-                if id.has_event_from(guard) {
-                    let _ = listener.try_wait(|_| {});
-                }
-                CallbackProgression::Continue
-            },
-            timeout,
-        );
+        let _ = self.listener.timed_wait(|_| {}, timeout);
     }
 
     fn send(&mut self, k: usize, request: NodeRequest) -> bool {
@@ -312,10 +300,7 @@ impl IpcLink {
             if left.is_zero() {
                 break;
             }
-            // Sleep on the event, but never longer than a short slice: once, under
-            // heavy load from concurrent runs, wake-ups of the host's listener were
-            // seen to go missing, and a lost wake-up must not cost a whole deadline.
-            self.wait(left.min(Duration::from_millis(5)));
+            self.wait(left);
             while let Ok(Some(sample)) = self.subscriber.receive() {
                 let r = *sample;
                 let k = r.node as usize;

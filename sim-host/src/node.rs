@@ -88,25 +88,12 @@ fn serve(args: &Args, mut controller: runtime::Controller<'_>) -> Result<()> {
         Ok(())
     };
     answer(NodeResponse { node: args.index, kind: NodeResponse::READY, episode: u32::MAX, step: u32::MAX, observation: 0, action: 0 })?;
-    let waitset = WaitSetBuilder::new().create::<ipc::Service>().map_err(|e| anyhow!("waitset: {e:?}"))?;
-    let guard = waitset.attach_notification(&listener).map_err(|e| anyhow!("attach: {e:?}"))?;
     // A host that stops sending for this long is gone.
     let idle_limit = Duration::from_secs(30);
     let mut last = Instant::now();
     loop {
-        waitset
-            .wait_and_process_once_with_timeout(
-                |id| {
-                    if id.has_event_from(&guard) {
-                        let _ = listener.try_wait(|_| {});
-                    }
-                    CallbackProgression::Continue
-                },
-                // Short slices: a lost wake-up (seen under heavy load) then costs
-                // milliseconds, not the host's whole deadline.
-                Duration::from_millis(5),
-            )
-            .map_err(|e| anyhow!("wait: {e:?}"))?;
+        // On the listener, not a WaitSet: see `IpcLink::wait` for the lost wake-ups a WaitSet caused.
+        listener.timed_wait(|_| {}, idle_limit).map_err(|e| anyhow!("wait: {e:?}"))?;
         while let Some(sample) = subscriber.receive().map_err(|e| anyhow!("receive: {e:?}"))? {
             last = Instant::now();
             let q = *sample;
