@@ -767,7 +767,8 @@ fn plan_command(a: &PlanArgs) -> Result<ExitCode> {
     println!("scenario {}: selected {:?} from {:?} ({} bits with no sensor)", report.scenario, report.selected, report.candidates, fmt4(report.prior_entropy_bits));
     for r in &report.rounds {
         let others: Vec<String> = r.candidates.iter().map(|c| format!("{}:{}", c.sensor, fmt4(c.entropy_bits))).collect();
-        println!("  round {}: sensor {} -> {what} = {} bits, gain {} bits   [{}]", r.round, r.chosen, fmt4(r.entropy_bits), fmt4(r.gain_bits), others.join(" "));
+        let held_out = r.held_out.map(|e| format!(" (held out: {} ± {})", fmt4(e.entropy_bits), fmt4(e.std_error))).unwrap_or_default();
+        println!("  round {}: sensor {} -> {what} = {} bits{held_out}, gain {} bits   [{}]", r.round, r.chosen, fmt4(r.entropy_bits), fmt4(r.gain_bits), others.join(" "));
     }
     println!("  certificate: {}", report.certificate.statement);
     let e = &report.evaluation;

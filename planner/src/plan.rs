@@ -39,6 +39,8 @@ pub(crate) const TRAIN: u64 = 1;
 pub(crate) const INIT: u64 = 2;
 pub(crate) const EVAL: u64 = 3;
 pub(crate) const FINAL: u64 = 4;
+/// 5 is `baseline`'s random selector.
+pub(crate) const HELD_OUT: u64 = 6;
 
 /// A seed for one purpose, derived from the user's seed (SplitMix64 mixing).
 pub fn derive_seed(seed: u64, purpose: u64, index: u64) -> u64 {
@@ -90,12 +92,27 @@ pub struct Round {
     pub round: usize,
     /// The sensor selected.
     pub chosen: u32,
-    /// Joint objective after adding it, bits.
+    /// Joint objective after adding it, bits: the winning score on the
+    /// round's evaluation episodes. Being the smallest of several noisy
+    /// scores, it is biased low; see `held_out`.
     pub entropy_bits: f64,
     /// Marginal gain `Δ_i`: the previous round's objective minus this one, bits.
     pub gain_bits: f64,
+    /// The selection so far re-evaluated on episodes that chose nothing, so
+    /// free of the selection's bias (absent in plans from earlier versions).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub held_out: Option<Estimate>,
     /// Every candidate trained this round.
     pub candidates: Vec<CandidateScore>,
+}
+
+/// A Monte-Carlo estimate of the objective.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Estimate {
+    /// Mean, bits.
+    pub entropy_bits: f64,
+    /// Its standard error.
+    pub std_error: f64,
 }
 
 /// The check of Prop. 1 and Theorem 1 on the measured gains.
@@ -270,16 +287,17 @@ pub fn plan(dir: &Path, scenario: &Scenario, config: &PlanConfig, resume: bool, 
             }
         }
         let chosen = results[best].0.clone();
-        rounds.push(Round {
-            round,
-            chosen: chosen.sensor,
-            entropy_bits: chosen.entropy_bits,
-            gain_bits: previous - chosen.entropy_bits,
-            candidates: results.iter().map(|r| r.0.clone()).collect(),
-        });
-        previous = chosen.entropy_bits;
+        let candidates = results.iter().map(|r| r.0.clone()).collect();
         let lstm = results.into_iter().nth(best).expect("best exists").2;
         selected.push((chosen.sensor, lstm));
+        let held_out = {
+            let pool = Pool::generate(&model, derive_seed(config.seed, HELD_OUT, round as u64), &[], 0, config.eval_samples);
+            let with: Vec<(usize, &Lstm)> = selected.iter().map(|(id, l)| (model.sensor_index(*id).expect("checked"), l)).collect();
+            let e = Evaluation::from_outcomes(&model, train.objective, &evaluate_on_pool(&model, train.objective, &pool, &with));
+            Estimate { entropy_bits: e.entropy_bits, std_error: e.std_error }
+        };
+        rounds.push(Round { round, chosen: chosen.sensor, entropy_bits: chosen.entropy_bits, gain_bits: previous - chosen.entropy_bits, held_out: Some(held_out), candidates });
+        previous = chosen.entropy_bits;
     }
     bar.finish_and_clear();
 

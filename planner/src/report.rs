@@ -210,6 +210,13 @@ fn greedy_svg(plan: &PlanReport) -> Result<String> {
             .label("H after i sensors")
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], PALETTE[0].stroke_width(3)));
         chart.draw_series(points.iter().map(|&(x, y)| Circle::new((x, y), 4, PALETTE[0].filled())))?;
+        let held_out: Vec<(f64, f64, f64)> = plan.rounds.iter().filter_map(|r| r.held_out.map(|h| (r.round as f64, h.entropy_bits, h.std_error))).collect();
+        if !held_out.is_empty() {
+            chart
+                .draw_series(held_out.iter().map(|&(x, y, se)| ErrorBar::new_vertical(x + 0.08, y - 2.0 * se, y, y + 2.0 * se, PALETTE[2].stroke_width(2), 8)))?
+                .label("H on held-out episodes (± 2 s.e.)")
+                .legend(|(x, y)| PathElement::new(vec![(x + 8, y - 6), (x + 8, y + 6)], PALETTE[2].stroke_width(2)));
+        }
         chart.configure_series_labels().background_style(WHITE.mix(0.85)).border_style(BLACK).position(SeriesLabelPosition::UpperRight).draw()?;
         root.present()?;
     }
@@ -313,10 +320,12 @@ th{{background:#f0f0f0}}td:first-child,th:first-child{{text-align:left}}img{{max
         if cert.holds { "condition holds" } else { "condition fails" },
         esc(&cert.statement)
     );
-    let _ = writeln!(h, "<table><tr><th>round</th><th>chosen</th><th>H (bits)</th><th>gain (bits)</th><th>every candidate: sensor H</th></tr>");
+    let _ = writeln!(h, "<p>H is the winner's score on the round's evaluation episodes, the same for every candidate, so the smallest of several noisy scores; the held-out column evaluates the selection so far on other episodes.</p>");
+    let _ = writeln!(h, "<table><tr><th>round</th><th>chosen</th><th>H (bits)</th><th>gain (bits)</th><th>held out (bits)</th><th>every candidate: sensor H</th></tr>");
     for r in &plan.rounds {
         let all: Vec<String> = r.candidates.iter().map(|c| format!("{} {:.3}", c.sensor, c.entropy_bits)).collect();
-        let _ = writeln!(h, "<tr><td>{}</td><td>{}</td><td>{:.4}</td><td>{:.4}</td><td>{}</td></tr>", r.round, r.chosen, r.entropy_bits, r.gain_bits, all.join(", "));
+        let held_out = r.held_out.map(|e| format!("{:.4} ± {:.4}", e.entropy_bits, e.std_error)).unwrap_or_else(|| "–".into());
+        let _ = writeln!(h, "<tr><td>{}</td><td>{}</td><td>{:.4}</td><td>{:.4}</td><td>{held_out}</td><td>{}</td></tr>", r.round, r.chosen, r.entropy_bits, r.gain_bits, all.join(", "));
     }
     let _ = writeln!(h, "</table><h2>Training curves</h2><p>Batch estimate of H(Z|Y) per policy-gradient iteration (moving average), every candidate of every round; the chosen one is thicker. Median {:.2} ms per iteration.</p><img src='curves.svg' alt='training curves'>", plan.ms_per_iteration);
     let _ = writeln!(h, "<h2>Inference</h2><img src='confusion.svg' alt='confusion matrix'>");

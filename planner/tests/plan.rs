@@ -55,6 +55,11 @@ fn same_plan_for_any_thread_count_and_after_an_interrupted_run() {
     let h1 = v["rounds"][0]["entropy_bits"].as_f64().unwrap();
     let h2 = v["rounds"][1]["entropy_bits"].as_f64().unwrap();
     assert!(h2 < h1 && h1 < 1.0, "entropy falls: {h1} then {h2}");
+    for r in v["rounds"].as_array().unwrap() {
+        // The held-out estimate measures the same selection on other episodes: close, but not the same number.
+        let (h, held, se) = (r["entropy_bits"].as_f64().unwrap(), r["held_out"]["entropy_bits"].as_f64().unwrap(), r["held_out"]["std_error"].as_f64().unwrap());
+        assert!(held != h && (held - h).abs() < 6.0 * se + 0.02, "round {}: {h} vs held out {held} ± {se}", r["round"]);
+    }
     let curves = std::fs::read_to_string(a.join("training_curves.csv")).unwrap();
     assert_eq!(curves.lines().count(), 1 + (4 + 3) * 60);
 
