@@ -72,7 +72,7 @@ impl Episode {
     }
 }
 
-/// Reusable per-thread buffers for [`sample_into`].
+/// Reusable per-thread buffers for [`Sampler::sample_into`].
 #[derive(Default)]
 pub struct Sampler {
     memories: Vec<Vec<f32>>,

@@ -631,7 +631,7 @@ impl Adam {
 }
 
 /// A trained LSTM ready to act: every token's input row precomputed, so it
-/// can serve any number of episodes at once through [`SensingPolicy`].
+/// can serve any number of episodes at once through [`SensingPolicy`](crate::policy::SensingPolicy).
 /// Per-episode memory: `h`, `c` and the current action probabilities.
 #[derive(Clone, Debug)]
 pub struct FrozenLstm {

@@ -59,7 +59,7 @@ enum Command {
         /// Plan directory with blobs/.
         #[arg(long)]
         plan: std::path::PathBuf,
-        /// Output directory: sensor-<id>.fsc, sensor-<id>.vec and cases.rs.
+        /// Output directory: `sensor-<id>.fsc`, `sensor-<id>.vec` and cases.rs.
         #[arg(long)]
         out: std::path::PathBuf,
         /// Episodes per sensor.
