@@ -46,16 +46,16 @@ pub enum Estimator {
     Baseline,
 }
 
-/// Which implementation computes the policy gradient.
+/// Which implementation of the LSTM trains the policies (see [`Learner`]).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Backend {
-    /// The hand-written BPTT of [`crate::lstm`].
+    /// The hand-written LSTM and BPTT of [`crate::lstm`].
     #[default]
     Native,
-    /// libtorch autograd on the CPU (feature `torch`).
+    /// The same network on libtorch, on the CPU (feature `torch`).
     TorchCpu,
-    /// libtorch autograd on a CUDA device (feature `torch`).
+    /// The same network on libtorch, on the first CUDA device (feature `torch`).
     TorchCuda,
 }
 
@@ -98,7 +98,7 @@ pub struct TrainConfig {
     pub embedding: usize,
     /// LSTM hidden width.
     pub hidden: usize,
-    /// Gradient implementation.
+    /// Which implementation trains the policies.
     #[serde(default)]
     pub backend: Backend,
 }
