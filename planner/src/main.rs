@@ -150,6 +150,8 @@ struct RunArgs {
     /// A fixed set for the IPG baseline, e.g. `1,3,5,6,7` (implies --baselines).
     #[arg(long)]
     baseline_set: Option<String>,
+    #[command(flatten)]
+    backend: BackendArgs,
     /// No progress bars.
     #[arg(long)]
     quiet: bool,
@@ -209,12 +211,8 @@ struct TrainArgs {
     /// Episodes scoring each trained candidate, and in the final evaluation.
     #[arg(long, default_value_t = 2000)]
     eval_samples: usize,
-    /// Policy implementation during training: the native LSTM and BPTT, or libtorch (needs a build with `--features torch`).
-    #[arg(long, value_enum, default_value_t = BackendArg::Native)]
-    backend: BackendArg,
-    /// Device of the torch backend.
-    #[arg(long, value_enum, default_value_t = DeviceArg::Cpu)]
-    device: DeviceArg,
+    #[command(flatten)]
+    backend: BackendArgs,
     /// Seed of every random draw.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -229,7 +227,7 @@ struct TrainArgs {
 impl TrainArgs {
     /// The training configuration, once this build and machine can run its backend.
     fn config(&self) -> Result<TrainConfig> {
-        let config = TrainConfig {
+        Ok(TrainConfig {
             iterations: self.iterations,
             samples: self.samples,
             learning_rate: self.learning_rate,
@@ -237,24 +235,42 @@ impl TrainArgs {
             objective: self.objective,
             embedding: self.embedding,
             hidden: self.hidden,
-            backend: match (self.backend, self.device) {
-                (BackendArg::Native, DeviceArg::Cpu) => Backend::Native,
-                (BackendArg::Native, DeviceArg::Cuda) => bail!("--device cuda needs --backend torch (the native backend runs on the CPU)"),
-                (BackendArg::Torch, DeviceArg::Cpu) => Backend::TorchCpu,
-                (BackendArg::Torch, DeviceArg::Cuda) => Backend::TorchCuda,
-            },
-        };
-        config.backend.check().map_err(anyhow::Error::msg)?;
-        #[cfg(feature = "torch")]
-        if config.backend == Backend::TorchCpu {
-            // Candidates already train in parallel, one per worker thread.
-            tch::set_num_threads(1);
-        }
-        Ok(config)
+            backend: self.backend.backend()?,
+        })
     }
 
     fn progress(&self) -> Progress {
         if self.quiet { Progress::Quiet } else { Progress::Bar }
+    }
+}
+
+/// Which implementation trains the policies (`plan`, `baseline`, `run`).
+#[derive(Args, Clone)]
+struct BackendArgs {
+    /// Policy implementation during training: the native LSTM and BPTT, or libtorch (needs a build with `--features torch`).
+    #[arg(long, value_enum, default_value_t = BackendArg::Native)]
+    backend: BackendArg,
+    /// Device of the torch backend.
+    #[arg(long, value_enum, default_value_t = DeviceArg::Cpu)]
+    device: DeviceArg,
+}
+
+impl BackendArgs {
+    /// The backend, once this build and machine can run it.
+    fn backend(&self) -> Result<Backend> {
+        let backend = match (self.backend, self.device) {
+            (BackendArg::Native, DeviceArg::Cpu) => Backend::Native,
+            (BackendArg::Native, DeviceArg::Cuda) => bail!("--device cuda needs --backend torch (the native backend runs on the CPU)"),
+            (BackendArg::Torch, DeviceArg::Cpu) => Backend::TorchCpu,
+            (BackendArg::Torch, DeviceArg::Cuda) => Backend::TorchCuda,
+        };
+        backend.check().map_err(anyhow::Error::msg)?;
+        #[cfg(feature = "torch")]
+        if backend == Backend::TorchCpu {
+            // Candidates already train in parallel, one per worker thread.
+            tch::set_num_threads(1);
+        }
+        Ok(backend)
     }
 }
 
@@ -852,6 +868,7 @@ fn run_command(a: &RunArgs) -> Result<ExitCode> {
     let (scenario, candidates) = a.selection.resolve()?;
     let k = a.selection.k;
     let (train, eval_samples) = a.budget.settings();
+    let train = TrainConfig { backend: a.backend.backend()?, ..train };
     let progress = if a.quiet { Progress::Quiet } else { Progress::Bar };
     let dir = &a.selection.out;
     eprintln!("[1/4] plan: IMAS², {k} of {:?}, {:?} budget", candidates, a.budget);

@@ -95,16 +95,25 @@ fn evaluate_prior_and_trajectory() {
 
 #[test]
 fn bad_arguments_are_named() {
-    let cases: [(&[&str], &str); 5] = [
+    let cases: [(&[&str], &str); 8] = [
         (&["evaluate", "--scenario", "paper-det-small", "--sensors", "0,12"], "no sensor 12"),
         (&["evaluate", "--scenario", "paper-det-small", "--sensors", "0,0"], "sensor 0 appears twice"),
         (&["evaluate", "--scenario", "paper-det-small", "--sensors", "0,x"], "'x' is not a sensor id"),
         (&["evaluate", "--scenario", "paper-det-small", "--sensors", "0,1", "--policy", "fixed:up"], "fixed:up"),
         (&["evaluate", "--scenario", "paper-det-small", "--sensors", "0,1", "--policy", "cycle,cycle,cycle"], "3 policies given for 2 sensors"),
+        (&["plan", "--scenario", "tiny", "--k", "1", "--device", "cuda", "--out", "/nonexistent/imas2-cli"], "--device cuda needs --backend torch"),
+        (&["baseline", "ipg", "--scenario", "tiny", "--set", "0", "--device", "cuda"], "--device cuda needs --backend torch"),
+        (&["run", "--scenario", "tiny", "--k", "1", "--device", "cuda", "--out", "/nonexistent/imas2-cli"], "--device cuda needs --backend torch"),
     ];
     for (args, expected) in cases {
         let o = imas2(args);
         assert!(!o.status.success(), "{args:?}");
         assert!(stderr(&o).contains(expected), "{args:?}: {}", stderr(&o));
+    }
+    // Without the `torch` feature, the torch backend is refused with the way to get it.
+    if !cfg!(feature = "torch") {
+        let o = imas2(&["plan", "--scenario", "tiny", "--k", "1", "--backend", "torch", "--out", "/nonexistent/imas2-cli"]);
+        assert!(!o.status.success());
+        assert!(stderr(&o).contains("scripts/setup-libtorch.sh"), "{}", stderr(&o));
     }
 }
