@@ -23,6 +23,7 @@
 
 pub mod ipc;
 pub mod node;
+pub mod placement;
 
 use std::io::Write;
 use std::time::Instant;
@@ -189,6 +190,8 @@ pub struct Summary {
     pub latency: Latency,
     /// Episodes per second (not deterministic).
     pub episodes_per_second: f64,
+    /// The one CPU the simulation ran on, if it was pinned (see [`placement`]).
+    pub cpu: Option<usize>,
 }
 
 /// Runs `episodes` episodes of `seed`; `sensors[k]` is node `k`'s model
@@ -316,5 +319,6 @@ pub fn simulate(
         faults: all_faults,
         latency: Latency { p50_us: pct(0.5), p90_us: pct(0.9), p99_us: pct(0.99) },
         episodes_per_second: episodes as f64 / started.elapsed().as_secs_f64(),
+        cpu: None,
     })
 }

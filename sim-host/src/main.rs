@@ -9,6 +9,7 @@ use std::time::Duration;
 use anyhow::{bail, Context, Result};
 use clap::Parser;
 use shared::model::Model;
+use sim_host::placement::{first_allowed_cpu, pin_to, Placement};
 use sim_host::{simulate, InProcess, Link, Summary};
 
 #[derive(Parser)]
@@ -41,6 +42,10 @@ struct Args {
     /// The sensor-node executable (default: beside this one).
     #[arg(long)]
     node_exe: Option<PathBuf>,
+    /// The CPU for the host and every node (default: the first one this process may use), or `any` to let
+    /// the operating system place them. One CPU is faster: see `sim_host::placement`.
+    #[arg(long)]
+    cpu: Option<Placement>,
 }
 
 fn main() -> ExitCode {
@@ -65,7 +70,15 @@ fn run(a: Args) -> Result<()> {
         None => None,
     };
     let log: Option<&mut dyn Write> = log_file.as_mut().map(|f| f as &mut dyn Write);
-    let summary = if a.in_process {
+    let cpu = match a.cpu {
+        Some(Placement::Any) => None,
+        Some(Placement::Cpu(c)) => Some(c),
+        None => Some(first_allowed_cpu()?),
+    };
+    if let Some(c) = cpu {
+        pin_to(c)?;
+    }
+    let mut summary = if a.in_process {
         let blobs: Vec<(u32, Vec<u8>)> = plan
             .selected
             .iter()
@@ -93,6 +106,7 @@ fn run(a: Args) -> Result<()> {
         }
         run_link(&model, &sensors, &mut link, &plan, &a, log, "multi-process")?
     };
+    summary.cpu = cpu;
     if a.json {
         println!("{}", serde_json::to_string_pretty(&summary)?);
     } else {
@@ -100,8 +114,9 @@ fn run(a: Args) -> Result<()> {
             "{} episodes ({}), sensors {:?}: H = {:.4} ± {:.4} bits, accuracy {:.1} %, {} faults",
             summary.episodes, summary.mode, summary.sensors, summary.entropy_bits, summary.std_error, 100.0 * summary.accuracy, summary.faults.len()
         );
+        let placement = cpu.map(|c| format!("all on CPU {c}")).unwrap_or_else(|| "CPUs chosen by the OS".into());
         println!(
-            "step latency p50 {:.1} µs, p90 {:.1} µs, p99 {:.1} µs; {:.0} episodes/s",
+            "step latency p50 {:.1} µs, p90 {:.1} µs, p99 {:.1} µs; {:.0} episodes/s ({placement})",
             summary.latency.p50_us, summary.latency.p90_us, summary.latency.p99_us, summary.episodes_per_second
         );
         for f in summary.faults.iter().take(20) {

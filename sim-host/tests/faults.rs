@@ -149,3 +149,27 @@ fn stale_shared_memory_of_dead_runs_is_removed() {
     assert!(!dead.exists() && alive.exists() && other.exists());
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// Placement changes timing only: pinned to one CPU or placed by the OS, the
+/// nodes and their host compute the same run; a CPU that does not exist is
+/// refused by name.
+#[test]
+fn placement_changes_no_result_and_bad_cpus_are_refused() {
+    let dir = copy_plan("placement");
+    let run = |extra: &[&str]| -> serde_json::Value {
+        let out = sim_host().args(["--plan", dir.to_str().unwrap(), "--episodes", "60", "--seed", "5", "--json"]).args(extra).output().unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        serde_json::from_slice(&out.stdout).unwrap()
+    };
+    let pinned = run(&[]);
+    let spread = run(&["--cpu", "any"]);
+    assert!(pinned["cpu"].is_u64(), "pinned by default: {}", pinned["cpu"]);
+    assert!(spread["cpu"].is_null());
+    for field in ["entropy_bits", "accuracy", "confusion", "faults"] {
+        assert_eq!(pinned[field], spread[field], "{field}");
+    }
+    let out = sim_host().args(["--plan", dir.to_str().unwrap(), "--episodes", "5", "--cpu", "100000"]).output().unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--cpu 100000"), "{}", String::from_utf8_lossy(&out.stderr));
+    let _ = std::fs::remove_dir_all(&dir);
+}
