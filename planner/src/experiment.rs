@@ -14,7 +14,7 @@ use shared::scenario::builtin;
 use crate::baseline::{ipg, select, BaselineReport, Selector};
 use crate::evaluate::Objective;
 use crate::plan::{plan, PlanConfig, PlanReport, Progress};
-use crate::train::{Estimator, TrainConfig};
+use crate::train::{Backend, Estimator, TrainConfig};
 use crate::weights::write_atomically;
 
 /// How much training each run gets.
@@ -101,9 +101,10 @@ pub struct ExperimentReport {
     pub markdown: String,
 }
 
-/// Runs everything into `out`.
-pub fn paper(out: &Path, budget: Budget, seed: u64, progress: Progress) -> Result<ExperimentReport> {
+/// Runs everything into `out`, every policy trained by `backend`.
+pub fn paper(out: &Path, budget: Budget, backend: Backend, seed: u64, progress: Progress) -> Result<ExperimentReport> {
     let (train, eval_samples) = budget.settings();
+    let train = TrainConfig { backend, ..train };
     let all: Vec<u32> = (0..9).collect();
     let stoch_large = builtin("paper-stoch-large").expect("built-in");
     let config = |candidates: Vec<u32>, k| PlanConfig { candidates, k, train, eval_samples, seed };

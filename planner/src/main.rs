@@ -376,6 +376,8 @@ enum ExperimentCommand {
         /// Worker threads (default: all cores).
         #[arg(long)]
         threads: Option<usize>,
+        #[command(flatten)]
+        backend: BackendArgs,
         /// No progress bars.
         #[arg(long)]
         quiet: bool,
@@ -538,9 +540,9 @@ fn run(cli: Cli) -> Result<ExitCode> {
         }
         Command::Baseline(BaselineCommand::Ipg(a)) => with_threads(a.train.threads, || ipg_command(&a)),
         Command::Baseline(BaselineCommand::BruteForce(a)) => with_threads(a.train.threads, || brute_force_command(&a)),
-        Command::Experiment(ExperimentCommand::Paper { out, budget, seed, threads, quiet }) => with_threads(threads, || {
+        Command::Experiment(ExperimentCommand::Paper { out, budget, seed, threads, backend, quiet }) => with_threads(threads, || {
             let progress = if quiet { Progress::Quiet } else { Progress::Bar };
-            let report = planner::experiment::paper(&out, budget, seed, progress)?;
+            let report = planner::experiment::paper(&out, budget, backend.backend()?, seed, progress)?;
             print!("{}", report.markdown);
             eprintln!("wrote {}/experiment.md and experiment.json", out.display());
             Ok(ExitCode::SUCCESS)

@@ -142,12 +142,6 @@ fn action_indices(record: &Record) -> Vec<u8> {
     record.actions.iter().map(|a| a.index() as u8).collect()
 }
 
-/// `(log-probabilities, ∇J)` of `lstm` on the episodes in `record`, by libtorch.
-pub fn record_gradient(lstm: &Lstm, record: &Record, weights: &[f32], device: Device) -> (Vec<f32>, Vec<f32>) {
-    let tokens = record.tokens(lstm.shape().observations);
-    TorchLstm::from_native(lstm, device).gradient(&tokens, &action_indices(record), record.batch, weights)
-}
-
 /// A [`Learner`] on libtorch: parameters and Adam state (libtorch's own Adam,
 /// PyTorch's defaults, as the native one) stay on the device between
 /// iterations; only tokens, actions, weights and the per-step probabilities
