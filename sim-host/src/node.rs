@@ -69,7 +69,26 @@ fn name(s: &str) -> Result<ServiceName> {
     ServiceName::new(s).map_err(|e| anyhow!("service name '{s}': {e:?}"))
 }
 
+/// Makes the kernel end this process when its parent, the host, dies, even
+/// by `kill -9`: a node without its host has nothing left to do, and would
+/// otherwise linger until its idle limit. Strictly, Linux sends the signal
+/// when the thread that started the node ends; an [`IpcLink`](crate::ipc::IpcLink)
+/// must therefore live on the thread that created it, as in `sim-host`.
+fn end_with_parent() {
+    #[cfg(target_os = "linux")]
+    {
+        // SAFETY: prctl(PR_SET_PDEATHSIG) takes a signal number and touches no memory of ours.
+        let parent = unsafe { libc::getppid() };
+        unsafe { libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM as libc::c_ulong) };
+        // The host may have died before the call took effect.
+        if unsafe { libc::getppid() } != parent {
+            std::process::exit(1);
+        }
+    }
+}
+
 fn serve(args: &Args, mut controller: runtime::Controller<'_>) -> Result<()> {
+    end_with_parent();
     set_log_level(LogLevel::Error);
     let cfg = config(&args.prefix)?;
     let node = NodeBuilder::new().config(&cfg).create::<ipc::Service>().map_err(|e| anyhow!("iceoryx2 node: {e:?}"))?;

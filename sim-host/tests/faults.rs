@@ -173,3 +173,32 @@ fn placement_changes_no_result_and_bad_cpus_are_refused() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("--cpu 100000"), "{}", String::from_utf8_lossy(&out.stderr));
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A host killed with `kill -9` takes its nodes with it.
+#[test]
+fn nodes_end_when_their_host_is_killed() {
+    let dir = copy_plan("host-killed");
+    let mut child = sim_host().args(["--plan", dir.to_str().unwrap(), "--episodes", "1000000"]).stdout(Stdio::null()).stderr(Stdio::piped()).spawn().unwrap();
+    let mut pids = Vec::new();
+    let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
+    for line in lines.by_ref() {
+        let line = line.unwrap();
+        if line.starts_with("node ") {
+            pids.push(line.rsplit(' ').next().unwrap().parse::<u32>().unwrap());
+            if pids.len() == 3 {
+                break;
+            }
+        }
+    }
+    std::thread::spawn(move || for _ in lines {});
+    let alive = |pid: u32| std::fs::read_to_string(format!("/proc/{pid}/stat")).map(|s| !s.rsplit(')').next().unwrap_or("").trim_start().starts_with('Z')).unwrap_or(false);
+    assert!(pids.iter().all(|&p| alive(p)), "the nodes run");
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let started = Instant::now();
+    while pids.iter().any(|&p| alive(p)) {
+        assert!(started.elapsed() < Duration::from_secs(5), "nodes outlived their host: {:?}", pids.iter().filter(|&&p| alive(p)).collect::<Vec<_>>());
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
