@@ -1,11 +1,12 @@
 //! Hot paths of evaluation: sampling + exact filtering of whole episodes.
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use planner::episode::Participant;
-use planner::evaluate::{evaluate, Objective};
+use planner::evaluate::evaluate;
 use planner::policy::Uniform;
+use planner::team::Participant;
 use shared::model::Model;
 use shared::scenario::builtin;
+use shared::world::Objective;
 
 fn evaluation(c: &mut Criterion) {
     let model = Model::new(&builtin("paper-stoch-large").unwrap()).unwrap();

@@ -2,11 +2,11 @@
 //! at paper size and around it, on one core.
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use planner::evaluate::Objective;
 use planner::lstm::Lstm;
 use planner::train::{initial_network, CandidateTrainer, Estimator, Pool, TrainConfig};
 use shared::model::Model;
 use shared::scenario::builtin;
+use shared::world::Objective;
 
 const POOL_ITERATIONS: usize = 20;
 

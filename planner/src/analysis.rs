@@ -13,10 +13,11 @@ use std::collections::HashMap;
 use serde::Serialize;
 use shared::filter::FilterError;
 use shared::model::Model;
+use shared::world::Objective;
 
-use crate::episode::Participant;
-use crate::evaluate::{outcomes, Objective};
+use crate::evaluate::outcomes;
 use crate::policy::SensingPolicy;
+use crate::team::Participant;
 
 /// One `(U, k, j)` triple whose gain grew.
 #[derive(Clone, Debug, Serialize)]

@@ -10,18 +10,18 @@ use indicatif::ProgressBar;
 use rand::{Rng, SeedableRng};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
-use shared::entropy::entropy_bits;
-use shared::model::Model;
-use shared::scenario::Scenario;
 use shared::ViewAction;
+use shared::model::Model;
+use shared::run::write_atomically;
+use shared::scenario::Scenario;
+use shared::world::Evaluation;
+use shared::world::{derive_seed, SeedPurpose};
 
-use crate::evaluate::{Evaluation, Objective};
 use crate::lstm::Lstm;
-use crate::plan::{derive_seed, plan, PlanConfig, Progress, FINAL, INIT, TRAIN};
+use crate::plan::{plan, PlanConfig, Progress};
 use crate::train::{evaluate_on_pool, train_independent, Pool, TrainConfig};
-use crate::weights::{self, write_atomically, WeightsInfo};
+use crate::weights::{self, WeightsInfo};
 
-const SELECT: u64 = 5;
 
 /// How a baseline picks its set.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
@@ -41,7 +41,7 @@ pub fn select(scenario: &Scenario, candidates: &[u32], k: usize, selector: Selec
     let model = Model::new(scenario)?;
     match selector {
         Selector::Random => {
-            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(derive_seed(seed, SELECT, 0));
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(derive_seed(seed, SeedPurpose::RandomSelector, 0));
             let mut pool = candidates.to_vec();
             for i in 0..k {
                 let j = rng.random_range(i..pool.len());
@@ -139,9 +139,9 @@ fn ipg_with_bar(
         .iter()
         .map(|&id| model.sensor_index(id).ok_or_else(|| anyhow::anyhow!("the scenario has no sensor {id}")))
         .collect::<Result<_>>()?;
-    let robot = Pool::generate(&model, derive_seed(seed, TRAIN, 0), &[], 0, config.iterations * config.samples);
-    let trained = train_independent(&model, &robot, &positions, config, derive_seed(seed, INIT, 0), &|| bar.inc(1));
-    let final_pool = Pool::generate(&model, derive_seed(seed, FINAL, 0), &[], 0, eval_samples);
+    let robot = Pool::generate(&model, derive_seed(seed, SeedPurpose::Train, 0), &[], 0, config.iterations * config.samples);
+    let trained = train_independent(&model, &robot, &positions, config, derive_seed(seed, SeedPurpose::Init, 0), &|| bar.inc(1));
+    let final_pool = Pool::generate(&model, derive_seed(seed, SeedPurpose::Final, 0), &[], 0, eval_samples);
     let with: Vec<(usize, &Lstm)> = positions.iter().copied().zip(trained.iter().map(|t| &t.lstm)).collect();
     let evaluation = Evaluation::from_outcomes(&model, config.objective, &evaluate_on_pool(&model, config.objective, &final_pool, &with));
     let report = BaselineReport {
@@ -253,10 +253,7 @@ pub fn brute_force(
     b.finish_and_clear();
     let best = sets.iter().min_by(|a, b| a.entropy_bits.total_cmp(&b.entropy_bits)).expect("at least one set");
     let model = Model::new(scenario)?;
-    let prior = match config.objective {
-        Objective::Type => entropy_bits(model.priors()),
-        Objective::Trajectory => greedy.prior_entropy_bits,
-    };
+    let prior = config.objective.prior_entropy_bits(&model);
     // The optimum is at least as good as the greedy selection itself.
     let optimum = best.entropy_bits.min(greedy.evaluation.entropy_bits);
     let report = BruteForceReport {

@@ -29,20 +29,14 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
-use shared::blob::{encode, reading_for_cell, ControllerBody, Reading, SensorPose, PROBABILITY_ONE};
-use shared::filter::SensorObservation;
+use shared::blob::{encode, ControllerBody, SensorPose, PROBABILITY_ONE};
 use shared::model::Model;
+use shared::world::{reading_for, sensor_pose, Evaluation, Objective, Outcome, Stream, Team, World};
 use shared::{Observation, ViewAction};
-
-use crate::episode::{sample_robot, stream};
-use crate::evaluate::{Evaluation, Objective, Outcome};
 
 use crate::lstm::{token, FrozenLstm, Lstm, ACTIONS};
 use crate::policy::SensingPolicy;
 use crate::train::{Pool, Rollout};
-
-/// Side of a grid cell in the sensor front-end's units, millimetres.
-pub const CELL_SIZE_MM: u32 = 1000;
 
 /// Distillation settings.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -82,7 +76,7 @@ impl Fsc {
         encode(&ControllerBody {
             scenario_fingerprint: model.fingerprint(),
             sensor_id: s.id,
-            pose: pose(model, sensor),
+            pose: sensor_pose(model, sensor),
             observation_count: model.observation_count() as u16,
             node_count: self.node_count as u8,
             class_count: self.class_count as u8,
@@ -91,20 +85,6 @@ impl Fsc {
             transitions: &self.transitions,
             probabilities: &probabilities,
         })
-    }
-}
-
-/// The pose a blob of sensor position `sensor` carries: its cell, the grid,
-/// [`CELL_SIZE_MM`], heading 0 (the sensor's x axis points east).
-pub fn pose(model: &Model, sensor: usize) -> SensorPose {
-    let s = &model.sensors()[sensor];
-    SensorPose {
-        cell_x: s.cell.0,
-        cell_y: s.cell.1,
-        grid_width: model.width(),
-        grid_height: model.height(),
-        cell_size_mm: CELL_SIZE_MM,
-        heading_mrad: 0,
     }
 }
 
@@ -386,48 +366,66 @@ pub fn fidelity(model: &Model, sensor: usize, lstm: &Lstm, fsc: &Fsc, episodes: 
 /// each controller's action stream is seeded per episode from its sensor's
 /// stream.
 pub fn evaluate_controllers(model: &Model, blobs: &[(usize, Vec<u8>)], objective: Objective, samples: usize, seed: u64) -> Result<Evaluation> {
-    let controllers: Vec<(usize, runtime::Controller<'_>, SensorPose)> = blobs
-        .iter()
-        .map(|(sensor, blob)| {
-            let expected = runtime::Expected { scenario_fingerprint: Some(model.fingerprint()), sensor_id: Some(model.sensors()[*sensor].id) };
-            let c = runtime::Controller::from_blob_expecting(blob, expected).map_err(|e| anyhow::anyhow!("blob of sensor {}: {e}", model.sensors()[*sensor].id))?;
-            Ok((*sensor, c, pose(model, *sensor)))
-        })
-        .collect::<Result<_>>()?;
+    let team = ControllerTeam::new(model, blobs)?;
     let outcomes: Vec<Outcome> = (0..samples as u64)
         .into_par_iter()
-        .map_init(
-            || (controllers.clone(), objective.filter(model), Vec::new(), Vec::new()),
-            |(ctrls, filter, step, states), e| -> Result<Outcome> {
-                sample_robot(model, seed, e, states);
-                let mut rngs: Vec<ChaCha8Rng> = ctrls.iter().map(|(s, _, _)| stream(seed, model.sensors()[*s].id as u64, e)).collect();
-                let mut actions: Vec<ViewAction> = ctrls.iter_mut().zip(&mut rngs).map(|((_, c, _), rng)| c.reset(rng.random::<u32>())).collect();
-                filter.reset();
-                for &s in states.iter() {
-                    step.clear();
-                    for (((sensor, c, pose), rng), action) in ctrls.iter_mut().zip(&mut rngs).zip(&mut actions) {
-                        let o = model.sample_observation(*sensor, *action, s, rng);
-                        let reading = match o.cell() {
-                            None => Reading::NOTHING,
-                            Some(cell) => {
-                                let (x, y) = model.cell_xy(cell);
-                                reading_for_cell(pose, x, y)
-                            }
-                        };
-                        let out = c.step(reading).map_err(|err| anyhow::anyhow!("sensor {}: {err:?}", model.sensors()[*sensor].id))?;
-                        if out.observation != o {
-                            bail!("sensor {}: the runtime read {:?} as {:?}", model.sensors()[*sensor].id, o, out.observation);
-                        }
-                        step.push(SensorObservation { sensor: *sensor, action: *action, observation: o });
-                        *action = out.action;
-                    }
-                    filter.step(step)?;
-                }
-                Ok(Outcome { entropy_bits: objective.entropy_bits(filter), true_type: model.state_type(states[0]), map_type: filter.map_type() })
-            },
-        )
+        .map_init(|| (World::new(model, objective), team.clone()), |(world, team), e| world.run(team, seed, e, |_, _| ()))
         .collect::<Result<_>>()?;
     Ok(Evaluation::from_outcomes(model, objective, &outcomes))
+}
+
+/// Distilled controllers as a [`Team`]: each is seeded by the first `u32` of
+/// its stream, draws its views with its own generator, and must read every
+/// front-end reading as the model's observation.
+#[derive(Clone)]
+struct ControllerTeam<'a> {
+    model: &'a Model,
+    sensors: Vec<usize>,
+    controllers: Vec<(runtime::Controller<'a>, SensorPose)>,
+    next: Vec<ViewAction>,
+}
+
+impl<'a> ControllerTeam<'a> {
+    fn new(model: &'a Model, blobs: &'a [(usize, Vec<u8>)]) -> Result<Self> {
+        let controllers = blobs
+            .iter()
+            .map(|(sensor, blob)| {
+                let expected = runtime::Expected { scenario_fingerprint: Some(model.fingerprint()), sensor_id: Some(model.sensors()[*sensor].id) };
+                let c = runtime::Controller::from_blob_expecting(blob, expected).map_err(|e| anyhow::anyhow!("blob of sensor {}: {e}", model.sensors()[*sensor].id))?;
+                Ok((c, sensor_pose(model, *sensor)))
+            })
+            .collect::<Result<_>>()?;
+        Ok(ControllerTeam { model, sensors: blobs.iter().map(|b| b.0).collect(), controllers, next: Vec::new() })
+    }
+}
+
+impl Team for ControllerTeam<'_> {
+    type Error = anyhow::Error;
+    fn sensors(&self) -> &[usize] {
+        &self.sensors
+    }
+    fn begin(&mut self, _: u64, streams: &mut [Stream]) -> Result<()> {
+        self.next = self.controllers.iter_mut().zip(streams).map(|((c, _), rng)| c.reset(rng.random::<u32>())).collect();
+        Ok(())
+    }
+    fn act(&mut self, _: usize, _: &mut [Stream], views: &mut [Option<ViewAction>]) -> Result<()> {
+        for (v, a) in views.iter_mut().zip(&self.next) {
+            *v = Some(*a);
+        }
+        Ok(())
+    }
+    fn observe(&mut self, _: usize, _: &[Option<ViewAction>], observations: &[Option<Observation>], _: &mut [bool]) -> Result<()> {
+        for (k, ((c, pose), o)) in self.controllers.iter_mut().zip(observations).enumerate() {
+            let o = o.expect("every controller acts at every step");
+            let id = self.model.sensors()[self.sensors[k]].id;
+            let out = c.step(reading_for(self.model, pose, o)).map_err(|err| anyhow::anyhow!("sensor {id}: {err:?}"))?;
+            if out.observation != o {
+                bail!("sensor {id}: the runtime read {o:?} as {:?}", out.observation);
+            }
+            self.next[k] = out.action;
+        }
+        Ok(())
+    }
 }
 
 #[cfg(test)]
@@ -519,7 +517,7 @@ pub fn distill_plan(dir: &std::path::Path, config: &DistillConfig, samples: usiz
     for ((id, sensor, fsc), (_, lstm)) in distilled.iter().zip(&policies) {
         let blob = fsc.to_blob(&model, *sensor);
         let rel = format!("blobs/sensor-{id}.fsc");
-        crate::weights::write_atomically(&dir.join(&rel), &blob)?;
+        shared::run::write_atomically(&dir.join(&rel), &blob)?;
         // Held-out rollouts: another seed than the clustering's.
         let actions = fidelity(&model, *sensor, lstm, fsc, config.rollouts.max(500), config.seed ^ 0x5eed_f00d);
         sensors.push(SensorFidelity { sensor: *id, blob: rel, nodes: fsc.node_count, classes: fsc.class_count, bytes: blob.len(), actions });
@@ -537,7 +535,7 @@ pub fn distill_plan(dir: &std::path::Path, config: &DistillConfig, samples: usiz
         lstm: (&lstm).into(),
         fsc: (&fsc).into(),
     };
-    crate::weights::write_atomically(&dir.join("fidelity.json"), serde_json::to_string_pretty(&report)?.as_bytes())?;
+    shared::run::write_atomically(&dir.join("fidelity.json"), serde_json::to_string_pretty(&report)?.as_bytes())?;
     Ok(report)
 }
 

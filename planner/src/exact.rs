@@ -9,10 +9,10 @@
 
 use shared::filter::{FilterError, ForwardFilter, SensorObservation};
 use shared::model::Model;
+use shared::world::Objective;
 use shared::{Observation, ViewAction};
 
-use crate::episode::Participant;
-use crate::evaluate::Objective;
+use crate::team::Participant;
 
 /// The exact value of the objective and of the MAP accuracy.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -9,13 +9,13 @@ use std::path::Path;
 
 use anyhow::Result;
 use serde::Serialize;
+use shared::run::write_atomically;
 use shared::scenario::builtin;
+use shared::world::Objective;
 
 use crate::baseline::{ipg, select, BaselineReport, Selector};
-use crate::evaluate::Objective;
 use crate::plan::{plan, PlanConfig, PlanReport, Progress};
 use crate::train::{Backend, Estimator, TrainConfig};
-use crate::weights::write_atomically;
 
 /// How much training each run gets.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, clap::ValueEnum)]

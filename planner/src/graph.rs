@@ -4,8 +4,8 @@
 use std::fmt::Write as _;
 
 use serde::Serialize;
-use shared::blob::{ControllerBody, PROBABILITY_ONE};
 use shared::ViewAction;
+use shared::blob::{ControllerBody, PROBABILITY_ONE};
 
 /// Everything a blob says, decoded.
 #[derive(Clone, Debug, Serialize)]
@@ -153,9 +153,9 @@ pub fn pg(b: &ControllerBody<'_>) -> String {
 pub fn golden_vectors(model: &shared::model::Model, sensor: usize, blob: &[u8], episodes: usize, seed: u64) -> anyhow::Result<Vec<u8>> {
     use rand::Rng;
     let mut c = runtime::Controller::from_blob(blob).map_err(|e| anyhow::anyhow!("{e}"))?;
-    let pose = crate::distill::pose(model, sensor);
+    let pose = shared::world::sensor_pose(model, sensor);
     let id = model.sensors()[sensor].id as u64;
-    let mut rng = crate::episode::stream(seed, id, 0);
+    let mut rng = shared::world::stream(seed, id, 0);
     let ctrl_seed: u32 = rng.random();
     let mut out = b"GVEC".to_vec();
     out.extend_from_slice(&ctrl_seed.to_le_bytes());
@@ -166,7 +166,7 @@ pub fn golden_vectors(model: &shared::model::Model, sensor: usize, blob: &[u8], 
     let mut action = first;
     let mut states = Vec::new();
     for e in 0..episodes as u64 {
-        crate::episode::sample_robot(model, seed, e, &mut states);
+        shared::world::sample_robot(model, seed, e, &mut states);
         for (t, &s) in states.iter().enumerate() {
             let o = model.sample_observation(sensor, action, s, &mut rng);
             let mut reading = match o.cell() {

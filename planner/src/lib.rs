@@ -17,7 +17,7 @@
 pub mod analysis;
 pub mod baseline;
 pub mod distill;
-pub mod episode;
+
 pub mod evaluate;
 pub mod exact;
 pub mod experiment;
@@ -28,6 +28,7 @@ pub mod plan;
 pub mod policy;
 pub mod report;
 pub mod scenarios;
+pub mod team;
 #[cfg(feature = "torch")]
 pub mod torch_lstm;
 pub mod train;

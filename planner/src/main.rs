@@ -6,17 +6,18 @@ use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
 use clap::{Args, Parser, Subcommand};
-use planner::episode::Participant;
-use planner::evaluate::{evaluate, Evaluation, Objective};
 use planner::baseline::Selector;
+use planner::evaluate::evaluate;
 use planner::experiment::Budget;
 use planner::plan::{PlanConfig, Progress};
 use planner::policy::{SensingPolicy, SimplePolicy};
-use planner::train::{Backend, Estimator, TrainConfig};
 use planner::scenarios::{load, parse_sensor_ids, render_map};
+use planner::team::Participant;
+use planner::train::{Backend, Estimator, TrainConfig};
 use serde::Serialize;
 use shared::model::Model;
 use shared::scenario::{Scenario, BUILTIN};
+use shared::world::{Evaluation, Objective};
 
 /// Joint sensor selection and information-theoretic sensing policies (IMAS²).
 #[derive(Parser)]
@@ -199,8 +200,8 @@ struct TrainArgs {
     /// Gradient estimator: the paper's, or with a leave-one-out baseline.
     #[arg(long, value_enum, default_value_t = Estimator::Paper)]
     estimator: Estimator,
-    /// What to infer.
-    #[arg(long, value_enum, default_value_t = Objective::Type)]
+    /// What to infer: `type` (H(Z|Y)) or `trajectory` (H(X_e|Y)).
+    #[arg(long, default_value_t = Objective::Type)]
     objective: Objective,
     /// LSTM hidden width.
     #[arg(long, default_value_t = 64)]
@@ -416,8 +417,8 @@ struct CommonEval {
     /// Seed of every random draw.
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// What to infer.
-    #[arg(long, value_enum, default_value_t = Objective::Type)]
+    /// What to infer: `type` (H(Z|Y)) or `trajectory` (H(X_e|Y)).
+    #[arg(long, default_value_t = Objective::Type)]
     objective: Objective,
     /// Worker threads (default: all cores). Results do not depend on it.
     #[arg(long)]
@@ -721,7 +722,7 @@ fn evaluate_command(a: &EvaluateArgs) -> Result<ExitCode> {
 }
 
 /// The plan's LSTMs stepped through libtorch, where this build has it.
-fn evaluate_on_torch(scenario: &shared::scenario::Scenario, policies: &[(u32, planner::lstm::Lstm)], objective: Objective, samples: usize, seed: u64) -> Result<planner::evaluate::Evaluation> {
+fn evaluate_on_torch(scenario: &shared::scenario::Scenario, policies: &[(u32, planner::lstm::Lstm)], objective: Objective, samples: usize, seed: u64) -> Result<shared::world::Evaluation> {
     Backend::TorchCpu.check().map_err(anyhow::Error::msg)?;
     #[cfg(feature = "torch")]
     return planner::torch_lstm::evaluate_plan(scenario, policies, objective, samples, seed);
@@ -896,7 +897,7 @@ fn run_command(a: &RunArgs) -> Result<ExitCode> {
         if !out.status.success() {
             bail!("sim-host failed ({})", out.status);
         }
-        planner::weights::write_atomically(&sim_json, &out.stdout)?;
+        shared::run::write_atomically(&sim_json, &out.stdout)?;
     }
     if a.baselines || a.baseline_set.is_some() {
         eprintln!("[+] IPG baselines on the same budgets and evaluation episodes");

@@ -25,33 +25,15 @@ use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
-use shared::entropy::entropy_bits;
 use shared::model::Model;
+use shared::run::write_atomically;
 use shared::scenario::Scenario;
+use shared::world::{Evaluation, Objective};
+use shared::world::{derive_seed, SeedPurpose};
 
-use crate::evaluate::{Evaluation, Objective, Outcome};
 use crate::lstm::Lstm;
 use crate::train::{evaluate_on_pool, median, train_candidate, Pool, TrainConfig};
-use crate::weights::{self, write_atomically, WeightsInfo};
-
-/// Purposes of derived seeds.
-pub(crate) const TRAIN: u64 = 1;
-pub(crate) const INIT: u64 = 2;
-pub(crate) const EVAL: u64 = 3;
-pub(crate) const FINAL: u64 = 4;
-/// 5 is `baseline`'s random selector.
-pub(crate) const HELD_OUT: u64 = 6;
-
-/// A seed for one purpose, derived from the user's seed (SplitMix64 mixing).
-pub fn derive_seed(seed: u64, purpose: u64, index: u64) -> u64 {
-    fn mix(mut z: u64) -> u64 {
-        z = z.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        z ^ (z >> 31)
-    }
-    mix(seed ^ mix(purpose ^ mix(index)))
-}
+use crate::weights::{self, WeightsInfo};
 
 /// Everything that determines a plan's result.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -216,7 +198,7 @@ pub fn plan(dir: &Path, scenario: &Scenario, config: &PlanConfig, resume: bool, 
     prepare_dir(dir, scenario, config, resume)?;
     let train = config.train;
     let n_train = train.iterations * train.samples;
-    let eval_seed = derive_seed(config.seed, EVAL, 0);
+    let eval_seed = derive_seed(config.seed, SeedPurpose::Eval, 0);
 
     let total: u64 = (0..config.k).map(|i| ((config.candidates.len() - i) * train.iterations) as u64).sum();
     let bar = progress.bar(total, String::new());
@@ -224,11 +206,7 @@ pub fn plan(dir: &Path, scenario: &Scenario, config: &PlanConfig, resume: bool, 
     let mut selected: Vec<(u32, Lstm)> = Vec::new();
     let mut rounds = Vec::new();
     let mut curves = String::from("round,sensor,iteration,entropy_bits\n");
-    let empty_eval = Pool::generate(&model, eval_seed, &[], 0, config.eval_samples);
-    let prior = match train.objective {
-        Objective::Type => entropy_bits(model.priors()),
-        Objective::Trajectory => mean(&evaluate_on_pool(&model, train.objective, &empty_eval, &[])).0,
-    };
+    let prior = train.objective.prior_entropy_bits(&model);
     let mut previous = prior;
     let mut ms = Vec::new();
     for round in 1..=config.k {
@@ -238,7 +216,7 @@ pub fn plan(dir: &Path, scenario: &Scenario, config: &PlanConfig, resume: bool, 
         let round_dir = dir.join("checkpoints").join(format!("round-{round}"));
         // A round whose checkpoints are all there needs no training pool.
         let all_done = remaining.iter().all(|&c| checkpoint_paths(&round_dir, c).1.exists());
-        let train_pool = if all_done { None } else { Some(Pool::generate(&model, derive_seed(config.seed, TRAIN, round as u64), &frozen, 0, n_train)) };
+        let train_pool = if all_done { None } else { Some(Pool::generate(&model, derive_seed(config.seed, SeedPurpose::Train, round as u64), &frozen, 0, n_train)) };
         let eval_pool = Pool::generate(&model, eval_seed, &frozen, 0, config.eval_samples);
         let results: Vec<(CandidateScore, Vec<f64>, Lstm)> = remaining
             .par_iter()
@@ -255,7 +233,7 @@ pub fn plan(dir: &Path, scenario: &Scenario, config: &PlanConfig, resume: bool, 
                 }
                 let sensor = model.sensor_index(c).expect("checked");
                 let pool = train_pool.as_ref().expect("generated when a checkpoint is missing");
-                let trained = train_candidate(&model, pool, sensor, &train, derive_seed(config.seed, INIT, round as u64), &|| bar.inc(1));
+                let trained = train_candidate(&model, pool, sensor, &train, derive_seed(config.seed, SeedPurpose::Init, round as u64), &|| bar.inc(1));
                 let outcomes = evaluate_on_pool(&model, train.objective, &eval_pool, &[(sensor, &trained.lstm)]);
                 let e = Evaluation::from_outcomes(&model, train.objective, &outcomes);
                 let tail = (trained.curve.len() / 10).max(1);
@@ -291,7 +269,7 @@ pub fn plan(dir: &Path, scenario: &Scenario, config: &PlanConfig, resume: bool, 
         let lstm = results.into_iter().nth(best).expect("best exists").2;
         selected.push((chosen.sensor, lstm));
         let held_out = {
-            let pool = Pool::generate(&model, derive_seed(config.seed, HELD_OUT, round as u64), &[], 0, config.eval_samples);
+            let pool = Pool::generate(&model, derive_seed(config.seed, SeedPurpose::HeldOut, round as u64), &[], 0, config.eval_samples);
             let with: Vec<(usize, &Lstm)> = selected.iter().map(|(id, l)| (model.sensor_index(*id).expect("checked"), l)).collect();
             let e = Evaluation::from_outcomes(&model, train.objective, &evaluate_on_pool(&model, train.objective, &pool, &with));
             Estimate { entropy_bits: e.entropy_bits, std_error: e.std_error }
@@ -308,7 +286,7 @@ pub fn plan(dir: &Path, scenario: &Scenario, config: &PlanConfig, resume: bool, 
         policies.push(PolicyFile { sensor: *id, weights: rel });
     }
     write_atomically(&dir.join("training_curves.csv"), curves.as_bytes())?;
-    let final_pool = Pool::generate(&model, derive_seed(config.seed, FINAL, 0), &[], 0, config.eval_samples);
+    let final_pool = Pool::generate(&model, derive_seed(config.seed, SeedPurpose::Final, 0), &[], 0, config.eval_samples);
     let with: Vec<(usize, &Lstm)> = selected.iter().map(|(id, l)| (model.sensor_index(*id).expect("checked"), l)).collect();
     let evaluation = Evaluation::from_outcomes(&model, train.objective, &evaluate_on_pool(&model, train.objective, &final_pool, &with));
     let report = PlanReport {
@@ -334,12 +312,6 @@ pub fn plan(dir: &Path, scenario: &Scenario, config: &PlanConfig, resume: bool, 
 
 fn checkpoint_paths(round_dir: &Path, sensor: u32) -> (PathBuf, PathBuf) {
     (round_dir.join(format!("sensor-{sensor}.safetensors")), round_dir.join(format!("sensor-{sensor}.json")))
-}
-
-fn mean(outcomes: &[Outcome]) -> (f64, f64) {
-    let n = outcomes.len().max(1) as f64;
-    let m = outcomes.iter().map(|o| o.entropy_bits).sum::<f64>() / n;
-    (m, outcomes.iter().filter(|o| o.true_type == o.map_type).count() as f64 / n)
 }
 
 fn check_config(model: &Model, config: &PlanConfig) -> Result<()> {
@@ -395,14 +367,7 @@ fn certificate(rounds: &[Round], k: usize, objective: Objective) -> Certificate 
     let ratios: Vec<f64> = gains.windows(2).map(|w| w[0] / w[1]).collect();
     let non_increasing = gains.windows(2).all(|w| w[1] <= w[0]);
     let holds = gains.iter().all(|&g| g > 0.0) && ratios.iter().all(|&r| r <= bound);
-    let statement = match (objective, holds) {
-        (Objective::Trajectory, true) => "Theorem 1's condition holds on the measured gains: the selection achieves at least (1 - 1/e) of the optimal information gain I(X_e; Y)".to_string(),
-        (Objective::Trajectory, false) => "Theorem 1's condition fails on the measured gains: no (1 - 1/e) guarantee for this run".to_string(),
-        (Objective::Type, h) => format!(
-            "Theorem 1's condition {} on the measured gains, but the theorem assumes a submodular objective and I(Z; Y) is only approximately submodular (Lemma 5): no (1 - 1/e) guarantee follows for the type objective",
-            if h { "holds" } else { "fails" }
-        ),
-    };
+    let statement = objective.certificate_statement(holds);
     Certificate { gains_non_increasing: non_increasing, ratio_bound: bound, ratios, holds, statement }
 }
 

@@ -11,11 +11,11 @@ use std::path::Path;
 use anyhow::{Context, Result};
 use plotters::prelude::*;
 use serde_json::json;
-use shared::model::Model;
 use shared::ViewAction;
+use shared::model::Model;
+use shared::run::write_atomically;
 
 use crate::plan::PlanReport;
-use crate::weights::write_atomically;
 
 const PALETTE: [RGBColor; 10] = [
     RGBColor(31, 119, 180),

@@ -28,14 +28,14 @@ use std::sync::Mutex;
 use anyhow::Context;
 use shared::model::Model;
 use shared::scenario::Scenario;
+use shared::world::{Evaluation, Objective};
 use shared::{Observation, ViewAction};
 use tch::nn::{self, OptimizerConfig};
 use tch::{Device, Kind, Tensor};
 
-use crate::episode::Participant;
-use crate::evaluate::{Evaluation, Objective};
 use crate::lstm::{token, Lstm, LstmShape, ACTIONS, START_TOKEN};
 use crate::policy::SensingPolicy;
+use crate::team::Participant;
 use crate::train::{Draws, Learner, Record};
 
 /// An LSTM whose parameters are libtorch tensors on one device.

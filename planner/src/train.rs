@@ -26,10 +26,10 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use shared::filter::{ForwardFilter, SensorObservation};
 use shared::model::Model;
+use shared::world::{Objective, Outcome};
+use shared::world::{sample_robot, stream};
 use shared::{Observation, ViewAction};
 
-use crate::episode::{sample_robot, stream};
-use crate::evaluate::{Objective, Outcome};
 use crate::lstm::{token, Adam, BackwardWork, InputTable, Lstm, LstmShape, Trace, ACTIONS, START_TOKEN};
 use crate::policy::draw_action;
 
@@ -598,13 +598,40 @@ pub fn median(v: &mut [f64]) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::episode::{Episode, Participant, Sampler};
-    use crate::evaluate::score_episode;
     use crate::lstm::FrozenLstm;
+    use crate::team::{Participant, PolicyTeam};
     use shared::scenario::builtin;
+    use shared::world::{Stream, Team, World};
+
+    /// A team that records what its members did, for comparison.
+    struct Recorder<T> {
+        inner: T,
+        actions: Vec<ViewAction>,
+        observations: Vec<Observation>,
+    }
+
+    impl<T: Team> Team for Recorder<T> {
+        type Error = T::Error;
+        fn sensors(&self) -> &[usize] {
+            self.inner.sensors()
+        }
+        fn begin(&mut self, e: u64, streams: &mut [Stream]) -> Result<(), T::Error> {
+            self.actions.clear();
+            self.observations.clear();
+            self.inner.begin(e, streams)
+        }
+        fn act(&mut self, t: usize, streams: &mut [Stream], views: &mut [Option<ViewAction>]) -> Result<(), T::Error> {
+            self.inner.act(t, streams, views)
+        }
+        fn observe(&mut self, t: usize, views: &[Option<ViewAction>], observations: &[Option<Observation>], fused: &mut [bool]) -> Result<(), T::Error> {
+            self.actions.extend(views.iter().map(|v| v.unwrap()));
+            self.observations.extend(observations.iter().map(|o| o.unwrap()));
+            self.inner.observe(t, views, observations, fused)
+        }
+    }
 
     #[test]
-    fn pool_and_rollout_match_the_single_episode_sampler() {
+    fn pool_and_rollout_match_the_world_loop() {
         let model = Model::new(&builtin("paper-stoch-small").unwrap()).unwrap();
         let config = TrainConfig { embedding: 16, hidden: 8, ..TrainConfig::paper(Objective::Type, Estimator::Paper) };
         let (a, b) = (initial_network(&model, &config, 2, 1), initial_network(&model, &config, 4, 1));
@@ -612,18 +639,16 @@ mod tests {
         let outcomes = evaluate_on_pool(&model, Objective::Type, &pool, &[(4, &b)]);
         let (fa, fb) = (FrozenLstm::new(a), FrozenLstm::new(b));
         let participants = [Participant { sensor: 2, policy: &fa }, Participant { sensor: 4, policy: &fb }];
-        let mut sampler = Sampler::default();
-        let mut episode = Episode::default();
-        let mut filter = Objective::Type.filter(&model);
-        let mut buf = Vec::new();
+        let mut team = Recorder { inner: PolicyTeam::new(&participants), actions: Vec::new(), observations: Vec::new() };
+        let mut world = World::new(&model, Objective::Type);
         for (e, o) in outcomes.iter().enumerate() {
-            sampler.sample_into(&model, &participants, 9, 10 + e as u64, &mut episode);
+            let outcome = world.run(&mut team, 9, 10 + e as u64, |_, _| ()).unwrap();
             for t in 0..model.horizon() {
-                assert_eq!(pool.state(e, t), episode.states[t]);
+                assert_eq!(pool.state(e, t), world.states()[t]);
                 let (acts, obs) = pool.record(e, t);
-                assert_eq!((acts[0], obs[0]), (episode.actions[t * 2], episode.observations[t * 2]));
+                assert_eq!((acts[0], obs[0]), (team.actions[t * 2], team.observations[t * 2]));
             }
-            assert_eq!(*o, score_episode(&model, &participants, &episode, Objective::Type, &mut filter, &mut buf).unwrap());
+            assert_eq!(*o, outcome);
         }
     }
 

@@ -112,24 +112,13 @@ pub fn from_bytes(bytes: &[u8]) -> Result<(Lstm, WeightsInfo)> {
 
 /// Writes atomically (temporary file, then rename), so an interrupted run never leaves half a file.
 pub fn save(path: &Path, lstm: &Lstm, info: &WeightsInfo) -> Result<()> {
-    write_atomically(path, &to_bytes(lstm, info)?)
+    Ok(shared::run::write_atomically(path, &to_bytes(lstm, info)?)?)
 }
 
 /// Reads a weights file.
 pub fn load(path: &Path) -> Result<(Lstm, WeightsInfo)> {
     let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
     from_bytes(&bytes).with_context(|| format!("weights file {}", path.display()))
-}
-
-/// Writes `bytes` to `path` through a temporary file in the same directory.
-pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
-    if let Some(dir) = path.parent() {
-        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    }
-    let tmp = path.with_extension("partial");
-    std::fs::write(&tmp, bytes).with_context(|| format!("writing {}", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))?;
-    Ok(())
 }
 
 #[cfg(test)]

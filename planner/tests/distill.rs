@@ -4,11 +4,11 @@
 use std::process::Command;
 
 use planner::distill::{distill_plan, evaluate_controllers, load_blobs, DistillConfig};
-use planner::evaluate::Objective;
 use planner::plan::{plan, PlanConfig, Progress};
 use planner::train::{Estimator, TrainConfig};
 use shared::model::Model;
 use shared::scenario::builtin;
+use shared::world::Objective;
 
 #[test]
 fn small_plan_distils_faithfully() {

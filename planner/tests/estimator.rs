@@ -1,13 +1,14 @@
 //! The Monte-Carlo estimator against exact enumeration, and the set-function
 //! properties the paper proves for fixed policies, checked exactly.
 
-use planner::episode::Participant;
-use planner::evaluate::{evaluate, Objective};
+use planner::evaluate::evaluate;
 use planner::exact::exact;
 use planner::policy::{Cycle, Fixed, SensingPolicy, Uniform};
+use planner::team::Participant;
+use shared::ViewAction;
 use shared::model::Model;
 use shared::scenario::builtin;
-use shared::ViewAction;
+use shared::world::Objective;
 
 fn tiny(horizon: u32) -> Model {
     let mut s = builtin("tiny").unwrap();

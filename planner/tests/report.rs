@@ -1,10 +1,10 @@
 //! The report of a small plan: every picture is written, is SVG, and is referenced by index.html.
 
 use planner::distill::{distill_plan, DistillConfig};
-use planner::evaluate::Objective;
 use planner::plan::{plan, PlanConfig, Progress};
 use planner::train::{Estimator, TrainConfig};
 use shared::scenario::builtin;
+use shared::world::Objective;
 
 #[test]
 fn report_has_every_picture() {

@@ -3,12 +3,12 @@
 //! of the paper's estimator.
 #![cfg(feature = "torch")]
 
-use planner::evaluate::Objective;
 use planner::lstm::{BackwardWork, ACTIONS};
 use planner::torch_lstm::TorchLstm;
 use planner::train::{initial_network, score, Estimator, Pool, Rollout, TrainConfig};
 use shared::model::Model;
 use shared::scenario::builtin;
+use shared::world::Objective;
 
 fn relative(a: &[f32], b: &[f32]) -> f64 {
     let num: f64 = a.iter().zip(b).map(|(x, y)| ((x - y) as f64).powi(2)).sum();

@@ -2,13 +2,13 @@
 //! the untrained one's, and the baselines run end to end.
 
 use planner::baseline::{brute_force, ipg, select, Selector};
-use planner::evaluate::Objective;
 use planner::plan::Progress;
 use planner::train::{evaluate_on_pool, initial_network, train_candidate, Estimator, Pool, TrainConfig};
 use shared::model::Model;
 use shared::scenario::builtin;
+use shared::world::Objective;
 
-fn mean_entropy(o: &[planner::evaluate::Outcome]) -> f64 {
+fn mean_entropy(o: &[shared::world::Outcome]) -> f64 {
     o.iter().map(|o| o.entropy_bits).sum::<f64>() / o.len() as f64
 }
 

@@ -33,9 +33,11 @@ pub use observation::Observation;
 pub mod entropy;
 #[cfg(feature = "std")]
 pub mod filter;
-#[cfg(feature = "ipc")]
-pub mod messages;
 #[cfg(feature = "std")]
 pub mod model;
 #[cfg(feature = "std")]
+pub mod run;
+#[cfg(feature = "std")]
 pub mod scenario;
+#[cfg(feature = "std")]
+pub mod world;

@@ -21,10 +21,10 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use shared::blob::Reading;
-use shared::messages::{NodeRequest, NodeResponse};
 use shared::{Observation, ViewAction};
 
-use crate::{Fault, Link, Reply};
+use crate::messages::{NodeRequest, NodeResponse};
+use crate::{Fault, FaultKind, Link, Reply};
 
 /// Files of this project in the shared-memory directory start with this.
 pub const PREFIX_STEM: &str = "imas2_";
@@ -313,7 +313,7 @@ impl IpcLink {
                         step: (step != u32::MAX).then_some(step),
                         node: k,
                         sensor: self.nodes[k].sensor,
-                        kind: "wrong_step".into(),
+                        kind: FaultKind::WrongStep,
                         detail: format!("answer for episode {} step {} ignored", r.episode, r.step as i64),
                     });
                     continue;
@@ -332,11 +332,11 @@ impl IpcLink {
             let (kind, detail) = match exited {
                 Some(status) => {
                     p.alive = false;
-                    ("exited", format!("process exited ({status}); its sensor is left out"))
+                    (FaultKind::Exited, format!("process exited ({status}); its sensor is left out"))
                 }
-                None => ("timeout", format!("no answer within {:?}", self.deadline)),
+                None => (FaultKind::Timeout, format!("no answer within {:?}", self.deadline)),
             };
-            self.faults.push(Fault { episode, step: (step != u32::MAX).then_some(step), node: k, sensor: p.sensor, kind: kind.into(), detail });
+            self.faults.push(Fault { episode, step: (step != u32::MAX).then_some(step), node: k, sensor: p.sensor, kind, detail });
         }
         replies
     }
@@ -385,7 +385,7 @@ impl Link for IpcLink {
                 Ok(()) => "respawned".to_string(),
                 Err(e) => format!("respawn failed: {e}"),
             };
-            self.faults.push(Fault { episode, step: None, node: k, sensor: self.nodes[k].sensor, kind: "restarted".into(), detail });
+            self.faults.push(Fault { episode, step: None, node: k, sensor: self.nodes[k].sensor, kind: FaultKind::Restarted, detail });
         }
     }
 

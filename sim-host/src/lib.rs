@@ -22,19 +22,19 @@
 #![deny(missing_docs)]
 
 pub mod ipc;
+pub mod messages;
 pub mod node;
 pub mod placement;
 
 use std::io::Write;
 use std::time::Instant;
 
+pub use shared::run::{EpisodeLog, Fault, FaultKind, Latency, SensorLog, SimulationSummary as Summary};
 use anyhow::Result;
 use rand::Rng;
-use rand_chacha::ChaCha8Rng as Stream;
-use serde::Serialize;
-use shared::blob::{reading_for_cell, Reading, SensorPose};
-use shared::filter::SensorObservation;
+use shared::blob::{Reading, SensorPose};
 use shared::model::Model;
+use shared::world::{reading_for, sensor_pose, Evaluation, Objective, Stream, Team, World};
 use shared::{Observation, ViewAction};
 
 /// A controller's answer.
@@ -51,23 +51,6 @@ pub enum Reply {
     Refused,
     /// No usable answer (see the link's faults).
     Missing,
-}
-
-/// Something that went wrong with a node.
-#[derive(Clone, Debug, PartialEq, Eq, Serialize)]
-pub struct Fault {
-    /// Episode.
-    pub episode: u32,
-    /// Step, if during one.
-    pub step: Option<u32>,
-    /// Node index (position in the plan's selection).
-    pub node: usize,
-    /// Sensor id.
-    pub sensor: u32,
-    /// `timeout`, `exited`, `wrong_step`, `refused`, `mismatch` or `restarted`.
-    pub kind: String,
-    /// Details.
-    pub detail: String,
 }
 
 /// Where the controllers run.
@@ -124,104 +107,34 @@ impl Link for InProcess<'_> {
     }
 }
 
-/// One sensor's record in an episode log line.
-#[derive(Clone, Debug, Serialize)]
-pub struct SensorLog {
-    /// Sensor id.
-    pub sensor: u32,
-    /// View taken at each step (`null` where the node gave none).
-    pub actions: Vec<Option<String>>,
-    /// Observation reported at each step (`null` where none was used).
-    pub observations: Vec<Option<u16>>,
+/// The plan's sensors as the world sees them: their controllers behind a
+/// [`Link`], and what the episode log and the summary need.
+struct LinkTeam<'a> {
+    model: &'a Model,
+    link: &'a mut dyn Link,
+    sensors: &'a [usize],
+    ids: Vec<u32>,
+    poses: Vec<SensorPose>,
+    episode: u32,
+    /// The view each node asked for next (`None`: it takes no part).
+    next: Vec<Option<ViewAction>>,
+    logs: Vec<SensorLog>,
+    faults: Vec<Fault>,
+    latencies: Vec<f64>,
 }
 
-/// One line of the episode log.
-#[derive(Clone, Debug, Serialize)]
-pub struct EpisodeLog {
-    /// Episode number.
-    pub episode: u32,
-    /// True type.
-    pub true_type: String,
-    /// Start cell `[x, y]`.
-    pub start_cell: [u16; 2],
-    /// Per sensor.
-    pub sensors: Vec<SensorLog>,
-    /// `P(Z | y_{0:t})` after each step.
-    pub posterior: Vec<Vec<f64>>,
-    /// MAP type at the end.
-    pub estimate: String,
-    /// Objective for the episode, bits.
-    pub entropy_bits: f64,
-    /// Faults during the episode.
-    pub faults: Vec<Fault>,
-}
-
-/// Latency percentiles of one lockstep step (all readings out, all answers in), µs.
-#[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct Latency {
-    /// Median.
-    pub p50_us: f64,
-    /// 90th percentile.
-    pub p90_us: f64,
-    /// 99th percentile.
-    pub p99_us: f64,
-}
-
-/// What `sim-host --json` prints.
-#[derive(Clone, Debug, Serialize)]
-pub struct Summary {
-    /// `multi-process` or `in-process`.
-    pub mode: String,
-    /// Episodes run.
-    pub episodes: usize,
-    /// Sensors (selection order).
-    pub sensors: Vec<u32>,
-    /// Mean objective, bits.
-    pub entropy_bits: f64,
-    /// Its standard error.
-    pub std_error: f64,
-    /// MAP accuracy.
-    pub accuracy: f64,
-    /// `confusion[true][estimate]`.
-    pub confusion: Vec<Vec<u64>>,
-    /// Every fault.
-    pub faults: Vec<Fault>,
-    /// Step latency (not deterministic).
-    pub latency: Latency,
-    /// Episodes per second (not deterministic).
-    pub episodes_per_second: f64,
-    /// The one CPU the simulation ran on, if it was pinned (see [`placement`]).
-    pub cpu: Option<usize>,
-}
-
-/// Runs `episodes` episodes of `seed`; `sensors[k]` is node `k`'s model
-/// position. Writes one JSON line per episode to `log`, flushed per episode.
-pub fn simulate(
-    model: &Model,
-    sensors: &[usize],
-    link: &mut dyn Link,
-    objective: planner::evaluate::Objective,
-    episodes: usize,
-    seed: u64,
-    mut log: Option<&mut dyn Write>,
-    mode: &str,
-) -> Result<Summary> {
-    let started = Instant::now();
-    let n = sensors.len();
-    let ids: Vec<u32> = sensors.iter().map(|&s| model.sensors()[s].id).collect();
-    let poses: Vec<SensorPose> = sensors.iter().map(|&s| planner::distill::pose(model, s)).collect();
-    let mut filter = objective.filter(model);
-    let mut outcomes = Vec::with_capacity(episodes);
-    let mut all_faults = Vec::new();
-    let mut latencies = Vec::new();
-    let mut states = Vec::new();
-    let names = model.type_names();
-    for e in 0..episodes as u32 {
-        link.begin_episode(e);
-        planner::episode::sample_robot(model, seed, e as u64, &mut states);
-        let mut rngs: Vec<Stream> = ids.iter().map(|&id| planner::episode::stream(seed, id as u64, e as u64)).collect();
-        let seeds: Vec<u32> = rngs.iter_mut().map(|r| r.random::<u32>()).collect();
-        let mut actions: Vec<Option<ViewAction>> = link
+impl Team for LinkTeam<'_> {
+    type Error = anyhow::Error;
+    fn sensors(&self) -> &[usize] {
+        self.sensors
+    }
+    fn begin(&mut self, episode: u64, streams: &mut [Stream]) -> Result<()> {
+        let e = episode as u32;
+        self.episode = e;
+        self.link.begin_episode(e);
+        let seeds: Vec<u32> = streams.iter_mut().map(|r| r.random::<u32>()).collect();
+        self.next = self
+            .link
             .reset(e, &seeds)
             .into_iter()
             .map(|r| match r {
@@ -229,71 +142,82 @@ pub fn simulate(
                 _ => None,
             })
             .collect();
-        let mut logs: Vec<SensorLog> = ids.iter().map(|&id| SensorLog { sensor: id, actions: Vec::new(), observations: Vec::new() }).collect();
-        let mut posterior = Vec::new();
-        let mut faults = link.take_faults();
-        filter.reset();
-        for (t, &s) in states.iter().enumerate() {
-            let mut expected = vec![Observation::NULL; n];
-            let readings: Vec<Option<Reading>> = (0..n)
-                .map(|k| {
-                    let a = actions[k]?;
-                    let o = model.sample_observation(sensors[k], a, s, &mut rngs[k]);
-                    expected[k] = o;
-                    Some(match o.cell() {
-                        None => Reading::NOTHING,
-                        Some(c) => {
-                            let (x, y) = model.cell_xy(c);
-                            reading_for_cell(&poses[k], x, y)
-                        }
-                    })
-                })
-                .collect();
-            let t0 = Instant::now();
-            let replies = link.step(e, t as u32, &readings);
-            latencies.push(t0.elapsed().as_secs_f64() * 1e6);
-            faults.extend(link.take_faults());
-            let mut step = Vec::with_capacity(n);
-            for k in 0..n {
-                let taken = actions[k];
-                logs[k].actions.push(taken.map(|a| a.name().to_string()));
-                let used = match (taken, replies[k]) {
-                    (Some(a), Reply::Answer { observation: Some(o), action }) => {
-                        actions[k] = Some(action);
-                        if o == expected[k] {
-                            step.push(SensorObservation { sensor: sensors[k], action: a, observation: o });
-                            Some(o.0)
-                        } else {
-                            faults.push(Fault { episode: e, step: Some(t as u32), node: k, sensor: ids[k], kind: "mismatch".into(), detail: format!("reported {:?} for a reading of {:?}", o, expected[k]) });
-                            None
-                        }
-                    }
-                    (Some(_), Reply::Refused) => {
-                        faults.push(Fault { episode: e, step: Some(t as u32), node: k, sensor: ids[k], kind: "refused".into(), detail: "the node refused the reading".into() });
+        self.logs = self.ids.iter().map(|&id| SensorLog { sensor: id, actions: Vec::new(), observations: Vec::new() }).collect();
+        self.faults = self.link.take_faults();
+        Ok(())
+    }
+    fn act(&mut self, _: usize, _: &mut [Stream], views: &mut [Option<ViewAction>]) -> Result<()> {
+        views.copy_from_slice(&self.next);
+        Ok(())
+    }
+    fn observe(&mut self, t: usize, views: &[Option<ViewAction>], observations: &[Option<Observation>], fused: &mut [bool]) -> Result<()> {
+        let readings: Vec<Option<Reading>> = observations.iter().zip(&self.poses).map(|(o, pose)| o.map(|o| reading_for(self.model, pose, o))).collect();
+        let t0 = Instant::now();
+        let replies = self.link.step(self.episode, t as u32, &readings);
+        self.latencies.push(t0.elapsed().as_secs_f64() * 1e6);
+        self.faults.extend(self.link.take_faults());
+        let (e, step) = (self.episode, Some(t as u32));
+        for k in 0..views.len() {
+            self.logs[k].actions.push(views[k].map(|a| a.name().to_string()));
+            fused[k] = false;
+            let used = match (views[k], observations[k], replies[k]) {
+                (Some(_), Some(expected), Reply::Answer { observation: Some(o), action }) => {
+                    self.next[k] = Some(action);
+                    if o == expected {
+                        fused[k] = true;
+                        Some(o.0)
+                    } else {
+                        self.faults.push(Fault { episode: e, step, node: k, sensor: self.ids[k], kind: FaultKind::Mismatch, detail: format!("reported {o:?} for a reading of {expected:?}") });
                         None
                     }
-                    _ => {
-                        actions[k] = None;
-                        None
-                    }
-                };
-                logs[k].observations.push(used);
-            }
-            filter.step(&step)?;
-            posterior.push(filter.type_posterior().to_vec());
+                }
+                (Some(_), _, Reply::Refused) => {
+                    self.faults.push(Fault { episode: e, step, node: k, sensor: self.ids[k], kind: FaultKind::Refused, detail: "the node refused the reading".into() });
+                    None
+                }
+                _ => {
+                    self.next[k] = None;
+                    None
+                }
+            };
+            self.logs[k].observations.push(used);
         }
-        let outcome = planner::evaluate::Outcome {
-            entropy_bits: objective.entropy_bits(&mut filter),
-            true_type: model.state_type(states[0]),
-            map_type: filter.map_type(),
-        };
+        Ok(())
+    }
+}
+
+/// Runs `episodes` episodes of `seed`; `sensors[k]` is node `k`'s model
+/// position. Writes one JSON line per episode to `log`, flushed per episode.
+pub fn simulate(model: &Model, sensors: &[usize], link: &mut dyn Link, objective: Objective, episodes: usize, seed: u64, mut log: Option<&mut dyn Write>, mode: &str) -> Result<Summary> {
+    let started = Instant::now();
+    let ids: Vec<u32> = sensors.iter().map(|&s| model.sensors()[s].id).collect();
+    let mut team = LinkTeam {
+        model,
+        link,
+        sensors,
+        ids: ids.clone(),
+        poses: sensors.iter().map(|&s| sensor_pose(model, s)).collect(),
+        episode: 0,
+        next: Vec::new(),
+        logs: Vec::new(),
+        faults: Vec::new(),
+        latencies: Vec::new(),
+    };
+    let mut world = World::new(model, objective);
+    let mut outcomes = Vec::with_capacity(episodes);
+    let mut all_faults = Vec::new();
+    let names = model.type_names();
+    for e in 0..episodes as u32 {
+        let mut posterior = Vec::new();
+        let outcome = world.run(&mut team, seed, e as u64, |_, filter| posterior.push(filter.type_posterior().to_vec()))?;
+        let faults = std::mem::take(&mut team.faults);
         if let Some(w) = log.as_deref_mut() {
-            let (x, y) = model.cell_xy(model.state_cell(states[0]));
+            let (x, y) = model.cell_xy(model.state_cell(world.states()[0]));
             let line = EpisodeLog {
                 episode: e,
                 true_type: names[outcome.true_type].clone(),
                 start_cell: [x, y],
-                sensors: logs,
+                sensors: std::mem::take(&mut team.logs),
                 posterior,
                 estimate: names[outcome.map_type].clone(),
                 entropy_bits: outcome.entropy_bits,
@@ -305,7 +229,8 @@ pub fn simulate(
         all_faults.extend(faults);
         outcomes.push(outcome);
     }
-    let ev = planner::evaluate::Evaluation::from_outcomes(model, objective, &outcomes);
+    let ev = Evaluation::from_outcomes(model, objective, &outcomes);
+    let latencies = &mut team.latencies;
     latencies.sort_by(f64::total_cmp);
     let pct = |p: f64| if latencies.is_empty() { 0.0 } else { latencies[((latencies.len() - 1) as f64 * p).round() as usize] };
     Ok(Summary {

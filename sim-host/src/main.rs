@@ -9,6 +9,7 @@ use std::time::Duration;
 use anyhow::{bail, Context, Result};
 use clap::Parser;
 use shared::model::Model;
+use shared::run::{PlanHead, RunDir};
 use sim_host::placement::{first_allowed_cpu, pin_to, Placement};
 use sim_host::{simulate, InProcess, Link, Summary};
 
@@ -62,8 +63,9 @@ fn run(a: Args) -> Result<()> {
     if a.episodes == 0 {
         bail!("--episodes must be at least 1");
     }
-    let (plan, scenario, _) = planner::plan::load_plan(&a.plan)?;
-    let model = Model::new(&scenario)?;
+    let dir = RunDir::new(&a.plan);
+    let plan = dir.read_plan_head()?;
+    let model = Model::new(&dir.read_scenario()?)?;
     let sensors: Vec<usize> = plan.selected.iter().map(|id| model.sensor_index(*id).context("plan names a sensor the scenario lacks")).collect::<Result<_>>()?;
     let mut log_file = match &a.log {
         Some(p) => Some(std::io::BufWriter::new(std::fs::File::create(p).with_context(|| format!("creating {}", p.display()))?)),
@@ -83,8 +85,7 @@ fn run(a: Args) -> Result<()> {
             .selected
             .iter()
             .map(|id| {
-                let p = a.plan.join(format!("blobs/sensor-{id}.fsc"));
-                Ok((*id, std::fs::read(&p).with_context(|| format!("reading {} (run `imas2 distill` first)", p.display()))?))
+                Ok((*id, shared::run::read(&dir.blob(*id), Some("run `imas2 distill` first"))?))
             })
             .collect::<Result<_>>()?;
         let mut link = InProcess::new(&blobs, model.fingerprint())?;
@@ -94,7 +95,7 @@ fn run(a: Args) -> Result<()> {
             Some(p) => p.clone(),
             None => std::env::current_exe()?.with_file_name("sensor-node"),
         };
-        let blobs: Vec<(u32, PathBuf)> = plan.selected.iter().map(|id| (*id, a.plan.join(format!("blobs/sensor-{id}.fsc")))).collect();
+        let blobs: Vec<(u32, PathBuf)> = plan.selected.iter().map(|id| (*id, dir.blob(*id))).collect();
         for (id, p) in &blobs {
             if !p.exists() {
                 bail!("{} is missing for sensor {id} (run `imas2 distill --plan {}` first)", p.display(), a.plan.display());
@@ -126,6 +127,6 @@ fn run(a: Args) -> Result<()> {
     Ok(())
 }
 
-fn run_link(model: &Model, sensors: &[usize], link: &mut dyn Link, plan: &planner::plan::PlanReport, a: &Args, log: Option<&mut dyn Write>, mode: &str) -> Result<Summary> {
+fn run_link(model: &Model, sensors: &[usize], link: &mut dyn Link, plan: &PlanHead, a: &Args, log: Option<&mut dyn Write>, mode: &str) -> Result<Summary> {
     simulate(model, sensors, link, plan.objective, a.episodes, a.seed, log, mode)
 }

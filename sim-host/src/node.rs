@@ -11,8 +11,9 @@ use anyhow::{anyhow, Context, Result};
 use clap::Parser;
 use iceoryx2::prelude::*;
 use shared::blob::Reading;
-use shared::messages::{NodeRequest, NodeResponse};
+
 use crate::ipc::{config, request_event, request_service, RESPONSE_EVENT, RESPONSE_SERVICE};
+use crate::messages::{NodeRequest, NodeResponse};
 
 /// Command line of a sensor node (the host builds it).
 #[derive(Parser)]

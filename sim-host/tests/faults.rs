@@ -4,26 +4,15 @@
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
-use std::sync::OnceLock;
 use std::time::{Duration, Instant};
 
-use planner::distill::{distill_plan, DistillConfig};
-use planner::evaluate::Objective;
-use planner::plan::{plan, PlanConfig, Progress};
-use planner::train::{Estimator, TrainConfig};
-use shared::scenario::builtin;
-
-/// A small distilled plan, made once for all tests of this file.
+/// A small distilled plan (paper-det-small, sensors 2, 4, 6), committed as a
+/// fixture so that the simulator is tested without the planner: written by
+/// `imas2 plan --scenario paper-det-small --candidates 2,4,6 --k 3 --iterations 30 --samples 30
+/// --learning-rate 3e-3 --estimator baseline --embedding 16 --hidden 16 --eval-samples 200 --seed 4`
+/// and `imas2 distill --max-nodes 8 --max-classes 8`; only `plan.json`, `scenario.toml` and `blobs/` kept.
 fn plan_dir() -> &'static Path {
-    static DIR: OnceLock<PathBuf> = OnceLock::new();
-    DIR.get_or_init(|| {
-        let dir = std::env::temp_dir().join(format!("imas2-faults-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        let train = TrainConfig { iterations: 30, samples: 30, learning_rate: 3e-3, estimator: Estimator::Baseline, objective: Objective::Type, embedding: 16, hidden: 16, backend: Default::default() };
-        plan(&dir, &builtin("paper-det-small").unwrap(), &PlanConfig { candidates: vec![2, 4, 6], k: 3, train, eval_samples: 200, seed: 4 }, false, Progress::Quiet).unwrap();
-        distill_plan(&dir, &DistillConfig { max_nodes: 8, max_classes: 8, rollouts: 200, seed: 1 }, 200, 1).unwrap();
-        dir
-    })
+    Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/plan-det-small"))
 }
 
 fn copy_plan(name: &str) -> PathBuf {

@@ -11,11 +11,11 @@
 use std::path::{Path, PathBuf};
 
 use planner::distill::{distill_plan, DistillConfig};
-use planner::evaluate::Objective;
 use planner::plan::{plan, PlanConfig, Progress};
 use planner::train::{Estimator, TrainConfig};
 use shared::model::Model;
 use shared::scenario::builtin;
+use shared::world::Objective;
 use sim_host::{simulate, InProcess};
 
 /// JSON keys whose values are wall-clock measurements.

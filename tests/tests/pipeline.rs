@@ -6,11 +6,11 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use planner::distill::{distill_plan, evaluate_controllers, load_blobs, DistillConfig};
-use planner::evaluate::Objective;
 use planner::plan::{plan, PlanConfig, Progress};
 use planner::train::{Estimator, TrainConfig};
 use shared::model::Model;
 use shared::scenario::builtin;
+use shared::world::Objective;
 use sim_host::ipc::IpcLink;
 use sim_host::{simulate, InProcess};
 

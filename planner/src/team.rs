@@ -1,0 +1,90 @@
+//! Sensing policies as a [`Team`] of the one world loop ([`shared::world`]).
+
+use rand::Rng;
+use shared::filter::FilterError;
+use shared::world::{Stream, Team};
+use shared::{Observation, ViewAction};
+
+use crate::policy::{draw_action, SensingPolicy};
+
+/// A sensor taking part in an episode: its position in the model and its policy.
+#[derive(Clone, Copy)]
+pub struct Participant<'p> {
+    /// Position of the sensor in [`shared::model::Model::sensors`].
+    pub sensor: usize,
+    /// Its policy.
+    pub policy: &'p dyn SensingPolicy,
+}
+
+/// Participants acting through their [`SensingPolicy`]: each draws its view
+/// with one uniform from its stream per step. Holds every member's
+/// per-episode memory, so one team serves one thread's episodes.
+pub struct PolicyTeam<'a, 'p> {
+    participants: &'a [Participant<'p>],
+    sensors: Vec<usize>,
+    memories: Vec<Vec<f32>>,
+}
+
+impl<'a, 'p> PolicyTeam<'a, 'p> {
+    /// A team of `participants`, in that order.
+    pub fn new(participants: &'a [Participant<'p>]) -> Self {
+        PolicyTeam {
+            participants,
+            sensors: participants.iter().map(|p| p.sensor).collect(),
+            memories: participants.iter().map(|p| vec![0.0; p.policy.memory_len()]).collect(),
+        }
+    }
+}
+
+impl Team for PolicyTeam<'_, '_> {
+    type Error = FilterError;
+    fn sensors(&self) -> &[usize] {
+        &self.sensors
+    }
+    fn begin(&mut self, _: u64, _: &mut [Stream]) -> Result<(), FilterError> {
+        for (p, m) in self.participants.iter().zip(&mut self.memories) {
+            p.policy.reset(m);
+        }
+        Ok(())
+    }
+    fn act(&mut self, _: usize, streams: &mut [Stream], views: &mut [Option<ViewAction>]) -> Result<(), FilterError> {
+        for (k, p) in self.participants.iter().enumerate() {
+            let probs = p.policy.action_probabilities(&self.memories[k]);
+            views[k] = Some(draw_action(&probs, streams[k].random()));
+        }
+        Ok(())
+    }
+    fn observe(&mut self, _: usize, views: &[Option<ViewAction>], observations: &[Option<Observation>], _: &mut [bool]) -> Result<(), FilterError> {
+        for (k, p) in self.participants.iter().enumerate() {
+            if let (Some(a), Some(o)) = (views[k], observations[k]) {
+                p.policy.observe(&mut self.memories[k], a, o);
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::policy::{Fixed, Uniform};
+    use shared::model::Model;
+    use shared::scenario::builtin;
+    use shared::world::{Objective, World};
+
+    #[test]
+    fn robot_trajectory_ignores_the_sensors() {
+        let model = Model::new(&builtin("paper-stoch-small").unwrap()).unwrap();
+        let (u, f) = (Uniform, Fixed(ViewAction::SE));
+        let (both, alone) = ([Participant { sensor: 2, policy: &u }, Participant { sensor: 4, policy: &f }], [Participant { sensor: 4, policy: &f }]);
+        let mut world = World::new(&model, Objective::Type);
+        for i in 0..20 {
+            world.run(&mut PolicyTeam::new(&[]), 5, i, |_, _| ()).unwrap();
+            let a = world.states().to_vec();
+            world.run(&mut PolicyTeam::new(&both), 5, i, |_, _| ()).unwrap();
+            assert_eq!(a, world.states());
+            world.run(&mut PolicyTeam::new(&alone), 5, i, |_, _| ()).unwrap();
+            assert_eq!(a, world.states());
+        }
+    }
+}

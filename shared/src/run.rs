@@ -1,0 +1,354 @@
+//! The run directory: the one interface between the pipeline's stages.
+//!
+//! `imas2 plan` writes a directory that `imas2 distill`, `sim-host`,
+//! `imas2 evaluate --plan`, `imas2 report` and `imas2 run` read and extend.
+//! [`RunDir`] owns its layout — every artefact has one path function here
+//! and nowhere else — and reads the artefacts that more than one crate
+//! reads into typed values, failing with a [`RunDirError`] that names the
+//! file. ARCHITECTURE.md ("Run directory") lists what each file holds and
+//! which stage writes it.
+//!
+//! A key design decision made here is that every write goes through
+//! [`write_atomically`]: a file is written beside its final name and renamed,
+//! so a reader (or a resumed run) sees a complete artefact or none.
+
+use std::format;
+use std::path::{Path, PathBuf};
+use std::string::{String, ToString};
+use std::vec::Vec;
+
+use serde::de::DeserializeOwned;
+use serde::{Deserialize, Serialize};
+
+use crate::scenario::Scenario;
+use crate::world::Objective;
+
+/// Why an artefact of a run directory could not be used.
+#[derive(Debug, thiserror::Error)]
+pub enum RunDirError {
+    /// The file is not there.
+    #[error("{} is missing{}", path.display(), hint.map(|h| format!(" ({h})")).unwrap_or_default())]
+    Missing {
+        /// The file.
+        path: PathBuf,
+        /// Which command writes it, when known.
+        hint: Option<&'static str>,
+    },
+    /// Reading or writing failed.
+    #[error("{}: {source}", path.display())]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The system's error.
+        source: std::io::Error,
+    },
+    /// The file is there but does not hold what it should.
+    #[error("{}: {message}", path.display())]
+    Malformed {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong, naming the field where possible.
+        message: String,
+    },
+}
+
+/// A run directory. Paths it returns are inside `root`.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct RunDir {
+    root: PathBuf,
+}
+
+impl RunDir {
+    /// The run directory at `root` (nothing is created or checked).
+    pub fn new(root: impl Into<PathBuf>) -> RunDir {
+        RunDir { root: root.into() }
+    }
+
+    /// The directory itself.
+    pub fn root(&self) -> &Path {
+        &self.root
+    }
+
+    /// `plan.json`: the plan's report (`planner::plan::PlanReport`).
+    pub fn plan_json(&self) -> PathBuf {
+        self.root.join("plan.json")
+    }
+
+    /// `config.json`: the settings a plan was started with (for `--resume`).
+    pub fn config_json(&self) -> PathBuf {
+        self.root.join("config.json")
+    }
+
+    /// `scenario.toml`: the scenario the plan was made for.
+    pub fn scenario_toml(&self) -> PathBuf {
+        self.root.join("scenario.toml")
+    }
+
+    /// `training_curves.csv`: `round,sensor,iteration,entropy_bits`.
+    pub fn training_curves_csv(&self) -> PathBuf {
+        self.root.join("training_curves.csv")
+    }
+
+    /// A selected policy's weights, relative to the directory (as `plan.json` stores it).
+    pub fn policy_name(sensor: u32) -> String {
+        format!("policies/sensor-{sensor}.safetensors")
+    }
+
+    /// A selected policy's weights.
+    pub fn policy(&self, sensor: u32) -> PathBuf {
+        self.root.join(Self::policy_name(sensor))
+    }
+
+    /// A distilled controller's blob, relative to the directory (as `fidelity.json` stores it).
+    pub fn blob_name(sensor: u32) -> String {
+        format!("blobs/sensor-{sensor}.fsc")
+    }
+
+    /// A distilled controller's blob.
+    pub fn blob(&self, sensor: u32) -> PathBuf {
+        self.root.join(Self::blob_name(sensor))
+    }
+
+    /// `fidelity.json`: the distillation's report (`planner::distill::FidelityReport`).
+    pub fn fidelity_json(&self) -> PathBuf {
+        self.root.join("fidelity.json")
+    }
+
+    /// `simulation.json`: the simulator's [`SimulationSummary`].
+    pub fn simulation_json(&self) -> PathBuf {
+        self.root.join("simulation.json")
+    }
+
+    /// `episodes.jsonl`: one [`EpisodeLog`] per line.
+    pub fn episodes_jsonl(&self) -> PathBuf {
+        self.root.join("episodes.jsonl")
+    }
+
+    /// `baselines/<name>/`: a baseline's own run directory.
+    pub fn baseline(&self, name: &str) -> RunDir {
+        RunDir::new(self.root.join("baselines").join(name))
+    }
+
+    /// `report/`: the HTML report.
+    pub fn report_dir(&self) -> PathBuf {
+        self.root.join("report")
+    }
+
+    /// `checkpoints/round-<round>/sensor-<id>.{safetensors,json}`: one
+    /// trained candidate's weights and record (the record is written last).
+    pub fn checkpoint(&self, round: usize, sensor: u32) -> (PathBuf, PathBuf) {
+        let dir = self.root.join("checkpoints").join(format!("round-{round}"));
+        (dir.join(format!("sensor-{sensor}.safetensors")), dir.join(format!("sensor-{sensor}.json")))
+    }
+
+    /// Reads and parses a JSON artefact; `hint` says which command writes it.
+    pub fn read_json<T: DeserializeOwned>(&self, path: &Path, hint: &'static str) -> Result<T, RunDirError> {
+        let bytes = read(path, Some(hint))?;
+        serde_json::from_slice(&bytes).map_err(|e| RunDirError::Malformed { path: path.to_path_buf(), message: e.to_string() })
+    }
+
+    /// Serialises `value` as pretty JSON into `path`, atomically.
+    pub fn write_json<T: Serialize>(&self, path: &Path, value: &T) -> Result<(), RunDirError> {
+        let text = serde_json::to_string_pretty(value).map_err(|e| RunDirError::Malformed { path: path.to_path_buf(), message: e.to_string() })?;
+        write_atomically(path, text.as_bytes())
+    }
+
+    /// The plan's scenario, checked against the fingerprint `plan.json` records.
+    pub fn read_scenario(&self) -> Result<Scenario, RunDirError> {
+        let head = self.read_plan_head()?;
+        let path = self.scenario_toml();
+        let text = String::from_utf8(read(&path, Some("written by imas2 plan"))?).map_err(|e| RunDirError::Malformed { path: path.clone(), message: e.to_string() })?;
+        let scenario = Scenario::from_toml(&text).map_err(|e| RunDirError::Malformed { path: path.clone(), message: e.to_string() })?;
+        let fingerprint = format!("{:016x}", scenario.fingerprint());
+        if fingerprint != head.scenario_fingerprint {
+            return Err(RunDirError::Malformed { path, message: format!("scenario fingerprint {fingerprint} is not the plan's {}", head.scenario_fingerprint) });
+        }
+        Ok(scenario)
+    }
+
+    /// The part of `plan.json` that every later stage needs.
+    pub fn read_plan_head(&self) -> Result<PlanHead, RunDirError> {
+        self.read_json(&self.plan_json(), "run `imas2 plan` first")
+    }
+
+    /// `simulation.json`.
+    pub fn read_simulation(&self) -> Result<SimulationSummary, RunDirError> {
+        self.read_json(&self.simulation_json(), "run `sim-host --plan DIR --json` first")
+    }
+}
+
+/// Reads a whole file; a missing one is [`RunDirError::Missing`].
+pub fn read(path: &Path, hint: Option<&'static str>) -> Result<Vec<u8>, RunDirError> {
+    std::fs::read(path).map_err(|source| match source.kind() {
+        std::io::ErrorKind::NotFound => RunDirError::Missing { path: path.to_path_buf(), hint },
+        _ => RunDirError::Io { path: path.to_path_buf(), source },
+    })
+}
+
+/// Writes `bytes` to `path` through `path.partial` in the same directory,
+/// creating the directory first.
+pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), RunDirError> {
+    fn io(path: &Path) -> impl FnOnce(std::io::Error) -> RunDirError + '_ {
+        move |source| RunDirError::Io { path: path.to_path_buf(), source }
+    }
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir).map_err(io(dir))?;
+    }
+    let tmp = path.with_extension("partial");
+    std::fs::write(&tmp, bytes).map_err(io(&tmp))?;
+    std::fs::rename(&tmp, path).map_err(io(path))
+}
+
+/// The fields of `plan.json` that identify what was planned: every stage
+/// after `plan` reads these and nothing else of the planner's report.
+#[derive(Clone, Debug, PartialEq, Eq, Deserialize)]
+pub struct PlanHead {
+    /// Scenario fingerprint, hex.
+    pub scenario_fingerprint: String,
+    /// What the selection minimises.
+    pub objective: Objective,
+    /// Selected sensor ids, in selection order.
+    pub selected: Vec<u32>,
+}
+
+/// What went wrong with a simulated sensor node.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FaultKind {
+    /// No answer before the step deadline.
+    Timeout,
+    /// The node's process exited.
+    Exited,
+    /// An answer for another episode or step.
+    WrongStep,
+    /// The node refused the reading.
+    Refused,
+    /// The node reported another symbol than its reading encodes.
+    Mismatch,
+    /// The node was started again.
+    Restarted,
+}
+
+impl FaultKind {
+    /// The name in `simulation.json` and the episode log.
+    pub fn name(self) -> &'static str {
+        match self {
+            FaultKind::Timeout => "timeout",
+            FaultKind::Exited => "exited",
+            FaultKind::WrongStep => "wrong_step",
+            FaultKind::Refused => "refused",
+            FaultKind::Mismatch => "mismatch",
+            FaultKind::Restarted => "restarted",
+        }
+    }
+}
+
+impl core::fmt::Display for FaultKind {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// Something that went wrong with a node.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Fault {
+    /// Episode.
+    pub episode: u32,
+    /// Step, if during one.
+    pub step: Option<u32>,
+    /// Node index (position in the plan's selection).
+    pub node: usize,
+    /// Sensor id.
+    pub sensor: u32,
+    /// What happened.
+    pub kind: FaultKind,
+    /// Details.
+    pub detail: String,
+}
+
+/// One sensor's record in an episode log line.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SensorLog {
+    /// Sensor id.
+    pub sensor: u32,
+    /// View taken at each step (`null` where the node gave none).
+    pub actions: Vec<Option<String>>,
+    /// Observation reported at each step (`null` where none was used).
+    pub observations: Vec<Option<u16>>,
+}
+
+/// One line of `episodes.jsonl`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeLog {
+    /// Episode number.
+    pub episode: u32,
+    /// True type.
+    pub true_type: String,
+    /// Start cell `[x, y]`.
+    pub start_cell: [u16; 2],
+    /// Per sensor.
+    pub sensors: Vec<SensorLog>,
+    /// `P(Z | y_{0:t})` after each step.
+    pub posterior: Vec<Vec<f64>>,
+    /// MAP type at the end.
+    pub estimate: String,
+    /// Objective for the episode, bits.
+    pub entropy_bits: f64,
+    /// Faults during the episode.
+    pub faults: Vec<Fault>,
+}
+
+/// Latency percentiles of one lockstep step (all readings out, all answers in), µs.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Latency {
+    /// Median.
+    pub p50_us: f64,
+    /// 90th percentile.
+    pub p90_us: f64,
+    /// 99th percentile.
+    pub p99_us: f64,
+}
+
+/// `simulation.json`: what `sim-host --json` prints.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SimulationSummary {
+    /// `multi-process` or `in-process`.
+    pub mode: String,
+    /// Episodes run.
+    pub episodes: usize,
+    /// Sensors (selection order).
+    pub sensors: Vec<u32>,
+    /// Mean objective, bits.
+    pub entropy_bits: f64,
+    /// Its standard error.
+    pub std_error: f64,
+    /// MAP accuracy.
+    pub accuracy: f64,
+    /// `confusion[true][estimate]`.
+    pub confusion: Vec<Vec<u64>>,
+    /// Every fault.
+    pub faults: Vec<Fault>,
+    /// Step latency (not deterministic).
+    pub latency: Latency,
+    /// Episodes per second (not deterministic).
+    pub episodes_per_second: f64,
+    /// The one CPU the simulation ran on, if it was pinned.
+    pub cpu: Option<usize>,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn missing_and_malformed_files_are_named() {
+        let dir = RunDir::new(std::env::temp_dir().join(format!("imas2-rundir-{}", std::process::id())));
+        let err = dir.read_plan_head().unwrap_err().to_string();
+        assert!(err.contains("plan.json is missing (run `imas2 plan` first)"), "{err}");
+        write_atomically(&dir.plan_json(), br#"{"scenario_fingerprint": "00", "objective": "entropy", "selected": []}"#).unwrap();
+        let err = dir.read_plan_head().unwrap_err().to_string();
+        assert!(err.contains("plan.json: unknown variant `entropy`"), "{err}");
+        assert!(!dir.root().join("plan.partial").exists());
+        std::fs::remove_dir_all(dir.root()).unwrap();
+    }
+}

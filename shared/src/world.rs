@@ -1,0 +1,458 @@
+//! The one world loop: a robot moves, every sensor of a [`Team`] chooses a
+//! view and observes, the forward filter fuses what reached it, and the
+//! [`Objective`] scores the episode.
+//!
+//! Evaluation of policies, evaluation of distilled controllers, the
+//! hardware-in-the-loop simulator and the golden test vectors all run
+//! episodes through [`World::run`]; they differ only in their [`Team`]. The
+//! batched trainer replays the same draws through [`stream`] and
+//! [`sample_robot`] (one batch of episodes in lockstep, see
+//! `planner::train`), and a test holds it to this loop.
+//!
+//! A key design decision made here is that randomness is addressed, not
+//! consumed: every draw comes from a ChaCha8 [`Stream`] keyed by
+//! `(seed, role)` and selected by the episode index, where the role is the
+//! robot ([`ROBOT_ROLE`]) or one sensor id. Episode `i` is therefore the same
+//! whichever thread runs it and however many threads there are, and the
+//! robot's trajectory in episode `i` does not depend on which sensors watch
+//! it or what they do: two sensor sets compared on one seed see common random
+//! numbers. Each sensor's stream serves, in this order, whatever its member
+//! draws at [`Team::begin`], then per step whatever [`Team::act`] draws and
+//! the two uniforms of its observation.
+
+use std::string::String;
+use std::vec;
+use std::vec::Vec;
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::blob::{reading_for_cell, Reading, SensorPose};
+use crate::entropy::entropy_bits;
+use crate::filter::{FilterError, ForwardFilter, SensorObservation};
+use crate::model::Model;
+use crate::{Observation, ViewAction};
+
+/// The random stream of one role in one episode.
+pub type Stream = ChaCha8Rng;
+
+/// Role of the robot's stream; sensor roles are their ids (below 2^32).
+pub const ROBOT_ROLE: u64 = 1 << 32;
+
+/// The random stream of `role` in episode `episode` of `seed`.
+pub fn stream(seed: u64, role: u64, episode: u64) -> Stream {
+    let mut key = [0u8; 32];
+    key[..8].copy_from_slice(&seed.to_le_bytes());
+    key[8..16].copy_from_slice(&role.to_le_bytes());
+    let mut rng = ChaCha8Rng::from_seed(key);
+    rng.set_stream(episode);
+    rng
+}
+
+/// The robot's trajectory `s_0 … s_{T-1}` in episode `index` of `seed`,
+/// written into `states`. It depends on nothing else.
+pub fn sample_robot(model: &Model, seed: u64, index: u64, states: &mut Vec<usize>) {
+    states.clear();
+    let mut robot = stream(seed, ROBOT_ROLE, index);
+    let mut s = model.sample_initial(&mut robot);
+    for t in 0..model.horizon() {
+        if t > 0 {
+            s = model.sample_next(s, &mut robot);
+        }
+        states.push(s);
+    }
+}
+
+/// What a derived seed is for. Every seed a command uses besides the user's
+/// own comes from [`derive_seed`] with one of these, so no two purposes
+/// share random numbers by accident.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[repr(u64)]
+pub enum SeedPurpose {
+    /// A greedy round's training episodes (index: the round).
+    Train = 1,
+    /// Initial networks (index: the round; the sensor id keys the stream).
+    Init = 2,
+    /// Episodes scoring candidates, the same for every round.
+    Eval = 3,
+    /// The final evaluation of a selection.
+    Final = 4,
+    /// The random baseline selector's choice.
+    RandomSelector = 5,
+    /// A round's selection re-scored on episodes that chose nothing (index: the round).
+    HeldOut = 6,
+}
+
+/// A seed for `purpose`, derived from the user's seed (SplitMix64 mixing).
+pub fn derive_seed(seed: u64, purpose: SeedPurpose, index: u64) -> u64 {
+    fn mix(mut z: u64) -> u64 {
+        z = z.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        z ^ (z >> 31)
+    }
+    mix(seed ^ mix(purpose as u64 ^ mix(index)))
+}
+
+/// What the sensors try to infer, and everything that depends on that choice.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Objective {
+    /// The robot's type `Z`: minimise `H(Z | Y)` (the paper's experiment).
+    Type,
+    /// The robot's whole trajectory `X_e` (cells and type): minimise `H(X_e | Y)`.
+    Trajectory,
+}
+
+impl Objective {
+    /// Every objective, in the order the CLI lists them.
+    pub const ALL: [Objective; 2] = [Objective::Type, Objective::Trajectory];
+
+    /// The name used in files and on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Objective::Type => "type",
+            Objective::Trajectory => "trajectory",
+        }
+    }
+
+    /// The quantity, as reports print it: `H(Z|Y)` or `H(X_e|Y)`.
+    pub fn label(self) -> &'static str {
+        match self {
+            Objective::Type => "H(Z|Y)",
+            Objective::Trajectory => "H(X_e|Y)",
+        }
+    }
+
+    /// The information the sensors gain, as reports print it: `I(Z;Y)` or `I(X_e;Y)`.
+    pub fn information_label(self) -> &'static str {
+        match self {
+            Objective::Type => "I(Z;Y)",
+            Objective::Trajectory => "I(X_e;Y)",
+        }
+    }
+
+    /// A filter able to score this objective.
+    pub fn filter(self, model: &Model) -> ForwardFilter<'_> {
+        match self {
+            Objective::Type => ForwardFilter::new(model),
+            Objective::Trajectory => ForwardFilter::with_trajectory_entropy(model),
+        }
+    }
+
+    /// The objective's value for the filter's current posterior, in bits.
+    ///
+    /// # Panics
+    /// For [`Objective::Trajectory`], if `filter` was not built by [`Objective::filter`].
+    pub fn entropy_bits(self, filter: &mut ForwardFilter<'_>) -> f64 {
+        match self {
+            Objective::Type => filter.type_entropy_bits(),
+            Objective::Trajectory => filter.trajectory_entropy_bits().expect("filter built by Objective::filter"),
+        }
+    }
+
+    /// The objective with no sensor at all, exactly: `H(Z)`, or `H(X_e)` by
+    /// the filter run over the horizon with no observation.
+    pub fn prior_entropy_bits(self, model: &Model) -> f64 {
+        match self {
+            Objective::Type => entropy_bits(model.priors()),
+            Objective::Trajectory => {
+                let mut filter = self.filter(model);
+                for _ in 0..model.horizon() {
+                    filter.step(&[]).expect("no observation is always possible");
+                }
+                self.entropy_bits(&mut filter)
+            }
+        }
+    }
+
+    /// What a greedy selection's certificate may claim when Theorem 1's
+    /// condition `holds` on the measured gains.
+    pub fn certificate_statement(self, holds: bool) -> String {
+        match (self, holds) {
+            (Objective::Trajectory, true) => "Theorem 1's condition holds on the measured gains: the selection achieves at least (1 - 1/e) of the optimal information gain I(X_e; Y)".into(),
+            (Objective::Trajectory, false) => "Theorem 1's condition fails on the measured gains: no (1 - 1/e) guarantee for this run".into(),
+            (Objective::Type, h) => std::format!(
+                "Theorem 1's condition {} on the measured gains, but the theorem assumes a submodular objective and I(Z; Y) is only approximately submodular (Lemma 5): no (1 - 1/e) guarantee follows for the type objective",
+                if h { "holds" } else { "fails" }
+            ),
+        }
+    }
+}
+
+impl core::fmt::Display for Objective {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl core::str::FromStr for Objective {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        Objective::ALL.into_iter().find(|o| o.name() == s).ok_or_else(|| std::format!("unknown objective {s:?}: expected type or trajectory"))
+    }
+}
+
+/// What one episode contributes to an estimate.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Outcome {
+    /// `H(Z | y)` or `H(X_e | y)` for this episode's observations, bits.
+    pub entropy_bits: f64,
+    /// The robot's true type.
+    pub true_type: usize,
+    /// The MAP type given the observations.
+    pub map_type: usize,
+}
+
+/// A Monte-Carlo estimate: the mean of `samples` values and its standard
+/// error (sample standard deviation / √samples; 0 for fewer than two).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Estimate {
+    /// Mean.
+    pub mean: f64,
+    /// Standard error of the mean.
+    pub std_error: f64,
+    /// Number of values.
+    pub samples: usize,
+}
+
+impl Estimate {
+    /// The estimate of `values`, summed in order (so bit-identical for any
+    /// thread count that produced them in order).
+    pub fn of(values: impl Iterator<Item = f64> + Clone) -> Estimate {
+        let (mut sum, mut n) = (0.0, 0usize);
+        for v in values.clone() {
+            sum += v;
+            n += 1;
+        }
+        let nf = n.max(1) as f64;
+        let mean = sum / nf;
+        let var = if n > 1 { values.map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1) as f64 } else { 0.0 };
+        Estimate { mean, std_error: (var / nf).sqrt(), samples: n }
+    }
+
+    /// The paired difference `a − b` of two estimates on the same episodes:
+    /// its standard error is that of the per-episode differences, which
+    /// common random numbers make far smaller than the unpaired one.
+    ///
+    /// # Panics
+    /// If the two slices differ in length.
+    pub fn paired_difference(a: &[f64], b: &[f64]) -> Estimate {
+        assert_eq!(a.len(), b.len(), "paired estimates need the same episodes");
+        Estimate::of(a.iter().zip(b).map(|(x, y)| x - y))
+    }
+}
+
+/// The Monte-Carlo estimate of an objective and of MAP accuracy.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Evaluation {
+    /// Which entropy `entropy_bits` is.
+    pub objective: Objective,
+    /// Number of episodes.
+    pub samples: usize,
+    /// Mean of `H(· | y)` over the episodes, bits.
+    pub entropy_bits: f64,
+    /// Standard error of that mean (sample standard deviation / √samples).
+    pub std_error: f64,
+    /// Fraction of episodes whose MAP type is the true type.
+    pub accuracy: f64,
+    /// Standard error of the accuracy.
+    pub accuracy_std_error: f64,
+    /// `confusion[true][predicted]` episode counts.
+    pub confusion: Vec<Vec<u64>>,
+    /// Type names, indexing `confusion`.
+    pub type_names: Vec<String>,
+}
+
+impl Evaluation {
+    /// Reduces outcomes, in order.
+    pub fn from_outcomes(model: &Model, objective: Objective, outcomes: &[Outcome]) -> Evaluation {
+        let k = model.type_count();
+        let mut confusion = vec![vec![0u64; k]; k];
+        let mut correct = 0usize;
+        for o in outcomes {
+            confusion[o.true_type][o.map_type] += 1;
+            correct += (o.true_type == o.map_type) as usize;
+        }
+        let entropy = Estimate::of(outcomes.iter().map(|o| o.entropy_bits));
+        let nf = outcomes.len().max(1) as f64;
+        let accuracy = correct as f64 / nf;
+        Evaluation {
+            objective,
+            samples: outcomes.len(),
+            entropy_bits: entropy.mean,
+            std_error: entropy.std_error,
+            accuracy,
+            accuracy_std_error: (accuracy * (1.0 - accuracy) / nf).sqrt(),
+            confusion,
+            type_names: model.type_names().to_vec(),
+        }
+    }
+}
+
+/// Edge of one grid cell in the front-end's measurement frame, millimetres.
+pub const CELL_SIZE_MM: u32 = 1000;
+
+/// The pose of sensor position `sensor` written into its blob: its cell, the
+/// grid, cells of [`CELL_SIZE_MM`], heading 0 (the sensor's x axis points east).
+pub fn sensor_pose(model: &Model, sensor: usize) -> SensorPose {
+    let s = &model.sensors()[sensor];
+    SensorPose { cell_x: s.cell.0, cell_y: s.cell.1, grid_width: model.width(), grid_height: model.height(), cell_size_mm: CELL_SIZE_MM, heading_mrad: 0 }
+}
+
+/// The front-end reading that produces observation `o` for a sensor at `pose`.
+pub fn reading_for(model: &Model, pose: &SensorPose, o: Observation) -> Reading {
+    match o.cell() {
+        None => Reading::NOTHING,
+        Some(cell) => {
+            let (x, y) = model.cell_xy(cell);
+            reading_for_cell(pose, x, y)
+        }
+    }
+}
+
+/// The sensors of an episode, as the world sees them: member `k` is model
+/// sensor `sensors()[k]` and draws from `streams[k]`, the stream of its id.
+///
+/// Per episode the world calls [`begin`](Self::begin), then per step
+/// [`act`](Self::act), samples each acting member's observation from its
+/// stream, and calls [`observe`](Self::observe). Members act, observe and are
+/// fused in member order.
+pub trait Team {
+    /// Why a member could not go on.
+    type Error: From<FilterError>;
+    /// Model positions of the members.
+    fn sensors(&self) -> &[usize];
+    /// Starts `episode`; member `k` may draw from `streams[k]`.
+    fn begin(&mut self, episode: u64, streams: &mut [Stream]) -> Result<(), Self::Error>;
+    /// Each member's view at step `t`, or `None` for a member that takes no part.
+    fn act(&mut self, t: usize, streams: &mut [Stream], views: &mut [Option<ViewAction>]) -> Result<(), Self::Error>;
+    /// Member `k` observed `observations[k]` (`None` where it took no part);
+    /// sets `fused[k]` (preset to whether it acted) to whether that
+    /// observation reaches the filter.
+    fn observe(&mut self, t: usize, views: &[Option<ViewAction>], observations: &[Option<Observation>], fused: &mut [bool]) -> Result<(), Self::Error>;
+}
+
+/// One world: the model, the objective, the filter and the buffers an
+/// episode needs, reused from one episode to the next.
+pub struct World<'m> {
+    model: &'m Model,
+    objective: Objective,
+    filter: ForwardFilter<'m>,
+    states: Vec<usize>,
+    streams: Vec<Stream>,
+    views: Vec<Option<ViewAction>>,
+    observations: Vec<Option<Observation>>,
+    fused: Vec<bool>,
+    step: Vec<SensorObservation>,
+}
+
+impl<'m> World<'m> {
+    /// A world of `model` scored by `objective`.
+    pub fn new(model: &'m Model, objective: Objective) -> World<'m> {
+        World {
+            model,
+            objective,
+            filter: objective.filter(model),
+            states: Vec::new(),
+            streams: Vec::new(),
+            views: Vec::new(),
+            observations: Vec::new(),
+            fused: Vec::new(),
+            step: Vec::new(),
+        }
+    }
+
+    /// Runs episode `episode` of `seed` with `team`; after every filter step
+    /// calls `after_step(t, filter)`.
+    pub fn run<T: Team + ?Sized>(&mut self, team: &mut T, seed: u64, episode: u64, mut after_step: impl FnMut(usize, &mut ForwardFilter<'m>)) -> Result<Outcome, T::Error> {
+        let model = self.model;
+        sample_robot(model, seed, episode, &mut self.states);
+        let n = team.sensors().len();
+        self.streams.clear();
+        self.streams.extend(team.sensors().iter().map(|&s| stream(seed, model.sensors()[s].id as u64, episode)));
+        self.views.clear();
+        self.views.resize(n, None);
+        self.observations.clear();
+        self.observations.resize(n, None);
+        self.fused.clear();
+        self.fused.resize(n, false);
+        team.begin(episode, &mut self.streams)?;
+        self.filter.reset();
+        for t in 0..self.states.len() {
+            let s = self.states[t];
+            team.act(t, &mut self.streams, &mut self.views)?;
+            for k in 0..n {
+                let sensor = team.sensors()[k];
+                self.observations[k] = self.views[k].map(|a| model.sample_observation(sensor, a, s, &mut self.streams[k]));
+                self.fused[k] = self.views[k].is_some();
+            }
+            team.observe(t, &self.views, &self.observations, &mut self.fused)?;
+            self.step.clear();
+            for k in 0..n {
+                if let (true, Some(action), Some(observation)) = (self.fused[k], self.views[k], self.observations[k]) {
+                    self.step.push(SensorObservation { sensor: team.sensors()[k], action, observation });
+                }
+            }
+            self.filter.step(&self.step)?;
+            after_step(t, &mut self.filter);
+        }
+        Ok(Outcome { entropy_bits: self.objective.entropy_bits(&mut self.filter), true_type: model.state_type(self.states[0]), map_type: self.filter.map_type() })
+    }
+
+    /// The robot's trajectory in the last episode run.
+    pub fn states(&self) -> &[usize] {
+        &self.states
+    }
+
+    /// The model.
+    pub fn model(&self) -> &'m Model {
+        self.model
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scenario::builtin;
+
+    #[test]
+    fn trajectory_prior_is_the_unobserved_filter_for_every_episode() {
+        let model = Model::new(&builtin("tiny").unwrap()).unwrap();
+        let prior = Objective::Trajectory.prior_entropy_bits(&model);
+        assert!(prior > Objective::Type.prior_entropy_bits(&model));
+        struct Nobody;
+        impl Team for Nobody {
+            type Error = FilterError;
+            fn sensors(&self) -> &[usize] {
+                &[]
+            }
+            fn begin(&mut self, _: u64, _: &mut [Stream]) -> Result<(), FilterError> {
+                Ok(())
+            }
+            fn act(&mut self, _: usize, _: &mut [Stream], _: &mut [Option<ViewAction>]) -> Result<(), FilterError> {
+                Ok(())
+            }
+            fn observe(&mut self, _: usize, _: &[Option<ViewAction>], _: &[Option<Observation>], _: &mut [bool]) -> Result<(), FilterError> {
+                Ok(())
+            }
+        }
+        let mut world = World::new(&model, Objective::Trajectory);
+        for e in 0..5 {
+            assert_eq!(world.run(&mut Nobody, 3, e, |_, _| ()).unwrap().entropy_bits, prior);
+        }
+    }
+
+    #[test]
+    fn paired_difference_is_the_estimate_of_differences() {
+        let a = [1.0, 2.0, 4.0];
+        let b = [0.5, 1.5, 3.0];
+        let d = Estimate::paired_difference(&a, &b);
+        assert!((d.mean - (0.5 + 0.5 + 1.0) / 3.0).abs() < 1e-15);
+        assert_eq!(d.samples, 3);
+        // Differences 0.5, 0.5, 1.0: sample variance 1/12, s.e. sqrt(1/36).
+        assert!((d.std_error - (1.0f64 / 36.0).sqrt()).abs() < 1e-15);
+        assert_eq!(Estimate::of([2.0].into_iter()).std_error, 0.0);
+    }
+}
