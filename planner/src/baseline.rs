@@ -6,7 +6,6 @@ use std::path::Path;
 use std::time::Instant;
 
 use anyhow::{bail, Result};
-use indicatif::ProgressBar;
 use rand::{Rng, SeedableRng};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -18,19 +17,33 @@ use shared::world::Evaluation;
 use shared::world::{derive_seed, SeedPurpose};
 
 use crate::lstm::Lstm;
-use crate::plan::{plan, PlanConfig, Progress};
+use crate::plan::{plan, PlanConfig};
+use crate::progress::Progress;
 use crate::train::{evaluate_on_pool, train_independent, Pool, TrainConfig};
 use crate::weights::{self, WeightsInfo};
 
 
 /// How a baseline picks its set.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Selector {
     /// `k` candidates drawn uniformly without replacement, from the seed.
     Random,
     /// Greedy maximum coverage: repeatedly the candidate whose four views add the most free cells not yet covered (ties: lower id).
     Visibility,
+}
+
+impl Selector {
+    /// Every selector.
+    pub const ALL: [Selector; 2] = [Selector::Random, Selector::Visibility];
+
+    /// The name in files and on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Selector::Random => "random",
+            Selector::Visibility => "visibility",
+        }
+    }
 }
 
 /// Picks `k` of `candidates`.
@@ -111,16 +124,16 @@ pub fn ipg(
     config: &TrainConfig,
     eval_samples: usize,
     seed: u64,
-    progress: Progress,
+    progress: &dyn Progress,
 ) -> Result<BaselineReport> {
-    let b = progress.bar(config.iterations as u64, format!("IPG {set:?}"));
-    let report = ipg_with_bar(out, scenario, set, selector, config, eval_samples, seed, &b)?;
-    b.finish_and_clear();
+    progress.start(config.iterations as u64, &format!("IPG {set:?}"));
+    let report = ipg_in_phase(out, scenario, set, selector, config, eval_samples, seed, progress)?;
+    progress.finish();
     Ok(report)
 }
 
 #[allow(clippy::too_many_arguments)]
-fn ipg_with_bar(
+fn ipg_in_phase(
     out: Option<&Path>,
     scenario: &Scenario,
     set: &[u32],
@@ -128,7 +141,7 @@ fn ipg_with_bar(
     config: &TrainConfig,
     eval_samples: usize,
     seed: u64,
-    bar: &ProgressBar,
+    progress: &dyn Progress,
 ) -> Result<BaselineReport> {
     let started = Instant::now();
     let model = Model::new(scenario)?;
@@ -140,7 +153,7 @@ fn ipg_with_bar(
         .map(|&id| model.sensor_index(id).ok_or_else(|| anyhow::anyhow!("the scenario has no sensor {id}")))
         .collect::<Result<_>>()?;
     let robot = Pool::generate(&model, derive_seed(seed, SeedPurpose::Train, 0), &[], 0, config.iterations * config.samples);
-    let trained = train_independent(&model, &robot, &positions, config, derive_seed(seed, SeedPurpose::Init, 0), &|| bar.inc(1));
+    let trained = train_independent(&model, &robot, &positions, config, derive_seed(seed, SeedPurpose::Init, 0), &|| progress.advance(1));
     let final_pool = Pool::generate(&model, derive_seed(seed, SeedPurpose::Final, 0), &[], 0, eval_samples);
     let with: Vec<(usize, &Lstm)> = positions.iter().copied().zip(trained.iter().map(|t| &t.lstm)).collect();
     let evaluation = Evaluation::from_outcomes(&model, config.objective, &evaluate_on_pool(&model, config.objective, &final_pool, &with));
@@ -223,7 +236,7 @@ pub fn brute_force(
     config: &TrainConfig,
     eval_samples: usize,
     seed: u64,
-    progress: Progress,
+    progress: &dyn Progress,
 ) -> Result<BruteForceReport> {
     if k == 0 || k > candidates.len() {
         bail!("--k: {k} is outside 1..={}", candidates.len());
@@ -242,15 +255,15 @@ pub fn brute_force(
         true,
         progress,
     )?;
-    let b = progress.bar((subsets.len() * config.iterations) as u64, format!("IPG on {} sets", subsets.len()));
+    progress.start((subsets.len() * config.iterations) as u64, &format!("IPG on {} sets", subsets.len()));
     let sets: Vec<SetScore> = subsets
         .par_iter()
         .map(|set| {
-            let r = ipg_with_bar(None, scenario, set, "fixed", config, eval_samples, seed, &b)?;
+            let r = ipg_in_phase(None, scenario, set, "fixed", config, eval_samples, seed, progress)?;
             Ok(SetScore { set: set.clone(), entropy_bits: r.evaluation.entropy_bits, std_error: r.evaluation.std_error, accuracy: r.evaluation.accuracy })
         })
         .collect::<Result<_>>()?;
-    b.finish_and_clear();
+    progress.finish();
     let best = sets.iter().min_by(|a, b| a.entropy_bits.total_cmp(&b.entropy_bits)).expect("at least one set");
     let model = Model::new(scenario)?;
     let prior = config.objective.prior_entropy_bits(&model);

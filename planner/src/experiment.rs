@@ -14,11 +14,12 @@ use shared::scenario::builtin;
 use shared::world::Objective;
 
 use crate::baseline::{ipg, select, BaselineReport, Selector};
-use crate::plan::{plan, PlanConfig, PlanReport, Progress};
+use crate::plan::{plan, PlanConfig, PlanReport};
+use crate::progress::Progress;
 use crate::train::{Backend, Estimator, TrainConfig};
 
 /// How much training each run gets.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Budget {
     /// N = 100 iterations of M = 50 episodes, 1000 evaluation episodes: minutes on two cores.
@@ -28,6 +29,17 @@ pub enum Budget {
 }
 
 impl Budget {
+    /// Every budget.
+    pub const ALL: [Budget; 2] = [Budget::Quick, Budget::Paper];
+
+    /// The name on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Budget::Quick => "quick",
+            Budget::Paper => "paper",
+        }
+    }
+
     /// Training settings and evaluation episodes.
     pub fn settings(self) -> (TrainConfig, usize) {
         let paper = TrainConfig::paper(Objective::Type, Estimator::Paper);
@@ -102,7 +114,7 @@ pub struct ExperimentReport {
 }
 
 /// Runs everything into `out`, every policy trained by `backend`.
-pub fn paper(out: &Path, budget: Budget, backend: Backend, seed: u64, progress: Progress) -> Result<ExperimentReport> {
+pub fn paper(out: &Path, budget: Budget, backend: Backend, seed: u64, progress: &dyn Progress) -> Result<ExperimentReport> {
     let (train, eval_samples) = budget.settings();
     let train = TrainConfig { backend, ..train };
     let all: Vec<u32> = (0..9).collect();

@@ -26,7 +26,7 @@ pub mod graph;
 pub mod lstm;
 pub mod plan;
 pub mod policy;
-pub mod report;
+pub mod progress;
 pub mod scenarios;
 pub mod team;
 #[cfg(feature = "torch")]

@@ -22,16 +22,16 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
-use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use shared::model::Model;
-use shared::run::write_atomically;
+use shared::run::{write_atomically, RunDir};
 use shared::scenario::Scenario;
 use shared::world::{Evaluation, Objective};
 use shared::world::{derive_seed, SeedPurpose};
 
 use crate::lstm::Lstm;
+use crate::progress::Progress;
 use crate::train::{evaluate_on_pool, median, train_candidate, Pool, TrainConfig};
 use crate::weights::{self, WeightsInfo};
 
@@ -163,35 +163,9 @@ struct Checkpoint {
     curve: Vec<f64>,
 }
 
-/// How long-running commands report progress.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Progress {
-    /// A progress bar on stderr.
-    Bar,
-    /// Nothing.
-    Quiet,
-}
-
-impl Progress {
-    /// A bar over `total` iterations (hidden when quiet), with ETA.
-    pub fn bar(self, total: u64, message: String) -> ProgressBar {
-        let bar = match self {
-            Progress::Bar => ProgressBar::with_draw_target(Some(total), ProgressDrawTarget::stderr()),
-            Progress::Quiet => ProgressBar::hidden(),
-        };
-        bar.set_style(
-            ProgressStyle::with_template("{msg} [{bar:30}] {human_pos}/{human_len} iterations, {elapsed} elapsed, ETA {eta}")
-                .expect("valid template")
-                .progress_chars("=> "),
-        );
-        bar.set_message(message);
-        bar
-    }
-}
-
 /// Runs IMAS² into `dir`. With `resume`, reuses the checkpoints a previous run
 /// with the same scenario and configuration left there.
-pub fn plan(dir: &Path, scenario: &Scenario, config: &PlanConfig, resume: bool, progress: Progress) -> Result<PlanReport> {
+pub fn plan(dir: &Path, scenario: &Scenario, config: &PlanConfig, resume: bool, progress: &dyn Progress) -> Result<PlanReport> {
     let started = Instant::now();
     let model = Model::new(scenario)?;
     check_config(&model, config)?;
@@ -201,7 +175,7 @@ pub fn plan(dir: &Path, scenario: &Scenario, config: &PlanConfig, resume: bool, 
     let eval_seed = derive_seed(config.seed, SeedPurpose::Eval, 0);
 
     let total: u64 = (0..config.k).map(|i| ((config.candidates.len() - i) * train.iterations) as u64).sum();
-    let bar = progress.bar(total, String::new());
+    progress.start(total, "");
 
     let mut selected: Vec<(u32, Lstm)> = Vec::new();
     let mut rounds = Vec::new();
@@ -212,7 +186,7 @@ pub fn plan(dir: &Path, scenario: &Scenario, config: &PlanConfig, resume: bool, 
     for round in 1..=config.k {
         let frozen: Vec<(usize, &Lstm)> = selected.iter().map(|(id, l)| (model.sensor_index(*id).expect("checked"), l)).collect();
         let remaining: Vec<u32> = config.candidates.iter().copied().filter(|c| !selected.iter().any(|s| s.0 == *c)).collect();
-        bar.set_message(format!("round {round}/{}: {} candidates", config.k, remaining.len()));
+        progress.set_message(&format!("round {round}/{}: {} candidates", config.k, remaining.len()));
         let round_dir = dir.join("checkpoints").join(format!("round-{round}"));
         // A round whose checkpoints are all there needs no training pool.
         let all_done = remaining.iter().all(|&c| checkpoint_paths(&round_dir, c).1.exists());
@@ -228,12 +202,12 @@ pub fn plan(dir: &Path, scenario: &Scenario, config: &PlanConfig, resume: bool, 
                     if info.sensor != c || info.scenario_fingerprint != model.fingerprint() {
                         bail!("checkpoint {} belongs to another sensor or scenario", weights_path.display());
                     }
-                    bar.inc(train.iterations as u64);
+                    progress.advance(train.iterations as u64);
                     return Ok((cp.score, cp.curve, lstm));
                 }
                 let sensor = model.sensor_index(c).expect("checked");
                 let pool = train_pool.as_ref().expect("generated when a checkpoint is missing");
-                let trained = train_candidate(&model, pool, sensor, &train, derive_seed(config.seed, SeedPurpose::Init, round as u64), &|| bar.inc(1));
+                let trained = train_candidate(&model, pool, sensor, &train, derive_seed(config.seed, SeedPurpose::Init, round as u64), &|| progress.advance(1));
                 let outcomes = evaluate_on_pool(&model, train.objective, &eval_pool, &[(sensor, &trained.lstm)]);
                 let e = Evaluation::from_outcomes(&model, train.objective, &outcomes);
                 let tail = (trained.curve.len() / 10).max(1);
@@ -277,7 +251,7 @@ pub fn plan(dir: &Path, scenario: &Scenario, config: &PlanConfig, resume: bool, 
         rounds.push(Round { round, chosen: chosen.sensor, entropy_bits: chosen.entropy_bits, gain_bits: previous - chosen.entropy_bits, held_out: Some(held_out), candidates });
         previous = chosen.entropy_bits;
     }
-    bar.finish_and_clear();
+    progress.finish();
 
     let mut policies = Vec::new();
     for (id, lstm) in &selected {
@@ -371,15 +345,16 @@ fn certificate(rounds: &[Round], k: usize, objective: Objective) -> Certificate 
     Certificate { gains_non_increasing: non_increasing, ratio_bound: bound, ratios, holds, statement }
 }
 
+/// Reads a finished plan's report and scenario (checked against each other).
+pub fn read_plan(dir: &Path) -> Result<(PlanReport, Scenario)> {
+    let run = RunDir::new(dir);
+    let report: PlanReport = run.read_json(&run.plan_json(), "run `imas2 plan` first")?;
+    Ok((report, run.read_scenario()?))
+}
+
 /// Loads a finished plan: its report, scenario and selected policies.
 pub fn load_plan(dir: &Path) -> Result<(PlanReport, Scenario, Vec<(u32, Lstm)>)> {
-    let report: PlanReport = serde_json::from_slice(&std::fs::read(dir.join("plan.json")).with_context(|| format!("reading {}/plan.json", dir.display()))?)
-        .with_context(|| format!("parsing {}/plan.json", dir.display()))?;
-    let text = std::fs::read_to_string(dir.join("scenario.toml")).with_context(|| format!("reading {}/scenario.toml", dir.display()))?;
-    let scenario = Scenario::from_toml(&text).with_context(|| format!("{}/scenario.toml", dir.display()))?;
-    if format!("{:016x}", scenario.fingerprint()) != report.scenario_fingerprint {
-        bail!("{}/scenario.toml does not match the plan's scenario fingerprint {}", dir.display(), report.scenario_fingerprint);
-    }
+    let (report, scenario) = read_plan(dir)?;
     let mut policies = Vec::new();
     for p in &report.policies {
         let (lstm, info) = weights::load(&dir.join(&p.weights))?;

@@ -37,13 +37,26 @@ use crate::policy::draw_action;
 const CHUNK: usize = 128;
 
 /// Which gradient estimator to use.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Estimator {
     /// Exactly the paper's: `H(Z | y) · ∇ log P(y_j)`.
     Paper,
     /// With the leave-one-out batch mean of `H(Z | y)` subtracted.
     Baseline,
+}
+
+impl Estimator {
+    /// Every estimator.
+    pub const ALL: [Estimator; 2] = [Estimator::Paper, Estimator::Baseline];
+
+    /// The name in files and on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Estimator::Paper => "paper",
+            Estimator::Baseline => "baseline",
+        }
+    }
 }
 
 /// Which implementation of the LSTM trains the policies (see [`Learner`]).
@@ -78,6 +91,18 @@ impl Backend {
             #[cfg(not(feature = "torch"))]
             _ => Err("--backend torch: this build has no libtorch; run scripts/setup-libtorch.sh, then build with `--features torch`".into()),
         }
+    }
+
+    /// [`check`](Self::check)s the backend and readies it for a planner
+    /// that trains one candidate per worker thread (libtorch on the CPU gets
+    /// one intra-op thread, so it does not compete with the workers).
+    pub fn activate(self) -> Result<(), String> {
+        self.check()?;
+        #[cfg(feature = "torch")]
+        if self == Backend::TorchCpu {
+            tch::set_num_threads(1);
+        }
+        Ok(())
     }
 }
 

@@ -2,7 +2,7 @@
 //! the untrained one's, and the baselines run end to end.
 
 use planner::baseline::{brute_force, ipg, select, Selector};
-use planner::plan::Progress;
+use planner::progress::Quiet;
 use planner::train::{evaluate_on_pool, initial_network, train_candidate, Estimator, Pool, TrainConfig};
 use shared::model::Model;
 use shared::scenario::builtin;
@@ -60,11 +60,11 @@ fn ipg_and_brute_force_run_end_to_end() {
     let config = TrainConfig { iterations: 20, samples: 30, learning_rate: 1e-3, estimator: Estimator::Paper, objective: Objective::Type, embedding: 16, hidden: 16, backend: Default::default() };
     let out = std::env::temp_dir().join(format!("imas2-bf-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&out);
-    let r = ipg(Some(&out.join("ipg")), &s, &[2, 4], "fixed", &config, 400, 1, Progress::Quiet).unwrap();
+    let r = ipg(Some(&out.join("ipg")), &s, &[2, 4], "fixed", &config, 400, 1, &Quiet).unwrap();
     assert_eq!(r.curve.len(), 20);
     assert!(out.join("ipg/baseline.json").exists() && out.join("ipg/policies/sensor-4.safetensors").exists());
     assert!(r.evaluation.entropy_bits < 1.0);
-    let bf = brute_force(&out.join("bf"), &s, &[2, 4, 6], 2, &config, 400, 1, Progress::Quiet).unwrap();
+    let bf = brute_force(&out.join("bf"), &s, &[2, 4, 6], 2, &config, 400, 1, &Quiet).unwrap();
     assert_eq!(bf.sets.len(), 3);
     let best = bf.sets.iter().map(|x| x.entropy_bits).fold(f64::INFINITY, f64::min);
     assert_eq!(bf.best_entropy_bits, best);

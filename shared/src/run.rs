@@ -147,6 +147,14 @@ impl RunDir {
         serde_json::from_slice(&bytes).map_err(|e| RunDirError::Malformed { path: path.to_path_buf(), message: e.to_string() })
     }
 
+    /// [`read_json`](Self::read_json), or `None` when the file is not there.
+    pub fn read_json_if_present<T: DeserializeOwned>(&self, path: &Path) -> Result<Option<T>, RunDirError> {
+        match self.read_json(path, "") {
+            Err(RunDirError::Missing { .. }) => Ok(None),
+            other => other.map(Some),
+        }
+    }
+
     /// Serialises `value` as pretty JSON into `path`, atomically.
     pub fn write_json<T: Serialize>(&self, path: &Path, value: &T) -> Result<(), RunDirError> {
         let text = serde_json::to_string_pretty(value).map_err(|e| RunDirError::Malformed { path: path.to_path_buf(), message: e.to_string() })?;

@@ -1,7 +1,8 @@
 //! The report of a small plan: every picture is written, is SVG, and is referenced by index.html.
 
 use planner::distill::{distill_plan, DistillConfig};
-use planner::plan::{plan, PlanConfig, Progress};
+use planner::plan::{plan, PlanConfig};
+use planner::progress::Quiet;
 use planner::train::{Estimator, TrainConfig};
 use shared::scenario::builtin;
 use shared::world::Objective;
@@ -11,10 +12,12 @@ fn report_has_every_picture() {
     let dir = std::env::temp_dir().join(format!("imas2-report-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let train = TrainConfig { iterations: 20, samples: 30, learning_rate: 3e-3, estimator: Estimator::Paper, objective: Objective::Type, embedding: 16, hidden: 16, backend: Default::default() };
-    let p = plan(&dir, &builtin("paper-det-large").unwrap(), &PlanConfig { candidates: vec![2, 3, 4], k: 2, train, eval_samples: 200, seed: 1 }, false, Progress::Quiet).unwrap();
+    let p = plan(&dir, &builtin("paper-det-large").unwrap(), &PlanConfig { candidates: vec![2, 3, 4], k: 2, train, eval_samples: 200, seed: 1 }, false, &Quiet).unwrap();
     distill_plan(&dir, &DistillConfig { max_nodes: 6, max_classes: 6, rollouts: 100, seed: 1 }, 200, 1).unwrap();
-    planner::baseline::ipg(Some(&dir.join("baselines/fixed")), &builtin("paper-det-large").unwrap(), &[3, 4], "fixed", &train, 200, 1, Progress::Quiet).unwrap();
-    let index = planner::report::write_report(&dir).unwrap();
+    planner::baseline::ipg(Some(&dir.join("baselines/fixed")), &builtin("paper-det-large").unwrap(), &[3, 4], "fixed", &train, 200, 1, &Quiet).unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_imas2")).args(["report", "--dir", dir.to_str().unwrap()]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let index = std::path::PathBuf::from(String::from_utf8(out.stdout).unwrap().trim());
     let html = std::fs::read_to_string(&index).unwrap();
     for svg in ["map.svg", "curves.svg", "greedy.svg", "confusion.svg"] {
         assert!(html.contains(&format!("src='{svg}'")), "index.html shows {svg}");

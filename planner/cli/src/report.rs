@@ -15,7 +15,9 @@ use shared::ViewAction;
 use shared::model::Model;
 use shared::run::write_atomically;
 
-use crate::plan::PlanReport;
+use planner::distill::FidelityReport;
+use planner::plan::{read_plan, PlanReport};
+use shared::run::{read, RunDir, SimulationSummary};
 
 const PALETTE: [RGBColor; 10] = [
     RGBColor(31, 119, 180),
@@ -160,7 +162,7 @@ fn curves_svg(plan: &PlanReport, csv: &str) -> Result<String> {
                 .x_label_area_size(32)
                 .y_label_area_size(48)
                 .build_cartesian_2d(0..n, 0.0..ymax)?;
-            chart.configure_mesh().x_desc("iteration").y_desc("H(Z|Y) bits").label_style(("sans-serif", 12)).draw()?;
+            chart.configure_mesh().x_desc("iteration").y_desc(format!("{} bits", plan.objective.label())).label_style(("sans-serif", 12)).draw()?;
             for (i, (sensor, v)) in series.iter().enumerate() {
                 let color = PALETTE[i % PALETTE.len()];
                 let width = if **sensor == r.chosen { 3 } else { 1 };
@@ -260,19 +262,21 @@ fn esc(s: &str) -> String {
 
 /// Writes `DIR/report/`. Returns the path of `index.html`.
 pub fn write_report(dir: &Path) -> Result<std::path::PathBuf> {
-    let (plan, scenario, _) = crate::plan::load_plan(dir)?;
+    let run = RunDir::new(dir);
+    let (plan, scenario) = read_plan(dir)?;
     let model = Model::new(&scenario)?;
-    let out = dir.join("report");
-    std::fs::create_dir_all(out.join("graphs"))?;
-    let csv = std::fs::read_to_string(dir.join("training_curves.csv")).context("reading training_curves.csv")?;
+    let what = plan.objective.label();
+    let out = run.report_dir();
+    std::fs::create_dir_all(out.join("graphs")).with_context(|| format!("creating {}", out.display()))?;
+    let csv = String::from_utf8(read(&run.training_curves_csv(), Some("written by imas2 plan"))?).with_context(|| format!("{}", run.training_curves_csv().display()))?;
     write_atomically(&out.join("map.svg"), map_svg(&scenario, &model, &plan.selected).as_bytes())?;
     write_atomically(&out.join("curves.svg"), curves_svg(&plan, &csv)?.as_bytes())?;
     write_atomically(&out.join("greedy.svg"), greedy_svg(&plan)?.as_bytes())?;
-    let fidelity: Option<serde_json::Value> = std::fs::read(dir.join("fidelity.json")).ok().and_then(|b| serde_json::from_slice(&b).ok());
-    let simulation: Option<serde_json::Value> = std::fs::read(dir.join("simulation.json")).ok().and_then(|b| serde_json::from_slice(&b).ok());
+    let fidelity: Option<FidelityReport> = run.read_json_if_present(&run.fidelity_json())?;
+    let simulation: Option<SimulationSummary> = run.read_json_if_present(&run.simulation_json())?;
     let e = &plan.evaluation;
     let (confusion, confusion_title): (Vec<Vec<u64>>, String) = match &simulation {
-        Some(sim) => (serde_json::from_value(sim["confusion"].clone())?, format!("simulation, {} episodes", sim["episodes"])),
+        Some(sim) => (sim.confusion.clone(), format!("simulation, {} episodes", sim.episodes)),
         None => (e.confusion.clone(), format!("planner evaluation, {} episodes", e.samples)),
     };
     write_atomically(&out.join("confusion.svg"), confusion_svg(model.type_names(), &confusion, &confusion_title).as_bytes())?;
@@ -280,11 +284,11 @@ pub fn write_report(dir: &Path) -> Result<std::path::PathBuf> {
     let mut graphs = Vec::new();
     let has_dot = std::process::Command::new("dot").arg("-V").output().is_ok();
     for id in &plan.selected {
-        let path = dir.join(format!("blobs/sensor-{id}.fsc"));
+        let path = run.blob(*id);
         let Ok(bytes) = std::fs::read(&path) else { continue };
         let body = runtime::decode(&bytes).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
         let dot_path = out.join(format!("graphs/sensor-{id}.dot"));
-        write_atomically(&dot_path, crate::graph::dot(&body).as_bytes())?;
+        write_atomically(&dot_path, planner::graph::dot(&body).as_bytes())?;
         let svg_path = out.join(format!("graphs/sensor-{id}.svg"));
         let rendered = has_dot && std::process::Command::new("dot").arg("-Tsvg").arg(&dot_path).arg("-o").arg(&svg_path).status().map(|s| s.success()).unwrap_or(false);
         graphs.push((*id, rendered));
@@ -327,33 +331,33 @@ th{{background:#f0f0f0}}td:first-child,th:first-child{{text-align:left}}img{{max
         let held_out = r.held_out.map(|e| format!("{:.4} ± {:.4}", e.entropy_bits, e.std_error)).unwrap_or_else(|| "–".into());
         let _ = writeln!(h, "<tr><td>{}</td><td>{}</td><td>{:.4}</td><td>{:.4}</td><td>{held_out}</td><td>{}</td></tr>", r.round, r.chosen, r.entropy_bits, r.gain_bits, all.join(", "));
     }
-    let _ = writeln!(h, "</table><h2>Training curves</h2><p>Batch estimate of H(Z|Y) per policy-gradient iteration (moving average), every candidate of every round; the chosen one is thicker. Median {:.2} ms per iteration.</p><img src='curves.svg' alt='training curves'>", plan.ms_per_iteration);
+    let _ = writeln!(h, "</table><h2>Training curves</h2><p>Batch estimate of {what} per policy-gradient iteration (moving average), every candidate of every round; the chosen one is thicker. Median {:.2} ms per iteration.</p><img src='curves.svg' alt='training curves'>", plan.ms_per_iteration);
     let _ = writeln!(h, "<h2>Inference</h2><img src='confusion.svg' alt='confusion matrix'>");
     if let Some(sim) = &simulation {
         let _ = writeln!(
             h,
-            "<p>Hardware-in-the-loop simulation ({}): {} episodes, H = {:.4} ± {:.4} bits, accuracy {:.1} %, {} faults, step latency p50 {:.1} µs / p99 {:.1} µs, {:.0} episodes/s.</p>",
-            sim["mode"].as_str().unwrap_or("?"),
-            sim["episodes"],
-            sim["entropy_bits"].as_f64().unwrap_or(f64::NAN),
-            sim["std_error"].as_f64().unwrap_or(f64::NAN),
-            100.0 * sim["accuracy"].as_f64().unwrap_or(f64::NAN),
-            sim["faults"].as_array().map(|f| f.len()).unwrap_or(0),
-            sim["latency"]["p50_us"].as_f64().unwrap_or(f64::NAN),
-            sim["latency"]["p99_us"].as_f64().unwrap_or(f64::NAN),
-            sim["episodes_per_second"].as_f64().unwrap_or(f64::NAN)
+            "<p>Hardware-in-the-loop simulation ({}): {} episodes, {what} = {:.4} ± {:.4} bits, accuracy {:.1} %, {} faults, step latency p50 {:.1} µs / p99 {:.1} µs, {:.0} episodes/s.</p>",
+            sim.mode,
+            sim.episodes,
+            sim.entropy_bits,
+            sim.std_error,
+            100.0 * sim.accuracy,
+            sim.faults.len(),
+            sim.latency.p50_us,
+            sim.latency.p99_us,
+            sim.episodes_per_second
         );
     }
-    let mut baselines: Vec<crate::baseline::BaselineReport> = Vec::new();
+    let mut baselines: Vec<planner::baseline::BaselineReport> = Vec::new();
     if let Ok(entries) = std::fs::read_dir(dir.join("baselines")) {
         let mut paths: Vec<_> = entries.flatten().map(|e| e.path().join("baseline.json")).filter(|p| p.exists()).collect();
         paths.sort();
         for p in paths {
-            baselines.push(serde_json::from_slice(&std::fs::read(&p)?).with_context(|| format!("reading {}", p.display()))?);
+            baselines.push(run.read_json(&p, "written by imas2 baseline ipg")?);
         }
     }
     if !baselines.is_empty() {
-        let _ = writeln!(h, "<h2>IMAS² against independent policy gradient (Table 1 style)</h2><table><tr><th>method</th><th>set</th><th>H(Z|Y) bits</th><th>accuracy</th><th>ms / iteration</th></tr>");
+        let _ = writeln!(h, "<h2>IMAS² against independent policy gradient (Table 1 style)</h2><table><tr><th>method</th><th>set</th><th>{what} bits</th><th>accuracy</th><th>ms / iteration</th></tr>");
         let _ = writeln!(h, "<tr><td>IMAS²</td><td>{:?}</td><td>{:.4} ± {:.4}</td><td>{:.1} %</td><td>{:.2} (per candidate)</td></tr>", plan.selected, e.entropy_bits, e.std_error, 100.0 * e.accuracy, plan.ms_per_iteration);
         for b in &baselines {
             let be = &b.evaluation;
@@ -363,8 +367,8 @@ th{{background:#f0f0f0}}td:first-child,th:first-child{{text-align:left}}img{{max
     }
     if let Some(f) = &fidelity {
         let _ = writeln!(h, "<h2>Distilled controllers: LSTM vs FSC</h2><table><tr><th>sensor</th><th>nodes</th><th>classes</th><th>bytes</th><th>action agreement</th><th>mean TV distance</th><th>graph</th></tr>");
-        for s in f["sensors"].as_array().into_iter().flatten() {
-            let id = s["sensor"].as_u64().unwrap_or(0) as u32;
+        for s in &f.sensors {
+            let id = s.sensor;
             let link = match graphs.iter().find(|g| g.0 == id) {
                 Some((_, true)) => format!("<a href='graphs/sensor-{id}.svg'>svg</a> · <a href='graphs/sensor-{id}.dot'>dot</a>"),
                 Some((_, false)) => format!("<a href='graphs/sensor-{id}.dot'>dot</a> (install graphviz to render)"),
@@ -373,19 +377,19 @@ th{{background:#f0f0f0}}td:first-child,th:first-child{{text-align:left}}img{{max
             let _ = writeln!(
                 h,
                 "<tr><td>{id}</td><td>{}</td><td>{}</td><td>{}</td><td>{:.1} %</td><td>{:.3}</td><td>{link}</td></tr>",
-                s["nodes"], s["classes"], s["bytes"], 100.0 * s["actions"]["argmax_agreement"].as_f64().unwrap_or(f64::NAN), s["actions"]["mean_total_variation"].as_f64().unwrap_or(f64::NAN)
+                s.nodes, s.classes, s.bytes, 100.0 * s.actions.argmax_agreement, s.actions.mean_total_variation
             );
         }
         let _ = writeln!(
             h,
             "</table><p>Plan with LSTMs: {:.4} ± {:.4} bits; with FSC blobs run by the runtime: {:.4} ± {:.4} bits; ΔH = {:+.4} ± {:.4} bits ({} episodes, same seed).</p>",
-            f["lstm"]["entropy_bits"].as_f64().unwrap_or(f64::NAN),
-            f["lstm"]["std_error"].as_f64().unwrap_or(f64::NAN),
-            f["fsc"]["entropy_bits"].as_f64().unwrap_or(f64::NAN),
-            f["fsc"]["std_error"].as_f64().unwrap_or(f64::NAN),
-            f["delta_entropy_bits"].as_f64().unwrap_or(f64::NAN),
-            f["delta_std_error"].as_f64().unwrap_or(f64::NAN),
-            f["samples"]
+            f.lstm.entropy_bits,
+            f.lstm.std_error,
+            f.fsc.entropy_bits,
+            f.fsc.std_error,
+            f.delta_entropy_bits,
+            f.delta_std_error,
+            f.samples
         );
     }
     h.push_str("</body></html>\n");
@@ -398,4 +402,10 @@ th{{background:#f0f0f0}}td:first-child,th:first-child{{text-align:left}}img{{max
     });
     write_atomically(&out.join("report.json"), serde_json::to_string_pretty(&numbers)?.as_bytes())?;
     Ok(index)
+}
+
+/// Runs `imas2 report`.
+pub fn run(dir: &Path) -> Result<std::process::ExitCode> {
+    println!("{}", write_report(dir)?.display());
+    Ok(std::process::ExitCode::SUCCESS)
 }

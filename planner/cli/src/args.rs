@@ -1,0 +1,205 @@
+//! Argument groups shared by several subcommands, and their parsers.
+
+use std::path::PathBuf;
+
+use anyhow::{bail, Context, Result};
+use clap::builder::{PossibleValuesParser, TypedValueParser};
+use clap::Args;
+use planner::baseline::Selector;
+use planner::experiment::Budget;
+use planner::scenarios::{load, parse_sensor_ids};
+use planner::train::{Backend, Estimator, TrainConfig};
+use shared::scenario::Scenario;
+use shared::world::Objective;
+
+/// A library enum the command line offers by name.
+pub trait Choice: Copy + Send + Sync + 'static {
+    /// Every value, in the order `--help` lists them.
+    fn all() -> &'static [Self];
+    /// Its name on the command line.
+    fn name(self) -> &'static str;
+}
+
+macro_rules! choice {
+    ($t:ty) => {
+        impl Choice for $t {
+            fn all() -> &'static [Self] {
+                &<$t>::ALL
+            }
+            fn name(self) -> &'static str {
+                <$t>::name(self)
+            }
+        }
+    };
+}
+choice!(Objective);
+choice!(Estimator);
+choice!(Selector);
+choice!(Budget);
+
+/// A parser accepting exactly the names of `T`, listed by `--help`.
+pub fn choice<T: Choice>() -> impl TypedValueParser<Value = T> {
+    PossibleValuesParser::new(T::all().iter().map(|c| c.name())).map(|s| *T::all().iter().find(|c| c.name() == s).expect("the parser admits only these names"))
+}
+
+/// Runs `f` on `threads` worker threads (all cores when `None`).
+pub fn with_threads<T: Send>(threads: Option<usize>, f: impl FnOnce() -> Result<T> + Send) -> Result<T> {
+    match threads {
+        None => f(),
+        Some(0) => bail!("--threads must be at least 1"),
+        Some(n) => rayon::ThreadPoolBuilder::new().num_threads(n).build().context("starting worker threads")?.install(f),
+    }
+}
+
+/// What to select from, how many, and where the results go (`plan` and `run`).
+#[derive(Args)]
+pub struct SelectionArgs {
+    /// Built-in scenario name or TOML file.
+    #[arg(long)]
+    pub scenario: String,
+    /// Candidate sensor ids (`0-4`, `0,2,5`, `all`).
+    #[arg(long, default_value = "all")]
+    pub candidates: String,
+    /// Sensors to select.
+    #[arg(long)]
+    pub k: usize,
+    /// Output directory.
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+impl SelectionArgs {
+    /// The scenario and the candidate ids.
+    pub fn resolve(&self) -> Result<(Scenario, Vec<u32>)> {
+        let scenario = load(&self.scenario)?;
+        let candidates = parse_sensor_ids(&self.candidates, &scenario)?;
+        Ok((scenario, candidates))
+    }
+}
+
+/// Training settings (`plan`, `baseline`).
+#[derive(Args, Clone)]
+pub struct TrainArgs {
+    /// Policy-gradient iterations per training (N).
+    #[arg(long, default_value_t = 1000)]
+    pub iterations: usize,
+    /// Episodes per iteration (M).
+    #[arg(long, default_value_t = 100)]
+    pub samples: usize,
+    /// Adam learning rate.
+    #[arg(long, default_value_t = 1e-3)]
+    pub learning_rate: f32,
+    /// Gradient estimator: the paper's, or with a leave-one-out baseline.
+    #[arg(long, value_parser = choice::<Estimator>(), default_value = "paper")]
+    pub estimator: Estimator,
+    /// What to infer: the type (H(Z|Y)) or the whole trajectory (H(X_e|Y)).
+    #[arg(long, value_parser = choice::<Objective>(), default_value = "type")]
+    pub objective: Objective,
+    /// LSTM hidden width.
+    #[arg(long, default_value_t = 64)]
+    pub hidden: usize,
+    /// Embedding width.
+    #[arg(long, default_value_t = 64)]
+    pub embedding: usize,
+    /// Episodes scoring each trained candidate, and in the final evaluation.
+    #[arg(long, default_value_t = 2000)]
+    pub eval_samples: usize,
+    #[command(flatten)]
+    pub backend: BackendArgs,
+    /// Seed of every random draw.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Worker threads (default: all cores). Results do not depend on it.
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+impl TrainArgs {
+    /// The training configuration, once this build and machine can run its backend.
+    pub fn config(&self) -> Result<TrainConfig> {
+        Ok(TrainConfig {
+            iterations: self.iterations,
+            samples: self.samples,
+            learning_rate: self.learning_rate,
+            estimator: self.estimator,
+            objective: self.objective,
+            embedding: self.embedding,
+            hidden: self.hidden,
+            backend: self.backend.backend()?,
+        })
+    }
+}
+
+/// Which implementation trains the policies (`plan`, `baseline`, `run`, `experiment`).
+#[derive(Args, Clone)]
+pub struct BackendArgs {
+    /// Policy implementation during training: the native LSTM and BPTT, or libtorch (needs a build with `--features torch`).
+    #[arg(long, value_enum, default_value_t = BackendArg::Native)]
+    pub backend: BackendArg,
+    /// Device of the torch backend.
+    #[arg(long, value_enum, default_value_t = DeviceArg::Cpu)]
+    pub device: DeviceArg,
+}
+
+impl BackendArgs {
+    /// The backend, once this build and machine can run it.
+    pub fn backend(&self) -> Result<Backend> {
+        let backend = match (self.backend, self.device) {
+            (BackendArg::Native, DeviceArg::Cpu) => Backend::Native,
+            (BackendArg::Native, DeviceArg::Cuda) => bail!("--device cuda needs --backend torch (the native backend runs on the CPU)"),
+            (BackendArg::Torch, DeviceArg::Cpu) => Backend::TorchCpu,
+            (BackendArg::Torch, DeviceArg::Cuda) => Backend::TorchCuda,
+        };
+        backend.activate().map_err(anyhow::Error::msg)?;
+        Ok(backend)
+    }
+}
+
+/// `--backend`.
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum BackendArg {
+    /// Hand-written BPTT.
+    Native,
+    /// libtorch autograd.
+    Torch,
+}
+
+/// `--device`.
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum DeviceArg {
+    /// CPU.
+    Cpu,
+    /// The first CUDA device.
+    Cuda,
+}
+
+/// Settings of every Monte-Carlo evaluation (`evaluate`, `analyze`).
+#[derive(Args)]
+pub struct CommonEval {
+    /// Built-in scenario name or TOML file.
+    #[arg(long)]
+    pub scenario: Option<String>,
+    /// Episodes to sample.
+    #[arg(long, default_value_t = 2000)]
+    pub samples: usize,
+    /// Seed of every random draw.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// What to infer: the type (H(Z|Y)) or the whole trajectory (H(X_e|Y)).
+    #[arg(long, value_parser = choice::<Objective>(), default_value = "type")]
+    pub objective: Objective,
+    /// Worker threads (default: all cores). Results do not depend on it.
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Print one JSON object instead of text.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `x` with four decimals.
+pub fn fmt4(x: f64) -> String {
+    format!("{x:.4}")
+}

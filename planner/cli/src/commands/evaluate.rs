@@ -1,0 +1,191 @@
+//! `imas2 evaluate`: the Monte-Carlo (and, on tiny scenarios, exact) value
+//! of a sensor set under simple policies, or of a plan's controllers.
+
+use std::io::Write;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use planner::evaluate::evaluate;
+use planner::policy::{SensingPolicy, SimplePolicy};
+use planner::scenarios::{load, parse_sensor_ids};
+use planner::team::Participant;
+use planner::train::Backend;
+use serde::Serialize;
+use shared::model::Model;
+use shared::world::{Evaluation, Objective};
+
+use crate::args::CommonEval;
+
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Controllers {
+    /// The trained LSTM policies.
+    Lstm,
+    /// The distilled blobs, run by the runtime crate.
+    Fsc,
+    /// The trained LSTM policies, stepped one episode at a time through libtorch (feature `torch`): a check of `lstm`.
+    LstmTorch,
+}
+
+#[derive(Args)]
+pub struct EvaluateArgs {
+    #[command(flatten)]
+    pub common: CommonEval,
+    /// Sensor ids: `none`, `all`, `0,3,5`, `0-4`.
+    #[arg(long, conflicts_with = "plan")]
+    pub sensors: Option<String>,
+    /// `uniform`, `cycle` or `fixed:NW|NE|SW|SE`; one for all sensors, or a comma list, one per sensor.
+    #[arg(long, default_value = "uniform", conflicts_with = "plan")]
+    pub policy: String,
+    /// Evaluate the trained policies of this plan directory instead (its scenario and selected sensors).
+    #[arg(long, conflicts_with = "scenario")]
+    pub plan: Option<PathBuf>,
+    /// With --plan: the LSTM policies, or the distilled blobs run by the runtime.
+    #[arg(long, value_enum, default_value_t = Controllers::Lstm, requires = "plan")]
+    pub controllers: Controllers,
+    /// Also enumerate every observation sequence for the exact value (tiny scenarios only).
+    #[arg(long)]
+    pub exact: bool,
+}
+
+#[derive(Serialize)]
+struct EvaluateReport<'a> {
+    scenario: &'a str,
+    scenario_fingerprint: String,
+    sensors: &'a [u32],
+    policies: Vec<String>,
+    seed: u64,
+    #[serde(flatten)]
+    evaluation: &'a Evaluation,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    exact: Option<ExactReport>,
+}
+
+#[derive(Serialize)]
+struct ExactReport {
+    entropy_bits: f64,
+    accuracy: f64,
+    sequences: usize,
+}
+
+/// Runs `imas2 evaluate`.
+pub fn run(a: &EvaluateArgs) -> Result<ExitCode> {
+    let c = &a.common;
+    if c.samples == 0 {
+        bail!("--samples must be at least 1");
+    }
+    if let Some(dir) = &a.plan {
+        let (plan, scenario, policies) = planner::plan::load_plan(dir)?;
+        let started = Instant::now();
+        let evaluation = match a.controllers {
+            Controllers::Lstm => planner::plan::evaluate_plan(&scenario, &policies, plan.objective, c.samples, c.seed)?,
+            Controllers::Fsc => {
+                let model = Model::new(&scenario)?;
+                let blobs = planner::distill::load_blobs(dir, &model, &plan.selected)?;
+                planner::distill::evaluate_controllers(&model, &blobs, plan.objective, c.samples, c.seed)?
+            }
+            Controllers::LstmTorch => evaluate_on_torch(&scenario, &policies, plan.objective, c.samples, c.seed)?,
+        };
+        let elapsed = started.elapsed();
+        let ids = plan.selected.clone();
+        let kind = match a.controllers {
+            Controllers::Lstm => "lstm",
+            Controllers::Fsc => "fsc",
+            Controllers::LstmTorch => "lstm-torch",
+        };
+        let report = EvaluateReport {
+            scenario: &scenario.name,
+            scenario_fingerprint: plan.scenario_fingerprint.clone(),
+            sensors: &ids,
+            policies: ids.iter().map(|_| kind.to_string()).collect(),
+            seed: c.seed,
+            evaluation: &evaluation,
+            exact: None,
+        };
+        return print_evaluation(&report, c, elapsed);
+    }
+    let scenario = load(c.scenario.as_deref().context("--scenario (or --plan) is required")?)?;
+    let model = Model::new(&scenario)?;
+    let ids = parse_sensor_ids(a.sensors.as_deref().context("--sensors is required with --scenario (`none` for no sensor)")?, &scenario)?;
+    let specs: Vec<&str> = a.policy.split(',').map(str::trim).collect();
+    if specs.len() != 1 && specs.len() != ids.len() {
+        bail!("--policy: {} policies given for {} sensors (give one, or one per sensor)", specs.len(), ids.len());
+    }
+    let policies: Vec<Box<dyn SensingPolicy>> = (0..ids.len())
+        .map(|i| specs[if specs.len() == 1 { 0 } else { i }].parse::<SimplePolicy>().map(SimplePolicy::build))
+        .collect::<Result<_, String>>()
+        .map_err(|e| anyhow::anyhow!("--policy: {e}"))?;
+    let participants: Vec<Participant<'_>> = ids
+        .iter()
+        .zip(&policies)
+        .map(|(&id, p)| Participant { sensor: model.sensor_index(id).expect("checked ids"), policy: p.as_ref() })
+        .collect();
+    let started = Instant::now();
+    let evaluation = evaluate(&model, &participants, c.objective, c.samples, c.seed)?;
+    let elapsed = started.elapsed();
+    let exact = if a.exact {
+        let e = planner::exact::exact(&model, &participants, c.objective, 5_000_000)?;
+        Some(ExactReport { entropy_bits: e.entropy_bits, accuracy: e.accuracy, sequences: e.leaves })
+    } else {
+        None
+    };
+    let report = EvaluateReport {
+        scenario: &scenario.name,
+        scenario_fingerprint: format!("{:016x}", scenario.fingerprint()),
+        sensors: &ids,
+        policies: policies.iter().map(|p| p.describe()).collect(),
+        seed: c.seed,
+        evaluation: &evaluation,
+        exact,
+    };
+    print_evaluation(&report, c, elapsed)
+}
+
+/// The plan's LSTMs stepped through libtorch, where this build has it.
+fn evaluate_on_torch(scenario: &shared::scenario::Scenario, policies: &[(u32, planner::lstm::Lstm)], objective: Objective, samples: usize, seed: u64) -> Result<shared::world::Evaluation> {
+    Backend::TorchCpu.check().map_err(anyhow::Error::msg)?;
+    #[cfg(feature = "torch")]
+    return planner::torch_lstm::evaluate_plan(scenario, policies, objective, samples, seed);
+    #[cfg(not(feature = "torch"))]
+    {
+        let _ = (scenario, policies, objective, samples, seed);
+        unreachable!("Backend::check refuses torch backends without the feature")
+    }
+}
+
+fn print_evaluation(report: &EvaluateReport<'_>, c: &CommonEval, elapsed: std::time::Duration) -> Result<ExitCode> {
+    let evaluation = report.evaluation;
+    let ids = report.sensors;
+    let mut out = std::io::stdout().lock();
+    if c.json {
+        writeln!(out, "{}", serde_json::to_string_pretty(&report)?)?;
+        return Ok(ExitCode::SUCCESS);
+    }
+    let what = report.evaluation.objective.label();
+    let sensors = if ids.is_empty() { "none".to_string() } else { ids.iter().map(|i| i.to_string()).collect::<Vec<_>>().join(",") };
+    writeln!(out, "scenario {}, sensors {sensors} ({}), {} episodes, seed {}", report.scenario, report.policies.join(","), c.samples, c.seed)?;
+    writeln!(out, "{what} = {:.4} ± {:.4} bits", evaluation.entropy_bits, evaluation.std_error)?;
+    writeln!(out, "MAP accuracy = {:.1} % ± {:.1}", 100.0 * evaluation.accuracy, 100.0 * evaluation.accuracy_std_error)?;
+    if let Some(e) = &report.exact {
+        writeln!(out, "exact: {what} = {:.6} bits, accuracy {:.4} ({} observation sequences)", e.entropy_bits, e.accuracy, e.sequences)?;
+    }
+    writeln!(out, "confusion (rows: true type, columns: MAP type)")?;
+    let width = evaluation.type_names.iter().map(|n| n.len()).max().unwrap_or(4).max(8);
+    write!(out, "  {:width$}", "")?;
+    for n in &evaluation.type_names {
+        write!(out, " {n:>width$}")?;
+    }
+    writeln!(out)?;
+    for (n, row) in evaluation.type_names.iter().zip(&evaluation.confusion) {
+        write!(out, "  {n:width$}")?;
+        for v in row {
+            write!(out, " {v:>width$}")?;
+        }
+        writeln!(out)?;
+    }
+    eprintln!("({:.3} s, {:.0} episodes/s)", elapsed.as_secs_f64(), c.samples as f64 / elapsed.as_secs_f64());
+    Ok(ExitCode::SUCCESS)
+}
+

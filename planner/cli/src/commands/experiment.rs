@@ -1,0 +1,45 @@
+//! `imas2 experiment`: the paper's experiments on our reconstruction.
+
+use std::process::ExitCode;
+
+use anyhow::Result;
+use clap::Subcommand;
+use planner::experiment::Budget;
+
+use crate::args::{choice, with_threads, BackendArgs};
+use crate::progress::reporter;
+
+#[derive(Subcommand)]
+pub enum ExperimentCommand {
+    /// Table 1 and the entropy-vs-sensors study, as markdown and JSON, beside the paper's numbers.
+    Paper {
+        /// Output directory.
+        #[arg(long)]
+        out: std::path::PathBuf,
+        /// `quick` (minutes) or `paper` (N = 1000, M = 100).
+        #[arg(long, value_parser = choice::<Budget>(), default_value = "quick")]
+        budget: Budget,
+        /// Seed of every random draw.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Worker threads (default: all cores).
+        #[arg(long)]
+        threads: Option<usize>,
+        #[command(flatten)]
+        backend: BackendArgs,
+        /// No progress bars.
+        #[arg(long)]
+        quiet: bool,
+    },
+}
+
+/// Runs `imas2 experiment …`.
+pub fn run(command: ExperimentCommand) -> Result<ExitCode> {
+    let ExperimentCommand::Paper { out, budget, seed, threads, backend, quiet } = command;
+    with_threads(threads, || {
+        let report = planner::experiment::paper(&out, budget, backend.backend()?, seed, reporter(quiet).as_ref())?;
+        print!("{}", report.markdown);
+        eprintln!("wrote {}/experiment.md and experiment.json", out.display());
+        Ok(ExitCode::SUCCESS)
+    })
+}

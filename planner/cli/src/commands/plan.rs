@@ -1,0 +1,51 @@
+//! `imas2 plan`: IMAS² greedy selection with a trained policy per candidate.
+
+use std::process::ExitCode;
+
+use anyhow::Result;
+use clap::Args;
+use planner::plan::PlanConfig;
+
+use crate::args::{fmt4, SelectionArgs, TrainArgs};
+use crate::progress::reporter;
+
+#[derive(Args)]
+pub struct PlanArgs {
+    #[command(flatten)]
+    pub selection: SelectionArgs,
+    /// Continue an interrupted run in --out from its checkpoints.
+    #[arg(long)]
+    pub resume: bool,
+    /// Print plan.json instead of a summary.
+    #[arg(long)]
+    pub json: bool,
+    #[command(flatten)]
+    pub train: TrainArgs,
+}
+
+/// Runs `imas2 plan`.
+pub fn run(a: &PlanArgs) -> Result<ExitCode> {
+    let train = a.train.config()?;
+    let (scenario, candidates) = a.selection.resolve()?;
+    let config = PlanConfig { candidates, k: a.selection.k, train, eval_samples: a.train.eval_samples, seed: a.train.seed };
+    let report = planner::plan::plan(&a.selection.out, &scenario, &config, a.resume, reporter(a.train.quiet).as_ref())?;
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+        return Ok(ExitCode::SUCCESS);
+    }
+    let what = report.objective.label();
+    println!("scenario {}: selected {:?} from {:?} ({} bits with no sensor)", report.scenario, report.selected, report.candidates, fmt4(report.prior_entropy_bits));
+    for r in &report.rounds {
+        let others: Vec<String> = r.candidates.iter().map(|c| format!("{}:{}", c.sensor, fmt4(c.entropy_bits))).collect();
+        let held_out = r.held_out.map(|e| format!(" (held out: {} ± {})", fmt4(e.entropy_bits), fmt4(e.std_error))).unwrap_or_default();
+        println!("  round {}: sensor {} -> {what} = {} bits{held_out}, gain {} bits   [{}]", r.round, r.chosen, fmt4(r.entropy_bits), fmt4(r.gain_bits), others.join(" "));
+    }
+    println!("  certificate: {}", report.certificate.statement);
+    let e = &report.evaluation;
+    println!(
+        "final evaluation ({} episodes): {what} = {} ± {} bits, accuracy {:.1} %",
+        e.samples, fmt4(e.entropy_bits), fmt4(e.std_error), 100.0 * e.accuracy
+    );
+    println!("{:.2} ms per iteration (median), {:.1} s wall; plan in {}", report.ms_per_iteration, report.wall_seconds, a.selection.out.display());
+    Ok(ExitCode::SUCCESS)
+}

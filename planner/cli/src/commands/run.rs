@@ -1,0 +1,113 @@
+//! `imas2 run`: the whole pipeline — plan, distil, multi-process simulation,
+//! report — each stage skipped when its output is already in the run directory.
+
+use std::process::ExitCode;
+
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use planner::baseline::Selector;
+use planner::experiment::Budget;
+use planner::plan::PlanConfig;
+use planner::scenarios::parse_sensor_ids;
+use planner::train::TrainConfig;
+use shared::run::RunDir;
+
+use crate::args::{choice, BackendArgs, SelectionArgs};
+use crate::progress::reporter;
+
+#[derive(Args)]
+pub struct RunArgs {
+    #[command(flatten)]
+    selection: SelectionArgs,
+    /// `quick` (minutes) or `paper` (N = 1000, M = 100).
+    #[arg(long, value_parser = choice::<Budget>(), default_value = "quick")]
+    budget: Budget,
+    /// Seed of every random draw.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Simulated episodes.
+    #[arg(long, default_value_t = 1000)]
+    episodes: usize,
+    /// Also train IPG baselines on the random and visibility sets (and --baseline-set), for a Table 1-style comparison.
+    #[arg(long)]
+    baselines: bool,
+    /// A fixed set for the IPG baseline, e.g. `1,3,5,6,7` (implies --baselines).
+    #[arg(long)]
+    baseline_set: Option<String>,
+    #[command(flatten)]
+    backend: BackendArgs,
+    /// No progress bars.
+    #[arg(long)]
+    quiet: bool,
+}
+
+/// Runs `imas2 run`.
+pub fn run(a: &RunArgs) -> Result<ExitCode> {
+    let (scenario, candidates) = a.selection.resolve()?;
+    let k = a.selection.k;
+    let (train, eval_samples) = a.budget.settings();
+    let train = TrainConfig { backend: a.backend.backend()?, ..train };
+    let progress = reporter(a.quiet);
+    let dir = RunDir::new(&a.selection.out);
+    eprintln!("[1/4] plan: IMAS², {k} of {:?}, {} budget", candidates, a.budget.name());
+    let config = PlanConfig { candidates, k, train, eval_samples, seed: a.seed };
+    let plan = planner::plan::plan(dir.root(), &scenario, &config, true, progress.as_ref())?;
+    eprintln!("[2/4] distil into finite-state controllers");
+    if !dir.fidelity_json().exists() {
+        let rollouts = if a.budget == Budget::Quick { 1000 } else { 2000 };
+        planner::distill::distill_plan(dir.root(), &planner::distill::DistillConfig { max_nodes: 32, max_classes: 32, rollouts, seed: a.seed }, 2 * eval_samples, a.seed)?;
+    }
+    eprintln!("[3/4] simulate: one sensor-node process per controller, {} episodes", a.episodes);
+    if !dir.simulation_json().exists() {
+        let exe = std::env::current_exe()?.with_file_name("sim-host");
+        if !exe.exists() {
+            bail!("{} not found: build it beside imas2 with `cargo build --release -p sim-host`", exe.display());
+        }
+        let out = std::process::Command::new(&exe)
+            .args(["--plan".as_ref(), dir.root().as_os_str(), "--episodes".as_ref(), a.episodes.to_string().as_ref(), "--seed".as_ref(), a.seed.to_string().as_ref(), "--json".as_ref(), "--log".as_ref(), dir.episodes_jsonl().as_os_str()])
+            .stderr(std::process::Stdio::inherit())
+            .output()
+            .with_context(|| format!("running {}", exe.display()))?;
+        if !out.status.success() {
+            bail!("sim-host failed ({})", out.status);
+        }
+        shared::run::write_atomically(&dir.simulation_json(), &out.stdout)?;
+    }
+    if a.baselines || a.baseline_set.is_some() {
+        eprintln!("[+] IPG baselines on the same budgets and evaluation episodes");
+        let mut sets = Vec::new();
+        if let Some(spec) = &a.baseline_set {
+            sets.push(("fixed", parse_sensor_ids(spec, &scenario)?));
+        }
+        for selector in Selector::ALL {
+            sets.push((selector.name(), planner::baseline::select(&scenario, &config.candidates, k, selector, a.seed)?));
+        }
+        for (name, set) in sets {
+            let out = dir.baseline(name);
+            if !out.root().join("baseline.json").exists() {
+                planner::baseline::ipg(Some(out.root()), &scenario, &set, name, &train, eval_samples, a.seed, progress.as_ref())?;
+            }
+        }
+    }
+    eprintln!("[4/4] report");
+    let index = crate::report::write_report(dir.root())?;
+    let sim = dir.read_simulation()?;
+    let what = plan.objective.label();
+    println!("scenario {}: selected {:?}", plan.scenario, plan.selected);
+    println!(
+        "  planner: {what} = {:.4} ± {:.4} bits, accuracy {:.1} % ({} episodes)",
+        plan.evaluation.entropy_bits, plan.evaluation.std_error, 100.0 * plan.evaluation.accuracy, plan.evaluation.samples
+    );
+    println!(
+        "  simulation ({} episodes, {} faults): {what} = {:.4} ± {:.4} bits, accuracy {:.1} %, step p50 {:.0} µs",
+        sim.episodes,
+        sim.faults.len(),
+        sim.entropy_bits,
+        sim.std_error,
+        100.0 * sim.accuracy,
+        sim.latency.p50_us
+    );
+    println!("  certificate: {}", plan.certificate.statement);
+    println!("  report: {}", index.display());
+    Ok(ExitCode::SUCCESS)
+}

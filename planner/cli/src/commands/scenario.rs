@@ -1,0 +1,63 @@
+//! `imas2 scenario`: list, show, validate and export scenarios.
+
+use std::process::ExitCode;
+
+use anyhow::{Context, Result};
+use clap::Subcommand;
+use planner::scenarios::{load, render_map};
+use shared::model::Model;
+use shared::scenario::{Scenario, BUILTIN};
+
+#[derive(Subcommand)]
+pub enum ScenarioCommand {
+    /// One built-in scenario per line: name, then description.
+    List,
+    /// An ASCII map of a scenario with its sensors.
+    Show {
+        /// Built-in name or TOML file.
+        scenario: String,
+    },
+    /// Exit 0 if the file is a valid scenario, else print the error and exit 1.
+    Validate {
+        /// TOML file.
+        file: String,
+    },
+    /// Print a scenario as TOML (accepted by `validate`).
+    Export {
+        /// Built-in name or TOML file.
+        scenario: String,
+    },
+}
+
+/// Runs `imas2 scenario …`.
+pub fn run(c: ScenarioCommand) -> Result<ExitCode> {
+    match c {
+        ScenarioCommand::List => {
+            for (name, text) in BUILTIN {
+                let s = Scenario::from_toml(text)?;
+                println!("{name}\t{}", s.description);
+            }
+        }
+        ScenarioCommand::Show { scenario } => {
+            let s = load(&scenario)?;
+            let m = Model::new(&s)?;
+            print!("{}", render_map(&s, &m));
+        }
+        ScenarioCommand::Validate { file } => {
+            let text = std::fs::read_to_string(&file).with_context(|| format!("reading {file}"))?;
+            match Scenario::from_toml(&text) {
+                Ok(s) => println!("{file}: valid scenario '{}', fingerprint {:016x}", s.name, s.fingerprint()),
+                Err(e) => {
+                    eprintln!("{file}: invalid scenario: {e}");
+                    return Ok(ExitCode::FAILURE);
+                }
+            }
+        }
+        ScenarioCommand::Export { scenario } => match BUILTIN.iter().find(|b| b.0 == scenario) {
+            // Built-ins keep their comments.
+            Some((_, text)) => print!("{text}"),
+            None => print!("{}", load(&scenario)?.to_toml()),
+        },
+    }
+    Ok(ExitCode::SUCCESS)
+}

@@ -1,0 +1,116 @@
+//! `imas2`: the IMAS² command line.
+//!
+//! Dispatch only: each subcommand's arguments and body live in
+//! [`commands`], argument groups shared by several of them in [`args`],
+//! progress bars in [`progress`] and the HTML report in [`report`]. The
+//! algorithm itself is the `planner` library.
+
+mod args;
+mod commands;
+mod progress;
+mod report;
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::Result;
+use clap::{Parser, Subcommand};
+
+use crate::args::with_threads;
+use crate::commands::{analyze, baseline, blob, distill, evaluate, experiment, plan, run, scenario};
+
+/// Joint sensor selection and information-theoretic sensing policies (IMAS²).
+#[derive(Parser)]
+#[command(name = "imas2", version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// List, show, validate or export scenarios.
+    #[command(subcommand)]
+    Scenario(scenario::ScenarioCommand),
+    /// Estimate H(Z|Y) (or H(X_e|Y)) and MAP accuracy of a sensor set under simple policies.
+    Evaluate(evaluate::EvaluateArgs),
+    /// Empirical checks of the paper's set-function properties.
+    #[command(subcommand)]
+    Analyze(analyze::AnalyzeCommand),
+    /// IMAS²: select k sensors greedily, training each candidate's LSTM policy.
+    Plan(plan::PlanArgs),
+    /// Baselines: independent policy gradient on a fixed set, and brute force over all sets.
+    #[command(subcommand)]
+    Baseline(baseline::BaselineCommand),
+    /// Regenerate the paper's experiments on our reconstruction.
+    #[command(subcommand)]
+    Experiment(experiment::ExperimentCommand),
+    /// Distil a plan's LSTM policies into finite-state controller blobs (DIR/blobs/, DIR/fidelity.json).
+    Distill(distill::DistillArgs),
+    /// Show a controller blob's header and tables; exits non-zero with the decoder's error on a bad blob.
+    Inspect {
+        /// The .fsc file.
+        file: PathBuf,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Write golden test vectors (readings and the host runtime's outputs) for a plan's blobs, for firmware tests.
+    Golden {
+        /// Plan directory with blobs/.
+        #[arg(long)]
+        plan: PathBuf,
+        /// Output directory: `sensor-<id>.fsc`, `sensor-<id>.vec` and cases.rs.
+        #[arg(long)]
+        out: PathBuf,
+        /// Episodes per sensor.
+        #[arg(long, default_value_t = 20)]
+        episodes: usize,
+        /// Seed.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+    },
+    /// The whole pipeline: plan, distil, multi-process simulation (sim-host), report. Every stage resumes from --out.
+    Run(run::RunArgs),
+    /// Write DIR/report/index.html (and report.json) from what the stages left in DIR.
+    Report {
+        /// Run or plan directory.
+        #[arg(long)]
+        dir: PathBuf,
+    },
+    /// Write a controller blob's graph as Graphviz (dot) or Cassandra's policy graph (pg).
+    ExportGraph {
+        /// The .fsc file.
+        file: PathBuf,
+        /// Output format.
+        #[arg(long, value_enum, default_value_t = blob::GraphFormat::Dot)]
+        format: blob::GraphFormat,
+    },
+}
+
+fn main() -> ExitCode {
+    match dispatch(Cli::parse().command) {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn dispatch(command: Command) -> Result<ExitCode> {
+    match command {
+        Command::Scenario(c) => scenario::run(c),
+        Command::Evaluate(a) => with_threads(a.common.threads, || evaluate::run(&a)),
+        Command::Analyze(c) => analyze::run(c),
+        Command::Plan(a) => with_threads(a.train.threads, || plan::run(&a)),
+        Command::Baseline(c) => baseline::run(c),
+        Command::Experiment(c) => experiment::run(c),
+        Command::Distill(a) => distill::run(&a),
+        Command::Inspect { file, json } => blob::inspect(&file, json),
+        Command::Golden { plan, out, episodes, seed } => blob::golden(&plan, &out, episodes, seed),
+        Command::Run(a) => run::run(&a),
+        Command::Report { dir } => report::run(&dir),
+        Command::ExportGraph { file, format } => blob::export_graph(&file, format),
+    }
+}
