@@ -3,7 +3,8 @@
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use planner::lstm::Lstm;
-use planner::train::{initial_network, CandidateTrainer, Estimator, Pool, TrainConfig};
+use planner::rollout::Pool;
+use planner::train::{initial_network, CandidateTrainer, Estimator, TrainConfig};
 use shared::model::Model;
 use shared::scenario::builtin;
 use shared::world::Objective;

@@ -19,7 +19,8 @@ use shared::world::{derive_seed, SeedPurpose};
 use crate::lstm::Lstm;
 use crate::plan::{plan, PlanConfig};
 use crate::progress::Progress;
-use crate::train::{evaluate_on_pool, train_independent, Pool, TrainConfig};
+use crate::rollout::{evaluate_on_pool, Pool};
+use crate::train::{train_independent, TrainConfig};
 use crate::weights::{self, WeightsInfo};
 
 

@@ -36,7 +36,7 @@ use shared::{Observation, ViewAction};
 
 use crate::lstm::{token, FrozenLstm, Lstm, ACTIONS};
 use crate::policy::SensingPolicy;
-use crate::train::{Pool, Rollout};
+use crate::rollout::{Pool, Rollout};
 
 /// Distillation settings.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]

@@ -14,6 +14,7 @@
 //! robot trajectories, which makes their difference far less noisy.
 #![deny(missing_docs)]
 
+pub mod adam;
 pub mod analysis;
 pub mod baseline;
 pub mod distill;
@@ -23,10 +24,12 @@ pub mod exact;
 pub mod experiment;
 pub mod fastmath;
 pub mod graph;
+pub mod learner;
 pub mod lstm;
 pub mod plan;
 pub mod policy;
 pub mod progress;
+pub mod rollout;
 pub mod scenarios;
 pub mod team;
 #[cfg(feature = "torch")]

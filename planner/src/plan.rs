@@ -32,7 +32,8 @@ use shared::world::{derive_seed, SeedPurpose};
 
 use crate::lstm::Lstm;
 use crate::progress::Progress;
-use crate::train::{evaluate_on_pool, median, train_candidate, Pool, TrainConfig};
+use crate::rollout::{evaluate_on_pool, Pool};
+use crate::train::{median, train_candidate, TrainConfig};
 use crate::weights::{self, WeightsInfo};
 
 /// Everything that determines a plan's result.

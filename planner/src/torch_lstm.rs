@@ -36,7 +36,8 @@ use tch::{Device, Kind, Tensor};
 use crate::lstm::{token, Lstm, LstmShape, ACTIONS, START_TOKEN};
 use crate::policy::SensingPolicy;
 use crate::team::Participant;
-use crate::train::{Draws, Learner, Record};
+use crate::learner::Learner;
+use crate::rollout::{Draws, Record};
 
 /// An LSTM whose parameters are libtorch tensors on one device.
 ///

@@ -5,7 +5,8 @@
 
 use planner::lstm::{BackwardWork, ACTIONS};
 use planner::torch_lstm::TorchLstm;
-use planner::train::{initial_network, score, Estimator, Pool, Rollout, TrainConfig};
+use planner::rollout::{score, Pool, Rollout};
+use planner::train::{initial_network, Estimator, TrainConfig};
 use shared::model::Model;
 use shared::scenario::builtin;
 use shared::world::Objective;
@@ -61,7 +62,8 @@ fn log_probabilities_and_gradients_agree() {
 
 #[test]
 fn short_trainings_with_either_backend_reach_the_same_entropy() {
-    use planner::train::{evaluate_on_pool, train_candidate, Backend};
+    use planner::rollout::evaluate_on_pool;
+    use planner::train::{train_candidate, Backend};
     tch::set_num_threads(1);
     let model = Model::new(&builtin("paper-det-small").unwrap()).unwrap();
     let sensor = model.sensor_index(4).unwrap();

@@ -3,7 +3,8 @@
 
 use planner::baseline::{brute_force, ipg, select, Selector};
 use planner::progress::Quiet;
-use planner::train::{evaluate_on_pool, initial_network, train_candidate, Estimator, Pool, TrainConfig};
+use planner::rollout::{evaluate_on_pool, Pool};
+use planner::train::{initial_network, train_candidate, Estimator, TrainConfig};
 use shared::model::Model;
 use shared::scenario::builtin;
 use shared::world::Objective;

@@ -1,0 +1,81 @@
+//! A sensing policy under training, behind one trait for every backend, and
+//! the native implementation (hand-written BPTT and Adam).
+
+use std::ops::Range;
+
+use shared::model::Model;
+
+use crate::adam::Adam;
+use crate::lstm::{BackwardWork, Lstm, ACTIONS};
+use crate::rollout::{Record, Rollout};
+
+/// A sensing policy under training, in one [`Backend`].
+///
+/// Each iteration, [`act`](Self::act) runs the policy in a batch of
+/// episodes, then [`descend`](Self::descend) takes one Adam step along
+/// `∇ Σ_b w_b Σ_t log π(a_t^b | history)` over that batch, which with the
+/// weights of the [`Estimator`] is the estimate of `∇ H(Z | Y)`. Both backends
+/// draw through [`Draws`] and use Adam with PyTorch's defaults, so they
+/// differ only in floating-point rounding.
+pub trait Learner {
+    /// Runs the policy as model sensor `sensor` in `episodes` of `seed`,
+    /// the robot being in `state(b, t)` at step `t` of batch episode `b`.
+    fn act(&mut self, model: &Model, sensor: usize, seed: u64, episodes: Range<u64>, state: &dyn Fn(usize, usize) -> usize);
+    /// What the last [`act`](Self::act) recorded.
+    fn record(&self) -> &Record;
+    /// One optimiser step on the last batch with per-episode weights `w`.
+    fn descend(&mut self, w: &[f64]);
+    /// The current parameters as a native network.
+    fn network(&self) -> Lstm;
+}
+
+/// The hand-written BPTT of [`crate::lstm`].
+pub struct NativeLearner {
+    lstm: Lstm,
+    adam: Adam,
+    rollout: Rollout,
+    work: BackwardWork,
+    grad: Vec<f32>,
+    dlogits: Vec<f32>,
+}
+
+impl Learner for NativeLearner {
+    fn act(&mut self, model: &Model, sensor: usize, seed: u64, episodes: Range<u64>, state: &dyn Fn(usize, usize) -> usize) {
+        self.rollout.run(model, &self.lstm, sensor, seed, episodes, state);
+    }
+    fn record(&self) -> &Record {
+        &self.rollout.record
+    }
+    fn descend(&mut self, w: &[f64]) {
+        dlogits(&self.rollout, w, &mut self.dlogits);
+        self.grad.fill(0.0);
+        self.lstm.backward(&self.rollout.trace, &self.rollout.table, &self.dlogits, &mut self.grad, &mut self.work);
+        self.adam.step(self.lstm.parameters_mut(), &self.grad);
+    }
+    fn network(&self) -> Lstm {
+        self.lstm.clone()
+    }
+}
+
+impl NativeLearner {
+    /// A learner for `lstm` with Adam at `learning_rate`.
+    pub fn new(lstm: Lstm, learning_rate: f32) -> NativeLearner {
+        let n = lstm.parameters().len();
+        NativeLearner { adam: Adam::new(n, learning_rate), lstm, rollout: Rollout::default(), work: BackwardWork::default(), grad: vec![0.0; n], dlogits: Vec::new() }
+    }
+}
+
+/// `∂J/∂logits` for `J = Σ_b w_b Σ_t log π(a_t^b)`: `w_b (onehot(a) − π)`.
+fn dlogits(rollout: &Rollout, w: &[f64], out: &mut Vec<f32>) {
+    let b = rollout.trace.batch;
+    out.clear();
+    out.resize(rollout.trace.probs.len(), 0.0);
+    for (i, (&a, p)) in rollout.record.actions.iter().zip(rollout.trace.probs.chunks_exact(ACTIONS)).enumerate() {
+        let wb = w[i % b] as f32;
+        for k in 0..ACTIONS {
+            let onehot = if k == a.index() { 1.0 } else { 0.0 };
+            out[i * ACTIONS + k] = wb * (onehot - p[k]);
+        }
+    }
+}
+

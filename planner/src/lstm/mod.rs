@@ -1,0 +1,178 @@
+//! The LSTM sensing policy and its batched forward and backward passes.
+//!
+//! Architecture (as the paper's authors use it, and laid out exactly like
+//! PyTorch's `nn.Embedding → nn.LSTM(1 layer) → nn.Linear` so weights move
+//! between the two): embedding of the sensor's own observation–action token,
+//! one LSTM layer, a linear head over the 4 view actions, softmax.
+//!
+//! Tokens: `0` is the start token; the step after choosing action `a` and
+//! observing `o` feeds token `1 + a · n_obs + o`, where `n_obs` is the
+//! scenario's observation alphabet size. The start token is distinct from
+//! every observation. At step `t` the policy has consumed tokens `0..=t` and
+//! its output is `π(a_t | o_{0:t−1}, a_{0:t−1})`.
+//!
+//! A key design decision made here is that the embedding and the LSTM's input
+//! weights are only ever used through their product: each distinct token met
+//! in a batch is projected once (`W_ih · emb[token] + b_ih + b_hh`) into an
+//! [`InputTable`], and the backward pass accumulates gradients per distinct
+//! token. A batch of 100 episodes × 15 steps holds far fewer distinct tokens
+//! than 1,500, so this removes most of the input-side work. The recurrent
+//! product `h · W_hhᵀ` is one `sgemm` per step for the whole batch; one
+//! episode and a batch of many give bit-identical results, which the tests
+//! check, so single-episode evaluation and batched training agree exactly.
+//!
+//! The crate's view of this module: [`Lstm`] (shape and parameters) here,
+//! the batched forward pass ([`Lstm::step`], [`InputTable`], [`Trace`]) in
+//! `forward`, back-propagation through time ([`Lstm::backward`]) in
+//! `backward`, and [`FrozenLstm`], a trained network as a
+//! [`SensingPolicy`](crate::policy::SensingPolicy), in `frozen`.
+
+mod backward;
+mod forward;
+mod frozen;
+
+use rand::Rng;
+use serde::{Deserialize, Serialize};
+use shared::{Observation, ViewAction};
+
+pub use backward::BackwardWork;
+pub use forward::{InputTable, Trace};
+pub use frozen::FrozenLstm;
+
+/// Number of actions.
+pub const ACTIONS: usize = ViewAction::COUNT;
+/// The token fed before the first observation.
+pub const START_TOKEN: u32 = 0;
+
+/// Sizes of an LSTM policy.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct LstmShape {
+    /// Observation alphabet size of the scenario (`width · height + 1`).
+    pub observations: usize,
+    /// Embedding width.
+    pub embedding: usize,
+    /// Hidden (and cell) width.
+    pub hidden: usize,
+}
+
+/// Where each parameter tensor sits in the flat parameter vector.
+#[derive(Clone, Copy, Debug)]
+struct Offsets {
+    w_ih: usize,
+    w_hh: usize,
+    b_ih: usize,
+    b_hh: usize,
+    w_out: usize,
+    b_out: usize,
+    total: usize,
+}
+
+impl LstmShape {
+    /// Number of distinct tokens.
+    pub fn vocabulary(&self) -> usize {
+        1 + ACTIONS * self.observations
+    }
+
+    fn offsets(&self) -> Offsets {
+        let (v, e, h) = (self.vocabulary(), self.embedding, self.hidden);
+        let w_ih = v * e;
+        let w_hh = w_ih + 4 * h * e;
+        let b_ih = w_hh + 4 * h * h;
+        let b_hh = b_ih + 4 * h;
+        let w_out = b_hh + 4 * h;
+        let b_out = w_out + ACTIONS * h;
+        Offsets { w_ih, w_hh, b_ih, b_hh, w_out, b_out, total: b_out + ACTIONS }
+    }
+
+    /// Number of parameters.
+    pub fn parameter_count(&self) -> usize {
+        self.offsets().total
+    }
+
+    /// The tensors in PyTorch naming and shape, with their ranges in the flat vector.
+    pub fn tensors(&self) -> Vec<(&'static str, Vec<usize>, std::ops::Range<usize>)> {
+        let o = self.offsets();
+        let (v, e, h) = (self.vocabulary(), self.embedding, self.hidden);
+        vec![
+            ("embedding.weight", vec![v, e], 0..o.w_ih),
+            ("lstm.weight_ih_l0", vec![4 * h, e], o.w_ih..o.w_hh),
+            ("lstm.weight_hh_l0", vec![4 * h, h], o.w_hh..o.b_ih),
+            ("lstm.bias_ih_l0", vec![4 * h], o.b_ih..o.b_hh),
+            ("lstm.bias_hh_l0", vec![4 * h], o.b_hh..o.w_out),
+            ("head.weight", vec![ACTIONS, h], o.w_out..o.b_out),
+            ("head.bias", vec![ACTIONS], o.b_out..o.total),
+        ]
+    }
+}
+
+/// The token fed after choosing `action` and observing `observation`.
+pub fn token(action: ViewAction, observation: Observation, observations: usize) -> u32 {
+    1 + (action.index() * observations) as u32 + observation.0 as u32
+}
+
+/// An LSTM sensing policy: a shape and a flat parameter vector.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Lstm {
+    shape: LstmShape,
+    offsets: Offsets,
+    params: Vec<f32>,
+}
+
+impl PartialEq for Offsets {
+    fn eq(&self, other: &Self) -> bool {
+        self.total == other.total
+    }
+}
+
+impl Lstm {
+    /// PyTorch's default initialisation: embedding `N(0, 1)`, every LSTM and
+    /// head weight and bias `U(−1/√hidden, 1/√hidden)`.
+    pub fn init<R: Rng>(shape: LstmShape, rng: &mut R) -> Lstm {
+        let offsets = shape.offsets();
+        let mut params = vec![0.0f32; offsets.total];
+        let k = 1.0 / (shape.hidden as f32).sqrt();
+        for (i, p) in params.iter_mut().enumerate() {
+            *p = if i < offsets.w_ih {
+                // Box–Muller.
+                let (u1, u2): (f64, f64) = (rng.random::<f64>().max(1e-300), rng.random());
+                ((-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()) as f32
+            } else {
+                rng.random_range(-k..k)
+            };
+        }
+        Lstm { shape, offsets, params }
+    }
+
+    /// An LSTM with the given parameters.
+    ///
+    /// # Errors
+    /// When `params` does not have [`LstmShape::parameter_count`] entries.
+    pub fn from_parameters(shape: LstmShape, params: Vec<f32>) -> Result<Lstm, String> {
+        let offsets = shape.offsets();
+        if params.len() != offsets.total {
+            return Err(format!("{} parameters given, shape needs {}", params.len(), offsets.total));
+        }
+        Ok(Lstm { shape, offsets, params })
+    }
+
+    /// Its shape.
+    pub fn shape(&self) -> LstmShape {
+        self.shape
+    }
+
+    /// The flat parameter vector (layout of [`LstmShape::tensors`]).
+    pub fn parameters(&self) -> &[f32] {
+        &self.params
+    }
+
+    /// Mutable parameters, for the optimiser.
+    pub fn parameters_mut(&mut self) -> &mut [f32] {
+        &mut self.params
+    }
+}
+
+fn grow<T: Copy + Default>(v: &mut Vec<T>, len: usize) {
+    if v.len() < len {
+        v.resize(len, T::default());
+    }
+}
