@@ -11,7 +11,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use shared::ViewAction;
 use shared::model::Model;
-use shared::run::write_atomically;
+use shared::run::{write_atomically, RunDir};
 use shared::scenario::Scenario;
 use shared::world::Evaluation;
 use shared::world::{derive_seed, SeedPurpose};
@@ -172,16 +172,17 @@ fn ipg_in_phase(
         wall_seconds: started.elapsed().as_secs_f64(),
     };
     if let Some(dir) = out {
+        let run = RunDir::new(dir);
         for (id, t) in set.iter().zip(&trained) {
             let info = WeightsInfo { sensor: *id, scenario_fingerprint: model.fingerprint(), shape: t.lstm.shape() };
-            weights::save(&dir.join(format!("policies/sensor-{id}.safetensors")), &t.lstm, &info)?;
+            weights::save(&run.policy(*id), &t.lstm, &info)?;
         }
         let mut csv = String::from("iteration,entropy_bits\n");
         for (i, h) in report.curve.iter().enumerate() {
             csv.push_str(&format!("{i},{h}\n"));
         }
-        write_atomically(&dir.join("training_curve.csv"), csv.as_bytes())?;
-        write_atomically(&dir.join("baseline.json"), serde_json::to_string_pretty(&report)?.as_bytes())?;
+        write_atomically(&run.baseline_curve_csv(), csv.as_bytes())?;
+        run.write_json(&run.baseline_json(), &report)?;
     }
     Ok(report)
 }

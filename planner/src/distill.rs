@@ -31,6 +31,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use shared::blob::{encode, ControllerBody, SensorPose, PROBABILITY_ONE};
 use shared::model::Model;
+use shared::run::RunDir;
 use shared::world::{reading_for, sensor_pose, Evaluation, Objective, Outcome, Stream, Team, World};
 use shared::{Observation, ViewAction};
 
@@ -503,6 +504,7 @@ pub struct FidelityReport {
 /// Distils every selected policy of the plan in `dir`: writes
 /// `blobs/sensor-<id>.fsc` and `fidelity.json`.
 pub fn distill_plan(dir: &std::path::Path, config: &DistillConfig, samples: usize, seed: u64) -> Result<FidelityReport> {
+    let run = RunDir::new(dir);
     let (plan, scenario, policies) = crate::plan::load_plan(dir)?;
     let model = Model::new(&scenario)?;
     let mut sensors = Vec::new();
@@ -516,8 +518,8 @@ pub fn distill_plan(dir: &std::path::Path, config: &DistillConfig, samples: usiz
         .collect();
     for ((id, sensor, fsc), (_, lstm)) in distilled.iter().zip(&policies) {
         let blob = fsc.to_blob(&model, *sensor);
-        let rel = format!("blobs/sensor-{id}.fsc");
-        shared::run::write_atomically(&dir.join(&rel), &blob)?;
+        let rel = RunDir::blob_name(*id);
+        shared::run::write_atomically(&run.blob(*id), &blob)?;
         // Held-out rollouts: another seed than the clustering's.
         let actions = fidelity(&model, *sensor, lstm, fsc, config.rollouts.max(500), config.seed ^ 0x5eed_f00d);
         sensors.push(SensorFidelity { sensor: *id, blob: rel, nodes: fsc.node_count, classes: fsc.class_count, bytes: blob.len(), actions });
@@ -535,7 +537,7 @@ pub fn distill_plan(dir: &std::path::Path, config: &DistillConfig, samples: usiz
         lstm: (&lstm).into(),
         fsc: (&fsc).into(),
     };
-    shared::run::write_atomically(&dir.join("fidelity.json"), serde_json::to_string_pretty(&report)?.as_bytes())?;
+    run.write_json(&run.fidelity_json(), &report)?;
     Ok(report)
 }
 
@@ -544,8 +546,7 @@ pub fn load_blobs(dir: &std::path::Path, model: &Model, selected: &[u32]) -> Res
     selected
         .iter()
         .map(|id| {
-            let path = dir.join(format!("blobs/sensor-{id}.fsc"));
-            let blob = std::fs::read(&path).map_err(|e| anyhow::anyhow!("reading {}: {e} (run `imas2 distill --plan {}` first)", path.display(), dir.display()))?;
+            let blob = shared::run::read(&RunDir::new(dir).blob(*id), Some("run `imas2 distill` first"))?;
             Ok((model.sensor_index(*id).ok_or_else(|| anyhow::anyhow!("the scenario has no sensor {id}"))?, blob))
         })
         .collect()

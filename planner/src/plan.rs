@@ -18,7 +18,7 @@
 //! - `checkpoints/round-<i>/sensor-<id>.{safetensors,json}` — one per trained
 //!   candidate; the JSON is written last and marks the checkpoint complete.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
@@ -171,6 +171,7 @@ pub fn plan(dir: &Path, scenario: &Scenario, config: &PlanConfig, resume: bool, 
     let model = Model::new(scenario)?;
     check_config(&model, config)?;
     prepare_dir(dir, scenario, config, resume)?;
+    let run = RunDir::new(dir);
     let train = config.train;
     let n_train = train.iterations * train.samples;
     let eval_seed = derive_seed(config.seed, SeedPurpose::Eval, 0);
@@ -188,15 +189,14 @@ pub fn plan(dir: &Path, scenario: &Scenario, config: &PlanConfig, resume: bool, 
         let frozen: Vec<(usize, &Lstm)> = selected.iter().map(|(id, l)| (model.sensor_index(*id).expect("checked"), l)).collect();
         let remaining: Vec<u32> = config.candidates.iter().copied().filter(|c| !selected.iter().any(|s| s.0 == *c)).collect();
         progress.set_message(&format!("round {round}/{}: {} candidates", config.k, remaining.len()));
-        let round_dir = dir.join("checkpoints").join(format!("round-{round}"));
         // A round whose checkpoints are all there needs no training pool.
-        let all_done = remaining.iter().all(|&c| checkpoint_paths(&round_dir, c).1.exists());
+        let all_done = remaining.iter().all(|&c| run.checkpoint(round, c).1.exists());
         let train_pool = if all_done { None } else { Some(Pool::generate(&model, derive_seed(config.seed, SeedPurpose::Train, round as u64), &frozen, 0, n_train)) };
         let eval_pool = Pool::generate(&model, eval_seed, &frozen, 0, config.eval_samples);
         let results: Vec<(CandidateScore, Vec<f64>, Lstm)> = remaining
             .par_iter()
             .map(|&c| -> Result<(CandidateScore, Vec<f64>, Lstm)> {
-                let (weights_path, json_path) = checkpoint_paths(&round_dir, c);
+                let (weights_path, json_path) = run.checkpoint(round, c);
                 if json_path.exists() {
                     let cp: Checkpoint = serde_json::from_slice(&std::fs::read(&json_path)?).with_context(|| format!("checkpoint {}", json_path.display()))?;
                     let (lstm, info) = weights::load(&weights_path)?;
@@ -256,11 +256,11 @@ pub fn plan(dir: &Path, scenario: &Scenario, config: &PlanConfig, resume: bool, 
 
     let mut policies = Vec::new();
     for (id, lstm) in &selected {
-        let rel = format!("policies/sensor-{id}.safetensors");
-        weights::save(&dir.join(&rel), lstm, &WeightsInfo { sensor: *id, scenario_fingerprint: model.fingerprint(), shape: lstm.shape() })?;
+        let rel = RunDir::policy_name(*id);
+        weights::save(&run.policy(*id), lstm, &WeightsInfo { sensor: *id, scenario_fingerprint: model.fingerprint(), shape: lstm.shape() })?;
         policies.push(PolicyFile { sensor: *id, weights: rel });
     }
-    write_atomically(&dir.join("training_curves.csv"), curves.as_bytes())?;
+    write_atomically(&run.training_curves_csv(), curves.as_bytes())?;
     let final_pool = Pool::generate(&model, derive_seed(config.seed, SeedPurpose::Final, 0), &[], 0, config.eval_samples);
     let with: Vec<(usize, &Lstm)> = selected.iter().map(|(id, l)| (model.sensor_index(*id).expect("checked"), l)).collect();
     let evaluation = Evaluation::from_outcomes(&model, train.objective, &evaluate_on_pool(&model, train.objective, &final_pool, &with));
@@ -281,12 +281,8 @@ pub fn plan(dir: &Path, scenario: &Scenario, config: &PlanConfig, resume: bool, 
         ms_per_iteration: median(&mut ms),
         wall_seconds: started.elapsed().as_secs_f64(),
     };
-    write_atomically(&dir.join("plan.json"), serde_json::to_string_pretty(&report)?.as_bytes())?;
+    write_atomically(&run.plan_json(), serde_json::to_string_pretty(&report)?.as_bytes())?;
     Ok(report)
-}
-
-fn checkpoint_paths(round_dir: &Path, sensor: u32) -> (PathBuf, PathBuf) {
-    (round_dir.join(format!("sensor-{sensor}.safetensors")), round_dir.join(format!("sensor-{sensor}.json")))
 }
 
 fn check_config(model: &Model, config: &PlanConfig) -> Result<()> {
@@ -313,7 +309,8 @@ fn check_config(model: &Model, config: &PlanConfig) -> Result<()> {
 
 /// Creates the directory, or on `resume` checks that it holds the same plan.
 fn prepare_dir(dir: &Path, scenario: &Scenario, config: &PlanConfig, resume: bool) -> Result<()> {
-    let config_path = dir.join("config.json");
+    let run = RunDir::new(dir);
+    let config_path = run.config_json();
     let config_json = serde_json::to_string_pretty(config)?;
     let scenario_toml = scenario.to_toml();
     if config_path.exists() {
@@ -324,14 +321,14 @@ fn prepare_dir(dir: &Path, scenario: &Scenario, config: &PlanConfig, resume: boo
         if &old != config {
             bail!("--resume: {} was started with other settings ({}); use the same arguments or another --out", dir.display(), config_path.display());
         }
-        let old_scenario = std::fs::read_to_string(dir.join("scenario.toml")).context("reading scenario.toml of the plan")?;
+        let old_scenario = std::fs::read_to_string(run.scenario_toml()).with_context(|| format!("reading {}", run.scenario_toml().display()))?;
         if Scenario::from_toml(&old_scenario)?.fingerprint() != scenario.fingerprint() {
             bail!("--resume: {} was started for another scenario", dir.display());
         }
         return Ok(());
     }
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    write_atomically(&dir.join("scenario.toml"), scenario_toml.as_bytes())?;
+    write_atomically(&run.scenario_toml(), scenario_toml.as_bytes())?;
     write_atomically(&config_path, config_json.as_bytes())?;
     Ok(())
 }

@@ -124,9 +124,24 @@ impl RunDir {
         self.root.join("episodes.jsonl")
     }
 
-    /// `baselines/<name>/`: a baseline's own run directory.
+    /// `baselines/`: one directory per baseline.
+    pub fn baselines_dir(&self) -> PathBuf {
+        self.root.join("baselines")
+    }
+
+    /// `baselines/<name>/`: a baseline's own directory.
     pub fn baseline(&self, name: &str) -> RunDir {
-        RunDir::new(self.root.join("baselines").join(name))
+        RunDir::new(self.baselines_dir().join(name))
+    }
+
+    /// `baseline.json` of a baseline's directory (`planner::baseline::BaselineReport`).
+    pub fn baseline_json(&self) -> PathBuf {
+        self.root.join("baseline.json")
+    }
+
+    /// `training_curve.csv` of a baseline's directory: `iteration,entropy_bits`.
+    pub fn baseline_curve_csv(&self) -> PathBuf {
+        self.root.join("training_curve.csv")
     }
 
     /// `report/`: the HTML report.

@@ -349,8 +349,8 @@ th{{background:#f0f0f0}}td:first-child,th:first-child{{text-align:left}}img{{max
         );
     }
     let mut baselines: Vec<planner::baseline::BaselineReport> = Vec::new();
-    if let Ok(entries) = std::fs::read_dir(dir.join("baselines")) {
-        let mut paths: Vec<_> = entries.flatten().map(|e| e.path().join("baseline.json")).filter(|p| p.exists()).collect();
+    if let Ok(entries) = std::fs::read_dir(run.baselines_dir()) {
+        let mut paths: Vec<_> = entries.flatten().map(|e| RunDir::new(e.path()).baseline_json()).filter(|p| p.exists()).collect();
         paths.sort();
         for p in paths {
             baselines.push(run.read_json(&p, "written by imas2 baseline ipg")?);

@@ -84,7 +84,7 @@ pub fn run(a: &RunArgs) -> Result<ExitCode> {
         }
         for (name, set) in sets {
             let out = dir.baseline(name);
-            if !out.root().join("baseline.json").exists() {
+            if !out.baseline_json().exists() {
                 planner::baseline::ipg(Some(out.root()), &scenario, &set, name, &train, eval_samples, a.seed, progress.as_ref())?;
             }
         }
