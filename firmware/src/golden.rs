@@ -8,57 +8,11 @@ use cortex_m_rt::entry;
 use cortex_m_semihosting::{debug, hprintln};
 use heapless::Vec;
 use panic_semihosting as _;
+use runtime::golden::{replay, Replay};
 use runtime::{decode, BlobError, Controller, Reading, ViewAction};
 
 mod cases {
     include!("../golden/cases.rs");
-}
-
-/// Little-endian field reader over a vector file.
-struct Cursor<'a>(&'a [u8]);
-
-impl Cursor<'_> {
-    fn take<const N: usize>(&mut self) -> Option<[u8; N]> {
-        let (head, rest) = (self.0.get(..N)?, self.0.get(N..)?);
-        self.0 = rest;
-        head.try_into().ok()
-    }
-    fn u8(&mut self) -> Option<u8> {
-        self.take::<1>().map(|b| b[0])
-    }
-    fn u16(&mut self) -> Option<u16> {
-        self.take().map(u16::from_le_bytes)
-    }
-    fn u32(&mut self) -> Option<u32> {
-        self.take().map(u32::from_le_bytes)
-    }
-    fn i32(&mut self) -> Option<i32> {
-        self.take().map(i32::from_le_bytes)
-    }
-}
-
-/// Replays one vector file; returns (steps checked, mismatches), or None if the file is malformed.
-fn replay(blob: &[u8], vectors: &[u8]) -> Option<(u32, u32)> {
-    let mut c = Controller::from_blob(blob).ok()?;
-    let mut v = Cursor(vectors);
-    if v.take::<4>()? != *b"GVEC" {
-        return None;
-    }
-    let seed = v.u32()?;
-    let first = v.u8()?;
-    let count = v.u32()?;
-    let mut bad = u32::from(c.reset(seed).index() as u8 != first);
-    for _ in 0..count {
-        let reading = Reading { detected: v.u8()? != 0, range_mm: v.u32()?, bearing_mrad: v.i32()? };
-        let (kind, observation, action) = (v.u8()?, v.u16()?, v.u8()?);
-        let ok = match (c.step(reading), kind) {
-            (Ok(step), 0) => step.observation.0 == observation && step.action.index() as u8 == action,
-            (Err(_), 1) => true,
-            _ => false,
-        };
-        bad += u32::from(!ok);
-    }
-    Some((count, bad))
 }
 
 #[entry]
@@ -74,15 +28,15 @@ fn main() -> ! {
     };
     for &(sensor, blob, vectors) in cases::CASES {
         match replay(blob, vectors) {
-            Some((steps, 0)) => {
+            Ok(Replay { steps, mismatches: 0 }) => {
                 hprintln!("sensor {}: {} steps identical to the host", sensor, steps);
                 check("golden", true);
             }
-            Some((steps, bad)) => {
-                hprintln!("sensor {}: {} of {} steps differ from the host", sensor, bad, steps);
+            Ok(Replay { steps, mismatches }) => {
+                hprintln!("sensor {}: {} of {} steps differ from the host", sensor, mismatches, steps);
                 check("golden", false);
             }
-            None => check("golden vector file", false),
+            Err(_) => check("golden vector file", false),
         }
     }
 

@@ -139,67 +139,36 @@ pub fn pg(b: &ControllerBody<'_>) -> String {
     out
 }
 
-/// Golden test vectors for a controller: readings from simulated episodes
-/// and the outputs the host runtime gives for them, to be replayed on a
-/// target. Format (all little-endian):
-///
-/// ```text
-/// "GVEC" | seed u32 | first action u8 | count u32 |
-/// count × ( detected u8 | range_mm u32 | bearing_mrad i32 | kind u8 | observation u16 | action u8 )
-/// ```
-///
-/// `kind` 0: the step succeeded with that observation and next action;
-/// 1: the step was refused (off-grid reading) and `action` is unused.
+/// Golden test vectors for a controller (`docs/golden-vectors.md`):
+/// readings from simulated episodes and the outputs the host runtime gives
+/// for them, to be replayed on a target. One controller reset and one stream
+/// of sensor `sensor` (episode 0's) serve all `episodes` robot trajectories,
+/// and every third episode's step 7 is replaced by a reading from far off the
+/// grid, which must be refused.
 pub fn golden_vectors(model: &shared::model::Model, sensor: usize, blob: &[u8], episodes: usize, seed: u64) -> anyhow::Result<Vec<u8>> {
     use rand::Rng;
+    use shared::golden::{GoldenStep, GoldenWriter, Outcome};
     let mut c = runtime::Controller::from_blob(blob).map_err(|e| anyhow::anyhow!("{e}"))?;
     let pose = shared::world::sensor_pose(model, sensor);
-    let id = model.sensors()[sensor].id as u64;
-    let mut rng = shared::world::stream(seed, id, 0);
+    let mut rng = shared::world::stream(seed, model.sensors()[sensor].id as u64, 0);
     let ctrl_seed: u32 = rng.random();
-    let mut out = b"GVEC".to_vec();
-    out.extend_from_slice(&ctrl_seed.to_le_bytes());
-    let first = c.reset(ctrl_seed);
-    out.push(first.index() as u8);
-    let mut steps: Vec<u8> = Vec::new();
-    let mut count = 0u32;
-    let mut action = first;
+    let mut action = c.reset(ctrl_seed);
+    let mut out = GoldenWriter::new(ctrl_seed, action);
     let mut states = Vec::new();
     for e in 0..episodes as u64 {
         shared::world::sample_robot(model, seed, e, &mut states);
         for (t, &s) in states.iter().enumerate() {
             let o = model.sample_observation(sensor, action, s, &mut rng);
-            let mut reading = match o.cell() {
-                None => shared::blob::Reading::NOTHING,
-                Some(cell) => {
-                    let (x, y) = model.cell_xy(cell);
-                    shared::blob::reading_for_cell(&pose, x, y)
-                }
-            };
-            // Now and then a reading from far off the grid, which must be refused.
-            if t == 7 && e % 3 == 0 {
-                reading = shared::blob::Reading { detected: true, range_mm: 1_000_000, bearing_mrad: 1234 };
-            }
-            steps.push(reading.detected as u8);
-            steps.extend_from_slice(&reading.range_mm.to_le_bytes());
-            steps.extend_from_slice(&reading.bearing_mrad.to_le_bytes());
-            match c.step(reading) {
+            let reading = if t == 7 && e % 3 == 0 { shared::blob::Reading { detected: true, range_mm: 1_000_000, bearing_mrad: 1234 } } else { shared::world::reading_for(model, &pose, o) };
+            let outcome = match c.step(reading) {
                 Ok(step) => {
-                    steps.push(0);
-                    steps.extend_from_slice(&step.observation.0.to_le_bytes());
-                    steps.push(step.action.index() as u8);
                     action = step.action;
+                    Outcome::Stepped { observation: step.observation, action: step.action }
                 }
-                Err(_) => {
-                    steps.push(1);
-                    steps.extend_from_slice(&0u16.to_le_bytes());
-                    steps.push(0);
-                }
-            }
-            count += 1;
+                Err(_) => Outcome::Refused,
+            };
+            out.push(GoldenStep { reading, outcome });
         }
     }
-    out.extend_from_slice(&count.to_le_bytes());
-    out.extend_from_slice(&steps);
-    Ok(out)
+    Ok(out.finish())
 }

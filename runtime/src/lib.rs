@@ -26,6 +26,7 @@
 
 mod controller;
 mod decode;
+pub mod golden;
 mod prng;
 
 pub use controller::{Controller, Step, StepError};

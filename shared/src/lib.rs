@@ -24,6 +24,7 @@ extern crate std;
 
 mod action;
 pub mod blob;
+pub mod golden;
 mod observation;
 
 pub use action::{ParseViewActionError, ViewAction};
