@@ -66,7 +66,7 @@ pub struct Fsc {
     /// Next node at `n · class_count + c`.
     pub transitions: Vec<u8>,
     /// Per node: P(NW, NE, SW, SE) in units of 1/65535, summing to 65535.
-    pub probabilities: Vec<[u16; 4]>,
+    pub probabilities: Vec<[u16; ViewAction::COUNT]>,
 }
 
 impl Fsc {
@@ -196,15 +196,15 @@ fn kmeans(points: &[f32], dim: usize, k: usize, rng: &mut ChaCha8Rng) -> (Vec<f3
 }
 
 /// Quantises a distribution to four `u16` summing to 65535 (largest remainder).
-pub fn quantise(p: [f64; 4]) -> [u16; 4] {
+pub fn quantise(p: [f64; ViewAction::COUNT]) -> [u16; ViewAction::COUNT] {
     let total: f64 = p.iter().sum();
     let scaled: Vec<f64> = p.iter().map(|x| x / total * PROBABILITY_ONE as f64).collect();
-    let mut q: [u16; 4] = [0; 4];
-    for i in 0..4 {
+    let mut q = [0u16; ViewAction::COUNT];
+    for i in 0..ViewAction::COUNT {
         q[i] = scaled[i].floor() as u16;
     }
     let mut rest = PROBABILITY_ONE as i64 - q.iter().map(|&x| x as i64).sum::<i64>();
-    let mut order: Vec<usize> = (0..4).collect();
+    let mut order: Vec<usize> = (0..ViewAction::COUNT).collect();
     order.sort_by(|&a, &b| (scaled[b] - scaled[b].floor()).total_cmp(&(scaled[a] - scaled[a].floor())).then(a.cmp(&b)));
     for &i in order.iter().cycle() {
         if rest == 0 {
@@ -227,7 +227,7 @@ pub fn distill(model: &Model, sensor: usize, lstm: &Lstm, config: &DistillConfig
     let nodes = centroids.len() / hd;
     // Mean cell state, action distribution and visits per node.
     let mut cell = vec![0.0f64; nodes * hd];
-    let mut probs = vec![[0.0f64; 4]; nodes];
+    let mut probs = vec![[0.0f64; ViewAction::COUNT]; nodes];
     let mut visits_per_node = vec![0usize; nodes];
     for i in 0..n {
         let k = assign[i];
@@ -235,7 +235,7 @@ pub fn distill(model: &Model, sensor: usize, lstm: &Lstm, config: &DistillConfig
         for (c, &x) in cell[k * hd..(k + 1) * hd].iter_mut().zip(&v.cell[i * hd..(i + 1) * hd]) {
             *c += x as f64;
         }
-        for a in 0..4 {
+        for a in 0..ViewAction::COUNT {
             probs[k][a] += v.probs[i * ACTIONS + a] as f64;
         }
     }
@@ -304,7 +304,7 @@ pub fn distill(model: &Model, sensor: usize, lstm: &Lstm, config: &DistillConfig
     let probabilities = (0..nodes)
         .map(|k| {
             if visits_per_node[k] == 0 {
-                quantise([0.25; 4])
+                quantise([1.0 / ViewAction::COUNT as f64; ViewAction::COUNT])
             } else {
                 quantise(probs[k])
             }
@@ -330,7 +330,7 @@ pub fn fidelity(model: &Model, sensor: usize, lstm: &Lstm, fsc: &Fsc, episodes: 
     let v = visits(model, sensor, lstm, episodes, seed);
     let n_obs = model.observation_count();
     let horizon = model.horizon();
-    let argmax = |p: &[f64]| (0..4).max_by(|&a, &b| p[a].total_cmp(&p[b]).then(b.cmp(&a))).expect("4 actions");
+    let argmax = |p: &[f64]| (0..ViewAction::COUNT).max_by(|&a, &b| p[a].total_cmp(&p[b]).then(b.cmp(&a))).expect("4 actions");
     let (mut agree, mut tv, mut steps) = (0usize, 0.0f64, 0usize);
     // Visits are stored step-major per chunk; regroup into episodes through next_token order.
     let chunk = 256;

@@ -5,7 +5,7 @@ use std::fmt::Write as _;
 
 use serde::Serialize;
 use shared::ViewAction;
-use shared::blob::{ControllerBody, PROBABILITY_ONE};
+use shared::blob::{ControllerBody, PROBABILITY_ONE, PROBABILITY_ROW_LEN};
 
 /// Everything a blob says, decoded.
 #[derive(Clone, Debug, Serialize)]
@@ -29,16 +29,16 @@ pub struct Summary {
     /// Initial node.
     pub initial_node: u8,
     /// Per node: P(NW, NE, SW, SE).
-    pub action_probabilities: Vec<[f64; 4]>,
+    pub action_probabilities: Vec<[f64; ViewAction::COUNT]>,
     /// Per node: next node for each class.
     pub transitions: Vec<Vec<u8>>,
     /// Per class: the (view, observation) pairs in it, as `VIEW:obs` (`obs` 0 = null, else 1 + cell index).
     pub class_members: Vec<Vec<String>>,
 }
 
-fn probabilities(b: &ControllerBody<'_>, node: usize) -> [f64; 4] {
-    let row = &b.probabilities[node * 8..node * 8 + 8];
-    let mut p = [0.0; 4];
+fn probabilities(b: &ControllerBody<'_>, node: usize) -> [f64; ViewAction::COUNT] {
+    let row = &b.probabilities[node * PROBABILITY_ROW_LEN..(node + 1) * PROBABILITY_ROW_LEN];
+    let mut p = [0.0; ViewAction::COUNT];
     for (a, c) in row.chunks_exact(2).enumerate() {
         p[a] = u16::from_le_bytes([c[0], c[1]]) as f64 / PROBABILITY_ONE as f64;
     }
@@ -97,7 +97,7 @@ pub fn dot(b: &ControllerBody<'_>) -> String {
     let mut out = format!("digraph \"sensor-{}\" {{\n  rankdir=LR;\n  node [shape=box, fontname=\"monospace\"];\n", b.sensor_id);
     for k in 0..n {
         let p = probabilities(b, k);
-        let best = (0..4).max_by(|&x, &y| p[x].total_cmp(&p[y])).unwrap_or(0);
+        let best = (0..ViewAction::COUNT).max_by(|&x, &y| p[x].total_cmp(&p[y])).unwrap_or(0);
         let style = if k == b.initial_node as usize { ", penwidth=2" } else { "" };
         let _ = writeln!(
             out,
@@ -132,7 +132,7 @@ pub fn pg(b: &ControllerBody<'_>) -> String {
     let mut out = String::new();
     for k in 0..n {
         let p = probabilities(b, k);
-        let best = (0..4).max_by(|&x, &y| p[x].total_cmp(&p[y]).then(y.cmp(&x))).unwrap_or(0);
+        let best = (0..ViewAction::COUNT).max_by(|&x, &y| p[x].total_cmp(&p[y]).then(y.cmp(&x))).unwrap_or(0);
         let next: Vec<String> = b.transitions[k * c..(k + 1) * c].iter().map(|x| x.to_string()).collect();
         let _ = writeln!(out, "{k} {best} {}", next.join(" "));
     }

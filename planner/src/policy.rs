@@ -41,8 +41,8 @@ impl SensingPolicy for Uniform {
         0
     }
     fn reset(&self, _: &mut [f32]) {}
-    fn action_probabilities(&self, _: &[f32]) -> [f64; 4] {
-        [0.25; 4]
+    fn action_probabilities(&self, _: &[f32]) -> [f64; ViewAction::COUNT] {
+        [1.0 / ViewAction::COUNT as f64; ViewAction::COUNT]
     }
     fn observe(&self, _: &mut [f32], _: ViewAction, _: Observation) {}
 }
@@ -59,8 +59,8 @@ impl SensingPolicy for Fixed {
         0
     }
     fn reset(&self, _: &mut [f32]) {}
-    fn action_probabilities(&self, _: &[f32]) -> [f64; 4] {
-        let mut p = [0.0; 4];
+    fn action_probabilities(&self, _: &[f32]) -> [f64; ViewAction::COUNT] {
+        let mut p = [0.0; ViewAction::COUNT];
         p[self.0.index()] = 1.0;
         p
     }
@@ -71,7 +71,7 @@ impl SensingPolicy for Fixed {
 #[derive(Clone, Copy, Debug, Default)]
 pub struct Cycle;
 
-const CLOCKWISE: [ViewAction; 4] = [ViewAction::NW, ViewAction::NE, ViewAction::SE, ViewAction::SW];
+const CLOCKWISE: [ViewAction; ViewAction::COUNT] = [ViewAction::NW, ViewAction::NE, ViewAction::SE, ViewAction::SW];
 
 impl SensingPolicy for Cycle {
     fn describe(&self) -> String {
@@ -83,13 +83,13 @@ impl SensingPolicy for Cycle {
     fn reset(&self, memory: &mut [f32]) {
         memory[0] = 0.0;
     }
-    fn action_probabilities(&self, memory: &[f32]) -> [f64; 4] {
-        let mut p = [0.0; 4];
-        p[CLOCKWISE[memory[0] as usize % 4].index()] = 1.0;
+    fn action_probabilities(&self, memory: &[f32]) -> [f64; ViewAction::COUNT] {
+        let mut p = [0.0; ViewAction::COUNT];
+        p[CLOCKWISE[memory[0] as usize % CLOCKWISE.len()].index()] = 1.0;
         p
     }
     fn observe(&self, memory: &mut [f32], _: ViewAction, _: Observation) {
-        memory[0] = ((memory[0] as usize + 1) % 4) as f32;
+        memory[0] = ((memory[0] as usize + 1) % CLOCKWISE.len()) as f32;
     }
 }
 
@@ -139,7 +139,7 @@ impl FromStr for SimplePolicy {
 }
 
 /// Samples an action from `p` with the uniform draw `u ∈ [0, 1)`.
-pub fn draw_action(p: &[f64; 4], u: f64) -> ViewAction {
+pub fn draw_action(p: &[f64; ViewAction::COUNT], u: f64) -> ViewAction {
     let mut acc = 0.0;
     let mut last = ViewAction::NW;
     for a in ViewAction::ALL {

@@ -1,6 +1,6 @@
 use micromath::F32Ext;
 use nalgebra::{Matrix2, Vector2};
-use shared::blob::{ControllerBody, Reading};
+use shared::blob::{ControllerBody, Reading, PROBABILITY_ROW_LEN};
 use shared::{Observation, ViewAction};
 
 use crate::decode::{decode_expected, BlobError, Expected};
@@ -134,8 +134,8 @@ impl<'a> Controller<'a> {
 
     /// Draws an action from `node`'s distribution.
     fn draw(&mut self, node: u8) -> Option<ViewAction> {
-        let start = (node as usize).checked_mul(8)?;
-        let row = self.body.probabilities.get(start..start.checked_add(8)?)?;
+        let start = (node as usize).checked_mul(PROBABILITY_ROW_LEN)?;
+        let row = self.body.probabilities.get(start..start.checked_add(PROBABILITY_ROW_LEN)?)?;
         let r = u32::from(self.rng.next_unit());
         let mut cumulative = 0u32;
         let mut last = ViewAction::NW;

@@ -1,6 +1,7 @@
 use core::fmt;
 
-use shared::blob::{ControllerBody, CRC, CRC_LEN, HEADER_LEN, MAGIC, MAX_CLASSES, MAX_NODES, PROBABILITY_ONE, VERSION};
+use shared::blob::{ControllerBody, CRC, CRC_LEN, HEADER_LEN, MAGIC, MAX_CLASSES, MAX_NODES, PROBABILITY_ONE, PROBABILITY_ROW_LEN, VERSION};
+use shared::ViewAction;
 
 /// A table of the blob body.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -198,9 +199,9 @@ fn validate(b: &ControllerBody<'_>) -> Result<(), BlobError> {
         return Err(BlobError::BadPose);
     }
     let sizes = [
-        (Table::Classes, b.classes.len(), (b.observation_count as usize).checked_mul(4)),
+        (Table::Classes, b.classes.len(), (b.observation_count as usize).checked_mul(ViewAction::COUNT)),
         (Table::Transitions, b.transitions.len(), nodes.checked_mul(classes)),
-        (Table::Probabilities, b.probabilities.len(), nodes.checked_mul(8)),
+        (Table::Probabilities, b.probabilities.len(), nodes.checked_mul(PROBABILITY_ROW_LEN)),
     ];
     for (table, found, expected) in sizes {
         let expected = expected.ok_or(BlobError::BadPose)?;
@@ -217,7 +218,7 @@ fn validate(b: &ControllerBody<'_>) -> Result<(), BlobError> {
     if let Some((entry, &value)) = b.transitions.iter().enumerate().find(|(_, &n)| n as usize >= nodes) {
         return Err(BlobError::NodeOutOfRange { entry: Some(entry), value });
     }
-    for (node, row) in b.probabilities.chunks_exact(8).enumerate() {
+    for (node, row) in b.probabilities.chunks_exact(PROBABILITY_ROW_LEN).enumerate() {
         let sum: u32 = row.chunks_exact(2).map(|c| u32::from(u16::from_le_bytes([c.first().copied().unwrap_or(0), c.get(1).copied().unwrap_or(0)]))).sum();
         if sum != u32::from(PROBABILITY_ONE) {
             return Err(BlobError::ProbabilitiesDoNotSumToOne { node, sum });

@@ -24,6 +24,8 @@ pub const HEADER_LEN: usize = 6;
 pub const CRC_LEN: usize = 4;
 /// Probabilities are stored in units of `1 / PROBABILITY_ONE`; each node's four sum to exactly this.
 pub const PROBABILITY_ONE: u16 = u16::MAX;
+/// Bytes of one node's row of the probability table: one `u16` per view.
+pub const PROBABILITY_ROW_LEN: usize = 2 * crate::ViewAction::COUNT;
 /// Largest node count the format allows.
 pub const MAX_NODES: usize = 255;
 /// Largest class count the format allows.
