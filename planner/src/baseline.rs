@@ -13,7 +13,7 @@ use shared::ViewAction;
 use shared::model::Model;
 use shared::run::{write_atomically, RunDir};
 use shared::scenario::Scenario;
-use shared::world::Evaluation;
+use shared::world::{Evaluation, Score};
 use shared::world::{derive_seed, SeedPurpose};
 
 use crate::lstm::Lstm;
@@ -192,12 +192,9 @@ fn ipg_in_phase(
 pub struct SetScore {
     /// The set.
     pub set: Vec<u32>,
-    /// Its IPG-trained objective on the final evaluation episodes, bits.
-    pub entropy_bits: f64,
-    /// Standard error.
-    pub std_error: f64,
-    /// MAP accuracy.
-    pub accuracy: f64,
+    /// Its IPG-trained policies on the final evaluation episodes.
+    #[serde(flatten)]
+    pub score: Score,
 }
 
 /// `brute-force.json`.
@@ -262,25 +259,25 @@ pub fn brute_force(
         .par_iter()
         .map(|set| {
             let r = ipg_in_phase(None, scenario, set, "fixed", config, eval_samples, seed, progress)?;
-            Ok(SetScore { set: set.clone(), entropy_bits: r.evaluation.entropy_bits, std_error: r.evaluation.std_error, accuracy: r.evaluation.accuracy })
+            Ok(SetScore { set: set.clone(), score: (&r.evaluation).into() })
         })
         .collect::<Result<_>>()?;
     progress.finish();
-    let best = sets.iter().min_by(|a, b| a.entropy_bits.total_cmp(&b.entropy_bits)).expect("at least one set");
+    let best = sets.iter().min_by(|a, b| a.score.entropy_bits.total_cmp(&b.score.entropy_bits)).expect("at least one set");
     let model = Model::new(scenario)?;
     let prior = config.objective.prior_entropy_bits(&model);
     // The optimum is at least as good as the greedy selection itself.
-    let optimum = best.entropy_bits.min(greedy.evaluation.entropy_bits);
+    let optimum = best.score.entropy_bits.min(greedy.evaluation.entropy_bits);
     let report = BruteForceReport {
         scenario: scenario.name.clone(),
         candidates: candidates.to_vec(),
         k,
         best_set: best.set.clone(),
-        best_entropy_bits: best.entropy_bits,
+        best_entropy_bits: best.score.entropy_bits,
         greedy_set: greedy.selected.clone(),
         greedy_entropy_bits: greedy.evaluation.entropy_bits,
         prior_entropy_bits: prior,
-        greedy_to_best_ipg_ratio: (prior - greedy.evaluation.entropy_bits) / (prior - best.entropy_bits),
+        greedy_to_best_ipg_ratio: (prior - greedy.evaluation.entropy_bits) / (prior - best.score.entropy_bits),
         greedy_to_optimum_ratio: (prior - greedy.evaluation.entropy_bits) / (prior - optimum),
         sets,
     };

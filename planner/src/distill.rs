@@ -32,7 +32,7 @@ use serde::{Deserialize, Serialize};
 use shared::blob::{encode, ControllerBody, SensorPose, PROBABILITY_ONE};
 use shared::model::Model;
 use shared::run::RunDir;
-use shared::world::{reading_for, sensor_pose, Evaluation, Objective, Outcome, Stream, Team, World};
+use shared::world::{reading_for, sensor_pose, Evaluation, Objective, Outcome, Score, Stream, Team, World};
 use shared::{Observation, ViewAction};
 
 use crate::lstm::{token, FrozenLstm, Lstm, ACTIONS};
@@ -461,23 +461,6 @@ pub struct SensorFidelity {
     pub bytes: usize,
     /// Agreement with the LSTM on held-out rollouts.
     pub actions: ActionFidelity,
-}
-
-/// An evaluation summary.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct Score {
-    /// Objective, bits.
-    pub entropy_bits: f64,
-    /// Standard error.
-    pub std_error: f64,
-    /// MAP accuracy.
-    pub accuracy: f64,
-}
-
-impl From<&Evaluation> for Score {
-    fn from(e: &Evaluation) -> Score {
-        Score { entropy_bits: e.entropy_bits, std_error: e.std_error, accuracy: e.accuracy }
-    }
 }
 
 /// `fidelity.json`.

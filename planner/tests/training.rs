@@ -67,7 +67,7 @@ fn ipg_and_brute_force_run_end_to_end() {
     assert!(r.evaluation.entropy_bits < 1.0);
     let bf = brute_force(&out.join("bf"), &s, &[2, 4, 6], 2, &config, 400, 1, &Quiet).unwrap();
     assert_eq!(bf.sets.len(), 3);
-    let best = bf.sets.iter().map(|x| x.entropy_bits).fold(f64::INFINITY, f64::min);
+    let best = bf.sets.iter().map(|x| x.score.entropy_bits).fold(f64::INFINITY, f64::min);
     assert_eq!(bf.best_entropy_bits, best);
     assert!(bf.greedy_to_optimum_ratio > 0.0 && bf.greedy_to_optimum_ratio <= 1.0 + 1e-12);
     assert_eq!(bf.greedy_set.len(), 2);

@@ -291,6 +291,24 @@ impl Evaluation {
     }
 }
 
+/// What reports record of an [`Evaluation`]: the objective, its standard
+/// error and the MAP accuracy.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Score {
+    /// Objective, bits.
+    pub entropy_bits: f64,
+    /// Standard error.
+    pub std_error: f64,
+    /// MAP accuracy.
+    pub accuracy: f64,
+}
+
+impl From<&Evaluation> for Score {
+    fn from(e: &Evaluation) -> Score {
+        Score { entropy_bits: e.entropy_bits, std_error: e.std_error, accuracy: e.accuracy }
+    }
+}
+
 /// Edge of one grid cell in the front-end's measurement frame, millimetres.
 pub const CELL_SIZE_MM: u32 = 1000;
 

@@ -109,7 +109,7 @@ fn brute_force(a: &BruteForceArgs) -> Result<ExitCode> {
         println!("{}", serde_json::to_string_pretty(&report)?);
     } else {
         for s in &report.sets {
-            println!("  {:?}: {} ± {} bits", s.set, fmt4(s.entropy_bits), fmt4(s.std_error));
+            println!("  {:?}: {} ± {} bits", s.set, fmt4(s.score.entropy_bits), fmt4(s.score.std_error));
         }
         println!("best set {:?}: {} bits; IMAS² {:?}: {} bits", report.best_set, fmt4(report.best_entropy_bits), report.greedy_set, fmt4(report.greedy_entropy_bits));
         println!(
