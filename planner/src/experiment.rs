@@ -122,13 +122,12 @@ pub fn paper(out: &Path, budget: Budget, backend: Backend, seed: u64, progress: 
     let config = |candidates: Vec<u32>, k| PlanConfig { candidates, k, train, eval_samples, seed };
 
     let imas2 = plan(&out.join("table1/imas2"), &stoch_large, &config(all.clone(), 5), true, progress)?;
-    let random = select(&stoch_large, &all, 5, Selector::Random, seed)?;
-    let visibility = select(&stoch_large, &all, 5, Selector::Visibility, seed)?;
-    let baselines = vec![
-        ipg(Some(&out.join("table1/ipg-fixed")), &stoch_large, &[1, 3, 5, 6, 7], "fixed", &train, eval_samples, seed, progress)?,
-        ipg(Some(&out.join("table1/ipg-random")), &stoch_large, &random, "random", &train, eval_samples, seed, progress)?,
-        ipg(Some(&out.join("table1/ipg-visibility")), &stoch_large, &visibility, "visibility", &train, eval_samples, seed, progress)?,
-    ];
+    // The paper's fixed set, then every selector (the rows of Table 1, in order).
+    let mut baselines = vec![ipg(Some(&out.join("table1/ipg-fixed")), &stoch_large, &[1, 3, 5, 6, 7], "fixed", &train, eval_samples, seed, progress)?];
+    for selector in Selector::ALL {
+        let set = select(&stoch_large, &all, 5, selector, seed)?;
+        baselines.push(ipg(Some(&out.join(format!("table1/ipg-{}", selector.name()))), &stoch_large, &set, selector.name(), &train, eval_samples, seed, progress)?);
+    }
 
     let mut study = Vec::new();
     for name in ["paper-det-small", "paper-stoch-small", "paper-det-large", "paper-stoch-large"] {

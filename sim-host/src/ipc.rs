@@ -23,7 +23,7 @@ use iceoryx2::prelude::*;
 use shared::blob::Reading;
 use shared::{Observation, ViewAction};
 
-use crate::messages::{NodeRequest, NodeResponse};
+use crate::messages::{NodeRequest, NodeResponse, ResponseKind};
 use crate::{Fault, FaultKind, Link, Reply};
 
 /// Files of this project in the shared-memory directory start with this.
@@ -239,7 +239,7 @@ impl IpcLink {
             self.wait(Duration::from_millis(50));
             while let Some(sample) = self.subscriber.receive().map_err(|e| anyhow!("receive: {e:?}"))? {
                 let r = *sample;
-                if r.kind == NodeResponse::READY {
+                if r.kind() == Some(ResponseKind::Ready) {
                     pending.retain(|&k| k != r.node as usize);
                     if let Some(p) = self.nodes.get_mut(r.node as usize) {
                         p.alive = true;
@@ -319,9 +319,9 @@ impl IpcLink {
                     continue;
                 }
                 waiting[k] = false;
-                replies[k] = match (r.kind, ViewAction::from_index(r.action as usize)) {
-                    (NodeResponse::ACTION, Some(action)) => Reply::Answer { observation: (step != u32::MAX).then_some(Observation(r.observation as u16)), action },
-                    (NodeResponse::ERROR, _) => Reply::Refused,
+                replies[k] = match (r.kind(), ViewAction::from_index(r.action as usize)) {
+                    (Some(ResponseKind::Action), Some(action)) => Reply::Answer { observation: (step != u32::MAX).then_some(Observation(r.observation as u16)), action },
+                    (Some(ResponseKind::Error), _) => Reply::Refused,
                     _ => Reply::Missing,
                 };
             }

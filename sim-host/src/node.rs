@@ -7,13 +7,13 @@
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
-use anyhow::{anyhow, Context, Result};
+use anyhow::{anyhow, bail, Context, Result};
 use clap::Parser;
 use iceoryx2::prelude::*;
 use shared::blob::Reading;
 
 use crate::ipc::{config, request_event, request_service, RESPONSE_EVENT, RESPONSE_SERVICE};
-use crate::messages::{NodeRequest, NodeResponse};
+use crate::messages::{NodeRequest, NodeResponse, RequestKind};
 
 /// Command line of a sensor node (the host builds it).
 #[derive(Parser)]
@@ -118,9 +118,9 @@ fn serve(args: &Args, mut controller: runtime::Controller<'_>) -> Result<()> {
             last = Instant::now();
             let q = *sample;
             let mut r = NodeResponse { node: args.index, kind: NodeResponse::ACTION, episode: q.episode, step: q.step, observation: 0, action: 0 };
-            match q.kind {
-                NodeRequest::RESET => r.action = controller.reset(q.seed).index() as u32,
-                NodeRequest::STEP => {
+            match q.kind() {
+                Some(RequestKind::Reset) => r.action = controller.reset(q.seed).index() as u32,
+                Some(RequestKind::Step) => {
                     let reading = Reading { detected: q.detected != 0, range_mm: q.range_mm, bearing_mrad: q.bearing_mrad };
                     match controller.step(reading) {
                         Ok(s) => {
@@ -130,9 +130,10 @@ fn serve(args: &Args, mut controller: runtime::Controller<'_>) -> Result<()> {
                         Err(_) => r.kind = NodeResponse::ERROR,
                     }
                 }
-                _ => return Ok(()),
+                Some(RequestKind::Quit) => return Ok(()),
+                None => bail!("request of unknown kind {} (episode {}, step {})", q.kind, q.episode, q.step),
             }
-            if args.answer_wrong_step_at.is_some_and(|s| q.kind == NodeRequest::STEP && q.step >= s) {
+            if args.answer_wrong_step_at.is_some_and(|s| q.kind() == Some(RequestKind::Step) && q.step >= s) {
                 r.step = r.step.wrapping_sub(1);
             }
             answer(r).context("answering the host")?;
