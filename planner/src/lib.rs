@@ -17,6 +17,7 @@
 pub mod adam;
 pub mod analysis;
 pub mod baseline;
+pub mod controllers;
 pub mod distill;
 
 pub mod evaluate;

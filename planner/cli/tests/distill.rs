@@ -3,7 +3,8 @@
 
 use std::process::Command;
 
-use planner::distill::{distill_plan, evaluate_controllers, load_blobs, DistillConfig};
+use planner::controllers::{evaluate_controllers, load_blobs};
+use planner::distill::{distill_plan, DistillConfig};
 use planner::plan::{plan, PlanConfig};
 use planner::progress::Quiet;
 use planner::train::{Estimator, TrainConfig};

@@ -83,8 +83,8 @@ pub fn run(a: &EvaluateArgs) -> Result<ExitCode> {
             Controllers::Lstm => planner::plan::evaluate_plan(&scenario, &policies, plan.objective, c.samples, c.seed)?,
             Controllers::Fsc => {
                 let model = Model::new(&scenario)?;
-                let blobs = planner::distill::load_blobs(dir, &model, &plan.selected)?;
-                planner::distill::evaluate_controllers(&model, &blobs, plan.objective, c.samples, c.seed)?
+                let blobs = planner::controllers::load_blobs(dir, &model, &plan.selected)?;
+                planner::controllers::evaluate_controllers(&model, &blobs, plan.objective, c.samples, c.seed)?
             }
             Controllers::LstmTorch => evaluate_on_torch(&scenario, &policies, plan.objective, c.samples, c.seed)?,
         };
