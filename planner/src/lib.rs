@@ -27,7 +27,10 @@ pub mod fastmath;
 pub mod graph;
 pub mod learner;
 pub mod lstm;
+pub mod myopic;
+pub mod optimal;
 pub mod plan;
+pub mod policies;
 pub mod policy;
 pub mod progress;
 pub mod rollout;
@@ -36,4 +39,5 @@ pub mod team;
 #[cfg(feature = "torch")]
 pub mod torch_lstm;
 pub mod train;
+pub mod untrained;
 pub mod weights;

@@ -95,7 +95,9 @@ fn evaluate_prior_and_trajectory() {
 
 #[test]
 fn bad_arguments_are_named() {
-    let cases: [(&[&str], &str); 8] = [
+    let cases: [(&[&str], &str); 10] = [
+        (&["evaluate", "--scenario", "paper-det-small", "--sensors", "0", "--policy", "optimal"], "history tree has up to"),
+        (&["baseline", "optimal", "--scenario", "tiny", "--sensor", "7"], "no sensor 7"),
         (&["evaluate", "--scenario", "paper-det-small", "--sensors", "0,12"], "no sensor 12"),
         (&["evaluate", "--scenario", "paper-det-small", "--sensors", "0,0"], "sensor 0 appears twice"),
         (&["evaluate", "--scenario", "paper-det-small", "--sensors", "0,x"], "'x' is not a sensor id"),
@@ -116,4 +118,30 @@ fn bad_arguments_are_named() {
         assert!(!o.status.success());
         assert!(stderr(&o).contains("scripts/setup-libtorch.sh"), "{}", stderr(&o));
     }
+}
+
+#[test]
+fn optimal_and_untrained_baselines() {
+    // The optimum of a tiny sensor alone equals what `evaluate --exact` gives its policy, and is below every
+    // other policy it lists.
+    let o = imas2(&["baseline", "optimal", "--scenario", "tiny", "--sensor", "2", "--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let optimum = v["entropy_bits"].as_f64().unwrap();
+    for other in v["others"].as_array().unwrap() {
+        assert!(other[1].as_f64().unwrap() >= optimum - 1e-12, "{other}");
+    }
+    let e = imas2(&["evaluate", "--scenario", "tiny", "--sensors", "2", "--policy", "optimal", "--exact", "--samples", "10", "--json"]);
+    let e: serde_json::Value = serde_json::from_slice(&e.stdout).unwrap();
+    assert!((e["exact"]["entropy_bits"].as_f64().unwrap() - optimum).abs() < 1e-12);
+
+    // The static baseline's comparison: the best static assignment is its own reference.
+    let o = imas2(&["baseline", "static", "--scenario", "paper-stoch-small", "--sensors", "2,4", "--samples", "300", "--eval-samples", "400", "--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let rows = v["rows"].as_array().unwrap();
+    let names: Vec<&str> = rows.iter().map(|r| r["policy"].as_str().unwrap()).collect();
+    assert_eq!(names, ["best static", "uniform", "cycle", "myopic"]);
+    assert_eq!(rows[0]["minus_static_bits"], 0.0);
+    assert_eq!(v["assignment"].as_array().unwrap().len(), 2);
 }

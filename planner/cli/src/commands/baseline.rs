@@ -5,7 +5,12 @@ use std::process::ExitCode;
 use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
 use planner::baseline::Selector;
+use planner::policies::PolicySpec;
 use planner::scenarios::{load, parse_sensor_ids};
+use planner::team::Participant;
+use serde::Serialize;
+use shared::model::Model;
+use shared::world::Objective;
 
 use crate::args::{choice, fmt4, with_threads, TrainArgs};
 use crate::progress::reporter;
@@ -16,6 +21,59 @@ pub enum BaselineCommand {
     Ipg(IpgArgs),
     /// IPG on every k-subset of the candidates; the best found, and the greedy/optimum ratio.
     BruteForce(BruteForceArgs),
+    /// The best static assignment of a set (each sensor a fixed view, the cycle or uniform, by coordinate
+    /// descent), then it, uniform, cycle and myopic on fresh episodes with paired differences.
+    Static(StaticArgs),
+    /// The exact Bayes-optimal policy of one sensor alone (dynamic programming over its history tree; tiny
+    /// scenarios), beside the exact values of the simple and myopic policies.
+    Optimal(OptimalArgs),
+}
+
+#[derive(Args)]
+pub struct StaticArgs {
+    /// Built-in scenario name or TOML file.
+    #[arg(long)]
+    scenario: String,
+    /// The sensor set, e.g. `4,5,6,7,8`.
+    #[arg(long)]
+    sensors: String,
+    /// Episodes scoring each assignment during the search (common random numbers).
+    #[arg(long, default_value_t = 2000)]
+    samples: usize,
+    /// Fresh episodes of the comparison.
+    #[arg(long, default_value_t = 4000)]
+    eval_samples: usize,
+    /// What to infer: the type (H(Z|Y)) or the whole trajectory (H(X_e|Y)).
+    #[arg(long, value_parser = choice::<Objective>(), default_value = "type")]
+    objective: Objective,
+    /// Seed of every random draw.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Worker threads (default: all cores). Results do not depend on it.
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Print the report as JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Args)]
+pub struct OptimalArgs {
+    /// Built-in scenario name or TOML file.
+    #[arg(long)]
+    scenario: String,
+    /// The sensor's id.
+    #[arg(long)]
+    sensor: u32,
+    /// What to infer: the type (H(Z|Y)) or the whole trajectory (H(X_e|Y)).
+    #[arg(long, value_parser = choice::<Objective>(), default_value = "type")]
+    objective: Objective,
+    /// Refuse (before searching) a history tree that may hold more nodes.
+    #[arg(long, default_value_t = planner::policies::OPTIMAL_MAX_NODES)]
+    max_nodes: usize,
+    /// Print JSON.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(Args)]
@@ -71,7 +129,80 @@ pub fn run(command: BaselineCommand) -> Result<ExitCode> {
     match command {
         BaselineCommand::Ipg(a) => with_threads(a.train.threads, || ipg(&a)),
         BaselineCommand::BruteForce(a) => with_threads(a.train.threads, || brute_force(&a)),
+        BaselineCommand::Static(a) => with_threads(a.threads, || static_assignment(&a)),
+        BaselineCommand::Optimal(a) => optimal(&a),
     }
+}
+
+fn static_assignment(a: &StaticArgs) -> Result<ExitCode> {
+    if a.samples < 2 || a.eval_samples < 2 {
+        bail!("--samples and --eval-samples must be at least 2");
+    }
+    let scenario = load(&a.scenario)?;
+    let model = Model::new(&scenario)?;
+    let ids = parse_sensor_ids(&a.sensors, &scenario)?;
+    let r = planner::untrained::static_baseline(&model, &scenario.name, &ids, a.objective, a.samples, a.eval_samples, a.seed)?;
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&r)?);
+        return Ok(ExitCode::SUCCESS);
+    }
+    let what = a.objective.label();
+    println!("{} sensors {:?}: best static assignment [{}] after {} passes ({what} {} bits on the {} search episodes)", r.scenario, r.sensors, r.assignment.join(", "), r.passes, fmt4(r.search_entropy_bits), r.search_samples);
+    println!("on {} fresh episodes ({what}, accuracy, paired difference to the best static assignment):", r.eval_samples);
+    for row in &r.rows {
+        println!("  {:<12} {} ± {} bits  {:5.1} %   {:+.4} ± {:.4}", row.policy, fmt4(row.score.entropy_bits), fmt4(row.score.std_error), 100.0 * row.score.accuracy, row.minus_static_bits, row.minus_static_std_error);
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+#[derive(Serialize)]
+struct OptimalReport {
+    scenario: String,
+    sensor: u32,
+    objective: Objective,
+    entropy_bits: f64,
+    tree_nodes: usize,
+    first_action: String,
+    nodes_searched: usize,
+    /// Exact values of the other policies alone, for comparison.
+    others: Vec<(String, f64)>,
+}
+
+fn optimal(a: &OptimalArgs) -> Result<ExitCode> {
+    let scenario = load(&a.scenario)?;
+    let model = Model::new(&scenario)?;
+    let sensor = model.sensor_index(a.sensor).with_context(|| format!("--sensor: the scenario has no sensor {}", a.sensor))?;
+    let opt = planner::optimal::optimal(&model, sensor, a.objective, a.max_nodes)?;
+    let mut others = Vec::new();
+    let mut names: Vec<PolicySpec> = planner::untrained::STATIC_OPTIONS.iter().map(|&p| PolicySpec::Simple(p)).collect();
+    names.push(PolicySpec::Myopic);
+    for spec in names {
+        let policy = spec.build(&model, sensor, a.objective)?;
+        let e = planner::exact::exact(&model, &[Participant { sensor, policy: policy.as_ref() }], a.objective, a.max_nodes)?;
+        others.push((spec.to_string(), e.entropy_bits));
+    }
+    let r = OptimalReport {
+        scenario: scenario.name.clone(),
+        sensor: a.sensor,
+        objective: a.objective,
+        entropy_bits: opt.entropy_bits,
+        tree_nodes: opt.policy.len(),
+        first_action: opt.policy.first_action().name().into(),
+        nodes_searched: opt.nodes_searched,
+        others,
+    };
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&r)?);
+        return Ok(ExitCode::SUCCESS);
+    }
+    println!(
+        "{} sensor {} alone: Bayes-optimal {} = {:.6} bits (a tree of {} decisions, first view {}; {} filter steps searched)",
+        r.scenario, r.sensor, a.objective.label(), r.entropy_bits, r.tree_nodes, r.first_action, r.nodes_searched
+    );
+    for (name, h) in &r.others {
+        println!("  {name:<10} {h:.6} bits  (+{:.6})", (h - r.entropy_bits).max(0.0));
+    }
+    Ok(ExitCode::SUCCESS)
 }
 
 fn ipg(a: &IpgArgs) -> Result<ExitCode> {

@@ -9,7 +9,8 @@ use std::time::Instant;
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use planner::evaluate::evaluate;
-use planner::policy::{SensingPolicy, SimplePolicy};
+use planner::policies::PolicySpec;
+use planner::policy::SensingPolicy;
 use planner::scenarios::{load, parse_sensor_ids};
 use planner::team::Participant;
 use planner::train::Backend;
@@ -36,7 +37,9 @@ pub struct EvaluateArgs {
     /// Sensor ids: `none`, `all`, `0,3,5`, `0-4`.
     #[arg(long, conflicts_with = "plan")]
     pub sensors: Option<String>,
-    /// `uniform`, `cycle` or `fixed:NW|NE|SW|SE`; one for all sensors, or a comma list, one per sensor.
+    /// `uniform`, `cycle`, `fixed:NW|NE|SW|SE`, `myopic` (one-step information gain on the sensor's own
+    /// history) or `optimal` (the sensor's Bayes-optimal policy alone; tiny scenarios); one for all sensors,
+    /// or a comma list, one per sensor.
     #[arg(long, default_value = "uniform", conflicts_with = "plan")]
     pub policy: String,
     /// Evaluate the trained policies of this plan directory instead (its scenario and selected sensors).
@@ -113,10 +116,14 @@ pub fn run(a: &EvaluateArgs) -> Result<ExitCode> {
     if specs.len() != 1 && specs.len() != ids.len() {
         bail!("--policy: {} policies given for {} sensors (give one, or one per sensor)", specs.len(), ids.len());
     }
-    let policies: Vec<Box<dyn SensingPolicy>> = (0..ids.len())
-        .map(|i| specs[if specs.len() == 1 { 0 } else { i }].parse::<SimplePolicy>().map(SimplePolicy::build))
-        .collect::<Result<_, String>>()
-        .map_err(|e| anyhow::anyhow!("--policy: {e}"))?;
+    let policies: Vec<Box<dyn SensingPolicy + '_>> = ids
+        .iter()
+        .enumerate()
+        .map(|(i, &id)| {
+            let spec: PolicySpec = specs[if specs.len() == 1 { 0 } else { i }].parse().map_err(|e| anyhow::anyhow!("--policy: {e}"))?;
+            spec.build(&model, model.sensor_index(id).expect("checked ids"), c.objective).with_context(|| format!("--policy {spec} for sensor {id}"))
+        })
+        .collect::<Result<_>>()?;
     let participants: Vec<Participant<'_>> = ids
         .iter()
         .zip(&policies)

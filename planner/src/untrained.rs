@@ -1,0 +1,184 @@
+//! Baselines that need no training, which a learned policy must beat on the
+//! same sensors: the best static assignment (each sensor one fixed view, the
+//! cycle or uniform, found by coordinate descent), and the myopic policy.
+//!
+//! A key design decision made here is that the search and the comparison
+//! use different episodes: the assignment is chosen on one set of episodes
+//! (common random numbers across every candidate assignment, so the search
+//! compares like with like), then every policy is re-scored on fresh
+//! episodes, where the best static assignment is not favoured by having been
+//! picked there, and the differences are paired per episode.
+
+use serde::{Deserialize, Serialize};
+use shared::filter::FilterError;
+use shared::model::Model;
+use shared::world::{derive_seed, Estimate, Evaluation, Objective, Outcome, Score, SeedPurpose};
+use shared::ViewAction;
+
+use crate::evaluate::outcomes;
+use crate::myopic::Myopic;
+use crate::policy::{SensingPolicy, SimplePolicy};
+use crate::team::Participant;
+
+/// The static policies a sensor may be assigned, in the order they are tried.
+pub const STATIC_OPTIONS: [SimplePolicy; 6] = [
+    SimplePolicy::Fixed(ViewAction::NW),
+    SimplePolicy::Fixed(ViewAction::NE),
+    SimplePolicy::Fixed(ViewAction::SW),
+    SimplePolicy::Fixed(ViewAction::SE),
+    SimplePolicy::Cycle,
+    SimplePolicy::Uniform,
+];
+
+/// Most coordinate-descent passes before the search stops anyway.
+pub const MAX_PASSES: usize = 20;
+
+/// One policy of the set on the fresh episodes, against the best static assignment.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Row {
+    /// `best static`, `uniform`, `cycle`, `myopic`, or what the caller adds.
+    pub policy: String,
+    /// Its score.
+    #[serde(flatten)]
+    pub score: Score,
+    /// Its entropy minus the best static assignment's, per episode, averaged, bits.
+    pub minus_static_bits: f64,
+    /// Standard error of that paired difference.
+    pub minus_static_std_error: f64,
+}
+
+/// `imas2 baseline static`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct StaticReport {
+    /// Scenario name.
+    pub scenario: String,
+    /// Sensor ids, in the order given.
+    pub sensors: Vec<u32>,
+    /// What is minimised.
+    pub objective: Objective,
+    /// Each sensor's static policy, in `sensors` order.
+    pub assignment: Vec<String>,
+    /// Coordinate-descent passes (the last changes nothing, unless the search hit its cap).
+    pub passes: usize,
+    /// Episodes of the search.
+    pub search_samples: usize,
+    /// The assignment's entropy on the search episodes (biased low: it was picked there), bits.
+    pub search_entropy_bits: f64,
+    /// Episodes of the comparison.
+    pub eval_samples: usize,
+    /// The user's seed; search and comparison episodes derive from it.
+    pub seed: u64,
+    /// Best static, uniform, cycle and myopic on the fresh episodes.
+    pub rows: Vec<Row>,
+}
+
+fn score_of(model: &Model, policies: &[Box<dyn SensingPolicy + '_>], sensors: &[usize], objective: Objective, samples: usize, seed: u64) -> Result<Vec<Outcome>, FilterError> {
+    let participants: Vec<Participant<'_>> = sensors.iter().zip(policies).map(|(&sensor, p)| Participant { sensor, policy: p.as_ref() }).collect();
+    outcomes(model, &participants, objective, samples, seed)
+}
+
+fn mean(outcomes: &[Outcome]) -> f64 {
+    Estimate::of(outcomes.iter().map(|o| o.entropy_bits)).mean
+}
+
+/// The best static assignment of model sensors `sensors` by coordinate
+/// descent from all-uniform: sensor by sensor, each option of
+/// [`STATIC_OPTIONS`] with the others held, a strictly lower entropy on the
+/// search episodes kept; passes until one changes nothing. Returns the
+/// assignment, the passes and its search entropy.
+pub fn best_static(model: &Model, sensors: &[usize], objective: Objective, samples: usize, seed: u64) -> Result<(Vec<SimplePolicy>, usize, f64), FilterError> {
+    let search_seed = derive_seed(seed, SeedPurpose::Eval, 0);
+    let value = |choice: &[SimplePolicy]| -> Result<f64, FilterError> {
+        let policies: Vec<Box<dyn SensingPolicy>> = choice.iter().map(|p| p.build()).collect();
+        Ok(mean(&score_of(model, &policies, sensors, objective, samples, search_seed)?))
+    };
+    let mut choice = vec![SimplePolicy::Uniform; sensors.len()];
+    let mut current = value(&choice)?;
+    let mut passes = 0;
+    while passes < MAX_PASSES {
+        passes += 1;
+        let mut changed = false;
+        for k in 0..sensors.len() {
+            for option in STATIC_OPTIONS {
+                if option == choice[k] {
+                    continue;
+                }
+                let mut trial = choice.clone();
+                trial[k] = option;
+                let v = value(&trial)?;
+                if v < current {
+                    (choice, current, changed) = (trial, v, true);
+                }
+            }
+        }
+        if !changed {
+            break;
+        }
+    }
+    Ok((choice, passes, current))
+}
+
+/// The best static assignment of `sensors` (ids), then it, uniform, cycle
+/// and myopic on `eval_samples` fresh episodes with paired differences.
+pub fn static_baseline(model: &Model, scenario: &str, ids: &[u32], objective: Objective, samples: usize, eval_samples: usize, seed: u64) -> anyhow::Result<StaticReport> {
+    let sensors: Vec<usize> = ids.iter().map(|&id| model.sensor_index(id).ok_or_else(|| anyhow::anyhow!("--sensors: the scenario has no sensor {id}"))).collect::<anyhow::Result<_>>()?;
+    if sensors.is_empty() {
+        anyhow::bail!("--sensors: give at least one sensor");
+    }
+    let (assignment, passes, search_entropy_bits) = best_static(model, &sensors, objective, samples, seed)?;
+    let fresh = derive_seed(seed, SeedPurpose::Final, 0);
+    let mut candidates: Vec<(String, Vec<Box<dyn SensingPolicy + '_>>)> = vec![
+        ("best static".into(), assignment.iter().map(|p| p.build()).collect()),
+        ("uniform".into(), sensors.iter().map(|_| SimplePolicy::Uniform.build()).collect()),
+        ("cycle".into(), sensors.iter().map(|_| SimplePolicy::Cycle.build()).collect()),
+    ];
+    candidates.push(("myopic".into(), sensors.iter().map(|&s| Box::new(Myopic::new(model, s)) as Box<dyn SensingPolicy>).collect()));
+    let mut reference: Option<Vec<f64>> = None;
+    let mut rows = Vec::new();
+    for (name, policies) in candidates {
+        let o = score_of(model, &policies, &sensors, objective, eval_samples, fresh)?;
+        let h: Vec<f64> = o.iter().map(|x| x.entropy_bits).collect();
+        let base = reference.get_or_insert_with(|| h.clone());
+        let d = Estimate::paired_difference(&h, base);
+        rows.push(Row { policy: name, score: (&Evaluation::from_outcomes(model, objective, &o)).into(), minus_static_bits: d.mean, minus_static_std_error: d.std_error });
+    }
+    Ok(StaticReport {
+        scenario: scenario.into(),
+        sensors: ids.to_vec(),
+        objective,
+        assignment: assignment.iter().map(|p| p.to_string()).collect(),
+        passes,
+        search_samples: samples,
+        search_entropy_bits,
+        eval_samples,
+        seed,
+        rows,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use shared::scenario::builtin;
+
+    /// No single change of one sensor's static policy improves the result on
+    /// the search episodes, and the result is no worse than all-uniform.
+    #[test]
+    fn the_assignment_is_a_coordinate_minimum() {
+        let model = Model::new(&builtin("paper-stoch-small").unwrap()).unwrap();
+        let sensors = [2, 4, 6];
+        let (choice, passes, h) = best_static(&model, &sensors, Objective::Type, 300, 5).unwrap();
+        assert!(passes < MAX_PASSES);
+        let seed = derive_seed(5, SeedPurpose::Eval, 0);
+        let value = |c: &[SimplePolicy]| mean(&score_of(&model, &c.iter().map(|p| p.build()).collect::<Vec<_>>(), &sensors, Objective::Type, 300, seed).unwrap());
+        assert_eq!(value(&choice), h);
+        assert!(h < value(&[SimplePolicy::Uniform; 3]));
+        for k in 0..3 {
+            for option in STATIC_OPTIONS {
+                let mut trial = choice.clone();
+                trial[k] = option;
+                assert!(value(&trial) >= h, "sensor {k}: {option} improves on {choice:?}");
+            }
+        }
+    }
+}
