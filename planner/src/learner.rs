@@ -21,9 +21,14 @@ pub trait Learner {
     /// Runs the policy as model sensor `sensor` in `episodes` of `seed`,
     /// the robot being in `state(b, t)` at step `t` of batch episode `b`.
     fn act(&mut self, model: &Model, sensor: usize, seed: u64, episodes: Range<u64>, state: &dyn Fn(usize, usize) -> usize);
-    /// What the last [`act`](Self::act) recorded.
+    /// Feeds the policy the histories of `record` instead of acting (teacher
+    /// forcing), so that [`descend`](Self::descend) follows `∇ log π` of the
+    /// recorded actions: supervised imitation of whoever made the record.
+    fn replay(&mut self, model: &Model, record: &Record);
+    /// What the last [`act`](Self::act) or [`replay`](Self::replay) recorded.
     fn record(&self) -> &Record;
-    /// One optimiser step on the last batch with per-episode weights `w`.
+    /// One optimiser step on the last batch along `∇ Σ_{t,b} w[t·batch + b] log π(a_t^b | history)`:
+    /// `w` holds one weight per step and episode, step-major.
     fn descend(&mut self, w: &[f64]);
     /// The current parameters as a native network.
     fn network(&self) -> Lstm;
@@ -42,6 +47,9 @@ pub struct NativeLearner {
 impl Learner for NativeLearner {
     fn act(&mut self, model: &Model, sensor: usize, seed: u64, episodes: Range<u64>, state: &dyn Fn(usize, usize) -> usize) {
         self.rollout.run(model, &self.lstm, sensor, seed, episodes, state);
+    }
+    fn replay(&mut self, model: &Model, record: &Record) {
+        self.rollout.replay(model, &self.lstm, record);
     }
     fn record(&self) -> &Record {
         &self.rollout.record
@@ -65,13 +73,12 @@ impl NativeLearner {
     }
 }
 
-/// `∂J/∂logits` for `J = Σ_b w_b Σ_t log π(a_t^b)`: `w_b (onehot(a) − π)`.
+/// `∂J/∂logits` for `J = Σ_{t,b} w_{t,b} log π(a_t^b)`: `w_{t,b} (onehot(a) − π)`, step-major.
 fn dlogits(rollout: &Rollout, w: &[f64], out: &mut Vec<f32>) {
-    let b = rollout.trace.batch;
     out.clear();
     out.resize(rollout.trace.probs.len(), 0.0);
     for (i, (&a, p)) in rollout.record.actions.iter().zip(rollout.trace.probs.chunks_exact(ACTIONS)).enumerate() {
-        let wb = w[i % b] as f32;
+        let wb = w[i] as f32;
         for k in 0..ACTIONS {
             let onehot = if k == a.index() { 1.0 } else { 0.0 };
             out[i * ACTIONS + k] = wb * (onehot - p[k]);

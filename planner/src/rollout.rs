@@ -25,7 +25,7 @@ use shared::world::{sample_robot, stream, Objective, Outcome, Stream};
 use shared::{Observation, ViewAction};
 
 use crate::lstm::{token, InputTable, Lstm, Trace, ACTIONS, START_TOKEN};
-use crate::policy::draw_action;
+use crate::policy::{draw_action, SensingPolicy};
 
 /// Episodes sampled together by one worker.
 const CHUNK: usize = 128;
@@ -206,6 +206,33 @@ impl Draws {
     }
 }
 
+/// `teacher` acting as sensor position `sensor` in `episodes` of `seed`,
+/// the robot being in `state(b, t)`: its actions drawn through [`Draws`],
+/// so exactly as the world loop would draw them.
+pub fn teach(model: &Model, teacher: &dyn SensingPolicy, sensor: usize, seed: u64, episodes: Range<u64>, state: impl Fn(usize, usize) -> usize) -> Record {
+    let b = (episodes.end - episodes.start) as usize;
+    let mut draws = Draws::default();
+    let mut record = Record::default();
+    draws.start(model, sensor, seed, episodes, &mut record);
+    let mut memories: Vec<Vec<f32>> = (0..b).map(|_| vec![0.0; teacher.memory_len()]).collect();
+    memories.iter_mut().for_each(|m| teacher.reset(m));
+    let mut probs = vec![0.0f32; b * ACTIONS];
+    for t in 0..model.horizon() {
+        for (k, m) in memories.iter().enumerate() {
+            let p = teacher.action_probabilities(m);
+            for a in 0..ACTIONS {
+                probs[k * ACTIONS + a] = p[a] as f32;
+            }
+        }
+        draws.step(model, t, &probs, &state, &mut record);
+        for (k, m) in memories.iter_mut().enumerate() {
+            let i = t * b + k;
+            teacher.observe(m, record.actions[i], record.observations[i]);
+        }
+    }
+    record
+}
+
 /// One native LSTM acting in a batch of episodes: what it did and the
 /// recorded forward pass.
 #[derive(Default)]
@@ -220,6 +247,21 @@ pub struct Rollout {
 }
 
 impl Rollout {
+    /// Feeds `lstm` the histories of `record` (teacher forcing): afterwards
+    /// the trace holds the network's forward pass on them and `self.record`
+    /// is `record`, so that back-propagation follows `∇ log π` of the
+    /// recorded actions.
+    pub fn replay(&mut self, model: &Model, lstm: &Lstm, record: &Record) {
+        let b = record.batch;
+        self.table.clear();
+        self.trace.start(b, lstm.shape().hidden);
+        let tokens = record.tokens(model.observation_count());
+        for t in 0..record.actions.len() / b.max(1) {
+            self.trace.step(lstm, &mut self.table, &tokens[t * b..(t + 1) * b]);
+        }
+        self.record.clone_from(record);
+    }
+
     /// Runs `lstm` as sensor position `sensor` over `episodes` of `seed`,
     /// the robot being in `state(b, t)` at step `t` of batch episode `b`.
     pub fn run(&mut self, model: &Model, lstm: &Lstm, sensor: usize, seed: u64, episodes: Range<u64>, state: impl Fn(usize, usize) -> usize) {
@@ -236,6 +278,7 @@ impl Rollout {
 
 /// Filters pool episode `e` with the pooled sensors plus `extra`
 /// (sensor position and its record, in which `e` is batch episode `b`).
+#[allow(clippy::too_many_arguments)]
 pub fn score(
     model: &Model,
     objective: Objective,
@@ -246,8 +289,29 @@ pub fn score(
     filter: &mut ForwardFilter<'_>,
     step: &mut Vec<SensorObservation>,
 ) -> Outcome {
+    score_tracking(model, objective, pool, e, extra, b, filter, step, None)
+}
+
+/// [`score`], also pushing onto `before` the objective of the filter before
+/// each step's observations: `0` before step 0 (any constant serves: it is
+/// a baseline, and the batch term cancels it), then after steps `0..t−1`.
+#[allow(clippy::too_many_arguments)]
+pub fn score_tracking(
+    model: &Model,
+    objective: Objective,
+    pool: &Pool,
+    e: usize,
+    extra: &[(usize, &Record)],
+    b: usize,
+    filter: &mut ForwardFilter<'_>,
+    step: &mut Vec<SensorObservation>,
+    mut before: Option<&mut Vec<f64>>,
+) -> Outcome {
     filter.reset();
     for t in 0..model.horizon() {
+        if let Some(before) = before.as_deref_mut() {
+            before.push(if t == 0 { 0.0 } else { objective.entropy_bits(filter) });
+        }
         step.clear();
         let (actions, observations) = pool.record(e, t);
         for ((&sensor, &action), &observation) in pool.sensors.iter().zip(actions).zip(observations) {

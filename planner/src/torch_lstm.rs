@@ -188,11 +188,17 @@ impl Learner for TorchLearner {
         &self.record
     }
 
+    fn replay(&mut self, _: &Model, record: &Record) {
+        // `descend` recomputes the log-likelihood of `self.record` by autograd.
+        self.record.clone_from(record);
+    }
+
     fn descend(&mut self, w: &[f64]) {
         let tokens = self.record.tokens(self.net.shape.observations);
         let lp = self.net.log_probs(&tokens, &action_indices(&self.record), self.record.batch);
         let w: Vec<f32> = w.iter().map(|&x| x as f32).collect();
-        let w = Tensor::from_slice(&w).to_device(self.net.device).unsqueeze(0);
+        let (steps, batch) = ((w.len() / self.record.batch) as i64, self.record.batch as i64);
+        let w = Tensor::from_slice(&w).to_device(self.net.device).view([steps, batch]);
         self.optimizer.backward_step(&(lp * w).sum(Kind::Float));
     }
 

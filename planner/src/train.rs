@@ -17,11 +17,13 @@ use std::time::Instant;
 use serde::{Deserialize, Serialize};
 use shared::filter::{ForwardFilter, SensorObservation};
 use shared::model::Model;
-use shared::world::{stream, Objective};
+use shared::world::{derive_seed, stream, Objective, SeedPurpose};
 
 use crate::learner::{Learner, NativeLearner};
 use crate::lstm::{Lstm, LstmShape};
-use crate::rollout::{score, Pool, Record};
+use crate::myopic::Myopic;
+use crate::policy::SensingPolicy;
+use crate::rollout::{score_tracking, teach, Pool, Record};
 
 /// Which gradient estimator to use.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -31,17 +33,21 @@ pub enum Estimator {
     Paper,
     /// With the leave-one-out batch mean of `H(Z | y)` subtracted.
     Baseline,
+    /// Per step: the term of `a_t` weighted by `H(Z | y) − H(Z | y_{0:t−1})` (the objective before
+    /// step `t`, which `a_t` cannot change), less the leave-one-out batch mean of the same.
+    Stepwise,
 }
 
 impl Estimator {
     /// Every estimator.
-    pub const ALL: [Estimator; 2] = [Estimator::Paper, Estimator::Baseline];
+    pub const ALL: [Estimator; 3] = [Estimator::Paper, Estimator::Baseline, Estimator::Stepwise];
 
     /// The name in files and on the command line.
     pub fn name(self) -> &'static str {
         match self {
             Estimator::Paper => "paper",
             Estimator::Baseline => "baseline",
+            Estimator::Stepwise => "stepwise",
         }
     }
 }
@@ -113,12 +119,20 @@ pub struct TrainConfig {
     /// Which implementation trains the policies.
     #[serde(default)]
     pub backend: Backend,
+    /// Iterations of supervised imitation of the myopic policy (`crate::myopic`) before the policy
+    /// gradient, each on `samples` episodes of its own; 0: start from the random initial network.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub imitate_myopic: usize,
+}
+
+fn is_zero(n: &usize) -> bool {
+    *n == 0
 }
 
 impl TrainConfig {
     /// The paper's settings: N = 1000, M = 100, lr = 0.001, widths 64.
     pub fn paper(objective: Objective, estimator: Estimator) -> TrainConfig {
-        TrainConfig { iterations: 1000, samples: 100, learning_rate: 1e-3, estimator, objective, embedding: 64, hidden: 64, backend: Backend::Native }
+        TrainConfig { iterations: 1000, samples: 100, learning_rate: 1e-3, estimator, objective, embedding: 64, hidden: 64, backend: Backend::Native, imitate_myopic: 0 }
     }
 
     /// The LSTM shape for `model`.
@@ -137,22 +151,81 @@ pub struct Trained {
     pub ms_per_iteration: f64,
 }
 
-/// Per-episode weights of the score-function terms: `∂Ĥ/∂ log P(y_b)`.
-fn weights(estimator: Estimator, h: &[f64]) -> Vec<f64> {
-    let m = h.len() as f64;
-    match estimator {
-        Estimator::Paper => h.iter().map(|x| x / m).collect(),
+/// Weights of the score-function terms, one per step and episode
+/// (step-major, `steps · M`): `∂Ĥ/∂ log π(a_t^b | history)`.
+///
+/// `h[b]` is episode `b`'s final objective; `before[b · steps + t]` is the
+/// objective of the filter before step `t`'s observations (needed by
+/// [`Estimator::Stepwise`] only).
+fn weights(estimator: Estimator, h: &[f64], before: &[f64], steps: usize) -> Vec<f64> {
+    let m = h.len();
+    let mf = m as f64;
+    let loo = |total: f64, x: f64| (total - x) / (mf - 1.0).max(1.0);
+    let per_episode: Vec<f64> = match estimator {
+        Estimator::Paper => h.iter().map(|x| x / mf).collect(),
         Estimator::Baseline => {
             let total: f64 = h.iter().sum();
-            h.iter().map(|x| (x - (total - x) / (m - 1.0).max(1.0)) / m).collect()
+            h.iter().map(|&x| (x - loo(total, x)) / mf).collect()
         }
-    }
+        Estimator::Stepwise => {
+            // Advantage of a_t: H_T − H_t, less the other episodes' mean of the same.
+            let mut w = vec![0.0; steps * m];
+            for t in 0..steps {
+                let gain: Vec<f64> = (0..m).map(|b| h[b] - before[b * steps + t]).collect();
+                let total: f64 = gain.iter().sum();
+                for b in 0..m {
+                    w[t * m + b] = (gain[b] - loo(total, gain[b])) / mf;
+                }
+            }
+            return w;
+        }
+    };
+    (0..steps).flat_map(|_| per_episode.iter().copied()).collect()
+}
+
+/// Scores batch episodes `first..first + m` of `pool` with `extra` beside the
+/// pooled sensors: the final objectives, and the objectives before each step
+/// when `estimator` needs them.
+#[allow(clippy::too_many_arguments)]
+fn score_batch(model: &Model, estimator: Estimator, objective: Objective, pool: &Pool, first: usize, m: usize, extra: &[(usize, &Record)], filter: &mut ForwardFilter<'_>, step: &mut Vec<SensorObservation>, before: &mut Vec<f64>) -> Vec<f64> {
+    before.clear();
+    let track = estimator == Estimator::Stepwise;
+    (0..m).map(|b| score_tracking(model, objective, pool, first + b, extra, b, filter, step, track.then_some(&mut *before)).entropy_bits).collect()
 }
 
 /// The initial network of `sensor` for a training seeded by `init_seed`.
 pub fn initial_network(model: &Model, config: &TrainConfig, sensor: usize, init_seed: u64) -> Lstm {
     let id = model.sensors()[sensor].id as u64;
     Lstm::init(config.shape(model), &mut stream(init_seed, id, 0))
+}
+
+/// The network the policy gradient starts from: the initial network, after
+/// `config.imitate_myopic` iterations of imitation of the myopic policy
+/// when asked for. The imitation's episodes come from `init_seed` too.
+pub fn starting_network(model: &Model, config: &TrainConfig, sensor: usize, init_seed: u64) -> Lstm {
+    let lstm = initial_network(model, config, sensor, init_seed);
+    if config.imitate_myopic == 0 {
+        return lstm;
+    }
+    let robot = Pool::generate(model, derive_seed(init_seed, SeedPurpose::Imitation, 0), &[], 0, config.imitate_myopic * config.samples);
+    imitate(model, lstm, &Myopic::new(model, sensor), sensor, config, &robot, config.imitate_myopic)
+}
+
+/// Behaviour cloning: `iterations` optimiser steps, each maximising the
+/// log-likelihood of `teacher`'s actions on `config.samples` of its own
+/// episodes from `robot` (which holds at least `iterations · samples`).
+pub fn imitate(model: &Model, lstm: Lstm, teacher: &dyn SensingPolicy, sensor: usize, config: &TrainConfig, robot: &Pool, iterations: usize) -> Lstm {
+    let m = config.samples;
+    let mut learner = learner(lstm, config);
+    // Descending on −mean log-likelihood per episode.
+    let w = vec![-1.0 / m as f64; model.horizon() * m];
+    for it in 0..iterations {
+        let first = it * m;
+        let record = teach(model, teacher, sensor, robot.seed(), robot.episode_index(first)..robot.episode_index(first + m), |b, t| robot.state(first + b, t));
+        learner.replay(model, &record);
+        learner.descend(&w);
+    }
+    learner.network()
 }
 /// A learner for `lstm` in `config`'s backend.
 ///
@@ -180,6 +253,7 @@ pub struct CandidateTrainer<'a> {
     learner: Box<dyn Learner>,
     filter: ForwardFilter<'a>,
     step: Vec<SensorObservation>,
+    before: Vec<f64>,
 }
 
 impl<'a> CandidateTrainer<'a> {
@@ -188,8 +262,8 @@ impl<'a> CandidateTrainer<'a> {
     /// # Panics
     /// As [`learner`].
     pub fn new(model: &'a Model, pool: &'a Pool, sensor: usize, config: &TrainConfig, init_seed: u64) -> Self {
-        let learner = learner(initial_network(model, config, sensor, init_seed), config);
-        CandidateTrainer { model, pool, sensor, config: *config, learner, filter: config.objective.filter(model), step: Vec::new() }
+        let learner = learner(starting_network(model, config, sensor, init_seed), config);
+        CandidateTrainer { model, pool, sensor, config: *config, learner, filter: config.objective.filter(model), step: Vec::new(), before: Vec::new() }
     }
 
     /// Iteration `it`: samples pool episodes `it·M … (it+1)·M − 1` with the
@@ -204,10 +278,8 @@ impl<'a> CandidateTrainer<'a> {
         assert!(pool.len() >= first + m, "pool of {} episodes has no iteration {it} of {m}", pool.len());
         self.learner.act(model, self.sensor, pool.seed(), pool.episode_index(first)..pool.episode_index(first + m), &|b, t| pool.state(first + b, t));
         let record = self.learner.record();
-        let h: Vec<f64> = (0..m)
-            .map(|b| score(model, self.config.objective, pool, first + b, &[(self.sensor, record)], b, &mut self.filter, &mut self.step).entropy_bits)
-            .collect();
-        self.learner.descend(&weights(self.config.estimator, &h));
+        let h = score_batch(model, self.config.estimator, self.config.objective, pool, first, m, &[(self.sensor, record)], &mut self.filter, &mut self.step, &mut self.before);
+        self.learner.descend(&weights(self.config.estimator, &h, &self.before, model.horizon()));
         h.iter().sum::<f64>() / m as f64
     }
 
@@ -243,8 +315,8 @@ pub fn train_candidate(model: &Model, pool: &Pool, sensor: usize, config: &Train
 pub fn train_independent(model: &Model, robot: &Pool, sensors: &[usize], config: &TrainConfig, init_seed: u64, progress: &(dyn Fn() + Sync)) -> Vec<Trained> {
     let m = config.samples;
     assert!(robot.len() >= config.iterations * m && robot.sensors().is_empty());
-    let mut learners: Vec<Box<dyn Learner>> = sensors.iter().map(|&s| learner(initial_network(model, config, s, init_seed), config)).collect();
-    let (mut filter, mut step) = (config.objective.filter(model), Vec::new());
+    let mut learners: Vec<Box<dyn Learner>> = sensors.iter().map(|&s| learner(starting_network(model, config, s, init_seed), config)).collect();
+    let (mut filter, mut step, mut before) = (config.objective.filter(model), Vec::new(), Vec::new());
     let mut curve = Vec::with_capacity(config.iterations);
     let mut times = Vec::with_capacity(config.iterations);
     for it in 0..config.iterations {
@@ -255,9 +327,9 @@ pub fn train_independent(model: &Model, robot: &Pool, sensors: &[usize], config:
             l.act(model, s, robot.seed(), episodes.clone(), &|b, t| robot.state(first + b, t));
         }
         let with: Vec<(usize, &Record)> = sensors.iter().copied().zip(learners.iter().map(|l| l.record())).collect();
-        let h: Vec<f64> = (0..m).map(|b| score(model, config.objective, robot, first + b, &with, b, &mut filter, &mut step).entropy_bits).collect();
+        let h = score_batch(model, config.estimator, config.objective, robot, first, m, &with, &mut filter, &mut step, &mut before);
         curve.push(h.iter().sum::<f64>() / m as f64);
-        let w = weights(config.estimator, &h);
+        let w = weights(config.estimator, &h, &before, model.horizon());
         for l in &mut learners {
             l.descend(&w);
         }
@@ -285,11 +357,18 @@ mod tests {
     #[test]
     fn estimator_weights() {
         let h = [0.2, 0.4, 0.9];
-        let p = weights(Estimator::Paper, &h);
-        assert!((p[2] - 0.3).abs() < 1e-12);
-        let b = weights(Estimator::Baseline, &h);
+        let p = weights(Estimator::Paper, &h, &[], 2);
+        // Every step of an episode has its weight.
+        assert!((p[2] - 0.3).abs() < 1e-12 && (p[5] - 0.3).abs() < 1e-12);
+        let b = weights(Estimator::Baseline, &h, &[], 2);
         // Leave-one-out: (0.9 − (0.2 + 0.4)/2) / 3.
-        assert!((b[2] - 0.2).abs() < 1e-12);
+        assert!((b[2] - 0.2).abs() < 1e-12 && (b[5] - 0.2).abs() < 1e-12);
+        // Stepwise, step 1 with entropies before it 0.5, 0.5, 0.3: gains −0.3, −0.1, 0.6;
+        // episode 2: (0.6 − (−0.3 − 0.1)/2) / 3.
+        let s = weights(Estimator::Stepwise, &h, &[0.0, 0.5, 0.0, 0.5, 0.0, 0.3], 2);
+        assert!((s[3 + 2] - 0.8 / 3.0).abs() < 1e-12, "{s:?}");
+        // Step 0 (constant before it) is the leave-one-out baseline of the final entropies.
+        assert!((s[2] - 0.2).abs() < 1e-12);
         assert!((median(&mut [3.0, 1.0, 2.0]) - 2.0).abs() < 1e-12);
     }
 }

@@ -45,6 +45,10 @@ pub struct Row {
     pub minus_static_bits: f64,
     /// Standard error of that paired difference.
     pub minus_static_std_error: f64,
+    /// Its entropy minus the myopic policy's, per episode, averaged, bits.
+    pub minus_myopic_bits: f64,
+    /// Standard error of that paired difference.
+    pub minus_myopic_std_error: f64,
 }
 
 /// `imas2 baseline static`.
@@ -68,7 +72,7 @@ pub struct StaticReport {
     pub eval_samples: usize,
     /// The user's seed; search and comparison episodes derive from it.
     pub seed: u64,
-    /// Best static, uniform, cycle and myopic on the fresh episodes.
+    /// Best static, uniform, cycle, myopic and any other policies asked for, on the fresh episodes.
     pub rows: Vec<Row>,
 }
 
@@ -118,9 +122,21 @@ pub fn best_static(model: &Model, sensors: &[usize], objective: Objective, sampl
     Ok((choice, passes, current))
 }
 
-/// The best static assignment of `sensors` (ids), then it, uniform, cycle
-/// and myopic on `eval_samples` fresh episodes with paired differences.
-pub fn static_baseline(model: &Model, scenario: &str, ids: &[u32], objective: Objective, samples: usize, eval_samples: usize, seed: u64) -> anyhow::Result<StaticReport> {
+/// The best static assignment of `sensors` (ids), then it, uniform, cycle,
+/// myopic and every one of `others` (a name and one policy per sensor, e.g. a
+/// plan's trained LSTMs) on `eval_samples` fresh episodes with paired
+/// differences.
+#[allow(clippy::too_many_arguments)]
+pub fn static_baseline<'m>(
+    model: &'m Model,
+    scenario: &str,
+    ids: &[u32],
+    objective: Objective,
+    samples: usize,
+    eval_samples: usize,
+    seed: u64,
+    others: Vec<(String, Vec<Box<dyn SensingPolicy + 'm>>)>,
+) -> anyhow::Result<StaticReport> {
     let sensors: Vec<usize> = ids.iter().map(|&id| model.sensor_index(id).ok_or_else(|| anyhow::anyhow!("--sensors: the scenario has no sensor {id}"))).collect::<anyhow::Result<_>>()?;
     if sensors.is_empty() {
         anyhow::bail!("--sensors: give at least one sensor");
@@ -133,15 +149,29 @@ pub fn static_baseline(model: &Model, scenario: &str, ids: &[u32], objective: Ob
         ("cycle".into(), sensors.iter().map(|_| SimplePolicy::Cycle.build()).collect()),
     ];
     candidates.push(("myopic".into(), sensors.iter().map(|&s| Box::new(Myopic::new(model, s)) as Box<dyn SensingPolicy>).collect()));
-    let mut reference: Option<Vec<f64>> = None;
-    let mut rows = Vec::new();
+    candidates.extend(others);
+    let mut scored = Vec::new();
     for (name, policies) in candidates {
         let o = score_of(model, &policies, &sensors, objective, eval_samples, fresh)?;
-        let h: Vec<f64> = o.iter().map(|x| x.entropy_bits).collect();
-        let base = reference.get_or_insert_with(|| h.clone());
-        let d = Estimate::paired_difference(&h, base);
-        rows.push(Row { policy: name, score: (&Evaluation::from_outcomes(model, objective, &o)).into(), minus_static_bits: d.mean, minus_static_std_error: d.std_error });
+        scored.push((name, o));
     }
+    let entropies = |o: &[Outcome]| o.iter().map(|x| x.entropy_bits).collect::<Vec<f64>>();
+    let (best, myopic) = (entropies(&scored[0].1), entropies(&scored[3].1));
+    let rows = scored
+        .into_iter()
+        .map(|(name, o)| {
+            let h = entropies(&o);
+            let (s, m) = (Estimate::paired_difference(&h, &best), Estimate::paired_difference(&h, &myopic));
+            Row {
+                policy: name,
+                score: (&Evaluation::from_outcomes(model, objective, &o)).into(),
+                minus_static_bits: s.mean,
+                minus_static_std_error: s.std_error,
+                minus_myopic_bits: m.mean,
+                minus_myopic_std_error: m.std_error,
+            }
+        })
+        .collect();
     Ok(StaticReport {
         scenario: scenario.into(),
         sensors: ids.to_vec(),

@@ -98,7 +98,8 @@ fn learners_act_and_step_alike() {
     let start = initial_network(&model, &config, sensor, 8);
     let m = 200;
     let pool = Pool::generate(&model, 4, &[], 0, m);
-    let weights: Vec<f64> = (0..m).map(|b| ((b * 37 % 11) as f64 - 5.0) / 50.0).collect();
+    // One weight per step and episode, step-major; varying along both.
+    let weights: Vec<f64> = (0..m * model.horizon()).map(|i| (((i % m) * 37 % 11 + i / m) as f64 - 5.0) / 50.0).collect();
     let mut after = Vec::new();
     let mut records = Vec::new();
     for backend in [Backend::Native, Backend::TorchCpu] {

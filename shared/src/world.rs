@@ -82,6 +82,8 @@ pub enum SeedPurpose {
     RandomSelector = 5,
     /// A round's selection re-scored on episodes that chose nothing (index: the round).
     HeldOut = 6,
+    /// Episodes of a warm start by imitation (derived from the training's initial seed).
+    Imitation = 7,
 }
 
 /// A seed for `purpose`, derived from the user's seed (SplitMix64 mixing).

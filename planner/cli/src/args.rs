@@ -101,6 +101,10 @@ pub struct TrainArgs {
     /// Embedding width.
     #[arg(long, default_value_t = 64)]
     pub embedding: usize,
+    /// Warm start: iterations of supervised imitation of the myopic policy before the policy gradient
+    /// (each on --samples episodes of its own); 0 starts from the random initial network.
+    #[arg(long, default_value_t = 0)]
+    pub imitate_myopic: usize,
     /// Episodes scoring each trained candidate, and in the final evaluation.
     #[arg(long, default_value_t = 2000)]
     pub eval_samples: usize,
@@ -129,6 +133,7 @@ impl TrainArgs {
             embedding: self.embedding,
             hidden: self.hidden,
             backend: self.backend.backend()?,
+            imitate_myopic: self.imitate_myopic,
         })
     }
 }

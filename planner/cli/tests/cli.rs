@@ -143,5 +143,6 @@ fn optimal_and_untrained_baselines() {
     let names: Vec<&str> = rows.iter().map(|r| r["policy"].as_str().unwrap()).collect();
     assert_eq!(names, ["best static", "uniform", "cycle", "myopic"]);
     assert_eq!(rows[0]["minus_static_bits"], 0.0);
+    assert_eq!(rows[3]["minus_myopic_bits"], 0.0);
     assert_eq!(v["assignment"].as_array().unwrap().len(), 2);
 }

@@ -32,11 +32,14 @@ pub enum BaselineCommand {
 #[derive(Args)]
 pub struct StaticArgs {
     /// Built-in scenario name or TOML file.
-    #[arg(long)]
-    scenario: String,
+    #[arg(long, required_unless_present = "plan", conflicts_with = "plan")]
+    scenario: Option<String>,
     /// The sensor set, e.g. `4,5,6,7,8`.
+    #[arg(long, required_unless_present = "plan", conflicts_with = "plan")]
+    sensors: Option<String>,
+    /// A plan directory instead: its scenario and selected sensors, and its trained policies as one more row.
     #[arg(long)]
-    sensors: String,
+    plan: Option<std::path::PathBuf>,
     /// Episodes scoring each assignment during the search (common random numbers).
     #[arg(long, default_value_t = 2000)]
     samples: usize,
@@ -138,19 +141,42 @@ fn static_assignment(a: &StaticArgs) -> Result<ExitCode> {
     if a.samples < 2 || a.eval_samples < 2 {
         bail!("--samples and --eval-samples must be at least 2");
     }
-    let scenario = load(&a.scenario)?;
+    let (scenario, ids, lstms) = match &a.plan {
+        Some(dir) => {
+            let (plan, scenario, policies) = planner::plan::load_plan(dir)?;
+            (scenario, plan.selected, policies)
+        }
+        None => {
+            let scenario = load(a.scenario.as_deref().expect("clap requires it"))?;
+            let ids = parse_sensor_ids(a.sensors.as_deref().expect("clap requires it"), &scenario)?;
+            (scenario, ids, Vec::new())
+        }
+    };
     let model = Model::new(&scenario)?;
-    let ids = parse_sensor_ids(&a.sensors, &scenario)?;
-    let r = planner::untrained::static_baseline(&model, &scenario.name, &ids, a.objective, a.samples, a.eval_samples, a.seed)?;
+    let mut others = Vec::new();
+    if !lstms.is_empty() {
+        others.push(("trained".to_string(), lstms.into_iter().map(|(_, l)| Box::new(planner::lstm::FrozenLstm::new(l)) as Box<dyn planner::policy::SensingPolicy>).collect()));
+    }
+    let r = planner::untrained::static_baseline(&model, &scenario.name, &ids, a.objective, a.samples, a.eval_samples, a.seed, others)?;
     if a.json {
         println!("{}", serde_json::to_string_pretty(&r)?);
         return Ok(ExitCode::SUCCESS);
     }
     let what = a.objective.label();
     println!("{} sensors {:?}: best static assignment [{}] after {} passes ({what} {} bits on the {} search episodes)", r.scenario, r.sensors, r.assignment.join(", "), r.passes, fmt4(r.search_entropy_bits), r.search_samples);
-    println!("on {} fresh episodes ({what}, accuracy, paired difference to the best static assignment):", r.eval_samples);
+    println!("on {} fresh episodes: {what}, accuracy, and paired differences to the best static assignment and to myopic:", r.eval_samples);
     for row in &r.rows {
-        println!("  {:<12} {} ± {} bits  {:5.1} %   {:+.4} ± {:.4}", row.policy, fmt4(row.score.entropy_bits), fmt4(row.score.std_error), 100.0 * row.score.accuracy, row.minus_static_bits, row.minus_static_std_error);
+        println!(
+            "  {:<12} {} ± {} bits  {:5.1} %   vs static {:+.4} ± {:.4}   vs myopic {:+.4} ± {:.4}",
+            row.policy,
+            fmt4(row.score.entropy_bits),
+            fmt4(row.score.std_error),
+            100.0 * row.score.accuracy,
+            row.minus_static_bits,
+            row.minus_static_std_error,
+            row.minus_myopic_bits,
+            row.minus_myopic_std_error
+        );
     }
     Ok(ExitCode::SUCCESS)
 }
