@@ -40,7 +40,8 @@ impl Budget {
         }
     }
 
-    /// Training settings and evaluation episodes.
+    /// Training settings and evaluation episodes, with the paper's
+    /// estimator and no warm start: what `experiment paper` reproduces.
     pub fn settings(self) -> (TrainConfig, usize) {
         let paper = TrainConfig::paper(Objective::Type, Estimator::Paper);
         match self {
@@ -48,7 +49,22 @@ impl Budget {
             Budget::Paper => (paper, 2000),
         }
     }
+
+    /// The same budget with the measured best training (docs/results/policy-quality.md):
+    /// the stepwise estimator after a warm start by imitation of the myopic policy
+    /// (100 iterations for the quick budget, 300 for the paper's).
+    pub fn best_settings(self) -> (TrainConfig, usize) {
+        let (train, eval) = self.settings();
+        let imitate_myopic = match self {
+            Budget::Quick => 100,
+            Budget::Paper => DEFAULT_IMITATION,
+        };
+        (TrainConfig { estimator: Estimator::Stepwise, imitate_myopic, ..train }, eval)
+    }
 }
+
+/// Imitation iterations of the default warm start (`imas2 plan`, `imas2 run --budget paper`).
+pub const DEFAULT_IMITATION: usize = 300;
 
 /// Table 1 of the paper: stochastic dynamics, large range, 5 of 9.
 const PAPER_TABLE1: [(&str, f64, f64, f64); 4] = [

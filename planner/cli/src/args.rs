@@ -89,8 +89,9 @@ pub struct TrainArgs {
     /// Adam learning rate.
     #[arg(long, default_value_t = 1e-3)]
     pub learning_rate: f32,
-    /// Gradient estimator: the paper's, or with a leave-one-out baseline.
-    #[arg(long, value_parser = choice::<Estimator>(), default_value = "paper")]
+    /// Gradient estimator: `paper` (exactly eq. 11–12), `baseline` (less a leave-one-out batch mean) or
+    /// `stepwise` (less the entropy before each step as well; the measured best).
+    #[arg(long, value_parser = choice::<Estimator>(), default_value = "stepwise")]
     pub estimator: Estimator,
     /// What to infer: the type (H(Z|Y)) or the whole trajectory (H(X_e|Y)).
     #[arg(long, value_parser = choice::<Objective>(), default_value = "type")]
@@ -102,8 +103,8 @@ pub struct TrainArgs {
     #[arg(long, default_value_t = 64)]
     pub embedding: usize,
     /// Warm start: iterations of supervised imitation of the myopic policy before the policy gradient
-    /// (each on --samples episodes of its own); 0 starts from the random initial network.
-    #[arg(long, default_value_t = 0)]
+    /// (each on --samples episodes of its own); 0 starts from the random initial network, as the paper does.
+    #[arg(long, default_value_t = planner::experiment::DEFAULT_IMITATION)]
     pub imitate_myopic: usize,
     /// Episodes scoring each trained candidate, and in the final evaluation.
     #[arg(long, default_value_t = 2000)]

@@ -13,6 +13,7 @@ fn dir(name: &str) -> PathBuf {
 fn args(out: &Path) -> Vec<String> {
     [
         "plan", "--scenario", "paper-det-small", "--candidates", "2-5", "--k", "2", "--iterations", "60", "--samples", "40",
+        "--imitate-myopic", "20",
         "--eval-samples", "300", "--seed", "5", "--quiet", "--out",
     ]
     .iter()

@@ -45,7 +45,7 @@ pub struct RunArgs {
 pub fn run(a: &RunArgs) -> Result<ExitCode> {
     let (scenario, candidates) = a.selection.resolve()?;
     let k = a.selection.k;
-    let (train, eval_samples) = a.budget.settings();
+    let (train, eval_samples) = a.budget.best_settings();
     let train = TrainConfig { backend: a.backend.backend()?, ..train };
     let progress = reporter(a.quiet);
     let dir = RunDir::new(&a.selection.out);
