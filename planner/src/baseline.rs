@@ -250,7 +250,7 @@ pub fn brute_force(
     let greedy = plan(
         &out.join("imas2"),
         scenario,
-        &PlanConfig { candidates: candidates.to_vec(), k, train: *config, eval_samples, seed },
+        &PlanConfig { candidates: candidates.to_vec(), k, train: *config, eval_samples, seed, refine: 0 },
         true,
         progress,
     )?;

@@ -33,7 +33,7 @@ use shared::world::{derive_seed, SeedPurpose};
 use crate::lstm::Lstm;
 use crate::progress::Progress;
 use crate::rollout::{evaluate_on_pool, Pool};
-use crate::train::{median, train_candidate, TrainConfig};
+use crate::train::{median, train_candidate, train_from, TrainConfig};
 use crate::weights::{self, WeightsInfo};
 
 /// Everything that determines a plan's result.
@@ -49,6 +49,30 @@ pub struct PlanConfig {
     pub eval_samples: usize,
     /// The user's seed.
     pub seed: u64,
+    /// Passes of block-coordinate refinement after the greedy selection (0: none, as the paper).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub refine: usize,
+}
+
+fn is_zero(n: &usize) -> bool {
+    *n == 0
+}
+
+/// One refinement step: a selected policy retrained with all the others frozen.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RefineStep {
+    /// 1-based pass.
+    pub pass: usize,
+    /// Sensor id.
+    pub sensor: u32,
+    /// Joint objective with its policy before the step, on the evaluation episodes, bits.
+    pub before_bits: f64,
+    /// The same with the retrained policy, bits.
+    pub after_bits: f64,
+    /// Whether the retrained policy was kept (it must be strictly better).
+    pub accepted: bool,
+    /// Mean training estimate over the last 10 % of the step's iterations, bits.
+    pub final_training_entropy_bits: f64,
 }
 
 /// One candidate's result in one round.
@@ -136,6 +160,9 @@ pub struct PlanReport {
     pub prior_entropy_bits: f64,
     /// Every round.
     pub rounds: Vec<Round>,
+    /// Every refinement step, in order (absent when none was asked for).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub refinement: Vec<RefineStep>,
     /// Prop. 1 / Theorem 1 check.
     pub certificate: Certificate,
     /// The selected policies on fresh episodes.
@@ -176,7 +203,7 @@ pub fn plan(dir: &Path, scenario: &Scenario, config: &PlanConfig, resume: bool, 
     let n_train = train.iterations * train.samples;
     let eval_seed = derive_seed(config.seed, SeedPurpose::Eval, 0);
 
-    let total: u64 = (0..config.k).map(|i| ((config.candidates.len() - i) * train.iterations) as u64).sum();
+    let total: u64 = (0..config.k).map(|i| ((config.candidates.len() - i) * train.iterations) as u64).sum::<u64>() + (config.refine * config.k * train.iterations) as u64;
     progress.start(total, "");
 
     let mut selected: Vec<(u32, Lstm)> = Vec::new();
@@ -252,6 +279,7 @@ pub fn plan(dir: &Path, scenario: &Scenario, config: &PlanConfig, resume: bool, 
         rounds.push(Round { round, chosen: chosen.sensor, entropy_bits: chosen.entropy_bits, gain_bits: previous - chosen.entropy_bits, held_out: Some(held_out), candidates });
         previous = chosen.entropy_bits;
     }
+    let refinement = refine(&model, &run, config, &mut selected, progress)?;
     progress.finish();
 
     let mut policies = Vec::new();
@@ -276,6 +304,7 @@ pub fn plan(dir: &Path, scenario: &Scenario, config: &PlanConfig, resume: bool, 
         prior_entropy_bits: prior,
         certificate: certificate(&rounds, config.k, train.objective),
         rounds,
+        refinement,
         evaluation,
         policies,
         ms_per_iteration: median(&mut ms),
@@ -283,6 +312,63 @@ pub fn plan(dir: &Path, scenario: &Scenario, config: &PlanConfig, resume: bool, 
     };
     write_atomically(&run.plan_json(), serde_json::to_string_pretty(&report)?.as_bytes())?;
     Ok(report)
+}
+
+#[derive(Serialize, Deserialize)]
+struct RefineCheckpoint {
+    step: RefineStep,
+}
+
+/// `config.refine` passes over the selection: each policy in selection order
+/// retrained from its own weights for `N` iterations with all the others
+/// frozen, on episodes of its own, and kept when it lowers the joint
+/// objective on the evaluation episodes (common to before and after).
+fn refine(model: &Model, run: &RunDir, config: &PlanConfig, selected: &mut [(u32, Lstm)], progress: &dyn Progress) -> Result<Vec<RefineStep>> {
+    let train = config.train;
+    let eval_seed = derive_seed(config.seed, SeedPurpose::Eval, 0);
+    let mut steps = Vec::new();
+    for pass in 1..=config.refine {
+        for i in 0..selected.len() {
+            let id = selected[i].0;
+            let sensor = model.sensor_index(id).expect("checked");
+            progress.set_message(&format!("refine pass {pass}/{}: sensor {id}", config.refine));
+            let (weights_path, json_path) = run.refine_checkpoint(pass, id);
+            if json_path.exists() {
+                let cp: RefineCheckpoint = serde_json::from_slice(&std::fs::read(&json_path)?).with_context(|| format!("checkpoint {}", json_path.display()))?;
+                let (lstm, info) = weights::load(&weights_path)?;
+                if info.sensor != id || info.scenario_fingerprint != model.fingerprint() || cp.step.sensor != id || cp.step.pass != pass {
+                    bail!("checkpoint {} belongs to another sensor, pass or scenario", weights_path.display());
+                }
+                progress.advance(train.iterations as u64);
+                selected[i].1 = lstm;
+                steps.push(cp.step);
+                continue;
+            }
+            let others: Vec<(usize, &Lstm)> = selected.iter().enumerate().filter(|(j, _)| *j != i).map(|(_, (id, l))| (model.sensor_index(*id).expect("checked"), l)).collect();
+            let pool = Pool::generate(model, derive_seed(config.seed, SeedPurpose::Refine, ((pass as u64) << 32) | i as u64), &others, 0, train.iterations * train.samples);
+            let trained = train_from(model, &pool, sensor, &train, selected[i].1.clone(), &|| progress.advance(1));
+            let eval_pool = Pool::generate(model, eval_seed, &others, 0, config.eval_samples);
+            let mean = |lstm: &Lstm| Evaluation::from_outcomes(model, train.objective, &evaluate_on_pool(model, train.objective, &eval_pool, &[(sensor, lstm)])).entropy_bits;
+            let (before_bits, after_bits) = (mean(&selected[i].1), mean(&trained.lstm));
+            let tail = (trained.curve.len() / 10).max(1);
+            let step = RefineStep {
+                pass,
+                sensor: id,
+                before_bits,
+                after_bits,
+                accepted: after_bits < before_bits,
+                final_training_entropy_bits: trained.curve[trained.curve.len() - tail..].iter().sum::<f64>() / tail as f64,
+            };
+            if step.accepted {
+                selected[i].1 = trained.lstm;
+            }
+            let kept = &selected[i].1;
+            weights::save(&weights_path, kept, &WeightsInfo { sensor: id, scenario_fingerprint: model.fingerprint(), shape: kept.shape() })?;
+            write_atomically(&json_path, &serde_json::to_vec(&RefineCheckpoint { step: step.clone() })?)?;
+            steps.push(step);
+        }
+    }
+    Ok(steps)
 }
 
 fn check_config(model: &Model, config: &PlanConfig) -> Result<()> {

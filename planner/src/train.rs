@@ -262,7 +262,15 @@ impl<'a> CandidateTrainer<'a> {
     /// # Panics
     /// As [`learner`].
     pub fn new(model: &'a Model, pool: &'a Pool, sensor: usize, config: &TrainConfig, init_seed: u64) -> Self {
-        let learner = learner(starting_network(model, config, sensor, init_seed), config);
+        Self::from_network(model, pool, sensor, config, starting_network(model, config, sensor, init_seed))
+    }
+
+    /// Training of `lstm` as the candidate at model position `sensor`, beside the pool's frozen sensors.
+    ///
+    /// # Panics
+    /// As [`learner`].
+    pub fn from_network(model: &'a Model, pool: &'a Pool, sensor: usize, config: &TrainConfig, lstm: Lstm) -> Self {
+        let learner = learner(lstm, config);
         CandidateTrainer { model, pool, sensor, config: *config, learner, filter: config.objective.filter(model), step: Vec::new(), before: Vec::new() }
     }
 
@@ -293,7 +301,12 @@ impl<'a> CandidateTrainer<'a> {
 /// sensors for `config.iterations` iterations; the pool must hold
 /// `iterations · samples` episodes. Calls `progress` after every iteration.
 pub fn train_candidate(model: &Model, pool: &Pool, sensor: usize, config: &TrainConfig, init_seed: u64, progress: &(dyn Fn() + Sync)) -> Trained {
-    let mut trainer = CandidateTrainer::new(model, pool, sensor, config, init_seed);
+    train_from(model, pool, sensor, config, starting_network(model, config, sensor, init_seed), progress)
+}
+
+/// [`train_candidate`] from the given network instead of a fresh one.
+pub fn train_from(model: &Model, pool: &Pool, sensor: usize, config: &TrainConfig, lstm: Lstm, progress: &(dyn Fn() + Sync)) -> Trained {
+    let mut trainer = CandidateTrainer::from_network(model, pool, sensor, config, lstm);
     let mut curve = Vec::with_capacity(config.iterations);
     let mut times = Vec::with_capacity(config.iterations);
     for it in 0..config.iterations {

@@ -156,6 +156,13 @@ impl RunDir {
         (dir.join(format!("sensor-{sensor}.safetensors")), dir.join(format!("sensor-{sensor}.json")))
     }
 
+    /// `checkpoints/refine-<pass>/sensor-<id>.{safetensors,json}`: one
+    /// refined policy's weights and record (the record is written last).
+    pub fn refine_checkpoint(&self, pass: usize, sensor: u32) -> (PathBuf, PathBuf) {
+        let dir = self.root.join("checkpoints").join(format!("refine-{pass}"));
+        (dir.join(format!("sensor-{sensor}.safetensors")), dir.join(format!("sensor-{sensor}.json")))
+    }
+
     /// Reads and parses a JSON artefact; `hint` says which command writes it.
     pub fn read_json<T: DeserializeOwned>(&self, path: &Path, hint: &'static str) -> Result<T, RunDirError> {
         let bytes = read(path, Some(hint))?;

@@ -84,6 +84,8 @@ pub enum SeedPurpose {
     HeldOut = 6,
     /// Episodes of a warm start by imitation (derived from the training's initial seed).
     Imitation = 7,
+    /// A refinement step's training episodes (index: pass · 2^32 + position in the selection).
+    Refine = 8,
 }
 
 /// A seed for `purpose`, derived from the user's seed (SplitMix64 mixing).

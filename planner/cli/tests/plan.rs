@@ -13,7 +13,7 @@ fn dir(name: &str) -> PathBuf {
 fn args(out: &Path) -> Vec<String> {
     [
         "plan", "--scenario", "paper-det-small", "--candidates", "2-5", "--k", "2", "--iterations", "60", "--samples", "40",
-        "--imitate-myopic", "20",
+        "--imitate-myopic", "20", "--refine", "1",
         "--eval-samples", "300", "--seed", "5", "--quiet", "--out",
     ]
     .iter()
@@ -60,6 +60,13 @@ fn same_plan_for_any_thread_count_and_after_an_interrupted_run() {
         // The held-out estimate measures the same selection on other episodes: close, but not the same number.
         let (h, held, se) = (r["entropy_bits"].as_f64().unwrap(), r["held_out"]["entropy_bits"].as_f64().unwrap(), r["held_out"]["std_error"].as_f64().unwrap());
         assert!(held != h && (held - h).abs() < 6.0 * se + 0.02, "round {}: {h} vs held out {held} ± {se}", r["round"]);
+    }
+    // One refinement pass: a step per selected sensor, in selection order, kept only when better.
+    let steps = v["refinement"].as_array().unwrap();
+    assert_eq!(steps.iter().map(|s| s["sensor"].clone()).collect::<Vec<_>>(), v["selected"].as_array().unwrap().clone());
+    for s in steps {
+        let (before, after) = (s["before_bits"].as_f64().unwrap(), s["after_bits"].as_f64().unwrap());
+        assert_eq!(s["accepted"].as_bool().unwrap(), after < before, "{s}");
     }
     let curves = std::fs::read_to_string(a.join("training_curves.csv")).unwrap();
     assert_eq!(curves.lines().count(), 1 + (4 + 3) * 60);

@@ -16,6 +16,11 @@ pub struct PlanArgs {
     /// Continue an interrupted run in --out from its checkpoints.
     #[arg(long)]
     pub resume: bool,
+    /// After the greedy selection, this many passes of block-coordinate refinement: each selected policy
+    /// retrained from its own weights with all the others frozen, kept only if it lowers the joint objective on
+    /// the evaluation episodes.
+    #[arg(long, default_value_t = 0)]
+    pub refine: usize,
     /// Print plan.json instead of a summary.
     #[arg(long)]
     pub json: bool,
@@ -27,7 +32,7 @@ pub struct PlanArgs {
 pub fn run(a: &PlanArgs) -> Result<ExitCode> {
     let train = a.train.config()?;
     let (scenario, candidates) = a.selection.resolve()?;
-    let config = PlanConfig { candidates, k: a.selection.k, train, eval_samples: a.train.eval_samples, seed: a.train.seed };
+    let config = PlanConfig { candidates, k: a.selection.k, train, eval_samples: a.train.eval_samples, seed: a.train.seed, refine: a.refine };
     let report = planner::plan::plan(&a.selection.out, &scenario, &config, a.resume, reporter(a.train.quiet).as_ref())?;
     if a.json {
         println!("{}", serde_json::to_string_pretty(&report)?);
@@ -39,6 +44,16 @@ pub fn run(a: &PlanArgs) -> Result<ExitCode> {
         let others: Vec<String> = r.candidates.iter().map(|c| format!("{}:{}", c.sensor, fmt4(c.entropy_bits))).collect();
         let held_out = r.held_out.map(|e| format!(" (held out: {} ± {})", fmt4(e.entropy_bits), fmt4(e.std_error))).unwrap_or_default();
         println!("  round {}: sensor {} -> {what} = {} bits{held_out}, gain {} bits   [{}]", r.round, r.chosen, fmt4(r.entropy_bits), fmt4(r.gain_bits), others.join(" "));
+    }
+    for r in &report.refinement {
+        println!(
+            "  refine pass {}: sensor {} {} -> {} bits, {}",
+            r.pass,
+            r.sensor,
+            fmt4(r.before_bits),
+            fmt4(r.after_bits),
+            if r.accepted { "kept" } else { "dropped (no better)" }
+        );
     }
     println!("  certificate: {}", report.certificate.statement);
     let e = &report.evaluation;

@@ -50,7 +50,7 @@ pub fn run(a: &RunArgs) -> Result<ExitCode> {
     let progress = reporter(a.quiet);
     let dir = RunDir::new(&a.selection.out);
     eprintln!("[1/4] plan: IMAS², {k} of {:?}, {} budget", candidates, a.budget.name());
-    let config = PlanConfig { candidates, k, train, eval_samples, seed: a.seed };
+    let config = PlanConfig { candidates, k, train, eval_samples, seed: a.seed, refine: 0 };
     let plan = planner::plan::plan(dir.root(), &scenario, &config, true, progress.as_ref())?;
     eprintln!("[2/4] distil into finite-state controllers");
     if !dir.fidelity_json().exists() {
