@@ -149,6 +149,9 @@ fn ipg_in_phase(
     if set.is_empty() {
         bail!("the IPG set is empty");
     }
+    if let Err(e) = config.check() {
+        bail!("{e}");
+    }
     let positions: Vec<usize> = set
         .iter()
         .map(|&id| model.sensor_index(id).ok_or_else(|| anyhow::anyhow!("the scenario has no sensor {id}")))

@@ -86,7 +86,7 @@ pub fn load_blobs(dir: &std::path::Path, model: &Model, selected: &[u32]) -> Res
     selected
         .iter()
         .map(|id| {
-            let blob = shared::run::read(&RunDir::new(dir).blob(*id), Some("run `imas2 distill` first"))?;
+            let blob = shared::run::read_blob(&RunDir::new(dir).blob(*id), Some("run `imas2 distill` first"))?;
             Ok((model.sensor_index(*id).ok_or_else(|| anyhow::anyhow!("the scenario has no sensor {id}"))?, blob))
         })
         .collect()

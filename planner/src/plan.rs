@@ -185,10 +185,42 @@ pub struct PolicyFile {
     pub weights: String,
 }
 
+/// A trained candidate's record, written after its weights. `checksum` is the
+/// CRC-32 of the weights file's bytes followed by the JSON of `round`,
+/// `score` and `curve`, so a checkpoint edited, damaged or copied from another
+/// sensor or round is refused.
 #[derive(Serialize, Deserialize)]
 struct Checkpoint {
+    round: usize,
     score: CandidateScore,
     curve: Vec<f64>,
+    checksum: u32,
+}
+
+fn checksum(weights: &[u8], record: &impl Serialize) -> Result<u32> {
+    let mut digest = shared::blob::CRC.digest();
+    digest.update(weights);
+    digest.update(&serde_json::to_vec(record)?);
+    Ok(digest.finalize())
+}
+
+/// Reads a checkpoint's record and weights, refusing any that does not
+/// belong to `sensor` in `round` of this scenario, or whose checksum fails.
+fn read_checkpoint<T: serde::de::DeserializeOwned + Serialize>(weights_path: &Path, json_path: &Path, model: &Model, sensor: u32, belongs: impl Fn(&T) -> bool, sum: impl Fn(&T) -> u32, unsummed: impl Fn(&T) -> serde_json::Value) -> Result<(T, Lstm)> {
+    let refuse = |why: &str| anyhow::anyhow!("checkpoint {}: {why}; delete it (and its .safetensors) to train that candidate again", json_path.display());
+    let record: T = serde_json::from_slice(&std::fs::read(json_path)?).map_err(|e| refuse(&e.to_string()))?;
+    if !belongs(&record) {
+        return Err(refuse(&format!("it is not the record of sensor {sensor} here")));
+    }
+    let bytes = std::fs::read(weights_path).with_context(|| format!("reading {}", weights_path.display()))?;
+    if checksum(&bytes, &unsummed(&record))? != sum(&record) {
+        return Err(refuse("its checksum does not match its weights and scores"));
+    }
+    let (lstm, info) = weights::load(weights_path)?;
+    if info.sensor != sensor || info.scenario_fingerprint != model.fingerprint() {
+        return Err(refuse(&format!("its weights belong to sensor {} of scenario {:016x}", info.sensor, info.scenario_fingerprint)));
+    }
+    Ok((record, lstm))
 }
 
 /// Runs IMAS² into `dir`. With `resume`, reuses the checkpoints a previous run
@@ -225,11 +257,15 @@ pub fn plan(dir: &Path, scenario: &Scenario, config: &PlanConfig, resume: bool, 
             .map(|&c| -> Result<(CandidateScore, Vec<f64>, Lstm)> {
                 let (weights_path, json_path) = run.checkpoint(round, c);
                 if json_path.exists() {
-                    let cp: Checkpoint = serde_json::from_slice(&std::fs::read(&json_path)?).with_context(|| format!("checkpoint {}", json_path.display()))?;
-                    let (lstm, info) = weights::load(&weights_path)?;
-                    if info.sensor != c || info.scenario_fingerprint != model.fingerprint() {
-                        bail!("checkpoint {} belongs to another sensor or scenario", weights_path.display());
-                    }
+                    let (cp, lstm): (Checkpoint, Lstm) = read_checkpoint(
+                        &weights_path,
+                        &json_path,
+                        &model,
+                        c,
+                        |cp: &Checkpoint| cp.round == round && cp.score.sensor == c,
+                        |cp| cp.checksum,
+                        |cp| serde_json::json!([cp.round, cp.score, cp.curve]),
+                    )?;
                     progress.advance(train.iterations as u64);
                     return Ok((cp.score, cp.curve, lstm));
                 }
@@ -249,7 +285,8 @@ pub fn plan(dir: &Path, scenario: &Scenario, config: &PlanConfig, resume: bool, 
                 };
                 let info = WeightsInfo { sensor: c, scenario_fingerprint: model.fingerprint(), shape: trained.lstm.shape() };
                 weights::save(&weights_path, &trained.lstm, &info)?;
-                let cp = Checkpoint { score: score.clone(), curve: trained.curve.clone() };
+                let sum = checksum(&std::fs::read(&weights_path)?, &serde_json::json!([round, score, trained.curve]))?;
+                let cp = Checkpoint { round, score: score.clone(), curve: trained.curve.clone(), checksum: sum };
                 write_atomically(&json_path, &serde_json::to_vec(&cp)?)?;
                 Ok((score, trained.curve, trained.lstm))
             })
@@ -314,9 +351,11 @@ pub fn plan(dir: &Path, scenario: &Scenario, config: &PlanConfig, resume: bool, 
     Ok(report)
 }
 
+/// A refinement step's record, written after the kept weights; `checksum` as in [`Checkpoint`].
 #[derive(Serialize, Deserialize)]
 struct RefineCheckpoint {
     step: RefineStep,
+    checksum: u32,
 }
 
 /// `config.refine` passes over the selection: each policy in selection order
@@ -334,11 +373,15 @@ fn refine(model: &Model, run: &RunDir, config: &PlanConfig, selected: &mut [(u32
             progress.set_message(&format!("refine pass {pass}/{}: sensor {id}", config.refine));
             let (weights_path, json_path) = run.refine_checkpoint(pass, id);
             if json_path.exists() {
-                let cp: RefineCheckpoint = serde_json::from_slice(&std::fs::read(&json_path)?).with_context(|| format!("checkpoint {}", json_path.display()))?;
-                let (lstm, info) = weights::load(&weights_path)?;
-                if info.sensor != id || info.scenario_fingerprint != model.fingerprint() || cp.step.sensor != id || cp.step.pass != pass {
-                    bail!("checkpoint {} belongs to another sensor, pass or scenario", weights_path.display());
-                }
+                let (cp, lstm): (RefineCheckpoint, Lstm) = read_checkpoint(
+                    &weights_path,
+                    &json_path,
+                    model,
+                    id,
+                    |cp: &RefineCheckpoint| cp.step.sensor == id && cp.step.pass == pass,
+                    |cp| cp.checksum,
+                    |cp| serde_json::json!(cp.step),
+                )?;
                 progress.advance(train.iterations as u64);
                 selected[i].1 = lstm;
                 steps.push(cp.step);
@@ -364,7 +407,8 @@ fn refine(model: &Model, run: &RunDir, config: &PlanConfig, selected: &mut [(u32
             }
             let kept = &selected[i].1;
             weights::save(&weights_path, kept, &WeightsInfo { sensor: id, scenario_fingerprint: model.fingerprint(), shape: kept.shape() })?;
-            write_atomically(&json_path, &serde_json::to_vec(&RefineCheckpoint { step: step.clone() })?)?;
+            let sum = checksum(&std::fs::read(&weights_path)?, &serde_json::json!(step))?;
+            write_atomically(&json_path, &serde_json::to_vec(&RefineCheckpoint { step: step.clone(), checksum: sum })?)?;
             steps.push(step);
         }
     }
@@ -383,14 +427,10 @@ fn check_config(model: &Model, config: &PlanConfig) -> Result<()> {
             bail!("--candidates: the scenario has no sensor {c}");
         }
     }
-    let t = &config.train;
-    if t.iterations == 0 || t.samples < 2 || config.eval_samples < 2 {
-        bail!("--iterations must be at least 1, --samples and --eval-samples at least 2");
+    if config.eval_samples < 2 {
+        bail!("--eval-samples must be at least 2");
     }
-    if !(t.learning_rate.is_finite() && t.learning_rate > 0.0) {
-        bail!("--learning-rate: {} is not a positive number", t.learning_rate);
-    }
-    Ok(())
+    config.train.check().map_err(anyhow::Error::msg)
 }
 
 /// Creates the directory, or on `resume` checks that it holds the same plan.

@@ -17,7 +17,8 @@ pub fn load(name_or_path: &str) -> Result<Scenario> {
         let names: Vec<&str> = BUILTIN.iter().map(|b| b.0).collect();
         bail!("no built-in scenario or file named '{name_or_path}' (built-ins: {})", names.join(", "));
     }
-    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let bytes = shared::run::read_limited(path, 16 << 20, None)?;
+    let text = String::from_utf8(bytes).with_context(|| format!("scenario file {}: not UTF-8 text", path.display()))?;
     Scenario::from_toml(&text).with_context(|| format!("scenario file {}", path.display()))
 }
 

@@ -135,6 +135,24 @@ impl TrainConfig {
         TrainConfig { iterations: 1000, samples: 100, learning_rate: 1e-3, estimator, objective, embedding: 64, hidden: 64, backend: Backend::Native, imitate_myopic: 0 }
     }
 
+    /// An error naming the command-line option of the first setting no
+    /// training can run with.
+    pub fn check(&self) -> Result<(), String> {
+        if self.iterations == 0 {
+            return Err("--iterations must be at least 1".into());
+        }
+        if self.samples < 2 {
+            return Err("--samples must be at least 2 (the estimators compare episodes of a batch)".into());
+        }
+        if !(self.learning_rate.is_finite() && self.learning_rate > 0.0) {
+            return Err(format!("--learning-rate: {} is not a positive number", self.learning_rate));
+        }
+        if self.hidden == 0 || self.embedding == 0 {
+            return Err(format!("--hidden and --embedding must be at least 1 (got {} and {})", self.hidden, self.embedding));
+        }
+        Ok(())
+    }
+
     /// The LSTM shape for `model`.
     pub fn shape(&self, model: &Model) -> LstmShape {
         LstmShape { observations: model.observation_count(), embedding: self.embedding, hidden: self.hidden }

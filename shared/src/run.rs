@@ -207,12 +207,46 @@ impl RunDir {
     }
 }
 
-/// Reads a whole file; a missing one is [`RunDirError::Missing`].
+/// Largest file [`read`] accepts.
+pub const MAX_FILE_LEN: u64 = 256 << 20;
+/// Largest controller blob [`read_blob`] accepts (a blob of the format's
+/// largest tables on a 200 × 200 grid is about 160 KB).
+pub const MAX_BLOB_LEN: u64 = 1 << 20;
+
+/// Reads a whole file of at most [`MAX_FILE_LEN`] bytes; a missing one is
+/// [`RunDirError::Missing`], and anything but a regular file (a FIFO, a
+/// device) is refused before reading, so a read never blocks or exhausts
+/// memory.
 pub fn read(path: &Path, hint: Option<&'static str>) -> Result<Vec<u8>, RunDirError> {
-    std::fs::read(path).map_err(|source| match source.kind() {
+    read_limited(path, MAX_FILE_LEN, hint)
+}
+
+/// A controller blob: [`read`] with the limit [`MAX_BLOB_LEN`].
+pub fn read_blob(path: &Path, hint: Option<&'static str>) -> Result<Vec<u8>, RunDirError> {
+    read_limited(path, MAX_BLOB_LEN, hint)
+}
+
+/// [`read`] with a limit of `limit` bytes.
+pub fn read_limited(path: &Path, limit: u64, hint: Option<&'static str>) -> Result<Vec<u8>, RunDirError> {
+    use std::io::Read;
+    let io = |source: std::io::Error| match source.kind() {
         std::io::ErrorKind::NotFound => RunDirError::Missing { path: path.to_path_buf(), hint },
         _ => RunDirError::Io { path: path.to_path_buf(), source },
-    })
+    };
+    let meta = std::fs::metadata(path).map_err(io)?;
+    if !meta.is_file() {
+        return Err(RunDirError::Malformed { path: path.to_path_buf(), message: "not a regular file".into() });
+    }
+    let too_long = || RunDirError::Malformed { path: path.to_path_buf(), message: format!("longer than {limit} bytes") };
+    if meta.len() > limit {
+        return Err(too_long());
+    }
+    let mut bytes = Vec::with_capacity(meta.len() as usize);
+    std::fs::File::open(path).and_then(|f| f.take(limit + 1).read_to_end(&mut bytes)).map_err(io)?;
+    if bytes.len() as u64 > limit {
+        return Err(too_long());
+    }
+    Ok(bytes)
 }
 
 /// Writes `bytes` to `path` through `path.partial` in the same directory,
@@ -369,6 +403,21 @@ pub struct SimulationSummary {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn fifos_devices_and_long_files_are_refused_before_reading() {
+        let dir = std::env::temp_dir().join(format!("imas2-read-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let fifo = dir.join("sensor-4.fsc");
+        assert!(std::process::Command::new("mkfifo").arg(&fifo).status().unwrap().success());
+        assert!(read_blob(&fifo, None).unwrap_err().to_string().contains("not a regular file"));
+        assert!(read_blob(Path::new("/dev/zero"), None).unwrap_err().to_string().contains("not a regular file"));
+        let long = dir.join("long.fsc");
+        std::fs::write(&long, std::vec![0u8; MAX_BLOB_LEN as usize + 1]).unwrap();
+        assert!(read_blob(&long, None).unwrap_err().to_string().contains("longer than 1048576 bytes"));
+        assert_eq!(read(&long, None).unwrap().len(), MAX_BLOB_LEN as usize + 1);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 
     #[test]
     fn missing_and_malformed_files_are_named() {

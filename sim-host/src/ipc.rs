@@ -314,7 +314,7 @@ impl IpcLink {
                         node: k,
                         sensor: self.nodes[k].sensor,
                         kind: FaultKind::WrongStep,
-                        detail: format!("answer for episode {} step {} ignored", r.episode, r.step as i64),
+                        detail: format!("answer for episode {} {} ignored", r.episode, if r.step == u32::MAX { "reset".to_string() } else { format!("step {}", r.step) }),
                     });
                     continue;
                 }

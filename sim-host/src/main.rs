@@ -7,6 +7,14 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use anyhow::{bail, Context, Result};
+
+/// `println!` that returns an error naming standard output (closed pipe,
+/// full disk) instead of panicking.
+macro_rules! outln {
+    ($($arg:tt)*) => {{
+        writeln!(std::io::stdout().lock(), $($arg)*).map_err(|e| anyhow::anyhow!("writing to standard output: {e}"))?
+    }};
+}
 use clap::Parser;
 use shared::model::Model;
 use shared::run::{PlanHead, RunDir};
@@ -63,6 +71,9 @@ fn run(a: Args) -> Result<()> {
     if a.episodes == 0 {
         bail!("--episodes must be at least 1");
     }
+    if a.deadline_ms == 0 {
+        bail!("--deadline-ms must be at least 1 (a node cannot answer in no time)");
+    }
     let dir = RunDir::new(&a.plan);
     let plan = dir.read_plan_head()?;
     let model = Model::new(&dir.read_scenario()?)?;
@@ -85,7 +96,7 @@ fn run(a: Args) -> Result<()> {
             .selected
             .iter()
             .map(|id| {
-                Ok((*id, shared::run::read(&dir.blob(*id), Some("run `imas2 distill` first"))?))
+                Ok((*id, shared::run::read_blob(&dir.blob(*id), Some("run `imas2 distill` first"))?))
             })
             .collect::<Result<_>>()?;
         let mut link = InProcess::new(&blobs, model.fingerprint())?;
@@ -109,19 +120,20 @@ fn run(a: Args) -> Result<()> {
     };
     summary.cpu = cpu;
     if a.json {
-        println!("{}", serde_json::to_string_pretty(&summary)?);
+        outln!("{}", serde_json::to_string_pretty(&summary)?);
     } else {
-        println!(
+        outln!(
             "{} episodes ({}), sensors {:?}: H = {:.4} ± {:.4} bits, accuracy {:.1} %, {} faults",
             summary.episodes, summary.mode, summary.sensors, summary.entropy_bits, summary.std_error, 100.0 * summary.accuracy, summary.faults.len()
         );
         let placement = cpu.map(|c| format!("all on CPU {c}")).unwrap_or_else(|| "CPUs chosen by the OS".into());
-        println!(
+        outln!(
             "step latency p50 {:.1} µs, p90 {:.1} µs, p99 {:.1} µs; {:.0} episodes/s ({placement})",
             summary.latency.p50_us, summary.latency.p90_us, summary.latency.p99_us, summary.episodes_per_second
         );
         for f in summary.faults.iter().take(20) {
-            println!("  fault: episode {} step {:?} node {} (sensor {}): {} — {}", f.episode, f.step, f.node, f.sensor, f.kind, f.detail);
+            let step = f.step.map(|t| format!("step {t}")).unwrap_or_else(|| "at its reset".into());
+            outln!("  fault: episode {} {step}, node {} (sensor {}): {} — {}", f.episode, f.node, f.sensor, f.kind, f.detail);
         }
     }
     Ok(())

@@ -42,10 +42,10 @@ pub struct Args {
 /// Runs a sensor node from the process's command line.
 pub fn main() -> ExitCode {
     let args = Args::parse();
-    let blob = match std::fs::read(&args.blob) {
+    let blob = match shared::run::read_blob(&args.blob, None) {
         Ok(b) => b,
         Err(e) => {
-            eprintln!("blob {}: {e}", args.blob.display());
+            eprintln!("blob {e}");
             return ExitCode::from(2);
         }
     };

@@ -5,6 +5,24 @@
 //! progress bars in [`progress`] and the HTML report in [`report`]. The
 //! algorithm itself is the `planner` library.
 
+/// `println!` that returns an error naming standard output (closed pipe,
+/// full disk) from the enclosing function instead of panicking.
+macro_rules! outln {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        writeln!(std::io::stdout().lock(), $($arg)*).map_err($crate::stdout_error)?
+    }};
+}
+
+/// `print!` that returns an error naming standard output instead of panicking.
+macro_rules! out {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        let mut stdout = std::io::stdout().lock();
+        write!(stdout, $($arg)*).and_then(|()| stdout.flush()).map_err($crate::stdout_error)?
+    }};
+}
+
 mod args;
 mod commands;
 mod progress;
@@ -96,6 +114,11 @@ fn main() -> ExitCode {
             ExitCode::FAILURE
         }
     }
+}
+
+/// The error of a failed write to standard output.
+fn stdout_error(e: std::io::Error) -> anyhow::Error {
+    anyhow::anyhow!("writing to standard output: {e}")
 }
 
 fn dispatch(command: Command) -> Result<ExitCode> {

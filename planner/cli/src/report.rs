@@ -406,6 +406,6 @@ th{{background:#f0f0f0}}td:first-child,th:first-child{{text-align:left}}img{{max
 
 /// Runs `imas2 report`.
 pub fn run(dir: &Path) -> Result<std::process::ExitCode> {
-    println!("{}", write_report(dir)?.display());
+    outln!("{}", write_report(dir)?.display());
     Ok(std::process::ExitCode::SUCCESS)
 }

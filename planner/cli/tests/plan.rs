@@ -104,6 +104,15 @@ fn same_plan_for_any_thread_count_and_after_an_interrupted_run() {
     assert!(String::from_utf8_lossy(&again.stderr).contains("--resume"));
     assert!(Command::new(exe).args(args(&c)).arg("--resume").status().unwrap().success());
     assert_eq!(deterministic_part(&c), reference, "the resumed run differs");
+    // … and byte for byte: floats read back from checkpoints must round-trip.
+    let text_without_wall_clock = |d: &Path| -> String {
+        std::fs::read_to_string(d.join("plan.json")).unwrap().lines().filter(|l| !l.contains("\"ms_per_iteration\"") && !l.contains("\"wall_seconds\"")).collect::<Vec<_>>().join("\n")
+    };
+    assert!(text_without_wall_clock(&c) == text_without_wall_clock(&a), "resumed plan.json differs in its text");
+    for file in ["training_curves.csv", "config.json", "scenario.toml"] {
+        assert!(std::fs::read(c.join(file)).unwrap() == std::fs::read(a.join(file)).unwrap(), "resumed {file} differs");
+    }
+    assert!(policies(&c) == policies(&a), "resumed weights differ");
 
     // evaluate --plan reads the plan back.
     let e = Command::new(exe).args(["evaluate", "--plan", a.to_str().unwrap(), "--samples", "200", "--seed", "3", "--json"]).output().unwrap();

@@ -48,18 +48,18 @@ pub fn run(command: AnalyzeCommand) -> Result<ExitCode> {
                     common.seed,
                 )?;
                 if common.json {
-                    println!("{}", serde_json::to_string_pretty(&report)?);
+                    outln!("{}", serde_json::to_string_pretty(&report)?);
                 } else {
-                    println!(
+                    outln!(
                         "{}: {} triples (U, j, k) with |U|+2 <= {}, objective {:?}, policy {}, {} episodes each",
                         scenario.name, report.triples, max_set_size, common.objective, policy.describe(), common.samples
                     );
-                    println!(
+                    outln!(
                         "gain of j grew when k joined U: {} triples ({} by more than 3 standard errors); largest growth {:.5} bits",
                         report.increased, report.significant, report.max_excess_bits
                     );
                     for v in &report.worst {
-                        println!(
+                        outln!(
                             "  U = {:?}, j = {}, k = {}: +{:.5} ± {:.5} bits",
                             v.base, v.sensor, v.added, v.excess_bits, v.std_error
                         );

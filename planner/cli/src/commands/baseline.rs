@@ -159,14 +159,14 @@ fn static_assignment(a: &StaticArgs) -> Result<ExitCode> {
     }
     let r = planner::untrained::static_baseline(&model, &scenario.name, &ids, a.objective, a.samples, a.eval_samples, a.seed, others)?;
     if a.json {
-        println!("{}", serde_json::to_string_pretty(&r)?);
+        outln!("{}", serde_json::to_string_pretty(&r)?);
         return Ok(ExitCode::SUCCESS);
     }
     let what = a.objective.label();
-    println!("{} sensors {:?}: best static assignment [{}] after {} passes ({what} {} bits on the {} search episodes)", r.scenario, r.sensors, r.assignment.join(", "), r.passes, fmt4(r.search_entropy_bits), r.search_samples);
-    println!("on {} fresh episodes: {what}, accuracy, and paired differences to the best static assignment and to myopic:", r.eval_samples);
+    outln!("{} sensors {:?}: best static assignment [{}] after {} passes ({what} {} bits on the {} search episodes)", r.scenario, r.sensors, r.assignment.join(", "), r.passes, fmt4(r.search_entropy_bits), r.search_samples);
+    outln!("on {} fresh episodes: {what}, accuracy, and paired differences to the best static assignment and to myopic:", r.eval_samples);
     for row in &r.rows {
-        println!(
+        outln!(
             "  {:<12} {} ± {} bits  {:5.1} %   vs static {:+.4} ± {:.4}   vs myopic {:+.4} ± {:.4}",
             row.policy,
             fmt4(row.score.entropy_bits),
@@ -218,15 +218,15 @@ fn optimal(a: &OptimalArgs) -> Result<ExitCode> {
         others,
     };
     if a.json {
-        println!("{}", serde_json::to_string_pretty(&r)?);
+        outln!("{}", serde_json::to_string_pretty(&r)?);
         return Ok(ExitCode::SUCCESS);
     }
-    println!(
+    outln!(
         "{} sensor {} alone: Bayes-optimal {} = {:.6} bits (a tree of {} decisions, first view {}; {} filter steps searched)",
         r.scenario, r.sensor, a.objective.label(), r.entropy_bits, r.tree_nodes, r.first_action, r.nodes_searched
     );
     for (name, h) in &r.others {
-        println!("  {name:<10} {h:.6} bits  (+{:.6})", (h - r.entropy_bits).max(0.0));
+        outln!("  {name:<10} {h:.6} bits  (+{:.6})", (h - r.entropy_bits).max(0.0));
     }
     Ok(ExitCode::SUCCESS)
 }
@@ -246,10 +246,10 @@ fn ipg(a: &IpgArgs) -> Result<ExitCode> {
     let selector = a.selector.map(|s| s.name()).unwrap_or("fixed");
     let report = planner::baseline::ipg(a.out.as_deref(), &scenario, &set, selector, &train, a.train.eval_samples, a.train.seed, reporter(a.train.quiet).as_ref())?;
     if a.json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        outln!("{}", serde_json::to_string_pretty(&report)?);
     } else {
         let e = &report.evaluation;
-        println!(
+        outln!(
             "IPG on {} set {:?}: H = {} ± {} bits, accuracy {:.1} %, {:.2} ms per iteration",
             selector, report.set, fmt4(e.entropy_bits), fmt4(e.std_error), 100.0 * e.accuracy, report.ms_per_iteration
         );
@@ -263,13 +263,13 @@ fn brute_force(a: &BruteForceArgs) -> Result<ExitCode> {
     let candidates = parse_sensor_ids(&a.candidates, &scenario)?;
     let report = planner::baseline::brute_force(&a.out, &scenario, &candidates, a.k, &train, a.train.eval_samples, a.train.seed, reporter(a.train.quiet).as_ref())?;
     if a.json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        outln!("{}", serde_json::to_string_pretty(&report)?);
     } else {
         for s in &report.sets {
-            println!("  {:?}: {} ± {} bits", s.set, fmt4(s.score.entropy_bits), fmt4(s.score.std_error));
+            outln!("  {:?}: {} ± {} bits", s.set, fmt4(s.score.entropy_bits), fmt4(s.score.std_error));
         }
-        println!("best set {:?}: {} bits; IMAS² {:?}: {} bits", report.best_set, fmt4(report.best_entropy_bits), report.greedy_set, fmt4(report.greedy_entropy_bits));
-        println!(
+        outln!("best set {:?}: {} bits; IMAS² {:?}: {} bits", report.best_set, fmt4(report.best_entropy_bits), report.greedy_set, fmt4(report.greedy_entropy_bits));
+        outln!(
             "greedy / best IPG set entropy reduction: {:.3}; greedy / best found: {:.3}",
             report.greedy_to_best_ipg_ratio, report.greedy_to_optimum_ratio
         );

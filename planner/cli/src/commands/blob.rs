@@ -18,7 +18,7 @@ pub enum GraphFormat {
 
 /// Runs `imas2 inspect`.
 pub fn inspect(file: &Path, json: bool) -> Result<ExitCode> {
-    let bytes = std::fs::read(file).with_context(|| format!("reading {}", file.display()))?;
+    let bytes = shared::run::read_blob(file, None)?;
     let body = match runtime::decode(&bytes) {
         Ok(b) => b,
         Err(e) => {
@@ -28,18 +28,18 @@ pub fn inspect(file: &Path, json: bool) -> Result<ExitCode> {
     };
     let summary = planner::graph::summary(&body, bytes.len());
     if json {
-        println!("{}", serde_json::to_string_pretty(&summary)?);
+        outln!("{}", serde_json::to_string_pretty(&summary)?);
     } else {
-        print!("{}", planner::graph::describe(&summary));
+        out!("{}", planner::graph::describe(&summary));
     }
     Ok(ExitCode::SUCCESS)
 }
 
 /// Runs `imas2 export-graph`.
 pub fn export_graph(file: &Path, format: GraphFormat) -> Result<ExitCode> {
-    let bytes = std::fs::read(file).with_context(|| format!("reading {}", file.display()))?;
+    let bytes = shared::run::read_blob(file, None)?;
     let body = runtime::decode(&bytes).map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
-    print!("{}", match format {
+    out!("{}", match format {
         GraphFormat::Dot => planner::graph::dot(&body),
         GraphFormat::Pg => planner::graph::pg(&body),
     });

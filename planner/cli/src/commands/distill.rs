@@ -44,15 +44,15 @@ pub fn run(a: &DistillArgs) -> Result<ExitCode> {
         }
         let r = planner::distill::distill_plan(&a.plan, &config, a.eval_samples, a.seed)?;
         if a.json {
-            println!("{}", serde_json::to_string_pretty(&r)?);
+            outln!("{}", serde_json::to_string_pretty(&r)?);
         } else {
             for s in &r.sensors {
-                println!(
+                outln!(
                     "sensor {}: {} nodes, {} classes, {} bytes; action agreement {:.1} %, mean TV {:.3}  -> {}",
                     s.sensor, s.nodes, s.classes, s.bytes, 100.0 * s.actions.argmax_agreement, s.actions.mean_total_variation, s.blob
                 );
             }
-            println!(
+            outln!(
                 "plan ({} episodes): LSTM {:.4} ± {:.4} bits ({:.1} %), FSC {:.4} ± {:.4} bits ({:.1} %); ΔH = {:+.4} ± {:.4} bits",
                 r.samples, r.lstm.entropy_bits, r.lstm.std_error, 100.0 * r.lstm.accuracy, r.fsc.entropy_bits, r.fsc.std_error, 100.0 * r.fsc.accuracy, r.delta_entropy_bits, r.delta_std_error
             );

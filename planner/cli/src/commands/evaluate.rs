@@ -167,30 +167,30 @@ fn print_evaluation(report: &EvaluateReport<'_>, c: &CommonEval, elapsed: std::t
     let ids = report.sensors;
     let mut out = std::io::stdout().lock();
     if c.json {
-        writeln!(out, "{}", serde_json::to_string_pretty(&report)?)?;
+        writeln!(out, "{}", serde_json::to_string_pretty(&report)?).map_err(crate::stdout_error)?;
         return Ok(ExitCode::SUCCESS);
     }
     let what = report.evaluation.objective.label();
     let sensors = if ids.is_empty() { "none".to_string() } else { ids.iter().map(|i| i.to_string()).collect::<Vec<_>>().join(",") };
-    writeln!(out, "scenario {}, sensors {sensors} ({}), {} episodes, seed {}", report.scenario, report.policies.join(","), c.samples, c.seed)?;
-    writeln!(out, "{what} = {:.4} ± {:.4} bits", evaluation.entropy_bits, evaluation.std_error)?;
-    writeln!(out, "MAP accuracy = {:.1} % ± {:.1}", 100.0 * evaluation.accuracy, 100.0 * evaluation.accuracy_std_error)?;
+    writeln!(out, "scenario {}, sensors {sensors} ({}), {} episodes, seed {}", report.scenario, report.policies.join(","), c.samples, c.seed).map_err(crate::stdout_error)?;
+    writeln!(out, "{what} = {:.4} ± {:.4} bits", evaluation.entropy_bits, evaluation.std_error).map_err(crate::stdout_error)?;
+    writeln!(out, "MAP accuracy = {:.1} % ± {:.1}", 100.0 * evaluation.accuracy, 100.0 * evaluation.accuracy_std_error).map_err(crate::stdout_error)?;
     if let Some(e) = &report.exact {
-        writeln!(out, "exact: {what} = {:.6} bits, accuracy {:.4} ({} observation sequences)", e.entropy_bits, e.accuracy, e.sequences)?;
+        writeln!(out, "exact: {what} = {:.6} bits, accuracy {:.4} ({} observation sequences)", e.entropy_bits, e.accuracy, e.sequences).map_err(crate::stdout_error)?;
     }
-    writeln!(out, "confusion (rows: true type, columns: MAP type)")?;
+    writeln!(out, "confusion (rows: true type, columns: MAP type)").map_err(crate::stdout_error)?;
     let width = evaluation.type_names.iter().map(|n| n.len()).max().unwrap_or(4).max(8);
-    write!(out, "  {:width$}", "")?;
+    write!(out, "  {:width$}", "").map_err(crate::stdout_error)?;
     for n in &evaluation.type_names {
-        write!(out, " {n:>width$}")?;
+        write!(out, " {n:>width$}").map_err(crate::stdout_error)?;
     }
-    writeln!(out)?;
+    writeln!(out).map_err(crate::stdout_error)?;
     for (n, row) in evaluation.type_names.iter().zip(&evaluation.confusion) {
-        write!(out, "  {n:width$}")?;
+        write!(out, "  {n:width$}").map_err(crate::stdout_error)?;
         for v in row {
-            write!(out, " {v:>width$}")?;
+            write!(out, " {v:>width$}").map_err(crate::stdout_error)?;
         }
-        writeln!(out)?;
+        writeln!(out).map_err(crate::stdout_error)?;
     }
     eprintln!("({:.3} s, {:.0} episodes/s)", elapsed.as_secs_f64(), c.samples as f64 / elapsed.as_secs_f64());
     Ok(ExitCode::SUCCESS)

@@ -38,7 +38,7 @@ pub fn run(command: ExperimentCommand) -> Result<ExitCode> {
     let ExperimentCommand::Paper { out, budget, seed, threads, backend, quiet } = command;
     with_threads(threads, || {
         let report = planner::experiment::paper(&out, budget, backend.backend()?, seed, reporter(quiet).as_ref())?;
-        print!("{}", report.markdown);
+        out!("{}", report.markdown);
         eprintln!("wrote {}/experiment.md and experiment.json", out.display());
         Ok(ExitCode::SUCCESS)
     })

@@ -35,18 +35,18 @@ pub fn run(a: &PlanArgs) -> Result<ExitCode> {
     let config = PlanConfig { candidates, k: a.selection.k, train, eval_samples: a.train.eval_samples, seed: a.train.seed, refine: a.refine };
     let report = planner::plan::plan(&a.selection.out, &scenario, &config, a.resume, reporter(a.train.quiet).as_ref())?;
     if a.json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        outln!("{}", serde_json::to_string_pretty(&report)?);
         return Ok(ExitCode::SUCCESS);
     }
     let what = report.objective.label();
-    println!("scenario {}: selected {:?} from {:?} ({} bits with no sensor)", report.scenario, report.selected, report.candidates, fmt4(report.prior_entropy_bits));
+    outln!("scenario {}: selected {:?} from {:?} ({} bits with no sensor)", report.scenario, report.selected, report.candidates, fmt4(report.prior_entropy_bits));
     for r in &report.rounds {
         let others: Vec<String> = r.candidates.iter().map(|c| format!("{}:{}", c.sensor, fmt4(c.entropy_bits))).collect();
         let held_out = r.held_out.map(|e| format!(" (held out: {} ± {})", fmt4(e.entropy_bits), fmt4(e.std_error))).unwrap_or_default();
-        println!("  round {}: sensor {} -> {what} = {} bits{held_out}, gain {} bits   [{}]", r.round, r.chosen, fmt4(r.entropy_bits), fmt4(r.gain_bits), others.join(" "));
+        outln!("  round {}: sensor {} -> {what} = {} bits{held_out}, gain {} bits   [{}]", r.round, r.chosen, fmt4(r.entropy_bits), fmt4(r.gain_bits), others.join(" "));
     }
     for r in &report.refinement {
-        println!(
+        outln!(
             "  refine pass {}: sensor {} {} -> {} bits, {}",
             r.pass,
             r.sensor,
@@ -55,12 +55,12 @@ pub fn run(a: &PlanArgs) -> Result<ExitCode> {
             if r.accepted { "kept" } else { "dropped (no better)" }
         );
     }
-    println!("  certificate: {}", report.certificate.statement);
+    outln!("  certificate: {}", report.certificate.statement);
     let e = &report.evaluation;
-    println!(
+    outln!(
         "final evaluation ({} episodes): {what} = {} ± {} bits, accuracy {:.1} %",
         e.samples, fmt4(e.entropy_bits), fmt4(e.std_error), 100.0 * e.accuracy
     );
-    println!("{:.2} ms per iteration (median), {:.1} s wall; plan in {}", report.ms_per_iteration, report.wall_seconds, a.selection.out.display());
+    outln!("{:.2} ms per iteration (median), {:.1} s wall; plan in {}", report.ms_per_iteration, report.wall_seconds, a.selection.out.display());
     Ok(ExitCode::SUCCESS)
 }

@@ -93,12 +93,12 @@ pub fn run(a: &RunArgs) -> Result<ExitCode> {
     let index = crate::report::write_report(dir.root())?;
     let sim = dir.read_simulation()?;
     let what = plan.objective.label();
-    println!("scenario {}: selected {:?}", plan.scenario, plan.selected);
-    println!(
+    outln!("scenario {}: selected {:?}", plan.scenario, plan.selected);
+    outln!(
         "  planner: {what} = {:.4} ± {:.4} bits, accuracy {:.1} % ({} episodes)",
         plan.evaluation.entropy_bits, plan.evaluation.std_error, 100.0 * plan.evaluation.accuracy, plan.evaluation.samples
     );
-    println!(
+    outln!(
         "  simulation ({} episodes, {} faults): {what} = {:.4} ± {:.4} bits, accuracy {:.1} %, step p50 {:.0} µs",
         sim.episodes,
         sim.faults.len(),
@@ -107,7 +107,7 @@ pub fn run(a: &RunArgs) -> Result<ExitCode> {
         100.0 * sim.accuracy,
         sim.latency.p50_us
     );
-    println!("  certificate: {}", plan.certificate.statement);
-    println!("  report: {}", index.display());
+    outln!("  certificate: {}", plan.certificate.statement);
+    outln!("  report: {}", index.display());
     Ok(ExitCode::SUCCESS)
 }

@@ -35,18 +35,18 @@ pub fn run(c: ScenarioCommand) -> Result<ExitCode> {
         ScenarioCommand::List => {
             for (name, text) in BUILTIN {
                 let s = Scenario::from_toml(text)?;
-                println!("{name}\t{}", s.description);
+                outln!("{name}\t{}", s.description);
             }
         }
         ScenarioCommand::Show { scenario } => {
             let s = load(&scenario)?;
             let m = Model::new(&s)?;
-            print!("{}", render_map(&s, &m));
+            out!("{}", render_map(&s, &m));
         }
         ScenarioCommand::Validate { file } => {
-            let text = std::fs::read_to_string(&file).with_context(|| format!("reading {file}"))?;
+            let text = String::from_utf8(shared::run::read_limited(std::path::Path::new(&file), 16 << 20, None)?).with_context(|| format!("{file}: not UTF-8 text"))?;
             match Scenario::from_toml(&text) {
-                Ok(s) => println!("{file}: valid scenario '{}', fingerprint {:016x}", s.name, s.fingerprint()),
+                Ok(s) => outln!("{file}: valid scenario '{}', fingerprint {:016x}", s.name, s.fingerprint()),
                 Err(e) => {
                     eprintln!("{file}: invalid scenario: {e}");
                     return Ok(ExitCode::FAILURE);
@@ -55,8 +55,8 @@ pub fn run(c: ScenarioCommand) -> Result<ExitCode> {
         }
         ScenarioCommand::Export { scenario } => match BUILTIN.iter().find(|b| b.0 == scenario) {
             // Built-ins keep their comments.
-            Some((_, text)) => print!("{text}"),
-            None => print!("{}", load(&scenario)?.to_toml()),
+            Some((_, text)) => out!("{text}"),
+            None => out!("{}", load(&scenario)?.to_toml()),
         },
     }
     Ok(ExitCode::SUCCESS)
