@@ -293,6 +293,23 @@ pub enum FaultKind {
     Restarted,
 }
 
+/// Sensors whose last exit or restart in `faults` is an exit, in node order.
+pub fn lost_sensors(faults: &[Fault]) -> Vec<u32> {
+    let mut last: std::collections::BTreeMap<usize, (u32, bool)> = std::collections::BTreeMap::new();
+    for f in faults {
+        match f.kind {
+            FaultKind::Exited => {
+                last.insert(f.node, (f.sensor, true));
+            }
+            FaultKind::Restarted => {
+                last.insert(f.node, (f.sensor, false));
+            }
+            _ => {}
+        }
+    }
+    last.values().filter(|v| v.1).map(|v| v.0).collect()
+}
+
 impl FaultKind {
     /// The name in `simulation.json` and the episode log.
     pub fn name(self) -> &'static str {
@@ -398,6 +415,9 @@ pub struct SimulationSummary {
     pub episodes_per_second: f64,
     /// The one CPU the simulation ran on, if it was pinned.
     pub cpu: Option<usize>,
+    /// Sensors whose node died and was not restarted: they took no part from then on (absent when none).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub lost: Vec<u32>,
 }
 
 #[cfg(test)]

@@ -332,7 +332,11 @@ impl IpcLink {
             let (kind, detail) = match exited {
                 Some(status) => {
                     p.alive = false;
-                    (FaultKind::Exited, format!("process exited ({status}); its sensor is left out"))
+                    // Give the draining thread a moment to collect the last words.
+                    std::thread::sleep(Duration::from_millis(20));
+                    let words = p.stderr.lock().map(|s| s.trim().lines().last().unwrap_or("").to_string()).unwrap_or_default();
+                    let said = if words.is_empty() { String::new() } else { format!(", saying {words:?}") };
+                    (FaultKind::Exited, format!("process exited ({status}){said}; its sensor is left out"))
                 }
                 None => (FaultKind::Timeout, format!("no answer within {:?}", self.deadline)),
             };

@@ -241,9 +241,10 @@ pub fn simulate(model: &Model, sensors: &[usize], link: &mut dyn Link, objective
         std_error: ev.std_error,
         accuracy: ev.accuracy,
         confusion: ev.confusion,
-        faults: all_faults,
+        faults: all_faults.clone(),
         latency: Latency { p50_us: pct(0.5), p90_us: pct(0.9), p99_us: pct(0.99) },
         episodes_per_second: episodes as f64 / started.elapsed().as_secs_f64(),
         cpu: None,
+        lost: shared::run::lost_sensors(&all_faults),
     })
 }

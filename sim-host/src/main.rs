@@ -59,7 +59,7 @@ struct Args {
 
 fn main() -> ExitCode {
     match run(Args::parse()) {
-        Ok(()) => ExitCode::SUCCESS,
+        Ok(code) => code,
         Err(e) => {
             eprintln!("error: {e:#}");
             ExitCode::FAILURE
@@ -67,7 +67,10 @@ fn main() -> ExitCode {
     }
 }
 
-fn run(a: Args) -> Result<()> {
+/// Exit status of a run that completed but lost a sensor for good.
+const LOST_A_SENSOR: u8 = 3;
+
+fn run(a: Args) -> Result<ExitCode> {
     if a.episodes == 0 {
         bail!("--episodes must be at least 1");
     }
@@ -136,7 +139,11 @@ fn run(a: Args) -> Result<()> {
             outln!("  fault: episode {} {step}, node {} (sensor {}): {} — {}", f.episode, f.node, f.sensor, f.kind, f.detail);
         }
     }
-    Ok(())
+    if !summary.lost.is_empty() {
+        eprintln!("error: sensors {:?} were lost: their nodes died and were not restarted (--restart respawns them); their observations are missing from then on", summary.lost);
+        return Ok(ExitCode::from(LOST_A_SENSOR));
+    }
+    Ok(ExitCode::SUCCESS)
 }
 
 fn run_link(model: &Model, sensors: &[usize], link: &mut dyn Link, plan: &PlanHead, a: &Args, log: Option<&mut dyn Write>, mode: &str) -> Result<Summary> {

@@ -9,6 +9,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{anyhow, bail, Context, Result};
 use clap::Parser;
+use iceoryx2::port::listener::ListenerWaitError;
 use iceoryx2::prelude::*;
 use shared::blob::Reading;
 
@@ -113,7 +114,11 @@ fn serve(args: &Args, mut controller: runtime::Controller<'_>) -> Result<()> {
     let mut last = Instant::now();
     loop {
         // On the listener, not a WaitSet: see `IpcLink::wait` for the lost wake-ups a WaitSet caused.
-        listener.timed_wait(|_| {}, idle_limit).map_err(|e| anyhow!("wait: {e:?}"))?;
+        match listener.timed_wait(|_| {}, idle_limit) {
+            // SIGSTOP then SIGCONT (Ctrl-Z and fg on the whole group) interrupt the wait: the node carries on.
+            Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}
+            Err(e) => bail!("wait: {e:?}"),
+        }
         while let Some(sample) = subscriber.receive().map_err(|e| anyhow!("receive: {e:?}"))? {
             last = Instant::now();
             let q = *sample;

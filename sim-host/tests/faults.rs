@@ -79,6 +79,66 @@ fn a_killed_node_is_a_fault_and_is_respawned_with_restart() {
     assert!(last["sensors"][1]["observations"].as_array().unwrap().iter().all(|o| !o.is_null()));
 }
 
+/// Starts a run, waits for 20 logged episodes, does `signal` to node 1, and
+/// returns the finished run's exit status, summary and episode log.
+fn signal_node_1_mid_run(name: &str, extra: &[&str], signal: impl FnOnce(u32)) -> (std::process::ExitStatus, serde_json::Value, Vec<serde_json::Value>, String) {
+    let dir = copy_plan(name);
+    let log = dir.join("episodes.jsonl");
+    let mut child = sim_host()
+        .args(["--plan", dir.to_str().unwrap(), "--episodes", "300", "--seed", "3", "--json", "--deadline-ms", "300", "--log", log.to_str().unwrap()])
+        .args(extra)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
+    let mut pid = None;
+    for line in lines.by_ref() {
+        let line = line.unwrap();
+        if line.starts_with("node 1:") {
+            pid = line.rsplit(' ').next().and_then(|p| p.parse::<u32>().ok());
+            break;
+        }
+    }
+    let rest = std::thread::spawn(move || lines.map_while(Result::ok).collect::<Vec<_>>().join("\n"));
+    let started = Instant::now();
+    while std::fs::read_to_string(&log).map(|s| s.lines().count()).unwrap_or(0) < 20 {
+        assert!(started.elapsed() < Duration::from_secs(120), "no episodes logged");
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    signal(pid.expect("sim-host names its nodes' pids"));
+    let out = child.wait_with_output().unwrap();
+    let summary = serde_json::from_slice(&out.stdout).unwrap();
+    let log = std::fs::read_to_string(&log).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    (out.status, summary, log, rest.join().unwrap())
+}
+
+#[test]
+fn a_stopped_and_continued_node_carries_on() {
+    let (status, summary, log, _) = signal_node_1_mid_run("stop-cont", &[], |pid| {
+        assert!(Command::new("kill").args(["-STOP", &pid.to_string()]).status().unwrap().success());
+        std::thread::sleep(Duration::from_millis(50));
+        assert!(Command::new("kill").args(["-CONT", &pid.to_string()]).status().unwrap().success());
+    });
+    assert!(status.success(), "{summary}");
+    let exited = summary["faults"].as_array().unwrap().iter().filter(|f| f["kind"] == "exited").count();
+    assert_eq!(exited, 0, "no node exits after SIGSTOP and SIGCONT: {}", summary["faults"]);
+    assert!(summary.get("lost").is_none());
+    let last = log.last().unwrap();
+    assert!(last["sensors"][1]["observations"].as_array().unwrap().iter().all(|o| !o.is_null()), "node 1 still answers at the end");
+}
+
+#[test]
+fn a_run_that_lost_a_sensor_says_so_and_exits_3() {
+    let (status, summary, log, stderr) = signal_node_1_mid_run("lost", &[], |pid| {
+        assert!(Command::new("kill").args(["-9", &pid.to_string()]).status().unwrap().success());
+    });
+    assert_eq!(status.code(), Some(3), "{stderr}");
+    assert_eq!(summary["lost"], serde_json::json!([6]), "{summary}");
+    assert!(stderr.contains("sensors [6] were lost"), "{stderr}");
+    assert_eq!(log.len(), 300, "every episode still ran and was logged");
+}
+
 #[test]
 fn a_corrupt_blob_is_reported_before_any_episode() {
     let dir = copy_plan("corrupt");
