@@ -433,6 +433,23 @@ fn check_config(model: &Model, config: &PlanConfig) -> Result<()> {
     config.train.check().map_err(anyhow::Error::msg)
 }
 
+/// `name: was → now` for every leaf setting that differs between two configurations.
+fn differing_settings(old: &serde_json::Value, new: &serde_json::Value, prefix: &str) -> Vec<String> {
+    match (old, new) {
+        (serde_json::Value::Object(a), serde_json::Value::Object(b)) => {
+            let mut keys: Vec<&String> = a.keys().chain(b.keys()).collect();
+            keys.sort();
+            keys.dedup();
+            let null = serde_json::Value::Null;
+            keys.into_iter()
+                .flat_map(|k| differing_settings(a.get(k).unwrap_or(&null), b.get(k).unwrap_or(&null), &if prefix.is_empty() { k.clone() } else { format!("{prefix}.{k}") }))
+                .collect()
+        }
+        (a, b) if a == b => Vec::new(),
+        (a, b) => vec![format!("{prefix} was {a}, now {b}")],
+    }
+}
+
 /// Creates the directory, or on `resume` checks that it holds the same plan.
 fn prepare_dir(dir: &Path, scenario: &Scenario, config: &PlanConfig, resume: bool) -> Result<()> {
     let run = RunDir::new(dir);
@@ -445,13 +462,17 @@ fn prepare_dir(dir: &Path, scenario: &Scenario, config: &PlanConfig, resume: boo
         }
         let old: PlanConfig = serde_json::from_slice(&std::fs::read(&config_path)?).with_context(|| format!("reading {}", config_path.display()))?;
         if &old != config {
-            bail!("--resume: {} was started with other settings ({}); use the same arguments or another --out", dir.display(), config_path.display());
+            let differ = differing_settings(&serde_json::to_value(&old)?, &serde_json::to_value(config)?, "");
+            bail!("--resume: {} was started with other settings ({}): {}; use the same arguments or another --out", dir.display(), config_path.display(), differ.join(", "));
         }
         let old_scenario = std::fs::read_to_string(run.scenario_toml()).with_context(|| format!("reading {}", run.scenario_toml().display()))?;
         if Scenario::from_toml(&old_scenario)?.fingerprint() != scenario.fingerprint() {
             bail!("--resume: {} was started for another scenario", dir.display());
         }
         return Ok(());
+    }
+    if dir.exists() && !dir.is_dir() {
+        bail!("--out {}: a file of that name exists, and the plan needs a directory", dir.display());
     }
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     write_atomically(&run.scenario_toml(), scenario_toml.as_bytes())?;

@@ -400,6 +400,13 @@ impl Scenario {
                         });
                     }
                     total += wc.weight;
+                    if !total.is_finite() {
+                        return Err(ScenarioError::OutOfRange {
+                            field: format!("start.cells[{i}].weight"),
+                            value: wc.weight,
+                            expected: "weights whose sum is finite",
+                        });
+                    }
                 }
                 if total <= 0.0 {
                     return Err(ScenarioError::Empty { field: "start.cells".to_string(), why: "all weights are zero" });

@@ -67,6 +67,27 @@ fn main() -> ExitCode {
     }
 }
 
+/// A writer whose errors name its file (the episode log on a full disk).
+struct NamedWriter<W> {
+    inner: W,
+    path: PathBuf,
+}
+
+impl<W: Write> Write for NamedWriter<W> {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        self.inner.write(buf).map_err(|e| self.name(e))
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.inner.flush().map_err(|e| self.name(e))
+    }
+}
+
+impl<W> NamedWriter<W> {
+    fn name(&self, e: std::io::Error) -> std::io::Error {
+        std::io::Error::new(e.kind(), format!("{}: {e}", self.path.display()))
+    }
+}
+
 /// Exit status of a run that completed but lost a sensor for good.
 const LOST_A_SENSOR: u8 = 3;
 
@@ -82,7 +103,7 @@ fn run(a: Args) -> Result<ExitCode> {
     let model = Model::new(&dir.read_scenario()?)?;
     let sensors: Vec<usize> = plan.selected.iter().map(|id| model.sensor_index(*id).context("plan names a sensor the scenario lacks")).collect::<Result<_>>()?;
     let mut log_file = match &a.log {
-        Some(p) => Some(std::io::BufWriter::new(std::fs::File::create(p).with_context(|| format!("creating {}", p.display()))?)),
+        Some(p) => Some(NamedWriter { inner: std::io::BufWriter::new(std::fs::File::create(p).with_context(|| format!("creating {}", p.display()))?), path: p.clone() }),
         None => None,
     };
     let log: Option<&mut dyn Write> = log_file.as_mut().map(|f| f as &mut dyn Write);

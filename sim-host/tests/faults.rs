@@ -140,6 +140,26 @@ fn a_run_that_lost_a_sensor_says_so_and_exits_3() {
 }
 
 #[test]
+fn bad_arguments_and_an_unwritable_log_are_named() {
+    let dir = plan_dir().to_str().unwrap();
+    let cases: [(&[&str], &str); 3] = [
+        (&["--plan", dir, "--episodes", "5", "--deadline-ms", "0"], "--deadline-ms must be at least 1"),
+        (&["--plan", dir, "--episodes", "5", "--in-process", "--log", "/dev/full"], "/dev/full: No space left on device"),
+        (&["--plan", dir, "--episodes", "5", "--in-process", "--json"], "writing to standard output"),
+    ];
+    for (args, expected) in cases {
+        let mut c = sim_host();
+        c.args(args);
+        if args.contains(&"--json") {
+            c.stdout(std::fs::File::create("/dev/full").unwrap());
+        }
+        let out = c.output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success() && err.contains(expected) && !err.contains("panicked"), "{args:?}: {err}");
+    }
+}
+
+#[test]
 fn a_corrupt_blob_is_reported_before_any_episode() {
     let dir = copy_plan("corrupt");
     let blobs: Vec<PathBuf> = std::fs::read_dir(dir.join("blobs")).unwrap().map(|e| e.unwrap().path()).collect();

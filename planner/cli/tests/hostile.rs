@@ -157,6 +157,39 @@ const CASES: &[Case] = &[
         },
         expected: "checksum does not match",
     },
+    Case {
+        name: "start weights whose sum overflows",
+        run: || {
+            let text = String::from_utf8(imas2().args(["scenario", "export", "tiny"]).output().unwrap().stdout).unwrap();
+            let text = text.replace("weight = 2.0", "weight = 1e308").replace("weight = 1.0", "weight = 1e308");
+            let path = scratch("huge-weights").join("s.toml");
+            std::fs::write(&path, text).unwrap();
+            let mut c = imas2();
+            c.args(["scenario", "validate"]).arg(path);
+            c
+        },
+        expected: "start.cells[1].weight",
+    },
+    Case {
+        name: "--resume with another setting",
+        run: || {
+            let (_, mut c) = resume_copy("other-setting");
+            c.args(["--learning-rate", "0.5"]);
+            c
+        },
+        expected: "train.learning_rate was 0.0010000000474974513, now 0.5",
+    },
+    Case {
+        name: "--out names a file",
+        run: || {
+            let file = scratch("out-file").join("plan");
+            std::fs::write(&file, "").unwrap();
+            let mut c = imas2();
+            c.args(["plan", "--scenario", "tiny", "--k", "1", "--out"]).arg(file);
+            c
+        },
+        expected: "a file of that name exists",
+    },
 ];
 
 #[test]
