@@ -19,12 +19,16 @@ use shared::{Observation, ViewAction};
 /// each controller's action stream is seeded per episode from its sensor's
 /// stream.
 pub fn evaluate_controllers(model: &Model, blobs: &[(usize, Vec<u8>)], objective: Objective, samples: usize, seed: u64) -> Result<Evaluation> {
+    Ok(Evaluation::from_outcomes(model, objective, &controller_outcomes(model, blobs, objective, samples, seed)?))
+}
+
+/// The per-episode outcomes behind [`evaluate_controllers`], in episode order.
+pub fn controller_outcomes(model: &Model, blobs: &[(usize, Vec<u8>)], objective: Objective, samples: usize, seed: u64) -> Result<Vec<Outcome>> {
     let team = ControllerTeam::new(model, blobs)?;
-    let outcomes: Vec<Outcome> = (0..samples as u64)
+    (0..samples as u64)
         .into_par_iter()
         .map_init(|| (World::new(model, objective), team.clone()), |(world, team), e| world.run(team, seed, e, |_, _| ()))
-        .collect::<Result<_>>()?;
-    Ok(Evaluation::from_outcomes(model, objective, &outcomes))
+        .collect()
 }
 
 /// Distilled controllers as a [`Team`]: each is seeded by the first `u32` of

@@ -5,8 +5,9 @@
 //! 1. **Nodes.** Roll the LSTM out alone (its behaviour depends only on its own
 //!    history) over `rollouts` episodes and cluster the hidden states it visits
 //!    with k-means (k-means++ seeding from the given seed) into at most
-//!    `max_nodes` nodes. The start state is its own point mass, so it always
-//!    becomes a node: the initial node.
+//!    `max_nodes` nodes. Every rollout starts from the same state, whose
+//!    cluster is the initial node; k-means does not reserve that state a node
+//!    of its own, so later hidden states may share the initial node.
 //! 2. **Transitions.** For every node and every token (view taken, observation
 //!    received), run one LSTM step from the node's mean hidden and cell state
 //!    and take the nearest node: a next-node vector per token, defined for
@@ -32,10 +33,10 @@ use serde::{Deserialize, Serialize};
 use shared::blob::{encode, ControllerBody, PROBABILITY_ONE};
 use shared::model::Model;
 use shared::run::RunDir;
-use shared::world::{sensor_pose, Score};
+use shared::world::{derive_seed, sensor_pose, Estimate, Evaluation, Outcome, Score, SeedPurpose};
 use shared::{Observation, ViewAction};
 
-use crate::controllers::evaluate_controllers;
+use crate::controllers::controller_outcomes;
 use crate::lstm::{token, FrozenLstm, Lstm, ACTIONS};
 use crate::policy::SensingPolicy;
 use crate::rollout::{Pool, Rollout};
@@ -221,7 +222,7 @@ pub fn quantise(p: [f64; ViewAction::COUNT]) -> [u16; ViewAction::COUNT] {
 pub fn distill(model: &Model, sensor: usize, lstm: &Lstm, config: &DistillConfig) -> Fsc {
     let hd = lstm.shape().hidden;
     let n_obs = model.observation_count();
-    let v = visits(model, sensor, lstm, config.rollouts, config.seed);
+    let v = visits(model, sensor, lstm, config.rollouts, derive_seed(config.seed, SeedPurpose::DistillRollouts, 0));
     let n = v.next_token.len();
     let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
     let (centroids, assign) = kmeans(&v.hidden, hd, config.max_nodes.clamp(1, 255), &mut rng);
@@ -402,7 +403,8 @@ pub struct FidelityReport {
     pub sensors: Vec<SensorFidelity>,
     /// Episodes of the plan-level comparison.
     pub samples: usize,
-    /// Seed of the plan-level comparison (the same robot trajectories for both).
+    /// Seed of the plan-level comparison (the same robot trajectories for both; the clustering's
+    /// rollouts use a seed derived from the distillation's own, so none of these episodes).
     pub seed: u64,
     /// The plan with its LSTM policies.
     pub lstm: Score,
@@ -410,7 +412,7 @@ pub struct FidelityReport {
     pub fsc: Score,
     /// `fsc − lstm` entropy, bits.
     pub delta_entropy_bits: f64,
-    /// Standard error of the difference (the two runs share trajectories, so this is conservative).
+    /// Its paired standard error (per episode: the two runs share robot and sensor streams).
     pub delta_std_error: f64,
 }
 
@@ -434,21 +436,24 @@ pub fn distill_plan(dir: &std::path::Path, config: &DistillConfig, samples: usiz
         let rel = RunDir::blob_name(*id);
         shared::run::write_atomically(&run.blob(*id), &blob)?;
         // Held-out rollouts: another seed than the clustering's.
-        let actions = fidelity(&model, *sensor, lstm, fsc, config.rollouts.max(500), config.seed ^ 0x5eed_f00d);
+        let actions = fidelity(&model, *sensor, lstm, fsc, config.rollouts.max(500), derive_seed(config.seed, SeedPurpose::DistillFidelity, 0));
         sensors.push(SensorFidelity { sensor: *id, blob: rel, nodes: fsc.node_count, classes: fsc.class_count, bytes: blob.len(), actions });
         blobs.push((*sensor, blob));
     }
-    let lstm = crate::plan::evaluate_plan(&scenario, &policies, plan.objective, samples, seed)?;
-    let fsc = evaluate_controllers(&model, &blobs, plan.objective, samples, seed)?;
+    // The same episodes for both (robot and sensor streams), none of them the clustering's.
+    let lstm = crate::plan::plan_outcomes(&model, &policies, plan.objective, samples, seed)?;
+    let fsc = controller_outcomes(&model, &blobs, plan.objective, samples, seed)?;
+    let entropies = |o: &[Outcome]| o.iter().map(|x| x.entropy_bits).collect::<Vec<f64>>();
+    let delta = Estimate::paired_difference(&entropies(&fsc), &entropies(&lstm));
     let report = FidelityReport {
         config: *config,
         sensors,
         samples,
         seed,
-        delta_entropy_bits: fsc.entropy_bits - lstm.entropy_bits,
-        delta_std_error: (fsc.std_error.powi(2) + lstm.std_error.powi(2)).sqrt(),
-        lstm: (&lstm).into(),
-        fsc: (&fsc).into(),
+        delta_entropy_bits: delta.mean,
+        delta_std_error: delta.std_error,
+        lstm: (&Evaluation::from_outcomes(&model, plan.objective, &lstm)).into(),
+        fsc: (&Evaluation::from_outcomes(&model, plan.objective, &fsc)).into(),
     };
     run.write_json(&run.fidelity_json(), &report)?;
     Ok(report)

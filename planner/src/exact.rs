@@ -25,13 +25,15 @@ pub struct Exact {
     pub total_probability: f64,
     /// Number of leaves enumerated.
     pub leaves: usize,
+    /// Filter steps tried, impossible branches included: the work done.
+    pub steps: usize,
 }
 
 /// Why the enumeration stopped.
 #[derive(Debug, thiserror::Error)]
 pub enum ExactError {
-    /// More leaves than allowed.
-    #[error("more than {0} observation sequences: the scenario is too large to enumerate")]
+    /// More filter steps than allowed (impossible branches count: they cost as much to try).
+    #[error("more than {0} filter steps: the scenario and policies are too large to enumerate")]
     TooLarge(usize),
     /// A filter failure (a bug: enumerated observations are possible by construction).
     #[error(transparent)]
@@ -42,18 +44,19 @@ struct Walk<'a, 'm> {
     model: &'m Model,
     participants: &'a [Participant<'a>],
     objective: Objective,
-    max_leaves: usize,
+    max_steps: usize,
     result: Exact,
 }
 
-/// Enumerates exactly; gives up past `max_leaves` leaves.
-pub fn exact(model: &Model, participants: &[Participant<'_>], objective: Objective, max_leaves: usize) -> Result<Exact, ExactError> {
+/// Enumerates exactly; gives up as soon as it has tried `max_steps` filter
+/// steps (possible or not), so the work is bounded whatever the model.
+pub fn exact(model: &Model, participants: &[Participant<'_>], objective: Objective, max_steps: usize) -> Result<Exact, ExactError> {
     let mut walk = Walk {
         model,
         participants,
         objective,
-        max_leaves,
-        result: Exact { entropy_bits: 0.0, accuracy: 0.0, total_probability: 0.0, leaves: 0 },
+        max_steps,
+        result: Exact { entropy_bits: 0.0, accuracy: 0.0, total_probability: 0.0, leaves: 0, steps: 0 },
     };
     let memories = participants
         .iter()
@@ -72,9 +75,6 @@ impl<'m> Walk<'_, 'm> {
         if filter.steps() == self.model.horizon() {
             let mut filter = filter;
             self.result.leaves += 1;
-            if self.result.leaves > self.max_leaves {
-                return Err(ExactError::TooLarge(self.max_leaves));
-            }
             let h = self.objective.entropy_bits(&mut filter);
             let map = filter.map_type();
             self.result.entropy_bits += weight * h;
@@ -111,6 +111,10 @@ impl<'m> Walk<'_, 'm> {
                 let (action, p, observation) = opts[choice[k]];
                 action_probability *= p;
                 step.push(SensorObservation { sensor: self.participants[k].sensor, action, observation });
+            }
+            self.result.steps += 1;
+            if self.result.steps > self.max_steps {
+                return Err(ExactError::TooLarge(self.max_steps));
             }
             let mut next = filter.clone();
             match next.step(&step) {

@@ -27,7 +27,7 @@ use serde::{Deserialize, Serialize};
 use shared::model::Model;
 use shared::run::{write_atomically, RunDir};
 use shared::scenario::Scenario;
-use shared::world::{Evaluation, Objective};
+use shared::world::{Evaluation, Objective, Outcome};
 use shared::world::{derive_seed, SeedPurpose};
 
 use crate::lstm::Lstm;
@@ -514,10 +514,15 @@ pub fn load_plan(dir: &Path) -> Result<(PlanReport, Scenario, Vec<(u32, Lstm)>)>
 /// Evaluates a plan's policies on `samples` episodes of `seed`.
 pub fn evaluate_plan(scenario: &Scenario, policies: &[(u32, Lstm)], objective: Objective, samples: usize, seed: u64) -> Result<Evaluation> {
     let model = Model::new(scenario)?;
-    let pool = Pool::generate(&model, seed, &[], 0, samples);
+    Ok(Evaluation::from_outcomes(&model, objective, &plan_outcomes(&model, policies, objective, samples, seed)?))
+}
+
+/// The per-episode outcomes behind [`evaluate_plan`], in episode order.
+pub fn plan_outcomes(model: &Model, policies: &[(u32, Lstm)], objective: Objective, samples: usize, seed: u64) -> Result<Vec<Outcome>> {
+    let pool = Pool::generate(model, seed, &[], 0, samples);
     let with: Vec<(usize, &Lstm)> = policies
         .iter()
         .map(|(id, l)| Ok((model.sensor_index(*id).with_context(|| format!("the scenario has no sensor {id}"))?, l)))
         .collect::<Result<_>>()?;
-    Ok(Evaluation::from_outcomes(&model, objective, &evaluate_on_pool(&model, objective, &pool, &with)))
+    Ok(evaluate_on_pool(model, objective, &pool, &with))
 }

@@ -164,6 +164,10 @@ impl<'m> ForwardFilter<'m> {
                     let (to, p) = model.transitions(s);
                     for (&t, &p) in to.iter().zip(p) {
                         let w = a * p;
+                        // A product that underflows to zero contributes nothing (and 0 · log 0 would be NaN).
+                        if w == 0.0 {
+                            continue;
+                        }
                         self.scratch[t as usize] += w;
                         acc[t as usize] += w * (h[s] - w.log2());
                     }

@@ -86,6 +86,10 @@ pub enum SeedPurpose {
     Imitation = 7,
     /// A refinement step's training episodes (index: pass · 2^32 + position in the selection).
     Refine = 8,
+    /// The rollouts distillation clusters (its own seed, never the evaluation's episodes).
+    DistillRollouts = 9,
+    /// The held-out rollouts of distillation's per-sensor action fidelity.
+    DistillFidelity = 10,
 }
 
 /// A seed for `purpose`, derived from the user's seed (SplitMix64 mixing).
@@ -175,10 +179,10 @@ impl Objective {
     /// condition `holds` on the measured gains.
     pub fn certificate_statement(self, holds: bool) -> String {
         match (self, holds) {
-            (Objective::Trajectory, true) => "Theorem 1's condition holds on the measured gains: the selection achieves at least (1 - 1/e) of the optimal information gain I(X_e; Y)".into(),
-            (Objective::Trajectory, false) => "Theorem 1's condition fails on the measured gains: no (1 - 1/e) guarantee for this run".into(),
+            (Objective::Trajectory, true) => "Theorem 1's condition holds on the estimated gains (Monte-Carlo estimates, compared as points); a (1 - 1/e) guarantee would also need each round's policy to be the exact optimum, which policy-gradient training does not promise".into(),
+            (Objective::Trajectory, false) => "Theorem 1's condition fails on the estimated gains: no (1 - 1/e) guarantee for this run".into(),
             (Objective::Type, h) => std::format!(
-                "Theorem 1's condition {} on the measured gains, but the theorem assumes a submodular objective and I(Z; Y) is only approximately submodular (Lemma 5): no (1 - 1/e) guarantee follows for the type objective",
+                "Theorem 1's condition {} on the estimated gains, but the theorem assumes a submodular objective and I(Z; Y) is only approximately submodular (Lemma 5): no (1 - 1/e) guarantee follows for the type objective",
                 if h { "holds" } else { "fails" }
             ),
         }

@@ -73,6 +73,9 @@ struct ExactReport {
     sequences: usize,
 }
 
+/// Filter steps `--exact` may try before it refuses (a few seconds of work).
+const EXACT_MAX_STEPS: usize = 5_000_000;
+
 /// Runs `imas2 evaluate`.
 pub fn run(a: &EvaluateArgs) -> Result<ExitCode> {
     let c = &a.common;
@@ -81,6 +84,9 @@ pub fn run(a: &EvaluateArgs) -> Result<ExitCode> {
     }
     if let Some(dir) = &a.plan {
         let (plan, scenario, policies) = planner::plan::load_plan(dir)?;
+        if a.exact && a.controllers != Controllers::Lstm {
+            bail!("--exact with --plan enumerates the plan's LSTM policies only (--controllers lstm, the default)");
+        }
         let started = Instant::now();
         let evaluation = match a.controllers {
             Controllers::Lstm => planner::plan::evaluate_plan(&scenario, &policies, plan.objective, c.samples, c.seed)?,
@@ -98,6 +104,15 @@ pub fn run(a: &EvaluateArgs) -> Result<ExitCode> {
             Controllers::Fsc => "fsc",
             Controllers::LstmTorch => "lstm-torch",
         };
+        let exact = if a.exact {
+            let model = Model::new(&scenario)?;
+            let frozen: Vec<(usize, planner::lstm::FrozenLstm)> = policies.iter().map(|(id, l)| (model.sensor_index(*id).expect("load_plan checked the sensors"), planner::lstm::FrozenLstm::new(l.clone()))).collect();
+            let participants: Vec<Participant<'_>> = frozen.iter().map(|(sensor, p)| Participant { sensor: *sensor, policy: p }).collect();
+            let e = planner::exact::exact(&model, &participants, plan.objective, EXACT_MAX_STEPS)?;
+            Some(ExactReport { entropy_bits: e.entropy_bits, accuracy: e.accuracy, sequences: e.leaves })
+        } else {
+            None
+        };
         let report = EvaluateReport {
             scenario: &scenario.name,
             scenario_fingerprint: plan.scenario_fingerprint.clone(),
@@ -105,7 +120,7 @@ pub fn run(a: &EvaluateArgs) -> Result<ExitCode> {
             policies: ids.iter().map(|_| kind.to_string()).collect(),
             seed: c.seed,
             evaluation: &evaluation,
-            exact: None,
+            exact,
         };
         return print_evaluation(&report, c, elapsed);
     }
@@ -133,7 +148,7 @@ pub fn run(a: &EvaluateArgs) -> Result<ExitCode> {
     let evaluation = evaluate(&model, &participants, c.objective, c.samples, c.seed)?;
     let elapsed = started.elapsed();
     let exact = if a.exact {
-        let e = planner::exact::exact(&model, &participants, c.objective, 5_000_000)?;
+        let e = planner::exact::exact(&model, &participants, c.objective, EXACT_MAX_STEPS)?;
         Some(ExactReport { entropy_bits: e.entropy_bits, accuracy: e.accuracy, sequences: e.leaves })
     } else {
         None
