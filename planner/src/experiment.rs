@@ -14,7 +14,11 @@ use shared::scenario::builtin;
 use shared::world::Objective;
 
 use crate::baseline::{ipg, select, BaselineReport, Selector};
-use crate::plan::{plan, PlanConfig, PlanReport};
+use crate::lstm::Lstm;
+use crate::plan::{load_plan, plan, plan_outcomes, PlanConfig, PlanReport};
+use crate::weights;
+use shared::run::RunDir;
+use shared::world::{derive_seed, Estimate, Outcome, SeedPurpose};
 use crate::progress::Progress;
 use crate::train::{Backend, Estimator, TrainConfig};
 
@@ -109,6 +113,34 @@ pub struct StudyRow {
     pub paper_entropy_bits: Option<f64>,
 }
 
+/// IMAS² against one IPG baseline on the same final evaluation episodes.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct PairedComparison {
+    /// The baseline's set selector.
+    pub selector: String,
+    /// Its set.
+    pub set: Vec<u32>,
+    /// IMAS² entropy minus the baseline's, mean over the episodes, bits.
+    pub entropy_difference_bits: f64,
+    /// Paired standard error of that difference.
+    pub entropy_difference_std_error: f64,
+    /// IMAS² accuracy minus the baseline's.
+    pub accuracy_difference: f64,
+    /// Paired standard error of that difference.
+    pub accuracy_difference_std_error: f64,
+}
+
+/// `better`, `worse` or `inconclusive` for a difference where lower is better: beyond two standard errors or not.
+pub fn verdict(difference: f64, std_error: f64) -> &'static str {
+    if difference < -2.0 * std_error {
+        "better"
+    } else if difference > 2.0 * std_error {
+        "worse"
+    } else {
+        "inconclusive"
+    }
+}
+
 /// The whole experiment.
 #[derive(Clone, Debug, Serialize)]
 pub struct ExperimentReport {
@@ -120,6 +152,8 @@ pub struct ExperimentReport {
     pub table1_imas2: PlanReport,
     /// The three IPG baselines.
     pub table1_baselines: Vec<BaselineReport>,
+    /// IMAS² against each of them, paired on the final evaluation episodes.
+    pub table1_paired: Vec<PairedComparison>,
     /// The study.
     pub study: Vec<StudyRow>,
     /// Checks of the paper's trends, in words.
@@ -176,38 +210,70 @@ pub fn paper(out: &Path, budget: Budget, backend: Backend, seed: u64, progress: 
         }
     }
 
-    let trends = trends(&imas2, &baselines, &study);
+    let paired = paired_with_baselines(out, &stoch_large, &baselines, eval_samples, seed)?;
+    let trends = trends(&study, &paired);
     let markdown = markdown(budget, seed, &imas2, &baselines, &study, &trends);
-    let report = ExperimentReport { budget, seed, table1_imas2: imas2, table1_baselines: baselines, study, trends, markdown };
+    let report = ExperimentReport { budget, seed, table1_imas2: imas2, table1_baselines: baselines, table1_paired: paired, study, trends, markdown };
     write_atomically(&out.join("experiment.json"), serde_json::to_string_pretty(&report)?.as_bytes())?;
     write_atomically(&out.join("experiment.md"), report.markdown.as_bytes())?;
     Ok(report)
 }
 
-fn trends(imas2: &PlanReport, baselines: &[BaselineReport], study: &[StudyRow]) -> Vec<String> {
+/// Re-evaluates IMAS²'s and every baseline's policies on the final
+/// evaluation episodes (the very episodes of their reports) and pairs them.
+fn paired_with_baselines(out: &Path, scenario: &shared::scenario::Scenario, baselines: &[BaselineReport], eval_samples: usize, seed: u64) -> Result<Vec<PairedComparison>> {
+    let model = shared::model::Model::new(scenario)?;
+    let final_seed = derive_seed(seed, SeedPurpose::Final, 0);
+    let (plan, _, imas2) = load_plan(&out.join("table1/imas2"))?;
+    let ours = plan_outcomes(&model, &imas2, plan.objective, eval_samples, final_seed)?;
+    let entropies = |o: &[Outcome]| o.iter().map(|x| x.entropy_bits).collect::<Vec<f64>>();
+    let correct = |o: &[Outcome]| o.iter().map(|x| (x.true_type == x.map_type) as u8 as f64).collect::<Vec<f64>>();
+    baselines
+        .iter()
+        .map(|b| {
+            let dir = RunDir::new(out.join(format!("table1/ipg-{}", b.selector)));
+            let policies: Vec<(u32, Lstm)> = b.set.iter().map(|&id| Ok((id, weights::load(&dir.policy(id))?.0))).collect::<Result<_>>()?;
+            let theirs = plan_outcomes(&model, &policies, plan.objective, eval_samples, final_seed)?;
+            let h = Estimate::paired_difference(&entropies(&ours), &entropies(&theirs));
+            let a = Estimate::paired_difference(&correct(&ours), &correct(&theirs));
+            Ok(PairedComparison {
+                selector: b.selector.clone(),
+                set: b.set.clone(),
+                entropy_difference_bits: h.mean,
+                entropy_difference_std_error: h.std_error,
+                accuracy_difference: a.mean,
+                accuracy_difference_std_error: a.std_error,
+            })
+        })
+        .collect()
+}
+
+fn trends(study: &[StudyRow], paired: &[PairedComparison]) -> Vec<String> {
     let mut t = Vec::new();
     let yes = |b: bool| if b { "holds" } else { "DOES NOT HOLD" };
+    let in_runs = |n: usize| if n == study.len() { format!("holds in all {n} runs") } else { format!("holds in {n} of {} runs", study.len()) };
     let falls = study.iter().filter(|r| r.falls_every_round).count();
-    t.push(format!("entropy falls every round: {} ({falls} of {} runs)", yes(falls == study.len()), study.len()));
+    t.push(format!("entropy falls every round: {}", in_runs(falls)));
     let dim = study.iter().filter(|r| r.gains_non_increasing).count();
-    t.push(format!("gains diminish every round (Prop. 1): {} ({dim} of {} runs)", yes(dim == study.len()), study.len()));
+    t.push(format!("gains diminish every round (Prop. 1, point estimates): {}", in_runs(dim)));
     let get = |s: &str, setup: &str| study.iter().find(|r| r.scenario == s && r.setup == setup).map(|r| r.entropy_bits).unwrap_or(f64::NAN);
     let setups = ["3 of 5", "4 of 7", "5 of 9"];
     let large_lt_small = setups.iter().all(|s| get("paper-det-large", s) < get("paper-det-small", s) && get("paper-stoch-large", s) < get("paper-stoch-small", s));
     t.push(format!("large range < small range: {}", yes(large_lt_small)));
     let det_lt_stoch = setups.iter().all(|s| get("paper-det-small", s) < get("paper-stoch-small", s) && get("paper-det-large", s) < get("paper-stoch-large", s));
     t.push(format!("deterministic < stochastic: {}", yes(det_lt_stoch)));
-    for b in baselines {
-        let (de, da) = (imas2.evaluation.entropy_bits - b.evaluation.entropy_bits, imas2.evaluation.accuracy - b.evaluation.accuracy);
-        let se = (imas2.evaluation.std_error.powi(2) + b.evaluation.std_error.powi(2)).sqrt();
+    for p in paired {
         t.push(format!(
-            "IMAS² vs IPG on the {} set {:?}: entropy {:+.4} bits (± {:.4}), accuracy {:+.1} points: {}",
-            b.selector,
-            b.set,
-            de,
-            se,
-            100.0 * da,
-            yes(de < 0.0 && da > 0.0)
+            "IMAS² vs IPG on the {} set {:?}, paired on the same episodes: entropy {:+.4} ± {:.4} bits ({}), accuracy {:+.1} ± {:.1} points ({})",
+            p.selector,
+            p.set,
+            p.entropy_difference_bits,
+            p.entropy_difference_std_error,
+            verdict(p.entropy_difference_bits, p.entropy_difference_std_error),
+            100.0 * p.accuracy_difference,
+            100.0 * p.accuracy_difference_std_error,
+            // Higher accuracy is better: the verdict of the negated difference.
+            verdict(-p.accuracy_difference, p.accuracy_difference_std_error)
         ));
     }
     t
@@ -266,4 +332,18 @@ Times are ours on this machine (milliseconds), the paper's on an i7-12700 (secon
         let _ = writeln!(m, "- {t}");
     }
     m
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn verdicts_need_two_standard_errors() {
+        // The reviewer's example: a difference inside its standard error is no verdict.
+        assert_eq!(verdict(-0.0125, 0.0127), "inconclusive");
+        assert_eq!(verdict(-0.03, 0.01), "better");
+        assert_eq!(verdict(0.03, 0.01), "worse");
+        assert_eq!(verdict(0.0, 0.0), "inconclusive");
+    }
 }
