@@ -291,24 +291,32 @@ Times are ours on this machine (milliseconds), the paper's on an i7-12700 (secon
         train.iterations, train.samples, train.learning_rate, train.hidden
     );
     let _ = writeln!(m, "## Table 1: paper-stoch-large, 5 of 9\n");
-    let _ = writeln!(m, "| method | set | H(Z\\|Y) bits | accuracy | ms / iteration | paper: H | paper: accuracy | paper: s / iteration |");
-    let _ = writeln!(m, "|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(m, "| method | set | H(Z\\|Y) bits | accuracy | ms / iteration | policy-gradient iterations | training compute (s) | paper: H | paper: accuracy | paper: s / iteration |");
+    let _ = writeln!(m, "|---|---|---|---|---|---|---|---|---|---|");
     let e = &imas2.evaluation;
     let p = PAPER_TABLE1[0];
+    // Every candidate of every round is one training of N iterations.
+    let candidates: usize = imas2.rounds.iter().map(|r| r.candidates.len()).sum();
+    let compute: f64 = imas2.rounds.iter().flat_map(|r| &r.candidates).map(|c| c.ms_per_iteration * train.iterations as f64 / 1e3).sum();
     let _ = writeln!(
         m,
-        "| IMAS² | {:?} | {:.3} ± {:.3} | {:.1} % | {:.2} | {} | {:.1} % | {} |",
-        imas2.selected, e.entropy_bits, e.std_error, 100.0 * e.accuracy, imas2.ms_per_iteration, p.1, 100.0 * p.2, p.3
+        "| IMAS² | {:?} | {:.3} ± {:.3} | {:.1} % | {:.2} | {} ({candidates} trainings) | {compute:.1} | {} | {:.1} % | {} |",
+        imas2.selected, e.entropy_bits, e.std_error, 100.0 * e.accuracy, imas2.ms_per_iteration, candidates * train.iterations, p.1, 100.0 * p.2, p.3
     );
     for (b, p) in baselines.iter().zip(&PAPER_TABLE1[1..]) {
         let e = &b.evaluation;
         let _ = writeln!(
             m,
-            "| IPG, {} set | {:?} | {:.3} ± {:.3} | {:.1} % | {:.2} | {} | {:.1} % | {} |",
-            b.selector, b.set, e.entropy_bits, e.std_error, 100.0 * e.accuracy, b.ms_per_iteration, p.1, 100.0 * p.2, p.3
+            "| IPG, {} set | {:?} | {:.3} ± {:.3} | {:.1} % | {:.2} | {} (one joint training) | {:.1} | {} | {:.1} % | {} |",
+            b.selector, b.set, e.entropy_bits, e.std_error, 100.0 * e.accuracy, b.ms_per_iteration, train.iterations, b.ms_per_iteration * train.iterations as f64 / 1e3, p.1, 100.0 * p.2, p.3
         );
     }
-    let _ = writeln!(m, "\nIMAS²'s time is per candidate training iteration; IPG's per iteration of all five policies together.\n");
+    let _ = writeln!(
+        m,
+        "\nIMAS²'s time per iteration is one candidate's training iteration, IPG's one iteration of all five policies together: \
+compare the training compute (median time per iteration × iterations, summed over trainings), not the per-iteration times. \
+Times measured while other trainings ran in parallel on the same cores.\n"
+    );
     let _ = writeln!(m, "## Entropy vs number of sensors\n");
     let _ = writeln!(m, "| scenario | setup | selected | H after each round (bits) | final H(Z\\|Y) | accuracy | paper |");
     let _ = writeln!(m, "|---|---|---|---|---|---|---|");
