@@ -167,6 +167,10 @@ pub struct PlanReport {
     pub certificate: Certificate,
     /// The selected policies on fresh episodes.
     pub evaluation: Evaluation,
+    /// The same sensors' best static assignment, uniform, cycle, myopic and trained policies on the
+    /// final evaluation's episodes, with paired differences (absent in plans from earlier versions).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub comparison: Option<crate::untrained::StaticReport>,
     /// Selected policies' weights, relative to the plan directory.
     pub policies: Vec<PolicyFile>,
     /// Median ms per training iteration over all candidates (the only
@@ -329,6 +333,12 @@ pub fn plan(dir: &Path, scenario: &Scenario, config: &PlanConfig, resume: bool, 
     let final_pool = Pool::generate(&model, derive_seed(config.seed, SeedPurpose::Final, 0), &[], 0, config.eval_samples);
     let with: Vec<(usize, &Lstm)> = selected.iter().map(|(id, l)| (model.sensor_index(*id).expect("checked"), l)).collect();
     let evaluation = Evaluation::from_outcomes(&model, train.objective, &evaluate_on_pool(&model, train.objective, &final_pool, &with));
+    // The trained policies beside the untrained ones of the same sensors, on the final evaluation's episodes.
+    progress.start(0, "comparing with static, cycle, uniform and myopic policies");
+    let frozen: Vec<Box<dyn crate::policy::SensingPolicy>> = selected.iter().map(|(_, l)| Box::new(crate::lstm::FrozenLstm::new(l.clone())) as Box<dyn crate::policy::SensingPolicy>).collect();
+    let ids: Vec<u32> = selected.iter().map(|s| s.0).collect();
+    let comparison = crate::untrained::static_baseline(&model, &scenario.name, &ids, train.objective, config.eval_samples, config.eval_samples, config.seed, vec![("trained".into(), frozen)])?;
+    progress.finish();
     let report = PlanReport {
         format: "imas2-plan/1".into(),
         scenario: scenario.name.clone(),
@@ -343,6 +353,7 @@ pub fn plan(dir: &Path, scenario: &Scenario, config: &PlanConfig, resume: bool, 
         rounds,
         refinement,
         evaluation,
+        comparison: Some(comparison),
         policies,
         ms_per_iteration: median(&mut ms),
         wall_seconds: started.elapsed().as_secs_f64(),

@@ -49,6 +49,12 @@ pub struct Row {
     pub minus_myopic_bits: f64,
     /// Standard error of that paired difference.
     pub minus_myopic_std_error: f64,
+    /// Its entropy minus the first of the caller's policies' (a plan's trained ones), when there are any.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub minus_trained_bits: Option<f64>,
+    /// Standard error of that paired difference.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub minus_trained_std_error: Option<f64>,
 }
 
 /// `imas2 baseline static`.
@@ -157,11 +163,13 @@ pub fn static_baseline<'m>(
     }
     let entropies = |o: &[Outcome]| o.iter().map(|x| x.entropy_bits).collect::<Vec<f64>>();
     let (best, myopic) = (entropies(&scored[0].1), entropies(&scored[3].1));
+    let trained = scored.get(4).map(|s| entropies(&s.1));
     let rows = scored
         .into_iter()
         .map(|(name, o)| {
             let h = entropies(&o);
             let (s, m) = (Estimate::paired_difference(&h, &best), Estimate::paired_difference(&h, &myopic));
+            let t = trained.as_ref().map(|t| Estimate::paired_difference(&h, t));
             Row {
                 policy: name,
                 score: (&Evaluation::from_outcomes(model, objective, &o)).into(),
@@ -169,6 +177,8 @@ pub fn static_baseline<'m>(
                 minus_static_std_error: s.std_error,
                 minus_myopic_bits: m.mean,
                 minus_myopic_std_error: m.std_error,
+                minus_trained_bits: t.map(|t| t.mean),
+                minus_trained_std_error: t.map(|t| t.std_error),
             }
         })
         .collect();

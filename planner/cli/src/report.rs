@@ -332,6 +332,20 @@ th{{background:#f0f0f0}}td:first-child,th:first-child{{text-align:left}}img{{max
         let _ = writeln!(h, "<tr><td>{}</td><td>{}</td><td>{:.4}</td><td>{:.4}</td><td>{held_out}</td><td>{}</td></tr>", r.round, r.chosen, r.entropy_bits, r.gain_bits, all.join(", "));
     }
     let _ = writeln!(h, "</table><h2>Training curves</h2><p>Batch estimate of {what} per policy-gradient iteration (moving average), every candidate of every round; the chosen one is thicker. Median {:.2} ms per iteration.</p><img src='curves.svg' alt='training curves'>", plan.ms_per_iteration);
+    if let Some(c) = &plan.comparison {
+        let _ = writeln!(
+            h,
+            "<h2>Against untrained policies of the same sensors</h2><p>On the {} episodes of the final evaluation; differences are paired per episode. \
+The best static assignment was found by coordinate descent on {} other episodes.</p><table><tr><th>policy</th><th>{what} bits</th><th>accuracy</th><th>trained − this (bits)</th></tr>",
+            c.eval_samples, c.search_samples
+        );
+        for r in &c.rows {
+            let label = if r.policy == "best static" { format!("best static ({})", c.assignment.join(", ")) } else { r.policy.clone() };
+            let (d, se) = (r.minus_trained_bits.unwrap_or(0.0), r.minus_trained_std_error.unwrap_or(0.0));
+            let _ = writeln!(h, "<tr><td>{}</td><td>{:.4} ± {:.4}</td><td>{:.1} %</td><td>{:+.4} ± {:.4}</td></tr>", esc(&label), r.score.entropy_bits, r.score.std_error, 100.0 * r.score.accuracy, 0.0 - d, se);
+        }
+        let _ = writeln!(h, "</table>");
+    }
     let _ = writeln!(h, "<h2>Inference</h2><img src='confusion.svg' alt='confusion matrix'>");
     if let Some(sim) = &simulation {
         let _ = writeln!(

@@ -61,6 +61,15 @@ pub fn run(a: &PlanArgs) -> Result<ExitCode> {
         "final evaluation ({} episodes): {what} = {} ± {} bits, accuracy {:.1} %",
         e.samples, fmt4(e.entropy_bits), fmt4(e.std_error), 100.0 * e.accuracy
     );
+    if let Some(c) = &report.comparison {
+        outln!("the same sensors on the final evaluation's episodes (trained − this, paired):");
+        for r in &c.rows {
+            let label = if r.policy == "best static" { format!("best static [{}]", c.assignment.join(", ")) } else { r.policy.clone() };
+            let (d, se) = (r.minus_trained_bits.unwrap_or(0.0), r.minus_trained_std_error.unwrap_or(0.0));
+            // No difference prints as +0, not −0.
+            outln!("  {label:<48} {} ± {} bits   {:+.4} ± {:.4}", fmt4(r.score.entropy_bits), fmt4(r.score.std_error), 0.0 - d, se);
+        }
+    }
     outln!("{:.2} ms per iteration (median), {:.1} s wall; plan in {}", report.ms_per_iteration, report.wall_seconds, a.selection.out.display());
     Ok(ExitCode::SUCCESS)
 }
