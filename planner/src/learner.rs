@@ -55,9 +55,7 @@ impl Learner for NativeLearner {
         &self.rollout.record
     }
     fn descend(&mut self, w: &[f64]) {
-        dlogits(&self.rollout, w, &mut self.dlogits);
-        self.grad.fill(0.0);
-        self.lstm.backward(&self.rollout.trace, &self.rollout.table, &self.dlogits, &mut self.grad, &mut self.work);
+        self.gradient(w);
         self.adam.step(self.lstm.parameters_mut(), &self.grad);
     }
     fn network(&self) -> Lstm {
@@ -70,6 +68,15 @@ impl NativeLearner {
     pub fn new(lstm: Lstm, learning_rate: f32) -> NativeLearner {
         let n = lstm.parameters().len();
         NativeLearner { adam: Adam::new(n, learning_rate), lstm, rollout: Rollout::default(), work: BackwardWork::default(), grad: vec![0.0; n], dlogits: Vec::new() }
+    }
+
+    /// `∇ Σ_{t,b} w[t·batch + b] log π(a_t^b | history)` on the last batch, in the
+    /// parameters' layout, without an optimiser step (what [`Learner::descend`] descends along).
+    pub fn gradient(&mut self, w: &[f64]) -> &[f32] {
+        dlogits(&self.rollout, w, &mut self.dlogits);
+        self.grad.fill(0.0);
+        self.lstm.backward(&self.rollout.trace, &self.rollout.table, &self.dlogits, &mut self.grad, &mut self.work);
+        &self.grad
     }
 }
 

@@ -201,6 +201,19 @@ fn weights(estimator: Estimator, h: &[f64], before: &[f64], steps: usize) -> Vec
     (0..steps).flat_map(|_| per_episode.iter().copied()).collect()
 }
 
+/// The estimate of `∇ E[H(· | Y)]` with respect to `lstm`'s parameters that
+/// `config.estimator` makes from pool episodes `first..first + config.samples`
+/// (the candidate at model position `sensor` beside the pool's frozen sensors),
+/// without a step: what an iteration descends along, for checking.
+pub fn estimated_gradient(model: &Model, pool: &Pool, sensor: usize, config: &TrainConfig, lstm: &Lstm, first: usize) -> Vec<f32> {
+    let m = config.samples;
+    let mut learner = NativeLearner::new(lstm.clone(), config.learning_rate);
+    learner.act(model, sensor, pool.seed(), pool.episode_index(first)..pool.episode_index(first + m), &|b, t| pool.state(first + b, t));
+    let (mut filter, mut step, mut before) = (config.objective.filter(model), Vec::new(), Vec::new());
+    let h = score_batch(model, config.estimator, config.objective, pool, first, m, &[(sensor, learner.record())], &mut filter, &mut step, &mut before);
+    learner.gradient(&weights(config.estimator, &h, &before, model.horizon())).to_vec()
+}
+
 /// Scores batch episodes `first..first + m` of `pool` with `extra` beside the
 /// pooled sensors: the final objectives, and the objectives before each step
 /// when `estimator` needs them.
