@@ -122,19 +122,49 @@ pub struct Estimate {
     pub std_error: f64,
 }
 
-/// The check of Prop. 1 and Theorem 1 on the measured gains.
+/// A difference of two estimates on the same episodes, and its paired standard error.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Difference {
+    /// Mean, bits.
+    pub bits: f64,
+    /// Paired standard error.
+    pub std_error: f64,
+}
+
+impl From<shared::world::Estimate> for Difference {
+    fn from(e: shared::world::Estimate) -> Difference {
+        Difference { bits: e.mean, std_error: e.std_error }
+    }
+}
+
+/// The check of Prop. 1 and Theorem 1 on the estimated gains.
+///
+/// The gains are those of the held-out re-evaluations: every round's selection
+/// so far on one common set of episodes that chose nothing, so consecutive
+/// gains are paired differences and free of the selection's bias.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Certificate {
-    /// Prop. 1: `Δ_{i+1} ≤ Δ_i` for every round.
+    /// Prop. 1: `Δ_{i+1} ≤ Δ_i` for every round, on the point estimates.
     pub gains_non_increasing: bool,
     /// `(k + 1) / k`.
     pub ratio_bound: f64,
-    /// `Δ_i / Δ_{i+1}` for `i = 1 … k−1`.
+    /// `Δ_i / Δ_{i+1}` for `i = 1 … k−1`, on the point estimates.
     pub ratios: Vec<f64>,
-    /// Whether every gain is positive and every ratio within the bound.
+    /// Whether every gain is positive and every ratio within the bound, on the point estimates.
     pub holds: bool,
     /// What holding means for this objective.
     pub statement: String,
+    /// The held-out gains `Δ_i` with paired standard errors (absent in plans from earlier versions).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub held_out_gains: Vec<Difference>,
+    /// `Δ_{i+1} − Δ_i` with paired standard errors: Prop. 1 is violated beyond noise where one is more
+    /// than two standard errors above zero.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub gain_increases: Vec<Difference>,
+    /// Prop. 1 on the held-out gains: `violated` (some gain increases by more than two paired standard
+    /// errors), `inconclusive` (some increases, but within two standard errors) or `holds` (none increases).
+    #[serde(default, skip_serializing_if = "String::is_empty")]
+    pub non_increasing_verdict: String,
 }
 
 /// `plan.json`.
@@ -247,6 +277,8 @@ pub fn plan(dir: &Path, scenario: &Scenario, config: &PlanConfig, resume: bool, 
     let mut curves = String::from("round,sensor,iteration,entropy_bits\n");
     let prior = train.objective.prior_entropy_bits(&model);
     let mut previous = prior;
+    let held_out_pool = Pool::generate(&model, derive_seed(config.seed, SeedPurpose::HeldOut, 0), &[], 0, config.eval_samples);
+    let mut held_out_entropies: Vec<Vec<f64>> = Vec::new();
     let mut ms = Vec::new();
     for round in 1..=config.k {
         let frozen: Vec<(usize, &Lstm)> = selected.iter().map(|(id, l)| (model.sensor_index(*id).expect("checked"), l)).collect();
@@ -312,9 +344,11 @@ pub fn plan(dir: &Path, scenario: &Scenario, config: &PlanConfig, resume: bool, 
         let lstm = results.into_iter().nth(best).expect("best exists").2;
         selected.push((chosen.sensor, lstm));
         let held_out = {
-            let pool = Pool::generate(&model, derive_seed(config.seed, SeedPurpose::HeldOut, round as u64), &[], 0, config.eval_samples);
+            // One set of held-out episodes for every round, so that consecutive rounds pair.
             let with: Vec<(usize, &Lstm)> = selected.iter().map(|(id, l)| (model.sensor_index(*id).expect("checked"), l)).collect();
-            let e = Evaluation::from_outcomes(&model, train.objective, &evaluate_on_pool(&model, train.objective, &pool, &with));
+            let outcomes = evaluate_on_pool(&model, train.objective, &held_out_pool, &with);
+            let e = Evaluation::from_outcomes(&model, train.objective, &outcomes);
+            held_out_entropies.push(outcomes.iter().map(|o| o.entropy_bits).collect::<Vec<f64>>());
             Estimate { entropy_bits: e.entropy_bits, std_error: e.std_error }
         };
         rounds.push(Round { round, chosen: chosen.sensor, entropy_bits: chosen.entropy_bits, gain_bits: previous - chosen.entropy_bits, held_out: Some(held_out), candidates });
@@ -349,7 +383,7 @@ pub fn plan(dir: &Path, scenario: &Scenario, config: &PlanConfig, resume: bool, 
         config: config.clone(),
         selected: selected.iter().map(|s| s.0).collect(),
         prior_entropy_bits: prior,
-        certificate: certificate(&rounds, config.k, train.objective),
+        certificate: certificate(prior, &held_out_entropies, config.k, train.objective),
         rounds,
         refinement,
         evaluation,
@@ -491,14 +525,30 @@ fn prepare_dir(dir: &Path, scenario: &Scenario, config: &PlanConfig, resume: boo
     Ok(())
 }
 
-fn certificate(rounds: &[Round], k: usize, objective: Objective) -> Certificate {
-    let gains: Vec<f64> = rounds.iter().map(|r| r.gain_bits).collect();
+/// The certificate from the held-out entropies of every round's selection
+/// (`held_out[i][e]`: round `i + 1`, episode `e`, all rounds on the same
+/// episodes) and the exact prior.
+fn certificate(prior: f64, held_out: &[Vec<f64>], k: usize, objective: Objective) -> Certificate {
+    // Per episode, the gain of round i: the entropy before it minus after it.
+    let per_episode: Vec<Vec<f64>> = (0..held_out.len())
+        .map(|i| held_out[i].iter().enumerate().map(|(e, h)| if i == 0 { prior - h } else { held_out[i - 1][e] - h }).collect())
+        .collect();
+    let gains: Vec<Difference> = per_episode.iter().map(|g| shared::world::Estimate::of(g.iter().copied()).into()).collect();
+    let increases: Vec<Difference> = per_episode.windows(2).map(|w| shared::world::Estimate::paired_difference(&w[1], &w[0]).into()).collect();
+    let points: Vec<f64> = gains.iter().map(|g| g.bits).collect();
     let bound = (k as f64 + 1.0) / k as f64;
-    let ratios: Vec<f64> = gains.windows(2).map(|w| w[0] / w[1]).collect();
-    let non_increasing = gains.windows(2).all(|w| w[1] <= w[0]);
-    let holds = gains.iter().all(|&g| g > 0.0) && ratios.iter().all(|&r| r <= bound);
+    let ratios: Vec<f64> = points.windows(2).map(|w| w[0] / w[1]).collect();
+    let non_increasing = points.windows(2).all(|w| w[1] <= w[0]);
+    let holds = points.iter().all(|&g| g > 0.0) && ratios.iter().all(|&r| r <= bound);
+    let verdict = if increases.iter().any(|d| d.bits > 2.0 * d.std_error) {
+        "violated"
+    } else if increases.iter().any(|d| d.bits > 0.0) {
+        "inconclusive"
+    } else {
+        "holds"
+    };
     let statement = objective.certificate_statement(holds);
-    Certificate { gains_non_increasing: non_increasing, ratio_bound: bound, ratios, holds, statement }
+    Certificate { gains_non_increasing: non_increasing, ratio_bound: bound, ratios, holds, statement, held_out_gains: gains, gain_increases: increases, non_increasing_verdict: verdict.into() }
 }
 
 /// Reads a finished plan's report and scenario (checked against each other).

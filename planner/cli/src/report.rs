@@ -324,12 +324,16 @@ th{{background:#f0f0f0}}td:first-child,th:first-child{{text-align:left}}img{{max
         if cert.holds { "condition holds" } else { "condition fails" },
         esc(&cert.statement)
     );
-    let _ = writeln!(h, "<p>H is the winner's score on the round's evaluation episodes, the same for every candidate, so the smallest of several noisy scores; the held-out column evaluates the selection so far on other episodes.</p>");
-    let _ = writeln!(h, "<table><tr><th>round</th><th>chosen</th><th>H (bits)</th><th>gain (bits)</th><th>held out (bits)</th><th>every candidate: sensor H</th></tr>");
-    for r in &plan.rounds {
+    let _ = writeln!(h, "<p>H is the winner's score on the round's evaluation episodes, the same for every candidate, so the smallest of several noisy scores; the held-out columns evaluate the selection so far on other episodes, the same for every round, so that consecutive rounds pair.</p>");
+    if !cert.held_out_gains.is_empty() {
+        let _ = writeln!(h, "<p>Prop. 1 on the held-out gains (an increase beyond two paired standard errors violates it): <b>{}</b>.</p>", esc(&cert.non_increasing_verdict));
+    }
+    let _ = writeln!(h, "<table><tr><th>round</th><th>chosen</th><th>H (bits)</th><th>gain (bits)</th><th>held out (bits)</th><th>held-out gain (bits)</th><th>every candidate: sensor H</th></tr>");
+    for (i, r) in plan.rounds.iter().enumerate() {
         let all: Vec<String> = r.candidates.iter().map(|c| format!("{} {:.3}", c.sensor, c.entropy_bits)).collect();
         let held_out = r.held_out.map(|e| format!("{:.4} ± {:.4}", e.entropy_bits, e.std_error)).unwrap_or_else(|| "–".into());
-        let _ = writeln!(h, "<tr><td>{}</td><td>{}</td><td>{:.4}</td><td>{:.4}</td><td>{held_out}</td><td>{}</td></tr>", r.round, r.chosen, r.entropy_bits, r.gain_bits, all.join(", "));
+        let gain = cert.held_out_gains.get(i).map(|g| format!("{:.4} ± {:.4}", g.bits, g.std_error)).unwrap_or_else(|| "–".into());
+        let _ = writeln!(h, "<tr><td>{}</td><td>{}</td><td>{:.4}</td><td>{:.4}</td><td>{held_out}</td><td>{gain}</td><td>{}</td></tr>", r.round, r.chosen, r.entropy_bits, r.gain_bits, all.join(", "));
     }
     let _ = writeln!(h, "</table><h2>Training curves</h2><p>Batch estimate of {what} per policy-gradient iteration (moving average), every candidate of every round; the chosen one is thicker. Median {:.2} ms per iteration.</p><img src='curves.svg' alt='training curves'>", plan.ms_per_iteration);
     if let Some(c) = &plan.comparison {

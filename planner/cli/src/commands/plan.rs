@@ -55,7 +55,12 @@ pub fn run(a: &PlanArgs) -> Result<ExitCode> {
             if r.accepted { "kept" } else { "dropped (no better)" }
         );
     }
-    outln!("  certificate: {}", report.certificate.statement);
+    let cert = &report.certificate;
+    if !cert.held_out_gains.is_empty() {
+        let gains: Vec<String> = cert.held_out_gains.iter().map(|g| format!("{} ± {}", fmt4(g.bits), fmt4(g.std_error))).collect();
+        outln!("  held-out gains (common episodes, paired): {}; Prop. 1 (gains do not increase) on them: {}", gains.join(", "), cert.non_increasing_verdict);
+    }
+    outln!("  certificate: {}", cert.statement);
     let e = &report.evaluation;
     outln!(
         "final evaluation ({} episodes): {what} = {} ± {} bits, accuracy {:.1} %",
