@@ -49,16 +49,36 @@ pub fn resource_dirs() -> Vec<PathBuf> {
     vec![PathBuf::from("/dev/shm"), PathBuf::from(root)]
 }
 
-/// Removes files of this project left in `dir` by runs whose host process is
-/// gone (a crashed or killed earlier run). Returns how many were removed.
+/// Removes files of this project left anywhere under `dir` by runs whose
+/// host process is gone (a crashed or killed earlier run), and the
+/// directories below `dir`'s own subdirectories that this leaves empty
+/// (iceoryx2's `nodes/<id>/`). Returns how many files were removed.
 pub fn clean_stale(dir: &Path) -> usize {
+    remove_files(dir, 0, &|name| {
+        let Some(rest) = name.strip_prefix(PREFIX_STEM) else { return false };
+        rest.split('_').next().and_then(|p| p.parse::<u32>().ok()).is_some_and(|pid| !Path::new(&format!("/proc/{pid}")).exists())
+    })
+}
+
+/// Removes every file of the finished run with `prefix` from iceoryx2's
+/// directories (a clean run would otherwise leave its management files).
+pub fn remove_run_files(prefix: &str) -> usize {
+    resource_dirs().iter().map(|dir| remove_files(dir, 0, &|name| name.starts_with(prefix))).sum()
+}
+
+fn remove_files(dir: &Path, depth: usize, matches: &dyn Fn(&str) -> bool) -> usize {
     let Ok(entries) = std::fs::read_dir(dir) else { return 0 };
     let mut removed = 0;
     for e in entries.flatten() {
-        let name = e.file_name().to_string_lossy().into_owned();
-        let Some(rest) = name.strip_prefix(PREFIX_STEM) else { continue };
-        let Some(pid) = rest.split('_').next().and_then(|p| p.parse::<u32>().ok()) else { continue };
-        if !Path::new(&format!("/proc/{pid}")).exists() && std::fs::remove_file(e.path()).is_ok() {
+        let path = e.path();
+        let Ok(kind) = e.file_type() else { continue };
+        if kind.is_dir() {
+            removed += remove_files(&path, depth + 1, matches);
+            // `nodes/<id>/` emptied by this: gone too (never the top-level folders iceoryx2 expects).
+            if depth >= 1 && std::fs::read_dir(&path).is_ok_and(|mut d| d.next().is_none()) {
+                let _ = std::fs::remove_dir(&path);
+            }
+        } else if matches(&e.file_name().to_string_lossy()) && std::fs::remove_file(&path).is_ok() {
             removed += 1;
         }
     }
@@ -363,6 +383,13 @@ impl IpcLink {
                 let _ = c.wait();
             }
         }
+    }
+}
+
+impl IpcLink {
+    /// The run's iceoryx2 prefix (see [`remove_run_files`]).
+    pub fn prefix(&self) -> &str {
+        &self.prefix
     }
 }
 

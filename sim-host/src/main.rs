@@ -137,10 +137,15 @@ fn run(a: Args) -> Result<ExitCode> {
             }
         }
         let mut link = sim_host::ipc::IpcLink::start(&blobs, model.fingerprint(), &exe, Duration::from_millis(a.deadline_ms), a.restart)?;
+        eprintln!("host pid {}", std::process::id());
         for (k, pid) in link.pids().iter().enumerate() {
             eprintln!("node {k}: sensor {}, pid {}", plan.selected[k], pid.map(|p| p.to_string()).unwrap_or_else(|| "-".into()));
         }
-        run_link(&model, &sensors, &mut link, &plan, &a, log, "multi-process")?
+        let summary = run_link(&model, &sensors, &mut link, &plan, &a, log, "multi-process");
+        let prefix = link.prefix().to_string();
+        drop(link);
+        sim_host::ipc::remove_run_files(&prefix);
+        summary?
     };
     summary.cpu = cpu;
     if a.json {

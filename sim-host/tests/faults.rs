@@ -160,6 +160,31 @@ fn bad_arguments_and_an_unwritable_log_are_named() {
 }
 
 #[test]
+fn a_clean_run_leaves_no_file_behind() {
+    // Files of the run whose host had process id `pid`, anywhere under iceoryx2's directories.
+    let files_of = |pid: u32| -> usize {
+        let stem = format!("{}{pid}_", sim_host::ipc::PREFIX_STEM);
+        let (mut n, mut stack) = (0, sim_host::ipc::resource_dirs());
+        while let Some(d) = stack.pop() {
+            for e in std::fs::read_dir(&d).into_iter().flatten().flatten() {
+                if e.file_type().is_ok_and(|t| t.is_dir()) {
+                    stack.push(e.path());
+                } else if e.file_name().to_string_lossy().starts_with(&stem) {
+                    n += 1;
+                }
+            }
+        }
+        n
+    };
+    let dir = copy_plan("clean");
+    let out = sim_host().args(["--plan", dir.to_str().unwrap(), "--episodes", "5"]).output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    let host: u32 = stderr.lines().find_map(|l| l.strip_prefix("host pid ")).and_then(|p| p.trim().parse().ok()).expect("sim-host names its pid");
+    assert_eq!(files_of(host), 0, "files of the finished run remain");
+}
+
+#[test]
 fn a_corrupt_blob_is_reported_before_any_episode() {
     let dir = copy_plan("corrupt");
     let blobs: Vec<PathBuf> = std::fs::read_dir(dir.join("blobs")).unwrap().map(|e| e.unwrap().path()).collect();
@@ -214,8 +239,15 @@ fn stale_shared_memory_of_dead_runs_is_removed() {
     for f in [&dead, &alive, &other] {
         std::fs::write(f, b"x").unwrap();
     }
-    assert_eq!(sim_host::ipc::clean_stale(&dir), 1);
+    // Nested, as iceoryx2 keeps them: nodes/<id>/<prefix>….
+    let nested = dir.join("nodes/553793337627390204973367");
+    std::fs::create_dir_all(&nested).unwrap();
+    let dead_nested = nested.join("imas2_999999999_12_871510341450262565507571913015.port_tag");
+    std::fs::write(&dead_nested, b"x").unwrap();
+    assert_eq!(sim_host::ipc::clean_stale(&dir), 2);
     assert!(!dead.exists() && alive.exists() && other.exists());
+    assert!(!dead_nested.exists() && !nested.exists(), "the emptied node directory is gone");
+    assert!(dir.join("nodes").exists(), "top-level folders stay");
     let _ = std::fs::remove_dir_all(&dir);
 }
 
