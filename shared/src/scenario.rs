@@ -17,6 +17,9 @@ use serde::{Deserialize, Serialize};
 pub const MAX_GRID_SIDE: u16 = 200;
 /// Largest accepted horizon.
 pub const MAX_HORIZON: u32 = 1000;
+/// Largest number of candidate sensors: every sensor's views are tabulated
+/// over the whole grid (about 1.5 MB each on a 200 × 200 grid).
+pub const MAX_SENSORS: usize = 256;
 /// Radius of the `"small"` sensing range.
 pub const SMALL_RADIUS: u16 = 1;
 /// Radius of the `"large"` sensing range.
@@ -259,6 +262,9 @@ pub enum ScenarioError {
         /// The allowed range, in words.
         expected: &'static str,
     },
+    /// More candidate sensors than [`MAX_SENSORS`].
+    #[error("sensors: {0} sensors, more than the {MAX_SENSORS} a scenario may have")]
+    TooManySensors(usize),
     /// A list that must not be empty is.
     #[error("{field}: {why}")]
     Empty {
@@ -434,6 +440,9 @@ impl Scenario {
         }
         if (sum - 1.0).abs() > 1e-9 {
             return Err(ScenarioError::PriorSum { sum });
+        }
+        if self.sensors.len() > MAX_SENSORS {
+            return Err(ScenarioError::TooManySensors(self.sensors.len()));
         }
         for (i, s) in self.sensors.iter().enumerate() {
             if let Some(first) = self.sensors[..i].iter().position(|o| o.id == s.id) {

@@ -154,3 +154,18 @@ fn unreachable_goals() {
     assert!(matches!(e, ScenarioError::GoalUnreachable { type_index: 0, .. }), "{e:?}");
     assert!(m.contains("types[0].goal") && m.contains("'north'") && m.contains("[3, 0]"), "{m}");
 }
+
+#[test]
+fn too_many_sensors_and_overflowing_start_weights() {
+    let mut s = builtin("tiny").unwrap();
+    let first = s.sensors[0].clone();
+    s.sensors = (0..=shared::scenario::MAX_SENSORS as u32).map(|id| shared::scenario::Sensor { id, ..first.clone() }).collect();
+    let e = s.validate().unwrap_err();
+    assert!(matches!(e, ScenarioError::TooManySensors(257)), "{e}");
+    assert!(e.to_string().contains("257 sensors, more than the 256"), "{e}");
+    let (e, m) = message(edited("weight = 2.0", "weight = 1e308").and_then(|s| {
+        let text = s.to_toml().replace("weight = 1.0", "weight = 1e308");
+        Scenario::from_toml(&text)
+    }));
+    assert!(matches!(e, ScenarioError::OutOfRange { .. }) && m.contains("start.cells[1].weight"), "{m}");
+}
