@@ -33,7 +33,7 @@ use shared::world::{derive_seed, SeedPurpose};
 use crate::lstm::Lstm;
 use crate::progress::Progress;
 use crate::rollout::{evaluate_on_pool, Pool};
-use crate::train::{median, train_candidate, train_from, TrainConfig};
+use crate::train::{median, starting_network, train_from, TrainConfig};
 use crate::weights::{self, WeightsInfo};
 
 /// Everything that determines a plan's result.
@@ -90,6 +90,10 @@ pub struct CandidateScore {
     pub final_training_entropy_bits: f64,
     /// Median wall time of one training iteration, ms (not deterministic).
     pub ms_per_iteration: f64,
+    /// Whether the warm start (the imitated network) scored better on the round's evaluation episodes
+    /// than the policy gradient's result and was kept instead (absent when false).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub kept_warm_start: bool,
 }
 
 /// One greedy round.
@@ -307,9 +311,17 @@ pub fn plan(dir: &Path, scenario: &Scenario, config: &PlanConfig, resume: bool, 
                 }
                 let sensor = model.sensor_index(c).expect("checked");
                 let pool = train_pool.as_ref().expect("generated when a checkpoint is missing");
-                let trained = train_candidate(&model, pool, sensor, &train, derive_seed(config.seed, SeedPurpose::Init, round as u64), &|| progress.advance(1));
-                let outcomes = evaluate_on_pool(&model, train.objective, &eval_pool, &[(sensor, &trained.lstm)]);
-                let e = Evaluation::from_outcomes(&model, train.objective, &outcomes);
+                let start = starting_network(&model, &train, sensor, derive_seed(config.seed, SeedPurpose::Init, round as u64));
+                let mut trained = train_from(&model, pool, sensor, &train, start.clone(), &|| progress.advance(1));
+                let mut e = Evaluation::from_outcomes(&model, train.objective, &evaluate_on_pool(&model, train.objective, &eval_pool, &[(sensor, &trained.lstm)]));
+                // The policy gradient must not lose what the warm start knew: keep the better of the two.
+                let mut kept_warm_start = false;
+                if train.imitate_myopic > 0 {
+                    let before = Evaluation::from_outcomes(&model, train.objective, &evaluate_on_pool(&model, train.objective, &eval_pool, &[(sensor, &start)]));
+                    if before.entropy_bits < e.entropy_bits {
+                        (trained.lstm, e, kept_warm_start) = (start, before, true);
+                    }
+                }
                 let tail = (trained.curve.len() / 10).max(1);
                 let score = CandidateScore {
                     sensor: c,
@@ -318,6 +330,7 @@ pub fn plan(dir: &Path, scenario: &Scenario, config: &PlanConfig, resume: bool, 
                     accuracy: e.accuracy,
                     final_training_entropy_bits: trained.curve[trained.curve.len() - tail..].iter().sum::<f64>() / tail as f64,
                     ms_per_iteration: trained.ms_per_iteration,
+                    kept_warm_start,
                 };
                 let info = WeightsInfo { sensor: c, scenario_fingerprint: model.fingerprint(), shape: trained.lstm.shape() };
                 weights::save(&weights_path, &trained.lstm, &info)?;
