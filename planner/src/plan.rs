@@ -314,9 +314,9 @@ pub fn plan(dir: &Path, scenario: &Scenario, config: &PlanConfig, resume: bool, 
                 let start = starting_network(&model, &train, sensor, derive_seed(config.seed, SeedPurpose::Init, round as u64));
                 let mut trained = train_from(&model, pool, sensor, &train, start.clone(), &|| progress.advance(1));
                 let mut e = Evaluation::from_outcomes(&model, train.objective, &evaluate_on_pool(&model, train.objective, &eval_pool, &[(sensor, &trained.lstm)]));
-                // The policy gradient must not lose what the warm start knew: keep the better of the two.
+                // Asked for: the policy gradient must not lose what the warm start knew; keep the better of the two.
                 let mut kept_warm_start = false;
-                if train.imitate_myopic > 0 {
+                if train.imitate_myopic > 0 && train.keep_warm_start {
                     let before = Evaluation::from_outcomes(&model, train.objective, &evaluate_on_pool(&model, train.objective, &eval_pool, &[(sensor, &start)]));
                     if before.entropy_bits < e.entropy_bits {
                         (trained.lstm, e, kept_warm_start) = (start, before, true);

@@ -123,6 +123,10 @@ pub struct TrainConfig {
     /// gradient, each on `samples` episodes of its own; 0: start from the random initial network.
     #[serde(default, skip_serializing_if = "is_zero")]
     pub imitate_myopic: usize,
+    /// After a warm start, keep the imitated network instead of the policy gradient's result when it
+    /// scores better on the evaluation episodes (`imas2 plan --keep-warm-start`).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub keep_warm_start: bool,
 }
 
 fn is_zero(n: &usize) -> bool {
@@ -132,7 +136,7 @@ fn is_zero(n: &usize) -> bool {
 impl TrainConfig {
     /// The paper's settings: N = 1000, M = 100, lr = 0.001, widths 64.
     pub fn paper(objective: Objective, estimator: Estimator) -> TrainConfig {
-        TrainConfig { iterations: 1000, samples: 100, learning_rate: 1e-3, estimator, objective, embedding: 64, hidden: 64, backend: Backend::Native, imitate_myopic: 0 }
+        TrainConfig { iterations: 1000, samples: 100, learning_rate: 1e-3, estimator, objective, embedding: 64, hidden: 64, backend: Backend::Native, imitate_myopic: 0, keep_warm_start: false }
     }
 
     /// An error naming the command-line option of the first setting no

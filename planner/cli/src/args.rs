@@ -106,6 +106,11 @@ pub struct TrainArgs {
     /// (each on --samples episodes of its own); 0 starts from the random initial network, as the paper does.
     #[arg(long, default_value_t = planner::experiment::DEFAULT_IMITATION)]
     pub imitate_myopic: usize,
+    /// With a warm start, keep a candidate's imitated network when it scores better on the evaluation
+    /// episodes than the policy gradient's result (helps on the deterministic worlds, hurts on
+    /// paper-stoch-large: docs/results/policy-quality.md).
+    #[arg(long)]
+    pub keep_warm_start: bool,
     /// Episodes scoring each trained candidate, and in the final evaluation.
     #[arg(long, default_value_t = 2000)]
     pub eval_samples: usize,
@@ -135,6 +140,7 @@ impl TrainArgs {
             hidden: self.hidden,
             backend: self.backend.backend()?,
             imitate_myopic: self.imitate_myopic,
+            keep_warm_start: self.keep_warm_start,
         })
     }
 }
