@@ -11,14 +11,30 @@ use shared::filter::FilterError;
 use shared::model::Model;
 use shared::world::{Evaluation, Objective, Outcome, World};
 
+use crate::progress::{Progress, Quiet};
 use crate::team::{Participant, PolicyTeam};
 
 /// Runs episodes `0..samples` of `seed` with `participants` and scores each, in parallel, in order.
 pub fn outcomes(model: &Model, participants: &[Participant<'_>], objective: Objective, samples: usize, seed: u64) -> Result<Vec<Outcome>, FilterError> {
-    (0..samples as u64)
+    outcomes_reporting(model, participants, objective, samples, seed, &Quiet)
+}
+
+/// [`outcomes`], advancing `progress` by one per episode (one phase of `samples` units).
+pub fn outcomes_reporting(model: &Model, participants: &[Participant<'_>], objective: Objective, samples: usize, seed: u64, progress: &dyn Progress) -> Result<Vec<Outcome>, FilterError> {
+    progress.start(samples as u64, &format!("{samples} episodes"));
+    let outcomes = (0..samples as u64)
         .into_par_iter()
-        .map_init(|| (World::new(model, objective), PolicyTeam::new(participants)), |(world, team), i| world.run(team, seed, i, |_, _| ()))
-        .collect()
+        .map_init(
+            || (World::new(model, objective), PolicyTeam::new(participants)),
+            |(world, team), i| {
+                let o = world.run(team, seed, i, |_, _| ());
+                progress.advance(1);
+                o
+            },
+        )
+        .collect();
+    progress.finish();
+    outcomes
 }
 
 /// Estimates the objective of `participants` on `samples` episodes of `seed`.

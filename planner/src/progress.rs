@@ -5,7 +5,8 @@
 ///
 /// A job is a sequence of phases: [`start`](Self::start), any number of
 /// [`set_message`](Self::set_message) and [`advance`](Self::advance), then
-/// [`finish`](Self::finish). The units are policy-gradient iterations.
+/// [`finish`](Self::finish). The units are policy-gradient iterations, or
+/// episodes for an evaluation.
 pub trait Progress: Sync {
     /// A new phase of `total` units, labelled `message`.
     fn start(&self, total: u64, message: &str);

@@ -22,7 +22,7 @@ impl Progress for Bar {
         self.bar.reset_eta();
         self.bar.reset_elapsed();
         self.bar.set_style(
-            ProgressStyle::with_template("{msg} [{bar:30}] {human_pos}/{human_len} iterations, {elapsed} elapsed, ETA {eta}")
+            ProgressStyle::with_template("{msg} [{bar:30}] {human_pos}/{human_len}, {elapsed} elapsed, ETA {eta}")
                 .expect("valid template")
                 .progress_chars("=> "),
         );

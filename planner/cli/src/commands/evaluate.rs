@@ -8,7 +8,6 @@ use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use planner::evaluate::evaluate;
 use planner::policies::PolicySpec;
 use planner::policy::SensingPolicy;
 use planner::scenarios::{load, parse_sensor_ids};
@@ -145,7 +144,9 @@ pub fn run(a: &EvaluateArgs) -> Result<ExitCode> {
         .map(|(&id, p)| Participant { sensor: model.sensor_index(id).expect("checked ids"), policy: p.as_ref() })
         .collect();
     let started = Instant::now();
-    let evaluation = evaluate(&model, &participants, c.objective, c.samples, c.seed)?;
+    // A bar on stderr when it is a terminal (indicatif draws nothing otherwise): long evaluations show their ETA.
+    let outcomes = planner::evaluate::outcomes_reporting(&model, &participants, c.objective, c.samples, c.seed, crate::progress::reporter(false).as_ref())?;
+    let evaluation = Evaluation::from_outcomes(&model, c.objective, &outcomes);
     let elapsed = started.elapsed();
     let exact = if a.exact {
         let e = planner::exact::exact(&model, &participants, c.objective, EXACT_MAX_STEPS)?;
