@@ -64,12 +64,22 @@ fn ipg_and_brute_force_run_end_to_end() {
     let r = ipg(Some(&out.join("ipg")), &s, &[2, 4], "fixed", &config, 400, 1, &Quiet).unwrap();
     assert_eq!(r.curve.len(), 20);
     assert!(out.join("ipg/baseline.json").exists() && out.join("ipg/policies/sensor-4.safetensors").exists());
-    assert!(r.evaluation.entropy_bits < 1.0);
+    // The saved policies are the evaluated ones: re-evaluated from their files on the same final episodes,
+    // they give the report's numbers exactly.
+    let model = Model::new(&s).unwrap();
+    let policies: Vec<(u32, planner::lstm::Lstm)> = [2u32, 4].iter().map(|&id| (id, planner::weights::load(&out.join(format!("ipg/policies/sensor-{id}.safetensors"))).unwrap().0)).collect();
+    let final_seed = shared::world::derive_seed(1, shared::world::SeedPurpose::Final, 0);
+    let again = shared::world::Evaluation::from_outcomes(&model, Objective::Type, &planner::plan::plan_outcomes(&model, &policies, Objective::Type, 400, final_seed).unwrap());
+    assert_eq!(again, r.evaluation);
     let bf = brute_force(&out.join("bf"), &s, &[2, 4, 6], 2, &config, 400, 1, &Quiet).unwrap();
     assert_eq!(bf.sets.len(), 3);
     let best = bf.sets.iter().map(|x| x.score.entropy_bits).fold(f64::INFINITY, f64::min);
     assert_eq!(bf.best_entropy_bits, best);
     assert!(bf.greedy_to_optimum_ratio > 0.0 && bf.greedy_to_optimum_ratio <= 1.0 + 1e-12);
+    // The greedy side of the comparison is the plan brute force ran, read back from its own plan.json.
+    let greedy: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("bf/imas2/plan.json")).unwrap()).unwrap();
+    assert_eq!(greedy["evaluation"]["entropy_bits"].as_f64().unwrap(), bf.greedy_entropy_bits);
+    assert_eq!(greedy["selected"], serde_json::json!(bf.greedy_set));
     assert_eq!(bf.greedy_set.len(), 2);
     let _ = std::fs::remove_dir_all(&out);
 }
