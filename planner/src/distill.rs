@@ -443,8 +443,7 @@ pub fn distill_plan(dir: &std::path::Path, config: &DistillConfig, samples: usiz
     // The same episodes for both (robot and sensor streams), none of them the clustering's.
     let lstm = crate::plan::plan_outcomes(&model, &policies, plan.objective, samples, seed)?;
     let fsc = controller_outcomes(&model, &blobs, plan.objective, samples, seed)?;
-    let entropies = |o: &[Outcome]| o.iter().map(|x| x.entropy_bits).collect::<Vec<f64>>();
-    let delta = Estimate::paired_difference(&entropies(&fsc), &entropies(&lstm));
+    let delta = Estimate::paired_difference(&Outcome::entropies(&fsc), &Outcome::entropies(&lstm));
     let report = FidelityReport {
         config: *config,
         sensors,

@@ -226,7 +226,6 @@ fn paired_with_baselines(out: &Path, scenario: &shared::scenario::Scenario, base
     let final_seed = derive_seed(seed, SeedPurpose::Final, 0);
     let (plan, _, imas2) = load_plan(&out.join("table1/imas2"))?;
     let ours = plan_outcomes(&model, &imas2, plan.objective, eval_samples, final_seed)?;
-    let entropies = |o: &[Outcome]| o.iter().map(|x| x.entropy_bits).collect::<Vec<f64>>();
     let correct = |o: &[Outcome]| o.iter().map(|x| (x.true_type == x.map_type) as u8 as f64).collect::<Vec<f64>>();
     baselines
         .iter()
@@ -234,7 +233,7 @@ fn paired_with_baselines(out: &Path, scenario: &shared::scenario::Scenario, base
             let dir = RunDir::new(out.join(format!("table1/ipg-{}", b.selector)));
             let policies: Vec<(u32, Lstm)> = b.set.iter().map(|&id| Ok((id, weights::load(&dir.policy(id))?.0))).collect::<Result<_>>()?;
             let theirs = plan_outcomes(&model, &policies, plan.objective, eval_samples, final_seed)?;
-            let h = Estimate::paired_difference(&entropies(&ours), &entropies(&theirs));
+            let h = Estimate::paired_difference(&Outcome::entropies(&ours), &Outcome::entropies(&theirs));
             let a = Estimate::paired_difference(&correct(&ours), &correct(&theirs));
             Ok(PairedComparison {
                 selector: b.selector.clone(),

@@ -312,23 +312,25 @@ pub fn plan(dir: &Path, scenario: &Scenario, config: &PlanConfig, resume: bool, 
                 let sensor = model.sensor_index(c).expect("checked");
                 let pool = train_pool.as_ref().expect("generated when a checkpoint is missing");
                 let start = starting_network(&model, &train, sensor, derive_seed(config.seed, SeedPurpose::Init, round as u64));
-                let mut trained = train_from(&model, pool, sensor, &train, start.clone(), &|| progress.advance(1));
+                let keep = train.imitate_myopic > 0 && train.keep_warm_start;
+                // The start is only needed again when it may be kept.
+                let kept_start = keep.then(|| start.clone());
+                let mut trained = train_from(&model, pool, sensor, &train, start, &|| progress.advance(1));
                 let mut e = Evaluation::from_outcomes(&model, train.objective, &evaluate_on_pool(&model, train.objective, &eval_pool, &[(sensor, &trained.lstm)]));
                 // Asked for: the policy gradient must not lose what the warm start knew; keep the better of the two.
                 let mut kept_warm_start = false;
-                if train.imitate_myopic > 0 && train.keep_warm_start {
+                if let Some(start) = kept_start {
                     let before = Evaluation::from_outcomes(&model, train.objective, &evaluate_on_pool(&model, train.objective, &eval_pool, &[(sensor, &start)]));
                     if before.entropy_bits < e.entropy_bits {
                         (trained.lstm, e, kept_warm_start) = (start, before, true);
                     }
                 }
-                let tail = (trained.curve.len() / 10).max(1);
                 let score = CandidateScore {
                     sensor: c,
                     entropy_bits: e.entropy_bits,
                     std_error: e.std_error,
                     accuracy: e.accuracy,
-                    final_training_entropy_bits: trained.curve[trained.curve.len() - tail..].iter().sum::<f64>() / tail as f64,
+                    final_training_entropy_bits: trained.final_training_entropy_bits(),
                     ms_per_iteration: trained.ms_per_iteration,
                     kept_warm_start,
                 };
@@ -451,14 +453,13 @@ fn refine(model: &Model, run: &RunDir, config: &PlanConfig, selected: &mut [(u32
             let eval_pool = Pool::generate(model, eval_seed, &others, 0, config.eval_samples);
             let mean = |lstm: &Lstm| Evaluation::from_outcomes(model, train.objective, &evaluate_on_pool(model, train.objective, &eval_pool, &[(sensor, lstm)])).entropy_bits;
             let (before_bits, after_bits) = (mean(&selected[i].1), mean(&trained.lstm));
-            let tail = (trained.curve.len() / 10).max(1);
             let step = RefineStep {
                 pass,
                 sensor: id,
                 before_bits,
                 after_bits,
                 accepted: after_bits < before_bits,
-                final_training_entropy_bits: trained.curve[trained.curve.len() - tail..].iter().sum::<f64>() / tail as f64,
+                final_training_entropy_bits: trained.final_training_entropy_bits(),
             };
             if step.accepted {
                 selected[i].1 = trained.lstm;

@@ -173,6 +173,14 @@ pub struct Trained {
     pub ms_per_iteration: f64,
 }
 
+impl Trained {
+    /// Mean batch estimate over the last 10 % of the iterations (at least one), bits.
+    pub fn final_training_entropy_bits(&self) -> f64 {
+        let tail = (self.curve.len() / 10).max(1);
+        self.curve[self.curve.len().saturating_sub(tail)..].iter().sum::<f64>() / tail as f64
+    }
+}
+
 /// Weights of the score-function terms, one per step and episode
 /// (step-major, `steps · M`): `∂Ĥ/∂ log π(a_t^b | history)`.
 ///

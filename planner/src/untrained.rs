@@ -161,13 +161,12 @@ pub fn static_baseline<'m>(
         let o = score_of(model, &policies, &sensors, objective, eval_samples, fresh)?;
         scored.push((name, o));
     }
-    let entropies = |o: &[Outcome]| o.iter().map(|x| x.entropy_bits).collect::<Vec<f64>>();
-    let (best, myopic) = (entropies(&scored[0].1), entropies(&scored[3].1));
-    let trained = scored.get(4).map(|s| entropies(&s.1));
+    let (best, myopic) = (Outcome::entropies(&scored[0].1), Outcome::entropies(&scored[3].1));
+    let trained = scored.get(4).map(|s| Outcome::entropies(&s.1));
     let rows = scored
         .into_iter()
         .map(|(name, o)| {
-            let h = entropies(&o);
+            let h = Outcome::entropies(&o);
             let (s, m) = (Estimate::paired_difference(&h, &best), Estimate::paired_difference(&h, &myopic));
             let t = trained.as_ref().map(|t| Estimate::paired_difference(&h, t));
             Row {

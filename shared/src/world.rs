@@ -213,6 +213,13 @@ pub struct Outcome {
     pub map_type: usize,
 }
 
+impl Outcome {
+    /// Each outcome's entropy, in order: the per-episode values that paired differences compare.
+    pub fn entropies(outcomes: &[Outcome]) -> Vec<f64> {
+        outcomes.iter().map(|o| o.entropy_bits).collect()
+    }
+}
+
 /// A Monte-Carlo estimate: the mean of `samples` values and its standard
 /// error (sample standard deviation / √samples; 0 for fewer than two).
 #[derive(Clone, Copy, Debug, PartialEq)]
