@@ -57,9 +57,26 @@ pub enum BlobError {
         /// The value.
         value: usize,
     },
-    /// The pose is impossible: zero cell size, sensor off the grid, or an
-    /// `observation_count` other than `width · height + 1`.
-    BadPose,
+    /// The pose's `cell_size_mm` is zero.
+    ZeroCellSize,
+    /// The sensor's cell is not on its grid.
+    SensorOffGrid {
+        /// `cell_x`.
+        x: u16,
+        /// `cell_y`.
+        y: u16,
+        /// `grid_width`.
+        width: u16,
+        /// `grid_height`.
+        height: u16,
+    },
+    /// `observation_count` is not `grid_width · grid_height + 1` (null plus one symbol per cell).
+    ObservationCount {
+        /// `grid_width · grid_height + 1`.
+        expected: usize,
+        /// `observation_count`.
+        found: u16,
+    },
     /// A table has the wrong number of bytes.
     TableSize {
         /// Which table.
@@ -117,7 +134,9 @@ impl fmt::Display for BlobError {
             BlobError::Malformed => write!(f, "body (byte {HEADER_LEN} on) is not a controller body"),
             BlobError::TrailingBytes { count, offset } => write!(f, "{count} trailing bytes at byte {offset}"),
             BlobError::BadCount { field, value } => write!(f, "{field} is {value}, outside 1..=255"),
-            BlobError::BadPose => write!(f, "pose: zero cell size, sensor off the grid, or observation_count other than width*height+1"),
+            BlobError::ZeroCellSize => write!(f, "pose.cell_size_mm is 0"),
+            BlobError::SensorOffGrid { x, y, width, height } => write!(f, "pose: sensor cell ({x}, {y}) is off its {width}x{height} grid"),
+            BlobError::ObservationCount { expected, found } => write!(f, "observation_count is {found}, expected grid_width*grid_height+1 = {expected}"),
             BlobError::TableSize { table, expected, found } => write!(f, "{table:?} table has {found} bytes, expected {expected}"),
             BlobError::ClassOutOfRange { entry, value } => write!(f, "classes[{entry}] = {value} is not below class_count"),
             BlobError::NodeOutOfRange { entry: Some(e), value } => write!(f, "transitions[{e}] = {value} is not below node_count"),
@@ -194,17 +213,23 @@ fn validate(b: &ControllerBody<'_>) -> Result<(), BlobError> {
         return Err(BlobError::BadCount { field: "class_count", value: classes });
     }
     let p = &b.pose;
-    let cells = (p.grid_width as usize).checked_mul(p.grid_height as usize).ok_or(BlobError::BadPose)?;
-    if p.cell_size_mm == 0 || p.cell_x >= p.grid_width || p.cell_y >= p.grid_height || cells.checked_add(1) != Some(b.observation_count as usize) {
-        return Err(BlobError::BadPose);
+    if p.cell_size_mm == 0 {
+        return Err(BlobError::ZeroCellSize);
+    }
+    if p.cell_x >= p.grid_width || p.cell_y >= p.grid_height {
+        return Err(BlobError::SensorOffGrid { x: p.cell_x, y: p.cell_y, width: p.grid_width, height: p.grid_height });
+    }
+    // Both factors are u16, so the product and its successor fit in a usize of 32 bits or more.
+    let expected = (p.grid_width as usize).saturating_mul(p.grid_height as usize).saturating_add(1);
+    if expected != b.observation_count as usize {
+        return Err(BlobError::ObservationCount { expected, found: b.observation_count });
     }
     let sizes = [
-        (Table::Classes, b.classes.len(), (b.observation_count as usize).checked_mul(ViewAction::COUNT)),
-        (Table::Transitions, b.transitions.len(), nodes.checked_mul(classes)),
-        (Table::Probabilities, b.probabilities.len(), nodes.checked_mul(PROBABILITY_ROW_LEN)),
+        (Table::Classes, b.classes.len(), (b.observation_count as usize).saturating_mul(ViewAction::COUNT)),
+        (Table::Transitions, b.transitions.len(), nodes.saturating_mul(classes)),
+        (Table::Probabilities, b.probabilities.len(), nodes.saturating_mul(PROBABILITY_ROW_LEN)),
     ];
     for (table, found, expected) in sizes {
-        let expected = expected.ok_or(BlobError::BadPose)?;
         if found != expected {
             return Err(BlobError::TableSize { table, expected, found });
         }

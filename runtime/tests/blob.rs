@@ -108,9 +108,11 @@ fn every_error_class() {
     let with = |f: &dyn Fn(&mut ControllerBody<'_>)| refused(&t, f);
     assert_eq!(with(&|b| b.node_count = 0), BlobError::BadCount { field: "node_count", value: 0 });
     assert_eq!(with(&|b| b.class_count = 0), BlobError::BadCount { field: "class_count", value: 0 });
-    assert_eq!(with(&|b| b.pose.cell_size_mm = 0), BlobError::BadPose);
-    assert_eq!(with(&|b| b.pose.cell_x = 10), BlobError::BadPose);
-    assert_eq!(with(&|b| b.observation_count = 100), BlobError::BadPose);
+    assert_eq!(with(&|b| b.pose.cell_size_mm = 0), BlobError::ZeroCellSize);
+    assert!(matches!(with(&|b| b.pose.cell_x = 10), BlobError::SensorOffGrid { x: 10, .. }));
+    assert!(matches!(with(&|b| b.pose.cell_y = 200), BlobError::SensorOffGrid { y: 200, .. }));
+    assert_eq!(with(&|b| b.observation_count = 100), BlobError::ObservationCount { expected: 101, found: 100 });
+    assert_eq!(with(&|b| b.pose.cell_x = 10).to_string(), "pose: sensor cell (10, 4) is off its 10x10 grid");
     assert_eq!(refused(&t, |b| b.classes = &b.classes[1..]), BlobError::TableSize { table: Table::Classes, expected: 404, found: 403 });
     assert_eq!(refused(&t, |b| b.transitions = &b.transitions[..5]), BlobError::TableSize { table: Table::Transitions, expected: 6, found: 5 });
     assert_eq!(refused(&t, |b| b.probabilities = &b.probabilities[..16]), BlobError::TableSize { table: Table::Probabilities, expected: 24, found: 16 });
