@@ -17,7 +17,7 @@ use shared::world::{Evaluation, Score};
 use shared::world::{derive_seed, SeedPurpose};
 
 use crate::lstm::Lstm;
-use crate::plan::{plan, PlanConfig};
+use crate::plan::{plan, PlanConfig, Schedule};
 use crate::progress::Progress;
 use crate::rollout::{evaluate_on_pool, Pool};
 use crate::train::{train_independent, TrainConfig};
@@ -253,7 +253,7 @@ pub fn brute_force(
     let greedy = plan(
         &out.join("imas2"),
         scenario,
-        &PlanConfig { candidates: candidates.to_vec(), k, train: *config, eval_samples, seed, refine: 0 },
+        &PlanConfig { candidates: candidates.to_vec(), k, train: *config, eval_samples, seed, refine: 0, schedule: Schedule::Full },
         true,
         progress,
     )?;

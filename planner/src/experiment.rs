@@ -15,7 +15,7 @@ use shared::world::Objective;
 
 use crate::baseline::{ipg, select, BaselineReport, Selector};
 use crate::lstm::Lstm;
-use crate::plan::{load_plan, plan, plan_outcomes, PlanConfig, PlanReport};
+use crate::plan::{load_plan, plan, plan_outcomes, PlanConfig, PlanReport, Schedule};
 use crate::weights;
 use shared::run::RunDir;
 use shared::world::{derive_seed, Estimate, Outcome, SeedPurpose};
@@ -169,7 +169,7 @@ pub fn paper(out: &Path, budget: Budget, backend: Backend, seed: u64, progress: 
     let train = TrainConfig { backend, ..train };
     let all: Vec<u32> = (0..9).collect();
     let stoch_large = builtin("paper-stoch-large").expect("built-in");
-    let config = |candidates: Vec<u32>, k| PlanConfig { candidates, k, train, eval_samples, seed, refine: 0 };
+    let config = |candidates: Vec<u32>, k| PlanConfig { candidates, k, train, eval_samples, seed, refine: 0, schedule: Schedule::Full };
 
     let imas2 = plan(&out.join("table1/imas2"), &stoch_large, &config(all.clone(), 5), true, progress)?;
     // The paper's fixed set, then every selector (the rows of Table 1, in order).

@@ -25,6 +25,7 @@ pub mod exact;
 pub mod experiment;
 pub mod fastmath;
 pub mod graph;
+pub mod halving;
 pub mod learner;
 pub mod lstm;
 pub mod myopic;

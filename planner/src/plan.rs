@@ -52,6 +52,37 @@ pub struct PlanConfig {
     /// Passes of block-coordinate refinement after the greedy selection (0: none, as the paper).
     #[serde(default, skip_serializing_if = "is_zero")]
     pub refine: usize,
+    /// How each round spends its training.
+    #[serde(default, skip_serializing_if = "Schedule::is_full")]
+    pub schedule: Schedule,
+}
+
+/// How a greedy round spends its training (`imas2 plan --schedule`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Schedule {
+    /// The paper's: every remaining candidate trained for the full `N` iterations from a fresh start.
+    #[default]
+    Full,
+    /// Successive halving with warm starts: see [`crate::halving`].
+    Halving,
+}
+
+impl Schedule {
+    /// Every schedule.
+    pub const ALL: [Schedule; 2] = [Schedule::Full, Schedule::Halving];
+
+    /// The name in files and on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Schedule::Full => "full",
+            Schedule::Halving => "halving",
+        }
+    }
+
+    fn is_full(&self) -> bool {
+        *self == Schedule::Full
+    }
 }
 
 fn is_zero(n: &usize) -> bool {
@@ -94,6 +125,33 @@ pub struct CandidateScore {
     /// than the policy gradient's result and was kept instead (absent when false).
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub kept_warm_start: bool,
+    /// Policy-gradient iterations it had this round (absent: the full `N`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub iterations: Option<usize>,
+    /// Its scores at the cuts of a halving race it passed or left at (absent under the full schedule).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub cuts: Vec<CutScore>,
+    /// Why it left a halving race before the end (absent for a finalist). A candidate that left is never
+    /// chosen: its score is that of a shorter training.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dropped: Option<String>,
+}
+
+/// A candidate's score at one cut of a halving race, on the round's evaluation episodes.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CutScore {
+    /// Policy-gradient iterations it had at the cut.
+    pub iteration: usize,
+    /// Joint objective with the frozen sensors, bits.
+    pub entropy_bits: f64,
+    /// Its standard error.
+    pub std_error: f64,
+    /// The leader at the cut: the candidate with the lowest objective.
+    pub leader: u32,
+    /// This candidate's objective minus the leader's, on the same episodes, bits.
+    pub minus_leader_bits: f64,
+    /// Its paired standard error.
+    pub minus_leader_std_error: f64,
 }
 
 /// One greedy round.
@@ -214,6 +272,15 @@ pub struct PlanReport {
     pub wall_seconds: f64,
 }
 
+impl PlanReport {
+    /// Policy-gradient iterations of every candidate of every round and of every refinement step
+    /// (imitation excluded).
+    pub fn policy_gradient_iterations(&self) -> usize {
+        let n = self.config.train.iterations;
+        self.rounds.iter().flat_map(|r| &r.candidates).map(|c| c.iterations.unwrap_or(n)).sum::<usize>() + self.refinement.len() * n
+    }
+}
+
 /// Where a selected policy is stored.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct PolicyFile {
@@ -273,7 +340,7 @@ pub fn plan(dir: &Path, scenario: &Scenario, config: &PlanConfig, resume: bool, 
     let n_train = train.iterations * train.samples;
     let eval_seed = derive_seed(config.seed, SeedPurpose::Eval, 0);
 
-    let total: u64 = (0..config.k).map(|i| ((config.candidates.len() - i) * train.iterations) as u64).sum::<u64>() + (config.refine * config.k * train.iterations) as u64;
+    let total: u64 = (0..config.k).map(|i| round_iterations_bound(config, config.candidates.len() - i)).sum::<u64>() + (config.refine * config.k * train.iterations) as u64;
     progress.start(total, "");
 
     let mut selected: Vec<(u32, Lstm)> = Vec::new();
@@ -284,6 +351,8 @@ pub fn plan(dir: &Path, scenario: &Scenario, config: &PlanConfig, resume: bool, 
     let held_out_pool = Pool::generate(&model, derive_seed(config.seed, SeedPurpose::HeldOut, 0), &[], 0, config.eval_samples);
     let mut held_out_entropies: Vec<Vec<f64>> = Vec::new();
     let mut ms = Vec::new();
+    // Every candidate's network at the end of the previous round (the halving schedule's warm starts).
+    let mut last_round: Vec<(u32, Lstm)> = Vec::new();
     for round in 1..=config.k {
         let frozen: Vec<(usize, &Lstm)> = selected.iter().map(|(id, l)| (model.sensor_index(*id).expect("checked"), l)).collect();
         let remaining: Vec<u32> = config.candidates.iter().copied().filter(|c| !selected.iter().any(|s| s.0 == *c)).collect();
@@ -292,59 +361,18 @@ pub fn plan(dir: &Path, scenario: &Scenario, config: &PlanConfig, resume: bool, 
         let all_done = remaining.iter().all(|&c| run.checkpoint(round, c).1.exists());
         let train_pool = if all_done { None } else { Some(Pool::generate(&model, derive_seed(config.seed, SeedPurpose::Train, round as u64), &frozen, 0, n_train)) };
         let eval_pool = Pool::generate(&model, eval_seed, &frozen, 0, config.eval_samples);
-        let results: Vec<(CandidateScore, Vec<f64>, Lstm)> = remaining
-            .par_iter()
-            .map(|&c| -> Result<(CandidateScore, Vec<f64>, Lstm)> {
-                let (weights_path, json_path) = run.checkpoint(round, c);
-                if json_path.exists() {
-                    let (cp, lstm): (Checkpoint, Lstm) = read_checkpoint(
-                        &weights_path,
-                        &json_path,
-                        &model,
-                        c,
-                        |cp: &Checkpoint| cp.round == round && cp.score.sensor == c,
-                        |cp| cp.checksum,
-                        |cp| serde_json::json!([cp.round, cp.score, cp.curve]),
-                    )?;
-                    progress.advance(train.iterations as u64);
-                    return Ok((cp.score, cp.curve, lstm));
-                }
-                let sensor = model.sensor_index(c).expect("checked");
-                let pool = train_pool.as_ref().expect("generated when a checkpoint is missing");
-                let start = starting_network(&model, &train, sensor, derive_seed(config.seed, SeedPurpose::Init, round as u64));
-                let keep = train.imitate_myopic > 0 && train.keep_warm_start;
-                // The start is only needed again when it may be kept.
-                let kept_start = keep.then(|| start.clone());
-                let mut trained = train_from(&model, pool, sensor, &train, start, &|| progress.advance(1));
-                let mut e = Evaluation::from_outcomes(&model, train.objective, &evaluate_on_pool(&model, train.objective, &eval_pool, &[(sensor, &trained.lstm)]));
-                // Asked for: the policy gradient must not lose what the warm start knew; keep the better of the two.
-                let mut kept_warm_start = false;
-                if let Some(start) = kept_start {
-                    let before = Evaluation::from_outcomes(&model, train.objective, &evaluate_on_pool(&model, train.objective, &eval_pool, &[(sensor, &start)]));
-                    if before.entropy_bits < e.entropy_bits {
-                        (trained.lstm, e, kept_warm_start) = (start, before, true);
-                    }
-                }
-                let score = CandidateScore {
-                    sensor: c,
-                    entropy_bits: e.entropy_bits,
-                    std_error: e.std_error,
-                    accuracy: e.accuracy,
-                    final_training_entropy_bits: trained.final_training_entropy_bits(),
-                    ms_per_iteration: trained.ms_per_iteration,
-                    kept_warm_start,
-                };
-                let info = WeightsInfo { sensor: c, scenario_fingerprint: model.fingerprint(), shape: trained.lstm.shape() };
-                weights::save(&weights_path, &trained.lstm, &info)?;
-                let sum = checksum(&std::fs::read(&weights_path)?, &serde_json::json!([round, score, trained.curve]))?;
-                let cp = Checkpoint { round, score: score.clone(), curve: trained.curve.clone(), checksum: sum };
-                write_atomically(&json_path, &serde_json::to_vec(&cp)?)?;
-                Ok((score, trained.curve, trained.lstm))
-            })
-            .collect::<Result<_>>()?;
+        let context = RoundContext { model: &model, run: &run, config, round, eval_pool: &eval_pool, train_pool: train_pool.as_ref(), progress };
+        let results = match config.schedule {
+            Schedule::Full => full_round(&context, &remaining)?,
+            Schedule::Halving => crate::halving::race(&context, &remaining, &last_round)?,
+        };
+        let done: u64 = results.iter().map(|r| r.0.iterations.unwrap_or(train.iterations) as u64).sum();
+        // The bar's total assumed the most a race can train.
+        progress.advance(round_iterations_bound(config, remaining.len()).saturating_sub(done));
         let best = results
             .iter()
             .enumerate()
+            .filter(|r| r.1 .0.dropped.is_none())
             .min_by(|a, b| a.1 .0.entropy_bits.total_cmp(&b.1 .0.entropy_bits).then(a.1 .0.sensor.cmp(&b.1 .0.sensor)))
             .map(|(i, _)| i)
             .expect("at least one candidate remains");
@@ -356,8 +384,8 @@ pub fn plan(dir: &Path, scenario: &Scenario, config: &PlanConfig, resume: bool, 
         }
         let chosen = results[best].0.clone();
         let candidates = results.iter().map(|r| r.0.clone()).collect();
-        let lstm = results.into_iter().nth(best).expect("best exists").2;
-        selected.push((chosen.sensor, lstm));
+        last_round = results.into_iter().map(|r| (r.0.sensor, r.2)).collect();
+        selected.push((chosen.sensor, last_round[best].1.clone()));
         let held_out = {
             // One set of held-out episodes for every round, so that consecutive rounds pair.
             let with: Vec<(usize, &Lstm)> = selected.iter().map(|(id, l)| (model.sensor_index(*id).expect("checked"), l)).collect();
@@ -409,6 +437,123 @@ pub fn plan(dir: &Path, scenario: &Scenario, config: &PlanConfig, resume: bool, 
     };
     write_atomically(&run.plan_json(), serde_json::to_string_pretty(&report)?.as_bytes())?;
     Ok(report)
+}
+
+/// What every candidate of one round shares.
+pub(crate) struct RoundContext<'a> {
+    pub model: &'a Model,
+    pub run: &'a RunDir,
+    pub config: &'a PlanConfig,
+    /// 1-based round.
+    pub round: usize,
+    /// Episodes scoring every candidate (the frozen sensors recorded).
+    pub eval_pool: &'a Pool,
+    /// The round's training episodes; `None` when every candidate has its checkpoint.
+    pub train_pool: Option<&'a Pool>,
+    pub progress: &'a dyn Progress,
+}
+
+/// A candidate's result in one round: its score, training curve and network.
+pub(crate) type CandidateResult = (CandidateScore, Vec<f64>, Lstm);
+
+impl RoundContext<'_> {
+    /// The training episodes.
+    ///
+    /// # Panics
+    /// If the round was started without them (every checkpoint was there).
+    pub fn train_pool(&self) -> &Pool {
+        self.train_pool.expect("generated when a checkpoint is missing")
+    }
+
+    /// The network a candidate starts the round from without a warm start.
+    pub fn starting_network(&self, sensor: usize) -> Lstm {
+        starting_network(self.model, &self.config.train, sensor, derive_seed(self.config.seed, SeedPurpose::Init, self.round as u64))
+    }
+
+    /// `lstm` as the candidate at model position `sensor`, scored on the evaluation episodes.
+    pub fn score(&self, sensor: usize, lstm: &Lstm) -> Vec<Outcome> {
+        evaluate_on_pool(self.model, self.config.train.objective, self.eval_pool, &[(sensor, lstm)])
+    }
+
+    /// The candidate's checkpoint of this round, if one is there (refused when it does not check).
+    pub fn read_checkpoint(&self, sensor: u32) -> Result<Option<CandidateResult>> {
+        let (weights_path, json_path) = self.run.checkpoint(self.round, sensor);
+        if !json_path.exists() {
+            return Ok(None);
+        }
+        let round = self.round;
+        let (cp, lstm): (Checkpoint, Lstm) = read_checkpoint(
+            &weights_path,
+            &json_path,
+            self.model,
+            sensor,
+            |cp: &Checkpoint| cp.round == round && cp.score.sensor == sensor,
+            |cp| cp.checksum,
+            |cp| serde_json::json!([cp.round, cp.score, cp.curve]),
+        )?;
+        Ok(Some((cp.score, cp.curve, lstm)))
+    }
+
+    /// Writes a finished candidate's checkpoint: its weights, then its record.
+    pub fn write_checkpoint(&self, score: &CandidateScore, curve: &[f64], lstm: &Lstm) -> Result<()> {
+        let (weights_path, json_path) = self.run.checkpoint(self.round, score.sensor);
+        let info = WeightsInfo { sensor: score.sensor, scenario_fingerprint: self.model.fingerprint(), shape: lstm.shape() };
+        weights::save(&weights_path, lstm, &info)?;
+        let sum = checksum(&std::fs::read(&weights_path)?, &serde_json::json!([self.round, score, curve]))?;
+        let cp = Checkpoint { round: self.round, score: score.clone(), curve: curve.to_vec(), checksum: sum };
+        Ok(write_atomically(&json_path, &serde_json::to_vec(&cp)?)?)
+    }
+}
+
+/// The most policy-gradient iterations a round of `candidates` can train under `config`'s schedule.
+fn round_iterations_bound(config: &PlanConfig, candidates: usize) -> u64 {
+    match config.schedule {
+        Schedule::Full => (candidates * config.train.iterations) as u64,
+        Schedule::Halving => crate::halving::iterations_bound(config.train.iterations, candidates) as u64,
+    }
+}
+
+/// The paper's round: every candidate trained for `N` iterations from a fresh start.
+fn full_round(context: &RoundContext<'_>, remaining: &[u32]) -> Result<Vec<CandidateResult>> {
+    let (model, train, progress) = (context.model, context.config.train, context.progress);
+    remaining
+        .par_iter()
+        .map(|&c| -> Result<CandidateResult> {
+            if let Some(done) = context.read_checkpoint(c)? {
+                progress.advance(train.iterations as u64);
+                return Ok(done);
+            }
+            let sensor = model.sensor_index(c).expect("checked");
+            let start = context.starting_network(sensor);
+            let keep = train.imitate_myopic > 0 && train.keep_warm_start;
+            // The start is only needed again when it may be kept.
+            let kept_start = keep.then(|| start.clone());
+            let mut trained = train_from(model, context.train_pool(), sensor, &train, start, &|| progress.advance(1));
+            let mut e = Evaluation::from_outcomes(model, train.objective, &context.score(sensor, &trained.lstm));
+            // Asked for: the policy gradient must not lose what the warm start knew; keep the better of the two.
+            let mut kept_warm_start = false;
+            if let Some(start) = kept_start {
+                let before = Evaluation::from_outcomes(model, train.objective, &context.score(sensor, &start));
+                if before.entropy_bits < e.entropy_bits {
+                    (trained.lstm, e, kept_warm_start) = (start, before, true);
+                }
+            }
+            let score = CandidateScore {
+                sensor: c,
+                entropy_bits: e.entropy_bits,
+                std_error: e.std_error,
+                accuracy: e.accuracy,
+                final_training_entropy_bits: trained.final_training_entropy_bits(),
+                ms_per_iteration: trained.ms_per_iteration,
+                kept_warm_start,
+                iterations: None,
+                cuts: Vec::new(),
+                dropped: None,
+            };
+            context.write_checkpoint(&score, &trained.curve, &trained.lstm)?;
+            Ok((score, trained.curve, trained.lstm))
+        })
+        .collect()
 }
 
 /// A refinement step's record, written after the kept weights; `checksum` as in [`Checkpoint`].
@@ -488,6 +633,9 @@ fn check_config(model: &Model, config: &PlanConfig) -> Result<()> {
     }
     if config.eval_samples < 2 {
         bail!("--eval-samples must be at least 2");
+    }
+    if config.schedule == Schedule::Halving && config.train.keep_warm_start {
+        bail!("--keep-warm-start applies to --schedule full only (a halving race warm-starts from the previous round instead)");
     }
     config.train.check().map_err(anyhow::Error::msg)
 }

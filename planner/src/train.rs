@@ -275,7 +275,7 @@ pub fn imitate(model: &Model, lstm: Lstm, teacher: &dyn SensingPolicy, sensor: u
 /// # Panics
 /// If the backend is a torch one and this build lacks the `torch` feature
 /// (callers check with [`Backend::check`] first).
-pub fn learner(lstm: Lstm, config: &TrainConfig) -> Box<dyn Learner> {
+pub fn learner(lstm: Lstm, config: &TrainConfig) -> Box<dyn Learner + Send> {
     match config.backend {
         Backend::Native => Box::new(NativeLearner::new(lstm, config.learning_rate)),
         #[cfg(feature = "torch")]
@@ -293,7 +293,7 @@ pub struct CandidateTrainer<'a> {
     pool: &'a Pool,
     sensor: usize,
     config: TrainConfig,
-    learner: Box<dyn Learner>,
+    learner: Box<dyn Learner + Send>,
     filter: ForwardFilter<'a>,
     step: Vec<SensorObservation>,
     before: Vec<f64>,
@@ -371,7 +371,7 @@ pub fn train_from(model: &Model, pool: &Pool, sensor: usize, config: &TrainConfi
 pub fn train_independent(model: &Model, robot: &Pool, sensors: &[usize], config: &TrainConfig, init_seed: u64, progress: &(dyn Fn() + Sync)) -> Vec<Trained> {
     let m = config.samples;
     assert!(robot.len() >= config.iterations * m && robot.sensors().is_empty());
-    let mut learners: Vec<Box<dyn Learner>> = sensors.iter().map(|&s| learner(starting_network(model, config, s, init_seed), config)).collect();
+    let mut learners: Vec<Box<dyn Learner + Send>> = sensors.iter().map(|&s| learner(starting_network(model, config, s, init_seed), config)).collect();
     let (mut filter, mut step, mut before) = (config.objective.filter(model), Vec::new(), Vec::new());
     let mut curve = Vec::with_capacity(config.iterations);
     let mut times = Vec::with_capacity(config.iterations);

@@ -156,6 +156,12 @@ impl RunDir {
         (dir.join(format!("sensor-{sensor}.safetensors")), dir.join(format!("sensor-{sensor}.json")))
     }
 
+    /// `checkpoints/round-<round>/cut-<cut>.json`: the decision a halving
+    /// race took at its 0-based cut `cut` (`imas2 plan --schedule halving`).
+    pub fn race_cut(&self, round: usize, cut: usize) -> PathBuf {
+        self.root.join("checkpoints").join(format!("round-{round}")).join(format!("cut-{cut}.json"))
+    }
+
     /// `checkpoints/refine-<pass>/sensor-<id>.{safetensors,json}`: one
     /// refined policy's weights and record (the record is written last).
     pub fn refine_checkpoint(&self, pass: usize, sensor: u32) -> (PathBuf, PathBuf) {

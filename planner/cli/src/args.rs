@@ -8,6 +8,7 @@ use clap::Args;
 use planner::baseline::Selector;
 use planner::experiment::Budget;
 use planner::scenarios::{load, parse_sensor_ids};
+use planner::plan::Schedule;
 use planner::train::{Backend, Estimator, TrainConfig};
 use shared::scenario::Scenario;
 use shared::world::Objective;
@@ -36,6 +37,7 @@ choice!(Objective);
 choice!(Estimator);
 choice!(Selector);
 choice!(Budget);
+choice!(Schedule);
 
 /// A parser accepting exactly the names of `T`, listed by `--help`.
 pub fn choice<T: Choice>() -> impl TypedValueParser<Value = T> {

@@ -5,7 +5,7 @@ use std::process::Command;
 
 use planner::controllers::{evaluate_controllers, load_blobs};
 use planner::distill::{distill_plan, DistillConfig};
-use planner::plan::{plan, PlanConfig};
+use planner::plan::{plan, PlanConfig, Schedule};
 use planner::progress::Quiet;
 use planner::train::{Estimator, TrainConfig};
 use shared::model::Model;
@@ -18,7 +18,7 @@ fn small_plan_distils_faithfully() {
     let _ = std::fs::remove_dir_all(&dir);
     let scenario = builtin("paper-det-small").unwrap();
     let train = TrainConfig { iterations: 80, samples: 50, learning_rate: 3e-3, estimator: Estimator::Baseline, objective: Objective::Type, embedding: 32, hidden: 32, backend: Default::default(), imitate_myopic: 0, keep_warm_start: false };
-    let report = plan(&dir, &scenario, &PlanConfig { candidates: vec![2, 4, 6], k: 2, train, eval_samples: 500, seed: 3, refine: 0 }, false, &Quiet).unwrap();
+    let report = plan(&dir, &scenario, &PlanConfig { candidates: vec![2, 4, 6], k: 2, train, eval_samples: 500, seed: 3, refine: 0, schedule: Schedule::Full }, false, &Quiet).unwrap();
     let config = DistillConfig { max_nodes: 16, max_classes: 24, rollouts: 600, seed: 1 };
     let f = distill_plan(&dir, &config, 4000, 11).unwrap();
     assert_eq!(f.sensors.len(), 2);

@@ -4,9 +4,9 @@ use std::process::ExitCode;
 
 use anyhow::Result;
 use clap::Args;
-use planner::plan::PlanConfig;
+use planner::plan::{PlanConfig, Schedule};
 
-use crate::args::{fmt4, SelectionArgs, TrainArgs};
+use crate::args::{choice, fmt4, SelectionArgs, TrainArgs};
 use crate::progress::reporter;
 
 #[derive(Args)]
@@ -21,6 +21,11 @@ pub struct PlanArgs {
     /// the evaluation episodes.
     #[arg(long, default_value_t = 0)]
     pub refine: usize,
+    /// How each round trains its candidates: `full` (the paper's: every candidate for --iterations from a fresh
+    /// start) or `halving` (successive halving on the evaluation episodes, each candidate warm-started from its
+    /// network of the previous round; the winner of a round has had all --iterations).
+    #[arg(long, value_parser = choice::<Schedule>(), default_value = "full")]
+    pub schedule: Schedule,
     /// Print plan.json instead of a summary.
     #[arg(long)]
     pub json: bool,
@@ -32,7 +37,7 @@ pub struct PlanArgs {
 pub fn run(a: &PlanArgs) -> Result<ExitCode> {
     let train = a.train.config()?;
     let (scenario, candidates) = a.selection.resolve()?;
-    let config = PlanConfig { candidates, k: a.selection.k, train, eval_samples: a.train.eval_samples, seed: a.train.seed, refine: a.refine };
+    let config = PlanConfig { candidates, k: a.selection.k, train, eval_samples: a.train.eval_samples, seed: a.train.seed, refine: a.refine, schedule: a.schedule };
     let report = planner::plan::plan(&a.selection.out, &scenario, &config, a.resume, reporter(a.train.quiet).as_ref())?;
     if a.json {
         outln!("{}", serde_json::to_string_pretty(&report)?);
@@ -41,7 +46,15 @@ pub fn run(a: &PlanArgs) -> Result<ExitCode> {
     let what = report.objective.label();
     outln!("scenario {}: selected {:?} from {:?} ({} bits with no sensor)", report.scenario, report.selected, report.candidates, fmt4(report.prior_entropy_bits));
     for r in &report.rounds {
-        let others: Vec<String> = r.candidates.iter().map(|c| format!("{}:{}", c.sensor, fmt4(c.entropy_bits))).collect();
+        // A candidate that left a halving race shows the iterations it had.
+        let others: Vec<String> = r
+            .candidates
+            .iter()
+            .map(|c| match (c.dropped.is_some(), c.iterations) {
+                (true, Some(n)) => format!("{}:{}@{n}", c.sensor, fmt4(c.entropy_bits)),
+                _ => format!("{}:{}", c.sensor, fmt4(c.entropy_bits)),
+            })
+            .collect();
         let held_out = r.held_out.map(|e| format!(" (held out: {} ± {})", fmt4(e.entropy_bits), fmt4(e.std_error))).unwrap_or_default();
         outln!("  round {}: sensor {} -> {what} = {} bits{held_out}, gain {} bits   [{}]", r.round, r.chosen, fmt4(r.entropy_bits), fmt4(r.gain_bits), others.join(" "));
     }
@@ -75,6 +88,12 @@ pub fn run(a: &PlanArgs) -> Result<ExitCode> {
             outln!("  {label:<48} {} ± {} bits   {:+.4} ± {:.4}", fmt4(r.score.entropy_bits), fmt4(r.score.std_error), 0.0 - d, se);
         }
     }
-    outln!("{:.2} ms per iteration (median), {:.1} s wall; plan in {}", report.ms_per_iteration, report.wall_seconds, a.selection.out.display());
+    outln!(
+        "{} policy-gradient iterations, {:.2} ms per iteration (median), {:.1} s wall; plan in {}",
+        report.policy_gradient_iterations(),
+        report.ms_per_iteration,
+        report.wall_seconds,
+        a.selection.out.display()
+    );
     Ok(ExitCode::SUCCESS)
 }

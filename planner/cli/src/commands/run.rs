@@ -7,7 +7,7 @@ use anyhow::{bail, Context, Result};
 use clap::Args;
 use planner::baseline::Selector;
 use planner::experiment::Budget;
-use planner::plan::PlanConfig;
+use planner::plan::{PlanConfig, Schedule};
 use planner::scenarios::parse_sensor_ids;
 use planner::train::TrainConfig;
 use shared::run::RunDir;
@@ -50,7 +50,7 @@ pub fn run(a: &RunArgs) -> Result<ExitCode> {
     let progress = reporter(a.quiet);
     let dir = RunDir::new(&a.selection.out);
     eprintln!("[1/4] plan: IMAS², {k} of {:?}, {} budget", candidates, a.budget.name());
-    let config = PlanConfig { candidates, k, train, eval_samples, seed: a.seed, refine: 0 };
+    let config = PlanConfig { candidates, k, train, eval_samples, seed: a.seed, refine: 0, schedule: Schedule::Full };
     let plan = planner::plan::plan(dir.root(), &scenario, &config, true, progress.as_ref())?;
     eprintln!("[2/4] distil into finite-state controllers");
     if !dir.fidelity_json().exists() {

@@ -1,0 +1,156 @@
+//! `imas2 plan --schedule halving`: the race's rules, its equality with the
+//! full schedule where they must agree, determinism, and resuming mid-round.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+const ITERATIONS: usize = 60;
+
+fn dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("imas2-halving-test-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+fn plan(out: &Path, schedule: &str, extra: &[&str]) -> std::process::Child {
+    let iterations = ITERATIONS.to_string();
+    let args = [
+        "plan", "--scenario", "paper-stoch-large", "--candidates", "all", "--k", "2", "--iterations", &iterations, "--samples", "40",
+        "--imitate-myopic", "10", "--eval-samples", "400", "--seed", "9", "--quiet", "--schedule", schedule, "--out",
+    ];
+    Command::new(env!("CARGO_BIN_EXE_imas2")).args(args).arg(out).args(extra).stdout(Stdio::null()).spawn().unwrap()
+}
+
+fn run(out: &Path, schedule: &str, extra: &[&str]) {
+    assert!(plan(out, schedule, extra).wait().unwrap().success(), "plan --schedule {schedule} {extra:?} failed");
+}
+
+fn report(out: &Path) -> serde_json::Value {
+    serde_json::from_slice(&std::fs::read(out.join("plan.json")).unwrap()).unwrap()
+}
+
+/// Every file of the run but the wall-clock lines of the JSON ones.
+fn contents(out: &Path) -> Vec<(PathBuf, Vec<u8>)> {
+    let mut files = Vec::new();
+    let mut stack = vec![out.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).unwrap().flatten() {
+            let path = e.path();
+            if path.is_dir() {
+                stack.push(path);
+                continue;
+            }
+            let mut bytes = std::fs::read(&path).unwrap();
+            if path.extension().is_some_and(|x| x == "json") {
+                let text = String::from_utf8(bytes).unwrap();
+                if path.file_name().is_some_and(|n| n == "plan.json") {
+                    bytes = text.lines().filter(|l| !l.contains("\"ms_per_iteration\"") && !l.contains("\"wall_seconds\"")).collect::<Vec<_>>().join("\n").into_bytes();
+                } else {
+                    // A checkpoint record holds a timing, and its checksum covers it.
+                    let mut v: serde_json::Value = serde_json::from_str(&text).unwrap();
+                    if let Some(score) = v.get_mut("score") {
+                        score.as_object_mut().unwrap().remove("ms_per_iteration");
+                        v.as_object_mut().unwrap().remove("checksum");
+                    }
+                    bytes = serde_json::to_vec(&v).unwrap();
+                }
+            }
+            files.push((path.strip_prefix(out).unwrap().to_path_buf(), bytes));
+        }
+    }
+    files.sort();
+    files
+}
+
+#[test]
+fn halving_races_by_its_rules_agrees_with_full_and_resumes_mid_round() {
+    let halving = dir("halving");
+    run(&halving, "halving", &["--threads", "1"]);
+    let v = report(&halving);
+    let n = ITERATIONS;
+    for r in v["rounds"].as_array().unwrap() {
+        let candidates = r["candidates"].as_array().unwrap();
+        let finalists: Vec<&serde_json::Value> = candidates.iter().filter(|c| c.get("dropped").is_none()).collect();
+        // 9 and 8 candidates: the best half at every cut leaves one.
+        assert_eq!(finalists.len(), 1, "round {}", r["round"]);
+        assert_eq!(finalists[0]["sensor"], r["chosen"]);
+        assert_eq!(finalists[0]["iterations"].as_u64().unwrap() as usize, n, "the winner has had the full budget");
+        let mut cut_sizes = std::collections::BTreeMap::new();
+        for c in candidates {
+            let iterations = c["iterations"].as_u64().unwrap() as usize;
+            assert!(iterations <= n);
+            for cut in c["cuts"].as_array().unwrap() {
+                *cut_sizes.entry(cut["iteration"].as_u64().unwrap()).or_insert(0usize) += 1;
+                assert!(cut["minus_leader_bits"].as_f64().unwrap() >= 0.0, "the leader has the lowest score: {cut}");
+            }
+            if let Some(why) = c.get("dropped") {
+                let last = c["cuts"].as_array().unwrap().last().unwrap();
+                assert_eq!(last["iteration"].as_u64().unwrap() as usize, iterations, "a dropped candidate stops at its last cut");
+                let (d, se) = (last["minus_leader_bits"].as_f64().unwrap(), last["minus_leader_std_error"].as_f64().unwrap());
+                let why = why.as_str().unwrap();
+                assert!(if why.starts_with("clearly worse") { d > 2.0 * se } else { why.starts_with("not among the best") }, "{why}: {d} ± {se}");
+            }
+        }
+        // Each cut keeps at most half of those it scored.
+        let sizes: Vec<usize> = cut_sizes.values().copied().collect();
+        assert_eq!(sizes[0], candidates.len());
+        for w in sizes.windows(2) {
+            assert!(w[1] <= w[0].div_ceil(2), "cut sizes {sizes:?}");
+        }
+    }
+    let total: usize = v["rounds"].as_array().unwrap().iter().flat_map(|r| r["candidates"].as_array().unwrap()).map(|c| c["iterations"].as_u64().unwrap() as usize).sum();
+    assert!(total * 100 <= (9 + 8) * n * 40, "{total} iterations against {} for the full schedule", (9 + 8) * n);
+
+    // Round 1 has no warm start: its winner's training is the full schedule's, weights and curve.
+    let full = dir("full");
+    run(&full, "full", &[]);
+    let winner = v["rounds"][0]["chosen"].as_u64().unwrap();
+    let weights = |d: &Path| std::fs::read(d.join(format!("checkpoints/round-1/sensor-{winner}.safetensors"))).unwrap();
+    assert!(weights(&halving) == weights(&full), "round 1's winner trained differently under the two schedules");
+    let curve = |d: &Path| -> Vec<String> {
+        std::fs::read_to_string(d.join("training_curves.csv")).unwrap().lines().filter(|l| l.starts_with(&format!("1,{winner},"))).map(String::from).collect()
+    };
+    assert_eq!(curve(&halving).len(), n);
+    assert_eq!(curve(&halving), curve(&full));
+
+    let threads = dir("two-threads");
+    run(&threads, "halving", &["--threads", "2"]);
+    assert!(contents(&threads) == contents(&halving), "thread count changed the halving plan");
+
+    // Killed right after the first cut's decision: the resume retrains the survivors to that cut and goes on.
+    let resumed = dir("resumed");
+    let mut child = plan(&resumed, "halving", &[]);
+    let marker = resumed.join("checkpoints/round-1/cut-0.json");
+    let started = Instant::now();
+    while !marker.exists() {
+        assert!(started.elapsed() < Duration::from_secs(120), "no cut decision appeared");
+        assert!(child.try_wait().unwrap().is_none(), "the run ended before its first cut was seen");
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert!(!resumed.join("plan.json").exists());
+    run(&resumed, "halving", &["--resume"]);
+    assert!(contents(&resumed) == contents(&halving), "the resumed halving plan differs");
+
+    // A damaged decision is refused, naming its file.
+    let cut = halving.join("checkpoints/round-1/cut-0.json");
+    let text = std::fs::read_to_string(&cut).unwrap();
+    std::fs::write(&cut, text.replacen("\"survivors\": [", "\"survivors\": [0, ", 1)).unwrap();
+    std::fs::remove_file(halving.join("plan.json")).unwrap();
+    let winner_json = halving.join(format!("checkpoints/round-1/sensor-{winner}.json"));
+    std::fs::remove_file(&winner_json).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_imas2"))
+        .args(["plan", "--scenario", "paper-stoch-large", "--candidates", "all", "--k", "2", "--iterations", &n.to_string(), "--samples", "40"])
+        .args(["--imitate-myopic", "10", "--eval-samples", "400", "--seed", "9", "--quiet", "--schedule", "halving", "--resume", "--out"])
+        .arg(&halving)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("cut-0.json") && err.contains("checksum"), "{err}");
+    for d in [halving, full, threads, resumed] {
+        let _ = std::fs::remove_dir_all(d);
+    }
+}

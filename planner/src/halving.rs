@@ -1,0 +1,307 @@
+//! The halving schedule of a greedy round (`imas2 plan --schedule halving`):
+//! successive halving over the round's candidates, each warm-started from its
+//! own network of the previous round.
+//!
+//! A round of `n` candidates with a budget of `N` iterations has
+//! `R = ⌈log₂ n⌉` cuts before its end, at `⌈N / 2^R⌉, ⌈N / 2^(R−1)⌉, …,
+//! ⌈N / 2⌉` iterations (the slice doubles from cut to cut; repeated values
+//! are merged), and ends at `N`. Every candidate still in the race trains to
+//! the next cut, then all are scored on the round's evaluation episodes (the
+//! same episodes for all, so differences are paired). A candidate stays in
+//! the race when
+//! - it is not clearly worse than the leader (the lowest objective): its
+//!   paired difference to the leader is at most two standard errors, and
+//! - it is among the best `⌈a / 2⌉` of the `a` candidates at the cut (ties:
+//!   the lower sensor id), which bounds a round's cost by
+//!   `Σ_j a_j · (c_j − c_{j−1})` with `a_{j+1} = ⌈a_j / 2⌉` — about `(R + 2) / 2R`
+//!   of the full schedule's `n · N`, less where the confidence test drops more.
+//!
+//! The last candidate standing trains to `N`, so the winner has had the full
+//! budget of the round; a candidate that left the race is never chosen (its
+//! score is that of a shorter training). Cuts with one candidate left are not
+//! scored.
+//!
+//! A key design decision is that a candidate's training is not restarted at a
+//! cut but continued: the trainer (its network and its optimiser's state)
+//! lives across the cuts, and iteration `i` uses the round's training episodes
+//! `i·M … (i+1)·M − 1` as under the full schedule, so a finalist's training is
+//! exactly the one the full schedule would give it from the same start.
+//!
+//! **Warm starts.** From round 2 on, a candidate starts from its own network
+//! at the end of the previous round (trained beside one sensor fewer, for as
+//! long as it stayed in that race) instead of a fresh, imitated network.
+//!
+//! **Checkpoints.** A candidate's checkpoint is written when it leaves the
+//! race or finishes it; the decision of every cut is written to
+//! `checkpoints/round-<i>/cut-<j>.json` after the checkpoints of the
+//! candidates it drops. `--resume` in the middle of a round reads the
+//! decisions taken, retrains the remaining candidates to the last decided cut
+//! (deterministically, so identically: the optimiser's state is not saved),
+//! and goes on.
+
+use std::time::Instant;
+
+use anyhow::{bail, Result};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use shared::world::{Estimate, Evaluation, Outcome};
+
+use crate::lstm::Lstm;
+use crate::plan::{CandidateResult, CandidateScore, CutScore, RoundContext};
+use crate::train::{median, CandidateTrainer};
+
+/// How many paired standard errors behind the leader make a candidate clearly worse.
+pub const CLEARLY_WORSE_STD_ERRORS: f64 = 2.0;
+
+/// The iterations at which a race of `candidates` with a budget of
+/// `iterations` is cut, ascending; the last is `iterations`.
+pub fn cuts(iterations: usize, candidates: usize) -> Vec<usize> {
+    let r = candidates.max(1).next_power_of_two().trailing_zeros();
+    let mut cuts: Vec<usize> = (0..=r).map(|j| iterations.div_ceil(1 << (r - j)).max(1)).collect();
+    cuts.dedup();
+    cuts
+}
+
+/// The most iterations a race of `candidates` can train: every cut keeping
+/// the best half.
+pub fn iterations_bound(iterations: usize, candidates: usize) -> usize {
+    let (mut alive, mut done, mut total) = (candidates, 0, 0);
+    for c in cuts(iterations, candidates) {
+        total += alive * (c - done);
+        done = c;
+        alive = alive.div_ceil(2);
+    }
+    total
+}
+
+/// A cut's decision, as written to `checkpoints/round-<i>/cut-<j>.json`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+struct CutRecord {
+    round: usize,
+    cut: usize,
+    iteration: usize,
+    /// The candidates in the race at the cut, in the round's order.
+    alive: Vec<u32>,
+    /// Their scores, in the same order.
+    scores: Vec<CutScore>,
+    /// Those that stay, in the round's order.
+    survivors: Vec<u32>,
+    /// CRC-32 of the JSON of the fields above.
+    checksum: u32,
+}
+
+impl CutRecord {
+    fn sum(&self) -> Result<u32> {
+        let unsummed = serde_json::json!([self.round, self.cut, self.iteration, self.alive, self.scores, self.survivors]);
+        Ok(shared::blob::CRC.checksum(&serde_json::to_vec(&unsummed)?))
+    }
+}
+
+/// One candidate in the race.
+struct Racer<'a> {
+    id: u32,
+    sensor: usize,
+    trainer: CandidateTrainer<'a>,
+    done: usize,
+    curve: Vec<f64>,
+    times: Vec<f64>,
+    cuts: Vec<CutScore>,
+}
+
+impl Racer<'_> {
+    /// Trains to `target` iterations, calling `progress` after each.
+    fn train_to(&mut self, target: usize, progress: &(dyn Fn() + Sync)) {
+        while self.done < target {
+            let started = Instant::now();
+            self.curve.push(self.trainer.iteration(self.done));
+            self.times.push(started.elapsed().as_secs_f64() * 1e3);
+            self.done += 1;
+            progress();
+        }
+    }
+
+    /// Its result, scored by `outcomes` (on the round's evaluation episodes).
+    fn result(mut self, context: &RoundContext<'_>, outcomes: &[Outcome], dropped: Option<String>) -> CandidateResult {
+        let e = Evaluation::from_outcomes(context.model, context.config.train.objective, outcomes);
+        let tail = (self.curve.len() / 10).max(1);
+        let score = CandidateScore {
+            sensor: self.id,
+            entropy_bits: e.entropy_bits,
+            std_error: e.std_error,
+            accuracy: e.accuracy,
+            final_training_entropy_bits: self.curve[self.curve.len().saturating_sub(tail)..].iter().sum::<f64>() / tail as f64,
+            ms_per_iteration: median(&mut self.times),
+            kept_warm_start: false,
+            iterations: Some(self.done),
+            cuts: self.cuts,
+            dropped,
+        };
+        (score, self.curve, self.trainer.network())
+    }
+}
+
+/// Runs round `context.round` as a halving race over `remaining`, each
+/// candidate starting from its network in `warm` when it has one there.
+/// Returns every candidate's result in `remaining`'s order; only finalists
+/// have `dropped == None`.
+pub(crate) fn race(context: &RoundContext<'_>, remaining: &[u32], warm: &[(u32, Lstm)]) -> Result<Vec<CandidateResult>> {
+    let (model, config, progress) = (context.model, context.config, context.progress);
+    let cuts = cuts(config.train.iterations, remaining.len());
+    let mut finished: Vec<CandidateResult> = Vec::new();
+    for &c in remaining {
+        if let Some(done) = context.read_checkpoint(c)? {
+            progress.advance(done.0.iterations.unwrap_or(config.train.iterations) as u64);
+            finished.push(done);
+        }
+    }
+    let in_order = |mut finished: Vec<CandidateResult>| -> Vec<CandidateResult> {
+        finished.sort_by_key(|r| remaining.iter().position(|&c| c == r.0.sensor));
+        finished
+    };
+    if finished.len() == remaining.len() {
+        return Ok(in_order(finished));
+    }
+
+    // The decisions an interrupted run took.
+    let mut alive: Vec<u32> = remaining.to_vec();
+    let mut history: Vec<(u32, CutScore)> = Vec::new();
+    let mut next_cut = 0;
+    while next_cut + 1 < cuts.len() {
+        let path = context.run.race_cut(context.round, next_cut);
+        if !path.exists() {
+            break;
+        }
+        let refuse = |why: &str| anyhow::anyhow!("{}: {why}; delete it and the round's later cut files to run the race on from the cut before", path.display());
+        let record: CutRecord = serde_json::from_slice(&std::fs::read(&path)?).map_err(|e| refuse(&e.to_string()))?;
+        if record.sum()? != record.checksum {
+            return Err(refuse("its checksum does not match its contents"));
+        }
+        if record.round != context.round || record.cut != next_cut || record.iteration != cuts[next_cut] || record.alive != alive {
+            return Err(refuse(&format!("it is not the decision of cut {next_cut} (iteration {}) among {alive:?} here", cuts[next_cut])));
+        }
+        history.extend(record.alive.iter().copied().zip(record.scores));
+        alive = record.survivors;
+        next_cut += 1;
+    }
+    // A finalist's checkpoint is final; a checkpoint of a candidate dropped at a cut whose decision was not
+    // written is taken again with that decision (deterministically, the same).
+    alive.retain(|c| !finished.iter().any(|f| f.0.sensor == *c && f.0.dropped.is_none()));
+    finished.retain(|f| f.0.dropped.is_none() || !alive.contains(&f.0.sensor));
+    if alive.is_empty() {
+        bail!("round {}: its cut files and checkpoints disagree; delete checkpoints/round-{} to run the round again", context.round, context.round);
+    }
+
+    let pool = context.train_pool();
+    let mut racers: Vec<Racer<'_>> = alive
+        .iter()
+        .map(|&id| {
+            let sensor = model.sensor_index(id).expect("checked");
+            let start = warm.iter().find(|w| w.0 == id).map(|w| w.1.clone()).unwrap_or_else(|| context.starting_network(sensor));
+            let trainer = CandidateTrainer::from_network(model, pool, sensor, &config.train, start);
+            let cuts = history.iter().filter(|h| h.0 == id).map(|h| h.1.clone()).collect();
+            Racer { id, sensor, trainer, done: 0, curve: Vec::new(), times: Vec::new(), cuts }
+        })
+        .collect();
+    // Back to the last decided cut: the same training again, not counted as progress.
+    if next_cut > 0 {
+        let target = cuts[next_cut - 1];
+        racers.par_iter_mut().for_each(|r| r.train_to(target, &|| ()));
+    }
+
+    for (j, &target) in cuts.iter().enumerate().skip(next_cut) {
+        let last = j + 1 == cuts.len();
+        racers.par_iter_mut().for_each(|r| r.train_to(target, &|| progress.advance(1)));
+        if !last && racers.len() == 1 {
+            continue;
+        }
+        let networks: Vec<(usize, Lstm)> = racers.iter().map(|r| (r.sensor, r.trainer.network())).collect();
+        let outcomes: Vec<Vec<Outcome>> = networks.par_iter().map(|(sensor, lstm)| context.score(*sensor, lstm)).collect();
+        if last {
+            finished.extend(racers.into_iter().zip(&outcomes).map(|(r, o)| r.result(context, o, None)));
+            break;
+        }
+        let (scores, keep) = decide(&racers, &outcomes, target);
+        let ids: Vec<u32> = racers.iter().map(|r| r.id).collect();
+        let mut stay = Vec::new();
+        for ((mut r, o), (score, why)) in racers.into_iter().zip(&outcomes).zip(scores.iter().cloned().zip(keep)) {
+            r.cuts.push(score);
+            match why {
+                None => stay.push(r),
+                Some(why) => {
+                    let result = r.result(context, o, Some(why));
+                    context.write_checkpoint(&result.0, &result.1, &result.2)?;
+                    finished.push(result);
+                }
+            }
+        }
+        racers = stay;
+        let survivors = racers.iter().map(|r| r.id).collect();
+        let mut record = CutRecord { round: context.round, cut: j, iteration: target, alive: ids, scores, survivors, checksum: 0 };
+        record.checksum = record.sum()?;
+        shared::run::write_atomically(&context.run.race_cut(context.round, j), &serde_json::to_vec_pretty(&record)?)?;
+    }
+    for r in finished.iter().filter(|r| r.0.dropped.is_none() && !context.run.checkpoint(context.round, r.0.sensor).1.exists()) {
+        context.write_checkpoint(&r.0, &r.1, &r.2)?;
+    }
+    Ok(in_order(finished))
+}
+
+/// Every racer's score at the cut at `iteration`, and for each `None` if it
+/// stays or why it leaves.
+fn decide(racers: &[Racer<'_>], outcomes: &[Vec<Outcome>], iteration: usize) -> (Vec<CutScore>, Vec<Option<String>>) {
+    let entropies: Vec<Vec<f64>> = outcomes.iter().map(|o| Outcome::entropies(o)).collect();
+    let means: Vec<Estimate> = entropies.iter().map(|h| Estimate::of(h.iter().copied())).collect();
+    let mut order: Vec<usize> = (0..racers.len()).collect();
+    order.sort_by(|&a, &b| means[a].mean.total_cmp(&means[b].mean).then(racers[a].id.cmp(&racers[b].id)));
+    let leader = order[0];
+    let keep = racers.len().div_ceil(2);
+    let scores: Vec<CutScore> = (0..racers.len())
+        .map(|i| {
+            let d = Estimate::paired_difference(&entropies[i], &entropies[leader]);
+            CutScore {
+                iteration,
+                entropy_bits: means[i].mean,
+                std_error: means[i].std_error,
+                leader: racers[leader].id,
+                minus_leader_bits: d.mean,
+                minus_leader_std_error: d.std_error,
+            }
+        })
+        .collect();
+    let why = (0..racers.len())
+        .map(|i| {
+            let s = &scores[i];
+            let rank = order.iter().position(|&o| o == i).expect("every racer is ranked");
+            let behind = format!("{:+.4} ± {:.4} bits behind sensor {}", s.minus_leader_bits, s.minus_leader_std_error, s.leader);
+            if i != leader && s.minus_leader_bits > CLEARLY_WORSE_STD_ERRORS * s.minus_leader_std_error {
+                Some(format!("clearly worse at iteration {iteration}: {behind} (over {CLEARLY_WORSE_STD_ERRORS} standard errors)"))
+            } else if rank >= keep {
+                Some(format!("not among the best {keep} of {} at iteration {iteration}: {behind}", racers.len()))
+            } else {
+                None
+            }
+        })
+        .collect();
+    (scores, why)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn cut_points_double_and_end_at_the_budget() {
+        assert_eq!(cuts(1000, 9), vec![63, 125, 250, 500, 1000]);
+        assert_eq!(cuts(1000, 8), vec![125, 250, 500, 1000]);
+        assert_eq!(cuts(1000, 5), vec![125, 250, 500, 1000]);
+        assert_eq!(cuts(1000, 2), vec![500, 1000]);
+        assert_eq!(cuts(1000, 1), vec![1000]);
+        assert_eq!(cuts(3, 9), vec![1, 2, 3]);
+        // 9 candidates: 9·63 + 5·62 + 3·125 + 2·250 + 1·500.
+        assert_eq!(iterations_bound(1000, 9), 567 + 310 + 375 + 500 + 500);
+        assert_eq!(iterations_bound(1000, 1), 1000);
+        let full: usize = (5..=9).map(|n| n * 1000).sum();
+        let halving: usize = (5..=9).map(|n| iterations_bound(1000, n)).sum();
+        assert!(halving * 100 <= full * 35, "{halving} of {full}");
+    }
+}
