@@ -279,6 +279,23 @@ impl PlanReport {
         let n = self.config.train.iterations;
         self.rounds.iter().flat_map(|r| &r.candidates).map(|c| c.iterations.unwrap_or(n)).sum::<usize>() + self.refinement.len() * n
     }
+
+    /// Iterations of imitation of the myopic policy before the policy gradient: every candidate of every
+    /// round under the full schedule, round 1's only under halving (later rounds warm-start).
+    pub fn imitation_iterations(&self) -> usize {
+        let fresh: usize = match self.config.schedule {
+            Schedule::Full => self.rounds.iter().map(|r| r.candidates.len()).sum(),
+            Schedule::Halving => self.rounds.first().map_or(0, |r| r.candidates.len()),
+        };
+        fresh * self.config.train.imitate_myopic
+    }
+
+    /// Sum over candidates of the median time per policy-gradient iteration times its iterations, s
+    /// (not deterministic).
+    pub fn training_seconds(&self) -> f64 {
+        let n = self.config.train.iterations;
+        self.rounds.iter().flat_map(|r| &r.candidates).map(|c| c.ms_per_iteration * c.iterations.unwrap_or(n) as f64 / 1e3).sum()
+    }
 }
 
 /// Where a selected policy is stored.

@@ -90,6 +90,8 @@ pub enum SeedPurpose {
     DistillRollouts = 9,
     /// The held-out rollouts of distillation's per-sensor action fidelity.
     DistillFidelity = 10,
+    /// Episodes comparing two plans' selections, paired (`imas2 experiment schedules`).
+    Comparison = 11,
 }
 
 /// A seed for `purpose`, derived from the user's seed (SplitMix64 mixing).

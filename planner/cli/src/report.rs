@@ -179,6 +179,58 @@ fn curves_svg(plan: &PlanReport, csv: &str) -> Result<String> {
     Ok(svg)
 }
 
+/// Each round's halving race: every candidate's score at each cut it was
+/// scored at (and a finalist's at the end), a cross where it left.
+fn race_svg(plan: &PlanReport) -> Result<String> {
+    let rounds = plan.rounds.len().max(1);
+    let cols = rounds.min(3);
+    let rows = rounds.div_ceil(cols);
+    let n = plan.config.train.iterations;
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (420 * cols as u32, 300 * rows as u32)).into_drawing_area();
+        root.fill(&WHITE)?;
+        let panels = root.split_evenly((rows, cols));
+        let points = |c: &planner::plan::CandidateScore| -> Vec<(f64, f64)> {
+            let mut p: Vec<(f64, f64)> = c.cuts.iter().map(|x| (x.iteration as f64, x.entropy_bits)).collect();
+            if c.dropped.is_none() {
+                p.push((c.iterations.unwrap_or(n) as f64, c.entropy_bits));
+            }
+            p
+        };
+        for (r, panel) in plan.rounds.iter().zip(panels.iter()) {
+            let all: Vec<(f64, f64)> = r.candidates.iter().flat_map(points).collect();
+            let (lo, hi) = all.iter().fold((f64::MAX, f64::MIN), |(lo, hi), p| (lo.min(p.1), hi.max(p.1)));
+            let pad = ((hi - lo) * 0.08).max(0.005);
+            let mut chart = ChartBuilder::on(panel)
+                .caption(format!("round {} (chose sensor {})", r.round, r.chosen), ("sans-serif", 16))
+                .margin(8)
+                .x_label_area_size(32)
+                .y_label_area_size(52)
+                .build_cartesian_2d((1.0..n as f64 * 1.1).log_scale(), (lo - pad)..(hi + pad))?;
+            chart.configure_mesh().x_desc("iterations (log)").y_desc(format!("{} bits", plan.objective.label())).label_style(("sans-serif", 12)).draw()?;
+            for (i, c) in r.candidates.iter().enumerate() {
+                let color = PALETTE[i % PALETTE.len()];
+                let p = points(c);
+                let width = if c.sensor == r.chosen { 3 } else { 1 };
+                chart
+                    .draw_series(LineSeries::new(p.clone(), color.stroke_width(width)))?
+                    .label(format!("sensor {}", c.sensor))
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], color.stroke_width(2)));
+                chart.draw_series(p.iter().map(|&xy| Circle::new(xy, 3, color.filled())))?;
+                if c.dropped.is_some() {
+                    if let Some(&last) = p.last() {
+                        chart.draw_series(std::iter::once(Cross::new(last, 6, color.stroke_width(2))))?;
+                    }
+                }
+            }
+            chart.configure_series_labels().background_style(WHITE.mix(0.85)).border_style(BLACK).label_font(("sans-serif", 11)).position(SeriesLabelPosition::UpperRight).draw()?;
+        }
+        root.present()?;
+    }
+    Ok(svg)
+}
+
 /// Entropy and marginal gain against the number of selected sensors.
 fn greedy_svg(plan: &PlanReport) -> Result<String> {
     let mut svg = String::new();
@@ -272,6 +324,10 @@ pub fn write_report(dir: &Path) -> Result<std::path::PathBuf> {
     write_atomically(&out.join("map.svg"), map_svg(&scenario, &model, &plan.selected).as_bytes())?;
     write_atomically(&out.join("curves.svg"), curves_svg(&plan, &csv)?.as_bytes())?;
     write_atomically(&out.join("greedy.svg"), greedy_svg(&plan)?.as_bytes())?;
+    let raced = plan.rounds.iter().any(|r| r.candidates.iter().any(|c| !c.cuts.is_empty()));
+    if raced {
+        write_atomically(&out.join("race.svg"), race_svg(&plan)?.as_bytes())?;
+    }
     let fidelity: Option<FidelityReport> = run.read_json_if_present(&run.fidelity_json())?;
     let simulation: Option<SimulationSummary> = run.read_json_if_present(&run.simulation_json())?;
     let e = &plan.evaluation;
@@ -330,12 +386,34 @@ th{{background:#f0f0f0}}td:first-child,th:first-child{{text-align:left}}img{{max
     }
     let _ = writeln!(h, "<table><tr><th>round</th><th>chosen</th><th>H (bits)</th><th>gain (bits)</th><th>held out (bits)</th><th>held-out gain (bits)</th><th>every candidate: sensor H</th></tr>");
     for (i, r) in plan.rounds.iter().enumerate() {
-        let all: Vec<String> = r.candidates.iter().map(|c| format!("{} {:.3}", c.sensor, c.entropy_bits)).collect();
+        let all: Vec<String> = r
+            .candidates
+            .iter()
+            .map(|c| match (&c.dropped, c.iterations) {
+                (Some(_), Some(it)) => format!("{} {:.3} (left at {it})", c.sensor, c.entropy_bits),
+                _ => format!("{} {:.3}", c.sensor, c.entropy_bits),
+            })
+            .collect();
         let held_out = r.held_out.map(|e| format!("{:.4} ± {:.4}", e.entropy_bits, e.std_error)).unwrap_or_else(|| "–".into());
         let gain = cert.held_out_gains.get(i).map(|g| format!("{:.4} ± {:.4}", g.bits, g.std_error)).unwrap_or_else(|| "–".into());
         let _ = writeln!(h, "<tr><td>{}</td><td>{}</td><td>{:.4}</td><td>{:.4}</td><td>{held_out}</td><td>{gain}</td><td>{}</td></tr>", r.round, r.chosen, r.entropy_bits, r.gain_bits, all.join(", "));
     }
-    let _ = writeln!(h, "</table><h2>Training curves</h2><p>Batch estimate of {what} per policy-gradient iteration (moving average), every candidate of every round; the chosen one is thicker. Median {:.2} ms per iteration.</p><img src='curves.svg' alt='training curves'>", plan.ms_per_iteration);
+    let _ = writeln!(h, "</table><h2>Training curves</h2><p>Batch estimate of {what} per policy-gradient iteration (moving average), every candidate of every round; the chosen one is thicker. Median {:.2} ms per iteration; {} policy-gradient iterations in all.</p><img src='curves.svg' alt='training curves'>", plan.ms_per_iteration, plan.policy_gradient_iterations());
+    if raced {
+        let _ = writeln!(
+            h,
+            "<h2>Halving races</h2><p>Schedule <code>halving</code>: at each cut every candidate still in the race is scored on the round's evaluation episodes; \
+one stays if it is not more than {} paired standard errors behind the leader and among the best half. The chosen one is thicker; a cross marks where a candidate left.</p><img src='race.svg' alt='halving races'>",
+            planner::halving::CLEARLY_WORSE_STD_ERRORS
+        );
+        let _ = writeln!(h, "<table><tr><th>round</th><th>sensor</th><th>iterations</th><th>left because</th></tr>");
+        for r in &plan.rounds {
+            for c in r.candidates.iter().filter(|c| c.dropped.is_some()) {
+                let _ = writeln!(h, "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>", r.round, c.sensor, c.iterations.unwrap_or(0), esc(c.dropped.as_deref().unwrap_or("")));
+            }
+        }
+        let _ = writeln!(h, "</table>");
+    }
     if let Some(c) = &plan.comparison {
         let _ = writeln!(
             h,

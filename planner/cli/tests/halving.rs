@@ -134,6 +134,15 @@ fn halving_races_by_its_rules_agrees_with_full_and_resumes_mid_round() {
     run(&resumed, "halving", &["--resume"]);
     assert!(contents(&resumed) == contents(&halving), "the resumed halving plan differs");
 
+    // The report draws the races and says why each candidate left.
+    let report = Command::new(env!("CARGO_BIN_EXE_imas2")).args(["report", "--dir"]).arg(&halving).output().unwrap();
+    assert!(report.status.success(), "{}", String::from_utf8_lossy(&report.stderr));
+    let html = std::fs::read_to_string(halving.join("report/index.html")).unwrap();
+    let dropped = v["rounds"].as_array().unwrap().iter().flat_map(|r| r["candidates"].as_array().unwrap()).filter(|c| c.get("dropped").is_some()).count();
+    assert!(html.contains("race.svg") && html.matches("behind sensor").count() == dropped, "the report lists {} of {dropped} departures", html.matches("behind sensor").count());
+    assert!(std::fs::read_to_string(halving.join("report/race.svg")).unwrap().matches("round ").count() >= 2);
+    let _ = std::fs::remove_dir_all(halving.join("report"));
+
     // A damaged decision is refused, naming its file.
     let cut = halving.join("checkpoints/round-1/cut-0.json");
     let text = std::fs::read_to_string(&cut).unwrap();

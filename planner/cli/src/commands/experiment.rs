@@ -4,6 +4,7 @@ use std::process::ExitCode;
 
 use anyhow::Result;
 use clap::Subcommand;
+use planner::experiment::schedules::{schedules, SCENARIOS};
 use planner::experiment::Budget;
 
 use crate::args::{choice, with_threads, BackendArgs};
@@ -31,15 +32,53 @@ pub enum ExperimentCommand {
         #[arg(long)]
         quiet: bool,
     },
+    /// `plan --schedule halving` against the full schedule, 5 of 9 on every paper scenario, paired on the same
+    /// fresh episodes, as markdown and JSON.
+    Schedules {
+        /// Output directory.
+        #[arg(long)]
+        out: std::path::PathBuf,
+        /// `quick` (minutes) or `paper` (N = 1000, M = 100), each with its best training settings.
+        #[arg(long, value_parser = choice::<Budget>(), default_value = "quick")]
+        budget: Budget,
+        /// Seed of every random draw.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Scenarios, comma-separated (default: the four paper scenarios).
+        #[arg(long, value_delimiter = ',')]
+        scenarios: Vec<String>,
+        /// Episodes of the paired comparison.
+        #[arg(long, default_value_t = 8000)]
+        samples: usize,
+        /// Worker threads (default: all cores).
+        #[arg(long)]
+        threads: Option<usize>,
+        #[command(flatten)]
+        backend: BackendArgs,
+        /// No progress bars.
+        #[arg(long)]
+        quiet: bool,
+    },
 }
 
 /// Runs `imas2 experiment …`.
 pub fn run(command: ExperimentCommand) -> Result<ExitCode> {
-    let ExperimentCommand::Paper { out, budget, seed, threads, backend, quiet } = command;
-    with_threads(threads, || {
-        let report = planner::experiment::paper(&out, budget, backend.backend()?, seed, reporter(quiet).as_ref())?;
-        out!("{}", report.markdown);
-        eprintln!("wrote {}/experiment.md and experiment.json", out.display());
-        Ok(ExitCode::SUCCESS)
-    })
+    match command {
+        ExperimentCommand::Paper { out, budget, seed, threads, backend, quiet } => with_threads(threads, || {
+            let report = planner::experiment::paper(&out, budget, backend.backend()?, seed, reporter(quiet).as_ref())?;
+            out!("{}", report.markdown);
+            eprintln!("wrote {}/experiment.md and experiment.json", out.display());
+            Ok(ExitCode::SUCCESS)
+        }),
+        ExperimentCommand::Schedules { out, budget, seed, scenarios, samples, threads, backend, quiet } => with_threads(threads, || {
+            if samples < 2 {
+                anyhow::bail!("--samples must be at least 2");
+            }
+            let names: Vec<&str> = if scenarios.is_empty() { SCENARIOS.to_vec() } else { scenarios.iter().map(String::as_str).collect() };
+            let report = schedules(&out, budget, backend.backend()?, seed, &names, samples, reporter(quiet).as_ref())?;
+            out!("{}", report.markdown);
+            eprintln!("wrote {}/schedules.md and schedules.json", out.display());
+            Ok(ExitCode::SUCCESS)
+        }),
+    }
 }

@@ -22,6 +22,8 @@ use shared::world::{derive_seed, Estimate, Outcome, SeedPurpose};
 use crate::progress::Progress;
 use crate::train::{Backend, Estimator, TrainConfig};
 
+pub mod schedules;
+
 /// How much training each run gets.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "lowercase")]
@@ -294,13 +296,12 @@ Times are ours on this machine (milliseconds), the paper's on an i7-12700 (secon
     let _ = writeln!(m, "|---|---|---|---|---|---|---|---|---|---|");
     let e = &imas2.evaluation;
     let p = PAPER_TABLE1[0];
-    // Every candidate of every round is one training of N iterations.
     let candidates: usize = imas2.rounds.iter().map(|r| r.candidates.len()).sum();
-    let compute: f64 = imas2.rounds.iter().flat_map(|r| &r.candidates).map(|c| c.ms_per_iteration * train.iterations as f64 / 1e3).sum();
+    let compute = imas2.training_seconds();
     let _ = writeln!(
         m,
         "| IMAS² | {:?} | {:.3} ± {:.3} | {:.1} % | {:.2} | {} ({candidates} trainings) | {compute:.1} | {} | {:.1} % | {} |",
-        imas2.selected, e.entropy_bits, e.std_error, 100.0 * e.accuracy, imas2.ms_per_iteration, candidates * train.iterations, p.1, 100.0 * p.2, p.3
+        imas2.selected, e.entropy_bits, e.std_error, 100.0 * e.accuracy, imas2.ms_per_iteration, imas2.policy_gradient_iterations(), p.1, 100.0 * p.2, p.3
     );
     for (b, p) in baselines.iter().zip(&PAPER_TABLE1[1..]) {
         let e = &b.evaluation;
