@@ -1,6 +1,5 @@
-//! The halving schedule of a greedy round (`imas2 plan --schedule halving`):
-//! successive halving over the round's candidates, each warm-started from its
-//! own network of the previous round.
+//! The halving schedules of a greedy round (`imas2 plan --schedule
+//! halving|halving-warm`): successive halving over the round's candidates.
 //!
 //! A round of `n` candidates with a budget of `N` iterations has
 //! `R = ⌈log₂ n⌉` cuts before its end, at `⌈N / 2^R⌉, ⌈N / 2^(R−1)⌉, …,
@@ -27,9 +26,13 @@
 //! `i·M … (i+1)·M − 1` as under the full schedule, so a finalist's training is
 //! exactly the one the full schedule would give it from the same start.
 //!
-//! **Warm starts.** From round 2 on, a candidate starts from its own network
-//! at the end of the previous round (trained beside one sensor fewer, for as
-//! long as it stayed in that race) instead of a fresh, imitated network.
+//! **Starts.** Under `halving` a candidate starts every round from the same
+//! network as under `full`, so a round whose race picks the candidate the full
+//! schedule would pick gives byte-identical weights, and the two schedules
+//! differ only where the race chose otherwise. Under `halving-warm`, from
+//! round 2 on, a candidate starts from its own network at the end of the
+//! previous round (trained beside one sensor fewer, for as long as it stayed
+//! in that race).
 //!
 //! **Checkpoints.** A candidate's checkpoint is written when it leaves the
 //! race or finishes it; the decision of every cut is written to

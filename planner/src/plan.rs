@@ -59,24 +59,28 @@ pub struct PlanConfig {
 
 /// How a greedy round spends its training (`imas2 plan --schedule`).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
+#[serde(rename_all = "kebab-case")]
 pub enum Schedule {
     /// The paper's: every remaining candidate trained for the full `N` iterations from a fresh start.
     #[default]
     Full,
-    /// Successive halving with warm starts: see [`crate::halving`].
+    /// Successive halving, each candidate starting every round from the same network as under `full`:
+    /// see [`crate::halving`].
     Halving,
+    /// Successive halving, each candidate starting from its own network at the end of the previous round.
+    HalvingWarm,
 }
 
 impl Schedule {
     /// Every schedule.
-    pub const ALL: [Schedule; 2] = [Schedule::Full, Schedule::Halving];
+    pub const ALL: [Schedule; 3] = [Schedule::Full, Schedule::Halving, Schedule::HalvingWarm];
 
     /// The name in files and on the command line.
     pub fn name(self) -> &'static str {
         match self {
             Schedule::Full => "full",
             Schedule::Halving => "halving",
+            Schedule::HalvingWarm => "halving-warm",
         }
     }
 
@@ -280,14 +284,10 @@ impl PlanReport {
         self.rounds.iter().flat_map(|r| &r.candidates).map(|c| c.iterations.unwrap_or(n)).sum::<usize>() + self.refinement.len() * n
     }
 
-    /// Iterations of imitation of the myopic policy before the policy gradient: every candidate of every
-    /// round under the full schedule, round 1's only under halving (later rounds warm-start).
+    /// Iterations of imitation of the myopic policy before the policy gradient: once per candidate, whose
+    /// starting network serves every round.
     pub fn imitation_iterations(&self) -> usize {
-        let fresh: usize = match self.config.schedule {
-            Schedule::Full => self.rounds.iter().map(|r| r.candidates.len()).sum(),
-            Schedule::Halving => self.rounds.first().map_or(0, |r| r.candidates.len()),
-        };
-        fresh * self.config.train.imitate_myopic
+        self.config.candidates.len() * self.config.train.imitate_myopic
     }
 
     /// Sum over candidates of the median time per policy-gradient iteration times its iterations, s
@@ -368,8 +368,9 @@ pub fn plan(dir: &Path, scenario: &Scenario, config: &PlanConfig, resume: bool, 
     let held_out_pool = Pool::generate(&model, derive_seed(config.seed, SeedPurpose::HeldOut, 0), &[], 0, config.eval_samples);
     let mut held_out_entropies: Vec<Vec<f64>> = Vec::new();
     let mut ms = Vec::new();
-    // Every candidate's network at the end of the previous round (the halving schedule's warm starts).
+    // Every candidate's network at the end of the previous round (`halving-warm`'s starts).
     let mut last_round: Vec<(u32, Lstm)> = Vec::new();
+    let starts = StartCache::default();
     for round in 1..=config.k {
         let frozen: Vec<(usize, &Lstm)> = selected.iter().map(|(id, l)| (model.sensor_index(*id).expect("checked"), l)).collect();
         let remaining: Vec<u32> = config.candidates.iter().copied().filter(|c| !selected.iter().any(|s| s.0 == *c)).collect();
@@ -378,10 +379,11 @@ pub fn plan(dir: &Path, scenario: &Scenario, config: &PlanConfig, resume: bool, 
         let all_done = remaining.iter().all(|&c| run.checkpoint(round, c).1.exists());
         let train_pool = if all_done { None } else { Some(Pool::generate(&model, derive_seed(config.seed, SeedPurpose::Train, round as u64), &frozen, 0, n_train)) };
         let eval_pool = Pool::generate(&model, eval_seed, &frozen, 0, config.eval_samples);
-        let context = RoundContext { model: &model, run: &run, config, round, eval_pool: &eval_pool, train_pool: train_pool.as_ref(), progress };
+        let context = RoundContext { model: &model, run: &run, config, round, eval_pool: &eval_pool, train_pool: train_pool.as_ref(), starts: &starts, progress };
         let results = match config.schedule {
             Schedule::Full => full_round(&context, &remaining)?,
-            Schedule::Halving => crate::halving::race(&context, &remaining, &last_round)?,
+            Schedule::Halving => crate::halving::race(&context, &remaining, &[])?,
+            Schedule::HalvingWarm => crate::halving::race(&context, &remaining, &last_round)?,
         };
         let done: u64 = results.iter().map(|r| r.0.iterations.unwrap_or(train.iterations) as u64).sum();
         // The bar's total assumed the most a race can train.
@@ -467,8 +469,13 @@ pub(crate) struct RoundContext<'a> {
     pub eval_pool: &'a Pool,
     /// The round's training episodes; `None` when every candidate has its checkpoint.
     pub train_pool: Option<&'a Pool>,
+    /// The starting networks made so far, for every round.
+    pub starts: &'a StartCache,
     pub progress: &'a dyn Progress,
 }
+
+/// Each candidate's starting network (the same in every round), made once.
+pub(crate) type StartCache = std::sync::Mutex<std::collections::BTreeMap<u32, Lstm>>;
 
 /// A candidate's result in one round: its score, training curve and network.
 pub(crate) type CandidateResult = (CandidateScore, Vec<f64>, Lstm);
@@ -482,9 +489,16 @@ impl RoundContext<'_> {
         self.train_pool.expect("generated when a checkpoint is missing")
     }
 
-    /// The network a candidate starts the round from without a warm start.
+    /// The network a candidate starts a round from without a warm start: the same in every round (a
+    /// fresh network, imitated when asked for), so it is made once.
     pub fn starting_network(&self, sensor: usize) -> Lstm {
-        starting_network(self.model, &self.config.train, sensor, derive_seed(self.config.seed, SeedPurpose::Init, self.round as u64))
+        let id = self.model.sensors()[sensor].id;
+        if let Some(lstm) = self.starts.lock().expect("no panic while held").get(&id) {
+            return lstm.clone();
+        }
+        let lstm = starting_network(self.model, &self.config.train, sensor, derive_seed(self.config.seed, SeedPurpose::Init, 0));
+        self.starts.lock().expect("no panic while held").insert(id, lstm.clone());
+        lstm
     }
 
     /// `lstm` as the candidate at model position `sensor`, scored on the evaluation episodes.
@@ -526,7 +540,7 @@ impl RoundContext<'_> {
 fn round_iterations_bound(config: &PlanConfig, candidates: usize) -> u64 {
     match config.schedule {
         Schedule::Full => (candidates * config.train.iterations) as u64,
-        Schedule::Halving => crate::halving::iterations_bound(config.train.iterations, candidates) as u64,
+        Schedule::Halving | Schedule::HalvingWarm => crate::halving::iterations_bound(config.train.iterations, candidates) as u64,
     }
 }
 
@@ -651,7 +665,7 @@ fn check_config(model: &Model, config: &PlanConfig) -> Result<()> {
     if config.eval_samples < 2 {
         bail!("--eval-samples must be at least 2");
     }
-    if config.schedule == Schedule::Halving && config.train.keep_warm_start {
+    if config.schedule != Schedule::Full && config.train.keep_warm_start {
         bail!("--keep-warm-start applies to --schedule full only (a halving race warm-starts from the previous round instead)");
     }
     config.train.check().map_err(anyhow::Error::msg)

@@ -47,10 +47,10 @@ fn no_sensor_leaves_the_prior_entropy_on_every_paper_scenario() {
         let e = evaluate(&model, &[], Objective::Type, 500, 1).unwrap();
         assert!((e.entropy_bits - 1.0).abs() < 1e-12, "{name}: {}", e.entropy_bits);
         assert!(e.std_error < 1e-12);
-        // And any sensor lowers it.
+        // And a sensor lowers it beyond noise (the prior is exactly 1 bit, so the difference has this s.e.).
         let p = Uniform;
         let one = evaluate(&model, &[Participant { sensor: 4, policy: &p }], Objective::Type, 2000, 1).unwrap();
-        assert!(one.entropy_bits < 0.99, "{name}: {}", one.entropy_bits);
+        assert!(1.0 - one.entropy_bits > 4.0 * one.std_error, "{name}: {} ± {}", one.entropy_bits, one.std_error);
     }
 }
 
@@ -96,36 +96,44 @@ fn adding_a_sensor_never_raises_entropy_and_trajectory_gains_diminish() {
     let policy_sets: [[&dyn SensingPolicy; 3]; 3] = [[&ne, &sw, &se], [&c, &c, &c], [&se, &c, &ne]];
     let mut type_violations = 0;
     for policies in policy_sets {
-        for objective in [Objective::Type, Objective::Trajectory] {
-            let h = all_subsets(&model, policies, objective);
-            for u in 0..8usize {
-                for j in 0..3 {
-                    let bj = 1 << j;
-                    if u & bj != 0 {
-                        continue;
-                    }
+        let h_type = all_subsets(&model, policies, Objective::Type);
+        let h_path = all_subsets(&model, policies, Objective::Trajectory);
+        // g(A) = I(Z; Y_A) and f(A) = I(X_e; Y_A), exactly.
+        let g: Vec<f64> = h_type.iter().map(|h| h_type[0] - h).collect();
+        let f: Vec<f64> = h_path.iter().map(|h| h_path[0] - h).collect();
+        // The observations depend on the type only through the path: data processing, g ≤ f.
+        for a in 0..8 {
+            assert!(g[a] >= -1e-12 && g[a] <= f[a] + 1e-12, "I(Z; Y_{a:03b}) = {} outside [0, I(X_e; Y) = {}]", g[a], f[a]);
+        }
+        // Lemma 5's ε, so that (1 − ε) f ≤ g ≤ f.
+        let epsilon = (1..8).filter(|&a| f[a] > 1e-12).map(|a| (f[a] - g[a]) / f[a]).fold(0.0f64, f64::max);
+        for u in 0..8usize {
+            for j in 0..3 {
+                let bj = 1 << j;
+                if u & bj != 0 {
+                    continue;
+                }
+                for (objective, h) in [(Objective::Type, &h_type), (Objective::Trajectory, &h_path)] {
                     // Monotone: more sensors, less entropy (Prop. / Lemma 4 and 5).
                     assert!(h[u | bj] <= h[u] + 1e-12, "{objective:?}: H({:03b}) = {} > H({u:03b}) = {}", u | bj, h[u | bj], h[u]);
-                    for k in 0..3 {
-                        let bk = 1 << k;
-                        if k == j || u & bk != 0 {
-                            continue;
-                        }
-                        let gain_small = h[u] - h[u | bj];
-                        let gain_large = h[u | bk] - h[u | bk | bj];
-                        match objective {
-                            // Lemma 4: I(X_e; Y_A) is submodular for fixed policies.
-                            Objective::Trajectory => assert!(
-                                gain_large <= gain_small + 1e-12,
-                                "gain of {j} grew from {gain_small} to {gain_large} when {k} joined {u:03b}"
-                            ),
-                            // Lemma 5 gives only ε-approximate submodularity for Z.
-                            Objective::Type => type_violations += (gain_large > gain_small + 1e-12) as usize,
-                        }
+                }
+                for k in 0..3 {
+                    let bk = 1 << k;
+                    if k == j || u & bk != 0 {
+                        continue;
                     }
+                    // Lemma 4: I(X_e; Y_A) is submodular for fixed policies.
+                    let (small, large) = (f[u | bj] - f[u], f[u | bk | bj] - f[u | bk]);
+                    assert!(large <= small + 1e-12, "gain of {j} in I(X_e; Y) grew from {small} to {large} when {k} joined {u:03b}");
+                    // Lemma 5 only bounds how much a gain in I(Z; Y) can grow: with f submodular and
+                    // (1 − ε) f ≤ g ≤ f, g_B(j) − g_A(j) ≤ ε (f(B) + f(A ∪ j)) for A ⊆ B.
+                    let (small, large) = (g[u | bj] - g[u], g[u | bk | bj] - g[u | bk]);
+                    let bound = epsilon * (f[u | bk] + f[u | bj]);
+                    assert!(large - small <= bound + 1e-12, "gain of {j} in I(Z; Y) grew by {} when {k} joined {u:03b}, past Lemma 5's {bound}", large - small);
+                    type_violations += (large > small + 1e-12) as usize;
                 }
             }
         }
     }
-    eprintln!("type objective: {type_violations} local diminishing-gain violations on the tiny scenario");
+    eprintln!("type objective: {type_violations} local diminishing-gain violations on the tiny scenario, each within Lemma 5's bound");
 }

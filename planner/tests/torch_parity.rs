@@ -9,7 +9,7 @@ use planner::rollout::{score, Pool, Rollout};
 use planner::train::{initial_network, Estimator, TrainConfig};
 use shared::model::Model;
 use shared::scenario::builtin;
-use shared::world::Objective;
+use shared::world::{Estimate, Objective};
 
 fn relative(a: &[f32], b: &[f32]) -> f64 {
     let num: f64 = a.iter().zip(b).map(|(x, y)| ((x - y) as f64).powi(2)).sum();
@@ -70,20 +70,22 @@ fn short_trainings_with_either_backend_reach_the_same_entropy() {
     let base = TrainConfig { iterations: 150, samples: 50, learning_rate: 3e-3, embedding: 32, hidden: 32, ..TrainConfig::paper(Objective::Type, Estimator::Baseline) };
     let pool = Pool::generate(&model, 5, &[], 0, base.iterations * base.samples);
     let eval = Pool::generate(&model, 77, &[], 0, 3000);
+    let entropies = |lstm: &planner::lstm::Lstm| -> Vec<f64> { evaluate_on_pool(&model, Objective::Type, &eval, &[(sensor, lstm)]).iter().map(|o| o.entropy_bits).collect() };
+    let untrained = entropies(&initial_network(&model, &base, sensor, 1));
     let mut results = Vec::new();
     for backend in [Backend::Native, Backend::TorchCpu] {
         let trained = train_candidate(&model, &pool, sensor, &TrainConfig { backend, ..base }, 1, &|| {});
-        let o = evaluate_on_pool(&model, Objective::Type, &eval, &[(sensor, &trained.lstm)]);
-        let h: Vec<f64> = o.iter().map(|o| o.entropy_bits).collect();
-        let mean = h.iter().sum::<f64>() / h.len() as f64;
-        let se = (h.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (h.len() - 1) as f64 / h.len() as f64).sqrt();
-        eprintln!("{backend:?}: H = {mean:.4} ± {se:.4} bits after training, {:.2} ms per iteration", trained.ms_per_iteration);
-        results.push((mean, se, trained.curve[0]));
+        let h = entropies(&trained.lstm);
+        // Trained beyond noise: paired against the initial network on the same episodes.
+        let gain = Estimate::paired_difference(&untrained, &h);
+        eprintln!("{backend:?}: H = {:.4} bits after training, {:+.4} ± {:.4} below the initial network, {:.2} ms per iteration", Estimate::of(h.iter().copied()).mean, gain.mean, gain.std_error, trained.ms_per_iteration);
+        assert!(gain.mean > 4.0 * gain.std_error, "{backend:?} did not train: {} ± {}", gain.mean, gain.std_error);
+        results.push((h, trained.curve[0]));
     }
-    let (a, b) = (results[0], results[1]);
-    assert_eq!(a.2, b.2, "the first iteration sees the same batch and the same initial policy");
-    assert!((a.0 - b.0).abs() < 3.0 * (a.1 * a.1 + b.1 * b.1).sqrt() + 0.01, "native {} vs torch {}", a.0, b.0);
-    assert!(a.0 < 0.56 && b.0 < 0.56, "both trained (untrained: about 0.565)");
+    assert_eq!(results[0].1, results[1].1, "the first iteration sees the same batch and the same initial policy");
+    // The two trainings part by rounding, so they end in nearby, not equal, policies.
+    let d = Estimate::paired_difference(&results[0].0, &results[1].0);
+    assert!(d.mean.abs() < 3.0 * d.std_error + 0.01, "native − torch = {} ± {}", d.mean, d.std_error);
 }
 
 /// Both learners, started from the same network on the same episodes, draw

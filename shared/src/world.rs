@@ -72,7 +72,8 @@ pub fn sample_robot(model: &Model, seed: u64, index: u64, states: &mut Vec<usize
 pub enum SeedPurpose {
     /// A greedy round's training episodes (index: the round).
     Train = 1,
-    /// Initial networks (index: the round; the sensor id keys the stream).
+    /// Initial networks (index: 0 for a plan, whose candidates start every round from the same
+    /// network; the sensor id keys the stream).
     Init = 2,
     /// Episodes scoring candidates, the same for every round.
     Eval = 3,

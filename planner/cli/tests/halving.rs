@@ -63,11 +63,8 @@ fn contents(out: &Path) -> Vec<(PathBuf, Vec<u8>)> {
     files
 }
 
-#[test]
-fn halving_races_by_its_rules_agrees_with_full_and_resumes_mid_round() {
-    let halving = dir("halving");
-    run(&halving, "halving", &["--threads", "1"]);
-    let v = report(&halving);
+/// The race's rules, checked on a halving plan's report.
+fn check_rules(v: &serde_json::Value) {
     let n = ITERATIONS;
     for r in v["rounds"].as_array().unwrap() {
         let candidates = r["candidates"].as_array().unwrap();
@@ -102,17 +99,55 @@ fn halving_races_by_its_rules_agrees_with_full_and_resumes_mid_round() {
     let total: usize = v["rounds"].as_array().unwrap().iter().flat_map(|r| r["candidates"].as_array().unwrap()).map(|c| c["iterations"].as_u64().unwrap() as usize).sum();
     assert!(total * 100 <= (9 + 8) * n * 40, "{total} iterations against {} for the full schedule", (9 + 8) * n);
 
-    // Round 1 has no warm start: its winner's training is the full schedule's, weights and curve.
+}
+
+#[test]
+fn halving_races_by_its_rules_agrees_with_full_and_resumes_mid_round() {
+    let halving = dir("halving");
+    run(&halving, "halving", &["--threads", "1"]);
+    let v = report(&halving);
+    let n = ITERATIONS;
+    check_rules(&v);
+    // A candidate starts a round from the same network under both schedules, and the race continues its
+    // training: where the race picks full's winner, the weights and the curve are full's, byte for byte.
     let full = dir("full");
     run(&full, "full", &[]);
+    let f = report(&full);
     let winner = v["rounds"][0]["chosen"].as_u64().unwrap();
-    let weights = |d: &Path| std::fs::read(d.join(format!("checkpoints/round-1/sensor-{winner}.safetensors"))).unwrap();
-    assert!(weights(&halving) == weights(&full), "round 1's winner trained differently under the two schedules");
+    let weights = |d: &Path, round: usize, sensor: u64| std::fs::read(d.join(format!("checkpoints/round-{round}/sensor-{sensor}.safetensors"))).unwrap();
+    assert_eq!(f["rounds"][0]["chosen"], winner, "the race picked another sensor than full in round 1");
+    let same_rounds = (0..2).take_while(|&i| v["rounds"][i]["chosen"] == f["rounds"][i]["chosen"]).count();
+    for round in 1..=same_rounds {
+        let chosen = v["rounds"][round - 1]["chosen"].as_u64().unwrap();
+        assert!(weights(&halving, round, chosen) == weights(&full, round, chosen), "round {round}'s winner trained differently under the two schedules");
+    }
+    if same_rounds == 2 {
+        let policies = |d: &Path| contents(&d.join("policies"));
+        assert!(policies(&halving) == policies(&full), "the same selection, other policies");
+    }
     let curve = |d: &Path| -> Vec<String> {
         std::fs::read_to_string(d.join("training_curves.csv")).unwrap().lines().filter(|l| l.starts_with(&format!("1,{winner},"))).map(String::from).collect()
     };
     assert_eq!(curve(&halving).len(), n);
     assert_eq!(curve(&halving), curve(&full));
+
+    // Warm starts: round 1 is halving's; later rounds start from the previous round's networks.
+    let warm = dir("warm");
+    run(&warm, "halving-warm", &[]);
+    let w = report(&warm);
+    check_rules(&w);
+    let untimed = |round: &serde_json::Value| -> serde_json::Value {
+        let mut r = round.clone();
+        for c in r["candidates"].as_array_mut().unwrap() {
+            c.as_object_mut().unwrap().remove("ms_per_iteration");
+        }
+        r
+    };
+    assert_eq!(untimed(&w["rounds"][0]), untimed(&v["rounds"][0]), "halving-warm's round 1 has nothing to warm-start from");
+    let second = v["rounds"][1]["chosen"].as_u64().unwrap();
+    if w["rounds"][1]["chosen"].as_u64() == Some(second) {
+        assert!(weights(&warm, 2, second) != weights(&halving, 2, second), "the warm start changed nothing");
+    }
 
     let threads = dir("two-threads");
     run(&threads, "halving", &["--threads", "2"]);
@@ -159,7 +194,7 @@ fn halving_races_by_its_rules_agrees_with_full_and_resumes_mid_round() {
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("cut-0.json") && err.contains("checksum"), "{err}");
-    for d in [halving, full, threads, resumed] {
+    for d in [halving, full, warm, threads, resumed] {
         let _ = std::fs::remove_dir_all(d);
     }
 }

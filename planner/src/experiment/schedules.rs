@@ -1,9 +1,10 @@
-//! `imas2 experiment schedules`: the halving schedule against the paper's
+//! `imas2 experiment schedules`: the halving schedules against the paper's
 //! full schedule, 5 of 9 on each paper scenario, with the same training
-//! settings, and both selections compared on the same fresh episodes.
+//! settings, and every selection compared with full's on the same fresh
+//! episodes.
 //!
-//! Each plan goes into its own subdirectory (`<scenario>/full`,
-//! `<scenario>/halving`) and is resumed if present.
+//! Each plan goes into its own subdirectory (`<scenario>/<schedule>`) and is
+//! resumed if present.
 
 use std::fmt::Write as _;
 use std::path::Path;
@@ -40,22 +41,29 @@ pub struct ScheduleRun {
     pub training_seconds: f64,
 }
 
-/// Both schedules on one scenario.
+/// Every schedule on one scenario.
 #[derive(Clone, Debug, Serialize)]
 pub struct ScheduleComparison {
     /// Scenario.
     pub scenario: String,
     /// The paper's schedule.
     pub full: ScheduleRun,
-    /// Halving.
-    pub halving: ScheduleRun,
-    /// Halving's objective minus full's on the same episodes, bits.
-    pub halving_minus_full_bits: f64,
+    /// Every other schedule against it.
+    pub others: Vec<AgainstFull>,
+}
+
+/// A schedule against the full one on the same scenario.
+#[derive(Clone, Debug, Serialize)]
+pub struct AgainstFull {
+    /// The schedule's plan.
+    pub run: ScheduleRun,
+    /// Its objective minus full's on the same episodes, bits.
+    pub minus_full_bits: f64,
     /// Its paired standard error.
-    pub halving_minus_full_std_error: f64,
-    /// Halving's policy-gradient iterations as a fraction of full's.
+    pub minus_full_std_error: f64,
+    /// Its policy-gradient iterations as a fraction of full's.
     pub iteration_share: f64,
-    /// Whether halving is within one paired standard error of full, or better.
+    /// Whether it is within one paired standard error of full, or better.
     pub within_one_std_error: bool,
 }
 
@@ -103,17 +111,21 @@ pub fn schedules(out: &Path, budget: Budget, backend: Backend, seed: u64, scenar
             };
             runs.push((run, Outcome::entropies(&outcomes)));
         }
-        let (halving, full) = (runs.pop().expect("two schedules"), runs.pop().expect("two schedules"));
-        let d = Estimate::paired_difference(&halving.1, &full.1);
-        rows.push(ScheduleComparison {
-            scenario: name.into(),
-            iteration_share: halving.0.policy_gradient_iterations as f64 / full.0.policy_gradient_iterations as f64,
-            halving_minus_full_bits: d.mean,
-            halving_minus_full_std_error: d.std_error,
-            within_one_std_error: d.mean <= d.std_error,
-            full: full.0,
-            halving: halving.0,
-        });
+        let (full, full_entropies) = runs.remove(0);
+        let others = runs
+            .into_iter()
+            .map(|(run, entropies)| {
+                let d = Estimate::paired_difference(&entropies, &full_entropies);
+                AgainstFull {
+                    iteration_share: run.policy_gradient_iterations as f64 / full.policy_gradient_iterations as f64,
+                    minus_full_bits: d.mean,
+                    minus_full_std_error: d.std_error,
+                    within_one_std_error: d.mean <= d.std_error,
+                    run,
+                }
+            })
+            .collect();
+        rows.push(ScheduleComparison { scenario: name.into(), full, others });
     }
     let markdown = markdown(budget, seed, samples, &rows);
     let report = SchedulesReport { budget, seed, samples, rows, markdown };
@@ -129,7 +141,7 @@ fn markdown(budget: Budget, seed: u64, samples: usize, rows: &[ScheduleCompariso
     let _ = writeln!(
         m,
         "Budget `{budget:?}`: N = {} iterations of M = {} episodes, the `{}` estimator after {} iterations of imitation, \
-{eval} episodes scoring candidates, seed {seed}. Both selections on the same {samples} fresh episodes; Δ = halving − full, \
+{eval} episodes scoring candidates, seed {seed}. Every selection on the same {samples} fresh episodes; Δ = this schedule − full, \
 with its paired standard error. Training seconds: median time per iteration × iterations, summed over candidates \
 (imitation not included).\n",
         train.iterations,
@@ -137,30 +149,34 @@ with its paired standard error. Training seconds: median time per iteration × i
         train.estimator.name(),
         train.imitate_myopic
     );
-    let _ = writeln!(m, "| scenario | full: set | full: H(Z\\|Y) | halving: set | halving: H(Z\\|Y) | Δ (bits) | within 1 s.e. | PG iterations full → halving | share | imitation iterations | training s |");
-    let _ = writeln!(m, "|---|---|---|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(m, "| scenario | schedule | set | H(Z\\|Y) | Δ vs full (bits) | within 1 s.e. | PG iterations | share | training s |");
+    let _ = writeln!(m, "|---|---|---|---|---|---|---|---|---|");
     for r in rows {
+        let f = &r.full;
         let _ = writeln!(
             m,
-            "| {} | {:?} | {:.4} ± {:.4} | {:?} | {:.4} ± {:.4} | {:+.4} ± {:.4} | {} | {} → {} | {:.1} % | {} → {} | {:.1} → {:.1} |",
-            r.scenario,
-            r.full.selected,
-            r.full.evaluation.entropy_bits,
-            r.full.evaluation.std_error,
-            r.halving.selected,
-            r.halving.evaluation.entropy_bits,
-            r.halving.evaluation.std_error,
-            r.halving_minus_full_bits,
-            r.halving_minus_full_std_error,
-            if r.within_one_std_error { "yes" } else { "no" },
-            r.full.policy_gradient_iterations,
-            r.halving.policy_gradient_iterations,
-            100.0 * r.iteration_share,
-            r.full.imitation_iterations,
-            r.halving.imitation_iterations,
-            r.full.training_seconds,
-            r.halving.training_seconds
+            "| {} | full | {:?} | {:.4} ± {:.4} | — | — | {} | 100 % | {:.1} |",
+            r.scenario, f.selected, f.evaluation.entropy_bits, f.evaluation.std_error, f.policy_gradient_iterations, f.training_seconds
         );
+        for o in &r.others {
+            let e = &o.run.evaluation;
+            let _ = writeln!(
+                m,
+                "| {} | {} | {:?} | {:.4} ± {:.4} | {:+.4} ± {:.4} | {} | {} | {:.1} % | {:.1} |",
+                r.scenario,
+                o.run.schedule.name(),
+                o.run.selected,
+                e.entropy_bits,
+                e.std_error,
+                o.minus_full_bits,
+                o.minus_full_std_error,
+                if o.within_one_std_error { "yes" } else { "no" },
+                o.run.policy_gradient_iterations,
+                100.0 * o.iteration_share,
+                o.run.training_seconds
+            );
+        }
     }
+    let _ = writeln!(m, "\nImitation iterations (every schedule): {} per candidate, {} in all.", train.imitate_myopic, 9 * train.imitate_myopic);
     m
 }

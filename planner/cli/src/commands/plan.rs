@@ -21,9 +21,10 @@ pub struct PlanArgs {
     /// the evaluation episodes.
     #[arg(long, default_value_t = 0)]
     pub refine: usize,
-    /// How each round trains its candidates: `full` (the paper's: every candidate for --iterations from a fresh
-    /// start) or `halving` (successive halving on the evaluation episodes, each candidate warm-started from its
-    /// network of the previous round; the winner of a round has had all --iterations).
+    /// How each round trains its candidates: `full` (the paper's: every candidate for --iterations), `halving`
+    /// (successive halving on the evaluation episodes: the best half, and none clearly worse than the leader,
+    /// go on at each cut; the winner of a round has had all --iterations) or `halving-warm` (the same, each
+    /// candidate starting from its network of the previous round).
     #[arg(long, value_parser = choice::<Schedule>(), default_value = "full")]
     pub schedule: Schedule,
     /// Print plan.json instead of a summary.
