@@ -73,8 +73,14 @@ fn evaluate_json_is_deterministic_and_complete() {
     assert_eq!(v["samples"], 3000);
     assert_eq!(v["sensors"], serde_json::json!([0, 3, 5]));
     assert_eq!(v["objective"], "type");
-    let h = v["entropy_bits"].as_f64().unwrap();
-    assert!(h > 0.0 && h < 1.0);
+    // The command's number is the library's for the same sensors, policy, episodes and seed.
+    let model = shared::model::Model::new(&shared::scenario::builtin("paper-stoch-large").unwrap()).unwrap();
+    let uniform = planner::policy::Uniform;
+    let participants: Vec<planner::team::Participant<'_>> = [0, 3, 5].iter().map(|&id| planner::team::Participant { sensor: model.sensor_index(id).unwrap(), policy: &uniform }).collect();
+    let library = planner::evaluate::evaluate(&model, &participants, shared::world::Objective::Type, 3000, 9).unwrap();
+    assert_eq!(v["entropy_bits"].as_f64().unwrap(), library.entropy_bits);
+    assert_eq!(v["std_error"].as_f64().unwrap(), library.std_error);
+    assert_eq!(v["accuracy"].as_f64().unwrap(), library.accuracy);
     let total: u64 = v["confusion"].as_array().unwrap().iter().flat_map(|r| r.as_array().unwrap()).map(|x| x.as_u64().unwrap()).sum();
     assert_eq!(total, 3000);
     let other = imas2(&["evaluate", "--scenario", "paper-stoch-large", "--sensors", "0,3,5", "--samples", "3000", "--seed", "10", "--json"]);

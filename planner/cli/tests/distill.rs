@@ -17,7 +17,9 @@ fn small_plan_distils_faithfully() {
     let dir = std::env::temp_dir().join(format!("imas2-distill-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let scenario = builtin("paper-det-small").unwrap();
-    let train = TrainConfig { iterations: 80, samples: 50, learning_rate: 3e-3, estimator: Estimator::Baseline, objective: Objective::Type, embedding: 32, hidden: 32, backend: Default::default(), imitate_myopic: 0, keep_warm_start: false };
+    // Policies that act on what they saw (a warm start by imitation of the myopic policy, then the
+    // gradient), so that a controller must keep their memory to match them.
+    let train = TrainConfig { iterations: 80, samples: 50, learning_rate: 3e-3, estimator: Estimator::Stepwise, objective: Objective::Type, embedding: 32, hidden: 32, backend: Default::default(), imitate_myopic: 60, keep_warm_start: false };
     let report = plan(&dir, &scenario, &PlanConfig { candidates: vec![2, 4, 6], k: 2, train, eval_samples: 500, seed: 3, refine: 0, schedule: Schedule::Full }, false, &Quiet).unwrap();
     let config = DistillConfig { max_nodes: 16, max_classes: 24, rollouts: 600, seed: 1 };
     let f = distill_plan(&dir, &config, 4000, 11).unwrap();
@@ -25,11 +27,12 @@ fn small_plan_distils_faithfully() {
     for s in &f.sensors {
         assert!(s.nodes <= 16 && s.classes <= 24);
         assert!(s.bytes <= 4096);
-        assert!(s.actions.argmax_agreement > 0.7, "sensor {}: agreement {}", s.sensor, s.actions.argmax_agreement);
+        assert!(s.actions.argmax_agreement > 0.9, "sensor {}: agreement {}", s.sensor, s.actions.argmax_agreement);
         let blob = std::fs::read(dir.join(&s.blob)).unwrap();
         assert_eq!(runtime::decode(&blob).unwrap().sensor_id, s.sensor);
     }
-    assert!(f.delta_entropy_bits.abs() < 0.05 + 3.0 * f.delta_std_error, "ΔH = {} ± {}", f.delta_entropy_bits, f.delta_std_error);
+    // The controllers lose no more than noise against the LSTMs, paired on the same episodes.
+    assert!(f.delta_entropy_bits.abs() < 3.0 * f.delta_std_error + 0.005, "ΔH = {} ± {}", f.delta_entropy_bits, f.delta_std_error);
 
     // The CLI's fsc evaluation is the same computation.
     let model = Model::new(&scenario).unwrap();

@@ -57,9 +57,12 @@ fn same_plan_for_any_thread_count_and_after_an_interrupted_run() {
     let h2 = v["rounds"][1]["entropy_bits"].as_f64().unwrap();
     assert!(h2 < h1 && h1 < 1.0, "entropy falls: {h1} then {h2}");
     for r in v["rounds"].as_array().unwrap() {
-        // The held-out estimate measures the same selection on other episodes: close, but not the same number.
-        let (h, held, se) = (r["entropy_bits"].as_f64().unwrap(), r["held_out"]["entropy_bits"].as_f64().unwrap(), r["held_out"]["std_error"].as_f64().unwrap());
-        assert!(held != h && (held - h).abs() < 6.0 * se + 0.02, "round {}: {h} vs held out {held} ± {se}", r["round"]);
+        // The held-out estimate measures the same selection on other episodes: within the noise of two
+        // independent estimates (about √2 of one standard error), but not the same number.
+        let chosen = r["candidates"].as_array().unwrap().iter().find(|c| c["sensor"] == r["chosen"]).unwrap();
+        let (h, h_se) = (r["entropy_bits"].as_f64().unwrap(), chosen["std_error"].as_f64().unwrap());
+        let (held, se) = (r["held_out"]["entropy_bits"].as_f64().unwrap(), r["held_out"]["std_error"].as_f64().unwrap());
+        assert!(held != h && (held - h).abs() < 3.0 * (se * se + h_se * h_se).sqrt(), "round {}: {h} ± {h_se} vs held out {held} ± {se}", r["round"]);
     }
     // The comparison's trained row is the final evaluation itself (the same episodes through the world
     // loop instead of the batched pool), and every row is paired against it.
