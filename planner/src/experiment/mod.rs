@@ -69,6 +69,10 @@ impl Budget {
     }
 }
 
+/// The schedule `imas2 run` plans with: halving reached the full schedule's objective on the four paper
+/// scenarios with a quarter of its policy-gradient iterations (docs/results/schedules.md).
+pub const BEST_SCHEDULE: Schedule = Schedule::Halving;
+
 /// Imitation iterations of the default warm start (`imas2 plan`, `imas2 run --budget paper`).
 pub const DEFAULT_IMITATION: usize = 300;
 

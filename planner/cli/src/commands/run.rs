@@ -34,6 +34,10 @@ pub struct RunArgs {
     /// A fixed set for the IPG baseline, e.g. `1,3,5,6,7` (implies --baselines).
     #[arg(long)]
     baseline_set: Option<String>,
+    /// How each greedy round trains its candidates (see `imas2 plan --help`); `halving` measured as good as
+    /// `full` with a quarter of the iterations.
+    #[arg(long, value_parser = choice::<Schedule>(), default_value = planner::experiment::BEST_SCHEDULE.name())]
+    schedule: Schedule,
     #[command(flatten)]
     backend: BackendArgs,
     /// No progress bars.
@@ -49,8 +53,8 @@ pub fn run(a: &RunArgs) -> Result<ExitCode> {
     let train = TrainConfig { backend: a.backend.backend()?, ..train };
     let progress = reporter(a.quiet);
     let dir = RunDir::new(&a.selection.out);
-    eprintln!("[1/4] plan: IMAS², {k} of {:?}, {} budget", candidates, a.budget.name());
-    let config = PlanConfig { candidates, k, train, eval_samples, seed: a.seed, refine: 0, schedule: Schedule::Full };
+    eprintln!("[1/4] plan: IMAS², {k} of {:?}, {} budget, {} schedule", candidates, a.budget.name(), a.schedule.name());
+    let config = PlanConfig { candidates, k, train, eval_samples, seed: a.seed, refine: 0, schedule: a.schedule };
     let plan = planner::plan::plan(dir.root(), &scenario, &config, true, progress.as_ref())?;
     eprintln!("[2/4] distil into finite-state controllers");
     if !dir.fidelity_json().exists() {
