@@ -69,8 +69,9 @@ impl Budget {
     }
 }
 
-/// The schedule `imas2 run` plans with: halving reached the full schedule's objective on the four paper
-/// scenarios with a quarter of its policy-gradient iterations (docs/results/schedules.md).
+/// The schedule `imas2 run` plans with: on the four paper scenarios and two seeds, halving's selections were
+/// full's in four runs, better in two and worse by under a thousandth of a bit in two, with a quarter of
+/// the policy-gradient iterations (docs/results/schedules.md).
 pub const BEST_SCHEDULE: Schedule = Schedule::Halving;
 
 /// Imitation iterations of the default warm start (`imas2 plan`, `imas2 run --budget paper`).
@@ -83,6 +84,9 @@ const PAPER_TABLE1: [(&str, f64, f64, f64); 4] = [
     ("Random set, IPG", 0.558, 0.707, 7.63),
     ("Visibility set, IPG", 0.502, 0.841, 7.63),
 ];
+
+/// The sets of the paper's IPG rows of Table 1 (its random and visibility selections are given in its text).
+const PAPER_SETS: [(&str, [u32; 5]); 3] = [("fixed", [1, 3, 5, 6, 7]), ("paper-random", [8, 5, 4, 6, 1]), ("paper-visibility", [0, 2, 4, 5, 8])];
 
 /// The paper's entropy with 3 and 5 sensors (section 5, figures 3b and 3c).
 fn paper_study(scenario: &str) -> (f64, f64) {
@@ -156,7 +160,7 @@ pub struct ExperimentReport {
     pub seed: u64,
     /// IMAS² on paper-stoch-large, 5 of 9.
     pub table1_imas2: PlanReport,
-    /// The three IPG baselines.
+    /// The IPG baselines: the paper's three sets, then our selectors' sets.
     pub table1_baselines: Vec<BaselineReport>,
     /// IMAS² against each of them, paired on the final evaluation episodes.
     pub table1_paired: Vec<PairedComparison>,
@@ -178,8 +182,11 @@ pub fn paper(out: &Path, budget: Budget, backend: Backend, seed: u64, progress: 
     let config = |candidates: Vec<u32>, k| PlanConfig { candidates, k, train, eval_samples, seed, refine: 0, schedule: Schedule::Full };
 
     let imas2 = plan(&out.join("table1/imas2"), &stoch_large, &config(all.clone(), 5), true, progress)?;
-    // The paper's fixed set, then every selector (the rows of Table 1, in order).
-    let mut baselines = vec![ipg(Some(&out.join("table1/ipg-fixed")), &stoch_large, &[1, 3, 5, 6, 7], "fixed", &train, eval_samples, seed, progress)?];
+    // The paper's three sets (the rows of its Table 1, in order), then our selectors' sets.
+    let mut baselines = Vec::new();
+    for (name, set) in PAPER_SETS {
+        baselines.push(ipg(Some(&out.join(format!("table1/ipg-{name}"))), &stoch_large, &set, name, &train, eval_samples, seed, progress)?);
+    }
     for selector in Selector::ALL {
         let set = select(&stoch_large, &all, 5, selector, seed)?;
         baselines.push(ipg(Some(&out.join(format!("table1/ipg-{}", selector.name()))), &stoch_large, &set, selector.name(), &train, eval_samples, seed, progress)?);
@@ -307,18 +314,21 @@ Times are ours on this machine (milliseconds), the paper's on an i7-12700 (secon
         "| IMAS² | {:?} | {:.3} ± {:.3} | {:.1} % | {:.2} | {} ({candidates} trainings) | {compute:.1} | {} | {:.1} % | {} |",
         imas2.selected, e.entropy_bits, e.std_error, 100.0 * e.accuracy, imas2.ms_per_iteration, imas2.policy_gradient_iterations(), p.1, 100.0 * p.2, p.3
     );
-    for (b, p) in baselines.iter().zip(&PAPER_TABLE1[1..]) {
+    // The paper's numbers belong to its own sets, the first rows; our selectors' sets have none.
+    for (i, b) in baselines.iter().enumerate() {
         let e = &b.evaluation;
+        let paper = PAPER_TABLE1.get(i + 1).map(|p| format!("{} | {:.1} % | {}", p.1, 100.0 * p.2, p.3)).unwrap_or_else(|| "— | — | —".into());
         let _ = writeln!(
             m,
-            "| IPG, {} set | {:?} | {:.3} ± {:.3} | {:.1} % | {:.2} | {} (one joint training) | {:.1} | {} | {:.1} % | {} |",
-            b.selector, b.set, e.entropy_bits, e.std_error, 100.0 * e.accuracy, b.ms_per_iteration, train.iterations, b.ms_per_iteration * train.iterations as f64 / 1e3, p.1, 100.0 * p.2, p.3
+            "| IPG, {} set | {:?} | {:.3} ± {:.3} | {:.1} % | {:.2} | {} (one joint training) | {:.1} | {paper} |",
+            b.selector, b.set, e.entropy_bits, e.std_error, 100.0 * e.accuracy, b.ms_per_iteration, train.iterations, b.ms_per_iteration * train.iterations as f64 / 1e3
         );
     }
     let _ = writeln!(
         m,
         "\nIMAS²'s time per iteration is one candidate's training iteration, IPG's one iteration of all five policies together: \
 compare the training compute (median time per iteration × iterations, summed over trainings), not the per-iteration times. \
+The `fixed`, `paper-random` and `paper-visibility` sets are the paper's; `random` and `visibility` are our selectors' choices. \
 Times measured while other trainings ran in parallel on the same cores.\n"
     );
     let _ = writeln!(m, "## Entropy vs number of sensors\n");

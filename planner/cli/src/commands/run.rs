@@ -34,8 +34,8 @@ pub struct RunArgs {
     /// A fixed set for the IPG baseline, e.g. `1,3,5,6,7` (implies --baselines).
     #[arg(long)]
     baseline_set: Option<String>,
-    /// How each greedy round trains its candidates (see `imas2 plan --help`); `halving` measured as good as
-    /// `full` with a quarter of the iterations.
+    /// How each greedy round trains its candidates (see `imas2 plan --help`); `halving` measured within a
+    /// thousandth of a bit of `full`, or better, with a quarter of the iterations.
     #[arg(long, value_parser = choice::<Schedule>(), default_value = planner::experiment::BEST_SCHEDULE.name())]
     schedule: Schedule,
     #[command(flatten)]
