@@ -50,7 +50,8 @@ use serde::{Deserialize, Serialize};
 use shared::world::{Estimate, Evaluation, Outcome};
 
 use crate::lstm::Lstm;
-use crate::plan::{CandidateResult, CandidateScore, CutScore, RoundContext};
+use crate::plan::{CandidateScore, CutScore};
+use crate::round::{CandidateResult, RoundContext};
 use crate::train::{median, CandidateTrainer};
 
 /// How many paired standard errors behind the leader make a candidate clearly worse.

@@ -34,7 +34,9 @@ pub mod plan;
 pub mod policies;
 pub mod policy;
 pub mod progress;
+pub mod refine;
 pub mod rollout;
+pub mod round;
 pub mod scenarios;
 pub mod team;
 #[cfg(feature = "torch")]

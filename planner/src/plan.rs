@@ -4,10 +4,13 @@
 //!
 //! Round `i` trains every remaining candidate beside the `i − 1` frozen
 //! policies chosen so far (in parallel over candidates; each training is
-//! single-threaded and seeded by the round and the sensor id, so results do
-//! not depend on the thread count or the order in which candidates finish),
-//! scores each trained candidate's joint objective on the same `E` evaluation
-//! episodes, and keeps the lowest (ties: the lower sensor id).
+//! single-threaded, starts from the sensor's own network — the same in every
+//! round — and uses the round's training episodes, so results do not depend on
+//! the thread count or the order in which candidates finish), scores each
+//! trained candidate's joint objective on the same `E` evaluation episodes,
+//! and keeps the lowest (ties: the lower sensor id). How much each candidate
+//! trains is the [`Schedule`]'s: all `N` iterations ([`crate::round`]), or a
+//! halving race ([`crate::halving`]) in which only the winner has all `N`.
 //!
 //! Output directory:
 //! - `plan.json` — the selection, every round's scores and gains, the
@@ -16,13 +19,13 @@
 //! - `policies/sensor-<id>.safetensors` — each selected policy.
 //! - `training_curves.csv` — `round,sensor,iteration,entropy_bits` for every candidate.
 //! - `checkpoints/round-<i>/sensor-<id>.{safetensors,json}` — one per trained
-//!   candidate; the JSON is written last and marks the checkpoint complete.
+//!   candidate; the JSON is written last and marks the checkpoint complete;
+//!   `checkpoints/round-<i>/cut-<j>.json` — a halving race's decisions.
 
 use std::path::Path;
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
-use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use shared::model::Model;
 use shared::run::{write_atomically, RunDir};
@@ -33,7 +36,7 @@ use shared::world::{derive_seed, SeedPurpose};
 use crate::lstm::Lstm;
 use crate::progress::Progress;
 use crate::rollout::{evaluate_on_pool, Pool};
-use crate::train::{median, starting_network, train_from, TrainConfig};
+use crate::train::{median, TrainConfig};
 use crate::weights::{self, WeightsInfo};
 
 /// Everything that determines a plan's result.
@@ -307,44 +310,6 @@ pub struct PolicyFile {
     pub weights: String,
 }
 
-/// A trained candidate's record, written after its weights. `checksum` is the
-/// CRC-32 of the weights file's bytes followed by the JSON of `round`,
-/// `score` and `curve`, so a checkpoint edited, damaged or copied from another
-/// sensor or round is refused.
-#[derive(Serialize, Deserialize)]
-struct Checkpoint {
-    round: usize,
-    score: CandidateScore,
-    curve: Vec<f64>,
-    checksum: u32,
-}
-
-fn checksum(weights: &[u8], record: &impl Serialize) -> Result<u32> {
-    let mut digest = shared::blob::CRC.digest();
-    digest.update(weights);
-    digest.update(&serde_json::to_vec(record)?);
-    Ok(digest.finalize())
-}
-
-/// Reads a checkpoint's record and weights, refusing any that does not
-/// belong to `sensor` in `round` of this scenario, or whose checksum fails.
-fn read_checkpoint<T: serde::de::DeserializeOwned + Serialize>(weights_path: &Path, json_path: &Path, model: &Model, sensor: u32, belongs: impl Fn(&T) -> bool, sum: impl Fn(&T) -> u32, unsummed: impl Fn(&T) -> serde_json::Value) -> Result<(T, Lstm)> {
-    let refuse = |why: &str| anyhow::anyhow!("checkpoint {}: {why}; delete it (and its .safetensors) to train that candidate again", json_path.display());
-    let record: T = serde_json::from_slice(&std::fs::read(json_path)?).map_err(|e| refuse(&e.to_string()))?;
-    if !belongs(&record) {
-        return Err(refuse(&format!("it is not the record of sensor {sensor} here")));
-    }
-    let bytes = std::fs::read(weights_path).with_context(|| format!("reading {}", weights_path.display()))?;
-    if checksum(&bytes, &unsummed(&record))? != sum(&record) {
-        return Err(refuse("its checksum does not match its weights and scores"));
-    }
-    let (lstm, info) = weights::load(weights_path)?;
-    if info.sensor != sensor || info.scenario_fingerprint != model.fingerprint() {
-        return Err(refuse(&format!("its weights belong to sensor {} of scenario {:016x}", info.sensor, info.scenario_fingerprint)));
-    }
-    Ok((record, lstm))
-}
-
 /// Runs IMAS² into `dir`. With `resume`, reuses the checkpoints a previous run
 /// with the same scenario and configuration left there.
 pub fn plan(dir: &Path, scenario: &Scenario, config: &PlanConfig, resume: bool, progress: &dyn Progress) -> Result<PlanReport> {
@@ -357,7 +322,7 @@ pub fn plan(dir: &Path, scenario: &Scenario, config: &PlanConfig, resume: bool, 
     let n_train = train.iterations * train.samples;
     let eval_seed = derive_seed(config.seed, SeedPurpose::Eval, 0);
 
-    let total: u64 = (0..config.k).map(|i| round_iterations_bound(config, config.candidates.len() - i)).sum::<u64>() + (config.refine * config.k * train.iterations) as u64;
+    let total: u64 = (0..config.k).map(|i| crate::round::round_iterations_bound(config, config.candidates.len() - i)).sum::<u64>() + (config.refine * config.k * train.iterations) as u64;
     progress.start(total, "");
 
     let mut selected: Vec<(u32, Lstm)> = Vec::new();
@@ -370,7 +335,7 @@ pub fn plan(dir: &Path, scenario: &Scenario, config: &PlanConfig, resume: bool, 
     let mut ms = Vec::new();
     // Every candidate's network at the end of the previous round (`halving-warm`'s starts).
     let mut last_round: Vec<(u32, Lstm)> = Vec::new();
-    let starts = StartCache::default();
+    let starts = crate::round::StartCache::default();
     for round in 1..=config.k {
         let frozen: Vec<(usize, &Lstm)> = selected.iter().map(|(id, l)| (model.sensor_index(*id).expect("checked"), l)).collect();
         let remaining: Vec<u32> = config.candidates.iter().copied().filter(|c| !selected.iter().any(|s| s.0 == *c)).collect();
@@ -379,15 +344,15 @@ pub fn plan(dir: &Path, scenario: &Scenario, config: &PlanConfig, resume: bool, 
         let all_done = remaining.iter().all(|&c| run.checkpoint(round, c).1.exists());
         let train_pool = if all_done { None } else { Some(Pool::generate(&model, derive_seed(config.seed, SeedPurpose::Train, round as u64), &frozen, 0, n_train)) };
         let eval_pool = Pool::generate(&model, eval_seed, &frozen, 0, config.eval_samples);
-        let context = RoundContext { model: &model, run: &run, config, round, eval_pool: &eval_pool, train_pool: train_pool.as_ref(), starts: &starts, progress };
+        let context = crate::round::RoundContext { model: &model, run: &run, config, round, eval_pool: &eval_pool, train_pool: train_pool.as_ref(), starts: &starts, progress };
         let results = match config.schedule {
-            Schedule::Full => full_round(&context, &remaining)?,
+            Schedule::Full => crate::round::full_round(&context, &remaining)?,
             Schedule::Halving => crate::halving::race(&context, &remaining, &[])?,
             Schedule::HalvingWarm => crate::halving::race(&context, &remaining, &last_round)?,
         };
         let done: u64 = results.iter().map(|r| r.0.iterations.unwrap_or(train.iterations) as u64).sum();
         // The bar's total assumed the most a race can train.
-        progress.advance(round_iterations_bound(config, remaining.len()).saturating_sub(done));
+        progress.advance(crate::round::round_iterations_bound(config, remaining.len()).saturating_sub(done));
         let best = results
             .iter()
             .enumerate()
@@ -416,7 +381,7 @@ pub fn plan(dir: &Path, scenario: &Scenario, config: &PlanConfig, resume: bool, 
         rounds.push(Round { round, chosen: chosen.sensor, entropy_bits: chosen.entropy_bits, gain_bits: previous - chosen.entropy_bits, held_out: Some(held_out), candidates });
         previous = chosen.entropy_bits;
     }
-    let refinement = refine(&model, &run, config, &mut selected, progress)?;
+    let refinement = crate::refine::refine(&model, &run, config, &mut selected, progress)?;
     progress.finish();
 
     let mut policies = Vec::new();
@@ -456,198 +421,6 @@ pub fn plan(dir: &Path, scenario: &Scenario, config: &PlanConfig, resume: bool, 
     };
     write_atomically(&run.plan_json(), serde_json::to_string_pretty(&report)?.as_bytes())?;
     Ok(report)
-}
-
-/// What every candidate of one round shares.
-pub(crate) struct RoundContext<'a> {
-    pub model: &'a Model,
-    pub run: &'a RunDir,
-    pub config: &'a PlanConfig,
-    /// 1-based round.
-    pub round: usize,
-    /// Episodes scoring every candidate (the frozen sensors recorded).
-    pub eval_pool: &'a Pool,
-    /// The round's training episodes; `None` when every candidate has its checkpoint.
-    pub train_pool: Option<&'a Pool>,
-    /// The starting networks made so far, for every round.
-    pub starts: &'a StartCache,
-    pub progress: &'a dyn Progress,
-}
-
-/// Each candidate's starting network (the same in every round), made once.
-pub(crate) type StartCache = std::sync::Mutex<std::collections::BTreeMap<u32, Lstm>>;
-
-/// A candidate's result in one round: its score, training curve and network.
-pub(crate) type CandidateResult = (CandidateScore, Vec<f64>, Lstm);
-
-impl RoundContext<'_> {
-    /// The training episodes.
-    ///
-    /// # Panics
-    /// If the round was started without them (every checkpoint was there).
-    pub fn train_pool(&self) -> &Pool {
-        self.train_pool.expect("generated when a checkpoint is missing")
-    }
-
-    /// The network a candidate starts a round from without a warm start: the same in every round (a
-    /// fresh network, imitated when asked for), so it is made once.
-    pub fn starting_network(&self, sensor: usize) -> Lstm {
-        let id = self.model.sensors()[sensor].id;
-        if let Some(lstm) = self.starts.lock().expect("no panic while held").get(&id) {
-            return lstm.clone();
-        }
-        let lstm = starting_network(self.model, &self.config.train, sensor, derive_seed(self.config.seed, SeedPurpose::Init, 0));
-        self.starts.lock().expect("no panic while held").insert(id, lstm.clone());
-        lstm
-    }
-
-    /// `lstm` as the candidate at model position `sensor`, scored on the evaluation episodes.
-    pub fn score(&self, sensor: usize, lstm: &Lstm) -> Vec<Outcome> {
-        evaluate_on_pool(self.model, self.config.train.objective, self.eval_pool, &[(sensor, lstm)])
-    }
-
-    /// The candidate's checkpoint of this round, if one is there (refused when it does not check).
-    pub fn read_checkpoint(&self, sensor: u32) -> Result<Option<CandidateResult>> {
-        let (weights_path, json_path) = self.run.checkpoint(self.round, sensor);
-        if !json_path.exists() {
-            return Ok(None);
-        }
-        let round = self.round;
-        let (cp, lstm): (Checkpoint, Lstm) = read_checkpoint(
-            &weights_path,
-            &json_path,
-            self.model,
-            sensor,
-            |cp: &Checkpoint| cp.round == round && cp.score.sensor == sensor,
-            |cp| cp.checksum,
-            |cp| serde_json::json!([cp.round, cp.score, cp.curve]),
-        )?;
-        Ok(Some((cp.score, cp.curve, lstm)))
-    }
-
-    /// Writes a finished candidate's checkpoint: its weights, then its record.
-    pub fn write_checkpoint(&self, score: &CandidateScore, curve: &[f64], lstm: &Lstm) -> Result<()> {
-        let (weights_path, json_path) = self.run.checkpoint(self.round, score.sensor);
-        let info = WeightsInfo { sensor: score.sensor, scenario_fingerprint: self.model.fingerprint(), shape: lstm.shape() };
-        weights::save(&weights_path, lstm, &info)?;
-        let sum = checksum(&std::fs::read(&weights_path)?, &serde_json::json!([self.round, score, curve]))?;
-        let cp = Checkpoint { round: self.round, score: score.clone(), curve: curve.to_vec(), checksum: sum };
-        Ok(write_atomically(&json_path, &serde_json::to_vec(&cp)?)?)
-    }
-}
-
-/// The most policy-gradient iterations a round of `candidates` can train under `config`'s schedule.
-fn round_iterations_bound(config: &PlanConfig, candidates: usize) -> u64 {
-    match config.schedule {
-        Schedule::Full => (candidates * config.train.iterations) as u64,
-        Schedule::Halving | Schedule::HalvingWarm => crate::halving::iterations_bound(config.train.iterations, candidates) as u64,
-    }
-}
-
-/// The paper's round: every candidate trained for `N` iterations from a fresh start.
-fn full_round(context: &RoundContext<'_>, remaining: &[u32]) -> Result<Vec<CandidateResult>> {
-    let (model, train, progress) = (context.model, context.config.train, context.progress);
-    remaining
-        .par_iter()
-        .map(|&c| -> Result<CandidateResult> {
-            if let Some(done) = context.read_checkpoint(c)? {
-                progress.advance(train.iterations as u64);
-                return Ok(done);
-            }
-            let sensor = model.sensor_index(c).expect("checked");
-            let start = context.starting_network(sensor);
-            let keep = train.imitate_myopic > 0 && train.keep_warm_start;
-            // The start is only needed again when it may be kept.
-            let kept_start = keep.then(|| start.clone());
-            let mut trained = train_from(model, context.train_pool(), sensor, &train, start, &|| progress.advance(1));
-            let mut e = Evaluation::from_outcomes(model, train.objective, &context.score(sensor, &trained.lstm));
-            // Asked for: the policy gradient must not lose what the warm start knew; keep the better of the two.
-            let mut kept_warm_start = false;
-            if let Some(start) = kept_start {
-                let before = Evaluation::from_outcomes(model, train.objective, &context.score(sensor, &start));
-                if before.entropy_bits < e.entropy_bits {
-                    (trained.lstm, e, kept_warm_start) = (start, before, true);
-                }
-            }
-            let score = CandidateScore {
-                sensor: c,
-                entropy_bits: e.entropy_bits,
-                std_error: e.std_error,
-                accuracy: e.accuracy,
-                final_training_entropy_bits: trained.final_training_entropy_bits(),
-                ms_per_iteration: trained.ms_per_iteration,
-                kept_warm_start,
-                iterations: None,
-                cuts: Vec::new(),
-                dropped: None,
-            };
-            context.write_checkpoint(&score, &trained.curve, &trained.lstm)?;
-            Ok((score, trained.curve, trained.lstm))
-        })
-        .collect()
-}
-
-/// A refinement step's record, written after the kept weights; `checksum` as in [`Checkpoint`].
-#[derive(Serialize, Deserialize)]
-struct RefineCheckpoint {
-    step: RefineStep,
-    checksum: u32,
-}
-
-/// `config.refine` passes over the selection: each policy in selection order
-/// retrained from its own weights for `N` iterations with all the others
-/// frozen, on episodes of its own, and kept when it lowers the joint
-/// objective on the evaluation episodes (common to before and after).
-fn refine(model: &Model, run: &RunDir, config: &PlanConfig, selected: &mut [(u32, Lstm)], progress: &dyn Progress) -> Result<Vec<RefineStep>> {
-    let train = config.train;
-    let eval_seed = derive_seed(config.seed, SeedPurpose::Eval, 0);
-    let mut steps = Vec::new();
-    for pass in 1..=config.refine {
-        for i in 0..selected.len() {
-            let id = selected[i].0;
-            let sensor = model.sensor_index(id).expect("checked");
-            progress.set_message(&format!("refine pass {pass}/{}: sensor {id}", config.refine));
-            let (weights_path, json_path) = run.refine_checkpoint(pass, id);
-            if json_path.exists() {
-                let (cp, lstm): (RefineCheckpoint, Lstm) = read_checkpoint(
-                    &weights_path,
-                    &json_path,
-                    model,
-                    id,
-                    |cp: &RefineCheckpoint| cp.step.sensor == id && cp.step.pass == pass,
-                    |cp| cp.checksum,
-                    |cp| serde_json::json!(cp.step),
-                )?;
-                progress.advance(train.iterations as u64);
-                selected[i].1 = lstm;
-                steps.push(cp.step);
-                continue;
-            }
-            let others: Vec<(usize, &Lstm)> = selected.iter().enumerate().filter(|(j, _)| *j != i).map(|(_, (id, l))| (model.sensor_index(*id).expect("checked"), l)).collect();
-            let pool = Pool::generate(model, derive_seed(config.seed, SeedPurpose::Refine, ((pass as u64) << 32) | i as u64), &others, 0, train.iterations * train.samples);
-            let trained = train_from(model, &pool, sensor, &train, selected[i].1.clone(), &|| progress.advance(1));
-            let eval_pool = Pool::generate(model, eval_seed, &others, 0, config.eval_samples);
-            let mean = |lstm: &Lstm| Evaluation::from_outcomes(model, train.objective, &evaluate_on_pool(model, train.objective, &eval_pool, &[(sensor, lstm)])).entropy_bits;
-            let (before_bits, after_bits) = (mean(&selected[i].1), mean(&trained.lstm));
-            let step = RefineStep {
-                pass,
-                sensor: id,
-                before_bits,
-                after_bits,
-                accepted: after_bits < before_bits,
-                final_training_entropy_bits: trained.final_training_entropy_bits(),
-            };
-            if step.accepted {
-                selected[i].1 = trained.lstm;
-            }
-            let kept = &selected[i].1;
-            weights::save(&weights_path, kept, &WeightsInfo { sensor: id, scenario_fingerprint: model.fingerprint(), shape: kept.shape() })?;
-            let sum = checksum(&std::fs::read(&weights_path)?, &serde_json::json!(step))?;
-            write_atomically(&json_path, &serde_json::to_vec(&RefineCheckpoint { step: step.clone(), checksum: sum })?)?;
-            steps.push(step);
-        }
-    }
-    Ok(steps)
 }
 
 fn check_config(model: &Model, config: &PlanConfig) -> Result<()> {

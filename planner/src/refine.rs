@@ -1,0 +1,78 @@
+//! Block-coordinate refinement after the greedy rounds (`imas2 plan --refine R`).
+
+use anyhow::Result;
+use serde::{Deserialize, Serialize};
+use shared::model::Model;
+use shared::run::{write_atomically, RunDir};
+use shared::world::{derive_seed, Evaluation, SeedPurpose};
+
+use crate::lstm::Lstm;
+use crate::plan::{PlanConfig, RefineStep};
+use crate::progress::Progress;
+use crate::rollout::{evaluate_on_pool, Pool};
+use crate::round::{checksum, read_checkpoint};
+use crate::train::train_from;
+use crate::weights::{self, WeightsInfo};
+
+/// A refinement step's record, written after the kept weights; `checksum` as in a round's checkpoint.
+#[derive(Serialize, Deserialize)]
+struct RefineCheckpoint {
+    step: RefineStep,
+    checksum: u32,
+}
+
+/// `config.refine` passes over the selection: each policy in selection order
+/// retrained from its own weights for `N` iterations with all the others
+/// frozen, on episodes of its own, and kept when it lowers the joint
+/// objective on the evaluation episodes (common to before and after).
+pub(crate) fn refine(model: &Model, run: &RunDir, config: &PlanConfig, selected: &mut [(u32, Lstm)], progress: &dyn Progress) -> Result<Vec<RefineStep>> {
+    let train = config.train;
+    let eval_seed = derive_seed(config.seed, SeedPurpose::Eval, 0);
+    let mut steps = Vec::new();
+    for pass in 1..=config.refine {
+        for i in 0..selected.len() {
+            let id = selected[i].0;
+            let sensor = model.sensor_index(id).expect("checked");
+            progress.set_message(&format!("refine pass {pass}/{}: sensor {id}", config.refine));
+            let (weights_path, json_path) = run.refine_checkpoint(pass, id);
+            if json_path.exists() {
+                let (cp, lstm): (RefineCheckpoint, Lstm) = read_checkpoint(
+                    &weights_path,
+                    &json_path,
+                    model,
+                    id,
+                    |cp: &RefineCheckpoint| cp.step.sensor == id && cp.step.pass == pass,
+                    |cp| cp.checksum,
+                    |cp| serde_json::json!(cp.step),
+                )?;
+                progress.advance(train.iterations as u64);
+                selected[i].1 = lstm;
+                steps.push(cp.step);
+                continue;
+            }
+            let others: Vec<(usize, &Lstm)> = selected.iter().enumerate().filter(|(j, _)| *j != i).map(|(_, (id, l))| (model.sensor_index(*id).expect("checked"), l)).collect();
+            let pool = Pool::generate(model, derive_seed(config.seed, SeedPurpose::Refine, ((pass as u64) << 32) | i as u64), &others, 0, train.iterations * train.samples);
+            let trained = train_from(model, &pool, sensor, &train, selected[i].1.clone(), &|| progress.advance(1));
+            let eval_pool = Pool::generate(model, eval_seed, &others, 0, config.eval_samples);
+            let mean = |lstm: &Lstm| Evaluation::from_outcomes(model, train.objective, &evaluate_on_pool(model, train.objective, &eval_pool, &[(sensor, lstm)])).entropy_bits;
+            let (before_bits, after_bits) = (mean(&selected[i].1), mean(&trained.lstm));
+            let step = RefineStep {
+                pass,
+                sensor: id,
+                before_bits,
+                after_bits,
+                accepted: after_bits < before_bits,
+                final_training_entropy_bits: trained.final_training_entropy_bits(),
+            };
+            if step.accepted {
+                selected[i].1 = trained.lstm;
+            }
+            let kept = &selected[i].1;
+            weights::save(&weights_path, kept, &WeightsInfo { sensor: id, scenario_fingerprint: model.fingerprint(), shape: kept.shape() })?;
+            let sum = checksum(&std::fs::read(&weights_path)?, &serde_json::json!(step))?;
+            write_atomically(&json_path, &serde_json::to_vec(&RefineCheckpoint { step: step.clone(), checksum: sum })?)?;
+            steps.push(step);
+        }
+    }
+    Ok(steps)
+}

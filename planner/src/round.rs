@@ -1,0 +1,187 @@
+//! One greedy round's shared machinery: the candidates' checkpoints, the
+//! [`RoundContext`] every schedule trains in, and the paper's full round.
+//! The halving race is in [`crate::halving`].
+
+use std::path::Path;
+
+use anyhow::{Context, Result};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use shared::model::Model;
+use shared::run::{write_atomically, RunDir};
+use shared::world::{derive_seed, Evaluation, Outcome, SeedPurpose};
+
+use crate::lstm::Lstm;
+use crate::plan::{CandidateScore, PlanConfig, Schedule};
+use crate::progress::Progress;
+use crate::rollout::{evaluate_on_pool, Pool};
+use crate::train::{starting_network, train_from};
+use crate::weights::{self, WeightsInfo};
+
+/// A trained candidate's record, written after its weights. `checksum` is the
+/// CRC-32 of the weights file's bytes followed by the JSON of `round`,
+/// `score` and `curve`, so a checkpoint edited, damaged or copied from another
+/// sensor or round is refused.
+#[derive(Serialize, Deserialize)]
+pub(crate) struct Checkpoint {
+    round: usize,
+    score: CandidateScore,
+    curve: Vec<f64>,
+    checksum: u32,
+}
+
+pub(crate) fn checksum(weights: &[u8], record: &impl Serialize) -> Result<u32> {
+    let mut digest = shared::blob::CRC.digest();
+    digest.update(weights);
+    digest.update(&serde_json::to_vec(record)?);
+    Ok(digest.finalize())
+}
+
+/// Reads a checkpoint's record and weights, refusing any that does not
+/// belong to `sensor` in `round` of this scenario, or whose checksum fails.
+pub(crate) fn read_checkpoint<T: serde::de::DeserializeOwned + Serialize>(weights_path: &Path, json_path: &Path, model: &Model, sensor: u32, belongs: impl Fn(&T) -> bool, sum: impl Fn(&T) -> u32, unsummed: impl Fn(&T) -> serde_json::Value) -> Result<(T, Lstm)> {
+    let refuse = |why: &str| anyhow::anyhow!("checkpoint {}: {why}; delete it (and its .safetensors) to train that candidate again", json_path.display());
+    let record: T = serde_json::from_slice(&std::fs::read(json_path)?).map_err(|e| refuse(&e.to_string()))?;
+    if !belongs(&record) {
+        return Err(refuse(&format!("it is not the record of sensor {sensor} here")));
+    }
+    let bytes = std::fs::read(weights_path).with_context(|| format!("reading {}", weights_path.display()))?;
+    if checksum(&bytes, &unsummed(&record))? != sum(&record) {
+        return Err(refuse("its checksum does not match its weights and scores"));
+    }
+    let (lstm, info) = weights::load(weights_path)?;
+    if info.sensor != sensor || info.scenario_fingerprint != model.fingerprint() {
+        return Err(refuse(&format!("its weights belong to sensor {} of scenario {:016x}", info.sensor, info.scenario_fingerprint)));
+    }
+    Ok((record, lstm))
+}
+
+
+/// What every candidate of one round shares.
+pub(crate) struct RoundContext<'a> {
+    pub model: &'a Model,
+    pub run: &'a RunDir,
+    pub config: &'a PlanConfig,
+    /// 1-based round.
+    pub round: usize,
+    /// Episodes scoring every candidate (the frozen sensors recorded).
+    pub eval_pool: &'a Pool,
+    /// The round's training episodes; `None` when every candidate has its checkpoint.
+    pub train_pool: Option<&'a Pool>,
+    /// The starting networks made so far, for every round.
+    pub starts: &'a StartCache,
+    pub progress: &'a dyn Progress,
+}
+
+/// Each candidate's starting network (the same in every round), made once.
+pub(crate) type StartCache = std::sync::Mutex<std::collections::BTreeMap<u32, Lstm>>;
+
+/// A candidate's result in one round: its score, training curve and network.
+pub(crate) type CandidateResult = (CandidateScore, Vec<f64>, Lstm);
+
+impl RoundContext<'_> {
+    /// The training episodes.
+    ///
+    /// # Panics
+    /// If the round was started without them (every checkpoint was there).
+    pub fn train_pool(&self) -> &Pool {
+        self.train_pool.expect("generated when a checkpoint is missing")
+    }
+
+    /// The network a candidate starts a round from without a warm start: the same in every round (a
+    /// fresh network, imitated when asked for), so it is made once.
+    pub fn starting_network(&self, sensor: usize) -> Lstm {
+        let id = self.model.sensors()[sensor].id;
+        if let Some(lstm) = self.starts.lock().expect("no panic while held").get(&id) {
+            return lstm.clone();
+        }
+        let lstm = starting_network(self.model, &self.config.train, sensor, derive_seed(self.config.seed, SeedPurpose::Init, 0));
+        self.starts.lock().expect("no panic while held").insert(id, lstm.clone());
+        lstm
+    }
+
+    /// `lstm` as the candidate at model position `sensor`, scored on the evaluation episodes.
+    pub fn score(&self, sensor: usize, lstm: &Lstm) -> Vec<Outcome> {
+        evaluate_on_pool(self.model, self.config.train.objective, self.eval_pool, &[(sensor, lstm)])
+    }
+
+    /// The candidate's checkpoint of this round, if one is there (refused when it does not check).
+    pub fn read_checkpoint(&self, sensor: u32) -> Result<Option<CandidateResult>> {
+        let (weights_path, json_path) = self.run.checkpoint(self.round, sensor);
+        if !json_path.exists() {
+            return Ok(None);
+        }
+        let round = self.round;
+        let (cp, lstm): (Checkpoint, Lstm) = read_checkpoint(
+            &weights_path,
+            &json_path,
+            self.model,
+            sensor,
+            |cp: &Checkpoint| cp.round == round && cp.score.sensor == sensor,
+            |cp| cp.checksum,
+            |cp| serde_json::json!([cp.round, cp.score, cp.curve]),
+        )?;
+        Ok(Some((cp.score, cp.curve, lstm)))
+    }
+
+    /// Writes a finished candidate's checkpoint: its weights, then its record.
+    pub fn write_checkpoint(&self, score: &CandidateScore, curve: &[f64], lstm: &Lstm) -> Result<()> {
+        let (weights_path, json_path) = self.run.checkpoint(self.round, score.sensor);
+        let info = WeightsInfo { sensor: score.sensor, scenario_fingerprint: self.model.fingerprint(), shape: lstm.shape() };
+        weights::save(&weights_path, lstm, &info)?;
+        let sum = checksum(&std::fs::read(&weights_path)?, &serde_json::json!([self.round, score, curve]))?;
+        let cp = Checkpoint { round: self.round, score: score.clone(), curve: curve.to_vec(), checksum: sum };
+        Ok(write_atomically(&json_path, &serde_json::to_vec(&cp)?)?)
+    }
+}
+
+/// The most policy-gradient iterations a round of `candidates` can train under `config`'s schedule.
+pub(crate) fn round_iterations_bound(config: &PlanConfig, candidates: usize) -> u64 {
+    match config.schedule {
+        Schedule::Full => (candidates * config.train.iterations) as u64,
+        Schedule::Halving | Schedule::HalvingWarm => crate::halving::iterations_bound(config.train.iterations, candidates) as u64,
+    }
+}
+
+/// The paper's round: every candidate trained for `N` iterations from a fresh start.
+pub(crate) fn full_round(context: &RoundContext<'_>, remaining: &[u32]) -> Result<Vec<CandidateResult>> {
+    let (model, train, progress) = (context.model, context.config.train, context.progress);
+    remaining
+        .par_iter()
+        .map(|&c| -> Result<CandidateResult> {
+            if let Some(done) = context.read_checkpoint(c)? {
+                progress.advance(train.iterations as u64);
+                return Ok(done);
+            }
+            let sensor = model.sensor_index(c).expect("checked");
+            let start = context.starting_network(sensor);
+            let keep = train.imitate_myopic > 0 && train.keep_warm_start;
+            // The start is only needed again when it may be kept.
+            let kept_start = keep.then(|| start.clone());
+            let mut trained = train_from(model, context.train_pool(), sensor, &train, start, &|| progress.advance(1));
+            let mut e = Evaluation::from_outcomes(model, train.objective, &context.score(sensor, &trained.lstm));
+            // Asked for: the policy gradient must not lose what the warm start knew; keep the better of the two.
+            let mut kept_warm_start = false;
+            if let Some(start) = kept_start {
+                let before = Evaluation::from_outcomes(model, train.objective, &context.score(sensor, &start));
+                if before.entropy_bits < e.entropy_bits {
+                    (trained.lstm, e, kept_warm_start) = (start, before, true);
+                }
+            }
+            let score = CandidateScore {
+                sensor: c,
+                entropy_bits: e.entropy_bits,
+                std_error: e.std_error,
+                accuracy: e.accuracy,
+                final_training_entropy_bits: trained.final_training_entropy_bits(),
+                ms_per_iteration: trained.ms_per_iteration,
+                kept_warm_start,
+                iterations: None,
+                cuts: Vec::new(),
+                dropped: None,
+            };
+            context.write_checkpoint(&score, &trained.curve, &trained.lstm)?;
+            Ok((score, trained.curve, trained.lstm))
+        })
+        .collect()
+}
