@@ -24,6 +24,7 @@ pub mod evaluate;
 pub mod exact;
 pub mod experiment;
 pub mod fastmath;
+pub mod generate;
 pub mod graph;
 pub mod halving;
 pub mod learner;

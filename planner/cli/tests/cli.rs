@@ -152,3 +152,27 @@ fn optimal_and_untrained_baselines() {
     assert_eq!(rows[3]["minus_myopic_bits"], 0.0);
     assert_eq!(v["assignment"].as_array().unwrap().len(), 2);
 }
+
+#[test]
+fn generated_buildings_validate_and_follow_their_seed() {
+    let gen = |seed: &str| imas2(&["scenario", "generate", "building", "--size", "60x45", "--sensors", "20", "--types", "3", "--horizon", "50", "--seed", seed]);
+    let a = gen("4");
+    assert!(a.status.success(), "{}", stderr(&a));
+    assert_eq!(stdout(&a), stdout(&gen("4")), "the same seed, the same file");
+    assert_ne!(stdout(&a), stdout(&gen("5")));
+    let file = std::env::temp_dir().join(format!("imas2-building-{}.toml", std::process::id()));
+    std::fs::write(&file, stdout(&a)).unwrap();
+    let v = imas2(&["scenario", "validate", file.to_str().unwrap()]);
+    assert!(v.status.success(), "{}", stderr(&v));
+    let s = shared::scenario::Scenario::from_toml(&stdout(&a)).unwrap();
+    assert_eq!((s.grid.width, s.grid.height, s.sensors.len(), s.types.len(), s.horizon), (60, 45, 20, 3, 50));
+    // It plans: one round of a short training runs on it.
+    let out = std::env::temp_dir().join(format!("imas2-building-plan-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    let p = imas2(&["plan", "--scenario", file.to_str().unwrap(), "--candidates", "0-2", "--k", "1", "--iterations", "3", "--samples", "8", "--imitate-myopic", "2", "--eval-samples", "20", "--quiet", "--out", out.to_str().unwrap()]);
+    assert!(p.status.success(), "{}", stderr(&p));
+    let _ = std::fs::remove_dir_all(&out);
+    let _ = std::fs::remove_file(&file);
+    let bad = imas2(&["scenario", "generate", "building", "--size", "100"]);
+    assert!(!bad.status.success() && stderr(&bad).contains("WIDTHxHEIGHT"), "{}", stderr(&bad));
+}

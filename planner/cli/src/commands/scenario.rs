@@ -27,6 +27,34 @@ pub enum ScenarioCommand {
         /// Built-in name or TOML file.
         scenario: String,
     },
+    /// Print a generated site-scale scenario as TOML.
+    Generate {
+        /// What to generate: `building` (rooms and corridors by recursive division, one door per wall).
+        #[arg(value_parser = ["building"])]
+        kind: String,
+        /// Columns x rows, e.g. `100x100`.
+        #[arg(long, default_value = "40x40")]
+        size: String,
+        /// Candidate sensors, on distinct free cells.
+        #[arg(long, default_value_t = 30)]
+        sensors: usize,
+        /// Robot types, each with its own goal.
+        #[arg(long, default_value_t = 3)]
+        types: usize,
+        /// Time steps.
+        #[arg(long, default_value_t = 40)]
+        horizon: u32,
+        /// Seed of every draw.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+    },
+}
+
+/// `WxH` as two sides.
+fn parse_size(size: &str) -> Result<(u16, u16)> {
+    let bad = || anyhow::anyhow!("--size {size}: expected WIDTHxHEIGHT, e.g. 100x100");
+    let (w, h) = size.split_once(['x', 'X']).ok_or_else(bad)?;
+    Ok((w.trim().parse().map_err(|_| bad())?, h.trim().parse().map_err(|_| bad())?))
 }
 
 /// Runs `imas2 scenario …`.
@@ -52,6 +80,11 @@ pub fn run(c: ScenarioCommand) -> Result<ExitCode> {
                     return Ok(ExitCode::FAILURE);
                 }
             }
+        }
+        ScenarioCommand::Generate { kind: _, size, sensors, types, horizon, seed } => {
+            let (width, height) = parse_size(&size)?;
+            let s = planner::generate::building(&planner::generate::BuildingSpec { width, height, sensors, types, horizon, seed })?;
+            out!("{}", s.to_toml());
         }
         ScenarioCommand::Export { scenario } => match BUILTIN.iter().find(|b| b.0 == scenario) {
             // Built-ins keep their comments.
