@@ -89,9 +89,11 @@ pub struct SchedulesReport {
 pub fn schedules(out: &Path, budget: Budget, backend: Backend, seed: u64, scenarios: &[&str], samples: usize, progress: &dyn Progress) -> Result<SchedulesReport> {
     let (train, eval_samples) = budget.best_settings();
     let train = TrainConfig { backend, ..train };
+    // Every name is checked before anything is trained.
+    let scenarios: Vec<(&str, shared::scenario::Scenario)> =
+        scenarios.iter().map(|&name| Ok((name, builtin(name).with_context(|| format!("--scenarios: no built-in scenario {name}"))?))).collect::<Result<_>>()?;
     let mut rows = Vec::new();
-    for &name in scenarios {
-        let scenario = builtin(name).with_context(|| format!("no built-in scenario {name}"))?;
+    for (name, scenario) in scenarios {
         let model = Model::new(&scenario)?;
         let episodes_seed = derive_seed(seed, SeedPurpose::Comparison, 0);
         let mut runs = Vec::new();
