@@ -52,7 +52,7 @@ use shared::world::{Estimate, Evaluation, Outcome};
 use crate::lstm::Lstm;
 use crate::plan::{CandidateScore, CutScore};
 use crate::round::{CandidateResult, RoundContext};
-use crate::train::{median, CandidateTrainer};
+use crate::train::{median, CandidateTrainer, Trained};
 
 /// How many paired standard errors behind the leader make a candidate clearly worse.
 pub const CLEARLY_WORSE_STD_ERRORS: f64 = 2.0;
@@ -127,20 +127,20 @@ impl Racer<'_> {
     /// Its result, scored by `outcomes` (on the round's evaluation episodes).
     fn result(mut self, context: &RoundContext<'_>, outcomes: &[Outcome], dropped: Option<String>) -> CandidateResult {
         let e = Evaluation::from_outcomes(context.model, context.config.train.objective, outcomes);
-        let tail = (self.curve.len() / 10).max(1);
+        let trained = Trained { lstm: self.trainer.network(), curve: self.curve, ms_per_iteration: median(&mut self.times) };
         let score = CandidateScore {
             sensor: self.id,
             entropy_bits: e.entropy_bits,
             std_error: e.std_error,
             accuracy: e.accuracy,
-            final_training_entropy_bits: self.curve[self.curve.len().saturating_sub(tail)..].iter().sum::<f64>() / tail as f64,
-            ms_per_iteration: median(&mut self.times),
+            final_training_entropy_bits: trained.final_training_entropy_bits(),
+            ms_per_iteration: trained.ms_per_iteration,
             kept_warm_start: false,
             iterations: Some(self.done),
             cuts: self.cuts,
             dropped,
         };
-        (score, self.curve, self.trainer.network())
+        (score, trained.curve, trained.lstm)
     }
 }
 
