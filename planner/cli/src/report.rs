@@ -202,12 +202,14 @@ fn race_svg(plan: &PlanReport) -> Result<String> {
             let all: Vec<(f64, f64)> = r.candidates.iter().flat_map(points).collect();
             let (lo, hi) = all.iter().fold((f64::MAX, f64::MIN), |(lo, hi), p| (lo.min(p.1), hi.max(p.1)));
             let pad = ((hi - lo) * 0.08).max(0.005);
+            // A decade of empty room left of the first cut holds the legend.
+            let first = all.iter().map(|p| p.0).fold(n as f64, f64::min).max(1.0);
             let mut chart = ChartBuilder::on(panel)
                 .caption(format!("round {} (chose sensor {})", r.round, r.chosen), ("sans-serif", 16))
                 .margin(8)
                 .x_label_area_size(32)
                 .y_label_area_size(52)
-                .build_cartesian_2d((1.0..n as f64 * 1.1).log_scale(), (lo - pad)..(hi + pad))?;
+                .build_cartesian_2d((first / 12.0..n as f64 * 1.3).log_scale(), (lo - pad)..(hi + pad))?;
             chart.configure_mesh().x_desc("iterations (log)").y_desc(format!("{} bits", plan.objective.label())).label_style(("sans-serif", 12)).draw()?;
             for (i, c) in r.candidates.iter().enumerate() {
                 let color = PALETTE[i % PALETTE.len()];
@@ -224,7 +226,7 @@ fn race_svg(plan: &PlanReport) -> Result<String> {
                     }
                 }
             }
-            chart.configure_series_labels().background_style(WHITE.mix(0.85)).border_style(BLACK).label_font(("sans-serif", 11)).position(SeriesLabelPosition::UpperRight).draw()?;
+            chart.configure_series_labels().background_style(WHITE.mix(0.85)).border_style(BLACK).label_font(("sans-serif", 11)).position(SeriesLabelPosition::UpperLeft).draw()?;
         }
         root.present()?;
     }
