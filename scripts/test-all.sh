@@ -1,9 +1,13 @@
 #!/usr/bin/env bash
 # Every test of the project. Installs what a fresh machine lacks first
-# (scripts/setup.sh: the thumbv7em-none-eabihf target, clippy, qemu-system-arm).
+# (scripts/setup.sh: the thumbv7em-none-eabihf target, clippy, qemu-system-arm; scripts/slurm-local.sh:
+# Slurm and munge).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
+# A one-node Slurm cluster for `imas2 plan --executor slurm`'s tests (left running; `bash scripts/slurm-local.sh stop`).
+bash scripts/slurm-local.sh start
+export IMAS2_REQUIRE_SLURM=1
 # The sensor-side crates must build for a Cortex-M4F without std or an allocator,
 # and the runtime must pass its no-panic lints there.
 cargo build --locked -p shared -p runtime --target thumbv7em-none-eabihf

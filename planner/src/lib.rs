@@ -39,6 +39,7 @@ pub mod refine;
 pub mod rollout;
 pub mod round;
 pub mod scenarios;
+pub mod slurm;
 pub mod team;
 #[cfg(feature = "torch")]
 pub mod torch_lstm;

@@ -36,6 +36,7 @@ use shared::world::{derive_seed, SeedPurpose};
 use crate::lstm::Lstm;
 use crate::progress::Progress;
 use crate::rollout::{evaluate_on_pool, Pool};
+use crate::slurm::Executor;
 use crate::train::{median, TrainConfig};
 use crate::weights::{self, WeightsInfo};
 
@@ -310,17 +311,26 @@ pub struct PolicyFile {
     pub weights: String,
 }
 
-/// Runs IMAS² into `dir`. With `resume`, reuses the checkpoints a previous run
+/// Runs IMAS² into `dir`, training in this process. With `resume`, reuses the checkpoints a previous run
 /// with the same scenario and configuration left there.
 pub fn plan(dir: &Path, scenario: &Scenario, config: &PlanConfig, resume: bool, progress: &dyn Progress) -> Result<PlanReport> {
+    plan_on(&Executor::Local, dir, scenario, config, resume, progress)
+}
+
+/// [`plan`], with each round's candidates trained by `executor`. The result does not depend on it (but for
+/// wall-clock fields).
+pub fn plan_on(executor: &Executor, dir: &Path, scenario: &Scenario, config: &PlanConfig, resume: bool, progress: &dyn Progress) -> Result<PlanReport> {
     let started = Instant::now();
     let model = Model::new(scenario)?;
     check_config(&model, config)?;
+    if let Executor::Slurm(slurm) = executor {
+        slurm.check(config)?;
+    }
     prepare_dir(dir, scenario, config, resume)?;
+    // Tasks on other nodes find the directory by its absolute path.
+    let dir = &std::fs::canonicalize(dir).with_context(|| format!("--out {}", dir.display()))?;
     let run = RunDir::new(dir);
     let train = config.train;
-    let n_train = train.iterations * train.samples;
-    let eval_seed = derive_seed(config.seed, SeedPurpose::Eval, 0);
 
     let total: u64 = (0..config.k).map(|i| crate::round::round_iterations_bound(config, config.candidates.len() - i)).sum::<u64>() + (config.refine * config.k * train.iterations) as u64;
     progress.start(total, "");
@@ -340,11 +350,18 @@ pub fn plan(dir: &Path, scenario: &Scenario, config: &PlanConfig, resume: bool, 
         let frozen: Vec<(usize, &Lstm)> = selected.iter().map(|(id, l)| (model.sensor_index(*id).expect("checked"), l)).collect();
         let remaining: Vec<u32> = config.candidates.iter().copied().filter(|c| !selected.iter().any(|s| s.0 == *c)).collect();
         progress.set_message(&format!("round {round}/{}: {} candidates", config.k, remaining.len()));
+        // On Slurm the round's tasks write every checkpoint, which the local round below reads (and counts no
+        // progress for: the tasks were counted as they finished).
+        let mut round_progress = progress;
+        if let Executor::Slurm(slurm) = executor {
+            slurm.run_round(&model, &run, config, round, &remaining, &selected, progress)?;
+            round_progress = &crate::progress::Quiet;
+        }
         // A round whose checkpoints are all there needs no training pool.
         let all_done = remaining.iter().all(|&c| run.checkpoint(round, c).1.exists());
-        let train_pool = if all_done { None } else { Some(Pool::generate(&model, derive_seed(config.seed, SeedPurpose::Train, round as u64), &frozen, 0, n_train)) };
-        let eval_pool = Pool::generate(&model, eval_seed, &frozen, 0, config.eval_samples);
-        let context = crate::round::RoundContext { model: &model, run: &run, config, round, eval_pool: &eval_pool, train_pool: train_pool.as_ref(), starts: &starts, progress };
+        let train_pool = if all_done { None } else { Some(crate::round::train_pool(&model, config, round, &frozen)) };
+        let eval_pool = crate::round::eval_pool(&model, config, &frozen);
+        let context = crate::round::RoundContext { model: &model, run: &run, config, round, eval_pool: &eval_pool, train_pool: train_pool.as_ref(), starts: &starts, progress: round_progress };
         let results = match config.schedule {
             Schedule::Full => crate::round::full_round(&context, &remaining)?,
             Schedule::Halving => crate::halving::race(&context, &remaining, &[])?,

@@ -143,45 +143,57 @@ pub(crate) fn round_iterations_bound(config: &PlanConfig, candidates: usize) -> 
     }
 }
 
+/// The round's training episodes: `N · M` of them, beside the `frozen` sensors.
+pub(crate) fn train_pool(model: &Model, config: &PlanConfig, round: usize, frozen: &[(usize, &Lstm)]) -> Pool {
+    Pool::generate(model, derive_seed(config.seed, SeedPurpose::Train, round as u64), frozen, 0, config.train.iterations * config.train.samples)
+}
+
+/// The episodes scoring every candidate of a round beside the `frozen` sensors (the same seed in every round).
+pub(crate) fn eval_pool(model: &Model, config: &PlanConfig, frozen: &[(usize, &Lstm)]) -> Pool {
+    Pool::generate(model, derive_seed(config.seed, SeedPurpose::Eval, 0), frozen, 0, config.eval_samples)
+}
+
 /// The paper's round: every candidate trained for `N` iterations from a fresh start.
 pub(crate) fn full_round(context: &RoundContext<'_>, remaining: &[u32]) -> Result<Vec<CandidateResult>> {
+    remaining.par_iter().map(|&c| train_candidate(context, c)).collect()
+}
+
+/// One candidate of the paper's round: its checkpoint when there is one, else trained for `N` iterations from
+/// its starting network, scored and checkpointed. (`imas2 plan --executor slurm` runs this in a task per
+/// candidate.)
+pub(crate) fn train_candidate(context: &RoundContext<'_>, c: u32) -> Result<CandidateResult> {
     let (model, train, progress) = (context.model, context.config.train, context.progress);
-    remaining
-        .par_iter()
-        .map(|&c| -> Result<CandidateResult> {
-            if let Some(done) = context.read_checkpoint(c)? {
-                progress.advance(train.iterations as u64);
-                return Ok(done);
-            }
-            let sensor = model.sensor_index(c).expect("checked");
-            let start = context.starting_network(sensor);
-            let keep = train.imitate_myopic > 0 && train.keep_warm_start;
-            // The start is only needed again when it may be kept.
-            let kept_start = keep.then(|| start.clone());
-            let mut trained = train_from(model, context.train_pool(), sensor, &train, start, &|| progress.advance(1));
-            let mut e = Evaluation::from_outcomes(model, train.objective, &context.score(sensor, &trained.lstm));
-            // Asked for: the policy gradient must not lose what the warm start knew; keep the better of the two.
-            let mut kept_warm_start = false;
-            if let Some(start) = kept_start {
-                let before = Evaluation::from_outcomes(model, train.objective, &context.score(sensor, &start));
-                if before.entropy_bits < e.entropy_bits {
-                    (trained.lstm, e, kept_warm_start) = (start, before, true);
-                }
-            }
-            let score = CandidateScore {
-                sensor: c,
-                entropy_bits: e.entropy_bits,
-                std_error: e.std_error,
-                accuracy: e.accuracy,
-                final_training_entropy_bits: trained.final_training_entropy_bits(),
-                ms_per_iteration: trained.ms_per_iteration,
-                kept_warm_start,
-                iterations: None,
-                cuts: Vec::new(),
-                dropped: None,
-            };
-            context.write_checkpoint(&score, &trained.curve, &trained.lstm)?;
-            Ok((score, trained.curve, trained.lstm))
-        })
-        .collect()
+    if let Some(done) = context.read_checkpoint(c)? {
+        progress.advance(train.iterations as u64);
+        return Ok(done);
+    }
+    let sensor = model.sensor_index(c).expect("checked");
+    let start = context.starting_network(sensor);
+    let keep = train.imitate_myopic > 0 && train.keep_warm_start;
+    // The start is only needed again when it may be kept.
+    let kept_start = keep.then(|| start.clone());
+    let mut trained = train_from(model, context.train_pool(), sensor, &train, start, &|| progress.advance(1));
+    let mut e = Evaluation::from_outcomes(model, train.objective, &context.score(sensor, &trained.lstm));
+    // Asked for: the policy gradient must not lose what the warm start knew; keep the better of the two.
+    let mut kept_warm_start = false;
+    if let Some(start) = kept_start {
+        let before = Evaluation::from_outcomes(model, train.objective, &context.score(sensor, &start));
+        if before.entropy_bits < e.entropy_bits {
+            (trained.lstm, e, kept_warm_start) = (start, before, true);
+        }
+    }
+    let score = CandidateScore {
+        sensor: c,
+        entropy_bits: e.entropy_bits,
+        std_error: e.std_error,
+        accuracy: e.accuracy,
+        final_training_entropy_bits: trained.final_training_entropy_bits(),
+        ms_per_iteration: trained.ms_per_iteration,
+        kept_warm_start,
+        iterations: None,
+        cuts: Vec::new(),
+        dropped: None,
+    };
+    context.write_checkpoint(&score, &trained.curve, &trained.lstm)?;
+    Ok((score, trained.curve, trained.lstm))
 }

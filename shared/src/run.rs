@@ -169,6 +169,22 @@ impl RunDir {
         (dir.join(format!("sensor-{sensor}.safetensors")), dir.join(format!("sensor-{sensor}.json")))
     }
 
+    /// `slurm/round-<round>/`: what `imas2 plan --executor slurm` hands the
+    /// round's tasks and what it keeps of them: `inputs.json` (the sensors
+    /// selected before the round), `frozen/sensor-<id>.safetensors` (their
+    /// policies), `task.sh` (the batch script), `jobs.json` (the arrays
+    /// submitted), `events.log` (every task that failed and what became of
+    /// it) and `logs/sensor-<id>.job-<job>.log` (each task's output).
+    pub fn slurm_round(&self, round: usize) -> PathBuf {
+        self.root.join("slurm").join(format!("round-{round}"))
+    }
+
+    /// `slurm/starts/sensor-<id>.safetensors`: a candidate's starting network
+    /// (the same in every round), made by the first task that needs it.
+    pub fn slurm_start(&self, sensor: u32) -> PathBuf {
+        self.root.join("slurm").join("starts").join(format!("sensor-{sensor}.safetensors"))
+    }
+
     /// Reads and parses a JSON artefact; `hint` says which command writes it.
     pub fn read_json<T: DeserializeOwned>(&self, path: &Path, hint: &'static str) -> Result<T, RunDirError> {
         let bytes = read(path, Some(hint))?;

@@ -57,6 +57,9 @@ enum Command {
     Analyze(analyze::AnalyzeCommand),
     /// IMAS²: select k sensors greedily, training each candidate's LSTM policy.
     Plan(plan::PlanArgs),
+    /// One candidate of one round of a plan on Slurm: what `plan --executor slurm`'s array tasks run.
+    #[command(hide = true)]
+    PlanTask(plan::PlanTaskArgs),
     /// Baselines: independent policy gradient on a fixed set, and brute force over all sets.
     #[command(subcommand)]
     Baseline(baseline::BaselineCommand),
@@ -127,6 +130,7 @@ fn dispatch(command: Command) -> Result<ExitCode> {
         Command::Evaluate(a) => with_threads(a.common.threads, || evaluate::run(&a)),
         Command::Analyze(c) => analyze::run(c),
         Command::Plan(a) => with_threads(a.train.threads, || plan::run(&a)),
+        Command::PlanTask(a) => plan::run_task(&a),
         Command::Baseline(c) => baseline::run(c),
         Command::Experiment(c) => experiment::run(c),
         Command::Distill(a) => distill::run(&a),

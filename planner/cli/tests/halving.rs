@@ -5,6 +5,9 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
+mod common;
+use common::contents;
+
 const ITERATIONS: usize = 60;
 
 fn dir(name: &str) -> PathBuf {
@@ -28,39 +31,6 @@ fn run(out: &Path, schedule: &str, extra: &[&str]) {
 
 fn report(out: &Path) -> serde_json::Value {
     serde_json::from_slice(&std::fs::read(out.join("plan.json")).unwrap()).unwrap()
-}
-
-/// Every file of the run but the wall-clock lines of the JSON ones.
-fn contents(out: &Path) -> Vec<(PathBuf, Vec<u8>)> {
-    let mut files = Vec::new();
-    let mut stack = vec![out.to_path_buf()];
-    while let Some(d) = stack.pop() {
-        for e in std::fs::read_dir(&d).unwrap().flatten() {
-            let path = e.path();
-            if path.is_dir() {
-                stack.push(path);
-                continue;
-            }
-            let mut bytes = std::fs::read(&path).unwrap();
-            if path.extension().is_some_and(|x| x == "json") {
-                let text = String::from_utf8(bytes).unwrap();
-                if path.file_name().is_some_and(|n| n == "plan.json") {
-                    bytes = text.lines().filter(|l| !l.contains("\"ms_per_iteration\"") && !l.contains("\"wall_seconds\"")).collect::<Vec<_>>().join("\n").into_bytes();
-                } else {
-                    // A checkpoint record holds a timing, and its checksum covers it.
-                    let mut v: serde_json::Value = serde_json::from_str(&text).unwrap();
-                    if let Some(score) = v.get_mut("score") {
-                        score.as_object_mut().unwrap().remove("ms_per_iteration");
-                        v.as_object_mut().unwrap().remove("checksum");
-                    }
-                    bytes = serde_json::to_vec(&v).unwrap();
-                }
-            }
-            files.push((path.strip_prefix(out).unwrap().to_path_buf(), bytes));
-        }
-    }
-    files.sort();
-    files
 }
 
 /// The race's rules, checked on a halving plan's report.

@@ -5,6 +5,7 @@ use std::process::ExitCode;
 use anyhow::Result;
 use clap::Args;
 use planner::plan::{PlanConfig, Schedule};
+use planner::slurm::{Executor, SlurmOptions};
 
 use crate::args::{choice, fmt4, SelectionArgs, TrainArgs};
 use crate::progress::reporter;
@@ -31,7 +32,87 @@ pub struct PlanArgs {
     #[arg(long)]
     pub json: bool,
     #[command(flatten)]
+    pub executor: ExecutorArgs,
+    #[command(flatten)]
     pub train: TrainArgs,
+}
+
+/// Where the candidates of each round are trained.
+#[derive(Args)]
+pub struct ExecutorArgs {
+    /// `local` (in this process) or `slurm` (each round one Slurm job array, a task per candidate; --out must be
+    /// on a filesystem every node sees, and this binary at the same path on every node). The plan is the same.
+    #[arg(long, value_enum, default_value = "local")]
+    pub executor: ExecutorKind,
+    /// Slurm partition of the arrays (default: the cluster's default partition).
+    #[arg(long)]
+    pub partition: Option<String>,
+    /// A further sbatch argument, e.g. `--sbatch-arg=--time=02:00:00`; repeat for several.
+    #[arg(long = "sbatch-arg", allow_hyphen_values = true, value_name = "ARG")]
+    pub sbatch_args: Vec<String>,
+    /// At most this many tasks of a round at once (the array's `%N` throttle).
+    #[arg(long)]
+    pub max_parallel: Option<usize>,
+    /// Times a failed or cancelled task is submitted again before the plan stops.
+    #[arg(long, default_value_t = 2)]
+    pub retries: usize,
+    /// Seconds between two polls of squeue.
+    #[arg(long, default_value_t = 1.0, hide = true)]
+    pub poll_seconds: f64,
+}
+
+/// `--executor`.
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum ExecutorKind {
+    /// In this process.
+    Local,
+    /// A Slurm job array per round.
+    Slurm,
+}
+
+impl ExecutorArgs {
+    /// The executor, refusing Slurm options without `--executor slurm`.
+    pub fn executor(&self) -> Result<Executor> {
+        if self.executor == ExecutorKind::Local {
+            let given = [(self.partition.is_some(), "--partition"), (!self.sbatch_args.is_empty(), "--sbatch-arg"), (self.max_parallel.is_some(), "--max-parallel")];
+            if let Some((_, name)) = given.iter().find(|g| g.0) {
+                anyhow::bail!("{name} applies to --executor slurm only");
+            }
+            return Ok(Executor::Local);
+        }
+        if !(self.poll_seconds > 0.0 && self.poll_seconds.is_finite()) {
+            anyhow::bail!("--poll-seconds must be a positive number of seconds");
+        }
+        let binary = std::env::current_exe().map_err(|e| anyhow::anyhow!("--executor slurm: where this binary is: {e}"))?;
+        let mut options = SlurmOptions::new(binary);
+        options.partition = self.partition.clone();
+        options.sbatch_args = self.sbatch_args.clone();
+        options.max_parallel = self.max_parallel;
+        options.retries = self.retries;
+        options.poll = std::time::Duration::from_secs_f64(self.poll_seconds);
+        Ok(Executor::Slurm(options))
+    }
+}
+
+/// `imas2 plan-task`: one candidate of one round of a plan on Slurm (run by the array's tasks).
+#[derive(Args)]
+pub struct PlanTaskArgs {
+    /// The plan's directory.
+    #[arg(long)]
+    pub dir: std::path::PathBuf,
+    /// 1-based round.
+    #[arg(long)]
+    pub round: usize,
+    /// The candidate's sensor id.
+    #[arg(long)]
+    pub sensor: u32,
+}
+
+/// Runs `imas2 plan-task`.
+pub fn run_task(a: &PlanTaskArgs) -> Result<ExitCode> {
+    let entropy = planner::slurm::run_task(&a.dir, a.round, a.sensor)?;
+    outln!("round {}, sensor {}: checkpoint written, {} bits on the round's evaluation episodes", a.round, a.sensor, fmt4(entropy));
+    Ok(ExitCode::SUCCESS)
 }
 
 /// Runs `imas2 plan`.
@@ -39,7 +120,8 @@ pub fn run(a: &PlanArgs) -> Result<ExitCode> {
     let train = a.train.config()?;
     let (scenario, candidates) = a.selection.resolve()?;
     let config = PlanConfig { candidates, k: a.selection.k, train, eval_samples: a.train.eval_samples, seed: a.train.seed, refine: a.refine, schedule: a.schedule };
-    let report = planner::plan::plan(&a.selection.out, &scenario, &config, a.resume, reporter(a.train.quiet).as_ref())?;
+    let executor = a.executor.executor()?;
+    let report = planner::plan::plan_on(&executor, &a.selection.out, &scenario, &config, a.resume, reporter(a.train.quiet).as_ref())?;
     if a.json {
         outln!("{}", serde_json::to_string_pretty(&report)?);
         return Ok(ExitCode::SUCCESS);
