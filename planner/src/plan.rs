@@ -350,18 +350,18 @@ pub fn plan_on(executor: &Executor, dir: &Path, scenario: &Scenario, config: &Pl
         let frozen: Vec<(usize, &Lstm)> = selected.iter().map(|(id, l)| (model.sensor_index(*id).expect("checked"), l)).collect();
         let remaining: Vec<u32> = config.candidates.iter().copied().filter(|c| !selected.iter().any(|s| s.0 == *c)).collect();
         progress.set_message(&format!("round {round}/{}: {} candidates", config.k, remaining.len()));
+        let eval_pool = crate::round::eval_pool(&model, config, &frozen);
+        let mut context = crate::round::RoundContext { model: &model, run: &run, config, round, eval_pool: &eval_pool, train_pool: None, starts: &starts, progress };
         // On Slurm the round's tasks write every checkpoint, which the local round below reads (and counts no
         // progress for: the tasks were counted as they finished).
-        let mut round_progress = progress;
         if let Executor::Slurm(slurm) = executor {
-            slurm.run_round(&model, &run, config, round, &remaining, &selected, progress)?;
-            round_progress = &crate::progress::Quiet;
+            slurm.run_round(&context, &remaining, &selected)?;
+            context.progress = &crate::progress::Quiet;
         }
         // A round whose checkpoints are all there needs no training pool.
         let all_done = remaining.iter().all(|&c| run.checkpoint(round, c).1.exists());
         let train_pool = if all_done { None } else { Some(crate::round::train_pool(&model, config, round, &frozen)) };
-        let eval_pool = crate::round::eval_pool(&model, config, &frozen);
-        let context = crate::round::RoundContext { model: &model, run: &run, config, round, eval_pool: &eval_pool, train_pool: train_pool.as_ref(), starts: &starts, progress: round_progress };
+        context.train_pool = train_pool.as_ref();
         let results = match config.schedule {
             Schedule::Full => crate::round::full_round(&context, &remaining)?,
             Schedule::Halving => crate::halving::race(&context, &remaining, &[])?,

@@ -31,7 +31,7 @@ use crate::policy::{draw_action, SensingPolicy};
 const CHUNK: usize = 128;
 /// The robot's trajectories and a fixed set of sensors' records over a
 /// contiguous range of episodes of one seed.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Pool {
     seed: u64,
     first: u64,
@@ -93,6 +93,43 @@ impl Pool {
             pool.observations.extend(o);
         }
         pool
+    }
+
+    /// The pool as a file: postcard, then the CRC-32 of those bytes (little-endian).
+    pub fn to_bytes(&self) -> Vec<u8> {
+        let mut bytes = postcard::to_allocvec(self).expect("a pool serialises");
+        let sum = shared::blob::CRC.checksum(&bytes);
+        bytes.extend_from_slice(&sum.to_le_bytes());
+        bytes
+    }
+
+    /// A pool written by [`to_bytes`](Self::to_bytes) for `model`, refused with the reason when its
+    /// checksum fails or it does not fit the model (a state, sensor or observation out of range, a
+    /// length that does not match its counts).
+    pub fn from_bytes(bytes: &[u8], model: &Model) -> Result<Pool, String> {
+        let (body, sum) = bytes.split_at_checked(bytes.len().wrapping_sub(4)).ok_or("shorter than its checksum")?;
+        if shared::blob::CRC.checksum(body).to_le_bytes() != sum {
+            return Err("its checksum does not match its contents".into());
+        }
+        let pool: Pool = postcard::from_bytes(body).map_err(|e| format!("not a pool: {e}"))?;
+        let n = pool.sensors.len();
+        let steps = pool.count.checked_mul(pool.horizon).ok_or("its episode count overflows")?;
+        if pool.horizon != model.horizon() {
+            return Err(format!("horizon {}, the scenario's is {}", pool.horizon, model.horizon()));
+        }
+        if pool.states.len() != steps || pool.actions.len() != steps * n || pool.observations.len() != steps * n {
+            return Err(format!("{} episodes of {} steps with {n} sensors, but {} states, {} actions and {} observations", pool.count, pool.horizon, pool.states.len(), pool.actions.len(), pool.observations.len()));
+        }
+        if let Some(s) = pool.sensors.iter().find(|&&s| s >= model.sensors().len()) {
+            return Err(format!("sensor position {s}, the scenario has {} sensors", model.sensors().len()));
+        }
+        if let Some(s) = pool.states.iter().find(|&&s| s as usize >= model.state_count()) {
+            return Err(format!("state {s}, the scenario has {}", model.state_count()));
+        }
+        if let Some(o) = pool.observations.iter().find(|o| o.0 as usize >= model.observation_count()) {
+            return Err(format!("observation {}, the scenario's alphabet has {}", o.0, model.observation_count()));
+        }
+        Ok(pool)
     }
 
     /// Number of episodes.
@@ -414,6 +451,25 @@ mod tests {
             }
             assert_eq!(*o, outcome);
         }
+    }
+
+    #[test]
+    fn a_pool_file_reads_back_equal_and_a_damaged_or_foreign_one_is_refused() {
+        let model = Model::new(&builtin("paper-stoch-small").unwrap()).unwrap();
+        let lstm = network(&model, 8, 8, 2);
+        let pool = Pool::generate(&model, 4, &[(2, &lstm)], 3, 50);
+        let bytes = pool.to_bytes();
+        assert_eq!(Pool::from_bytes(&bytes, &model).unwrap(), pool);
+        // Every single-bit flip is caught by the checksum.
+        for i in (0..bytes.len()).step_by(97) {
+            let mut damaged = bytes.clone();
+            damaged[i] ^= 0x10;
+            assert!(Pool::from_bytes(&damaged, &model).is_err(), "a flip at byte {i} was read");
+        }
+        assert_eq!(Pool::from_bytes(&bytes[..3], &model).unwrap_err(), "shorter than its checksum");
+        let other = Model::new(&builtin("tiny").unwrap()).unwrap();
+        let refused = Pool::from_bytes(&bytes, &other).unwrap_err();
+        assert!(refused.starts_with("horizon") || refused.contains("sensor position") || refused.contains("state"), "{refused}");
     }
 
     #[test]

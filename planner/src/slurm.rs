@@ -5,8 +5,10 @@
 //! policies frozen so far — and a reduce — keep the best. Under this
 //! executor the coordinator (`imas2 plan`) writes the round's inputs into
 //! the run directory (`slurm/round-<i>/`: the sensors selected before the
-//! round and their policies; the scenario and configuration are the plan's
-//! own `scenario.toml` and `config.json`), submits one array
+//! round, and the round's training and evaluation episodes with those
+//! sensors' records, which is all a task needs of their policies; the
+//! scenario and configuration are the plan's own `scenario.toml` and
+//! `config.json`), submits one array
 //! `sbatch --array=<ids>%N`, whose task `i` runs the hidden subcommand
 //! `imas2 plan-task --dir DIR --round R --sensor i`, and waits by polling
 //! `squeue` every [`SlurmOptions::poll`]. A task trains candidate `i` as a
@@ -20,8 +22,8 @@
 //!
 //! A key design decision is that a task hands back nothing but its
 //! checkpoint. The checkpoint is what a resumed local run reads, the task
-//! trains with the same function from the same inputs (the round's episodes
-//! are regenerated from the plan's seed in the task), and training does not
+//! trains with the same function from the same inputs (the round's episodes,
+//! made once by the coordinator as a local round makes them), and training does not
 //! depend on the thread count, so a plan made on Slurm equals the plan made
 //! locally with the same arguments: `plan.json` equal but for wall-clock
 //! fields, weights byte-identical. It also makes the coordinator disposable:
@@ -52,8 +54,9 @@ use shared::scenario::Scenario;
 
 use crate::lstm::Lstm;
 use crate::plan::PlanConfig;
-use crate::progress::{Progress, Quiet};
-use crate::round::{eval_pool, train_candidate, train_pool, RoundContext, StartCache};
+use crate::progress::Quiet;
+use crate::rollout::Pool;
+use crate::round::{train_candidate, train_pool, RoundContext, StartCache};
 use crate::weights::{self, WeightsInfo};
 
 /// Where a plan's candidates are trained.
@@ -88,7 +91,7 @@ pub struct SlurmOptions {
 struct RoundInputs {
     round: usize,
     scenario_fingerprint: String,
-    /// The sensors selected before the round, in selection order; their policies are in `frozen/`.
+    /// The sensors selected before the round, in selection order (the pools hold their records).
     selected: Vec<u32>,
 }
 
@@ -163,10 +166,11 @@ impl SlurmOptions {
         Ok(())
     }
 
-    /// Runs round `round` on Slurm until every candidate of `remaining` has its checkpoint in `run`.
-    /// `selected` are the sensors chosen before the round with their policies. Advances `progress` by `N`
-    /// for every candidate with its checkpoint.
-    pub(crate) fn run_round(&self, model: &Model, run: &RunDir, config: &PlanConfig, round: usize, remaining: &[u32], selected: &[(u32, Lstm)], progress: &dyn Progress) -> Result<()> {
+    /// Runs the round of `context` (which needs no training pool) on Slurm until every candidate of
+    /// `remaining` has its checkpoint. `selected` are the sensors chosen before the round with their
+    /// policies. Advances the context's progress by `N` for every candidate with its checkpoint.
+    pub(crate) fn run_round(&self, context: &RoundContext<'_>, remaining: &[u32], selected: &[(u32, Lstm)]) -> Result<()> {
+        let (model, run, config, round, eval, progress) = (context.model, context.run, context.config, context.round, context.eval_pool, context.progress);
         let n = config.train.iterations as u64;
         let has_checkpoint = |c: u32| run.checkpoint(round, c).1.exists();
         let missing: Vec<u32> = remaining.iter().copied().filter(|&c| !has_checkpoint(c)).collect();
@@ -175,7 +179,7 @@ impl SlurmOptions {
             return Ok(());
         }
         let dir = run.slurm_round(round);
-        self.write_inputs(model, &dir, round, selected)?;
+        self.write_inputs(model, config, &dir, round, selected, eval)?;
         let jobs_path = dir.join("jobs.json");
         let mut jobs: Jobs = run.read_json_if_present(&jobs_path)?.unwrap_or_default();
 
@@ -284,11 +288,13 @@ impl SlurmOptions {
         false
     }
 
-    /// The round's inputs: `inputs.json`, the frozen policies and the batch script.
-    fn write_inputs(&self, model: &Model, dir: &Path, round: usize, selected: &[(u32, Lstm)]) -> Result<()> {
-        for (id, lstm) in selected {
-            weights::save(&dir.join("frozen").join(format!("sensor-{id}.safetensors")), lstm, &WeightsInfo { sensor: *id, scenario_fingerprint: model.fingerprint(), shape: lstm.shape() })?;
-        }
+    /// The round's inputs: `inputs.json`, the round's episodes (with the frozen sensors' records) and the
+    /// batch script.
+    fn write_inputs(&self, model: &Model, config: &PlanConfig, dir: &Path, round: usize, selected: &[(u32, Lstm)], eval: &Pool) -> Result<()> {
+        // The frozen policies act only through the pools, which every task would otherwise make again.
+        let frozen: Vec<(usize, &Lstm)> = selected.iter().map(|(id, l)| (model.sensor_index(*id).expect("checked"), l)).collect();
+        write_atomically(&dir.join("train.pool"), &train_pool(model, config, round, &frozen).to_bytes())?;
+        write_atomically(&dir.join("eval.pool"), &eval.to_bytes())?;
         let inputs = RoundInputs { round, scenario_fingerprint: format!("{:016x}", model.fingerprint()), selected: selected.iter().map(|s| s.0).collect() };
         write_atomically(&dir.join("inputs.json"), serde_json::to_string_pretty(&inputs)?.as_bytes())?;
         let run_dir = dir.parent().and_then(Path::parent).expect("slurm/round-<i> is inside the run directory");
@@ -437,16 +443,6 @@ pub fn run_task(dir: &Path, round: usize, sensor: u32) -> Result<f64> {
     if !config.candidates.contains(&sensor) || inputs.selected.contains(&sensor) {
         bail!("sensor {sensor} is not a candidate of round {round} (candidates {:?}, selected before it {:?})", config.candidates, inputs.selected);
     }
-    let mut frozen_lstms = Vec::new();
-    for &id in &inputs.selected {
-        let path = round_dir.join("frozen").join(format!("sensor-{id}.safetensors"));
-        let (lstm, info) = weights::load(&path)?;
-        if info.sensor != id || info.scenario_fingerprint != model.fingerprint() {
-            bail!("{}: weights of sensor {} of scenario {:016x}", path.display(), info.sensor, info.scenario_fingerprint);
-        }
-        frozen_lstms.push((model.sensor_index(id).with_context(|| format!("the scenario has no sensor {id}"))?, lstm));
-    }
-    let frozen: Vec<(usize, &Lstm)> = frozen_lstms.iter().map(|(i, l)| (*i, l)).collect();
     let starts = StartCache::default();
     let start_path = run.slurm_start(sensor);
     if start_path.exists() {
@@ -456,8 +452,15 @@ pub fn run_task(dir: &Path, round: usize, sensor: u32) -> Result<f64> {
         }
         starts.lock().expect("not poisoned").insert(sensor, lstm);
     }
-    let train = train_pool(&model, &config, round, &frozen);
-    let eval = eval_pool(&model, &config, &frozen);
+    let pool = |name: &str| -> Result<Pool> {
+        let path = round_dir.join(name);
+        Pool::from_bytes(&shared::run::read(&path, Some("written by imas2 plan --executor slurm"))?, &model).map_err(|e| anyhow!("{}: {e}", path.display()))
+    };
+    let (train, eval) = (pool("train.pool")?, pool("eval.pool")?);
+    let selected: Vec<usize> = inputs.selected.iter().map(|&id| model.sensor_index(id).with_context(|| format!("the scenario has no sensor {id}"))).collect::<Result<_>>()?;
+    if train.sensors() != selected || eval.sensors() != selected {
+        bail!("{}: the round's episodes were not recorded with the sensors selected before it", round_dir.display());
+    }
     let context = RoundContext { model: &model, run: &run, config: &config, round, eval_pool: &eval, train_pool: Some(&train), starts: &starts, progress: &Quiet };
     let (score, _, _) = train_candidate(&context, sensor)?;
     if !start_path.exists() {
