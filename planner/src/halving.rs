@@ -44,7 +44,7 @@
 
 use std::time::Instant;
 
-use anyhow::{bail, Result};
+use anyhow::{bail, Context, Result};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use shared::world::{Estimate, Evaluation, Outcome};
@@ -52,7 +52,9 @@ use shared::world::{Estimate, Evaluation, Outcome};
 use crate::lstm::Lstm;
 use crate::plan::{CandidateScore, CutScore};
 use crate::round::{CandidateResult, RoundContext};
+use crate::slurm::{SliceResult, SlurmOptions};
 use crate::train::{median, CandidateTrainer, Trained};
+use crate::weights::{self, WeightsInfo};
 
 /// How many paired standard errors behind the leader make a candidate clearly worse.
 pub const CLEARLY_WORSE_STD_ERRORS: f64 = 2.0;
@@ -105,7 +107,10 @@ impl CutRecord {
 struct Racer<'a> {
     id: u32,
     sensor: usize,
-    trainer: CandidateTrainer<'a>,
+    /// Its training, in this process; `None` when Slurm tasks train it, slice by slice.
+    trainer: Option<CandidateTrainer<'a>>,
+    /// Its network after the last slice a Slurm task trained.
+    network: Option<Lstm>,
     done: usize,
     curve: Vec<f64>,
     times: Vec<f64>,
@@ -114,20 +119,41 @@ struct Racer<'a> {
 
 impl Racer<'_> {
     /// Trains to `target` iterations, calling `progress` after each.
+    ///
+    /// # Panics
+    /// If it is trained by Slurm tasks.
     fn train_to(&mut self, target: usize, progress: &(dyn Fn() + Sync)) {
+        let trainer = self.trainer.as_mut().expect("trained in this process");
         while self.done < target {
             let started = Instant::now();
-            self.curve.push(self.trainer.iteration(self.done));
+            self.curve.push(trainer.iteration(self.done));
             self.times.push(started.elapsed().as_secs_f64() * 1e3);
             self.done += 1;
             progress();
         }
     }
 
+    /// Its network as trained so far.
+    fn network(&self) -> Lstm {
+        match &self.trainer {
+            Some(t) => t.network(),
+            None => self.network.clone().expect("a slice was taken"),
+        }
+    }
+
+    /// Takes the result of a slice a Slurm task trained; returns its scores at the cut.
+    fn take_slice(&mut self, slice: SliceResult) -> Result<Vec<Outcome>> {
+        self.network = Some(slice.lstm()?);
+        self.curve.extend(slice.curve);
+        self.times.extend(slice.times);
+        self.done = slice.iteration;
+        Ok(slice.outcomes)
+    }
+
     /// Its result, scored by `outcomes` (on the round's evaluation episodes).
     fn result(mut self, context: &RoundContext<'_>, outcomes: &[Outcome], dropped: Option<String>) -> CandidateResult {
         let e = Evaluation::from_outcomes(context.model, context.config.train.objective, outcomes);
-        let trained = Trained { lstm: self.trainer.network(), curve: self.curve, ms_per_iteration: median(&mut self.times) };
+        let trained = Trained { lstm: self.network(), curve: self.curve, ms_per_iteration: median(&mut self.times) };
         let score = CandidateScore {
             sensor: self.id,
             entropy_bits: e.entropy_bits,
@@ -144,11 +170,19 @@ impl Racer<'_> {
     }
 }
 
+/// A race whose slices Slurm tasks train (`imas2 plan --executor slurm`).
+pub(crate) struct Remote<'a> {
+    pub slurm: &'a SlurmOptions,
+    /// The sensors selected before the round, with their policies.
+    pub selected: &'a [(u32, Lstm)],
+}
+
 /// Runs round `context.round` as a halving race over `remaining`, each
-/// candidate starting from its network in `warm` when it has one there.
-/// Returns every candidate's result in `remaining`'s order; only finalists
-/// have `dropped == None`.
-pub(crate) fn race(context: &RoundContext<'_>, remaining: &[u32], warm: &[(u32, Lstm)]) -> Result<Vec<CandidateResult>> {
+/// candidate starting from its network in `warm` when it has one there, in
+/// this process or, with `remote`, a Slurm array per slice. Returns every
+/// candidate's result in `remaining`'s order; only finalists have
+/// `dropped == None`.
+pub(crate) fn race(context: &RoundContext<'_>, remaining: &[u32], warm: &[(u32, Lstm)], remote: Option<Remote<'_>>) -> Result<Vec<CandidateResult>> {
     let (model, config, progress) = (context.model, context.config, context.progress);
     let cuts = cuts(config.train.iterations, remaining.len());
     let mut finished: Vec<CandidateResult> = Vec::new();
@@ -195,31 +229,53 @@ pub(crate) fn race(context: &RoundContext<'_>, remaining: &[u32], warm: &[(u32, 
         bail!("round {}: its cut files and checkpoints disagree; delete checkpoints/round-{} to run the round again", context.round, context.round);
     }
 
-    let pool = context.train_pool();
+    let (run, round) = (context.run, context.round);
     let mut racers: Vec<Racer<'_>> = alive
         .iter()
         .map(|&id| {
             let sensor = model.sensor_index(id).expect("checked");
-            let start = warm.iter().find(|w| w.0 == id).map(|w| w.1.clone()).unwrap_or_else(|| context.starting_network(sensor));
-            let trainer = CandidateTrainer::from_network(model, pool, sensor, &config.train, start);
+            let trainer = remote.is_none().then(|| {
+                let start = warm.iter().find(|w| w.0 == id).map(|w| w.1.clone()).unwrap_or_else(|| context.starting_network(sensor));
+                CandidateTrainer::from_network(model, context.train_pool(), sensor, &config.train, start)
+            });
             let cuts = history.iter().filter(|h| h.0 == id).map(|h| h.1.clone()).collect();
-            Racer { id, sensor, trainer, done: 0, curve: Vec::new(), times: Vec::new(), cuts }
+            Racer { id, sensor, trainer, network: None, done: 0, curve: Vec::new(), times: Vec::new(), cuts }
         })
         .collect();
-    // Back to the last decided cut: the same training again, not counted as progress.
+    // Back to the last decided cut: the same training again (or the slices Slurm tasks trained), not counted
+    // as progress.
     if next_cut > 0 {
-        let target = cuts[next_cut - 1];
-        racers.par_iter_mut().for_each(|r| r.train_to(target, &|| ()));
+        match remote {
+            None => racers.par_iter_mut().for_each(|r| r.train_to(cuts[next_cut - 1], &|| ())),
+            Some(_) => {
+                for r in &mut racers {
+                    for (j, &iteration) in cuts.iter().enumerate().take(next_cut) {
+                        r.take_slice(SliceResult::read(run, round, r.id, j, iteration)?)?;
+                    }
+                }
+            }
+        }
     }
 
-    for (j, &target) in cuts.iter().enumerate().skip(next_cut) {
-        let last = j + 1 == cuts.len();
-        racers.par_iter_mut().for_each(|r| r.train_to(target, &|| progress.advance(1)));
-        if !last && racers.len() == 1 {
-            continue;
+    let mut j = next_cut;
+    while j < cuts.len() {
+        // Alone, a racer trains on to the end without being scored at the cuts between.
+        if racers.len() == 1 {
+            j = cuts.len() - 1;
         }
-        let networks: Vec<(usize, Lstm)> = racers.iter().map(|r| (r.sensor, r.trainer.network())).collect();
-        let outcomes: Vec<Vec<Outcome>> = networks.par_iter().map(|(sensor, lstm)| context.score(*sensor, lstm)).collect();
+        let (target, last) = (cuts[j], j + 1 == cuts.len());
+        let outcomes: Vec<Vec<Outcome>> = match &remote {
+            None => {
+                racers.par_iter_mut().for_each(|r| r.train_to(target, &|| progress.advance(1)));
+                let networks: Vec<(usize, Lstm)> = racers.iter().map(|r| (r.sensor, r.network())).collect();
+                networks.par_iter().map(|(sensor, lstm)| context.score(*sensor, lstm)).collect()
+            }
+            Some(remote) => {
+                let at: Vec<(u32, usize)> = racers.iter().map(|r| (r.id, r.done)).collect();
+                remote.slurm.run_slice(context, remaining, remote.selected, warm, j, target, &at)?;
+                racers.iter_mut().map(|r| r.take_slice(SliceResult::read(run, round, r.id, j, target)?)).collect::<Result<_>>()?
+            }
+        };
         if last {
             finished.extend(racers.into_iter().zip(&outcomes).map(|(r, o)| r.result(context, o, None)));
             break;
@@ -240,14 +296,46 @@ pub(crate) fn race(context: &RoundContext<'_>, remaining: &[u32], warm: &[(u32, 
         }
         racers = stay;
         let survivors = racers.iter().map(|r| r.id).collect();
-        let mut record = CutRecord { round: context.round, cut: j, iteration: target, alive: ids, scores, survivors, checksum: 0 };
+        let mut record = CutRecord { round, cut: j, iteration: target, alive: ids, scores, survivors, checksum: 0 };
         record.checksum = record.sum()?;
-        shared::run::write_atomically(&context.run.race_cut(context.round, j), &serde_json::to_vec_pretty(&record)?)?;
+        shared::run::write_atomically(&run.race_cut(round, j), &serde_json::to_vec_pretty(&record)?)?;
+        j += 1;
     }
     for r in finished.iter().filter(|r| r.0.dropped.is_none() && !context.run.checkpoint(context.round, r.0.sensor).1.exists()) {
         context.write_checkpoint(&r.0, &r.1, &r.2)?;
     }
     Ok(in_order(finished))
+}
+
+/// Trains candidate `id` of the halving race over `remaining` in the round of `context` to cut `cut`, in a
+/// process of its own (a Slurm task): from its slice result at the latest earlier cut that has one, with
+/// the optimiser's state, else from `warm` or its starting network; then scores it on the round's
+/// evaluation episodes.
+pub(crate) fn train_slice(context: &RoundContext<'_>, remaining: &[u32], id: u32, cut: usize, warm: Option<Lstm>) -> Result<SliceResult> {
+    let (model, config, run, round) = (context.model, context.config, context.run, context.round);
+    let cuts = cuts(config.train.iterations, remaining.len());
+    if cut >= cuts.len() {
+        bail!("--cut {cut}: a race of {} candidates over {} iterations has cuts 0 to {}", remaining.len(), config.train.iterations, cuts.len() - 1);
+    }
+    let sensor = model.sensor_index(id).with_context(|| format!("the scenario has no sensor {id}"))?;
+    let (start, done, optimiser) = match (0..cut).rev().find(|&j| run.slurm_slice(round, id, j).exists()) {
+        Some(j) => {
+            let slice = SliceResult::read(run, round, id, j, cuts[j])?;
+            (slice.lstm()?, cuts[j], Some(slice.optimiser))
+        }
+        None => (warm.unwrap_or_else(|| context.starting_network(sensor)), 0, None),
+    };
+    let mut trainer = CandidateTrainer::from_network(model, context.train_pool(), sensor, &config.train, start);
+    if let Some(state) = optimiser {
+        trainer.restore_optimiser(state).map_err(|e| anyhow::anyhow!("sensor {id}'s slice before cut {cut}: {e}"))?;
+    }
+    let mut racer = Racer { id, sensor, trainer: Some(trainer), network: None, done, curve: Vec::new(), times: Vec::new(), cuts: Vec::new() };
+    racer.train_to(cuts[cut], &|| ());
+    let trainer = racer.trainer.as_ref().expect("trained here");
+    let network = trainer.network();
+    let optimiser = trainer.optimiser_state().context("the training backend cannot hand its optimiser state from one slice to the next: run a halving schedule on Slurm with --backend native")?;
+    let info = WeightsInfo { sensor: id, scenario_fingerprint: model.fingerprint(), shape: network.shape() };
+    Ok(SliceResult { round, cut, sensor: id, iteration: cuts[cut], curve: racer.curve, times: racer.times, outcomes: context.score(sensor, &network), network: weights::to_bytes(&network, &info)?, optimiser })
 }
 
 /// Every racer's score at the cut at `iteration`, and for each `None` if it

@@ -5,7 +5,7 @@ use std::ops::Range;
 
 use shared::model::Model;
 
-use crate::adam::Adam;
+use crate::adam::{Adam, AdamState};
 use crate::lstm::{BackwardWork, Lstm, ACTIONS};
 use crate::rollout::{Record, Rollout};
 
@@ -32,6 +32,17 @@ pub trait Learner {
     fn descend(&mut self, w: &[f64]);
     /// The current parameters as a native network.
     fn network(&self) -> Lstm;
+    /// The optimiser's state, for a training to go on in another process (`None`: this backend cannot
+    /// hand it over).
+    fn optimiser_state(&self) -> Option<AdamState> {
+        None
+    }
+    /// Goes on from an optimiser state of [`optimiser_state`](Self::optimiser_state) (with the network
+    /// the learner was made from); refused when this backend cannot or the state does not fit.
+    fn restore_optimiser(&mut self, state: AdamState) -> Result<(), String> {
+        let _ = state;
+        Err("this backend cannot take an optimiser state over".into())
+    }
 }
 
 /// The hand-written BPTT of [`crate::lstm`].
@@ -60,6 +71,12 @@ impl Learner for NativeLearner {
     }
     fn network(&self) -> Lstm {
         self.lstm.clone()
+    }
+    fn optimiser_state(&self) -> Option<AdamState> {
+        Some(self.adam.state())
+    }
+    fn restore_optimiser(&mut self, state: AdamState) -> Result<(), String> {
+        self.adam.restore(state)
     }
 }
 

@@ -352,20 +352,25 @@ pub fn plan_on(executor: &Executor, dir: &Path, scenario: &Scenario, config: &Pl
         progress.set_message(&format!("round {round}/{}: {} candidates", config.k, remaining.len()));
         let eval_pool = crate::round::eval_pool(&model, config, &frozen);
         let mut context = crate::round::RoundContext { model: &model, run: &run, config, round, eval_pool: &eval_pool, train_pool: None, starts: &starts, progress };
-        // On Slurm the round's tasks write every checkpoint, which the local round below reads (and counts no
-        // progress for: the tasks were counted as they finished).
-        if let Executor::Slurm(slurm) = executor {
+        let slurm = match executor {
+            Executor::Slurm(slurm) => Some(slurm),
+            Executor::Local => None,
+        };
+        // On Slurm a full round's tasks write every checkpoint, which the local round below reads (and counts
+        // no progress for: the tasks were counted as they finished).
+        if let (Some(slurm), Schedule::Full) = (slurm, config.schedule) {
             slurm.run_round(&context, &remaining, &selected)?;
             context.progress = &crate::progress::Quiet;
         }
-        // A round whose checkpoints are all there needs no training pool.
+        // A round whose checkpoints are all there, or whose training Slurm tasks do, needs no training pool here.
         let all_done = remaining.iter().all(|&c| run.checkpoint(round, c).1.exists());
-        let train_pool = if all_done { None } else { Some(crate::round::train_pool(&model, config, round, &frozen)) };
+        let train_pool = if all_done || slurm.is_some() { None } else { Some(crate::round::train_pool(&model, config, round, &frozen)) };
         context.train_pool = train_pool.as_ref();
+        let remote = slurm.map(|slurm| crate::halving::Remote { slurm, selected: &selected });
         let results = match config.schedule {
             Schedule::Full => crate::round::full_round(&context, &remaining)?,
-            Schedule::Halving => crate::halving::race(&context, &remaining, &[])?,
-            Schedule::HalvingWarm => crate::halving::race(&context, &remaining, &last_round)?,
+            Schedule::Halving => crate::halving::race(&context, &remaining, &[], remote)?,
+            Schedule::HalvingWarm => crate::halving::race(&context, &remaining, &last_round, remote)?,
         };
         let done: u64 = results.iter().map(|r| r.0.iterations.unwrap_or(train.iterations) as u64).sum();
         // The bar's total assumed the most a race can train.

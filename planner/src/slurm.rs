@@ -38,7 +38,18 @@
 //! filesystem every node sees, and the `imas2` binary at the same path on
 //! every node: a task that finds neither fails with an error saying so,
 //! which the coordinator passes on. Refinement (`--refine`) runs in the
-//! coordinator; the halving schedules are not run on Slurm yet.
+//! coordinator.
+//!
+//! **Halving races.** Under `--schedule halving|halving-warm` each slice of
+//! a round's race — the candidates still in it, trained from one cut to the
+//! next — is one array (`plan-task … --cut j`). A task goes on from the
+//! network *and the optimiser's state* its candidate had at its previous cut
+//! (`race/sensor-<id>.cut-<j>.bin`, which also holds the slice's curve and
+//! the candidate's scores at the cut), so the slices add up to the one
+//! training a local race gives, and the coordinator takes each cut's
+//! decision from the scores as a local race does. Handing Adam's state over
+//! is what only the native backend can, so these schedules need
+//! `--backend native` on Slurm.
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -51,7 +62,9 @@ use serde::{Deserialize, Serialize};
 use shared::model::Model;
 use shared::run::{write_atomically, RunDir};
 use shared::scenario::Scenario;
+use shared::world::Outcome;
 
+use crate::adam::AdamState;
 use crate::lstm::Lstm;
 use crate::plan::PlanConfig;
 use crate::progress::Quiet;
@@ -91,6 +104,8 @@ pub struct SlurmOptions {
 struct RoundInputs {
     round: usize,
     scenario_fingerprint: String,
+    /// The round's candidates, in the plan's order.
+    candidates: Vec<u32>,
     /// The sensors selected before the round, in selection order (the pools hold their records).
     selected: Vec<u32>,
 }
@@ -105,6 +120,59 @@ struct Jobs {
 struct Submission {
     job: String,
     sensors: Vec<u32>,
+    /// The halving cut the tasks train to (absent: the whole round).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    cut: Option<usize>,
+}
+
+/// What the task that trained a candidate to one cut of a halving race hands back: enough to score it at the
+/// cut and for the next slice to go on exactly as one process would.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub(crate) struct SliceResult {
+    pub round: usize,
+    pub cut: usize,
+    pub sensor: u32,
+    /// Iterations trained in all, `cuts[cut]`.
+    pub iteration: usize,
+    /// This slice's training estimates, one per iteration.
+    pub curve: Vec<f64>,
+    /// This slice's wall time per iteration, ms.
+    pub times: Vec<f64>,
+    /// The candidate's outcomes on the round's evaluation episodes at the cut.
+    pub outcomes: Vec<Outcome>,
+    /// The network at the cut, as a weights file.
+    pub network: Vec<u8>,
+    pub optimiser: AdamState,
+}
+
+impl SliceResult {
+    fn to_bytes(&self) -> Vec<u8> {
+        let mut bytes = postcard::to_allocvec(self).expect("a slice result serialises");
+        let sum = shared::blob::CRC.checksum(&bytes);
+        bytes.extend_from_slice(&sum.to_le_bytes());
+        bytes
+    }
+
+    /// The slice result of `sensor` at `cut` of `round` in `run`, refused when it is damaged or another's.
+    pub(crate) fn read(run: &RunDir, round: usize, sensor: u32, cut: usize, iteration: usize) -> Result<SliceResult> {
+        let path = run.slurm_slice(round, sensor, cut);
+        let refuse = |why: String| anyhow!("{}: {why}; delete it to train that slice again", path.display());
+        let bytes = shared::run::read(&path, Some("written by imas2 plan-task"))?;
+        let (body, sum) = bytes.split_at_checked(bytes.len().wrapping_sub(4)).ok_or_else(|| refuse("shorter than its checksum".into()))?;
+        if shared::blob::CRC.checksum(body).to_le_bytes() != sum {
+            return Err(refuse("its checksum does not match its contents".into()));
+        }
+        let slice: SliceResult = postcard::from_bytes(body).map_err(|e| refuse(format!("not a slice result: {e}")))?;
+        if (slice.round, slice.sensor, slice.cut, slice.iteration) != (round, sensor, cut, iteration) {
+            return Err(refuse(format!("it is sensor {}'s slice to iteration {} at cut {} of round {}", slice.sensor, slice.iteration, slice.cut, slice.round)));
+        }
+        Ok(slice)
+    }
+
+    /// Its network.
+    pub(crate) fn lstm(&self) -> Result<Lstm> {
+        Ok(weights::from_bytes(&self.network)?.0)
+    }
 }
 
 /// A task's state as `squeue` shows it.
@@ -157,8 +225,8 @@ impl SlurmOptions {
         if !self.binary.is_absolute() || !self.binary.is_file() {
             bail!("--executor slurm: the tasks' binary {} is not a file at an absolute path", self.binary.display());
         }
-        if config.schedule != crate::plan::Schedule::Full {
-            bail!("--executor slurm runs --schedule full only for now; run --schedule {} with --executor local", config.schedule.name());
+        if config.schedule != crate::plan::Schedule::Full && config.train.backend != crate::train::Backend::Native {
+            bail!("--executor slurm --schedule {}: a race's slices hand the optimiser's state from task to task, which only --backend native can", config.schedule.name());
         }
         slurm_command("squeue", &["--version".into()])?;
         slurm_command("sbatch", &["--version".into()])?;
@@ -170,44 +238,74 @@ impl SlurmOptions {
     /// `remaining` has its checkpoint. `selected` are the sensors chosen before the round with their
     /// policies. Advances the context's progress by `N` for every candidate with its checkpoint.
     pub(crate) fn run_round(&self, context: &RoundContext<'_>, remaining: &[u32], selected: &[(u32, Lstm)]) -> Result<()> {
-        let (model, run, config, round, eval, progress) = (context.model, context.run, context.config, context.round, context.eval_pool, context.progress);
-        let n = config.train.iterations as u64;
+        let (run, round) = (context.run, context.round);
+        let n = context.config.train.iterations as u64;
         let has_checkpoint = |c: u32| run.checkpoint(round, c).1.exists();
         let missing: Vec<u32> = remaining.iter().copied().filter(|&c| !has_checkpoint(c)).collect();
-        progress.advance(n * (remaining.len() - missing.len()) as u64);
+        context.progress.advance(n * (remaining.len() - missing.len()) as u64);
         if missing.is_empty() {
             return Ok(());
         }
+        self.ensure_inputs(context, remaining, selected, &[])?;
+        self.run_array(context, None, &missing, &has_checkpoint, &|_| n)
+    }
+
+    /// Trains the racers `racers` (sensor, iterations done) of a halving race in the round of `context` to
+    /// cut `cut` on Slurm, a task each, until each has its slice result; advances the progress by the
+    /// iterations each slice trains. `remaining`, `selected` and `warm` as for [`crate::halving::race`].
+    pub(crate) fn run_slice(&self, context: &RoundContext<'_>, remaining: &[u32], selected: &[(u32, Lstm)], warm: &[(u32, Lstm)], cut: usize, target: usize, racers: &[(u32, usize)]) -> Result<()> {
+        let (run, round) = (context.run, context.round);
+        let has_slice = |c: u32| run.slurm_slice(round, c, cut).exists();
+        let units = |c: u32| racers.iter().find(|r| r.0 == c).map_or(0, |r| (target - r.1) as u64);
+        let missing: Vec<u32> = racers.iter().map(|r| r.0).filter(|&c| !has_slice(c)).collect();
+        for r in racers.iter().filter(|r| !missing.contains(&r.0)) {
+            context.progress.advance(units(r.0));
+        }
+        if missing.is_empty() {
+            return Ok(());
+        }
+        self.ensure_inputs(context, remaining, selected, warm)?;
+        self.run_array(context, Some(cut), &missing, &has_slice, &units)
+    }
+
+    /// Submits `sensors`' tasks of the round (to `cut` of its race, or whole), resubmits those that fail,
+    /// and returns once each is `done`; advances the progress by `units` of each as it is.
+    fn run_array(&self, context: &RoundContext<'_>, cut: Option<usize>, sensors: &[u32], done: &dyn Fn(u32) -> bool, units: &dyn Fn(u32) -> u64) -> Result<()> {
+        let (run, round, progress) = (context.run, context.round, context.progress);
         let dir = run.slurm_round(round);
-        self.write_inputs(model, config, &dir, round, selected, eval)?;
+        let what = match cut {
+            Some(j) => format!("round {round}, cut {j}"),
+            None => format!("round {round}"),
+        };
         let jobs_path = dir.join("jobs.json");
         let mut jobs: Jobs = run.read_json_if_present(&jobs_path)?.unwrap_or_default();
 
         // Tasks an earlier coordinator left in the queue are waited for, not submitted again.
         let mut live: BTreeMap<u32, String> = BTreeMap::new();
-        if !jobs.submissions.is_empty() {
-            let ids: Vec<String> = jobs.submissions.iter().map(|s| s.job.clone()).collect();
+        let earlier: Vec<&Submission> = jobs.submissions.iter().filter(|s| s.cut == cut).collect();
+        if !earlier.is_empty() {
+            let ids: Vec<String> = earlier.iter().map(|s| s.job.clone()).collect();
             let states = self.states(&ids)?;
-            for s in &jobs.submissions {
+            for s in earlier {
                 for &c in &s.sensors {
-                    if missing.contains(&c) && states.get(&(s.job.clone(), c)).is_some_and(|t| !t.ended()) {
+                    if sensors.contains(&c) && states.get(&(s.job.clone(), c)).is_some_and(|t| !t.ended()) {
                         live.insert(c, s.job.clone());
                     }
                 }
             }
         }
-        let mut attempts: BTreeMap<u32, usize> = missing.iter().map(|&c| (c, usize::from(live.contains_key(&c)))).collect();
-        let first: Vec<u32> = missing.iter().copied().filter(|c| !live.contains_key(c)).collect();
+        let mut attempts: BTreeMap<u32, usize> = sensors.iter().map(|&c| (c, usize::from(live.contains_key(&c)))).collect();
+        let first: Vec<u32> = sensors.iter().copied().filter(|c| !live.contains_key(c)).collect();
         if !first.is_empty() {
-            let job = self.submit(&dir, round, &first)?;
-            record(&mut jobs, &jobs_path, &job, &first)?;
+            let job = self.submit(&dir, round, cut, &first)?;
+            record(&mut jobs, &jobs_path, &job, &first, cut)?;
             for &c in &first {
                 live.insert(c, job.clone());
-                *attempts.get_mut(&c).expect("every missing candidate") += 1;
+                *attempts.get_mut(&c).expect("every sensor") += 1;
             }
         }
 
-        let (mut done, mut failed) = (0usize, Vec::<(u32, String)>::new());
+        let (mut finished, mut failed) = (0usize, Vec::<(u32, String)>::new());
         let mut resubmitted = 0usize;
         loop {
             let ids: Vec<String> = live.values().cloned().collect::<std::collections::BTreeSet<_>>().into_iter().collect();
@@ -228,37 +326,38 @@ impl SlurmOptions {
                     _ => {}
                 }
                 live.remove(&c);
-                if self.wrote_checkpoint(&has_checkpoint, c, state) {
-                    done += 1;
-                    progress.advance(n);
+                if self.wrote_result(done, c, state) {
+                    finished += 1;
+                    progress.advance(units(c));
                     continue;
                 }
                 let why = self.why_failed(&dir, &job, c, state);
                 let attempt = attempts[&c];
+                let tries = self.retries + 1;
                 if attempt <= self.retries {
-                    self.event(&dir, &format!("round {round}, sensor {c}: task {job}_{c} (attempt {attempt} of {}) {why}; submitting it again", self.retries + 1))?;
+                    self.event(&dir, &format!("{what}, sensor {c}: task {job}_{c} (attempt {attempt} of {tries}) {why}; submitting it again"))?;
                     again.push(c);
                 } else {
-                    self.event(&dir, &format!("round {round}, sensor {c}: task {job}_{c} (attempt {attempt} of {}) {why}; no retries left", self.retries + 1))?;
-                    failed.push((c, format!("task {job}_{c}, attempt {attempt} of {}, {why}", self.retries + 1)));
+                    self.event(&dir, &format!("{what}, sensor {c}: task {job}_{c} (attempt {attempt} of {tries}) {why}; no retries left"))?;
+                    failed.push((c, format!("task {job}_{c}, attempt {attempt} of {tries}, {why}")));
                 }
             }
             if !again.is_empty() {
-                let job = self.submit(&dir, round, &again)?;
-                record(&mut jobs, &jobs_path, &job, &again)?;
+                let job = self.submit(&dir, round, cut, &again)?;
+                record(&mut jobs, &jobs_path, &job, &again, cut)?;
                 resubmitted += again.len();
                 for c in again {
                     live.insert(c, job.clone());
-                    *attempts.get_mut(&c).expect("every missing candidate") += 1;
+                    *attempts.get_mut(&c).expect("every sensor") += 1;
                 }
             }
             if live.is_empty() {
                 break;
             }
-            let jobs_list = ids.join(",");
             progress.set_message(&format!(
-                "round {round}/{} on Slurm (job {jobs_list}): {pending} pending, {running} running, {done} done, {} failed, {resubmitted} resubmitted",
-                config.k,
+                "{what}/{} on Slurm (job {}): {pending} pending, {running} running, {finished} done, {} failed, {resubmitted} resubmitted",
+                context.config.k,
+                ids.join(","),
                 failed.len()
             ));
             std::thread::sleep(self.poll);
@@ -266,19 +365,19 @@ impl SlurmOptions {
         if let Some((c, why)) = failed.first() {
             let others = if failed.len() > 1 { format!(" (and {} more: see {})", failed.len() - 1, dir.join("events.log").display()) } else { String::new() };
             bail!(
-                "round {round}: candidate sensor {c} failed on Slurm {} times{others}; last: {why}. The checkpoints of the candidates that finished are kept: fix the cause and run the same command with --resume",
+                "{what}: candidate sensor {c} failed on Slurm {} times{others}; last: {why}. The work of the tasks that finished is kept: fix the cause and run the same command with --resume",
                 self.retries + 1
             );
         }
         Ok(())
     }
 
-    /// Whether the task of `c`, which left the queue in `state`, wrote its checkpoint. A completed task's
+    /// Whether the task of `c`, which left the queue in `state`, wrote its result. A completed task's
     /// file may show on a network filesystem a moment later, so it is looked for a few times.
-    fn wrote_checkpoint(&self, has_checkpoint: &dyn Fn(u32) -> bool, c: u32, state: Option<&TaskState>) -> bool {
+    fn wrote_result(&self, done: &dyn Fn(u32) -> bool, c: u32, state: Option<&TaskState>) -> bool {
         let tries = if state.is_some_and(|s| s.state == "COMPLETED") { 5 } else { 1 };
         for i in 0..tries {
-            if has_checkpoint(c) {
+            if done(c) {
                 return true;
             }
             if i + 1 < tries {
@@ -288,33 +387,42 @@ impl SlurmOptions {
         false
     }
 
-    /// The round's inputs: `inputs.json`, the round's episodes (with the frozen sensors' records) and the
-    /// batch script.
-    fn write_inputs(&self, model: &Model, config: &PlanConfig, dir: &Path, round: usize, selected: &[(u32, Lstm)], eval: &Pool) -> Result<()> {
+    /// The round's inputs, unless they are there: the round's episodes (with the frozen sensors' records),
+    /// `halving-warm`'s starts, the batch script, and `inputs.json`, written last.
+    fn ensure_inputs(&self, context: &RoundContext<'_>, remaining: &[u32], selected: &[(u32, Lstm)], warm: &[(u32, Lstm)]) -> Result<()> {
+        let (model, config, round) = (context.model, context.config, context.round);
+        let dir = context.run.slurm_round(round);
+        let inputs = RoundInputs { round, scenario_fingerprint: format!("{:016x}", model.fingerprint()), candidates: remaining.to_vec(), selected: selected.iter().map(|s| s.0).collect() };
+        let inputs_path = dir.join("inputs.json");
+        if context.run.read_json_if_present::<RoundInputs>(&inputs_path).ok().flatten().is_some_and(|old| old == inputs) {
+            return Ok(());
+        }
         // The frozen policies act only through the pools, which every task would otherwise make again.
         let frozen: Vec<(usize, &Lstm)> = selected.iter().map(|(id, l)| (model.sensor_index(*id).expect("checked"), l)).collect();
         write_atomically(&dir.join("train.pool"), &train_pool(model, config, round, &frozen).to_bytes())?;
-        write_atomically(&dir.join("eval.pool"), &eval.to_bytes())?;
-        let inputs = RoundInputs { round, scenario_fingerprint: format!("{:016x}", model.fingerprint()), selected: selected.iter().map(|s| s.0).collect() };
-        write_atomically(&dir.join("inputs.json"), serde_json::to_string_pretty(&inputs)?.as_bytes())?;
-        let run_dir = dir.parent().and_then(Path::parent).expect("slurm/round-<i> is inside the run directory");
+        write_atomically(&dir.join("eval.pool"), &context.eval_pool.to_bytes())?;
+        for (id, lstm) in warm {
+            weights::save(&dir.join("warm").join(format!("sensor-{id}.safetensors")), lstm, &WeightsInfo { sensor: *id, scenario_fingerprint: model.fingerprint(), shape: lstm.shape() })?;
+        }
+        let run_dir = context.run.root();
         let script = format!(
-            "#!/bin/sh\n# Written by `imas2 plan --executor slurm`: array task i trains candidate sensor i of round {round}.\nexport RAYON_NUM_THREADS=\"${{SLURM_CPUS_PER_TASK:-1}}\"\nexec {} plan-task --dir {} --round {round} --sensor \"$SLURM_ARRAY_TASK_ID\"\n",
+            "#!/bin/sh\n# Written by `imas2 plan --executor slurm`: array task i trains candidate sensor i of round {round} (to the cut given after it, if any).\nexport RAYON_NUM_THREADS=\"${{SLURM_CPUS_PER_TASK:-1}}\"\nexec {} plan-task --dir {} --round {round} --sensor \"$SLURM_ARRAY_TASK_ID\" \"$@\"\n",
             shell_quote(&self.binary.to_string_lossy()),
             shell_quote(&run_dir.to_string_lossy())
         );
         write_atomically(&dir.join("task.sh"), script.as_bytes())?;
         std::fs::create_dir_all(dir.join("logs")).with_context(|| format!("creating {}", dir.join("logs").display()))?;
+        write_atomically(&inputs_path, serde_json::to_string_pretty(&inputs)?.as_bytes())?;
         Ok(())
     }
 
     /// Submits one array of `sensors`' tasks; returns its job id.
-    fn submit(&self, dir: &Path, round: usize, sensors: &[u32]) -> Result<String> {
+    fn submit(&self, dir: &Path, round: usize, cut: Option<usize>, sensors: &[u32]) -> Result<String> {
         let list: Vec<String> = sensors.iter().map(u32::to_string).collect();
         let throttle = self.max_parallel.map(|n| format!("%{n}")).unwrap_or_default();
         let mut args: Vec<String> = vec![
             "--parsable".into(),
-            format!("--job-name=imas2-round-{round}"),
+            format!("--job-name=imas2-round-{round}{}", cut.map(|j| format!("-cut-{j}")).unwrap_or_default()),
             format!("--array={}{throttle}", list.join(",")),
             format!("--output={}", dir.join("logs").join("sensor-%a.job-%A.log").display()),
             "--cpus-per-task=1".into(),
@@ -324,6 +432,9 @@ impl SlurmOptions {
         }
         args.extend(self.sbatch_args.iter().cloned());
         args.push(dir.join("task.sh").display().to_string());
+        if let Some(j) = cut {
+            args.extend(["--cut".to_string(), j.to_string()]);
+        }
         let out = slurm_command("sbatch", &args).with_context(|| format!("round {round}: submitting the array of sensors {}", list.join(", ")))?;
         // `--parsable` prints `jobid` or `jobid;cluster`.
         let job = out.trim().split(';').next().unwrap_or_default().to_string();
@@ -408,8 +519,8 @@ impl SlurmOptions {
 }
 
 /// Adds a submission to `jobs.json` (written at once, so a coordinator that dies leaves it behind).
-fn record(jobs: &mut Jobs, path: &Path, job: &str, sensors: &[u32]) -> Result<()> {
-    jobs.submissions.push(Submission { job: job.to_string(), sensors: sensors.to_vec() });
+fn record(jobs: &mut Jobs, path: &Path, job: &str, sensors: &[u32], cut: Option<usize>) -> Result<()> {
+    jobs.submissions.push(Submission { job: job.to_string(), sensors: sensors.to_vec(), cut });
     Ok(write_atomically(path, serde_json::to_string_pretty(jobs)?.as_bytes())?)
 }
 
@@ -419,8 +530,10 @@ fn node_name() -> String {
 }
 
 /// `imas2 plan-task`: trains candidate `sensor` of round `round` of the plan in `dir` and writes its
-/// checkpoint (nothing when it is there already). Returns the candidate's objective, bits.
-pub fn run_task(dir: &Path, round: usize, sensor: u32) -> Result<f64> {
+/// checkpoint (nothing when it is there already), or with `cut`, trains it to that cut of the round's halving
+/// race and writes its slice result. Returns the candidate's objective on the round's evaluation episodes,
+/// bits.
+pub fn run_task(dir: &Path, round: usize, sensor: u32, cut: Option<usize>) -> Result<f64> {
     let run = RunDir::new(dir);
     let round_dir = run.slurm_round(round);
     let inputs_path = round_dir.join("inputs.json");
@@ -440,17 +553,16 @@ pub fn run_task(dir: &Path, round: usize, sensor: u32) -> Result<f64> {
     if inputs.round != round || inputs.scenario_fingerprint != fingerprint {
         bail!("{}: the inputs of round {} of scenario {}, not of round {round} of {fingerprint}", inputs_path.display(), inputs.round, inputs.scenario_fingerprint);
     }
-    if !config.candidates.contains(&sensor) || inputs.selected.contains(&sensor) {
-        bail!("sensor {sensor} is not a candidate of round {round} (candidates {:?}, selected before it {:?})", config.candidates, inputs.selected);
+    if !inputs.candidates.contains(&sensor) {
+        bail!("sensor {sensor} is not a candidate of round {round} (its candidates are {:?})", inputs.candidates);
+    }
+    if (cut.is_some()) == (config.schedule == crate::plan::Schedule::Full) {
+        bail!("--cut applies to the halving schedules' races, and this plan's schedule is {}", config.schedule.name());
     }
     let starts = StartCache::default();
     let start_path = run.slurm_start(sensor);
     if start_path.exists() {
-        let (lstm, info) = weights::load(&start_path)?;
-        if info.sensor != sensor || info.scenario_fingerprint != model.fingerprint() {
-            bail!("{}: weights of sensor {} of scenario {:016x}; delete it to make it again", start_path.display(), info.sensor, info.scenario_fingerprint);
-        }
-        starts.lock().expect("not poisoned").insert(sensor, lstm);
+        starts.lock().expect("not poisoned").insert(sensor, load_weights(&start_path, sensor, &model)?);
     }
     let pool = |name: &str| -> Result<Pool> {
         let path = round_dir.join(name);
@@ -462,11 +574,29 @@ pub fn run_task(dir: &Path, round: usize, sensor: u32) -> Result<f64> {
         bail!("{}: the round's episodes were not recorded with the sensors selected before it", round_dir.display());
     }
     let context = RoundContext { model: &model, run: &run, config: &config, round, eval_pool: &eval, train_pool: Some(&train), starts: &starts, progress: &Quiet };
-    let (score, _, _) = train_candidate(&context, sensor)?;
+    let entropy_bits = match cut {
+        None => train_candidate(&context, sensor)?.0.entropy_bits,
+        Some(cut) => {
+            let warm_path = round_dir.join("warm").join(format!("sensor-{sensor}.safetensors"));
+            let warm = if warm_path.exists() { Some(load_weights(&warm_path, sensor, &model)?) } else { None };
+            let slice = crate::halving::train_slice(&context, &inputs.candidates, sensor, cut, warm)?;
+            write_atomically(&run.slurm_slice(round, sensor, cut), &slice.to_bytes())?;
+            shared::world::Evaluation::from_outcomes(&model, config.train.objective, &slice.outcomes).entropy_bits
+        }
+    };
     if !start_path.exists() {
         if let Some(lstm) = starts.lock().expect("not poisoned").get(&sensor) {
             weights::save(&start_path, lstm, &WeightsInfo { sensor, scenario_fingerprint: model.fingerprint(), shape: lstm.shape() })?;
         }
     }
-    Ok(score.entropy_bits)
+    Ok(entropy_bits)
+}
+
+/// A weights file that must be `sensor`'s of this scenario.
+fn load_weights(path: &Path, sensor: u32, model: &Model) -> Result<Lstm> {
+    let (lstm, info) = weights::load(path)?;
+    if info.sensor != sensor || info.scenario_fingerprint != model.fingerprint() {
+        bail!("{}: weights of sensor {} of scenario {:016x}, not of sensor {sensor} here; delete it to make it again", path.display(), info.sensor, info.scenario_fingerprint);
+    }
+    Ok(lstm)
 }

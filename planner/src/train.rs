@@ -338,6 +338,17 @@ impl<'a> CandidateTrainer<'a> {
     pub fn network(&self) -> Lstm {
         self.learner.network()
     }
+
+    /// The optimiser's state (`None` for a backend that cannot hand it over): with [`network`](Self::network),
+    /// what [`restore_optimiser`](Self::restore_optimiser) needs to go on elsewhere exactly as here.
+    pub fn optimiser_state(&self) -> Option<crate::adam::AdamState> {
+        self.learner.optimiser_state()
+    }
+
+    /// Goes on from `state`, taken from a trainer of the same candidate whose network this one was made from.
+    pub fn restore_optimiser(&mut self, state: crate::adam::AdamState) -> Result<(), String> {
+        self.learner.restore_optimiser(state)
+    }
 }
 
 /// Trains the candidate at model position `sensor` beside the pool's frozen

@@ -83,3 +83,31 @@ fn ipg_and_brute_force_run_end_to_end() {
     assert_eq!(bf.greedy_set.len(), 2);
     let _ = std::fs::remove_dir_all(&out);
 }
+
+#[test]
+fn a_training_handed_over_with_its_optimiser_state_goes_on_exactly() {
+    use planner::train::CandidateTrainer;
+    let model = Model::new(&builtin("paper-stoch-small").unwrap()).unwrap();
+    let sensor = model.sensor_index(2).unwrap();
+    let config = TrainConfig { iterations: 12, samples: 30, learning_rate: 3e-3, estimator: Estimator::Stepwise, objective: Objective::Type, embedding: 8, hidden: 8, backend: Default::default(), imitate_myopic: 0, keep_warm_start: false };
+    let pool = Pool::generate(&model, 5, &[], 0, config.iterations * config.samples);
+    let start = initial_network(&model, &config, sensor, 1);
+    let mut whole = CandidateTrainer::from_network(&model, &pool, sensor, &config, start.clone());
+    let whole_curve: Vec<f64> = (0..12).map(|it| whole.iteration(it)).collect();
+    // Six iterations here, then the network and Adam's state into a new trainer for the other six.
+    let mut first = CandidateTrainer::from_network(&model, &pool, sensor, &config, start.clone());
+    let mut curve: Vec<f64> = (0..6).map(|it| first.iteration(it)).collect();
+    let mut second = CandidateTrainer::from_network(&model, &pool, sensor, &config, first.network());
+    second.restore_optimiser(first.optimiser_state().unwrap()).unwrap();
+    curve.extend((6..12).map(|it| second.iteration(it)));
+    assert_eq!(curve, whole_curve);
+    assert!(second.network() == whole.network(), "the handed-over training ended elsewhere");
+    // Without the optimiser's state it does not: the state is what carries the training on.
+    let mut fresh = CandidateTrainer::from_network(&model, &pool, sensor, &config, first.network());
+    let _: Vec<f64> = (6..12).map(|it| fresh.iteration(it)).collect();
+    assert!(fresh.network() != whole.network());
+    // A state for another network is refused.
+    let other = TrainConfig { hidden: 9, ..config };
+    let mut wrong = CandidateTrainer::from_network(&model, &pool, sensor, &other, initial_network(&model, &other, sensor, 1));
+    assert!(wrong.restore_optimiser(first.optimiser_state().unwrap()).is_err());
+}

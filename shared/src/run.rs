@@ -170,13 +170,24 @@ impl RunDir {
     }
 
     /// `slurm/round-<round>/`: what `imas2 plan --executor slurm` hands the
-    /// round's tasks and what it keeps of them: `inputs.json` (the sensors
-    /// selected before the round), `frozen/sensor-<id>.safetensors` (their
-    /// policies), `task.sh` (the batch script), `jobs.json` (the arrays
+    /// round's tasks and what it keeps of them: `inputs.json` (the round's
+    /// candidates and the sensors selected before it), `train.pool` and
+    /// `eval.pool` (the round's episodes with those sensors' records,
+    /// `planner::rollout::Pool::to_bytes`), `warm/sensor-<id>.safetensors`
+    /// (`halving-warm`'s starts), `race/` (a halving race's slices),
+    /// `task.sh` (the batch script), `jobs.json` (the arrays
     /// submitted), `events.log` (every task that failed and what became of
     /// it) and `logs/sensor-<id>.job-<job>.log` (each task's output).
     pub fn slurm_round(&self, round: usize) -> PathBuf {
         self.root.join("slurm").join(format!("round-{round}"))
+    }
+
+    /// `slurm/round-<round>/race/sensor-<id>.cut-<cut>.bin`: what the task
+    /// that trained candidate `sensor` to cut `cut` of a halving race handed
+    /// back (`planner::slurm`'s slice result: its network, optimiser state,
+    /// curve and scores; postcard with a CRC-32).
+    pub fn slurm_slice(&self, round: usize, sensor: u32, cut: usize) -> PathBuf {
+        self.slurm_round(round).join("race").join(format!("sensor-{sensor}.cut-{cut}.bin"))
     }
 
     /// `slurm/starts/sensor-<id>.safetensors`: a candidate's starting network

@@ -206,7 +206,7 @@ impl core::str::FromStr for Objective {
 }
 
 /// What one episode contributes to an estimate.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Outcome {
     /// `H(Z | y)` or `H(X_e | y)` for this episode's observations, bits.
     pub entropy_bits: f64,

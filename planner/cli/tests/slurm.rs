@@ -35,23 +35,26 @@ fn dir(name: &str) -> PathBuf {
 
 /// A plan of `candidates` with `iterations` per training; `extra` follows.
 fn plan(out: &Path, candidates: &str, k: &str, iterations: &str, extra: &[&str]) -> Command {
+    // A halving race on paper-stoch-large keeps several candidates over several cuts.
+    let scenario = if extra.contains(&"halving") { "paper-stoch-large" } else { "paper-det-small" };
     let mut c = Command::new(env!("CARGO_BIN_EXE_imas2"));
-    c.args(["plan", "--scenario", "paper-det-small", "--candidates", candidates, "--k", k, "--iterations", iterations, "--samples", "20"]);
+    c.args(["plan", "--scenario", scenario, "--candidates", candidates, "--k", k, "--iterations", iterations, "--samples", "20"]);
     c.args(["--imitate-myopic", "10", "--eval-samples", "200", "--seed", "5", "--quiet", "--out"]).arg(out).args(extra);
     c.stdout(Stdio::null()).stderr(Stdio::piped());
     c
 }
 
 /// The local plan of these arguments, made once for every test that compares with it.
-fn local(candidates: &str, k: &str, iterations: &str) -> Vec<(PathBuf, Vec<u8>)> {
-    static MADE: Mutex<Vec<((String, String, String), Vec<(PathBuf, Vec<u8>)>)>> = Mutex::new(Vec::new());
-    let key = (candidates.to_string(), k.to_string(), iterations.to_string());
+fn local(candidates: &str, k: &str, iterations: &str, extra: &[&str]) -> Vec<(PathBuf, Vec<u8>)> {
+    type Made = Vec<(String, Vec<(PathBuf, Vec<u8>)>)>;
+    static MADE: Mutex<Made> = Mutex::new(Vec::new());
+    let key = format!("{candidates} {k} {iterations} {extra:?}");
     let mut made = MADE.lock().unwrap_or_else(|p| p.into_inner());
     if let Some(m) = made.iter().find(|m| m.0 == key) {
         return m.1.clone();
     }
-    let out = dir(&format!("local-{candidates}-{k}-{iterations}"));
-    ok(run(plan(&out, candidates, k, iterations, &[])), "local plan");
+    let out = dir(&format!("local-{candidates}-{k}-{iterations}-{}", extra.join("")));
+    ok(run(plan(&out, candidates, k, iterations, extra)), "local plan");
     let files = contents(&out);
     std::fs::remove_dir_all(&out).unwrap();
     made.push((key, files.clone()));
@@ -100,7 +103,7 @@ fn a_plan_on_slurm_equals_the_local_plan() {
     let Some(_cluster) = cluster() else { return };
     let slurm = dir("equal");
     ok(run(plan(&slurm, "0-4", "2", "40", &SLURM)), "slurm plan");
-    let (a, b) = (local("0-4", "2", "40"), contents(&slurm));
+    let (a, b) = (local("0-4", "2", "40", &[]), contents(&slurm));
     assert!(a.iter().any(|f| f.0.starts_with("checkpoints/round-2")) && a.iter().any(|f| f.0.starts_with("policies")));
     assert_eq!(a.iter().map(|f| &f.0).collect::<Vec<_>>(), b.iter().map(|f| &f.0).collect::<Vec<_>>());
     for (x, y) in a.iter().zip(&b) {
@@ -115,6 +118,32 @@ fn a_plan_on_slurm_equals_the_local_plan() {
         assert_eq!(logs, n);
     }
     std::fs::remove_dir_all(&slurm).unwrap();
+}
+
+#[test]
+fn a_halving_race_on_slurm_equals_the_local_race() {
+    let Some(_cluster) = cluster() else { return };
+    for schedule in ["halving", "halving-warm"] {
+        let slurm = dir(schedule);
+        ok(run(plan(&slurm, "0-4", "2", "60", &[&SLURM[..], &["--schedule", schedule]].concat())), "halving plan on slurm");
+        let (a, b) = (local("0-4", "2", "60", &["--schedule", schedule]), contents(&slurm));
+        assert!(a.iter().any(|f| f.0.ends_with("cut-1.json")), "{schedule}: the race had fewer than two decided cuts");
+        assert_eq!(a.iter().map(|f| &f.0).collect::<Vec<_>>(), b.iter().map(|f| &f.0).collect::<Vec<_>>());
+        for (x, y) in a.iter().zip(&b) {
+            assert!(x.1 == y.1, "{schedule}: {} differs between the local race and the race on Slurm", x.0.display());
+        }
+        // One array per scored slice, each going on from the slice before: a finalist has one slice result
+        // per cut it was scored at, the last at the budget.
+        let plan: serde_json::Value = serde_json::from_slice(&std::fs::read(slurm.join("plan.json")).unwrap()).unwrap();
+        for round in plan["rounds"].as_array().unwrap() {
+            let (r, chosen) = (round["round"].as_u64().unwrap(), round["chosen"].as_u64().unwrap());
+            let slices = std::fs::read_dir(slurm.join(format!("slurm/round-{r}/race"))).unwrap().flatten().filter(|e| e.file_name().to_string_lossy().starts_with(&format!("sensor-{chosen}.cut-"))).count();
+            let finalist = round["candidates"].as_array().unwrap().iter().find(|c| c["sensor"] == round["chosen"]).unwrap();
+            assert_eq!(slices, finalist["cuts"].as_array().unwrap().len() + 1, "{schedule}, round {r}");
+            assert!(slices >= 2, "{schedule}, round {r}: the winner was trained in one slice");
+        }
+        std::fs::remove_dir_all(&slurm).unwrap();
+    }
 }
 
 #[test]
@@ -137,7 +166,7 @@ fn a_cancelled_task_is_submitted_again_and_the_plan_is_unchanged() {
     let sensor = cancelled.split('_').nth(1).unwrap();
     assert!(events.contains(&format!("sensor {sensor}: task {cancelled} (attempt 1 of 3) ended CANCELLED")) && events.contains("submitting it again"), "{events}");
     assert_eq!(submissions(&slurm, 1).len(), 2);
-    assert!(local("0-3", "1", "1500") == contents(&slurm), "the plan with a cancelled task differs from the local plan");
+    assert!(local("0-3", "1", "1500", &[]) == contents(&slurm), "the plan with a cancelled task differs from the local plan");
     std::fs::remove_dir_all(&slurm).unwrap();
 }
 
@@ -163,7 +192,7 @@ fn a_task_that_always_fails_stops_the_plan_and_keeps_the_finished_work() {
     ok(run(plan(&slurm, "0-4", "2", "40", &[&SLURM[..], &["--resume"]].concat())), "resumed slurm plan");
     let round1 = submissions(&slurm, 1);
     assert_eq!(round1.last().unwrap()["sensors"], serde_json::json!([3]), "{round1:?}");
-    assert!(local("0-4", "2", "40") == contents(&slurm), "the resumed plan differs from the local plan");
+    assert!(local("0-4", "2", "40", &[]) == contents(&slurm), "the resumed plan differs from the local plan");
     std::fs::remove_dir_all(&slurm).unwrap();
 }
 
@@ -179,6 +208,6 @@ fn a_killed_coordinator_resumes_without_submitting_running_tasks_again() {
     assert!(!squeue(&slurm).is_empty(), "the tasks stopped with the coordinator");
     ok(run(plan(&slurm, "0-3", "1", "1500", &[&SLURM[..], &["--resume"]].concat())), "resumed slurm plan");
     assert_eq!(submissions(&slurm, 1).len(), 1, "a task still in the queue was submitted again");
-    assert!(local("0-3", "1", "1500") == contents(&slurm), "the resumed plan differs from the local plan");
+    assert!(local("0-3", "1", "1500", &[]) == contents(&slurm), "the resumed plan differs from the local plan");
     std::fs::remove_dir_all(&slurm).unwrap();
 }

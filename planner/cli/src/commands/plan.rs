@@ -106,12 +106,16 @@ pub struct PlanTaskArgs {
     /// The candidate's sensor id.
     #[arg(long)]
     pub sensor: u32,
+    /// Under a halving schedule: train to this 0-based cut of the round's race, from the candidate's previous one.
+    #[arg(long)]
+    pub cut: Option<usize>,
 }
 
 /// Runs `imas2 plan-task`.
 pub fn run_task(a: &PlanTaskArgs) -> Result<ExitCode> {
-    let entropy = planner::slurm::run_task(&a.dir, a.round, a.sensor)?;
-    outln!("round {}, sensor {}: checkpoint written, {} bits on the round's evaluation episodes", a.round, a.sensor, fmt4(entropy));
+    let entropy = planner::slurm::run_task(&a.dir, a.round, a.sensor, a.cut)?;
+    let what = a.cut.map(|j| format!("slice to cut {j}")).unwrap_or_else(|| "checkpoint".into());
+    outln!("round {}, sensor {}: {what} written, {} bits on the round's evaluation episodes", a.round, a.sensor, fmt4(entropy));
     Ok(ExitCode::SUCCESS)
 }
 
