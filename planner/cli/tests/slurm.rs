@@ -211,3 +211,24 @@ fn a_killed_coordinator_resumes_without_submitting_running_tasks_again() {
     assert!(local("0-3", "1", "1500", &[]) == contents(&slurm), "the resumed plan differs from the local plan");
     std::fs::remove_dir_all(&slurm).unwrap();
 }
+
+#[test]
+fn a_task_that_cannot_see_the_run_directory_says_so() {
+    let out = dir("unseen");
+    let o = Command::new(env!("CARGO_BIN_EXE_imas2")).args(["plan-task", "--dir"]).arg(&out).args(["--round", "1", "--sensor", "3"]).output().unwrap();
+    assert!(!o.status.success());
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(stderr.contains("slurm/round-1/inputs.json is not there on node") && stderr.contains("a filesystem that the coordinator and every node see"), "{stderr}");
+}
+
+#[test]
+fn slurm_options_without_the_slurm_executor_are_refused() {
+    let out = dir("options");
+    for (option, value) in [("--partition", "cpu"), ("--max-parallel", "2"), ("--sbatch-arg", "--time=1:00:00")] {
+        let o = run(plan(&out, "0-4", "2", "10", &[option, value]));
+        assert!(!o.status.success());
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert!(stderr.contains(&format!("{option} applies to --executor slurm only")), "{stderr}");
+        assert!(!out.exists(), "a refused plan left {}", out.display());
+    }
+}
