@@ -64,7 +64,8 @@ SlurmctldLogFile=/var/log/slurm/slurmctld.log
 SlurmdLogFile=/var/log/slurm/slurmd.log
 ReturnToService=2
 MinJobAge=3600
-SchedulerParameters=sched_min_interval=100000
+# Start a batch job as soon as a slot frees (the default waits up to 3 s to batch launches).
+SchedulerParameters=sched_min_interval=100000,batch_sched_delay=0
 NodeName=$node CPUs=$(nproc) RealMemory=$memory State=UNKNOWN
 PartitionName=debug Nodes=$node Default=YES MaxTime=INFINITE State=UP
 EOF

@@ -16,6 +16,8 @@ pub trait Progress: Sync {
     fn advance(&self, units: u64);
     /// The phase is over.
     fn finish(&self);
+    /// Something the user should hear of while the job goes on (a failed task submitted again), one line.
+    fn note(&self, line: &str);
 }
 
 /// Reports nothing.
@@ -27,4 +29,5 @@ impl Progress for Quiet {
     fn set_message(&self, _: &str) {}
     fn advance(&self, _: u64) {}
     fn finish(&self) {}
+    fn note(&self, _: &str) {}
 }

@@ -192,6 +192,9 @@ impl TaskState {
     }
 }
 
+/// How a task says that it cannot see the run directory, and how the coordinator recognises it.
+const UNSEEN: &str = "the run directory must be on a filesystem that the coordinator and every node see";
+
 /// `'text'` for a POSIX shell.
 fn shell_quote(text: &str) -> String {
     format!("'{}'", text.replace('\'', r"'\''"))
@@ -331,16 +334,30 @@ impl SlurmOptions {
                     progress.advance(units(c));
                     continue;
                 }
-                let why = self.why_failed(&dir, &job, c, state);
+                let (why, unseen) = self.why_failed(&dir, &job, c, state);
                 let attempt = attempts[&c];
                 let tries = self.retries + 1;
-                if attempt <= self.retries {
-                    self.event(&dir, &format!("{what}, sensor {c}: task {job}_{c} (attempt {attempt} of {tries}) {why}; submitting it again"))?;
+                // A node that does not see the run directory will not see it on the next try either.
+                if attempt <= self.retries && !unseen {
+                    let line = format!("{what}, sensor {c}: task {job}_{c} (attempt {attempt} of {tries}) {why}; submitting it again");
+                    self.event(&dir, &line)?;
+                    progress.note(&line);
                     again.push(c);
                 } else {
-                    self.event(&dir, &format!("{what}, sensor {c}: task {job}_{c} (attempt {attempt} of {tries}) {why}; no retries left"))?;
+                    self.event(&dir, &format!("{what}, sensor {c}: task {job}_{c} (attempt {attempt} of {tries}) {why}; not submitted again"))?;
                     failed.push((c, format!("task {job}_{c}, attempt {attempt} of {tries}, {why}")));
+                    if unseen {
+                        break;
+                    }
                 }
+            }
+            if let Some((c, why)) = failed.iter().find(|f| f.1.contains(UNSEEN)) {
+                // The round's other tasks would fail the same way.
+                let jobs: Vec<String> = live.values().cloned().collect::<std::collections::BTreeSet<_>>().into_iter().collect();
+                if !jobs.is_empty() {
+                    let _ = slurm_command("scancel", &jobs);
+                }
+                bail!("{what}: the task of candidate sensor {c} could not use the run directory {}: {why}", run.root().display());
             }
             if !again.is_empty() {
                 let job = self.submit(&dir, round, cut, &again)?;
@@ -477,9 +494,10 @@ impl SlurmOptions {
         Ok(states)
     }
 
-    /// Why the task of `sensor` in `job` left without its checkpoint: Slurm's state, reason and exit code,
-    /// and the end of its log.
-    fn why_failed(&self, dir: &Path, job: &str, sensor: u32, state: Option<&TaskState>) -> String {
+    /// Why the task of `sensor` in `job` left without its result: Slurm's state, reason and exit code, and
+    /// the end of its log; and whether the task could not see the run directory (no log, or its own
+    /// complaint), which no retry mends.
+    fn why_failed(&self, dir: &Path, job: &str, sensor: u32, state: Option<&TaskState>) -> (String, bool) {
         let mut why = match state {
             Some(s) => format!("ended {} (reason {})", s.state, s.reason),
             None => "left Slurm's queue".to_string(),
@@ -502,10 +520,11 @@ impl SlurmOptions {
                 }
             }
             Err(_) => {
-                let _ = write!(why, "; it left no log at {} (is the run directory on a filesystem every node sees?)", log.display());
+                let _ = write!(why, "; it left no log at {}: {UNSEEN}", log.display());
             }
         }
-        why
+        let unseen = why.contains(UNSEEN);
+        (why, unseen)
     }
 
     /// Appends a line to the round's `events.log`.
@@ -538,11 +557,7 @@ pub fn run_task(dir: &Path, round: usize, sensor: u32, cut: Option<usize>) -> Re
     let round_dir = run.slurm_round(round);
     let inputs_path = round_dir.join("inputs.json");
     if !inputs_path.exists() {
-        bail!(
-            "{} is not there on node {}: the run directory must be on a filesystem that the coordinator and every node see",
-            inputs_path.display(),
-            node_name()
-        );
+        bail!("{} is not there on node {}: {UNSEEN}", inputs_path.display(), node_name());
     }
     let config: PlanConfig = run.read_json(&run.config_json(), "written by imas2 plan")?;
     let text = String::from_utf8(shared::run::read(&run.scenario_toml(), Some("written by imas2 plan"))?).with_context(|| format!("{}", run.scenario_toml().display()))?;
