@@ -213,6 +213,17 @@ fn a_killed_coordinator_resumes_without_submitting_running_tasks_again() {
 }
 
 #[test]
+fn a_partition_slurm_refuses_is_reported_with_sbatch_s_words() {
+    let Some(_cluster) = cluster() else { return };
+    let out = dir("partition");
+    let o = run(plan(&out, "0-4", "2", "10", &[&SLURM[..], &["--partition", "no-such-partition"]].concat()));
+    assert!(!o.status.success());
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(stderr.contains("round 1: submitting the array of sensors 0, 1, 2, 3, 4") && stderr.contains("--partition=no-such-partition") && stderr.contains("invalid partition"), "{stderr}");
+    std::fs::remove_dir_all(&out).unwrap();
+}
+
+#[test]
 fn a_task_that_cannot_see_the_run_directory_says_so() {
     let out = dir("unseen");
     let o = Command::new(env!("CARGO_BIN_EXE_imas2")).args(["plan-task", "--dir"]).arg(&out).args(["--round", "1", "--sensor", "3"]).output().unwrap();
