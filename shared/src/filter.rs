@@ -119,13 +119,20 @@ impl<'m> ForwardFilter<'m> {
         } else {
             self.predict();
         }
+        // Each emission touches only its view's cells and leaves out the factor every other cell shares,
+        // which the normalisation below makes no matter but for the likelihood.
+        let mut log2_shared = 0.0;
         for o in observations {
             if o.sensor >= self.model.sensors().len() {
                 return Err(FilterError::UnknownSensor { step, sensor: o.sensor });
             }
-            self.model
-                .apply_emission(o.sensor, o.action, o.observation, &mut self.alpha)
+            let shared = self
+                .model
+                .apply_emission_in_view(o.sensor, o.action, o.observation, &mut self.alpha)
                 .map_err(|source| FilterError::OutsideView { step, source })?;
+            if shared != 1.0 {
+                log2_shared += shared.log2();
+            }
         }
         let total: f64 = self.alpha.iter().sum();
         if total.is_nan() || total <= 0.0 {
@@ -133,7 +140,7 @@ impl<'m> ForwardFilter<'m> {
         }
         let inv = 1.0 / total;
         self.alpha.iter_mut().for_each(|a| *a *= inv);
-        self.log2_likelihood += total.log2();
+        self.log2_likelihood += total.log2() + log2_shared;
         self.steps += 1;
         Ok(())
     }

@@ -59,6 +59,8 @@ pub struct SensorModel {
 struct View {
     /// Grid indices of the free cells in view, ascending.
     cells: Vec<u16>,
+    /// Their free-cell indices, in the same order.
+    free: Vec<u32>,
     /// Per free cell: whether it is in view.
     in_view: Vec<bool>,
     /// Per free cell: probability of the null observation.
@@ -255,7 +257,8 @@ impl Model {
                         .iter()
                         .map(|&v| (1.0 - s.false_alarm) * if v { 1.0 - s.detection } else { 1.0 })
                         .collect();
-                    View { cells, in_view, null_likelihood }
+                    let free = cells.iter().map(|&g| free_index[g as usize]).collect();
+                    View { cells, free, in_view, null_likelihood }
                 });
                 SensorModel {
                     id: s.id,
@@ -433,6 +436,50 @@ impl Model {
             }
         }
         Ok(())
+    }
+
+    /// [`apply_emission`](Self::apply_emission) up to a constant factor, touching only the view's cells:
+    /// multiplies each state whose cell is in view by its likelihood of `o` divided by the likelihood
+    /// every cell outside the view shares, and returns that shared likelihood (`1 − false_alarm` for the
+    /// null observation, `false_alarm / |view|` for a detection). Multiplying `alpha` by the returned
+    /// value gives `apply_emission`'s result up to rounding, and exactly for a sensor without false
+    /// alarms (whose detections take the dense path of `apply_emission` and return 1). A forward filter,
+    /// which normalises after the step's emissions, needs no more; the cost is `types × |view|` instead
+    /// of every state.
+    ///
+    /// # Errors
+    /// As [`apply_emission`](Self::apply_emission).
+    pub fn apply_emission_in_view(&self, sensor: usize, action: ViewAction, o: Observation, alpha: &mut [f64]) -> Result<f64, OutsideView> {
+        let sm = &self.sensors[sensor];
+        let view = &sm.views[action.index()];
+        let nf = self.free_cells.len();
+        let outside = 1.0 - sm.false_alarm;
+        match o.cell() {
+            None if outside > 0.0 => {
+                let miss = 1.0 - sm.detection;
+                for block in alpha.chunks_exact_mut(nf) {
+                    for &f in &view.free {
+                        block[f as usize] *= miss;
+                    }
+                }
+                Ok(outside)
+            }
+            Some(c) if sm.false_alarm > 0.0 => {
+                if view.cells.binary_search(&c).is_err() {
+                    return Err(OutsideView { sensor_id: sm.id, action, observation: o });
+                }
+                let fc = self.free_index(c).ok_or(OutsideView { sensor_id: sm.id, action, observation: o })? as u32;
+                let base = sm.false_alarm / view.cells.len() as f64;
+                let (miss, hit) = (1.0 - sm.detection, 1.0 - sm.detection + sm.detection / base);
+                for block in alpha.chunks_exact_mut(nf) {
+                    for &f in &view.free {
+                        block[f as usize] *= if f == fc { hit } else { miss };
+                    }
+                }
+                Ok(base)
+            }
+            _ => self.apply_emission(sensor, action, o, alpha).map(|()| 1.0),
+        }
     }
 
     /// Draws `s_0`.
