@@ -95,23 +95,16 @@ impl Pool {
         pool
     }
 
-    /// The pool as a file: postcard, then the CRC-32 of those bytes (little-endian).
+    /// The pool as a file ([`shared::run::to_checked_postcard`]).
     pub fn to_bytes(&self) -> Vec<u8> {
-        let mut bytes = postcard::to_allocvec(self).expect("a pool serialises");
-        let sum = shared::blob::CRC.checksum(&bytes);
-        bytes.extend_from_slice(&sum.to_le_bytes());
-        bytes
+        shared::run::to_checked_postcard(self)
     }
 
     /// A pool written by [`to_bytes`](Self::to_bytes) for `model`, refused with the reason when its
     /// checksum fails or it does not fit the model (a state, sensor or observation out of range, a
     /// length that does not match its counts).
     pub fn from_bytes(bytes: &[u8], model: &Model) -> Result<Pool, String> {
-        let (body, sum) = bytes.split_at_checked(bytes.len().wrapping_sub(4)).ok_or("shorter than its checksum")?;
-        if shared::blob::CRC.checksum(body).to_le_bytes() != sum {
-            return Err("its checksum does not match its contents".into());
-        }
-        let pool: Pool = postcard::from_bytes(body).map_err(|e| format!("not a pool: {e}"))?;
+        let pool: Pool = shared::run::from_checked_postcard(bytes)?;
         let n = pool.sensors.len();
         let steps = pool.count.checked_mul(pool.horizon).ok_or("its episode count overflows")?;
         if pool.horizon != model.horizon() {

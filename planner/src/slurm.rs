@@ -147,22 +147,14 @@ pub(crate) struct SliceResult {
 
 impl SliceResult {
     fn to_bytes(&self) -> Vec<u8> {
-        let mut bytes = postcard::to_allocvec(self).expect("a slice result serialises");
-        let sum = shared::blob::CRC.checksum(&bytes);
-        bytes.extend_from_slice(&sum.to_le_bytes());
-        bytes
+        shared::run::to_checked_postcard(self)
     }
 
     /// The slice result of `sensor` at `cut` of `round` in `run`, refused when it is damaged or another's.
     pub(crate) fn read(run: &RunDir, round: usize, sensor: u32, cut: usize, iteration: usize) -> Result<SliceResult> {
         let path = run.slurm_slice(round, sensor, cut);
         let refuse = |why: String| anyhow!("{}: {why}; delete it to train that slice again", path.display());
-        let bytes = shared::run::read(&path, Some("written by imas2 plan-task"))?;
-        let (body, sum) = bytes.split_at_checked(bytes.len().wrapping_sub(4)).ok_or_else(|| refuse("shorter than its checksum".into()))?;
-        if shared::blob::CRC.checksum(body).to_le_bytes() != sum {
-            return Err(refuse("its checksum does not match its contents".into()));
-        }
-        let slice: SliceResult = postcard::from_bytes(body).map_err(|e| refuse(format!("not a slice result: {e}")))?;
+        let slice: SliceResult = shared::run::from_checked_postcard(&shared::run::read(&path, Some("written by imas2 plan-task"))?).map_err(refuse)?;
         if (slice.round, slice.sensor, slice.cut, slice.iteration) != (round, sensor, cut, iteration) {
             return Err(refuse(format!("it is sensor {}'s slice to iteration {} at cut {} of round {}", slice.sensor, slice.iteration, slice.cut, slice.round)));
         }

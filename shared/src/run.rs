@@ -282,6 +282,28 @@ pub fn read_limited(path: &Path, limit: u64, hint: Option<&'static str>) -> Resu
     Ok(bytes)
 }
 
+/// `value` as the run directory's binary files hold it: postcard, then the
+/// CRC-32 of those bytes, little-endian (`planner::rollout::Pool`, a halving
+/// slice's result).
+///
+/// # Panics
+/// If `value` does not serialise (every type written this way does).
+pub fn to_checked_postcard<T: Serialize>(value: &T) -> Vec<u8> {
+    let mut bytes = postcard::to_allocvec(value).expect("the run directory's binary types serialise");
+    let sum = crate::blob::CRC.checksum(&bytes);
+    bytes.extend_from_slice(&sum.to_le_bytes());
+    bytes
+}
+
+/// The value of [`to_checked_postcard`]'s bytes, or what is wrong with them.
+pub fn from_checked_postcard<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, String> {
+    let (body, sum) = bytes.split_at_checked(bytes.len().wrapping_sub(4)).ok_or("shorter than its checksum")?;
+    if crate::blob::CRC.checksum(body).to_le_bytes() != sum {
+        return Err("its checksum does not match its contents".into());
+    }
+    postcard::from_bytes(body).map_err(|e| format!("not what it should hold: {e}"))
+}
+
 /// Writes `bytes` to `path` through `path.partial` in the same directory,
 /// creating the directory first.
 pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), RunDirError> {
