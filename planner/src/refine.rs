@@ -27,7 +27,6 @@ struct RefineCheckpoint {
 /// objective on the evaluation episodes (common to before and after).
 pub(crate) fn refine(model: &Model, run: &RunDir, config: &PlanConfig, selected: &mut [(u32, Lstm)], progress: &dyn Progress) -> Result<Vec<RefineStep>> {
     let train = config.train;
-    let eval_seed = derive_seed(config.seed, SeedPurpose::Eval, 0);
     let mut steps = Vec::new();
     for pass in 1..=config.refine {
         for i in 0..selected.len() {
@@ -53,7 +52,7 @@ pub(crate) fn refine(model: &Model, run: &RunDir, config: &PlanConfig, selected:
             let others: Vec<(usize, &Lstm)> = selected.iter().enumerate().filter(|(j, _)| *j != i).map(|(_, (id, l))| (model.sensor_index(*id).expect("checked"), l)).collect();
             let pool = Pool::generate(model, derive_seed(config.seed, SeedPurpose::Refine, ((pass as u64) << 32) | i as u64), &others, 0, train.iterations * train.samples);
             let trained = train_from(model, &pool, sensor, &train, selected[i].1.clone(), &|| progress.advance(1));
-            let eval_pool = Pool::generate(model, eval_seed, &others, 0, config.eval_samples);
+            let eval_pool = crate::round::eval_pool(model, config, &others);
             let mean = |lstm: &Lstm| Evaluation::from_outcomes(model, train.objective, &evaluate_on_pool(model, train.objective, &eval_pool, &[(sensor, lstm)])).entropy_bits;
             let (before_bits, after_bits) = (mean(&selected[i].1), mean(&trained.lstm));
             let step = RefineStep {
