@@ -8,10 +8,11 @@
 //!    `max_nodes` nodes. Every rollout starts from the same state, whose
 //!    cluster is the initial node; k-means does not reserve that state a node
 //!    of its own, so later hidden states may share the initial node.
-//! 2. **Transitions.** For every node and every token (view taken, observation
-//!    received), run one LSTM step from the node's mean hidden and cell state
-//!    and take the nearest node: a next-node vector per token, defined for
-//!    every token, seen or not.
+//! 2. **Transitions.** For every node and every token the sensor can receive
+//!    (a view and nothing, or a view and a cell of its quadrant: the entries
+//!    of the blob's class table, [`shared::blob::class_entry`]), run one LSTM
+//!    step from the node's mean hidden and cell state and take the nearest
+//!    node: a next-node vector per token, defined for every token, seen or not.
 //! 3. **Classes.** Tokens with identical next-node vectors are merged
 //!    losslessly. If more than `max_classes` groups remain, the
 //!    `max_classes` most frequent in the rollouts keep their own class and
@@ -30,14 +31,14 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
-use shared::blob::{encode, ControllerBody, PROBABILITY_ONE};
+use shared::blob::{class_entry, encode, entry_symbol, symbols_per_view, ControllerBody, PROBABILITY_ONE};
 use shared::model::Model;
 use shared::run::RunDir;
 use shared::world::{derive_seed, sensor_pose, Estimate, Evaluation, Outcome, Score, SeedPurpose};
 use shared::{Observation, ViewAction};
 
 use crate::controllers::controller_outcomes;
-use crate::lstm::{token, FrozenLstm, Lstm, ACTIONS};
+use crate::lstm::{FrozenLstm, Lstm, ACTIONS};
 use crate::policy::SensingPolicy;
 use crate::rollout::{Pool, Rollout};
 
@@ -63,7 +64,9 @@ pub struct Fsc {
     pub class_count: usize,
     /// Node before the first step.
     pub initial_node: usize,
-    /// Class of token `(a, o)` at `a · observations + o`.
+    /// Radius of the sensor's views.
+    pub view_radius: u16,
+    /// Class of token `(a, o)` at [`class_entry`]`(pose, view_radius, a, o)`.
     pub classes: Vec<u8>,
     /// Next node at `n · class_count + c`.
     pub transitions: Vec<u8>,
@@ -80,7 +83,7 @@ impl Fsc {
             scenario_fingerprint: model.fingerprint(),
             sensor_id: s.id,
             pose: sensor_pose(model, sensor),
-            observation_count: model.observation_count() as u16,
+            view_radius: self.view_radius,
             node_count: self.node_count as u8,
             class_count: self.class_count as u8,
             initial_node: self.initial_node as u8,
@@ -96,14 +99,14 @@ struct Visits {
     hidden: Vec<f32>,
     cell: Vec<f32>,
     probs: Vec<f32>,
-    /// Token fed after each visit (`u32::MAX` after the last step).
+    /// Class-table entry of the token fed after each visit (`u32::MAX` after the last step).
     next_token: Vec<u32>,
 }
 
 fn visits(model: &Model, sensor: usize, lstm: &Lstm, episodes: usize, seed: u64) -> Visits {
     let pool = Pool::generate(model, seed, &[], 0, episodes);
     let hd = lstm.shape().hidden;
-    let n_obs = model.observation_count();
+    let (pose, radius) = (sensor_pose(model, sensor), model.sensors()[sensor].radius);
     let mut v = Visits { hidden: Vec::new(), cell: Vec::new(), probs: Vec::new(), next_token: Vec::new() };
     let chunk = 256;
     let mut rollout = Rollout::default();
@@ -118,7 +121,11 @@ fn visits(model: &Model, sensor: usize, lstm: &Lstm, episodes: usize, seed: u64)
                 let p = &rollout.trace.probs[(t * len + b) * ACTIONS..(t * len + b + 1) * ACTIONS];
                 v.probs.extend_from_slice(p);
                 let i = t * len + b;
-                v.next_token.push(if t + 1 < model.horizon() { token(rollout.record.actions[i], rollout.record.observations[i], n_obs) } else { u32::MAX });
+                let entry = || {
+                    let e = class_entry(&pose, radius, rollout.record.actions[i], rollout.record.observations[i]);
+                    e.expect("the model's observations are in the view taken") as u32
+                };
+                v.next_token.push(if t + 1 < model.horizon() { entry() } else { u32::MAX });
             }
         }
     }
@@ -221,7 +228,6 @@ pub fn quantise(p: [f64; ViewAction::COUNT]) -> [u16; ViewAction::COUNT] {
 /// Distils `lstm`, the policy of sensor position `sensor`.
 pub fn distill(model: &Model, sensor: usize, lstm: &Lstm, config: &DistillConfig) -> Fsc {
     let hd = lstm.shape().hidden;
-    let n_obs = model.observation_count();
     let v = visits(model, sensor, lstm, config.rollouts, derive_seed(config.seed, SeedPurpose::DistillRollouts, 0));
     let n = v.next_token.len();
     let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
@@ -244,17 +250,20 @@ pub fn distill(model: &Model, sensor: usize, lstm: &Lstm, config: &DistillConfig
     // Step 0 of every episode is the start state.
     let initial_node = assign[0];
     let frozen = FrozenLstm::new(lstm.clone());
-    let vocab = ACTIONS * n_obs;
-    // next[u][k]: node reached from node k on token 1 + u.
+    let (pose, radius) = (sensor_pose(model, sensor), model.sensors()[sensor].radius);
+    let vocab = ACTIONS * symbols_per_view(radius);
+    // The token of each class-table entry; `None` for quadrant cells off the grid, which nothing reaches.
+    let symbols: Vec<Option<(ViewAction, Observation)>> = (0..vocab).map(|e| entry_symbol(&pose, radius, e)).collect();
+    // next[e][k]: node reached from node k on the token of entry e.
     let mut next = vec![vec![0u8; nodes]; vocab];
     let mut memory = vec![0.0f32; frozen.memory_len()];
     for k in 0..nodes {
-        for (u, row) in next.iter_mut().enumerate() {
+        for (row, symbol) in next.iter_mut().zip(&symbols) {
+            let Some((a, o)) = *symbol else { continue };
             memory[..hd].copy_from_slice(&centroids[k * hd..(k + 1) * hd]);
             for (m, c) in memory[hd..2 * hd].iter_mut().zip(&cell[k * hd..(k + 1) * hd]) {
                 *m = (*c / visits_per_node[k].max(1) as f64) as f32;
             }
-            let (a, o) = (ViewAction::from_index(u / n_obs).expect("u < 4·n_obs"), Observation((u % n_obs) as u16));
             frozen.observe(&mut memory, a, o);
             row[k] = nearest(&memory[..hd], &centroids, hd) as u8;
         }
@@ -263,13 +272,14 @@ pub fn distill(model: &Model, sensor: usize, lstm: &Lstm, config: &DistillConfig
     let mut freq = vec![0usize; vocab];
     for &t in &v.next_token {
         if t != u32::MAX {
-            freq[t as usize - 1] += 1;
+            freq[t as usize] += 1;
         }
     }
-    // Group identical vectors, most frequent group first (ties: first token).
+    // Group identical vectors, most frequent group first (ties: first token); entries off the grid join
+    // no group.
     let mut groups: Vec<(Vec<u8>, usize, usize)> = Vec::new(); // (vector, frequency, first token)
-    let mut group_of = vec![0usize; vocab];
-    for u in 0..vocab {
+    let mut group_of = vec![usize::MAX; vocab];
+    for u in (0..vocab).filter(|&u| symbols[u].is_some()) {
         match groups.iter().position(|g| g.0 == next[u]) {
             Some(g) => {
                 groups[g].1 += freq[u];
@@ -296,7 +306,10 @@ pub fn distill(model: &Model, sensor: usize, lstm: &Lstm, config: &DistillConfig
         })
         .collect();
     let class_count = kept.len();
-    let classes: Vec<u8> = (0..vocab).map(|u| class_of_group[group_of[u]] as u8).collect();
+    // An entry off the grid is never looked up; it takes its view's null class (entry 0 of its block).
+    let per_view = symbols_per_view(radius);
+    let class_of = |u: usize| class_of_group[group_of[u]] as u8;
+    let classes: Vec<u8> = (0..vocab).map(|u| if symbols[u].is_some() { class_of(u) } else { class_of(u - u % per_view) }).collect();
     let mut transitions = vec![0u8; nodes * class_count];
     for (c, &g) in kept.iter().enumerate() {
         for k in 0..nodes {
@@ -312,7 +325,7 @@ pub fn distill(model: &Model, sensor: usize, lstm: &Lstm, config: &DistillConfig
             }
         })
         .collect();
-    Fsc { node_count: nodes, class_count, initial_node, classes, transitions, probabilities }
+    Fsc { node_count: nodes, class_count, initial_node, view_radius: radius, classes, transitions, probabilities }
 }
 
 /// How closely an FSC follows its LSTM.
@@ -330,7 +343,6 @@ pub struct ActionFidelity {
 /// both see the same history at every step.
 pub fn fidelity(model: &Model, sensor: usize, lstm: &Lstm, fsc: &Fsc, episodes: usize, seed: u64) -> ActionFidelity {
     let v = visits(model, sensor, lstm, episodes, seed);
-    let n_obs = model.observation_count();
     let horizon = model.horizon();
     let argmax = |p: &[f64]| (0..ViewAction::COUNT).max_by(|&a, &b| p[a].total_cmp(&p[b]).then(b.cmp(&a))).expect("4 actions");
     let (mut agree, mut tv, mut steps) = (0usize, 0.0f64, 0usize);
@@ -348,10 +360,9 @@ pub fn fidelity(model: &Model, sensor: usize, lstm: &Lstm, fsc: &Fsc, episodes: 
                 agree += (argmax(&lp) == argmax(&fp)) as usize;
                 tv += 0.5 * lp.iter().zip(&fp).map(|(a, b)| (a - b).abs()).sum::<f64>();
                 steps += 1;
-                let tok = v.next_token[i];
-                if tok != u32::MAX {
-                    let u = tok as usize - 1;
-                    let class = fsc.classes[(u / n_obs) * n_obs + u % n_obs] as usize;
+                let entry = v.next_token[i];
+                if entry != u32::MAX {
+                    let class = fsc.classes[entry as usize] as usize;
                     node = fsc.transitions[node * fsc.class_count + class] as usize;
                 }
             }

@@ -5,7 +5,7 @@ use std::fmt::Write as _;
 
 use serde::Serialize;
 use shared::ViewAction;
-use shared::blob::{ControllerBody, PROBABILITY_ONE, PROBABILITY_ROW_LEN};
+use shared::blob::{entry_symbol, ControllerBody, PROBABILITY_ONE, PROBABILITY_ROW_LEN};
 
 /// Everything a blob says, decoded.
 #[derive(Clone, Debug, Serialize)]
@@ -20,8 +20,8 @@ pub struct Summary {
     pub sensor: u32,
     /// Pose.
     pub pose: shared::blob::SensorPose,
-    /// Observation alphabet size.
-    pub observations: u16,
+    /// Radius of the sensor's quadrant views.
+    pub view_radius: u16,
     /// Nodes.
     pub nodes: u8,
     /// Classes.
@@ -32,7 +32,8 @@ pub struct Summary {
     pub action_probabilities: Vec<[f64; ViewAction::COUNT]>,
     /// Per node: next node for each class.
     pub transitions: Vec<Vec<u8>>,
-    /// Per class: the (view, observation) pairs in it, as `VIEW:obs` (`obs` 0 = null, else 1 + cell index).
+    /// Per class: the (view, observation) pairs in it, as `VIEW:null` or `VIEW:(x,y)` (quadrant cells off
+    /// the grid, which no observation reaches, left out).
     pub class_members: Vec<Vec<String>>,
 }
 
@@ -47,11 +48,15 @@ fn probabilities(b: &ControllerBody<'_>, node: usize) -> [f64; ViewAction::COUNT
 
 /// Decodes a validated body into a [`Summary`].
 pub fn summary(b: &ControllerBody<'_>, bytes: usize) -> Summary {
-    let (n, c, o) = (b.node_count as usize, b.class_count as usize, b.observation_count as usize);
+    let (n, c) = (b.node_count as usize, b.class_count as usize);
     let mut members = vec![Vec::new(); c];
     for (i, &class) in b.classes.iter().enumerate() {
-        let a = ViewAction::from_index(i / o).expect("validated table");
-        members[class as usize].push(format!("{a}:{}", i % o));
+        let Some((a, o)) = entry_symbol(&b.pose, b.view_radius, i) else { continue };
+        let shown = match o.cell() {
+            None => "null".to_string(),
+            Some(cell) => format!("({},{})", cell % b.pose.grid_width, cell / b.pose.grid_width),
+        };
+        members[class as usize].push(format!("{a}:{shown}"));
     }
     Summary {
         bytes,
@@ -59,7 +64,7 @@ pub fn summary(b: &ControllerBody<'_>, bytes: usize) -> Summary {
         scenario_fingerprint: format!("{:016x}", b.scenario_fingerprint),
         sensor: b.sensor_id,
         pose: b.pose,
-        observations: b.observation_count,
+        view_radius: b.view_radius,
         nodes: b.node_count,
         classes: b.class_count,
         initial_node: b.initial_node,
@@ -74,13 +79,13 @@ pub fn describe(s: &Summary) -> String {
     let mut out = String::new();
     let _ = writeln!(out, "controller blob v{}, {} bytes", s.version, s.bytes);
     let _ = writeln!(out, "scenario {}, sensor {} at cell ({}, {}) of a {}x{} grid, cell {} mm, heading {} mrad", s.scenario_fingerprint, s.sensor, s.pose.cell_x, s.pose.cell_y, s.pose.grid_width, s.pose.grid_height, s.pose.cell_size_mm, s.pose.heading_mrad);
-    let _ = writeln!(out, "{} nodes, {} classes, {} observations, initial node {}", s.nodes, s.classes, s.observations, s.initial_node);
+    let _ = writeln!(out, "{} nodes, {} classes, views of radius {}, initial node {}", s.nodes, s.classes, s.view_radius, s.initial_node);
     let _ = writeln!(out, "\nnode    P(NW)  P(NE)  P(SW)  P(SE)   next node per class");
     for (k, (p, t)) in s.action_probabilities.iter().zip(&s.transitions).enumerate() {
         let next: Vec<String> = t.iter().map(|x| x.to_string()).collect();
         let _ = writeln!(out, "{k:>4}   {:.3}  {:.3}  {:.3}  {:.3}   {}", p[0], p[1], p[2], p[3], next.join(" "));
     }
-    let _ = writeln!(out, "\nclass  members (view:observation; 0 = null, else 1 + cell index)");
+    let _ = writeln!(out, "\nclass  members (view:observation; null, or the cell (x,y) detected)");
     for (c, m) in s.class_members.iter().enumerate() {
         let shown: Vec<&str> = m.iter().take(12).map(String::as_str).collect();
         let more = if m.len() > 12 { format!(" … ({} in all)", m.len()) } else { String::new() };

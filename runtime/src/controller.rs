@@ -1,6 +1,6 @@
 use micromath::F32Ext;
 use nalgebra::{Matrix2, Vector2};
-use shared::blob::{ControllerBody, Reading, PROBABILITY_ROW_LEN};
+use shared::blob::{class_entry, detection_entry, ControllerBody, Reading, SymbolError, PROBABILITY_ROW_LEN};
 use shared::{Observation, ViewAction};
 
 use crate::decode::{decode_expected, BlobError, Expected};
@@ -24,6 +24,13 @@ pub enum StepError {
     ObservationOutOfRange {
         /// The symbol given.
         observation: u16,
+    },
+    /// An observation of a cell outside the view just taken (the model gives it probability zero).
+    OutsideView {
+        /// The symbol given, or the one the reading was turned into.
+        observation: u16,
+        /// The view taken.
+        action: ViewAction,
     },
     /// A table lookup failed. Cannot happen for a validated blob; reported instead of trusted.
     Corrupt,
@@ -81,18 +88,29 @@ impl<'a> Controller<'a> {
 
     /// Feeds the reading taken with the current view; returns its symbol and the next view.
     pub fn step(&mut self, reading: Reading) -> Result<Step, StepError> {
-        let observation = self.observation(reading)?;
-        self.observe(observation)
+        let Some((x, y)) = self.reading_cell(reading)? else {
+            return self.observe(Observation::NULL);
+        };
+        let observation = self.symbol(x, y)?;
+        let entry = detection_entry(&self.body.pose, self.body.view_radius, self.action, x, y)
+            .map_err(|_| StepError::OutsideView { observation: observation.0, action: self.action })?;
+        self.advance(entry, observation)
     }
 
     /// Feeds an observation symbol directly (hosts that already have symbols).
     pub fn observe(&mut self, observation: Observation) -> Result<Step, StepError> {
         let b = &self.body;
-        if observation.0 >= b.observation_count {
-            return Err(StepError::ObservationOutOfRange { observation: observation.0 });
-        }
-        let entry = (self.action.index()).checked_mul(b.observation_count as usize).and_then(|x| x.checked_add(observation.0 as usize));
-        let class = entry.and_then(|e| b.classes.get(e)).copied().ok_or(StepError::Corrupt)?;
+        let entry = class_entry(&b.pose, b.view_radius, self.action, observation).map_err(|e| match e {
+            SymbolError::OutsideAlphabet => StepError::ObservationOutOfRange { observation: observation.0 },
+            SymbolError::OutsideView => StepError::OutsideView { observation: observation.0, action: self.action },
+        })?;
+        self.advance(entry, observation)
+    }
+
+    /// Moves on the class of class-table entry `entry` and draws the next view.
+    fn advance(&mut self, entry: usize, observation: Observation) -> Result<Step, StepError> {
+        let b = &self.body;
+        let class = b.classes.get(entry).copied().ok_or(StepError::Corrupt)?;
         let t = (self.node as usize).checked_mul(b.class_count as usize).and_then(|x| x.checked_add(class as usize));
         let next = t.and_then(|e| b.transitions.get(e)).copied().ok_or(StepError::Corrupt)?;
         let action = self.draw(next).ok_or(StepError::Corrupt)?;
@@ -104,8 +122,22 @@ impl<'a> Controller<'a> {
     /// The observation symbol of a reading: the grid cell the reading points
     /// at, from the sensor's pose, or null.
     pub fn observation(&self, reading: Reading) -> Result<Observation, StepError> {
+        match self.reading_cell(reading)? {
+            None => Ok(Observation::NULL),
+            Some((x, y)) => self.symbol(x, y),
+        }
+    }
+
+    /// `1 + y · grid_width + x` for a cell on the grid (so below `2^32`).
+    fn symbol(&self, x: u16, y: u16) -> Result<Observation, StepError> {
+        let index = u32::from(y).wrapping_mul(u32::from(self.body.pose.grid_width)).wrapping_add(u32::from(x)).wrapping_add(1);
+        u16::try_from(index).map(Observation).map_err(|_| StepError::ReadingOffGrid)
+    }
+
+    /// The grid cell a reading points at (`None` for nothing detected).
+    fn reading_cell(&self, reading: Reading) -> Result<Option<(u16, u16)>, StepError> {
         if !reading.detected {
-            return Ok(Observation::NULL);
+            return Ok(None);
         }
         let p = &self.body.pose;
         // Integer sum first: the same angle on every target.
@@ -128,23 +160,24 @@ impl<'a> Controller<'a> {
         if x < 0 || y < 0 || x >= i32::from(p.grid_width) || y >= i32::from(p.grid_height) {
             return Err(StepError::ReadingOffGrid);
         }
-        let index = y.checked_mul(i32::from(p.grid_width)).and_then(|v| v.checked_add(x)).and_then(|v| v.checked_add(1));
-        index.and_then(|i| u16::try_from(i).ok()).map(Observation).ok_or(StepError::ReadingOffGrid)
+        Ok(Some((x as u16, y as u16)))
     }
 
     /// Draws an action from `node`'s distribution.
     fn draw(&mut self, node: u8) -> Option<ViewAction> {
         let start = (node as usize).checked_mul(PROBABILITY_ROW_LEN)?;
-        let row = self.body.probabilities.get(start..start.checked_add(PROBABILITY_ROW_LEN)?)?;
+        let row: &[u8; PROBABILITY_ROW_LEN] = self.body.probabilities.get(start..start.checked_add(PROBABILITY_ROW_LEN)?)?.try_into().ok()?;
+        let [a0, a1, b0, b1, c0, c1, d0, d1] = *row;
+        let probabilities = [[a0, a1], [b0, b1], [c0, c1], [d0, d1]].map(|p| u32::from(u16::from_le_bytes(p)));
         let r = u32::from(self.rng.next_unit());
+        // Four u16 below 65536 each: the running sum cannot overflow a u32.
         let mut cumulative = 0u32;
         let mut last = ViewAction::NW;
-        for (a, pair) in ViewAction::ALL.into_iter().zip(row.chunks_exact(2)) {
-            let p = u32::from(u16::from_le_bytes([*pair.first()?, *pair.get(1)?]));
+        for (a, p) in ViewAction::ALL.into_iter().zip(probabilities) {
             if p == 0 {
                 continue;
             }
-            cumulative = cumulative.checked_add(p)?;
+            cumulative = cumulative.wrapping_add(p);
             last = a;
             if r < cumulative {
                 return Some(a);

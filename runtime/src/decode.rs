@@ -1,12 +1,12 @@
 use core::fmt;
 
-use shared::blob::{ControllerBody, CRC, CRC_LEN, HEADER_LEN, MAGIC, MAX_CLASSES, MAX_NODES, PROBABILITY_ONE, PROBABILITY_ROW_LEN, VERSION};
+use shared::blob::{symbols_per_view, ControllerBody, CRC, CRC_LEN, HEADER_LEN, MAGIC, MAX_CLASSES, MAX_NODES, PROBABILITY_ONE, PROBABILITY_ROW_LEN, VERSION};
 use shared::ViewAction;
 
 /// A table of the blob body.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Table {
-    /// The (view, observation) → class table.
+    /// The (view, observation) → class table: per view, the null observation and the quadrant's cells.
     Classes,
     /// The (node, class) → node table.
     Transitions,
@@ -70,13 +70,6 @@ pub enum BlobError {
         /// `grid_height`.
         height: u16,
     },
-    /// `observation_count` is not `grid_width · grid_height + 1` (null plus one symbol per cell).
-    ObservationCount {
-        /// `grid_width · grid_height + 1`.
-        expected: usize,
-        /// `observation_count`.
-        found: u16,
-    },
     /// A table has the wrong number of bytes.
     TableSize {
         /// Which table.
@@ -136,7 +129,6 @@ impl fmt::Display for BlobError {
             BlobError::BadCount { field, value } => write!(f, "{field} is {value}, outside 1..=255"),
             BlobError::ZeroCellSize => write!(f, "pose.cell_size_mm is 0"),
             BlobError::SensorOffGrid { x, y, width, height } => write!(f, "pose: sensor cell ({x}, {y}) is off its {width}x{height} grid"),
-            BlobError::ObservationCount { expected, found } => write!(f, "observation_count is {found}, expected grid_width*grid_height+1 = {expected}"),
             BlobError::TableSize { table, expected, found } => write!(f, "{table:?} table has {found} bytes, expected {expected}"),
             BlobError::ClassOutOfRange { entry, value } => write!(f, "classes[{entry}] = {value} is not below class_count"),
             BlobError::NodeOutOfRange { entry: Some(e), value } => write!(f, "transitions[{e}] = {value} is not below node_count"),
@@ -219,13 +211,8 @@ fn validate(b: &ControllerBody<'_>) -> Result<(), BlobError> {
     if p.cell_x >= p.grid_width || p.cell_y >= p.grid_height {
         return Err(BlobError::SensorOffGrid { x: p.cell_x, y: p.cell_y, width: p.grid_width, height: p.grid_height });
     }
-    // Both factors are u16, so the product and its successor fit in a usize of 32 bits or more.
-    let expected = (p.grid_width as usize).saturating_mul(p.grid_height as usize).saturating_add(1);
-    if expected != b.observation_count as usize {
-        return Err(BlobError::ObservationCount { expected, found: b.observation_count });
-    }
     let sizes = [
-        (Table::Classes, b.classes.len(), (b.observation_count as usize).saturating_mul(ViewAction::COUNT)),
+        (Table::Classes, b.classes.len(), symbols_per_view(b.view_radius).saturating_mul(ViewAction::COUNT)),
         (Table::Transitions, b.transitions.len(), nodes.saturating_mul(classes)),
         (Table::Probabilities, b.probabilities.len(), nodes.saturating_mul(PROBABILITY_ROW_LEN)),
     ];

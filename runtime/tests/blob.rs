@@ -20,8 +20,11 @@ fn probabilities(rows: &[[u16; 4]]) -> Vec<u8> {
     rows.iter().flat_map(|r| r.iter().flat_map(|p| p.to_le_bytes())).collect()
 }
 
+/// Views of radius 2: per view, null and a 3 × 3 quadrant, 10 entries.
+const RADIUS: u16 = 2;
+
 fn tables() -> Tables {
-    let classes = (0..4 * 101).map(|i| (i % 3) as u8).collect();
+    let classes = (0..4 * 10).map(|i| (i % 3) as u8).collect();
     let transitions = vec![1, 2, 0, 2, 0, 1];
     let probabilities = probabilities(&[[65535, 0, 0, 0], [16384, 16384, 16384, 16383], [0, 0, 30000, 35535]]);
     Tables { classes, transitions, probabilities }
@@ -32,7 +35,7 @@ fn body(t: &Tables) -> ControllerBody<'_> {
         scenario_fingerprint: 0x1122_3344_5566_7788,
         sensor_id: 4,
         pose: pose(),
-        observation_count: 101,
+        view_radius: RADIUS,
         node_count: 2 + 1,
         class_count: 2,
         initial_node: 0,
@@ -102,7 +105,7 @@ fn every_error_class() {
         f(&mut b);
         decode(&encode(&b)).unwrap_err()
     }
-    let bad_classes: Vec<u8> = (0..404).map(|i| if i == 17 { 2 } else { 0 }).collect();
+    let bad_classes: Vec<u8> = (0..40).map(|i| if i == 17 { 2 } else { 0 }).collect();
     let bad_transitions = [1u8, 2, 0, 3, 0, 1];
     let bad_p = probabilities(&[[65535, 0, 0, 0], [16384, 16384, 16384, 16384], [0, 0, 30000, 35535]]);
     let with = |f: &dyn Fn(&mut ControllerBody<'_>)| refused(&t, f);
@@ -111,9 +114,9 @@ fn every_error_class() {
     assert_eq!(with(&|b| b.pose.cell_size_mm = 0), BlobError::ZeroCellSize);
     assert!(matches!(with(&|b| b.pose.cell_x = 10), BlobError::SensorOffGrid { x: 10, .. }));
     assert!(matches!(with(&|b| b.pose.cell_y = 200), BlobError::SensorOffGrid { y: 200, .. }));
-    assert_eq!(with(&|b| b.observation_count = 100), BlobError::ObservationCount { expected: 101, found: 100 });
+    assert_eq!(with(&|b| b.view_radius = 3), BlobError::TableSize { table: Table::Classes, expected: 68, found: 40 });
     assert_eq!(with(&|b| b.pose.cell_x = 10).to_string(), "pose: sensor cell (10, 4) is off its 10x10 grid");
-    assert_eq!(refused(&t, |b| b.classes = &b.classes[1..]), BlobError::TableSize { table: Table::Classes, expected: 404, found: 403 });
+    assert_eq!(refused(&t, |b| b.classes = &b.classes[1..]), BlobError::TableSize { table: Table::Classes, expected: 40, found: 39 });
     assert_eq!(refused(&t, |b| b.transitions = &b.transitions[..5]), BlobError::TableSize { table: Table::Transitions, expected: 6, found: 5 });
     assert_eq!(refused(&t, |b| b.probabilities = &b.probabilities[..16]), BlobError::TableSize { table: Table::Probabilities, expected: 24, found: 16 });
     assert_eq!(with(&|b| b.initial_node = 3), BlobError::NodeOutOfRange { entry: None, value: 3 });
@@ -161,6 +164,30 @@ fn readings_map_back_to_their_cells() {
 }
 
 #[test]
+fn observations_outside_the_view_taken_are_refused() {
+    let mut t = tables();
+    t.classes.iter_mut().for_each(|c| *c %= 2);
+    let blob = encode(&body(&t));
+    let mut c = Controller::from_blob(&blob).unwrap();
+    // Node 0 looks NW from (4, 4) with radius 2: cells x, y in 2..=4.
+    assert_eq!(c.reset(1), ViewAction::NW);
+    let cell = |x: u16, y: u16| Observation(1 + y * 10 + x);
+    for (x, y) in [(5, 4), (4, 5), (1, 3), (3, 1), (9, 9)] {
+        assert_eq!(c.observe(cell(x, y)), Err(StepError::OutsideView { observation: cell(x, y).0, action: ViewAction::NW }));
+        assert_eq!(c.node(), 0, "a refused observation leaves the controller where it was");
+    }
+    // The same refusal for a reading of that cell.
+    let far = reading_for_cell(&pose(), 6, 4);
+    assert_eq!(c.step(far), Err(StepError::OutsideView { observation: cell(6, 4).0, action: ViewAction::NW }));
+    // The quadrant's corners are in view.
+    for (x, y) in [(2, 2), (4, 4)] {
+        let mut d = Controller::from_blob(&blob).unwrap();
+        d.reset(1);
+        assert!(d.observe(cell(x, y)).is_ok(), "({x}, {y})");
+    }
+}
+
+#[test]
 fn actions_follow_the_stored_probabilities() {
     let mut t = tables();
     t.classes.iter_mut().for_each(|c| *c = 0);
@@ -187,15 +214,16 @@ fn actions_follow_the_stored_probabilities() {
     }
 }
 
-fn arb_controller() -> impl Strategy<Value = (u16, u16, u8, u8, Vec<u8>, Vec<u8>, Vec<[u16; 4]>, u64, u32)> {
-    (1u16..12, 1u16..12, 1u8..40, 1u8..20).prop_flat_map(|(w, h, nodes, classes)| {
-        let obs = (w as usize) * (h as usize) + 1;
+#[allow(clippy::type_complexity)]
+fn arb_controller() -> impl Strategy<Value = (u16, u16, u16, u8, u8, Vec<u8>, Vec<u8>, Vec<[u16; 4]>, u64, u32)> {
+    (1u16..12, 1u16..12, 0u16..6, 1u8..40, 1u8..20).prop_flat_map(|(w, h, r, nodes, classes)| {
         (
             Just(w),
             Just(h),
+            Just(r),
             Just(nodes),
             Just(classes),
-            proptest::collection::vec(0..classes, 4 * obs),
+            proptest::collection::vec(0..classes, 4 * shared::blob::symbols_per_view(r)),
             proptest::collection::vec(0..nodes, nodes as usize * classes as usize),
             proptest::collection::vec(
                 (0u16..=PROBABILITY_ONE, 0u16..=PROBABILITY_ONE, 0u16..=PROBABILITY_ONE).prop_map(|(a, b, c)| {
@@ -213,13 +241,13 @@ fn arb_controller() -> impl Strategy<Value = (u16, u16, u8, u8, Vec<u8>, Vec<u8>
 
 proptest! {
     #[test]
-    fn encode_decode_round_trip((w, h, nodes, classes, cls, trans, probs, fp, id) in arb_controller()) {
+    fn encode_decode_round_trip((w, h, r, nodes, classes, cls, trans, probs, fp, id) in arb_controller()) {
         let p = probabilities(&probs);
         let b = ControllerBody {
             scenario_fingerprint: fp,
             sensor_id: id,
             pose: SensorPose { cell_x: w - 1, cell_y: 0, grid_width: w, grid_height: h, cell_size_mm: 500, heading_mrad: -7 },
-            observation_count: w * h + 1,
+            view_radius: r,
             node_count: nodes,
             class_count: classes,
             initial_node: nodes - 1,

@@ -11,13 +11,20 @@
 //! tables are byte slices borrowed from the blob, so a decoder needs no
 //! allocator and no copy. Decoding and validation live in the `runtime`
 //! crate; encoding (host only) is [`encode`].
+//!
+//! A key design decision is that a blob's size does not depend on the grid:
+//! a sensor can only ever observe nothing or a cell of the view it took, so
+//! its class table holds, per view, one entry for the null observation and
+//! one per cell of that view's `(r + 1) × (r + 1)` quadrant, addressed by the
+//! cell's offset from the sensor ([`class_entry`]). The planner and the
+//! runtime both look entries up through that one function.
 
 use serde::{Deserialize, Serialize};
 
 /// First four bytes of every blob.
 pub const MAGIC: [u8; 4] = *b"IMFS";
 /// The format version this crate writes and reads.
-pub const VERSION: u16 = 1;
+pub const VERSION: u16 = 2;
 /// Bytes before the postcard body: magic and version.
 pub const HEADER_LEN: usize = 6;
 /// Bytes of the trailing CRC.
@@ -74,7 +81,8 @@ impl Reading {
 
 /// The postcard body of a blob. Table layouts:
 ///
-/// - `classes`: `4 · observation_count` bytes; entry `a · observation_count + o`
+/// - `classes`: `4 · S` bytes with `S = 1 + (view_radius + 1)²`
+///   ([`symbols_per_view`]); entry [`class_entry`]`(pose, view_radius, a, o)`
 ///   is the class of "took view `a`, observed `o`". Every entry `< class_count`.
 /// - `transitions`: `node_count · class_count` bytes; entry `n · class_count + c`
 ///   is the next node. Every entry `< node_count`.
@@ -88,8 +96,8 @@ pub struct ControllerBody<'a> {
     pub sensor_id: u32,
     /// The sensor's pose and front-end geometry.
     pub pose: SensorPose,
-    /// Observation alphabet size, `grid_width · grid_height + 1`.
-    pub observation_count: u16,
+    /// Chebyshev radius `r` of the sensor's quadrant views.
+    pub view_radius: u16,
     /// Number of nodes, `1..=255`.
     pub node_count: u8,
     /// Number of classes, `1..=255`.
@@ -105,6 +113,91 @@ pub struct ControllerBody<'a> {
     /// Action distribution per node.
     #[serde(borrow)]
     pub probabilities: &'a [u8],
+}
+
+/// Entries of the classes table per view for views of radius `view_radius`: the null observation and
+/// the `(r + 1)²` cells of a quadrant. Saturates instead of overflowing (a radius that large cannot be
+/// in a blob that fits memory, so a decoder refuses its table size).
+#[inline]
+pub const fn symbols_per_view(view_radius: u16) -> usize {
+    let side = view_radius as usize + 1;
+    side.saturating_mul(side).saturating_add(1)
+}
+
+/// Why an observation has no entry in a controller's class table.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SymbolError {
+    /// The symbol is not `0` (null) or `1 + y · grid_width + x` for a cell of the grid.
+    OutsideAlphabet,
+    /// The symbol names a cell outside the view taken: the model gives it probability zero.
+    OutsideView,
+}
+
+/// Where the class of "took view `action`, observed `o`" sits in the classes table of a controller for
+/// a sensor at `pose` with views of radius `view_radius`: view `a`'s block starts at `a · S`
+/// ([`symbols_per_view`]); its entry 0 is the null observation, and a detection at cell `(x, y)` is
+/// entry `1 + j · (r + 1) + i`, where `i = sx · (x − cell_x)` and `j = sy · (y − cell_y)` are the cell's
+/// offsets into the quadrant (`(sx, sy)` = [`ViewAction::signs`](crate::ViewAction::signs)), both in
+/// `0..=r`.
+///
+/// # Errors
+/// [`SymbolError`] for a symbol off the grid's alphabet or outside the view.
+#[inline]
+pub fn class_entry(pose: &SensorPose, view_radius: u16, action: crate::ViewAction, o: crate::Observation) -> Result<usize, SymbolError> {
+    let Some(cell) = o.cell() else {
+        return Ok(action.index().wrapping_mul(symbols_per_view(view_radius)));
+    };
+    // 32-bit arithmetic (one hardware division on a Cortex-M4): every value is below 2^17.
+    let (width, height) = (u32::from(pose.grid_width), u32::from(pose.grid_height));
+    let cell = u32::from(cell);
+    if width == 0 || cell >= width * height {
+        return Err(SymbolError::OutsideAlphabet);
+    }
+    detection_entry(pose, view_radius, action, (cell % width) as u16, (cell / width) as u16)
+}
+
+/// [`class_entry`] of a detection in grid cell `(x, y)`, which the caller knows is on the grid.
+///
+/// The entry is exact whenever `4 · symbols_per_view(view_radius)` fits a `usize` (always on 64-bit
+/// targets; on 32-bit ones for every blob a decoder accepts); beyond that it wraps instead of panicking,
+/// and a table lookup with it fails.
+///
+/// # Errors
+/// [`SymbolError::OutsideView`] for a cell outside the view.
+#[inline]
+pub fn detection_entry(pose: &SensorPose, view_radius: u16, action: crate::ViewAction, x: u16, y: u16) -> Result<usize, SymbolError> {
+    // Differences of two u16 fit an i32; a negative offset becomes a huge u32 and fails the bound.
+    let (dx, dy) = (i32::from(x) - i32::from(pose.cell_x), i32::from(y) - i32::from(pose.cell_y));
+    let (sx, sy) = action.signs();
+    let (i, j) = ((sx * dx) as u32, (sy * dy) as u32);
+    let r = u32::from(view_radius);
+    if i > r || j > r {
+        return Err(SymbolError::OutsideView);
+    }
+    let local = (j as usize).wrapping_mul(r as usize + 1).wrapping_add(i as usize + 1);
+    Ok(action.index().wrapping_mul(symbols_per_view(view_radius)).wrapping_add(local))
+}
+
+/// The observation symbol of entry `entry` (`< 4 · S`) of the classes table, and the view it is for:
+/// the inverse of [`class_entry`]. `None` for an entry past the table or for a quadrant cell off the grid
+/// (which no observation reaches).
+pub fn entry_symbol(pose: &SensorPose, view_radius: u16, entry: usize) -> Option<(crate::ViewAction, crate::Observation)> {
+    let per_view = symbols_per_view(view_radius);
+    let action = crate::ViewAction::from_index(entry / per_view)?;
+    let local = entry % per_view;
+    if local == 0 {
+        return Some((action, crate::Observation::NULL));
+    }
+    let side = view_radius as usize + 1;
+    let (i, j) = (((local - 1) % side) as i64, ((local - 1) / side) as i64);
+    let (sx, sy) = action.signs();
+    let x = i64::from(pose.cell_x) + i64::from(sx) * i;
+    let y = i64::from(pose.cell_y) + i64::from(sy) * j;
+    if x < 0 || y < 0 || x >= i64::from(pose.grid_width) || y >= i64::from(pose.grid_height) {
+        return None;
+    }
+    let cell = u16::try_from(y * i64::from(pose.grid_width) + x).ok()?;
+    Some((action, crate::Observation::detected(cell)?))
 }
 
 /// Serialises a body into a complete blob.

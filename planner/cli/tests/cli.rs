@@ -171,6 +171,17 @@ fn generated_buildings_validate_and_follow_their_seed() {
     let _ = std::fs::remove_dir_all(&out);
     let p = imas2(&["plan", "--scenario", file.to_str().unwrap(), "--candidates", "0-2", "--k", "1", "--iterations", "3", "--samples", "8", "--imitate-myopic", "2", "--eval-samples", "20", "--quiet", "--out", out.to_str().unwrap()]);
     assert!(p.status.success(), "{}", stderr(&p));
+    // Its controller distils into a blob whose class table covers the sensor's views, not the grid, and the
+    // runtime runs it.
+    let d = imas2(&["distill", "--plan", out.to_str().unwrap(), "--max-nodes", "32", "--max-classes", "32", "--rollouts", "50", "--eval-samples", "50"]);
+    assert!(d.status.success(), "{}", stderr(&d));
+    let fidelity: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("fidelity.json")).unwrap()).unwrap();
+    let blob = std::fs::read(out.join(fidelity["sensors"][0]["blob"].as_str().unwrap())).unwrap();
+    let body = runtime::decode(&blob).unwrap();
+    assert_eq!(body.classes.len(), 4 * shared::blob::symbols_per_view(body.view_radius));
+    assert!(blob.len() <= 4096, "{} bytes", blob.len());
+    let e = imas2(&["evaluate", "--plan", out.to_str().unwrap(), "--controllers", "fsc", "--samples", "20"]);
+    assert!(e.status.success(), "{}", stderr(&e));
     let _ = std::fs::remove_dir_all(&out);
     let _ = std::fs::remove_file(&file);
     let bad = imas2(&["scenario", "generate", "building", "--size", "100"]);
