@@ -218,8 +218,9 @@ pub struct Certificate {
     pub gains_non_increasing: bool,
     /// `(k + 1) / k`.
     pub ratio_bound: f64,
-    /// `Δ_i / Δ_{i+1}` for `i = 1 … k−1`, on the point estimates.
-    pub ratios: Vec<f64>,
+    /// `Δ_i / Δ_{i+1}` for `i = 1 … k−1`, on the point estimates; `None` (`null`) where `Δ_{i+1}` is not
+    /// positive, as when a later sensor adds nothing measurable, and the ratio is undefined.
+    pub ratios: Vec<Option<f64>>,
     /// Whether every gain is positive and every ratio within the bound, on the point estimates.
     pub holds: bool,
     /// What holding means for this objective.
@@ -525,9 +526,9 @@ fn certificate(prior: f64, held_out: &[Vec<f64>], k: usize, objective: Objective
     let increases: Vec<Difference> = per_episode.windows(2).map(|w| shared::world::Estimate::paired_difference(&w[1], &w[0]).into()).collect();
     let points: Vec<f64> = gains.iter().map(|g| g.bits).collect();
     let bound = (k as f64 + 1.0) / k as f64;
-    let ratios: Vec<f64> = points.windows(2).map(|w| w[0] / w[1]).collect();
+    let ratios: Vec<Option<f64>> = points.windows(2).map(|w| (w[1] > 0.0).then(|| w[0] / w[1])).collect();
     let non_increasing = points.windows(2).all(|w| w[1] <= w[0]);
-    let holds = points.iter().all(|&g| g > 0.0) && ratios.iter().all(|&r| r <= bound);
+    let holds = points.iter().all(|&g| g > 0.0) && ratios.iter().all(|r| r.is_some_and(|r| r <= bound));
     let verdict = if increases.iter().any(|d| d.bits > 2.0 * d.std_error) {
         "violated"
     } else if increases.iter().any(|d| d.bits > 0.0) {
@@ -574,4 +575,26 @@ pub fn plan_outcomes(model: &Model, policies: &[(u32, Lstm)], objective: Objecti
         .map(|(id, l)| Ok((model.sensor_index(*id).with_context(|| format!("the scenario has no sensor {id}"))?, l)))
         .collect::<Result<_>>()?;
     Ok(evaluate_on_pool(model, objective, &pool, &with))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_round_that_adds_nothing_leaves_a_readable_certificate() {
+        // Round 2's sensor changes no episode's entropy: its gain is zero and Δ1 / Δ2 undefined.
+        let round_1 = vec![0.5, 0.7, 0.6, 0.4];
+        let held_out = vec![round_1.clone(), round_1];
+        let c = certificate(1.0, &held_out, 2, Objective::Type);
+        assert_eq!(c.ratios, vec![None]);
+        assert!(!c.holds && c.gains_non_increasing);
+        let json = serde_json::to_string(&c).unwrap();
+        assert!(json.contains("\"ratios\":[null]"), "{json}");
+        assert_eq!(serde_json::from_str::<Certificate>(&json).unwrap(), c);
+        // Positive gains give their ratio.
+        let c = certificate(1.0, &[vec![0.5, 0.5], vec![0.25, 0.25]], 2, Objective::Type);
+        assert_eq!(c.ratios, vec![Some(2.0)]);
+        assert!(!c.holds, "2 is above the bound 1.5");
+    }
 }

@@ -376,7 +376,7 @@ th{{background:#f0f0f0}}td:first-child,th:first-child{{text-align:left}}img{{max
         "<p>Gains non-increasing (Prop. 1): <b class='{}'>{}</b>. Ratios Δ<sub>i</sub>/Δ<sub>i+1</sub> = {:?} against the bound (k+1)/k = {:.3}: <b class='{}'>{}</b>. {}</p>",
         if cert.gains_non_increasing { "ok" } else { "bad" },
         if cert.gains_non_increasing { "yes" } else { "no" },
-        cert.ratios.iter().map(|r| (r * 1000.0).round() / 1000.0).collect::<Vec<_>>(),
+        cert.ratios.iter().map(|r| r.map_or_else(|| "undefined".to_string(), |r| format!("{r:.3}"))).collect::<Vec<_>>(),
         cert.ratio_bound,
         if cert.holds { "ok" } else { "bad" },
         if cert.holds { "condition holds" } else { "condition fails" },
