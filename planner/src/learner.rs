@@ -24,7 +24,7 @@ pub trait Learner {
     /// Feeds the policy the histories of `record` instead of acting (teacher
     /// forcing), so that [`descend`](Self::descend) follows `∇ log π` of the
     /// recorded actions: supervised imitation of whoever made the record.
-    fn replay(&mut self, model: &Model, record: &Record);
+    fn replay(&mut self, record: &Record);
     /// What the last [`act`](Self::act) or [`replay`](Self::replay) recorded.
     fn record(&self) -> &Record;
     /// One optimiser step on the last batch along `∇ Σ_{t,b} w[t·batch + b] log π(a_t^b | history)`:
@@ -59,8 +59,8 @@ impl Learner for NativeLearner {
     fn act(&mut self, model: &Model, sensor: usize, seed: u64, episodes: Range<u64>, state: &dyn Fn(usize, usize) -> usize) {
         self.rollout.run(model, &self.lstm, sensor, seed, episodes, state);
     }
-    fn replay(&mut self, model: &Model, record: &Record) {
-        self.rollout.replay(model, &self.lstm, record);
+    fn replay(&mut self, record: &Record) {
+        self.rollout.replay(&self.lstm, record);
     }
     fn record(&self) -> &Record {
         &self.rollout.record

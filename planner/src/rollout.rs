@@ -24,7 +24,7 @@ use shared::model::Model;
 use shared::world::{sample_robot, stream, Objective, Outcome, Stream};
 use shared::{Observation, ViewAction};
 
-use crate::lstm::{token, InputTable, Lstm, Trace, ACTIONS, START_TOKEN};
+use crate::lstm::{InputTable, Lstm, TokenMap, Trace, ACTIONS, START_TOKEN};
 use crate::policy::{draw_action, SensingPolicy};
 
 /// Episodes sampled together by one worker.
@@ -178,11 +178,11 @@ pub struct Record {
 impl Record {
     /// The tokens the policy was fed, step-major: the start token at step 0,
     /// then the previous step's (action, observation).
-    pub fn tokens(&self, observations: usize) -> Vec<u32> {
+    pub fn tokens(&self, map: &TokenMap) -> Vec<u32> {
         let steps = self.actions.len() / self.batch.max(1);
         let mut tokens = vec![START_TOKEN; self.batch];
         let fed = (steps.saturating_sub(1)) * self.batch;
-        tokens.extend(self.actions[..fed].iter().zip(&self.observations[..fed]).map(|(&a, &o)| token(a, o, observations)));
+        tokens.extend(self.actions[..fed].iter().zip(&self.observations[..fed]).map(|(&a, &o)| map.token(a, o)));
         tokens
     }
 }
@@ -197,6 +197,7 @@ pub struct Draws {
     rngs: Vec<Stream>,
     tokens: Vec<u32>,
     sensor: usize,
+    map: Option<TokenMap>,
 }
 
 impl Draws {
@@ -205,6 +206,7 @@ impl Draws {
     pub fn start(&mut self, model: &Model, sensor: usize, seed: u64, episodes: Range<u64>, record: &mut Record) {
         let id = model.sensors()[sensor].id as u64;
         self.sensor = sensor;
+        self.map = Some(TokenMap::of(model, sensor));
         self.rngs.clear();
         self.rngs.extend(episodes.map(|e| stream(seed, id, e)));
         self.tokens.clear();
@@ -223,7 +225,7 @@ impl Draws {
     /// samples its observation with the robot in `state(b, t)`, appends both
     /// to `record` and sets the next tokens.
     pub fn step(&mut self, model: &Model, t: usize, probs: &[f32], state: impl Fn(usize, usize) -> usize, record: &mut Record) {
-        let n_obs = model.observation_count();
+        let map = self.map.expect("Draws::start before Draws::step");
         for (k, rng) in self.rngs.iter_mut().enumerate() {
             let p = &probs[k * ACTIONS..(k + 1) * ACTIONS];
             let p = [p[0] as f64, p[1] as f64, p[2] as f64, p[3] as f64];
@@ -231,7 +233,7 @@ impl Draws {
             let o = model.sample_observation(self.sensor, action, state(k, t), rng);
             record.actions.push(action);
             record.observations.push(o);
-            self.tokens[k] = token(action, o, n_obs);
+            self.tokens[k] = map.token(action, o);
         }
     }
 }
@@ -281,11 +283,11 @@ impl Rollout {
     /// the trace holds the network's forward pass on them and `self.record`
     /// is `record`, so that back-propagation follows `∇ log π` of the
     /// recorded actions.
-    pub fn replay(&mut self, model: &Model, lstm: &Lstm, record: &Record) {
+    pub fn replay(&mut self, lstm: &Lstm, record: &Record) {
         let b = record.batch;
         self.table.clear();
         self.trace.start(b, lstm.shape().hidden);
-        let tokens = record.tokens(model.observation_count());
+        let tokens = record.tokens(&lstm.shape().tokens);
         for t in 0..record.actions.len() / b.max(1) {
             self.trace.step(lstm, &mut self.table, &tokens[t * b..(t + 1) * b]);
         }
@@ -395,7 +397,7 @@ mod tests {
 
     /// A fresh network for model sensor `sensor`.
     fn network(model: &Model, embedding: usize, hidden: usize, sensor: usize) -> Lstm {
-        Lstm::init(LstmShape { observations: model.observation_count(), embedding, hidden }, &mut stream(1, model.sensors()[sensor].id as u64, 0))
+        Lstm::init(LstmShape { tokens: TokenMap::of(model, sensor), embedding, hidden }, &mut stream(1, model.sensors()[sensor].id as u64, 0))
     }
 
     /// A team that records what its members did, for comparison.
@@ -472,13 +474,13 @@ mod tests {
         let pool = Pool::generate(&model, 1, &[], 0, 7);
         let mut rollout = Rollout::default();
         rollout.run(&model, &lstm, 3, 1, 0..7, |b, t| pool.state(b, t));
-        let tokens = rollout.record.tokens(model.observation_count());
+        let tokens = rollout.record.tokens(&lstm.shape().tokens);
         assert_eq!(tokens.len(), 7 * model.horizon());
         for b in 0..7 {
             assert_eq!(tokens[b], START_TOKEN);
             for t in 1..model.horizon() {
                 let i = (t - 1) * 7 + b;
-                assert_eq!(tokens[t * 7 + b], token(rollout.record.actions[i], rollout.record.observations[i], model.observation_count()));
+                assert_eq!(tokens[t * 7 + b], TokenMap::of(&model, 3).token(rollout.record.actions[i], rollout.record.observations[i]));
             }
         }
         // The trace saw the same rows: its table holds exactly the distinct tokens.

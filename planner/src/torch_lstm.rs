@@ -33,7 +33,7 @@ use shared::{Observation, ViewAction};
 use tch::nn::{self, OptimizerConfig};
 use tch::{Device, Kind, Tensor};
 
-use crate::lstm::{token, Lstm, LstmShape, ACTIONS, START_TOKEN};
+use crate::lstm::{Lstm, LstmShape, ACTIONS, START_TOKEN};
 use crate::policy::SensingPolicy;
 use crate::team::Participant;
 use crate::learner::Learner;
@@ -188,13 +188,13 @@ impl Learner for TorchLearner {
         &self.record
     }
 
-    fn replay(&mut self, _: &Model, record: &Record) {
+    fn replay(&mut self, record: &Record) {
         // `descend` recomputes the log-likelihood of `self.record` by autograd.
         self.record.clone_from(record);
     }
 
     fn descend(&mut self, w: &[f64]) {
-        let tokens = self.record.tokens(self.net.shape.observations);
+        let tokens = self.record.tokens(&self.net.shape.tokens);
         let lp = self.net.log_probs(&tokens, &action_indices(&self.record), self.record.batch);
         let w: Vec<f32> = w.iter().map(|&x| x as f32).collect();
         let (steps, batch) = ((w.len() / self.record.batch) as i64, self.record.batch as i64);
@@ -254,7 +254,7 @@ impl SensingPolicy for TorchPolicy {
         [p[0] as f64, p[1] as f64, p[2] as f64, p[3] as f64]
     }
     fn observe(&self, memory: &mut [f32], action: ViewAction, observation: Observation) {
-        self.advance(memory, token(action, observation, self.shape.observations));
+        self.advance(memory, self.shape.tokens.token(action, observation));
     }
 }
 

@@ -20,7 +20,7 @@ use shared::model::Model;
 use shared::world::{derive_seed, stream, Objective, SeedPurpose};
 
 use crate::learner::{Learner, NativeLearner};
-use crate::lstm::{Lstm, LstmShape};
+use crate::lstm::{Lstm, LstmShape, TokenMap};
 use crate::myopic::Myopic;
 use crate::policy::SensingPolicy;
 use crate::rollout::{score_tracking, teach, Pool, Record};
@@ -157,9 +157,9 @@ impl TrainConfig {
         Ok(())
     }
 
-    /// The LSTM shape for `model`.
-    pub fn shape(&self, model: &Model) -> LstmShape {
-        LstmShape { observations: model.observation_count(), embedding: self.embedding, hidden: self.hidden }
+    /// The LSTM shape of the sensor at model position `sensor`.
+    pub fn shape(&self, model: &Model, sensor: usize) -> LstmShape {
+        LstmShape { tokens: TokenMap::of(model, sensor), embedding: self.embedding, hidden: self.hidden }
     }
 }
 /// A trained policy and its training record.
@@ -239,7 +239,7 @@ fn score_batch(model: &Model, estimator: Estimator, objective: Objective, pool: 
 /// The initial network of `sensor` for a training seeded by `init_seed`.
 pub fn initial_network(model: &Model, config: &TrainConfig, sensor: usize, init_seed: u64) -> Lstm {
     let id = model.sensors()[sensor].id as u64;
-    Lstm::init(config.shape(model), &mut stream(init_seed, id, 0))
+    Lstm::init(config.shape(model, sensor), &mut stream(init_seed, id, 0))
 }
 
 /// The network the policy gradient starts from: the initial network, after
@@ -265,7 +265,7 @@ pub fn imitate(model: &Model, lstm: Lstm, teacher: &dyn SensingPolicy, sensor: u
     for it in 0..iterations {
         let first = it * m;
         let record = teach(model, teacher, sensor, robot.seed(), robot.episode_index(first)..robot.episode_index(first + m), |b, t| robot.state(first + b, t));
-        learner.replay(model, &record);
+        learner.replay(&record);
         learner.descend(&w);
     }
     learner.network()

@@ -12,7 +12,7 @@ use std::path::Path;
 use anyhow::{bail, Context, Result};
 use safetensors::tensor::{Dtype, SafeTensors, TensorView};
 
-use crate::lstm::{Lstm, LstmShape};
+use crate::lstm::{Lstm, LstmShape, TokenMap};
 
 /// What a weights file says besides the tensors.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -25,7 +25,10 @@ pub struct WeightsInfo {
     pub shape: LstmShape,
 }
 
-const TOKEN_ENCODING: &str = "0 = start; after action a (NW=0, NE=1, SW=2, SE=3) and observation o (0 = null, 1 + y*width + x = detected there): 1 + a*observations + o";
+const TOKEN_ENCODING: &str = "0 = start; after action a (NW=0, NE=1, SW=2, SE=3) with quadrant signs (sx, sy) = (-1,-1), (1,-1), (-1,1), (1,1) and observation o: 1 + a*S for o null, else 1 + a*S + 1 + j*(r+1) + i for a detection at cell (sensor_x + sx*i, sensor_y + sy*j), 0 <= i, j <= r, where r = view_radius and S = 1 + (r+1)^2";
+
+/// The format this version writes and reads.
+const FORMAT: &str = "imas2-lstm-policy/2";
 
 /// Serialises `lstm` with its metadata.
 pub fn to_bytes(lstm: &Lstm, info: &WeightsInfo) -> Result<Vec<u8>> {
@@ -42,10 +45,14 @@ pub fn to_bytes(lstm: &Lstm, info: &WeightsInfo) -> Result<Vec<u8>> {
         .map(|((name, dims, _), b)| Ok((name, TensorView::new(Dtype::F32, dims, b)?)))
         .collect::<Result<_, safetensors::SafeTensorError>>()?;
     let metadata = HashMap::from([
-        ("format".to_string(), "imas2-lstm-policy/1".to_string()),
+        ("format".to_string(), FORMAT.to_string()),
         ("sensor".to_string(), info.sensor.to_string()),
         ("scenario_fingerprint".to_string(), format!("{:016x}", info.scenario_fingerprint)),
-        ("observations".to_string(), shape.observations.to_string()),
+        ("sensor_x".to_string(), shape.tokens.cell_x.to_string()),
+        ("sensor_y".to_string(), shape.tokens.cell_y.to_string()),
+        ("grid_width".to_string(), shape.tokens.grid_width.to_string()),
+        ("grid_height".to_string(), shape.tokens.grid_height.to_string()),
+        ("view_radius".to_string(), shape.tokens.view_radius.to_string()),
         ("embedding".to_string(), shape.embedding.to_string()),
         ("hidden".to_string(), shape.hidden.to_string()),
         ("token_encoding".to_string(), TOKEN_ENCODING.to_string()),
@@ -86,11 +93,15 @@ pub fn from_bytes(bytes: &[u8]) -> Result<(Lstm, WeightsInfo)> {
     let (_, header) = SafeTensors::read_metadata(bytes).context("not a safetensors file")?;
     let meta = header.metadata().clone().unwrap_or_default();
     let field = |k: &str| -> Result<&String> { meta.get(k).with_context(|| format!("metadata field '{k}' missing")) };
-    if field("format")? != "imas2-lstm-policy/1" {
-        bail!("metadata 'format' is '{}', expected 'imas2-lstm-policy/1'", field("format")?);
+    match field("format")?.as_str() {
+        FORMAT => {}
+        "imas2-lstm-policy/1" => bail!("metadata 'format' is 'imas2-lstm-policy/1' (tokens over the whole grid), this version reads '{FORMAT}' (tokens over the sensor's views): plan again"),
+        other => bail!("metadata 'format' is '{other}', expected '{FORMAT}'"),
     }
     let num = |k: &str| -> Result<usize> { field(k)?.parse().with_context(|| format!("metadata field '{k}' is not a number")) };
-    let shape = LstmShape { observations: num("observations")?, embedding: num("embedding")?, hidden: num("hidden")? };
+    let small = |k: &str| -> Result<u16> { field(k)?.parse().with_context(|| format!("metadata field '{k}' is not a number below 65536")) };
+    let tokens = TokenMap { cell_x: small("sensor_x")?, cell_y: small("sensor_y")?, grid_width: small("grid_width")?, grid_height: small("grid_height")?, view_radius: small("view_radius")? };
+    let shape = LstmShape { tokens, embedding: num("embedding")?, hidden: num("hidden")? };
     let info = WeightsInfo {
         sensor: num("sensor")? as u32,
         scenario_fingerprint: u64::from_str_radix(field("scenario_fingerprint")?, 16).context("metadata 'scenario_fingerprint'")?,
@@ -128,7 +139,8 @@ mod tests {
 
     #[test]
     fn round_trip() {
-        let shape = LstmShape { observations: 7, embedding: 3, hidden: 4 };
+        let tokens = TokenMap { cell_x: 3, cell_y: 1, grid_width: 9, grid_height: 4, view_radius: 2 };
+        let shape = LstmShape { tokens, embedding: 3, hidden: 4 };
         let lstm = Lstm::init(shape, &mut rand_chacha::ChaCha8Rng::seed_from_u64(1));
         let info = WeightsInfo { sensor: 5, scenario_fingerprint: 0xdead_beef_0123_4567, shape };
         let bytes = to_bytes(&lstm, &info).unwrap();
@@ -136,12 +148,18 @@ mod tests {
         assert_eq!(back, lstm);
         assert_eq!(back_info, info);
         assert!(from_bytes(&bytes[..bytes.len() - 4]).is_err());
+        // A file of the first format (its tokens over the whole grid) is refused by name.
+        let mut old = bytes.clone();
+        let at = old.windows(FORMAT.len()).position(|w| w == FORMAT.as_bytes()).unwrap();
+        old[at..at + FORMAT.len()].copy_from_slice(b"imas2-lstm-policy/1");
+        let e = format!("{:#}", from_bytes(&old).unwrap_err());
+        assert!(e.contains("'imas2-lstm-policy/1' (tokens over the whole grid)") && e.contains("plan again"), "{e}");
     }
 
     /// Every `HashMap` gets its own iteration order, so without sorting these would differ.
     #[test]
     fn equal_weights_give_equal_bytes() {
-        let shape = LstmShape { observations: 5, embedding: 2, hidden: 3 };
+        let shape = LstmShape { tokens: TokenMap::with_radius(1), embedding: 2, hidden: 3 };
         let lstm = Lstm::init(shape, &mut rand_chacha::ChaCha8Rng::seed_from_u64(2));
         let info = WeightsInfo { sensor: 1, scenario_fingerprint: 7, shape };
         let first = to_bytes(&lstm, &info).unwrap();
@@ -150,7 +168,7 @@ mod tests {
         }
         let len = u64::from_le_bytes(first[..8].try_into().unwrap()) as usize;
         let header = std::str::from_utf8(&first[8..8 + len]).unwrap();
-        let keys = ["embedding", "format", "gate_order", "hidden", "observations", "scenario_fingerprint", "sensor", "token_encoding"];
+        let keys = ["embedding", "format", "gate_order", "grid_height", "grid_width", "hidden", "scenario_fingerprint", "sensor", "sensor_x", "sensor_y", "token_encoding", "view_radius"];
         let at: Vec<usize> = keys.iter().map(|k| header.find(&format!("\"{k}\":")).unwrap()).collect();
         assert!(at.windows(2).all(|w| w[0] < w[1]), "{header}");
         assert_eq!(from_bytes(&first).unwrap().0, lstm);

@@ -4,7 +4,7 @@
 //! central finite differences of exact enumeration.
 
 use planner::exact::exact;
-use planner::lstm::{FrozenLstm, Lstm, LstmShape};
+use planner::lstm::{FrozenLstm, Lstm, LstmShape, TokenMap};
 use planner::rollout::Pool;
 use planner::team::Participant;
 use planner::train::{estimated_gradient, Estimator, TrainConfig};
@@ -30,7 +30,7 @@ fn every_estimator_matches_the_exact_gradient_in_expectation() {
     let sensor = 2;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
     // A small network with large enough weights that its policy is far from uniform.
-    let shape = LstmShape { observations: model.observation_count(), embedding: 3, hidden: 3 };
+    let shape = LstmShape { tokens: TokenMap::of(&model, sensor), embedding: 3, hidden: 3 };
     let lstm = Lstm::init(shape, &mut rng);
     let lstm = shifted(&lstm, &(0..lstm.parameters().len()).map(|_| rng.random_range(-1.0f32..1.0)).collect::<Vec<_>>(), 1.0);
     let directions: Vec<Vec<f32>> = (0..2).map(|_| (0..lstm.parameters().len()).map(|_| rng.random_range(-1.0f32..1.0)).collect()).collect();

@@ -2,7 +2,7 @@
 //! forward values, and back-propagation through time against central finite
 //! differences of the reference.
 
-use planner::lstm::{BackwardWork, FrozenLstm, InputTable, Lstm, LstmShape, Trace, ACTIONS};
+use planner::lstm::{BackwardWork, FrozenLstm, InputTable, Lstm, LstmShape, TokenMap, Trace, ACTIONS};
 use planner::policy::SensingPolicy;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -91,8 +91,8 @@ fn analytic(lstm: &Lstm, tokens: &[Vec<u32>], actions: &[Vec<usize>], weights: &
 fn bptt_matches_finite_differences_of_an_independent_reference() {
     let mut rng = ChaCha8Rng::seed_from_u64(3);
     for (shape, batch, steps) in [
-        (LstmShape { observations: 5, embedding: 6, hidden: 5 }, 3, 4),
-        (LstmShape { observations: 3, embedding: 4, hidden: 8 }, 5, 7),
+        (LstmShape { tokens: TokenMap::with_radius(0), embedding: 6, hidden: 5 }, 3, 4),
+        (LstmShape { tokens: TokenMap::with_radius(1), embedding: 4, hidden: 8 }, 5, 7),
     ] {
         let lstm = Lstm::init(shape, &mut rng);
         let (tokens, actions, weights) = random_batch(shape, batch, steps, &mut rng);
@@ -124,7 +124,7 @@ fn bptt_matches_finite_differences_of_an_independent_reference() {
 #[test]
 fn one_episode_and_a_batch_agree_bit_for_bit() {
     let mut rng = ChaCha8Rng::seed_from_u64(5);
-    let shape = LstmShape { observations: 101, embedding: 64, hidden: 64 };
+    let shape = LstmShape { tokens: TokenMap::with_radius(2), embedding: 64, hidden: 64 };
     let lstm = Lstm::init(shape, &mut rng);
     let (tokens, _, _) = random_batch(shape, 37, 15, &mut rng);
     let run = |seqs: &[Vec<u32>]| -> Vec<f32> {
@@ -154,7 +154,7 @@ fn one_episode_and_a_batch_agree_bit_for_bit() {
     let mut got = vec![frozen.action_probabilities(&memory)];
     for (a, o) in actions.iter().zip(observations) {
         frozen.observe(&mut memory, *a, o);
-        seq.push(planner::lstm::token(*a, o, shape.observations));
+        seq.push(shape.tokens.token(*a, o));
         got.push(frozen.action_probabilities(&memory));
     }
     let expected = run(&[seq]);
@@ -168,7 +168,7 @@ fn one_episode_and_a_batch_agree_bit_for_bit() {
 #[test]
 fn a_reused_trace_gives_what_a_fresh_one_gives() {
     let mut rng = ChaCha8Rng::seed_from_u64(8);
-    let shape = LstmShape { observations: 11, embedding: 8, hidden: 16 };
+    let shape = LstmShape { tokens: TokenMap::with_radius(1), embedding: 8, hidden: 16 };
     let lstm = Lstm::init(shape, &mut rng);
     let (big, _, _) = random_batch(shape, 40, 12, &mut rng);
     let (small, _, _) = random_batch(shape, 6, 5, &mut rng);

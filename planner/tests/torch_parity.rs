@@ -34,7 +34,7 @@ fn log_probabilities_and_gradients_agree() {
     let weights: Vec<f32> = h.iter().map(|x| (x / m as f64) as f32).collect();
 
     let record = &rollout.record;
-    let tokens = record.tokens(model.observation_count());
+    let tokens = record.tokens(&lstm.shape().tokens);
     let actions: Vec<u8> = record.actions.iter().map(|a| a.index() as u8).collect();
 
     // Native.
@@ -149,7 +149,10 @@ fn torch_policy_steps_like_the_frozen_lstm() {
             let (p, q) = (native.action_probabilities(&a), torch.action_probabilities(&b));
             worst = p.iter().zip(&q).map(|(x, y)| (x - y).abs()).fold(worst, f64::max);
             let action = draw_action(&p, rng.random());
-            let observation = shared::Observation(rng.random_range(0..model.observation_count() as u16));
+            // Nothing, or any cell of the view taken.
+            let cells = model.sensors()[2].view_cells(action);
+            let pick = rng.random_range(0..=cells.len());
+            let observation = if pick == cells.len() { shared::Observation::NULL } else { shared::Observation(cells[pick] + 1) };
             native.observe(&mut a, action, observation);
             torch.observe(&mut b, action, observation);
         }

@@ -303,7 +303,7 @@ impl Trace {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::lstm::LstmShape;
+    use crate::lstm::{LstmShape, TokenMap};
     use rand::{Rng, SeedableRng};
 
     /// The AVX2 build of the pointwise kernel rounds exactly like the portable one.
@@ -314,7 +314,7 @@ mod tests {
             return;
         }
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
-        let shape = LstmShape { observations: 9, embedding: 16, hidden: 24 };
+        let shape = LstmShape { tokens: TokenMap::with_radius(1), embedding: 16, hidden: 24 };
         let lstm = Lstm::init(shape, &mut rng);
         let table = InputTable::complete(&lstm);
         let b = 13;

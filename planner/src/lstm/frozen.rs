@@ -2,7 +2,7 @@
 
 use shared::{Observation, ViewAction};
 
-use super::{token, InputTable, Lstm, ACTIONS, START_TOKEN};
+use super::{InputTable, Lstm, ACTIONS, START_TOKEN};
 use crate::policy::SensingPolicy;
 
 /// Per-episode memory: `h`, `c` and the current action probabilities.
@@ -57,6 +57,6 @@ impl SensingPolicy for FrozenLstm {
         [p[0] as f64, p[1] as f64, p[2] as f64, p[3] as f64]
     }
     fn observe(&self, memory: &mut [f32], action: ViewAction, observation: Observation) {
-        self.advance(memory, token(action, observation, self.lstm.shape.observations));
+        self.advance(memory, self.lstm.shape.tokens.token(action, observation));
     }
 }

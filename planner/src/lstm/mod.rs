@@ -6,9 +6,12 @@
 //! one LSTM layer, a linear head over the 4 view actions, softmax.
 //!
 //! Tokens: `0` is the start token; the step after choosing action `a` and
-//! observing `o` feeds token `1 + a · n_obs + o`, where `n_obs` is the
-//! scenario's observation alphabet size. The start token is distinct from
-//! every observation. At step `t` the policy has consumed tokens `0..=t` and
+//! observing `o` feeds token `1 + e`, where `e` is the entry of `(a, o)` in a
+//! controller blob's class table ([`shared::blob::class_entry`]): per view, the
+//! null observation and the cells of that view's quadrant. So a network's
+//! vocabulary is what its sensor can see, `1 + 4 · (1 + (r + 1)²)` tokens, on
+//! any grid ([`TokenMap`]); a distilled controller's classes are indexed by
+//! the same numbers. At step `t` the policy has consumed tokens `0..=t` and
 //! its output is `π(a_t | o_{0:t−1}, a_{0:t−1})`.
 //!
 //! A key design decision made here is that the embedding and the LSTM's input
@@ -33,6 +36,8 @@ mod frozen;
 
 use rand::Rng;
 use serde::{Deserialize, Serialize};
+use shared::blob::{class_entry, symbols_per_view, SensorPose};
+use shared::model::Model;
 use shared::{Observation, ViewAction};
 
 pub use backward::BackwardWork;
@@ -44,11 +49,60 @@ pub const ACTIONS: usize = ViewAction::COUNT;
 /// The token fed before the first observation.
 pub const START_TOKEN: u32 = 0;
 
+/// How one sensor's (view, observation) pairs become tokens: the sensor's cell, the grid and the radius
+/// of its views.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct TokenMap {
+    /// The sensor's cell, x (east).
+    pub cell_x: u16,
+    /// The sensor's cell, y (south).
+    pub cell_y: u16,
+    /// Grid width.
+    pub grid_width: u16,
+    /// Grid height.
+    pub grid_height: u16,
+    /// Chebyshev radius of the sensor's quadrant views.
+    pub view_radius: u16,
+}
+
+impl TokenMap {
+    /// The map of the sensor at model position `sensor`.
+    pub fn of(model: &Model, sensor: usize) -> TokenMap {
+        let s = &model.sensors()[sensor];
+        TokenMap { cell_x: s.cell.0, cell_y: s.cell.1, grid_width: model.width(), grid_height: model.height(), view_radius: s.radius }
+    }
+
+    /// A map whose vocabulary has `1 + 4 · (1 + (r + 1)²)` tokens, for tests of the network alone: a sensor
+    /// at the corner of a grid large enough for every quadrant cell.
+    pub fn with_radius(view_radius: u16) -> TokenMap {
+        let side = 2 * view_radius + 1;
+        TokenMap { cell_x: view_radius, cell_y: view_radius, grid_width: side, grid_height: side, view_radius }
+    }
+
+    /// Number of tokens after the start token.
+    pub fn observation_tokens(&self) -> usize {
+        ACTIONS * symbols_per_view(self.view_radius)
+    }
+
+    /// The token fed after choosing `action` and observing `observation`.
+    ///
+    /// # Panics
+    /// If `observation` is off the grid or outside the view `action` (the model gives it probability zero,
+    /// and a filter refuses it).
+    pub fn token(&self, action: ViewAction, observation: Observation) -> u32 {
+        let pose = SensorPose { cell_x: self.cell_x, cell_y: self.cell_y, grid_width: self.grid_width, grid_height: self.grid_height, cell_size_mm: 1, heading_mrad: 0 };
+        match class_entry(&pose, self.view_radius, action, observation) {
+            Ok(e) => 1 + e as u32,
+            Err(e) => panic!("observation {} with view {action} of the sensor at ({}, {}): {e:?}", observation.0, self.cell_x, self.cell_y),
+        }
+    }
+}
+
 /// Sizes of an LSTM policy.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub struct LstmShape {
-    /// Observation alphabet size of the scenario (`width · height + 1`).
-    pub observations: usize,
+    /// The sensor's tokens.
+    pub tokens: TokenMap,
     /// Embedding width.
     pub embedding: usize,
     /// Hidden (and cell) width.
@@ -70,7 +124,7 @@ struct Offsets {
 impl LstmShape {
     /// Number of distinct tokens.
     pub fn vocabulary(&self) -> usize {
-        1 + ACTIONS * self.observations
+        1 + self.tokens.observation_tokens()
     }
 
     fn offsets(&self) -> Offsets {
@@ -103,11 +157,6 @@ impl LstmShape {
             ("head.bias", vec![ACTIONS], o.b_out..o.total),
         ]
     }
-}
-
-/// The token fed after choosing `action` and observing `observation`.
-pub fn token(action: ViewAction, observation: Observation, observations: usize) -> u32 {
-    1 + (action.index() * observations) as u32 + observation.0 as u32
 }
 
 /// An LSTM sensing policy: a shape and a flat parameter vector.
