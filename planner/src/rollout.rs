@@ -19,6 +19,7 @@ use std::ops::Range;
 
 use rand::Rng;
 use rayon::prelude::*;
+use shared::batch_filter::BatchFilter;
 use shared::filter::{ForwardFilter, SensorObservation};
 use shared::model::Model;
 use shared::world::{sample_robot, stream, Objective, Outcome, Stream};
@@ -308,57 +309,111 @@ impl Rollout {
     }
 }
 
-/// Filters pool episode `e` with the pooled sensors plus `extra`
-/// (sensor position and its record, in which `e` is batch episode `b`).
-#[allow(clippy::too_many_arguments)]
-pub fn score(
-    model: &Model,
+/// Most episodes one pass of the batched filter serves: enough to fill the vector units many times over,
+/// few enough that its beliefs stay small beside the pool (`states · lanes · 16` bytes).
+pub const FILTER_LANES: usize = 64;
+
+/// Scores pool episodes: filters each with the pooled sensors' records and `extra` ones, and gives its
+/// outcome (and, when asked, the objective before each step).
+///
+/// The type objective goes through [`BatchFilter`], up to [`FILTER_LANES`] episodes per pass; the
+/// trajectory objective through one [`ForwardFilter`] per episode. Both give every episode exactly the
+/// numbers a single filter gives it alone.
+pub struct Scorer<'m> {
+    model: &'m Model,
     objective: Objective,
-    pool: &Pool,
-    e: usize,
-    extra: &[(usize, &Record)],
-    b: usize,
-    filter: &mut ForwardFilter<'_>,
-    step: &mut Vec<SensorObservation>,
-) -> Outcome {
-    score_tracking(model, objective, pool, e, extra, b, filter, step, None)
+    single: ForwardFilter<'m>,
+    batch: Option<BatchFilter<'m>>,
+    step: Vec<SensorObservation>,
+    lane_step: Vec<(usize, SensorObservation)>,
+    entropies: Vec<f64>,
+    map_types: Vec<usize>,
 }
 
-/// [`score`], also pushing onto `before` the objective of the filter before
-/// each step's observations: `0` before step 0 (any constant serves: it is
-/// a baseline, and the batch term cancels it), then after steps `0..t−1`.
-#[allow(clippy::too_many_arguments)]
-pub fn score_tracking(
-    model: &Model,
-    objective: Objective,
-    pool: &Pool,
-    e: usize,
-    extra: &[(usize, &Record)],
-    b: usize,
-    filter: &mut ForwardFilter<'_>,
-    step: &mut Vec<SensorObservation>,
-    mut before: Option<&mut Vec<f64>>,
-) -> Outcome {
-    filter.reset();
-    for t in 0..model.horizon() {
-        if let Some(before) = before.as_deref_mut() {
-            before.push(if t == 0 { 0.0 } else { objective.entropy_bits(filter) });
-        }
-        step.clear();
-        let (actions, observations) = pool.record(e, t);
-        for ((&sensor, &action), &observation) in pool.sensors.iter().zip(actions).zip(observations) {
-            step.push(SensorObservation { sensor, action, observation });
-        }
-        for &(sensor, r) in extra {
-            let i = t * r.batch + b;
-            step.push(SensorObservation { sensor, action: r.actions[i], observation: r.observations[i] });
-        }
-        filter.step(step).expect("sampled observations are possible under the model");
+impl<'m> Scorer<'m> {
+    /// A scorer of `objective` on `model`.
+    pub fn new(model: &'m Model, objective: Objective) -> Self {
+        Scorer { model, objective, single: objective.filter(model), batch: None, step: Vec::new(), lane_step: Vec::new(), entropies: Vec::new(), map_types: Vec::new() }
     }
-    Outcome {
-        entropy_bits: objective.entropy_bits(filter),
-        true_type: model.state_type(pool.state(e, 0)),
-        map_type: filter.map_type(),
+
+    /// Outcomes of pool episodes `first..first + m`, which `extra`'s records (sensor position, record)
+    /// hold as their batch episodes `0..m`. With `before`, also pushes, episode after episode, the
+    /// objective of the filter before each step's observations: `0` before step 0 (any constant serves:
+    /// it is a baseline, and the batch term cancels it), then after steps `0..t−1`.
+    ///
+    /// # Panics
+    /// If a pooled or extra observation is impossible under the model (they are sampled from it).
+    pub fn score(&mut self, pool: &Pool, first: usize, m: usize, extra: &[(usize, &Record)], mut before: Option<&mut Vec<f64>>) -> Vec<Outcome> {
+        if self.objective == Objective::Trajectory {
+            return (0..m).map(|b| self.score_one(pool, first + b, extra, b, before.as_deref_mut())).collect();
+        }
+        let (model, horizon) = (self.model, self.model.horizon());
+        let lanes = m.div_ceil(m.div_ceil(FILTER_LANES).max(1)).max(1);
+        if self.batch.as_ref().is_none_or(|f| f.lanes() != lanes) {
+            self.batch = Some(BatchFilter::new(model, lanes));
+        }
+        let filter = self.batch.as_mut().expect("made above");
+        let mut outcomes = Vec::with_capacity(m);
+        let base = before.as_ref().map_or(0, |b| b.len());
+        if let Some(before) = before.as_deref_mut() {
+            before.resize(base + m * horizon, 0.0);
+        }
+        for start in (0..m).step_by(lanes) {
+            let count = lanes.min(m - start);
+            filter.reset();
+            for t in 0..horizon {
+                if t > 0 {
+                    if let Some(before) = before.as_deref_mut() {
+                        filter.type_entropies_bits(&mut self.entropies);
+                        for (k, &h) in self.entropies[..count].iter().enumerate() {
+                            before[base + (start + k) * horizon + t] = h;
+                        }
+                    }
+                }
+                self.lane_step.clear();
+                for k in 0..count {
+                    let (e, b) = (first + start + k, start + k);
+                    let (actions, observations) = pool.record(e, t);
+                    for ((&sensor, &action), &observation) in pool.sensors.iter().zip(actions).zip(observations) {
+                        self.lane_step.push((k, SensorObservation { sensor, action, observation }));
+                    }
+                    for &(sensor, r) in extra {
+                        let i = t * r.batch + b;
+                        self.lane_step.push((k, SensorObservation { sensor, action: r.actions[i], observation: r.observations[i] }));
+                    }
+                }
+                filter.step(&self.lane_step).unwrap_or_else(|(k, e)| panic!("episode {}: sampled observations impossible under the model: {e}", first + start + k));
+            }
+            filter.type_entropies_bits(&mut self.entropies);
+            filter.map_types(&mut self.map_types);
+            for k in 0..count {
+                let e = first + start + k;
+                outcomes.push(Outcome { entropy_bits: self.entropies[k], true_type: model.state_type(pool.state(e, 0)), map_type: self.map_types[k] });
+            }
+        }
+        outcomes
+    }
+
+    /// Pool episode `e` alone, batch episode `b` of `extra`'s records.
+    fn score_one(&mut self, pool: &Pool, e: usize, extra: &[(usize, &Record)], b: usize, mut before: Option<&mut Vec<f64>>) -> Outcome {
+        let (model, objective, filter, step) = (self.model, self.objective, &mut self.single, &mut self.step);
+        filter.reset();
+        for t in 0..model.horizon() {
+            if let Some(before) = before.as_deref_mut() {
+                before.push(if t == 0 { 0.0 } else { objective.entropy_bits(filter) });
+            }
+            step.clear();
+            let (actions, observations) = pool.record(e, t);
+            for ((&sensor, &action), &observation) in pool.sensors.iter().zip(actions).zip(observations) {
+                step.push(SensorObservation { sensor, action, observation });
+            }
+            for &(sensor, r) in extra {
+                let i = t * r.batch + b;
+                step.push(SensorObservation { sensor, action: r.actions[i], observation: r.observations[i] });
+            }
+            filter.step(step).expect("sampled observations are possible under the model");
+        }
+        Outcome { entropy_bits: objective.entropy_bits(filter), true_type: model.state_type(pool.state(e, 0)), map_type: filter.map_type() }
     }
 }
 
@@ -379,9 +434,7 @@ pub fn evaluate_on_pool(model: &Model, objective: Objective, pool: &Pool, extra:
                 })
                 .collect();
             let with: Vec<(usize, &Record)> = extra.iter().map(|e| e.0).zip(rollouts.iter().map(|r| &r.record)).collect();
-            let mut filter = objective.filter(model);
-            let mut step = Vec::new();
-            (0..len).map(|b| score(model, objective, pool, start + b, &with, b, &mut filter, &mut step)).collect()
+            Scorer::new(model, objective).score(pool, start, len, &with, None)
         })
         .collect();
     chunks.into_iter().flatten().collect()

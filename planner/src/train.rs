@@ -15,7 +15,6 @@
 use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
-use shared::filter::{ForwardFilter, SensorObservation};
 use shared::model::Model;
 use shared::world::{derive_seed, stream, Objective, SeedPurpose};
 
@@ -23,7 +22,7 @@ use crate::learner::{Learner, NativeLearner};
 use crate::lstm::{Lstm, LstmShape, TokenMap};
 use crate::myopic::Myopic;
 use crate::policy::SensingPolicy;
-use crate::rollout::{score_tracking, teach, Pool, Record};
+use crate::rollout::{teach, Pool, Record, Scorer};
 
 /// Which gradient estimator to use.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -221,19 +220,18 @@ pub fn estimated_gradient(model: &Model, pool: &Pool, sensor: usize, config: &Tr
     let m = config.samples;
     let mut learner = NativeLearner::new(lstm.clone(), config.learning_rate);
     learner.act(model, sensor, pool.seed(), pool.episode_index(first)..pool.episode_index(first + m), &|b, t| pool.state(first + b, t));
-    let (mut filter, mut step, mut before) = (config.objective.filter(model), Vec::new(), Vec::new());
-    let h = score_batch(model, config.estimator, config.objective, pool, first, m, &[(sensor, learner.record())], &mut filter, &mut step, &mut before);
+    let (mut scorer, mut before) = (Scorer::new(model, config.objective), Vec::new());
+    let h = score_batch(config.estimator, pool, first, m, &[(sensor, learner.record())], &mut scorer, &mut before);
     learner.gradient(&weights(config.estimator, &h, &before, model.horizon())).to_vec()
 }
 
 /// Scores batch episodes `first..first + m` of `pool` with `extra` beside the
 /// pooled sensors: the final objectives, and the objectives before each step
 /// when `estimator` needs them.
-#[allow(clippy::too_many_arguments)]
-fn score_batch(model: &Model, estimator: Estimator, objective: Objective, pool: &Pool, first: usize, m: usize, extra: &[(usize, &Record)], filter: &mut ForwardFilter<'_>, step: &mut Vec<SensorObservation>, before: &mut Vec<f64>) -> Vec<f64> {
+fn score_batch(estimator: Estimator, pool: &Pool, first: usize, m: usize, extra: &[(usize, &Record)], scorer: &mut Scorer<'_>, before: &mut Vec<f64>) -> Vec<f64> {
     before.clear();
     let track = estimator == Estimator::Stepwise;
-    (0..m).map(|b| score_tracking(model, objective, pool, first + b, extra, b, filter, step, track.then_some(&mut *before)).entropy_bits).collect()
+    scorer.score(pool, first, m, extra, track.then_some(before)).iter().map(|o| o.entropy_bits).collect()
 }
 
 /// The initial network of `sensor` for a training seeded by `init_seed`.
@@ -294,8 +292,7 @@ pub struct CandidateTrainer<'a> {
     sensor: usize,
     config: TrainConfig,
     learner: Box<dyn Learner + Send>,
-    filter: ForwardFilter<'a>,
-    step: Vec<SensorObservation>,
+    scorer: Scorer<'a>,
     before: Vec<f64>,
 }
 
@@ -314,7 +311,7 @@ impl<'a> CandidateTrainer<'a> {
     /// As [`learner`].
     pub fn from_network(model: &'a Model, pool: &'a Pool, sensor: usize, config: &TrainConfig, lstm: Lstm) -> Self {
         let learner = learner(lstm, config);
-        CandidateTrainer { model, pool, sensor, config: *config, learner, filter: config.objective.filter(model), step: Vec::new(), before: Vec::new() }
+        CandidateTrainer { model, pool, sensor, config: *config, learner, scorer: Scorer::new(model, config.objective), before: Vec::new() }
     }
 
     /// Iteration `it`: samples pool episodes `it·M … (it+1)·M − 1` with the
@@ -329,7 +326,7 @@ impl<'a> CandidateTrainer<'a> {
         assert!(pool.len() >= first + m, "pool of {} episodes has no iteration {it} of {m}", pool.len());
         self.learner.act(model, self.sensor, pool.seed(), pool.episode_index(first)..pool.episode_index(first + m), &|b, t| pool.state(first + b, t));
         let record = self.learner.record();
-        let h = score_batch(model, self.config.estimator, self.config.objective, pool, first, m, &[(self.sensor, record)], &mut self.filter, &mut self.step, &mut self.before);
+        let h = score_batch(self.config.estimator, pool, first, m, &[(self.sensor, record)], &mut self.scorer, &mut self.before);
         self.learner.descend(&weights(self.config.estimator, &h, &self.before, model.horizon()));
         h.iter().sum::<f64>() / m as f64
     }
@@ -383,7 +380,7 @@ pub fn train_independent(model: &Model, robot: &Pool, sensors: &[usize], config:
     let m = config.samples;
     assert!(robot.len() >= config.iterations * m && robot.sensors().is_empty());
     let mut learners: Vec<Box<dyn Learner + Send>> = sensors.iter().map(|&s| learner(starting_network(model, config, s, init_seed), config)).collect();
-    let (mut filter, mut step, mut before) = (config.objective.filter(model), Vec::new(), Vec::new());
+    let (mut scorer, mut before) = (Scorer::new(model, config.objective), Vec::new());
     let mut curve = Vec::with_capacity(config.iterations);
     let mut times = Vec::with_capacity(config.iterations);
     for it in 0..config.iterations {
@@ -394,7 +391,7 @@ pub fn train_independent(model: &Model, robot: &Pool, sensors: &[usize], config:
             l.act(model, s, robot.seed(), episodes.clone(), &|b, t| robot.state(first + b, t));
         }
         let with: Vec<(usize, &Record)> = sensors.iter().copied().zip(learners.iter().map(|l| l.record())).collect();
-        let h = score_batch(model, config.estimator, config.objective, robot, first, m, &with, &mut filter, &mut step, &mut before);
+        let h = score_batch(config.estimator, robot, first, m, &with, &mut scorer, &mut before);
         curve.push(h.iter().sum::<f64>() / m as f64);
         let w = weights(config.estimator, &h, &before, model.horizon());
         for l in &mut learners {

@@ -5,7 +5,7 @@
 
 use planner::lstm::{BackwardWork, ACTIONS};
 use planner::torch_lstm::TorchLstm;
-use planner::rollout::{score, Pool, Rollout};
+use planner::rollout::{Pool, Rollout, Scorer};
 use planner::train::{initial_network, Estimator, TrainConfig};
 use shared::model::Model;
 use shared::scenario::builtin;
@@ -29,8 +29,7 @@ fn log_probabilities_and_gradients_agree() {
     let mut rollout = Rollout::default();
     rollout.run(&model, &lstm, sensor, pool.seed(), 0..m as u64, |b, t| pool.state(b, t));
     // The paper's weights H(Z|y)/M for this batch.
-    let (mut filter, mut step) = (Objective::Type.filter(&model), Vec::new());
-    let h: Vec<f64> = (0..m).map(|b| score(&model, Objective::Type, &pool, b, &[(sensor, &rollout.record)], b, &mut filter, &mut step).entropy_bits).collect();
+    let h: Vec<f64> = Scorer::new(&model, Objective::Type).score(&pool, 0, m, &[(sensor, &rollout.record)], None).iter().map(|o| o.entropy_bits).collect();
     let weights: Vec<f32> = h.iter().map(|x| (x / m as f64) as f32).collect();
 
     let record = &rollout.record;

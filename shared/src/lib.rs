@@ -31,6 +31,8 @@ pub use action::{ParseViewActionError, ViewAction};
 pub use observation::Observation;
 
 #[cfg(feature = "std")]
+pub mod batch_filter;
+#[cfg(feature = "std")]
 pub mod entropy;
 #[cfg(feature = "std")]
 pub mod filter;

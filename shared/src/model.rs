@@ -35,6 +35,10 @@ pub struct Model {
     row_start: Vec<u32>,
     successor: Vec<u32>,
     probability: Vec<f64>,
+    /// The transposed chain: per state, its predecessors in ascending order and their probabilities.
+    predecessor_start: Vec<u32>,
+    predecessor: Vec<u32>,
+    predecessor_probability: Vec<f64>,
     sensors: Vec<SensorModel>,
     fingerprint: u64,
 }
@@ -209,6 +213,24 @@ impl Model {
             }
         }
 
+        let state_count = row_start.len() - 1;
+        let mut into: Vec<Vec<(u32, f64)>> = vec![Vec::new(); state_count];
+        for s in 0..state_count {
+            for k in row_start[s] as usize..row_start[s + 1] as usize {
+                into[successor[k] as usize].push((s as u32, probability[k]));
+            }
+        }
+        let mut predecessor_start = Vec::with_capacity(state_count + 1);
+        let (mut predecessor, mut predecessor_probability) = (Vec::with_capacity(successor.len()), Vec::with_capacity(successor.len()));
+        predecessor_start.push(0);
+        for list in into {
+            for (s, p) in list {
+                predecessor.push(s);
+                predecessor_probability.push(p);
+            }
+            predecessor_start.push(predecessor.len() as u32);
+        }
+
         let starts = scenario.start_cells();
         let start_total: f64 = starts.iter().map(|s| s.1).sum();
         let mut initial = vec![0.0; types.len() * nf];
@@ -285,6 +307,9 @@ impl Model {
             row_start,
             successor,
             probability,
+            predecessor_start,
+            predecessor,
+            predecessor_probability,
             sensors,
             fingerprint: scenario.fingerprint(),
         })
@@ -357,6 +382,12 @@ impl Model {
     pub fn transitions(&self, s: usize) -> (&[u32], &[f64]) {
         let (a, b) = (self.row_start[s] as usize, self.row_start[s + 1] as usize);
         (&self.successor[a..b], &self.probability[a..b])
+    }
+    /// Predecessors of state `t` in ascending order, and the probability of each moving to `t`: the
+    /// chain of [`transitions`](Self::transitions) transposed.
+    pub fn predecessors(&self, t: usize) -> (&[u32], &[f64]) {
+        let (a, b) = (self.predecessor_start[t] as usize, self.predecessor_start[t + 1] as usize);
+        (&self.predecessor[a..b], &self.predecessor_probability[a..b])
     }
     /// Number of non-zero transition probabilities.
     pub fn transition_count(&self) -> usize {
@@ -450,35 +481,71 @@ impl Model {
     /// # Errors
     /// As [`apply_emission`](Self::apply_emission).
     pub fn apply_emission_in_view(&self, sensor: usize, action: ViewAction, o: Observation, alpha: &mut [f64]) -> Result<f64, OutsideView> {
+        self.apply_emission_in_view_lane(sensor, action, o, alpha, 1, 0)
+    }
+
+    /// [`apply_emission_in_view`](Self::apply_emission_in_view) for lane `lane` of beliefs stored
+    /// state-major over `lanes` lanes (`alpha[s · lanes + lane]`), as a batched filter keeps many
+    /// episodes: the same operations on the same numbers, lane by lane. A sensor without false alarms
+    /// that detects something zeroes every state of the lane but the detected cell's.
+    ///
+    /// # Errors
+    /// As [`apply_emission`](Self::apply_emission).
+    ///
+    /// # Panics
+    /// If `alpha` does not hold `state_count() · lanes` values or `lane ≥ lanes`.
+    pub fn apply_emission_in_view_lane(&self, sensor: usize, action: ViewAction, o: Observation, alpha: &mut [f64], lanes: usize, lane: usize) -> Result<f64, OutsideView> {
+        assert!(lane < lanes && alpha.len() == self.state_count() * lanes, "{} beliefs of {} lanes for {} states", alpha.len(), lanes, self.state_count());
         let sm = &self.sensors[sensor];
         let view = &sm.views[action.index()];
         let nf = self.free_cells.len();
+        let at = |z: usize, f: usize| (z * nf + f) * lanes + lane;
+        let outside_view = OutsideView { sensor_id: sm.id, action, observation: o };
         let outside = 1.0 - sm.false_alarm;
         match o.cell() {
             None if outside > 0.0 => {
                 let miss = 1.0 - sm.detection;
-                for block in alpha.chunks_exact_mut(nf) {
+                for z in 0..self.type_count() {
                     for &f in &view.free {
-                        block[f as usize] *= miss;
+                        alpha[at(z, f as usize)] *= miss;
                     }
                 }
                 Ok(outside)
             }
-            Some(c) if sm.false_alarm > 0.0 => {
-                if view.cells.binary_search(&c).is_err() {
-                    return Err(OutsideView { sensor_id: sm.id, action, observation: o });
-                }
-                let fc = self.free_index(c).ok_or(OutsideView { sensor_id: sm.id, action, observation: o })? as u32;
-                let base = sm.false_alarm / view.cells.len() as f64;
-                let (miss, hit) = (1.0 - sm.detection, 1.0 - sm.detection + sm.detection / base);
-                for block in alpha.chunks_exact_mut(nf) {
-                    for &f in &view.free {
-                        block[f as usize] *= if f == fc { hit } else { miss };
+            // Every state has likelihood zero: the dense update's result.
+            None => {
+                for z in 0..self.type_count() {
+                    for (f, l) in view.null_likelihood.iter().enumerate() {
+                        alpha[at(z, f)] *= l;
                     }
                 }
-                Ok(base)
+                Ok(1.0)
             }
-            _ => self.apply_emission(sensor, action, o, alpha).map(|()| 1.0),
+            Some(c) => {
+                if view.cells.binary_search(&c).is_err() {
+                    return Err(outside_view);
+                }
+                let fc = self.free_index(c).ok_or(outside_view)?;
+                if sm.false_alarm > 0.0 {
+                    let base = sm.false_alarm / view.cells.len() as f64;
+                    let (miss, hit) = (1.0 - sm.detection, 1.0 - sm.detection + sm.detection / base);
+                    for z in 0..self.type_count() {
+                        for &f in &view.free {
+                            alpha[at(z, f as usize)] *= if f as usize == fc { hit } else { miss };
+                        }
+                    }
+                    Ok(base)
+                } else {
+                    for z in 0..self.type_count() {
+                        let keep = alpha[at(z, fc)] * sm.detection;
+                        for f in 0..nf {
+                            alpha[at(z, f)] = 0.0;
+                        }
+                        alpha[at(z, fc)] = keep;
+                    }
+                    Ok(1.0)
+                }
+            }
         }
     }
 

@@ -1,0 +1,105 @@
+//! The batched forward filter gives, lane by lane and step by step, exactly the single filter's numbers:
+//! the type posterior, the log-likelihood and the state posterior, bit for bit, on random sensors
+//! (detection 1 included, with and without false alarms, so that detections collapse beliefs) and
+//! observation records sampled from the model; an impossible lane is reported as that lane.
+
+use proptest::prelude::*;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use shared::batch_filter::BatchFilter;
+use shared::filter::{FilterError, ForwardFilter, SensorObservation};
+use shared::model::Model;
+use shared::scenario::builtin;
+use shared::{Observation, ViewAction};
+
+fn record(model: &Model, sensors: &[usize], rng: &mut ChaCha8Rng) -> Vec<Vec<SensorObservation>> {
+    let mut s = model.sample_initial(rng);
+    (0..model.horizon())
+        .map(|t| {
+            if t > 0 {
+                s = model.sample_next(s, rng);
+            }
+            sensors
+                .iter()
+                .map(|&i| {
+                    let action = ViewAction::from_index(rng.random_range(0..4)).unwrap();
+                    SensorObservation { sensor: i, action, observation: model.sample_observation(i, action, s, rng) }
+                })
+                .collect()
+        })
+        .collect()
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(40))]
+    #[test]
+    fn batched_lanes_equal_single_filters_bit_for_bit(
+        scenario in prop::sample::select(vec!["tiny", "paper-stoch-large", "paper-det-small", "paper-stoch-small"]),
+        lanes in 1usize..9,
+        detection in prop::sample::select(vec![0.3, 0.8, 1.0]),
+        false_alarm in prop::sample::select(vec![0.0, 0.0, 0.01, 0.2]),
+        sensors in prop::collection::btree_set(0usize..3, 1..=3),
+        seed in any::<u64>(),
+    ) {
+        let mut s = builtin(scenario).unwrap();
+        for (k, sensor) in s.sensors.iter_mut().enumerate() {
+            sensor.detection = if k % 2 == 0 { detection } else { 0.9 };
+            sensor.false_alarm = if k % 3 == 0 { false_alarm } else { 0.0 };
+        }
+        let model = Model::new(&s).unwrap();
+        let sensors: Vec<usize> = sensors.into_iter().collect();
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let records: Vec<_> = (0..lanes).map(|_| record(&model, &sensors, &mut rng)).collect();
+        let mut singles: Vec<ForwardFilter> = (0..lanes).map(|_| ForwardFilter::new(&model)).collect();
+        let mut batch = BatchFilter::new(&model, lanes);
+        // Twice: the second batch reuses the filter after a reset.
+        for _ in 0..2 {
+            batch.reset();
+            singles.iter_mut().for_each(|f| f.reset());
+            for t in 0..model.horizon() {
+                let step: Vec<(usize, SensorObservation)> = (0..lanes).flat_map(|e| records[e][t].iter().map(move |&o| (e, o))).collect();
+                batch.step(&step).unwrap();
+                for (e, f) in singles.iter_mut().enumerate() {
+                    f.step(&records[e][t]).unwrap();
+                }
+                let types = model.type_count();
+                let posteriors = batch.type_posteriors().to_vec();
+                for (e, f) in singles.iter_mut().enumerate() {
+                    let single: Vec<u64> = f.type_posterior().iter().map(|p| p.to_bits()).collect();
+                    let batched: Vec<u64> = posteriors[e * types..(e + 1) * types].iter().map(|p| p.to_bits()).collect();
+                    prop_assert_eq!(single, batched, "lane {} step {}", e, t);
+                    prop_assert_eq!(f.log2_likelihood().to_bits(), batch.log2_likelihoods()[e].to_bits(), "lane {} step {}", e, t);
+                }
+                let e = t % lanes;
+                let single: Vec<u64> = singles[e].state_posterior().iter().map(|p| p.to_bits()).collect();
+                let batched: Vec<u64> = batch.state_posterior(e).iter().map(|p| p.to_bits()).collect();
+                prop_assert_eq!(single, batched, "state posterior, lane {} step {}", e, t);
+            }
+            let mut h = Vec::new();
+            batch.type_entropies_bits(&mut h);
+            for (e, f) in singles.iter_mut().enumerate() {
+                prop_assert_eq!(h[e].to_bits(), f.type_entropy_bits().to_bits());
+            }
+        }
+    }
+}
+
+#[test]
+fn an_impossible_lane_is_named() {
+    let model = Model::new(&builtin("paper-det-small").unwrap()).unwrap();
+    let mut batch = BatchFilter::new(&model, 3);
+    // Lane 1 reports a detection in a cell of its view that no start cell can reach at step 0.
+    let sensor = (0..model.sensors().len()).find(|&i| model.sensors()[i].false_alarm == 0.0).unwrap();
+    let (action, cell) = ViewAction::ALL
+        .into_iter()
+        .flat_map(|a| model.sensors()[sensor].view_cells(a).iter().map(move |&c| (a, c)))
+        .find(|&(_, c)| {
+            let f = model.free_index(c).unwrap();
+            (0..model.type_count()).all(|z| model.initial()[z * model.free_cell_count() + f] == 0.0)
+        })
+        .unwrap();
+    let seen = SensorObservation { sensor, action, observation: Observation(cell + 1) };
+    let nothing = SensorObservation { sensor, action, observation: Observation::NULL };
+    let e = batch.step(&[(0, nothing), (1, seen), (2, nothing)]).unwrap_err();
+    assert_eq!(e, (1, FilterError::Impossible { step: 0 }));
+}
