@@ -309,8 +309,10 @@ impl Rollout {
     }
 }
 
-/// Most episodes one pass of the batched filter serves: enough to fill the vector units many times over,
-/// few enough that its beliefs stay small beside the pool (`states · lanes · 16` bytes).
+/// Most episodes one pass of the batched filter serves: enough to spread the cost of each state's
+/// bookkeeping over many lanes, few enough that its beliefs stay small beside the pool
+/// (`states · lanes · 16` bytes). Measured at 100×100, T 80, M 100: 16 lanes 135 ms per iteration, 32
+/// 120, 64 (two passes of 52 and 48) 102, 128 (one pass of 100) 122.
 pub const FILTER_LANES: usize = 64;
 
 /// Scores pool episodes: filters each with the pooled sensors' records and `extra` ones, and gives its
@@ -348,7 +350,8 @@ impl<'m> Scorer<'m> {
             return (0..m).map(|b| self.score_one(pool, first + b, extra, b, before.as_deref_mut())).collect();
         }
         let (model, horizon) = (self.model, self.model.horizon());
-        let lanes = m.div_ceil(m.div_ceil(FILTER_LANES).max(1)).max(1);
+        // As few passes as FILTER_LANES allows, their lanes evened out and rounded up to whole vectors.
+        let lanes = m.div_ceil(m.div_ceil(FILTER_LANES).max(1)).max(1).next_multiple_of(4).min(FILTER_LANES);
         if self.batch.as_ref().is_none_or(|f| f.lanes() != lanes) {
             self.batch = Some(BatchFilter::new(model, lanes));
         }
@@ -421,7 +424,7 @@ impl<'m> Scorer<'m> {
 pub fn evaluate_on_pool(model: &Model, objective: Objective, pool: &Pool, extra: &[(usize, &Lstm)]) -> Vec<Outcome> {
     let chunks: Vec<Vec<Outcome>> = (0..pool.len().div_ceil(CHUNK))
         .into_par_iter()
-        .map(|c| {
+        .map_init(|| Scorer::new(model, objective), |scorer, c| {
             let start = c * CHUNK;
             let len = CHUNK.min(pool.len() - start);
             let episodes = pool.episode_index(start)..pool.episode_index(start + len);
@@ -434,7 +437,7 @@ pub fn evaluate_on_pool(model: &Model, objective: Objective, pool: &Pool, extra:
                 })
                 .collect();
             let with: Vec<(usize, &Record)> = extra.iter().map(|e| e.0).zip(rollouts.iter().map(|r| &r.record)).collect();
-            Scorer::new(model, objective).score(pool, start, len, &with, None)
+            scorer.score(pool, start, len, &with, None)
         })
         .collect();
     chunks.into_iter().flatten().collect()

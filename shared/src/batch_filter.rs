@@ -40,9 +40,9 @@ use crate::model::Model;
 pub struct BatchFilter<'m> {
     model: &'m Model,
     lanes: usize,
-    /// `P(s_t | y_{0:t})` of lane `e` at `s · lanes + e`; every row outside `support` is zero.
+    /// `P(s_t | y_{0:t})` of lane `e` at `s · lanes + e` for the states in `support`; the rows of other
+    /// states are stale and never read.
     alpha: Vec<f64>,
-    /// Zero everywhere between steps.
     scratch: Vec<f64>,
     /// Every state with mass in some lane has its bit set (a set bit may still have none).
     support: StateSet,
@@ -54,6 +54,8 @@ pub struct BatchFilter<'m> {
     totals: Vec<f64>,
     /// `P(Z = z | y)` of lane `e` at `e · types + z`.
     type_posterior: Vec<f64>,
+    /// The same sums, type-major (lane `e` of type `z` at `z · lanes + e`), made by each step.
+    type_lanes: Vec<f64>,
     steps: usize,
 }
 
@@ -79,6 +81,7 @@ impl<'m> BatchFilter<'m> {
             log2_likelihood: vec![0.0; lanes],
             totals: vec![0.0; lanes],
             type_posterior: vec![0.0; lanes * model.type_count()],
+            type_lanes: vec![0.0; lanes * model.type_count()],
             steps: 0,
         }
     }
@@ -107,12 +110,31 @@ impl<'m> BatchFilter<'m> {
     /// The first lane whose observations are outside a view or impossible, with the single filter's error;
     /// the filter is then in an unspecified state until [`reset`](Self::reset).
     pub fn step(&mut self, observations: &[(usize, SensorObservation)]) -> Result<(), (usize, FilterError)> {
+        // The lane loops dominate; compile them a second time for AVX2 and pick at run time. Without FMA
+        // contraction both versions round identically.
+        #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2, checked just above.
+            return unsafe { self.step_avx2(observations) };
+        }
+        self.step_portable(observations)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn step_avx2(&mut self, observations: &[(usize, SensorObservation)]) -> Result<(), (usize, FilterError)> {
+        self.step_portable(observations)
+    }
+
+    #[inline(always)]
+    fn step_portable(&mut self, observations: &[(usize, SensorObservation)]) -> Result<(), (usize, FilterError)> {
         let (step, lanes) = (self.steps, self.lanes);
         if step == 0 {
             let (alpha, initial) = (&mut self.alpha, self.model.initial());
-            self.support.for_each(|s| alpha[s * lanes..(s + 1) * lanes].fill(0.0));
             self.support.clone_from(&self.initial_support);
-            self.support.for_each(|s| alpha[s * lanes..(s + 1) * lanes].fill(initial[s]));
+            for s in self.support.iter() {
+                alpha[s * lanes..(s + 1) * lanes].fill(initial[s]);
+            }
         } else {
             self.predict();
         }
@@ -130,17 +152,25 @@ impl<'m> BatchFilter<'m> {
             }
         }
         // Per lane in ascending state order, as the single filter sums; rows every lane zeroed leave.
+        // (Plain loops, not closures, in these hot paths: a closure is not compiled for AVX2 with its caller.)
         let (alpha, totals) = (&self.alpha, &mut self.totals);
         totals.fill(0.0);
-        self.support.retain(|s| {
-            let row = &alpha[s * lanes..(s + 1) * lanes];
-            let mut any = false;
-            for (t, &a) in totals.iter_mut().zip(row) {
-                *t += a;
-                any |= a != 0.0;
+        for (i, word) in self.support.words.iter_mut().enumerate() {
+            let mut bits = *word;
+            while bits != 0 {
+                let b = bits.trailing_zeros();
+                let s = i * 64 + b as usize;
+                let mut any = false;
+                for (t, &a) in totals.iter_mut().zip(&alpha[s * lanes..(s + 1) * lanes]) {
+                    *t += a;
+                    any |= a != 0.0;
+                }
+                if !any {
+                    *word &= !(1u64 << b);
+                }
+                bits &= bits - 1;
             }
-            any
-        });
+        }
         if let Some(lane) = totals.iter().position(|&t| t.is_nan() || t <= 0.0) {
             return Err((lane, FilterError::Impossible { step }));
         }
@@ -148,38 +178,57 @@ impl<'m> BatchFilter<'m> {
             *l += t.log2() + shared;
             *t = 1.0 / *t;
         }
-        let (alpha, inverse) = (&mut self.alpha, &self.totals);
-        self.support.for_each(|s| {
-            for (a, &inv) in alpha[s * lanes..(s + 1) * lanes].iter_mut().zip(inverse) {
+        // The type posterior is summed in the same pass, per lane in ascending state order (each type's
+        // states are one contiguous block), as the single filter sums it.
+        let (alpha, inverse, sums) = (&mut self.alpha, &self.totals, &mut self.type_lanes);
+        let nf = self.model.free_cell_count();
+        sums.fill(0.0);
+        for s in self.support.iter() {
+            let z = s / nf;
+            for ((a, &inv), t) in alpha[s * lanes..(s + 1) * lanes].iter_mut().zip(inverse).zip(&mut sums[z * lanes..(z + 1) * lanes]) {
                 *a *= inv;
+                *t += *a;
             }
-        });
+        }
         self.steps += 1;
         Ok(())
     }
 
+    #[inline(always)]
     fn predict(&mut self) {
         let (model, lanes) = (self.model, self.lanes);
         let mut next = std::mem::replace(&mut self.next_support, StateSet::new(0));
         next.clear();
-        self.support.for_each(|s| {
+        for s in self.support.iter() {
             for &t in model.transitions(s).0 {
                 next.insert(t as usize);
             }
-        });
-        let (alpha, scratch) = (&self.alpha, &mut self.scratch);
-        next.for_each(|t| {
+        }
+        // A predecessor outside the support has no mass and is skipped (the single filter adds nothing for
+        // it either); the first term is stored, not added to zero, which rounds the same.
+        let (alpha, scratch, support) = (&self.alpha, &mut self.scratch, &self.support);
+        for t in next.iter() {
             let out = &mut scratch[t * lanes..(t + 1) * lanes];
             let (from, p) = model.predecessors(t);
+            let mut first = true;
             for (&s, &p) in from.iter().zip(p) {
+                if !support.contains(s as usize) {
+                    continue;
+                }
                 let row = &alpha[s as usize * lanes..(s as usize + 1) * lanes];
-                for (o, &a) in out.iter_mut().zip(row) {
-                    *o += a * p;
+                if first {
+                    for (o, &a) in out.iter_mut().zip(row) {
+                        *o = a * p;
+                    }
+                    first = false;
+                } else {
+                    for (o, &a) in out.iter_mut().zip(row) {
+                        *o += a * p;
+                    }
                 }
             }
-        });
-        let alpha = &mut self.alpha;
-        self.support.for_each(|s| alpha[s * lanes..(s + 1) * lanes].fill(0.0));
+            debug_assert!(!first, "every state of the next support has a predecessor in the support");
+        }
         self.next_support = std::mem::replace(&mut self.support, next);
         std::mem::swap(&mut self.alpha, &mut self.scratch);
     }
@@ -191,16 +240,13 @@ impl<'m> BatchFilter<'m> {
             for lane in self.type_posterior.chunks_exact_mut(types) {
                 lane.copy_from_slice(self.model.priors());
             }
-        } else {
-            let (lanes, nf) = (self.lanes, self.model.free_cell_count());
-            let (alpha, posterior) = (&self.alpha, &mut self.type_posterior);
-            posterior.fill(0.0);
-            self.support.for_each(|s| {
-                let z = s / nf;
-                for (e, &a) in alpha[s * lanes..(s + 1) * lanes].iter().enumerate() {
-                    posterior[e * types + z] += a;
-                }
-            });
+            return &self.type_posterior;
+        }
+        let lanes = self.lanes;
+        for (e, lane) in self.type_posterior.chunks_exact_mut(types).enumerate() {
+            for (z, p) in lane.iter_mut().enumerate() {
+                *p = self.type_lanes[z * lanes + e];
+            }
         }
         &self.type_posterior
     }
@@ -226,7 +272,11 @@ impl<'m> BatchFilter<'m> {
 
     /// Lane `lane`'s `P(s_t | y_{0:t})` over states, after the last step.
     pub fn state_posterior(&self, lane: usize) -> Vec<f64> {
-        self.alpha.iter().skip(lane).step_by(self.lanes).copied().collect()
+        let mut p = vec![0.0; self.model.state_count()];
+        for s in self.support.iter() {
+            p[s] = self.alpha[s * self.lanes + lane];
+        }
+        p
     }
 
     /// Number of states in the support kept (an upper bound on those with mass in some lane).
@@ -250,38 +300,40 @@ impl StateSet {
         self.words.fill(0);
     }
 
-    #[inline]
+    #[inline(always)]
     fn insert(&mut self, s: usize) {
         self.words[s / 64] |= 1 << (s % 64);
+    }
+
+    #[inline(always)]
+    fn contains(&self, s: usize) -> bool {
+        self.words[s / 64] & (1 << (s % 64)) != 0
     }
 
     fn len(&self) -> usize {
         self.words.iter().map(|w| w.count_ones() as usize).sum()
     }
 
-    #[inline]
-    fn for_each(&self, mut f: impl FnMut(usize)) {
-        for (i, &word) in self.words.iter().enumerate() {
-            let mut bits = word;
-            while bits != 0 {
-                f(i * 64 + bits.trailing_zeros() as usize);
-                bits &= bits - 1;
-            }
-        }
+    /// The states in ascending order.
+    #[inline(always)]
+    fn iter(&self) -> impl Iterator<Item = usize> + '_ {
+        self.words.iter().enumerate().flat_map(|(i, &word)| Bits(word).map(move |b| i * 64 + b))
     }
+}
 
-    /// Visits the states in ascending order, keeping those for which `keep` is true.
-    #[inline]
-    fn retain(&mut self, mut keep: impl FnMut(usize) -> bool) {
-        for (i, word) in self.words.iter_mut().enumerate() {
-            let mut bits = *word;
-            while bits != 0 {
-                let b = bits.trailing_zeros();
-                if !keep(i * 64 + b as usize) {
-                    *word &= !(1u64 << b);
-                }
-                bits &= bits - 1;
-            }
+/// The set bits of a word, lowest first.
+struct Bits(u64);
+
+impl Iterator for Bits {
+    type Item = usize;
+
+    #[inline(always)]
+    fn next(&mut self) -> Option<usize> {
+        if self.0 == 0 {
+            return None;
         }
+        let b = self.0.trailing_zeros() as usize;
+        self.0 &= self.0 - 1;
+        Some(b)
     }
 }
