@@ -3,11 +3,10 @@
 
 use anyhow::{bail, Result};
 use rand::Rng;
-use rayon::prelude::*;
 use shared::blob::SensorPose;
 use shared::model::Model;
 use shared::run::RunDir;
-use shared::world::{reading_for, sensor_pose, Evaluation, Objective, Outcome, Stream, Team, World};
+use shared::world::{reading_for, sensor_pose, Evaluation, Objective, Outcome, Stream, Team};
 use shared::{Observation, ViewAction};
 
 /// Estimates the objective with every sensor run by its controller blob
@@ -25,10 +24,7 @@ pub fn evaluate_controllers(model: &Model, blobs: &[(usize, Vec<u8>)], objective
 /// The per-episode outcomes behind [`evaluate_controllers`], in episode order.
 pub fn controller_outcomes(model: &Model, blobs: &[(usize, Vec<u8>)], objective: Objective, samples: usize, seed: u64) -> Result<Vec<Outcome>> {
     let team = ControllerTeam::new(model, blobs)?;
-    (0..samples as u64)
-        .into_par_iter()
-        .map_init(|| (World::new(model, objective), team.clone()), |(world, team), e| world.run(team, seed, e, |_, _| ()))
-        .collect()
+    crate::evaluate::team_outcomes(model, objective, || team.clone(), samples, seed, &crate::progress::Quiet)
 }
 
 /// Distilled controllers as a [`Team`]: each is seeded by the first `u32` of

@@ -3,13 +3,16 @@
 //! `H(Z | Y) = E_y[H(Z | y)]`: each sampled episode's observations go through
 //! the exact forward filter, which gives `H(Z | y)` (or `H(X_e | y)`) exactly;
 //! only the outer expectation is Monte Carlo. Episodes are evaluated in
-//! parallel and reduced in episode order, so the result is bit-identical for
-//! any number of threads.
+//! parallel, up to [`LANES`] of them per pass of the batched filter
+//! ([`World::run_batch`], the same numbers as one episode at a time), and
+//! reduced in episode order, so the result is bit-identical for any number
+//! of threads.
 
 use rayon::prelude::*;
+use shared::batch_filter::{BatchFilter, LANES};
 use shared::filter::FilterError;
 use shared::model::Model;
-use shared::world::{Evaluation, Objective, Outcome, World};
+use shared::world::{Evaluation, Objective, Outcome, Team, World};
 
 use crate::progress::{Progress, Quiet};
 use crate::team::{Participant, PolicyTeam};
@@ -22,19 +25,36 @@ pub fn outcomes(model: &Model, participants: &[Participant<'_>], objective: Obje
 /// [`outcomes`], advancing `progress` by one per episode (one phase of `samples` units).
 pub fn outcomes_reporting(model: &Model, participants: &[Participant<'_>], objective: Objective, samples: usize, seed: u64, progress: &dyn Progress) -> Result<Vec<Outcome>, FilterError> {
     progress.start(samples as u64, &format!("{samples} episodes"));
-    let outcomes = (0..samples as u64)
+    let outcomes = team_outcomes(model, objective, || PolicyTeam::new(participants), samples, seed, progress);
+    progress.finish();
+    outcomes
+}
+
+/// Episodes `0..samples` of `seed` played by teams from `team` (one per worker) and scored, in parallel,
+/// up to [`LANES`] episodes per pass of the batched filter, in episode order; `progress` advances by one
+/// per episode.
+pub fn team_outcomes<T: Team + Send>(model: &Model, objective: Objective, team: impl Fn() -> T + Sync + Send, samples: usize, seed: u64, progress: &dyn Progress) -> Result<Vec<Outcome>, T::Error>
+where
+    T::Error: Send,
+{
+    let passes: Vec<Result<Vec<Outcome>, T::Error>> = (0..samples.div_ceil(LANES))
         .into_par_iter()
         .map_init(
-            || (World::new(model, objective), PolicyTeam::new(participants)),
-            |(world, team), i| {
-                let o = world.run(team, seed, i, |_, _| ());
-                progress.advance(1);
+            || (World::new(model, objective), team(), BatchFilter::new(model, LANES)),
+            |(world, team, filter), c| {
+                let episodes = (c * LANES) as u64..((c + 1) * LANES).min(samples) as u64;
+                let count = episodes.end - episodes.start;
+                let o = world.run_batch(team, seed, episodes, filter);
+                progress.advance(count);
                 o
             },
         )
         .collect();
-    progress.finish();
-    outcomes
+    let mut outcomes = Vec::with_capacity(samples);
+    for pass in passes {
+        outcomes.extend(pass?);
+    }
+    Ok(outcomes)
 }
 
 /// Estimates the objective of `participants` on `samples` episodes of `seed`.

@@ -19,7 +19,7 @@ use std::ops::Range;
 
 use rand::Rng;
 use rayon::prelude::*;
-use shared::batch_filter::BatchFilter;
+use shared::batch_filter::{BatchFilter, LANES};
 use shared::filter::{ForwardFilter, SensorObservation};
 use shared::model::Model;
 use shared::world::{sample_robot, stream, Objective, Outcome, Stream};
@@ -309,16 +309,10 @@ impl Rollout {
     }
 }
 
-/// Most episodes one pass of the batched filter serves: enough to spread the cost of each state's
-/// bookkeeping over many lanes, few enough that its beliefs stay small beside the pool
-/// (`states · lanes · 16` bytes). Measured at 100×100, T 80, M 100: 16 lanes 135 ms per iteration, 32
-/// 120, 64 (two passes of 52 and 48) 102, 128 (one pass of 100) 122.
-pub const FILTER_LANES: usize = 64;
-
 /// Scores pool episodes: filters each with the pooled sensors' records and `extra` ones, and gives its
 /// outcome (and, when asked, the objective before each step).
 ///
-/// The type objective goes through [`BatchFilter`], up to [`FILTER_LANES`] episodes per pass; the
+/// The type objective goes through [`BatchFilter`], up to [`LANES`] episodes per pass; the
 /// trajectory objective through one [`ForwardFilter`] per episode. Both give every episode exactly the
 /// numbers a single filter gives it alone.
 pub struct Scorer<'m> {
@@ -350,8 +344,8 @@ impl<'m> Scorer<'m> {
             return (0..m).map(|b| self.score_one(pool, first + b, extra, b, before.as_deref_mut())).collect();
         }
         let (model, horizon) = (self.model, self.model.horizon());
-        // As few passes as FILTER_LANES allows, their lanes evened out and rounded up to whole vectors.
-        let lanes = m.div_ceil(m.div_ceil(FILTER_LANES).max(1)).max(1).next_multiple_of(4).min(FILTER_LANES);
+        // As few passes as LANES allows, their lanes evened out and rounded up to whole vectors.
+        let lanes = m.div_ceil(m.div_ceil(LANES).max(1)).max(1).next_multiple_of(4).min(LANES);
         if self.batch.as_ref().is_none_or(|f| f.lanes() != lanes) {
             self.batch = Some(BatchFilter::new(model, lanes));
         }

@@ -87,4 +87,25 @@ mod tests {
             assert_eq!(a, world.states());
         }
     }
+
+    /// A batch of episodes scored in passes of the batched filter gets exactly what one episode at a time
+    /// gets, whatever the pass length, with an LSTM, the myopic policy and a stochastic one acting.
+    #[test]
+    fn batched_episodes_score_as_single_ones() {
+        let model = Model::new(&builtin("paper-stoch-large").unwrap()).unwrap();
+        let config = crate::train::TrainConfig { embedding: 8, hidden: 8, ..crate::train::TrainConfig::paper(Objective::Type, crate::train::Estimator::Paper) };
+        let lstm = crate::lstm::FrozenLstm::new(crate::train::initial_network(&model, &config, 5, 3));
+        let (u, m) = (Uniform, crate::myopic::Myopic::new(&model, 4));
+        let team = [Participant { sensor: 4, policy: &m }, Participant { sensor: 5, policy: &lstm }, Participant { sensor: 7, policy: &u }];
+        let mut world = World::new(&model, Objective::Type);
+        let single: Vec<_> = (3..40).map(|e| world.run(&mut PolicyTeam::new(&team), 11, e, |_, _| ()).unwrap()).collect();
+        for lanes in [1, 5, 64] {
+            let mut filter = shared::batch_filter::BatchFilter::new(&model, lanes);
+            let batched = world.run_batch(&mut PolicyTeam::new(&team), 11, 3..40, &mut filter).unwrap();
+            assert_eq!(batched.len(), single.len());
+            for (b, s) in batched.iter().zip(&single) {
+                assert_eq!((b.entropy_bits.to_bits(), b.true_type, b.map_type), (s.entropy_bits.to_bits(), s.true_type, s.map_type), "{lanes} lanes");
+            }
+        }
+    }
 }

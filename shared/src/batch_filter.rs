@@ -35,6 +35,12 @@ use crate::entropy::{argmax, entropy_bits};
 use crate::filter::{FilterError, SensorObservation};
 use crate::model::Model;
 
+/// Most episodes one pass serves where the caller may choose: enough to spread the cost of each
+/// state's bookkeeping over many lanes, few enough that the beliefs stay small
+/// (`states · lanes · 16` bytes). Measured at 100×100, T 80, M 100 (a training iteration): 16 lanes
+/// 135 ms, 32 lanes 120, 64 (passes of 52 and 48) 102, 128 (one pass of 100) 122.
+pub const LANES: usize = 64;
+
 /// Forward filters of `lanes` episodes. Reusable across batches with [`BatchFilter::reset`].
 #[derive(Clone, Debug)]
 pub struct BatchFilter<'m> {

@@ -30,6 +30,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::blob::{reading_for_cell, Reading, SensorPose};
 use crate::entropy::entropy_bits;
+use crate::batch_filter::BatchFilter;
 use crate::filter::{FilterError, ForwardFilter, SensorObservation};
 use crate::model::Model;
 use crate::{Observation, ViewAction};
@@ -376,6 +377,12 @@ pub struct World<'m> {
     model: &'m Model,
     objective: Objective,
     filter: ForwardFilter<'m>,
+    episode: Episode,
+}
+
+/// The buffers of the episode being played.
+#[derive(Default)]
+struct Episode {
     states: Vec<usize>,
     streams: Vec<Stream>,
     views: Vec<Option<ViewAction>>,
@@ -387,23 +394,78 @@ pub struct World<'m> {
 impl<'m> World<'m> {
     /// A world of `model` scored by `objective`.
     pub fn new(model: &'m Model, objective: Objective) -> World<'m> {
-        World {
-            model,
-            objective,
-            filter: objective.filter(model),
-            states: Vec::new(),
-            streams: Vec::new(),
-            views: Vec::new(),
-            observations: Vec::new(),
-            fused: Vec::new(),
-            step: Vec::new(),
-        }
+        World { model, objective, filter: objective.filter(model), episode: Episode::default() }
     }
 
     /// Runs episode `episode` of `seed` with `team`; after every filter step
     /// calls `after_step(t, filter)`.
     pub fn run<T: Team + ?Sized>(&mut self, team: &mut T, seed: u64, episode: u64, mut after_step: impl FnMut(usize, &mut ForwardFilter<'m>)) -> Result<Outcome, T::Error> {
-        let model = self.model;
+        let filter = &mut self.filter;
+        filter.reset();
+        self.episode.play(self.model, team, seed, episode, |t, step| {
+            filter.step(step)?;
+            after_step(t, filter);
+            Ok(())
+        })?;
+        Ok(Outcome { entropy_bits: self.objective.entropy_bits(filter), true_type: self.model.state_type(self.episode.states[0]), map_type: filter.map_type() })
+    }
+
+    /// Runs episodes `episodes` of `seed` with `team`, one after the other exactly as [`run`](Self::run)
+    /// does (the same draws, the same team calls), and scores them together: for the type objective
+    /// through `filter`, [`BatchFilter::lanes`] episodes per pass, which gives each episode the numbers
+    /// [`run`](Self::run) gives it. An observation the model calls impossible is reported after its pass
+    /// has been played, not at its step. The trajectory objective scores each episode as `run` does.
+    pub fn run_batch<T: Team + ?Sized>(&mut self, team: &mut T, seed: u64, episodes: std::ops::Range<u64>, filter: &mut BatchFilter<'m>) -> Result<Vec<Outcome>, T::Error> {
+        if self.objective == Objective::Trajectory {
+            return episodes.map(|e| self.run(team, seed, e, |_, _| ())).collect();
+        }
+        let (model, lanes) = (self.model, filter.lanes());
+        let mut outcomes = Vec::with_capacity((episodes.end - episodes.start) as usize);
+        let (mut steps, mut true_types, mut entropies, mut map_types) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        let mut first = episodes.start;
+        while first < episodes.end {
+            let count = lanes.min((episodes.end - first) as usize);
+            // steps[t]: every lane's fused observations of step t.
+            steps.iter_mut().for_each(|s: &mut Vec<(usize, SensorObservation)>| s.clear());
+            true_types.clear();
+            for lane in 0..count {
+                self.episode.play(model, team, seed, first + lane as u64, |t, step| {
+                    if steps.len() <= t {
+                        steps.resize_with(t + 1, Vec::new);
+                    }
+                    steps[t].extend(step.iter().map(|&o| (lane, o)));
+                    Ok(())
+                })?;
+                true_types.push(model.state_type(self.episode.states[0]));
+            }
+            filter.reset();
+            for step in steps.iter().take(model.horizon()) {
+                filter.step(step).map_err(|(_, e)| T::Error::from(e))?;
+            }
+            filter.type_entropies_bits(&mut entropies);
+            filter.map_types(&mut map_types);
+            outcomes.extend((0..count).map(|k| Outcome { entropy_bits: entropies[k], true_type: true_types[k], map_type: map_types[k] }));
+            first += count as u64;
+        }
+        Ok(outcomes)
+    }
+
+
+    /// The robot's trajectory in the last episode run.
+    pub fn states(&self) -> &[usize] {
+        &self.episode.states
+    }
+
+    /// The model.
+    pub fn model(&self) -> &'m Model {
+        self.model
+    }
+}
+
+impl Episode {
+    /// The one episode loop: plays episode `episode` of `seed` with `team` and hands each step's fused
+    /// observations to `fuse(t, observations)`.
+    fn play<T: Team + ?Sized>(&mut self, model: &Model, team: &mut T, seed: u64, episode: u64, mut fuse: impl FnMut(usize, &[SensorObservation]) -> Result<(), T::Error>) -> Result<(), T::Error> {
         sample_robot(model, seed, episode, &mut self.states);
         let n = team.sensors().len();
         self.streams.clear();
@@ -415,7 +477,6 @@ impl<'m> World<'m> {
         self.fused.clear();
         self.fused.resize(n, false);
         team.begin(episode, &mut self.streams)?;
-        self.filter.reset();
         for t in 0..self.states.len() {
             let s = self.states[t];
             team.act(t, &mut self.streams, &mut self.views)?;
@@ -431,20 +492,9 @@ impl<'m> World<'m> {
                     self.step.push(SensorObservation { sensor: team.sensors()[k], action, observation });
                 }
             }
-            self.filter.step(&self.step)?;
-            after_step(t, &mut self.filter);
+            fuse(t, &self.step)?;
         }
-        Ok(Outcome { entropy_bits: self.objective.entropy_bits(&mut self.filter), true_type: model.state_type(self.states[0]), map_type: self.filter.map_type() })
-    }
-
-    /// The robot's trajectory in the last episode run.
-    pub fn states(&self) -> &[usize] {
-        &self.states
-    }
-
-    /// The model.
-    pub fn model(&self) -> &'m Model {
-        self.model
+        Ok(())
     }
 }
 
