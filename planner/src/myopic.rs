@@ -27,25 +27,40 @@ impl<'m> Myopic<'m> {
         Myopic { model, sensor }
     }
 
-    /// `E_o[H(Z | b·o)]` for view `action`, and the posterior types' entropy
-    /// per observation, from the predicted belief `b`.
-    fn expected_type_entropy(&self, belief: &[f64], action: ViewAction, scratch: &mut Vec<f64>) -> f64 {
+    /// `E_o[H(Z | b·o)]` for view `action`, from the predicted belief `b`.
+    ///
+    /// Each observation's type masses follow from three sums per type over `b`: its total `T_z`, its mass
+    /// in view `V_z` and its mass at the detected cell. With detection `d`, false alarm `q` and `n` cells
+    /// in view, nothing is seen with mass `(1 − q)(T_z − d·V_z)` and a detection at cell `c` with
+    /// `d·b_z(c) + (q / n)(T_z − d·V_z)`, exactly the likelihoods of [`Model::apply_emission`] summed; so
+    /// the cost is `types × |view|` per view instead of a pass over every state per observation.
+    fn expected_type_entropy(&self, belief: &[f64], totals: &[f64], action: ViewAction) -> f64 {
         let (nf, nt) = (self.model.free_cell_count(), self.model.type_count());
-        let cells = self.model.sensors()[self.sensor].view_cells(action);
-        let mut expected = 0.0;
+        let sensor = &self.model.sensors()[self.sensor];
+        let cells = sensor.view_cells(action);
+        let (d, q) = (sensor.detection, sensor.false_alarm);
+        let base = q / cells.len().max(1) as f64;
+        let free: Vec<usize> = cells.iter().map(|&c| self.model.free_index(c).expect("view cells are free")).collect();
+        // Per type: the mass a miss leaves, T_z − d·V_z.
+        let missed: Vec<f64> = (0..nt).map(|z| totals[z] - d * free.iter().map(|&f| belief[z * nf + f]).sum::<f64>()).collect();
         let mut types = vec![0.0; nt];
-        for o in std::iter::once(Observation::NULL).chain(cells.iter().map(|&c| Observation(c + 1))) {
-            scratch.clear();
-            scratch.extend_from_slice(belief);
-            self.model.apply_emission(self.sensor, action, o, scratch).expect("observations of the view's own cells");
-            for (z, t) in types.iter_mut().enumerate() {
-                *t = scratch[z * nf..(z + 1) * nf].iter().sum();
-            }
+        let mut expected = 0.0;
+        let mut add = |types: &mut [f64]| {
             let p: f64 = types.iter().sum();
             if p > 0.0 {
                 types.iter_mut().for_each(|t| *t /= p);
-                expected += p * entropy_bits(&types);
+                expected += p * entropy_bits(types);
             }
+        };
+        for (t, &m) in types.iter_mut().zip(&missed) {
+            *t = (1.0 - q) * m;
+        }
+        add(&mut types);
+        for &f in &free {
+            for (z, t) in types.iter_mut().enumerate() {
+                *t = d * belief[z * nf + f] + base * missed[z];
+            }
+            add(&mut types);
         }
         expected
     }
@@ -65,10 +80,11 @@ impl SensingPolicy for Myopic<'_> {
     }
     fn action_probabilities(&self, memory: &[f32]) -> [f64; ViewAction::COUNT] {
         let belief: Vec<f64> = memory.iter().map(|&m| m as f64).collect();
-        let mut scratch = Vec::with_capacity(belief.len());
+        let nf = self.model.free_cell_count();
+        let totals: Vec<f64> = belief.chunks_exact(nf).map(|block| block.iter().sum()).collect();
         let mut best = (f64::INFINITY, ViewAction::NW);
         for a in ViewAction::ALL {
-            let h = self.expected_type_entropy(&belief, a, &mut scratch);
+            let h = self.expected_type_entropy(&belief, &totals, a);
             // Ties go to the lower index.
             if h < best.0 {
                 best = (h, a);
@@ -107,6 +123,52 @@ impl SensingPolicy for Myopic<'_> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The expected entropy by copying the belief and applying each observation's dense likelihood.
+    fn dense_expected_type_entropy(model: &Model, sensor: usize, belief: &[f64], action: ViewAction) -> f64 {
+        let (nf, nt) = (model.free_cell_count(), model.type_count());
+        let cells = model.sensors()[sensor].view_cells(action);
+        let mut expected = 0.0;
+        for o in std::iter::once(Observation::NULL).chain(cells.iter().map(|&c| Observation(c + 1))) {
+            let mut scratch = belief.to_vec();
+            model.apply_emission(sensor, action, o, &mut scratch).unwrap();
+            let mut types: Vec<f64> = (0..nt).map(|z| scratch[z * nf..(z + 1) * nf].iter().sum()).collect();
+            let p: f64 = types.iter().sum();
+            if p > 0.0 {
+                types.iter_mut().for_each(|t| *t /= p);
+                expected += p * entropy_bits(&types);
+            }
+        }
+        expected
+    }
+
+    #[test]
+    fn expected_entropy_from_sums_equals_the_dense_update() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
+        for name in ["tiny", "paper-stoch-large", "paper-det-small"] {
+            let mut scenario = builtin(name).unwrap();
+            for (k, s) in scenario.sensors.iter_mut().enumerate() {
+                s.false_alarm = [0.0, 0.05, 0.3][k % 3];
+                s.detection = [0.9, 1.0, 0.4][k % 3];
+            }
+            let model = Model::new(&scenario).unwrap();
+            for sensor in 0..model.sensors().len() {
+                for _ in 0..5 {
+                    let mut belief: Vec<f64> = (0..model.state_count()).map(|_| if rng.random::<f64>() < 0.3 { 0.0 } else { rng.random() }).collect();
+                    let total: f64 = belief.iter().sum();
+                    belief.iter_mut().for_each(|b| *b /= total);
+                    let nf = model.free_cell_count();
+                    let totals: Vec<f64> = belief.chunks_exact(nf).map(|b| b.iter().sum()).collect();
+                    for a in ViewAction::ALL {
+                        let fast = Myopic::new(&model, sensor).expected_type_entropy(&belief, &totals, a);
+                        let dense = dense_expected_type_entropy(&model, sensor, &belief, a);
+                        assert!((fast - dense).abs() <= 1e-12 * (1.0 + dense), "{name} sensor {sensor} {a}: {fast} against {dense}");
+                    }
+                }
+            }
+        }
+    }
     use crate::exact::exact;
     use crate::optimal::optimal;
     use crate::policy::Fixed;
