@@ -131,6 +131,8 @@ impl Racer<'_> {
             self.done += 1;
             progress();
         }
+        // Every racer of a round waits between slices; only those training hold a batch filter's beliefs.
+        trainer.release_buffers();
     }
 
     /// Its network as trained so far.

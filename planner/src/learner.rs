@@ -43,6 +43,9 @@ pub trait Learner {
         let _ = state;
         Err("this backend cannot take an optimiser state over".into())
     }
+    /// Frees what only an iteration needs (the batch's forward trace and back-propagation buffers), for a
+    /// learner that waits while others train; the next [`act`](Self::act) allocates it again.
+    fn release_buffers(&mut self) {}
 }
 
 /// The hand-written BPTT of [`crate::lstm`].
@@ -56,6 +59,11 @@ pub struct NativeLearner {
 }
 
 impl Learner for NativeLearner {
+    fn release_buffers(&mut self) {
+        self.rollout = Rollout::default();
+        self.work = BackwardWork::default();
+        self.dlogits = Vec::new();
+    }
     fn act(&mut self, model: &Model, sensor: usize, seed: u64, episodes: Range<u64>, state: &dyn Fn(usize, usize) -> usize) {
         self.rollout.run(model, &self.lstm, sensor, seed, episodes, state);
     }

@@ -391,6 +391,11 @@ impl<'m> Scorer<'m> {
         outcomes
     }
 
+    /// Frees the batched filter's beliefs; the next [`score`](Self::score) allocates them again.
+    pub fn release_buffers(&mut self) {
+        self.batch = None;
+    }
+
     /// Pool episode `e` alone, batch episode `b` of `extra`'s records.
     fn score_one(&mut self, pool: &Pool, e: usize, extra: &[(usize, &Record)], b: usize, mut before: Option<&mut Vec<f64>>) -> Outcome {
         let (model, objective, filter, step) = (self.model, self.objective, &mut self.single, &mut self.step);

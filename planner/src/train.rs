@@ -336,6 +336,14 @@ impl<'a> CandidateTrainer<'a> {
         self.learner.network()
     }
 
+    /// Frees the buffers only an iteration needs (a batch filter's beliefs, `states × 64 × 16` bytes,
+    /// and the learner's forward trace, `T × M × hidden × 24` bytes or so) until the next iteration, for a
+    /// trainer that waits while others train.
+    pub fn release_buffers(&mut self) {
+        self.scorer.release_buffers();
+        self.learner.release_buffers();
+    }
+
     /// The optimiser's state (`None` for a backend that cannot hand it over): with [`network`](Self::network),
     /// what [`restore_optimiser`](Self::restore_optimiser) needs to go on elsewhere exactly as here.
     pub fn optimiser_state(&self) -> Option<crate::adam::AdamState> {
