@@ -369,15 +369,8 @@ impl<'m> Scorer<'m> {
                 }
                 self.lane_step.clear();
                 for k in 0..count {
-                    let (e, b) = (first + start + k, start + k);
-                    let (actions, observations) = pool.record(e, t);
-                    for ((&sensor, &action), &observation) in pool.sensors.iter().zip(actions).zip(observations) {
-                        self.lane_step.push((k, SensorObservation { sensor, action, observation }));
-                    }
-                    for &(sensor, r) in extra {
-                        let i = t * r.batch + b;
-                        self.lane_step.push((k, SensorObservation { sensor, action: r.actions[i], observation: r.observations[i] }));
-                    }
+                    let lane_step = &mut self.lane_step;
+                    step_observations(pool, first + start + k, extra, start + k, t, |o| lane_step.push((k, o)));
                 }
                 filter.step(&self.lane_step).unwrap_or_else(|(k, e)| panic!("episode {}: sampled observations impossible under the model: {e}", first + start + k));
             }
@@ -405,17 +398,23 @@ impl<'m> Scorer<'m> {
                 before.push(if t == 0 { 0.0 } else { objective.entropy_bits(filter) });
             }
             step.clear();
-            let (actions, observations) = pool.record(e, t);
-            for ((&sensor, &action), &observation) in pool.sensors.iter().zip(actions).zip(observations) {
-                step.push(SensorObservation { sensor, action, observation });
-            }
-            for &(sensor, r) in extra {
-                let i = t * r.batch + b;
-                step.push(SensorObservation { sensor, action: r.actions[i], observation: r.observations[i] });
-            }
+            step_observations(pool, e, extra, b, t, |o| step.push(o));
             filter.step(step).expect("sampled observations are possible under the model");
         }
         Outcome { entropy_bits: objective.entropy_bits(filter), true_type: model.state_type(pool.state(e, 0)), map_type: filter.map_type() }
+    }
+}
+
+/// Step `t` of pool episode `e`: the pooled sensors' observations, then those of `extra`'s records (in
+/// which `e` is batch episode `b`), in that order.
+fn step_observations(pool: &Pool, e: usize, extra: &[(usize, &Record)], b: usize, t: usize, mut push: impl FnMut(SensorObservation)) {
+    let (actions, observations) = pool.record(e, t);
+    for ((&sensor, &action), &observation) in pool.sensors.iter().zip(actions).zip(observations) {
+        push(SensorObservation { sensor, action, observation });
+    }
+    for &(sensor, r) in extra {
+        let i = t * r.batch + b;
+        push(SensorObservation { sensor, action: r.actions[i], observation: r.observations[i] });
     }
 }
 
