@@ -31,7 +31,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
-use shared::blob::{class_entry, encode, entry_symbol, symbols_per_view, ControllerBody, PROBABILITY_ONE};
+use shared::blob::{encode, entry_symbol, symbols_per_view, ControllerBody, PROBABILITY_ONE};
 use shared::model::Model;
 use shared::run::RunDir;
 use shared::world::{derive_seed, sensor_pose, Estimate, Evaluation, Outcome, Score, SeedPurpose};
@@ -66,7 +66,7 @@ pub struct Fsc {
     pub initial_node: usize,
     /// Radius of the sensor's views.
     pub view_radius: u16,
-    /// Class of token `(a, o)` at [`class_entry`]`(pose, view_radius, a, o)`.
+    /// Class of token `(a, o)` at [`shared::blob::class_entry`]`(pose, view_radius, a, o)`.
     pub classes: Vec<u8>,
     /// Next node at `n · class_count + c`.
     pub transitions: Vec<u8>,
@@ -106,7 +106,8 @@ struct Visits {
 fn visits(model: &Model, sensor: usize, lstm: &Lstm, episodes: usize, seed: u64) -> Visits {
     let pool = Pool::generate(model, seed, &[], 0, episodes);
     let hd = lstm.shape().hidden;
-    let (pose, radius) = (sensor_pose(model, sensor), model.sensors()[sensor].radius);
+    // The network's own tokens: token 1 + e is class-table entry e.
+    let tokens = lstm.shape().tokens;
     let mut v = Visits { hidden: Vec::new(), cell: Vec::new(), probs: Vec::new(), next_token: Vec::new() };
     let chunk = 256;
     let mut rollout = Rollout::default();
@@ -121,10 +122,7 @@ fn visits(model: &Model, sensor: usize, lstm: &Lstm, episodes: usize, seed: u64)
                 let p = &rollout.trace.probs[(t * len + b) * ACTIONS..(t * len + b + 1) * ACTIONS];
                 v.probs.extend_from_slice(p);
                 let i = t * len + b;
-                let entry = || {
-                    let e = class_entry(&pose, radius, rollout.record.actions[i], rollout.record.observations[i]);
-                    e.expect("the model's observations are in the view taken") as u32
-                };
+                let entry = || tokens.token(rollout.record.actions[i], rollout.record.observations[i]) - 1;
                 v.next_token.push(if t + 1 < model.horizon() { entry() } else { u32::MAX });
             }
         }
