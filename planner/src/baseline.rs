@@ -20,7 +20,7 @@ use crate::lstm::Lstm;
 use crate::plan::{plan, PlanConfig, Schedule};
 use crate::progress::Progress;
 use crate::rollout::{evaluate_on_pool, Pool};
-use crate::train::{train_independent, TrainConfig};
+use crate::train::{train_independent, Estimator, TrainConfig};
 use crate::weights::{self, WeightsInfo};
 
 
@@ -151,6 +151,9 @@ fn ipg_in_phase(
     }
     if let Err(e) = config.check() {
         bail!("{e}");
+    }
+    if config.estimator == Estimator::Counterfactual {
+        bail!("--estimator counterfactual plays one trained sensor's episodes again and IPG trains every sensor at once: choose paper, baseline or stepwise");
     }
     let positions: Vec<usize> = set
         .iter()

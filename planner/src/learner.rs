@@ -27,9 +27,8 @@ pub trait Learner {
     fn replay(&mut self, record: &Record);
     /// What the last [`act`](Self::act) or [`replay`](Self::replay) recorded.
     fn record(&self) -> &Record;
-    /// One optimiser step on the last batch along `∇ Σ_{t,b} w[t·batch + b] log π(a_t^b | history)`:
-    /// `w` holds one weight per step and episode, step-major.
-    fn descend(&mut self, w: &[f64]);
+    /// One optimiser step on the last batch along [`Direction`]'s gradient.
+    fn descend(&mut self, direction: &Direction);
     /// The current parameters as a native network.
     fn network(&self) -> Lstm;
     /// The optimiser's state, for a training to go on in another process (`None`: this backend cannot
@@ -46,6 +45,25 @@ pub trait Learner {
     /// Frees what only an iteration needs (the batch's forward trace and back-propagation buffers), for a
     /// learner that waits while others train; the next [`act`](Self::act) allocates it again.
     fn release_buffers(&mut self) {}
+}
+
+/// What a [`Learner::descend`] step descends along, for a batch of `M` episodes over `T` steps:
+/// `∇ Σ_{t,b} (sampled[t·M + b] · log π(a_t^b | h_t^b) + Σ_a views[(t·M + b)·4 + a] · π(a | h_t^b))`,
+/// where `a_t^b` is the action the batch took. The second sum is an estimator's exact term over every
+/// view; `views` is empty when it has none.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Direction {
+    /// One weight per step and episode, step-major.
+    pub sampled: Vec<f64>,
+    /// Empty, or one weight per step, episode and view (`T · M · 4`), step-major.
+    pub views: Vec<f64>,
+}
+
+impl Direction {
+    /// Only the sampled actions' terms.
+    pub fn sampled(sampled: Vec<f64>) -> Direction {
+        Direction { sampled, views: Vec::new() }
+    }
 }
 
 /// The hand-written BPTT of [`crate::lstm`].
@@ -73,8 +91,8 @@ impl Learner for NativeLearner {
     fn record(&self) -> &Record {
         &self.rollout.record
     }
-    fn descend(&mut self, w: &[f64]) {
-        self.gradient(w);
+    fn descend(&mut self, direction: &Direction) {
+        self.gradient(direction);
         self.adam.step(self.lstm.parameters_mut(), &self.grad);
     }
     fn network(&self) -> Lstm {
@@ -95,26 +113,35 @@ impl NativeLearner {
         NativeLearner { adam: Adam::new(n, learning_rate), lstm, rollout: Rollout::default(), work: BackwardWork::default(), grad: vec![0.0; n], dlogits: Vec::new() }
     }
 
-    /// `∇ Σ_{t,b} w[t·batch + b] log π(a_t^b | history)` on the last batch, in the
-    /// parameters' layout, without an optimiser step (what [`Learner::descend`] descends along).
-    pub fn gradient(&mut self, w: &[f64]) -> &[f32] {
-        dlogits(&self.rollout, w, &mut self.dlogits);
+    /// [`Direction`]'s gradient on the last batch, in the parameters' layout, without an optimiser step
+    /// (what [`Learner::descend`] descends along).
+    pub fn gradient(&mut self, direction: &Direction) -> &[f32] {
+        dlogits(&self.rollout, direction, &mut self.dlogits);
         self.grad.fill(0.0);
         self.lstm.backward(&self.rollout.trace, &self.rollout.table, &self.dlogits, &mut self.grad, &mut self.work);
         &self.grad
     }
 }
 
-/// `∂J/∂logits` for `J = Σ_{t,b} w_{t,b} log π(a_t^b)`: `w_{t,b} (onehot(a) − π)`, step-major.
-fn dlogits(rollout: &Rollout, w: &[f64], out: &mut Vec<f32>) {
+/// `∂J/∂logits` of [`Direction`]'s `J`, step-major: `w (onehot(a) − π)` for the sampled action's term,
+/// plus `π ⊙ (v − π·v)` for the exact term over the views.
+fn dlogits(rollout: &Rollout, direction: &Direction, out: &mut Vec<f32>) {
     out.clear();
     out.resize(rollout.trace.probs.len(), 0.0);
+    let views = &direction.views;
+    assert!(views.is_empty() || views.len() == out.len(), "{} view weights for {} probabilities", views.len(), out.len());
     for (i, (&a, p)) in rollout.record.actions.iter().zip(rollout.trace.probs.chunks_exact(ACTIONS)).enumerate() {
-        let wb = w[i] as f32;
+        let wb = direction.sampled[i] as f32;
         for k in 0..ACTIONS {
             let onehot = if k == a.index() { 1.0 } else { 0.0 };
             out[i * ACTIONS + k] = wb * (onehot - p[k]);
         }
+        if !views.is_empty() {
+            let v = &views[i * ACTIONS..(i + 1) * ACTIONS];
+            let mean: f64 = (0..ACTIONS).map(|k| p[k] as f64 * v[k]).sum();
+            for k in 0..ACTIONS {
+                out[i * ACTIONS + k] += (p[k] as f64 * (v[k] - mean)) as f32;
+            }
+        }
     }
 }
-

@@ -199,22 +199,34 @@ pub struct Draws {
     tokens: Vec<u32>,
     sensor: usize,
     map: Option<TokenMap>,
+    forced: Vec<Vec<ViewAction>>,
 }
 
 impl Draws {
     /// Starts `episodes` of `seed` for model sensor `sensor`: clears `record`
     /// and sets every episode's first token to the start token.
-    pub fn start(&mut self, model: &Model, sensor: usize, seed: u64, episodes: Range<u64>, record: &mut Record) {
+    pub fn start(&mut self, model: &Model, sensor: usize, seed: u64, episodes: impl IntoIterator<Item = u64>, record: &mut Record) {
         let id = model.sensors()[sensor].id as u64;
         self.sensor = sensor;
         self.map = Some(TokenMap::of(model, sensor));
         self.rngs.clear();
-        self.rngs.extend(episodes.map(|e| stream(seed, id, e)));
+        self.rngs.extend(episodes.into_iter().map(|e| stream(seed, id, e)));
         self.tokens.clear();
         self.tokens.resize(self.rngs.len(), START_TOKEN);
+        self.forced.clear();
         record.batch = self.rngs.len();
         record.actions.clear();
         record.observations.clear();
+    }
+
+    /// After [`start`](Self::start): batch episode `k` takes `actions[t]` at steps `t < actions.len()`
+    /// instead of drawing them. The draw is still made and thrown away, so the episode's stream goes on
+    /// exactly as without the forcing.
+    pub fn force(&mut self, k: usize, actions: Vec<ViewAction>) {
+        if self.forced.len() < self.rngs.len() {
+            self.forced.resize(self.rngs.len(), Vec::new());
+        }
+        self.forced[k] = actions;
     }
 
     /// The tokens to feed at the coming step, one per episode.
@@ -230,7 +242,8 @@ impl Draws {
         for (k, rng) in self.rngs.iter_mut().enumerate() {
             let p = &probs[k * ACTIONS..(k + 1) * ACTIONS];
             let p = [p[0] as f64, p[1] as f64, p[2] as f64, p[3] as f64];
-            let action = draw_action(&p, rng.random());
+            let drawn = draw_action(&p, rng.random());
+            let action = self.forced.get(k).and_then(|f| f.get(t)).copied().unwrap_or(drawn);
             let o = model.sample_observation(self.sensor, action, state(k, t), rng);
             record.actions.push(action);
             record.observations.push(o);
@@ -298,10 +311,21 @@ impl Rollout {
     /// Runs `lstm` as sensor position `sensor` over `episodes` of `seed`,
     /// the robot being in `state(b, t)` at step `t` of batch episode `b`.
     pub fn run(&mut self, model: &Model, lstm: &Lstm, sensor: usize, seed: u64, episodes: Range<u64>, state: impl Fn(usize, usize) -> usize) {
-        let b = (episodes.end - episodes.start) as usize;
+        self.run_forced(model, lstm, sensor, seed, episodes.map(|e| (e, Vec::new())), state);
+    }
+
+    /// [`run`](Self::run) over any episodes of `seed`, each with the actions it must take first
+    /// ([`Draws::force`]): batch episode `k` is the `k`-th of `episodes`.
+    pub fn run_forced(&mut self, model: &Model, lstm: &Lstm, sensor: usize, seed: u64, episodes: impl IntoIterator<Item = (u64, Vec<ViewAction>)>, state: impl Fn(usize, usize) -> usize) {
+        let (indices, forced): (Vec<u64>, Vec<Vec<ViewAction>>) = episodes.into_iter().unzip();
         self.table.clear();
-        self.trace.start(b, lstm.shape().hidden);
-        self.draws.start(model, sensor, seed, episodes, &mut self.record);
+        self.trace.start(indices.len(), lstm.shape().hidden);
+        self.draws.start(model, sensor, seed, indices, &mut self.record);
+        for (k, f) in forced.into_iter().enumerate() {
+            if !f.is_empty() {
+                self.draws.force(k, f);
+            }
+        }
         for t in 0..model.horizon() {
             let probs = self.trace.step(lstm, &mut self.table, self.draws.tokens());
             self.draws.step(model, t, probs, &state, &mut self.record);
@@ -339,9 +363,20 @@ impl<'m> Scorer<'m> {
     ///
     /// # Panics
     /// If a pooled or extra observation is impossible under the model (they are sampled from it).
-    pub fn score(&mut self, pool: &Pool, first: usize, m: usize, extra: &[(usize, &Record)], mut before: Option<&mut Vec<f64>>) -> Vec<Outcome> {
+    pub fn score(&mut self, pool: &Pool, first: usize, m: usize, extra: &[(usize, &Record)], before: Option<&mut Vec<f64>>) -> Vec<Outcome> {
+        let episodes: Vec<usize> = (first..first + m).collect();
+        self.score_episodes(pool, &episodes, extra, before)
+    }
+
+    /// [`score`](Self::score) of any pool episodes: batch episode `b` of `extra`'s records is pool
+    /// episode `episodes[b]`.
+    ///
+    /// # Panics
+    /// As [`score`](Self::score).
+    pub fn score_episodes(&mut self, pool: &Pool, episodes: &[usize], extra: &[(usize, &Record)], mut before: Option<&mut Vec<f64>>) -> Vec<Outcome> {
+        let m = episodes.len();
         if self.objective == Objective::Trajectory {
-            return (0..m).map(|b| self.score_one(pool, first + b, extra, b, before.as_deref_mut())).collect();
+            return (0..m).map(|b| self.score_one(pool, episodes[b], extra, b, before.as_deref_mut())).collect();
         }
         let (model, horizon) = (self.model, self.model.horizon());
         // As few passes as LANES allows, their lanes evened out and rounded up to whole vectors.
@@ -370,14 +405,14 @@ impl<'m> Scorer<'m> {
                 self.lane_step.clear();
                 for k in 0..count {
                     let lane_step = &mut self.lane_step;
-                    step_observations(pool, first + start + k, extra, start + k, t, |o| lane_step.push((k, o)));
+                    step_observations(pool, episodes[start + k], extra, start + k, t, |o| lane_step.push((k, o)));
                 }
-                filter.step(&self.lane_step).unwrap_or_else(|(k, e)| panic!("episode {}: sampled observations impossible under the model: {e}", first + start + k));
+                filter.step(&self.lane_step).unwrap_or_else(|(k, e)| panic!("episode {}: sampled observations impossible under the model: {e}", episodes[start + k]));
             }
             filter.type_entropies_bits(&mut self.entropies);
             filter.map_types(&mut self.map_types);
             for k in 0..count {
-                let e = first + start + k;
+                let e = episodes[start + k];
                 outcomes.push(Outcome { entropy_bits: self.entropies[k], true_type: model.state_type(pool.state(e, 0)), map_type: self.map_types[k] });
             }
         }

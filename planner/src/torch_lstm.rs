@@ -36,7 +36,7 @@ use tch::{Device, Kind, Tensor};
 use crate::lstm::{Lstm, LstmShape, ACTIONS, START_TOKEN};
 use crate::policy::SensingPolicy;
 use crate::team::Participant;
-use crate::learner::Learner;
+use crate::learner::{Direction, Learner};
 use crate::rollout::{Draws, Record};
 
 /// An LSTM whose parameters are libtorch tensors on one device.
@@ -113,15 +113,21 @@ impl TorchLstm {
     /// returns a `[steps, batch]` tensor.
     pub fn log_probs(&self, tokens: &[u32], actions: &[u8], batch: usize) -> Tensor {
         let steps = (tokens.len() / batch) as i64;
+        let actions = index_tensor(actions.iter().map(|&x| x as i64), self.device).view([steps, batch as i64, 1]);
+        self.log_policy(tokens, batch).gather(2, &actions, false).squeeze_dim(2)
+    }
+
+    /// `log π(· | history)` of every view for a batch (`tokens` step-major, as
+    /// [`log_probs`](Self::log_probs)): a `[steps, batch, 4]` tensor.
+    pub fn log_policy(&self, tokens: &[u32], batch: usize) -> Tensor {
+        let steps = (tokens.len() / batch) as i64;
         let [emb, w_ih, w_hh, b_ih, b_hh, w_out, b_out] = self.parts();
         let (b, hd) = (batch as i64, self.shape.hidden as i64);
         let tokens = index_tensor(tokens.iter().map(|&x| x as i64), self.device);
-        let actions = index_tensor(actions.iter().map(|&x| x as i64), self.device).view([steps, b, 1]);
         let x = emb.index_select(0, &tokens).view([steps, b, self.shape.embedding as i64]);
         let zeros = Tensor::zeros([1, b, hd], (Kind::Float, self.device));
         let (out, _, _) = x.lstm(&[&zeros, &zeros], &[w_ih, w_hh, b_ih, b_hh], true, 1, 0.0, true, false, false);
-        let logp = out.linear(w_out, Some(b_out)).log_softmax(-1, Kind::Float);
-        logp.gather(2, &actions, false).squeeze_dim(2)
+        out.linear(w_out, Some(b_out)).log_softmax(-1, Kind::Float)
     }
 
     /// `(log-probabilities, ∇J)` for `J = Σ_b w_b Σ_t log π(a_t^b)`, both in
@@ -193,13 +199,19 @@ impl Learner for TorchLearner {
         self.record.clone_from(record);
     }
 
-    fn descend(&mut self, w: &[f64]) {
+    fn descend(&mut self, direction: &Direction) {
         let tokens = self.record.tokens(&self.net.shape.tokens);
-        let lp = self.net.log_probs(&tokens, &action_indices(&self.record), self.record.batch);
-        let w: Vec<f32> = w.iter().map(|&x| x as f32).collect();
-        let (steps, batch) = ((w.len() / self.record.batch) as i64, self.record.batch as i64);
-        let w = Tensor::from_slice(&w).to_device(self.net.device).view([steps, batch]);
-        self.optimizer.backward_step(&(lp * w).sum(Kind::Float));
+        let batch = self.record.batch;
+        let steps = (direction.sampled.len() / batch) as i64;
+        let all = self.net.log_policy(&tokens, batch);
+        let actions = index_tensor(action_indices(&self.record).iter().map(|&x| x as i64), self.net.device).view([steps, batch as i64, 1]);
+        let lp = all.gather(2, &actions, false).squeeze_dim(2);
+        let tensor = |v: &[f64], shape: &[i64]| Tensor::from_slice(&v.iter().map(|&x| x as f32).collect::<Vec<f32>>()).to_device(self.net.device).view(shape);
+        let mut objective = (lp * tensor(&direction.sampled, &[steps, batch as i64])).sum(Kind::Float);
+        if !direction.views.is_empty() {
+            objective = objective + (all.exp() * tensor(&direction.views, &[steps, batch as i64, ACTIONS as i64])).sum(Kind::Float);
+        }
+        self.optimizer.backward_step(&objective);
     }
 
     fn network(&self) -> Lstm {

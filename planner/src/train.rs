@@ -16,13 +16,15 @@ use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
 use shared::model::Model;
+use shared::ViewAction;
+use rand::Rng;
 use shared::world::{derive_seed, stream, Objective, SeedPurpose};
 
-use crate::learner::{Learner, NativeLearner};
+use crate::learner::{Direction, Learner, NativeLearner};
 use crate::lstm::{Lstm, LstmShape, TokenMap};
 use crate::myopic::Myopic;
 use crate::policy::SensingPolicy;
-use crate::rollout::{teach, Pool, Record, Scorer};
+use crate::rollout::{teach, Pool, Record, Rollout, Scorer};
 
 /// Which gradient estimator to use.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -35,11 +37,18 @@ pub enum Estimator {
     /// Per step: the term of `a_t` weighted by `H(Z | y) − H(Z | y_{0:t−1})` (the objective before
     /// step `t`, which `a_t` cannot change), less the leave-one-out batch mean of the same.
     Stepwise,
+    /// All views at one step: each episode is played again from one step `τ` drawn uniformly, once with
+    /// each other view forced at `τ` (the same robot, frozen sensors and random streams; the policy
+    /// before and after `τ` unchanged), and its term is `T · Σ_a ∇π(a | h_τ) · H(Z | y^{(a)})`. Unbiased
+    /// by the policy-gradient theorem (each `H(Z | y^{(a)})` samples `Q(h_τ, a)`), it compares views on
+    /// common random numbers instead of through the likelihood ratio of the one drawn, which carries
+    /// nearly no signal once a policy is nearly deterministic. Each iteration plays `4 M` episodes.
+    Counterfactual,
 }
 
 impl Estimator {
     /// Every estimator.
-    pub const ALL: [Estimator; 3] = [Estimator::Paper, Estimator::Baseline, Estimator::Stepwise];
+    pub const ALL: [Estimator; 4] = [Estimator::Paper, Estimator::Baseline, Estimator::Stepwise, Estimator::Counterfactual];
 
     /// The name in files and on the command line.
     pub fn name(self) -> &'static str {
@@ -47,6 +56,7 @@ impl Estimator {
             Estimator::Paper => "paper",
             Estimator::Baseline => "baseline",
             Estimator::Stepwise => "stepwise",
+            Estimator::Counterfactual => "counterfactual",
         }
     }
 }
@@ -180,36 +190,102 @@ impl Trained {
     }
 }
 
-/// Weights of the score-function terms, one per step and episode
-/// (step-major, `steps · M`): `∂Ĥ/∂ log π(a_t^b | history)`.
-///
-/// `h[b]` is episode `b`'s final objective; `before[b · steps + t]` is the
-/// objective of the filter before step `t`'s observations (needed by
-/// [`Estimator::Stepwise`] only).
-fn weights(estimator: Estimator, h: &[f64], before: &[f64], steps: usize) -> Vec<f64> {
+/// What an estimator records while scoring a batch, beside the final objectives.
+#[derive(Default)]
+struct Tracks {
+    /// `before[b · T + t]`: the objective of the filter before step `t`'s observations
+    /// ([`Estimator::Stepwise`]).
+    before: Vec<f64>,
+    /// The branches of [`Estimator::Counterfactual`].
+    branches: Branches,
+}
+
+/// [`Estimator::Counterfactual`]'s episodes played again with another view at one step.
+#[derive(Default)]
+struct Branches {
+    /// Per batch episode, the step it branches at.
+    at: Vec<usize>,
+    /// Per batch episode and view (`b · 4 + a`), the final objective with that view at its step.
+    outcomes: Vec<f64>,
+    rollout: Rollout,
+}
+
+impl Branches {
+    /// Plays every episode of the batch (pool episodes `first..first + m`, in which model sensor
+    /// `sensor` took `record` with network `lstm`) again with each other view at a step of its own, and
+    /// records every view's final objective, `h[b]` being the one taken.
+    #[allow(clippy::too_many_arguments)]
+    fn play(&mut self, model: &Model, pool: &Pool, first: usize, sensor: usize, lstm: &Lstm, record: &Record, h: &[f64], scorer: &mut Scorer<'_>) {
+        let (m, horizon, views) = (h.len(), model.horizon(), ViewAction::COUNT);
+        let id = model.sensors()[sensor].id as u64;
+        let seed = derive_seed(pool.seed(), SeedPurpose::Branch, 0);
+        self.at.clear();
+        self.at.extend((0..m).map(|b| stream(seed, id, pool.episode_index(first + b)).random_range(0..horizon)));
+        let mut branched = Vec::with_capacity(m * (views - 1));
+        let mut episodes = Vec::with_capacity(m * (views - 1));
+        for (b, &tau) in self.at.iter().enumerate() {
+            let taken = record.actions[tau * m + b];
+            for a in ViewAction::ALL.into_iter().filter(|&a| a != taken) {
+                // The episode's own actions up to τ, then view a.
+                let mut forced: Vec<ViewAction> = (0..tau).map(|t| record.actions[t * m + b]).collect();
+                forced.push(a);
+                branched.push((pool.episode_index(first + b), forced));
+                episodes.push(first + b);
+            }
+        }
+        self.rollout.run_forced(model, lstm, sensor, pool.seed(), branched, |k, t| pool.state(episodes[k], t));
+        let outcomes = scorer.score_episodes(pool, &episodes, &[(sensor, &self.rollout.record)], None);
+        self.outcomes.clear();
+        self.outcomes.resize(m * views, 0.0);
+        let mut next = outcomes.iter();
+        for (b, &tau) in self.at.iter().enumerate() {
+            let taken = record.actions[tau * m + b];
+            for a in ViewAction::ALL {
+                self.outcomes[b * views + a.index()] = if a == taken { h[b] } else { next.next().expect("a branch per other view").entropy_bits };
+            }
+        }
+    }
+}
+
+/// The [`Direction`] of `estimator` for a batch whose final objectives are `h`:
+/// `∂Ĥ/∂ log π(a_t^b | history)` per step and episode, and the exact per-view term if it has one.
+fn direction(estimator: Estimator, h: &[f64], tracks: &Tracks, steps: usize) -> Direction {
     let m = h.len();
     let mf = m as f64;
     let loo = |total: f64, x: f64| (total - x) / (mf - 1.0).max(1.0);
-    let per_episode: Vec<f64> = match estimator {
-        Estimator::Paper => h.iter().map(|x| x / mf).collect(),
+    let per_episode = |w: Vec<f64>| Direction::sampled((0..steps).flat_map(|_| w.iter().copied()).collect());
+    match estimator {
+        Estimator::Paper => per_episode(h.iter().map(|x| x / mf).collect()),
         Estimator::Baseline => {
             let total: f64 = h.iter().sum();
-            h.iter().map(|&x| (x - loo(total, x)) / mf).collect()
+            per_episode(h.iter().map(|&x| (x - loo(total, x)) / mf).collect())
         }
         Estimator::Stepwise => {
             // Advantage of a_t: H_T − H_t, less the other episodes' mean of the same.
             let mut w = vec![0.0; steps * m];
             for t in 0..steps {
-                let gain: Vec<f64> = (0..m).map(|b| h[b] - before[b * steps + t]).collect();
+                let gain: Vec<f64> = (0..m).map(|b| h[b] - tracks.before[b * steps + t]).collect();
                 let total: f64 = gain.iter().sum();
                 for b in 0..m {
                     w[t * m + b] = (gain[b] - loo(total, gain[b])) / mf;
                 }
             }
-            return w;
+            Direction::sampled(w)
         }
-    };
-    (0..steps).flat_map(|_| per_episode.iter().copied()).collect()
+        Estimator::Counterfactual => {
+            let (views, branches) = (ViewAction::COUNT, &tracks.branches);
+            let mut direction = Direction { sampled: vec![0.0; steps * m], views: vec![0.0; steps * m * views] };
+            for (b, &tau) in branches.at.iter().enumerate() {
+                // The views' mean is subtracted only for rounding: Σ_a ∇π(a) is zero.
+                let q = &branches.outcomes[b * views..(b + 1) * views];
+                let mean = q.iter().sum::<f64>() / views as f64;
+                for (a, &value) in q.iter().enumerate() {
+                    direction.views[(tau * m + b) * views + a] = steps as f64 * (value - mean) / mf;
+                }
+            }
+            direction
+        }
+    }
 }
 
 /// The estimate of `∇ E[H(· | Y)]` with respect to `lstm`'s parameters that
@@ -220,9 +296,26 @@ pub fn estimated_gradient(model: &Model, pool: &Pool, sensor: usize, config: &Tr
     let m = config.samples;
     let mut learner = NativeLearner::new(lstm.clone(), config.learning_rate);
     learner.act(model, sensor, pool.seed(), pool.episode_index(first)..pool.episode_index(first + m), &|b, t| pool.state(first + b, t));
-    let (mut scorer, mut before) = (Scorer::new(model, config.objective), Vec::new());
-    let h = score_batch(config.estimator, pool, first, m, &[(sensor, learner.record())], &mut scorer, &mut before);
-    learner.gradient(&weights(config.estimator, &h, &before, model.horizon())).to_vec()
+    let (mut scorer, mut tracks) = (Scorer::new(model, config.objective), Tracks::default());
+    let direction = estimate(config.estimator, model, pool, first, sensor, Some(lstm), learner.record(), &mut scorer, &mut tracks).1;
+    learner.gradient(&direction).to_vec()
+}
+
+/// Scores batch episodes `first..first + M` of `pool`, in which the candidate at model position
+/// `sensor` acted with network `lstm` as `record` holds beside the pooled sensors, and makes
+/// `estimator`'s direction: the final objectives and the direction.
+///
+/// # Panics
+/// If `estimator` is [`Estimator::Counterfactual`] and `lstm` is `None`.
+#[allow(clippy::too_many_arguments)]
+fn estimate(estimator: Estimator, model: &Model, pool: &Pool, first: usize, sensor: usize, lstm: Option<&Lstm>, record: &Record, scorer: &mut Scorer<'_>, tracks: &mut Tracks) -> (Vec<f64>, Direction) {
+    let h = score_batch(estimator, pool, first, record.batch, &[(sensor, record)], scorer, &mut tracks.before);
+    if estimator == Estimator::Counterfactual {
+        let lstm = lstm.expect("the counterfactual estimator plays the network again");
+        tracks.branches.play(model, pool, first, sensor, lstm, record, &h, scorer);
+    }
+    let direction = direction(estimator, &h, tracks, model.horizon());
+    (h, direction)
 }
 
 /// Scores batch episodes `first..first + m` of `pool` with `extra` beside the
@@ -259,7 +352,7 @@ pub fn imitate(model: &Model, lstm: Lstm, teacher: &dyn SensingPolicy, sensor: u
     let m = config.samples;
     let mut learner = learner(lstm, config);
     // Descending on −mean log-likelihood per episode.
-    let w = vec![-1.0 / m as f64; model.horizon() * m];
+    let w = Direction::sampled(vec![-1.0 / m as f64; model.horizon() * m]);
     for it in 0..iterations {
         let first = it * m;
         let record = teach(model, teacher, sensor, robot.seed(), robot.episode_index(first)..robot.episode_index(first + m), |b, t| robot.state(first + b, t));
@@ -293,7 +386,7 @@ pub struct CandidateTrainer<'a> {
     config: TrainConfig,
     learner: Box<dyn Learner + Send>,
     scorer: Scorer<'a>,
-    before: Vec<f64>,
+    tracks: Tracks,
 }
 
 impl<'a> CandidateTrainer<'a> {
@@ -311,7 +404,7 @@ impl<'a> CandidateTrainer<'a> {
     /// As [`learner`].
     pub fn from_network(model: &'a Model, pool: &'a Pool, sensor: usize, config: &TrainConfig, lstm: Lstm) -> Self {
         let learner = learner(lstm, config);
-        CandidateTrainer { model, pool, sensor, config: *config, learner, scorer: Scorer::new(model, config.objective), before: Vec::new() }
+        CandidateTrainer { model, pool, sensor, config: *config, learner, scorer: Scorer::new(model, config.objective), tracks: Tracks::default() }
     }
 
     /// Iteration `it`: samples pool episodes `it·M … (it+1)·M − 1` with the
@@ -326,8 +419,10 @@ impl<'a> CandidateTrainer<'a> {
         assert!(pool.len() >= first + m, "pool of {} episodes has no iteration {it} of {m}", pool.len());
         self.learner.act(model, self.sensor, pool.seed(), pool.episode_index(first)..pool.episode_index(first + m), &|b, t| pool.state(first + b, t));
         let record = self.learner.record();
-        let h = score_batch(self.config.estimator, pool, first, m, &[(self.sensor, record)], &mut self.scorer, &mut self.before);
-        self.learner.descend(&weights(self.config.estimator, &h, &self.before, model.horizon()));
+        // Only the counterfactual branches need the network itself (the learner's may live elsewhere).
+        let network = (self.config.estimator == Estimator::Counterfactual).then(|| self.learner.network());
+        let (h, direction) = estimate(self.config.estimator, model, pool, first, self.sensor, network.as_ref(), record, &mut self.scorer, &mut self.tracks);
+        self.learner.descend(&direction);
         h.iter().sum::<f64>() / m as f64
     }
 
@@ -341,6 +436,7 @@ impl<'a> CandidateTrainer<'a> {
     /// trainer that waits while others train.
     pub fn release_buffers(&mut self) {
         self.scorer.release_buffers();
+        self.tracks = Tracks::default();
         self.learner.release_buffers();
     }
 
@@ -383,12 +479,14 @@ pub fn train_from(model: &Model, pool: &Pool, sensor: usize, config: &TrainConfi
 /// `iterations · samples` episodes.
 ///
 /// # Panics
-/// As [`learner`], or if `robot` is too short or holds sensors.
+/// As [`learner`], or if `robot` is too short or holds sensors, or for [`Estimator::Counterfactual`]
+/// (which branches one trained sensor's episodes).
 pub fn train_independent(model: &Model, robot: &Pool, sensors: &[usize], config: &TrainConfig, init_seed: u64, progress: &(dyn Fn() + Sync)) -> Vec<Trained> {
     let m = config.samples;
     assert!(robot.len() >= config.iterations * m && robot.sensors().is_empty());
+    assert!(config.estimator != Estimator::Counterfactual, "independent policy gradient takes no counterfactual estimator");
     let mut learners: Vec<Box<dyn Learner + Send>> = sensors.iter().map(|&s| learner(starting_network(model, config, s, init_seed), config)).collect();
-    let (mut scorer, mut before) = (Scorer::new(model, config.objective), Vec::new());
+    let (mut scorer, mut tracks) = (Scorer::new(model, config.objective), Tracks::default());
     let mut curve = Vec::with_capacity(config.iterations);
     let mut times = Vec::with_capacity(config.iterations);
     for it in 0..config.iterations {
@@ -399,11 +497,11 @@ pub fn train_independent(model: &Model, robot: &Pool, sensors: &[usize], config:
             l.act(model, s, robot.seed(), episodes.clone(), &|b, t| robot.state(first + b, t));
         }
         let with: Vec<(usize, &Record)> = sensors.iter().copied().zip(learners.iter().map(|l| l.record())).collect();
-        let h = score_batch(config.estimator, robot, first, m, &with, &mut scorer, &mut before);
+        let h = score_batch(config.estimator, robot, first, m, &with, &mut scorer, &mut tracks.before);
         curve.push(h.iter().sum::<f64>() / m as f64);
-        let w = weights(config.estimator, &h, &before, model.horizon());
+        let direction = direction(config.estimator, &h, &tracks, model.horizon());
         for l in &mut learners {
-            l.descend(&w);
+            l.descend(&direction);
         }
         times.push(started.elapsed().as_secs_f64() * 1e3);
         progress();
@@ -429,18 +527,27 @@ mod tests {
     #[test]
     fn estimator_weights() {
         let h = [0.2, 0.4, 0.9];
-        let p = weights(Estimator::Paper, &h, &[], 2);
+        let weights = |estimator, before: &[f64]| direction(estimator, &h, &Tracks { before: before.to_vec(), branches: Branches::default() }, 2).sampled;
+        let p = weights(Estimator::Paper, &[]);
         // Every step of an episode has its weight.
         assert!((p[2] - 0.3).abs() < 1e-12 && (p[5] - 0.3).abs() < 1e-12);
-        let b = weights(Estimator::Baseline, &h, &[], 2);
+        let b = weights(Estimator::Baseline, &[]);
         // Leave-one-out: (0.9 − (0.2 + 0.4)/2) / 3.
         assert!((b[2] - 0.2).abs() < 1e-12 && (b[5] - 0.2).abs() < 1e-12);
         // Stepwise, step 1 with entropies before it 0.5, 0.5, 0.3: gains −0.3, −0.1, 0.6;
         // episode 2: (0.6 − (−0.3 − 0.1)/2) / 3.
-        let s = weights(Estimator::Stepwise, &h, &[0.0, 0.5, 0.0, 0.5, 0.0, 0.3], 2);
+        let s = weights(Estimator::Stepwise, &[0.0, 0.5, 0.0, 0.5, 0.0, 0.3]);
         assert!((s[3 + 2] - 0.8 / 3.0).abs() < 1e-12, "{s:?}");
         // Step 0 (constant before it) is the leave-one-out baseline of the final entropies.
         assert!((s[2] - 0.2).abs() < 1e-12);
+        // Counterfactual: episode 2 branched at step 1 with views' outcomes 0.9, 0.5, 0.7, 0.9 (mean 0.75):
+        // weights T · (q − mean) / M at (step 1, episode 2) only.
+        let mut branches = Branches { at: vec![0, 0, 1], outcomes: vec![0.0; 12], ..Branches::default() };
+        branches.outcomes[8..].copy_from_slice(&[0.9, 0.5, 0.7, 0.9]);
+        let c = direction(Estimator::Counterfactual, &h, &Tracks { before: Vec::new(), branches }, 2);
+        assert!(c.sampled.iter().all(|&w| w == 0.0));
+        assert!((c.views[(3 + 2) * 4 + 1] - 2.0 * (0.5 - 0.75) / 3.0).abs() < 1e-12, "{:?}", c.views);
+        assert!(c.views[..(3 + 2) * 4].iter().all(|&w| w == 0.0));
         assert!((median(&mut [3.0, 1.0, 2.0]) - 2.0).abs() < 1e-12);
     }
 }

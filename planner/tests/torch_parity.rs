@@ -29,7 +29,7 @@ fn log_probabilities_and_gradients_agree() {
     let mut rollout = Rollout::default();
     rollout.run(&model, &lstm, sensor, pool.seed(), 0..m as u64, |b, t| pool.state(b, t));
     // The paper's weights H(Z|y)/M for this batch.
-    let h: Vec<f64> = Scorer::new(&model, Objective::Type).score(&pool, 0, m, &[(sensor, &rollout.record)], None).iter().map(|o| o.entropy_bits).collect();
+    let h: Vec<f64> = Scorer::new(&model, Objective::Type).score(&pool, 0, m, &[(sensor, &rollout.record)], None, None).iter().map(|o| o.entropy_bits).collect();
     let weights: Vec<f32> = h.iter().map(|x| (x / m as f64) as f32).collect();
 
     let record = &rollout.record;
@@ -99,8 +99,10 @@ fn learners_act_and_step_alike() {
     let start = initial_network(&model, &config, sensor, 8);
     let m = 200;
     let pool = Pool::generate(&model, 4, &[], 0, m);
-    // One weight per step and episode, step-major; varying along both.
-    let weights: Vec<f64> = (0..m * model.horizon()).map(|i| (((i % m) * 37 % 11 + i / m) as f64 - 5.0) / 50.0).collect();
+    // One weight per step and episode, step-major, varying along both; and an exact term over the views.
+    let sampled: Vec<f64> = (0..m * model.horizon()).map(|i| (((i % m) * 37 % 11 + i / m) as f64 - 5.0) / 50.0).collect();
+    let views: Vec<f64> = (0..m * model.horizon() * 4).map(|i| ((i * 13 % 7) as f64 - 3.0) / 40.0).collect();
+    let weights = planner::learner::Direction { sampled, views };
     let mut after = Vec::new();
     let mut records = Vec::new();
     for backend in [Backend::Native, Backend::TorchCpu] {

@@ -94,6 +94,8 @@ pub enum SeedPurpose {
     DistillFidelity = 10,
     /// Episodes comparing two plans' selections, paired (`imas2 experiment schedules`).
     Comparison = 11,
+    /// The step of each training episode that the counterfactual estimator branches at.
+    Branch = 12,
 }
 
 /// A seed for `purpose`, derived from the user's seed (SplitMix64 mixing).

@@ -91,8 +91,10 @@ pub struct TrainArgs {
     /// Adam learning rate.
     #[arg(long, default_value_t = 1e-3)]
     pub learning_rate: f32,
-    /// Gradient estimator: `paper` (exactly eq. 11–12), `baseline` (less a leave-one-out batch mean) or
-    /// `stepwise` (less the entropy before each step as well; the measured best).
+    /// Gradient estimator: `paper` (exactly eq. 11–12), `baseline` (less a leave-one-out batch mean),
+    /// `stepwise` (less the entropy before each step as well) or `counterfactual` (every view compared at
+    /// one step per episode, by playing the episode again with each; 4 times the episodes per
+    /// iteration). docs/results/policy-quality.md compares them.
     #[arg(long, value_parser = choice::<Estimator>(), default_value = "stepwise")]
     pub estimator: Estimator,
     /// What to infer: the type (H(Z|Y)) or the whole trajectory (H(X_e|Y)).
