@@ -29,7 +29,7 @@ fn log_probabilities_and_gradients_agree() {
     let mut rollout = Rollout::default();
     rollout.run(&model, &lstm, sensor, pool.seed(), 0..m as u64, |b, t| pool.state(b, t));
     // The paper's weights H(Z|y)/M for this batch.
-    let h: Vec<f64> = Scorer::new(&model, Objective::Type).score(&pool, 0, m, &[(sensor, &rollout.record)], None, None).iter().map(|o| o.entropy_bits).collect();
+    let h: Vec<f64> = Scorer::new(&model, Objective::Type).score(&pool, 0, m, &[(sensor, &rollout.record)], None).iter().map(|o| o.entropy_bits).collect();
     let weights: Vec<f32> = h.iter().map(|x| (x / m as f64) as f32).collect();
 
     let record = &rollout.record;

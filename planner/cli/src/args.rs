@@ -94,8 +94,8 @@ pub struct TrainArgs {
     /// Gradient estimator: `paper` (exactly eq. 11–12), `baseline` (less a leave-one-out batch mean),
     /// `stepwise` (less the entropy before each step as well) or `counterfactual` (every view compared at
     /// one step per episode, by playing the episode again with each; 4 times the episodes per
-    /// iteration). docs/results/policy-quality.md compares them.
-    #[arg(long, value_parser = choice::<Estimator>(), default_value = "stepwise")]
+    /// iteration; the measured best). docs/results/policy-quality.md compares them.
+    #[arg(long, value_parser = choice::<Estimator>(), default_value = "counterfactual")]
     pub estimator: Estimator,
     /// What to infer: the type (H(Z|Y)) or the whole trajectory (H(X_e|Y)).
     #[arg(long, value_parser = choice::<Objective>(), default_value = "type")]

@@ -57,7 +57,7 @@ impl Budget {
     }
 
     /// The same budget with the measured best training (docs/results/policy-quality.md):
-    /// the stepwise estimator after a warm start by imitation of the myopic policy
+    /// the counterfactual estimator after a warm start by imitation of the myopic policy
     /// (100 iterations for the quick budget, 300 for the paper's).
     pub fn best_settings(self) -> (TrainConfig, usize) {
         let (train, eval) = self.settings();
@@ -65,7 +65,7 @@ impl Budget {
             Budget::Quick => 100,
             Budget::Paper => DEFAULT_IMITATION,
         };
-        (TrainConfig { estimator: Estimator::Stepwise, imitate_myopic, ..train }, eval)
+        (TrainConfig { estimator: Estimator::Counterfactual, imitate_myopic, ..train }, eval)
     }
 }
 
