@@ -42,6 +42,7 @@ fn iterations(c: &mut Criterion) {
     let paper = TrainConfig::paper(Objective::Type, Estimator::Paper);
     bench_iteration(c, "pg_iteration/paper_M100_T15_H64_4_frozen", 15, &[2, 3, 6, 8], paper);
     bench_iteration(c, "pg_iteration/paper_M100_T15_H64_4_frozen_stepwise", 15, &[2, 3, 6, 8], TrainConfig { estimator: Estimator::Stepwise, ..paper });
+    bench_iteration(c, "pg_iteration/paper_M100_T15_H64_4_frozen_counterfactual", 15, &[2, 3, 6, 8], TrainConfig { estimator: Estimator::Counterfactual, ..paper });
     bench_iteration(c, "pg_iteration/M100_T15_H64_0_frozen", 15, &[], paper);
     bench_iteration(c, "pg_iteration/M100_T15_H64_2_frozen", 15, &[2, 3], paper);
     bench_iteration(c, "pg_iteration/M50_T15_H64_4_frozen", 15, &[2, 3, 6, 8], TrainConfig { samples: 50, ..paper });

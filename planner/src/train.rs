@@ -6,8 +6,15 @@
 //! and of candidate `j`, `H(Z | y)` is exact (forward filter), and only `j`
 //! is differentiated. [`Estimator::Baseline`] subtracts the leave-one-out
 //! batch mean of `H(Z | y)`, which keeps the estimator unbiased and lowers its
-//! variance.
-//!//!
+//! variance; [`Estimator::Stepwise`] also the entropy before each step.
+//!
+//! A key design decision is [`Estimator::Counterfactual`], the default: once a
+//! policy is nearly deterministic (as after the warm start), the likelihood
+//! ratio of the drawn view carries almost no signal about the others, and one
+//! batch's gradient is mostly noise. Playing an episode again with each view at
+//! one step, on the same robot path and random streams, compares the views
+//! directly; the estimate stays unbiased (`tests/estimator_gradient.rs`).
+//!
 //! The pieces below both backends live in [`crate::rollout`] (batches of
 //! episodes) and [`crate::learner`] (the [`Learner`] trait and the native
 //! learner); this module picks a backend ([`learner`]) and runs the loops.
