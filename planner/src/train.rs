@@ -46,7 +46,8 @@ pub enum Estimator {
     Stepwise,
     /// All views at one step: each episode is played again from one step `τ` drawn uniformly, once with
     /// each other view forced at `τ` (the same robot, frozen sensors and random streams; the policy
-    /// before and after `τ` unchanged), and its term is `T · Σ_a ∇π(a | h_τ) · H(Z | y^{(a)})`. Unbiased
+    /// before and after `τ` unchanged), and its term is `T · Σ_a ∇π(a | h_τ) · H(Z | y^{(a)})` (with
+    /// `K =` [`TrainConfig::branch_steps`] distinct steps, each `(T / K) · …`). Unbiased
     /// by the policy-gradient theorem (each `H(Z | y^{(a)})` samples `Q(h_τ, a)`), it compares views on
     /// common random numbers instead of through the likelihood ratio of the one drawn, which carries
     /// nearly no signal once a policy is nearly deterministic. Each iteration plays `4 M` episodes.
@@ -143,16 +144,28 @@ pub struct TrainConfig {
     /// scores better on the evaluation episodes (`imas2 plan --keep-warm-start`).
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub keep_warm_start: bool,
+    /// [`Estimator::Counterfactual`]: the distinct steps of each episode it plays every other view at
+    /// (`imas2 plan --branch-steps`); each costs three more episodes per episode.
+    #[serde(default = "one", skip_serializing_if = "is_one")]
+    pub branch_steps: usize,
 }
 
 fn is_zero(n: &usize) -> bool {
     *n == 0
 }
 
+fn one() -> usize {
+    1
+}
+
+fn is_one(n: &usize) -> bool {
+    *n == 1
+}
+
 impl TrainConfig {
     /// The paper's settings: N = 1000, M = 100, lr = 0.001, widths 64.
     pub fn paper(objective: Objective, estimator: Estimator) -> TrainConfig {
-        TrainConfig { iterations: 1000, samples: 100, learning_rate: 1e-3, estimator, objective, embedding: 64, hidden: 64, backend: Backend::Native, imitate_myopic: 0, keep_warm_start: false }
+        TrainConfig { iterations: 1000, samples: 100, learning_rate: 1e-3, estimator, objective, embedding: 64, hidden: 64, backend: Backend::Native, imitate_myopic: 0, keep_warm_start: false, branch_steps: 1 }
     }
 
     /// An error naming the command-line option of the first setting no
@@ -166,6 +179,9 @@ impl TrainConfig {
         }
         if !(self.learning_rate.is_finite() && self.learning_rate > 0.0) {
             return Err(format!("--learning-rate: {} is not a positive number", self.learning_rate));
+        }
+        if self.branch_steps == 0 {
+            return Err("--branch-steps must be at least 1".into());
         }
         if self.hidden == 0 || self.embedding == 0 {
             return Err(format!("--hidden and --embedding must be at least 1 (got {} and {})", self.hidden, self.embedding));
@@ -210,9 +226,9 @@ struct Tracks {
 /// [`Estimator::Counterfactual`]'s episodes played again with another view at one step.
 #[derive(Default)]
 struct Branches {
-    /// Per batch episode, the step it branches at.
+    /// Per batch episode, the `K` distinct steps it branches at (`b · K + k`).
     at: Vec<usize>,
-    /// Per batch episode and view (`b · 4 + a`), the final objective with that view at its step.
+    /// Per branch and view (`(b · K + k) · 4 + a`), the final objective with that view at its step.
     outcomes: Vec<f64>,
     rollout: Rollout,
 }
@@ -222,15 +238,28 @@ impl Branches {
     /// `sensor` took `record` with network `lstm`) again with each other view at a step of its own, and
     /// records every view's final objective, `h[b]` being the one taken.
     #[allow(clippy::too_many_arguments)]
-    fn play(&mut self, model: &Model, pool: &Pool, first: usize, sensor: usize, lstm: &Lstm, record: &Record, h: &[f64], scorer: &mut Scorer<'_>) {
+    fn play(&mut self, model: &Model, pool: &Pool, first: usize, sensor: usize, lstm: &Lstm, record: &Record, h: &[f64], scorer: &mut Scorer<'_>, steps_per_episode: usize) {
         let (m, horizon, views) = (h.len(), model.horizon(), ViewAction::COUNT);
+        let k = steps_per_episode.min(horizon);
         let id = model.sensors()[sensor].id as u64;
         let seed = derive_seed(pool.seed(), SeedPurpose::Branch, 0);
         self.at.clear();
-        self.at.extend((0..m).map(|b| stream(seed, id, pool.episode_index(first + b)).random_range(0..horizon)));
-        let mut branched = Vec::with_capacity(m * (views - 1));
-        let mut episodes = Vec::with_capacity(m * (views - 1));
-        for (b, &tau) in self.at.iter().enumerate() {
+        let mut order: Vec<usize> = Vec::with_capacity(horizon);
+        for b in 0..m {
+            // The first k of a partial Fisher–Yates shuffle: k distinct steps, uniformly.
+            let mut rng = stream(seed, id, pool.episode_index(first + b));
+            order.clear();
+            order.extend(0..horizon);
+            for i in 0..k {
+                let j = rng.random_range(i..horizon);
+                order.swap(i, j);
+            }
+            self.at.extend_from_slice(&order[..k]);
+        }
+        let mut branched = Vec::with_capacity(m * k * (views - 1));
+        let mut episodes = Vec::with_capacity(m * k * (views - 1));
+        for (i, &tau) in self.at.iter().enumerate() {
+            let b = i / k;
             let taken = record.actions[tau * m + b];
             for a in ViewAction::ALL.into_iter().filter(|&a| a != taken) {
                 // The episode's own actions up to τ, then view a.
@@ -240,15 +269,16 @@ impl Branches {
                 episodes.push(first + b);
             }
         }
-        self.rollout.run_forced(model, lstm, sensor, pool.seed(), branched, |k, t| pool.state(episodes[k], t));
+        self.rollout.run_forced(model, lstm, sensor, pool.seed(), branched, |e, t| pool.state(episodes[e], t));
         let outcomes = scorer.score_episodes(pool, &episodes, &[(sensor, &self.rollout.record)], None);
         self.outcomes.clear();
-        self.outcomes.resize(m * views, 0.0);
+        self.outcomes.resize(self.at.len() * views, 0.0);
         let mut next = outcomes.iter();
-        for (b, &tau) in self.at.iter().enumerate() {
+        for (i, &tau) in self.at.iter().enumerate() {
+            let b = i / k;
             let taken = record.actions[tau * m + b];
             for a in ViewAction::ALL {
-                self.outcomes[b * views + a.index()] = if a == taken { h[b] } else { next.next().expect("a branch per other view").entropy_bits };
+                self.outcomes[i * views + a.index()] = if a == taken { h[b] } else { next.next().expect("a branch per other view").entropy_bits };
             }
         }
     }
@@ -281,13 +311,17 @@ fn direction(estimator: Estimator, h: &[f64], tracks: &Tracks, steps: usize) -> 
         }
         Estimator::Counterfactual => {
             let (views, branches) = (ViewAction::COUNT, &tracks.branches);
+            let k = branches.at.len() / m.max(1);
+            // Each step is among an episode's k with probability k / T.
+            let scale = steps as f64 / k.max(1) as f64 / mf;
             let mut direction = Direction { sampled: vec![0.0; steps * m], views: vec![0.0; steps * m * views] };
-            for (b, &tau) in branches.at.iter().enumerate() {
+            for (i, &tau) in branches.at.iter().enumerate() {
+                let b = i / k;
                 // The views' mean is subtracted only for rounding: Σ_a ∇π(a) is zero.
-                let q = &branches.outcomes[b * views..(b + 1) * views];
+                let q = &branches.outcomes[i * views..(i + 1) * views];
                 let mean = q.iter().sum::<f64>() / views as f64;
                 for (a, &value) in q.iter().enumerate() {
-                    direction.views[(tau * m + b) * views + a] = steps as f64 * (value - mean) / mf;
+                    direction.views[(tau * m + b) * views + a] = scale * (value - mean);
                 }
             }
             direction
@@ -304,22 +338,23 @@ pub fn estimated_gradient(model: &Model, pool: &Pool, sensor: usize, config: &Tr
     let mut learner = NativeLearner::new(lstm.clone(), config.learning_rate);
     learner.act(model, sensor, pool.seed(), pool.episode_index(first)..pool.episode_index(first + m), &|b, t| pool.state(first + b, t));
     let (mut scorer, mut tracks) = (Scorer::new(model, config.objective), Tracks::default());
-    let direction = estimate(config.estimator, model, pool, first, sensor, Some(lstm), learner.record(), &mut scorer, &mut tracks).1;
+    let direction = estimate(config, model, pool, first, sensor, Some(lstm), learner.record(), &mut scorer, &mut tracks).1;
     learner.gradient(&direction).to_vec()
 }
 
 /// Scores batch episodes `first..first + M` of `pool`, in which the candidate at model position
-/// `sensor` acted with network `lstm` as `record` holds beside the pooled sensors, and makes
-/// `estimator`'s direction: the final objectives and the direction.
+/// `sensor` acted with network `lstm` as `record` holds beside the pooled sensors, and makes the
+/// direction of `config`'s estimator: the final objectives and the direction.
 ///
 /// # Panics
 /// If `estimator` is [`Estimator::Counterfactual`] and `lstm` is `None`.
 #[allow(clippy::too_many_arguments)]
-fn estimate(estimator: Estimator, model: &Model, pool: &Pool, first: usize, sensor: usize, lstm: Option<&Lstm>, record: &Record, scorer: &mut Scorer<'_>, tracks: &mut Tracks) -> (Vec<f64>, Direction) {
+fn estimate(config: &TrainConfig, model: &Model, pool: &Pool, first: usize, sensor: usize, lstm: Option<&Lstm>, record: &Record, scorer: &mut Scorer<'_>, tracks: &mut Tracks) -> (Vec<f64>, Direction) {
+    let estimator = config.estimator;
     let h = score_batch(estimator, pool, first, record.batch, &[(sensor, record)], scorer, &mut tracks.before);
     if estimator == Estimator::Counterfactual {
         let lstm = lstm.expect("the counterfactual estimator plays the network again");
-        tracks.branches.play(model, pool, first, sensor, lstm, record, &h, scorer);
+        tracks.branches.play(model, pool, first, sensor, lstm, record, &h, scorer, config.branch_steps);
     }
     let direction = direction(estimator, &h, tracks, model.horizon());
     (h, direction)
@@ -428,7 +463,7 @@ impl<'a> CandidateTrainer<'a> {
         let record = self.learner.record();
         // Only the counterfactual branches need the network itself (the learner's may live elsewhere).
         let network = (self.config.estimator == Estimator::Counterfactual).then(|| self.learner.network());
-        let (h, direction) = estimate(self.config.estimator, model, pool, first, self.sensor, network.as_ref(), record, &mut self.scorer, &mut self.tracks);
+        let (h, direction) = estimate(&self.config, model, pool, first, self.sensor, network.as_ref(), record, &mut self.scorer, &mut self.tracks);
         self.learner.descend(&direction);
         h.iter().sum::<f64>() / m as f64
     }

@@ -52,14 +52,16 @@ fn every_estimator_matches_the_exact_gradient_in_expectation() {
                 let eps = 1e-2;
                 let value = |by: f32| exact_value(&model, sensor, &shifted(&lstm, direction, by), frozen, objective);
                 let exact_slope = (value(eps) - value(-eps)) / (2.0 * eps as f64);
-                for estimator in Estimator::ALL {
-                    let config = TrainConfig { samples: m, estimator, objective, embedding: 3, hidden: 3, ..TrainConfig::paper(objective, estimator) };
+                // The counterfactual estimator at one step per episode and at three.
+                let variants = Estimator::ALL.into_iter().map(|e| (e, 1)).chain([(Estimator::Counterfactual, 3)]);
+                for (estimator, branch_steps) in variants {
+                    let config = TrainConfig { samples: m, estimator, objective, embedding: 3, hidden: 3, branch_steps, ..TrainConfig::paper(objective, estimator) };
                     let slopes: Vec<f64> = (0..batches)
                         .map(|i| estimated_gradient(&model, &pool, sensor, &config, &lstm, i * m).iter().zip(direction).map(|(g, d)| (*g as f64) * (*d as f64)).sum())
                         .collect();
                     let e = Estimate::of(slopes.iter().copied());
                     let with = if frozen.is_some() { "beside sensor 0" } else { "alone" };
-                    eprintln!("{objective} {with} {}: {} ± {} (exact {exact_slope})", estimator.name(), e.mean, e.std_error);
+                    eprintln!("{objective} {with} {} ({branch_steps} step): {} ± {} (exact {exact_slope})", estimator.name(), e.mean, e.std_error);
                     assert!(
                         (e.mean - exact_slope).abs() < 4.0 * e.std_error + 1e-4,
                         "{objective} {with} {}: estimated slope {} ± {} against the exact {exact_slope}",

@@ -115,6 +115,10 @@ pub struct TrainArgs {
     /// paper-stoch-large: docs/results/policy-quality.md).
     #[arg(long)]
     pub keep_warm_start: bool,
+    /// `--estimator counterfactual`: distinct steps per episode at which every other view is played
+    /// (each costs three more episodes per episode).
+    #[arg(long, default_value_t = 1)]
+    pub branch_steps: usize,
     /// Episodes scoring each trained candidate, and in the final evaluation.
     #[arg(long, default_value_t = 2000)]
     pub eval_samples: usize,
@@ -145,6 +149,7 @@ impl TrainArgs {
             backend: self.backend.backend()?,
             imitate_myopic: self.imitate_myopic,
             keep_warm_start: self.keep_warm_start,
+            branch_steps: self.branch_steps,
         })
     }
 }
