@@ -69,9 +69,9 @@ impl Budget {
     }
 }
 
-/// The schedule `imas2 run` plans with: on the four paper scenarios and two seeds, halving's selections were
-/// full's in four runs, better in two and worse by under a thousandth of a bit in two, with a quarter of
-/// the policy-gradient iterations (docs/results/schedules.md).
+/// The schedule `imas2 run` plans with: on the four paper scenarios and two seeds with the default training,
+/// halving's selections were full's in six runs, better in one and worse by 0.0015 bits in one, with a
+/// quarter of the policy-gradient iterations (docs/results/schedules.md).
 pub const BEST_SCHEDULE: Schedule = Schedule::Halving;
 
 /// Imitation iterations of the default warm start (`imas2 plan`, `imas2 run --budget paper`).
