@@ -21,11 +21,11 @@
 
 use std::time::Instant;
 
+use rand::Rng;
 use serde::{Deserialize, Serialize};
 use shared::model::Model;
-use shared::ViewAction;
-use rand::Rng;
 use shared::world::{derive_seed, stream, Objective, SeedPurpose};
+use shared::ViewAction;
 
 use crate::learner::{Direction, Learner, NativeLearner};
 use crate::lstm::{Lstm, LstmShape, TokenMap};
