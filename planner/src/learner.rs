@@ -31,6 +31,11 @@ pub trait Learner {
     fn descend(&mut self, direction: &Direction);
     /// The current parameters as a native network.
     fn network(&self) -> Lstm;
+    /// The network and the native rollout of the last [`act`](Self::act) or [`replay`](Self::replay),
+    /// when this backend keeps them (`None`: the caller makes its own from [`network`](Self::network)).
+    fn native_rollout(&self) -> Option<(&Lstm, &Rollout)> {
+        None
+    }
     /// The optimiser's state, for a training to go on in another process (`None`: this backend cannot
     /// hand it over).
     fn optimiser_state(&self) -> Option<AdamState> {
@@ -97,6 +102,9 @@ impl Learner for NativeLearner {
     }
     fn network(&self) -> Lstm {
         self.lstm.clone()
+    }
+    fn native_rollout(&self) -> Option<(&Lstm, &Rollout)> {
+        Some((&self.lstm, &self.rollout))
     }
     fn optimiser_state(&self) -> Option<AdamState> {
         Some(self.adam.state())

@@ -331,6 +331,96 @@ impl Rollout {
             self.draws.step(model, t, probs, &state, &mut self.record);
         }
     }
+
+    /// Plays episodes of the batch that `source` ran with `lstm` as sensor position `sensor` (by
+    /// [`run`](Self::run) or [`replay`](Self::replay), on `seed`) again from a step of their own with
+    /// another action there, the robot being in `state(k, t)` at step `t` of branch `k`. Afterwards
+    /// `self.record` holds one episode per branch, its steps before [`Branch::at`] copied from
+    /// `source`; `self.trace` is not kept.
+    ///
+    /// Each branch is exactly what [`run_forced`](Self::run_forced) gives that episode with the
+    /// source's actions forced before `at` and [`Branch::action`] at it (a test holds the two to the
+    /// same records), but the network runs only after `at`, from the state `source`'s trace holds
+    /// there, and each step's batch is the branches already past their step: about half the work.
+    ///
+    /// # Panics
+    /// If a branch's `of` or `at` lies outside `source`'s batch or steps.
+    #[allow(clippy::too_many_arguments)]
+    pub fn run_branches(&mut self, model: &Model, lstm: &Lstm, sensor: usize, seed: u64, source: &Rollout, branches: &[Branch], state: impl Fn(usize, usize) -> usize) {
+        let (n, horizon, hd) = (branches.len(), model.horizon(), lstm.shape().hidden);
+        let (src, m) = (&source.record, source.record.batch);
+        let id = model.sensors()[sensor].id as u64;
+        let map = TokenMap::of(model, sensor);
+        let record = &mut self.record;
+        record.batch = n;
+        record.actions.clear();
+        record.actions.resize(horizon * n, ViewAction::NW);
+        record.observations.clear();
+        record.observations.resize(horizon * n, Observation::NULL);
+        // Network rows in order of the branch step, so that the rows past theirs are a prefix.
+        let mut order: Vec<usize> = (0..n).collect();
+        order.sort_by_key(|&k| branches[k].at);
+        let mut rngs = Vec::with_capacity(n);
+        let mut tokens = vec![0u32; n];
+        let (mut h, mut c) = (vec![0.0f32; n * hd], vec![0.0f32; n * hd]);
+        for (j, &k) in order.iter().enumerate() {
+            let Branch { of, episode, at, action } = branches[k];
+            assert!(of < m && at < horizon, "branch of batch episode {of} at step {at}: the source has {m} episodes of {horizon} steps");
+            // The stream goes through the source's draws up to `at` (each step: the action's draw,
+            // then the observation's), so that it goes on from there as in `run_forced`.
+            let mut rng = stream(seed, id, episode);
+            for t in 0..=at {
+                let _: f64 = rng.random();
+                let a = if t == at { action } else { src.actions[t * m + of] };
+                let o = model.sample_observation(sensor, a, state(k, t), &mut rng);
+                debug_assert!(t == at || o == src.observations[t * m + of], "branch {k} departs from its source before its step");
+                record.actions[t * n + k] = a;
+                record.observations[t * n + k] = o;
+            }
+            tokens[j] = map.token(action, record.observations[at * n + k]);
+            h[j * hd..(j + 1) * hd].copy_from_slice(&source.trace.hidden(at)[of * hd..(of + 1) * hd]);
+            c[j * hd..(j + 1) * hd].copy_from_slice(&source.trace.cell_state(at)[of * hd..(of + 1) * hd]);
+            rngs.push(rng);
+        }
+        // Both buffers hold every waiting row's state: a row is written, in alternate buffers, at
+        // every step from its first on.
+        let (mut h_next, mut c_next) = (h.clone(), c.clone());
+        let (mut gates, mut tanh_c, mut probs, mut rows) = (vec![0.0f32; n * 4 * hd], vec![0.0f32; n * hd], vec![0.0f32; n * ACTIONS], vec![0u32; n]);
+        self.table.clear();
+        for t in 1..horizon {
+            let active = order.partition_point(|&k| branches[k].at < t);
+            if active == 0 {
+                continue;
+            }
+            let live = active * hd;
+            self.table.rows_for(lstm, &tokens[..active], &mut rows[..active]);
+            lstm.step(&self.table, &rows[..active], &h[..live], &c[..live], &mut h_next[..live], &mut c_next[..live], &mut gates[..4 * live], &mut tanh_c[..live], &mut probs[..active * ACTIONS]);
+            std::mem::swap(&mut h, &mut h_next);
+            std::mem::swap(&mut c, &mut c_next);
+            for (j, &k) in order[..active].iter().enumerate() {
+                let p = &probs[j * ACTIONS..(j + 1) * ACTIONS];
+                let a = draw_action(&[p[0] as f64, p[1] as f64, p[2] as f64, p[3] as f64], rngs[j].random());
+                let o = model.sample_observation(sensor, a, state(k, t), &mut rngs[j]);
+                record.actions[t * n + k] = a;
+                record.observations[t * n + k] = o;
+                tokens[j] = map.token(a, o);
+            }
+        }
+    }
+}
+
+/// An episode of a batch to play again from one of its steps with another action there
+/// ([`Rollout::run_branches`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Branch {
+    /// The episode's position in the source batch.
+    pub of: usize,
+    /// Its global index in the seed (its random streams).
+    pub episode: u64,
+    /// The step it branches at.
+    pub at: usize,
+    /// The action it takes there.
+    pub action: ViewAction,
 }
 
 /// Scores pool episodes: filters each with the pooled sensors' records and `extra` ones, and gives its
@@ -579,4 +669,41 @@ mod tests {
         assert_eq!(rollout.table.len(), distinct.len());
     }
 
+    /// Branches played from their step give exactly the records of the plain path, which plays each
+    /// episode from step 0 with the source's actions forced up to the branch step — from a rollout
+    /// that acted and from one that replayed a record.
+    #[test]
+    fn branches_from_their_step_equal_forced_episodes_from_the_start() {
+        let model = Model::new(&builtin("paper-stoch-large").unwrap()).unwrap();
+        let (sensor, m, horizon) = (4, 9, model.horizon());
+        let lstm = network(&model, 16, 12, sensor);
+        let pool = Pool::generate(&model, 5, &[], 20, m);
+        let mut source = Rollout::default();
+        source.run(&model, &lstm, sensor, 5, 20..20 + m as u64, |b, t| pool.state(b, t));
+        let mut replayed = Rollout::default();
+        replayed.replay(&lstm, &source.record);
+        let mut branches = Vec::new();
+        for of in 0..m {
+            for at in [0, of % horizon, horizon - 1, (3 * of + 1) % horizon] {
+                let action = ViewAction::ALL[(of + at) % ViewAction::COUNT];
+                branches.push(Branch { of, episode: 20 + of as u64, at, action });
+            }
+        }
+        let forced = branches.iter().map(|b| {
+            let mut actions: Vec<ViewAction> = (0..b.at).map(|t| source.record.actions[t * m + b.of]).collect();
+            actions.push(b.action);
+            (b.episode, actions)
+        });
+        let mut plain = Rollout::default();
+        plain.run_forced(&model, &lstm, sensor, 5, forced, |k, t| pool.state(branches[k].of, t));
+        for from in [&source, &replayed] {
+            let mut fast = Rollout::default();
+            fast.run_branches(&model, &lstm, sensor, 5, from, &branches, |k, t| pool.state(branches[k].of, t));
+            assert_eq!(fast.record, plain.record);
+        }
+        // Some branch departs from its source after its step, or the test would not test the network.
+        let n = branches.len();
+        let departs = branches.iter().enumerate().any(|(k, b)| (b.at + 1..horizon).any(|t| plain.record.actions[t * n + k] != source.record.actions[t * m + b.of]));
+        assert!(departs);
+    }
 }

@@ -31,7 +31,7 @@ use crate::learner::{Direction, Learner, NativeLearner};
 use crate::lstm::{Lstm, LstmShape, TokenMap};
 use crate::myopic::Myopic;
 use crate::policy::SensingPolicy;
-use crate::rollout::{teach, Pool, Record, Rollout, Scorer};
+use crate::rollout::{teach, Branch, Pool, Record, Rollout, Scorer};
 
 /// Which gradient estimator to use.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -148,6 +148,10 @@ pub struct TrainConfig {
     /// (`imas2 plan --branch-steps`); each costs three more episodes per episode.
     #[serde(default = "one", skip_serializing_if = "is_one")]
     pub branch_steps: usize,
+    /// Adam learning rate of the imitation; `None`: [`learning_rate`](Self::learning_rate)
+    /// (`imas2 plan --imitation-learning-rate`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub imitation_learning_rate: Option<f32>,
 }
 
 fn is_zero(n: &usize) -> bool {
@@ -165,7 +169,7 @@ fn is_one(n: &usize) -> bool {
 impl TrainConfig {
     /// The paper's settings: N = 1000, M = 100, lr = 0.001, widths 64.
     pub fn paper(objective: Objective, estimator: Estimator) -> TrainConfig {
-        TrainConfig { iterations: 1000, samples: 100, learning_rate: 1e-3, estimator, objective, embedding: 64, hidden: 64, backend: Backend::Native, imitate_myopic: 0, keep_warm_start: false, branch_steps: 1 }
+        TrainConfig { iterations: 1000, samples: 100, learning_rate: 1e-3, estimator, objective, embedding: 64, hidden: 64, backend: Backend::Native, imitate_myopic: 0, keep_warm_start: false, branch_steps: 1, imitation_learning_rate: None }
     }
 
     /// An error naming the command-line option of the first setting no
@@ -179,6 +183,9 @@ impl TrainConfig {
         }
         if !(self.learning_rate.is_finite() && self.learning_rate > 0.0) {
             return Err(format!("--learning-rate: {} is not a positive number", self.learning_rate));
+        }
+        if let Some(rate) = self.imitation_learning_rate.filter(|r| !(r.is_finite() && *r > 0.0)) {
+            return Err(format!("--imitation-learning-rate: {rate} is not a positive number"));
         }
         if self.branch_steps == 0 {
             return Err("--branch-steps must be at least 1".into());
@@ -235,11 +242,12 @@ struct Branches {
 
 impl Branches {
     /// Plays every episode of the batch (pool episodes `first..first + m`, in which model sensor
-    /// `sensor` took `record` with network `lstm`) again with each other view at a step of its own, and
-    /// records every view's final objective, `h[b]` being the one taken.
+    /// `sensor` acted as `source` holds with network `lstm`) again with each other view at a step of
+    /// its own, and records every view's final objective, `h[b]` being the one taken.
     #[allow(clippy::too_many_arguments)]
-    fn play(&mut self, model: &Model, pool: &Pool, first: usize, sensor: usize, lstm: &Lstm, record: &Record, h: &[f64], scorer: &mut Scorer<'_>, steps_per_episode: usize) {
+    fn play(&mut self, model: &Model, pool: &Pool, first: usize, sensor: usize, lstm: &Lstm, source: &Rollout, h: &[f64], scorer: &mut Scorer<'_>, steps_per_episode: usize) {
         let (m, horizon, views) = (h.len(), model.horizon(), ViewAction::COUNT);
+        let record = &source.record;
         let k = steps_per_episode.min(horizon);
         let id = model.sensors()[sensor].id as u64;
         let seed = derive_seed(pool.seed(), SeedPurpose::Branch, 0);
@@ -256,27 +264,24 @@ impl Branches {
             }
             self.at.extend_from_slice(&order[..k]);
         }
-        let mut branched = Vec::with_capacity(m * k * (views - 1));
+        let mut branches = Vec::with_capacity(m * k * (views - 1));
         let mut episodes = Vec::with_capacity(m * k * (views - 1));
-        for (i, &tau) in self.at.iter().enumerate() {
+        for (i, &at) in self.at.iter().enumerate() {
             let b = i / k;
-            let taken = record.actions[tau * m + b];
-            for a in ViewAction::ALL.into_iter().filter(|&a| a != taken) {
-                // The episode's own actions up to τ, then view a.
-                let mut forced: Vec<ViewAction> = (0..tau).map(|t| record.actions[t * m + b]).collect();
-                forced.push(a);
-                branched.push((pool.episode_index(first + b), forced));
+            let taken = record.actions[at * m + b];
+            for action in ViewAction::ALL.into_iter().filter(|&a| a != taken) {
+                branches.push(Branch { of: b, episode: pool.episode_index(first + b), at, action });
                 episodes.push(first + b);
             }
         }
-        self.rollout.run_forced(model, lstm, sensor, pool.seed(), branched, |e, t| pool.state(episodes[e], t));
+        self.rollout.run_branches(model, lstm, sensor, pool.seed(), source, &branches, |e, t| pool.state(episodes[e], t));
         let outcomes = scorer.score_episodes(pool, &episodes, &[(sensor, &self.rollout.record)], None);
         self.outcomes.clear();
         self.outcomes.resize(self.at.len() * views, 0.0);
         let mut next = outcomes.iter();
-        for (i, &tau) in self.at.iter().enumerate() {
+        for (i, &at) in self.at.iter().enumerate() {
             let b = i / k;
-            let taken = record.actions[tau * m + b];
+            let taken = record.actions[at * m + b];
             for a in ViewAction::ALL {
                 self.outcomes[i * views + a.index()] = if a == taken { h[b] } else { next.next().expect("a branch per other view").entropy_bits };
             }
@@ -338,23 +343,31 @@ pub fn estimated_gradient(model: &Model, pool: &Pool, sensor: usize, config: &Tr
     let mut learner = NativeLearner::new(lstm.clone(), config.learning_rate);
     learner.act(model, sensor, pool.seed(), pool.episode_index(first)..pool.episode_index(first + m), &|b, t| pool.state(first + b, t));
     let (mut scorer, mut tracks) = (Scorer::new(model, config.objective), Tracks::default());
-    let direction = estimate(config, model, pool, first, sensor, Some(lstm), learner.record(), &mut scorer, &mut tracks).1;
+    let direction = estimate(config, model, pool, first, sensor, &learner, &mut scorer, &mut tracks).1;
     learner.gradient(&direction).to_vec()
 }
 
 /// Scores batch episodes `first..first + M` of `pool`, in which the candidate at model position
-/// `sensor` acted with network `lstm` as `record` holds beside the pooled sensors, and makes the
-/// direction of `config`'s estimator: the final objectives and the direction.
-///
-/// # Panics
-/// If `estimator` is [`Estimator::Counterfactual`] and `lstm` is `None`.
+/// `sensor` acted through `learner` beside the pooled sensors, and makes the direction of `config`'s
+/// estimator: the final objectives and the direction.
 #[allow(clippy::too_many_arguments)]
-fn estimate(config: &TrainConfig, model: &Model, pool: &Pool, first: usize, sensor: usize, lstm: Option<&Lstm>, record: &Record, scorer: &mut Scorer<'_>, tracks: &mut Tracks) -> (Vec<f64>, Direction) {
-    let estimator = config.estimator;
+fn estimate(config: &TrainConfig, model: &Model, pool: &Pool, first: usize, sensor: usize, learner: &dyn Learner, scorer: &mut Scorer<'_>, tracks: &mut Tracks) -> (Vec<f64>, Direction) {
+    let (estimator, record) = (config.estimator, learner.record());
     let h = score_batch(estimator, pool, first, record.batch, &[(sensor, record)], scorer, &mut tracks.before);
     if estimator == Estimator::Counterfactual {
-        let lstm = lstm.expect("the counterfactual estimator plays the network again");
-        tracks.branches.play(model, pool, first, sensor, lstm, record, &h, scorer, config.branch_steps);
+        // The branches start from the network's states in the batch: the learner's own when it keeps
+        // them natively, else a replay of its record by its network.
+        let (owned_lstm, mut owned_rollout);
+        let (lstm, source) = match learner.native_rollout() {
+            Some(native) => native,
+            None => {
+                owned_lstm = learner.network();
+                owned_rollout = Rollout::default();
+                owned_rollout.replay(&owned_lstm, record);
+                (&owned_lstm, &owned_rollout)
+            }
+        };
+        tracks.branches.play(model, pool, first, sensor, lstm, source, &h, scorer, config.branch_steps);
     }
     let direction = direction(estimator, &h, tracks, model.horizon());
     (h, direction)
@@ -392,7 +405,7 @@ pub fn starting_network(model: &Model, config: &TrainConfig, sensor: usize, init
 /// episodes from `robot` (which holds at least `iterations · samples`).
 pub fn imitate(model: &Model, lstm: Lstm, teacher: &dyn SensingPolicy, sensor: usize, config: &TrainConfig, robot: &Pool, iterations: usize) -> Lstm {
     let m = config.samples;
-    let mut learner = learner(lstm, config);
+    let mut learner = learner(lstm, config, config.imitation_learning_rate.unwrap_or(config.learning_rate));
     // Descending on −mean log-likelihood per episode.
     let w = Direction::sampled(vec![-1.0 / m as f64; model.horizon() * m]);
     for it in 0..iterations {
@@ -403,18 +416,18 @@ pub fn imitate(model: &Model, lstm: Lstm, teacher: &dyn SensingPolicy, sensor: u
     }
     learner.network()
 }
-/// A learner for `lstm` in `config`'s backend.
+/// A learner for `lstm` in `config`'s backend, with Adam at `learning_rate`.
 ///
 /// # Panics
 /// If the backend is a torch one and this build lacks the `torch` feature
 /// (callers check with [`Backend::check`] first).
-pub fn learner(lstm: Lstm, config: &TrainConfig) -> Box<dyn Learner + Send> {
+pub fn learner(lstm: Lstm, config: &TrainConfig, learning_rate: f32) -> Box<dyn Learner + Send> {
     match config.backend {
-        Backend::Native => Box::new(NativeLearner::new(lstm, config.learning_rate)),
+        Backend::Native => Box::new(NativeLearner::new(lstm, learning_rate)),
         #[cfg(feature = "torch")]
-        Backend::TorchCpu => Box::new(crate::torch_lstm::TorchLearner::new(&lstm, config.learning_rate, tch::Device::Cpu)),
+        Backend::TorchCpu => Box::new(crate::torch_lstm::TorchLearner::new(&lstm, learning_rate, tch::Device::Cpu)),
         #[cfg(feature = "torch")]
-        Backend::TorchCuda => Box::new(crate::torch_lstm::TorchLearner::new(&lstm, config.learning_rate, tch::Device::Cuda(0))),
+        Backend::TorchCuda => Box::new(crate::torch_lstm::TorchLearner::new(&lstm, learning_rate, tch::Device::Cuda(0))),
         #[cfg(not(feature = "torch"))]
         Backend::TorchCpu | Backend::TorchCuda => panic!("{}", Backend::check(config.backend).unwrap_err()),
     }
@@ -445,7 +458,7 @@ impl<'a> CandidateTrainer<'a> {
     /// # Panics
     /// As [`learner`].
     pub fn from_network(model: &'a Model, pool: &'a Pool, sensor: usize, config: &TrainConfig, lstm: Lstm) -> Self {
-        let learner = learner(lstm, config);
+        let learner = learner(lstm, config, config.learning_rate);
         CandidateTrainer { model, pool, sensor, config: *config, learner, scorer: Scorer::new(model, config.objective), tracks: Tracks::default() }
     }
 
@@ -460,10 +473,7 @@ impl<'a> CandidateTrainer<'a> {
         let first = it * m;
         assert!(pool.len() >= first + m, "pool of {} episodes has no iteration {it} of {m}", pool.len());
         self.learner.act(model, self.sensor, pool.seed(), pool.episode_index(first)..pool.episode_index(first + m), &|b, t| pool.state(first + b, t));
-        let record = self.learner.record();
-        // Only the counterfactual branches need the network itself (the learner's may live elsewhere).
-        let network = (self.config.estimator == Estimator::Counterfactual).then(|| self.learner.network());
-        let (h, direction) = estimate(&self.config, model, pool, first, self.sensor, network.as_ref(), record, &mut self.scorer, &mut self.tracks);
+        let (h, direction) = estimate(&self.config, model, pool, first, self.sensor, &*self.learner, &mut self.scorer, &mut self.tracks);
         self.learner.descend(&direction);
         h.iter().sum::<f64>() / m as f64
     }
@@ -527,7 +537,7 @@ pub fn train_independent(model: &Model, robot: &Pool, sensors: &[usize], config:
     let m = config.samples;
     assert!(robot.len() >= config.iterations * m && robot.sensors().is_empty());
     assert!(config.estimator != Estimator::Counterfactual, "independent policy gradient takes no counterfactual estimator");
-    let mut learners: Vec<Box<dyn Learner + Send>> = sensors.iter().map(|&s| learner(starting_network(model, config, s, init_seed), config)).collect();
+    let mut learners: Vec<Box<dyn Learner + Send>> = sensors.iter().map(|&s| learner(starting_network(model, config, s, init_seed), config, config.learning_rate)).collect();
     let (mut scorer, mut tracks) = (Scorer::new(model, config.objective), Tracks::default());
     let mut curve = Vec::with_capacity(config.iterations);
     let mut times = Vec::with_capacity(config.iterations);

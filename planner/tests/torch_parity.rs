@@ -106,7 +106,7 @@ fn learners_act_and_step_alike() {
     let mut after = Vec::new();
     let mut records = Vec::new();
     for backend in [Backend::Native, Backend::TorchCpu] {
-        let mut l = learner(start.clone(), &TrainConfig { backend, ..config });
+        let mut l = learner(start.clone(), &TrainConfig { backend, ..config }, config.learning_rate);
         l.act(&model, sensor, pool.seed(), 0..m as u64, &|b, t| pool.state(b, t));
         records.push(l.record().clone());
         l.descend(&weights);

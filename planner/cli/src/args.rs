@@ -110,6 +110,9 @@ pub struct TrainArgs {
     /// (each on --samples episodes of its own); 0 starts from the random initial network, as the paper does.
     #[arg(long, default_value_t = planner::experiment::DEFAULT_IMITATION)]
     pub imitate_myopic: usize,
+    /// Adam learning rate of the warm start's imitation (default: --learning-rate).
+    #[arg(long)]
+    pub imitation_learning_rate: Option<f32>,
     /// With a warm start, keep a candidate's imitated network when it scores better on the evaluation
     /// episodes than the policy gradient's result (helps on the deterministic worlds, hurts on
     /// paper-stoch-large: docs/results/policy-quality.md).
@@ -150,6 +153,7 @@ impl TrainArgs {
             imitate_myopic: self.imitate_myopic,
             keep_warm_start: self.keep_warm_start,
             branch_steps: self.branch_steps,
+            imitation_learning_rate: self.imitation_learning_rate,
         })
     }
 }
