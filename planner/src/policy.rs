@@ -155,9 +155,56 @@ pub fn draw_action(p: &[f64; ViewAction::COUNT], u: f64) -> ViewAction {
     last
 }
 
+/// `policy` with a share `epsilon` of every step's probability spread evenly over the views:
+/// `(1 − ε) · π + ε / 4`. Imitating it instead of `policy` leaves a learner's policy stochastic, so
+/// that the policy gradient still sees, and can move to, the views the teacher never takes.
+pub struct Smoothed<'p> {
+    policy: &'p dyn SensingPolicy,
+    epsilon: f64,
+}
+
+impl<'p> Smoothed<'p> {
+    /// `policy` smoothed by `epsilon`.
+    ///
+    /// # Panics
+    /// If `epsilon` is not in `[0, 1]`.
+    pub fn new(policy: &'p dyn SensingPolicy, epsilon: f64) -> Self {
+        assert!((0.0..=1.0).contains(&epsilon), "a smoothing share of {epsilon} is outside [0, 1]");
+        Smoothed { policy, epsilon }
+    }
+}
+
+impl SensingPolicy for Smoothed<'_> {
+    fn describe(&self) -> String {
+        format!("{} smoothed by {}", self.policy.describe(), self.epsilon)
+    }
+    fn memory_len(&self) -> usize {
+        self.policy.memory_len()
+    }
+    fn reset(&self, memory: &mut [f32]) {
+        self.policy.reset(memory)
+    }
+    fn action_probabilities(&self, memory: &[f32]) -> [f64; ViewAction::COUNT] {
+        let spread = self.epsilon / ViewAction::COUNT as f64;
+        self.policy.action_probabilities(memory).map(|p| (1.0 - self.epsilon) * p + spread)
+    }
+    fn observe(&self, memory: &mut [f32], action: ViewAction, observation: Observation) {
+        self.policy.observe(memory, action, observation)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn smoothing_spreads_its_share_evenly() {
+        let ne = Fixed(ViewAction::NE);
+        let p = Smoothed::new(&ne, 0.2).action_probabilities(&[]);
+        assert!(p.iter().zip([0.05, 0.85, 0.05, 0.05]).all(|(a, b)| (a - b).abs() < 1e-15), "{p:?}");
+        assert_eq!(Smoothed::new(&ne, 0.0).action_probabilities(&[]), [0.0, 1.0, 0.0, 0.0]);
+        assert_eq!(Smoothed::new(&ne, 1.0).action_probabilities(&[]), [0.25; 4]);
+    }
 
     #[test]
     fn parse_and_behave() {
@@ -181,3 +228,4 @@ mod tests {
         assert_eq!(draw_action(&[0.0, 0.5, 0.0, 0.5], 1.0), SE);
     }
 }
+

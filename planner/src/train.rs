@@ -30,7 +30,7 @@ use shared::ViewAction;
 use crate::learner::{Direction, Learner, NativeLearner};
 use crate::lstm::{Lstm, LstmShape, TokenMap};
 use crate::myopic::Myopic;
-use crate::policy::SensingPolicy;
+use crate::policy::{SensingPolicy, Smoothed};
 use crate::rollout::{teach, Branch, Pool, Record, Rollout, Scorer};
 
 /// Which gradient estimator to use.
@@ -152,6 +152,14 @@ pub struct TrainConfig {
     /// (`imas2 plan --imitation-learning-rate`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub imitation_learning_rate: Option<f32>,
+    /// The share of the imitated policy's probability spread evenly over the views
+    /// ([`crate::policy::Smoothed`]; `imas2 plan --imitation-smoothing`); 0: the myopic policy itself.
+    #[serde(default, skip_serializing_if = "is_zero_f64")]
+    pub imitation_smoothing: f64,
+}
+
+fn is_zero_f64(x: &f64) -> bool {
+    *x == 0.0
 }
 
 fn is_zero(n: &usize) -> bool {
@@ -169,7 +177,7 @@ fn is_one(n: &usize) -> bool {
 impl TrainConfig {
     /// The paper's settings: N = 1000, M = 100, lr = 0.001, widths 64.
     pub fn paper(objective: Objective, estimator: Estimator) -> TrainConfig {
-        TrainConfig { iterations: 1000, samples: 100, learning_rate: 1e-3, estimator, objective, embedding: 64, hidden: 64, backend: Backend::Native, imitate_myopic: 0, keep_warm_start: false, branch_steps: 1, imitation_learning_rate: None }
+        TrainConfig { iterations: 1000, samples: 100, learning_rate: 1e-3, estimator, objective, embedding: 64, hidden: 64, backend: Backend::Native, imitate_myopic: 0, keep_warm_start: false, branch_steps: 1, imitation_learning_rate: None, imitation_smoothing: 0.0 }
     }
 
     /// An error naming the command-line option of the first setting no
@@ -186,6 +194,9 @@ impl TrainConfig {
         }
         if let Some(rate) = self.imitation_learning_rate.filter(|r| !(r.is_finite() && *r > 0.0)) {
             return Err(format!("--imitation-learning-rate: {rate} is not a positive number"));
+        }
+        if !(0.0..=1.0).contains(&self.imitation_smoothing) {
+            return Err(format!("--imitation-smoothing: {} is not a share between 0 and 1", self.imitation_smoothing));
         }
         if self.branch_steps == 0 {
             return Err("--branch-steps must be at least 1".into());
@@ -397,7 +408,8 @@ pub fn starting_network(model: &Model, config: &TrainConfig, sensor: usize, init
         return lstm;
     }
     let robot = Pool::generate(model, derive_seed(init_seed, SeedPurpose::Imitation, 0), &[], 0, config.imitate_myopic * config.samples);
-    imitate(model, lstm, &Myopic::new(model, sensor), sensor, config, &robot, config.imitate_myopic)
+    let myopic = Myopic::new(model, sensor);
+    imitate(model, lstm, &Smoothed::new(&myopic, config.imitation_smoothing), sensor, config, &robot, config.imitate_myopic)
 }
 
 /// Behaviour cloning: `iterations` optimiser steps, each maximising the

@@ -113,6 +113,10 @@ pub struct TrainArgs {
     /// Adam learning rate of the warm start's imitation (default: --learning-rate).
     #[arg(long)]
     pub imitation_learning_rate: Option<f32>,
+    /// Share of the imitated myopic policy's probability spread evenly over the views, so that the
+    /// warm start stays stochastic (0: imitate the myopic policy itself).
+    #[arg(long, default_value_t = 0.0)]
+    pub imitation_smoothing: f64,
     /// With a warm start, keep a candidate's imitated network when it scores better on the evaluation
     /// episodes than the policy gradient's result (helps on the deterministic worlds, hurts on
     /// paper-stoch-large: docs/results/policy-quality.md).
@@ -154,6 +158,7 @@ impl TrainArgs {
             keep_warm_start: self.keep_warm_start,
             branch_steps: self.branch_steps,
             imitation_learning_rate: self.imitation_learning_rate,
+            imitation_smoothing: self.imitation_smoothing,
         })
     }
 }

@@ -51,6 +51,24 @@ struct Case {
 
 const CASES: &[Case] = &[
     Case {
+        name: "imitation smoothing outside [0, 1]",
+        run: || {
+            let mut c = imas2();
+            c.args(["plan", "--scenario", "tiny", "--k", "1", "--imitation-smoothing", "1.5", "--out"]).arg(scratch("smooth").join("out"));
+            c
+        },
+        expected: "--imitation-smoothing: 1.5 is not a share between 0 and 1",
+    },
+    Case {
+        name: "imitation learning rate not positive",
+        run: || {
+            let mut c = imas2();
+            c.args(["plan", "--scenario", "tiny", "--k", "1", "--imitation-learning-rate", "0", "--out"]).arg(scratch("ilr").join("out"));
+            c
+        },
+        expected: "--imitation-learning-rate: 0 is not a positive number",
+    },
+    Case {
         name: "hidden width 0",
         run: || {
             let mut c = imas2();
