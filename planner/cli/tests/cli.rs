@@ -187,3 +187,35 @@ fn generated_buildings_validate_and_follow_their_seed() {
     let bad = imas2(&["scenario", "generate", "building", "--size", "100"]);
     assert!(!bad.status.success() && stderr(&bad).contains("WIDTHxHEIGHT"), "{}", stderr(&bad));
 }
+
+#[test]
+fn evaluate_against_pairs_two_plans_on_the_same_episodes() {
+    let dir = std::env::temp_dir().join(format!("imas2-against-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let plan = |name: &str, sensor: &str, scenario: &str| {
+        let out = dir.join(name);
+        let p = imas2(&["plan", "--scenario", scenario, "--candidates", sensor, "--k", "1", "--iterations", "3", "--samples", "8", "--imitate-myopic", "2", "--eval-samples", "20", "--quiet", "--out", out.to_str().unwrap()]);
+        assert!(p.status.success(), "{}", stderr(&p));
+        out
+    };
+    let (a, b, other) = (plan("a", "0", "tiny"), plan("b", "2", "tiny"), plan("c", "0", "paper-det-small"));
+    let json = |against: &std::path::Path| -> serde_json::Value {
+        let e = imas2(&["evaluate", "--plan", a.to_str().unwrap(), "--against", against.to_str().unwrap(), "--samples", "300", "--seed", "4", "--json"]);
+        assert!(e.status.success(), "{}", stderr(&e));
+        serde_json::from_str(&stdout(&e)).unwrap()
+    };
+    // Against itself, every episode's difference is zero: the two evaluations share their episodes.
+    let same = json(&a);
+    assert_eq!((same["against"]["difference_bits"].as_f64(), same["against"]["difference_std_error"].as_f64()), (Some(0.0), Some(0.0)));
+    // Against another plan: its own evaluation on those episodes, and the mean of the differences.
+    let r = json(&b);
+    let alone = imas2(&["evaluate", "--plan", b.to_str().unwrap(), "--samples", "300", "--seed", "4", "--json"]);
+    let alone: serde_json::Value = serde_json::from_str(&stdout(&alone)).unwrap();
+    assert_eq!(r["against"]["entropy_bits"], alone["entropy_bits"]);
+    let d = r["entropy_bits"].as_f64().unwrap() - alone["entropy_bits"].as_f64().unwrap();
+    assert!((r["against"]["difference_bits"].as_f64().unwrap() - d).abs() < 1e-12);
+    assert!(r["against"]["difference_std_error"].as_f64().unwrap() > 0.0);
+    let foreign = imas2(&["evaluate", "--plan", a.to_str().unwrap(), "--against", other.to_str().unwrap(), "--samples", "10"]);
+    assert!(!foreign.status.success() && stderr(&foreign).contains("is not --plan's"), "{}", stderr(&foreign));
+    let _ = std::fs::remove_dir_all(&dir);
+}

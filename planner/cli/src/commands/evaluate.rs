@@ -50,6 +50,10 @@ pub struct EvaluateArgs {
     /// Also enumerate every observation sequence for the exact value (tiny scenarios only).
     #[arg(long)]
     pub exact: bool,
+    /// With --plan: also evaluate the LSTM policies of this other plan of the same scenario and
+    /// objective on the same episodes, and report the paired difference (--plan's minus this one's).
+    #[arg(long, requires = "plan")]
+    pub against: Option<PathBuf>,
 }
 
 #[derive(Serialize)]
@@ -63,6 +67,20 @@ struct EvaluateReport<'a> {
     evaluation: &'a Evaluation,
     #[serde(skip_serializing_if = "Option::is_none")]
     exact: Option<ExactReport>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    against: Option<AgainstReport>,
+}
+
+/// `--against`: the other plan on the same episodes.
+#[derive(Serialize)]
+struct AgainstReport {
+    plan: String,
+    sensors: Vec<u32>,
+    entropy_bits: f64,
+    std_error: f64,
+    /// `--plan`'s entropy minus the other's, per episode, averaged.
+    difference_bits: f64,
+    difference_std_error: f64,
 }
 
 #[derive(Serialize)]
@@ -86,8 +104,36 @@ pub fn run(a: &EvaluateArgs) -> Result<ExitCode> {
         if a.exact && a.controllers != Controllers::Lstm {
             bail!("--exact with --plan enumerates the plan's LSTM policies only (--controllers lstm, the default)");
         }
+        if a.against.is_some() && a.controllers != Controllers::Lstm {
+            bail!("--against compares the two plans' LSTM policies only (--controllers lstm, the default)");
+        }
         let started = Instant::now();
+        let mut against = None;
         let evaluation = match a.controllers {
+            Controllers::Lstm if a.against.is_some() => {
+                let other_dir = a.against.as_ref().expect("checked");
+                let (other, _, other_policies) = planner::plan::load_plan(other_dir).with_context(|| format!("--against {}", other_dir.display()))?;
+                if other.scenario_fingerprint != plan.scenario_fingerprint {
+                    bail!("--against {}: its scenario (fingerprint {}) is not --plan's ({})", other_dir.display(), other.scenario_fingerprint, plan.scenario_fingerprint);
+                }
+                if other.objective != plan.objective {
+                    bail!("--against {}: it infers {}, --plan infers {}", other_dir.display(), other.objective.label(), plan.objective.label());
+                }
+                let model = Model::new(&scenario)?;
+                let mine = planner::plan::plan_outcomes(&model, &policies, plan.objective, c.samples, c.seed)?;
+                let theirs = planner::plan::plan_outcomes(&model, &other_policies, plan.objective, c.samples, c.seed)?;
+                let difference = shared::world::Estimate::paired_difference(&shared::world::Outcome::entropies(&mine), &shared::world::Outcome::entropies(&theirs));
+                let other_evaluation = Evaluation::from_outcomes(&model, plan.objective, &theirs);
+                against = Some(AgainstReport {
+                    plan: other_dir.display().to_string(),
+                    sensors: other.selected.clone(),
+                    entropy_bits: other_evaluation.entropy_bits,
+                    std_error: other_evaluation.std_error,
+                    difference_bits: difference.mean,
+                    difference_std_error: difference.std_error,
+                });
+                Evaluation::from_outcomes(&model, plan.objective, &mine)
+            }
             Controllers::Lstm => planner::plan::evaluate_plan(&scenario, &policies, plan.objective, c.samples, c.seed)?,
             Controllers::Fsc => {
                 let model = Model::new(&scenario)?;
@@ -120,6 +166,7 @@ pub fn run(a: &EvaluateArgs) -> Result<ExitCode> {
             seed: c.seed,
             evaluation: &evaluation,
             exact,
+            against,
         };
         return print_evaluation(&report, c, elapsed);
     }
@@ -162,6 +209,7 @@ pub fn run(a: &EvaluateArgs) -> Result<ExitCode> {
         seed: c.seed,
         evaluation: &evaluation,
         exact,
+        against: None,
     };
     print_evaluation(&report, c, elapsed)
 }
@@ -193,6 +241,10 @@ fn print_evaluation(report: &EvaluateReport<'_>, c: &CommonEval, elapsed: std::t
     writeln!(out, "MAP accuracy = {:.1} % ± {:.1}", 100.0 * evaluation.accuracy, 100.0 * evaluation.accuracy_std_error).map_err(crate::stdout_error)?;
     if let Some(e) = &report.exact {
         writeln!(out, "exact: {what} = {:.6} bits, accuracy {:.4} ({} observation sequences)", e.entropy_bits, e.accuracy, e.sequences).map_err(crate::stdout_error)?;
+    }
+    if let Some(o) = &report.against {
+        let sensors = o.sensors.iter().map(|i| i.to_string()).collect::<Vec<_>>().join(",");
+        writeln!(out, "against {} (sensors {sensors}): {what} = {:.4} ± {:.4} bits; this − that = {:+.4} ± {:.4} bits (paired, the same episodes)", o.plan, o.entropy_bits, o.std_error, o.difference_bits, o.difference_std_error).map_err(crate::stdout_error)?;
     }
     writeln!(out, "confusion (rows: true type, columns: MAP type)").map_err(crate::stdout_error)?;
     let width = evaluation.type_names.iter().map(|n| n.len()).max().unwrap_or(4).max(8);
