@@ -114,8 +114,9 @@ pub struct TrainArgs {
     #[arg(long)]
     pub imitation_learning_rate: Option<f32>,
     /// Share of the imitated myopic policy's probability spread evenly over the views, so that the
-    /// warm start stays stochastic (0: imitate the myopic policy itself).
-    #[arg(long, default_value_t = 0.0)]
+    /// warm start stays stochastic and the policy gradient can still move it (0: imitate the myopic
+    /// policy itself; the default is the measured best, docs/results/policy-quality.md).
+    #[arg(long, default_value_t = planner::experiment::DEFAULT_IMITATION_SMOOTHING)]
     pub imitation_smoothing: f64,
     /// With a warm start, keep a candidate's imitated network when it scores better on the evaluation
     /// episodes than the policy gradient's result (helps on the deterministic worlds, hurts on

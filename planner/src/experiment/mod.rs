@@ -57,7 +57,7 @@ impl Budget {
     }
 
     /// The same budget with the measured best training (docs/results/policy-quality.md):
-    /// the counterfactual estimator after a warm start by imitation of the myopic policy
+    /// the counterfactual estimator after a warm start by imitation of the smoothed myopic policy
     /// (100 iterations for the quick budget, 300 for the paper's).
     pub fn best_settings(self) -> (TrainConfig, usize) {
         let (train, eval) = self.settings();
@@ -65,7 +65,7 @@ impl Budget {
             Budget::Quick => 100,
             Budget::Paper => DEFAULT_IMITATION,
         };
-        (TrainConfig { estimator: Estimator::Counterfactual, imitate_myopic, ..train }, eval)
+        (TrainConfig { estimator: Estimator::Counterfactual, imitate_myopic, imitation_smoothing: DEFAULT_IMITATION_SMOOTHING, ..train }, eval)
     }
 
     /// The refinement passes of the measured best plan (`imas2 run`): one at the paper budget, where it
@@ -87,6 +87,12 @@ pub const BEST_SCHEDULE: Schedule = Schedule::Halving;
 
 /// Imitation iterations of the default warm start (`imas2 plan`, `imas2 run --budget paper`).
 pub const DEFAULT_IMITATION: usize = 300;
+
+/// The share of the myopic teacher's probability the default warm start spreads evenly over the views
+/// (`imas2 plan --imitation-smoothing`, `imas2 run`): against no smoothing, on the four paper scenarios
+/// at 5 of 9 (paired, 8000 episodes) a tie on paper-stoch-large and 0.0011 to 0.0125 bits lower on the
+/// other three; on `tiny` it stops the collapses onto a fixed view (docs/results/policy-quality.md).
+pub const DEFAULT_IMITATION_SMOOTHING: f64 = 0.1;
 
 /// Table 1 of the paper: stochastic dynamics, large range, 5 of 9.
 const PAPER_TABLE1: [(&str, f64, f64, f64); 4] = [
