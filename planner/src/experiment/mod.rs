@@ -67,17 +67,6 @@ impl Budget {
         };
         (TrainConfig { estimator: Estimator::Counterfactual, imitate_myopic, imitation_smoothing: DEFAULT_IMITATION_SMOOTHING, ..train }, eval)
     }
-
-    /// The refinement passes of the measured best plan (`imas2 run`): one at the paper budget, where it
-    /// lowered the objective on paper-stoch-large by 0.0053 ± 0.0010 bits (paired) and on
-    /// paper-det-small and tied on the other paper scenarios (docs/results/policy-quality.md); none at the
-    /// quick budget, which is for a first look.
-    pub fn best_refine(self) -> usize {
-        match self {
-            Budget::Quick => 0,
-            Budget::Paper => 1,
-        }
-    }
 }
 
 /// The schedule `imas2 run` plans with: on the four paper scenarios and two seeds with the default training,

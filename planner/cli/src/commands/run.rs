@@ -38,11 +38,11 @@ pub struct RunArgs {
     /// thousandth of a bit of `full`, or better, with a quarter of the iterations.
     #[arg(long, value_parser = choice::<Schedule>(), default_value = planner::experiment::BEST_SCHEDULE.name())]
     schedule: Schedule,
-    /// Passes of block-coordinate refinement after the greedy rounds (see `imas2 plan --help`); default:
-    /// 1 with `--budget paper` (measured better on paper-stoch-large and paper-det-small, a tie on the
-    /// other two, at 1.3–1.7 times the plan's time), 0 with `--budget quick`.
-    #[arg(long)]
-    refine: Option<usize>,
+    /// Passes of block-coordinate refinement after the greedy rounds (see `imas2 plan --help`). After the
+    /// default smoothed warm start a pass kept next to nothing on the paper scenarios
+    /// (docs/results/policy-quality.md), so none is made unless asked for.
+    #[arg(long, default_value_t = 0)]
+    refine: usize,
     #[command(flatten)]
     backend: BackendArgs,
     /// No progress bars.
@@ -58,7 +58,7 @@ pub fn run(a: &RunArgs) -> Result<ExitCode> {
     let train = TrainConfig { backend: a.backend.backend()?, ..train };
     let progress = reporter(a.quiet);
     let dir = RunDir::new(&a.selection.out);
-    let refine = a.refine.unwrap_or(a.budget.best_refine());
+    let refine = a.refine;
     eprintln!("[1/4] plan: IMAS², {k} of {:?}, {} budget, {} schedule, {refine} refinement passes", candidates, a.budget.name(), a.schedule.name());
     let config = PlanConfig { candidates, k, train, eval_samples, seed: a.seed, refine, schedule: a.schedule };
     let plan = planner::plan::plan(dir.root(), &scenario, &config, true, progress.as_ref())?;
