@@ -66,25 +66,29 @@ fn short_trainings_with_either_backend_reach_the_same_entropy() {
     tch::set_num_threads(1);
     let model = Model::new(&builtin("paper-det-small").unwrap()).unwrap();
     let sensor = model.sensor_index(4).unwrap();
-    let base = TrainConfig { iterations: 150, samples: 50, learning_rate: 3e-3, embedding: 32, hidden: 32, ..TrainConfig::paper(Objective::Type, Estimator::Baseline) };
-    let pool = Pool::generate(&model, 5, &[], 0, base.iterations * base.samples);
-    let eval = Pool::generate(&model, 77, &[], 0, 3000);
-    let entropies = |lstm: &planner::lstm::Lstm| -> Vec<f64> { evaluate_on_pool(&model, Objective::Type, &eval, &[(sensor, lstm)]).iter().map(|o| o.entropy_bits).collect() };
-    let untrained = entropies(&initial_network(&model, &base, sensor, 1));
-    let mut results = Vec::new();
-    for backend in [Backend::Native, Backend::TorchCpu] {
-        let trained = train_candidate(&model, &pool, sensor, &TrainConfig { backend, ..base }, 1, &|| {});
-        let h = entropies(&trained.lstm);
-        // Trained beyond noise: paired against the initial network on the same episodes.
-        let gain = Estimate::paired_difference(&untrained, &h);
-        eprintln!("{backend:?}: H = {:.4} bits after training, {:+.4} ± {:.4} below the initial network, {:.2} ms per iteration", Estimate::of(h.iter().copied()).mean, gain.mean, gain.std_error, trained.ms_per_iteration);
-        assert!(gain.mean > 4.0 * gain.std_error, "{backend:?} did not train: {} ± {}", gain.mean, gain.std_error);
-        results.push((h, trained.curve[0]));
+    // The counterfactual estimator takes another path with the torch backend: its branches start from
+    // the native network's replay of the batch, not from the learner's own trace.
+    for estimator in [Estimator::Baseline, Estimator::Counterfactual] {
+        let base = TrainConfig { iterations: 150, samples: 50, learning_rate: 3e-3, embedding: 32, hidden: 32, ..TrainConfig::paper(Objective::Type, estimator) };
+        let pool = Pool::generate(&model, 5, &[], 0, base.iterations * base.samples);
+        let eval = Pool::generate(&model, 77, &[], 0, 3000);
+        let entropies = |lstm: &planner::lstm::Lstm| -> Vec<f64> { evaluate_on_pool(&model, Objective::Type, &eval, &[(sensor, lstm)]).iter().map(|o| o.entropy_bits).collect() };
+        let untrained = entropies(&initial_network(&model, &base, sensor, 1));
+        let mut results = Vec::new();
+        for backend in [Backend::Native, Backend::TorchCpu] {
+            let trained = train_candidate(&model, &pool, sensor, &TrainConfig { backend, ..base }, 1, &|| {});
+            let h = entropies(&trained.lstm);
+            // Trained beyond noise: paired against the initial network on the same episodes.
+            let gain = Estimate::paired_difference(&untrained, &h);
+            eprintln!("{estimator:?}, {backend:?}: H = {:.4} bits after training, {:+.4} ± {:.4} below the initial network, {:.2} ms per iteration", Estimate::of(h.iter().copied()).mean, gain.mean, gain.std_error, trained.ms_per_iteration);
+            assert!(gain.mean > 4.0 * gain.std_error, "{estimator:?}, {backend:?} did not train: {} ± {}", gain.mean, gain.std_error);
+            results.push((h, trained.curve[0]));
+        }
+        assert_eq!(results[0].1, results[1].1, "the first iteration sees the same batch and the same initial policy");
+        // The two trainings part by rounding, so they end in nearby, not equal, policies.
+        let d = Estimate::paired_difference(&results[0].0, &results[1].0);
+        assert!(d.mean.abs() < 3.0 * d.std_error + 0.01, "{estimator:?}: native − torch = {} ± {}", d.mean, d.std_error);
     }
-    assert_eq!(results[0].1, results[1].1, "the first iteration sees the same batch and the same initial policy");
-    // The two trainings part by rounding, so they end in nearby, not equal, policies.
-    let d = Estimate::paired_difference(&results[0].0, &results[1].0);
-    assert!(d.mean.abs() < 3.0 * d.std_error + 0.01, "native − torch = {} ± {}", d.mean, d.std_error);
 }
 
 /// Both learners, started from the same network on the same episodes, draw
