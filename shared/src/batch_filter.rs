@@ -14,10 +14,25 @@
 //!   ascending order ([`Model::predecessors`]), which adds the same products in
 //!   the same order as the single filter's scatter from each state to its
 //!   successors (a state without mass adds `+0`, which changes no sum);
-//! - every sum over states (normalisation, type posterior) runs in ascending
-//!   state order per lane, as the single filter's does;
-//! - emissions are [`Model::apply_emission_in_view_lane`], the single filter's
-//!   own update applied to one lane.
+//! - the rows are kept unnormalised, with each lane's `1 / total`, and
+//!   normalised where the next prediction reads them: `(α · inverse) · p` is the
+//!   single filter's normalised `α` times `p`;
+//! - every sum over states (each type's mass, then the total as the sum of the
+//!   types') runs in ascending state order per lane, as the single filter's does;
+//! - each emission multiplies the same states by the same factors
+//!   ([`Model::emission_in_view`]), in the order of the lane's observations.
+//!
+//! The second decision is one pass over the belief per step. Prediction,
+//! emissions, the type sums and the pruning of rows every lane zeroed are made
+//! state by state in one sweep, the lanes of each state summed in registers:
+//! at site scale the beliefs do not fit a core's cache, so what costs is
+//! reading them. Emissions enter that sweep as, per sensor and view of the
+//! step, one factor per lane (1 for the lanes not looking there, and
+//! multiplying by 1 is exact), applied to the states of the view's cells
+//! ([`Model::views_covering`]); a detected cell's own factor is an exception.
+//! A step whose lanes list their sensors in different orders, or with an
+//! emission that touches every state, takes the plain path: prediction, then
+//! the single filter's emission updates, then the sums.
 //!
 //! Its cost follows the belief, not the grid: it keeps the union over lanes of
 //! the states that may hold mass (a bit set, visited in ascending order), which
@@ -33,21 +48,22 @@ use std::vec::Vec;
 
 use crate::entropy::{argmax, entropy_bits};
 use crate::filter::{FilterError, SensorObservation};
-use crate::model::Model;
+use crate::model::{InViewEmission, Model};
 
 /// Most episodes one pass serves where the caller may choose: enough to spread the cost of each
 /// state's bookkeeping over many lanes, few enough that the beliefs stay small
-/// (`states · lanes · 16` bytes). Measured at 100×100, T 80, M 100 (a training iteration): 16 lanes
-/// 135 ms, 32 lanes 120, 64 (passes of 52 and 48) 102, 128 (one pass of 100) 122.
-pub const LANES: usize = 64;
+/// (`states · lanes · 16` bytes). Measured at 100×100, T 80, M 100 (a training iteration, `stepwise`)
+/// with the one-pass step: 32 lanes 99–120 ms, 64 (52 and 48) 72–79, 128 (one
+/// pass of 100) 60–78; and 10,000 evaluation episodes 5.9–6.2 s with 64, 5.3–5.6 s with 128.
+pub const LANES: usize = 128;
 
 /// Forward filters of `lanes` episodes. Reusable across batches with [`BatchFilter::reset`].
 #[derive(Clone, Debug)]
 pub struct BatchFilter<'m> {
     model: &'m Model,
     lanes: usize,
-    /// `P(s_t | y_{0:t})` of lane `e` at `s · lanes + e` for the states in `support`; the rows of other
-    /// states are stale and never read.
+    /// `P(s_t | y_{0:t})` of lane `e` at `s · lanes + e`, up to the factor `inverse[e]`, for the states
+    /// in `support`; the rows of other states are stale and never read.
     alpha: Vec<f64>,
     scratch: Vec<f64>,
     /// Every state with mass in some lane has its bit set (a set bit may still have none).
@@ -58,11 +74,31 @@ pub struct BatchFilter<'m> {
     shared_log2: Vec<f64>,
     log2_likelihood: Vec<f64>,
     totals: Vec<f64>,
-    /// `P(Z = z | y)` of lane `e` at `e · types + z`.
+    /// Per lane, one over the last step's total: the rows of `alpha` are kept unnormalised, and each
+    /// is normalised where it is next read, bit for bit as the single filter normalises its belief.
+    inverse: Vec<f64>,
+    /// `P(Z = z | y)` of lane `e` at `e · types + z`, made when asked for.
     type_posterior: Vec<f64>,
-    /// The same sums, type-major (lane `e` of type `z` at `z · lanes + e`), made by each step.
+    /// The sums of each type's unnormalised rows, type-major (lane `e` of type `z` at `z · lanes + e`),
+    /// made by each step.
     type_lanes: Vec<f64>,
     steps: usize,
+    /// The step's emissions (see [`BatchFilter::describe_emissions`]): the rank of each model sensor
+    /// (`u32::MAX`: not observed this step), the sensors by rank, a factor per lane for each rank's four
+    /// views, the detected cells' factors, and per lane the rank of its last observation.
+    rank: Vec<u32>,
+    active: Vec<usize>,
+    factors: Vec<f64>,
+    exceptions: Vec<Exception>,
+    last_rank: Vec<u32>,
+    /// Scratch of one state's pass: its views in order, and the values exceptions replace.
+    order: Vec<u32>,
+    saved: Vec<f64>,
+    /// The lanes a detection collapsed this step, and per lane its free cell (`usize::MAX`: none).
+    collapsed: Vec<usize>,
+    collapsed_at: Vec<usize>,
+    /// One target state's predecessors in the support: offset of their row and probability.
+    rows: Vec<(usize, f64)>,
 }
 
 impl<'m> BatchFilter<'m> {
@@ -86,9 +122,20 @@ impl<'m> BatchFilter<'m> {
             shared_log2: vec![0.0; lanes],
             log2_likelihood: vec![0.0; lanes],
             totals: vec![0.0; lanes],
+            inverse: vec![1.0; lanes],
             type_posterior: vec![0.0; lanes * model.type_count()],
             type_lanes: vec![0.0; lanes * model.type_count()],
             steps: 0,
+            rank: vec![u32::MAX; model.sensors().len()],
+            active: Vec::new(),
+            factors: Vec::new(),
+            exceptions: Vec::new(),
+            last_rank: vec![u32::MAX; lanes],
+            order: Vec::new(),
+            saved: Vec::new(),
+            collapsed: Vec::new(),
+            collapsed_at: vec![usize::MAX; lanes],
+            rows: Vec::new(),
         }
     }
 
@@ -135,6 +182,10 @@ impl<'m> BatchFilter<'m> {
     #[inline(always)]
     fn step_portable(&mut self, observations: &[(usize, SensorObservation)]) -> Result<(), (usize, FilterError)> {
         let (step, lanes) = (self.steps, self.lanes);
+        self.shared_log2.fill(0.0);
+        // After step 0 the emissions are fused into the prediction's pass, unless one of them is dense or
+        // a lane collapses onto two cells (the lane is then impossible and the plain path reports it).
+        let fused = step > 0 && self.describe_emissions(observations)?;
         if step == 0 {
             let (alpha, initial) = (&mut self.alpha, self.model.initial());
             self.support.clone_from(&self.initial_support);
@@ -142,32 +193,59 @@ impl<'m> BatchFilter<'m> {
                 alpha[s * lanes..(s + 1) * lanes].fill(initial[s]);
             }
         } else {
-            self.predict();
+            self.predict(fused);
         }
-        self.shared_log2.fill(0.0);
-        for &(lane, o) in observations {
-            if o.sensor >= self.model.sensors().len() {
-                return Err((lane, FilterError::UnknownSensor { step, sensor: o.sensor }));
+        if !fused {
+            self.shared_log2.fill(0.0);
+            for &(lane, o) in observations {
+                if o.sensor >= self.model.sensors().len() {
+                    return Err((lane, FilterError::UnknownSensor { step, sensor: o.sensor }));
+                }
+                let shared = self
+                    .model
+                    .apply_emission_in_view_lane(o.sensor, o.action, o.observation, &mut self.alpha, lanes, lane)
+                    .map_err(|source| (lane, FilterError::OutsideView { step, source }))?;
+                if shared != 1.0 {
+                    self.shared_log2[lane] += shared.log2();
+                }
             }
-            let shared = self
-                .model
-                .apply_emission_in_view_lane(o.sensor, o.action, o.observation, &mut self.alpha, lanes, lane)
-                .map_err(|source| (lane, FilterError::OutsideView { step, source }))?;
-            if shared != 1.0 {
-                self.shared_log2[lane] += shared.log2();
-            }
+            self.sum_and_prune();
         }
-        // Per lane in ascending state order, as the single filter sums; rows every lane zeroed leave.
-        // (Plain loops, not closures, in these hot paths: a closure is not compiled for AVX2 with its caller.)
-        let (alpha, totals) = (&self.alpha, &mut self.totals);
+        // Each lane's total is its type sums' in type order, as the single filter adds them.
+        let (totals, sums) = (&mut self.totals, &self.type_lanes);
         totals.fill(0.0);
+        for sum in sums.chunks_exact(lanes) {
+            for (t, &u) in totals.iter_mut().zip(sum) {
+                *t += u;
+            }
+        }
+        if let Some(lane) = totals.iter().position(|&t| t.is_nan() || t <= 0.0) {
+            return Err((lane, FilterError::Impossible { step }));
+        }
+        for ((t, inv), (l, shared)) in totals.iter().zip(self.inverse.iter_mut()).zip(self.log2_likelihood.iter_mut().zip(&self.shared_log2)) {
+            *l += t.log2() + shared;
+            *inv = 1.0 / *t;
+        }
+        self.steps += 1;
+        Ok(())
+    }
+
+    /// Per lane in ascending state order, as the single filter sums: each type's sum of the support's
+    /// rows, and the support without the rows every lane zeroed.
+    #[inline(always)]
+    fn sum_and_prune(&mut self) {
+        let (alpha, sums, lanes) = (&self.alpha, &mut self.type_lanes, self.lanes);
+        let nf = self.model.free_cell_count();
+        sums.fill(0.0);
+        // (Plain loops, not closures, in these hot paths: a closure is not compiled for AVX2 with its caller.)
         for (i, word) in self.support.words.iter_mut().enumerate() {
             let mut bits = *word;
             while bits != 0 {
                 let b = bits.trailing_zeros();
                 let s = i * 64 + b as usize;
+                let z = s / nf;
                 let mut any = false;
-                for (t, &a) in totals.iter_mut().zip(&alpha[s * lanes..(s + 1) * lanes]) {
+                for (t, &a) in sums[z * lanes..(z + 1) * lanes].iter_mut().zip(&alpha[s * lanes..(s + 1) * lanes]) {
                     *t += a;
                     any |= a != 0.0;
                 }
@@ -177,31 +255,75 @@ impl<'m> BatchFilter<'m> {
                 bits &= bits - 1;
             }
         }
-        if let Some(lane) = totals.iter().position(|&t| t.is_nan() || t <= 0.0) {
-            return Err((lane, FilterError::Impossible { step }));
-        }
-        for (t, (l, shared)) in totals.iter_mut().zip(self.log2_likelihood.iter_mut().zip(&self.shared_log2)) {
-            *l += t.log2() + shared;
-            *t = 1.0 / *t;
-        }
-        // The type posterior is summed in the same pass, per lane in ascending state order (each type's
-        // states are one contiguous block), as the single filter sums it.
-        let (alpha, inverse, sums) = (&mut self.alpha, &self.totals, &mut self.type_lanes);
-        let nf = self.model.free_cell_count();
-        sums.fill(0.0);
-        for s in self.support.iter() {
-            let z = s / nf;
-            for ((a, &inv), t) in alpha[s * lanes..(s + 1) * lanes].iter_mut().zip(inverse).zip(&mut sums[z * lanes..(z + 1) * lanes]) {
-                *a *= inv;
-                *t += *a;
-            }
-        }
-        self.steps += 1;
-        Ok(())
     }
 
+    /// Turns the step's observations into factors for [`predict`](Self::predict): per active sensor
+    /// (ranked by first appearance) and view, a factor per lane (`1` for the lanes not looking there);
+    /// the detected cells' own factors as exceptions; the lanes a detection collapses onto a cell; and
+    /// the shared factors' logarithms. `false` when the plain path must apply them instead: a dense
+    /// emission, a lane that collapses onto two cells (it is impossible, and the plain path says so), or
+    /// a lane whose sensors come in another order than the step's ranks (the factors of one state would
+    /// be multiplied in another order than the single filter's).
+    fn describe_emissions(&mut self, observations: &[(usize, SensorObservation)]) -> Result<bool, (usize, FilterError)> {
+        let (model, step, lanes) = (self.model, self.steps, self.lanes);
+        for &sensor in &self.active {
+            self.rank[sensor] = u32::MAX;
+        }
+        self.active.clear();
+        self.factors.clear();
+        self.exceptions.clear();
+        self.collapsed.clear();
+        self.collapsed_at.fill(usize::MAX);
+        self.last_rank.fill(u32::MAX);
+        for &(lane, o) in observations {
+            if o.sensor >= model.sensors().len() {
+                return Err((lane, FilterError::UnknownSensor { step, sensor: o.sensor }));
+            }
+            let emission = model.emission_in_view(o.sensor, o.action, o.observation).map_err(|source| (lane, FilterError::OutsideView { step, source }))?;
+            if self.rank[o.sensor] == u32::MAX {
+                self.rank[o.sensor] = self.active.len() as u32;
+                self.active.push(o.sensor);
+                self.factors.resize(self.factors.len() + 4 * lanes, 1.0);
+            }
+            let rank = self.rank[o.sensor];
+            if self.last_rank[lane] != u32::MAX && rank <= self.last_rank[lane] {
+                return Ok(false);
+            }
+            self.last_rank[lane] = rank;
+            let view = rank * 4 + o.action.index() as u32;
+            match emission {
+                InViewEmission::Scale { miss, hit, shared, .. } => {
+                    self.factors[view as usize * lanes + lane] = miss;
+                    if let Some((cell, h)) = hit {
+                        self.exceptions.push(Exception { cell: cell as u32, view, lane: lane as u32, factor: h });
+                    }
+                    if shared != 1.0 {
+                        self.shared_log2[lane] += shared.log2();
+                    }
+                }
+                InViewEmission::Collapse { cell, detection } => {
+                    match self.collapsed_at[lane] {
+                        usize::MAX => {
+                            self.collapsed_at[lane] = cell;
+                            self.collapsed.push(lane);
+                        }
+                        c if c == cell => {}
+                        _ => return Ok(false),
+                    }
+                    self.exceptions.push(Exception { cell: cell as u32, view, lane: lane as u32, factor: detection });
+                }
+                InViewEmission::Dense(_) => return Ok(false),
+            }
+        }
+        self.exceptions.sort_unstable_by_key(|e| (e.cell, e.view, e.lane));
+        Ok(true)
+    }
+
+    /// Advances the support and the beliefs one step of the chain. With `fused`, also applies the
+    /// step's emissions ([`describe_emissions`](Self::describe_emissions)) to each new row as it is
+    /// made, sums the totals and prunes the rows every lane zeroed, in the same pass.
     #[inline(always)]
-    fn predict(&mut self) {
+    fn predict(&mut self, fused: bool) {
         let (model, lanes) = (self.model, self.lanes);
         let mut next = std::mem::replace(&mut self.next_support, StateSet::new(0));
         next.clear();
@@ -210,30 +332,78 @@ impl<'m> BatchFilter<'m> {
                 next.insert(t as usize);
             }
         }
-        // A predecessor outside the support has no mass and is skipped (the single filter adds nothing for
-        // it either); the first term is stored, not added to zero, which rounds the same.
-        let (alpha, scratch, support) = (&self.alpha, &mut self.scratch, &self.support);
-        for t in next.iter() {
-            let out = &mut scratch[t * lanes..(t + 1) * lanes];
-            let (from, p) = model.predecessors(t);
-            let mut first = true;
-            for (&s, &p) in from.iter().zip(p) {
-                if !support.contains(s as usize) {
+        let (alpha, scratch, support, rows, inverse) = (&self.alpha, &mut self.scratch, &self.support, &mut self.rows, &self.inverse);
+        let (collapsed, collapsed_at, sums) = (&self.collapsed, &self.collapsed_at, &mut self.type_lanes);
+        let (rank, factors, exceptions, saved, order) = (&self.rank, &self.factors, &self.exceptions, &mut self.saved, &mut self.order);
+        let nf = model.free_cell_count();
+        sums.fill(0.0);
+        for (i, word) in next.words.iter_mut().enumerate() {
+            let mut bits = *word;
+            while bits != 0 {
+                let b = bits.trailing_zeros();
+                bits &= bits - 1;
+                let t = i * 64 + b as usize;
+                // A predecessor outside the support has no mass and is skipped (the single filter adds
+                // nothing for it either); the first term is stored, not added to zero, which rounds the same.
+                rows.clear();
+                let (from, p) = model.predecessors(t);
+                for (&s, &p) in from.iter().zip(p) {
+                    if support.contains(s as usize) {
+                        rows.push((s as usize * lanes, p));
+                    }
+                }
+                debug_assert!(!rows.is_empty(), "every state of the next support has a predecessor in the support");
+                let out = &mut scratch[t * lanes..(t + 1) * lanes];
+                gather_rows(alpha, rows, inverse, out);
+                if !fused {
                     continue;
                 }
-                let row = &alpha[s as usize * lanes..(s as usize + 1) * lanes];
-                if first {
-                    for (o, &a) in out.iter_mut().zip(row) {
-                        *o = a * p;
-                    }
-                    first = false;
-                } else {
-                    for (o, &a) in out.iter_mut().zip(row) {
-                        *o += a * p;
+                // The views of the step's sensors that hold this cell, in the order each lane's
+                // observations come (a lane's factor is 1 in the views it does not look through, and
+                // multiplying by 1 is exact).
+                let cell = t % nf;
+                order.clear();
+                for &(sensor, action) in model.views_covering(cell) {
+                    let r = rank[sensor as usize];
+                    if r != u32::MAX {
+                        order.push(r * 4 + action.index() as u32);
                     }
                 }
+                order.sort_unstable();
+                for &view in order.iter() {
+                    let factor = &factors[view as usize * lanes..(view as usize + 1) * lanes];
+                    let here = if exceptions.is_empty() {
+                        &exceptions[..0]
+                    } else {
+                        let from = exceptions.partition_point(|e| (e.cell, e.view) < (cell as u32, view));
+                        let to = from + exceptions[from..].partition_point(|e| (e.cell, e.view) == (cell as u32, view));
+                        &exceptions[from..to]
+                    };
+                    saved.clear();
+                    saved.extend(here.iter().map(|e| out[e.lane as usize]));
+                    for (o, &f) in out.iter_mut().zip(factor) {
+                        *o *= f;
+                    }
+                    for (e, &v) in here.iter().zip(saved.iter()) {
+                        out[e.lane as usize] = v * e.factor;
+                    }
+                }
+                // A collapsed lane is zero on every state but its detected cell's.
+                for &lane in collapsed.iter() {
+                    if collapsed_at[lane] != cell {
+                        out[lane] = 0.0;
+                    }
+                }
+                let z = t / nf;
+                let mut any = false;
+                for (u, &a) in sums[z * lanes..(z + 1) * lanes].iter_mut().zip(out.iter()) {
+                    *u += a;
+                    any |= a != 0.0;
+                }
+                if !any {
+                    *word &= !(1u64 << b);
+                }
             }
-            debug_assert!(!first, "every state of the next support has a predecessor in the support");
         }
         self.next_support = std::mem::replace(&mut self.support, next);
         std::mem::swap(&mut self.alpha, &mut self.scratch);
@@ -251,7 +421,7 @@ impl<'m> BatchFilter<'m> {
         let lanes = self.lanes;
         for (e, lane) in self.type_posterior.chunks_exact_mut(types).enumerate() {
             for (z, p) in lane.iter_mut().enumerate() {
-                *p = self.type_lanes[z * lanes + e];
+                *p = self.type_lanes[z * lanes + e] * self.inverse[e];
             }
         }
         &self.type_posterior
@@ -280,7 +450,7 @@ impl<'m> BatchFilter<'m> {
     pub fn state_posterior(&self, lane: usize) -> Vec<f64> {
         let mut p = vec![0.0; self.model.state_count()];
         for s in self.support.iter() {
-            p[s] = self.alpha[s * self.lanes + lane];
+            p[s] = self.alpha[s * self.lanes + lane] * self.inverse[lane];
         }
         p
     }
@@ -289,6 +459,57 @@ impl<'m> BatchFilter<'m> {
     pub fn support_size(&self) -> usize {
         self.support.len()
     }
+}
+
+/// A detected cell's own factor: in view `view` (a rank · 4 + view index of
+/// [`BatchFilter::describe_emissions`]), lane `lane`'s states on free cell `cell` are multiplied by
+/// `factor` instead of the view's factor for the lane.
+#[derive(Clone, Copy, Debug)]
+struct Exception {
+    cell: u32,
+    view: u32,
+    lane: u32,
+    factor: f64,
+}
+
+/// `out[e] = Σ_k (alpha[rows[k].0 + e] · inverse[e]) · rows[k].1`: each row normalised as the single
+/// filter normalises its belief, times its transition probability, the terms added in order to the first
+/// product, lane by lane; `rows` is not empty. Blocks of lanes are summed in registers, every row read
+/// once per block.
+#[inline(always)]
+fn gather_rows(alpha: &[f64], rows: &[(usize, f64)], inverse: &[f64], out: &mut [f64]) {
+    let lanes = out.len();
+    let mut lane = 0;
+    while lane + 16 <= lanes {
+        gather_block::<16>(alpha, rows, inverse, lane, &mut out[lane..lane + 16]);
+        lane += 16;
+    }
+    while lane + 4 <= lanes {
+        gather_block::<4>(alpha, rows, inverse, lane, &mut out[lane..lane + 4]);
+        lane += 4;
+    }
+    while lane < lanes {
+        gather_block::<1>(alpha, rows, inverse, lane, &mut out[lane..lane + 1]);
+        lane += 1;
+    }
+}
+
+#[inline(always)]
+fn gather_block<const B: usize>(alpha: &[f64], rows: &[(usize, f64)], inverse: &[f64], lane: usize, out: &mut [f64]) {
+    let inverse: &[f64; B] = inverse[lane..lane + B].try_into().expect("B lanes");
+    let (&(first, p), rest) = rows.split_first().expect("a row to gather");
+    let row: &[f64; B] = alpha[first + lane..first + lane + B].try_into().expect("B lanes");
+    let mut sum = [0.0; B];
+    for k in 0..B {
+        sum[k] = (row[k] * inverse[k]) * p;
+    }
+    for &(from, p) in rest {
+        let row: &[f64; B] = alpha[from + lane..from + lane + B].try_into().expect("B lanes");
+        for k in 0..B {
+            sum[k] += (row[k] * inverse[k]) * p;
+        }
+    }
+    out.copy_from_slice(&sum);
 }
 
 /// A set of state indices as bits, visited in ascending order.

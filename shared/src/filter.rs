@@ -66,6 +66,7 @@ pub struct ForwardFilter<'m> {
     scratch: Vec<f64>,
     /// Per state: `H(S_{0:t-1} | S_t = s, y_{0:t})` in bits, when tracked.
     history_entropy: Option<(Vec<f64>, Vec<f64>)>,
+    /// `P(Z | y_{0:t})`, made by each step (the prior is given before the first).
     type_posterior: Vec<f64>,
     log2_likelihood: f64,
     steps: usize,
@@ -134,12 +135,24 @@ impl<'m> ForwardFilter<'m> {
                 log2_shared += shared.log2();
             }
         }
-        let total: f64 = self.alpha.iter().sum();
+        // Each type's mass, then the total as their sum in type order, and the type posterior from the
+        // sums before normalising: the batched filter adds the same numbers in the same order.
+        let nf = self.model.free_cell_count();
+        let mut total = 0.0;
+        for (z, u) in self.type_posterior.iter_mut().enumerate() {
+            let mut sum = 0.0;
+            for &a in &self.alpha[z * nf..(z + 1) * nf] {
+                sum += a;
+            }
+            *u = sum;
+            total += sum;
+        }
         if total.is_nan() || total <= 0.0 {
             return Err(FilterError::Impossible { step });
         }
         let inv = 1.0 / total;
         self.alpha.iter_mut().for_each(|a| *a *= inv);
+        self.type_posterior.iter_mut().for_each(|u| *u *= inv);
         self.log2_likelihood += total.log2() + log2_shared;
         self.steps += 1;
         Ok(())
@@ -201,11 +214,6 @@ impl<'m> ForwardFilter<'m> {
     pub fn type_posterior(&mut self) -> &[f64] {
         if self.steps == 0 {
             self.type_posterior.copy_from_slice(self.model.priors());
-        } else {
-            let nf = self.model.free_cell_count();
-            for (z, p) in self.type_posterior.iter_mut().enumerate() {
-                *p = self.alpha[z * nf..(z + 1) * nf].iter().sum();
-            }
         }
         &self.type_posterior
     }

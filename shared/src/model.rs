@@ -40,6 +40,9 @@ pub struct Model {
     predecessor: Vec<u32>,
     predecessor_probability: Vec<f64>,
     sensors: Vec<SensorModel>,
+    /// Per free cell, the `(sensor position, view)` pairs whose view holds it, by sensor then view.
+    covering_start: Vec<u32>,
+    covering: Vec<(u32, ViewAction)>,
     fingerprint: u64,
 }
 
@@ -88,6 +91,37 @@ pub struct OutsideView {
     pub action: ViewAction,
     /// What it reported.
     pub observation: Observation,
+}
+
+/// How one observation scales a belief, up to a factor every state shares
+/// ([`Model::emission_in_view`]). Free cells are indices into
+/// [`Model::free_cells`]; each applies to the states of every type on that cell.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum InViewEmission<'m> {
+    /// Every state on a cell of `free` is multiplied by `miss`, except those on free cell `hit.0`,
+    /// multiplied by `hit.1`; every state, in view or not, also by `shared`, which the filter's
+    /// normalisation absorbs.
+    Scale {
+        /// The view's free cells, ascending.
+        free: &'m [u32],
+        /// The factor of a cell in view but not detected.
+        miss: f64,
+        /// The detected cell and its factor, if the observation is a detection.
+        hit: Option<(usize, f64)>,
+        /// The factor shared by every state.
+        shared: f64,
+    },
+    /// A detection without false alarms: every state becomes zero but those on free cell `cell`, which
+    /// are multiplied by `detection`.
+    Collapse {
+        /// The detected free cell.
+        cell: usize,
+        /// The sensor's detection probability.
+        detection: f64,
+    },
+    /// Every state of free cell `f` is multiplied by `likelihood[f]` (a null observation of a sensor
+    /// whose every miss is a false alarm).
+    Dense(&'m [f64]),
 }
 
 /// The robot's moves, in the order the value iteration considers them.
@@ -291,7 +325,21 @@ impl Model {
                     views,
                 }
             })
-            .collect();
+            .collect::<Vec<SensorModel>>();
+        let mut covering_of: Vec<Vec<(u32, ViewAction)>> = vec![Vec::new(); nf];
+        for (i, sensor) in sensors.iter().enumerate() {
+            for a in ViewAction::ALL {
+                for &f in &sensor.views[a.index()].free {
+                    covering_of[f as usize].push((i as u32, a));
+                }
+            }
+        }
+        let mut covering_start = Vec::with_capacity(nf + 1);
+        covering_start.push(0);
+        let covering: Vec<(u32, ViewAction)> = covering_of.into_iter().flat_map(|c| {
+            covering_start.push(covering_start.last().copied().unwrap_or(0) + c.len() as u32);
+            c
+        }).collect();
 
         Ok(Model {
             width,
@@ -311,6 +359,8 @@ impl Model {
             predecessor,
             predecessor_probability,
             sensors,
+            covering_start,
+            covering,
             fingerprint: scenario.fingerprint(),
         })
     }
@@ -396,6 +446,11 @@ impl Model {
     /// The candidate sensors, in scenario order.
     pub fn sensors(&self) -> &[SensorModel] {
         &self.sensors
+    }
+    /// The `(sensor position, view)` pairs whose view holds free cell `f`, by sensor then view: the
+    /// emissions that may touch the states on it.
+    pub fn views_covering(&self, f: usize) -> &[(u32, ViewAction)] {
+        &self.covering[self.covering_start[f] as usize..self.covering_start[f + 1] as usize]
     }
     /// Position of the sensor with this id.
     pub fn sensor_index(&self, id: u32) -> Option<usize> {
@@ -496,31 +551,56 @@ impl Model {
     /// If `alpha` does not hold `state_count() · lanes` values or `lane ≥ lanes`.
     pub fn apply_emission_in_view_lane(&self, sensor: usize, action: ViewAction, o: Observation, alpha: &mut [f64], lanes: usize, lane: usize) -> Result<f64, OutsideView> {
         assert!(lane < lanes && alpha.len() == self.state_count() * lanes, "{} beliefs of {} lanes for {} states", alpha.len(), lanes, self.state_count());
-        let sm = &self.sensors[sensor];
-        let view = &sm.views[action.index()];
         let nf = self.free_cells.len();
         let at = |z: usize, f: usize| (z * nf + f) * lanes + lane;
-        let outside_view = OutsideView { sensor_id: sm.id, action, observation: o };
-        let outside = 1.0 - sm.false_alarm;
-        match o.cell() {
-            None if outside > 0.0 => {
-                let miss = 1.0 - sm.detection;
+        match self.emission_in_view(sensor, action, o)? {
+            InViewEmission::Scale { free, miss, hit, shared } => {
                 for z in 0..self.type_count() {
-                    for &f in &view.free {
-                        alpha[at(z, f as usize)] *= miss;
+                    for &f in free {
+                        alpha[at(z, f as usize)] *= match hit {
+                            Some((cell, h)) if cell == f as usize => h,
+                            _ => miss,
+                        };
                     }
                 }
-                Ok(outside)
+                Ok(shared)
             }
-            // Every state has likelihood zero: the dense update's result.
-            None => {
+            InViewEmission::Collapse { cell, detection } => {
                 for z in 0..self.type_count() {
-                    for (f, l) in view.null_likelihood.iter().enumerate() {
+                    let keep = alpha[at(z, cell)] * detection;
+                    for f in 0..nf {
+                        alpha[at(z, f)] = 0.0;
+                    }
+                    alpha[at(z, cell)] = keep;
+                }
+                Ok(1.0)
+            }
+            InViewEmission::Dense(likelihood) => {
+                for z in 0..self.type_count() {
+                    for (f, l) in likelihood.iter().enumerate() {
                         alpha[at(z, f)] *= l;
                     }
                 }
                 Ok(1.0)
             }
+        }
+    }
+
+    /// What [`apply_emission_in_view_lane`](Self::apply_emission_in_view_lane) does to a belief for
+    /// observation `o` of sensor position `sensor` under view `action`, described instead of applied,
+    /// so that a filter can fuse it into another pass over the belief.
+    ///
+    /// # Errors
+    /// As [`apply_emission`](Self::apply_emission).
+    pub fn emission_in_view(&self, sensor: usize, action: ViewAction, o: Observation) -> Result<InViewEmission<'_>, OutsideView> {
+        let sm = &self.sensors[sensor];
+        let view = &sm.views[action.index()];
+        let outside_view = OutsideView { sensor_id: sm.id, action, observation: o };
+        let outside = 1.0 - sm.false_alarm;
+        match o.cell() {
+            None if outside > 0.0 => Ok(InViewEmission::Scale { free: &view.free, miss: 1.0 - sm.detection, hit: None, shared: outside }),
+            // Every state has likelihood zero: the dense update's result.
+            None => Ok(InViewEmission::Dense(&view.null_likelihood)),
             Some(c) => {
                 if view.cells.binary_search(&c).is_err() {
                     return Err(outside_view);
@@ -529,21 +609,9 @@ impl Model {
                 if sm.false_alarm > 0.0 {
                     let base = sm.false_alarm / view.cells.len() as f64;
                     let (miss, hit) = (1.0 - sm.detection, 1.0 - sm.detection + sm.detection / base);
-                    for z in 0..self.type_count() {
-                        for &f in &view.free {
-                            alpha[at(z, f as usize)] *= if f as usize == fc { hit } else { miss };
-                        }
-                    }
-                    Ok(base)
+                    Ok(InViewEmission::Scale { free: &view.free, miss, hit: Some((fc, hit)), shared: base })
                 } else {
-                    for z in 0..self.type_count() {
-                        let keep = alpha[at(z, fc)] * sm.detection;
-                        for f in 0..nf {
-                            alpha[at(z, f)] = 0.0;
-                        }
-                        alpha[at(z, fc)] = keep;
-                    }
-                    Ok(1.0)
+                    Ok(InViewEmission::Collapse { cell: fc, detection: sm.detection })
                 }
             }
         }

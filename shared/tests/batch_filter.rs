@@ -1,7 +1,8 @@
 //! The batched forward filter gives, lane by lane and step by step, exactly the single filter's numbers:
 //! the type posterior, the log-likelihood and the state posterior, bit for bit, on random sensors
 //! (detection 1 included, with and without false alarms, so that detections collapse beliefs) and
-//! observation records sampled from the model; an impossible lane is reported as that lane.
+//! observation records sampled from the model, each lane's sensors in one order or in another; an
+//! impossible lane is reported as that lane.
 
 use proptest::prelude::*;
 use rand::{Rng, SeedableRng};
@@ -35,11 +36,12 @@ proptest! {
     #[test]
     fn batched_lanes_equal_single_filters_bit_for_bit(
         scenario in prop::sample::select(vec!["tiny", "paper-stoch-large", "paper-det-small", "paper-stoch-small"]),
-        lanes in 1usize..9,
+        lanes in prop::sample::select(vec![1usize, 3, 4, 7, 16, 21, 36]),
         detection in prop::sample::select(vec![0.3, 0.8, 1.0]),
         false_alarm in prop::sample::select(vec![0.0, 0.0, 0.01, 0.2]),
         sensors in prop::collection::btree_set(0usize..3, 1..=3),
         seed in any::<u64>(),
+        reversed_lanes in prop::sample::select(vec![0usize, 0, 2, 3]),
     ) {
         let mut s = builtin(scenario).unwrap();
         for (k, sensor) in s.sensors.iter_mut().enumerate() {
@@ -49,7 +51,17 @@ proptest! {
         let model = Model::new(&s).unwrap();
         let sensors: Vec<usize> = sensors.into_iter().collect();
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let records: Vec<_> = (0..lanes).map(|_| record(&model, &sensors, &mut rng)).collect();
+        // Every `reversed_lanes`-th lane lists its sensors in the other order: the batch must still
+        // multiply each lane's factors in that lane's order.
+        let records: Vec<_> = (0..lanes)
+            .map(|e| {
+                let mut r = record(&model, &sensors, &mut rng);
+                if reversed_lanes > 0 && e % reversed_lanes == 1 {
+                    r.iter_mut().for_each(|step| step.reverse());
+                }
+                r
+            })
+            .collect();
         let mut singles: Vec<ForwardFilter> = (0..lanes).map(|_| ForwardFilter::new(&model)).collect();
         let mut batch = BatchFilter::new(&model, lanes);
         // Twice: the second batch reuses the filter after a reset.
