@@ -1,7 +1,8 @@
 //! One policy-gradient iteration (sampling, filter, LSTM forward, BPTT, Adam)
-//! at paper size and around it, on one core.
+//! at paper size and around it, and on a generated 100×100 site, on one core.
 
 use criterion::{criterion_group, criterion_main, Criterion};
+use planner::generate::{building, BuildingSpec};
 use planner::lstm::Lstm;
 use planner::rollout::Pool;
 use planner::train::{initial_network, CandidateTrainer, Estimator, TrainConfig};
@@ -14,7 +15,10 @@ const POOL_ITERATIONS: usize = 20;
 fn setup(horizon: u32, frozen: &[u32], config: &TrainConfig) -> (Model, Vec<(usize, Lstm)>) {
     let mut s = builtin("paper-stoch-large").unwrap();
     s.horizon = horizon;
-    let model = Model::new(&s).unwrap();
+    setup_model(Model::new(&s).unwrap(), frozen, config)
+}
+
+fn setup_model(model: Model, frozen: &[u32], config: &TrainConfig) -> (Model, Vec<(usize, Lstm)>) {
     let nets = frozen.iter().map(|&id| {
         let p = model.sensor_index(id).unwrap();
         (p, initial_network(&model, config, p, 11))
@@ -24,9 +28,13 @@ fn setup(horizon: u32, frozen: &[u32], config: &TrainConfig) -> (Model, Vec<(usi
 
 fn bench_iteration(c: &mut Criterion, name: &str, horizon: u32, frozen: &[u32], config: TrainConfig) {
     let (model, nets) = setup(horizon, frozen, &config);
+    bench_model_iteration(c, name, model, nets, 4, config);
+}
+
+fn bench_model_iteration(c: &mut Criterion, name: &str, model: Model, nets: Vec<(usize, Lstm)>, candidate_id: u32, config: TrainConfig) {
     let with: Vec<(usize, &Lstm)> = nets.iter().map(|(p, l)| (*p, l)).collect();
     let pool = Pool::generate(&model, 1, &with, 0, POOL_ITERATIONS * config.samples);
-    let candidate = model.sensor_index(4).unwrap();
+    let candidate = model.sensor_index(candidate_id).unwrap();
     let mut trainer = CandidateTrainer::new(&model, &pool, candidate, &config, 3);
     let mut it = 0;
     c.bench_function(name, |b| {
@@ -60,6 +68,15 @@ fn iterations(c: &mut Criterion) {
         let large = TrainConfig { samples: 1000, hidden: 128, embedding: 128, ..paper };
         bench_iteration(c, "pg_iteration/large_M1000_T15_H128_4_frozen", 15, &[2, 3, 6, 8], large);
         bench_iteration(c, "pg_iteration/large_M1000_T15_H128_4_frozen_torch_cpu", 15, &[2, 3, 6, 8], TrainConfig { backend: planner::train::Backend::TorchCpu, ..large });
+    }
+
+    // A generated site (`scenario generate building --size 100x100 --sensors 60 --types 3 --horizon 80
+    // --seed 1`): sensor 0 beside three frozen ones, where the batched filter dominates.
+    let site = || Model::new(&building(&BuildingSpec { width: 100, height: 100, sensors: 60, types: 3, horizon: 80, seed: 1 }).unwrap()).unwrap();
+    for estimator in [Estimator::Stepwise, Estimator::Counterfactual] {
+        let config = TrainConfig { estimator, ..paper };
+        let (model, nets) = setup_model(site(), &[1, 2, 3], &config);
+        bench_model_iteration(c, &format!("pg_iteration/site_100x100_T80_M100_3_frozen_{estimator:?}").to_lowercase(), model, nets, 0, config);
     }
 
     // What the pool saves: sampling 100 episodes of 4 frozen LSTM sensors.

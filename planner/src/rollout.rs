@@ -423,6 +423,11 @@ pub struct Branch {
     pub action: ViewAction,
 }
 
+/// The most memory one scorer's filter takes to hold branches beside their sources (two buffers of
+/// `states · lanes` numbers): 256 MiB, which holds a 100×100 site's (20,637 states) 100 episodes and
+/// their 300 branches of the counterfactual estimator in one filter.
+const BRANCH_FILTER_BYTES: usize = 256 << 20;
+
 /// Scores pool episodes: filters each with the pooled sensors' records and `extra` ones, and gives its
 /// outcome (and, when asked, the objective before each step).
 ///
@@ -463,53 +468,95 @@ impl<'m> Scorer<'m> {
     ///
     /// # Panics
     /// As [`score`](Self::score).
-    pub fn score_episodes(&mut self, pool: &Pool, episodes: &[usize], extra: &[(usize, &Record)], mut before: Option<&mut Vec<f64>>) -> Vec<Outcome> {
+    pub fn score_episodes(&mut self, pool: &Pool, episodes: &[usize], extra: &[(usize, &Record)], before: Option<&mut Vec<f64>>) -> Vec<Outcome> {
+        self.score_with_branches(pool, episodes, extra, before, &[], &[]).0
+    }
+
+    /// [`score_episodes`](Self::score_episodes), and the outcomes of `branches` of those episodes
+    /// (branch `j` of batch episode `branches[j].of`, with `own`'s records as its batch episode `j`, which
+    /// equal its source's before its step). Each branch is filtered from its step on, from its source's
+    /// belief there ([`BatchFilter::fork`]): the numbers of filtering it from step 0, bit for bit, for
+    /// the steps before its own.
+    ///
+    /// # Panics
+    /// As [`score`](Self::score); if a branch's source is not a batch episode or its step is past the
+    /// horizon.
+    pub fn score_with_branches(&mut self, pool: &Pool, episodes: &[usize], extra: &[(usize, &Record)], mut before: Option<&mut Vec<f64>>, branches: &[Branch], own: &[(usize, &Record)]) -> (Vec<Outcome>, Vec<Outcome>) {
         let m = episodes.len();
-        if self.objective == Objective::Trajectory {
-            return (0..m).map(|b| self.score_one(pool, episodes[b], extra, b, before.as_deref_mut())).collect();
-        }
         let (model, horizon) = (self.model, self.model.horizon());
+        assert!(branches.iter().all(|b| b.of < m && b.at < horizon), "a branch outside the batch's {m} episodes of {horizon} steps");
+        if self.objective == Objective::Trajectory {
+            let scored = (0..m).map(|b| self.score_one(pool, episodes[b], extra, b, before.as_deref_mut())).collect();
+            let branched = branches.iter().enumerate().map(|(j, branch)| self.score_one(pool, episodes[branch.of], own, j, None)).collect();
+            return (scored, branched);
+        }
         // As few passes as LANES allows, their lanes evened out and rounded up to whole vectors.
         let lanes = m.div_ceil(m.div_ceil(LANES).max(1)).max(1).next_multiple_of(4).min(LANES);
-        if self.batch.as_ref().is_none_or(|f| f.lanes() != lanes) {
-            self.batch = Some(BatchFilter::new(model, lanes));
-        }
-        let filter = self.batch.as_mut().expect("made above");
+        // A pass's branches share its filter: every state's bookkeeping, and the reads of its rows,
+        // serve the branches with their sources. As many as fit in BRANCH_FILTER_BYTES (or as many as
+        // the pass's own episodes), else in several filters, each filtering the pass's episodes again.
+        let fit = (BRANCH_FILTER_BYTES / (model.state_count() * 16).max(1)).max(LANES);
         let mut outcomes = Vec::with_capacity(m);
+        let mut branched: Vec<Option<Outcome>> = vec![None; branches.len()];
         let base = before.as_ref().map_or(0, |b| b.len());
         if let Some(before) = before.as_deref_mut() {
             before.resize(base + m * horizon, 0.0);
         }
         for start in (0..m).step_by(lanes) {
             let count = lanes.min(m - start);
-            filter.reset();
-            for t in 0..horizon {
-                if t > 0 {
-                    if let Some(before) = before.as_deref_mut() {
-                        filter.type_entropies_bits(&mut self.entropies);
-                        for (k, &h) in self.entropies[..count].iter().enumerate() {
-                            before[base + (start + k) * horizon + t] = h;
+            // Lane `count + i` of group `g` is branch `groups[g][i]`, forked at its step: in step order.
+            let mut mine: Vec<usize> = (0..branches.len()).filter(|&j| (start..start + count).contains(&branches[j].of)).collect();
+            mine.sort_by_key(|&j| branches[j].at);
+            let room = fit.saturating_sub(count).max(count).max(1);
+            let groups: Vec<&[usize]> = if mine.is_empty() { vec![&mine[..]] } else { mine.chunks(room).collect() };
+            for (g, group) in groups.iter().enumerate() {
+                let need = (count + group.len()).next_multiple_of(4).max(lanes);
+                if self.batch.as_ref().is_none_or(|f| f.lanes() != need) {
+                    self.batch = Some(BatchFilter::new(model, need));
+                }
+                let filter = self.batch.as_mut().expect("made above");
+                filter.reset_with(count);
+                for t in 0..horizon {
+                    while let Some(&j) = group.get(filter.active_lanes() - count).filter(|&&j| branches[j].at == t) {
+                        filter.fork(branches[j].of - start);
+                    }
+                    if t > 0 && g == 0 {
+                        if let Some(before) = before.as_deref_mut() {
+                            filter.type_entropies_bits(&mut self.entropies);
+                            for (k, &h) in self.entropies[..count].iter().enumerate() {
+                                before[base + (start + k) * horizon + t] = h;
+                            }
                         }
                     }
+                    self.lane_step.clear();
+                    for k in 0..count {
+                        let lane_step = &mut self.lane_step;
+                        step_observations(pool, episodes[start + k], extra, start + k, t, |o| lane_step.push((k, o)));
+                    }
+                    for (i, &j) in group[..filter.active_lanes() - count].iter().enumerate() {
+                        let lane_step = &mut self.lane_step;
+                        step_observations(pool, episodes[branches[j].of], own, j, t, |o| lane_step.push((count + i, o)));
+                    }
+                    filter.step(&self.lane_step).unwrap_or_else(|(lane, e)| match lane.checked_sub(count) {
+                        None => panic!("episode {}: sampled observations impossible under the model: {e}", episodes[start + lane]),
+                        Some(i) => panic!("branch {}: sampled observations impossible under the model: {e}", group[i]),
+                    });
                 }
-                self.lane_step.clear();
-                for k in 0..count {
-                    let lane_step = &mut self.lane_step;
-                    step_observations(pool, episodes[start + k], extra, start + k, t, |o| lane_step.push((k, o)));
+                filter.type_entropies_bits(&mut self.entropies);
+                filter.map_types(&mut self.map_types);
+                let outcome = |lane: usize, e: usize| Outcome { entropy_bits: self.entropies[lane], true_type: model.state_type(pool.state(e, 0)), map_type: self.map_types[lane] };
+                if g == 0 {
+                    outcomes.extend((0..count).map(|k| outcome(k, episodes[start + k])));
                 }
-                filter.step(&self.lane_step).unwrap_or_else(|(k, e)| panic!("episode {}: sampled observations impossible under the model: {e}", episodes[start + k]));
-            }
-            filter.type_entropies_bits(&mut self.entropies);
-            filter.map_types(&mut self.map_types);
-            for k in 0..count {
-                let e = episodes[start + k];
-                outcomes.push(Outcome { entropy_bits: self.entropies[k], true_type: model.state_type(pool.state(e, 0)), map_type: self.map_types[k] });
+                for (i, &j) in group.iter().enumerate() {
+                    branched[j] = Some(outcome(count + i, episodes[branches[j].of]));
+                }
             }
         }
-        outcomes
+        (outcomes, branched.into_iter().map(|o| o.expect("every branch scored")).collect())
     }
 
-    /// Frees the batched filter's beliefs; the next [`score`](Self::score) allocates them again.
+    /// Frees the batched filters' beliefs; the next [`score`](Self::score) allocates them again.
     pub fn release_buffers(&mut self) {
         self.batch = None;
     }

@@ -253,12 +253,12 @@ struct Branches {
 
 impl Branches {
     /// Plays every episode of the batch (pool episodes `first..first + m`, in which model sensor
-    /// `sensor` acted as `source` holds with network `lstm`) again with each other view at a step of
-    /// its own, and records every view's final objective, `h[b]` being the one taken.
+    /// `sensor` acted as `record` holds, and as `source` holds with network `lstm`) again with each
+    /// other view at a step of its own, scores the batch and the branches in one pass (each branch
+    /// filtered from its step), records every view's final objective and returns the batch's.
     #[allow(clippy::too_many_arguments)]
-    fn play(&mut self, model: &Model, pool: &Pool, first: usize, sensor: usize, lstm: &Lstm, source: &Rollout, h: &[f64], scorer: &mut Scorer<'_>, steps_per_episode: usize) {
-        let (m, horizon, views) = (h.len(), model.horizon(), ViewAction::COUNT);
-        let record = &source.record;
+    fn play(&mut self, model: &Model, pool: &Pool, first: usize, sensor: usize, lstm: &Lstm, source: &Rollout, record: &Record, scorer: &mut Scorer<'_>, steps_per_episode: usize) -> Vec<f64> {
+        let (m, horizon, views) = (record.batch, model.horizon(), ViewAction::COUNT);
         let k = steps_per_episode.min(horizon);
         let id = model.sensors()[sensor].id as u64;
         let seed = derive_seed(pool.seed(), SeedPurpose::Branch, 0);
@@ -276,17 +276,17 @@ impl Branches {
             self.at.extend_from_slice(&order[..k]);
         }
         let mut branches = Vec::with_capacity(m * k * (views - 1));
-        let mut episodes = Vec::with_capacity(m * k * (views - 1));
         for (i, &at) in self.at.iter().enumerate() {
             let b = i / k;
             let taken = record.actions[at * m + b];
             for action in ViewAction::ALL.into_iter().filter(|&a| a != taken) {
                 branches.push(Branch { of: b, episode: pool.episode_index(first + b), at, action });
-                episodes.push(first + b);
             }
         }
-        self.rollout.run_branches(model, lstm, sensor, pool.seed(), source, &branches, |e, t| pool.state(episodes[e], t));
-        let outcomes = scorer.score_episodes(pool, &episodes, &[(sensor, &self.rollout.record)], None);
+        self.rollout.run_branches(model, lstm, sensor, pool.seed(), source, &branches, |e, t| pool.state(first + branches[e].of, t));
+        let episodes: Vec<usize> = (first..first + m).collect();
+        let (scored, outcomes) = scorer.score_with_branches(pool, &episodes, &[(sensor, record)], None, &branches, &[(sensor, &self.rollout.record)]);
+        let h: Vec<f64> = scored.iter().map(|o| o.entropy_bits).collect();
         self.outcomes.clear();
         self.outcomes.resize(self.at.len() * views, 0.0);
         let mut next = outcomes.iter();
@@ -297,6 +297,7 @@ impl Branches {
                 self.outcomes[i * views + a.index()] = if a == taken { h[b] } else { next.next().expect("a branch per other view").entropy_bits };
             }
         }
+        h
     }
 }
 
@@ -364,8 +365,7 @@ pub fn estimated_gradient(model: &Model, pool: &Pool, sensor: usize, config: &Tr
 #[allow(clippy::too_many_arguments)]
 fn estimate(config: &TrainConfig, model: &Model, pool: &Pool, first: usize, sensor: usize, learner: &dyn Learner, scorer: &mut Scorer<'_>, tracks: &mut Tracks) -> (Vec<f64>, Direction) {
     let (estimator, record) = (config.estimator, learner.record());
-    let h = score_batch(estimator, pool, first, record.batch, &[(sensor, record)], scorer, &mut tracks.before);
-    if estimator == Estimator::Counterfactual {
+    let h = if estimator == Estimator::Counterfactual {
         // The branches start from the network's states in the batch: the learner's own when it keeps
         // them natively, else a replay of its record by its network.
         let (owned_lstm, mut owned_rollout);
@@ -378,8 +378,11 @@ fn estimate(config: &TrainConfig, model: &Model, pool: &Pool, first: usize, sens
                 (&owned_lstm, &owned_rollout)
             }
         };
-        tracks.branches.play(model, pool, first, sensor, lstm, source, &h, scorer, config.branch_steps);
-    }
+        tracks.before.clear();
+        tracks.branches.play(model, pool, first, sensor, lstm, source, record, scorer, config.branch_steps)
+    } else {
+        score_batch(estimator, pool, first, record.batch, &[(sensor, record)], scorer, &mut tracks.before)
+    };
     let direction = direction(estimator, &h, tracks, model.horizon());
     (h, direction)
 }

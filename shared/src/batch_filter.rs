@@ -62,6 +62,8 @@ pub const LANES: usize = 128;
 pub struct BatchFilter<'m> {
     model: &'m Model,
     lanes: usize,
+    /// Lanes `0..active` are filtered; the others are free for [`fork`](BatchFilter::fork).
+    active: usize,
     /// `P(s_t | y_{0:t})` of lane `e` at `s · lanes + e`, up to the factor `inverse[e]`, for the states
     /// in `support`; the rows of other states are stale and never read.
     alpha: Vec<f64>,
@@ -87,7 +89,7 @@ pub struct BatchFilter<'m> {
     /// (`u32::MAX`: not observed this step), the sensors by rank, a factor per lane for each rank's four
     /// views, the detected cells' factors, and per lane the rank of its last observation.
     rank: Vec<u32>,
-    active: Vec<usize>,
+    observed: Vec<usize>,
     factors: Vec<f64>,
     exceptions: Vec<Exception>,
     last_rank: Vec<u32>,
@@ -114,6 +116,7 @@ impl<'m> BatchFilter<'m> {
         BatchFilter {
             model,
             lanes,
+            active: lanes,
             alpha: vec![0.0; n * lanes],
             scratch: vec![0.0; n * lanes],
             support: StateSet::new(n),
@@ -127,7 +130,7 @@ impl<'m> BatchFilter<'m> {
             type_lanes: vec![0.0; lanes * model.type_count()],
             steps: 0,
             rank: vec![u32::MAX; model.sensors().len()],
-            active: Vec::new(),
+            observed: Vec::new(),
             factors: Vec::new(),
             exceptions: Vec::new(),
             last_rank: vec![u32::MAX; lanes],
@@ -144,10 +147,54 @@ impl<'m> BatchFilter<'m> {
         self.lanes
     }
 
-    /// Forgets all observations of every lane: back to before step 0.
+    /// Forgets all observations of every lane: back to before step 0, every lane filtered.
     pub fn reset(&mut self) {
+        self.reset_with(self.lanes);
+    }
+
+    /// Forgets all observations of every lane: back to before step 0, lanes `0..active` filtered and
+    /// the others free for [`fork`](Self::fork).
+    ///
+    /// # Panics
+    /// If `active` exceeds the lanes.
+    pub fn reset_with(&mut self, active: usize) {
+        assert!(active <= self.lanes, "{active} of {} lanes", self.lanes);
         self.steps = 0;
+        self.active = active;
         self.log2_likelihood.fill(0.0);
+        // The free lanes are swept with the filtered ones up to a whole vector (see `predict`); with
+        // a zero normaliser they gather zeros from their stale rows.
+        self.inverse[active..].fill(0.0);
+    }
+
+    /// Number of lanes filtered: those [`reset_with`](Self::reset_with) named and those
+    /// [`fork`](Self::fork) added since.
+    pub fn active_lanes(&self) -> usize {
+        self.active
+    }
+
+    /// Adds a lane that continues lane `from` as it stands (same belief, log-likelihood and type
+    /// posterior, bit for bit), and returns its index: an episode that branches off another at step τ
+    /// is filtered from there on instead of from step 0, in the same sweeps as its source.
+    ///
+    /// # Panics
+    /// If every lane is in use or `from` is not filtered.
+    pub fn fork(&mut self, from: usize) -> usize {
+        assert!(self.active < self.lanes, "all {} lanes in use", self.lanes);
+        assert!(from < self.active, "lane {from} of {} filtered", self.active);
+        let (lanes, lane) = (self.lanes, self.active);
+        if self.steps > 0 {
+            for s in self.support.iter() {
+                self.alpha[s * lanes + lane] = self.alpha[s * lanes + from];
+            }
+            for z in 0..self.model.type_count() {
+                self.type_lanes[z * lanes + lane] = self.type_lanes[z * lanes + from];
+            }
+        }
+        self.inverse[lane] = self.inverse[from];
+        self.log2_likelihood[lane] = self.log2_likelihood[from];
+        self.active += 1;
+        lane
     }
 
     /// Number of steps taken.
@@ -162,6 +209,9 @@ impl<'m> BatchFilter<'m> {
     /// # Errors
     /// The first lane whose observations are outside a view or impossible, with the single filter's error;
     /// the filter is then in an unspecified state until [`reset`](Self::reset).
+    ///
+    /// # Panics
+    /// If an observation names a lane that is not filtered.
     pub fn step(&mut self, observations: &[(usize, SensorObservation)]) -> Result<(), (usize, FilterError)> {
         // The lane loops dominate; compile them a second time for AVX2 and pick at run time. Without FMA
         // contraction both versions round identically.
@@ -181,7 +231,8 @@ impl<'m> BatchFilter<'m> {
 
     #[inline(always)]
     fn step_portable(&mut self, observations: &[(usize, SensorObservation)]) -> Result<(), (usize, FilterError)> {
-        let (step, lanes) = (self.steps, self.lanes);
+        let (step, lanes, active) = (self.steps, self.lanes, self.active);
+        assert!(observations.iter().all(|&(lane, _)| lane < active), "an observation of a lane that is not filtered");
         self.shared_log2.fill(0.0);
         // After step 0 the emissions are fused into the prediction's pass, unless one of them is dense or
         // a lane collapses onto two cells (the lane is then impossible and the plain path reports it).
@@ -190,7 +241,7 @@ impl<'m> BatchFilter<'m> {
             let (alpha, initial) = (&mut self.alpha, self.model.initial());
             self.support.clone_from(&self.initial_support);
             for s in self.support.iter() {
-                alpha[s * lanes..(s + 1) * lanes].fill(initial[s]);
+                alpha[s * lanes..s * lanes + active].fill(initial[s]);
             }
         } else {
             self.predict(fused);
@@ -212,7 +263,7 @@ impl<'m> BatchFilter<'m> {
             self.sum_and_prune();
         }
         // Each lane's total is its type sums' in type order, as the single filter adds them.
-        let (totals, sums) = (&mut self.totals, &self.type_lanes);
+        let (totals, sums) = (&mut self.totals[..active], &self.type_lanes);
         totals.fill(0.0);
         for sum in sums.chunks_exact(lanes) {
             for (t, &u) in totals.iter_mut().zip(sum) {
@@ -234,7 +285,7 @@ impl<'m> BatchFilter<'m> {
     /// rows, and the support without the rows every lane zeroed.
     #[inline(always)]
     fn sum_and_prune(&mut self) {
-        let (alpha, sums, lanes) = (&self.alpha, &mut self.type_lanes, self.lanes);
+        let (alpha, sums, lanes, active) = (&self.alpha, &mut self.type_lanes, self.lanes, self.active);
         let nf = self.model.free_cell_count();
         sums.fill(0.0);
         // (Plain loops, not closures, in these hot paths: a closure is not compiled for AVX2 with its caller.)
@@ -245,7 +296,7 @@ impl<'m> BatchFilter<'m> {
                 let s = i * 64 + b as usize;
                 let z = s / nf;
                 let mut any = false;
-                for (t, &a) in sums[z * lanes..(z + 1) * lanes].iter_mut().zip(&alpha[s * lanes..(s + 1) * lanes]) {
+                for (t, &a) in sums[z * lanes..z * lanes + active].iter_mut().zip(&alpha[s * lanes..s * lanes + active]) {
                     *t += a;
                     any |= a != 0.0;
                 }
@@ -266,10 +317,10 @@ impl<'m> BatchFilter<'m> {
     /// be multiplied in another order than the single filter's).
     fn describe_emissions(&mut self, observations: &[(usize, SensorObservation)]) -> Result<bool, (usize, FilterError)> {
         let (model, step, lanes) = (self.model, self.steps, self.lanes);
-        for &sensor in &self.active {
+        for &sensor in &self.observed {
             self.rank[sensor] = u32::MAX;
         }
-        self.active.clear();
+        self.observed.clear();
         self.factors.clear();
         self.exceptions.clear();
         self.collapsed.clear();
@@ -281,8 +332,8 @@ impl<'m> BatchFilter<'m> {
             }
             let emission = model.emission_in_view(o.sensor, o.action, o.observation).map_err(|source| (lane, FilterError::OutsideView { step, source }))?;
             if self.rank[o.sensor] == u32::MAX {
-                self.rank[o.sensor] = self.active.len() as u32;
-                self.active.push(o.sensor);
+                self.rank[o.sensor] = self.observed.len() as u32;
+                self.observed.push(o.sensor);
                 self.factors.resize(self.factors.len() + 4 * lanes, 1.0);
             }
             let rank = self.rank[o.sensor];
@@ -324,7 +375,10 @@ impl<'m> BatchFilter<'m> {
     /// made, sums the totals and prunes the rows every lane zeroed, in the same pass.
     #[inline(always)]
     fn predict(&mut self, fused: bool) {
-        let (model, lanes) = (self.model, self.lanes);
+        let (model, lanes, active) = (self.model, self.lanes, self.active);
+        // Up to a whole vector of lanes: the lanes past `active` (free, or a pass's last) cost nothing
+        // more there, and they gather zeros (see `reset_with`) or numbers nobody reads.
+        let width = active.next_multiple_of(4).min(lanes);
         let mut next = std::mem::replace(&mut self.next_support, StateSet::new(0));
         next.clear();
         for s in self.support.iter() {
@@ -332,7 +386,7 @@ impl<'m> BatchFilter<'m> {
                 next.insert(t as usize);
             }
         }
-        let (alpha, scratch, support, rows, inverse) = (&self.alpha, &mut self.scratch, &self.support, &mut self.rows, &self.inverse);
+        let (alpha, scratch, support, rows, inverse) = (&self.alpha, &mut self.scratch, &self.support, &mut self.rows, &self.inverse[..width]);
         let (collapsed, collapsed_at, sums) = (&self.collapsed, &self.collapsed_at, &mut self.type_lanes);
         let (rank, factors, exceptions, saved, order) = (&self.rank, &self.factors, &self.exceptions, &mut self.saved, &mut self.order);
         let nf = model.free_cell_count();
@@ -353,15 +407,15 @@ impl<'m> BatchFilter<'m> {
                     }
                 }
                 debug_assert!(!rows.is_empty(), "every state of the next support has a predecessor in the support");
-                let out = &mut scratch[t * lanes..(t + 1) * lanes];
-                gather_rows(alpha, rows, inverse, out);
+                let out = &mut scratch[t * lanes..t * lanes + width];
                 if !fused {
+                    gather_rows::<false>(alpha, rows, inverse, out, &mut []);
                     continue;
                 }
                 // The views of the step's sensors that hold this cell, in the order each lane's
                 // observations come (a lane's factor is 1 in the views it does not look through, and
                 // multiplying by 1 is exact).
-                let cell = t % nf;
+                let (cell, z) = (t % nf, t / nf);
                 order.clear();
                 for &(sensor, action) in model.views_covering(cell) {
                     let r = rank[sensor as usize];
@@ -369,9 +423,18 @@ impl<'m> BatchFilter<'m> {
                         order.push(r * 4 + action.index() as u32);
                     }
                 }
+                let type_sums = &mut sums[z * lanes..z * lanes + width];
+                // Most states: no emission, so the row is summed as it is made.
+                if order.is_empty() && collapsed.is_empty() {
+                    if !gather_rows::<true>(alpha, rows, inverse, out, type_sums) {
+                        *word &= !(1u64 << b);
+                    }
+                    continue;
+                }
+                gather_rows::<false>(alpha, rows, inverse, out, &mut []);
                 order.sort_unstable();
                 for &view in order.iter() {
-                    let factor = &factors[view as usize * lanes..(view as usize + 1) * lanes];
+                    let factor = &factors[view as usize * lanes..view as usize * lanes + width];
                     let here = if exceptions.is_empty() {
                         &exceptions[..0]
                     } else {
@@ -394,9 +457,8 @@ impl<'m> BatchFilter<'m> {
                         out[lane] = 0.0;
                     }
                 }
-                let z = t / nf;
                 let mut any = false;
-                for (u, &a) in sums[z * lanes..(z + 1) * lanes].iter_mut().zip(out.iter()) {
+                for (u, &a) in type_sums.iter_mut().zip(out.iter()) {
                     *u += a;
                     any |= a != 0.0;
                 }
@@ -475,27 +537,29 @@ struct Exception {
 /// `out[e] = Σ_k (alpha[rows[k].0 + e] · inverse[e]) · rows[k].1`: each row normalised as the single
 /// filter normalises its belief, times its transition probability, the terms added in order to the first
 /// product, lane by lane; `rows` is not empty. Blocks of lanes are summed in registers, every row read
-/// once per block.
+/// once per block. With `SUM`, also adds `out` to `sums` and tells whether any lane is not zero (else
+/// `false`).
 #[inline(always)]
-fn gather_rows(alpha: &[f64], rows: &[(usize, f64)], inverse: &[f64], out: &mut [f64]) {
+fn gather_rows<const SUM: bool>(alpha: &[f64], rows: &[(usize, f64)], inverse: &[f64], out: &mut [f64], sums: &mut [f64]) -> bool {
     let lanes = out.len();
-    let mut lane = 0;
+    let (mut lane, mut any) = (0, false);
     while lane + 16 <= lanes {
-        gather_block::<16>(alpha, rows, inverse, lane, &mut out[lane..lane + 16]);
+        any |= gather_block::<16, SUM>(alpha, rows, inverse, lane, out, sums);
         lane += 16;
     }
     while lane + 4 <= lanes {
-        gather_block::<4>(alpha, rows, inverse, lane, &mut out[lane..lane + 4]);
+        any |= gather_block::<4, SUM>(alpha, rows, inverse, lane, out, sums);
         lane += 4;
     }
     while lane < lanes {
-        gather_block::<1>(alpha, rows, inverse, lane, &mut out[lane..lane + 1]);
+        any |= gather_block::<1, SUM>(alpha, rows, inverse, lane, out, sums);
         lane += 1;
     }
+    any
 }
 
 #[inline(always)]
-fn gather_block<const B: usize>(alpha: &[f64], rows: &[(usize, f64)], inverse: &[f64], lane: usize, out: &mut [f64]) {
+fn gather_block<const B: usize, const SUM: bool>(alpha: &[f64], rows: &[(usize, f64)], inverse: &[f64], lane: usize, out: &mut [f64], sums: &mut [f64]) -> bool {
     let inverse: &[f64; B] = inverse[lane..lane + B].try_into().expect("B lanes");
     let (&(first, p), rest) = rows.split_first().expect("a row to gather");
     let row: &[f64; B] = alpha[first + lane..first + lane + B].try_into().expect("B lanes");
@@ -509,7 +573,16 @@ fn gather_block<const B: usize>(alpha: &[f64], rows: &[(usize, f64)], inverse: &
             sum[k] += (row[k] * inverse[k]) * p;
         }
     }
-    out.copy_from_slice(&sum);
+    out[lane..lane + B].copy_from_slice(&sum);
+    let mut any = false;
+    if SUM {
+        let sums: &mut [f64; B] = (&mut sums[lane..lane + B]).try_into().expect("B lanes");
+        for k in 0..B {
+            sums[k] += sum[k];
+            any |= sum[k] != 0.0;
+        }
+    }
+    any
 }
 
 /// A set of state indices as bits, visited in ascending order.

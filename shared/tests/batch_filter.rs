@@ -115,3 +115,73 @@ fn an_impossible_lane_is_named() {
     let e = batch.step(&[(0, nothing), (1, seen), (2, nothing)]).unwrap_err();
     assert_eq!(e, (1, FilterError::Impossible { step: 0 }));
 }
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(24))]
+    /// A lane forked off another at step τ and then given its own observations has the numbers of a
+    /// single filter given the source lane's observations before τ and its own from τ on; the source
+    /// lanes keep theirs.
+    #[test]
+    fn forked_lanes_equal_single_filters_of_the_spliced_records(
+        scenario in prop::sample::select(vec!["tiny", "paper-stoch-large", "paper-det-small"]),
+        lanes in prop::sample::select(vec![1usize, 3, 5, 17]),
+        branches in 1usize..24,
+        base_sees in any::<bool>(),
+        seed in any::<u64>(),
+    ) {
+        let mut s = builtin(scenario).unwrap();
+        // Spliced records must be possible: either every observation is possible in every state, or the
+        // source lanes see nothing and the forks' own detections collapse their beliefs.
+        for sensor in s.sensors.iter_mut() {
+            (sensor.detection, sensor.false_alarm) = if base_sees { (0.8, 0.1) } else { (1.0, 0.0) };
+        }
+        let model = Model::new(&s).unwrap();
+        let sensors = [0usize, 1];
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut filter = BatchFilter::new(&model, lanes + branches);
+        // Twice: the second round's filter holds the first's stale rows.
+        for _ in 0..2 {
+            let base: Vec<_> = (0..lanes).map(|_| record(&model, if base_sees { &sensors } else { &[] }, &mut rng)).collect();
+            let mut forks: Vec<(usize, usize, Vec<Vec<SensorObservation>>)> =
+                (0..branches).map(|_| (rng.random_range(0..model.horizon()), rng.random_range(0..lanes), record(&model, &sensors, &mut rng))).collect();
+            forks.sort_by_key(|f| f.0);
+            filter.reset_with(lanes);
+            let mut next = 0;
+            for t in 0..model.horizon() {
+                while next < forks.len() && forks[next].0 == t {
+                    prop_assert_eq!(filter.fork(forks[next].1), lanes + next);
+                    if t > 0 {
+                        let types = model.type_count();
+                        let (p, of) = (filter.type_posteriors().to_vec(), forks[next].1);
+                        prop_assert_eq!(&p[(lanes + next) * types..(lanes + next + 1) * types], &p[of * types..(of + 1) * types]);
+                    }
+                    next += 1;
+                }
+                let mut step: Vec<(usize, SensorObservation)> = (0..lanes).flat_map(|e| base[e][t].iter().map(move |&o| (e, o))).collect();
+                step.extend((0..next).flat_map(|j| forks[j].2[t].iter().map(move |&o| (lanes + j, o))));
+                filter.step(&step).unwrap();
+            }
+            let types = model.type_count();
+            let posteriors = filter.type_posteriors().to_vec();
+            for (e, record) in base.iter().enumerate() {
+                let mut single = ForwardFilter::new(&model);
+                for step in record {
+                    single.step(step).unwrap();
+                }
+                let expected: Vec<u64> = single.type_posterior().iter().map(|p| p.to_bits()).collect();
+                let batched: Vec<u64> = posteriors[e * types..(e + 1) * types].iter().map(|p| p.to_bits()).collect();
+                prop_assert_eq!(expected, batched, "source lane {}", e);
+            }
+            for (j, (tau, of, own)) in forks.iter().enumerate() {
+                let mut single = ForwardFilter::new(&model);
+                for t in 0..model.horizon() {
+                    single.step(if t < *tau { &base[*of][t] } else { &own[t] }).unwrap();
+                }
+                let expected: Vec<u64> = single.type_posterior().iter().map(|p| p.to_bits()).collect();
+                let forked: Vec<u64> = posteriors[(lanes + j) * types..(lanes + j + 1) * types].iter().map(|p| p.to_bits()).collect();
+                prop_assert_eq!(expected, forked, "fork {} of lane {} at step {}", j, of, tau);
+                prop_assert_eq!(single.log2_likelihood().to_bits(), filter.log2_likelihoods()[lanes + j].to_bits());
+            }
+        }
+    }
+}
