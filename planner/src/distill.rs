@@ -175,10 +175,10 @@ fn kmeans(points: &[f32], dim: usize, k: usize, rng: &mut ChaCha8Rng) -> (Vec<f3
     let mut assign = vec![0usize; n];
     for _ in 0..50 {
         let mut changed = false;
-        for i in 0..n {
+        for (i, slot) in assign.iter_mut().enumerate() {
             let a = nearest(point(i), &centroids, dim);
-            changed |= a != assign[i];
-            assign[i] = a;
+            changed |= a != *slot;
+            *slot = a;
         }
         let mut sums = vec![0.0f64; k * dim];
         let mut counts = vec![0usize; k];
@@ -235,14 +235,13 @@ pub fn distill(model: &Model, sensor: usize, lstm: &Lstm, config: &DistillConfig
     let mut cell = vec![0.0f64; nodes * hd];
     let mut probs = vec![[0.0f64; ViewAction::COUNT]; nodes];
     let mut visits_per_node = vec![0usize; nodes];
-    for i in 0..n {
-        let k = assign[i];
+    for (i, &k) in assign.iter().enumerate().take(n) {
         visits_per_node[k] += 1;
         for (c, &x) in cell[k * hd..(k + 1) * hd].iter_mut().zip(&v.cell[i * hd..(i + 1) * hd]) {
             *c += x as f64;
         }
-        for a in 0..ViewAction::COUNT {
-            probs[k][a] += v.probs[i * ACTIONS + a] as f64;
+        for (p, &x) in probs[k].iter_mut().zip(&v.probs[i * ACTIONS..i * ACTIONS + ViewAction::COUNT]) {
+            *p += x as f64;
         }
     }
     // Step 0 of every episode is the start state.

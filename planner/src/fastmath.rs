@@ -8,6 +8,8 @@
 
 /// `e^x`, relative error below 3e-7 for |x| ≤ 87; saturates outside.
 #[inline(always)]
+// Not `clamp`: this maps NaN to −87 (a finite result) where `clamp` would keep it.
+#[allow(clippy::manual_clamp)]
 pub fn exp(x: f32) -> f32 {
     let x = x.max(-87.0).min(87.0);
     // x = n ln2 + r, |r| ≤ ln2 / 2; round-to-nearest by the 1.5·2^23 trick,

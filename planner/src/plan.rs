@@ -547,8 +547,11 @@ pub fn read_plan(dir: &Path) -> Result<(PlanReport, Scenario)> {
     Ok((report, run.read_scenario()?))
 }
 
+/// A finished plan: its report, its scenario and the selected sensors' policies (id, network).
+pub type LoadedPlan = (PlanReport, Scenario, Vec<(u32, Lstm)>);
+
 /// Loads a finished plan: its report, scenario and selected policies.
-pub fn load_plan(dir: &Path) -> Result<(PlanReport, Scenario, Vec<(u32, Lstm)>)> {
+pub fn load_plan(dir: &Path) -> Result<LoadedPlan> {
     let (report, scenario) = read_plan(dir)?;
     let mut policies = Vec::new();
     for p in &report.policies {

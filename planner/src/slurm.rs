@@ -248,6 +248,7 @@ impl SlurmOptions {
     /// Trains the racers `racers` (sensor, iterations done) of a halving race in the round of `context` to
     /// cut `cut` on Slurm, a task each, until each has its slice result; advances the progress by the
     /// iterations each slice trains. `remaining`, `selected` and `warm` as for [`crate::halving::race`].
+    #[allow(clippy::too_many_arguments)]
     pub(crate) fn run_slice(&self, context: &RoundContext<'_>, remaining: &[u32], selected: &[(u32, Lstm)], warm: &[(u32, Lstm)], cut: usize, target: usize, racers: &[(u32, usize)]) -> Result<()> {
         let (run, round) = (context.run, context.round);
         let has_slice = |c: u32| run.slurm_slice(round, c, cut).exists();

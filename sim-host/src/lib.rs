@@ -188,6 +188,7 @@ impl Team for LinkTeam<'_> {
 
 /// Runs `episodes` episodes of `seed`; `sensors[k]` is node `k`'s model
 /// position. Writes one JSON line per episode to `log`, flushed per episode.
+#[allow(clippy::too_many_arguments)]
 pub fn simulate(model: &Model, sensors: &[usize], link: &mut dyn Link, objective: Objective, episodes: usize, seed: u64, mut log: Option<&mut dyn Write>, mode: &str) -> Result<Summary> {
     let started = Instant::now();
     let ids: Vec<u32> = sensors.iter().map(|&s| model.sensors()[s].id).collect();

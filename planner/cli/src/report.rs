@@ -102,7 +102,9 @@ fn map_svg(scenario: &shared::scenario::Scenario, model: &Model, selected: &[u32
     }
     let lx = left + w * cell + 20.0;
     let blue = hex(PALETTE[0]);
-    let mut items: Vec<(Box<dyn Fn(f64) -> String>, String)> = vec![
+    // Each legend item: its symbol drawn at a height, and its label.
+    type LegendItem = (Box<dyn Fn(f64) -> String>, String);
+    let mut items: Vec<LegendItem> = vec![
         (Box::new(move |y| format!("<rect x='{lx}' y='{}' width='18' height='14' fill='#444'/>", y - 8.0)), "obstacle".into()),
         (Box::new(move |y| format!("<rect x='{lx}' y='{}' width='18' height='14' fill='#dff5df' stroke='#ccc'/>", y - 8.0)), "start cell".into()),
     ];
