@@ -142,14 +142,15 @@ fn markdown(budget: Budget, seed: u64, samples: usize, rows: &[ScheduleCompariso
     let _ = writeln!(m, "# Halving against the full schedule, 5 of 9\n");
     let _ = writeln!(
         m,
-        "Budget `{budget:?}`: N = {} iterations of M = {} episodes, the `{}` estimator after {} iterations of imitation, \
-{eval} episodes scoring candidates, seed {seed}. Every selection on the same {samples} fresh episodes; Δ = this schedule − full, \
+        "Budget `{budget:?}`: N = {} iterations of M = {} episodes, the `{}` estimator after {} iterations of imitation \
+(the myopic policy smoothed by {}), {eval} episodes scoring candidates, seed {seed}. Every selection on the same {samples} fresh episodes; Δ = this schedule − full, \
 with its paired standard error. Training seconds: median time per iteration × iterations, summed over candidates \
 (imitation not included).\n",
         train.iterations,
         train.samples,
         train.estimator.name(),
-        train.imitate_myopic
+        train.imitate_myopic,
+        train.imitation_smoothing
     );
     let _ = writeln!(m, "| scenario | schedule | set | H(Z\\|Y) | Δ vs full (bits) | within 1 s.e. | PG iterations | share | training s |");
     let _ = writeln!(m, "|---|---|---|---|---|---|---|---|---|");
