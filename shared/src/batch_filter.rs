@@ -234,8 +234,9 @@ impl<'m> BatchFilter<'m> {
         let (step, lanes, active) = (self.steps, self.lanes, self.active);
         assert!(observations.iter().all(|&(lane, _)| lane < active), "an observation of a lane that is not filtered");
         self.shared_log2.fill(0.0);
-        // After step 0 the emissions are fused into the prediction's pass, unless one of them is dense or
-        // a lane collapses onto two cells (the lane is then impossible and the plain path reports it).
+        // After step 0 the emissions are fused into the prediction's pass, unless `describe_emissions`
+        // finds a step the plain path must take (a dense emission, a lane collapsing onto two cells, lanes
+        // listing their sensors in different orders).
         let fused = step > 0 && self.describe_emissions(observations)?;
         if step == 0 {
             let (alpha, initial) = (&mut self.alpha, self.model.initial());
