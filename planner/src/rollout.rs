@@ -556,7 +556,7 @@ impl<'m> Scorer<'m> {
         (outcomes, branched.into_iter().map(|o| o.expect("every branch scored")).collect())
     }
 
-    /// Frees the batched filters' beliefs; the next [`score`](Self::score) allocates them again.
+    /// Frees the batched filter's beliefs; the next [`score`](Self::score) allocates them again.
     pub fn release_buffers(&mut self) {
         self.batch = None;
     }

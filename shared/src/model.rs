@@ -334,12 +334,11 @@ impl Model {
                 }
             }
         }
-        let mut covering_start = Vec::with_capacity(nf + 1);
-        covering_start.push(0);
-        let covering: Vec<(u32, ViewAction)> = covering_of.into_iter().flat_map(|c| {
-            covering_start.push(covering_start.last().copied().unwrap_or(0) + c.len() as u32);
-            c
-        }).collect();
+        let (mut covering_start, mut covering) = (vec![0u32], Vec::new());
+        for views in covering_of {
+            covering.extend(views);
+            covering_start.push(covering.len() as u32);
+        }
 
         Ok(Model {
             width,
