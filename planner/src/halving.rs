@@ -34,6 +34,25 @@
 //! previous round (trained beside one sensor fewer, for as long as it stayed
 //! in that race).
 //!
+//! **Lazy skipping** (`imas2 plan --lazy MARGIN`, off by default). From
+//! round 2 on, a candidate's gain when it was last scored — the objective
+//! before that round minus its score at that race's first cut — bounds its
+//! gain now if gains only shrink as sensors are added (submodularity). The
+//! candidates are trained to the first cut in chunks of [`LAZY_CHUNK`],
+//! those without a bound first, then by bound, highest first; before each
+//! chunk, every candidate whose bound is below the best gain confirmed at the
+//! cut so far (the objective before this round minus the candidate's score)
+//! by more than `MARGIN` bits is skipped, with all after it. The race goes on
+//! among those trained. This is a heuristic: the type objective is only
+//! approximately submodular, a bound comes from other episodes' frozen
+//! sensors, and when the round has fewer candidates than a power of two the
+//! first cut comes later than the bound's, so the leader has trained longer.
+//! The chunks do not depend on the number of threads, so neither does the
+//! plan. The skipped candidates are written to
+//! `checkpoints/round-<i>/skipped.json` before the race goes on, and appear in
+//! plan.json's round as `skipped`, each with its bound and the leader's gain.
+//! It runs on the local executor only.
+//!
 //! **Checkpoints.** A candidate's checkpoint is written when it leaves the
 //! race or finishes it; the decision of every cut is written to
 //! `checkpoints/round-<i>/cut-<j>.json` after the checkpoints of the
@@ -50,7 +69,7 @@ use serde::{Deserialize, Serialize};
 use shared::world::{Estimate, Evaluation, Outcome};
 
 use crate::lstm::Lstm;
-use crate::plan::{CandidateScore, CutScore};
+use crate::plan::{CandidateScore, CutScore, GainBound, SkippedCandidate};
 use crate::round::{CandidateResult, RoundContext};
 use crate::slurm::{SliceResult, SlurmOptions};
 use crate::train::{median, CandidateTrainer, Trained};
@@ -78,6 +97,38 @@ pub fn iterations_bound(iterations: usize, candidates: usize) -> usize {
         alive = alive.div_ceil(2);
     }
     total
+}
+
+/// Candidates trained to the first cut together under lazy skipping, before the bounds are checked again:
+/// a fixed number, so that the plan does not depend on the threads.
+pub const LAZY_CHUNK: usize = 4;
+
+/// What lazy skipping needs of the plan (see the module's documentation).
+pub(crate) struct Lazy<'a> {
+    /// The objective before this round: the last winner's score, or the prior, bits.
+    pub base_bits: f64,
+    /// How far below the best confirmed gain a bound must be for its candidate to be skipped, bits.
+    pub margin_bits: f64,
+    /// Each candidate's gain when it was last scored.
+    pub bounds: &'a std::collections::BTreeMap<u32, GainBound>,
+}
+
+/// Lazy skipping's decision, as written to `checkpoints/round-<i>/skipped.json`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+struct SkipRecord {
+    round: usize,
+    /// The round's candidates, in its order.
+    remaining: Vec<u32>,
+    skipped: Vec<SkippedCandidate>,
+    /// CRC-32 of the JSON of the fields above.
+    checksum: u32,
+}
+
+impl SkipRecord {
+    fn sum(&self) -> Result<u32> {
+        let unsummed = serde_json::json!([self.round, self.remaining, self.skipped]);
+        Ok(shared::blob::CRC.checksum(&serde_json::to_vec(&unsummed)?))
+    }
 }
 
 /// A cut's decision, as written to `checkpoints/round-<i>/cut-<j>.json`.
@@ -115,6 +166,8 @@ struct Racer<'a> {
     curve: Vec<f64>,
     times: Vec<f64>,
     cuts: Vec<CutScore>,
+    /// Its scores on the round's evaluation episodes after the iterations given, when taken before its cut.
+    scored: Option<(usize, Vec<Outcome>)>,
 }
 
 impl Racer<'_> {
@@ -133,6 +186,19 @@ impl Racer<'_> {
         }
         // Every racer of a round waits between slices; only those training hold a batch filter's beliefs.
         trainer.release_buffers();
+    }
+
+    /// Its scores on the round's evaluation episodes after `target` iterations (it has had them), taken once.
+    fn score(&mut self, context: &RoundContext<'_>, target: usize) -> Vec<Outcome> {
+        debug_assert_eq!(self.done, target, "trained to the cut");
+        match &self.scored {
+            Some((at, outcomes)) if *at == target => outcomes.clone(),
+            _ => {
+                let outcomes = context.score(self.sensor, &self.network());
+                self.scored = Some((target, outcomes.clone()));
+                outcomes
+            }
+        }
     }
 
     /// Its network as trained so far.
@@ -181,12 +247,35 @@ pub(crate) struct Remote<'a> {
 
 /// Runs round `context.round` as a halving race over `remaining`, each
 /// candidate starting from its network in `warm` when it has one there, in
-/// this process or, with `remote`, a Slurm array per slice. Returns every
-/// candidate's result in `remaining`'s order; only finalists have
-/// `dropped == None`.
-pub(crate) fn race(context: &RoundContext<'_>, remaining: &[u32], warm: &[(u32, Lstm)], remote: Option<Remote<'_>>) -> Result<Vec<CandidateResult>> {
+/// this process or, with `remote`, a Slurm array per slice; with `lazy`, from
+/// round 2 on, skipping the candidates whose bound is too low. Returns the
+/// result of every candidate trained, in `remaining`'s order (only finalists
+/// have `dropped == None`), and those skipped.
+///
+/// # Panics
+/// With both `remote` and `lazy` (the plan refuses them together).
+pub(crate) fn race(context: &RoundContext<'_>, remaining: &[u32], warm: &[(u32, Lstm)], remote: Option<Remote<'_>>, lazy: Option<&Lazy<'_>>) -> Result<(Vec<CandidateResult>, Vec<SkippedCandidate>)> {
+    assert!(remote.is_none() || lazy.is_none(), "lazy skipping runs on the local executor only");
     let (model, config, progress) = (context.model, context.config, context.progress);
     let cuts = cuts(config.train.iterations, remaining.len());
+    let (run, round) = (context.run, context.round);
+    let lazy = lazy.filter(|_| round > 1 && cuts.len() > 1);
+    // Lazy skipping's decision, when an interrupted run took it.
+    let skip_path = run.race_skipped(round);
+    let mut skipped: Vec<SkippedCandidate> = Vec::new();
+    let mut skip_decided = false;
+    if lazy.is_some() && skip_path.exists() {
+        let refuse = |why: &str| anyhow::anyhow!("{}: {why}; delete it and the round's cut files to run the round's race again", skip_path.display());
+        let record: SkipRecord = serde_json::from_slice(&std::fs::read(&skip_path)?).map_err(|e| refuse(&e.to_string()))?;
+        if record.sum()? != record.checksum {
+            return Err(refuse("its checksum does not match its contents"));
+        }
+        if record.round != round || record.remaining != remaining {
+            return Err(refuse(&format!("it is not the decision of round {round} among {remaining:?}")));
+        }
+        (skipped, skip_decided) = (record.skipped, true);
+    }
+    let is_skipped = |c: u32| skipped.iter().any(|s| s.sensor == c);
     let mut finished: Vec<CandidateResult> = Vec::new();
     for &c in remaining {
         if let Some(done) = context.read_checkpoint(c)? {
@@ -198,12 +287,12 @@ pub(crate) fn race(context: &RoundContext<'_>, remaining: &[u32], warm: &[(u32, 
         finished.sort_by_key(|r| remaining.iter().position(|&c| c == r.0.sensor));
         finished
     };
-    if finished.len() == remaining.len() {
-        return Ok(in_order(finished));
+    if finished.len() + skipped.len() == remaining.len() {
+        return Ok((in_order(finished), skipped));
     }
 
     // The decisions an interrupted run took.
-    let mut alive: Vec<u32> = remaining.to_vec();
+    let mut alive: Vec<u32> = remaining.iter().copied().filter(|&c| !is_skipped(c)).collect();
     let mut history: Vec<(u32, CutScore)> = Vec::new();
     let mut next_cut = 0;
     while next_cut + 1 < cuts.len() {
@@ -231,7 +320,6 @@ pub(crate) fn race(context: &RoundContext<'_>, remaining: &[u32], warm: &[(u32, 
         bail!("round {}: its cut files and checkpoints disagree; delete checkpoints/round-{} to run the round again", context.round, context.round);
     }
 
-    let (run, round) = (context.run, context.round);
     let mut racers: Vec<Racer<'_>> = alive
         .iter()
         .map(|&id| {
@@ -241,7 +329,7 @@ pub(crate) fn race(context: &RoundContext<'_>, remaining: &[u32], warm: &[(u32, 
                 CandidateTrainer::from_network(model, context.train_pool(), sensor, &config.train, start)
             });
             let cuts = history.iter().filter(|h| h.0 == id).map(|h| h.1.clone()).collect();
-            Racer { id, sensor, trainer, network: None, done: 0, curve: Vec::new(), times: Vec::new(), cuts }
+            Racer { id, sensor, trainer, network: None, done: 0, curve: Vec::new(), times: Vec::new(), cuts, scored: None }
         })
         .collect();
     // Back to the last decided cut: the same training again (or the slices Slurm tasks trained), not counted
@@ -259,6 +347,13 @@ pub(crate) fn race(context: &RoundContext<'_>, remaining: &[u32], warm: &[(u32, 
         }
     }
 
+    if let (Some(lazy), false, 0) = (lazy, skip_decided, next_cut) {
+        skipped = skip_lazily(context, lazy, &mut racers, cuts[0])?;
+        let mut record = SkipRecord { round, remaining: remaining.to_vec(), skipped: skipped.clone(), checksum: 0 };
+        record.checksum = record.sum()?;
+        shared::run::write_atomically(&skip_path, &serde_json::to_vec_pretty(&record)?)?;
+    }
+
     let mut j = next_cut;
     while j < cuts.len() {
         // Alone, a racer trains on to the end without being scored at the cuts between.
@@ -269,8 +364,7 @@ pub(crate) fn race(context: &RoundContext<'_>, remaining: &[u32], warm: &[(u32, 
         let outcomes: Vec<Vec<Outcome>> = match &remote {
             None => {
                 racers.par_iter_mut().for_each(|r| r.train_to(target, &|| progress.advance(1)));
-                let networks: Vec<(usize, Lstm)> = racers.iter().map(|r| (r.sensor, r.network())).collect();
-                networks.par_iter().map(|(sensor, lstm)| context.score(*sensor, lstm)).collect()
+                racers.par_iter_mut().map(|r| r.score(context, target)).collect()
             }
             Some(remote) => {
                 let at: Vec<(u32, usize)> = racers.iter().map(|r| (r.id, r.done)).collect();
@@ -306,7 +400,58 @@ pub(crate) fn race(context: &RoundContext<'_>, remaining: &[u32], warm: &[(u32, 
     for r in finished.iter().filter(|r| r.0.dropped.is_none() && !context.run.checkpoint(context.round, r.0.sensor).1.exists()) {
         context.write_checkpoint(&r.0, &r.1, &r.2)?;
     }
-    Ok(in_order(finished))
+    Ok((in_order(finished), skipped))
+}
+
+/// Trains `racers` to the first cut at `target` iterations in chunks of [`LAZY_CHUNK`], in the order of
+/// their bounds, until every one left is skipped or trained; removes the skipped and returns them, in the
+/// order they were skipped in.
+fn skip_lazily(context: &RoundContext<'_>, lazy: &Lazy<'_>, racers: &mut Vec<Racer<'_>>, target: usize) -> Result<Vec<SkippedCandidate>> {
+    let bound = |r: &Racer<'_>| lazy.bounds.get(&r.id).copied();
+    // Unbounded first, then the highest bound first; a stable sort keeps the round's order on ties.
+    let mut order: Vec<usize> = (0..racers.len()).collect();
+    order.sort_by(|&a, &b| {
+        let key = |r: &Racer<'_>| bound(r).map_or(f64::INFINITY, |b| b.gain_bits);
+        key(&racers[b]).total_cmp(&key(&racers[a]))
+    });
+    // The best gain confirmed at the cut: (candidate, gain).
+    let mut leader: Option<(u32, f64)> = None;
+    let mut at = 0;
+    while at < order.len() {
+        let beaten = |i: usize| match (leader, bound(&racers[i])) {
+            (Some((_, best)), Some(b)) => b.gain_bits < best - lazy.margin_bits,
+            _ => false,
+        };
+        let chunk: Vec<usize> = order[at..].iter().copied().take(LAZY_CHUNK).take_while(|&i| !beaten(i)).collect();
+        if chunk.is_empty() {
+            break;
+        }
+        let progress = context.progress;
+        racers.par_iter_mut().enumerate().filter(|(i, _)| chunk.contains(i)).for_each(|(_, r)| {
+            r.train_to(target, &|| progress.advance(1));
+            r.score(context, target);
+        });
+        for &i in &chunk {
+            let outcomes = &racers[i].scored.as_ref().expect("scored just above").1;
+            let gain = lazy.base_bits - Estimate::of(outcomes.iter().map(|o| o.entropy_bits)).mean;
+            if leader.is_none_or(|(_, best)| gain > best) {
+                leader = Some((racers[i].id, gain));
+            }
+        }
+        at += chunk.len();
+    }
+    let skip: Vec<usize> = order[at..].to_vec();
+    let (leader, leader_gain_bits) = leader.expect("the first chunk is never skipped");
+    let skipped = skip
+        .iter()
+        .map(|&i| SkippedCandidate { sensor: racers[i].id, bound: bound(&racers[i]).expect("only bounded candidates are skipped"), leader, leader_gain_bits, leader_iteration: target })
+        .collect();
+    let mut i = 0;
+    racers.retain(|_| {
+        i += 1;
+        !skip.contains(&(i - 1))
+    });
+    Ok(skipped)
 }
 
 /// Trains candidate `id` of the halving race over `remaining` in the round of `context` to cut `cut`, in a
@@ -331,7 +476,7 @@ pub(crate) fn train_slice(context: &RoundContext<'_>, remaining: &[u32], id: u32
     if let Some(state) = optimiser {
         trainer.restore_optimiser(state).map_err(|e| anyhow::anyhow!("sensor {id}'s slice before cut {cut}: {e}"))?;
     }
-    let mut racer = Racer { id, sensor, trainer: Some(trainer), network: None, done, curve: Vec::new(), times: Vec::new(), cuts: Vec::new() };
+    let mut racer = Racer { id, sensor, trainer: Some(trainer), network: None, done, curve: Vec::new(), times: Vec::new(), cuts: Vec::new(), scored: None };
     racer.train_to(cuts[cut], &|| ());
     let trainer = racer.trainer.as_ref().expect("trained here");
     let network = trainer.network();

@@ -59,6 +59,10 @@ pub struct PlanConfig {
     /// How each round spends its training.
     #[serde(default, skip_serializing_if = "Schedule::is_full")]
     pub schedule: Schedule,
+    /// Lazy skipping in a halving race, with this margin in bits (`imas2 plan --lazy MARGIN`; see
+    /// [`crate::halving`]); `None`: every remaining candidate races.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lazy_margin_bits: Option<f64>,
 }
 
 /// How a greedy round spends its training (`imas2 plan --schedule`).
@@ -162,6 +166,45 @@ pub struct CutScore {
     pub minus_leader_std_error: f64,
 }
 
+/// A bound on a candidate's gain in a round: its gain when it was last scored, at the first cut of that
+/// round's race (a greedy objective whose gains only shrink as sensors are added makes it an upper bound;
+/// the type objective's gains only approximately do).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct GainBound {
+    /// The round it was scored in.
+    pub round: usize,
+    /// Policy-gradient iterations it had then.
+    pub iteration: usize,
+    /// That round's objective before it minus its score, bits.
+    pub gain_bits: f64,
+}
+
+/// A candidate lazy skipping left out of a round: its bound is below the gain of a candidate already
+/// trained to the race's first cut by more than the margin.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SkippedCandidate {
+    /// Sensor id.
+    pub sensor: u32,
+    /// Its gain when it was last scored.
+    pub bound: GainBound,
+    /// The candidate with the largest gain at the first cut when it was skipped.
+    pub leader: u32,
+    /// That gain: the round's objective before it minus the leader's score at the cut, bits.
+    pub leader_gain_bits: f64,
+    /// The iterations of the cut.
+    pub leader_iteration: usize,
+}
+
+impl SkippedCandidate {
+    /// Why it was skipped, in words, for lazy skipping's `margin_bits`.
+    pub fn reason(&self, margin_bits: f64) -> String {
+        format!(
+            "skipped: its gain in round {} was {:+.4} bits (at {} iterations), below sensor {}'s {:+.4} at the first cut ({} iterations) by more than the margin of {margin_bits} bits",
+            self.bound.round, self.bound.gain_bits, self.bound.iteration, self.leader, self.leader_gain_bits, self.leader_iteration
+        )
+    }
+}
+
 /// One greedy round.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Round {
@@ -181,6 +224,9 @@ pub struct Round {
     pub held_out: Option<Estimate>,
     /// Every candidate trained this round.
     pub candidates: Vec<CandidateScore>,
+    /// The candidates lazy skipping did not train this round (absent when none).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub skipped: Vec<SkippedCandidate>,
 }
 
 /// A Monte-Carlo estimate of the objective.
@@ -347,6 +393,8 @@ pub fn plan_on(executor: &Executor, dir: &Path, scenario: &Scenario, config: &Pl
     // Every candidate's network at the end of the previous round (`halving-warm`'s starts).
     let mut last_round: Vec<(u32, Lstm)> = Vec::new();
     let starts = crate::round::StartCache::default();
+    // Each candidate's gain when it was last scored (lazy skipping's bounds).
+    let mut bounds: std::collections::BTreeMap<u32, GainBound> = std::collections::BTreeMap::new();
     for round in 1..=config.k {
         let frozen: Vec<(usize, &Lstm)> = selected.iter().map(|(id, l)| (model.sensor_index(*id).expect("checked"), l)).collect();
         let remaining: Vec<u32> = config.candidates.iter().copied().filter(|c| !selected.iter().any(|s| s.0 == *c)).collect();
@@ -368,11 +416,19 @@ pub fn plan_on(executor: &Executor, dir: &Path, scenario: &Scenario, config: &Pl
         let train_pool = if all_done || slurm.is_some() { None } else { Some(crate::round::train_pool(&model, config, round, &frozen)) };
         context.train_pool = train_pool.as_ref();
         let remote = slurm.map(|slurm| crate::halving::Remote { slurm, selected: &selected });
-        let results = match config.schedule {
-            Schedule::Full => crate::round::full_round(&context, &remaining)?,
-            Schedule::Halving => crate::halving::race(&context, &remaining, &[], remote)?,
-            Schedule::HalvingWarm => crate::halving::race(&context, &remaining, &last_round, remote)?,
+        let lazy = config.lazy_margin_bits.map(|margin_bits| crate::halving::Lazy { base_bits: previous, margin_bits, bounds: &bounds });
+        let (results, skipped) = match config.schedule {
+            Schedule::Full => (crate::round::full_round(&context, &remaining)?, Vec::new()),
+            Schedule::Halving => crate::halving::race(&context, &remaining, &[], remote, lazy.as_ref())?,
+            Schedule::HalvingWarm => crate::halving::race(&context, &remaining, &last_round, remote, lazy.as_ref())?,
         };
+        for (score, _, _) in &results {
+            let (iteration, entropy_bits) = match score.cuts.first() {
+                Some(cut) => (cut.iteration, cut.entropy_bits),
+                None => (score.iterations.unwrap_or(train.iterations), score.entropy_bits),
+            };
+            bounds.insert(score.sensor, GainBound { round, iteration, gain_bits: previous - entropy_bits });
+        }
         let done: u64 = results.iter().map(|r| r.0.iterations.unwrap_or(train.iterations) as u64).sum();
         // The bar's total assumed the most a race can train.
         progress.advance(crate::round::round_iterations_bound(config, remaining.len()).saturating_sub(done));
@@ -401,7 +457,7 @@ pub fn plan_on(executor: &Executor, dir: &Path, scenario: &Scenario, config: &Pl
             held_out_entropies.push(outcomes.iter().map(|o| o.entropy_bits).collect::<Vec<f64>>());
             Estimate { entropy_bits: e.entropy_bits, std_error: e.std_error }
         };
-        rounds.push(Round { round, chosen: chosen.sensor, entropy_bits: chosen.entropy_bits, gain_bits: previous - chosen.entropy_bits, held_out: Some(held_out), candidates });
+        rounds.push(Round { round, chosen: chosen.sensor, entropy_bits: chosen.entropy_bits, gain_bits: previous - chosen.entropy_bits, held_out: Some(held_out), candidates, skipped });
         previous = chosen.entropy_bits;
     }
     let refinement = crate::refine::refine(&model, &run, config, &mut selected, progress)?;
@@ -460,6 +516,14 @@ fn check_config(model: &Model, config: &PlanConfig) -> Result<()> {
     }
     if config.eval_samples < 2 {
         bail!("--eval-samples must be at least 2");
+    }
+    if let Some(margin) = config.lazy_margin_bits {
+        if config.schedule == Schedule::Full {
+            bail!("--lazy applies to a halving schedule (--schedule halving or halving-warm): it skips candidates of a race");
+        }
+        if !margin.is_finite() || margin < 0.0 {
+            bail!("--lazy: the margin must be a number of bits, at least 0 (got {margin})");
+        }
     }
     if config.schedule != Schedule::Full && config.train.keep_warm_start {
         bail!("--keep-warm-start applies to --schedule full only (a halving race warm-starts from the previous round instead)");

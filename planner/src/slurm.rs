@@ -220,6 +220,9 @@ impl SlurmOptions {
         if !self.binary.is_absolute() || !self.binary.is_file() {
             bail!("--executor slurm: the tasks' binary {} is not a file at an absolute path", self.binary.display());
         }
+        if config.lazy_margin_bits.is_some() {
+            bail!("--executor slurm --lazy: lazy skipping trains a round's candidates a few at a time, which runs on the local executor only");
+        }
         if config.schedule != crate::plan::Schedule::Full && config.train.backend != crate::train::Backend::Native {
             bail!("--executor slurm --schedule {}: a race's slices hand the optimiser's state from task to task, which only --backend native can", config.schedule.name());
         }

@@ -20,7 +20,8 @@ fn tiny(horizon: u32) -> Model {
 fn monte_carlo_converges_to_the_exact_value() {
     let model = tiny(4);
     let (u, ne, c, se) = (Uniform, Fixed(ViewAction::NE), Cycle, Fixed(ViewAction::SE));
-    let cases: Vec<(Vec<(usize, &dyn SensingPolicy)>, Objective)> = vec![
+    type Case<'a> = (Vec<(usize, &'a dyn SensingPolicy)>, Objective);
+    let cases: Vec<Case<'_>> = vec![
         (vec![(0, &ne), (1, &c)], Objective::Type),
         (vec![(1, &u)], Objective::Type),
         (vec![(0, &c), (2, &se)], Objective::Trajectory),

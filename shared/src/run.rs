@@ -162,6 +162,12 @@ impl RunDir {
         self.root.join("checkpoints").join(format!("round-{round}")).join(format!("cut-{cut}.json"))
     }
 
+    /// `checkpoints/round-<round>/skipped.json`: the candidates lazy
+    /// skipping left out of a halving race (`imas2 plan --lazy`).
+    pub fn race_skipped(&self, round: usize) -> PathBuf {
+        self.root.join("checkpoints").join(format!("round-{round}")).join("skipped.json")
+    }
+
     /// `checkpoints/refine-<pass>/sensor-<id>.{safetensors,json}`: one
     /// refined policy's weights and record (the record is written last).
     pub fn refine_checkpoint(&self, pass: usize, sensor: u32) -> (PathBuf, PathBuf) {

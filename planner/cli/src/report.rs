@@ -410,10 +410,19 @@ th{{background:#f0f0f0}}td:first-child,th:first-child{{text-align:left}}img{{max
 one stays if it is not more than {} paired standard errors behind the leader and among the best half. The chosen one is thicker; a cross marks where a candidate left.</p><img src='race.svg' alt='halving races'>",
             planner::halving::CLEARLY_WORSE_STD_ERRORS
         );
+        if let Some(margin) = plan.config.lazy_margin_bits {
+            let _ = writeln!(
+                h,
+                "<p>Lazy skipping, margin {margin} bits: from round 2 on, the candidates were trained to the first cut a few at a time, highest gain when last scored first, and one whose gain then was below the best gain confirmed at the cut by more than the margin was not trained (0 iterations below). A heuristic: the objective is only approximately submodular.</p>"
+            );
+        }
         let _ = writeln!(h, "<table><tr><th>round</th><th>sensor</th><th>iterations</th><th>left because</th></tr>");
         for r in &plan.rounds {
             for c in r.candidates.iter().filter(|c| c.dropped.is_some()) {
                 let _ = writeln!(h, "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>", r.round, c.sensor, c.iterations.unwrap_or(0), esc(c.dropped.as_deref().unwrap_or("")));
+            }
+            for c in &r.skipped {
+                let _ = writeln!(h, "<tr><td>{}</td><td>{}</td><td>0</td><td>{}</td></tr>", r.round, c.sensor, esc(&c.reason(plan.config.lazy_margin_bits.unwrap_or(0.0))));
             }
         }
         let _ = writeln!(h, "</table>");

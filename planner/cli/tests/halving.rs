@@ -19,10 +19,12 @@ fn dir(name: &str) -> PathBuf {
 fn plan(out: &Path, schedule: &str, extra: &[&str]) -> std::process::Child {
     let iterations = ITERATIONS.to_string();
     let args = [
-        "plan", "--scenario", "paper-stoch-large", "--candidates", "all", "--k", "2", "--iterations", &iterations, "--samples", "40",
+        "plan", "--scenario", "paper-stoch-large", "--candidates", "all", "--iterations", &iterations, "--samples", "40",
         "--imitate-myopic", "10", "--eval-samples", "400", "--seed", "9", "--quiet", "--schedule", schedule, "--out",
     ];
-    Command::new(env!("CARGO_BIN_EXE_imas2")).args(args).arg(out).args(extra).stdout(Stdio::null()).spawn().unwrap()
+    // Two rounds unless `extra` says otherwise.
+    let k: &[&str] = if extra.contains(&"--k") { &[] } else { &["--k", "2"] };
+    Command::new(env!("CARGO_BIN_EXE_imas2")).args(args).arg(out).args(k).args(extra).stdout(Stdio::null()).spawn().unwrap()
 }
 
 fn run(out: &Path, schedule: &str, extra: &[&str]) {
@@ -31,6 +33,18 @@ fn run(out: &Path, schedule: &str, extra: &[&str]) {
 
 fn report(out: &Path) -> serde_json::Value {
     serde_json::from_slice(&std::fs::read(out.join("plan.json")).unwrap()).unwrap()
+}
+
+/// Kills the plan `child` as soon as `marker` appears.
+fn kill_when(mut child: std::process::Child, marker: &Path) {
+    let started = Instant::now();
+    while !marker.exists() {
+        assert!(started.elapsed() < Duration::from_secs(120), "{} did not appear", marker.display());
+        assert!(child.try_wait().unwrap().is_none(), "the run ended before {} was seen", marker.display());
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
 }
 
 /// The race's rules, checked on a halving plan's report.
@@ -125,16 +139,7 @@ fn halving_races_by_its_rules_agrees_with_full_and_resumes_mid_round() {
 
     // Killed right after the first cut's decision: the resume retrains the survivors to that cut and goes on.
     let resumed = dir("resumed");
-    let mut child = plan(&resumed, "halving", &[]);
-    let marker = resumed.join("checkpoints/round-1/cut-0.json");
-    let started = Instant::now();
-    while !marker.exists() {
-        assert!(started.elapsed() < Duration::from_secs(120), "no cut decision appeared");
-        assert!(child.try_wait().unwrap().is_none(), "the run ended before its first cut was seen");
-        std::thread::sleep(Duration::from_millis(1));
-    }
-    child.kill().unwrap();
-    child.wait().unwrap();
+    kill_when(plan(&resumed, "halving", &[]), &resumed.join("checkpoints/round-1/cut-0.json"));
     assert!(!resumed.join("plan.json").exists());
     run(&resumed, "halving", &["--resume"]);
     assert!(contents(&resumed) == contents(&halving), "the resumed halving plan differs");
@@ -165,6 +170,111 @@ fn halving_races_by_its_rules_agrees_with_full_and_resumes_mid_round() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("cut-0.json") && err.contains("checksum"), "{err}");
     for d in [halving, full, warm, threads, resumed] {
+        let _ = std::fs::remove_dir_all(d);
+    }
+}
+
+/// Each round's trained candidates and those lazy skipping left out, as (sensor, score at its first cut or
+/// its end) and sensors.
+fn trained_and_skipped(round: &serde_json::Value) -> (Vec<(u64, f64)>, Vec<u64>) {
+    let trained = round["candidates"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| {
+            let first = c["cuts"].as_array().and_then(|cuts| cuts.first()).map_or(&c["entropy_bits"], |cut| &cut["entropy_bits"]);
+            (c["sensor"].as_u64().unwrap(), first.as_f64().unwrap())
+        })
+        .collect();
+    let skipped = round.get("skipped").map_or(Vec::new(), |s| s.as_array().unwrap().iter().map(|s| s["sensor"].as_u64().unwrap()).collect());
+    (trained, skipped)
+}
+
+#[test]
+fn lazy_skipping_skips_by_its_bounds_changes_nothing_with_a_wide_margin_and_resumes() {
+    let extra = ["--k", "3", "--threads", "1"];
+    let plain = dir("lazy-plain");
+    run(&plain, "halving", &extra);
+    // A margin no gain reaches skips nothing: the race is halving's.
+    let wide = dir("lazy-wide");
+    run(&wide, "halving", &[&extra[..], &["--lazy", "1000"]].concat());
+    let (p, w) = (report(&plain), report(&wide));
+    let untimed = |v: &serde_json::Value| -> serde_json::Value {
+        let mut rounds = v["rounds"].clone();
+        for r in rounds.as_array_mut().unwrap() {
+            for c in r["candidates"].as_array_mut().unwrap() {
+                c.as_object_mut().unwrap().remove("ms_per_iteration");
+            }
+        }
+        rounds
+    };
+    assert_eq!(untimed(&p), untimed(&w), "a margin of 1000 bits changed the race");
+    assert!(contents(&plain.join("policies")) == contents(&wide.join("policies")));
+
+    // Margin 0: every skipped candidate's bound is its gain when last scored, below the best gain at the
+    // cut, and no higher than any bounded candidate trained.
+    let lazy = dir("lazy-zero");
+    run(&lazy, "halving", &[&extra[..], &["--lazy", "0"]].concat());
+    let v = report(&lazy);
+    let rounds = v["rounds"].as_array().unwrap();
+    let prior = v["prior_entropy_bits"].as_f64().unwrap();
+    let base = |i: usize| if i == 0 { prior } else { rounds[i - 1]["entropy_bits"].as_f64().unwrap() };
+    let mut last_gain: std::collections::BTreeMap<u64, (usize, f64)> = std::collections::BTreeMap::new();
+    let mut skipped_any = 0;
+    let mut remaining: Vec<u64> = (0..9).collect();
+    for (i, r) in rounds.iter().enumerate() {
+        let (trained, skipped) = trained_and_skipped(r);
+        let mut all: Vec<u64> = trained.iter().map(|t| t.0).chain(skipped.iter().copied()).collect();
+        all.sort();
+        assert_eq!(all, remaining, "round {}: the trained and the skipped are the round's candidates", i + 1);
+        if i == 0 {
+            assert!(skipped.is_empty(), "round 1 has no bounds");
+        }
+        let bounded_trained: Vec<f64> = trained.iter().filter_map(|t| last_gain.get(&t.0).map(|g| g.1)).collect();
+        for s in r.get("skipped").map_or(&Vec::new(), |s| s.as_array().unwrap()) {
+            let sensor = s["sensor"].as_u64().unwrap();
+            let bound = s["bound"]["gain_bits"].as_f64().unwrap();
+            let (round, gain) = last_gain[&sensor];
+            assert_eq!((s["bound"]["round"].as_u64().unwrap() as usize, bound), (round, gain), "sensor {sensor}'s bound is its gain when last scored");
+            let leader = s["leader"].as_u64().unwrap();
+            let leader_first = trained.iter().find(|t| t.0 == leader).expect("the leader was trained").1;
+            let leader_gain = s["leader_gain_bits"].as_f64().unwrap();
+            assert!((leader_gain - (base(i) - leader_first)).abs() < 1e-12, "the leader's gain is the round's base minus its score at the cut");
+            assert!(bound < leader_gain, "sensor {sensor} skipped with a bound {bound} not below {leader_gain}");
+            assert!(bounded_trained.iter().all(|&b| b >= bound), "sensor {sensor} skipped before a candidate with a lower bound was trained");
+        }
+        skipped_any += skipped.len();
+        for t in &trained {
+            last_gain.insert(t.0, (i + 1, base(i) - t.1));
+        }
+        remaining.retain(|&c| c != r["chosen"].as_u64().unwrap());
+    }
+    assert!(skipped_any > 0, "margin 0 skipped nothing here");
+    let total = |v: &serde_json::Value| -> u64 { v["rounds"].as_array().unwrap().iter().flat_map(|r| r["candidates"].as_array().unwrap()).map(|c| c["iterations"].as_u64().unwrap()).sum() };
+    assert!(total(&v) < total(&p), "skipping saved no iterations");
+    let text = Command::new(env!("CARGO_BIN_EXE_imas2")).args(["report", "--dir"]).arg(&lazy).output().unwrap();
+    assert!(text.status.success());
+    assert_eq!(std::fs::read_to_string(lazy.join("report/index.html")).unwrap().matches("skipped: its gain").count(), skipped_any);
+    let _ = std::fs::remove_dir_all(lazy.join("report"));
+
+    // Killed after round 2's skipping was decided: the resume (on another thread count) gives the same plan.
+    let resumed = dir("lazy-resumed");
+    kill_when(plan(&resumed, "halving", &["--k", "3", "--lazy", "0", "--threads", "2"]), &resumed.join("checkpoints/round-2/skipped.json"));
+    run(&resumed, "halving", &["--k", "3", "--lazy", "0", "--threads", "2", "--resume"]);
+    assert!(contents(&resumed) == contents(&lazy), "the resumed lazy plan differs");
+
+    // Only with a halving schedule, and a margin of bits.
+    for (schedule, margin, says) in [("full", "0.01", "halving schedule"), ("halving", "-1", "at least 0")] {
+        let out = Command::new(env!("CARGO_BIN_EXE_imas2"))
+            .args(["plan", "--scenario", "paper-stoch-large", "--k", "2", "--schedule", schedule, "--lazy", margin, "--out"])
+            .arg(dir("lazy-refused"))
+            .output()
+            .unwrap();
+        assert!(!out.status.success());
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains("--lazy") && err.contains(says), "{err}");
+    }
+    for d in [plain, wide, lazy, resumed] {
         let _ = std::fs::remove_dir_all(d);
     }
 }

@@ -28,6 +28,12 @@ pub struct PlanArgs {
     /// candidate starting from its network of the previous round).
     #[arg(long, value_parser = choice::<Schedule>(), default_value = "full")]
     pub schedule: Schedule,
+    /// Under a halving schedule, from round 2 on: train the candidates to the race's first cut a few at a
+    /// time, highest gain when last scored first, and skip every one whose gain then is below the best gain
+    /// confirmed at the cut by more than MARGIN bits. A heuristic (the type objective is only approximately
+    /// submodular); off by default. Local executor only.
+    #[arg(long, value_name = "MARGIN", allow_negative_numbers = true)]
+    pub lazy: Option<f64>,
     /// Print plan.json instead of a summary.
     #[arg(long)]
     pub json: bool,
@@ -123,7 +129,7 @@ pub fn run_task(a: &PlanTaskArgs) -> Result<ExitCode> {
 pub fn run(a: &PlanArgs) -> Result<ExitCode> {
     let train = a.train.config()?;
     let (scenario, candidates) = a.selection.resolve()?;
-    let config = PlanConfig { candidates, k: a.selection.k, train, eval_samples: a.train.eval_samples, seed: a.train.seed, refine: a.refine, schedule: a.schedule };
+    let config = PlanConfig { candidates, k: a.selection.k, train, eval_samples: a.train.eval_samples, seed: a.train.seed, refine: a.refine, schedule: a.schedule, lazy_margin_bits: a.lazy };
     let executor = a.executor.executor()?;
     let report = planner::plan::plan_on(&executor, &a.selection.out, &scenario, &config, a.resume, reporter(a.train.quiet).as_ref())?;
     if a.json {
@@ -143,7 +149,8 @@ pub fn run(a: &PlanArgs) -> Result<ExitCode> {
             })
             .collect();
         let held_out = r.held_out.map(|e| format!(" (held out: {} ± {})", fmt4(e.entropy_bits), fmt4(e.std_error))).unwrap_or_default();
-        outln!("  round {}: sensor {} -> {what} = {} bits{held_out}, gain {} bits   [{}]", r.round, r.chosen, fmt4(r.entropy_bits), fmt4(r.gain_bits), others.join(" "));
+        let skipped = if r.skipped.is_empty() { String::new() } else { format!(" skipped {:?}", r.skipped.iter().map(|s| s.sensor).collect::<Vec<u32>>()) };
+        outln!("  round {}: sensor {} -> {what} = {} bits{held_out}, gain {} bits   [{}]{skipped}", r.round, r.chosen, fmt4(r.entropy_bits), fmt4(r.gain_bits), others.join(" "));
     }
     for r in &report.refinement {
         outln!(

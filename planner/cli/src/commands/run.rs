@@ -38,6 +38,9 @@ pub struct RunArgs {
     /// thousandth of a bit of `full`, or better, with a quarter of the iterations.
     #[arg(long, value_parser = choice::<Schedule>(), default_value = planner::experiment::BEST_SCHEDULE.name())]
     schedule: Schedule,
+    /// Lazy skipping in the halving race, with this margin in bits (see `imas2 plan --help`); off unless asked for.
+    #[arg(long, value_name = "MARGIN", allow_negative_numbers = true)]
+    lazy: Option<f64>,
     /// Passes of block-coordinate refinement after the greedy rounds (see `imas2 plan --help`). After the
     /// default smoothed warm start a pass kept next to nothing on the paper scenarios
     /// (docs/results/policy-quality.md), so none is made unless asked for.
@@ -60,7 +63,7 @@ pub fn run(a: &RunArgs) -> Result<ExitCode> {
     let dir = RunDir::new(&a.selection.out);
     let refine = a.refine;
     eprintln!("[1/4] plan: IMAS², {k} of {:?}, {} budget, {} schedule, {refine} refinement passes", candidates, a.budget.name(), a.schedule.name());
-    let config = PlanConfig { candidates, k, train, eval_samples, seed: a.seed, refine, schedule: a.schedule };
+    let config = PlanConfig { candidates, k, train, eval_samples, seed: a.seed, refine, schedule: a.schedule, lazy_margin_bits: a.lazy };
     let plan = planner::plan::plan(dir.root(), &scenario, &config, true, progress.as_ref())?;
     eprintln!("[2/4] distil into finite-state controllers");
     if !dir.fidelity_json().exists() {
