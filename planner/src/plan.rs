@@ -20,7 +20,8 @@
 //! - `training_curves.csv` — `round,sensor,iteration,entropy_bits` for every candidate.
 //! - `checkpoints/round-<i>/sensor-<id>.{safetensors,json}` — one per trained
 //!   candidate; the JSON is written last and marks the checkpoint complete;
-//!   `checkpoints/round-<i>/cut-<j>.json` — a halving race's decisions.
+//!   `checkpoints/round-<i>/cut-<j>.json` — a halving race's decisions;
+//!   `checkpoints/round-<i>/skipped.json` — lazy skipping's (`--lazy`).
 
 use std::path::Path;
 use std::time::Instant;
