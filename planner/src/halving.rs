@@ -320,8 +320,9 @@ pub(crate) fn race(context: &RoundContext<'_>, remaining: &[u32], warm: &[(u32, 
         bail!("round {}: its cut files and checkpoints disagree; delete checkpoints/round-{} to run the round again", context.round, context.round);
     }
 
+    // In parallel: a candidate's first start is its warm start's training (imitation of the myopic policy).
     let mut racers: Vec<Racer<'_>> = alive
-        .iter()
+        .par_iter()
         .map(|&id| {
             let sensor = model.sensor_index(id).expect("checked");
             let trainer = remote.is_none().then(|| {
