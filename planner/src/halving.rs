@@ -349,7 +349,7 @@ pub(crate) fn race(context: &RoundContext<'_>, remaining: &[u32], warm: &[(u32, 
     }
 
     if let (Some(lazy), false, 0) = (lazy, skip_decided, next_cut) {
-        skipped = skip_lazily(context, lazy, &mut racers, cuts[0])?;
+        skipped = skip_lazily(context, lazy, &mut racers, cuts[0]);
         let mut record = SkipRecord { round, remaining: remaining.to_vec(), skipped: skipped.clone(), checksum: 0 };
         record.checksum = record.sum()?;
         shared::run::write_atomically(&skip_path, &serde_json::to_vec_pretty(&record)?)?;
@@ -407,7 +407,7 @@ pub(crate) fn race(context: &RoundContext<'_>, remaining: &[u32], warm: &[(u32, 
 /// Trains `racers` to the first cut at `target` iterations in chunks of [`LAZY_CHUNK`], in the order of
 /// their bounds, until every one left is skipped or trained; removes the skipped and returns them, in the
 /// order they were skipped in.
-fn skip_lazily(context: &RoundContext<'_>, lazy: &Lazy<'_>, racers: &mut Vec<Racer<'_>>, target: usize) -> Result<Vec<SkippedCandidate>> {
+fn skip_lazily(context: &RoundContext<'_>, lazy: &Lazy<'_>, racers: &mut Vec<Racer<'_>>, target: usize) -> Vec<SkippedCandidate> {
     let bound = |r: &Racer<'_>| lazy.bounds.get(&r.id).copied();
     // Unbounded first, then the highest bound first; a stable sort keeps the round's order on ties.
     let mut order: Vec<usize> = (0..racers.len()).collect();
@@ -452,7 +452,7 @@ fn skip_lazily(context: &RoundContext<'_>, lazy: &Lazy<'_>, racers: &mut Vec<Rac
         i += 1;
         !skip.contains(&(i - 1))
     });
-    Ok(skipped)
+    skipped
 }
 
 /// Trains candidate `id` of the halving race over `remaining` in the round of `context` to cut `cut`, in a
