@@ -27,43 +27,53 @@ impl<'m> Myopic<'m> {
         Myopic { model, sensor }
     }
 
-    /// `E_o[H(Z | b·o)]` for view `action`, from the predicted belief `b`.
-    ///
-    /// Each observation's type masses follow from three sums per type over `b`: its total `T_z`, its mass
-    /// in view `V_z` and its mass at the detected cell. With detection `d`, false alarm `q` and `n` cells
-    /// in view, nothing is seen with mass `(1 − q)(T_z − d·V_z)` and a detection at cell `c` with
-    /// `d·b_z(c) + (q / n)(T_z − d·V_z)`, exactly the likelihoods of [`Model::apply_emission`] summed; so
-    /// the cost is `types × |view|` per view instead of a pass over every state per observation.
+    /// `E_o[H(Z | b·o)]` for view `action`, from the predicted belief `b` and its mass per type.
     fn expected_type_entropy(&self, belief: &[f64], totals: &[f64], action: ViewAction) -> f64 {
-        let (nf, nt) = (self.model.free_cell_count(), self.model.type_count());
+        let nf = self.model.free_cell_count();
         let sensor = &self.model.sensors()[self.sensor];
-        let cells = sensor.view_cells(action);
-        let (d, q) = (sensor.detection, sensor.false_alarm);
-        let base = q / cells.len().max(1) as f64;
-        let free: Vec<usize> = cells.iter().map(|&c| self.model.free_index(c).expect("view cells are free")).collect();
-        // Per type: the mass a miss leaves, T_z − d·V_z.
-        let missed: Vec<f64> = (0..nt).map(|z| totals[z] - d * free.iter().map(|&f| belief[z * nf + f]).sum::<f64>()).collect();
-        let mut types = vec![0.0; nt];
-        let mut expected = 0.0;
-        let mut add = |types: &mut [f64]| {
-            let p: f64 = types.iter().sum();
-            if p > 0.0 {
-                types.iter_mut().for_each(|t| *t /= p);
-                expected += p * entropy_bits(types);
-            }
-        };
-        for (t, &m) in types.iter_mut().zip(&missed) {
-            *t = (1.0 - q) * m;
-        }
-        add(&mut types);
-        for &f in &free {
-            for (z, t) in types.iter_mut().enumerate() {
-                *t = d * belief[z * nf + f] + base * missed[z];
-            }
-            add(&mut types);
-        }
-        expected
+        let free: Vec<usize> = sensor.view_cells(action).iter().map(|&c| self.model.free_index(c).expect("view cells are free")).collect();
+        let mut scratch = vec![0.0; 2 * totals.len()];
+        expected_entropy(totals, free.len(), sensor.detection, sensor.false_alarm, |z, i| belief[z * nf + free[i]], &mut scratch)
     }
+}
+
+/// `E_o[H(Z | b·o)]` for a view of `n` cells with detection `d` and false alarm `q`, from the sums of `b`
+/// that decide it: per type its total `totals[z]` and its mass at the view's `i`-th cell,
+/// `cell_mass(z, i)`. For a `b` that is not normalised the value is `Σ b` times that of `b / Σ b`.
+///
+/// With `n` cells in view, nothing is seen with mass `(1 − q)(T_z − d·V_z)` (`V_z` the type's mass in
+/// view) and a detection at cell `c` with `d·b_z(c) + (q / n)(T_z − d·V_z)`, exactly the likelihoods of
+/// [`Model::apply_emission`] summed; so the cost is `types × n` instead of a pass over every state per
+/// observation.
+///
+/// `scratch` holds at least two numbers per type.
+fn expected_entropy(totals: &[f64], n: usize, d: f64, q: f64, cell_mass: impl Fn(usize, usize) -> f64, scratch: &mut [f64]) -> f64 {
+    let nt = totals.len();
+    let base = q / n.max(1) as f64;
+    let (missed, types) = scratch[..2 * nt].split_at_mut(nt);
+    // Per type: the mass a miss leaves, T_z − d·V_z.
+    for (z, m) in missed.iter_mut().enumerate() {
+        *m = totals[z] - d * (0..n).map(|i| cell_mass(z, i)).sum::<f64>();
+    }
+    let mut expected = 0.0;
+    let mut add = |types: &mut [f64]| {
+        let p: f64 = types.iter().sum();
+        if p > 0.0 {
+            types.iter_mut().for_each(|t| *t /= p);
+            expected += p * entropy_bits(types);
+        }
+    };
+    for (t, &m) in types.iter_mut().zip(missed.iter()) {
+        *t = (1.0 - q) * m;
+    }
+    add(types);
+    for i in 0..n {
+        for (z, t) in types.iter_mut().enumerate() {
+            *t = d * cell_mass(z, i) + base * missed[z];
+        }
+        add(types);
+    }
+    expected
 }
 
 impl SensingPolicy for Myopic<'_> {
@@ -120,6 +130,187 @@ impl SensingPolicy for Myopic<'_> {
     }
 }
 
+/// The two-step information-gain policy: like [`Myopic`], each sensor keeps
+/// the predicted belief over states from its own history, but it takes the
+/// view that minimises the expected `H(Z)` after its next two observations,
+/// the second view chosen per first observation (the greedy choice of
+/// [`Myopic`] from there). At the last step it is [`Myopic`].
+///
+/// It sees one step past the myopic policy's horizon, so it values views that
+/// localise the robot for the next look as well as views that reveal its type
+/// now. A key design decision: the second step needs the belief after the first
+/// observation, predicted one step, only at the cells some view covers, and per
+/// type its total (which a prediction keeps). So for each state at such a cell
+/// it lists once per step what flows into it from each predecessor, and reads
+/// every first observation's prediction off that list; the cost per step follows
+/// the views, not the grid. Per-episode memory: the predicted belief and the step.
+#[derive(Clone, Debug)]
+pub struct Lookahead<'m> {
+    myopic: Myopic<'m>,
+    /// Per view, the free indices of its cells, in view order.
+    views: [Vec<usize>; ViewAction::COUNT],
+    /// The free cells some view covers, ascending.
+    covered: Vec<usize>,
+    /// Per view, the position in `covered` of each of its cells.
+    positions: [Vec<usize>; ViewAction::COUNT],
+    /// Per free cell, bit `a` set when view `a` holds it.
+    in_view: Vec<u8>,
+}
+
+/// What flows in one step into the states at covered cells (type-major, in `covered` order), from
+/// the predicted belief `b`: per state, what a miss of the first view leaves of it, and per covered cell
+/// `c` what comes from the states at `c`, the part a detection at `c` adds.
+struct Inflows {
+    /// Per target state, per predecessor: its free cell and `b · P(move)`.
+    entries: Vec<(usize, f64)>,
+    /// `entries[starts[j]..starts[j + 1]]` flow into target `j`.
+    starts: Vec<usize>,
+    /// Per covered cell `k`, `from_cell[from_starts[k]..from_starts[k + 1]]`: the targets fed by the
+    /// states at that cell, and how much.
+    from_cell: Vec<(usize, f64)>,
+    from_starts: Vec<usize>,
+}
+
+impl<'m> Lookahead<'m> {
+    /// The policy of model sensor `sensor`.
+    pub fn new(model: &'m Model, sensor: usize) -> Self {
+        let views: [Vec<usize>; ViewAction::COUNT] = ViewAction::ALL.map(|a| model.sensors()[sensor].view_cells(a).iter().map(|&c| model.free_index(c).expect("view cells are free")).collect());
+        let mut covered: Vec<usize> = views.iter().flatten().copied().collect();
+        covered.sort_unstable();
+        covered.dedup();
+        let positions = views.clone().map(|v| v.iter().map(|f| covered.binary_search(f).expect("covered")).collect());
+        let mut in_view = vec![0u8; model.free_cell_count()];
+        for (a, v) in views.iter().enumerate() {
+            for &f in v {
+                in_view[f] |= 1 << a;
+            }
+        }
+        Lookahead { myopic: Myopic::new(model, sensor), views, covered, positions, in_view }
+    }
+
+    /// The inflows of the states at covered cells from the predicted belief `belief`.
+    fn inflows(&self, belief: &[f64]) -> Inflows {
+        let model = self.myopic.model;
+        let nf = model.free_cell_count();
+        let (mut entries, mut starts) = (Vec::new(), vec![0]);
+        for z in 0..model.type_count() {
+            for &f in &self.covered {
+                let (from, p) = model.predecessors(z * nf + f);
+                entries.extend(from.iter().zip(p).map(|(&s, &p)| (s as usize % nf, belief[s as usize] * p)).filter(|&(_, w)| w != 0.0));
+                starts.push(entries.len());
+            }
+        }
+        let mut from_starts = vec![0; self.covered.len() + 1];
+        let position = |f: usize| self.covered.binary_search(&f).ok();
+        for &(f, _) in &entries {
+            if let Some(k) = position(f) {
+                from_starts[k + 1] += 1;
+            }
+        }
+        for k in 0..self.covered.len() {
+            from_starts[k + 1] += from_starts[k];
+        }
+        let mut from_cell = vec![(0, 0.0); from_starts[self.covered.len()]];
+        let mut next = from_starts.clone();
+        for j in 0..starts.len() - 1 {
+            for &(f, w) in &entries[starts[j]..starts[j + 1]] {
+                if let Some(k) = position(f) {
+                    from_cell[next[k]] = (j, w);
+                    next[k] += 1;
+                }
+            }
+        }
+        Inflows { entries, starts, from_cell, from_starts }
+    }
+
+    /// `E_o1[min_a2 E_o2[H(Z | b·o1·o2)]]` for first view `action`, from the normalised predicted belief `b`,
+    /// its mass per type and its [`Inflows`].
+    fn expected_two_step_entropy(&self, belief: &[f64], totals: &[f64], inflows: &Inflows, action: ViewAction) -> f64 {
+        let model = self.myopic.model;
+        let (nf, nt, nc) = (model.free_cell_count(), model.type_count(), self.covered.len());
+        let sensor = &model.sensors()[self.myopic.sensor];
+        let (d, q) = (sensor.detection, sensor.false_alarm);
+        let first = &self.views[action.index()];
+        let bit = 1u8 << action.index();
+        let base = q / first.len().max(1) as f64;
+        let missed: Vec<f64> = (0..nt).map(|z| totals[z] - d * first.iter().map(|&f| belief[z * nf + f]).sum::<f64>()).collect();
+        // Per target: what flows in from the states a miss of this view leaves (scaled by 1 − d in view).
+        let missing: Vec<f64> = (0..nt * nc)
+            .map(|j| inflows.entries[inflows.starts[j]..inflows.starts[j + 1]].iter().map(|&(f, w)| if self.in_view[f] & bit != 0 { (1.0 - d) * w } else { w }).sum())
+            .collect();
+        let (mut after, mut predicted, mut scratch) = (vec![0.0; nt], vec![0.0; nt * nc], vec![0.0; 2 * nt]);
+        let mut expected = 0.0;
+        // The first observation: `None` for nothing seen, `Some(i)` for a detection at the view's cell `i`.
+        for seen in std::iter::once(None).chain((0..first.len()).map(Some)) {
+            for (z, a) in after.iter_mut().enumerate() {
+                *a = match seen {
+                    None => (1.0 - q) * missed[z],
+                    Some(i) => d * belief[z * nf + first[i]] + base * missed[z],
+                };
+            }
+            if after.iter().sum::<f64>() <= 0.0 {
+                continue;
+            }
+            let scale = if seen.is_none() { 1.0 - q } else { base };
+            for (p, &m) in predicted.iter_mut().zip(&missing) {
+                *p = scale * m;
+            }
+            if let Some(i) = seen {
+                let k = self.positions[action.index()][i];
+                for &(j, w) in &inflows.from_cell[inflows.from_starts[k]..inflows.from_starts[k + 1]] {
+                    predicted[j] += d * w;
+                }
+            }
+            let mut best = f64::INFINITY;
+            for a in ViewAction::ALL {
+                let at = &self.positions[a.index()];
+                best = best.min(expected_entropy(&after, at.len(), d, q, |z, i| predicted[z * nc + at[i]], &mut scratch));
+            }
+            expected += best;
+        }
+        expected
+    }
+}
+
+impl SensingPolicy for Lookahead<'_> {
+    fn describe(&self) -> String {
+        "lookahead".into()
+    }
+    fn memory_len(&self) -> usize {
+        self.myopic.memory_len() + 1
+    }
+    fn reset(&self, memory: &mut [f32]) {
+        let (belief, step) = memory.split_at_mut(self.myopic.memory_len());
+        self.myopic.reset(belief);
+        step[0] = 0.0;
+    }
+    fn action_probabilities(&self, memory: &[f32]) -> [f64; ViewAction::COUNT] {
+        let (belief, step) = memory.split_at(self.myopic.memory_len());
+        if step[0] as usize + 1 >= self.myopic.model.horizon() {
+            return self.myopic.action_probabilities(belief);
+        }
+        let nf = self.myopic.model.free_cell_count();
+        let belief: Vec<f64> = belief.iter().map(|&m| m as f64).collect();
+        let totals: Vec<f64> = belief.chunks_exact(nf).map(|block| block.iter().sum()).collect();
+        let inflows = self.inflows(&belief);
+        let mut best = (f64::INFINITY, ViewAction::NW);
+        for a in ViewAction::ALL {
+            let h = self.expected_two_step_entropy(&belief, &totals, &inflows, a);
+            if h < best.0 {
+                best = (h, a);
+            }
+        }
+        let mut p = [0.0; ViewAction::COUNT];
+        p[best.1.index()] = 1.0;
+        p
+    }
+    fn observe(&self, memory: &mut [f32], action: ViewAction, observation: Observation) {
+        let (belief, step) = memory.split_at_mut(self.myopic.memory_len());
+        self.myopic.observe(belief, action, observation);
+        step[0] += 1.0;
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -142,17 +333,25 @@ mod tests {
         expected
     }
 
+    /// Three built-in worlds with their sensors' detection and false-alarm rates varied.
+    fn varied_models() -> Vec<(&'static str, Model)> {
+        ["tiny", "paper-stoch-large", "paper-det-small"]
+            .map(|name| {
+                let mut scenario = builtin(name).unwrap();
+                for (k, s) in scenario.sensors.iter_mut().enumerate() {
+                    s.false_alarm = [0.0, 0.05, 0.3][k % 3];
+                    s.detection = [0.9, 1.0, 0.4][k % 3];
+                }
+                (name, Model::new(&scenario).unwrap())
+            })
+            .into()
+    }
+
     #[test]
     fn expected_entropy_from_sums_equals_the_dense_update() {
         use rand::{Rng, SeedableRng};
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
-        for name in ["tiny", "paper-stoch-large", "paper-det-small"] {
-            let mut scenario = builtin(name).unwrap();
-            for (k, s) in scenario.sensors.iter_mut().enumerate() {
-                s.false_alarm = [0.0, 0.05, 0.3][k % 3];
-                s.detection = [0.9, 1.0, 0.4][k % 3];
-            }
-            let model = Model::new(&scenario).unwrap();
+        for (name, model) in varied_models() {
             for sensor in 0..model.sensors().len() {
                 for _ in 0..5 {
                     let mut belief: Vec<f64> = (0..model.state_count()).map(|_| if rng.random::<f64>() < 0.3 { 0.0 } else { rng.random() }).collect();
@@ -193,6 +392,86 @@ mod tests {
                 assert!(myopic < best_fixed - 1e-3, "sensor 0: myopic {myopic} not below the best fixed view {best_fixed}");
             }
         }
+    }
+
+    /// The two-step expectation by filtering a copy of the belief densely for each first observation,
+    /// predicting it one step and taking the best of the dense one-step expectations there.
+    fn dense_two_step_entropy(model: &Model, sensor: usize, belief: &[f64], action: ViewAction) -> f64 {
+        let cells = model.sensors()[sensor].view_cells(action);
+        let mut expected = 0.0;
+        for o in std::iter::once(Observation::NULL).chain(cells.iter().map(|&c| Observation(c + 1))) {
+            let mut posterior = belief.to_vec();
+            model.apply_emission(sensor, action, o, &mut posterior).unwrap();
+            let mut predicted = vec![0.0; belief.len()];
+            for (s, &b) in posterior.iter().enumerate() {
+                let (to, p) = model.transitions(s);
+                for (&t, &p) in to.iter().zip(p) {
+                    predicted[t as usize] += b * p;
+                }
+            }
+            expected += ViewAction::ALL.iter().map(|&a| dense_expected_type_entropy(model, sensor, &predicted, a)).fold(f64::INFINITY, f64::min);
+        }
+        expected
+    }
+
+    #[test]
+    fn two_step_expectation_from_inflows_equals_the_dense_update() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        for (name, model) in varied_models() {
+            let nf = model.free_cell_count();
+            for sensor in 0..model.sensors().len() {
+                let lookahead = Lookahead::new(&model, sensor);
+                for _ in 0..3 {
+                    let mut memory = vec![0.0f32; lookahead.memory_len()];
+                    for m in memory.iter_mut().take(model.state_count()) {
+                        *m = if rng.random::<f64>() < 0.3 { 0.0 } else { rng.random() };
+                    }
+                    let total: f32 = memory.iter().sum();
+                    memory.iter_mut().for_each(|m| *m /= total);
+                    let belief: Vec<f64> = memory[..model.state_count()].iter().map(|&m| m as f64).collect();
+                    let totals: Vec<f64> = belief.chunks_exact(nf).map(|b| b.iter().sum()).collect();
+                    let inflows = lookahead.inflows(&belief);
+                    let mut best = (f64::INFINITY, ViewAction::NW);
+                    for a in ViewAction::ALL {
+                        let fast = lookahead.expected_two_step_entropy(&belief, &totals, &inflows, a);
+                        let dense = dense_two_step_entropy(&model, sensor, &belief, a);
+                        assert!((fast - dense).abs() <= 1e-12 * (1.0 + dense), "{name} sensor {sensor} {a}: {fast} against {dense}");
+                        if dense < best.0 {
+                            best = (dense, a);
+                        }
+                    }
+                    assert_eq!(lookahead.action_probabilities(&memory)[best.1.index()], 1.0, "{name} sensor {sensor}");
+                }
+            }
+        }
+    }
+
+    /// With two steps to go the two-step policy is the Bayes optimum (tiny cut to a horizon of 2, exact
+    /// values; the optimum by dynamic programming over the history tree, an independent computation);
+    /// over tiny's whole horizon it lies between the optimum and the myopic policy's value on sensor 0.
+    #[test]
+    fn lookahead_is_the_optimum_over_two_steps() {
+        for horizon in [2, 3] {
+            let mut scenario = builtin("tiny").unwrap();
+            scenario.horizon = horizon;
+            let model = Model::new(&scenario).unwrap();
+            for sensor in 0..model.sensors().len() {
+                let lookahead = Lookahead::new(&model, sensor);
+                let value = exact(&model, &[Participant { sensor, policy: &lookahead }], Objective::Type, 1_000_000).unwrap().entropy_bits;
+                let optimum = optimal(&model, sensor, Objective::Type, 1_000_000).unwrap().entropy_bits;
+                if horizon == 2 {
+                    assert!((value - optimum).abs() <= 1e-12, "sensor {sensor}, horizon 2: lookahead {value} against the optimum {optimum}");
+                } else {
+                    assert!(optimum <= value + 1e-12, "sensor {sensor}, horizon {horizon}: lookahead {value} below the optimum {optimum}");
+                }
+            }
+        }
+        let model = Model::new(&builtin("tiny").unwrap()).unwrap();
+        let value = |policy: &dyn SensingPolicy| exact(&model, &[Participant { sensor: 0, policy }], Objective::Type, 1_000_000).unwrap().entropy_bits;
+        let (lookahead, myopic) = (value(&Lookahead::new(&model, 0)), value(&Myopic::new(&model, 0)));
+        let optimum = optimal(&model, 0, Objective::Type, 1_000_000).unwrap().entropy_bits;
+        assert!(optimum <= lookahead + 1e-12 && lookahead <= myopic + 1e-12, "sensor 0: optimum {optimum}, lookahead {lookahead}, myopic {myopic}");
     }
 
     #[test]

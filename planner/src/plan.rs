@@ -315,7 +315,7 @@ pub struct PlanReport {
     pub certificate: Certificate,
     /// The selected policies on fresh episodes.
     pub evaluation: Evaluation,
-    /// The same sensors' best static assignment, uniform, cycle, myopic and trained policies on the
+    /// The same sensors' best static assignment, uniform, cycle, myopic, lookahead (small models) and trained policies on the
     /// final evaluation's episodes, with paired differences (absent in plans from earlier versions).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub comparison: Option<crate::untrained::StaticReport>,

@@ -8,7 +8,7 @@ use std::str::FromStr;
 use shared::model::Model;
 use shared::world::Objective;
 
-use crate::myopic::Myopic;
+use crate::myopic::{Lookahead, Myopic};
 use crate::optimal::{optimal, OptimalError};
 use crate::policy::{SensingPolicy, SimplePolicy};
 
@@ -22,6 +22,8 @@ pub enum PolicySpec {
     Simple(SimplePolicy),
     /// `myopic`: one-step information gain on the sensor's own history.
     Myopic,
+    /// `lookahead`: two-step information gain on the sensor's own history.
+    Lookahead,
     /// `optimal`: the sensor's Bayes-optimal policy when it acts alone.
     Optimal,
 }
@@ -35,6 +37,7 @@ impl PolicySpec {
         Ok(match self {
             PolicySpec::Simple(p) => p.build(),
             PolicySpec::Myopic => Box::new(Myopic::new(model, sensor)),
+            PolicySpec::Lookahead => Box::new(Lookahead::new(model, sensor)),
             PolicySpec::Optimal => Box::new(optimal(model, sensor, objective, OPTIMAL_MAX_NODES)?.policy),
         })
     }
@@ -45,6 +48,7 @@ impl fmt::Display for PolicySpec {
         match self {
             PolicySpec::Simple(p) => p.fmt(f),
             PolicySpec::Myopic => f.write_str("myopic"),
+            PolicySpec::Lookahead => f.write_str("lookahead"),
             PolicySpec::Optimal => f.write_str("optimal"),
         }
     }
@@ -55,8 +59,9 @@ impl FromStr for PolicySpec {
     fn from_str(s: &str) -> Result<Self, String> {
         match s {
             "myopic" => Ok(PolicySpec::Myopic),
+            "lookahead" => Ok(PolicySpec::Lookahead),
             "optimal" => Ok(PolicySpec::Optimal),
-            _ => s.parse().map(PolicySpec::Simple).map_err(|_| format!("unknown policy '{s}': expected uniform, cycle, fixed:NW|NE|SW|SE, myopic or optimal")),
+            _ => s.parse().map(PolicySpec::Simple).map_err(|_| format!("unknown policy '{s}': expected uniform, cycle, fixed:NW|NE|SW|SE, myopic, lookahead or optimal")),
         }
     }
 }

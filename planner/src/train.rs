@@ -29,7 +29,7 @@ use shared::ViewAction;
 
 use crate::learner::{Direction, Learner, NativeLearner};
 use crate::lstm::{Lstm, LstmShape, TokenMap};
-use crate::myopic::Myopic;
+use crate::myopic::{Lookahead, Myopic};
 use crate::policy::{SensingPolicy, Smoothed};
 use crate::rollout::{teach, Branch, Pool, Record, Rollout, Scorer};
 
@@ -66,6 +66,35 @@ impl Estimator {
             Estimator::Stepwise => "stepwise",
             Estimator::Counterfactual => "counterfactual",
         }
+    }
+}
+
+/// Which policy the warm start imitates ([`TrainConfig::imitate_myopic`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Teacher {
+    /// [`Myopic`]: one-step information gain on the sensor's own history.
+    #[default]
+    Myopic,
+    /// [`Lookahead`]: two-step information gain on the sensor's own history (about ten times the
+    /// myopic policy's cost per step; for worlds of paper size).
+    Lookahead,
+}
+
+impl Teacher {
+    /// Every teacher.
+    pub const ALL: [Teacher; 2] = [Teacher::Myopic, Teacher::Lookahead];
+
+    /// The name in files and on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Teacher::Myopic => "myopic",
+            Teacher::Lookahead => "lookahead",
+        }
+    }
+
+    fn is_default(&self) -> bool {
+        *self == Teacher::default()
     }
 }
 
@@ -156,6 +185,9 @@ pub struct TrainConfig {
     /// ([`crate::policy::Smoothed`]; `imas2 plan --imitation-smoothing`); 0: the myopic policy itself.
     #[serde(default, skip_serializing_if = "is_zero_f64")]
     pub imitation_smoothing: f64,
+    /// The policy the warm start imitates (`imas2 plan --teacher`).
+    #[serde(default, skip_serializing_if = "Teacher::is_default")]
+    pub teacher: Teacher,
 }
 
 fn is_zero_f64(x: &f64) -> bool {
@@ -177,7 +209,7 @@ fn is_one(n: &usize) -> bool {
 impl TrainConfig {
     /// The paper's settings: N = 1000, M = 100, lr = 0.001, widths 64.
     pub fn paper(objective: Objective, estimator: Estimator) -> TrainConfig {
-        TrainConfig { iterations: 1000, samples: 100, learning_rate: 1e-3, estimator, objective, embedding: 64, hidden: 64, backend: Backend::Native, imitate_myopic: 0, keep_warm_start: false, branch_steps: 1, imitation_learning_rate: None, imitation_smoothing: 0.0 }
+        TrainConfig { iterations: 1000, samples: 100, learning_rate: 1e-3, estimator, objective, embedding: 64, hidden: 64, backend: Backend::Native, imitate_myopic: 0, keep_warm_start: false, branch_steps: 1, imitation_learning_rate: None, imitation_smoothing: 0.0, teacher: Teacher::Myopic }
     }
 
     /// An error naming the command-line option of the first setting no
@@ -411,8 +443,12 @@ pub fn starting_network(model: &Model, config: &TrainConfig, sensor: usize, init
         return lstm;
     }
     let robot = Pool::generate(model, derive_seed(init_seed, SeedPurpose::Imitation, 0), &[], 0, config.imitate_myopic * config.samples);
-    let myopic = Myopic::new(model, sensor);
-    imitate(model, lstm, &Smoothed::new(&myopic, config.imitation_smoothing), sensor, config, &robot, config.imitate_myopic)
+    let (myopic, lookahead) = (Myopic::new(model, sensor), Lookahead::new(model, sensor));
+    let teacher: &dyn SensingPolicy = match config.teacher {
+        Teacher::Myopic => &myopic,
+        Teacher::Lookahead => &lookahead,
+    };
+    imitate(model, lstm, &Smoothed::new(teacher, config.imitation_smoothing), sensor, config, &robot, config.imitate_myopic)
 }
 
 /// Behaviour cloning: `iterations` optimiser steps, each maximising the

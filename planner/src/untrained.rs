@@ -16,7 +16,7 @@ use shared::world::{derive_seed, Estimate, Evaluation, Objective, Outcome, Score
 use shared::ViewAction;
 
 use crate::evaluate::outcomes;
-use crate::myopic::Myopic;
+use crate::myopic::{Lookahead, Myopic};
 use crate::policy::{SensingPolicy, SimplePolicy};
 use crate::team::Participant;
 
@@ -78,7 +78,7 @@ pub struct StaticReport {
     pub eval_samples: usize,
     /// The user's seed; search and comparison episodes derive from it.
     pub seed: u64,
-    /// Best static, uniform, cycle, myopic and any other policies asked for, on the fresh episodes.
+    /// Best static, uniform, cycle, myopic, lookahead (small models) and any other policies asked for, on the fresh episodes.
     pub rows: Vec<Row>,
 }
 
@@ -128,8 +128,12 @@ pub fn best_static(model: &Model, sensors: &[usize], objective: Objective, sampl
     Ok((choice, passes, current))
 }
 
+/// The largest model (states) whose comparisons include the [`Lookahead`]
+/// policy: it filters each sensor's belief `4 · (1 + |view|)` times per step.
+pub const LOOKAHEAD_MAX_STATES: usize = 1000;
+
 /// The best static assignment of `sensors` (ids), then it, uniform, cycle,
-/// myopic and every one of `others` (a name and one policy per sensor, e.g. a
+/// myopic, lookahead (on models of at most [`LOOKAHEAD_MAX_STATES`] states) and every one of `others` (a name and one policy per sensor, e.g. a
 /// plan's trained LSTMs) on `eval_samples` fresh episodes with paired
 /// differences.
 #[allow(clippy::too_many_arguments)]
@@ -155,6 +159,10 @@ pub fn static_baseline<'m>(
         ("cycle".into(), sensors.iter().map(|_| SimplePolicy::Cycle.build()).collect()),
     ];
     candidates.push(("myopic".into(), sensors.iter().map(|&s| Box::new(Myopic::new(model, s)) as Box<dyn SensingPolicy>).collect()));
+    if model.state_count() <= LOOKAHEAD_MAX_STATES {
+        candidates.push(("lookahead".into(), sensors.iter().map(|&s| Box::new(Lookahead::new(model, s)) as Box<dyn SensingPolicy>).collect()));
+    }
+    let first_other = candidates.len();
     candidates.extend(others);
     let mut scored = Vec::new();
     for (name, policies) in candidates {
@@ -162,7 +170,7 @@ pub fn static_baseline<'m>(
         scored.push((name, o));
     }
     let (best, myopic) = (Outcome::entropies(&scored[0].1), Outcome::entropies(&scored[3].1));
-    let trained = scored.get(4).map(|s| Outcome::entropies(&s.1));
+    let trained = scored.get(first_other).map(|s| Outcome::entropies(&s.1));
     let rows = scored
         .into_iter()
         .map(|(name, o)| {

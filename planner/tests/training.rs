@@ -19,7 +19,7 @@ fn training_lowers_the_entropy_for_both_estimators_and_objectives() {
     let sensor = model.sensor_index(4).unwrap();
     let eval = Pool::generate(&model, 77, &[], 0, 3000);
     for (objective, estimator) in [(Objective::Type, Estimator::Baseline), (Objective::Type, Estimator::Paper), (Objective::Trajectory, Estimator::Baseline)] {
-        let config = TrainConfig { iterations: 250, samples: 100, learning_rate: 3e-3, estimator, objective, embedding: 32, hidden: 32, backend: Default::default(), imitate_myopic: 0, keep_warm_start: false, branch_steps: 1, imitation_learning_rate: None, imitation_smoothing: 0.0 };
+        let config = TrainConfig { iterations: 250, samples: 100, learning_rate: 3e-3, estimator, objective, embedding: 32, hidden: 32, backend: Default::default(), imitate_myopic: 0, keep_warm_start: false, branch_steps: 1, imitation_learning_rate: None, imitation_smoothing: 0.0, teacher: Default::default() };
         let pool = Pool::generate(&model, 5, &[], 0, config.iterations * config.samples);
         let before = initial_network(&model, &config, sensor, 1);
         let trained = train_candidate(&model, &pool, sensor, &config, 1, &|| {});
@@ -58,7 +58,7 @@ fn selectors() {
 #[test]
 fn ipg_and_brute_force_run_end_to_end() {
     let s = builtin("paper-det-small").unwrap();
-    let config = TrainConfig { iterations: 20, samples: 30, learning_rate: 1e-3, estimator: Estimator::Paper, objective: Objective::Type, embedding: 16, hidden: 16, backend: Default::default(), imitate_myopic: 0, keep_warm_start: false, branch_steps: 1, imitation_learning_rate: None, imitation_smoothing: 0.0 };
+    let config = TrainConfig { iterations: 20, samples: 30, learning_rate: 1e-3, estimator: Estimator::Paper, objective: Objective::Type, embedding: 16, hidden: 16, backend: Default::default(), imitate_myopic: 0, keep_warm_start: false, branch_steps: 1, imitation_learning_rate: None, imitation_smoothing: 0.0, teacher: Default::default() };
     let out = std::env::temp_dir().join(format!("imas2-bf-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&out);
     let r = ipg(Some(&out.join("ipg")), &s, &[2, 4], "fixed", &config, 400, 1, &Quiet).unwrap();
@@ -89,7 +89,7 @@ fn a_training_handed_over_with_its_optimiser_state_goes_on_exactly() {
     use planner::train::CandidateTrainer;
     let model = Model::new(&builtin("paper-stoch-small").unwrap()).unwrap();
     let sensor = model.sensor_index(2).unwrap();
-    let config = TrainConfig { iterations: 12, samples: 30, learning_rate: 3e-3, estimator: Estimator::Stepwise, objective: Objective::Type, embedding: 8, hidden: 8, backend: Default::default(), imitate_myopic: 0, keep_warm_start: false, branch_steps: 1, imitation_learning_rate: None, imitation_smoothing: 0.0 };
+    let config = TrainConfig { iterations: 12, samples: 30, learning_rate: 3e-3, estimator: Estimator::Stepwise, objective: Objective::Type, embedding: 8, hidden: 8, backend: Default::default(), imitate_myopic: 0, keep_warm_start: false, branch_steps: 1, imitation_learning_rate: None, imitation_smoothing: 0.0, teacher: Default::default() };
     let pool = Pool::generate(&model, 5, &[], 0, config.iterations * config.samples);
     let start = initial_network(&model, &config, sensor, 1);
     let mut whole = CandidateTrainer::from_network(&model, &pool, sensor, &config, start.clone());

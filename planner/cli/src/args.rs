@@ -9,7 +9,7 @@ use planner::baseline::Selector;
 use planner::experiment::Budget;
 use planner::scenarios::{load, parse_sensor_ids};
 use planner::plan::Schedule;
-use planner::train::{Backend, Estimator, TrainConfig};
+use planner::train::{Backend, Estimator, Teacher, TrainConfig};
 use shared::scenario::Scenario;
 use shared::world::Objective;
 
@@ -38,6 +38,7 @@ choice!(Estimator);
 choice!(Selector);
 choice!(Budget);
 choice!(Schedule);
+choice!(Teacher);
 
 /// A parser accepting exactly the names of `T`, listed by `--help`.
 pub fn choice<T: Choice>() -> impl TypedValueParser<Value = T> {
@@ -118,6 +119,10 @@ pub struct TrainArgs {
     /// policy itself; the default is the measured best, docs/results/policy-quality.md).
     #[arg(long, default_value_t = planner::experiment::DEFAULT_IMITATION_SMOOTHING)]
     pub imitation_smoothing: f64,
+    /// The policy the warm start imitates: `myopic` (one-step information gain on the sensor's own
+    /// history) or `lookahead` (two steps; about ten times the cost per step, for worlds of paper size).
+    #[arg(long, value_parser = choice::<Teacher>(), default_value = "myopic")]
+    pub teacher: Teacher,
     /// With a warm start, keep a candidate's imitated network when it scores better on the evaluation
     /// episodes than the policy gradient's result (helps on the deterministic worlds, hurts on
     /// paper-stoch-large: docs/results/policy-quality.md).
@@ -160,6 +165,7 @@ impl TrainArgs {
             branch_steps: self.branch_steps,
             imitation_learning_rate: self.imitation_learning_rate,
             imitation_smoothing: self.imitation_smoothing,
+            teacher: self.teacher,
         })
     }
 }

@@ -101,7 +101,7 @@ fn evaluate_prior_and_trajectory() {
 
 #[test]
 fn bad_arguments_are_named() {
-    let cases: [(&[&str], &str); 10] = [
+    let cases: [(&[&str], &str); 12] = [
         (&["evaluate", "--scenario", "paper-det-small", "--sensors", "0", "--policy", "optimal"], "history tree has up to"),
         (&["baseline", "optimal", "--scenario", "tiny", "--sensor", "7"], "no sensor 7"),
         (&["evaluate", "--scenario", "paper-det-small", "--sensors", "0,12"], "no sensor 12"),
@@ -112,6 +112,8 @@ fn bad_arguments_are_named() {
         (&["plan", "--scenario", "tiny", "--k", "1", "--device", "cuda", "--out", "/nonexistent/imas2-cli"], "--device cuda needs --backend torch"),
         (&["baseline", "ipg", "--scenario", "tiny", "--set", "0", "--device", "cuda"], "--device cuda needs --backend torch"),
         (&["run", "--scenario", "tiny", "--k", "1", "--device", "cuda", "--out", "/nonexistent/imas2-cli"], "--device cuda needs --backend torch"),
+        (&["plan", "--scenario", "tiny", "--k", "1", "--teacher", "greedy", "--out", "/nonexistent/imas2-cli"], "[possible values: myopic, lookahead]"),
+        (&["evaluate", "--scenario", "tiny", "--sensors", "0", "--policy", "lookahead3"], "myopic, lookahead or optimal"),
     ];
     for (args, expected) in cases {
         let o = imas2(args);
@@ -147,7 +149,7 @@ fn optimal_and_untrained_baselines() {
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     let rows = v["rows"].as_array().unwrap();
     let names: Vec<&str> = rows.iter().map(|r| r["policy"].as_str().unwrap()).collect();
-    assert_eq!(names, ["best static", "uniform", "cycle", "myopic"]);
+    assert_eq!(names, ["best static", "uniform", "cycle", "myopic", "lookahead"]);
     assert_eq!(rows[0]["minus_static_bits"], 0.0);
     assert_eq!(rows[3]["minus_myopic_bits"], 0.0);
     assert_eq!(v["assignment"].as_array().unwrap().len(), 2);

@@ -22,10 +22,11 @@ pub enum BaselineCommand {
     /// IPG on every k-subset of the candidates; the best found, and the greedy/optimum ratio.
     BruteForce(BruteForceArgs),
     /// The best static assignment of a set (each sensor a fixed view, the cycle or uniform, by coordinate
-    /// descent), then it, uniform, cycle and myopic on fresh episodes with paired differences.
+    /// descent), then it, uniform, cycle, myopic and (on models of at most 1000 states) the two-step
+    /// lookahead policy on fresh episodes with paired differences.
     Static(StaticArgs),
     /// The exact Bayes-optimal policy of one sensor alone (dynamic programming over its history tree; tiny
-    /// scenarios), beside the exact values of the simple and myopic policies.
+    /// scenarios), beside the exact values of the simple, myopic and lookahead policies.
     Optimal(OptimalArgs),
 }
 
@@ -201,7 +202,7 @@ fn optimal(a: &OptimalArgs) -> Result<ExitCode> {
     let opt = planner::optimal::optimal(&model, sensor, a.objective, a.max_nodes)?;
     let mut others = Vec::new();
     let mut names: Vec<PolicySpec> = planner::untrained::STATIC_OPTIONS.iter().map(|&p| PolicySpec::Simple(p)).collect();
-    names.push(PolicySpec::Myopic);
+    names.extend([PolicySpec::Myopic, PolicySpec::Lookahead]);
     for spec in names {
         let policy = spec.build(&model, sensor, a.objective)?;
         let e = planner::exact::exact(&model, &[Participant { sensor, policy: policy.as_ref() }], a.objective, a.max_nodes)?;

@@ -37,8 +37,9 @@ pub struct EvaluateArgs {
     #[arg(long, conflicts_with = "plan")]
     pub sensors: Option<String>,
     /// `uniform`, `cycle`, `fixed:NW|NE|SW|SE`, `myopic` (one-step information gain on the sensor's own
-    /// history) or `optimal` (the sensor's Bayes-optimal policy alone; tiny scenarios); one for all sensors,
-    /// or a comma list, one per sensor.
+    /// history), `lookahead` (two-step information gain; for worlds of paper size) or `optimal` (the
+    /// sensor's Bayes-optimal policy alone; tiny scenarios); one for all sensors, or a comma list, one per
+    /// sensor.
     #[arg(long, default_value = "uniform", conflicts_with = "plan")]
     pub policy: String,
     /// Evaluate the trained policies of this plan directory instead (its scenario and selected sensors).
