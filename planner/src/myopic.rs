@@ -8,6 +8,7 @@
 //! baseline the trained policies must beat.
 
 use shared::entropy::entropy_bits;
+use shared::filter::SensorObservation;
 use shared::model::Model;
 use shared::{Observation, ViewAction};
 
@@ -27,8 +28,50 @@ impl<'m> Myopic<'m> {
         Myopic { model, sensor }
     }
 
+    /// The view of least expected `H(Z)` from the predicted belief `belief` (normalised; ties go to the
+    /// lower index): the policy's choice, from a belief kept in `f64` by its caller.
+    pub fn best_view(&self, belief: &[f64]) -> ViewAction {
+        let nf = self.model.free_cell_count();
+        let totals: Vec<f64> = belief.chunks_exact(nf).map(|block| block.iter().sum()).collect();
+        let mut best = (f64::INFINITY, ViewAction::NW);
+        for a in ViewAction::ALL {
+            let h = self.expected_type_entropy(belief, &totals, a);
+            if h < best.0 {
+                best = (h, a);
+            }
+        }
+        best.1
+    }
+
+    /// Folds one step's observations, of any sensors, into the predicted belief `belief` and predicts
+    /// the next step (a forward filter's step, dense, in `f64`). A belief the observations rule out
+    /// (which a model's own records never do) is left as it was.
+    ///
+    /// # Panics
+    /// If an observation names a cell outside its view.
+    pub fn fold(model: &Model, belief: &mut [f64], seen: impl IntoIterator<Item = SensorObservation>) {
+        let mut posterior = belief.to_vec();
+        for o in seen {
+            model.apply_emission(o.sensor, o.action, o.observation, &mut posterior).expect("a recorded observation is in its view");
+        }
+        let total: f64 = posterior.iter().sum();
+        if total <= 0.0 {
+            return;
+        }
+        belief.fill(0.0);
+        for (s, &b) in posterior.iter().enumerate() {
+            if b == 0.0 {
+                continue;
+            }
+            let (to, p) = model.transitions(s);
+            for (&t, &p) in to.iter().zip(p) {
+                belief[t as usize] += b / total * p;
+            }
+        }
+    }
+
     /// `E_o[H(Z | b·o)]` for view `action`, from the predicted belief `b` and its mass per type.
-    fn expected_type_entropy(&self, belief: &[f64], totals: &[f64], action: ViewAction) -> f64 {
+    pub(crate) fn expected_type_entropy(&self, belief: &[f64], totals: &[f64], action: ViewAction) -> f64 {
         let nf = self.model.free_cell_count();
         let sensor = &self.model.sensors()[self.sensor];
         let free: Vec<usize> = sensor.view_cells(action).iter().map(|&c| self.model.free_index(c).expect("view cells are free")).collect();

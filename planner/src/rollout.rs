@@ -279,6 +279,41 @@ pub fn teach(model: &Model, teacher: &dyn SensingPolicy, sensor: usize, seed: u6
     record
 }
 
+/// The myopic policy of sensor position `sensor` on the team's belief, acting in pool episodes
+/// `first..first + m`: at each step it takes the view of least expected `H(Z)` given everything it and
+/// the pool's sensors saw before that step, with a share `smoothing` of its probability spread evenly
+/// over the views (as [`crate::policy::Smoothed`]). Its actions are drawn through [`Draws`] as
+/// [`teach`]'s are.
+///
+/// A sensor cannot follow it, since it does not see the others' records; imitated from the sensor's own
+/// history, it teaches the sensor where the frozen sensors tend to look already.
+pub fn teach_on_team_belief(model: &Model, sensor: usize, smoothing: f64, pool: &Pool, first: usize, m: usize) -> Record {
+    let mut draws = Draws::default();
+    let mut record = Record::default();
+    draws.start(model, sensor, pool.seed(), pool.episode_index(first)..pool.episode_index(first + m), &mut record);
+    let myopic = crate::myopic::Myopic::new(model, sensor);
+    let mut beliefs: Vec<Vec<f64>> = (0..m).map(|_| model.initial().to_vec()).collect();
+    let mut probs = vec![0.0f32; m * ACTIONS];
+    let spread = smoothing / ACTIONS as f64;
+    for t in 0..model.horizon() {
+        for (k, belief) in beliefs.iter().enumerate() {
+            let best = myopic.best_view(belief).index();
+            for a in 0..ACTIONS {
+                probs[k * ACTIONS + a] = ((1.0 - smoothing) * if a == best { 1.0 } else { 0.0 } + spread) as f32;
+            }
+        }
+        draws.step(model, t, &probs, |b, t| pool.state(first + b, t), &mut record);
+        for (k, belief) in beliefs.iter_mut().enumerate() {
+            let i = t * m + k;
+            let own = SensorObservation { sensor, action: record.actions[i], observation: record.observations[i] };
+            let mut seen = vec![own];
+            step_observations(pool, first + k, &[], k, t, |o| seen.push(o));
+            crate::myopic::Myopic::fold(model, belief, seen);
+        }
+    }
+    record
+}
+
 /// One native LSTM acting in a batch of episodes: what it did and the
 /// recorded forward pass.
 #[derive(Default)]
@@ -620,6 +655,55 @@ mod tests {
     use crate::team::{Participant, PolicyTeam};
     use shared::scenario::builtin;
     use shared::world::{Stream, Team, World};
+
+    /// Unsmoothed, the team teacher takes in every episode and step a view of least expected `H(Z)`
+    /// under the forward filter of its own and the frozen sensor's records (an independent filter),
+    /// predicted one step; and it sees what the world loop would show it.
+    #[test]
+    fn the_team_teacher_takes_the_myopic_view_of_the_team_filter() {
+        let model = Model::new(&builtin("paper-stoch-large").unwrap()).unwrap();
+        let frozen = network(&model, 8, 8, 5);
+        let pool = Pool::generate(&model, 11, &[(5, &frozen)], 0, 40);
+        let (first, m) = (5, 30);
+        let record = teach_on_team_belief(&model, 4, 0.0, &pool, first, m);
+        let myopic = crate::myopic::Myopic::new(&model, 4);
+        let nf = model.free_cell_count();
+        let mut looked_elsewhere = 0;
+        for k in 0..m {
+            let mut filter = ForwardFilter::new(&model);
+            let mut predicted = model.initial().to_vec();
+            for t in 0..model.horizon() {
+                let totals: Vec<f64> = predicted.chunks_exact(nf).map(|b| b.iter().sum()).collect();
+                let value = |a: ViewAction| myopic.expected_type_entropy(&predicted, &totals, a);
+                let least = ViewAction::ALL.iter().map(|&a| value(a)).fold(f64::INFINITY, f64::min);
+                let i = t * m + k;
+                assert!(value(record.actions[i]) <= least + 1e-9, "episode {k} step {t}: {} against {least}", value(record.actions[i]));
+                let (actions, observations) = pool.record(first + k, t);
+                let own = SensorObservation { sensor: 4, action: record.actions[i], observation: record.observations[i] };
+                filter.step(&[own, SensorObservation { sensor: 5, action: actions[0], observation: observations[0] }]).unwrap();
+                predicted.fill(0.0);
+                for (s, &b) in filter.state_posterior().iter().enumerate() {
+                    let (to, p) = model.transitions(s);
+                    for (&t, &p) in to.iter().zip(p) {
+                        predicted[t as usize] += b * p;
+                    }
+                }
+                // Its own filter alone would take another view somewhere: the frozen records matter.
+                looked_elsewhere += usize::from(record.actions[i] != crate::myopic::Myopic::new(&model, 4).best_view(&own_belief(&model, &record, k, m, t)));
+            }
+        }
+        assert!(looked_elsewhere > 0, "the frozen sensor's records never changed a view");
+    }
+
+    /// The predicted belief of sensor 4 at step `t` of batch episode `k` from its own records alone.
+    fn own_belief(model: &Model, record: &Record, k: usize, m: usize, t: usize) -> Vec<f64> {
+        let mut belief = model.initial().to_vec();
+        for s in 0..t {
+            let i = s * m + k;
+            crate::myopic::Myopic::fold(model, &mut belief, [SensorObservation { sensor: 4, action: record.actions[i], observation: record.observations[i] }]);
+        }
+        belief
+    }
 
     /// A fresh network for model sensor `sensor`.
     fn network(model: &Model, embedding: usize, hidden: usize, sensor: usize) -> Lstm {

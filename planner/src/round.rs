@@ -15,7 +15,7 @@ use crate::lstm::Lstm;
 use crate::plan::{CandidateScore, PlanConfig, Schedule};
 use crate::progress::Progress;
 use crate::rollout::{evaluate_on_pool, Pool};
-use crate::train::{starting_network, train_from};
+use crate::train::{starting_network, starting_network_beside, train_from, Teacher};
 use crate::weights::{self, WeightsInfo};
 
 /// A trained candidate's record, written after its weights. `checksum` is the
@@ -89,9 +89,18 @@ impl RoundContext<'_> {
     }
 
     /// The network a candidate starts a round from without a warm start: the same in every round (a
-    /// fresh network, imitated when asked for), so it is made once.
+    /// fresh network, imitated when asked for), so it is made once; with [`Teacher::Team`] beside
+    /// frozen sensors, imitated on this round's training episodes, so made each time.
+    ///
+    /// # Panics
+    /// With [`Teacher::Team`] beside frozen sensors, as [`train_pool`](Self::train_pool).
     pub fn starting_network(&self, sensor: usize) -> Lstm {
         let id = self.model.sensors()[sensor].id;
+        let train = &self.config.train;
+        if train.teacher == Teacher::Team && train.imitate_myopic > 0 && !self.eval_pool.sensors().is_empty() {
+            // Beside frozen sensors this warm start depends on them, so it is made per round.
+            return starting_network_beside(self.model, train, sensor, derive_seed(self.config.seed, SeedPurpose::Init, 0), self.train_pool());
+        }
         if let Some(lstm) = self.starts.lock().expect("no panic while held").get(&id) {
             return lstm.clone();
         }

@@ -31,7 +31,7 @@ use crate::learner::{Direction, Learner, NativeLearner};
 use crate::lstm::{Lstm, LstmShape, TokenMap};
 use crate::myopic::{Lookahead, Myopic};
 use crate::policy::{SensingPolicy, Smoothed};
-use crate::rollout::{teach, Branch, Pool, Record, Rollout, Scorer};
+use crate::rollout::{teach, teach_on_team_belief, Branch, Pool, Record, Rollout, Scorer};
 
 /// Which gradient estimator to use.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -79,17 +79,22 @@ pub enum Teacher {
     /// [`Lookahead`]: two-step information gain on the sensor's own history (about ten times the
     /// myopic policy's cost per step; for worlds of paper size).
     Lookahead,
+    /// The myopic policy on the team's belief (`crate::rollout::teach_on_team_belief`): in each round
+    /// the candidate imitates, from its own history, the views it would take if it also saw the frozen
+    /// sensors' records, on the round's training episodes. Alone (round 1) it is [`Teacher::Myopic`].
+    Team,
 }
 
 impl Teacher {
     /// Every teacher.
-    pub const ALL: [Teacher; 2] = [Teacher::Myopic, Teacher::Lookahead];
+    pub const ALL: [Teacher; 3] = [Teacher::Myopic, Teacher::Lookahead, Teacher::Team];
 
     /// The name in files and on the command line.
     pub fn name(self) -> &'static str {
         match self {
             Teacher::Myopic => "myopic",
             Teacher::Lookahead => "lookahead",
+            Teacher::Team => "team",
         }
     }
 
@@ -445,10 +450,23 @@ pub fn starting_network(model: &Model, config: &TrainConfig, sensor: usize, init
     let robot = Pool::generate(model, derive_seed(init_seed, SeedPurpose::Imitation, 0), &[], 0, config.imitate_myopic * config.samples);
     let (myopic, lookahead) = (Myopic::new(model, sensor), Lookahead::new(model, sensor));
     let teacher: &dyn SensingPolicy = match config.teacher {
-        Teacher::Myopic => &myopic,
+        Teacher::Myopic | Teacher::Team => &myopic,
         Teacher::Lookahead => &lookahead,
     };
     imitate(model, lstm, &Smoothed::new(teacher, config.imitation_smoothing), sensor, config, &robot, config.imitate_myopic)
+}
+
+/// [`starting_network`] for a candidate beside the frozen sensors of `pool`: with [`Teacher::Team`] and
+/// frozen sensors, the initial network imitates the myopic policy on the team's belief on `pool`'s first
+/// episodes (as many of `config.imitate_myopic` iterations as `pool` holds); otherwise
+/// [`starting_network`] itself.
+pub fn starting_network_beside(model: &Model, config: &TrainConfig, sensor: usize, init_seed: u64, pool: &Pool) -> Lstm {
+    if config.teacher != Teacher::Team || config.imitate_myopic == 0 || pool.sensors().is_empty() {
+        return starting_network(model, config, sensor, init_seed);
+    }
+    let m = config.samples;
+    let iterations = config.imitate_myopic.min(pool.len() / m);
+    imitate_records(initial_network(model, config, sensor, init_seed), config, iterations, |it| teach_on_team_belief(model, sensor, config.imitation_smoothing, pool, it * m, m))
 }
 
 /// Behaviour cloning: `iterations` optimiser steps, each maximising the
@@ -456,12 +474,20 @@ pub fn starting_network(model: &Model, config: &TrainConfig, sensor: usize, init
 /// episodes from `robot` (which holds at least `iterations · samples`).
 pub fn imitate(model: &Model, lstm: Lstm, teacher: &dyn SensingPolicy, sensor: usize, config: &TrainConfig, robot: &Pool, iterations: usize) -> Lstm {
     let m = config.samples;
-    let mut learner = learner(lstm, config, config.imitation_learning_rate.unwrap_or(config.learning_rate));
-    // Descending on −mean log-likelihood per episode.
-    let w = Direction::sampled(vec![-1.0 / m as f64; model.horizon() * m]);
-    for it in 0..iterations {
+    imitate_records(lstm, config, iterations, |it| {
         let first = it * m;
-        let record = teach(model, teacher, sensor, robot.seed(), robot.episode_index(first)..robot.episode_index(first + m), |b, t| robot.state(first + b, t));
+        teach(model, teacher, sensor, robot.seed(), robot.episode_index(first)..robot.episode_index(first + m), |b, t| robot.state(first + b, t))
+    })
+}
+
+/// Behaviour cloning on the teacher's records `record(0)`, `record(1)`, … (one batch of
+/// `config.samples` episodes per optimiser step, `iterations` steps).
+fn imitate_records(lstm: Lstm, config: &TrainConfig, iterations: usize, mut record: impl FnMut(usize) -> Record) -> Lstm {
+    let mut learner = learner(lstm, config, config.imitation_learning_rate.unwrap_or(config.learning_rate));
+    for it in 0..iterations {
+        let record = record(it);
+        // Descending on −mean log-likelihood per episode.
+        let w = Direction::sampled(vec![-1.0 / record.batch as f64; record.actions.len()]);
         learner.replay(&record);
         learner.descend(&w);
     }

@@ -120,7 +120,9 @@ pub struct TrainArgs {
     #[arg(long, default_value_t = planner::experiment::DEFAULT_IMITATION_SMOOTHING)]
     pub imitation_smoothing: f64,
     /// The policy the warm start imitates: `myopic` (one-step information gain on the sensor's own
-    /// history) or `lookahead` (two steps; about ten times the cost per step, for worlds of paper size).
+    /// history), `lookahead` (two steps; about ten times the cost per step, for worlds of paper size) or
+    /// `team` (the myopic policy on the belief of everything it and the frozen sensors saw, imitated
+    /// from the sensor's own history on each round's training episodes).
     #[arg(long, value_parser = choice::<Teacher>(), default_value = "myopic")]
     pub teacher: Teacher,
     /// With a warm start, keep a candidate's imitated network when it scores better on the evaluation

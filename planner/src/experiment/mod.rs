@@ -232,7 +232,7 @@ pub fn paper(out: &Path, budget: Budget, backend: Backend, seed: u64, progress: 
     let paired = paired_with_baselines(out, &stoch_large, &baselines, eval_samples, seed)?;
     let mut trends = trends(&study, &paired);
     // The trained policies against the strongest untrained ones of the same sensors.
-    for r in imas2.comparison.iter().flat_map(|c| &c.rows).filter(|r| r.policy == "best static" || r.policy == "myopic") {
+    for r in imas2.comparison.iter().flat_map(|c| &c.rows).filter(|r| is_strong_untrained(&r.policy)) {
         if let (Some(d), Some(se)) = (r.minus_trained_bits, r.minus_trained_std_error) {
             trends.push(format!(
                 "IMAS²'s trained policies vs the {} policy of the same sensors, paired: entropy {:+.4} ± {se:.4} bits ({})",
@@ -332,9 +332,9 @@ Times are ours on this machine (milliseconds), the paper's on an i7-12700 (secon
         imas2.selected, e.entropy_bits, e.std_error, 100.0 * e.accuracy, imas2.ms_per_iteration, imas2.policy_gradient_iterations(), p.1, 100.0 * p.2, p.3
     );
     // The same sensors without training, on the same episodes (the plan's comparison).
-    for row in imas2.comparison.iter().flat_map(|c| c.rows.iter().filter(|r| r.policy == "best static" || r.policy == "myopic").map(move |r| (c, r))) {
+    for row in imas2.comparison.iter().flat_map(|c| c.rows.iter().filter(|r| is_strong_untrained(&r.policy)).map(move |r| (c, r))) {
         let (c, r) = row;
-        let what = if r.policy == "best static" { format!("IMAS²'s sensors, best static views [{}]", c.assignment.join(", ")) } else { "IMAS²'s sensors, myopic policy".into() };
+        let what = if r.policy == "best static" { format!("IMAS²'s sensors, best static views [{}]", c.assignment.join(", ")) } else { format!("IMAS²'s sensors, {} policy", r.policy) };
         let _ = writeln!(m, "| {what} | {:?} | {:.3} ± {:.3} | {:.1} % | — | 0 (no training) | — | — | — | — |", c.sensors, r.score.entropy_bits, r.score.std_error, 100.0 * r.score.accuracy);
     }
     // The paper's numbers belong to its own sets, the first rows; our selectors' sets have none.
@@ -377,6 +377,13 @@ Times measured while other trainings ran in parallel on the same cores.\n"
         let _ = writeln!(m, "- {t}");
     }
     m
+}
+
+
+/// The untrained rows of a plan's comparison that its trained policies are measured against: the best
+/// static assignment and the two adaptive heuristics.
+fn is_strong_untrained(policy: &str) -> bool {
+    matches!(policy, "best static" | "myopic" | "lookahead")
 }
 
 #[cfg(test)]
