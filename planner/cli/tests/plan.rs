@@ -133,3 +133,25 @@ fn same_plan_for_any_thread_count_and_after_an_interrupted_run() {
         let _ = std::fs::remove_dir_all(d);
     }
 }
+
+/// The team teacher: alone (round 1) it is the myopic teacher, so round 1 is the default plan's; beside
+/// a frozen sensor it imitates another policy, so round 2 is not; and its plan is the same on any number
+/// of threads.
+#[test]
+fn the_team_teacher_changes_only_the_rounds_beside_frozen_sensors() {
+    let exe = env!("CARGO_BIN_EXE_imas2");
+    let plan = |name: &str, extra: &[&str]| {
+        let d = dir(name);
+        assert!(Command::new(exe).args(args(&d)).args(extra).status().unwrap().success(), "{name}");
+        let v = deterministic_part(&d);
+        let _ = std::fs::remove_dir_all(d);
+        v
+    };
+    let myopic = plan("teacher-myopic", &[]);
+    let team = plan("teacher-team", &["--teacher", "team", "--threads", "1"]);
+    assert_eq!(team, plan("teacher-team-2", &["--teacher", "team", "--threads", "2"]), "the team teacher's plan depends on the thread count");
+    assert_eq!(team["config"]["train"]["teacher"], "team");
+    assert!(myopic["config"]["train"].get("teacher").is_none(), "the default teacher is left out of plan.json");
+    assert_eq!(myopic["rounds"][0]["candidates"], team["rounds"][0]["candidates"], "alone, the team teacher is the myopic one");
+    assert_ne!(myopic["rounds"][1]["candidates"], team["rounds"][1]["candidates"], "beside a frozen sensor it teaches another policy");
+}
