@@ -58,16 +58,7 @@ impl<'m> Myopic<'m> {
         if total <= 0.0 {
             return;
         }
-        belief.fill(0.0);
-        for (s, &b) in posterior.iter().enumerate() {
-            if b == 0.0 {
-                continue;
-            }
-            let (to, p) = model.transitions(s);
-            for (&t, &p) in to.iter().zip(p) {
-                belief[t as usize] += b / total * p;
-            }
-        }
+        predict(model, &posterior, total, belief);
     }
 
     /// `E_o[H(Z | b·o)]` for view `action`, from the predicted belief `b` and its mass per type.
@@ -156,19 +147,26 @@ impl SensingPolicy for Myopic<'_> {
         if total <= 0.0 {
             return;
         }
-        memory.fill(0.0);
         let mut next = vec![0.0f64; belief.len()];
-        for (s, &b) in belief.iter().enumerate() {
-            if b == 0.0 {
-                continue;
-            }
-            let (to, p) = self.model.transitions(s);
-            for (&t, &p) in to.iter().zip(p) {
-                next[t as usize] += b / total * p;
-            }
-        }
+        predict(self.model, &belief, total, &mut next);
         for (m, n) in memory.iter_mut().zip(next) {
             *m = n as f32;
+        }
+    }
+}
+
+/// One step of the chain from `posterior / total`: `out` (overwritten) is the predicted belief, made state
+/// by state in ascending order, states without mass skipped. (`total` 1 leaves the masses as they are:
+/// `b / 1` is `b`.)
+fn predict(model: &Model, posterior: &[f64], total: f64, out: &mut [f64]) {
+    out.fill(0.0);
+    for (s, &b) in posterior.iter().enumerate() {
+        if b == 0.0 {
+            continue;
+        }
+        let (to, p) = model.transitions(s);
+        for (&t, &p) in to.iter().zip(p) {
+            out[t as usize] += b / total * p;
         }
     }
 }
@@ -187,6 +185,9 @@ impl SensingPolicy for Myopic<'_> {
 /// it lists once per step what flows into it from each predecessor, and reads
 /// every first observation's prediction off that list; the cost per step follows
 /// the views, not the grid. Per-episode memory: the predicted belief and the step.
+///
+/// [`with_depth`](Self::with_depth) looks further ahead: each step past the second filters a copy of the
+/// belief for every view and observation, so each costs `4 · (1 + |view|)` times the one before.
 #[derive(Clone, Debug)]
 pub struct Lookahead<'m> {
     myopic: Myopic<'m>,
@@ -198,6 +199,8 @@ pub struct Lookahead<'m> {
     positions: [Vec<usize>; ViewAction::COUNT],
     /// Per free cell, bit `a` set when view `a` holds it.
     in_view: Vec<u8>,
+    /// Observations looked ahead (at least 2).
+    depth: usize,
 }
 
 /// What flows in one step into the states at covered cells (type-major, in `covered` order), from
@@ -215,8 +218,19 @@ struct Inflows {
 }
 
 impl<'m> Lookahead<'m> {
-    /// The policy of model sensor `sensor`.
+    /// The two-step policy of model sensor `sensor`.
     pub fn new(model: &'m Model, sensor: usize) -> Self {
+        Self::with_depth(model, sensor, 2)
+    }
+
+    /// The policy of model sensor `sensor` looking `depth` observations ahead (the views after the first
+    /// chosen per observation, the last greedily). With `depth` steps to go it is the sensor's Bayes
+    /// optimum alone.
+    ///
+    /// # Panics
+    /// If `depth` is below 2 (the myopic policy is [`Myopic`]).
+    pub fn with_depth(model: &'m Model, sensor: usize, depth: usize) -> Self {
+        assert!(depth >= 2, "a lookahead of {depth} steps: the one-step policy is Myopic");
         let views: [Vec<usize>; ViewAction::COUNT] = ViewAction::ALL.map(|a| model.sensors()[sensor].view_cells(a).iter().map(|&c| model.free_index(c).expect("view cells are free")).collect());
         let mut covered: Vec<usize> = views.iter().flatten().copied().collect();
         covered.sort_unstable();
@@ -228,7 +242,7 @@ impl<'m> Lookahead<'m> {
                 in_view[f] |= 1 << a;
             }
         }
-        Lookahead { myopic: Myopic::new(model, sensor), views, covered, positions, in_view }
+        Lookahead { myopic: Myopic::new(model, sensor), views, covered, positions, in_view, depth }
     }
 
     /// The inflows of the states at covered cells from the predicted belief `belief`.
@@ -313,11 +327,48 @@ impl<'m> Lookahead<'m> {
         }
         expected
     }
+
+    /// For each view, the expected `H(Z)` after `steps` (at least 1) more observations, the views after
+    /// the first chosen per observation, from the predicted belief `belief` (of any mass: the values
+    /// scale with it).
+    fn expected_per_view(&self, belief: &[f64], steps: usize) -> [f64; ViewAction::COUNT] {
+        let model = self.myopic.model;
+        let nf = model.free_cell_count();
+        let totals: Vec<f64> = belief.chunks_exact(nf).map(|block| block.iter().sum()).collect();
+        match steps {
+            0 | 1 => ViewAction::ALL.map(|a| self.myopic.expected_type_entropy(belief, &totals, a)),
+            2 => {
+                let inflows = self.inflows(belief);
+                ViewAction::ALL.map(|a| self.expected_two_step_entropy(belief, &totals, &inflows, a))
+            }
+            _ => {
+                let sensor = self.myopic.sensor;
+                let (mut posterior, mut predicted) = (vec![0.0; belief.len()], vec![0.0; belief.len()]);
+                ViewAction::ALL.map(|a| {
+                    let cells = model.sensors()[sensor].view_cells(a);
+                    let mut expected = 0.0;
+                    for o in std::iter::once(Observation::NULL).chain(cells.iter().map(|&c| Observation(c + 1))) {
+                        posterior.copy_from_slice(belief);
+                        model.apply_emission(sensor, a, o, &mut posterior).expect("the view's own observations");
+                        if posterior.iter().sum::<f64>() <= 0.0 {
+                            continue;
+                        }
+                        predict(model, &posterior, 1.0, &mut predicted);
+                        expected += self.expected_per_view(&predicted, steps - 1).into_iter().fold(f64::INFINITY, f64::min);
+                    }
+                    expected
+                })
+            }
+        }
+    }
 }
 
 impl SensingPolicy for Lookahead<'_> {
     fn describe(&self) -> String {
-        "lookahead".into()
+        match self.depth {
+            2 => "lookahead".into(),
+            d => format!("lookahead:{d}"),
+        }
     }
     fn memory_len(&self) -> usize {
         self.myopic.memory_len() + 1
@@ -329,16 +380,13 @@ impl SensingPolicy for Lookahead<'_> {
     }
     fn action_probabilities(&self, memory: &[f32]) -> [f64; ViewAction::COUNT] {
         let (belief, step) = memory.split_at(self.myopic.memory_len());
-        if step[0] as usize + 1 >= self.myopic.model.horizon() {
+        let steps = self.depth.min(self.myopic.model.horizon().saturating_sub(step[0] as usize));
+        if steps <= 1 {
             return self.myopic.action_probabilities(belief);
         }
-        let nf = self.myopic.model.free_cell_count();
         let belief: Vec<f64> = belief.iter().map(|&m| m as f64).collect();
-        let totals: Vec<f64> = belief.chunks_exact(nf).map(|block| block.iter().sum()).collect();
-        let inflows = self.inflows(&belief);
         let mut best = (f64::INFINITY, ViewAction::NW);
-        for a in ViewAction::ALL {
-            let h = self.expected_two_step_entropy(&belief, &totals, &inflows, a);
+        for (h, a) in self.expected_per_view(&belief, steps).into_iter().zip(ViewAction::ALL) {
             if h < best.0 {
                 best = (h, a);
             }
@@ -437,9 +485,13 @@ mod tests {
         }
     }
 
-    /// The two-step expectation by filtering a copy of the belief densely for each first observation,
-    /// predicting it one step and taking the best of the dense one-step expectations there.
-    fn dense_two_step_entropy(model: &Model, sensor: usize, belief: &[f64], action: ViewAction) -> f64 {
+    /// The expectation `steps` observations ahead by filtering a copy of the belief densely for each
+    /// first observation, predicting it one step and taking the best of the dense expectations one step
+    /// shorter there (one step: the dense one-step expectation).
+    fn dense_lookahead(model: &Model, sensor: usize, belief: &[f64], action: ViewAction, steps: usize) -> f64 {
+        if steps == 1 {
+            return dense_expected_type_entropy(model, sensor, belief, action);
+        }
         let cells = model.sensors()[sensor].view_cells(action);
         let mut expected = 0.0;
         for o in std::iter::once(Observation::NULL).chain(cells.iter().map(|&c| Observation(c + 1))) {
@@ -452,7 +504,7 @@ mod tests {
                     predicted[t as usize] += b * p;
                 }
             }
-            expected += ViewAction::ALL.iter().map(|&a| dense_expected_type_entropy(model, sensor, &predicted, a)).fold(f64::INFINITY, f64::min);
+            expected += ViewAction::ALL.iter().map(|&a| dense_lookahead(model, sensor, &predicted, a, steps - 1)).fold(f64::INFINITY, f64::min);
         }
         expected
     }
@@ -478,7 +530,7 @@ mod tests {
                     let mut best = (f64::INFINITY, ViewAction::NW);
                     for a in ViewAction::ALL {
                         let fast = lookahead.expected_two_step_entropy(&belief, &totals, &inflows, a);
-                        let dense = dense_two_step_entropy(&model, sensor, &belief, a);
+                        let dense = dense_lookahead(&model, sensor, &belief, a, 2);
                         assert!((fast - dense).abs() <= 1e-12 * (1.0 + dense), "{name} sensor {sensor} {a}: {fast} against {dense}");
                         if dense < best.0 {
                             best = (dense, a);
@@ -490,11 +542,32 @@ mod tests {
         }
     }
 
+    /// Three steps ahead: the dense recursion, one level up from the two-step test's.
+    #[test]
+    fn three_step_expectation_equals_the_dense_recursion() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(6);
+        for (name, model) in varied_models() {
+            for sensor in 0..model.sensors().len().min(3) {
+                let lookahead = Lookahead::with_depth(&model, sensor, 3);
+                let mut belief: Vec<f64> = (0..model.state_count()).map(|_| if rng.random::<f64>() < 0.3 { 0.0 } else { rng.random() }).collect();
+                let total: f64 = belief.iter().sum();
+                belief.iter_mut().for_each(|b| *b /= total);
+                let fast = lookahead.expected_per_view(&belief, 3);
+                for a in ViewAction::ALL {
+                    let dense = dense_lookahead(&model, sensor, &belief, a, 3);
+                    let f = fast[a.index()];
+                    assert!((f - dense).abs() <= 1e-12 * (1.0 + dense), "{name} sensor {sensor} {a}: {f} against {dense}");
+                }
+            }
+        }
+    }
+
     /// With two steps to go the two-step policy is the Bayes optimum (tiny cut to a horizon of 2, exact
     /// values; the optimum by dynamic programming over the history tree, an independent computation);
     /// over tiny's whole horizon it lies between the optimum and the myopic policy's value on sensor 0.
     #[test]
-    fn lookahead_is_the_optimum_over_two_steps() {
+    fn lookahead_is_the_optimum_over_its_depth() {
         for horizon in [2, 3] {
             let mut scenario = builtin("tiny").unwrap();
             scenario.horizon = horizon;
@@ -508,6 +581,18 @@ mod tests {
                 } else {
                     assert!(optimum <= value + 1e-12, "sensor {sensor}, horizon {horizon}: lookahead {value} below the optimum {optimum}");
                 }
+            }
+        }
+        // Three steps ahead: the optimum with three steps to go, never below it with four.
+        for horizon in [3, 4] {
+            let mut scenario = builtin("tiny").unwrap();
+            scenario.horizon = horizon;
+            let model = Model::new(&scenario).unwrap();
+            for sensor in 0..model.sensors().len() {
+                let lookahead = Lookahead::with_depth(&model, sensor, 3);
+                let value = exact(&model, &[Participant { sensor, policy: &lookahead }], Objective::Type, 1_000_000).unwrap().entropy_bits;
+                let optimum = optimal(&model, sensor, Objective::Type, 1_000_000).unwrap().entropy_bits;
+                assert!(value >= optimum - 1e-12 && (horizon > 3 || value <= optimum + 1e-12), "sensor {sensor}, horizon {horizon}: three steps ahead {value}, the optimum {optimum}");
             }
         }
         let model = Model::new(&builtin("tiny").unwrap()).unwrap();

@@ -12,6 +12,10 @@ use crate::myopic::{Lookahead, Myopic};
 use crate::optimal::{optimal, OptimalError};
 use crate::policy::{SensingPolicy, SimplePolicy};
 
+/// The deepest lookahead a user can name: each step more costs `4 · (1 + |view|)` times the one before
+/// (about 15 times at paper size).
+pub const MAX_LOOKAHEAD_DEPTH: usize = 4;
+
 /// Largest history tree `optimal` searches when named as a policy.
 pub const OPTIMAL_MAX_NODES: usize = 10_000_000;
 
@@ -22,8 +26,12 @@ pub enum PolicySpec {
     Simple(SimplePolicy),
     /// `myopic`: one-step information gain on the sensor's own history.
     Myopic,
-    /// `lookahead`: two-step information gain on the sensor's own history.
-    Lookahead,
+    /// `lookahead` (two steps) or `lookahead:N`: information gain `N` steps ahead on the sensor's own
+    /// history; `depth` is in `2..=`[`MAX_LOOKAHEAD_DEPTH`].
+    Lookahead {
+        /// Observations looked ahead.
+        depth: usize,
+    },
     /// `optimal`: the sensor's Bayes-optimal policy when it acts alone.
     Optimal,
 }
@@ -37,7 +45,7 @@ impl PolicySpec {
         Ok(match self {
             PolicySpec::Simple(p) => p.build(),
             PolicySpec::Myopic => Box::new(Myopic::new(model, sensor)),
-            PolicySpec::Lookahead => Box::new(Lookahead::new(model, sensor)),
+            PolicySpec::Lookahead { depth } => Box::new(Lookahead::with_depth(model, sensor, depth)),
             PolicySpec::Optimal => Box::new(optimal(model, sensor, objective, OPTIMAL_MAX_NODES)?.policy),
         })
     }
@@ -48,7 +56,8 @@ impl fmt::Display for PolicySpec {
         match self {
             PolicySpec::Simple(p) => p.fmt(f),
             PolicySpec::Myopic => f.write_str("myopic"),
-            PolicySpec::Lookahead => f.write_str("lookahead"),
+            PolicySpec::Lookahead { depth: 2 } => f.write_str("lookahead"),
+            PolicySpec::Lookahead { depth } => write!(f, "lookahead:{depth}"),
             PolicySpec::Optimal => f.write_str("optimal"),
         }
     }
@@ -59,9 +68,15 @@ impl FromStr for PolicySpec {
     fn from_str(s: &str) -> Result<Self, String> {
         match s {
             "myopic" => Ok(PolicySpec::Myopic),
-            "lookahead" => Ok(PolicySpec::Lookahead),
+            "lookahead" => Ok(PolicySpec::Lookahead { depth: 2 }),
             "optimal" => Ok(PolicySpec::Optimal),
-            _ => s.parse().map(PolicySpec::Simple).map_err(|_| format!("unknown policy '{s}': expected uniform, cycle, fixed:NW|NE|SW|SE, myopic, lookahead or optimal")),
+            _ => match s.strip_prefix("lookahead:") {
+                Some(n) => match n.parse() {
+                    Ok(depth) if (2..=MAX_LOOKAHEAD_DEPTH).contains(&depth) => Ok(PolicySpec::Lookahead { depth }),
+                    _ => Err(format!("'{s}': a lookahead's depth is a whole number from 2 to {MAX_LOOKAHEAD_DEPTH}")),
+                },
+                None => s.parse().map(PolicySpec::Simple).map_err(|_| format!("unknown policy '{s}': expected uniform, cycle, fixed:NW|NE|SW|SE, myopic, lookahead, lookahead:N or optimal")),
+            },
         }
     }
 }

@@ -101,7 +101,7 @@ fn evaluate_prior_and_trajectory() {
 
 #[test]
 fn bad_arguments_are_named() {
-    let cases: [(&[&str], &str); 12] = [
+    let cases: [(&[&str], &str); 13] = [
         (&["evaluate", "--scenario", "paper-det-small", "--sensors", "0", "--policy", "optimal"], "history tree has up to"),
         (&["baseline", "optimal", "--scenario", "tiny", "--sensor", "7"], "no sensor 7"),
         (&["evaluate", "--scenario", "paper-det-small", "--sensors", "0,12"], "no sensor 12"),
@@ -113,7 +113,8 @@ fn bad_arguments_are_named() {
         (&["baseline", "ipg", "--scenario", "tiny", "--set", "0", "--device", "cuda"], "--device cuda needs --backend torch"),
         (&["run", "--scenario", "tiny", "--k", "1", "--device", "cuda", "--out", "/nonexistent/imas2-cli"], "--device cuda needs --backend torch"),
         (&["plan", "--scenario", "tiny", "--k", "1", "--teacher", "greedy", "--out", "/nonexistent/imas2-cli"], "[possible values: myopic, lookahead, team]"),
-        (&["evaluate", "--scenario", "tiny", "--sensors", "0", "--policy", "lookahead3"], "myopic, lookahead or optimal"),
+        (&["evaluate", "--scenario", "tiny", "--sensors", "0", "--policy", "lookahead3"], "myopic, lookahead, lookahead:N or optimal"),
+        (&["evaluate", "--scenario", "tiny", "--sensors", "0", "--policy", "lookahead:9"], "'lookahead:9': a lookahead's depth is a whole number from 2 to 4"),
     ];
     for (args, expected) in cases {
         let o = imas2(args);

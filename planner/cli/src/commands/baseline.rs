@@ -26,7 +26,7 @@ pub enum BaselineCommand {
     /// lookahead policy on fresh episodes with paired differences.
     Static(StaticArgs),
     /// The exact Bayes-optimal policy of one sensor alone (dynamic programming over its history tree; tiny
-    /// scenarios), beside the exact values of the simple, myopic and lookahead policies.
+    /// scenarios), beside the exact values of the simple, myopic and lookahead (two and three steps) policies.
     Optimal(OptimalArgs),
 }
 
@@ -202,7 +202,7 @@ fn optimal(a: &OptimalArgs) -> Result<ExitCode> {
     let opt = planner::optimal::optimal(&model, sensor, a.objective, a.max_nodes)?;
     let mut others = Vec::new();
     let mut names: Vec<PolicySpec> = planner::untrained::STATIC_OPTIONS.iter().map(|&p| PolicySpec::Simple(p)).collect();
-    names.extend([PolicySpec::Myopic, PolicySpec::Lookahead]);
+    names.extend([PolicySpec::Myopic, PolicySpec::Lookahead { depth: 2 }, PolicySpec::Lookahead { depth: 3 }]);
     for spec in names {
         let policy = spec.build(&model, sensor, a.objective)?;
         let e = planner::exact::exact(&model, &[Participant { sensor, policy: policy.as_ref() }], a.objective, a.max_nodes)?;

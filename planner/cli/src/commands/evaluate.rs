@@ -37,7 +37,8 @@ pub struct EvaluateArgs {
     #[arg(long, conflicts_with = "plan")]
     pub sensors: Option<String>,
     /// `uniform`, `cycle`, `fixed:NW|NE|SW|SE`, `myopic` (one-step information gain on the sensor's own
-    /// history), `lookahead` (two-step information gain; for worlds of paper size) or `optimal` (the
+    /// history), `lookahead` (two-step information gain; for worlds of paper size), `lookahead:N` (N steps
+    /// ahead, 2 to 4; each step more costs about 15 times at paper size) or `optimal` (the
     /// sensor's Bayes-optimal policy alone; tiny scenarios); one for all sensors, or a comma list, one per
     /// sensor.
     #[arg(long, default_value = "uniform", conflicts_with = "plan")]
