@@ -79,6 +79,9 @@ pub enum Teacher {
     /// [`Lookahead`]: two-step information gain on the sensor's own history (about ten times the
     /// myopic policy's cost per step; for worlds of paper size).
     Lookahead,
+    /// [`Lookahead`] three steps ahead (about fifteen times the two-step cost per step).
+    #[serde(rename = "lookahead:3")]
+    LookaheadThree,
     /// The myopic policy on the team's belief (`crate::rollout::teach_on_team_belief`): in each round
     /// the candidate imitates, from its own history, the views it would take if it also saw the frozen
     /// sensors' records, on the round's training episodes. Alone (round 1) it is [`Teacher::Myopic`].
@@ -87,13 +90,14 @@ pub enum Teacher {
 
 impl Teacher {
     /// Every teacher.
-    pub const ALL: [Teacher; 3] = [Teacher::Myopic, Teacher::Lookahead, Teacher::Team];
+    pub const ALL: [Teacher; 4] = [Teacher::Myopic, Teacher::Lookahead, Teacher::LookaheadThree, Teacher::Team];
 
     /// The name in files and on the command line.
     pub fn name(self) -> &'static str {
         match self {
             Teacher::Myopic => "myopic",
             Teacher::Lookahead => "lookahead",
+            Teacher::LookaheadThree => "lookahead:3",
             Teacher::Team => "team",
         }
     }
@@ -448,10 +452,14 @@ pub fn starting_network(model: &Model, config: &TrainConfig, sensor: usize, init
         return lstm;
     }
     let robot = Pool::generate(model, derive_seed(init_seed, SeedPurpose::Imitation, 0), &[], 0, config.imitate_myopic * config.samples);
-    let (myopic, lookahead) = (Myopic::new(model, sensor), Lookahead::new(model, sensor));
+    let myopic = Myopic::new(model, sensor);
+    let lookahead = match config.teacher {
+        Teacher::LookaheadThree => Lookahead::with_depth(model, sensor, 3),
+        _ => Lookahead::new(model, sensor),
+    };
     let teacher: &dyn SensingPolicy = match config.teacher {
         Teacher::Myopic | Teacher::Team => &myopic,
-        Teacher::Lookahead => &lookahead,
+        Teacher::Lookahead | Teacher::LookaheadThree => &lookahead,
     };
     imitate(model, lstm, &Smoothed::new(teacher, config.imitation_smoothing), sensor, config, &robot, config.imitate_myopic)
 }

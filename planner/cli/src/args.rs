@@ -120,7 +120,8 @@ pub struct TrainArgs {
     #[arg(long, default_value_t = planner::experiment::DEFAULT_IMITATION_SMOOTHING)]
     pub imitation_smoothing: f64,
     /// The policy the warm start imitates: `myopic` (one-step information gain on the sensor's own
-    /// history), `lookahead` (two steps; about ten times the cost per step, for worlds of paper size) or
+    /// history), `lookahead` (two steps; about ten times the cost per step, for worlds of paper size),
+    /// `lookahead:3` (three steps; about fifteen times the two-step cost) or
     /// `team` (the myopic policy on the belief of everything it and the frozen sensors saw, imitated
     /// from the sensor's own history on each round's training episodes).
     #[arg(long, value_parser = choice::<Teacher>(), default_value = "myopic")]

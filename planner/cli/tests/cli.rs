@@ -112,7 +112,7 @@ fn bad_arguments_are_named() {
         (&["plan", "--scenario", "tiny", "--k", "1", "--device", "cuda", "--out", "/nonexistent/imas2-cli"], "--device cuda needs --backend torch"),
         (&["baseline", "ipg", "--scenario", "tiny", "--set", "0", "--device", "cuda"], "--device cuda needs --backend torch"),
         (&["run", "--scenario", "tiny", "--k", "1", "--device", "cuda", "--out", "/nonexistent/imas2-cli"], "--device cuda needs --backend torch"),
-        (&["plan", "--scenario", "tiny", "--k", "1", "--teacher", "greedy", "--out", "/nonexistent/imas2-cli"], "[possible values: myopic, lookahead, team]"),
+        (&["plan", "--scenario", "tiny", "--k", "1", "--teacher", "greedy", "--out", "/nonexistent/imas2-cli"], "[possible values: myopic, lookahead, lookahead:3, team]"),
         (&["evaluate", "--scenario", "tiny", "--sensors", "0", "--policy", "lookahead3"], "myopic, lookahead, lookahead:N or optimal"),
         (&["evaluate", "--scenario", "tiny", "--sensors", "0", "--policy", "lookahead:9"], "'lookahead:9': a lookahead's depth is a whole number from 2 to 4"),
     ];
