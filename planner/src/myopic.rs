@@ -124,18 +124,8 @@ impl SensingPolicy for Myopic<'_> {
     }
     fn action_probabilities(&self, memory: &[f32]) -> [f64; ViewAction::COUNT] {
         let belief: Vec<f64> = memory.iter().map(|&m| m as f64).collect();
-        let nf = self.model.free_cell_count();
-        let totals: Vec<f64> = belief.chunks_exact(nf).map(|block| block.iter().sum()).collect();
-        let mut best = (f64::INFINITY, ViewAction::NW);
-        for a in ViewAction::ALL {
-            let h = self.expected_type_entropy(&belief, &totals, a);
-            // Ties go to the lower index.
-            if h < best.0 {
-                best = (h, a);
-            }
-        }
         let mut p = [0.0; ViewAction::COUNT];
-        p[best.1.index()] = 1.0;
+        p[self.best_view(&belief).index()] = 1.0;
         p
     }
     fn observe(&self, memory: &mut [f32], action: ViewAction, observation: Observation) {
