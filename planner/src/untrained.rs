@@ -129,7 +129,8 @@ pub fn best_static(model: &Model, sensors: &[usize], objective: Objective, sampl
 }
 
 /// The largest model (states) whose comparisons include the [`Lookahead`]
-/// policy: it filters each sensor's belief `4 · (1 + |view|)` times per step.
+/// policy, which costs about seven times the myopic policy per step at paper
+/// size: a plan's comparison stays a small part of the plan.
 pub const LOOKAHEAD_MAX_STATES: usize = 1000;
 
 /// The best static assignment of `sensors` (ids), then it, uniform, cycle,
