@@ -492,12 +492,13 @@ pub fn imitate(model: &Model, lstm: Lstm, teacher: &dyn SensingPolicy, sensor: u
 /// `config.samples` episodes per optimiser step, `iterations` steps).
 fn imitate_records(lstm: Lstm, config: &TrainConfig, iterations: usize, mut record: impl FnMut(usize) -> Record) -> Lstm {
     let mut learner = learner(lstm, config, config.imitation_learning_rate.unwrap_or(config.learning_rate));
+    let mut w = None;
     for it in 0..iterations {
         let record = record(it);
-        // Descending on −mean log-likelihood per episode.
-        let w = Direction::sampled(vec![-1.0 / record.batch as f64; record.actions.len()]);
+        // Descending on −mean log-likelihood per episode; every batch has the same size, so one direction.
+        let w = w.get_or_insert_with(|| Direction::sampled(vec![-1.0 / record.batch as f64; record.actions.len()]));
         learner.replay(&record);
-        learner.descend(&w);
+        learner.descend(w);
     }
     learner.network()
 }
