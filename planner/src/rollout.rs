@@ -458,9 +458,9 @@ pub struct Branch {
     pub action: ViewAction,
 }
 
-/// The most memory one scorer's filter takes to hold branches beside their sources (two buffers of
-/// `states · lanes` numbers): 256 MiB, which holds a 100×100 site's (20,637 states) 100 episodes and
-/// their 300 branches of the counterfactual estimator in one filter.
+/// The most memory one scorer's filter takes to hold branches beside their sources (`states · lanes`
+/// numbers): 256 MiB, which holds a 200×200 site's (81,426 states) 100 episodes and their 300
+/// branches of the counterfactual estimator in one filter.
 const BRANCH_FILTER_BYTES: usize = 256 << 20;
 
 /// Scores pool episodes: filters each with the pooled sensors' records and `extra` ones, and gives its
@@ -530,7 +530,7 @@ impl<'m> Scorer<'m> {
         // A pass's branches share its filter: every state's bookkeeping, and the reads of its rows,
         // serve the branches with their sources. As many as fit in BRANCH_FILTER_BYTES (or as many as
         // the pass's own episodes), else in several filters, each filtering the pass's episodes again.
-        let fit = (BRANCH_FILTER_BYTES / (model.state_count() * 16).max(1)).max(LANES);
+        let fit = (BRANCH_FILTER_BYTES / (model.state_count() * 8).max(1)).max(LANES);
         let mut outcomes = Vec::with_capacity(m);
         let mut branched: Vec<Option<Outcome>> = vec![None; branches.len()];
         let base = before.as_ref().map_or(0, |b| b.len());

@@ -26,7 +26,10 @@
 //! emissions, the type sums and the pruning of rows every lane zeroed are made
 //! state by state in one sweep, the lanes of each state summed in registers:
 //! at site scale the beliefs do not fit a core's cache, so what costs is
-//! reading them. Emissions enter that sweep as, per sensor and view of the
+//! reading them and writing them back. So the new rows are made in place: each waits in a ring of
+//! rows (as many as the farthest a move goes in state order) until the sweep is past every state that
+//! reads its old row, then is written over it, while those lines are still in cache; one buffer is
+//! held instead of two. Emissions enter that sweep as, per sensor and view of the
 //! step, one factor per lane (1 for the lanes not looking there, and
 //! multiplying by 1 is exact), applied to the states of the view's cells
 //! ([`Model::views_covering`]); a detected cell's own factor is an exception.
@@ -52,7 +55,7 @@ use crate::model::{InViewEmission, Model};
 
 /// Most episodes one pass serves where the caller may choose: enough to spread the cost of each
 /// state's bookkeeping over many lanes, few enough that the beliefs stay small
-/// (`states · lanes · 16` bytes). Measured at 100×100, T 80, M 100 (a training iteration, `stepwise`)
+/// (`states · lanes · 8` bytes). Measured at 100×100, T 80, M 100 (a training iteration, `stepwise`)
 /// with the one-pass step: 32 lanes 99–120 ms, 64 (52 and 48) 72–79, 128 (one
 /// pass of 100) 60–78; and 10,000 evaluation episodes 5.9–6.2 s with 64, 5.3–5.6 s with 128.
 pub const LANES: usize = 128;
@@ -67,7 +70,13 @@ pub struct BatchFilter<'m> {
     /// `P(s_t | y_{0:t})` of lane `e` at `s · lanes + e`, up to the factor `inverse[e]`, for the states
     /// in `support`; the rows of other states are stale and never read.
     alpha: Vec<f64>,
-    scratch: Vec<f64>,
+    /// The new rows of a step not yet written over their old rows in `alpha`: row `t` at slot
+    /// `t % ring_rows`, written back once no state left in the sweep reads old row `t`.
+    ring: Vec<f64>,
+    /// One more than the farthest any state's successor lies past it (`t − s` for a move `s → t`).
+    ring_rows: usize,
+    /// The states whose new rows wait in `ring`, ascending.
+    pending: Vec<u32>,
     /// Every state with mass in some lane has its bit set (a set bit may still have none).
     support: StateSet,
     next_support: StateSet,
@@ -99,6 +108,9 @@ pub struct BatchFilter<'m> {
     /// The lanes a detection collapsed this step, and per lane its free cell (`usize::MAX`: none).
     collapsed: Vec<usize>,
     collapsed_at: Vec<usize>,
+    /// Whether the step's emissions may zero a row (a factor of 0, or a collapse). Without, a row
+    /// gathered from rows with mass has mass, so the pass need not look for rows to prune.
+    zeroing: bool,
     /// One target state's predecessors in the support: offset of their row and probability.
     rows: Vec<(usize, f64)>,
 }
@@ -107,6 +119,8 @@ impl<'m> BatchFilter<'m> {
     /// Filters for `lanes` episodes of `model`.
     pub fn new(model: &'m Model, lanes: usize) -> Self {
         let n = model.state_count();
+        let reach = (0..n).map(|s| model.transitions(s).0.iter().map(|&t| (t as usize).saturating_sub(s)).max().unwrap_or(0)).max().unwrap_or(0);
+        let ring_rows = reach + 1;
         let mut initial_support = StateSet::new(n);
         for (s, &p) in model.initial().iter().enumerate() {
             if p != 0.0 {
@@ -118,7 +132,9 @@ impl<'m> BatchFilter<'m> {
             lanes,
             active: lanes,
             alpha: vec![0.0; n * lanes],
-            scratch: vec![0.0; n * lanes],
+            ring: vec![0.0; ring_rows * lanes],
+            ring_rows,
+            pending: Vec::new(),
             support: StateSet::new(n),
             next_support: StateSet::new(n),
             initial_support,
@@ -138,6 +154,7 @@ impl<'m> BatchFilter<'m> {
             saved: Vec::new(),
             collapsed: Vec::new(),
             collapsed_at: vec![usize::MAX; lanes],
+            zeroing: true,
             rows: Vec::new(),
         }
     }
@@ -327,6 +344,7 @@ impl<'m> BatchFilter<'m> {
         self.collapsed.clear();
         self.collapsed_at.fill(usize::MAX);
         self.last_rank.fill(u32::MAX);
+        self.zeroing = false;
         for &(lane, o) in observations {
             if o.sensor >= model.sensors().len() {
                 return Err((lane, FilterError::UnknownSensor { step, sensor: o.sensor }));
@@ -346,6 +364,7 @@ impl<'m> BatchFilter<'m> {
             match emission {
                 InViewEmission::Scale { miss, hit, shared, .. } => {
                     self.factors[view as usize * lanes + lane] = miss;
+                    self.zeroing |= miss == 0.0 || hit.is_some_and(|(_, h)| h == 0.0);
                     if let Some((cell, h)) = hit {
                         self.exceptions.push(Exception { cell: cell as u32, view, lane: lane as u32, factor: h });
                     }
@@ -354,6 +373,7 @@ impl<'m> BatchFilter<'m> {
                     }
                 }
                 InViewEmission::Collapse { cell, detection } => {
+                    self.zeroing = true;
                     match self.collapsed_at[lane] {
                         usize::MAX => {
                             self.collapsed_at[lane] = cell;
@@ -387,8 +407,11 @@ impl<'m> BatchFilter<'m> {
                 next.insert(t as usize);
             }
         }
-        let (alpha, scratch, support, rows, inverse) = (&self.alpha, &mut self.scratch, &self.support, &mut self.rows, &self.inverse[..width]);
-        let (collapsed, collapsed_at, sums) = (&self.collapsed, &self.collapsed_at, &mut self.type_lanes);
+        let (alpha, ring, support, rows, inverse) = (&mut self.alpha, &mut self.ring, &self.support, &mut self.rows, &self.inverse[..width]);
+        let (ring_rows, pending) = (self.ring_rows, &mut self.pending);
+        pending.clear();
+        let mut written = 0;
+        let (collapsed, collapsed_at, sums, zeroing) = (&self.collapsed, &self.collapsed_at, &mut self.type_lanes, self.zeroing);
         let (rank, factors, exceptions, saved, order) = (&self.rank, &self.factors, &self.exceptions, &mut self.saved, &mut self.order);
         let nf = model.free_cell_count();
         sums.fill(0.0);
@@ -398,6 +421,15 @@ impl<'m> BatchFilter<'m> {
                 let b = bits.trailing_zeros();
                 bits &= bits - 1;
                 let t = i * 64 + b as usize;
+                // The new rows are made in a ring and written over the old ones once the sweep is past
+                // every state that reads them: the rows written are then still in cache, where a second
+                // buffer's would be fetched only to be overwritten.
+                while written < pending.len() && pending[written] as usize + ring_rows <= t {
+                    write_back(alpha, ring, pending[written] as usize, ring_rows, lanes, width);
+                    written += 1;
+                }
+                pending.push(t as u32);
+                let alpha = &*alpha;
                 // A predecessor outside the support has no mass and is skipped (the single filter adds
                 // nothing for it either); the first term is stored, not added to zero, which rounds the same.
                 rows.clear();
@@ -408,9 +440,10 @@ impl<'m> BatchFilter<'m> {
                     }
                 }
                 debug_assert!(!rows.is_empty(), "every state of the next support has a predecessor in the support");
-                let out = &mut scratch[t * lanes..t * lanes + width];
+                let slot = t % ring_rows;
+                let out = &mut ring[slot * lanes..slot * lanes + width];
                 if !fused {
-                    gather_rows::<false>(alpha, rows, inverse, out, &mut []);
+                    gather_rows::<false, false>(alpha, rows, inverse, out, &mut []);
                     continue;
                 }
                 // The views of the step's sensors that hold this cell, in the order each lane's
@@ -425,14 +458,19 @@ impl<'m> BatchFilter<'m> {
                     }
                 }
                 let type_sums = &mut sums[z * lanes..z * lanes + width];
-                // Most states: no emission, so the row is summed as it is made.
+                // Most states: no emission, so the row is summed as it is made. Its predecessors in the
+                // support have mass (rows without are pruned where they are made), so it has mass too
+                // unless an emission zeroes it; pruning is only looked for then (a row whose mass
+                // underflows keeps its bit, which a set bit may).
                 if order.is_empty() && collapsed.is_empty() {
-                    if !gather_rows::<true>(alpha, rows, inverse, out, type_sums) {
+                    if !zeroing {
+                        gather_rows::<true, false>(alpha, rows, inverse, out, type_sums);
+                    } else if !gather_rows::<true, true>(alpha, rows, inverse, out, type_sums) {
                         *word &= !(1u64 << b);
                     }
                     continue;
                 }
-                gather_rows::<false>(alpha, rows, inverse, out, &mut []);
+                gather_rows::<false, false>(alpha, rows, inverse, out, &mut []);
                 order.sort_unstable();
                 for &view in order.iter() {
                     let factor = &factors[view as usize * lanes..view as usize * lanes + width];
@@ -458,6 +496,12 @@ impl<'m> BatchFilter<'m> {
                         out[lane] = 0.0;
                     }
                 }
+                if !zeroing {
+                    for (u, &a) in type_sums.iter_mut().zip(out.iter()) {
+                        *u += a;
+                    }
+                    continue;
+                }
                 let mut any = false;
                 for (u, &a) in type_sums.iter_mut().zip(out.iter()) {
                     *u += a;
@@ -468,8 +512,10 @@ impl<'m> BatchFilter<'m> {
                 }
             }
         }
+        for &t in &pending[written..] {
+            write_back(alpha, ring, t as usize, ring_rows, lanes, width);
+        }
         self.next_support = std::mem::replace(&mut self.support, next);
-        std::mem::swap(&mut self.alpha, &mut self.scratch);
     }
 
     /// `P(Z | y_{0:t})` of every lane, lane-major (`lanes × types`). Before the first step, the prior.
@@ -524,6 +570,13 @@ impl<'m> BatchFilter<'m> {
     }
 }
 
+/// Writes state `t`'s new row from its ring slot over its old row.
+#[inline(always)]
+fn write_back(alpha: &mut [f64], ring: &[f64], t: usize, ring_rows: usize, lanes: usize, width: usize) {
+    let slot = t % ring_rows;
+    alpha[t * lanes..t * lanes + width].copy_from_slice(&ring[slot * lanes..slot * lanes + width]);
+}
+
 /// A detected cell's own factor: in view `view` (a rank · 4 + view index of
 /// [`BatchFilter::describe_emissions`]), lane `lane`'s states on free cell `cell` are multiplied by
 /// `factor` instead of the view's factor for the lane.
@@ -538,29 +591,29 @@ struct Exception {
 /// `out[e] = Σ_k (alpha[rows[k].0 + e] · inverse[e]) · rows[k].1`: each row normalised as the single
 /// filter normalises its belief, times its transition probability, the terms added in order to the first
 /// product, lane by lane; `rows` is not empty. Blocks of lanes are summed in registers, every row read
-/// once per block. With `SUM`, also adds `out` to `sums` and tells whether any lane is not zero (else
-/// `false`).
+/// once per block. With `SUM`, also adds `out` to `sums`; with `CHECK` too, tells whether any lane is
+/// not zero (else `false`; without `CHECK`, `false` always).
 #[inline(always)]
-fn gather_rows<const SUM: bool>(alpha: &[f64], rows: &[(usize, f64)], inverse: &[f64], out: &mut [f64], sums: &mut [f64]) -> bool {
+fn gather_rows<const SUM: bool, const CHECK: bool>(alpha: &[f64], rows: &[(usize, f64)], inverse: &[f64], out: &mut [f64], sums: &mut [f64]) -> bool {
     let lanes = out.len();
     let (mut lane, mut any) = (0, false);
     while lane + 16 <= lanes {
-        any |= gather_block::<16, SUM>(alpha, rows, inverse, lane, out, sums);
+        any |= gather_block::<16, SUM, CHECK>(alpha, rows, inverse, lane, out, sums);
         lane += 16;
     }
     while lane + 4 <= lanes {
-        any |= gather_block::<4, SUM>(alpha, rows, inverse, lane, out, sums);
+        any |= gather_block::<4, SUM, CHECK>(alpha, rows, inverse, lane, out, sums);
         lane += 4;
     }
     while lane < lanes {
-        any |= gather_block::<1, SUM>(alpha, rows, inverse, lane, out, sums);
+        any |= gather_block::<1, SUM, CHECK>(alpha, rows, inverse, lane, out, sums);
         lane += 1;
     }
     any
 }
 
 #[inline(always)]
-fn gather_block<const B: usize, const SUM: bool>(alpha: &[f64], rows: &[(usize, f64)], inverse: &[f64], lane: usize, out: &mut [f64], sums: &mut [f64]) -> bool {
+fn gather_block<const B: usize, const SUM: bool, const CHECK: bool>(alpha: &[f64], rows: &[(usize, f64)], inverse: &[f64], lane: usize, out: &mut [f64], sums: &mut [f64]) -> bool {
     let inverse: &[f64; B] = inverse[lane..lane + B].try_into().expect("B lanes");
     let (&(first, p), rest) = rows.split_first().expect("a row to gather");
     let row: &[f64; B] = alpha[first + lane..first + lane + B].try_into().expect("B lanes");
@@ -580,7 +633,9 @@ fn gather_block<const B: usize, const SUM: bool>(alpha: &[f64], rows: &[(usize, 
         let sums: &mut [f64; B] = (&mut sums[lane..lane + B]).try_into().expect("B lanes");
         for k in 0..B {
             sums[k] += sum[k];
-            any |= sum[k] != 0.0;
+            if CHECK {
+                any |= sum[k] != 0.0;
+            }
         }
     }
     any
