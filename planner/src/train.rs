@@ -452,16 +452,13 @@ pub fn starting_network(model: &Model, config: &TrainConfig, sensor: usize, init
         return lstm;
     }
     let robot = Pool::generate(model, derive_seed(init_seed, SeedPurpose::Imitation, 0), &[], 0, config.imitate_myopic * config.samples);
-    let myopic = Myopic::new(model, sensor);
-    let lookahead = match config.teacher {
-        Teacher::LookaheadThree => Lookahead::with_depth(model, sensor, 3),
-        _ => Lookahead::new(model, sensor),
+    // Only the teacher imitated is built.
+    let teacher: Box<dyn SensingPolicy> = match config.teacher {
+        Teacher::Myopic | Teacher::Team => Box::new(Myopic::new(model, sensor)),
+        Teacher::Lookahead => Box::new(Lookahead::new(model, sensor)),
+        Teacher::LookaheadThree => Box::new(Lookahead::with_depth(model, sensor, 3)),
     };
-    let teacher: &dyn SensingPolicy = match config.teacher {
-        Teacher::Myopic | Teacher::Team => &myopic,
-        Teacher::Lookahead | Teacher::LookaheadThree => &lookahead,
-    };
-    imitate(model, lstm, &Smoothed::new(teacher, config.imitation_smoothing), sensor, config, &robot, config.imitate_myopic)
+    imitate(model, lstm, &Smoothed::new(teacher.as_ref(), config.imitation_smoothing), sensor, config, &robot, config.imitate_myopic)
 }
 
 /// [`starting_network`] for a candidate beside the frozen sensors of `pool`: with [`Teacher::Team`] and
