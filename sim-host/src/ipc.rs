@@ -73,9 +73,12 @@ fn remove_files(dir: &Path, depth: usize, matches: &dyn Fn(&str) -> bool) -> usi
         let path = e.path();
         let Ok(kind) = e.file_type() else { continue };
         if kind.is_dir() {
-            removed += remove_files(&path, depth + 1, matches);
+            let removed_here = remove_files(&path, depth + 1, matches);
+            removed += removed_here;
             // `nodes/<id>/` emptied by this: gone too (never the top-level folders iceoryx2 expects).
-            if depth >= 1 && std::fs::read_dir(&path).is_ok_and(|mut d| d.next().is_none()) {
+            // Only a folder this call emptied: an empty one may be another run's node, created a
+            // moment ago and about to receive its files.
+            if depth >= 1 && removed_here > 0 && std::fs::read_dir(&path).is_ok_and(|mut d| d.next().is_none()) {
                 let _ = std::fs::remove_dir(&path);
             }
         } else if matches(&e.file_name().to_string_lossy()) && std::fs::remove_file(&path).is_ok() {

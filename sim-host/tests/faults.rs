@@ -244,7 +244,11 @@ fn stale_shared_memory_of_dead_runs_is_removed() {
     std::fs::create_dir_all(&nested).unwrap();
     let dead_nested = nested.join("imas2_999999999_12_871510341450262565507571913015.port_tag");
     std::fs::write(&dead_nested, b"x").unwrap();
+    // Another run's node folder, created but not yet filled.
+    let fresh = dir.join("nodes/553793337627390204973368");
+    std::fs::create_dir_all(&fresh).unwrap();
     assert_eq!(sim_host::ipc::clean_stale(&dir), 2);
+    assert!(fresh.exists(), "an empty folder this call did not empty stays");
     assert!(!dead.exists() && alive.exists() && other.exists());
     assert!(!dead_nested.exists() && !nested.exists(), "the emptied node directory is gone");
     assert!(dir.join("nodes").exists(), "top-level folders stay");
