@@ -111,9 +111,10 @@ pub struct TrainArgs {
     /// (each on --samples episodes of its own); 0 starts from the random initial network, as the paper does.
     #[arg(long, default_value_t = planner::experiment::DEFAULT_IMITATION)]
     pub imitate_myopic: usize,
-    /// Adam learning rate of the warm start's imitation (default: --learning-rate).
-    #[arg(long)]
-    pub imitation_learning_rate: Option<f32>,
+    /// Adam learning rate of the warm start's imitation, its own setting: lowering --learning-rate for
+    /// the policy gradient leaves the warm start as it was.
+    #[arg(long, default_value_t = 1e-3)]
+    pub imitation_learning_rate: f32,
     /// Share of the imitated myopic policy's probability spread evenly over the views, so that the
     /// warm start stays stochastic and the policy gradient can still move it (0: imitate the myopic
     /// policy itself; the default is the measured best, docs/results/policy-quality.md).
@@ -166,7 +167,9 @@ impl TrainArgs {
             imitate_myopic: self.imitate_myopic,
             keep_warm_start: self.keep_warm_start,
             branch_steps: self.branch_steps,
-            imitation_learning_rate: self.imitation_learning_rate,
+            // Stored only where it differs from the policy gradient's rate (the configuration's `None`), so
+            // that plans made before this option had its own default resume unchanged.
+            imitation_learning_rate: (self.imitation_learning_rate != self.learning_rate).then_some(self.imitation_learning_rate),
             imitation_smoothing: self.imitation_smoothing,
             teacher: self.teacher,
         })

@@ -155,3 +155,22 @@ fn the_team_teacher_changes_only_the_rounds_beside_frozen_sensors() {
     assert_eq!(myopic["rounds"][0]["candidates"], team["rounds"][0]["candidates"], "alone, the team teacher is the myopic one");
     assert_ne!(myopic["rounds"][1]["candidates"], team["rounds"][1]["candidates"], "beside a frozen sensor it teaches another policy");
 }
+
+/// The imitation's rate is its own setting: lowering the policy gradient's rate leaves it at 0.001, and
+/// plan.json records it only where the two differ.
+#[test]
+fn the_imitation_rate_does_not_follow_the_policy_gradient_rate() {
+    let exe = env!("CARGO_BIN_EXE_imas2");
+    let train = |name: &str, extra: &[&str]| {
+        let d = dir(name);
+        let base = ["plan", "--scenario", "tiny", "--k", "1", "--iterations", "2", "--samples", "10", "--imitate-myopic", "3", "--eval-samples", "20", "--quiet", "--out"];
+        assert!(Command::new(exe).args(base).arg(&d).args(extra).status().unwrap().success(), "{name}");
+        let v = deterministic_part(&d);
+        let _ = std::fs::remove_dir_all(d);
+        v["config"]["train"].clone()
+    };
+    assert!(train("ilr-default", &[]).get("imitation_learning_rate").is_none());
+    let low = train("ilr-low", &["--learning-rate", "1e-4"]);
+    assert_eq!(low["imitation_learning_rate"].as_f64().unwrap() as f32, 1e-3, "{low}");
+    assert!(train("ilr-same", &["--learning-rate", "1e-4", "--imitation-learning-rate", "1e-4"]).get("imitation_learning_rate").is_none());
+}
