@@ -71,40 +71,8 @@ impl Lstm {
                 }
             }
             // dW_hh += dpreᵀ · h_prev ; dh = dpre · W_hh
-            unsafe {
-                matrixmultiply::sgemm(
-                    g4,
-                    b,
-                    hd,
-                    1.0,
-                    work.dpre.as_ptr(),
-                    1,
-                    g4 as isize,
-                    h_prev.as_ptr(),
-                    hd as isize,
-                    1,
-                    1.0,
-                    grad[o.w_hh..o.b_ih].as_mut_ptr(),
-                    hd as isize,
-                    1,
-                );
-                matrixmultiply::sgemm(
-                    b,
-                    g4,
-                    hd,
-                    1.0,
-                    work.dpre.as_ptr(),
-                    g4 as isize,
-                    1,
-                    self.w_hh().as_ptr(),
-                    hd as isize,
-                    1,
-                    0.0,
-                    work.dh.as_mut_ptr(),
-                    hd as isize,
-                    1,
-                );
-            }
+            super::gemm::multiply(g4, b, hd, &work.dpre, 1, g4, h_prev, &mut grad[o.w_hh..o.b_ih], true);
+            super::gemm::multiply(b, g4, hd, &work.dpre, g4, 1, self.w_hh(), &mut work.dh, false);
         }
         // Per distinct token: the biases, W_ih and the embedding row.
         let e = self.shape.embedding;

@@ -33,24 +33,7 @@ impl Lstm {
         let hd = self.shape.hidden;
         let g4 = 4 * hd;
         // gates = h_prev · W_hhᵀ
-        unsafe {
-            matrixmultiply::sgemm(
-                b,
-                hd,
-                g4,
-                1.0,
-                h_prev.as_ptr(),
-                hd as isize,
-                1,
-                self.w_hh().as_ptr(),
-                1,
-                hd as isize,
-                0.0,
-                gates.as_mut_ptr(),
-                g4 as isize,
-                1,
-            );
-        }
+        super::gemm::multiply(b, hd, g4, h_prev, hd, 1, self.w_hh_transposed(), gates, false);
         let cells = Cells { table, rows, c_prev, c, h, gates, tanh_c, probs };
         // The pointwise work dominates once the GEMM is done; compile it a
         // second time for AVX2 and pick at run time. Without FMA contraction

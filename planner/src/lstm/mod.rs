@@ -20,7 +20,7 @@
 //! [`InputTable`], and the backward pass accumulates gradients per distinct
 //! token. A batch of 100 episodes × 15 steps holds far fewer distinct tokens
 //! than 1,500, so this removes most of the input-side work. The recurrent
-//! product `h · W_hhᵀ` is one `sgemm` per step for the whole batch; one
+//! product `h · W_hhᵀ` is one matrix product per step for the whole batch (`gemm`); one
 //! episode and a batch of many give bit-identical results, which the tests
 //! check, so single-episode evaluation and batched training agree exactly.
 //!
@@ -33,6 +33,7 @@
 mod backward;
 mod forward;
 mod frozen;
+mod gemm;
 
 use rand::Rng;
 use serde::{Deserialize, Serialize};
@@ -160,11 +161,32 @@ impl LstmShape {
 }
 
 /// An LSTM sensing policy: a shape and a flat parameter vector.
+///
+/// Invariant: `w_hh_transposed`, once made, is `W_hh`ᵀ of `params` as they are now (every change of
+/// `params` goes through [`parameters_mut`](Self::parameters_mut), which forgets it).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Lstm {
     shape: LstmShape,
     offsets: Offsets,
     params: Vec<f32>,
+    w_hh_transposed: Derived,
+}
+
+/// A value derived from the parameters, made on first use; no part of the network's identity, so every
+/// two compare equal.
+#[derive(Clone, Default)]
+struct Derived(std::sync::OnceLock<Vec<f32>>);
+
+impl PartialEq for Derived {
+    fn eq(&self, _: &Self) -> bool {
+        true
+    }
+}
+
+impl std::fmt::Debug for Derived {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(if self.0.get().is_some() { "made" } else { "not made" })
+    }
 }
 
 impl PartialEq for Offsets {
@@ -189,7 +211,7 @@ impl Lstm {
                 rng.random_range(-k..k)
             };
         }
-        Lstm { shape, offsets, params }
+        Lstm { shape, offsets, params, w_hh_transposed: Derived::default() }
     }
 
     /// An LSTM with the given parameters.
@@ -201,7 +223,7 @@ impl Lstm {
         if params.len() != offsets.total {
             return Err(format!("{} parameters given, shape needs {}", params.len(), offsets.total));
         }
-        Ok(Lstm { shape, offsets, params })
+        Ok(Lstm { shape, offsets, params, w_hh_transposed: Derived::default() })
     }
 
     /// Its shape.
@@ -216,7 +238,23 @@ impl Lstm {
 
     /// Mutable parameters, for the optimiser.
     pub fn parameters_mut(&mut self) -> &mut [f32] {
+        self.w_hh_transposed = Derived::default();
         &mut self.params
+    }
+
+    /// `W_hh`ᵀ, `hidden × 4·hidden` row-major: the right-hand operand of the forward product.
+    fn w_hh_transposed(&self) -> &[f32] {
+        self.w_hh_transposed.0.get_or_init(|| {
+            let (hd, w) = (self.shape.hidden, self.w_hh());
+            let g4 = 4 * hd;
+            let mut t = vec![0.0; g4 * hd];
+            for (r, row) in w.chunks_exact(hd).enumerate() {
+                for (j, &x) in row.iter().enumerate() {
+                    t[j * g4 + r] = x;
+                }
+            }
+            t
+        })
     }
 }
 
