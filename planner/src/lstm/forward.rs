@@ -35,9 +35,15 @@ impl Lstm {
         // gates = h_prev · W_hhᵀ
         super::gemm::multiply(b, hd, g4, h_prev, hd, 1, self.w_hh_transposed(), gates, false);
         let cells = Cells { table, rows, c_prev, c, h, gates, tanh_c, probs };
-        // The pointwise work dominates once the GEMM is done; compile it a
-        // second time for AVX2 and pick at run time. Without FMA contraction
-        // both versions round identically.
+        // The pointwise work dominates once the GEMM is done; compile it again
+        // for AVX-512 and for AVX2 and pick at run time. Without FMA
+        // contraction every version rounds identically.
+        #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU supports AVX-512F, checked just above.
+            unsafe { self.cells_avx512(cells) };
+            return;
+        }
         #[cfg(target_arch = "x86_64")]
         if std::is_x86_feature_detected!("avx2") {
             // SAFETY: the CPU supports AVX2, checked just above.
@@ -50,6 +56,12 @@ impl Lstm {
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
     unsafe fn cells_avx2(&self, cells: Cells<'_>) {
+        self.cells(cells)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn cells_avx512(&self, cells: Cells<'_>) {
         self.cells(cells)
     }
 
@@ -289,13 +301,10 @@ mod tests {
     use crate::lstm::{LstmShape, TokenMap};
     use rand::{Rng, SeedableRng};
 
-    /// The AVX2 build of the pointwise kernel rounds exactly like the portable one.
+    /// The AVX2 and AVX-512 builds of the pointwise kernel round exactly like the portable one.
     #[test]
     #[cfg(target_arch = "x86_64")]
-    fn avx2_and_portable_kernels_agree_bit_for_bit() {
-        if !std::is_x86_feature_detected!("avx2") {
-            return;
-        }
+    fn simd_and_portable_kernels_agree_bit_for_bit() {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
         let shape = LstmShape { tokens: TokenMap::with_radius(1), embedding: 16, hidden: 24 };
         let lstm = Lstm::init(shape, &mut rng);
@@ -304,16 +313,25 @@ mod tests {
         let rows: Vec<u32> = (0..b).map(|k| (k * 5 % shape.vocabulary()) as u32).collect();
         let c_prev: Vec<f32> = (0..b * 24).map(|_| rng.random_range(-3.0..3.0)).collect();
         let gates0: Vec<f32> = (0..b * 96).map(|_| rng.random_range(-6.0..6.0)).collect();
-        let run = |avx: bool| {
+        let run = |kernel: &str| {
             let (mut c, mut h, mut gates, mut tanh_c, mut probs) = (vec![0.0; b * 24], vec![0.0; b * 24], gates0.clone(), vec![0.0; b * 24], vec![0.0; b * 4]);
             let cells = Cells { table: &table, rows: &rows, c_prev: &c_prev, c: &mut c, h: &mut h, gates: &mut gates, tanh_c: &mut tanh_c, probs: &mut probs };
-            if avx {
-                unsafe { lstm.cells_avx2(cells) }
-            } else {
-                lstm.cells(cells)
+            match kernel {
+                // SAFETY: each is called only where its features were detected.
+                "avx2" => unsafe { lstm.cells_avx2(cells) },
+                "avx512" => unsafe { lstm.cells_avx512(cells) },
+                _ => lstm.cells(cells),
             }
             (c, h, gates, tanh_c, probs)
         };
-        assert_eq!(run(true), run(false));
+        let portable = run("portable");
+        let mut checked = 0;
+        for (kernel, present) in [("avx2", std::is_x86_feature_detected!("avx2")), ("avx512", std::is_x86_feature_detected!("avx512f"))] {
+            if present {
+                assert!(run(kernel) == portable, "{kernel}");
+                checked += 1;
+            }
+        }
+        eprintln!("{checked} SIMD builds checked against the portable one");
     }
 }
