@@ -112,7 +112,7 @@ fn expected_entropy(totals: &[f64], n: usize, d: f64, q: f64, cell_mass: impl Fn
 
 impl SensingPolicy for Myopic<'_> {
     fn describe(&self) -> String {
-        "myopic".into()
+        crate::policies::PolicySpec::Myopic.to_string()
     }
     fn memory_len(&self) -> usize {
         self.model.state_count()
@@ -355,10 +355,7 @@ impl<'m> Lookahead<'m> {
 
 impl SensingPolicy for Lookahead<'_> {
     fn describe(&self) -> String {
-        match self.depth {
-            2 => "lookahead".into(),
-            d => format!("lookahead:{d}"),
-        }
+        crate::policies::PolicySpec::Lookahead { depth: self.depth }.to_string()
     }
     fn memory_len(&self) -> usize {
         self.myopic.memory_len() + 1
