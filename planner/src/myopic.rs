@@ -22,6 +22,11 @@ pub struct Myopic<'m> {
     sensor: usize,
 }
 
+impl Myopic<'_> {
+    /// The policy's name, in reports and on the command line.
+    pub const NAME: &'static str = "myopic";
+}
+
 impl<'m> Myopic<'m> {
     /// The policy of model sensor `sensor`.
     pub fn new(model: &'m Model, sensor: usize) -> Self {
@@ -112,7 +117,7 @@ fn expected_entropy(totals: &[f64], n: usize, d: f64, q: f64, cell_mass: impl Fn
 
 impl SensingPolicy for Myopic<'_> {
     fn describe(&self) -> String {
-        crate::policies::PolicySpec::Myopic.to_string()
+        Self::NAME.into()
     }
     fn memory_len(&self) -> usize {
         self.model.state_count()
@@ -205,6 +210,17 @@ struct Inflows {
     /// states at that cell, and how much.
     from_cell: Vec<(usize, f64)>,
     from_starts: Vec<usize>,
+}
+
+impl Lookahead<'_> {
+    /// The policy's name at `depth` observations ahead, in reports and on the command line:
+    /// `lookahead` (two) or `lookahead:N`.
+    pub fn name(depth: usize) -> String {
+        match depth {
+            2 => "lookahead".into(),
+            d => format!("lookahead:{d}"),
+        }
+    }
 }
 
 impl<'m> Lookahead<'m> {
@@ -355,7 +371,7 @@ impl<'m> Lookahead<'m> {
 
 impl SensingPolicy for Lookahead<'_> {
     fn describe(&self) -> String {
-        crate::policies::PolicySpec::Lookahead { depth: self.depth }.to_string()
+        Self::name(self.depth)
     }
     fn memory_len(&self) -> usize {
         self.myopic.memory_len() + 1

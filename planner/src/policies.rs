@@ -55,9 +55,8 @@ impl fmt::Display for PolicySpec {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             PolicySpec::Simple(p) => p.fmt(f),
-            PolicySpec::Myopic => f.write_str("myopic"),
-            PolicySpec::Lookahead { depth: 2 } => f.write_str("lookahead"),
-            PolicySpec::Lookahead { depth } => write!(f, "lookahead:{depth}"),
+            PolicySpec::Myopic => f.write_str(Myopic::NAME),
+            PolicySpec::Lookahead { depth } => f.write_str(&Lookahead::name(*depth)),
             PolicySpec::Optimal => f.write_str("optimal"),
         }
     }
