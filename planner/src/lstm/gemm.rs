@@ -26,7 +26,7 @@ pub(super) fn multiply(m: usize, k: usize, n: usize, a: &[f32], rsa: usize, csa:
     if m == 0 || n == 0 {
         return;
     }
-    assert!(a.len() > (m - 1) * rsa + k.saturating_sub(1) * csa && b.len() >= k * n && c.len() >= m * n, "operands too short");
+    assert!((k == 0 || a.len() > (m - 1) * rsa + (k - 1) * csa) && b.len() >= k * n && c.len() >= m * n, "operands too short");
     #[cfg(target_arch = "x86_64")]
     if n % 16 == 0 && k > 0 && std::is_x86_feature_detected!("avx512f") {
         // SAFETY: AVX-512F is present (checked just above) and the slices hold the matrices (asserted).
@@ -127,7 +127,7 @@ mod tests {
     #[test]
     fn equals_matrixmultiply_bit_for_bit() {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
-        for &(m, k, n) in &[(100, 64, 256), (100, 256, 64), (256, 100, 64), (1, 8, 32), (7, 300, 80), (5, 600, 16), (13, 3, 48), (3, 1, 16), (9, 17, 24)] {
+        for &(m, k, n) in &[(100, 64, 256), (100, 256, 64), (256, 100, 64), (1, 8, 32), (7, 300, 80), (5, 600, 16), (13, 3, 48), (3, 1, 16), (9, 17, 24), (4, 0, 16)] {
             for transposed in [false, true] {
                 let (rsa, csa) = if transposed { (1, m) } else { (k, 1) };
                 let a: Vec<f32> = (0..m * k).map(|_| rng.random_range(-2.0..2.0)).collect();
@@ -146,7 +146,7 @@ mod tests {
                     for (e, &x) in ours.iter().enumerate() {
                         let (r, col) = (e / n, e % n);
                         let exact: f64 = (0..k).map(|j| a[r * rsa + j * csa] as f64 * b[j * n + col] as f64).sum::<f64>() + if accumulate { start[e] as f64 } else { 0.0 };
-                        assert!((x as f64 - exact).abs() < 1e-4 * (1.0 + exact.abs()) * k as f64, "{m}×{k}×{n}: {x} against {exact}");
+                        assert!((x as f64 - exact).abs() < 1e-4 * (1.0 + exact.abs()) * k.max(1) as f64, "{m}×{k}×{n}: {x} against {exact}");
                     }
                 }
             }
