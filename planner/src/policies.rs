@@ -66,8 +66,8 @@ impl FromStr for PolicySpec {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, String> {
         match s {
-            "myopic" => Ok(PolicySpec::Myopic),
-            "lookahead" => Ok(PolicySpec::Lookahead { depth: 2 }),
+            s if s == Myopic::NAME => Ok(PolicySpec::Myopic),
+            s if s == Lookahead::name(2) => Ok(PolicySpec::Lookahead { depth: 2 }),
             "optimal" => Ok(PolicySpec::Optimal),
             _ => match s.strip_prefix("lookahead:") {
                 Some(n) => match n.parse() {
@@ -77,5 +77,24 @@ impl FromStr for PolicySpec {
                 None => s.parse().map(PolicySpec::Simple).map_err(|_| format!("unknown policy '{s}': expected uniform, cycle, fixed:NW|NE|SW|SE, myopic, lookahead, lookahead:N or optimal")),
             },
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::policy::SimplePolicy;
+    use shared::ViewAction;
+
+    /// Every policy's name reads back as that policy.
+    #[test]
+    fn names_read_back() {
+        let mut specs = vec![PolicySpec::Myopic, PolicySpec::Optimal, PolicySpec::Simple(SimplePolicy::Uniform), PolicySpec::Simple(SimplePolicy::Cycle)];
+        specs.extend(ViewAction::ALL.map(|a| PolicySpec::Simple(SimplePolicy::Fixed(a))));
+        specs.extend((2..=MAX_LOOKAHEAD_DEPTH).map(|depth| PolicySpec::Lookahead { depth }));
+        for spec in specs {
+            assert_eq!(spec.to_string().parse::<PolicySpec>(), Ok(spec), "{spec}");
+        }
+        assert!("lookahead:1".parse::<PolicySpec>().is_err() && "lookahead:2".parse::<PolicySpec>() == Ok(PolicySpec::Lookahead { depth: 2 }));
     }
 }
