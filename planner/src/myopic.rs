@@ -7,11 +7,11 @@
 //! ignores what later steps could gain. It is the strongest simple adaptive
 //! baseline the trained policies must beat.
 
-use shared::entropy::entropy_bits;
 use shared::filter::SensorObservation;
 use shared::model::Model;
 use shared::{Observation, ViewAction};
 
+use crate::fastmath::x_log2_x_in_place;
 use crate::policy::SensingPolicy;
 
 /// The myopic policy of model sensor `sensor`. Per-episode memory: the
@@ -39,8 +39,7 @@ impl<'m> Myopic<'m> {
         let nf = self.model.free_cell_count();
         let totals: Vec<f64> = belief.chunks_exact(nf).map(|block| block.iter().sum()).collect();
         let mut best = (f64::INFINITY, ViewAction::NW);
-        for a in ViewAction::ALL {
-            let h = self.expected_type_entropy(belief, &totals, a);
+        for (h, a) in self.expected_per_view(belief, &totals).into_iter().zip(ViewAction::ALL) {
             if h < best.0 {
                 best = (h, a);
             }
@@ -66,53 +65,65 @@ impl<'m> Myopic<'m> {
         predict(model, &posterior, total, belief);
     }
 
-    /// `E_o[H(Z | b·o)]` for view `action`, from the predicted belief `b` and its mass per type.
-    pub(crate) fn expected_type_entropy(&self, belief: &[f64], totals: &[f64], action: ViewAction) -> f64 {
+    /// `E_o[H(Z | b·o)]` for each view, from the predicted belief `b` and its mass per type.
+    pub(crate) fn expected_per_view(&self, belief: &[f64], totals: &[f64]) -> [f64; ViewAction::COUNT] {
         let nf = self.model.free_cell_count();
         let sensor = &self.model.sensors()[self.sensor];
-        let free: Vec<usize> = sensor.view_cells(action).iter().map(|&c| self.model.free_index(c).expect("view cells are free")).collect();
-        let mut scratch = vec![0.0; 2 * totals.len()];
-        expected_entropy(totals, free.len(), sensor.detection, sensor.false_alarm, |z, i| belief[z * nf + free[i]], &mut scratch)
+        let (mut terms, mut missed) = (Vec::new(), vec![0.0; totals.len()]);
+        let views = ViewAction::ALL.map(|a| {
+            let free: Vec<usize> = sensor.view_cells(a).iter().map(|&c| self.model.free_index(c).expect("view cells are free")).collect();
+            push_entropy_terms(totals, free.len(), sensor.detection, sensor.false_alarm, |z, i| belief[z * nf + free[i]], &mut missed, &mut terms);
+            free.len()
+        });
+        x_log2_x_in_place(&mut terms);
+        let mut rest = &terms[..];
+        views.map(|n| expected_from_terms(&mut rest, n, totals.len()))
     }
 }
 
-/// `E_o[H(Z | b·o)]` for a view of `n` cells with detection `d` and false alarm `q`, from the sums of `b`
-/// that decide it: per type its total `totals[z]` and its mass at the view's `i`-th cell,
-/// `cell_mass(z, i)`. For a `b` that is not normalised the value is `Σ b` times that of `b / Σ b`.
+/// Appends to `terms` what `E_o[H(Z | b·o)]` sums, for a view of `n` cells with detection `d` and false
+/// alarm `q`, from the sums of `b` that decide it: per type its total `totals[z]` and its mass at the
+/// view's `i`-th cell, `cell_mass(z, i)`. For a `b` that is not normalised the value is `Σ b` times that
+/// of `b / Σ b`.
 ///
 /// With `n` cells in view, nothing is seen with mass `(1 − q)(T_z − d·V_z)` (`V_z` the type's mass in
 /// view) and a detection at cell `c` with `d·b_z(c) + (q / n)(T_z − d·V_z)`, exactly the likelihoods of
 /// [`Model::apply_emission`] summed; so the cost is `types × n` instead of a pass over every state per
 /// observation.
 ///
-/// `scratch` holds at least two numbers per type.
-fn expected_entropy(totals: &[f64], n: usize, d: f64, q: f64, cell_mass: impl Fn(usize, usize) -> f64, scratch: &mut [f64]) -> f64 {
-    let nt = totals.len();
-    let base = q / n.max(1) as f64;
-    let (missed, types) = scratch[..2 * nt].split_at_mut(nt);
+/// An observation of masses `t_z` (total `p`) adds `p · H(t / p) = p log2 p − Σ_z t_z log2 t_z`. So the
+/// terms are the `n + 1` observations' totals, then their masses (`types` each); once every term is
+/// turned into `x log2 x` (in one vectorised pass over many views, [`x_log2_x_in_place`]),
+/// [`expected_from_terms`] sums them. `missed` holds one number per type.
+fn push_entropy_terms(totals: &[f64], n: usize, d: f64, q: f64, cell_mass: impl Fn(usize, usize) -> f64, missed: &mut [f64], terms: &mut Vec<f64>) {
+    let (nt, base) = (totals.len(), q / n.max(1) as f64);
     // Per type: the mass a miss leaves, T_z − d·V_z.
     for (z, m) in missed.iter_mut().enumerate() {
         *m = totals[z] - d * (0..n).map(|i| cell_mass(z, i)).sum::<f64>();
     }
-    let mut expected = 0.0;
-    let mut add = |types: &mut [f64]| {
-        let p: f64 = types.iter().sum();
-        if p > 0.0 {
-            types.iter_mut().for_each(|t| *t /= p);
-            expected += p * entropy_bits(types);
-        }
-    };
-    for (t, &m) in types.iter_mut().zip(missed.iter()) {
+    let first = terms.len();
+    terms.resize(first + (n + 1) * (nt + 1), 0.0);
+    let (seen, masses) = terms[first..].split_at_mut(n + 1);
+    for (t, &m) in masses.iter_mut().zip(missed.iter()) {
         *t = (1.0 - q) * m;
     }
-    add(types);
-    for i in 0..n {
-        for (z, t) in types.iter_mut().enumerate() {
-            *t = d * cell_mass(z, i) + base * missed[z];
+    for (i, cell) in masses[nt..].chunks_exact_mut(nt).enumerate() {
+        for (z, (t, &m)) in cell.iter_mut().zip(missed.iter()).enumerate() {
+            *t = d * cell_mass(z, i) + base * m;
         }
-        add(types);
     }
-    expected
+    for (p, types) in seen.iter_mut().zip(masses.chunks_exact(nt)) {
+        *p = types.iter().sum();
+    }
+}
+
+/// The expectation whose terms [`push_entropy_terms`] laid out for a view of `n` cells and `types`
+/// types, each term turned into `x log2 x`, from the front of `terms`, which moves past them.
+fn expected_from_terms(terms: &mut &[f64], n: usize, types: usize) -> f64 {
+    let (totals, rest) = terms.split_at(n + 1);
+    let (masses, rest) = rest.split_at((n + 1) * types);
+    *terms = rest;
+    totals.iter().sum::<f64>() - masses.iter().sum::<f64>()
 }
 
 impl SensingPolicy for Myopic<'_> {
@@ -301,8 +312,10 @@ impl<'m> Lookahead<'m> {
         let missing: Vec<f64> = (0..nt * nc)
             .map(|j| inflows.entries[inflows.starts[j]..inflows.starts[j + 1]].iter().map(|&(f, w)| if self.in_view[f] & bit != 0 { (1.0 - d) * w } else { w }).sum())
             .collect();
-        let (mut after, mut predicted, mut scratch) = (vec![0.0; nt], vec![0.0; nt * nc], vec![0.0; 2 * nt]);
-        let mut expected = 0.0;
+        let (mut after, mut predicted, mut missed_next) = (vec![0.0; nt], vec![0.0; nt * nc], vec![0.0; nt]);
+        // Every first observation's four second views' terms, turned into `x log2 x` in one pass.
+        let per_observation: usize = self.positions.iter().map(|at| (at.len() + 1) * (nt + 1)).sum();
+        let (mut terms, mut possible) = (Vec::with_capacity((first.len() + 1) * per_observation), 0);
         // The first observation: `None` for nothing seen, `Some(i)` for a detection at the view's cell `i`.
         for seen in std::iter::once(None).chain((0..first.len()).map(Some)) {
             for (z, a) in after.iter_mut().enumerate() {
@@ -314,6 +327,7 @@ impl<'m> Lookahead<'m> {
             if after.iter().sum::<f64>() <= 0.0 {
                 continue;
             }
+            possible += 1;
             let scale = if seen.is_none() { 1.0 - q } else { base };
             for (p, &m) in predicted.iter_mut().zip(&missing) {
                 *p = scale * m;
@@ -324,10 +338,18 @@ impl<'m> Lookahead<'m> {
                     predicted[j] += d * w;
                 }
             }
-            let mut best = f64::INFINITY;
             for a in ViewAction::ALL {
                 let at = &self.positions[a.index()];
-                best = best.min(expected_entropy(&after, at.len(), d, q, |z, i| predicted[z * nc + at[i]], &mut scratch));
+                push_entropy_terms(&after, at.len(), d, q, |z, i| predicted[z * nc + at[i]], &mut missed_next, &mut terms);
+            }
+        }
+        x_log2_x_in_place(&mut terms);
+        let mut rest = &terms[..];
+        let mut expected = 0.0;
+        for _ in 0..possible {
+            let mut best = f64::INFINITY;
+            for a in ViewAction::ALL {
+                best = best.min(expected_from_terms(&mut rest, self.positions[a.index()].len(), nt));
             }
             expected += best;
         }
@@ -342,7 +364,7 @@ impl<'m> Lookahead<'m> {
         let nf = model.free_cell_count();
         let totals: Vec<f64> = belief.chunks_exact(nf).map(|block| block.iter().sum()).collect();
         match steps {
-            0 | 1 => ViewAction::ALL.map(|a| self.myopic.expected_type_entropy(belief, &totals, a)),
+            0 | 1 => self.myopic.expected_per_view(belief, &totals),
             2 => {
                 let inflows = self.inflows(belief);
                 ViewAction::ALL.map(|a| self.expected_two_step_entropy(belief, &totals, &inflows, a))
@@ -408,6 +430,7 @@ impl SensingPolicy for Lookahead<'_> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use shared::entropy::entropy_bits;
 
     /// The expected entropy by copying the belief and applying each observation's dense likelihood.
     fn dense_expected_type_entropy(model: &Model, sensor: usize, belief: &[f64], action: ViewAction) -> f64 {
@@ -454,7 +477,7 @@ mod tests {
                     let nf = model.free_cell_count();
                     let totals: Vec<f64> = belief.chunks_exact(nf).map(|b| b.iter().sum()).collect();
                     for a in ViewAction::ALL {
-                        let fast = Myopic::new(&model, sensor).expected_type_entropy(&belief, &totals, a);
+                        let fast = Myopic::new(&model, sensor).expected_per_view(&belief, &totals)[a.index()];
                         let dense = dense_expected_type_entropy(&model, sensor, &belief, a);
                         assert!((fast - dense).abs() <= 1e-12 * (1.0 + dense), "{name} sensor {sensor} {a}: {fast} against {dense}");
                     }

@@ -674,7 +674,8 @@ mod tests {
             let mut predicted = model.initial().to_vec();
             for t in 0..model.horizon() {
                 let totals: Vec<f64> = predicted.chunks_exact(nf).map(|b| b.iter().sum()).collect();
-                let value = |a: ViewAction| myopic.expected_type_entropy(&predicted, &totals, a);
+                let per_view = myopic.expected_per_view(&predicted, &totals);
+                let value = |a: ViewAction| per_view[a.index()];
                 let least = ViewAction::ALL.iter().map(|&a| value(a)).fold(f64::INFINITY, f64::min);
                 let i = t * m + k;
                 assert!(value(record.actions[i]) <= least + 1e-9, "episode {k} step {t}: {} against {least}", value(record.actions[i]));

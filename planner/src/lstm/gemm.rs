@@ -28,7 +28,7 @@ pub(super) fn multiply(m: usize, k: usize, n: usize, a: &[f32], rsa: usize, csa:
     }
     assert!((k == 0 || a.len() > (m - 1) * rsa + (k - 1) * csa) && b.len() >= k * n && c.len() >= m * n, "operands too short");
     #[cfg(target_arch = "x86_64")]
-    if n % 16 == 0 && k > 0 && std::is_x86_feature_detected!("avx512f") {
+    if n.is_multiple_of(16) && k > 0 && std::is_x86_feature_detected!("avx512f") {
         // SAFETY: AVX-512F is present (checked just above) and the slices hold the matrices (asserted).
         unsafe { avx512::multiply(m, k, n, a.as_ptr(), rsa, csa, b.as_ptr(), c.as_mut_ptr(), accumulate) };
         return;
