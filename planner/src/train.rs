@@ -76,7 +76,7 @@ pub enum Teacher {
     /// [`Myopic`]: one-step information gain on the sensor's own history.
     #[default]
     Myopic,
-    /// [`Lookahead`]: two-step information gain on the sensor's own history (about seven times the
+    /// [`Lookahead`]: two-step information gain on the sensor's own history (about six times the
     /// myopic policy's cost per step; for worlds of paper size).
     Lookahead,
     /// [`Lookahead`] three steps ahead (about fifteen times the two-step cost per step).

@@ -129,7 +129,7 @@ pub fn best_static(model: &Model, sensors: &[usize], objective: Objective, sampl
 }
 
 /// The largest model (states) whose comparisons include the [`Lookahead`]
-/// policy, which costs about seven times the myopic policy per step at paper
+/// policy, which costs about six times the myopic policy per step at paper
 /// size: a plan's comparison stays a small part of the plan.
 pub const LOOKAHEAD_MAX_STATES: usize = 1000;
 

@@ -121,7 +121,7 @@ pub struct TrainArgs {
     #[arg(long, default_value_t = planner::experiment::DEFAULT_IMITATION_SMOOTHING)]
     pub imitation_smoothing: f64,
     /// The policy the warm start imitates: `myopic` (one-step information gain on the sensor's own
-    /// history), `lookahead` (two steps; about seven times the cost per step at paper size),
+    /// history), `lookahead` (two steps; about six times the cost per step at paper size),
     /// `lookahead:3` (three steps; about fifteen times the two-step cost) or
     /// `team` (the myopic policy on the belief of everything it and the frozen sensors saw, imitated
     /// from the sensor's own history on each round's training episodes).
