@@ -66,6 +66,23 @@ pub fn dot(a: &[f32], b: &[f32]) -> f32 {
     ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7])) + tail
 }
 
+/// `Σ values` with eight running sums (`values[i]` in sum `i % 8`) combined pairwise: the same bits on
+/// every target, and no chain of dependent additions through a long slice (a site's belief has tens of
+/// thousands of states).
+pub fn sum(values: &[f64]) -> f64 {
+    let mut acc = [0.0f64; 8];
+    let mut chunks = values.chunks_exact(8);
+    for chunk in &mut chunks {
+        for (a, &x) in acc.iter_mut().zip(chunk) {
+            *a += x;
+        }
+    }
+    for (a, &x) in acc.iter_mut().zip(chunks.remainder()) {
+        *a += x;
+    }
+    ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7]))
+}
+
 /// `x log2 x` for a normal positive `x`, 0 for every other `x` (zero, subnormal — where
 /// `|x log2 x| < 2e-305` — negative or NaN); within a few ulp of `x * x.log2()`.
 #[inline(always)]
@@ -156,6 +173,22 @@ mod tests {
         for x in [0.0, -0.0, -1.0, 1e-310, f64::NAN, -f64::INFINITY] {
             assert_eq!(x_log2_x(x).to_bits(), 0.0f64.to_bits(), "{x}");
         }
+    }
+
+    #[test]
+    fn sum_adds_in_eight_running_sums() {
+        // Integers add exactly in any order: the total must be right.
+        let integers: Vec<f64> = (0..1003).map(|i| (i % 17) as f64).collect();
+        assert_eq!(sum(&integers), integers.iter().sum::<f64>());
+        // Its own order: 1 in sum 0, 2^-53 in sums 1 to 7, each lost against 1 alone (the plain sum
+        // loses them all) but not against the others, combined (0 + 4) + (1 + 5), (2 + 6) + (3 + 7).
+        let tiny = f64::EPSILON / 2.0;
+        let mut values = vec![1.0];
+        values.extend([tiny; 7]);
+        assert_eq!(values.iter().sum::<f64>(), 1.0);
+        assert_eq!(sum(&values), ((1.0 + tiny) + (tiny + tiny)) + ((tiny + tiny) + (tiny + tiny)));
+        assert!(sum(&values) > 1.0);
+        assert_eq!(sum(&[]), 0.0);
     }
 
     #[test]

@@ -11,7 +11,7 @@ use shared::filter::SensorObservation;
 use shared::model::Model;
 use shared::{Observation, ViewAction};
 
-use crate::fastmath::x_log2_x_in_place;
+use crate::fastmath::{sum, x_log2_x_in_place};
 use crate::policy::SensingPolicy;
 
 /// The myopic policy of model sensor `sensor`. Per-episode memory: the
@@ -37,7 +37,7 @@ impl<'m> Myopic<'m> {
     /// lower index): the policy's choice, from a belief kept in `f64` by its caller.
     pub fn best_view(&self, belief: &[f64]) -> ViewAction {
         let nf = self.model.free_cell_count();
-        let totals: Vec<f64> = belief.chunks_exact(nf).map(|block| block.iter().sum()).collect();
+        let totals: Vec<f64> = belief.chunks_exact(nf).map(sum).collect();
         let mut best = (f64::INFINITY, ViewAction::NW);
         for (h, a) in self.expected_per_view(belief, &totals).into_iter().zip(ViewAction::ALL) {
             if h < best.0 {
@@ -58,7 +58,7 @@ impl<'m> Myopic<'m> {
         for o in seen {
             model.apply_emission(o.sensor, o.action, o.observation, &mut posterior).expect("a recorded observation is in its view");
         }
-        let total: f64 = posterior.iter().sum();
+        let total = sum(&posterior);
         if total <= 0.0 {
             return;
         }
@@ -149,7 +149,7 @@ impl SensingPolicy for Myopic<'_> {
         if self.model.apply_emission(self.sensor, action, observation, &mut belief).is_err() {
             return;
         }
-        let total: f64 = belief.iter().sum();
+        let total = sum(&belief);
         if total <= 0.0 {
             return;
         }
@@ -362,7 +362,7 @@ impl<'m> Lookahead<'m> {
     fn expected_per_view(&self, belief: &[f64], steps: usize) -> [f64; ViewAction::COUNT] {
         let model = self.myopic.model;
         let nf = model.free_cell_count();
-        let totals: Vec<f64> = belief.chunks_exact(nf).map(|block| block.iter().sum()).collect();
+        let totals: Vec<f64> = belief.chunks_exact(nf).map(sum).collect();
         match steps {
             0 | 1 => self.myopic.expected_per_view(belief, &totals),
             2 => {

@@ -428,12 +428,14 @@ impl Model {
         &self.initial
     }
     /// Successors of state `s` and their probabilities (they sum to one).
+    #[inline]
     pub fn transitions(&self, s: usize) -> (&[u32], &[f64]) {
         let (a, b) = (self.row_start[s] as usize, self.row_start[s + 1] as usize);
         (&self.successor[a..b], &self.probability[a..b])
     }
     /// Predecessors of state `t` in ascending order, and the probability of each moving to `t`: the
     /// chain of [`transitions`](Self::transitions) transposed.
+    #[inline]
     pub fn predecessors(&self, t: usize) -> (&[u32], &[f64]) {
         let (a, b) = (self.predecessor_start[t] as usize, self.predecessor_start[t + 1] as usize);
         (&self.predecessor[a..b], &self.predecessor_probability[a..b])
