@@ -66,19 +66,19 @@ pub fn dot(a: &[f32], b: &[f32]) -> f32 {
     ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7])) + tail
 }
 
-/// `Σ values` with eight running sums (`values[i]` in sum `i % 8`) combined pairwise: the same bits on
-/// every target, and no chain of dependent additions through a long slice (a site's belief has tens of
-/// thousands of states).
-pub fn sum(values: &[f64]) -> f64 {
+/// `Σ values` in `f64` with eight running sums (`values[i]` in sum `i % 8`) combined pairwise: the
+/// same bits on every target, and no chain of dependent additions through a long slice (a site's belief
+/// has tens of thousands of states).
+pub fn sum<T: Copy + Into<f64>>(values: &[T]) -> f64 {
     let mut acc = [0.0f64; 8];
     let mut chunks = values.chunks_exact(8);
     for chunk in &mut chunks {
         for (a, &x) in acc.iter_mut().zip(chunk) {
-            *a += x;
+            *a += x.into();
         }
     }
     for (a, &x) in acc.iter_mut().zip(chunks.remainder()) {
-        *a += x;
+        *a += x.into();
     }
     ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7]))
 }
@@ -188,7 +188,7 @@ mod tests {
         assert_eq!(values.iter().sum::<f64>(), 1.0);
         assert_eq!(sum(&values), ((1.0 + tiny) + (tiny + tiny)) + ((tiny + tiny) + (tiny + tiny)));
         assert!(sum(&values) > 1.0);
-        assert_eq!(sum(&[]), 0.0);
+        assert_eq!(sum::<f64>(&[]), 0.0);
     }
 
     #[test]

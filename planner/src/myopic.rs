@@ -34,8 +34,9 @@ impl<'m> Myopic<'m> {
     }
 
     /// The view of least expected `H(Z)` from the predicted belief `belief` (normalised; ties go to the
-    /// lower index): the policy's choice, from a belief kept in `f64` by its caller.
-    pub fn best_view(&self, belief: &[f64]) -> ViewAction {
+    /// lower index): the policy's choice, from a belief kept in `f64` by its caller, or its own `f32`
+    /// memory (each number taken as `f64`, which is exact).
+    pub fn best_view<T: Copy + Into<f64>>(&self, belief: &[T]) -> ViewAction {
         let nf = self.model.free_cell_count();
         let totals: Vec<f64> = belief.chunks_exact(nf).map(sum).collect();
         let mut best = (f64::INFINITY, ViewAction::NW);
@@ -66,13 +67,13 @@ impl<'m> Myopic<'m> {
     }
 
     /// `E_o[H(Z | b·o)]` for each view, from the predicted belief `b` and its mass per type.
-    pub(crate) fn expected_per_view(&self, belief: &[f64], totals: &[f64]) -> [f64; ViewAction::COUNT] {
+    pub(crate) fn expected_per_view<T: Copy + Into<f64>>(&self, belief: &[T], totals: &[f64]) -> [f64; ViewAction::COUNT] {
         let nf = self.model.free_cell_count();
         let sensor = &self.model.sensors()[self.sensor];
         let (mut terms, mut missed) = (Vec::new(), vec![0.0; totals.len()]);
         let views = ViewAction::ALL.map(|a| {
             let free: Vec<usize> = sensor.view_cells(a).iter().map(|&c| self.model.free_index(c).expect("view cells are free")).collect();
-            push_entropy_terms(totals, free.len(), sensor.detection, sensor.false_alarm, |z, i| belief[z * nf + free[i]], &mut missed, &mut terms);
+            push_entropy_terms(totals, free.len(), sensor.detection, sensor.false_alarm, |z, i| belief[z * nf + free[i]].into(), &mut missed, &mut terms);
             free.len()
         });
         x_log2_x_in_place(&mut terms);
@@ -139,9 +140,8 @@ impl SensingPolicy for Myopic<'_> {
         }
     }
     fn action_probabilities(&self, memory: &[f32]) -> [f64; ViewAction::COUNT] {
-        let belief: Vec<f64> = memory.iter().map(|&m| m as f64).collect();
         let mut p = [0.0; ViewAction::COUNT];
-        p[self.best_view(&belief).index()] = 1.0;
+        p[self.best_view(memory).index()] = 1.0;
         p
     }
     fn observe(&self, memory: &mut [f32], action: ViewAction, observation: Observation) {
