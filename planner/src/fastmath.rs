@@ -156,6 +156,28 @@ mod tests {
     use super::*;
 
     #[test]
+    fn accurate_against_f64() {
+        let mut worst = (0.0f64, 0.0f64, 0.0f64);
+        for i in -20_000..=20_000 {
+            let x = i as f32 * 0.004;
+            let e = (x as f64).exp();
+            let rel = ((exp(x) as f64 - e) / e).abs();
+            worst.0 = worst.0.max(rel);
+            worst.1 = worst.1.max((sigmoid(x) as f64 - 1.0 / (1.0 + (-(x as f64)).exp())).abs());
+            worst.2 = worst.2.max((tanh(x) as f64 - (x as f64).tanh()).abs());
+        }
+        assert!(worst.0 < 3e-7, "exp relative error {}", worst.0);
+        assert!(worst.1 < 2e-7, "sigmoid absolute error {}", worst.1);
+        assert!(worst.2 < 4e-7, "tanh absolute error {}", worst.2);
+        assert!(sigmoid(-200.0) > 0.0 && sigmoid(-200.0) < 1e-37 && sigmoid(200.0) == 1.0);
+        assert!(tanh(100.0) == 1.0 && tanh(-100.0) == -1.0);
+        let a: Vec<f32> = (0..21).map(|i| i as f32 * 0.5).collect();
+        let b: Vec<f32> = (0..21).map(|i| 1.0 - i as f32 * 0.25).collect();
+        let exact: f64 = a.iter().zip(&b).map(|(x, y)| *x as f64 * *y as f64).sum();
+        assert!((dot(&a, &b) as f64 - exact).abs() < 1e-4);
+    }
+
+    #[test]
     fn x_log2_x_is_within_a_few_ulp_of_std() {
         use rand::{Rng, SeedableRng};
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
