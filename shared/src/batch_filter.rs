@@ -15,8 +15,8 @@
 //!   the same order as the single filter's scatter from each state to its
 //!   successors (a state without mass adds `+0`, which changes no sum);
 //! - the rows are kept unnormalised, with each lane's `1 / total`, and
-//!   normalised where the next prediction reads them: `(α · inverse) · p` is the
-//!   single filter's normalised `α` times `p`;
+//!   normalised where the next prediction first reads them: `(α · inverse) · p`
+//!   is the single filter's normalised `α` times `p`;
 //! - every sum over states (each type's mass, then the total as the sum of the
 //!   types') runs in ascending state order per lane, as the single filter's does;
 //! - each emission multiplies the same states by the same factors
@@ -26,10 +26,12 @@
 //! emissions, the type sums and the pruning of rows every lane zeroed are made
 //! state by state in one sweep, the lanes of each state summed in registers:
 //! at site scale the beliefs do not fit a core's cache, so what costs is
-//! reading them and writing them back. So the new rows are made in place: each waits in a ring of
-//! rows (as many as the farthest a move goes in state order) until the sweep is past every state that
-//! reads its old row, then is written over it, while those lines are still in cache; one buffer is
-//! held instead of two. Emissions enter that sweep as, per sensor and view of the
+//! reading them and writing them back. So the new rows are made in place: a little ahead of the
+//! sweep each old row is read once, normalised into a ring of rows (as many as a move can span in
+//! state order, both ways) that stays in cache, and the new rows gather from that ring; by the time a
+//! state's new row is made its old row is in the ring, so the new row is written over it. One buffer is
+//! held instead of two, and each row is normalised once instead of once per successor. Emissions enter
+//! that sweep as, per sensor and view of the
 //! step, one factor per lane (1 for the lanes not looking there, and
 //! multiplying by 1 is exact), applied to the states of the view's cells
 //! ([`Model::views_covering`]); a detected cell's own factor is an exception.
@@ -70,13 +72,14 @@ pub struct BatchFilter<'m> {
     /// `P(s_t | y_{0:t})` of lane `e` at `s · lanes + e`, up to the factor `inverse[e]`, for the states
     /// in `support`; the rows of other states are stale and never read.
     alpha: Vec<f64>,
-    /// The new rows of a step not yet written over their old rows in `alpha`: row `t` at slot
-    /// `t % ring_rows`, written back once no state left in the sweep reads old row `t`.
+    /// The old rows the sweep reads, normalised: row `s` at slot `s % ring_rows`, made once the sweep
+    /// reaches the first state that may read it, and read until it is past the last.
     ring: Vec<f64>,
-    /// One more than the farthest any state's successor lies past it (`t − s` for a move `s → t`).
+    /// The farthest any state's predecessor lies past it (`s − t` for a move `s → t`).
+    reach_back: usize,
+    /// As many rows as a state's predecessors can span: the farthest a predecessor lies before it,
+    /// plus the farthest one lies past it, plus one.
     ring_rows: usize,
-    /// The states whose new rows wait in `ring`, ascending.
-    pending: Vec<u32>,
     /// Every state with mass in some lane has its bit set (a set bit may still have none).
     support: StateSet,
     next_support: StateSet,
@@ -119,8 +122,10 @@ impl<'m> BatchFilter<'m> {
     /// Filters for `lanes` episodes of `model`.
     pub fn new(model: &'m Model, lanes: usize) -> Self {
         let n = model.state_count();
-        let reach = (0..n).map(|s| model.transitions(s).0.iter().map(|&t| (t as usize).saturating_sub(s)).max().unwrap_or(0)).max().unwrap_or(0);
-        let ring_rows = reach + 1;
+        let reach = |distance: fn(usize, usize) -> usize| (0..n).map(|s| model.transitions(s).0.iter().map(|&t| distance(s, t as usize)).max().unwrap_or(0)).max().unwrap_or(0);
+        let reach_ahead = reach(|s, t| t.saturating_sub(s));
+        let reach_back = reach(|s, t| s.saturating_sub(t));
+        let ring_rows = reach_ahead + reach_back + 1;
         let mut initial_support = StateSet::new(n);
         for (s, &p) in model.initial().iter().enumerate() {
             if p != 0.0 {
@@ -133,8 +138,8 @@ impl<'m> BatchFilter<'m> {
             active: lanes,
             alpha: vec![0.0; n * lanes],
             ring: vec![0.0; ring_rows * lanes],
+            reach_back,
             ring_rows,
-            pending: Vec::new(),
             support: StateSet::new(n),
             next_support: StateSet::new(n),
             initial_support,
@@ -408,9 +413,8 @@ impl<'m> BatchFilter<'m> {
             }
         }
         let (alpha, ring, support, rows, inverse) = (&mut self.alpha, &mut self.ring, &self.support, &mut self.rows, &self.inverse[..width]);
-        let (ring_rows, pending) = (self.ring_rows, &mut self.pending);
-        pending.clear();
-        let mut written = 0;
+        let (ring_rows, reach_back) = (self.ring_rows, self.reach_back);
+        let mut ahead = support.iter().peekable();
         let (collapsed, collapsed_at, sums, zeroing) = (&self.collapsed, &self.collapsed_at, &mut self.type_lanes, self.zeroing);
         let (rank, factors, exceptions, saved, order) = (&self.rank, &self.factors, &self.exceptions, &mut self.saved, &mut self.order);
         let nf = model.free_cell_count();
@@ -421,29 +425,29 @@ impl<'m> BatchFilter<'m> {
                 let b = bits.trailing_zeros();
                 bits &= bits - 1;
                 let t = i * 64 + b as usize;
-                // The new rows are made in a ring and written over the old ones once the sweep is past
-                // every state that reads them: the rows written are then still in cache, where a second
-                // buffer's would be fetched only to be overwritten.
-                while written < pending.len() && pending[written] as usize + ring_rows <= t {
-                    write_back(alpha, ring, pending[written] as usize, ring_rows, lanes, width);
-                    written += 1;
+                // Every old row `t` may read (and old row `t` itself) is normalised into the ring first,
+                // so the new row can be written over the old one while both are in cache.
+                while let Some(&s) = ahead.peek() {
+                    if s > t + reach_back {
+                        break;
+                    }
+                    normalise_row(&alpha[s * lanes..s * lanes + width], inverse, &mut ring[s % ring_rows * lanes..][..width]);
+                    ahead.next();
                 }
-                pending.push(t as u32);
-                let alpha = &*alpha;
                 // A predecessor outside the support has no mass and is skipped (the single filter adds
                 // nothing for it either); the first term is stored, not added to zero, which rounds the same.
                 rows.clear();
                 let (from, p) = model.predecessors(t);
                 for (&s, &p) in from.iter().zip(p) {
                     if support.contains(s as usize) {
-                        rows.push((s as usize * lanes, p));
+                        rows.push((s as usize % ring_rows * lanes, p));
                     }
                 }
                 debug_assert!(!rows.is_empty(), "every state of the next support has a predecessor in the support");
-                let slot = t % ring_rows;
-                let out = &mut ring[slot * lanes..slot * lanes + width];
+                let ring = &*ring;
+                let out = &mut alpha[t * lanes..t * lanes + width];
                 if !fused {
-                    gather_rows::<false, false>(alpha, rows, inverse, out, &mut []);
+                    gather_rows::<false, false>(ring, rows, out, &mut []);
                     continue;
                 }
                 // The views of the step's sensors that hold this cell, in the order each lane's
@@ -464,13 +468,13 @@ impl<'m> BatchFilter<'m> {
                 // underflows keeps its bit, which a set bit may).
                 if order.is_empty() && collapsed.is_empty() {
                     if !zeroing {
-                        gather_rows::<true, false>(alpha, rows, inverse, out, type_sums);
-                    } else if !gather_rows::<true, true>(alpha, rows, inverse, out, type_sums) {
+                        gather_rows::<true, false>(ring, rows, out, type_sums);
+                    } else if !gather_rows::<true, true>(ring, rows, out, type_sums) {
                         *word &= !(1u64 << b);
                     }
                     continue;
                 }
-                gather_rows::<false, false>(alpha, rows, inverse, out, &mut []);
+                gather_rows::<false, false>(ring, rows, out, &mut []);
                 order.sort_unstable();
                 for &view in order.iter() {
                     let factor = &factors[view as usize * lanes..view as usize * lanes + width];
@@ -512,9 +516,7 @@ impl<'m> BatchFilter<'m> {
                 }
             }
         }
-        for &t in &pending[written..] {
-            write_back(alpha, ring, t as usize, ring_rows, lanes, width);
-        }
+        drop(ahead);
         self.next_support = std::mem::replace(&mut self.support, next);
     }
 
@@ -570,11 +572,12 @@ impl<'m> BatchFilter<'m> {
     }
 }
 
-/// Writes state `t`'s new row from its ring slot over its old row.
+/// `out[e] = row[e] · inverse[e]`: an old row as the single filter's normalised belief.
 #[inline(always)]
-fn write_back(alpha: &mut [f64], ring: &[f64], t: usize, ring_rows: usize, lanes: usize, width: usize) {
-    let slot = t % ring_rows;
-    alpha[t * lanes..t * lanes + width].copy_from_slice(&ring[slot * lanes..slot * lanes + width]);
+fn normalise_row(row: &[f64], inverse: &[f64], out: &mut [f64]) {
+    for ((o, &a), &inv) in out.iter_mut().zip(row).zip(inverse) {
+        *o = a * inv;
+    }
 }
 
 /// A detected cell's own factor: in view `view` (a rank · 4 + view index of
@@ -588,43 +591,42 @@ struct Exception {
     factor: f64,
 }
 
-/// `out[e] = Σ_k (alpha[rows[k].0 + e] · inverse[e]) · rows[k].1`: each row normalised as the single
-/// filter normalises its belief, times its transition probability, the terms added in order to the first
-/// product, lane by lane; `rows` is not empty. Blocks of lanes are summed in registers, every row read
-/// once per block. With `SUM`, also adds `out` to `sums`; with `CHECK` too, tells whether any lane is
-/// not zero (else `false`; without `CHECK`, `false` always).
+/// `out[e] = Σ_k ring[rows[k].0 + e] · rows[k].1`: each normalised row times its transition
+/// probability, the terms added in order to the first product, lane by lane; `rows` is not empty.
+/// Blocks of lanes are summed in registers, every row read once per block. With `SUM`, also adds `out`
+/// to `sums`; with `CHECK` too, tells whether any lane is not zero (else `false`; without `CHECK`,
+/// `false` always).
 #[inline(always)]
-fn gather_rows<const SUM: bool, const CHECK: bool>(alpha: &[f64], rows: &[(usize, f64)], inverse: &[f64], out: &mut [f64], sums: &mut [f64]) -> bool {
+fn gather_rows<const SUM: bool, const CHECK: bool>(ring: &[f64], rows: &[(usize, f64)], out: &mut [f64], sums: &mut [f64]) -> bool {
     let lanes = out.len();
     let (mut lane, mut any) = (0, false);
     while lane + 16 <= lanes {
-        any |= gather_block::<16, SUM, CHECK>(alpha, rows, inverse, lane, out, sums);
+        any |= gather_block::<16, SUM, CHECK>(ring, rows, lane, out, sums);
         lane += 16;
     }
     while lane + 4 <= lanes {
-        any |= gather_block::<4, SUM, CHECK>(alpha, rows, inverse, lane, out, sums);
+        any |= gather_block::<4, SUM, CHECK>(ring, rows, lane, out, sums);
         lane += 4;
     }
     while lane < lanes {
-        any |= gather_block::<1, SUM, CHECK>(alpha, rows, inverse, lane, out, sums);
+        any |= gather_block::<1, SUM, CHECK>(ring, rows, lane, out, sums);
         lane += 1;
     }
     any
 }
 
 #[inline(always)]
-fn gather_block<const B: usize, const SUM: bool, const CHECK: bool>(alpha: &[f64], rows: &[(usize, f64)], inverse: &[f64], lane: usize, out: &mut [f64], sums: &mut [f64]) -> bool {
-    let inverse: &[f64; B] = inverse[lane..lane + B].try_into().expect("B lanes");
+fn gather_block<const B: usize, const SUM: bool, const CHECK: bool>(ring: &[f64], rows: &[(usize, f64)], lane: usize, out: &mut [f64], sums: &mut [f64]) -> bool {
     let (&(first, p), rest) = rows.split_first().expect("a row to gather");
-    let row: &[f64; B] = alpha[first + lane..first + lane + B].try_into().expect("B lanes");
+    let row: &[f64; B] = ring[first + lane..first + lane + B].try_into().expect("B lanes");
     let mut sum = [0.0; B];
     for k in 0..B {
-        sum[k] = (row[k] * inverse[k]) * p;
+        sum[k] = row[k] * p;
     }
     for &(from, p) in rest {
-        let row: &[f64; B] = alpha[from + lane..from + lane + B].try_into().expect("B lanes");
+        let row: &[f64; B] = ring[from + lane..from + lane + B].try_into().expect("B lanes");
         for k in 0..B {
-            sum[k] += (row[k] * inverse[k]) * p;
+            sum[k] += row[k] * p;
         }
     }
     out[lane..lane + B].copy_from_slice(&sum);
