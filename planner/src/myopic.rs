@@ -7,6 +7,8 @@
 //! ignores what later steps could gain. It is the strongest simple adaptive
 //! baseline the trained policies must beat.
 
+use std::cell::RefCell;
+
 use shared::filter::SensorObservation;
 use shared::model::Model;
 use shared::{Observation, ViewAction};
@@ -145,19 +147,27 @@ impl SensingPolicy for Myopic<'_> {
         p
     }
     fn observe(&self, memory: &mut [f32], action: ViewAction, observation: Observation) {
-        let mut belief: Vec<f64> = memory.iter().map(|&m| m as f64).collect();
-        if self.model.apply_emission(self.sensor, action, observation, &mut belief).is_err() {
-            return;
+        // The two beliefs in `f64` are as large as the model (hundreds of kilobytes at site scale) and
+        // made every step of every episode, so each thread keeps its buffers.
+        thread_local! {
+            static BELIEFS: RefCell<(Vec<f64>, Vec<f64>)> = const { RefCell::new((Vec::new(), Vec::new())) };
         }
-        let total = sum(&belief);
-        if total <= 0.0 {
-            return;
-        }
-        let mut next = vec![0.0f64; belief.len()];
-        predict(self.model, &belief, total, &mut next);
-        for (m, n) in memory.iter_mut().zip(next) {
-            *m = n as f32;
-        }
+        BELIEFS.with_borrow_mut(|(belief, next)| {
+            belief.clear();
+            belief.extend(memory.iter().map(|&m| m as f64));
+            if self.model.apply_emission(self.sensor, action, observation, belief).is_err() {
+                return;
+            }
+            let total = sum(belief);
+            if total <= 0.0 {
+                return;
+            }
+            next.resize(belief.len(), 0.0);
+            predict(self.model, belief, total, next);
+            for (m, &n) in memory.iter_mut().zip(next.iter()) {
+                *m = n as f32;
+            }
+        })
     }
 }
 
@@ -166,13 +176,21 @@ impl SensingPolicy for Myopic<'_> {
 /// `b / 1` is `b`.)
 fn predict(model: &Model, posterior: &[f64], total: f64, out: &mut [f64]) {
     out.fill(0.0);
-    for (s, &b) in posterior.iter().enumerate() {
-        if b == 0.0 {
+    // Most states of a sensor's own belief hold no mass (four in five at a 100×100 site, in runs of a
+    // few dozen): blocks of them are passed over in one test, without a branch per state.
+    const BLOCK: usize = 8;
+    for (i, block) in posterior.chunks(BLOCK).enumerate() {
+        if block.iter().fold(0, |bits, b| bits | b.to_bits()) == 0 {
             continue;
         }
-        let (to, p) = model.transitions(s);
-        for (&t, &p) in to.iter().zip(p) {
-            out[t as usize] += b / total * p;
+        for (k, &b) in block.iter().enumerate() {
+            if b == 0.0 {
+                continue;
+            }
+            let (to, p) = model.transitions(i * BLOCK + k);
+            for (&t, &p) in to.iter().zip(p) {
+                out[t as usize] += b / total * p;
+            }
         }
     }
 }
