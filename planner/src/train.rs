@@ -32,6 +32,7 @@ use crate::lstm::{Lstm, LstmShape, TokenMap};
 use crate::myopic::{Lookahead, Myopic};
 use crate::policy::{SensingPolicy, Smoothed};
 use crate::rollout::{teach, teach_on_team_belief, Branch, Pool, Record, Rollout, Scorer};
+use crate::untrained::LOOKAHEAD_MAX_STATES;
 
 /// Which gradient estimator to use.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -104,6 +105,89 @@ impl Teacher {
 
     fn is_default(&self) -> bool {
         *self == Teacher::default()
+    }
+}
+
+/// Imitation iterations of the gradient training's warm start ([`Training::Gradient`]).
+pub const DEFAULT_IMITATION: usize = 300;
+
+/// The share of the myopic teacher's probability the gradient training's warm start spreads evenly
+/// over the views (`imas2 plan --imitation-smoothing`): against no smoothing, on the four paper
+/// scenarios at 5 of 9 (paired, 8000 episodes) a tie on paper-stoch-large and 0.0011 to 0.0125 bits
+/// lower on the other three; on `tiny` it stops the collapses onto a fixed view
+/// (docs/results/policy-quality.md).
+pub const DEFAULT_IMITATION_SMOOTHING: f64 = 0.1;
+
+/// Imitation iterations of [`Training::Imitation`].
+pub const LOOKAHEAD_IMITATION: usize = 3000;
+
+/// How a plan trains each candidate when the options that make it up are not given (`imas2 plan
+/// --training`). Each of `--teacher`, `--imitate-myopic`, `--imitation-smoothing` and `--iterations`
+/// given on its own replaces that one value.
+///
+/// A key design decision is that the default depends on the model's size. On the paper's worlds the
+/// long imitation of the two-step lookahead policy is the measured best (docs/results/policy-quality.md:
+/// better than the gradient training in six of nine plan pairs, never worse, at two to five times its
+/// wall time), but its teacher costs `4 · (1 + |view|)` myopic decisions per step, which at site scale
+/// would take days; there the gradient training stays.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Training {
+    /// [`Training::Imitation`] on models of at most [`LOOKAHEAD_MAX_STATES`] states,
+    /// [`Training::Gradient`] on larger ones.
+    #[default]
+    Auto,
+    /// The policy gradient (1000 iterations) after a warm start of [`DEFAULT_IMITATION`] iterations
+    /// imitating the myopic policy, smoothed by [`DEFAULT_IMITATION_SMOOTHING`].
+    Gradient,
+    /// [`LOOKAHEAD_IMITATION`] iterations imitating the two-step lookahead policy, unsmoothed, then a
+    /// single policy-gradient iteration (the least a plan takes): every trained policy measured so
+    /// far is, within the noise, its teacher, and after this imitation the policy gradient at the
+    /// default rate makes it worse.
+    Imitation,
+}
+
+/// The values [`Training`] gives to the options of a training not given.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TrainingDefaults {
+    /// [`TrainConfig::teacher`].
+    pub teacher: Teacher,
+    /// [`TrainConfig::imitate_myopic`].
+    pub imitate_myopic: usize,
+    /// [`TrainConfig::imitation_smoothing`].
+    pub imitation_smoothing: f64,
+    /// [`TrainConfig::iterations`].
+    pub iterations: usize,
+}
+
+impl Training {
+    /// Every training.
+    pub const ALL: [Training; 3] = [Training::Auto, Training::Gradient, Training::Imitation];
+
+    /// The name on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Training::Auto => "auto",
+            Training::Gradient => "gradient",
+            Training::Imitation => "imitation",
+        }
+    }
+
+    /// [`Training::Gradient`] or [`Training::Imitation`], for a model of `states` states.
+    pub fn resolve(self, states: usize) -> Training {
+        match self {
+            Training::Auto if states <= LOOKAHEAD_MAX_STATES => Training::Imitation,
+            Training::Auto => Training::Gradient,
+            t => t,
+        }
+    }
+
+    /// Its values for a model of `states` states.
+    pub fn defaults(self, states: usize) -> TrainingDefaults {
+        match self.resolve(states) {
+            Training::Imitation => TrainingDefaults { teacher: Teacher::Lookahead, imitate_myopic: LOOKAHEAD_IMITATION, imitation_smoothing: 0.0, iterations: 1 },
+            _ => TrainingDefaults { teacher: Teacher::Myopic, imitate_myopic: DEFAULT_IMITATION, imitation_smoothing: DEFAULT_IMITATION_SMOOTHING, iterations: 1000 },
+        }
     }
 }
 
@@ -685,5 +769,18 @@ mod tests {
         assert!(c.views[..(3 + 2) * 4].iter().all(|&w| w == 0.0));
         assert!((median(&mut [3.0, 1.0, 2.0]) - 2.0).abs() < 1e-12);
     }
-}
 
+    /// `auto` is the imitation up to the lookahead comparison's limit and the gradient above it, at
+    /// the boundary too; the named trainings do not depend on the model.
+    #[test]
+    fn the_automatic_training_switches_at_the_lookahead_limit() {
+        let imitation = TrainingDefaults { teacher: Teacher::Lookahead, imitate_myopic: LOOKAHEAD_IMITATION, imitation_smoothing: 0.0, iterations: 1 };
+        let gradient = TrainingDefaults { teacher: Teacher::Myopic, imitate_myopic: DEFAULT_IMITATION, imitation_smoothing: DEFAULT_IMITATION_SMOOTHING, iterations: 1000 };
+        assert_eq!(Training::Auto.defaults(LOOKAHEAD_MAX_STATES), imitation);
+        assert_eq!(Training::Auto.defaults(LOOKAHEAD_MAX_STATES + 1), gradient);
+        for states in [1, LOOKAHEAD_MAX_STATES + 1, 100_000] {
+            assert_eq!(Training::Imitation.defaults(states), imitation);
+            assert_eq!(Training::Gradient.defaults(states), gradient);
+        }
+    }
+}

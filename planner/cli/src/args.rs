@@ -9,7 +9,7 @@ use planner::baseline::Selector;
 use planner::experiment::Budget;
 use planner::scenarios::{load, parse_sensor_ids};
 use planner::plan::Schedule;
-use planner::train::{Backend, Estimator, Teacher, TrainConfig};
+use planner::train::{Backend, Estimator, Teacher, TrainConfig, Training};
 use shared::scenario::Scenario;
 use shared::world::Objective;
 
@@ -39,10 +39,16 @@ choice!(Selector);
 choice!(Budget);
 choice!(Schedule);
 choice!(Teacher);
+choice!(Training);
 
 /// A parser accepting exactly the names of `T`, listed by `--help`.
 pub fn choice<T: Choice>() -> impl TypedValueParser<Value = T> {
     PossibleValuesParser::new(T::all().iter().map(|c| c.name())).map(|s| *T::all().iter().find(|c| c.name() == s).expect("the parser admits only these names"))
+}
+
+/// The number of states of `scenario`'s model, which the default training depends on.
+pub fn model_states(scenario: &Scenario) -> Result<usize> {
+    Ok(shared::model::Model::new(scenario)?.state_count())
 }
 
 /// Runs `f` on `threads` worker threads (all cores when `None`).
@@ -83,9 +89,18 @@ impl SelectionArgs {
 /// Training settings (`plan`, `baseline`).
 #[derive(Args, Clone)]
 pub struct TrainArgs {
-    /// Policy-gradient iterations per training (N).
-    #[arg(long, default_value_t = 1000)]
-    pub iterations: usize,
+    /// How each candidate is trained: `imitation` (a long imitation of the two-step lookahead policy,
+    /// then one policy-gradient iteration: --teacher lookahead --imitate-myopic 3000
+    /// --imitation-smoothing 0 --iterations 1; the measured best on the paper's worlds), `gradient`
+    /// (the policy gradient after a short warm start: --teacher myopic --imitate-myopic 300
+    /// --imitation-smoothing 0.1 --iterations 1000) or `auto` (`imitation` on models of at most 1000
+    /// states, `gradient` on larger ones, where the lookahead teacher would take days). Each of those
+    /// four options, given, replaces its value.
+    #[arg(long, value_parser = choice::<Training>(), default_value = "auto")]
+    pub training: Training,
+    /// Policy-gradient iterations per training (N) [default: from --training].
+    #[arg(long)]
+    pub iterations: Option<usize>,
     /// Episodes per iteration (M).
     #[arg(long, default_value_t = 100)]
     pub samples: usize,
@@ -107,26 +122,27 @@ pub struct TrainArgs {
     /// Embedding width.
     #[arg(long, default_value_t = 64)]
     pub embedding: usize,
-    /// Warm start: iterations of supervised imitation of the myopic policy before the policy gradient
-    /// (each on --samples episodes of its own); 0 starts from the random initial network, as the paper does.
-    #[arg(long, default_value_t = planner::experiment::DEFAULT_IMITATION)]
-    pub imitate_myopic: usize,
+    /// Warm start: iterations of supervised imitation of the --teacher policy before the policy
+    /// gradient (each on --samples episodes of its own); 0 starts from the random initial network, as
+    /// the paper does [default: from --training].
+    #[arg(long)]
+    pub imitate_myopic: Option<usize>,
     /// Adam learning rate of the warm start's imitation, its own setting: lowering --learning-rate for
     /// the policy gradient leaves the warm start as it was.
     #[arg(long, default_value_t = 1e-3)]
     pub imitation_learning_rate: f32,
-    /// Share of the imitated myopic policy's probability spread evenly over the views, so that the
-    /// warm start stays stochastic and the policy gradient can still move it (0: imitate the myopic
-    /// policy itself; the default is the measured best, docs/results/policy-quality.md).
-    #[arg(long, default_value_t = planner::experiment::DEFAULT_IMITATION_SMOOTHING)]
-    pub imitation_smoothing: f64,
+    /// Share of the imitated policy's probability spread evenly over the views, so that the warm
+    /// start stays stochastic and the policy gradient can still move it (0: imitate the teacher
+    /// itself) [default: from --training].
+    #[arg(long)]
+    pub imitation_smoothing: Option<f64>,
     /// The policy the warm start imitates: `myopic` (one-step information gain on the sensor's own
     /// history), `lookahead` (two steps; about six times the cost per step at paper size),
     /// `lookahead:3` (three steps; about fifteen times the two-step cost) or
     /// `team` (the myopic policy on the belief of everything it and the frozen sensors saw, imitated
-    /// from the sensor's own history on each round's training episodes).
-    #[arg(long, value_parser = choice::<Teacher>(), default_value = "myopic")]
-    pub teacher: Teacher,
+    /// from the sensor's own history on each round's training episodes) [default: from --training].
+    #[arg(long, value_parser = choice::<Teacher>())]
+    pub teacher: Option<Teacher>,
     /// With a warm start, keep a candidate's imitated network when it scores better on the evaluation
     /// episodes than the policy gradient's result (helps on the deterministic worlds, hurts on
     /// paper-stoch-large: docs/results/policy-quality.md).
@@ -153,10 +169,12 @@ pub struct TrainArgs {
 }
 
 impl TrainArgs {
-    /// The training configuration, once this build and machine can run its backend.
-    pub fn config(&self) -> Result<TrainConfig> {
+    /// The training configuration for a model of `states` states, once this build and machine can run
+    /// its backend.
+    pub fn config(&self, states: usize) -> Result<TrainConfig> {
+        let d = self.training.defaults(states);
         Ok(TrainConfig {
-            iterations: self.iterations,
+            iterations: self.iterations.unwrap_or(d.iterations),
             samples: self.samples,
             learning_rate: self.learning_rate,
             estimator: self.estimator,
@@ -164,14 +182,14 @@ impl TrainArgs {
             embedding: self.embedding,
             hidden: self.hidden,
             backend: self.backend.backend()?,
-            imitate_myopic: self.imitate_myopic,
+            imitate_myopic: self.imitate_myopic.unwrap_or(d.imitate_myopic),
             keep_warm_start: self.keep_warm_start,
             branch_steps: self.branch_steps,
             // Stored only where it differs from the policy gradient's rate (the configuration's `None`), so
             // that plans made before this option had its own default resume unchanged.
             imitation_learning_rate: (self.imitation_learning_rate != self.learning_rate).then_some(self.imitation_learning_rate),
-            imitation_smoothing: self.imitation_smoothing,
-            teacher: self.teacher,
+            imitation_smoothing: self.imitation_smoothing.unwrap_or(d.imitation_smoothing),
+            teacher: self.teacher.unwrap_or(d.teacher),
         })
     }
 }

@@ -134,7 +134,7 @@ fn same_plan_for_any_thread_count_and_after_an_interrupted_run() {
     }
 }
 
-/// The team teacher: alone (round 1) it is the myopic teacher, so round 1 is the default plan's; beside
+/// The team teacher: alone (round 1) it is the myopic teacher, so round 1 is the gradient training's; beside
 /// a frozen sensor it imitates another policy, so round 2 is not; and its plan is the same on any number
 /// of threads.
 #[test]
@@ -147,9 +147,10 @@ fn the_team_teacher_changes_only_the_rounds_beside_frozen_sensors() {
         let _ = std::fs::remove_dir_all(d);
         v
     };
-    let myopic = plan("teacher-myopic", &[]);
-    let team = plan("teacher-team", &["--teacher", "team", "--threads", "1"]);
-    assert_eq!(team, plan("teacher-team-2", &["--teacher", "team", "--threads", "2"]), "the team teacher's plan depends on the thread count");
+    // `--training gradient`: the myopic teacher, smoothed, which the team teacher is alone.
+    let myopic = plan("teacher-myopic", &["--training", "gradient"]);
+    let team = plan("teacher-team", &["--training", "gradient", "--teacher", "team", "--threads", "1"]);
+    assert_eq!(team, plan("teacher-team-2", &["--training", "gradient", "--teacher", "team", "--threads", "2"]), "the team teacher's plan depends on the thread count");
     assert_eq!(team["config"]["train"]["teacher"], "team");
     assert!(myopic["config"]["train"].get("teacher").is_none(), "the default teacher is left out of plan.json");
     assert_eq!(myopic["rounds"][0]["candidates"], team["rounds"][0]["candidates"], "alone, the team teacher is the myopic one");
@@ -173,4 +174,37 @@ fn the_imitation_rate_does_not_follow_the_policy_gradient_rate() {
     let low = train("ilr-low", &["--learning-rate", "1e-4"]);
     assert_eq!(low["imitation_learning_rate"].as_f64().unwrap() as f32, 1e-3, "{low}");
     assert!(train("ilr-same", &["--learning-rate", "1e-4", "--imitation-learning-rate", "1e-4"]).get("imitation_learning_rate").is_none());
+}
+
+/// `--training auto` is the long imitation of the lookahead policy on a model of at most 1000 states
+/// and the policy gradient after a myopic warm start on a larger one; each option given replaces one
+/// value of it, and plan.json records what ran.
+#[test]
+fn the_default_training_follows_the_model_size_and_yields_to_each_option() {
+    let exe = env!("CARGO_BIN_EXE_imas2");
+    let site = dir("training-site.toml");
+    let generated = Command::new(exe).args(["scenario", "generate", "building", "--size", "30x30", "--sensors", "2", "--types", "3", "--horizon", "6", "--seed", "1"]).output().unwrap();
+    assert!(generated.status.success());
+    std::fs::write(&site, &generated.stdout).unwrap();
+    let train = |name: &str, scenario: &str, extra: &[&str]| {
+        let d = dir(name);
+        let base = ["plan", "--scenario", scenario, "--candidates", "0", "--k", "1", "--samples", "4", "--eval-samples", "10", "--quiet", "--out"];
+        assert!(Command::new(exe).args(base).arg(&d).args(extra).status().unwrap().success(), "{name}");
+        let v = deterministic_part(&d);
+        let _ = std::fs::remove_dir_all(d);
+        v["config"]["train"].clone()
+    };
+    let get = |v: &serde_json::Value, key: &str| v.get(key).cloned().unwrap_or(serde_json::Value::Null);
+    // Each run names the expensive values itself, so that it stays short; the others come from --training.
+    let small = train("training-small", "tiny", &["--imitate-myopic", "2"]);
+    assert_eq!((get(&small, "teacher"), get(&small, "imitation_smoothing"), get(&small, "iterations")), (serde_json::json!("lookahead"), serde_json::Value::Null, serde_json::json!(1)), "{small}");
+    let large = train("training-large", site.to_str().unwrap(), &["--imitate-myopic", "2", "--iterations", "2"]);
+    assert_eq!((get(&large, "teacher"), get(&large, "imitation_smoothing")), (serde_json::Value::Null, serde_json::json!(0.1)), "the myopic teacher, smoothed: {large}");
+    let gradient = train("training-gradient", "tiny", &["--training", "gradient", "--imitate-myopic", "2", "--iterations", "2"]);
+    assert_eq!((get(&gradient, "teacher"), get(&gradient, "imitation_smoothing"), get(&gradient, "iterations")), (serde_json::Value::Null, serde_json::json!(0.1), serde_json::json!(2)), "{gradient}");
+    let mixed = train("training-mixed", "tiny", &["--teacher", "myopic", "--imitate-myopic", "2"]);
+    assert_eq!((get(&mixed, "teacher"), get(&mixed, "imitation_smoothing"), get(&mixed, "iterations")), (serde_json::Value::Null, serde_json::Value::Null, serde_json::json!(1)), "{mixed}");
+    let default_imitation = train("training-imitation-count", site.to_str().unwrap(), &["--training", "imitation", "--imitate-myopic", "1"]);
+    assert_eq!(get(&default_imitation, "teacher"), serde_json::json!("lookahead"), "--training imitation on any model: {default_imitation}");
+    let _ = std::fs::remove_file(site);
 }

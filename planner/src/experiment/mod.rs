@@ -20,7 +20,7 @@ use crate::weights;
 use shared::run::RunDir;
 use shared::world::{derive_seed, Estimate, Outcome, SeedPurpose};
 use crate::progress::Progress;
-use crate::train::{Backend, Estimator, TrainConfig};
+use crate::train::{Backend, Estimator, TrainConfig, Training, DEFAULT_IMITATION, DEFAULT_IMITATION_SMOOTHING};
 
 pub mod schedules;
 
@@ -56,10 +56,10 @@ impl Budget {
         }
     }
 
-    /// The same budget with the measured best training (docs/results/policy-quality.md):
-    /// the counterfactual estimator after a warm start by imitation of the smoothed myopic policy
-    /// (100 iterations for the quick budget, 300 for the paper's).
-    pub fn best_settings(self) -> (TrainConfig, usize) {
+    /// The same budget with the policy-gradient training: the counterfactual estimator after a warm
+    /// start by imitation of the smoothed myopic policy (100 iterations for the quick budget, 300 for
+    /// the paper's; [`Training::Gradient`]).
+    pub fn gradient_settings(self) -> (TrainConfig, usize) {
         let (train, eval) = self.settings();
         let imitate_myopic = match self {
             Budget::Quick => 100,
@@ -67,21 +67,25 @@ impl Budget {
         };
         (TrainConfig { estimator: Estimator::Counterfactual, imitate_myopic, imitation_smoothing: DEFAULT_IMITATION_SMOOTHING, ..train }, eval)
     }
+
+    /// The same budget with the measured best training for a model of `states` states (`imas2 run`):
+    /// the quick budget's is [`gradient_settings`](Self::gradient_settings), so that its report shows
+    /// the policy gradient train; the paper budget's is [`Training::Auto`]'s, with the counterfactual
+    /// estimator.
+    pub fn best_settings(self, states: usize) -> (TrainConfig, usize) {
+        let (train, eval) = self.gradient_settings();
+        if self == Budget::Quick {
+            return (train, eval);
+        }
+        let d = Training::Auto.defaults(states);
+        (TrainConfig { teacher: d.teacher, imitate_myopic: d.imitate_myopic, imitation_smoothing: d.imitation_smoothing, iterations: d.iterations, ..train }, eval)
+    }
 }
 
 /// The schedule `imas2 run` plans with: on the four paper scenarios and two seeds with the default training,
 /// halving's selections were full's in six runs, better in one and worse by 0.0015 bits in one, with a
 /// quarter of the policy-gradient iterations (docs/results/schedules.md).
 pub const BEST_SCHEDULE: Schedule = Schedule::Halving;
-
-/// Imitation iterations of the default warm start (`imas2 plan`, `imas2 run --budget paper`).
-pub const DEFAULT_IMITATION: usize = 300;
-
-/// The share of the myopic teacher's probability the default warm start spreads evenly over the views
-/// (`imas2 plan --imitation-smoothing`, `imas2 run`): against no smoothing, on the four paper scenarios
-/// at 5 of 9 (paired, 8000 episodes) a tie on paper-stoch-large and 0.0011 to 0.0125 bits lower on the
-/// other three; on `tiny` it stops the collapses onto a fixed view (docs/results/policy-quality.md).
-pub const DEFAULT_IMITATION_SMOOTHING: f64 = 0.1;
 
 /// Table 1 of the paper: stochastic dynamics, large range, 5 of 9.
 const PAPER_TABLE1: [(&str, f64, f64, f64); 4] = [

@@ -84,10 +84,10 @@ pub struct SchedulesReport {
 }
 
 /// Plans 5 of 9 on each of `scenarios` under both schedules into `out`, with
-/// the budget's best training settings, then compares them on `samples`
+/// the budget's policy-gradient training settings, then compares them on `samples`
 /// fresh episodes.
 pub fn schedules(out: &Path, budget: Budget, backend: Backend, seed: u64, scenarios: &[&str], samples: usize, progress: &dyn Progress) -> Result<SchedulesReport> {
-    let (train, eval_samples) = budget.best_settings();
+    let (train, eval_samples) = budget.gradient_settings();
     let train = TrainConfig { backend, ..train };
     // Every name is checked before anything is trained.
     let scenarios: Vec<(&str, shared::scenario::Scenario)> =
@@ -137,7 +137,7 @@ pub fn schedules(out: &Path, budget: Budget, backend: Backend, seed: u64, scenar
 }
 
 fn markdown(budget: Budget, seed: u64, samples: usize, rows: &[ScheduleComparison]) -> String {
-    let (train, eval) = budget.best_settings();
+    let (train, eval) = budget.gradient_settings();
     let mut m = String::new();
     let _ = writeln!(m, "# Halving against the full schedule, 5 of 9\n");
     let _ = writeln!(

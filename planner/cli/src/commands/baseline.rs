@@ -12,7 +12,7 @@ use serde::Serialize;
 use shared::model::Model;
 use shared::world::Objective;
 
-use crate::args::{choice, fmt4, with_threads, TrainArgs};
+use crate::args::{choice, fmt4, model_states, with_threads, TrainArgs};
 use crate::progress::reporter;
 
 #[derive(Subcommand)]
@@ -233,8 +233,8 @@ fn optimal(a: &OptimalArgs) -> Result<ExitCode> {
 }
 
 fn ipg(a: &IpgArgs) -> Result<ExitCode> {
-    let train = a.train.config()?;
     let scenario = load(&a.scenario)?;
+    let train = a.train.config(model_states(&scenario)?)?;
     let set = match (&a.set, a.selector) {
         (Some(s), None) => parse_sensor_ids(s, &scenario)?,
         (None, Some(sel)) => {
@@ -259,8 +259,8 @@ fn ipg(a: &IpgArgs) -> Result<ExitCode> {
 }
 
 fn brute_force(a: &BruteForceArgs) -> Result<ExitCode> {
-    let train = a.train.config()?;
     let scenario = load(&a.scenario)?;
+    let train = a.train.config(model_states(&scenario)?)?;
     let candidates = parse_sensor_ids(&a.candidates, &scenario)?;
     let report = planner::baseline::brute_force(&a.out, &scenario, &candidates, a.k, &train, a.train.eval_samples, a.train.seed, reporter(a.train.quiet).as_ref())?;
     if a.json {

@@ -7,7 +7,7 @@ use clap::Args;
 use planner::plan::{PlanConfig, Schedule};
 use planner::slurm::{Executor, SlurmOptions};
 
-use crate::args::{choice, fmt4, SelectionArgs, TrainArgs};
+use crate::args::{choice, fmt4, model_states, SelectionArgs, TrainArgs};
 use crate::progress::reporter;
 
 #[derive(Args)]
@@ -127,8 +127,8 @@ pub fn run_task(a: &PlanTaskArgs) -> Result<ExitCode> {
 
 /// Runs `imas2 plan`.
 pub fn run(a: &PlanArgs) -> Result<ExitCode> {
-    let train = a.train.config()?;
     let (scenario, candidates) = a.selection.resolve()?;
+    let train = a.train.config(model_states(&scenario)?)?;
     let config = PlanConfig { candidates, k: a.selection.k, train, eval_samples: a.train.eval_samples, seed: a.train.seed, refine: a.refine, schedule: a.schedule, lazy_margin_bits: a.lazy };
     let executor = a.executor.executor()?;
     let report = planner::plan::plan_on(&executor, &a.selection.out, &scenario, &config, a.resume, reporter(a.train.quiet).as_ref())?;

@@ -12,14 +12,16 @@ use planner::scenarios::parse_sensor_ids;
 use planner::train::TrainConfig;
 use shared::run::RunDir;
 
-use crate::args::{choice, BackendArgs, SelectionArgs};
+use crate::args::{choice, model_states, BackendArgs, SelectionArgs};
 use crate::progress::reporter;
 
 #[derive(Args)]
 pub struct RunArgs {
     #[command(flatten)]
     selection: SelectionArgs,
-    /// `quick` (minutes) or `paper` (N = 1000, M = 100).
+    /// `quick` (the policy gradient, N = 100 after 100 imitation iterations, M = 50; seconds) or `paper`
+    /// (M = 100, trained as `imas2 plan --training auto`: on models of at most 1000 states 3000
+    /// iterations imitating the lookahead policy, on larger ones N = 1000 after 300 imitating the myopic one).
     #[arg(long, value_parser = choice::<Budget>(), default_value = "quick")]
     budget: Budget,
     /// Seed of every random draw.
@@ -57,12 +59,20 @@ pub struct RunArgs {
 pub fn run(a: &RunArgs) -> Result<ExitCode> {
     let (scenario, candidates) = a.selection.resolve()?;
     let k = a.selection.k;
-    let (train, eval_samples) = a.budget.best_settings();
+    let (train, eval_samples) = a.budget.best_settings(model_states(&scenario)?);
     let train = TrainConfig { backend: a.backend.backend()?, ..train };
     let progress = reporter(a.quiet);
     let dir = RunDir::new(&a.selection.out);
     let refine = a.refine;
-    eprintln!("[1/4] plan: IMAS², {k} of {:?}, {} budget, {} schedule, {refine} refinement passes", candidates, a.budget.name(), a.schedule.name());
+    eprintln!(
+        "[1/4] plan: IMAS², {k} of {:?}, {} budget ({} iterations imitating the {} policy, then {} policy-gradient iterations), {} schedule, {refine} refinement passes",
+        candidates,
+        a.budget.name(),
+        train.imitate_myopic,
+        train.teacher.name(),
+        train.iterations,
+        a.schedule.name()
+    );
     let config = PlanConfig { candidates, k, train, eval_samples, seed: a.seed, refine, schedule: a.schedule, lazy_margin_bits: a.lazy };
     let plan = planner::plan::plan(dir.root(), &scenario, &config, true, progress.as_ref())?;
     eprintln!("[2/4] distil into finite-state controllers");
