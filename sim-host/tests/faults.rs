@@ -15,12 +15,22 @@ fn plan_dir() -> &'static Path {
     Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/plan-det-small"))
 }
 
-fn copy_plan(name: &str) -> PathBuf {
-    let to = std::env::temp_dir().join(format!("imas2-faults-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&to);
-    let status = Command::new("cp").arg("-r").arg(plan_dir()).arg(&to).status().unwrap();
+/// A copy of the fixture plan in a temporary directory, removed when dropped (also after a failed
+/// assertion, so that runs do not pile copies up).
+struct PlanCopy(tempfile::TempDir);
+
+impl std::ops::Deref for PlanCopy {
+    type Target = Path;
+    fn deref(&self) -> &Path {
+        self.0.path()
+    }
+}
+
+fn copy_plan(name: &str) -> PlanCopy {
+    let to = tempfile::Builder::new().prefix(&format!("imas2-faults-{name}-")).tempdir().unwrap();
+    let status = Command::new("cp").arg("-r").arg(plan_dir().join(".")).arg(to.path()).status().unwrap();
     assert!(status.success());
-    to
+    PlanCopy(to)
 }
 
 fn sim_host() -> Command {
@@ -276,7 +286,6 @@ fn placement_changes_no_result_and_bad_cpus_are_refused() {
     let out = sim_host().args(["--plan", dir.to_str().unwrap(), "--episodes", "5", "--cpu", "100000"]).output().unwrap();
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("--cpu 100000"), "{}", String::from_utf8_lossy(&out.stderr));
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// A host killed with `kill -9` takes its nodes with it.
@@ -305,5 +314,4 @@ fn nodes_end_when_their_host_is_killed() {
         assert!(started.elapsed() < Duration::from_secs(5), "nodes outlived their host: {:?}", pids.iter().filter(|&&p| alive(p)).collect::<Vec<_>>());
         std::thread::sleep(Duration::from_millis(10));
     }
-    let _ = std::fs::remove_dir_all(&dir);
 }

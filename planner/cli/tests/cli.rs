@@ -14,10 +14,9 @@ fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
 
-fn temp_path(name: &str) -> std::path::PathBuf {
-    let dir = std::env::temp_dir().join(format!("imas2-cli-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir.join(name)
+/// A temporary directory for one test, removed when dropped.
+fn temp_dir() -> tempfile::TempDir {
+    tempfile::Builder::new().prefix("imas2-cli-").tempdir().unwrap()
 }
 
 #[test]
@@ -28,10 +27,11 @@ fn scenario_list_export_validate_show() {
     for n in ["paper-det-small", "paper-det-large", "paper-stoch-small", "paper-stoch-large"] {
         assert!(names.iter().any(|x| x == n), "{names:?}");
     }
+    let dir = temp_dir();
     for name in &names {
         let exported = imas2(&["scenario", "export", name]);
         assert!(exported.status.success());
-        let path = temp_path(&format!("{name}.toml"));
+        let path = dir.path().join(format!("{name}.toml"));
         std::fs::write(&path, &exported.stdout).unwrap();
         let v = imas2(&["scenario", "validate", path.to_str().unwrap()]);
         assert!(v.status.success(), "{}", stderr(&v));
@@ -47,7 +47,8 @@ fn scenario_list_export_validate_show() {
 #[test]
 fn validate_reports_the_field() {
     let text = String::from_utf8(imas2(&["scenario", "export", "tiny"]).stdout).unwrap();
-    let path = temp_path("bad.toml");
+    let dir = temp_dir();
+    let path = dir.path().join("bad.toml");
     std::fs::write(&path, text.replacen("detection = 0.7", "detection = 1.7", 1)).unwrap();
     let o = imas2(&["scenario", "validate", path.to_str().unwrap()]);
     assert!(!o.status.success());

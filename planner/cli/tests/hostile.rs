@@ -12,8 +12,20 @@ fn imas2() -> Command {
     Command::new(env!("CARGO_BIN_EXE_imas2"))
 }
 
+/// Where this binary's cases work: under the build's directory for test files, emptied once per run
+/// (the cases share a finished plan, so no one case can remove it).
+fn root() -> &'static Path {
+    static ROOT: OnceLock<PathBuf> = OnceLock::new();
+    ROOT.get_or_init(|| {
+        let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("hostile");
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        dir
+    })
+}
+
 fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("imas2-hostile-{}", std::process::id())).join(name);
+    let dir = root().join(name);
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     dir
@@ -223,8 +235,8 @@ fn every_hostile_case_gets_its_named_error() {
     }
     assert!(failures.is_empty(), "{}", failures.join("\n"));
     // A refused setting leaves no directory behind for later runs to refuse.
-    let h0 = std::env::temp_dir().join(format!("imas2-hostile-{}", std::process::id())).join("h0/out");
-    assert!(std::env::temp_dir().join(format!("imas2-hostile-{}", std::process::id())).join("h0").exists());
+    let h0 = root().join("h0/out");
+    assert!(root().join("h0").exists());
     assert!(!h0.exists(), "{} was created", h0.display());
 }
 
