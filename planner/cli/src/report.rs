@@ -402,7 +402,14 @@ th{{background:#f0f0f0}}td:first-child,th:first-child{{text-align:left}}img{{max
         let gain = cert.held_out_gains.get(i).map(|g| format!("{:.4} ± {:.4}", g.bits, g.std_error)).unwrap_or_else(|| "–".into());
         let _ = writeln!(h, "<tr><td>{}</td><td>{}</td><td>{:.4}</td><td>{:.4}</td><td>{held_out}</td><td>{gain}</td><td>{}</td></tr>", r.round, r.chosen, r.entropy_bits, r.gain_bits, all.join(", "));
     }
-    let _ = writeln!(h, "</table><h2>Training curves</h2><p>Batch estimate of {what} per policy-gradient iteration (moving average), every candidate of every round; the chosen one is thicker. Median {:.2} ms per iteration; {} policy-gradient iterations in all.</p><img src='curves.svg' alt='training curves'>", plan.ms_per_iteration, plan.policy_gradient_iterations());
+    let train = &plan.config.train;
+    let warm_start = if train.imitate_myopic == 0 {
+        String::new()
+    } else {
+        let smoothing = if train.imitation_smoothing > 0.0 { format!(", smoothed by {}", train.imitation_smoothing) } else { String::new() };
+        format!(" Before it, each candidate imitated the {} policy for {} iterations{smoothing}.", train.teacher.name(), train.imitate_myopic)
+    };
+    let _ = writeln!(h, "</table><h2>Training curves</h2><p>Batch estimate of {what} per policy-gradient iteration (moving average), every candidate of every round; the chosen one is thicker. Median {:.2} ms per iteration; {} policy-gradient iterations in all.{warm_start}</p><img src='curves.svg' alt='training curves'>", plan.ms_per_iteration, plan.policy_gradient_iterations());
     if raced {
         let _ = writeln!(
             h,

@@ -11,7 +11,7 @@ use shared::world::Objective;
 fn report_has_every_picture() {
     let dir = std::env::temp_dir().join(format!("imas2-report-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    let train = TrainConfig { iterations: 20, samples: 30, learning_rate: 3e-3, estimator: Estimator::Paper, objective: Objective::Type, embedding: 16, hidden: 16, backend: Default::default(), imitate_myopic: 0, keep_warm_start: false, branch_steps: 1, imitation_learning_rate: None, imitation_smoothing: 0.0, teacher: Default::default() };
+    let train = TrainConfig { iterations: 20, samples: 30, learning_rate: 3e-3, estimator: Estimator::Paper, objective: Objective::Type, embedding: 16, hidden: 16, backend: Default::default(), imitate_myopic: 2, keep_warm_start: false, branch_steps: 1, imitation_learning_rate: None, imitation_smoothing: 0.0, teacher: Default::default() };
     let p = plan(&dir, &builtin("paper-det-large").unwrap(), &PlanConfig { candidates: vec![2, 3, 4], k: 2, train, eval_samples: 200, seed: 1, refine: 0, schedule: Schedule::Full, lazy_margin_bits: None }, false, &Quiet).unwrap();
     distill_plan(&dir, &DistillConfig { max_nodes: 6, max_classes: 6, rollouts: 100, seed: 1 }, 200, 1).unwrap();
     planner::baseline::ipg(Some(&dir.join("baselines/fixed")), &builtin("paper-det-large").unwrap(), &[3, 4], "fixed", &train, 200, 1, &Quiet).unwrap();
@@ -28,6 +28,7 @@ fn report_has_every_picture() {
         assert!(dir.join(format!("report/graphs/sensor-{id}.dot")).exists());
         assert!(html.contains(&format!("graphs/sensor-{id}.")));
     }
+    assert!(html.contains("each candidate imitated the myopic policy for 2 iterations."), "the warm start is named beside the curves");
     assert!(html.contains("IPG, fixed set") && html.contains("[3, 4]"), "the Table 1-style comparison is shown");
     let map = std::fs::read_to_string(dir.join("report/map.svg")).unwrap();
     assert!(map.contains(&format!("#{}", 1)) && map.contains("goal of type 'normal'"));
