@@ -14,7 +14,7 @@ use std::collections::VecDeque;
 use anyhow::{bail, Result};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use shared::scenario::{CellCoord, Grid, Motion, Range, RobotPolicy, RobotType, Scenario, Sensor, Start, MAX_SENSORS};
+use shared::scenario::{CellCoord, Grid, Motion, Range, RobotPolicy, RobotType, Scenario, Sensor, Start, MAX_GRID_SIDE, MAX_SENSORS};
 
 /// What to generate.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -39,12 +39,13 @@ const MIN_ROOM: i64 = 3;
 /// A building floor as [`BuildingSpec`] says, as a valid scenario.
 ///
 /// # Errors
-/// A size below 8×8 or above 1000×1000, no type or more than 26, no sensor,
+/// A side below 8 cells or above [`MAX_GRID_SIDE`] (the scenario format's limit), no type or more than 26, no sensor,
 /// more sensors than [`MAX_SENSORS`] or than free cells, or a zero horizon.
 pub fn building(spec: &BuildingSpec) -> Result<Scenario> {
     let (w, h) = (i64::from(spec.width), i64::from(spec.height));
-    if !(8..=1000).contains(&w) || !(8..=1000).contains(&h) {
-        bail!("--size {}x{}: each side must be 8 to 1000 cells", spec.width, spec.height);
+    let sides = 8..=i64::from(MAX_GRID_SIDE);
+    if !sides.contains(&w) || !sides.contains(&h) {
+        bail!("--size {}x{}: each side must be 8 to {MAX_GRID_SIDE} cells (the scenario format's limit)", spec.width, spec.height);
     }
     if spec.types == 0 || spec.types > 26 {
         bail!("--types {}: must be 1 to 26", spec.types);
@@ -228,6 +229,7 @@ mod tests {
     fn impossible_requests_are_refused_naming_the_option() {
         let e = |s: BuildingSpec| building(&s).unwrap_err().to_string();
         assert!(e(spec(4, 40, 1)).contains("--size 4x40"));
+        assert!(e(spec(40, 201, 1)).contains("--size 40x201: each side must be 8 to 200"), "the format's largest side, not the grid's own refusal");
         assert!(e(BuildingSpec { types: 0, ..spec(40, 40, 1) }).contains("--types"));
         assert!(e(BuildingSpec { sensors: 0, ..spec(40, 40, 1) }).contains("--sensors"));
         assert!(e(BuildingSpec { sensors: 300, ..spec(40, 40, 1) }).contains("--sensors 300"));
