@@ -102,7 +102,7 @@ fn evaluate_prior_and_trajectory() {
 
 #[test]
 fn bad_arguments_are_named() {
-    let cases: [(&[&str], &str); 13] = [
+    let cases: [(&[&str], &str); 17] = [
         (&["evaluate", "--scenario", "paper-det-small", "--sensors", "0", "--policy", "optimal"], "history tree has up to"),
         (&["baseline", "optimal", "--scenario", "tiny", "--sensor", "7"], "no sensor 7"),
         (&["evaluate", "--scenario", "paper-det-small", "--sensors", "0,12"], "no sensor 12"),
@@ -116,6 +116,10 @@ fn bad_arguments_are_named() {
         (&["plan", "--scenario", "tiny", "--k", "1", "--teacher", "greedy", "--out", "/nonexistent/imas2-cli"], "[possible values: myopic, lookahead, lookahead:3, team]"),
         (&["evaluate", "--scenario", "tiny", "--sensors", "0", "--policy", "lookahead3"], "myopic, lookahead, lookahead:N or optimal"),
         (&["evaluate", "--scenario", "tiny", "--sensors", "0", "--policy", "lookahead:9"], "'lookahead:9': a lookahead's depth is a whole number from 2 to 4"),
+        (&["distill", "--plan", "/nonexistent/imas2-cli", "--max-nodes", "0"], "--max-nodes 0: must be 1 to 255"),
+        (&["distill", "--plan", "/nonexistent/imas2-cli", "--max-classes", "256"], "--max-classes 256: must be 1 to 255"),
+        (&["distill", "--plan", "/nonexistent/imas2-cli", "--eval-samples", "1"], "--eval-samples 1: must be at least 2"),
+        (&["golden", "--plan", "/nonexistent/imas2-cli", "--out", "/nonexistent/imas2-golden", "--episodes", "0"], "--episodes must be at least 1"),
     ];
     for (args, expected) in cases {
         let o = imas2(args);

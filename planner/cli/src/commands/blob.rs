@@ -3,7 +3,7 @@
 use std::path::Path;
 use std::process::ExitCode;
 
-use anyhow::{Context, Result};
+use anyhow::{bail, Context, Result};
 use shared::model::Model;
 use shared::run::RunDir;
 
@@ -48,6 +48,9 @@ pub fn export_graph(file: &Path, format: GraphFormat) -> Result<ExitCode> {
 
 /// Runs `imas2 golden`: test vectors of a plan's blobs for the firmware.
 pub fn golden(plan: &Path, out: &Path, episodes: usize, seed: u64) -> Result<ExitCode> {
+    if episodes == 0 {
+        bail!("--episodes must be at least 1");
+    }
     let dir = RunDir::new(plan);
     let selected = dir.read_plan_head()?.selected;
     let model = Model::new(&dir.read_scenario()?)?;

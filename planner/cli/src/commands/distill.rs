@@ -39,8 +39,17 @@ pub struct DistillArgs {
 pub fn run(a: &DistillArgs) -> Result<ExitCode> {
     with_threads(a.threads, || {
         let config = planner::distill::DistillConfig { max_nodes: a.max_nodes, max_classes: a.max_classes, rollouts: a.rollouts, seed: a.seed };
-        if !(1..=255).contains(&a.max_nodes) || !(1..=255).contains(&a.max_classes) || a.rollouts == 0 || a.eval_samples < 2 {
-            bail!("--max-nodes and --max-classes must be in 1..=255, --rollouts at least 1, --eval-samples at least 2");
+        // The blob format counts nodes and classes in one byte each.
+        for (option, value) in [("--max-nodes", a.max_nodes), ("--max-classes", a.max_classes)] {
+            if !(1..=255).contains(&value) {
+                bail!("{option} {value}: must be 1 to 255 (the blob format counts them in one byte)");
+            }
+        }
+        if a.rollouts == 0 {
+            bail!("--rollouts must be at least 1");
+        }
+        if a.eval_samples < 2 {
+            bail!("--eval-samples {}: must be at least 2 (a standard error needs two episodes)", a.eval_samples);
         }
         let r = planner::distill::distill_plan(&a.plan, &config, a.eval_samples, a.seed)?;
         if a.json {
