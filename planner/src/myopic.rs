@@ -41,13 +41,7 @@ impl<'m> Myopic<'m> {
     pub fn best_view<T: Copy + Into<f64>>(&self, belief: &[T]) -> ViewAction {
         let nf = self.model.free_cell_count();
         let totals: Vec<f64> = belief.chunks_exact(nf).map(sum).collect();
-        let mut best = (f64::INFINITY, ViewAction::NW);
-        for (h, a) in self.expected_per_view(belief, &totals).into_iter().zip(ViewAction::ALL) {
-            if h < best.0 {
-                best = (h, a);
-            }
-        }
-        best.1
+        least_expected_entropy(self.expected_per_view(belief, &totals))
     }
 
     /// Folds one step's observations, of any sensors, into the predicted belief `belief` and predicts
@@ -71,17 +65,44 @@ impl<'m> Myopic<'m> {
     /// `E_o[H(Z | b·o)]` for each view, from the predicted belief `b` and its mass per type.
     pub(crate) fn expected_per_view<T: Copy + Into<f64>>(&self, belief: &[T], totals: &[f64]) -> [f64; ViewAction::COUNT] {
         let nf = self.model.free_cell_count();
+        let free = self.view_free_cells();
+        self.expected_per_view_from(totals, |a, z, i| belief[z * nf + free[a][i]].into())
+    }
+
+    /// Per view (in [`ViewAction::ALL`] order), the free indices of its cells, in view order.
+    pub(crate) fn view_free_cells(&self) -> [Vec<usize>; ViewAction::COUNT] {
+        let sensor = &self.model.sensors()[self.sensor];
+        ViewAction::ALL.map(|a| sensor.view_cells(a).iter().map(|&c| self.model.free_index(c).expect("view cells are free")).collect())
+    }
+
+    /// `E_o[H(Z | b·o)]` for each view, from what decides it: the predicted belief's mass per type,
+    /// `totals`, and `cell_mass(view, type, i)`, its mass of that type at the view's `i`-th cell (views
+    /// by index in [`ViewAction::ALL`]). A caller that keeps the belief elsewhere than in one dense
+    /// vector (many episodes side by side, say) reads the masses from there.
+    pub(crate) fn expected_per_view_from(&self, totals: &[f64], cell_mass: impl Fn(usize, usize, usize) -> f64) -> [f64; ViewAction::COUNT] {
         let sensor = &self.model.sensors()[self.sensor];
         let (mut terms, mut missed) = (Vec::new(), vec![0.0; totals.len()]);
         let views = ViewAction::ALL.map(|a| {
-            let free: Vec<usize> = sensor.view_cells(a).iter().map(|&c| self.model.free_index(c).expect("view cells are free")).collect();
-            push_entropy_terms(totals, free.len(), sensor.detection, sensor.false_alarm, |z, i| belief[z * nf + free[i]].into(), &mut missed, &mut terms);
-            free.len()
+            let n = sensor.view_cells(a).len();
+            push_entropy_terms(totals, n, sensor.detection, sensor.false_alarm, |z, i| cell_mass(a.index(), z, i), &mut missed, &mut terms);
+            n
         });
         x_log2_x_in_place(&mut terms);
         let mut rest = &terms[..];
         views.map(|n| expected_from_terms(&mut rest, n, totals.len()))
     }
+}
+
+/// The view of least expected entropy among `expected` (by index in [`ViewAction::ALL`]); ties go to the
+/// lower index.
+pub(crate) fn least_expected_entropy(expected: [f64; ViewAction::COUNT]) -> ViewAction {
+    let mut best = (f64::INFINITY, ViewAction::NW);
+    for (h, a) in expected.into_iter().zip(ViewAction::ALL) {
+        if h < best.0 {
+            best = (h, a);
+        }
+    }
+    best.1
 }
 
 /// Appends to `terms` what `E_o[H(Z | b·o)]` sums, for a view of `n` cells with detection `d` and false
@@ -428,14 +449,8 @@ impl SensingPolicy for Lookahead<'_> {
             return self.myopic.action_probabilities(belief);
         }
         let belief: Vec<f64> = belief.iter().map(|&m| m as f64).collect();
-        let mut best = (f64::INFINITY, ViewAction::NW);
-        for (h, a) in self.expected_per_view(&belief, steps).into_iter().zip(ViewAction::ALL) {
-            if h < best.0 {
-                best = (h, a);
-            }
-        }
         let mut p = [0.0; ViewAction::COUNT];
-        p[best.1.index()] = 1.0;
+        p[least_expected_entropy(self.expected_per_view(&belief, steps)).index()] = 1.0;
         p
     }
     fn observe(&self, memory: &mut [f32], action: ViewAction, observation: Observation) {

@@ -279,6 +279,70 @@ pub fn teach(model: &Model, teacher: &dyn SensingPolicy, sensor: usize, seed: u6
     record
 }
 
+/// [`teach`] with the myopic policy of sensor position `sensor` (smoothed by `smoothing`, as
+/// [`crate::policy::Smoothed`]) as the teacher, its beliefs kept for all episodes side by side in
+/// [`BatchFilter`]s instead of one belief per episode.
+///
+/// A key design decision: the policy needs the predicted belief only at the cells its four views cover,
+/// and per type its total (the posterior's: a prediction keeps each type's mass), so each step reads
+/// those few states' predictions off the filter ([`BatchFilter::predicted_mass`]) and the filter's one
+/// sweep per step serves every episode. The per-episode policy converts, updates and predicts a whole
+/// belief per episode and step; at a 100×100 site this takes the warm start's wall time down about
+/// five times (BENCHMARKS.md).
+///
+/// The beliefs are `f64` where [`Myopic`](crate::myopic::Myopic)'s memory is `f32`: the views are the
+/// same but where two views' expected entropies lie within rounding of each other (a test holds every
+/// choice to the least expected entropy of a dense `f64` filter of the sensor's history).
+pub fn teach_myopic(model: &Model, sensor: usize, smoothing: f64, seed: u64, episodes: Range<u64>, state: impl Fn(usize, usize) -> usize) -> Record {
+    let b = (episodes.end - episodes.start) as usize;
+    let mut draws = Draws::default();
+    let mut record = Record::default();
+    draws.start(model, sensor, seed, episodes, &mut record);
+    let myopic = crate::myopic::Myopic::new(model, sensor);
+    let (nf, nt) = (model.free_cell_count(), model.type_count());
+    // The free cells some view covers, and where each view's cells are among them.
+    let views = myopic.view_free_cells();
+    let mut covered: Vec<usize> = views.iter().flatten().copied().collect();
+    covered.sort_unstable();
+    covered.dedup();
+    let positions = views.each_ref().map(|cells| cells.iter().map(|f| covered.binary_search(f).expect("covered")).collect::<Vec<usize>>());
+    let mut filters: Vec<BatchFilter> = (0..b).step_by(LANES).map(|first| BatchFilter::new(model, LANES.min(b - first))).collect();
+    // Per filter, type-major then covered cell, lane innermost.
+    let mut masses = vec![0.0; nt * covered.len() * LANES];
+    let mut probs = vec![0.0f32; b * ACTIONS];
+    let spread = smoothing / ACTIONS as f64;
+    let mut observations = Vec::with_capacity(LANES);
+    for t in 0..model.horizon() {
+        for (c, filter) in filters.iter_mut().enumerate() {
+            let lanes = filter.lanes();
+            for z in 0..nt {
+                for (k, &f) in covered.iter().enumerate() {
+                    filter.predicted_mass(z * nf + f, &mut masses[(z * covered.len() + k) * lanes..][..lanes]);
+                }
+            }
+            let posteriors = filter.type_posteriors();
+            for lane in 0..lanes {
+                let expected = myopic.expected_per_view_from(&posteriors[lane * nt..(lane + 1) * nt], |a, z, i| masses[(z * covered.len() + positions[a][i]) * lanes + lane]);
+                let best = crate::myopic::least_expected_entropy(expected).index();
+                let k = c * LANES + lane;
+                for a in 0..ACTIONS {
+                    probs[k * ACTIONS + a] = ((1.0 - smoothing) * if a == best { 1.0 } else { 0.0 } + spread) as f32;
+                }
+            }
+        }
+        draws.step(model, t, &probs, &state, &mut record);
+        for (c, filter) in filters.iter_mut().enumerate() {
+            observations.clear();
+            observations.extend((0..filter.lanes()).map(|lane| {
+                let i = t * b + c * LANES + lane;
+                (lane, SensorObservation { sensor, action: record.actions[i], observation: record.observations[i] })
+            }));
+            filter.step(&observations).expect("a model's own record is possible");
+        }
+    }
+    record
+}
+
 /// The myopic policy of sensor position `sensor` on the team's belief, acting in pool episodes
 /// `first..first + m`: at each step it takes the view of least expected `H(Z)` given everything it and
 /// the pool's sensors saw before that step, with a share `smoothing` of its probability spread evenly
@@ -694,6 +758,46 @@ mod tests {
             }
         }
         assert!(looked_elsewhere > 0, "the frozen sensor's records never changed a view");
+    }
+
+    /// Unsmoothed, the batched myopic teacher takes in every episode and step a view of least expected
+    /// `H(Z)` under a dense `f64` filter of the sensor's own record (an independent computation, predicted
+    /// one step), to rounding; over more than one filter's lanes, on the paper's world and on a building
+    /// with walls, false alarms and three types. On the paper's world, where no two views tie, its
+    /// smoothed records (the draws decide some views) are the per-episode policy's under [`teach`].
+    #[test]
+    fn the_batched_myopic_teacher_takes_the_view_of_least_expected_entropy() {
+        let site = crate::generate::building(&crate::generate::BuildingSpec { width: 24, height: 20, sensors: 4, types: 3, horizon: 25, seed: 3 }).unwrap();
+        // (model, sensor, episodes, whether no two views tie there)
+        for (model, sensor, m, untied) in [(Model::new(&builtin("paper-stoch-large").unwrap()).unwrap(), 4, LANES + 20, true), (Model::new(&site).unwrap(), 1, 40, false)] {
+            let robot = Pool::generate(&model, 7, &[], 0, m);
+            let episodes = robot.episode_index(0)..robot.episode_index(m);
+            let record = teach_myopic(&model, sensor, 0.0, robot.seed(), episodes.clone(), |b, t| robot.state(b, t));
+            let myopic = crate::myopic::Myopic::new(&model, sensor);
+            let nf = model.free_cell_count();
+            let (mut ties, mut detections) = (0, 0);
+            for k in 0..m {
+                let mut predicted = model.initial().to_vec();
+                for t in 0..model.horizon() {
+                    let totals: Vec<f64> = predicted.chunks_exact(nf).map(|b| b.iter().sum()).collect();
+                    let per_view = myopic.expected_per_view(&predicted, &totals);
+                    let least = per_view.iter().copied().fold(f64::INFINITY, f64::min);
+                    let i = t * m + k;
+                    let taken = per_view[record.actions[i].index()];
+                    assert!(taken <= least + 1e-12, "episode {k} step {t}: {taken} against {least}");
+                    ties += usize::from(record.actions[i] != crate::myopic::least_expected_entropy(per_view));
+                    detections += usize::from(record.observations[i] != Observation::NULL);
+                    crate::myopic::Myopic::fold(&model, &mut predicted, [SensorObservation { sensor, action: record.actions[i], observation: record.observations[i] }]);
+                }
+            }
+            assert!(detections > m / 4, "the records hold detections ({detections})");
+            if untied {
+                assert_eq!(ties, 0, "no two views tie");
+                let smoothed = teach_myopic(&model, sensor, 0.2, robot.seed(), episodes.clone(), |b, t| robot.state(b, t));
+                let each = teach(&model, &crate::policy::Smoothed::new(&myopic, 0.2), sensor, robot.seed(), episodes, |b, t| robot.state(b, t));
+                assert_eq!((smoothed.actions, smoothed.observations), (each.actions, each.observations), "smoothed records");
+            }
+        }
     }
 
     /// The predicted belief of sensor 4 at step `t` of batch episode `k` from its own records alone.

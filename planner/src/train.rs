@@ -31,7 +31,7 @@ use crate::learner::{Direction, Learner, NativeLearner};
 use crate::lstm::{Lstm, LstmShape, TokenMap};
 use crate::myopic::{Lookahead, Myopic};
 use crate::policy::{SensingPolicy, Smoothed};
-use crate::rollout::{teach, teach_on_team_belief, Branch, Pool, Record, Rollout, Scorer};
+use crate::rollout::{teach, teach_myopic, teach_on_team_belief, Branch, Pool, Record, Rollout, Scorer};
 use crate::untrained::LOOKAHEAD_MAX_STATES;
 
 /// Which gradient estimator to use.
@@ -536,6 +536,16 @@ pub fn starting_network(model: &Model, config: &TrainConfig, sensor: usize, init
         return lstm;
     }
     let robot = Pool::generate(model, derive_seed(init_seed, SeedPurpose::Imitation, 0), &[], 0, config.imitate_myopic * config.samples);
+    if matches!(config.teacher, Teacher::Myopic | Teacher::Team) && model.state_count() > LOOKAHEAD_MAX_STATES {
+        // Where `auto` trains by the gradient after this warm start (site-scale models), the teacher keeps
+        // every episode's belief in batched filters: the same views but for rounding-level ties, in about
+        // a fifth of the time. Smaller models keep the per-episode policy, and their plans their bits.
+        let m = config.samples;
+        return imitate_records(lstm, config, config.imitate_myopic, |it| {
+            let first = it * m;
+            teach_myopic(model, sensor, config.imitation_smoothing, robot.seed(), robot.episode_index(first)..robot.episode_index(first + m), |b, t| robot.state(first + b, t))
+        });
+    }
     // Only the teacher imitated is built.
     let teacher: Box<dyn SensingPolicy> = match config.teacher {
         Teacher::Myopic | Teacher::Team => Box::new(Myopic::new(model, sensor)),

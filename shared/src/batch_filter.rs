@@ -566,6 +566,34 @@ impl<'m> BatchFilter<'m> {
         p
     }
 
+    /// Per lane, into `out` (one number per lane, overwritten), `P(s_{t+1} = state | y_{0:t})`: the next
+    /// step's prediction at one state, before that step's observations, without making the step. A
+    /// policy that chooses its view from the predicted belief needs it only at the states its views
+    /// cover. Before the first step, the initial distribution. Bit for bit the single filter's posterior
+    /// pushed through the chain ([`Model::transitions`] from each state in ascending order), as the next
+    /// step's prediction is before its emissions: the same terms in the same order.
+    ///
+    /// # Panics
+    /// If `out` is shorter than the lanes or `state` is not a state of the model.
+    pub fn predicted_mass(&self, state: usize, out: &mut [f64]) {
+        let (lanes, out) = (self.lanes, &mut out[..self.lanes]);
+        if self.steps == 0 {
+            out.fill(self.model.initial()[state]);
+            return;
+        }
+        out.fill(0.0);
+        let (from, p) = self.model.predecessors(state);
+        for (&s, &p) in from.iter().zip(p) {
+            let s = s as usize;
+            if !self.support.contains(s) {
+                continue;
+            }
+            for ((o, &a), &inv) in out.iter_mut().zip(&self.alpha[s * lanes..(s + 1) * lanes]).zip(&self.inverse) {
+                *o += a * inv * p;
+            }
+        }
+    }
+
     /// Number of states in the support kept (an upper bound on those with mass in some lane).
     pub fn support_size(&self) -> usize {
         self.support.len()

@@ -2,7 +2,8 @@
 //! the type posterior, the log-likelihood and the state posterior, bit for bit, on random sensors
 //! (detection 1 included, with and without false alarms, so that detections collapse beliefs) and
 //! observation records sampled from the model, each lane's sensors in one order or in another; an
-//! impossible lane is reported as that lane.
+//! impossible lane is reported as that lane. The next step's prediction read off a state
+//! (`predicted_mass`) is the single filter's posterior pushed through the chain, bit for bit.
 
 use proptest::prelude::*;
 use rand::{Rng, SeedableRng};
@@ -86,6 +87,20 @@ proptest! {
                 let single: Vec<u64> = singles[e].state_posterior().iter().map(|p| p.to_bits()).collect();
                 let batched: Vec<u64> = batch.state_posterior(e).iter().map(|p| p.to_bits()).collect();
                 prop_assert_eq!(single, batched, "state posterior, lane {} step {}", e, t);
+                // The next step's prediction at each state, read off without making the step: the single
+                // filter's posterior pushed through the chain in ascending state order.
+                let mut predicted = vec![0.0; model.state_count()];
+                for (s, &b) in singles[e].state_posterior().iter().enumerate() {
+                    let (to, p) = model.transitions(s);
+                    for (&to, &p) in to.iter().zip(p) {
+                        predicted[to as usize] += b * p;
+                    }
+                }
+                let mut lanes_mass = vec![0.0; lanes];
+                for (state, &p) in predicted.iter().enumerate() {
+                    batch.predicted_mass(state, &mut lanes_mass);
+                    prop_assert_eq!(lanes_mass[e].to_bits(), p.to_bits(), "prediction at state {}, lane {} step {}", state, e, t);
+                }
             }
             let mut h = Vec::new();
             batch.type_entropies_bits(&mut h);
