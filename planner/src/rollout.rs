@@ -279,6 +279,10 @@ pub fn teach(model: &Model, teacher: &dyn SensingPolicy, sensor: usize, seed: u6
     record
 }
 
+/// Expected entropies (bits) closer than this to the least are ties for [`teach_myopic`]: far above the
+/// rounding of a sum of a few hundred terms, far below any gain a view could show.
+const TIE_BITS: f64 = 1e-12;
+
 /// [`teach`] with the myopic policy of sensor position `sensor` (smoothed by `smoothing`, as
 /// [`crate::policy::Smoothed`]) as the teacher, its beliefs kept for all episodes side by side in
 /// [`BatchFilter`]s instead of one belief per episode.
@@ -292,7 +296,8 @@ pub fn teach(model: &Model, teacher: &dyn SensingPolicy, sensor: usize, seed: u6
 ///
 /// The beliefs are `f64` where [`Myopic`](crate::myopic::Myopic)'s memory is `f32`: the views are the
 /// same but where two views' expected entropies lie within rounding of each other (a test holds every
-/// choice to the least expected entropy of a dense `f64` filter of the sensor's history).
+/// choice to the least expected entropy of a dense `f64` filter of the sensor's history). Among views
+/// tied within [`TIE_BITS`] it draws evenly, where the per-episode policy breaks ties by its rounding.
 pub fn teach_myopic(model: &Model, sensor: usize, smoothing: f64, seed: u64, episodes: Range<u64>, state: impl Fn(usize, usize) -> usize) -> Record {
     let b = (episodes.end - episodes.start) as usize;
     let mut draws = Draws::default();
@@ -323,10 +328,16 @@ pub fn teach_myopic(model: &Model, sensor: usize, smoothing: f64, seed: u64, epi
             let posteriors = filter.type_posteriors();
             for lane in 0..lanes {
                 let expected = myopic.expected_per_view_from(&posteriors[lane * nt..(lane + 1) * nt], |a, z, i| masses[(z * covered.len() + positions[a][i]) * lanes + lane]);
-                let best = crate::myopic::least_expected_entropy(expected).index();
+                // Views within rounding of the least are ties, and the teacher is indifferent among them:
+                // its probability is spread over them evenly. (Where no view holds any of the belief all
+                // four tie; the per-episode policy breaks such ties by its rounding, in effect at random,
+                // and a student copying one fixed view there learned a worse policy.)
+                let least = expected.iter().copied().fold(f64::INFINITY, f64::min);
+                let tied = expected.map(|h| h <= least + TIE_BITS);
+                let share = 1.0 / tied.iter().filter(|&&t| t).count() as f64;
                 let k = c * LANES + lane;
                 for a in 0..ACTIONS {
-                    probs[k * ACTIONS + a] = ((1.0 - smoothing) * if a == best { 1.0 } else { 0.0 } + spread) as f32;
+                    probs[k * ACTIONS + a] = ((1.0 - smoothing) * if tied[a] { share } else { 0.0 } + spread) as f32;
                 }
             }
         }
@@ -762,41 +773,50 @@ mod tests {
 
     /// Unsmoothed, the batched myopic teacher takes in every episode and step a view of least expected
     /// `H(Z)` under a dense `f64` filter of the sensor's own record (an independent computation, predicted
-    /// one step), to rounding; over more than one filter's lanes, on the paper's world and on a building
-    /// with walls, false alarms and three types. On the paper's world, where no two views tie, its
-    /// smoothed records (the draws decide some views) are the per-episode policy's under [`teach`].
+    /// one step), to rounding, and where all four views tie, each about as often; smoothed by 0.2, it
+    /// takes another view at about that share of the steps. Over more than one filter's lanes, on the
+    /// paper's world and on a building with walls, false alarms and three types.
     #[test]
     fn the_batched_myopic_teacher_takes_the_view_of_least_expected_entropy() {
         let site = crate::generate::building(&crate::generate::BuildingSpec { width: 24, height: 20, sensors: 4, types: 3, horizon: 25, seed: 3 }).unwrap();
-        // (model, sensor, episodes, whether no two views tie there)
-        for (model, sensor, m, untied) in [(Model::new(&builtin("paper-stoch-large").unwrap()).unwrap(), 4, LANES + 20, true), (Model::new(&site).unwrap(), 1, 40, false)] {
+        for (model, sensor, m) in [(Model::new(&builtin("paper-stoch-large").unwrap()).unwrap(), 4, LANES + 20), (Model::new(&site).unwrap(), 2, 40)] {
             let robot = Pool::generate(&model, 7, &[], 0, m);
-            let episodes = robot.episode_index(0)..robot.episode_index(m);
-            let record = teach_myopic(&model, sensor, 0.0, robot.seed(), episodes.clone(), |b, t| robot.state(b, t));
             let myopic = crate::myopic::Myopic::new(&model, sensor);
             let nf = model.free_cell_count();
-            let (mut ties, mut detections) = (0, 0);
-            for k in 0..m {
-                let mut predicted = model.initial().to_vec();
-                for t in 0..model.horizon() {
-                    let totals: Vec<f64> = predicted.chunks_exact(nf).map(|b| b.iter().sum()).collect();
-                    let per_view = myopic.expected_per_view(&predicted, &totals);
-                    let least = per_view.iter().copied().fold(f64::INFINITY, f64::min);
-                    let i = t * m + k;
-                    let taken = per_view[record.actions[i].index()];
-                    assert!(taken <= least + 1e-12, "episode {k} step {t}: {taken} against {least}");
-                    ties += usize::from(record.actions[i] != crate::myopic::least_expected_entropy(per_view));
-                    detections += usize::from(record.observations[i] != Observation::NULL);
-                    crate::myopic::Myopic::fold(&model, &mut predicted, [SensorObservation { sensor, action: record.actions[i], observation: record.observations[i] }]);
+            // Per record: the steps off a least view, the views taken where all four tie, the detections.
+            let walk = |record: &Record| {
+                let (mut off, mut where_all_tie, mut detections) = (0, [0usize; ViewAction::COUNT], 0);
+                for k in 0..m {
+                    let mut predicted = model.initial().to_vec();
+                    for t in 0..model.horizon() {
+                        let totals: Vec<f64> = predicted.chunks_exact(nf).map(|b| b.iter().sum()).collect();
+                        let per_view = myopic.expected_per_view(&predicted, &totals);
+                        let least = per_view.iter().copied().fold(f64::INFINITY, f64::min);
+                        let most = per_view.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+                        let i = t * m + k;
+                        off += usize::from(per_view[record.actions[i].index()] > least + 2e-12);
+                        if most - least < 1e-13 {
+                            where_all_tie[record.actions[i].index()] += 1;
+                        }
+                        detections += usize::from(record.observations[i] != Observation::NULL);
+                        crate::myopic::Myopic::fold(&model, &mut predicted, [SensorObservation { sensor, action: record.actions[i], observation: record.observations[i] }]);
+                    }
                 }
-            }
+                (off, where_all_tie, detections)
+            };
+            let episodes = robot.episode_index(0)..robot.episode_index(m);
+            let (off, where_all_tie, detections) = walk(&teach_myopic(&model, sensor, 0.0, robot.seed(), episodes.clone(), |b, t| robot.state(b, t)));
+            assert_eq!(off, 0, "every view is a least one");
             assert!(detections > m / 4, "the records hold detections ({detections})");
-            if untied {
-                assert_eq!(ties, 0, "no two views tie");
-                let smoothed = teach_myopic(&model, sensor, 0.2, robot.seed(), episodes.clone(), |b, t| robot.state(b, t));
-                let each = teach(&model, &crate::policy::Smoothed::new(&myopic, 0.2), sensor, robot.seed(), episodes, |b, t| robot.state(b, t));
-                assert_eq!((smoothed.actions, smoothed.observations), (each.actions, each.observations), "smoothed records");
+            let all_tied: usize = where_all_tie.iter().sum();
+            assert!(all_tied > 100, "steps where every view ties: {all_tied}");
+            for &n in &where_all_tie {
+                assert!((n as f64 - all_tied as f64 / 4.0).abs() <= 4.0 * (all_tied as f64 * 3.0 / 16.0).sqrt() + 1.0, "views taken where all tie: {where_all_tie:?}");
             }
+            // Smoothed by 0.2, about 0.2 · 3/4 of the steps with one least view take another.
+            let (off, _, _) = walk(&teach_myopic(&model, sensor, 0.2, robot.seed(), episodes, |b, t| robot.state(b, t)));
+            let share = off as f64 / (m * model.horizon()) as f64;
+            assert!((0.02..0.2).contains(&share), "share of steps off a least view: {share}");
         }
     }
 

@@ -538,8 +538,9 @@ pub fn starting_network(model: &Model, config: &TrainConfig, sensor: usize, init
     let robot = Pool::generate(model, derive_seed(init_seed, SeedPurpose::Imitation, 0), &[], 0, config.imitate_myopic * config.samples);
     if matches!(config.teacher, Teacher::Myopic | Teacher::Team) && model.state_count() > LOOKAHEAD_MAX_STATES {
         // Where `auto` trains by the gradient after this warm start (site-scale models), the teacher keeps
-        // every episode's belief in batched filters: the same views but for rounding-level ties, in about
-        // a fifth of the time. Smaller models keep the per-episode policy, and their plans their bits.
+        // every episode's belief in batched filters, in about a fifth of the time, and draws evenly among
+        // tied views (which the per-episode policy breaks by its rounding; its students were worse in
+        // BENCHMARKS.md's comparison). Smaller models keep the per-episode policy, and their plans their bits.
         let m = config.samples;
         return imitate_records(lstm, config, config.imitate_myopic, |it| {
             let first = it * m;
