@@ -34,6 +34,7 @@ pub mod optimal;
 pub mod plan;
 pub mod policies;
 pub mod policy;
+pub mod pooled;
 pub mod progress;
 pub mod refine;
 pub mod rollout;

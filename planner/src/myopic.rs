@@ -168,6 +168,21 @@ impl SensingPolicy for Myopic<'_> {
         p
     }
     fn observe(&self, memory: &mut [f32], action: ViewAction, observation: Observation) {
+        self.observe_all(memory, &[SensorObservation { sensor: self.sensor, action, observation }]);
+    }
+}
+
+/// An information-gain policy whose memory is a predicted belief over states, into which any
+/// sensors' observations fold: [`crate::pooled::PooledTeam`] keeps one such memory for a whole set.
+pub trait BeliefPolicy: SensingPolicy {
+    /// Folds one step's observations `seen`, of any sensors of the model, into `memory` and predicts
+    /// the next step: what [`SensingPolicy::observe`] does with the sensor's own observation alone.
+    /// Observations the belief rules out leave it as it was.
+    fn observe_all(&self, memory: &mut [f32], seen: &[SensorObservation]);
+}
+
+impl BeliefPolicy for Myopic<'_> {
+    fn observe_all(&self, memory: &mut [f32], seen: &[SensorObservation]) {
         // The two beliefs in `f64` are as large as the model (hundreds of kilobytes at site scale) and
         // made every step of every episode, so each thread keeps its buffers.
         thread_local! {
@@ -176,8 +191,10 @@ impl SensingPolicy for Myopic<'_> {
         BELIEFS.with_borrow_mut(|(belief, next)| {
             belief.clear();
             belief.extend(memory.iter().map(|&m| m as f64));
-            if self.model.apply_emission(self.sensor, action, observation, belief).is_err() {
-                return;
+            for o in seen {
+                if self.model.apply_emission(o.sensor, o.action, o.observation, belief).is_err() {
+                    return;
+                }
             }
             let total = sum(belief);
             if total <= 0.0 {
@@ -454,8 +471,14 @@ impl SensingPolicy for Lookahead<'_> {
         p
     }
     fn observe(&self, memory: &mut [f32], action: ViewAction, observation: Observation) {
+        self.observe_all(memory, &[SensorObservation { sensor: self.myopic.sensor, action, observation }]);
+    }
+}
+
+impl BeliefPolicy for Lookahead<'_> {
+    fn observe_all(&self, memory: &mut [f32], seen: &[SensorObservation]) {
         let (belief, step) = memory.split_at_mut(self.myopic.memory_len());
-        self.myopic.observe(belief, action, observation);
+        self.myopic.observe_all(belief, seen);
         step[0] += 1.0;
     }
 }

@@ -729,7 +729,7 @@ mod tests {
     use crate::lstm::{FrozenLstm, LstmShape};
     use crate::team::{Participant, PolicyTeam};
     use shared::scenario::builtin;
-    use shared::world::{Stream, Team, World};
+    use shared::world::World;
 
     /// Unsmoothed, the team teacher takes in every episode and step a view of least expected `H(Z)`
     /// under the forward filter of its own and the frozen sensor's records (an independent filter),
@@ -835,33 +835,6 @@ mod tests {
         Lstm::init(LstmShape { tokens: TokenMap::of(model, sensor), embedding, hidden }, &mut stream(1, model.sensors()[sensor].id as u64, 0))
     }
 
-    /// A team that records what its members did, for comparison.
-    struct Recorder<T> {
-        inner: T,
-        actions: Vec<ViewAction>,
-        observations: Vec<Observation>,
-    }
-
-    impl<T: Team> Team for Recorder<T> {
-        type Error = T::Error;
-        fn sensors(&self) -> &[usize] {
-            self.inner.sensors()
-        }
-        fn begin(&mut self, e: u64, streams: &mut [Stream]) -> Result<(), T::Error> {
-            self.actions.clear();
-            self.observations.clear();
-            self.inner.begin(e, streams)
-        }
-        fn act(&mut self, t: usize, streams: &mut [Stream], views: &mut [Option<ViewAction>]) -> Result<(), T::Error> {
-            self.inner.act(t, streams, views)
-        }
-        fn observe(&mut self, t: usize, views: &[Option<ViewAction>], observations: &[Option<Observation>], fused: &mut [bool]) -> Result<(), T::Error> {
-            self.actions.extend(views.iter().map(|v| v.unwrap()));
-            self.observations.extend(observations.iter().map(|o| o.unwrap()));
-            self.inner.observe(t, views, observations, fused)
-        }
-    }
-
     #[test]
     fn pool_and_rollout_match_the_world_loop() {
         let model = Model::new(&builtin("paper-stoch-small").unwrap()).unwrap();
@@ -870,7 +843,7 @@ mod tests {
         let outcomes = evaluate_on_pool(&model, Objective::Type, &pool, &[(4, &b)]);
         let (fa, fb) = (FrozenLstm::new(a), FrozenLstm::new(b));
         let participants = [Participant { sensor: 2, policy: &fa }, Participant { sensor: 4, policy: &fb }];
-        let mut team = Recorder { inner: PolicyTeam::new(&participants), actions: Vec::new(), observations: Vec::new() };
+        let mut team = crate::team::Recorder { inner: PolicyTeam::new(&participants), actions: Vec::new(), observations: Vec::new() };
         let mut world = World::new(&model, Objective::Type);
         for (e, o) in outcomes.iter().enumerate() {
             let outcome = world.run(&mut team, 9, 10 + e as u64, |_, _| ()).unwrap();

@@ -64,6 +64,37 @@ impl Team for PolicyTeam<'_, '_> {
     }
 }
 
+/// A team that records what its members did (each step's views and observations, members in order),
+/// for tests that compare it with another run.
+#[cfg(test)]
+pub(crate) struct Recorder<T> {
+    pub inner: T,
+    pub actions: Vec<ViewAction>,
+    pub observations: Vec<Observation>,
+}
+
+#[cfg(test)]
+impl<T: Team> Team for Recorder<T> {
+    type Error = T::Error;
+    fn sensors(&self) -> &[usize] {
+        self.inner.sensors()
+    }
+    fn begin(&mut self, e: u64, streams: &mut [Stream]) -> Result<(), T::Error> {
+        self.actions.clear();
+        self.observations.clear();
+        self.inner.begin(e, streams)
+    }
+    fn act(&mut self, t: usize, streams: &mut [Stream], views: &mut [Option<ViewAction>]) -> Result<(), T::Error> {
+        self.inner.act(t, streams, views)
+    }
+    fn observe(&mut self, t: usize, views: &[Option<ViewAction>], observations: &[Option<Observation>], fused: &mut [bool]) -> Result<(), T::Error> {
+        self.actions.extend(views.iter().map(|v| v.unwrap()));
+        self.observations.extend(observations.iter().map(|o| o.unwrap()));
+        self.inner.observe(t, views, observations, fused)
+    }
+}
+
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -18,6 +18,8 @@ use shared::ViewAction;
 use crate::evaluate::outcomes;
 use crate::myopic::{Lookahead, Myopic};
 use crate::policy::{SensingPolicy, SimplePolicy};
+use crate::pooled::{pooled_outcomes, PooledPolicy};
+use crate::progress::Quiet;
 use crate::team::Participant;
 
 /// The static policies a sensor may be assigned, in the order they are tried.
@@ -36,7 +38,8 @@ pub const MAX_PASSES: usize = 20;
 /// One policy of the set on the fresh episodes, against the best static assignment.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Row {
-    /// `best static`, `uniform`, `cycle`, `myopic`, or what the caller adds.
+    /// `best static`, `uniform`, `cycle`, `myopic`, `lookahead`, the pooled reference (`pooled:…`), or
+    /// what the caller adds.
     pub policy: String,
     /// Its score.
     #[serde(flatten)]
@@ -78,7 +81,8 @@ pub struct StaticReport {
     pub eval_samples: usize,
     /// The user's seed; search and comparison episodes derive from it.
     pub seed: u64,
-    /// Best static, uniform, cycle, myopic, lookahead (small models) and any other policies asked for, on the fresh episodes.
+    /// Best static, uniform, cycle, myopic, lookahead (small models), the pooled reference and any other
+    /// policies asked for, on the fresh episodes.
     pub rows: Vec<Row>,
 }
 
@@ -133,8 +137,21 @@ pub fn best_static(model: &Model, sensors: &[usize], objective: Objective, sampl
 /// size: a plan's comparison stays a small part of the plan.
 pub const LOOKAHEAD_MAX_STATES: usize = 1000;
 
+/// The pooled reference of a comparison ([`crate::pooled`]): the lookahead policy on the pooled
+/// belief where the comparison has the lookahead policy (models of at most [`LOOKAHEAD_MAX_STATES`]
+/// states), else the myopic one.
+pub fn pooled_reference(model: &Model) -> PooledPolicy {
+    if model.state_count() <= LOOKAHEAD_MAX_STATES {
+        PooledPolicy::Lookahead(2)
+    } else {
+        PooledPolicy::Myopic
+    }
+}
+
 /// The best static assignment of `sensors` (ids), then it, uniform, cycle,
-/// myopic, lookahead (on models of at most [`LOOKAHEAD_MAX_STATES`] states) and every one of `others` (a name and one policy per sensor, e.g. a
+/// myopic, lookahead (on models of at most [`LOOKAHEAD_MAX_STATES`] states), the pooled reference
+/// ([`pooled_reference`]: not a decentralised policy, a mark of what sharing every record would give)
+/// and every one of `others` (a name and one policy per sensor, e.g. a
 /// plan's trained LSTMs) on `eval_samples` fresh episodes with paired
 /// differences.
 #[allow(clippy::too_many_arguments)]
@@ -163,10 +180,15 @@ pub fn static_baseline<'m>(
     if model.state_count() <= LOOKAHEAD_MAX_STATES {
         candidates.push(("lookahead".into(), sensors.iter().map(|&s| Box::new(Lookahead::new(model, s)) as Box<dyn SensingPolicy>).collect()));
     }
-    let first_other = candidates.len();
-    candidates.extend(others);
     let mut scored = Vec::new();
     for (name, policies) in candidates {
+        let o = score_of(model, &policies, &sensors, objective, eval_samples, fresh)?;
+        scored.push((name, o));
+    }
+    let pooled = pooled_reference(model);
+    scored.push((pooled.to_string(), pooled_outcomes(model, &sensors, pooled, objective, eval_samples, fresh, &Quiet)?));
+    let first_other = scored.len();
+    for (name, policies) in others {
         let o = score_of(model, &policies, &sensors, objective, eval_samples, fresh)?;
         scored.push((name, o));
     }

@@ -155,10 +155,20 @@ fn optimal_and_untrained_baselines() {
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     let rows = v["rows"].as_array().unwrap();
     let names: Vec<&str> = rows.iter().map(|r| r["policy"].as_str().unwrap()).collect();
-    assert_eq!(names, ["best static", "uniform", "cycle", "myopic", "lookahead"]);
+    assert_eq!(names, ["best static", "uniform", "cycle", "myopic", "lookahead", "pooled:lookahead"]);
     assert_eq!(rows[0]["minus_static_bits"], 0.0);
     assert_eq!(rows[3]["minus_myopic_bits"], 0.0);
     assert_eq!(v["assignment"].as_array().unwrap().len(), 2);
+
+    // A pooled team of one sensor is that sensor's own policy; a pooled policy is the whole set's.
+    let entropy = |policy: &str| {
+        let o = imas2(&["evaluate", "--scenario", "paper-stoch-small", "--sensors", "4", "--policy", policy, "--samples", "300", "--json"]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        serde_json::from_slice::<serde_json::Value>(&o.stdout).unwrap()["entropy_bits"].clone()
+    };
+    assert_eq!(entropy("pooled:lookahead"), entropy("lookahead"));
+    let o = imas2(&["evaluate", "--scenario", "paper-stoch-small", "--sensors", "2,4", "--policy", "myopic,pooled:myopic"]);
+    assert!(!o.status.success() && stderr(&o).contains("give it alone"), "{}", stderr(&o));
 }
 
 #[test]

@@ -165,10 +165,10 @@ fn static_assignment(a: &StaticArgs) -> Result<ExitCode> {
     }
     let what = a.objective.label();
     outln!("{} sensors {:?}: best static assignment [{}] after {} passes ({what} {} bits on the {} search episodes)", r.scenario, r.sensors, r.assignment.join(", "), r.passes, fmt4(r.search_entropy_bits), r.search_samples);
-    outln!("on {} fresh episodes: {what}, accuracy, and paired differences to the best static assignment and to myopic:", r.eval_samples);
+    outln!("on {} fresh episodes: {what}, accuracy, and paired differences to the best static assignment and to myopic (pooled: every sensor on all the set's observations, a reference no decentralised policy has):", r.eval_samples);
     for row in &r.rows {
         outln!(
-            "  {:<12} {} ± {} bits  {:5.1} %   vs static {:+.4} ± {:.4}   vs myopic {:+.4} ± {:.4}",
+            "  {:<16} {} ± {} bits  {:5.1} %   vs static {:+.4} ± {:.4}   vs myopic {:+.4} ± {:.4}",
             row.policy,
             fmt4(row.score.entropy_bits),
             fmt4(row.score.std_error),

@@ -9,6 +9,7 @@ use std::time::Instant;
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use planner::policies::PolicySpec;
+use planner::pooled::PooledPolicy;
 use planner::policy::SensingPolicy;
 use planner::scenarios::{load, parse_sensor_ids};
 use planner::team::Participant;
@@ -40,7 +41,9 @@ pub struct EvaluateArgs {
     /// history), `lookahead` (two-step information gain; for worlds of paper size), `lookahead:N` (N steps
     /// ahead, 2 to 4; each step more costs about 15 times at paper size) or `optimal` (the
     /// sensor's Bayes-optimal policy alone; tiny scenarios); one for all sensors, or a comma list, one per
-    /// sensor.
+    /// sensor. Or, for the whole set, `pooled:myopic`, `pooled:lookahead` or `pooled:lookahead:N`: every
+    /// sensor runs that policy on the belief of all the set's observations (a reference of sensors that
+    /// share their records, which no decentralised policy is expected to reach).
     #[arg(long, default_value = "uniform", conflicts_with = "plan")]
     pub policy: String,
     /// Evaluate the trained policies of this plan directory instead (its scenario and selected sensors).
@@ -175,7 +178,13 @@ pub fn run(a: &EvaluateArgs) -> Result<ExitCode> {
     let scenario = load(c.scenario.as_deref().context("--scenario (or --plan) is required")?)?;
     let model = Model::new(&scenario)?;
     let ids = parse_sensor_ids(a.sensors.as_deref().context("--sensors is required with --scenario (`none` for no sensor)")?, &scenario)?;
+    if a.policy.trim().starts_with(PooledPolicy::PREFIX) {
+        return evaluate_pooled(a, &scenario, &model, &ids);
+    }
     let specs: Vec<&str> = a.policy.split(',').map(str::trim).collect();
+    if specs.iter().any(|s| s.starts_with(PooledPolicy::PREFIX)) {
+        bail!("--policy: a pooled policy is the whole set's (every sensor on everyone's observations); give it alone, not in a list");
+    }
     if specs.len() != 1 && specs.len() != ids.len() {
         bail!("--policy: {} policies given for {} sensors (give one, or one per sensor)", specs.len(), ids.len());
     }
@@ -211,6 +220,34 @@ pub fn run(a: &EvaluateArgs) -> Result<ExitCode> {
         seed: c.seed,
         evaluation: &evaluation,
         exact,
+        against: None,
+    };
+    print_evaluation(&report, c, elapsed)
+}
+
+/// `--policy pooled:…`: the set as one pooled team ([`planner::pooled`]).
+fn evaluate_pooled(a: &EvaluateArgs, scenario: &shared::scenario::Scenario, model: &Model, ids: &[u32]) -> Result<ExitCode> {
+    let c = &a.common;
+    let policy: PooledPolicy = a.policy.trim().parse().map_err(|e| anyhow::anyhow!("--policy: {e}"))?;
+    if ids.is_empty() {
+        bail!("--policy {policy}: give at least one sensor");
+    }
+    if a.exact {
+        bail!("--exact enumerates per-sensor policies only, not --policy {policy}");
+    }
+    let sensors: Vec<usize> = ids.iter().map(|&id| model.sensor_index(id).expect("checked ids")).collect();
+    let started = Instant::now();
+    let outcomes = planner::pooled::pooled_outcomes(model, &sensors, policy, c.objective, c.samples, c.seed, crate::progress::reporter(false).as_ref())?;
+    let evaluation = Evaluation::from_outcomes(model, c.objective, &outcomes);
+    let elapsed = started.elapsed();
+    let report = EvaluateReport {
+        scenario: &scenario.name,
+        scenario_fingerprint: format!("{:016x}", scenario.fingerprint()),
+        sensors: ids,
+        policies: ids.iter().map(|_| policy.to_string()).collect(),
+        seed: c.seed,
+        evaluation: &evaluation,
+        exact: None,
         against: None,
     };
     print_evaluation(&report, c, elapsed)
