@@ -1,12 +1,13 @@
 #!/usr/bin/env bash
 # One scenario's policy-quality table (docs/results/policy-quality.md): the paper's training, the default
 # training and the default with one refinement pass, each a 5-of-9 plan at the paper budget, then every
-# plan's trained policies and the untrained baselines of its set on the same evaluation episodes.
+# plan's trained policies and the untrained baselines of its set on the same evaluation episodes, with the
+# pooled reference (every sensor on all the set's observations, which no decentralised policy has).
 #
 #   scripts/policy-table.sh SCENARIO [SEED] [OUT]      e.g. scripts/policy-table.sh paper-det-small 1
 #
 # Prints a markdown table; the plans stay under OUT (default out/policy-table/SCENARIO-seedSEED).
-# Takes about 5–10 minutes per scenario on a 2-core machine. Needs a release build
+# Takes about 10–20 minutes per scenario on a 2-core machine. Needs a release build
 # (cargo build --release -p imas2-cli).
 set -euo pipefail
 scenario=${1:?usage: policy-table.sh SCENARIO [SEED] [OUT]}
@@ -45,7 +46,7 @@ echo
 echo "| policies | set | H(Z\|Y) bits | accuracy | − best static of its set | − myopic of its set | plan wall |"
 echo "|---|---|---|---|---|---|---|"
 set_default=$(selected "$out/default.log")
-for row in uniform cycle "best static" myopic; do
+for row in uniform cycle "best static" myopic lookahead pooled:lookahead; do
     IFS='|' read -r h acc vs vm < <(field "$out/default.cmp" "$row")
     echo "| $row | $set_default | $h | $acc % | $vs | $vm | |"
 done

@@ -246,6 +246,14 @@ pub fn paper(out: &Path, budget: Budget, backend: Backend, seed: u64, progress: 
             ));
         }
     }
+    for r in imas2.comparison.iter().flat_map(|c| &c.rows).filter(|r| is_pooled_reference(&r.policy)) {
+        if let (Some(d), Some(se)) = (r.minus_trained_bits, r.minus_trained_std_error) {
+            trends.push(format!(
+                "For scale, the same sensors sharing every observation ({}, a reference no decentralised policy can follow): {:+.4} ± {se:.4} bits, pooled − trained, paired",
+                r.policy, d
+            ));
+        }
+    }
     let markdown = markdown(budget, seed, &imas2, &baselines, &study, &trends);
     let report = ExperimentReport { budget, seed, table1_imas2: imas2, table1_baselines: baselines, table1_paired: paired, study, trends, markdown };
     write_atomically(&out.join("experiment.json"), serde_json::to_string_pretty(&report)?.as_bytes())?;
@@ -336,9 +344,15 @@ Times are ours on this machine (milliseconds), the paper's on an i7-12700 (secon
         imas2.selected, e.entropy_bits, e.std_error, 100.0 * e.accuracy, imas2.ms_per_iteration, imas2.policy_gradient_iterations(), p.1, 100.0 * p.2, p.3
     );
     // The same sensors without training, on the same episodes (the plan's comparison).
-    for row in imas2.comparison.iter().flat_map(|c| c.rows.iter().filter(|r| is_strong_untrained(&r.policy)).map(move |r| (c, r))) {
+    for row in imas2.comparison.iter().flat_map(|c| c.rows.iter().filter(|r| is_strong_untrained(&r.policy) || is_pooled_reference(&r.policy)).map(move |r| (c, r))) {
         let (c, r) = row;
-        let what = if r.policy == "best static" { format!("IMAS²'s sensors, best static views [{}]", c.assignment.join(", ")) } else { format!("IMAS²'s sensors, {} policy", r.policy) };
+        let what = if r.policy == "best static" {
+            format!("IMAS²'s sensors, best static views [{}]", c.assignment.join(", "))
+        } else if is_pooled_reference(&r.policy) {
+            format!("IMAS²'s sensors sharing every observation ({}; a reference, not decentralised)", r.policy)
+        } else {
+            format!("IMAS²'s sensors, {} policy", r.policy)
+        };
         let _ = writeln!(m, "| {what} | {:?} | {:.3} ± {:.3} | {:.1} % | — | 0 (no training) | — | — | — | — |", c.sensors, r.score.entropy_bits, r.score.std_error, 100.0 * r.score.accuracy);
     }
     // The paper's numbers belong to its own sets, the first rows; our selectors' sets have none.
@@ -388,6 +402,11 @@ Times measured while other trainings ran in parallel on the same cores.\n"
 /// static assignment and the two adaptive heuristics.
 fn is_strong_untrained(policy: &str) -> bool {
     matches!(policy, "best static" | "myopic" | "lookahead")
+}
+
+/// The comparison's pooled reference ([`crate::pooled`]): listed for scale, never a verdict's baseline.
+fn is_pooled_reference(policy: &str) -> bool {
+    policy.starts_with(crate::pooled::PooledPolicy::PREFIX)
 }
 
 #[cfg(test)]
