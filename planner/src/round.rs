@@ -152,9 +152,14 @@ pub(crate) fn round_iterations_bound(config: &PlanConfig, candidates: usize) -> 
     }
 }
 
-/// The round's training episodes: `N · M` of them, beside the `frozen` sensors.
+/// The round's training episodes, beside the `frozen` sensors: `N · M` of them, or with
+/// [`Teacher::Team`] beside frozen sensors as many as its imitation takes where that is more (it
+/// imitates on these episodes). Each episode is the same whatever the count, so the policy gradient's
+/// first `N · M` do not depend on it.
 pub(crate) fn train_pool(model: &Model, config: &PlanConfig, round: usize, frozen: &[(usize, &Lstm)]) -> Pool {
-    Pool::generate(model, derive_seed(config.seed, SeedPurpose::Train, round as u64), frozen, 0, config.train.iterations * config.train.samples)
+    let train = &config.train;
+    let imitation = if train.teacher == Teacher::Team && !frozen.is_empty() { train.imitate_myopic } else { 0 };
+    Pool::generate(model, derive_seed(config.seed, SeedPurpose::Train, round as u64), frozen, 0, train.iterations.max(imitation) * train.samples)
 }
 
 /// The episodes scoring every candidate of a round beside the `frozen` sensors (the same seed in every round).
@@ -205,4 +210,33 @@ pub(crate) fn train_candidate(context: &RoundContext<'_>, c: u32) -> Result<Cand
     };
     context.write_checkpoint(&score, &trained.curve, &trained.lstm)?;
     Ok((score, trained.curve, trained.lstm))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::lstm::{LstmShape, TokenMap};
+    use crate::plan::Schedule;
+    use crate::train::{Estimator, TrainConfig};
+    use shared::scenario::builtin;
+    use shared::world::{stream, Objective};
+
+    /// The team teacher imitates on the round's training episodes, so they are as many as its
+    /// imitation takes; the policy gradient's episodes are the same as without it.
+    #[test]
+    fn the_training_episodes_hold_the_team_teachers_imitation() {
+        let model = Model::new(&builtin("paper-stoch-small").unwrap()).unwrap();
+        let train = |teacher| TrainConfig { iterations: 3, samples: 4, learning_rate: 1e-3, estimator: Estimator::Stepwise, objective: Objective::Type, embedding: 8, hidden: 8, backend: Default::default(), imitate_myopic: 10, keep_warm_start: false, branch_steps: 1, imitation_learning_rate: None, imitation_smoothing: 0.0, teacher };
+        let config = |teacher| PlanConfig { candidates: vec![2, 4], k: 2, train: train(teacher), eval_samples: 10, seed: 3, refine: 0, schedule: Schedule::Full, lazy_margin_bits: None };
+        let frozen = Lstm::init(LstmShape { tokens: TokenMap::of(&model, 2), embedding: 8, hidden: 8 }, &mut stream(1, 2, 0));
+        let beside = [(2, &frozen)];
+        let (team, myopic) = (train_pool(&model, &config(Teacher::Team), 2, &beside), train_pool(&model, &config(Teacher::Myopic), 2, &beside));
+        assert_eq!((team.len(), myopic.len()), (40, 12));
+        assert_eq!(train_pool(&model, &config(Teacher::Team), 1, &[]).len(), 12, "alone the team teacher is the myopic one");
+        for e in 0..myopic.len() {
+            for t in 0..model.horizon() {
+                assert_eq!((team.state(e, t), team.record(e, t)), (myopic.state(e, t), myopic.record(e, t)));
+            }
+        }
+    }
 }
