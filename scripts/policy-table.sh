@@ -28,7 +28,7 @@ plan() { # NAME ARGS...
     "$imas2" baseline static --plan "$out/$name" --eval-samples "$eval_samples" --seed "$eval_seed" > "$out/$name.cmp"
 }
 
-plan paper --estimator paper --imitate-myopic 0
+plan paper --training gradient --estimator paper --imitate-myopic 0
 plan default
 plan refine --refine 1
 
@@ -52,7 +52,7 @@ for row in uniform cycle "best static" myopic lookahead pooled:lookahead; do
 done
 for name in paper default refine; do
     case $name in
-        paper) label="IMAS², the paper's training (\`--estimator paper --imitate-myopic 0\`)" ;;
+        paper) label="IMAS², the paper's training (\`--training gradient --estimator paper --imitate-myopic 0\`)" ;;
         default) label="IMAS², the default training" ;;
         refine) label="IMAS², the default + \`--refine 1\`" ;;
     esac
