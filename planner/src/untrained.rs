@@ -1,6 +1,7 @@
 //! Baselines that need no training, which a learned policy must beat on the
 //! same sensors: the best static assignment (each sensor one fixed view, the
-//! cycle or uniform, found by coordinate descent), and the myopic policy.
+//! cycle or uniform, found by coordinate descent), the myopic and lookahead policies, and for scale
+//! the pooled reference of [`crate::pooled`], which no decentralised policy is expected to reach.
 //!
 //! A key design decision made here is that the search and the comparison
 //! use different episodes: the assignment is chosen on one set of episodes
