@@ -25,6 +25,7 @@ use shared::{Observation, ViewAction};
 
 use crate::evaluate::team_outcomes;
 use crate::myopic::{BeliefPolicy, Lookahead, Myopic};
+use crate::policies::PolicySpec;
 use crate::policy::draw_action;
 use crate::progress::Progress;
 
@@ -53,17 +54,15 @@ impl fmt::Display for PooledPolicy {
 
 impl FromStr for PooledPolicy {
     type Err = String;
-    /// `pooled:myopic`, `pooled:lookahead` or `pooled:lookahead:N` (N from 2 to 4).
+    /// `pooled:` and a policy of [`PolicySpec`] that keeps a belief: `myopic`, `lookahead` or
+    /// `lookahead:N`.
     fn from_str(s: &str) -> Result<Self, String> {
-        let inner = s.strip_prefix(Self::PREFIX).ok_or_else(|| format!("'{s}' is not a pooled policy (pooled:myopic, pooled:lookahead or pooled:lookahead:N)"))?;
-        match inner {
-            "myopic" => Ok(PooledPolicy::Myopic),
-            "lookahead" => Ok(PooledPolicy::Lookahead(2)),
-            _ => match inner.strip_prefix("lookahead:").map(str::parse::<usize>) {
-                Some(Ok(d @ 2..=4)) => Ok(PooledPolicy::Lookahead(d)),
-                Some(_) => Err(format!("'{s}': the lookahead depth must be 2, 3 or 4")),
-                None => Err(format!("unknown pooled policy '{s}': expected pooled:myopic, pooled:lookahead or pooled:lookahead:N")),
-            },
+        let expected = "pooled:myopic, pooled:lookahead or pooled:lookahead:N";
+        let inner = s.strip_prefix(Self::PREFIX).ok_or_else(|| format!("'{s}' is not a pooled policy ({expected})"))?;
+        match inner.parse::<PolicySpec>().map_err(|e| format!("'{s}': {e}"))? {
+            PolicySpec::Myopic => Ok(PooledPolicy::Myopic),
+            PolicySpec::Lookahead { depth } => Ok(PooledPolicy::Lookahead(depth)),
+            other => Err(format!("'{s}': {other} keeps no belief to pool; expected {expected}")),
         }
     }
 }
