@@ -212,13 +212,18 @@ pub fn run(a: &EvaluateArgs) -> Result<ExitCode> {
     } else {
         None
     };
+    print_scenario_evaluation(&scenario, c, &ids, policies.iter().map(|p| p.describe()).collect(), &evaluation, exact, elapsed)
+}
+
+/// Prints the evaluation of sensors `ids` of `scenario` (not of a plan) under `policies` (one name per sensor).
+fn print_scenario_evaluation(scenario: &shared::scenario::Scenario, c: &CommonEval, ids: &[u32], policies: Vec<String>, evaluation: &Evaluation, exact: Option<ExactReport>, elapsed: std::time::Duration) -> Result<ExitCode> {
     let report = EvaluateReport {
         scenario: &scenario.name,
         scenario_fingerprint: format!("{:016x}", scenario.fingerprint()),
-        sensors: &ids,
-        policies: policies.iter().map(|p| p.describe()).collect(),
+        sensors: ids,
+        policies,
         seed: c.seed,
-        evaluation: &evaluation,
+        evaluation,
         exact,
         against: None,
     };
@@ -239,18 +244,7 @@ fn evaluate_pooled(a: &EvaluateArgs, scenario: &shared::scenario::Scenario, mode
     let started = Instant::now();
     let outcomes = planner::pooled::pooled_outcomes(model, &sensors, policy, c.objective, c.samples, c.seed, crate::progress::reporter(false).as_ref())?;
     let evaluation = Evaluation::from_outcomes(model, c.objective, &outcomes);
-    let elapsed = started.elapsed();
-    let report = EvaluateReport {
-        scenario: &scenario.name,
-        scenario_fingerprint: format!("{:016x}", scenario.fingerprint()),
-        sensors: ids,
-        policies: ids.iter().map(|_| policy.to_string()).collect(),
-        seed: c.seed,
-        evaluation: &evaluation,
-        exact: None,
-        against: None,
-    };
-    print_evaluation(&report, c, elapsed)
+    print_scenario_evaluation(scenario, c, ids, ids.iter().map(|_| policy.to_string()).collect(), &evaluation, None, started.elapsed())
 }
 
 /// The plan's LSTMs stepped through libtorch, where this build has it.
