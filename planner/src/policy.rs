@@ -138,6 +138,13 @@ impl FromStr for SimplePolicy {
     }
 }
 
+/// The distribution `p` with a share `epsilon` of its probability spread evenly over the views:
+/// `(1 − epsilon) · p + epsilon / 4`, what [`Smoothed`] and the warm start's teachers act on.
+pub fn smooth(p: [f64; ViewAction::COUNT], epsilon: f64) -> [f64; ViewAction::COUNT] {
+    let spread = epsilon / ViewAction::COUNT as f64;
+    p.map(|p| (1.0 - epsilon) * p + spread)
+}
+
 /// Samples an action from `p` with the uniform draw `u ∈ [0, 1)`.
 pub fn draw_action(p: &[f64; ViewAction::COUNT], u: f64) -> ViewAction {
     let mut acc = 0.0;
@@ -185,8 +192,7 @@ impl SensingPolicy for Smoothed<'_> {
         self.policy.reset(memory)
     }
     fn action_probabilities(&self, memory: &[f32]) -> [f64; ViewAction::COUNT] {
-        let spread = self.epsilon / ViewAction::COUNT as f64;
-        self.policy.action_probabilities(memory).map(|p| (1.0 - self.epsilon) * p + spread)
+        smooth(self.policy.action_probabilities(memory), self.epsilon)
     }
     fn observe(&self, memory: &mut [f32], action: ViewAction, observation: Observation) {
         self.policy.observe(memory, action, observation)

@@ -26,7 +26,7 @@ use shared::world::{sample_robot, stream, Objective, Outcome, Stream};
 use shared::{Observation, ViewAction};
 
 use crate::lstm::{InputTable, Lstm, TokenMap, Trace, ACTIONS, START_TOKEN};
-use crate::policy::{draw_action, SensingPolicy};
+use crate::policy::{draw_action, smooth, SensingPolicy};
 
 /// Episodes sampled together by one worker.
 const CHUNK: usize = 128;
@@ -315,7 +315,6 @@ pub fn teach_myopic(model: &Model, sensor: usize, smoothing: f64, seed: u64, epi
     // Per filter, type-major then covered cell, lane innermost.
     let mut masses = vec![0.0; nt * covered.len() * LANES];
     let mut probs = vec![0.0f32; b * ACTIONS];
-    let spread = smoothing / ACTIONS as f64;
     let mut observations = Vec::with_capacity(LANES);
     for t in 0..model.horizon() {
         for (c, filter) in filters.iter_mut().enumerate() {
@@ -336,8 +335,9 @@ pub fn teach_myopic(model: &Model, sensor: usize, smoothing: f64, seed: u64, epi
                 let tied = expected.map(|h| h <= least + TIE_BITS);
                 let share = 1.0 / tied.iter().filter(|&&t| t).count() as f64;
                 let k = c * LANES + lane;
-                for a in 0..ACTIONS {
-                    probs[k * ACTIONS + a] = ((1.0 - smoothing) * if tied[a] { share } else { 0.0 } + spread) as f32;
+                let smoothed = smooth(tied.map(|t| if t { share } else { 0.0 }), smoothing);
+                for (p, s) in probs[k * ACTIONS..(k + 1) * ACTIONS].iter_mut().zip(smoothed) {
+                    *p = s as f32;
                 }
             }
         }
@@ -369,12 +369,12 @@ pub fn teach_on_team_belief(model: &Model, sensor: usize, smoothing: f64, pool: 
     let myopic = crate::myopic::Myopic::new(model, sensor);
     let mut beliefs: Vec<Vec<f64>> = (0..m).map(|_| model.initial().to_vec()).collect();
     let mut probs = vec![0.0f32; m * ACTIONS];
-    let spread = smoothing / ACTIONS as f64;
     for t in 0..model.horizon() {
         for (k, belief) in beliefs.iter().enumerate() {
             let best = myopic.best_view(belief).index();
-            for a in 0..ACTIONS {
-                probs[k * ACTIONS + a] = ((1.0 - smoothing) * if a == best { 1.0 } else { 0.0 } + spread) as f32;
+            let smoothed = smooth(std::array::from_fn(|a| if a == best { 1.0 } else { 0.0 }), smoothing);
+            for (p, s) in probs[k * ACTIONS..(k + 1) * ACTIONS].iter_mut().zip(smoothed) {
+                *p = s as f32;
             }
         }
         draws.step(model, t, &probs, |b, t| pool.state(first + b, t), &mut record);
