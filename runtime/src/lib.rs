@@ -27,6 +27,7 @@
 mod controller;
 mod decode;
 pub mod golden;
+pub mod link;
 mod prng;
 
 pub use controller::{Controller, Step, StepError};

@@ -25,6 +25,7 @@ extern crate std;
 mod action;
 pub mod blob;
 pub mod golden;
+pub mod link;
 mod observation;
 
 pub use action::{ParseViewActionError, ViewAction};
