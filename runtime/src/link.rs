@@ -40,7 +40,7 @@ enum Next {
 pub fn serve<T: Transport>(link: &mut T, storage: &mut [u8]) {
     let mut reader = FrameReader::default();
     let capacity = u32::try_from(storage.len()).unwrap_or(u32::MAX);
-    send(link, &SensorFrame::Hello { protocol: PROTOCOL_VERSION, capacity, sensor: None });
+    send(link, &SensorFrame::Hello { nonce: 0, protocol: PROTOCOL_VERSION, capacity, sensor: None });
     let mut pending = None;
     loop {
         let Some((load, length)) = receive_blob(link, &mut reader, storage, capacity, pending.take()) else {
@@ -112,7 +112,7 @@ fn receive_blob<T: Transport>(link: &mut T, reader: &mut FrameReader, storage: &
             }
         };
         match frame {
-            HostFrame::Hello => send(link, &SensorFrame::Hello { protocol: PROTOCOL_VERSION, capacity, sensor: None }),
+            HostFrame::Hello { nonce } => send(link, &SensorFrame::Hello { nonce, protocol: PROTOCOL_VERSION, capacity, sensor: None }),
             HostFrame::Load { sensor, fingerprint, length } => {
                 received = 0;
                 if length > capacity {
@@ -160,7 +160,7 @@ fn serve_controller<T: Transport>(link: &mut T, reader: &mut FrameReader, mut co
             }
         };
         let answer = match frame {
-            HostFrame::Hello => SensorFrame::Hello { protocol: PROTOCOL_VERSION, capacity, sensor: Some(sensor) },
+            HostFrame::Hello { nonce } => SensorFrame::Hello { nonce, protocol: PROTOCOL_VERSION, capacity, sensor: Some(sensor) },
             HostFrame::Load { sensor, fingerprint, length } => return Next::Load(Load { sensor, fingerprint, length }),
             HostFrame::Chunk { .. } => SensorFrame::Error(LinkError::ChunkOutOfOrder { expected: 0 }),
             HostFrame::Reset { episode, seed } => {

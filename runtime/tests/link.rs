@@ -64,7 +64,7 @@ fn a_blob_loaded_in_chunks_answers_the_golden_readings_as_the_controller_does() 
     assert!(blob.len() > 2 * CHUNK, "the blob spans several chunks");
     let mut script = Script::default();
     script.load(&blob, body.sensor_id, body.scenario_fingerprint);
-    script.send(&HostFrame::Hello);
+    script.send(&HostFrame::Hello { nonce: 5 });
     // Two episodes of the same readings: the second reset must start the controller afresh.
     for episode in [0, 1] {
         script.send(&HostFrame::Reset { episode, seed: v.seed });
@@ -75,10 +75,10 @@ fn a_blob_loaded_in_chunks_answers_the_golden_readings_as_the_controller_does() 
     }
     let answers = script.run(4096);
     let chunks = blob.len().div_ceil(CHUNK);
-    let mut expected = vec![SensorFrame::Hello { protocol: PROTOCOL_VERSION, capacity: 4096, sensor: None }, SensorFrame::Stored { next: 0 }];
+    let mut expected = vec![SensorFrame::Hello { nonce: 0, protocol: PROTOCOL_VERSION, capacity: 4096, sensor: None }, SensorFrame::Stored { next: 0 }];
     expected.extend((1..chunks).map(|k| SensorFrame::Stored { next: (k * CHUNK) as u32 }));
     expected.push(SensorFrame::Loaded { sensor: body.sensor_id, nodes: u16::from(body.node_count) });
-    expected.push(SensorFrame::Hello { protocol: PROTOCOL_VERSION, capacity: 4096, sensor: Some(body.sensor_id) });
+    expected.push(SensorFrame::Hello { nonce: 5, protocol: PROTOCOL_VERSION, capacity: 4096, sensor: Some(body.sensor_id) });
     let mut refused = 0;
     for episode in [0, 1] {
         expected.push(SensorFrame::Action { episode, step: RESET_STEP, observation: 0, view: v.first_action.index() as u8 });
@@ -117,7 +117,7 @@ fn bad_host_frames_get_their_errors_and_change_nothing() {
     s.input.extend([1u8, 2, 3, 0]);
     s.input.extend(std::iter::repeat_n(9u8, MAX_WIRE_FRAME + 1).chain([0]));
     let mut out = [0u8; MAX_WIRE_FRAME];
-    let n = encode(&HostFrame::Hello, &mut out).unwrap();
+    let n = encode(&HostFrame::Hello { nonce: 1 }, &mut out).unwrap();
     assert_ne!(out[1], 0x10, "the flip must not make a frame end");
     out[1] ^= 0x10;
     s.input.extend(&out[..n]);
@@ -134,7 +134,7 @@ fn bad_host_frames_get_their_errors_and_change_nothing() {
     let first = c.reset(9);
     let step = c.step(runtime::Reading { detected: false, range_mm: 0, bearing_mrad: 0 }).unwrap();
     let mut expected = vec![
-        SensorFrame::Hello { protocol: PROTOCOL_VERSION, capacity: 4096, sensor: None },
+        SensorFrame::Hello { nonce: 0, protocol: PROTOCOL_VERSION, capacity: 4096, sensor: None },
         SensorFrame::Error(LinkError::NoController),
         SensorFrame::Error(LinkError::ChunkOutOfOrder { expected: 0 }),
         SensorFrame::Error(LinkError::BlobTooLarge { length: 1 << 20, capacity: 4096 }),

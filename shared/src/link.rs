@@ -30,8 +30,13 @@ pub const RESET_STEP: u32 = u32::MAX;
 /// From the host to the sensor.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub enum HostFrame<'a> {
-    /// Asks for [`SensorFrame::Hello`] (the sensor sends one at start-up, too).
-    Hello,
+    /// Asks for [`SensorFrame::Hello`] with the same `nonce` (the sensor sends one with nonce 0 at
+    /// start-up): a host that opens a link to a sensor already running reads answers up to it, and
+    /// is then in step with the sensor whatever came before.
+    Hello {
+        /// Any number but 0, returned in the answer.
+        nonce: u32,
+    },
     /// Starts loading a controller blob of `length` bytes for sensor `sensor` of the scenario with
     /// fingerprint `fingerprint`; any controller held so far is dropped.
     Load {
@@ -78,6 +83,8 @@ pub enum SensorFrame {
     /// The sensor is up: its protocol version, the largest blob it holds, and the controller it
     /// holds (`None` before a blob is loaded).
     Hello {
+        /// The nonce of the [`HostFrame::Hello`] answered; 0 at start-up.
+        nonce: u32,
         /// [`PROTOCOL_VERSION`] of the firmware.
         protocol: u16,
         /// Largest blob, bytes.
@@ -289,7 +296,7 @@ mod tests {
                 // Chunks borrow the reader; the tests below only compare frames without bytes.
                 last = Some(r.and_then(|c| match decode::<HostFrame>(c)? {
                     HostFrame::Chunk { offset, .. } => Ok(HostFrame::Chunk { offset, bytes: &[] }),
-                    HostFrame::Hello => Ok(HostFrame::Hello),
+                    HostFrame::Hello { nonce } => Ok(HostFrame::Hello { nonce }),
                     HostFrame::Load { sensor, fingerprint, length } => Ok(HostFrame::Load { sensor, fingerprint, length }),
                     HostFrame::Reset { episode, seed } => Ok(HostFrame::Reset { episode, seed }),
                     HostFrame::Step { episode, step, detected, range_mm, bearing_mrad } => Ok(HostFrame::Step { episode, step, detected, range_mm, bearing_mrad }),
@@ -303,7 +310,7 @@ mod tests {
     fn frames_round_trip_and_hold_no_zero_before_their_end() {
         let bytes = [0u8, 1, 2, 0, 255, 0];
         let frames = [
-            HostFrame::Hello,
+            HostFrame::Hello { nonce: 1 },
             HostFrame::Load { sensor: 4, fingerprint: u64::MAX, length: 1357 },
             HostFrame::Reset { episode: 7, seed: 0 },
             HostFrame::Step { episode: 1, step: 14, detected: true, range_mm: 0, bearing_mrad: -3141 },
@@ -357,8 +364,8 @@ mod tests {
         let flood = [7u8; MAX_WIRE_FRAME + 10];
         assert!(flood.iter().all(|&b| reader.push(b).is_none()));
         assert_eq!(reader.push(0).map(|r| r.map(|_| ())), Some(Err(FrameError::TooLong)));
-        let (out, n) = wire(&HostFrame::Hello);
-        assert_eq!(read_all(&mut reader, &out[..n]), Some(Ok(HostFrame::Hello)));
+        let (out, n) = wire(&HostFrame::Hello { nonce: 77 });
+        assert_eq!(read_all(&mut reader, &out[..n]), Some(Ok(HostFrame::Hello { nonce: 77 })));
         // Empty frames (zeros in a row) are skipped, and a frame of the other side is not content.
         assert_eq!(reader.push(0).map(|r| r.map(|_| ())), None);
         let (out, n) = wire(&SensorFrame::Stored { next: 5 });

@@ -111,9 +111,29 @@ fn service_name(s: &str) -> Result<ServiceName> {
     ServiceName::new(s).map_err(|e| anyhow!("service name '{s}': {e:?}"))
 }
 
+/// What one sensor node runs: its sensor, its blob, and the arguments that say where its controller
+/// runs (none: in the node; `--firmware ELF` or `--serial DEVICE`: see [`crate::node`]).
+#[derive(Clone, Debug)]
+pub struct NodeSpec {
+    /// Sensor id.
+    pub sensor: u32,
+    /// Its controller blob.
+    pub blob: PathBuf,
+    /// Further `sensor-node` arguments.
+    pub args: Vec<std::ffi::OsString>,
+}
+
+impl NodeSpec {
+    /// A node that runs the controller itself.
+    pub fn host(sensor: u32, blob: PathBuf) -> NodeSpec {
+        NodeSpec { sensor, blob, args: Vec::new() }
+    }
+}
+
 struct NodeProcess {
     sensor: u32,
     blob: PathBuf,
+    args: Vec<std::ffi::OsString>,
     child: Option<Child>,
     /// The end of the node's stderr, drained by a thread so a chatty node never blocks on a full pipe.
     stderr: std::sync::Arc<std::sync::Mutex<String>>,
@@ -144,7 +164,7 @@ impl IpcLink {
     /// # Errors
     /// A node that exits before it is ready (for instance on a corrupt or
     /// mismatched blob) is reported with its sensor id and its own message.
-    pub fn start(blobs: &[(u32, PathBuf)], fingerprint: u64, node_exe: &Path, deadline: Duration, restart: bool) -> Result<IpcLink> {
+    pub fn start(specs: &[NodeSpec], fingerprint: u64, node_exe: &Path, deadline: Duration, restart: bool) -> Result<IpcLink> {
         set_log_level(LogLevel::Error);
         for dir in resource_dirs() {
             clean_stale(&dir);
@@ -152,7 +172,7 @@ impl IpcLink {
         let prefix = unique_prefix();
         let cfg = config(&prefix)?;
         let node = NodeBuilder::new().config(&cfg).create::<ipc::Service>().map_err(|e| anyhow!("iceoryx2 node: {e:?}"))?;
-        let n = blobs.len();
+        let n = specs.len();
         let responses = node
             .service_builder(&service_name(RESPONSE_SERVICE)?)
             .publish_subscribe::<NodeResponse>()
@@ -174,7 +194,7 @@ impl IpcLink {
             .map_err(|e| anyhow!("response event: {e:?}"))?;
         let listener = wake.listener_builder().create().map_err(|e| anyhow!("listener: {e:?}"))?;
         let mut nodes = Vec::with_capacity(n);
-        for (k, (sensor, blob)) in blobs.iter().enumerate() {
+        for (k, spec) in specs.iter().enumerate() {
             let req = node
                 .service_builder(&service_name(&request_service(k))?)
                 .publish_subscribe::<NodeRequest>()
@@ -194,8 +214,9 @@ impl IpcLink {
                 .create()
                 .map_err(|e| anyhow!("request event of node {k}: {e:?}"))?;
             nodes.push(NodeProcess {
-                sensor: *sensor,
-                blob: blob.clone(),
+                sensor: spec.sensor,
+                blob: spec.blob.clone(),
+                args: spec.args.clone(),
                 child: None,
                 stderr: Default::default(),
                 publisher: req.publisher_builder().create().map_err(|e| anyhow!("publisher: {e:?}"))?,
@@ -222,6 +243,7 @@ impl IpcLink {
             .args(["--prefix", &self.prefix, "--index", &k.to_string(), "--sensor", &p.sensor.to_string()])
             .args(["--fingerprint", &format!("{:016x}", self.fingerprint), "--blob"])
             .arg(&p.blob)
+            .args(&p.args)
             .stdin(Stdio::null())
             .stdout(Stdio::null())
             .stderr(Stdio::piped())

@@ -21,6 +21,7 @@
 //! which is exact marginalisation of a missing observation.
 #![deny(missing_docs)]
 
+pub mod firmware;
 pub mod ipc;
 pub mod messages;
 pub mod node;

@@ -19,6 +19,7 @@ use clap::Parser;
 use shared::model::Model;
 use shared::run::{PlanHead, RunDir};
 use sim_host::placement::{first_allowed_cpu, pin_to, Placement};
+use sim_host::ipc::NodeSpec;
 use sim_host::{simulate, InProcess, Link, Summary};
 
 #[derive(Parser)]
@@ -51,6 +52,17 @@ struct Args {
     /// The sensor-node executable (default: beside this one).
     #[arg(long)]
     node_exe: Option<PathBuf>,
+    /// Run sensor ID's controller in the sensor firmware ELF under QEMU (`ID=ELF`, repeatable; build
+    /// it with `cd firmware && cargo build --release --bin sensor`); the other sensors run on host nodes.
+    #[arg(long, value_name = "ID=ELF")]
+    firmware: Vec<String>,
+    /// Run sensor ID's controller on a board running the sensor firmware, on this serial device
+    /// (`ID=DEVICE`, repeatable; a Unix socket bridged to a board works too).
+    #[arg(long, value_name = "ID=DEVICE")]
+    serial: Vec<String>,
+    /// The QEMU for `--firmware`.
+    #[arg(long, default_value = "qemu-system-arm")]
+    qemu: PathBuf,
     /// The CPU for the host and every node (default: the first one this process may use), or `any` to let
     /// the operating system place them. One CPU is faster: see `sim_host::placement`.
     #[arg(long)]
@@ -123,6 +135,9 @@ fn run(a: Args) -> Result<ExitCode> {
                 Ok((*id, shared::run::read_blob(&dir.blob(*id), Some("run `imas2 distill` first"))?))
             })
             .collect::<Result<_>>()?;
+        if !a.firmware.is_empty() || !a.serial.is_empty() {
+            bail!("--firmware and --serial run controllers outside this process; leave out --in-process");
+        }
         let mut link = InProcess::new(&blobs, model.fingerprint())?;
         run_link(&model, &sensors, &mut link, &plan, &a, log, "in-process")?
     } else {
@@ -130,18 +145,33 @@ fn run(a: Args) -> Result<ExitCode> {
             Some(p) => p.clone(),
             None => std::env::current_exe()?.with_file_name("sensor-node"),
         };
-        let blobs: Vec<(u32, PathBuf)> = plan.selected.iter().map(|id| (*id, dir.blob(*id))).collect();
-        for (id, p) in &blobs {
-            if !p.exists() {
-                bail!("{} is missing for sensor {id} (run `imas2 distill --plan {}` first)", p.display(), a.plan.display());
+        let mut specs: Vec<NodeSpec> = plan.selected.iter().map(|id| NodeSpec::host(*id, dir.blob(*id))).collect();
+        for spec in &specs {
+            if !spec.blob.exists() {
+                bail!("{} is missing for sensor {} (run `imas2 distill --plan {}` first)", spec.blob.display(), spec.sensor, a.plan.display());
             }
         }
-        let mut link = sim_host::ipc::IpcLink::start(&blobs, model.fingerprint(), &exe, Duration::from_millis(a.deadline_ms), a.restart)?;
+        for (option, flag, values) in [("--firmware", "--firmware", &a.firmware), ("--serial", "--serial", &a.serial)] {
+            for value in values {
+                let (id, path) = parse_node_target(option, value, &plan.selected)?;
+                let spec = specs.iter_mut().find(|s| s.sensor == id).context("a selected sensor")?;
+                if !spec.args.is_empty() {
+                    bail!("{option} {value}: sensor {id} already runs elsewhere ({})", spec.args.iter().map(|a| a.to_string_lossy()).collect::<Vec<_>>().join(" "));
+                }
+                spec.args = vec![flag.into(), path.into_os_string()];
+                if option == "--firmware" {
+                    spec.args.extend(["--qemu".into(), a.qemu.clone().into_os_string()]);
+                }
+            }
+        }
+        let mut link = sim_host::ipc::IpcLink::start(&specs, model.fingerprint(), &exe, Duration::from_millis(a.deadline_ms), a.restart)?;
         eprintln!("host pid {}", std::process::id());
         for (k, pid) in link.pids().iter().enumerate() {
             eprintln!("node {k}: sensor {}, pid {}", plan.selected[k], pid.map(|p| p.to_string()).unwrap_or_else(|| "-".into()));
         }
-        let summary = run_link(&model, &sensors, &mut link, &plan, &a, log, "multi-process");
+        let elsewhere: Vec<String> = specs.iter().filter(|s| !s.args.is_empty()).map(|s| format!("sensor {} on {}", s.sensor, s.args[0].to_string_lossy().trim_start_matches("--"))).collect();
+        let mode = if elsewhere.is_empty() { "multi-process".to_string() } else { format!("multi-process, {}", elsewhere.join(", ")) };
+        let summary = run_link(&model, &sensors, &mut link, &plan, &a, log, &mode);
         let prefix = link.prefix().to_string();
         drop(link);
         sim_host::ipc::remove_run_files(&prefix);
@@ -170,6 +200,21 @@ fn run(a: Args) -> Result<ExitCode> {
         return Ok(ExitCode::from(LOST_A_SENSOR));
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// `ID=PATH` of `option`: a sensor of the plan and the path.
+fn parse_node_target(option: &str, value: &str, selected: &[u32]) -> Result<(u32, PathBuf)> {
+    let Some((id, path)) = value.split_once('=') else {
+        bail!("{option} {value}: expected ID=PATH, e.g. {option} 4=firmware/target/thumbv7em-none-eabihf/release/sensor");
+    };
+    let id: u32 = id.trim().parse().map_err(|_| anyhow::anyhow!("{option} {value}: '{id}' is not a sensor id"))?;
+    if !selected.contains(&id) {
+        bail!("{option} {value}: sensor {id} is not in the plan (it selected {selected:?})");
+    }
+    if path.is_empty() {
+        bail!("{option} {value}: no path after '='");
+    }
+    Ok((id, PathBuf::from(path)))
 }
 
 fn run_link(model: &Model, sensors: &[usize], link: &mut dyn Link, plan: &PlanHead, a: &Args, log: Option<&mut dyn Write>, mode: &str) -> Result<Summary> {

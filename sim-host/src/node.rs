@@ -1,8 +1,15 @@
 //! The sensor-node process: one sensor's controller, run by the `runtime`
 //! crate exactly as on firmware, answering the simulator host over iceoryx2.
 //!
+//! With `--firmware ELF` (or `--serial DEVICE`) the controller runs in the
+//! sensor firmware instead, under QEMU (or on a board), and the node is the
+//! bridge between the host's iceoryx2 lockstep and the firmware's serial link
+//! ([`crate::firmware`]); the host sees no difference.
+//!
 //! [`main`] exits 2, with the decoder's error on stderr, when the blob is
-//! corrupt or belongs to another scenario or sensor.
+//! corrupt or belongs to another scenario or sensor, or when the firmware
+//! cannot be started or refuses the blob; a firmware that fails mid-run
+//! (silent, closed, garbled) ends the node with an error naming the frame.
 
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
@@ -12,6 +19,9 @@ use clap::Parser;
 use iceoryx2::port::listener::ListenerWaitError;
 use iceoryx2::prelude::*;
 use shared::blob::Reading;
+use shared::{Observation, ViewAction};
+
+use crate::firmware::FirmwareLink;
 
 use crate::ipc::{config, request_event, request_service, RESPONSE_EVENT, RESPONSE_SERVICE};
 use crate::messages::{NodeRequest, NodeResponse, RequestKind};
@@ -35,6 +45,20 @@ pub struct Args {
     /// The controller blob.
     #[arg(long)]
     blob: std::path::PathBuf,
+    /// Run the controller in this sensor firmware (an ELF for QEMU's mps2-an386) instead of in this
+    /// process: the node starts QEMU and bridges its UART.
+    #[arg(long, conflicts_with = "serial")]
+    firmware: Option<std::path::PathBuf>,
+    /// Run the controller on a board running the sensor firmware, on this serial device (or a Unix
+    /// socket bridged to one).
+    #[arg(long)]
+    serial: Option<std::path::PathBuf>,
+    /// The QEMU for `--firmware`.
+    #[arg(long, default_value = "qemu-system-arm")]
+    qemu: std::path::PathBuf,
+    /// How long the firmware may take to answer one frame before the node gives up on it.
+    #[arg(long, default_value_t = 10_000)]
+    link_timeout_ms: u64,
     /// Fault injection for tests: from this step on, answer with a wrong step number.
     #[arg(long, hide = true)]
     answer_wrong_step_at: Option<u32>,
@@ -58,7 +82,27 @@ pub fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
-    match serve(&args, controller) {
+    let timeout = Duration::from_millis(args.link_timeout_ms);
+    let link = match (&args.firmware, &args.serial) {
+        (Some(elf), _) => Some(FirmwareLink::qemu(&args.qemu, elf, timeout)),
+        (None, Some(device)) => Some(FirmwareLink::serial(device, timeout)),
+        (None, None) => None,
+    };
+    let backend = match link {
+        None => Backend::Runtime(controller),
+        Some(Ok(mut link)) => match link.load(&blob, args.sensor, controller.body().scenario_fingerprint) {
+            Ok(()) => Backend::Firmware(link),
+            Err(e) => {
+                eprintln!("sensor-node {}: loading the blob: {e:#}", args.index);
+                return ExitCode::from(2);
+            }
+        },
+        Some(Err(e)) => {
+            eprintln!("sensor-node {}: {e:#}", args.index);
+            return ExitCode::from(2);
+        }
+    };
+    match serve(&args, backend) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("sensor-node {}: {e:#}", args.index);
@@ -89,7 +133,32 @@ fn end_with_parent() {
     }
 }
 
-fn serve(args: &Args, mut controller: runtime::Controller<'_>) -> Result<()> {
+/// Where the node's controller runs.
+enum Backend<'a> {
+    /// In this process.
+    Runtime(runtime::Controller<'a>),
+    /// In a firmware, over its serial link.
+    Firmware(FirmwareLink),
+}
+
+impl Backend<'_> {
+    fn reset(&mut self, episode: u32, seed: u32) -> Result<ViewAction> {
+        match self {
+            Backend::Runtime(c) => Ok(c.reset(seed)),
+            Backend::Firmware(link) => link.reset(episode, seed),
+        }
+    }
+
+    /// The reading's symbol and the next view; `None` if the controller refused the reading.
+    fn step(&mut self, episode: u32, step: u32, reading: Reading) -> Result<Option<(Observation, ViewAction)>> {
+        match self {
+            Backend::Runtime(c) => Ok(c.step(reading).ok().map(|s| (s.observation, s.action))),
+            Backend::Firmware(link) => link.step(episode, step, reading),
+        }
+    }
+}
+
+fn serve(args: &Args, mut backend: Backend<'_>) -> Result<()> {
     end_with_parent();
     set_log_level(LogLevel::Error);
     let cfg = config(&args.prefix)?;
@@ -124,15 +193,15 @@ fn serve(args: &Args, mut controller: runtime::Controller<'_>) -> Result<()> {
             let q = *sample;
             let mut r = NodeResponse { node: args.index, kind: NodeResponse::ACTION, episode: q.episode, step: q.step, observation: 0, action: 0 };
             match q.kind() {
-                Some(RequestKind::Reset) => r.action = controller.reset(q.seed).index() as u32,
+                Some(RequestKind::Reset) => r.action = backend.reset(q.episode, q.seed)?.index() as u32,
                 Some(RequestKind::Step) => {
                     let reading = Reading { detected: q.detected != 0, range_mm: q.range_mm, bearing_mrad: q.bearing_mrad };
-                    match controller.step(reading) {
-                        Ok(s) => {
-                            r.observation = s.observation.0 as u32;
-                            r.action = s.action.index() as u32;
+                    match backend.step(q.episode, q.step, reading)? {
+                        Some((observation, action)) => {
+                            r.observation = observation.0 as u32;
+                            r.action = action.index() as u32;
                         }
-                        Err(_) => r.kind = NodeResponse::ERROR,
+                        None => r.kind = NodeResponse::ERROR,
                     }
                 }
                 Some(RequestKind::Quit) => return Ok(()),

@@ -13,7 +13,7 @@ use planner::train::{Estimator, TrainConfig};
 use shared::model::Model;
 use shared::scenario::builtin;
 use shared::world::Objective;
-use sim_host::ipc::IpcLink;
+use sim_host::ipc::{IpcLink, NodeSpec};
 use sim_host::{simulate, InProcess};
 
 #[test]
@@ -34,7 +34,7 @@ fn plan_distil_simulate_multi_process_equals_in_process() {
     let mut inproc = InProcess::new(&blobs, model.fingerprint()).unwrap();
     let a = simulate(&model, &sensors, &mut inproc, Objective::Type, episodes, 9, Some(&mut log_in), "in-process").unwrap();
 
-    let paths: Vec<(u32, PathBuf)> = report.selected.iter().map(|id| (*id, dir.join(format!("blobs/sensor-{id}.fsc")))).collect();
+    let paths: Vec<NodeSpec> = report.selected.iter().map(|id| NodeSpec::host(*id, dir.join(format!("blobs/sensor-{id}.fsc")))).collect();
     let exe = PathBuf::from(env!("CARGO_BIN_EXE_e2e-sensor-node"));
     let mut link = IpcLink::start(&paths, model.fingerprint(), &exe, Duration::from_secs(2), false).unwrap();
     assert!(link.pids().iter().all(|p| p.is_some()), "one process per sensor");
