@@ -12,6 +12,10 @@ export IMAS2_REQUIRE_SLURM=1
 # and the runtime must pass its no-panic lints there.
 cargo build --locked -p shared -p runtime --target thumbv7em-none-eabihf
 cargo clippy --locked -p runtime --target thumbv7em-none-eabihf -- -D warnings
+# The sensor firmware, for the simulator's firmware-in-the-loop tests (sim-host/tests/firmware.rs),
+# which must then run rather than skip.
+(cd firmware && cargo build --locked --release --bin sensor)
+export IMAS2_REQUIRE_FIRMWARE=1
 cargo test --locked --workspace
 # The runtime on an emulated Cortex-M4F: golden vectors from the host and corrupted blobs.
 (cd firmware && cargo run --locked --release --bin golden)

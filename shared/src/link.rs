@@ -349,7 +349,7 @@ mod tests {
                 let mut results = Vec::new();
                 for &b in &bad[..n] {
                     if let Some(r) = reader.push(b) {
-                        results.push(r.and_then(|c| decode::<HostFrame>(c)).is_ok());
+                        results.push(r.and_then(decode::<HostFrame>).is_ok());
                     }
                 }
                 assert!(results.iter().all(|ok| !ok), "byte {byte} bit {bit}: {results:?}");

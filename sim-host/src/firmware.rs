@@ -200,8 +200,11 @@ impl FirmwareLink {
     fn send(&mut self, frame: &HostFrame) -> Result<()> {
         let mut out = [0u8; MAX_WIRE_FRAME];
         let n = encode(frame, &mut out).ok_or_else(|| anyhow!("a host frame too long to encode: {frame:?}"))?;
-        self.stream.write_all(&out[..n]).with_context(|| format!("writing to {}", self.what))?;
-        self.stream.flush().with_context(|| format!("writing to {}", self.what))
+        match self.stream.write_all(&out[..n]).and_then(|()| self.stream.flush()) {
+            Ok(()) => Ok(()),
+            Err(e) if is_closed(&e) => bail!("the link to {} closed (after frame {})", self.what, self.frames_read),
+            Err(e) => Err(e).with_context(|| format!("writing to {}", self.what)),
+        }
     }
 
     /// The next frame from the sensor, within the timeout; an error names the frame.
@@ -241,7 +244,11 @@ impl FirmwareLink {
             bail!("no answer from {} within {:?} (after frame {})", self.what, self.timeout, self.frames_read);
         }
         let mut chunk = [0u8; 512];
-        let n = self.stream.read(&mut chunk).with_context(|| format!("reading from {}", self.what))?;
+        let n = match self.stream.read(&mut chunk) {
+            Ok(n) => n,
+            Err(e) if is_closed(&e) => 0,
+            Err(e) => return Err(e).with_context(|| format!("reading from {}", self.what)),
+        };
         if n == 0 {
             bail!("the link to {} closed (after frame {})", self.what, self.frames_read);
         }
@@ -257,6 +264,12 @@ impl Drop for FirmwareLink {
             let _ = child.wait();
         }
     }
+}
+
+/// Whether an I/O error says the other end is gone (QEMU killed, a board unplugged).
+fn is_closed(e: &std::io::Error) -> bool {
+    use std::io::ErrorKind::{BrokenPipe, ConnectionAborted, ConnectionReset};
+    matches!(e.kind(), BrokenPipe | ConnectionReset | ConnectionAborted)
 }
 
 fn unique_socket_path() -> PathBuf {

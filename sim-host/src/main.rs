@@ -151,14 +151,14 @@ fn run(a: Args) -> Result<ExitCode> {
                 bail!("{} is missing for sensor {} (run `imas2 distill --plan {}` first)", spec.blob.display(), spec.sensor, a.plan.display());
             }
         }
-        for (option, flag, values) in [("--firmware", "--firmware", &a.firmware), ("--serial", "--serial", &a.serial)] {
+        for (option, values) in [("--firmware", &a.firmware), ("--serial", &a.serial)] {
             for value in values {
                 let (id, path) = parse_node_target(option, value, &plan.selected)?;
                 let spec = specs.iter_mut().find(|s| s.sensor == id).context("a selected sensor")?;
                 if !spec.args.is_empty() {
                     bail!("{option} {value}: sensor {id} already runs elsewhere ({})", spec.args.iter().map(|a| a.to_string_lossy()).collect::<Vec<_>>().join(" "));
                 }
-                spec.args = vec![flag.into(), path.into_os_string()];
+                spec.args = vec![option.into(), path.into_os_string()];
                 if option == "--firmware" {
                     spec.args.extend(["--qemu".into(), a.qemu.clone().into_os_string()]);
                 }

@@ -91,7 +91,7 @@ pub fn main() -> ExitCode {
     let backend = match link {
         None => Backend::Runtime(controller),
         Some(Ok(mut link)) => match link.load(&blob, args.sensor, controller.body().scenario_fingerprint) {
-            Ok(()) => Backend::Firmware(link),
+            Ok(()) => Backend::Firmware(Box::new(link)),
             Err(e) => {
                 eprintln!("sensor-node {}: loading the blob: {e:#}", args.index);
                 return ExitCode::from(2);
@@ -138,7 +138,7 @@ enum Backend<'a> {
     /// In this process.
     Runtime(runtime::Controller<'a>),
     /// In a firmware, over its serial link.
-    Firmware(FirmwareLink),
+    Firmware(Box<FirmwareLink>),
 }
 
 impl Backend<'_> {

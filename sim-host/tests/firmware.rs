@@ -1,0 +1,164 @@
+//! The compiled sensor firmware as a node: under QEMU it gives the same summary and episode log as
+//! host nodes and the in-process run, with every sensor on firmware or a mix; a killed QEMU is a
+//! node fault like a killed process; a board that answers garbage is reported with its sensor and
+//! the frame; bad `--firmware` and `--serial` arguments are refused with the reason.
+//!
+//! The firmware is built by the README's test command (`scripts/test-all.sh`) before the tests run;
+//! there `IMAS2_REQUIRE_FIRMWARE=1` makes a missing build a failure instead of a skipped test.
+
+use std::io::{BufRead, BufReader, Read, Write};
+use std::os::unix::net::{UnixListener, UnixStream};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+fn plan_dir() -> &'static Path {
+    Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/plan-det-small"))
+}
+
+/// The firmware binary, or `None` (the test is then skipped, unless the firmware is required).
+fn firmware() -> Option<PathBuf> {
+    let elf = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../firmware/target/thumbv7em-none-eabihf/release/sensor")).to_path_buf();
+    let qemu = Command::new("qemu-system-arm").arg("--version").output().is_ok_and(|o| o.status.success());
+    if elf.is_file() && qemu {
+        return Some(elf);
+    }
+    let why = format!("firmware {} built: {}, qemu-system-arm found: {qemu}", elf.display(), elf.is_file());
+    assert!(std::env::var_os("IMAS2_REQUIRE_FIRMWARE").is_none(), "IMAS2_REQUIRE_FIRMWARE is set but {why}");
+    eprintln!("skipped: {why} (build it with `cd firmware && cargo build --release --bin sensor`)");
+    None
+}
+
+fn sim_host(args: &[&str]) -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_sim-host"));
+    c.args(["--node-exe", env!("CARGO_BIN_EXE_sensor-node"), "--plan", plan_dir().to_str().unwrap()]).args(args);
+    c
+}
+
+/// A run's summary without what depends on timing and placement, and its episode log.
+fn run(args: &[&str]) -> (serde_json::Value, String) {
+    let log = tempfile::NamedTempFile::new().unwrap();
+    let out = sim_host(&["--episodes", "30", "--seed", "5", "--json", "--log", log.path().to_str().unwrap()]).args(args).output().unwrap();
+    assert!(out.status.success(), "{args:?}: {}", String::from_utf8_lossy(&out.stderr));
+    let mut summary: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let object = summary.as_object_mut().unwrap();
+    for timing in ["mode", "latency", "episodes_per_second", "cpu"] {
+        assert!(object.remove(timing).is_some(), "the summary has {timing}");
+    }
+    (summary, std::fs::read_to_string(log.path()).unwrap())
+}
+
+#[test]
+fn firmware_nodes_give_the_summary_and_log_of_host_nodes_and_of_the_in_process_run() {
+    let Some(elf) = firmware() else { return };
+    let elf = elf.to_str().unwrap();
+    let host = run(&[]);
+    assert_eq!(host.0["faults"].as_array().map(Vec::len), Some(0));
+    assert_eq!(host.1.lines().count(), 30);
+    let (a, b, c) = (format!("4={elf}"), format!("6={elf}"), format!("2={elf}"));
+    for args in [vec!["--in-process"], vec!["--firmware", &a, "--firmware", &b, "--firmware", &c], vec!["--firmware", &b]] {
+        let other = run(&args);
+        assert_eq!(other.0, host.0, "summary with {args:?}");
+        assert!(other.1 == host.1, "the episode log with {args:?} differs from the host nodes'");
+    }
+}
+
+/// Process ids of the children of `pid`.
+fn children(pid: u32) -> Vec<u32> {
+    std::fs::read_to_string(format!("/proc/{pid}/task/{pid}/children")).unwrap_or_default().split_whitespace().filter_map(|p| p.parse().ok()).collect()
+}
+
+#[test]
+fn a_killed_qemu_is_a_node_fault_and_is_restarted_with_restart() {
+    let Some(elf) = firmware() else { return };
+    let log = tempfile::NamedTempFile::new().unwrap();
+    let firmware = format!("4={}", elf.display());
+    let mut child = sim_host(&["--episodes", "200", "--seed", "3", "--json", "--restart", "--deadline-ms", "500", "--firmware", &firmware, "--log", log.path().to_str().unwrap()])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // "node 0: sensor 4, pid 1234": the bridge node; QEMU is its child.
+    let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
+    let node = lines.by_ref().map_while(Result::ok).find(|l| l.starts_with("node 0:")).and_then(|l| l.rsplit(' ').next()?.parse::<u32>().ok()).expect("sim-host names node 0's pid");
+    std::thread::spawn(move || for _ in lines {});
+    let started = Instant::now();
+    while std::fs::read_to_string(log.path()).map(|s| s.lines().count()).unwrap_or(0) < 20 {
+        assert!(started.elapsed() < Duration::from_secs(120), "no episodes logged");
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let qemu = children(node);
+    assert_eq!(qemu.len(), 1, "the bridge node runs one QEMU: {qemu:?}");
+    assert!(Command::new("kill").args(["-9", &qemu[0].to_string()]).status().unwrap().success());
+    let out = child.wait_with_output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stdout));
+    let summary: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let faults = summary["faults"].as_array().unwrap();
+    assert!(faults.iter().all(|f| f["node"] == 0 && f["sensor"] == 4), "only the firmware's node faulted: {faults:?}");
+    let exited = faults.iter().find(|f| f["kind"] == "exited").expect("the node exits when its QEMU dies");
+    assert!(exited["detail"].as_str().unwrap().contains("closed"), "{exited}");
+    assert!(faults.iter().any(|f| f["kind"] == "restarted"), "{faults:?}");
+    let log: Vec<serde_json::Value> = std::fs::read_to_string(log.path()).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert_eq!(log.len(), 200);
+    let last = &log.last().unwrap()["sensors"][0]["observations"];
+    assert!(last.as_array().unwrap().iter().all(|o| !o.is_null()), "the restarted firmware answers again");
+}
+
+/// A board on a Unix socket: the firmware's own server over the socket, whose answers turn to
+/// garbage from the `garble_from`-th frame on.
+struct Board {
+    stream: UnixStream,
+    frames: usize,
+    garble_from: usize,
+}
+
+impl runtime::link::Transport for Board {
+    fn read_byte(&mut self) -> Option<u8> {
+        let mut b = [0u8];
+        self.stream.read_exact(&mut b).ok().map(|()| b[0])
+    }
+    fn write(&mut self, bytes: &[u8]) {
+        self.frames += 1;
+        let garbage = [0x05, 0x13, 0x37, 0x42, 0x99, 0x00];
+        let _ = self.stream.write_all(if self.frames >= self.garble_from { &garbage } else { bytes });
+    }
+}
+
+#[test]
+fn a_board_that_answers_garbage_is_reported_with_its_sensor_and_the_frame() {
+    let dir = tempfile::tempdir().unwrap();
+    let socket = dir.path().join("board.sock");
+    let listener = UnixListener::bind(&socket).unwrap();
+    std::thread::spawn(move || {
+        let (stream, _) = listener.accept().unwrap();
+        // Hello at start-up, hello, load (about ten chunks), then a few episodes of 15 steps.
+        let mut board = Board { stream, frames: 0, garble_from: 60 };
+        let mut storage = vec![0u8; 4096];
+        runtime::link::serve(&mut board, &mut storage);
+    });
+    let serial = format!("4={}", socket.display());
+    let out: Output = sim_host(&["--episodes", "20", "--seed", "3", "--json", "--serial", &serial]).output().unwrap();
+    assert_eq!(out.status.code(), Some(3), "sensor 4 is lost: {}", String::from_utf8_lossy(&out.stderr));
+    let summary: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let exited = summary["faults"].as_array().unwrap().iter().find(|f| f["kind"] == "exited").expect("the node exits on the garbage");
+    assert_eq!(exited["sensor"], 4);
+    let detail = exited["detail"].as_str().unwrap();
+    assert!(detail.contains("is not a sensor frame") && detail.contains("frame 60 from the board on") && detail.contains("05 13 37 42 99"), "{detail}");
+    assert_eq!(summary["lost"], serde_json::json!([4]));
+}
+
+#[test]
+fn bad_firmware_and_serial_arguments_are_refused_with_the_reason() {
+    let refused = |args: &[&str], expected: &str| {
+        let out = sim_host(&["--episodes", "2"]).args(args).output().unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success() && stderr.contains(expected), "{args:?}: {stderr}");
+    };
+    refused(&["--firmware", "99=sensor.elf"], "sensor 99 is not in the plan (it selected [4, 6, 2])");
+    refused(&["--firmware", "4"], "expected ID=PATH");
+    refused(&["--firmware", "four=x"], "'four' is not a sensor id");
+    refused(&["--firmware", "4=/nonexistent/sensor.elf"], "firmware /nonexistent/sensor.elf does not exist");
+    refused(&["--firmware", "4=a.elf", "--serial", "4=/dev/null"], "sensor 4 already runs elsewhere");
+    refused(&["--firmware", "4=a.elf", "--in-process"], "leave out --in-process");
+    refused(&["--serial", "6=/nonexistent/tty"], "serial device /nonexistent/tty");
+}
