@@ -337,6 +337,12 @@ mod tests {
     }
 
     #[test]
+    fn the_start_up_hello_is_the_worked_example_of_the_protocol_document() {
+        let (out, n) = wire(&SensorFrame::Hello { nonce: 0, protocol: PROTOCOL_VERSION, capacity: 16 * 1024, sensor: None });
+        assert_eq!(out[..n], [0x01, 0x01, 0x05, 0x01, 0x80, 0x80, 0x01, 0x05, 0x34, 0x6a, 0x7b, 0xb5, 0x00]);
+    }
+
+    #[test]
     fn every_flipped_bit_of_a_frame_is_refused_and_the_next_frame_still_reads() {
         let f = HostFrame::Step { episode: 2, step: 9, detected: false, range_mm: 1200, bearing_mrad: 17 };
         let (out, n) = wire(&f);
