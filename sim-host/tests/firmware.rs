@@ -147,6 +147,48 @@ fn a_board_that_answers_garbage_is_reported_with_its_sensor_and_the_frame() {
     assert_eq!(summary["lost"], serde_json::json!([4]));
 }
 
+/// A board on a pseudo-terminal: the firmware's server on the master side, `--serial` on the slave
+/// device, as on a board's USB serial port.
+struct PtyBoard(std::fs::File);
+
+impl runtime::link::Transport for PtyBoard {
+    fn read_byte(&mut self) -> Option<u8> {
+        let mut b = [0u8];
+        self.0.read_exact(&mut b).ok().map(|()| b[0])
+    }
+    fn write(&mut self, bytes: &[u8]) {
+        let _ = self.0.write_all(bytes);
+    }
+}
+
+#[test]
+fn a_board_on_a_serial_device_gives_the_summary_and_log_of_host_nodes() {
+    use std::os::fd::FromRawFd;
+    let (mut master, mut slave) = (0, 0);
+    let mut name = [0 as libc::c_char; 128];
+    // Raw from the start, so that the board's start-up hello is not echoed before `--serial` opens it.
+    // SAFETY: termios is plain data; openpty fills the descriptors and the name.
+    let mut raw: libc::termios = unsafe { std::mem::zeroed() };
+    unsafe { libc::cfmakeraw(&mut raw) };
+    assert_eq!(unsafe { libc::openpty(&mut master, &mut slave, name.as_mut_ptr(), &raw, std::ptr::null()) }, 0);
+    // SAFETY: openpty wrote a NUL-terminated name.
+    let device = unsafe { std::ffi::CStr::from_ptr(name.as_ptr()) }.to_str().unwrap().to_string();
+    // SAFETY: a descriptor openpty just opened, owned by this File from now on.
+    let board = PtyBoard(unsafe { std::fs::File::from_raw_fd(master) });
+    std::thread::spawn(move || {
+        let mut board = board;
+        let mut storage = vec![0u8; 4096];
+        runtime::link::serve(&mut board, &mut storage);
+    });
+    let host = run(&[]);
+    let serial = format!("6={device}");
+    let on_board = run(&["--serial", &serial]);
+    // SAFETY: the slave descriptor is ours; the node opened the device by name.
+    unsafe { libc::close(slave) };
+    assert_eq!(on_board.0, host.0);
+    assert!(on_board.1 == host.1, "the episode log with sensor 6 on {device} differs from the host nodes'");
+}
+
 #[test]
 fn bad_firmware_and_serial_arguments_are_refused_with_the_reason() {
     let refused = |args: &[&str], expected: &str| {
