@@ -38,7 +38,9 @@ fn sim_host(args: &[&str]) -> Command {
 /// A run's summary without what depends on timing and placement, and its episode log.
 fn run(args: &[&str]) -> (serde_json::Value, String) {
     let log = tempfile::NamedTempFile::new().unwrap();
-    let out = sim_host(&["--episodes", "30", "--seed", "5", "--json", "--log", log.path().to_str().unwrap()]).args(args).output().unwrap();
+    // A deadline far above a step's cost (under 3 ms): on a loaded machine a late answer would be a
+    // fault, and the runs would differ for a reason that is not theirs.
+    let out = sim_host(&["--episodes", "30", "--seed", "5", "--json", "--deadline-ms", "5000", "--log", log.path().to_str().unwrap()]).args(args).output().unwrap();
     assert!(out.status.success(), "{args:?}: {}", String::from_utf8_lossy(&out.stderr));
     let mut summary: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let object = summary.as_object_mut().unwrap();
