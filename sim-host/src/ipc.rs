@@ -278,7 +278,9 @@ impl IpcLink {
     /// Waits for READY from `which`; a node that exits first is an error with its message.
     fn await_ready(&mut self, which: &[usize]) -> Result<()> {
         let start = Instant::now();
-        let limit = Duration::from_secs(10);
+        // A node that bridges a firmware waits up to its own link timeout (10 s) for the firmware's
+        // hello and says why it gave up: wait longer than that for such nodes, to show its reason.
+        let limit = Duration::from_secs(if which.iter().any(|&k| !self.nodes[k].args.is_empty()) { 30 } else { 10 });
         let mut pending: Vec<usize> = which.to_vec();
         while !pending.is_empty() {
             self.wait(Duration::from_millis(50));

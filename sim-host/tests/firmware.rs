@@ -205,4 +205,6 @@ fn bad_firmware_and_serial_arguments_are_refused_with_the_reason() {
     refused(&["--firmware", "4=a.elf", "--serial", "4=/dev/null"], "sensor 4 already runs elsewhere");
     refused(&["--firmware", "4=a.elf", "--in-process"], "leave out --in-process");
     refused(&["--serial", "6=/nonexistent/tty"], "serial device /nonexistent/tty");
+    let not_firmware = format!("2={}", plan_dir().join("plan.json").display());
+    refused(&["--firmware", &not_firmware, "--qemu", "/nonexistent/qemu-system-arm"], "starting /nonexistent/qemu-system-arm for");
 }
