@@ -122,30 +122,33 @@ impl FirmwareLink {
         FirmwareLink { stream, what, qemu: None, reader: FrameReader::default(), wire: Vec::new(), pending: VecDeque::new(), frames_read: 0, timeout, nonce: 0 }
     }
 
-    /// Process id of QEMU, if the firmware runs under it.
-    pub fn qemu_pid(&self) -> Option<u32> {
-        self.qemu.as_ref().map(|c| c.id())
-    }
-
     /// Asks for a hello and reads up to its answer, skipping whatever a sensor already running
     /// still had to say.
     fn hello(&mut self) -> Result<()> {
         self.nonce = self.nonce.wrapping_add(1).max(1);
         let nonce = self.nonce;
+        // The leading zero ends whatever partial frame the sensor may hold (bytes of an earlier host,
+        // line noise), so that the hello itself arrives as a frame of its own.
+        self.stream.write_all(&[0]).with_context(|| format!("writing to {}", self.what))?;
         self.send(&HostFrame::Hello { nonce })?;
         let started = Instant::now();
         loop {
             // A sensor mid-stream may send bytes that are not a whole frame: skip bad frames here.
-            match self.receive_raw().with_context(|| format!("waiting for the hello of {}", self.what))? {
-                Ok(SensorFrame::Hello { nonce: n, protocol, .. }) if n == nonce => {
+            let answer = self.receive_raw().with_context(|| format!("waiting for the hello of {}", self.what))?;
+            if let Ok(SensorFrame::Hello { nonce: n, protocol, .. }) = answer {
+                if n == nonce {
                     if protocol != PROTOCOL_VERSION {
                         bail!("{} speaks link protocol {protocol}, this host {PROTOCOL_VERSION}", self.what);
                     }
                     return Ok(());
                 }
-                Ok(_) => {}
-                Err(bad) if started.elapsed() > self.timeout => bail!("{bad} (waiting for the hello)"),
-                Err(_) => {}
+            }
+            if started.elapsed() > self.timeout {
+                let last = match answer {
+                    Ok(frame) => format!("the last frame was {frame:?}"),
+                    Err(bad) => bad,
+                };
+                bail!("{} did not answer the hello within {:?} ({last})", self.what, self.timeout);
             }
         }
     }

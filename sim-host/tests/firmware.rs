@@ -150,21 +150,28 @@ fn a_board_that_answers_garbage_is_reported_with_its_sensor_and_the_frame() {
 }
 
 /// A board on a pseudo-terminal: the firmware's server on the master side, `--serial` on the slave
-/// device, as on a board's USB serial port.
-struct PtyBoard(std::fs::File);
+/// device, as on a board's USB serial port. It starts holding the bytes `held`, a partial frame (as
+/// left by line noise or an earlier host), which the host's hello must get past.
+struct PtyBoard {
+    device: std::fs::File,
+    held: std::vec::IntoIter<u8>,
+}
 
 impl runtime::link::Transport for PtyBoard {
     fn read_byte(&mut self) -> Option<u8> {
+        if let Some(b) = self.held.next() {
+            return Some(b);
+        }
         let mut b = [0u8];
-        self.0.read_exact(&mut b).ok().map(|()| b[0])
+        self.device.read_exact(&mut b).ok().map(|()| b[0])
     }
     fn write(&mut self, bytes: &[u8]) {
-        let _ = self.0.write_all(bytes);
+        let _ = self.device.write_all(bytes);
     }
 }
 
 #[test]
-fn a_board_on_a_serial_device_gives_the_summary_and_log_of_host_nodes() {
+fn a_board_on_a_serial_device_holding_a_partial_frame_gives_the_summary_and_log_of_host_nodes() {
     use std::os::fd::FromRawFd;
     let (mut master, mut slave) = (0, 0);
     let mut name = [0 as libc::c_char; 128];
@@ -176,7 +183,7 @@ fn a_board_on_a_serial_device_gives_the_summary_and_log_of_host_nodes() {
     // SAFETY: openpty wrote a NUL-terminated name.
     let device = unsafe { std::ffi::CStr::from_ptr(name.as_ptr()) }.to_str().unwrap().to_string();
     // SAFETY: a descriptor openpty just opened, owned by this File from now on.
-    let board = PtyBoard(unsafe { std::fs::File::from_raw_fd(master) });
+    let board = PtyBoard { device: unsafe { std::fs::File::from_raw_fd(master) }, held: vec![7u8, 7, 7].into_iter() };
     std::thread::spawn(move || {
         let mut board = board;
         let mut storage = vec![0u8; 4096];
