@@ -95,14 +95,7 @@ fn refuse<T: Transport>(link: &mut T, e: FrameError) {
 /// Collects a blob's bytes into `storage`: the announced load and its length once complete.
 fn receive_blob<T: Transport>(link: &mut T, reader: &mut FrameReader, storage: &mut [u8], capacity: u32, mut load: Option<Load>) -> Option<(Load, usize)> {
     let mut received: u32 = 0;
-    if let Some(l) = load {
-        if l.length > capacity {
-            send(link, &SensorFrame::Error(LinkError::BlobTooLarge { length: l.length, capacity }));
-            load = None;
-        } else {
-            send(link, &SensorFrame::Stored { next: 0 });
-        }
-    }
+    load = load.and_then(|l| accept_load(link, l, capacity));
     loop {
         let frame = match next_frame(link, reader)? {
             Ok(f) => f,
@@ -115,13 +108,7 @@ fn receive_blob<T: Transport>(link: &mut T, reader: &mut FrameReader, storage: &
             HostFrame::Hello { nonce } => send(link, &SensorFrame::Hello { nonce, protocol: PROTOCOL_VERSION, capacity, sensor: None }),
             HostFrame::Load { sensor, fingerprint, length } => {
                 received = 0;
-                if length > capacity {
-                    load = None;
-                    send(link, &SensorFrame::Error(LinkError::BlobTooLarge { length, capacity }));
-                } else {
-                    load = Some(Load { sensor, fingerprint, length });
-                    send(link, &SensorFrame::Stored { next: 0 });
-                }
+                load = accept_load(link, Load { sensor, fingerprint, length }, capacity);
             }
             HostFrame::Chunk { offset, bytes } => {
                 let end = u32::try_from(bytes.len()).ok().and_then(|n| offset.checked_add(n));
@@ -143,6 +130,17 @@ fn receive_blob<T: Transport>(link: &mut T, reader: &mut FrameReader, storage: &
             HostFrame::Reset { .. } | HostFrame::Step { .. } => send(link, &SensorFrame::Error(LinkError::NoController)),
         }
     }
+}
+
+/// Answers a [`HostFrame::Load`]: the load if the blob fits (`Stored { next: 0 }`), else `None`
+/// (`BlobTooLarge`).
+fn accept_load<T: Transport>(link: &mut T, load: Load, capacity: u32) -> Option<Load> {
+    if load.length > capacity {
+        send(link, &SensorFrame::Error(LinkError::BlobTooLarge { length: load.length, capacity }));
+        return None;
+    }
+    send(link, &SensorFrame::Stored { next: 0 });
+    Some(load)
 }
 
 /// Answers resets and readings with `controller` until the host loads another blob.

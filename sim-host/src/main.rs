@@ -151,6 +151,8 @@ fn run(a: Args) -> Result<ExitCode> {
                 bail!("{} is missing for sensor {} (run `imas2 distill --plan {}` first)", spec.blob.display(), spec.sensor, a.plan.display());
             }
         }
+        // Where the sensors that do not run on host nodes run, for the summary's mode.
+        let mut elsewhere = Vec::new();
         for (option, values) in [("--firmware", &a.firmware), ("--serial", &a.serial)] {
             for value in values {
                 let (id, path) = parse_node_target(option, value, &plan.selected)?;
@@ -158,6 +160,8 @@ fn run(a: Args) -> Result<ExitCode> {
                 if !spec.args.is_empty() {
                     bail!("{option} {value}: sensor {id} already runs elsewhere ({})", spec.args.iter().map(|a| a.to_string_lossy()).collect::<Vec<_>>().join(" "));
                 }
+                let node = plan.selected.iter().position(|&s| s == id).context("a selected sensor")?;
+                elsewhere.push((node, format!("sensor {id} on {}", option.trim_start_matches("--"))));
                 spec.args = vec![option.into(), path.into_os_string()];
                 if option == "--firmware" {
                     spec.args.extend(["--qemu".into(), a.qemu.clone().into_os_string()]);
@@ -169,8 +173,8 @@ fn run(a: Args) -> Result<ExitCode> {
         for (k, pid) in link.pids().iter().enumerate() {
             eprintln!("node {k}: sensor {}, pid {}", plan.selected[k], pid.map(|p| p.to_string()).unwrap_or_else(|| "-".into()));
         }
-        let elsewhere: Vec<String> = specs.iter().filter(|s| !s.args.is_empty()).map(|s| format!("sensor {} on {}", s.sensor, s.args[0].to_string_lossy().trim_start_matches("--"))).collect();
-        let mode = if elsewhere.is_empty() { "multi-process".to_string() } else { format!("multi-process, {}", elsewhere.join(", ")) };
+        elsewhere.sort();
+        let mode = if elsewhere.is_empty() { "multi-process".to_string() } else { format!("multi-process, {}", elsewhere.into_iter().map(|(_, e)| e).collect::<Vec<_>>().join(", ")) };
         let summary = run_link(&model, &sensors, &mut link, &plan, &a, log, &mode);
         let prefix = link.prefix().to_string();
         drop(link);
