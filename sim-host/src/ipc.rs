@@ -7,7 +7,8 @@
 //! response service `responses` and its event `responses/wake`. Every limit
 //! (publishers, subscribers, buffers, notifiers, nodes) is set explicitly.
 //! Both sides sleep on the event's listener with a deadline: no busy
-//! polling.
+//! polling. The services are of the type [`Lockstep`], whose events are
+//! semaphores in shared memory (see [`crate::service`] for why).
 
 use std::io::Read;
 use std::path::{Path, PathBuf};
@@ -20,6 +21,8 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
+
+use crate::service::Lockstep;
 use shared::blob::Reading;
 use shared::{Observation, ViewAction};
 
@@ -43,7 +46,7 @@ pub fn unique_prefix() -> String {
 }
 
 /// Where iceoryx2 keeps its files: shared memory, and the configuration's
-/// root directory (event sockets and management files).
+/// root directory (management files).
 pub fn resource_dirs() -> Vec<PathBuf> {
     let root = Config::default().global.root_path().to_string();
     vec![PathBuf::from("/dev/shm"), PathBuf::from(root)]
@@ -101,6 +104,9 @@ pub const RESPONSE_SERVICE: &str = "imas2/responses";
 /// The response wake-up event.
 pub const RESPONSE_EVENT: &str = "imas2/responses/wake";
 
+/// How long the host waits for answers before it looks whether a node it awaits has exited.
+const EXIT_POLL: Duration = Duration::from_millis(20);
+
 /// Limits of the services, set by the host, which creates them.
 pub fn max_publishers(nodes: usize) -> usize {
     // Restarted nodes need fresh publisher slots before the dead ones are reclaimed.
@@ -137,8 +143,8 @@ struct NodeProcess {
     child: Option<Child>,
     /// The end of the node's stderr, drained by a thread so a chatty node never blocks on a full pipe.
     stderr: std::sync::Arc<std::sync::Mutex<String>>,
-    publisher: Publisher<ipc::Service, NodeRequest, ()>,
-    notifier: Notifier<ipc::Service>,
+    publisher: Publisher<Lockstep, NodeRequest, ()>,
+    notifier: Notifier<Lockstep>,
     alive: bool,
 }
 
@@ -150,11 +156,11 @@ pub struct IpcLink {
     deadline: Duration,
     restart: bool,
     nodes: Vec<NodeProcess>,
-    subscriber: Subscriber<ipc::Service, NodeResponse, ()>,
-    listener: Listener<ipc::Service>,
+    subscriber: Subscriber<Lockstep, NodeResponse, ()>,
+    listener: Listener<Lockstep>,
     faults: Vec<Fault>,
     episode: u32,
-    _node: Node<ipc::Service>,
+    _node: Node<Lockstep>,
 }
 
 impl IpcLink {
@@ -171,7 +177,7 @@ impl IpcLink {
         }
         let prefix = unique_prefix();
         let cfg = config(&prefix)?;
-        let node = NodeBuilder::new().config(&cfg).create::<ipc::Service>().map_err(|e| anyhow!("iceoryx2 node: {e:?}"))?;
+        let node = NodeBuilder::new().config(&cfg).create::<Lockstep>().map_err(|e| anyhow!("iceoryx2 node: {e:?}"))?;
         let n = specs.len();
         let responses = node
             .service_builder(&service_name(RESPONSE_SERVICE)?)
@@ -311,17 +317,19 @@ impl IpcLink {
         Ok(())
     }
 
-    /// Sleeps until a node notifies or `timeout` passes.
+    /// Sleeps until a node notifies or `timeout` passes; `true` if a node notified.
     ///
-    /// This waits on the listener itself, not on a `WaitSet`: iceoryx2's
-    /// listener skips the socket when its shared state already says
-    /// "notified", and notifiers skip sending in that state. A `WaitSet` only
-    /// watches the socket, so once a drain had consumed a datagram sent
-    /// after the state was reset (two nodes answering at the same moment),
-    /// the state stayed "notified" with an empty socket, every later
-    /// notification was skipped, and each step waited for its timeout.
-    fn wait(&self, timeout: Duration) {
-        let _ = self.listener.timed_wait(|_| {}, timeout);
+    /// This waits on the listener itself, not on a `WaitSet`. With iceoryx2's
+    /// socket events a `WaitSet` lost wake-ups: it watched only the socket,
+    /// while the listener and notifiers also keep a "notified" state in
+    /// shared memory and skip the socket in that state, so two nodes
+    /// answering at once could leave the state set and the socket empty, and
+    /// every later step waited for its timeout. The semaphore events of
+    /// [`Lockstep`] have no file descriptor for a `WaitSet` to watch.
+    fn wait(&self, timeout: Duration) -> bool {
+        let mut woken = false;
+        let _ = self.listener.timed_wait(|_| woken = true, timeout);
+        woken
     }
 
     fn send(&mut self, k: usize, request: NodeRequest) -> bool {
@@ -341,13 +349,23 @@ impl IpcLink {
                 }
             }
         }
+        let mut gone = vec![false; n];
         let start = Instant::now();
-        while waiting.iter().any(|&w| w) {
+        while (0..n).any(|k| waiting[k] && !gone[k]) {
             let left = self.deadline.saturating_sub(start.elapsed());
             if left.is_zero() {
                 break;
             }
-            self.wait(left);
+            // A node whose process is gone takes a notification without error (see
+            // `crate::service`), so each quiet slice of the deadline asks whether a node awaited has exited.
+            // Such a node stays `waiting`, for the fault below.
+            if !self.wait(left.min(EXIT_POLL)) {
+                for k in 0..n {
+                    if waiting[k] && !gone[k] {
+                        gone[k] = self.nodes[k].child.as_mut().is_some_and(|c| matches!(c.try_wait(), Ok(Some(_))));
+                    }
+                }
+            }
             while let Ok(Some(sample)) = self.subscriber.receive() {
                 let r = *sample;
                 let k = r.node as usize;

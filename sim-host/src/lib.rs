@@ -26,6 +26,7 @@ pub mod ipc;
 pub mod messages;
 pub mod node;
 pub mod placement;
+pub mod service;
 
 use std::io::Write;
 use std::time::Instant;

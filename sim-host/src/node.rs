@@ -18,6 +18,8 @@ use anyhow::{anyhow, bail, Context, Result};
 use clap::Parser;
 use iceoryx2::port::listener::ListenerWaitError;
 use iceoryx2::prelude::*;
+
+use crate::service::Lockstep;
 use shared::blob::Reading;
 use shared::{Observation, ViewAction};
 
@@ -162,7 +164,7 @@ fn serve(args: &Args, mut backend: Backend<'_>) -> Result<()> {
     end_with_parent();
     set_log_level(LogLevel::Error);
     let cfg = config(&args.prefix)?;
-    let node = NodeBuilder::new().config(&cfg).create::<ipc::Service>().map_err(|e| anyhow!("iceoryx2 node: {e:?}"))?;
+    let node = NodeBuilder::new().config(&cfg).create::<Lockstep>().map_err(|e| anyhow!("iceoryx2 node: {e:?}"))?;
     let k = args.index as usize;
     let requests = node.service_builder(&name(&request_service(k))?).publish_subscribe::<NodeRequest>().open().map_err(|e| anyhow!("request service: {e:?}"))?;
     let subscriber = requests.subscriber_builder().create().map_err(|e| anyhow!("subscriber: {e:?}"))?;
@@ -182,7 +184,7 @@ fn serve(args: &Args, mut backend: Backend<'_>) -> Result<()> {
     let idle_limit = Duration::from_secs(30);
     let mut last = Instant::now();
     loop {
-        // On the listener, not a WaitSet: see `IpcLink::wait` for the lost wake-ups a WaitSet caused.
+        // On the listener, not a WaitSet: see `IpcLink::wait`.
         match listener.timed_wait(|_| {}, idle_limit) {
             // SIGSTOP then SIGCONT (Ctrl-Z and fg on the whole group) interrupt the wait: the node carries on.
             Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}

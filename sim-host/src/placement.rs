@@ -1,12 +1,17 @@
 //! Where the host and its sensor nodes run: on one CPU by default.
 //!
-//! A lockstep step is five small computations and ten wake-ups (a request to
-//! every node, an answer back). A wake-up that crosses CPUs has to interrupt
-//! the other one, which is the dominant cost of a step; on one CPU a wake-up
-//! only queues the woken process. On the 2-core machine of BENCHMARKS.md this
-//! halves the median step (48 µs against 90 µs). With controllers this small,
-//! the parallelism lost costs less than that, so one CPU is the default and
-//! `--cpu any` leaves placement to the operating system.
+//! A lockstep step is a few small computations and a wake-up per node each
+//! way (a request to every node, an answer back). A wake-up that crosses CPUs
+//! has to interrupt the other one; on one CPU it only queues the woken
+//! process. With iceoryx2's socket events, on the 2-core machine of
+//! BENCHMARKS.md, one CPU halved the median step (48 µs against 90 µs). With
+//! the semaphore events of [`crate::service`] a step's system calls are
+//! fewer and spreading pays at ten nodes (100×100 site: p50 37–55 µs spread
+//! against 79–102 µs on one CPU), but its tail is long with few nodes (the
+//! three-node fixture: p99 440–1140 µs spread against 22–66 µs, and half the
+//! episodes per second). One CPU keeps every step's time short and steady, so
+//! it stays the default, and `--cpu any` leaves placement to the operating
+//! system.
 
 use anyhow::{bail, Result};
 

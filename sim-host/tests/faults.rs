@@ -39,12 +39,14 @@ fn sim_host() -> Command {
     c
 }
 
+/// The deadline is a minute: a dead node is found by its exit status, not by waiting out the deadline
+/// (a notification to it does not fail, see `sim_host::service`).
 #[test]
 fn a_killed_node_is_a_fault_and_is_respawned_with_restart() {
     let dir = copy_plan("kill");
     let log = dir.join("episodes.jsonl");
     let mut child = sim_host()
-        .args(["--plan", dir.to_str().unwrap(), "--episodes", "400", "--seed", "3", "--json", "--restart", "--deadline-ms", "300", "--log", log.to_str().unwrap()])
+        .args(["--plan", dir.to_str().unwrap(), "--episodes", "400", "--seed", "3", "--json", "--restart", "--deadline-ms", "60000", "--log", log.to_str().unwrap()])
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
@@ -69,7 +71,9 @@ fn a_killed_node_is_a_fault_and_is_respawned_with_restart() {
         std::thread::sleep(Duration::from_millis(5));
     }
     assert!(Command::new("kill").args(["-9", &pid.to_string()]).status().unwrap().success());
+    let killed_at = Instant::now();
     let out = child.wait_with_output().unwrap();
+    assert!(killed_at.elapsed() < Duration::from_secs(30), "the run waited out the deadline for its dead node");
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stdout));
     let summary: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let faults = summary["faults"].as_array().unwrap();
