@@ -5,13 +5,14 @@
 //! has to interrupt the other one; on one CPU it only queues the woken
 //! process. With iceoryx2's socket events, on the 2-core machine of
 //! BENCHMARKS.md, one CPU halved the median step (48 µs against 90 µs). With
-//! the semaphore events of [`crate::service`] a step's system calls are
-//! fewer and spreading pays at ten nodes (100×100 site: p50 37–55 µs spread
-//! against 79–102 µs on one CPU), but its tail is long with few nodes (the
-//! three-node fixture: p99 440–1140 µs spread against 22–66 µs, and half the
-//! episodes per second). One CPU keeps every step's time short and steady, so
-//! it stays the default, and `--cpu any` leaves placement to the operating
-//! system.
+//! the semaphore events of [`crate::service`] a step makes far fewer system
+//! calls, and spreading now pays once the processes have settled (the
+//! three-node fixture over 2000 episodes: p50 10–11 µs spread against 15–19
+//! µs on one CPU; ten nodes at 100×100: 37–55 µs against 79–102 µs), but
+//! while they settle, over the first few thousand steps, one step in a
+//! hundred takes 0.3–1.1 ms. One CPU keeps every step short from the first,
+//! so it stays the default, and `--cpu any` leaves placement to the
+//! operating system.
 
 use anyhow::{bail, Result};
 
