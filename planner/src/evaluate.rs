@@ -19,12 +19,15 @@ use crate::team::{Participant, PolicyTeam};
 
 /// Runs episodes `0..samples` of `seed` with `participants` and scores each, in parallel, in order.
 pub fn outcomes(model: &Model, participants: &[Participant<'_>], objective: Objective, samples: usize, seed: u64) -> Result<Vec<Outcome>, FilterError> {
-    outcomes_reporting(model, participants, objective, samples, seed, &Quiet)
+    outcomes_reporting(model, participants, objective, samples, seed, "", &Quiet)
 }
 
-/// [`outcomes`], advancing `progress` by one per episode (one phase of `samples` units).
-pub fn outcomes_reporting(model: &Model, participants: &[Participant<'_>], objective: Objective, samples: usize, seed: u64, progress: &dyn Progress) -> Result<Vec<Outcome>, FilterError> {
-    progress.start(samples as u64, &format!("{samples} episodes"));
+/// [`outcomes`] as one phase of `progress` (`samples` units, one per episode), labelled "`label`:
+/// `samples` episodes" (without the label and colon when `label` is empty).
+#[allow(clippy::too_many_arguments)]
+pub fn outcomes_reporting(model: &Model, participants: &[Participant<'_>], objective: Objective, samples: usize, seed: u64, label: &str, progress: &dyn Progress) -> Result<Vec<Outcome>, FilterError> {
+    let episodes = format!("{samples} episodes");
+    progress.start(samples as u64, &if label.is_empty() { episodes } else { format!("{label}: {episodes}") });
     let outcomes = team_outcomes(model, objective, || PolicyTeam::new(participants), samples, seed, progress);
     progress.finish();
     outcomes

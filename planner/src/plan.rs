@@ -475,11 +475,9 @@ pub fn plan_on(executor: &Executor, dir: &Path, scenario: &Scenario, config: &Pl
     let with: Vec<(usize, &Lstm)> = selected.iter().map(|(id, l)| (model.sensor_index(*id).expect("checked"), l)).collect();
     let evaluation = Evaluation::from_outcomes(&model, train.objective, &evaluate_on_pool(&model, train.objective, &final_pool, &with));
     // The trained policies beside the untrained ones of the same sensors, on the final evaluation's episodes.
-    progress.start(0, "comparing with static, cycle, uniform and myopic policies");
     let frozen: Vec<Box<dyn crate::policy::SensingPolicy>> = selected.iter().map(|(_, l)| Box::new(crate::lstm::FrozenLstm::new(l.clone())) as Box<dyn crate::policy::SensingPolicy>).collect();
     let ids: Vec<u32> = selected.iter().map(|s| s.0).collect();
-    let comparison = crate::untrained::static_baseline(&model, &scenario.name, &ids, train.objective, config.eval_samples, config.eval_samples, config.seed, vec![("trained".into(), frozen)])?;
-    progress.finish();
+    let comparison = crate::untrained::static_baseline(&model, &scenario.name, &ids, train.objective, config.eval_samples, config.eval_samples, config.seed, vec![("trained".into(), frozen)], progress)?;
     let report = PlanReport {
         format: "imas2-plan/1".into(),
         scenario: scenario.name.clone(),

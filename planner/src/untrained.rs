@@ -16,11 +16,11 @@ use shared::model::Model;
 use shared::world::{derive_seed, Estimate, Evaluation, Objective, Outcome, Score, SeedPurpose};
 use shared::ViewAction;
 
-use crate::evaluate::outcomes;
+use crate::evaluate::outcomes_reporting;
 use crate::myopic::{Lookahead, Myopic};
 use crate::policy::{SensingPolicy, SimplePolicy};
 use crate::pooled::{pooled_outcomes, PooledPolicy};
-use crate::progress::Quiet;
+use crate::progress::{Progress, Quiet};
 use crate::team::Participant;
 
 /// The static policies a sensor may be assigned, in the order they are tried.
@@ -88,8 +88,14 @@ pub struct StaticReport {
 }
 
 fn score_of(model: &Model, policies: &[Box<dyn SensingPolicy + '_>], sensors: &[usize], objective: Objective, samples: usize, seed: u64) -> Result<Vec<Outcome>, FilterError> {
+    score_reporting(model, "", policies, sensors, objective, samples, seed, &Quiet)
+}
+
+/// [`score_of`] as one phase of `progress`, labelled `name`, advancing by one per episode.
+#[allow(clippy::too_many_arguments)]
+fn score_reporting(model: &Model, name: &str, policies: &[Box<dyn SensingPolicy + '_>], sensors: &[usize], objective: Objective, samples: usize, seed: u64, progress: &dyn Progress) -> Result<Vec<Outcome>, FilterError> {
     let participants: Vec<Participant<'_>> = sensors.iter().zip(policies).map(|(&sensor, p)| Participant { sensor, policy: p.as_ref() }).collect();
-    outcomes(model, &participants, objective, samples, seed)
+    outcomes_reporting(model, &participants, objective, samples, seed, name, progress)
 }
 
 fn mean(outcomes: &[Outcome]) -> f64 {
@@ -101,21 +107,33 @@ fn mean(outcomes: &[Outcome]) -> f64 {
 /// [`STATIC_OPTIONS`] with the others held, a strictly lower entropy on the
 /// search episodes kept; passes until one changes nothing. Returns the
 /// assignment, the passes and its search entropy.
-pub fn best_static(model: &Model, sensors: &[usize], objective: Objective, samples: usize, seed: u64) -> Result<(Vec<SimplePolicy>, usize, f64), FilterError> {
+///
+/// Each pass is a phase of `progress`, one unit per sensor and option.
+pub fn best_static(model: &Model, sensors: &[usize], objective: Objective, samples: usize, seed: u64, progress: &dyn Progress) -> Result<(Vec<SimplePolicy>, usize, f64), FilterError> {
     let search_seed = derive_seed(seed, SeedPurpose::Eval, 0);
     let value = |choice: &[SimplePolicy]| -> Result<f64, FilterError> {
         let policies: Vec<Box<dyn SensingPolicy>> = choice.iter().map(|p| p.build()).collect();
-        Ok(mean(&score_of(model, &policies, sensors, objective, samples, search_seed)?))
+        let v = mean(&score_of(model, &policies, sensors, objective, samples, search_seed)?);
+        progress.advance(1);
+        Ok(v)
     };
+    // A unit per sensor and option; the option a sensor holds is not scored again, and counts as done.
+    let trials_per_pass = sensors.len() * STATIC_OPTIONS.len();
+    progress.start(1 + trials_per_pass as u64, &format!("best static assignment: pass 1, {samples} episodes per assignment"));
     let mut choice = vec![SimplePolicy::Uniform; sensors.len()];
     let mut current = value(&choice)?;
     let mut passes = 0;
     while passes < MAX_PASSES {
         passes += 1;
+        if passes > 1 {
+            progress.finish();
+            progress.start(trials_per_pass as u64, &format!("best static assignment: pass {passes}, {samples} episodes per assignment"));
+        }
         let mut changed = false;
         for k in 0..sensors.len() {
             for option in STATIC_OPTIONS {
                 if option == choice[k] {
+                    progress.advance(1);
                     continue;
                 }
                 let mut trial = choice.clone();
@@ -130,6 +148,7 @@ pub fn best_static(model: &Model, sensors: &[usize], objective: Objective, sampl
             break;
         }
     }
+    progress.finish();
     Ok((choice, passes, current))
 }
 
@@ -165,12 +184,13 @@ pub fn static_baseline<'m>(
     eval_samples: usize,
     seed: u64,
     others: Vec<(String, Vec<Box<dyn SensingPolicy + 'm>>)>,
+    progress: &dyn Progress,
 ) -> anyhow::Result<StaticReport> {
     let sensors: Vec<usize> = ids.iter().map(|&id| model.sensor_index(id).ok_or_else(|| anyhow::anyhow!("--sensors: the scenario has no sensor {id}"))).collect::<anyhow::Result<_>>()?;
     if sensors.is_empty() {
         anyhow::bail!("--sensors: give at least one sensor");
     }
-    let (assignment, passes, search_entropy_bits) = best_static(model, &sensors, objective, samples, seed)?;
+    let (assignment, passes, search_entropy_bits) = best_static(model, &sensors, objective, samples, seed, progress)?;
     let fresh = derive_seed(seed, SeedPurpose::Final, 0);
     let mut candidates: Vec<(String, Vec<Box<dyn SensingPolicy + '_>>)> = vec![
         ("best static".into(), assignment.iter().map(|p| p.build()).collect()),
@@ -183,14 +203,16 @@ pub fn static_baseline<'m>(
     }
     let mut scored = Vec::new();
     for (name, policies) in candidates {
-        let o = score_of(model, &policies, &sensors, objective, eval_samples, fresh)?;
+        let o = score_reporting(model, &name, &policies, &sensors, objective, eval_samples, fresh, progress)?;
         scored.push((name, o));
     }
     let pooled = pooled_reference(model);
-    scored.push((pooled.to_string(), pooled_outcomes(model, &sensors, pooled, objective, eval_samples, fresh, &Quiet)?));
+    progress.start(eval_samples as u64, &format!("{pooled}: {eval_samples} episodes"));
+    scored.push((pooled.to_string(), pooled_outcomes(model, &sensors, pooled, objective, eval_samples, fresh, progress)?));
+    progress.finish();
     let first_other = scored.len();
     for (name, policies) in others {
-        let o = score_of(model, &policies, &sensors, objective, eval_samples, fresh)?;
+        let o = score_reporting(model, &name, &policies, &sensors, objective, eval_samples, fresh, progress)?;
         scored.push((name, o));
     }
     let (best, myopic) = (Outcome::entropies(&scored[0].1), Outcome::entropies(&scored[3].1));
@@ -238,7 +260,7 @@ mod tests {
     fn the_assignment_is_a_coordinate_minimum() {
         let model = Model::new(&builtin("paper-stoch-small").unwrap()).unwrap();
         let sensors = [2, 4, 6];
-        let (choice, passes, h) = best_static(&model, &sensors, Objective::Type, 300, 5).unwrap();
+        let (choice, passes, h) = best_static(&model, &sensors, Objective::Type, 300, 5, &Quiet).unwrap();
         assert!(passes < MAX_PASSES);
         let seed = derive_seed(5, SeedPurpose::Eval, 0);
         let value = |c: &[SimplePolicy]| mean(&score_of(&model, &c.iter().map(|p| p.build()).collect::<Vec<_>>(), &sensors, Objective::Type, 300, seed).unwrap());
@@ -250,6 +272,40 @@ mod tests {
                 trial[k] = option;
                 assert!(value(&trial) >= h, "sensor {k}: {option} improves on {choice:?}");
             }
+        }
+    }
+
+    /// Phases as [`Progress`] receives them: label, total, units advanced.
+    #[derive(Default)]
+    struct Recorder(std::sync::Mutex<Vec<(String, u64, u64)>>);
+
+    impl Progress for Recorder {
+        fn start(&self, total: u64, message: &str) {
+            self.0.lock().unwrap().push((message.to_string(), total, 0));
+        }
+        fn set_message(&self, _: &str) {}
+        fn advance(&self, units: u64) {
+            self.0.lock().unwrap().last_mut().expect("a phase started").2 += units;
+        }
+        fn finish(&self) {}
+        fn note(&self, _: &str) {}
+    }
+
+    /// The comparison reports each pass of the search and each row's evaluation as a phase, and each
+    /// phase advances exactly to its total (so a bar ends full and its ETA is right).
+    #[test]
+    fn the_comparison_reports_every_phase_to_its_end() {
+        let model = Model::new(&builtin("paper-det-small").unwrap()).unwrap();
+        let recorder = Recorder::default();
+        let report = static_baseline(&model, "paper-det-small", &[4, 6], Objective::Type, 40, 60, 3, Vec::new(), &recorder).unwrap();
+        let phases = recorder.0.into_inner().unwrap();
+        let passes: Vec<_> = phases.iter().filter(|p| p.0.starts_with("best static assignment: pass")).collect();
+        assert_eq!(passes.len(), report.passes, "{phases:?}");
+        for row in &report.rows {
+            assert!(phases.iter().any(|p| p.0 == format!("{}: 60 episodes", row.policy)), "no phase for {}: {phases:?}", row.policy);
+        }
+        for (label, total, advanced) in &phases {
+            assert_eq!(advanced, total, "{label}");
         }
     }
 }

@@ -18,9 +18,9 @@ impl Progress for Bar {
     fn start(&self, total: u64, message: &str) {
         self.bar.set_draw_target(ProgressDrawTarget::stderr());
         self.bar.set_length(total);
-        self.bar.set_position(0);
-        self.bar.reset_eta();
-        self.bar.reset_elapsed();
+        // `reset`, not only the position: it also takes the bar out of the finished state the last
+        // phase's `finish` left it in, without which nothing after the first phase is drawn.
+        self.bar.reset();
         self.bar.set_style(
             ProgressStyle::with_template("{msg} [{bar:30}] {human_pos}/{human_len}, {elapsed} elapsed, ETA {eta}")
                 .expect("valid template")

@@ -158,7 +158,7 @@ fn static_assignment(a: &StaticArgs) -> Result<ExitCode> {
     if !lstms.is_empty() {
         others.push(("trained".to_string(), lstms.into_iter().map(|(_, l)| Box::new(planner::lstm::FrozenLstm::new(l)) as Box<dyn planner::policy::SensingPolicy>).collect()));
     }
-    let r = planner::untrained::static_baseline(&model, &scenario.name, &ids, a.objective, a.samples, a.eval_samples, a.seed, others)?;
+    let r = planner::untrained::static_baseline(&model, &scenario.name, &ids, a.objective, a.samples, a.eval_samples, a.seed, others, reporter(false).as_ref())?;
     if a.json {
         outln!("{}", serde_json::to_string_pretty(&r)?);
         return Ok(ExitCode::SUCCESS);

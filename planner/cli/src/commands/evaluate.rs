@@ -203,7 +203,7 @@ pub fn run(a: &EvaluateArgs) -> Result<ExitCode> {
         .collect();
     let started = Instant::now();
     // A bar on stderr when it is a terminal (indicatif draws nothing otherwise): long evaluations show their ETA.
-    let outcomes = planner::evaluate::outcomes_reporting(&model, &participants, c.objective, c.samples, c.seed, crate::progress::reporter(false).as_ref())?;
+    let outcomes = planner::evaluate::outcomes_reporting(&model, &participants, c.objective, c.samples, c.seed, "", crate::progress::reporter(false).as_ref())?;
     let evaluation = Evaluation::from_outcomes(&model, c.objective, &outcomes);
     let elapsed = started.elapsed();
     let exact = if a.exact {
