@@ -113,7 +113,12 @@ pub struct RefineStep {
     pub before_bits: f64,
     /// The same with the retrained policy, bits.
     pub after_bits: f64,
-    /// Whether the retrained policy was kept (it must be strictly better).
+    /// Standard error of `after_bits − before_bits`, paired on the evaluation episodes (0 in plans
+    /// written before it was recorded).
+    #[serde(default)]
+    pub difference_std_error: f64,
+    /// Whether the retrained policy was kept: `after_bits − before_bits` is below zero by more than
+    /// [`crate::refine::ACCEPT_STD_ERRORS`] times `difference_std_error`.
     pub accepted: bool,
     /// Mean training estimate over the last 10 % of the step's iterations, bits.
     pub final_training_entropy_bits: f64,

@@ -4,7 +4,7 @@ use anyhow::Result;
 use serde::{Deserialize, Serialize};
 use shared::model::Model;
 use shared::run::{write_atomically, RunDir};
-use shared::world::{derive_seed, Evaluation, SeedPurpose};
+use shared::world::{derive_seed, Estimate, Evaluation, Outcome, SeedPurpose};
 
 use crate::lstm::Lstm;
 use crate::plan::{PlanConfig, RefineStep};
@@ -21,10 +21,18 @@ struct RefineCheckpoint {
     checksum: u32,
 }
 
+/// How many paired standard errors a retrained policy must lower the joint objective by, on the
+/// evaluation episodes, to be kept. A step is a small change next to its policy, and the evaluation's
+/// 2000 episodes (the default) cannot tell most such changes apart: kept whenever the mean fell, the
+/// steps of one pass made three of the four paper worlds worse (+0.0003 to +0.0009 bits, 3–6 paired
+/// s.e. on 200,000 fresh episodes; docs/results/policy-quality.md).
+pub const ACCEPT_STD_ERRORS: f64 = 2.0;
+
 /// `config.refine` passes over the selection: each policy in selection order
 /// retrained from its own weights for `N` iterations with all the others
 /// frozen, on episodes of its own, and kept when it lowers the joint
-/// objective on the evaluation episodes (common to before and after).
+/// objective on the evaluation episodes (common to before and after) by more than
+/// [`ACCEPT_STD_ERRORS`] paired standard errors.
 pub(crate) fn refine(model: &Model, run: &RunDir, config: &PlanConfig, selected: &mut [(u32, Lstm)], progress: &dyn Progress) -> Result<Vec<RefineStep>> {
     let train = config.train;
     let mut steps = Vec::new();
@@ -53,14 +61,18 @@ pub(crate) fn refine(model: &Model, run: &RunDir, config: &PlanConfig, selected:
             let pool = Pool::generate(model, derive_seed(config.seed, SeedPurpose::Refine, ((pass as u64) << 32) | i as u64), &others, 0, train.iterations * train.samples);
             let trained = train_from(model, &pool, sensor, &train, selected[i].1.clone(), &|| progress.advance(1));
             let eval_pool = crate::round::eval_pool(model, config, &others);
-            let mean = |lstm: &Lstm| Evaluation::from_outcomes(model, train.objective, &evaluate_on_pool(model, train.objective, &eval_pool, &[(sensor, lstm)])).entropy_bits;
-            let (before_bits, after_bits) = (mean(&selected[i].1), mean(&trained.lstm));
+            let score = |lstm: &Lstm| evaluate_on_pool(model, train.objective, &eval_pool, &[(sensor, lstm)]);
+            let (before, after) = (score(&selected[i].1), score(&trained.lstm));
+            let mean = |o: &[Outcome]| Evaluation::from_outcomes(model, train.objective, o).entropy_bits;
+            let (before_bits, after_bits) = (mean(&before), mean(&after));
+            let difference_std_error = Estimate::paired_difference(&Outcome::entropies(&after), &Outcome::entropies(&before)).std_error;
             let step = RefineStep {
                 pass,
                 sensor: id,
                 before_bits,
                 after_bits,
-                accepted: after_bits < before_bits,
+                difference_std_error,
+                accepted: after_bits - before_bits < -ACCEPT_STD_ERRORS * difference_std_error,
                 final_training_entropy_bits: trained.final_training_entropy_bits(),
             };
             if step.accepted {

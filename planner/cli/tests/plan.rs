@@ -71,12 +71,14 @@ fn same_plan_for_any_thread_count_and_after_an_interrupted_run() {
     assert_eq!(names, ["best static", "uniform", "cycle", "myopic", "lookahead", "pooled:lookahead", "trained"]);
     assert_eq!(rows[6]["entropy_bits"], v["evaluation"]["entropy_bits"]);
     assert_eq!(rows[6]["minus_trained_bits"], 0.0);
-    // One refinement pass: a step per selected sensor, in selection order, kept only when better.
+    // One refinement pass: a step per selected sensor, in selection order, kept only when better by
+    // more than two paired standard errors.
     let steps = v["refinement"].as_array().unwrap();
     assert_eq!(steps.iter().map(|s| s["sensor"].clone()).collect::<Vec<_>>(), v["selected"].as_array().unwrap().clone());
     for s in steps {
-        let (before, after) = (s["before_bits"].as_f64().unwrap(), s["after_bits"].as_f64().unwrap());
-        assert_eq!(s["accepted"].as_bool().unwrap(), after < before, "{s}");
+        let (before, after, se) = (s["before_bits"].as_f64().unwrap(), s["after_bits"].as_f64().unwrap(), s["difference_std_error"].as_f64().unwrap());
+        assert!(se > 0.0 || after == before, "{s}");
+        assert_eq!(s["accepted"].as_bool().unwrap(), after - before < -2.0 * se, "{s}");
     }
     let curves = std::fs::read_to_string(a.join("training_curves.csv")).unwrap();
     assert_eq!(curves.lines().count(), 1 + (4 + 3) * 60);

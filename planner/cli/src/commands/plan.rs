@@ -19,7 +19,7 @@ pub struct PlanArgs {
     pub resume: bool,
     /// After the greedy selection, this many passes of block-coordinate refinement: each selected policy
     /// retrained from its own weights with all the others frozen, kept only if it lowers the joint objective on
-    /// the evaluation episodes.
+    /// the evaluation episodes by more than two paired standard errors.
     #[arg(long, default_value_t = 0)]
     pub refine: usize,
     /// How each round trains its candidates: `full` (the paper's: every candidate for --iterations), `halving`
