@@ -21,12 +21,11 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
-
-use crate::service::Lockstep;
 use shared::blob::Reading;
 use shared::{Observation, ViewAction};
 
 use crate::messages::{NodeRequest, NodeResponse, ResponseKind};
+use crate::service::Lockstep;
 use crate::{Fault, FaultKind, Link, Reply};
 
 /// Files of this project in the shared-memory directory start with this.

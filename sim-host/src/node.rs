@@ -18,8 +18,6 @@ use anyhow::{anyhow, bail, Context, Result};
 use clap::Parser;
 use iceoryx2::port::listener::ListenerWaitError;
 use iceoryx2::prelude::*;
-
-use crate::service::Lockstep;
 use shared::blob::Reading;
 use shared::{Observation, ViewAction};
 
@@ -27,6 +25,7 @@ use crate::firmware::FirmwareLink;
 
 use crate::ipc::{config, request_event, request_service, RESPONSE_EVENT, RESPONSE_SERVICE};
 use crate::messages::{NodeRequest, NodeResponse, RequestKind};
+use crate::service::Lockstep;
 
 /// Command line of a sensor node (the host builds it).
 #[derive(Parser)]
