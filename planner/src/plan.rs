@@ -563,13 +563,22 @@ fn prepare_dir(dir: &Path, scenario: &Scenario, config: &PlanConfig, resume: boo
             bail!("{} already holds a plan: pass --resume to continue it, or choose another --out", dir.display());
         }
         let old: PlanConfig = serde_json::from_slice(&std::fs::read(&config_path)?).with_context(|| format!("reading {}", config_path.display()))?;
-        if &old != config {
+        // The refinement runs after every round and its pass `p` reads only passes before it, so a
+        // finished or interrupted plan may be resumed with more or fewer refinement passes.
+        if (PlanConfig { refine: config.refine, ..old.clone() }) != *config {
             let differ = differing_settings(&serde_json::to_value(&old)?, &serde_json::to_value(config)?, "");
             bail!("--resume: {} was started with other settings ({}): {}; use the same arguments or another --out", dir.display(), config_path.display(), differ.join(", "));
         }
         let old_scenario = std::fs::read_to_string(run.scenario_toml()).with_context(|| format!("reading {}", run.scenario_toml().display()))?;
         if Scenario::from_toml(&old_scenario)?.fingerprint() != scenario.fingerprint() {
             bail!("--resume: {} was started for another scenario", dir.display());
+        }
+        if old.refine != config.refine {
+            // The policies are about to change: what was made from the old ones would no longer match.
+            if let Some(made) = [run.fidelity_json(), run.simulation_json()].into_iter().find(|p| p.exists()) {
+                bail!("--resume with --refine {} (it was {}): {} holds {}, made from the policies this would change; use another --out", config.refine, old.refine, dir.display(), made.display());
+            }
+            write_atomically(&config_path, config_json.as_bytes())?;
         }
         return Ok(());
     }

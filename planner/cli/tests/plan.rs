@@ -126,6 +126,32 @@ fn same_plan_for_any_thread_count_and_after_an_interrupted_run() {
     }
     assert!(policies(&c) == policies(&a), "resumed weights differ");
 
+    // A plan made without refinement, resumed with a refinement pass, is the plan made with it: the
+    // rounds come from the checkpoints and only the refinement runs.
+    let r = dir("refined-later");
+    let mut without: Vec<String> = args(&r);
+    let at = without.iter().position(|s| s == "--refine").unwrap();
+    without[at + 1] = "0".into();
+    assert!(Command::new(exe).args(&without).status().unwrap().success());
+    assert!(deterministic_part(&r).get("refinement").is_none_or(|s| s.as_array().unwrap().is_empty()), "no refinement asked for");
+    assert!(Command::new(exe).args(args(&r)).arg("--resume").status().unwrap().success());
+    assert_eq!(deterministic_part(&r), reference, "refining on resume differs from refining at once");
+    assert!(std::fs::read(r.join("config.json")).unwrap() == std::fs::read(a.join("config.json")).unwrap(), "config.json records the refinement");
+    // Any other setting must still match.
+    let mut other = args(&r);
+    let at = other.iter().position(|s| s == "--eval-samples").unwrap();
+    other[at + 1] = "301".into();
+    let refused = Command::new(exe).args(&other).arg("--resume").output().unwrap();
+    assert!(!refused.status.success() && String::from_utf8_lossy(&refused.stderr).contains("eval_samples was 300, now 301"), "{}", String::from_utf8_lossy(&refused.stderr));
+    // Once the policies have been distilled, another refinement would leave the blobs behind: refused.
+    std::fs::write(r.join("fidelity.json"), "{}").unwrap();
+    let mut more = args(&r);
+    let at = more.iter().position(|s| s == "--refine").unwrap();
+    more[at + 1] = "2".into();
+    let refused = Command::new(exe).args(&more).arg("--resume").output().unwrap();
+    assert!(!refused.status.success() && String::from_utf8_lossy(&refused.stderr).contains("fidelity.json"), "{}", String::from_utf8_lossy(&refused.stderr));
+    let _ = std::fs::remove_dir_all(&r);
+
     // evaluate --plan reads the plan back.
     let e = Command::new(exe).args(["evaluate", "--plan", a.to_str().unwrap(), "--samples", "200", "--seed", "3", "--json"]).output().unwrap();
     assert!(e.status.success(), "{}", String::from_utf8_lossy(&e.stderr));
