@@ -13,8 +13,8 @@
 //!
 //! One thing a socket gave that a semaphore does not: notifying a listener
 //! whose process is gone fails at once with a socket, and succeeds with a
-//! semaphore. The host finds such a node by its exit status instead, once
-//! the step's deadline has passed ([`crate::ipc::IpcLink`]).
+//! semaphore. The host finds such a node by its exit status instead, looked
+//! up after each quiet 20 ms of a step ([`crate::ipc::IpcLink`]).
 
 use core::fmt::Debug;
 
