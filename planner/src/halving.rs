@@ -325,14 +325,20 @@ pub(crate) fn race(context: &RoundContext<'_>, remaining: &[u32], warm: &[(u32, 
         .par_iter()
         .map(|&id| {
             let sensor = model.sensor_index(id).expect("checked");
-            let trainer = remote.is_none().then(|| {
-                let start = warm.iter().find(|w| w.0 == id).map(|w| w.1.clone()).unwrap_or_else(|| context.starting_network(sensor));
-                CandidateTrainer::from_network(model, context.train_pool(), sensor, &config.train, start)
-            });
+            let trainer = match remote {
+                Some(_) => None,
+                None => {
+                    let start = match warm.iter().find(|w| w.0 == id) {
+                        Some(w) => w.1.clone(),
+                        None => context.starting_network(sensor)?,
+                    };
+                    Some(CandidateTrainer::from_network(model, context.train_pool(), sensor, &config.train, start))
+                }
+            };
             let cuts = history.iter().filter(|h| h.0 == id).map(|h| h.1.clone()).collect();
-            Racer { id, sensor, trainer, network: None, done: 0, curve: Vec::new(), times: Vec::new(), cuts, scored: None }
+            Ok(Racer { id, sensor, trainer, network: None, done: 0, curve: Vec::new(), times: Vec::new(), cuts, scored: None })
         })
-        .collect();
+        .collect::<Result<_>>()?;
     // Back to the last decided cut: the same training again (or the slices Slurm tasks trained), not counted
     // as progress.
     if next_cut > 0 {
@@ -471,7 +477,14 @@ pub(crate) fn train_slice(context: &RoundContext<'_>, remaining: &[u32], id: u32
             let slice = SliceResult::read(run, round, id, j, cuts[j])?;
             (slice.lstm()?, cuts[j], Some(slice.optimiser))
         }
-        None => (warm.unwrap_or_else(|| context.starting_network(sensor)), 0, None),
+        None => (
+            match warm {
+                Some(warm) => warm,
+                None => context.starting_network(sensor)?,
+            },
+            0,
+            None,
+        ),
     };
     let mut trainer = CandidateTrainer::from_network(model, context.train_pool(), sensor, &config.train, start);
     if let Some(state) = optimiser {

@@ -18,6 +18,9 @@
 //! - `scenario.toml` — the scenario the plan was made for.
 //! - `policies/sensor-<id>.safetensors` — each selected policy.
 //! - `training_curves.csv` — `round,sensor,iteration,entropy_bits` for every candidate.
+//! - `warm_start_curves.csv` — `sensor,iteration,entropy_bits`, every candidate's warm start (the
+//!   network under imitation alone on one batch, [`crate::train::warm_start`]), when it had one.
+//! - `checkpoints/warm-start/sensor-<id>.csv` — one candidate's warm-start curve, written when made.
 //! - `checkpoints/round-<i>/sensor-<id>.{safetensors,json}` — one per trained
 //!   candidate; the JSON is written last and marks the checkpoint complete;
 //!   `checkpoints/round-<i>/cut-<j>.json` — a halving race's decisions;
@@ -476,6 +479,7 @@ pub fn plan_on(executor: &Executor, dir: &Path, scenario: &Scenario, config: &Pl
         policies.push(PolicyFile { sensor: *id, weights: rel });
     }
     write_atomically(&run.training_curves_csv(), curves.as_bytes())?;
+    write_warm_start_curves(&run, &config.candidates)?;
     let final_pool = Pool::generate(&model, derive_seed(config.seed, SeedPurpose::Final, 0), &[], 0, config.eval_samples);
     let with: Vec<(usize, &Lstm)> = selected.iter().map(|(id, l)| (model.sensor_index(*id).expect("checked"), l)).collect();
     let evaluation = Evaluation::from_outcomes(&model, train.objective, &evaluate_on_pool(&model, train.objective, &final_pool, &with));
@@ -655,6 +659,28 @@ pub fn plan_outcomes(model: &Model, policies: &[(u32, Lstm)], objective: Objecti
         .map(|(id, l)| Ok((model.sensor_index(*id).with_context(|| format!("the scenario has no sensor {id}"))?, l)))
         .collect::<Result<_>>()?;
     Ok(evaluate_on_pool(model, objective, &pool, &with))
+}
+
+/// Gathers the candidates' warm-start curves (`checkpoints/warm-start/`) into `warm_start_curves.csv`,
+/// in candidate order; writes nothing when no candidate had one.
+fn write_warm_start_curves(run: &RunDir, candidates: &[u32]) -> Result<()> {
+    let mut csv = String::from("sensor,iteration,entropy_bits\n");
+    let mut any = false;
+    for &c in candidates {
+        let path = run.warm_start_curve(c);
+        if !path.exists() {
+            continue;
+        }
+        let text = std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+        for line in text.lines().skip(1) {
+            csv.push_str(&format!("{c},{line}\n"));
+        }
+        any = true;
+    }
+    if any {
+        write_atomically(&run.warm_start_curves_csv(), csv.as_bytes())?;
+    }
+    Ok(())
 }
 
 #[cfg(test)]

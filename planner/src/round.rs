@@ -15,7 +15,7 @@ use crate::lstm::Lstm;
 use crate::plan::{CandidateScore, PlanConfig, Schedule};
 use crate::progress::Progress;
 use crate::rollout::{evaluate_on_pool, Pool};
-use crate::train::{starting_network, starting_network_beside, train_from, Teacher};
+use crate::train::{starting_network_beside, train_from, warm_start, Teacher};
 use crate::weights::{self, WeightsInfo};
 
 /// A trained candidate's record, written after its weights. `checksum` is the
@@ -89,24 +89,31 @@ impl RoundContext<'_> {
     }
 
     /// The network a candidate starts a round from without a warm start: the same in every round (a
-    /// fresh network, imitated when asked for), so it is made once; with [`Teacher::Team`] beside
-    /// frozen sensors, imitated on this round's training episodes, so made each time.
+    /// fresh network, imitated when asked for), so it is made once, and its imitation's curve written
+    /// to [`RunDir::warm_start_curve`]; with [`Teacher::Team`] beside frozen sensors, imitated on this
+    /// round's training episodes, so made each time (and no curve written).
     ///
     /// # Panics
     /// With [`Teacher::Team`] beside frozen sensors, as [`train_pool`](Self::train_pool).
-    pub fn starting_network(&self, sensor: usize) -> Lstm {
+    pub fn starting_network(&self, sensor: usize) -> Result<Lstm> {
         let id = self.model.sensors()[sensor].id;
         let train = &self.config.train;
         if train.teacher == Teacher::Team && train.imitate_myopic > 0 && !self.eval_pool.sensors().is_empty() {
             // Beside frozen sensors this warm start depends on them, so it is made per round.
-            return starting_network_beside(self.model, train, sensor, derive_seed(self.config.seed, SeedPurpose::Init, 0), self.train_pool());
+            return Ok(starting_network_beside(self.model, train, sensor, derive_seed(self.config.seed, SeedPurpose::Init, 0), self.train_pool()));
         }
         if let Some(lstm) = self.starts.lock().expect("no panic while held").get(&id) {
-            return lstm.clone();
+            return Ok(lstm.clone());
         }
-        let lstm = starting_network(self.model, &self.config.train, sensor, derive_seed(self.config.seed, SeedPurpose::Init, 0));
+        let (lstm, curve) = warm_start(self.model, &self.config.train, sensor, derive_seed(self.config.seed, SeedPurpose::Init, 0), true);
+        if !curve.is_empty() {
+            let csv: String = std::iter::once("iteration,entropy_bits\n".to_string()).chain(curve.iter().map(|(it, h)| format!("{it},{h}\n"))).collect();
+            let path = self.run.warm_start_curve(id);
+            std::fs::create_dir_all(path.parent().expect("in checkpoints/")).with_context(|| format!("creating {}", path.display()))?;
+            write_atomically(&path, csv.as_bytes())?;
+        }
         self.starts.lock().expect("no panic while held").insert(id, lstm.clone());
-        lstm
+        Ok(lstm)
     }
 
     /// `lstm` as the candidate at model position `sensor`, scored on the evaluation episodes.
@@ -182,7 +189,7 @@ pub(crate) fn train_candidate(context: &RoundContext<'_>, c: u32) -> Result<Cand
         return Ok(done);
     }
     let sensor = model.sensor_index(c).expect("checked");
-    let start = context.starting_network(sensor);
+    let start = context.starting_network(sensor)?;
     let keep = train.imitate_myopic > 0 && train.keep_warm_start;
     // The start is only needed again when it may be kept.
     let kept_start = keep.then(|| start.clone());

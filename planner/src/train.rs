@@ -531,10 +531,28 @@ pub fn initial_network(model: &Model, config: &TrainConfig, sensor: usize, init_
 /// `config.imitate_myopic` iterations of imitation of the myopic policy
 /// when asked for. The imitation's episodes come from `init_seed` too.
 pub fn starting_network(model: &Model, config: &TrainConfig, sensor: usize, init_seed: u64) -> Lstm {
+    warm_start(model, config, sensor, init_seed, false).0
+}
+
+/// At most this many points of a warm start's curve besides its first ([`warm_start`]).
+pub const WARM_START_CURVE_POINTS: usize = 25;
+
+/// [`starting_network`], and with `traced` the warm start's curve: `(iteration, bits)`, the objective of
+/// the network under imitation acting alone, on one batch of `config.samples` fresh episodes (the same
+/// batch at every point, so that the curve shows what the imitation changed and not the batches), before
+/// the first iteration, every `⌈iterations / WARM_START_CURVE_POINTS⌉` iterations and after the last.
+/// Empty without a warm start or without `traced`. Tracing reads the network and changes nothing of it.
+pub fn warm_start(model: &Model, config: &TrainConfig, sensor: usize, init_seed: u64, traced: bool) -> (Lstm, Vec<(usize, f64)>) {
     let lstm = initial_network(model, config, sensor, init_seed);
     if config.imitate_myopic == 0 {
-        return lstm;
+        return (lstm, Vec::new());
     }
+    let batch = traced.then(|| Pool::generate(model, derive_seed(init_seed, SeedPurpose::Imitation, 1), &[], 0, config.samples));
+    let objective = |lstm: &Lstm| {
+        let outcomes = crate::rollout::evaluate_on_pool(model, config.objective, batch.as_ref().expect("traced"), &[(sensor, lstm)]);
+        outcomes.iter().map(|o| o.entropy_bits).sum::<f64>() / outcomes.len() as f64
+    };
+    let trace: Option<&dyn Fn(&Lstm) -> f64> = if traced { Some(&objective) } else { None };
     let robot = Pool::generate(model, derive_seed(init_seed, SeedPurpose::Imitation, 0), &[], 0, config.imitate_myopic * config.samples);
     if matches!(config.teacher, Teacher::Myopic | Teacher::Team) && model.state_count() > LOOKAHEAD_MAX_STATES {
         // Where `auto` trains by the gradient after this warm start (site-scale models), the teacher keeps
@@ -542,7 +560,7 @@ pub fn starting_network(model: &Model, config: &TrainConfig, sensor: usize, init
         // tied views (which the per-episode policy breaks by its rounding; its students were worse in
         // BENCHMARKS.md's comparison). Smaller models keep the per-episode policy, and their plans their bits.
         let m = config.samples;
-        return imitate_records(lstm, config, config.imitate_myopic, |it| {
+        return imitate_records(lstm, config, config.imitate_myopic, trace, |it| {
             let first = it * m;
             teach_myopic(model, sensor, config.imitation_smoothing, robot.seed(), robot.episode_index(first)..robot.episode_index(first + m), |b, t| robot.state(first + b, t))
         });
@@ -553,7 +571,12 @@ pub fn starting_network(model: &Model, config: &TrainConfig, sensor: usize, init
         Teacher::Lookahead => Box::new(Lookahead::new(model, sensor)),
         Teacher::LookaheadThree => Box::new(Lookahead::with_depth(model, sensor, 3)),
     };
-    imitate(model, lstm, &Smoothed::new(teacher.as_ref(), config.imitation_smoothing), sensor, config, &robot, config.imitate_myopic)
+    let teacher = Smoothed::new(teacher.as_ref(), config.imitation_smoothing);
+    let m = config.samples;
+    imitate_records(lstm, config, config.imitate_myopic, trace, |it| {
+        let first = it * m;
+        teach(model, &teacher, sensor, robot.seed(), robot.episode_index(first)..robot.episode_index(first + m), |b, t| robot.state(first + b, t))
+    })
 }
 
 /// [`starting_network`] for a candidate beside the frozen sensors of `pool`: with [`Teacher::Team`] and
@@ -566,33 +589,32 @@ pub fn starting_network_beside(model: &Model, config: &TrainConfig, sensor: usiz
     }
     let m = config.samples;
     let iterations = config.imitate_myopic.min(pool.len() / m);
-    imitate_records(initial_network(model, config, sensor, init_seed), config, iterations, |it| teach_on_team_belief(model, sensor, config.imitation_smoothing, pool, it * m, m))
+    imitate_records(initial_network(model, config, sensor, init_seed), config, iterations, None, |it| teach_on_team_belief(model, sensor, config.imitation_smoothing, pool, it * m, m)).0
 }
 
-/// Behaviour cloning: `iterations` optimiser steps, each maximising the
-/// log-likelihood of `teacher`'s actions on `config.samples` of its own
-/// episodes from `robot` (which holds at least `iterations · samples`).
-pub fn imitate(model: &Model, lstm: Lstm, teacher: &dyn SensingPolicy, sensor: usize, config: &TrainConfig, robot: &Pool, iterations: usize) -> Lstm {
-    let m = config.samples;
-    imitate_records(lstm, config, iterations, |it| {
-        let first = it * m;
-        teach(model, teacher, sensor, robot.seed(), robot.episode_index(first)..robot.episode_index(first + m), |b, t| robot.state(first + b, t))
-    })
-}
-
-/// Behaviour cloning on the teacher's records `record(0)`, `record(1)`, … (one batch of
-/// `config.samples` episodes per optimiser step, `iterations` steps).
-fn imitate_records(lstm: Lstm, config: &TrainConfig, iterations: usize, mut record: impl FnMut(usize) -> Record) -> Lstm {
+/// Behaviour cloning (maximising the log-likelihood of a teacher's actions) on the teacher's records `record(0)`, `record(1)`, … (one batch of
+/// `config.samples` episodes per optimiser step, `iterations` steps); with `trace`, its value of the
+/// network at the points [`warm_start`] names.
+fn imitate_records(lstm: Lstm, config: &TrainConfig, iterations: usize, trace: Option<&dyn Fn(&Lstm) -> f64>, mut record: impl FnMut(usize) -> Record) -> (Lstm, Vec<(usize, f64)>) {
     let mut learner = learner(lstm, config, config.imitation_learning_rate.unwrap_or(config.learning_rate));
+    let stride = iterations.div_ceil(WARM_START_CURVE_POINTS).max(1);
+    let mut curve = Vec::new();
     let mut w = None;
     for it in 0..iterations {
+        if let Some(trace) = trace.filter(|_| it % stride == 0) {
+            curve.push((it, trace(&learner.network())));
+        }
         let record = record(it);
         // Descending on −mean log-likelihood per episode; every batch has the same size, so one direction.
         let w = w.get_or_insert_with(|| Direction::sampled(vec![-1.0 / record.batch as f64; record.actions.len()]));
         learner.replay(&record);
         learner.descend(w);
     }
-    learner.network()
+    let lstm = learner.network();
+    if let Some(trace) = trace {
+        curve.push((iterations, trace(&lstm)));
+    }
+    (lstm, curve)
 }
 /// A learner for `lstm` in `config`'s backend, with Adam at `learning_rate`.
 ///
@@ -792,6 +814,26 @@ mod tests {
         for states in [1, LOOKAHEAD_MAX_STATES + 1, 100_000] {
             assert_eq!(Training::Imitation.defaults(states), imitation);
             assert_eq!(Training::Gradient.defaults(states), gradient);
+        }
+    }
+
+    /// The warm start's curve reads the network under imitation without changing it, at the points
+    /// `warm_start` names: its first is the initial network's objective on the batch, its last the
+    /// returned network's.
+    #[test]
+    fn tracing_the_warm_start_changes_nothing_of_it() {
+        let model = Model::new(&shared::scenario::builtin("tiny").unwrap()).unwrap();
+        for (imitate_myopic, points) in [(7, (0..7).chain([7]).collect::<Vec<usize>>()), (60, (0..60).step_by(3).chain([60]).collect())] {
+            let config = TrainConfig { imitate_myopic, samples: 6, embedding: 8, hidden: 8, imitation_learning_rate: Some(0.05), ..TrainConfig::paper(Objective::Type, Estimator::Stepwise) };
+            let (traced, curve) = warm_start(&model, &config, 1, 9, true);
+            let (plain, none) = warm_start(&model, &config, 1, 9, false);
+            assert!(traced == plain && none.is_empty(), "tracing changed the warm start");
+            assert_eq!(curve.iter().map(|p| p.0).collect::<Vec<_>>(), points);
+            let batch = Pool::generate(&model, derive_seed(9, SeedPurpose::Imitation, 1), &[], 0, config.samples);
+            let objective = |lstm: &Lstm| crate::rollout::evaluate_on_pool(&model, Objective::Type, &batch, &[(1, lstm)]).iter().map(|o| o.entropy_bits).sum::<f64>() / config.samples as f64;
+            assert_eq!(curve[0].1, objective(&initial_network(&model, &config, 1, 9)));
+            assert_eq!(curve.last().unwrap().1, objective(&plain));
+            assert!(curve.iter().any(|p| p.1 != curve[0].1), "the imitation moved the network: {curve:?}");
         }
     }
 }

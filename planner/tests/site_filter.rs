@@ -59,6 +59,8 @@ proptest! {
         let mut batch = BatchFilter::new(&model, lanes);
         let mut singles: Vec<ForwardFilter> = (0..lanes).map(|_| ForwardFilter::new(&model)).collect();
         let types = model.type_count();
+        // `t` indexes every lane's record at once, so it cannot be one record's iterator.
+        #[allow(clippy::needless_range_loop)]
         for t in 0..model.horizon() {
             let step: Vec<(usize, SensorObservation)> = (0..lanes).flat_map(|e| records[e][t].iter().map(move |&o| (e, o))).collect();
             batch.step(&step).unwrap();

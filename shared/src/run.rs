@@ -89,6 +89,18 @@ impl RunDir {
         self.root.join("training_curves.csv")
     }
 
+    /// `warm_start_curves.csv`: `sensor,iteration,entropy_bits`, every candidate's warm start
+    /// (`planner::train::warm_start`); absent when the plan had none.
+    pub fn warm_start_curves_csv(&self) -> PathBuf {
+        self.root.join("warm_start_curves.csv")
+    }
+
+    /// `checkpoints/warm-start/sensor-<id>.csv`: one candidate's warm-start curve,
+    /// `iteration,entropy_bits`, written when its warm start is made.
+    pub fn warm_start_curve(&self, sensor: u32) -> PathBuf {
+        self.root.join("checkpoints").join("warm-start").join(format!("sensor-{sensor}.csv"))
+    }
+
     /// A selected policy's weights, relative to the directory (as `plan.json` stores it).
     pub fn policy_name(sensor: u32) -> String {
         format!("policies/sensor-{sensor}.safetensors")

@@ -9,6 +9,7 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 use anyhow::{Context, Result};
+use plotters::coord::Shift;
 use plotters::prelude::*;
 use serde_json::json;
 use shared::ViewAction;
@@ -137,8 +138,9 @@ fn moving_average(v: &[f64], window: usize) -> Vec<f64> {
     out
 }
 
-/// Training curves, one panel per round.
-fn curves_svg(plan: &PlanReport, csv: &str) -> Result<String> {
+/// Training curves: with a warm start (`warm_start_csv`, `sensor,iteration,entropy_bits`) a first
+/// panel of every candidate's imitation, then one panel per round.
+fn curves_svg(plan: &PlanReport, csv: &str, warm_start_csv: Option<&str>) -> Result<String> {
     let mut by: std::collections::BTreeMap<(usize, u32), Vec<f64>> = Default::default();
     for line in csv.lines().skip(1) {
         let f: Vec<&str> = line.split(',').collect();
@@ -146,39 +148,64 @@ fn curves_svg(plan: &PlanReport, csv: &str) -> Result<String> {
             by.entry((f[0].parse()?, f[1].parse()?)).or_default().push(f[3].parse()?);
         }
     }
-    let rounds = plan.rounds.len().max(1);
-    let cols = rounds.min(3);
-    let rows = rounds.div_ceil(cols);
+    let mut warm: std::collections::BTreeMap<u32, Vec<(usize, f64)>> = Default::default();
+    for line in warm_start_csv.unwrap_or_default().lines().skip(1) {
+        let f: Vec<&str> = line.split(',').collect();
+        if f.len() == 3 {
+            warm.entry(f[0].parse()?).or_default().push((f[1].parse()?, f[2].parse()?));
+        }
+    }
+    let panel_count = (plan.rounds.len() + usize::from(!warm.is_empty())).max(1);
+    let cols = panel_count.min(3);
+    let rows = panel_count.div_ceil(cols);
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, (420 * cols as u32, 300 * rows as u32)).into_drawing_area();
         root.fill(&WHITE)?;
         let panels = root.split_evenly((rows, cols));
-        let ymax = by.values().flatten().cloned().fold(0.0f64, f64::max).max(0.05) * 1.05;
-        for (r, panel) in plan.rounds.iter().zip(panels.iter()) {
-            let series: Vec<(&u32, &Vec<f64>)> = by.iter().filter(|((round, _), _)| *round == r.round).map(|((_, s), v)| (s, v)).collect();
-            let n = series.iter().map(|s| s.1.len()).max().unwrap_or(1);
-            let mut chart = ChartBuilder::on(panel)
-                .caption(format!("round {} (chose sensor {})", r.round, r.chosen), ("sans-serif", 16))
-                .margin(8)
-                .x_label_area_size(32)
-                .y_label_area_size(48)
-                .build_cartesian_2d(0..n, 0.0..ymax)?;
-            chart.configure_mesh().x_desc("iteration").y_desc(format!("{} bits", plan.objective.label())).label_style(("sans-serif", 12)).draw()?;
-            for (i, (sensor, v)) in series.iter().enumerate() {
-                let color = PALETTE[i % PALETTE.len()];
-                let width = if **sensor == r.chosen { 3 } else { 1 };
-                let smooth = moving_average(v, (v.len() / 25).max(1));
-                chart
-                    .draw_series(LineSeries::new(smooth.into_iter().enumerate(), color.stroke_width(width)))?
-                    .label(format!("sensor {sensor}"))
-                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], color.stroke_width(2)));
-            }
-            chart.configure_series_labels().background_style(WHITE.mix(0.85)).border_style(BLACK).label_font(("sans-serif", 11)).position(SeriesLabelPosition::UpperRight).draw()?;
+        let ymax = by.values().flatten().chain(warm.values().flatten().map(|p| &p.1)).cloned().fold(0.0f64, f64::max).max(0.05) * 1.05;
+        let mut panels = panels.iter();
+        let y_desc = format!("{} bits", plan.objective.label());
+        if !warm.is_empty() {
+            let panel = panels.next().expect("one panel per round and the warm start");
+            let lines = warm.iter().map(|(sensor, points)| CurveLine { sensor: *sensor, thick: plan.selected.contains(sensor), points: points.clone() }).collect();
+            curves_panel(panel, &format!("warm start: imitating the {} policy, alone", plan.config.train.teacher.name()), "imitation iteration", &y_desc, ymax, lines)?;
+        }
+        for (r, panel) in plan.rounds.iter().zip(panels) {
+            let lines = by
+                .iter()
+                .filter(|((round, _), _)| *round == r.round)
+                .map(|((_, sensor), v)| CurveLine { sensor: *sensor, thick: *sensor == r.chosen, points: moving_average(v, (v.len() / 25).max(1)).into_iter().enumerate().collect() })
+                .collect();
+            curves_panel(panel, &format!("round {} (chose sensor {})", r.round, r.chosen), "iteration", &y_desc, ymax, lines)?;
         }
         root.present()?;
     }
     Ok(svg)
+}
+
+/// One sensor's line in a panel of [`curves_svg`].
+struct CurveLine {
+    sensor: u32,
+    /// Drawn wider: the chosen or selected sensor.
+    thick: bool,
+    points: Vec<(usize, f64)>,
+}
+
+/// One panel of [`curves_svg`].
+fn curves_panel(panel: &DrawingArea<SVGBackend<'_>, Shift>, caption: &str, x_desc: &str, y_desc: &str, ymax: f64, lines: Vec<CurveLine>) -> Result<()> {
+    let n = lines.iter().flat_map(|l| l.points.iter().map(|p| p.0)).max().unwrap_or(1).max(1);
+    let mut chart = ChartBuilder::on(panel).caption(caption, ("sans-serif", 16)).margin(8).x_label_area_size(32).y_label_area_size(48).build_cartesian_2d(0..n, 0.0..ymax)?;
+    chart.configure_mesh().x_desc(x_desc).y_desc(y_desc).label_style(("sans-serif", 12)).draw()?;
+    for (i, CurveLine { sensor, thick, points }) in lines.into_iter().enumerate() {
+        let color = PALETTE[i % PALETTE.len()];
+        chart
+            .draw_series(LineSeries::new(points, color.stroke_width(if thick { 3 } else { 1 })))?
+            .label(format!("sensor {sensor}"))
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], color.stroke_width(2)));
+    }
+    chart.configure_series_labels().background_style(WHITE.mix(0.85)).border_style(BLACK).label_font(("sans-serif", 11)).position(SeriesLabelPosition::UpperRight).draw()?;
+    Ok(())
 }
 
 /// Each round's halving race: every candidate's score at each cut it was
@@ -326,7 +353,12 @@ pub fn write_report(dir: &Path) -> Result<std::path::PathBuf> {
     std::fs::create_dir_all(out.join("graphs")).with_context(|| format!("creating {}", out.display()))?;
     let csv = String::from_utf8(read(&run.training_curves_csv(), Some("written by imas2 plan"))?).with_context(|| format!("{}", run.training_curves_csv().display()))?;
     write_atomically(&out.join("map.svg"), map_svg(&scenario, &model, &plan.selected).as_bytes())?;
-    write_atomically(&out.join("curves.svg"), curves_svg(&plan, &csv)?.as_bytes())?;
+    let warm_start_csv = match std::fs::read_to_string(run.warm_start_curves_csv()) {
+        Ok(text) => Some(text),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => None,
+        Err(e) => return Err(e).with_context(|| format!("reading {}", run.warm_start_curves_csv().display())),
+    };
+    write_atomically(&out.join("curves.svg"), curves_svg(&plan, &csv, warm_start_csv.as_deref())?.as_bytes())?;
     write_atomically(&out.join("greedy.svg"), greedy_svg(&plan)?.as_bytes())?;
     let raced = plan.rounds.iter().any(|r| r.candidates.iter().any(|c| !c.cuts.is_empty()));
     if raced {
@@ -407,7 +439,12 @@ th{{background:#f0f0f0}}td:first-child,th:first-child{{text-align:left}}img{{max
         String::new()
     } else {
         let smoothing = if train.imitation_smoothing > 0.0 { format!(", smoothed by {}", train.imitation_smoothing) } else { String::new() };
-        format!(" Before it, each candidate imitated the {} policy for {} iterations{smoothing}.", train.teacher.name(), train.imitate_myopic)
+        format!(
+            " Before it, each candidate imitated the {} policy for {} iterations{smoothing}; the first panel shows the network under imitation acting alone, its {what} on one batch of {} fresh episodes (the same batch at every point), the selected sensors thicker.",
+            train.teacher.name(),
+            train.imitate_myopic,
+            train.samples
+        )
     };
     let _ = writeln!(h, "</table><h2>Training curves</h2><p>Batch estimate of {what} per policy-gradient iteration (moving average), every candidate of every round; the chosen one is thicker. Median {:.2} ms per iteration; {} policy-gradient iterations in all.{warm_start}</p><img src='curves.svg' alt='training curves'>", plan.ms_per_iteration, plan.policy_gradient_iterations());
     if raced {

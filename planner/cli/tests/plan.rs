@@ -82,10 +82,16 @@ fn same_plan_for_any_thread_count_and_after_an_interrupted_run() {
     }
     let curves = std::fs::read_to_string(a.join("training_curves.csv")).unwrap();
     assert_eq!(curves.lines().count(), 1 + (4 + 3) * 60);
+    // Every candidate's warm start once (made once per plan): 20 imitation iterations, a point before
+    // each and one after the last.
+    let warm = std::fs::read_to_string(a.join("warm_start_curves.csv")).unwrap();
+    assert_eq!(warm.lines().count(), 1 + 4 * 21);
+    assert!(warm.lines().skip(1).all(|l| l.split(',').count() == 3), "{warm}");
 
     let b = dir("two-threads");
     assert!(Command::new(exe).args(args(&b)).args(["--threads", "2"]).status().unwrap().success());
     assert_eq!(deterministic_part(&b), reference, "thread count changed the plan");
+    assert!(std::fs::read(b.join("warm_start_curves.csv")).unwrap() == warm.as_bytes(), "thread count changed the warm-start curves");
     let policies = |d: &std::path::Path| -> Vec<(std::ffi::OsString, Vec<u8>)> {
         let mut files: Vec<_> = std::fs::read_dir(d.join("policies")).unwrap().flatten().map(|e| (e.file_name(), std::fs::read(e.path()).unwrap())).collect();
         files.sort();
@@ -121,7 +127,7 @@ fn same_plan_for_any_thread_count_and_after_an_interrupted_run() {
         std::fs::read_to_string(d.join("plan.json")).unwrap().lines().filter(|l| !l.contains("\"ms_per_iteration\"") && !l.contains("\"wall_seconds\"")).collect::<Vec<_>>().join("\n")
     };
     assert!(text_without_wall_clock(&c) == text_without_wall_clock(&a), "resumed plan.json differs in its text");
-    for file in ["training_curves.csv", "config.json", "scenario.toml"] {
+    for file in ["training_curves.csv", "warm_start_curves.csv", "config.json", "scenario.toml"] {
         assert!(std::fs::read(c.join(file)).unwrap() == std::fs::read(a.join(file)).unwrap(), "resumed {file} differs");
     }
     assert!(policies(&c) == policies(&a), "resumed weights differ");

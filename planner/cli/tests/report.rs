@@ -28,7 +28,10 @@ fn report_has_every_picture() {
         assert!(dir.join(format!("report/graphs/sensor-{id}.dot")).exists());
         assert!(html.contains(&format!("graphs/sensor-{id}.")));
     }
-    assert!(html.contains("each candidate imitated the myopic policy for 2 iterations."), "the warm start is named beside the curves");
+    assert!(html.contains("each candidate imitated the myopic policy for 2 iterations;"), "the warm start is named beside the curves");
+    let curves = std::fs::read_to_string(dir.join("report/curves.svg")).unwrap();
+    assert!(curves.contains("warm start: imitating the myopic policy, alone"), "the warm start has its panel");
+    assert!(std::fs::read_to_string(dir.join("warm_start_curves.csv")).unwrap().lines().count() == 1 + 3 * 3, "three candidates, three points each");
     assert!(html.contains("IPG, fixed set") && html.contains("[3, 4]"), "the Table 1-style comparison is shown");
     let map = std::fs::read_to_string(dir.join("report/map.svg")).unwrap();
     assert!(map.contains(&format!("#{}", 1)) && map.contains("goal of type 'normal'"));

@@ -57,15 +57,16 @@ impl Budget {
     }
 
     /// The same budget with the policy-gradient training: the counterfactual estimator after a warm
-    /// start by imitation of the smoothed myopic policy (100 iterations for the quick budget, 300 for
-    /// the paper's; [`Training::Gradient`]).
+    /// start by imitation of the smoothed myopic policy (100 iterations at
+    /// [`QUICK_IMITATION_LEARNING_RATE`] for the quick budget, 300 at the training's rate for the
+    /// paper's; [`Training::Gradient`]).
     pub fn gradient_settings(self) -> (TrainConfig, usize) {
         let (train, eval) = self.settings();
-        let imitate_myopic = match self {
-            Budget::Quick => 100,
-            Budget::Paper => DEFAULT_IMITATION,
+        let (imitate_myopic, imitation_learning_rate) = match self {
+            Budget::Quick => (100, Some(QUICK_IMITATION_LEARNING_RATE)),
+            Budget::Paper => (DEFAULT_IMITATION, None),
         };
-        (TrainConfig { estimator: Estimator::Counterfactual, imitate_myopic, imitation_smoothing: DEFAULT_IMITATION_SMOOTHING, ..train }, eval)
+        (TrainConfig { estimator: Estimator::Counterfactual, imitate_myopic, imitation_learning_rate, imitation_smoothing: DEFAULT_IMITATION_SMOOTHING, ..train }, eval)
     }
 
     /// The same budget with the measured best training for a model of `states` states (`imas2 run`):
@@ -81,6 +82,13 @@ impl Budget {
         (TrainConfig { teacher: d.teacher, imitate_myopic: d.imitate_myopic, imitation_smoothing: d.imitation_smoothing, iterations: d.iterations, ..train }, eval)
     }
 }
+
+/// The quick budget's imitation learning rate. Its 100 imitation iterations at the training's 0.001
+/// left the first sensor's network where it started (0.745 → 0.751 bits alone on its warm-start
+/// curve's batch, against 0.70 for the myopic policy it imitates); at 0.01 the quick plans of seeds 1, 2
+/// and 3 were 0.0114 ± 0.0010, 0.0129 ± 0.0014 and 0.0069 ± 0.0008 bits better, paired on 20,000
+/// fresh episodes (docs/results/policy-quality.md).
+pub const QUICK_IMITATION_LEARNING_RATE: f32 = 0.01;
 
 /// The schedule `imas2 run` plans with: on the four paper scenarios and two seeds with the default training,
 /// halving's selections were full's in six runs, better in one and worse by 0.0015 bits in one, with a
