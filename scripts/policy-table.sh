@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # One scenario's policy-quality table (docs/results/policy-quality.md): the paper's training, the default
-# training and the default with one refinement pass, each a 5-of-9 plan at the paper budget, then every
+# training without its refinement pass (`--refine 0`) and the default (with it), each a 5-of-9 plan at the paper budget, then every
 # plan's trained policies and the untrained baselines of its set on the same evaluation episodes, with the
 # pooled reference (every sensor on all the set's observations, which no decentralised policy has).
 #
@@ -29,8 +29,8 @@ plan() { # NAME ARGS...
 }
 
 plan paper --training gradient --estimator paper --imitate-myopic 0
-plan default
-plan refine --refine 1
+plan default --refine 0
+plan refine
 
 # A row of `baseline static`'s printout: "  NAME  H ± SE bits  ACC %  vs static D ± SE  vs myopic D ± SE".
 field() { # FILE ROW -> "H|ACC|VS_STATIC|VS_MYOPIC"
@@ -53,8 +53,8 @@ done
 for name in paper default refine; do
     case $name in
         paper) label="IMAS², the paper's training (\`--training gradient --estimator paper --imitate-myopic 0\`)" ;;
-        default) label="IMAS², the default training" ;;
-        refine) label="IMAS², the default + \`--refine 1\`" ;;
+        default) label="IMAS², the default training without refinement (\`--refine 0\`)" ;;
+        refine) label="IMAS², the default (one refinement pass)" ;;
     esac
     IFS='|' read -r h acc vs vm < <(field "$out/$name.cmp" trained)
     echo "| $label | $(selected "$out/$name.log") | $h | $acc % | $vs | $vm | $(cat "$out/$name.wall") s |"

@@ -556,6 +556,17 @@ fn differing_settings(old: &serde_json::Value, new: &serde_json::Value, prefix: 
     }
 }
 
+/// The refinement passes `dir`'s plan was started or last resumed with (its `config.json`), if it
+/// holds one: what a resume without `--refine` goes on with.
+pub fn recorded_refine(dir: &Path) -> Result<Option<usize>> {
+    let path = RunDir::new(dir).config_json();
+    if !path.exists() {
+        return Ok(None);
+    }
+    let config: PlanConfig = serde_json::from_slice(&std::fs::read(&path)?).with_context(|| format!("reading {}", path.display()))?;
+    Ok(Some(config.refine))
+}
+
 /// Creates the directory, or on `resume` checks that it holds the same plan.
 fn prepare_dir(dir: &Path, scenario: &Scenario, config: &PlanConfig, resume: bool) -> Result<()> {
     let run = RunDir::new(dir);

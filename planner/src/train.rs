@@ -158,7 +158,17 @@ pub struct TrainingDefaults {
     pub imitation_smoothing: f64,
     /// [`TrainConfig::iterations`].
     pub iterations: usize,
+    /// Passes of refinement after the greedy rounds (`imas2 plan --refine`; [`IMITATION_REFINE`]
+    /// under [`Training::Imitation`], none under [`Training::Gradient`], whose step is a whole
+    /// candidate's training).
+    pub refine: usize,
 }
+
+/// Refinement passes of [`Training::Imitation`], where a step is one policy-gradient iteration: with a
+/// step kept only when two paired s.e. better, one pass changed one plan of five on the paper's worlds
+/// and lowered it by 0.0016 bits (26 paired s.e. on 200,000 fresh episodes) and left the other four
+/// as they were, in seconds (docs/results/policy-quality.md).
+pub const IMITATION_REFINE: usize = 1;
 
 impl Training {
     /// Every training.
@@ -185,8 +195,8 @@ impl Training {
     /// Its values for a model of `states` states.
     pub fn defaults(self, states: usize) -> TrainingDefaults {
         match self.resolve(states) {
-            Training::Imitation => TrainingDefaults { teacher: Teacher::Lookahead, imitate_myopic: LOOKAHEAD_IMITATION, imitation_smoothing: 0.0, iterations: 1 },
-            _ => TrainingDefaults { teacher: Teacher::Myopic, imitate_myopic: DEFAULT_IMITATION, imitation_smoothing: DEFAULT_IMITATION_SMOOTHING, iterations: 1000 },
+            Training::Imitation => TrainingDefaults { teacher: Teacher::Lookahead, imitate_myopic: LOOKAHEAD_IMITATION, imitation_smoothing: 0.0, iterations: 1, refine: IMITATION_REFINE },
+            _ => TrainingDefaults { teacher: Teacher::Myopic, imitate_myopic: DEFAULT_IMITATION, imitation_smoothing: DEFAULT_IMITATION_SMOOTHING, iterations: 1000, refine: 0 },
         }
     }
 }
@@ -807,8 +817,8 @@ mod tests {
     /// the boundary too; the named trainings do not depend on the model.
     #[test]
     fn the_automatic_training_switches_at_the_lookahead_limit() {
-        let imitation = TrainingDefaults { teacher: Teacher::Lookahead, imitate_myopic: LOOKAHEAD_IMITATION, imitation_smoothing: 0.0, iterations: 1 };
-        let gradient = TrainingDefaults { teacher: Teacher::Myopic, imitate_myopic: DEFAULT_IMITATION, imitation_smoothing: DEFAULT_IMITATION_SMOOTHING, iterations: 1000 };
+        let imitation = TrainingDefaults { teacher: Teacher::Lookahead, imitate_myopic: LOOKAHEAD_IMITATION, imitation_smoothing: 0.0, iterations: 1, refine: IMITATION_REFINE };
+        let gradient = TrainingDefaults { teacher: Teacher::Myopic, imitate_myopic: DEFAULT_IMITATION, imitation_smoothing: DEFAULT_IMITATION_SMOOTHING, iterations: 1000, refine: 0 };
         assert_eq!(Training::Auto.defaults(LOOKAHEAD_MAX_STATES), imitation);
         assert_eq!(Training::Auto.defaults(LOOKAHEAD_MAX_STATES + 1), gradient);
         for states in [1, LOOKAHEAD_MAX_STATES + 1, 100_000] {

@@ -140,6 +140,11 @@ fn same_plan_for_any_thread_count_and_after_an_interrupted_run() {
     without[at + 1] = "0".into();
     assert!(Command::new(exe).args(&without).status().unwrap().success());
     assert!(deterministic_part(&r).get("refinement").is_none_or(|s| s.as_array().unwrap().is_empty()), "no refinement asked for");
+    // Resumed without --refine, the plan goes on with what it was made with (0), not the default (1 here).
+    let mut unsaid = without.clone();
+    unsaid.drain(at..at + 2);
+    assert!(Command::new(exe).args(&unsaid).arg("--resume").status().unwrap().success());
+    assert!(deterministic_part(&r).get("refinement").is_none_or(|s| s.as_array().unwrap().is_empty()), "the recorded refinement, none");
     assert!(Command::new(exe).args(args(&r)).arg("--resume").status().unwrap().success());
     assert_eq!(deterministic_part(&r), reference, "refining on resume differs from refining at once");
     assert!(std::fs::read(r.join("config.json")).unwrap() == std::fs::read(a.join("config.json")).unwrap(), "config.json records the refinement");
@@ -226,9 +231,13 @@ fn the_default_training_follows_the_model_size_and_yields_to_each_option() {
         assert!(Command::new(exe).args(base).arg(&d).args(extra).status().unwrap().success(), "{name}");
         let v = deterministic_part(&d);
         let _ = std::fs::remove_dir_all(d);
-        v["config"]["train"].clone()
+        let mut train = v["config"]["train"].clone();
+        // The refinement's default follows the training too; recorded beside it for the checks below.
+        train["refine (plan)"] = v["config"].get("refine").cloned().unwrap_or(serde_json::json!(0));
+        train
     };
     let get = |v: &serde_json::Value, key: &str| v.get(key).cloned().unwrap_or(serde_json::Value::Null);
+    let refine = |v: &serde_json::Value| v["refine (plan)"].as_u64().unwrap();
     // Each run names the expensive values itself, so that it stays short; the others come from --training.
     let small = train("training-small", "tiny", &["--imitate-myopic", "2"]);
     assert_eq!((get(&small, "teacher"), get(&small, "imitation_smoothing"), get(&small, "iterations")), (serde_json::json!("lookahead"), serde_json::Value::Null, serde_json::json!(1)), "{small}");
@@ -240,5 +249,9 @@ fn the_default_training_follows_the_model_size_and_yields_to_each_option() {
     assert_eq!((get(&mixed, "teacher"), get(&mixed, "imitation_smoothing"), get(&mixed, "iterations")), (serde_json::Value::Null, serde_json::Value::Null, serde_json::json!(1)), "{mixed}");
     let default_imitation = train("training-imitation-count", site.to_str().unwrap(), &["--training", "imitation", "--imitate-myopic", "1"]);
     assert_eq!(get(&default_imitation, "teacher"), serde_json::json!("lookahead"), "--training imitation on any model: {default_imitation}");
+    // One refinement pass under the imitation recipe (its step is one iteration), none under the gradient's.
+    assert_eq!((refine(&small), refine(&mixed), refine(&default_imitation)), (1, 1, 1));
+    assert_eq!((refine(&large), refine(&gradient)), (0, 0));
+    assert_eq!(refine(&train("training-no-refine", "tiny", &["--imitate-myopic", "2", "--refine", "0"])), 0);
     let _ = std::fs::remove_file(site);
 }

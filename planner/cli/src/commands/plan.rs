@@ -19,9 +19,11 @@ pub struct PlanArgs {
     pub resume: bool,
     /// After the greedy selection, this many passes of block-coordinate refinement: each selected policy
     /// retrained from its own weights with all the others frozen, kept only if it lowers the joint objective on
-    /// the evaluation episodes by more than two paired standard errors.
-    #[arg(long, default_value_t = 0)]
-    pub refine: usize,
+    /// the evaluation episodes by more than two paired standard errors. Default: 1 where the training is the
+    /// imitation recipe (`--training auto` up to 1000 states, or `imitation`: a step is one iteration), else 0;
+    /// with --resume, what the plan was made with.
+    #[arg(long)]
+    pub refine: Option<usize>,
     /// How each round trains its candidates: `full` (the paper's: every candidate for --iterations), `halving`
     /// (successive halving on the evaluation episodes: the best half, and none clearly worse than the leader,
     /// go on at each cut; the winner of a round has had all --iterations) or `halving-warm` (the same, each
@@ -128,8 +130,14 @@ pub fn run_task(a: &PlanTaskArgs) -> Result<ExitCode> {
 /// Runs `imas2 plan`.
 pub fn run(a: &PlanArgs) -> Result<ExitCode> {
     let (scenario, candidates) = a.selection.resolve()?;
-    let train = a.train.config(model_states(&scenario)?)?;
-    let config = PlanConfig { candidates, k: a.selection.k, train, eval_samples: a.train.eval_samples, seed: a.train.seed, refine: a.refine, schedule: a.schedule, lazy_margin_bits: a.lazy };
+    let states = model_states(&scenario)?;
+    let train = a.train.config(states)?;
+    let refine = match (a.refine, a.resume) {
+        (Some(refine), _) => refine,
+        (None, true) => planner::plan::recorded_refine(&a.selection.out)?.unwrap_or(a.train.training.defaults(states).refine),
+        (None, false) => a.train.training.defaults(states).refine,
+    };
+    let config = PlanConfig { candidates, k: a.selection.k, train, eval_samples: a.train.eval_samples, seed: a.train.seed, refine, schedule: a.schedule, lazy_margin_bits: a.lazy };
     let executor = a.executor.executor()?;
     let report = planner::plan::plan_on(&executor, &a.selection.out, &scenario, &config, a.resume, reporter(a.train.quiet).as_ref())?;
     if a.json {

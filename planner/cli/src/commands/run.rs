@@ -9,7 +9,7 @@ use planner::baseline::Selector;
 use planner::experiment::Budget;
 use planner::plan::{PlanConfig, Schedule};
 use planner::scenarios::parse_sensor_ids;
-use planner::train::TrainConfig;
+use planner::train::{TrainConfig, Training};
 use shared::run::RunDir;
 
 use crate::args::{choice, model_states, BackendArgs, SelectionArgs};
@@ -43,11 +43,11 @@ pub struct RunArgs {
     /// Lazy skipping in the halving race, with this margin in bits (see `imas2 plan --help`); off unless asked for.
     #[arg(long, value_name = "MARGIN", allow_negative_numbers = true)]
     lazy: Option<f64>,
-    /// Passes of block-coordinate refinement after the greedy rounds (see `imas2 plan --help`). After the
-    /// default smoothed warm start a pass kept next to nothing on the paper scenarios
-    /// (docs/results/policy-quality.md), so none is made unless asked for.
-    #[arg(long, default_value_t = 0)]
-    refine: usize,
+    /// Passes of block-coordinate refinement after the greedy rounds (see `imas2 plan --help`). Default: 1
+    /// with the paper budget on a model of at most 1000 states (its training is the imitation recipe, whose
+    /// refinement step is one iteration), else 0; in a directory that holds a plan, what it was made with.
+    #[arg(long)]
+    refine: Option<usize>,
     #[command(flatten)]
     backend: BackendArgs,
     /// No progress bars.
@@ -63,7 +63,14 @@ pub fn run(a: &RunArgs) -> Result<ExitCode> {
     let train = TrainConfig { backend: a.backend.backend()?, ..train };
     let progress = reporter(a.quiet);
     let dir = RunDir::new(&a.selection.out);
-    let refine = a.refine;
+    let default_refine = match a.budget {
+        Budget::Quick => 0,
+        Budget::Paper => Training::Auto.defaults(model_states(&scenario)?).refine,
+    };
+    let refine = match a.refine {
+        Some(refine) => refine,
+        None => planner::plan::recorded_refine(dir.root())?.unwrap_or(default_refine),
+    };
     eprintln!(
         "[1/4] plan: IMAS², {k} of {:?}, {} budget ({} iterations imitating the {} policy, then {} policy-gradient iterations), {} schedule, {refine} refinement passes",
         candidates,
