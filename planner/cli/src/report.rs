@@ -168,43 +168,50 @@ fn curves_svg(plan: &PlanReport, csv: &str, warm_start_csv: Option<&str>) -> Res
         let y_desc = format!("{} bits", plan.objective.label());
         if !warm.is_empty() {
             let panel = panels.next().expect("one panel per round and the warm start");
-            let lines = warm.iter().map(|(sensor, points)| CurveLine { sensor: *sensor, thick: plan.selected.contains(sensor), points: points.clone() }).collect();
-            curves_panel(panel, &format!("warm start: imitating the {} policy, alone", plan.config.train.teacher.name()), "imitation iteration", &y_desc, ymax, lines)?;
+            let lines = warm.iter().map(|(sensor, points)| CurveLine { sensor: *sensor, color: sensor_color(plan, *sensor), thick: plan.selected.contains(sensor), points: points.clone() }).collect();
+            curves_panel(panel, &format!("warm start: imitating the {} policy, alone", plan.config.train.teacher.name()), "imitation iteration", &y_desc, ymax, lines, SeriesLabelPosition::LowerRight)?;
         }
         for (r, panel) in plan.rounds.iter().zip(panels) {
             let lines = by
                 .iter()
                 .filter(|((round, _), _)| *round == r.round)
-                .map(|((_, sensor), v)| CurveLine { sensor: *sensor, thick: *sensor == r.chosen, points: moving_average(v, (v.len() / 25).max(1)).into_iter().enumerate().collect() })
+                .map(|((_, sensor), v)| CurveLine { sensor: *sensor, color: sensor_color(plan, *sensor), thick: *sensor == r.chosen, points: moving_average(v, (v.len() / 25).max(1)).into_iter().enumerate().collect() })
                 .collect();
-            curves_panel(panel, &format!("round {} (chose sensor {})", r.round, r.chosen), "iteration", &y_desc, ymax, lines)?;
+            curves_panel(panel, &format!("round {} (chose sensor {})", r.round, r.chosen), "iteration", &y_desc, ymax, lines, SeriesLabelPosition::UpperRight)?;
         }
         root.present()?;
     }
     Ok(svg)
 }
 
+/// A candidate's colour, the same in every panel: by its place among the plan's candidates.
+fn sensor_color(plan: &PlanReport, sensor: u32) -> RGBColor {
+    let place = plan.candidates.iter().position(|&c| c == sensor).unwrap_or(0);
+    PALETTE[place % PALETTE.len()]
+}
+
 /// One sensor's line in a panel of [`curves_svg`].
 struct CurveLine {
     sensor: u32,
+    color: RGBColor,
     /// Drawn wider: the chosen or selected sensor.
     thick: bool,
     points: Vec<(usize, f64)>,
 }
 
-/// One panel of [`curves_svg`].
-fn curves_panel(panel: &DrawingArea<SVGBackend<'_>, Shift>, caption: &str, x_desc: &str, y_desc: &str, ymax: f64, lines: Vec<CurveLine>) -> Result<()> {
+/// One panel of [`curves_svg`], its legend at `legend`.
+#[allow(clippy::too_many_arguments)]
+fn curves_panel(panel: &DrawingArea<SVGBackend<'_>, Shift>, caption: &str, x_desc: &str, y_desc: &str, ymax: f64, lines: Vec<CurveLine>, legend: SeriesLabelPosition) -> Result<()> {
     let n = lines.iter().flat_map(|l| l.points.iter().map(|p| p.0)).max().unwrap_or(1).max(1);
     let mut chart = ChartBuilder::on(panel).caption(caption, ("sans-serif", 16)).margin(8).x_label_area_size(32).y_label_area_size(48).build_cartesian_2d(0..n, 0.0..ymax)?;
     chart.configure_mesh().x_desc(x_desc).y_desc(y_desc).label_style(("sans-serif", 12)).draw()?;
-    for (i, CurveLine { sensor, thick, points }) in lines.into_iter().enumerate() {
-        let color = PALETTE[i % PALETTE.len()];
+    for CurveLine { sensor, color, thick, points } in lines {
         chart
             .draw_series(LineSeries::new(points, color.stroke_width(if thick { 3 } else { 1 })))?
             .label(format!("sensor {sensor}"))
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], color.stroke_width(2)));
     }
-    chart.configure_series_labels().background_style(WHITE.mix(0.85)).border_style(BLACK).label_font(("sans-serif", 11)).position(SeriesLabelPosition::UpperRight).draw()?;
+    chart.configure_series_labels().background_style(WHITE.mix(0.85)).border_style(BLACK).label_font(("sans-serif", 11)).position(legend).draw()?;
     Ok(())
 }
 
@@ -240,8 +247,8 @@ fn race_svg(plan: &PlanReport) -> Result<String> {
                 .y_label_area_size(52)
                 .build_cartesian_2d((first / 12.0..n as f64 * 1.3).log_scale(), (lo - pad)..(hi + pad))?;
             chart.configure_mesh().x_desc("iterations (log)").y_desc(format!("{} bits", plan.objective.label())).label_style(("sans-serif", 12)).draw()?;
-            for (i, c) in r.candidates.iter().enumerate() {
-                let color = PALETTE[i % PALETTE.len()];
+            for c in &r.candidates {
+                let color = sensor_color(plan, c.sensor);
                 let p = points(c);
                 let width = if c.sensor == r.chosen { 3 } else { 1 };
                 chart
