@@ -547,8 +547,12 @@ pub fn starting_network(model: &Model, config: &TrainConfig, sensor: usize, init
 /// At most this many points of a warm start's curve besides its first ([`warm_start`]).
 pub const WARM_START_CURVE_POINTS: usize = 25;
 
+/// The episodes each point of a warm start's curve is measured on ([`warm_start`]): its standard error
+/// about 0.02–0.03 bits on the paper's worlds, at about 2 % of a site warm start's time.
+pub const WARM_START_CURVE_EPISODES: usize = 200;
+
 /// [`starting_network`], and with `traced` the warm start's curve: `(iteration, bits)`, the objective of
-/// the network under imitation acting alone, on one batch of `config.samples` fresh episodes (the same
+/// the network under imitation acting alone, on one batch of [`WARM_START_CURVE_EPISODES`] fresh episodes (the same
 /// batch at every point, so that the curve shows what the imitation changed and not the batches), before
 /// the first iteration, every `⌈iterations / WARM_START_CURVE_POINTS⌉` iterations and after the last.
 /// Empty without a warm start or without `traced`. Tracing reads the network and changes nothing of it.
@@ -557,7 +561,7 @@ pub fn warm_start(model: &Model, config: &TrainConfig, sensor: usize, init_seed:
     if config.imitate_myopic == 0 {
         return (lstm, Vec::new());
     }
-    let batch = traced.then(|| Pool::generate(model, derive_seed(init_seed, SeedPurpose::Imitation, 1), &[], 0, config.samples));
+    let batch = traced.then(|| Pool::generate(model, derive_seed(init_seed, SeedPurpose::Imitation, 1), &[], 0, WARM_START_CURVE_EPISODES));
     let objective = |lstm: &Lstm| {
         let outcomes = crate::rollout::evaluate_on_pool(model, config.objective, batch.as_ref().expect("traced"), &[(sensor, lstm)]);
         outcomes.iter().map(|o| o.entropy_bits).sum::<f64>() / outcomes.len() as f64
@@ -839,8 +843,8 @@ mod tests {
             let (plain, none) = warm_start(&model, &config, 1, 9, false);
             assert!(traced == plain && none.is_empty(), "tracing changed the warm start");
             assert_eq!(curve.iter().map(|p| p.0).collect::<Vec<_>>(), points);
-            let batch = Pool::generate(&model, derive_seed(9, SeedPurpose::Imitation, 1), &[], 0, config.samples);
-            let objective = |lstm: &Lstm| crate::rollout::evaluate_on_pool(&model, Objective::Type, &batch, &[(1, lstm)]).iter().map(|o| o.entropy_bits).sum::<f64>() / config.samples as f64;
+            let batch = Pool::generate(&model, derive_seed(9, SeedPurpose::Imitation, 1), &[], 0, WARM_START_CURVE_EPISODES);
+            let objective = |lstm: &Lstm| crate::rollout::evaluate_on_pool(&model, Objective::Type, &batch, &[(1, lstm)]).iter().map(|o| o.entropy_bits).sum::<f64>() / WARM_START_CURVE_EPISODES as f64;
             assert_eq!(curve[0].1, objective(&initial_network(&model, &config, 1, 9)));
             assert_eq!(curve.last().unwrap().1, objective(&plain));
             assert!(curve.iter().any(|p| p.1 != curve[0].1), "the imitation moved the network: {curve:?}");

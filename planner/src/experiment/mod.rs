@@ -84,10 +84,10 @@ impl Budget {
 }
 
 /// The quick budget's imitation learning rate. Its 100 imitation iterations at the training's 0.001
-/// left the first sensor's network where it started (0.745 → 0.751 bits alone on its warm-start
-/// curve's batch, against 0.70 for the myopic policy it imitates); at 0.01 the quick plans of seeds 1, 2
-/// and 3 were 0.0114 ± 0.0010, 0.0129 ± 0.0014 and 0.0069 ± 0.0008 bits better, paired on 20,000
-/// fresh episodes (docs/results/policy-quality.md).
+/// took the first sensor's network from 0.750 to 0.722 bits alone (its warm-start curve), short of the
+/// 0.70 of the myopic policy it imitates; at 0.01 to 0.688, and the quick plans of seeds 1, 2 and 3
+/// were 0.0114 ± 0.0010, 0.0129 ± 0.0014 and 0.0069 ± 0.0008 bits better, paired on 20,000 fresh
+/// episodes (docs/results/policy-quality.md).
 pub const QUICK_IMITATION_LEARNING_RATE: f32 = 0.01;
 
 /// The schedule `imas2 run` plans with: on the four paper scenarios and two seeds with the default training,
