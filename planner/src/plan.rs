@@ -683,7 +683,12 @@ fn write_warm_start_curves(run: &RunDir, candidates: &[u32]) -> Result<()> {
             continue;
         }
         let text = std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
-        for line in text.lines().skip(1) {
+        for (n, line) in text.lines().enumerate().skip(1) {
+            // Checked here, where the file can be named: a damaged one would otherwise surface in the report.
+            let point = line.split_once(',').and_then(|(it, h)| Some((it.parse::<usize>().ok()?, h.parse::<f64>().ok()?)));
+            if point.is_none_or(|(_, h)| !h.is_finite()) {
+                bail!("{} line {}: {line:?} is not `iteration,entropy_bits`; delete the file (the report then lacks sensor {c}'s warm start)", path.display(), n + 1);
+            }
             csv.push_str(&format!("{c},{line}\n"));
         }
         any = true;
@@ -697,6 +702,25 @@ fn write_warm_start_curves(run: &RunDir, candidates: &[u32]) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The candidates' warm-start curves are gathered in candidate order; a damaged one is named.
+    #[test]
+    fn warm_start_curves_are_gathered_and_a_damaged_one_is_named() {
+        let dir = std::env::temp_dir().join(format!("imas2-warm-curves-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let run = RunDir::new(&dir);
+        std::fs::create_dir_all(run.warm_start_curve(0).parent().unwrap()).unwrap();
+        std::fs::write(run.warm_start_curve(5), "iteration,entropy_bits\n0,0.9\n3,0.8\n").unwrap();
+        std::fs::write(run.warm_start_curve(2), "iteration,entropy_bits\n0,0.7\n").unwrap();
+        write_warm_start_curves(&run, &[5, 2, 7]).unwrap();
+        assert_eq!(std::fs::read_to_string(run.warm_start_curves_csv()).unwrap(), "sensor,iteration,entropy_bits\n5,0,0.9\n5,3,0.8\n2,0,0.7\n");
+        std::fs::write(run.warm_start_curve(2), "iteration,entropy_bits\n0,0.7\n1,0.6\n2,NaN\n").unwrap();
+        let e = write_warm_start_curves(&run, &[5, 2]).unwrap_err().to_string();
+        assert!(e.contains("sensor-2.csv line 4") && e.contains("delete the file"), "{e}");
+        std::fs::write(run.warm_start_curve(2), "iteration,entropy_bits\n0;0.7\n").unwrap();
+        assert!(write_warm_start_curves(&run, &[2]).unwrap_err().to_string().contains("line 2"));
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 
     #[test]
     fn a_round_that_adds_nothing_leaves_a_readable_certificate() {

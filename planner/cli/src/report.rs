@@ -142,17 +142,22 @@ fn moving_average(v: &[f64], window: usize) -> Vec<f64> {
 /// panel of every candidate's imitation, then one panel per round.
 fn curves_svg(plan: &PlanReport, csv: &str, warm_start_csv: Option<&str>) -> Result<String> {
     let mut by: std::collections::BTreeMap<(usize, u32), Vec<f64>> = Default::default();
-    for line in csv.lines().skip(1) {
+    let bad = |file: &str, n: usize, line: &str| anyhow::anyhow!("{file} line {}: {line:?} does not parse", n + 1);
+    for (n, line) in csv.lines().enumerate().skip(1) {
         let f: Vec<&str> = line.split(',').collect();
         if f.len() == 4 {
-            by.entry((f[0].parse()?, f[1].parse()?)).or_default().push(f[3].parse()?);
+            let parsed = || Some(((f[0].parse().ok()?, f[1].parse().ok()?), f[3].parse().ok()?));
+            let (key, h) = parsed().ok_or_else(|| bad("training_curves.csv", n, line))?;
+            by.entry(key).or_default().push(h);
         }
     }
     let mut warm: std::collections::BTreeMap<u32, Vec<(usize, f64)>> = Default::default();
-    for line in warm_start_csv.unwrap_or_default().lines().skip(1) {
+    for (n, line) in warm_start_csv.unwrap_or_default().lines().enumerate().skip(1) {
         let f: Vec<&str> = line.split(',').collect();
         if f.len() == 3 {
-            warm.entry(f[0].parse()?).or_default().push((f[1].parse()?, f[2].parse()?));
+            let parsed = || Some((f[0].parse().ok()?, (f[1].parse().ok()?, f[2].parse().ok()?)));
+            let (sensor, point) = parsed().ok_or_else(|| bad("warm_start_curves.csv", n, line))?;
+            warm.entry(sensor).or_default().push(point);
         }
     }
     let panel_count = (plan.rounds.len() + usize::from(!warm.is_empty())).max(1);
