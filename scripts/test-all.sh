@@ -12,6 +12,8 @@ export IMAS2_REQUIRE_SLURM=1
 # and the runtime must pass its no-panic lints there.
 cargo build --locked -p shared -p runtime --target thumbv7em-none-eabihf
 cargo clippy --locked -p runtime --target thumbv7em-none-eabihf -- -D warnings
+# Every host crate, its tests and benches included, without a lint warning.
+cargo clippy --locked --workspace --all-targets -- -D warnings
 # The sensor firmware, for the simulator's firmware-in-the-loop tests (sim-host/tests/firmware.rs),
 # which must then run rather than skip.
 (cd firmware && cargo build --locked --release --bin sensor)

@@ -3,6 +3,10 @@
 //! the difference over 10,000 is the cost of one `step`. One reading in three
 //! is a detection inside the view just taken (so that it is looked up, not
 //! refused as outside the view), which costs a sine and a cosine.
+
+// Host-side code: a panic here is a failed test (or a stopped example). The crate's panic-free lints are
+// for the controller code that runs on a sensor.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::indexing_slicing, clippy::arithmetic_side_effects)]
 fn main() {
     let n: u32 = std::env::args().nth(1).and_then(|a| a.parse().ok()).unwrap_or(1000);
     let blob = include_bytes!("../../firmware/golden/sensor-4.fsc");

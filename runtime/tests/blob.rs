@@ -1,6 +1,10 @@
 //! The decoder refuses every class of malformed blob; valid blobs round-trip;
 //! readings map back to the cells they were made from.
 
+// Host-side code: a panic here is a failed test (or a stopped example). The crate's panic-free lints are
+// for the controller code that runs on a sensor.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::indexing_slicing, clippy::arithmetic_side_effects)]
+
 use proptest::prelude::*;
 use runtime::{decode, BlobError, Controller, Expected, StepError, Table};
 use shared::blob::{encode, reading_for_cell, ControllerBody, Reading, SensorPose, CRC, PROBABILITY_ONE};

@@ -3,6 +3,10 @@
 //! firmware replays the same files under QEMU, so host and target agree bit
 //! for bit.
 
+// Host-side code: a panic here is a failed test (or a stopped example). The crate's panic-free lints are
+// for the controller code that runs on a sensor.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::indexing_slicing, clippy::arithmetic_side_effects)]
+
 use runtime::golden::replay;
 
 #[test]

@@ -2,6 +2,10 @@
 //! golden readings exactly as the controller called directly does, and every kind of bad host frame
 //! gets its error answer and changes nothing.
 
+// Host-side code: a panic here is a failed test (or a stopped example). The crate's panic-free lints are
+// for the controller code that runs on a sensor.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::indexing_slicing, clippy::arithmetic_side_effects)]
+
 use std::collections::VecDeque;
 
 use runtime::link::{serve, Transport};

@@ -69,6 +69,8 @@ proptest! {
         for _ in 0..2 {
             batch.reset();
             singles.iter_mut().for_each(|f| f.reset());
+            // `t` indexes every lane's record at once, so it cannot be one record's iterator.
+            #[allow(clippy::needless_range_loop)]
             for t in 0..model.horizon() {
                 let step: Vec<(usize, SensorObservation)> = (0..lanes).flat_map(|e| records[e][t].iter().map(move |&o| (e, o))).collect();
                 batch.step(&step).unwrap();
@@ -162,6 +164,8 @@ proptest! {
             forks.sort_by_key(|f| f.0);
             filter.reset_with(lanes);
             let mut next = 0;
+            // `t` is the step the forks are keyed by as well as an index into the base records.
+            #[allow(clippy::needless_range_loop)]
             for t in 0..model.horizon() {
                 while next < forks.len() && forks[next].0 == t {
                     prop_assert_eq!(filter.fork(forks[next].1), lanes + next);
