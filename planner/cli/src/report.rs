@@ -189,6 +189,10 @@ fn curves_svg(plan: &PlanReport, csv: &str, warm_start_csv: Option<&str>) -> Res
     Ok(svg)
 }
 
+/// The most candidates a panel's legend lists; beyond it, only the chosen or selected ones (a site's
+/// dozens of candidates would cover the panel).
+const LEGEND_ROWS: usize = 10;
+
 /// A candidate's colour, the same in every panel: by its place among the plan's candidates.
 fn sensor_color(plan: &PlanReport, sensor: u32) -> RGBColor {
     let place = plan.candidates.iter().position(|&c| c == sensor).unwrap_or(0);
@@ -210,11 +214,12 @@ fn curves_panel(panel: &DrawingArea<SVGBackend<'_>, Shift>, caption: &str, x_des
     let n = lines.iter().flat_map(|l| l.points.iter().map(|p| p.0)).max().unwrap_or(1).max(1);
     let mut chart = ChartBuilder::on(panel).caption(caption, ("sans-serif", 16)).margin(8).x_label_area_size(32).y_label_area_size(48).build_cartesian_2d(0..n, 0.0..ymax)?;
     chart.configure_mesh().x_desc(x_desc).y_desc(y_desc).label_style(("sans-serif", 12)).draw()?;
+    let every_label = lines.len() <= LEGEND_ROWS;
     for CurveLine { sensor, color, thick, points } in lines {
-        chart
-            .draw_series(LineSeries::new(points, color.stroke_width(if thick { 3 } else { 1 })))?
-            .label(format!("sensor {sensor}"))
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], color.stroke_width(2)));
+        let series = chart.draw_series(LineSeries::new(points, color.stroke_width(if thick { 3 } else { 1 })))?;
+        if every_label || thick {
+            series.label(format!("sensor {sensor}")).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], color.stroke_width(2)));
+        }
     }
     chart.configure_series_labels().background_style(WHITE.mix(0.85)).border_style(BLACK).label_font(("sans-serif", 11)).position(legend).draw()?;
     Ok(())
@@ -256,10 +261,10 @@ fn race_svg(plan: &PlanReport) -> Result<String> {
                 let color = sensor_color(plan, c.sensor);
                 let p = points(c);
                 let width = if c.sensor == r.chosen { 3 } else { 1 };
-                chart
-                    .draw_series(LineSeries::new(p.clone(), color.stroke_width(width)))?
-                    .label(format!("sensor {}", c.sensor))
-                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], color.stroke_width(2)));
+                let series = chart.draw_series(LineSeries::new(p.clone(), color.stroke_width(width)))?;
+                if r.candidates.len() <= LEGEND_ROWS || c.sensor == r.chosen {
+                    series.label(format!("sensor {}", c.sensor)).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], color.stroke_width(2)));
+                }
                 chart.draw_series(p.iter().map(|&xy| Circle::new(xy, 3, color.filled())))?;
                 if c.dropped.is_some() {
                     if let Some(&last) = p.last() {
@@ -458,7 +463,7 @@ th{{background:#f0f0f0}}td:first-child,th:first-child{{text-align:left}}img{{max
             planner::train::WARM_START_CURVE_EPISODES
         )
     };
-    let _ = writeln!(h, "</table><h2>Training curves</h2><p>Batch estimate of {what} per policy-gradient iteration (moving average), every candidate of every round; the chosen one is thicker. Median {:.2} ms per iteration; {} policy-gradient iterations in all.{warm_start}</p><img src='curves.svg' alt='training curves'>", plan.ms_per_iteration, plan.policy_gradient_iterations());
+    let _ = writeln!(h, "</table><h2>Training curves</h2><p>Batch estimate of {what} per policy-gradient iteration (moving average), every candidate of every round; the chosen one is thicker (with more than {LEGEND_ROWS} candidates only the chosen and selected ones are named). Median {:.2} ms per iteration; {} policy-gradient iterations in all.{warm_start}</p><img src='curves.svg' alt='training curves'>", plan.ms_per_iteration, plan.policy_gradient_iterations());
     if raced {
         let _ = writeln!(
             h,
