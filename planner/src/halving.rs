@@ -477,14 +477,7 @@ pub(crate) fn train_slice(context: &RoundContext<'_>, remaining: &[u32], id: u32
             let slice = SliceResult::read(run, round, id, j, cuts[j])?;
             (slice.lstm()?, cuts[j], Some(slice.optimiser))
         }
-        None => (
-            match warm {
-                Some(warm) => warm,
-                None => context.starting_network(sensor)?,
-            },
-            0,
-            None,
-        ),
+        None => (warm.map_or_else(|| context.starting_network(sensor), Ok)?, 0, None),
     };
     let mut trainer = CandidateTrainer::from_network(model, context.train_pool(), sensor, &config.train, start);
     if let Some(state) = optimiser {

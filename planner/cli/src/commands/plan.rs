@@ -132,11 +132,8 @@ pub fn run(a: &PlanArgs) -> Result<ExitCode> {
     let (scenario, candidates) = a.selection.resolve()?;
     let states = model_states(&scenario)?;
     let train = a.train.config(states)?;
-    let refine = match (a.refine, a.resume) {
-        (Some(refine), _) => refine,
-        (None, true) => planner::plan::recorded_refine(&a.selection.out)?.unwrap_or(a.train.training.defaults(states).refine),
-        (None, false) => a.train.training.defaults(states).refine,
-    };
+    let recorded = if a.resume { planner::plan::recorded_refine(&a.selection.out)? } else { None };
+    let refine = a.refine.or(recorded).unwrap_or(a.train.training.defaults(states).refine);
     let config = PlanConfig { candidates, k: a.selection.k, train, eval_samples: a.train.eval_samples, seed: a.train.seed, refine, schedule: a.schedule, lazy_margin_bits: a.lazy };
     let executor = a.executor.executor()?;
     let report = planner::plan::plan_on(&executor, &a.selection.out, &scenario, &config, a.resume, reporter(a.train.quiet).as_ref())?;

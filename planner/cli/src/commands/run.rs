@@ -69,6 +69,7 @@ pub fn run(a: &RunArgs) -> Result<ExitCode> {
     };
     let refine = match a.refine {
         Some(refine) => refine,
+        // `run` always resumes what its directory holds.
         None => planner::plan::recorded_refine(dir.root())?.unwrap_or(default_refine),
     };
     eprintln!(
