@@ -548,7 +548,9 @@ pub fn starting_network(model: &Model, config: &TrainConfig, sensor: usize, init
 pub const WARM_START_CURVE_POINTS: usize = 25;
 
 /// The episodes each point of a warm start's curve is measured on ([`warm_start`]): its standard error
-/// about 0.02–0.03 bits on the paper's worlds, at about 2 % of a site warm start's time.
+/// about 0.02–0.03 bits on the paper's worlds. The curve's 26 points cost up to a tenth of a site warm
+/// start: at 40×40, T 40, 5,200 episodes of one sensor take 0.33 s (uniform policy, one thread), one
+/// candidate's plan with its 300-iteration warm start 5.4 s.
 pub const WARM_START_CURVE_EPISODES: usize = 200;
 
 /// [`starting_network`], and with `traced` the warm start's curve: `(iteration, bits)`, the objective of
