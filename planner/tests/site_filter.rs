@@ -13,6 +13,33 @@ use shared::filter::{ForwardFilter, SensorObservation};
 use shared::model::Model;
 use shared::ViewAction;
 
+/// Per lane, an episode of `model` with every sensor on a random view at every step.
+fn random_view_records(model: &Model, lanes: usize, rng: &mut ChaCha8Rng) -> Vec<Vec<Vec<SensorObservation>>> {
+    (0..lanes)
+        .map(|_| {
+            let mut state = model.sample_initial(rng);
+            (0..model.horizon())
+                .map(|t| {
+                    if t > 0 {
+                        state = model.sample_next(state, rng);
+                    }
+                    (0..model.sensors().len())
+                        .map(|i| {
+                            let action = ViewAction::from_index(rng.random_range(0..4)).unwrap();
+                            SensorObservation { sensor: i, action, observation: model.sample_observation(i, action, state, rng) }
+                        })
+                        .collect()
+                })
+                .collect()
+        })
+        .collect()
+}
+
+/// Step `t` of every lane's record, as the batch filter takes it.
+fn lanes_step(records: &[Vec<Vec<SensorObservation>>], t: usize) -> Vec<(usize, SensorObservation)> {
+    records.iter().enumerate().flat_map(|(e, record)| record[t].iter().map(move |&o| (e, o))).collect()
+}
+
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(12))]
     #[test]
@@ -35,35 +62,14 @@ proptest! {
             }
         }
         let model = Model::new(&s).unwrap();
-        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5eed);
-        let sensors: Vec<usize> = (0..model.sensors().len()).collect();
-        let records: Vec<Vec<Vec<SensorObservation>>> = (0..lanes)
-            .map(|_| {
-                let mut state = model.sample_initial(&mut rng);
-                (0..model.horizon())
-                    .map(|t| {
-                        if t > 0 {
-                            state = model.sample_next(state, &mut rng);
-                        }
-                        sensors
-                            .iter()
-                            .map(|&i| {
-                                let action = ViewAction::from_index(rng.random_range(0..4)).unwrap();
-                                SensorObservation { sensor: i, action, observation: model.sample_observation(i, action, state, &mut rng) }
-                            })
-                            .collect()
-                    })
-                    .collect()
-            })
-            .collect();
+        let records = random_view_records(&model, lanes, &mut ChaCha8Rng::seed_from_u64(seed ^ 0x5eed));
         let mut batch = BatchFilter::new(&model, lanes);
         let mut singles: Vec<ForwardFilter> = (0..lanes).map(|_| ForwardFilter::new(&model)).collect();
         let types = model.type_count();
         // `t` indexes every lane's record at once, so it cannot be one record's iterator.
         #[allow(clippy::needless_range_loop)]
         for t in 0..model.horizon() {
-            let step: Vec<(usize, SensorObservation)> = (0..lanes).flat_map(|e| records[e][t].iter().map(move |&o| (e, o))).collect();
-            batch.step(&step).unwrap();
+            batch.step(&lanes_step(&records, t)).unwrap();
             for (e, f) in singles.iter_mut().enumerate() {
                 f.step(&records[e][t]).unwrap();
             }
@@ -85,4 +91,59 @@ proptest! {
             prop_assert_eq!(batch.support_size(), held, "support at step {}", t);
         }
     }
+}
+
+/// Dropping the states of negligible mass (`shared::filter::NEGLIGIBLE_MASS`) changes no number by
+/// more than the project's 1e-12 against the filter that keeps every state with mass (entropies
+/// relative to the entropy or a thousandth of a bit, log-likelihoods relative), on buildings and
+/// horizons long enough that it drops many, and it does drop them: the support is smaller. The filter
+/// that keeps every state gives, batched, the single filter's numbers bit for bit as well.
+#[test]
+fn dropping_negligible_states_moves_no_number_by_1e_12() {
+    let (mut dropped_somewhere, mut worst_entropy, mut worst_likelihood, mut kept) = (false, 0.0f64, 0.0f64, (0, 0));
+    for (width, height, types, horizon, seed) in [(30u16, 24u16, 3usize, 60u32, 1u64), (40, 30, 2, 80, 2), (24, 24, 3, 120, 3)] {
+        let mut s = building(&BuildingSpec { width, height, sensors: 6, types, horizon, seed }).unwrap();
+        // One certain sensor too: its misses zero cells and its detections collapse the beliefs.
+        s.sensors[0].detection = 1.0;
+        s.sensors[0].false_alarm = 0.0;
+        let model = Model::new(&s).unwrap();
+        let lanes = 24;
+        let records = random_view_records(&model, lanes, &mut ChaCha8Rng::seed_from_u64(seed));
+        let mut dropping = BatchFilter::new(&model, lanes);
+        let mut keeping = BatchFilter::new(&model, lanes).keeping_every_state();
+        let mut singles: Vec<ForwardFilter> = (0..lanes).map(|_| ForwardFilter::new(&model).keeping_every_state()).collect();
+        let (mut h_dropping, mut h_keeping) = (Vec::new(), Vec::new());
+        // `t` indexes every lane's record at once, so it cannot be one record's iterator.
+        #[allow(clippy::needless_range_loop)]
+        for t in 0..model.horizon() {
+            let step = lanes_step(&records, t);
+            dropping.step(&step).unwrap();
+            keeping.step(&step).unwrap();
+            for (e, f) in singles.iter_mut().enumerate() {
+                f.step(&records[e][t]).unwrap();
+            }
+            dropped_somewhere |= dropping.support_size() < keeping.support_size();
+            kept.0 += dropping.support_size();
+            kept.1 += keeping.support_size();
+            assert!(dropping.support_size() <= keeping.support_size(), "step {t}: dropping grew the support");
+            dropping.type_entropies_bits(&mut h_dropping);
+            keeping.type_entropies_bits(&mut h_keeping);
+            for (e, f) in singles.iter_mut().enumerate() {
+                assert_eq!(f.type_entropy_bits().to_bits(), h_keeping[e].to_bits(), "{width}×{height}: lane {e} step {t}");
+                assert_eq!(f.log2_likelihood().to_bits(), keeping.log2_likelihoods()[e].to_bits(), "{width}×{height}: lane {e} step {t}");
+                let (a, b) = (h_dropping[e], h_keeping[e]);
+                // Relative to the entropy, or to a thousandth of a bit where it is less: an entropy of
+                // 10⁻⁸ bits is a posterior of about 10⁻⁹ on one type, itself held partly by tails.
+                let entropy = (a - b).abs() / b.max(1e-3);
+                assert!(entropy <= 1e-12, "{width}×{height}: lane {e} step {t}: H {a} against {b}");
+                let (a, b) = (dropping.log2_likelihoods()[e], keeping.log2_likelihoods()[e]);
+                let likelihood = (a - b).abs() / b.abs().max(1.0);
+                assert!(likelihood <= 1e-12, "{width}×{height}: lane {e} step {t}: log-likelihood {a} against {b}");
+                worst_entropy = worst_entropy.max(entropy);
+                worst_likelihood = worst_likelihood.max(likelihood);
+            }
+        }
+    }
+    assert!(dropped_somewhere, "no state was dropped: the test tests nothing");
+    eprintln!("largest difference: entropy {worst_entropy:e} (relative, at least 1e-3 bits), log-likelihood {worst_likelihood:e} (relative); support {} of {} state-steps", kept.0, kept.1);
 }

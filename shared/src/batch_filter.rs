@@ -42,7 +42,10 @@
 //! Its cost follows the belief, not the grid: it keeps the union over lanes of
 //! the states that may hold mass (a bit set, visited in ascending order), which
 //! starts at the start cells, grows at most one cell per step and leaves out
-//! states every lane's detections zeroed. Across lanes the inner loops run over
+//! states every lane's detections zeroed, and those to which no state passes
+//! mass on in any lane: as the single filter does, a state of at most
+//! [`NEGLIGIBLE_MASS`] in a lane passes nothing on in it, which at site scale
+//! takes the tails of the beliefs out of the sweep. Across lanes the inner loops run over
 //! contiguous memory, which the compiler vectorises.
 //!
 //! Only the type objective is tracked; the trajectory entropy needs the single
@@ -52,7 +55,7 @@ use std::vec;
 use std::vec::Vec;
 
 use crate::entropy::{argmax, entropy_bits};
-use crate::filter::{FilterError, SensorObservation};
+use crate::filter::{FilterError, SensorObservation, NEGLIGIBLE_MASS};
 use crate::model::{InViewEmission, Model};
 
 /// Most episodes one pass serves where the caller may choose: enough to spread the cost of each
@@ -66,6 +69,9 @@ pub const LANES: usize = 128;
 #[derive(Clone, Debug)]
 pub struct BatchFilter<'m> {
     model: &'m Model,
+    /// As the single filter's: a state with at most this normalised mass in a lane passes nothing on
+    /// in that lane ([`NEGLIGIBLE_MASS`], or 0).
+    floor: f64,
     lanes: usize,
     /// Lanes `0..active` are filtered; the others are free for [`fork`](BatchFilter::fork).
     active: usize,
@@ -83,6 +89,8 @@ pub struct BatchFilter<'m> {
     /// Every state with mass in some lane has its bit set (a set bit may still have none).
     support: StateSet,
     next_support: StateSet,
+    /// The states of `support` that pass mass on in some lane (more than `floor`), found by each sweep.
+    live: StateSet,
     initial_support: StateSet,
     /// Per lane, `Σ log2` of the step's shared emission factors, then the running log-likelihood.
     shared_log2: Vec<f64>,
@@ -134,6 +142,7 @@ impl<'m> BatchFilter<'m> {
         }
         BatchFilter {
             model,
+            floor: NEGLIGIBLE_MASS,
             lanes,
             active: lanes,
             alpha: vec![0.0; n * lanes],
@@ -142,6 +151,7 @@ impl<'m> BatchFilter<'m> {
             ring_rows,
             support: StateSet::new(n),
             next_support: StateSet::new(n),
+            live: StateSet::new(n),
             initial_support,
             shared_log2: vec![0.0; lanes],
             log2_likelihood: vec![0.0; lanes],
@@ -162,6 +172,13 @@ impl<'m> BatchFilter<'m> {
             zeroing: true,
             rows: Vec::new(),
         }
+    }
+
+    /// The same filters, but ones that drop no state for its small mass, as
+    /// [`ForwardFilter::keeping_every_state`](crate::filter::ForwardFilter::keeping_every_state).
+    pub fn keeping_every_state(mut self) -> Self {
+        self.floor = 0.0;
+        self
     }
 
     /// Number of episodes filtered side by side.
@@ -407,13 +424,15 @@ impl<'m> BatchFilter<'m> {
         let width = active.next_multiple_of(4).min(lanes);
         let mut next = std::mem::replace(&mut self.next_support, StateSet::new(0));
         next.clear();
+        let mut live = std::mem::replace(&mut self.live, StateSet::new(0));
+        live.clear();
         for s in self.support.iter() {
             for &t in model.transitions(s).0 {
                 next.insert(t as usize);
             }
         }
         let (alpha, ring, support, rows, inverse) = (&mut self.alpha, &mut self.ring, &self.support, &mut self.rows, &self.inverse[..width]);
-        let (ring_rows, reach_back) = (self.ring_rows, self.reach_back);
+        let (ring_rows, reach_back, floor) = (self.ring_rows, self.reach_back, self.floor);
         let mut ahead = support.iter().peekable();
         let (collapsed, collapsed_at, sums, zeroing) = (&self.collapsed, &self.collapsed_at, &mut self.type_lanes, self.zeroing);
         let (rank, factors, exceptions, saved, order) = (&self.rank, &self.factors, &self.exceptions, &mut self.saved, &mut self.order);
@@ -431,19 +450,26 @@ impl<'m> BatchFilter<'m> {
                     if s > t + reach_back {
                         break;
                     }
-                    normalise_row(&alpha[s * lanes..s * lanes + width], inverse, &mut ring[s % ring_rows * lanes..][..width]);
+                    if normalise_row(&alpha[s * lanes..s * lanes + width], inverse, floor, &mut ring[s % ring_rows * lanes..][..width]) {
+                        live.insert(s);
+                    }
                     ahead.next();
                 }
-                // A predecessor outside the support has no mass and is skipped (the single filter adds
-                // nothing for it either); the first term is stored, not added to zero, which rounds the same.
+                // A predecessor that passes no mass on in any lane (outside the support, or at most the
+                // floor in every lane) is skipped, and the single filter adds nothing for it either; a
+                // state none passes mass to leaves the support. The first term is stored, not added to
+                // zero, which rounds the same.
                 rows.clear();
                 let (from, p) = model.predecessors(t);
                 for (&s, &p) in from.iter().zip(p) {
-                    if support.contains(s as usize) {
+                    if live.contains(s as usize) {
                         rows.push((s as usize % ring_rows * lanes, p));
                     }
                 }
-                debug_assert!(!rows.is_empty(), "every state of the next support has a predecessor in the support");
+                if rows.is_empty() {
+                    *word &= !(1u64 << b);
+                    continue;
+                }
                 let ring = &*ring;
                 let out = &mut alpha[t * lanes..t * lanes + width];
                 if !fused {
@@ -517,6 +543,7 @@ impl<'m> BatchFilter<'m> {
             }
         }
         drop(ahead);
+        self.live = live;
         self.next_support = std::mem::replace(&mut self.support, next);
     }
 
@@ -570,8 +597,9 @@ impl<'m> BatchFilter<'m> {
     /// step's prediction at one state, before that step's observations, without making the step. A
     /// policy that chooses its view from the predicted belief needs it only at the states its views
     /// cover. Before the first step, the initial distribution. Bit for bit the single filter's posterior
-    /// pushed through the chain ([`Model::transitions`] from each state in ascending order), as the next
-    /// step's prediction is before its emissions: the same terms in the same order.
+    /// pushed through the chain ([`Model::transitions`] from each state in ascending order, leaving out
+    /// the states at most the floor), as the next step's prediction is before its emissions: the same
+    /// terms in the same order.
     ///
     /// # Panics
     /// If `out` is shorter than the lanes or `state` is not a state of the model.
@@ -589,7 +617,10 @@ impl<'m> BatchFilter<'m> {
                 continue;
             }
             for ((o, &a), &inv) in out.iter_mut().zip(&self.alpha[s * lanes..(s + 1) * lanes]).zip(&self.inverse) {
-                *o += a * inv * p;
+                let a = a * inv;
+                if a > self.floor {
+                    *o += a * p;
+                }
             }
         }
     }
@@ -600,12 +631,19 @@ impl<'m> BatchFilter<'m> {
     }
 }
 
-/// `out[e] = row[e] · inverse[e]`: an old row as the single filter's normalised belief.
+/// `out[e] = row[e] · inverse[e]`, or 0 where that is at most `floor`: an old row as the single
+/// filter's normalised belief passes it on. Tells whether any lane passes mass on.
 #[inline(always)]
-fn normalise_row(row: &[f64], inverse: &[f64], out: &mut [f64]) {
+fn normalise_row(row: &[f64], inverse: &[f64], floor: f64, out: &mut [f64]) -> bool {
+    // The bits of non-negative numbers are all zero only for +0, and an OR of them vectorises.
+    let mut bits = 0u64;
     for ((o, &a), &inv) in out.iter_mut().zip(row).zip(inverse) {
-        *o = a * inv;
+        let v = a * inv;
+        let v = if v <= floor { 0.0 } else { v };
+        *o = v;
+        bits |= v.to_bits();
     }
+    bits != 0
 }
 
 /// A detected cell's own factor: in view `view` (a rank · 4 + view index of

@@ -11,6 +11,20 @@
 //! A sensor that reports nothing at a step (a crashed node, a dropped message)
 //! is simply left out of that step's observations: a missing observation
 //! carries no information, which is the same as marginalising it out.
+//!
+//! A key design decision is that a state whose normalised mass is at most
+//! [`NEGLIGIBLE_MASS`] (2⁻⁷⁰, about 8.5 · 10⁻²²) is dropped before the next
+//! prediction: it passes nothing on. At site scale most of a belief's support is
+//! the tail of where the robot might be (at a generated 100×100 building, T 80,
+//! a fifth of the states with mass hold less than that in every episode), and the
+//! cost of a step follows the support. A step drops at most `states · 2⁻⁷⁰` of
+//! the normalised mass, about 10⁻¹⁶ with 120,000 states (200×200 cells, three
+//! types), so the numbers are those of the filter that keeps every state to far
+//! better than the 10⁻¹² the project holds its filters to; a property test holds
+//! the two to that on generated buildings, and [`ForwardFilter::keeping_every_state`]
+//! is that filter. The one observable difference: observations possible only
+//! through dropped states are [`FilterError::Impossible`], where under the model
+//! that happens with probability about that of the dropped mass.
 
 use std::vec;
 use std::vec::Vec;
@@ -41,8 +55,9 @@ pub enum FilterError {
         /// The offending observation.
         source: OutsideView,
     },
-    /// The observations have probability zero under the model.
-    #[error("step {step}: the observations so far are impossible under the model")]
+    /// The observations have probability zero under the model, or are possible only through states
+    /// the filter dropped for their negligible mass ([`NEGLIGIBLE_MASS`]).
+    #[error("step {step}: the observations so far are impossible under the model (or possible only through states of mass below 2^-70, which the filter drops)")]
     Impossible {
         /// Zero-based time step.
         step: usize,
@@ -57,10 +72,16 @@ pub enum FilterError {
     },
 }
 
+/// A state with at most this normalised mass is dropped before the next prediction (module docs): 2⁻⁷⁰.
+pub const NEGLIGIBLE_MASS: f64 = 1.0 / (1u128 << 70) as f64;
+
 /// Forward filter state. Reusable across episodes with [`ForwardFilter::reset`].
 #[derive(Clone, Debug)]
 pub struct ForwardFilter<'m> {
     model: &'m Model,
+    /// States with at most this normalised mass pass nothing on: [`NEGLIGIBLE_MASS`], or 0 to keep
+    /// every one with mass.
+    floor: f64,
     /// Normalised `P(s_t | y_{0:t})`.
     alpha: Vec<f64>,
     scratch: Vec<f64>,
@@ -77,6 +98,7 @@ impl<'m> ForwardFilter<'m> {
     pub fn new(model: &'m Model) -> Self {
         ForwardFilter {
             model,
+            floor: NEGLIGIBLE_MASS,
             alpha: vec![0.0; model.state_count()],
             scratch: vec![0.0; model.state_count()],
             history_entropy: None,
@@ -91,6 +113,13 @@ impl<'m> ForwardFilter<'m> {
         let mut f = Self::new(model);
         f.history_entropy = Some((vec![0.0; model.state_count()], vec![0.0; model.state_count()]));
         f
+    }
+
+    /// The same filter, but one that drops no state for its small mass: every state with mass passes
+    /// it on (module docs). The reference the default filter is tested against.
+    pub fn keeping_every_state(mut self) -> Self {
+        self.floor = 0.0;
+        self
     }
 
     /// Forgets all observations: back to before step 0.
@@ -159,12 +188,13 @@ impl<'m> ForwardFilter<'m> {
     }
 
     fn predict(&mut self) {
-        let model = self.model;
+        let (model, floor) = (self.model, self.floor);
         self.scratch.fill(0.0);
         match &mut self.history_entropy {
             None => {
                 for (s, &a) in self.alpha.iter().enumerate() {
-                    if a == 0.0 {
+                    // Masses are never negative, so with a floor of 0 this skips exactly the empty states.
+                    if a <= floor {
                         continue;
                     }
                     let (to, p) = model.transitions(s);
@@ -178,7 +208,8 @@ impl<'m> ForwardFilter<'m> {
                 // w = α(s) P(s'|s), d = Σ_s w, rearranged as (Σ w (h − log w)) / d + log d.
                 acc.fill(0.0);
                 for (s, &a) in self.alpha.iter().enumerate() {
-                    if a == 0.0 {
+                    // Masses are never negative, so with a floor of 0 this skips exactly the empty states.
+                    if a <= floor {
                         continue;
                     }
                     let (to, p) = model.transitions(s);

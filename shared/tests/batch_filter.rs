@@ -9,7 +9,7 @@ use proptest::prelude::*;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use shared::batch_filter::BatchFilter;
-use shared::filter::{FilterError, ForwardFilter, SensorObservation};
+use shared::filter::{FilterError, ForwardFilter, SensorObservation, NEGLIGIBLE_MASS};
 use shared::model::Model;
 use shared::scenario::builtin;
 use shared::{Observation, ViewAction};
@@ -90,9 +90,13 @@ proptest! {
                 let batched: Vec<u64> = batch.state_posterior(e).iter().map(|p| p.to_bits()).collect();
                 prop_assert_eq!(single, batched, "state posterior, lane {} step {}", e, t);
                 // The next step's prediction at each state, read off without making the step: the single
-                // filter's posterior pushed through the chain in ascending state order.
+                // filter's posterior pushed through the chain in ascending state order, from the states
+                // above the floor.
                 let mut predicted = vec![0.0; model.state_count()];
                 for (s, &b) in singles[e].state_posterior().iter().enumerate() {
+                    if b <= NEGLIGIBLE_MASS {
+                        continue;
+                    }
                     let (to, p) = model.transitions(s);
                     for (&to, &p) in to.iter().zip(p) {
                         predicted[to as usize] += b * p;
