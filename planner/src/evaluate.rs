@@ -1,8 +1,9 @@
 //! Monte-Carlo estimation of the perception objective and of MAP accuracy.
 //!
 //! `H(Z | Y) = E_y[H(Z | y)]`: each sampled episode's observations go through
-//! the exact forward filter, which gives `H(Z | y)` (or `H(X_e | y)`) exactly;
-//! only the outer expectation is Monte Carlo. Episodes are evaluated in
+//! the exact forward filter, which gives `H(Z | y)` (or `H(X_e | y)`) exactly
+//! but for the states of negligible mass it drops (to far within 1e-12, see
+//! `shared::filter`); only the outer expectation is Monte Carlo. Episodes are evaluated in
 //! parallel, up to [`LANES`] of them per pass of the batched filter
 //! ([`World::run_batch`], the same numbers as one episode at a time), and
 //! reduced in episode order, so the result is bit-identical for any number

@@ -5,7 +5,10 @@
 //! estimator and the filter to. The enumeration walks the tree of joint
 //! `(action, observation)` choices of all participants, step by step, pruning
 //! branches of probability zero; its size is exponential in the horizon, so it
-//! refuses to go past a leaf budget.
+//! refuses to go past a leaf budget. Each leaf's posterior is the filter's, which
+//! drops the states of negligible mass (`shared::filter`): a branch possible only
+//! through them counts as impossible, and `total_probability` falls short of 1 by
+//! as little.
 
 use shared::filter::{FilterError, ForwardFilter, SensorObservation};
 use shared::model::Model;
