@@ -617,10 +617,9 @@ impl<'m> BatchFilter<'m> {
                 continue;
             }
             for ((o, &a), &inv) in out.iter_mut().zip(&self.alpha[s * lanes..(s + 1) * lanes]).zip(&self.inverse) {
+                // Adding +0 for a state at most the floor changes no sum, and keeps the loop branch-free.
                 let a = a * inv;
-                if a > self.floor {
-                    *o += a * p;
-                }
+                *o += if a > self.floor { a * p } else { 0.0 };
             }
         }
     }
