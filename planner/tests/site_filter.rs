@@ -100,7 +100,7 @@ proptest! {
 /// that keeps every state gives, batched, the single filter's numbers bit for bit as well.
 #[test]
 fn dropping_negligible_states_moves_no_number_by_1e_12() {
-    let (mut dropped_somewhere, mut worst_entropy, mut worst_likelihood, mut kept) = (false, 0.0f64, 0.0f64, (0, 0));
+    let (mut worst_entropy, mut worst_likelihood, mut kept) = (0.0f64, 0.0f64, (0, 0));
     for (width, height, types, horizon, seed) in [(30u16, 24u16, 3usize, 60u32, 1u64), (40, 30, 2, 80, 2), (24, 24, 3, 120, 3)] {
         let mut s = building(&BuildingSpec { width, height, sensors: 6, types, horizon, seed }).unwrap();
         // One certain sensor too: its misses zero cells and its detections collapse the beliefs.
@@ -122,7 +122,6 @@ fn dropping_negligible_states_moves_no_number_by_1e_12() {
             for (e, f) in singles.iter_mut().enumerate() {
                 f.step(&records[e][t]).unwrap();
             }
-            dropped_somewhere |= dropping.support_size() < keeping.support_size();
             kept.0 += dropping.support_size();
             kept.1 += keeping.support_size();
             assert!(dropping.support_size() <= keeping.support_size(), "step {t}: dropping grew the support");
@@ -144,6 +143,6 @@ fn dropping_negligible_states_moves_no_number_by_1e_12() {
             }
         }
     }
-    assert!(dropped_somewhere, "no state was dropped: the test tests nothing");
+    assert!(kept.0 < kept.1, "no state was dropped: the test tests nothing");
     eprintln!("largest difference: entropy {worst_entropy:e} (relative, at least 1e-3 bits), log-likelihood {worst_likelihood:e} (relative); support {} of {} state-steps", kept.0, kept.1);
 }

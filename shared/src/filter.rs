@@ -57,7 +57,7 @@ pub enum FilterError {
     },
     /// The observations have probability zero under the model, or are possible only through states
     /// the filter dropped for their negligible mass ([`NEGLIGIBLE_MASS`]).
-    #[error("step {step}: the observations so far are impossible under the model (or possible only through states of mass below 2^-70, which the filter drops)")]
+    #[error("step {step}: the observations so far are impossible under the model (or possible only through states of mass at most 2^-70, which the filter drops)")]
     Impossible {
         /// Zero-based time step.
         step: usize,
