@@ -5,7 +5,7 @@ use criterion::{criterion_group, criterion_main, Criterion};
 use planner::generate::{building, BuildingSpec};
 use planner::lstm::Lstm;
 use planner::rollout::Pool;
-use planner::train::{initial_network, CandidateTrainer, Estimator, TrainConfig};
+use planner::train::{default_hidden, initial_network, CandidateTrainer, Estimator, TrainConfig};
 use shared::model::Model;
 use shared::scenario::builtin;
 use shared::world::Objective;
@@ -77,6 +77,19 @@ fn iterations(c: &mut Criterion) {
         let config = TrainConfig { estimator, ..paper };
         let (model, nets) = setup_model(site(), &[1, 2, 3], &config);
         bench_model_iteration(c, &format!("pg_iteration/site_100x100_T80_M100_3_frozen_{estimator:?}").to_lowercase(), model, nets, 0, config);
+    }
+    // The same at the width a site trains with unless told (`default_hidden`), against the paper's above.
+    let site_width = default_hidden(site().state_count());
+    for estimator in [Estimator::Stepwise, Estimator::Counterfactual] {
+        let config = TrainConfig { estimator, hidden: site_width, ..paper };
+        let (model, nets) = setup_model(site(), &[1, 2, 3], &config);
+        bench_model_iteration(c, &format!("pg_iteration/site_100x100_T80_M100_H{site_width}_3_frozen_{estimator:?}").to_lowercase(), model, nets, 0, config);
+    }
+    let small_site = || Model::new(&building(&BuildingSpec { width: 40, height: 40, sensors: 30, types: 3, horizon: 40, seed: 1 }).unwrap()).unwrap();
+    for hidden in [paper.hidden, site_width] {
+        let config = TrainConfig { estimator: Estimator::Stepwise, hidden, ..paper };
+        let (model, nets) = setup_model(small_site(), &[1, 2, 3], &config);
+        bench_model_iteration(c, &format!("pg_iteration/site_40x40_T40_M100_H{hidden}_3_frozen_stepwise"), model, nets, 0, config);
     }
 
     // What the pool saves: sampling 100 episodes of 4 frozen LSTM sensors.

@@ -121,6 +121,30 @@ pub const DEFAULT_IMITATION_SMOOTHING: f64 = 0.1;
 /// Imitation iterations of [`Training::Imitation`].
 pub const LOOKAHEAD_IMITATION: usize = 3000;
 
+/// The LSTM's hidden width on models of at most [`LOOKAHEAD_MAX_STATES`] states: the paper's.
+pub const PAPER_HIDDEN: usize = 64;
+
+/// The LSTM's hidden width on larger models: at generated 40×40 and 100×100 buildings an iteration
+/// at this width cost about 0.6–0.7 times one at the paper's, and the plans' policies were as good,
+/// paired on fresh episodes (docs/results/policy-quality.md, "The site's width").
+pub const SITE_HIDDEN: usize = 32;
+
+/// The hidden width a training of a model of `states` states has unless given (`imas2 plan --hidden`).
+///
+/// A key design decision is that it depends on the model's size, as [`Training::Auto`] does. On the
+/// paper's worlds the width is the paper's. At site scale the network's three recurrent products per
+/// step and episode (`4 · hidden²` multiply-adds each) were more than half of a policy-gradient
+/// iteration at 40×40 and ran at the core's peak, so only a narrower network makes it cheaper; a
+/// sensor there sees null or one of at most a few dozen cells, and the narrower network trained
+/// policies as good, paired on fresh episodes (docs/results/policy-quality.md).
+pub fn default_hidden(states: usize) -> usize {
+    if states <= LOOKAHEAD_MAX_STATES {
+        PAPER_HIDDEN
+    } else {
+        SITE_HIDDEN
+    }
+}
+
 /// How a plan trains each candidate when the options that make it up are not given (`imas2 plan
 /// --training`). Each of `--teacher`, `--imitate-myopic`, `--imitation-smoothing` and `--iterations`
 /// given on its own replaces that one value.
@@ -831,6 +855,14 @@ mod tests {
             assert_eq!(Training::Imitation.defaults(states), imitation);
             assert_eq!(Training::Gradient.defaults(states), gradient);
         }
+    }
+
+    /// The paper's width up to the same limit, whatever the training, and the site's above it.
+    #[test]
+    fn the_default_width_is_the_papers_up_to_the_lookahead_limit() {
+        assert_eq!((default_hidden(1), default_hidden(LOOKAHEAD_MAX_STATES)), (PAPER_HIDDEN, PAPER_HIDDEN));
+        assert_eq!((default_hidden(LOOKAHEAD_MAX_STATES + 1), default_hidden(120_000)), (SITE_HIDDEN, SITE_HIDDEN));
+        assert_eq!(TrainConfig::paper(Objective::Type, Estimator::Paper).hidden, PAPER_HIDDEN);
     }
 
     /// The warm start's curve reads the network under imitation without changing it, at the points

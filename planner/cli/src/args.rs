@@ -116,9 +116,10 @@ pub struct TrainArgs {
     /// What to infer: the type (H(Z|Y)) or the whole trajectory (H(X_e|Y)).
     #[arg(long, value_parser = choice::<Objective>(), default_value = "type")]
     pub objective: Objective,
-    /// LSTM hidden width.
-    #[arg(long, default_value_t = 64)]
-    pub hidden: usize,
+    /// LSTM hidden width [default: 64, the paper's, on models of at most 1000 states; 32 on larger
+    /// ones, where it trained as well at about two thirds of the cost per iteration].
+    #[arg(long)]
+    pub hidden: Option<usize>,
     /// Embedding width.
     #[arg(long, default_value_t = 64)]
     pub embedding: usize,
@@ -180,7 +181,7 @@ impl TrainArgs {
             estimator: self.estimator,
             objective: self.objective,
             embedding: self.embedding,
-            hidden: self.hidden,
+            hidden: self.hidden.unwrap_or(planner::train::default_hidden(states)),
             backend: self.backend.backend()?,
             imitate_myopic: self.imitate_myopic.unwrap_or(d.imitate_myopic),
             keep_warm_start: self.keep_warm_start,

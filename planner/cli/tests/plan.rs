@@ -217,7 +217,7 @@ fn the_imitation_rate_does_not_follow_the_policy_gradient_rate() {
 
 /// `--training auto` is the long imitation of the lookahead policy on a model of at most 1000 states
 /// and the policy gradient after a myopic warm start on a larger one; each option given replaces one
-/// value of it, and plan.json records what ran.
+/// value of it, and plan.json records what ran. The hidden width follows the model's size too.
 #[test]
 fn the_default_training_follows_the_model_size_and_yields_to_each_option() {
     let exe = env!("CARGO_BIN_EXE_imas2");
@@ -253,5 +253,10 @@ fn the_default_training_follows_the_model_size_and_yields_to_each_option() {
     assert_eq!((refine(&small), refine(&mixed), refine(&default_imitation)), (1, 1, 1));
     assert_eq!((refine(&large), refine(&gradient)), (0, 0));
     assert_eq!(refine(&train("training-no-refine", "tiny", &["--imitate-myopic", "2", "--refine", "0"])), 0);
+    // The hidden width follows the model's size, not the training: the paper's on tiny under either.
+    let hidden = |v: &serde_json::Value| v["hidden"].as_u64().unwrap();
+    assert_eq!((hidden(&small), hidden(&gradient), hidden(&large), hidden(&default_imitation)), (64, 64, 32, 32));
+    let wide = train("training-wide", site.to_str().unwrap(), &["--imitate-myopic", "1", "--iterations", "1", "--hidden", "64"]);
+    assert_eq!(hidden(&wide), 64, "--hidden given: {wide}");
     let _ = std::fs::remove_file(site);
 }

@@ -20,7 +20,7 @@ use crate::weights;
 use shared::run::RunDir;
 use shared::world::{derive_seed, Estimate, Outcome, SeedPurpose};
 use crate::progress::Progress;
-use crate::train::{Backend, Estimator, TrainConfig, Training, DEFAULT_IMITATION, DEFAULT_IMITATION_SMOOTHING};
+use crate::train::{default_hidden, Backend, Estimator, TrainConfig, Training, DEFAULT_IMITATION, DEFAULT_IMITATION_SMOOTHING};
 
 pub mod schedules;
 
@@ -72,9 +72,10 @@ impl Budget {
     /// The same budget with the measured best training for a model of `states` states (`imas2 run`):
     /// the quick budget's is [`gradient_settings`](Self::gradient_settings), so that its report shows
     /// the policy gradient train; the paper budget's is [`Training::Auto`]'s, with the counterfactual
-    /// estimator.
+    /// estimator. Either has the hidden width of the model's size ([`default_hidden`]).
     pub fn best_settings(self, states: usize) -> (TrainConfig, usize) {
         let (train, eval) = self.gradient_settings();
+        let train = TrainConfig { hidden: default_hidden(states), ..train };
         if self == Budget::Quick {
             return (train, eval);
         }
