@@ -124,9 +124,9 @@ pub const LOOKAHEAD_IMITATION: usize = 3000;
 /// The LSTM's hidden width on models of at most [`LOOKAHEAD_MAX_STATES`] states: the paper's.
 pub const PAPER_HIDDEN: usize = 64;
 
-/// The LSTM's hidden width on larger models: at generated 40×40 and 100×100 buildings an iteration
-/// at this width cost about 0.6–0.7 times one at the paper's, and the plans' policies were as good,
-/// paired on fresh episodes (docs/results/policy-quality.md, "The site's width").
+/// The LSTM's hidden width on larger models: at generated 40×40 and 100×100 buildings a `stepwise`
+/// iteration at this width cost about 0.6–0.7 times one at the paper's, and the plans' policies were
+/// as good, paired on fresh episodes (docs/results/policy-quality.md, "The site's width").
 pub const SITE_HIDDEN: usize = 32;
 
 /// The hidden width a training of a model of `states` states has unless given (`imas2 plan --hidden`).
@@ -336,7 +336,7 @@ fn is_one(n: &usize) -> bool {
 impl TrainConfig {
     /// The paper's settings: N = 1000, M = 100, lr = 0.001, widths 64.
     pub fn paper(objective: Objective, estimator: Estimator) -> TrainConfig {
-        TrainConfig { iterations: 1000, samples: 100, learning_rate: 1e-3, estimator, objective, embedding: 64, hidden: 64, backend: Backend::Native, imitate_myopic: 0, keep_warm_start: false, branch_steps: 1, imitation_learning_rate: None, imitation_smoothing: 0.0, teacher: Teacher::Myopic }
+        TrainConfig { iterations: 1000, samples: 100, learning_rate: 1e-3, estimator, objective, embedding: 64, hidden: PAPER_HIDDEN, backend: Backend::Native, imitate_myopic: 0, keep_warm_start: false, branch_steps: 1, imitation_learning_rate: None, imitation_smoothing: 0.0, teacher: Teacher::Myopic }
     }
 
     /// An error naming the command-line option of the first setting no

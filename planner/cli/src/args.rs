@@ -117,7 +117,7 @@ pub struct TrainArgs {
     #[arg(long, value_parser = choice::<Objective>(), default_value = "type")]
     pub objective: Objective,
     /// LSTM hidden width [default: 64, the paper's, on models of at most 1000 states; 32 on larger
-    /// ones, where it trained as well at about two thirds of the cost per iteration].
+    /// ones, where it trained as well and a stepwise iteration costs about two thirds].
     #[arg(long)]
     pub hidden: Option<usize>,
     /// Embedding width.
