@@ -149,25 +149,27 @@ pub fn default_hidden(states: usize) -> usize {
 /// --training`). Each of `--teacher`, `--imitate-myopic`, `--imitation-smoothing` and `--iterations`
 /// given on its own replaces that one value.
 ///
-/// A key design decision is that the default depends on the model's size. On the paper's worlds the
-/// long imitation of the two-step lookahead policy is the measured best (docs/results/policy-quality.md:
-/// better than the gradient training in six of nine plan pairs, never worse, at two to five times its
-/// wall time), but its teacher costs `4 · (1 + |view|)` myopic decisions per step, which at site scale
-/// would take days; there the gradient training stays.
+/// A key design decision is that the imitation's teacher depends on the model's size. On the paper's
+/// worlds the long imitation of the two-step lookahead policy is the measured best
+/// (docs/results/policy-quality.md: better than the gradient training in six of nine plan pairs, never
+/// worse, at two to five times its wall time), but that teacher costs `4 · (1 + |view|)` myopic
+/// decisions per step, which at site scale would take days; there the same imitation of the myopic
+/// policy is the measured best (at a 100×100 building below the gradient training at every seed of
+/// one and two sensors, level with or below the myopic policy it imitates).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Training {
-    /// [`Training::Imitation`] on models of at most [`LOOKAHEAD_MAX_STATES`] states,
-    /// [`Training::Gradient`] on larger ones.
+    /// The measured best for the model: today [`Training::Imitation`] at every size.
     #[default]
     Auto,
     /// The policy gradient (1000 iterations) after a warm start of [`DEFAULT_IMITATION`] iterations
     /// imitating the myopic policy, smoothed by [`DEFAULT_IMITATION_SMOOTHING`].
     Gradient,
-    /// [`LOOKAHEAD_IMITATION`] iterations imitating the two-step lookahead policy, unsmoothed, then a
+    /// [`LOOKAHEAD_IMITATION`] iterations imitating, unsmoothed, the two-step lookahead policy on
+    /// models of at most [`LOOKAHEAD_MAX_STATES`] states and the myopic policy on larger ones, then a
     /// single policy-gradient iteration (the least a plan takes): every trained policy measured so
-    /// far is, within the noise, its teacher, and after this imitation the policy gradient at the
-    /// default rate makes it worse.
+    /// far is, within the noise, its teacher or better, and after this imitation the policy gradient
+    /// at the default rate makes it worse.
     Imitation,
 }
 
@@ -207,20 +209,14 @@ impl Training {
         }
     }
 
-    /// [`Training::Gradient`] or [`Training::Imitation`], for a model of `states` states.
-    pub fn resolve(self, states: usize) -> Training {
-        match self {
-            Training::Auto if states <= LOOKAHEAD_MAX_STATES => Training::Imitation,
-            Training::Auto => Training::Gradient,
-            t => t,
-        }
-    }
-
     /// Its values for a model of `states` states.
     pub fn defaults(self, states: usize) -> TrainingDefaults {
-        match self.resolve(states) {
-            Training::Imitation => TrainingDefaults { teacher: Teacher::Lookahead, imitate_myopic: LOOKAHEAD_IMITATION, imitation_smoothing: 0.0, iterations: 1, refine: IMITATION_REFINE },
-            _ => TrainingDefaults { teacher: Teacher::Myopic, imitate_myopic: DEFAULT_IMITATION, imitation_smoothing: DEFAULT_IMITATION_SMOOTHING, iterations: 1000, refine: 0 },
+        match self {
+            Training::Auto | Training::Imitation => {
+                let teacher = if states <= LOOKAHEAD_MAX_STATES { Teacher::Lookahead } else { Teacher::Myopic };
+                TrainingDefaults { teacher, imitate_myopic: LOOKAHEAD_IMITATION, imitation_smoothing: 0.0, iterations: 1, refine: IMITATION_REFINE }
+            }
+            Training::Gradient => TrainingDefaults { teacher: Teacher::Myopic, imitate_myopic: DEFAULT_IMITATION, imitation_smoothing: DEFAULT_IMITATION_SMOOTHING, iterations: 1000, refine: 0 },
         }
     }
 }
@@ -595,10 +591,10 @@ pub fn warm_start(model: &Model, config: &TrainConfig, sensor: usize, init_seed:
     let trace: Option<&dyn Fn(&Lstm) -> f64> = if traced { Some(&objective) } else { None };
     let robot = Pool::generate(model, derive_seed(init_seed, SeedPurpose::Imitation, 0), &[], 0, config.imitate_myopic * config.samples);
     if matches!(config.teacher, Teacher::Myopic | Teacher::Team) && model.state_count() > LOOKAHEAD_MAX_STATES {
-        // Where `auto` trains by the gradient after this warm start (site-scale models), the teacher keeps
-        // every episode's belief in batched filters, in about a fifth of the time, and draws evenly among
-        // tied views (which the per-episode policy breaks by its rounding; its students were worse in
-        // BENCHMARKS.md's comparison). Smaller models keep the per-episode policy, and their plans their bits.
+        // On site-scale models the myopic teacher keeps every episode's belief in batched filters, in
+        // about a fifth of the time, and draws evenly among tied views (which the per-episode policy
+        // breaks by its rounding; its students were worse in BENCHMARKS.md's comparison). Smaller
+        // models keep the per-episode policy, and their plans their bits.
         let m = config.samples;
         return imitate_records(lstm, config, config.imitate_myopic, trace, |it| {
             let first = it * m;
@@ -843,16 +839,20 @@ mod tests {
         assert!((median(&mut [3.0, 1.0, 2.0]) - 2.0).abs() < 1e-12);
     }
 
-    /// `auto` is the imitation up to the lookahead comparison's limit and the gradient above it, at
-    /// the boundary too; the named trainings do not depend on the model.
+    /// `auto` is the imitation at every size, whose teacher is the lookahead policy up to the
+    /// lookahead comparison's limit and the myopic one above it, at the boundary too; the gradient
+    /// training does not depend on the model.
     #[test]
-    fn the_automatic_training_switches_at_the_lookahead_limit() {
-        let imitation = TrainingDefaults { teacher: Teacher::Lookahead, imitate_myopic: LOOKAHEAD_IMITATION, imitation_smoothing: 0.0, iterations: 1, refine: IMITATION_REFINE };
+    fn the_imitations_teacher_switches_at_the_lookahead_limit() {
+        let imitation = |teacher| TrainingDefaults { teacher, imitate_myopic: LOOKAHEAD_IMITATION, imitation_smoothing: 0.0, iterations: 1, refine: IMITATION_REFINE };
         let gradient = TrainingDefaults { teacher: Teacher::Myopic, imitate_myopic: DEFAULT_IMITATION, imitation_smoothing: DEFAULT_IMITATION_SMOOTHING, iterations: 1000, refine: 0 };
-        assert_eq!(Training::Auto.defaults(LOOKAHEAD_MAX_STATES), imitation);
-        assert_eq!(Training::Auto.defaults(LOOKAHEAD_MAX_STATES + 1), gradient);
+        for training in [Training::Auto, Training::Imitation] {
+            assert_eq!(training.defaults(1), imitation(Teacher::Lookahead));
+            assert_eq!(training.defaults(LOOKAHEAD_MAX_STATES), imitation(Teacher::Lookahead));
+            assert_eq!(training.defaults(LOOKAHEAD_MAX_STATES + 1), imitation(Teacher::Myopic));
+            assert_eq!(training.defaults(100_000), imitation(Teacher::Myopic));
+        }
         for states in [1, LOOKAHEAD_MAX_STATES + 1, 100_000] {
-            assert_eq!(Training::Imitation.defaults(states), imitation);
             assert_eq!(Training::Gradient.defaults(states), gradient);
         }
     }

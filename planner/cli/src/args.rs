@@ -89,13 +89,13 @@ impl SelectionArgs {
 /// Training settings (`plan`, `baseline`).
 #[derive(Args, Clone)]
 pub struct TrainArgs {
-    /// How each candidate is trained: `imitation` (a long imitation of the two-step lookahead policy,
-    /// then one policy-gradient iteration: --teacher lookahead --imitate-myopic 3000
-    /// --imitation-smoothing 0 --iterations 1; the measured best on the paper's worlds), `gradient`
-    /// (the policy gradient after a short warm start: --teacher myopic --imitate-myopic 300
-    /// --imitation-smoothing 0.1 --iterations 1000) or `auto` (`imitation` on models of at most 1000
-    /// states, `gradient` on larger ones, where the lookahead teacher would take days). Each of those
-    /// four options, given, replaces its value.
+    /// How each candidate is trained: `imitation` (a long imitation of the two-step lookahead policy
+    /// on models of at most 1000 states, of the myopic policy on larger ones, where the lookahead
+    /// would take days, then one policy-gradient iteration: --teacher lookahead|myopic
+    /// --imitate-myopic 3000 --imitation-smoothing 0 --iterations 1; the measured best at every size
+    /// measured), `gradient` (the policy gradient after a short warm start: --teacher myopic
+    /// --imitate-myopic 300 --imitation-smoothing 0.1 --iterations 1000) or `auto` (the measured best:
+    /// today `imitation`). Each of those four options, given, replaces its value.
     #[arg(long, value_parser = choice::<Training>(), default_value = "auto")]
     pub training: Training,
     /// Policy-gradient iterations per training (N) [default: from --training].

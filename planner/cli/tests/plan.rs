@@ -216,8 +216,8 @@ fn the_imitation_rate_does_not_follow_the_policy_gradient_rate() {
 }
 
 /// `--training auto` is the long imitation of the lookahead policy on a model of at most 1000 states
-/// and the policy gradient after a myopic warm start on a larger one; each option given replaces one
-/// value of it, and plan.json records what ran. The hidden width follows the model's size too.
+/// and of the myopic policy on a larger one; each option given replaces one value of it, and plan.json
+/// records what ran. The hidden width follows the model's size too.
 #[test]
 fn the_default_training_follows_the_model_size_and_yields_to_each_option() {
     let exe = env!("CARGO_BIN_EXE_imas2");
@@ -242,16 +242,18 @@ fn the_default_training_follows_the_model_size_and_yields_to_each_option() {
     let small = train("training-small", "tiny", &["--imitate-myopic", "2"]);
     assert_eq!((get(&small, "teacher"), get(&small, "imitation_smoothing"), get(&small, "iterations")), (serde_json::json!("lookahead"), serde_json::Value::Null, serde_json::json!(1)), "{small}");
     let large = train("training-large", site.to_str().unwrap(), &["--imitate-myopic", "2", "--iterations", "2"]);
-    assert_eq!((get(&large, "teacher"), get(&large, "imitation_smoothing")), (serde_json::Value::Null, serde_json::json!(0.1)), "the myopic teacher, smoothed: {large}");
+    assert_eq!((get(&large, "teacher"), get(&large, "imitation_smoothing")), (serde_json::Value::Null, serde_json::Value::Null), "the myopic teacher, unsmoothed: {large}");
     let gradient = train("training-gradient", "tiny", &["--training", "gradient", "--imitate-myopic", "2", "--iterations", "2"]);
     assert_eq!((get(&gradient, "teacher"), get(&gradient, "imitation_smoothing"), get(&gradient, "iterations")), (serde_json::Value::Null, serde_json::json!(0.1), serde_json::json!(2)), "{gradient}");
     let mixed = train("training-mixed", "tiny", &["--teacher", "myopic", "--imitate-myopic", "2"]);
     assert_eq!((get(&mixed, "teacher"), get(&mixed, "imitation_smoothing"), get(&mixed, "iterations")), (serde_json::Value::Null, serde_json::Value::Null, serde_json::json!(1)), "{mixed}");
     let default_imitation = train("training-imitation-count", site.to_str().unwrap(), &["--training", "imitation", "--imitate-myopic", "1"]);
-    assert_eq!(get(&default_imitation, "teacher"), serde_json::json!("lookahead"), "--training imitation on any model: {default_imitation}");
+    assert_eq!((get(&default_imitation, "teacher"), get(&default_imitation, "iterations")), (serde_json::Value::Null, serde_json::json!(1)), "--training imitation, the myopic teacher: {default_imitation}");
+    let site_gradient = train("training-site-gradient", site.to_str().unwrap(), &["--training", "gradient", "--imitate-myopic", "1", "--iterations", "2"]);
+    assert_eq!(get(&site_gradient, "imitation_smoothing"), serde_json::json!(0.1), "{site_gradient}");
     // One refinement pass under the imitation recipe (its step is one iteration), none under the gradient's.
-    assert_eq!((refine(&small), refine(&mixed), refine(&default_imitation)), (1, 1, 1));
-    assert_eq!((refine(&large), refine(&gradient)), (0, 0));
+    assert_eq!((refine(&small), refine(&mixed), refine(&large), refine(&default_imitation)), (1, 1, 1, 1));
+    assert_eq!((refine(&gradient), refine(&site_gradient)), (0, 0));
     assert_eq!(refine(&train("training-no-refine", "tiny", &["--imitate-myopic", "2", "--refine", "0"])), 0);
     // The hidden width follows the model's size, not the training: the paper's on tiny under either.
     let hidden = |v: &serde_json::Value| v["hidden"].as_u64().unwrap();
