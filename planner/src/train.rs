@@ -118,8 +118,10 @@ pub const DEFAULT_IMITATION: usize = 300;
 /// (docs/results/policy-quality.md).
 pub const DEFAULT_IMITATION_SMOOTHING: f64 = 0.1;
 
-/// Imitation iterations of [`Training::Imitation`].
-pub const LOOKAHEAD_IMITATION: usize = 3000;
+/// Imitation iterations of [`Training::Imitation`], whichever its teacher (at generated sites 1000
+/// gave up 0.0002–0.0017 bits in every plan measured, for two fifths of the time:
+/// docs/results/policy-quality.md).
+pub const LONG_IMITATION: usize = 3000;
 
 /// The LSTM's hidden width on models of at most [`LOOKAHEAD_MAX_STATES`] states: the paper's.
 pub const PAPER_HIDDEN: usize = 64;
@@ -165,7 +167,7 @@ pub enum Training {
     /// The policy gradient (1000 iterations) after a warm start of [`DEFAULT_IMITATION`] iterations
     /// imitating the myopic policy, smoothed by [`DEFAULT_IMITATION_SMOOTHING`].
     Gradient,
-    /// [`LOOKAHEAD_IMITATION`] iterations imitating, unsmoothed, the two-step lookahead policy on
+    /// [`LONG_IMITATION`] iterations imitating, unsmoothed, the two-step lookahead policy on
     /// models of at most [`LOOKAHEAD_MAX_STATES`] states and the myopic policy on larger ones, then a
     /// single policy-gradient iteration (the least a plan takes): every trained policy measured so
     /// far is, within the noise, its teacher or better, and after this imitation the policy gradient
@@ -214,7 +216,7 @@ impl Training {
         match self {
             Training::Auto | Training::Imitation => {
                 let teacher = if states <= LOOKAHEAD_MAX_STATES { Teacher::Lookahead } else { Teacher::Myopic };
-                TrainingDefaults { teacher, imitate_myopic: LOOKAHEAD_IMITATION, imitation_smoothing: 0.0, iterations: 1, refine: IMITATION_REFINE }
+                TrainingDefaults { teacher, imitate_myopic: LONG_IMITATION, imitation_smoothing: 0.0, iterations: 1, refine: IMITATION_REFINE }
             }
             Training::Gradient => TrainingDefaults { teacher: Teacher::Myopic, imitate_myopic: DEFAULT_IMITATION, imitation_smoothing: DEFAULT_IMITATION_SMOOTHING, iterations: 1000, refine: 0 },
         }
@@ -844,7 +846,7 @@ mod tests {
     /// training does not depend on the model.
     #[test]
     fn the_imitations_teacher_switches_at_the_lookahead_limit() {
-        let imitation = |teacher| TrainingDefaults { teacher, imitate_myopic: LOOKAHEAD_IMITATION, imitation_smoothing: 0.0, iterations: 1, refine: IMITATION_REFINE };
+        let imitation = |teacher| TrainingDefaults { teacher, imitate_myopic: LONG_IMITATION, imitation_smoothing: 0.0, iterations: 1, refine: IMITATION_REFINE };
         let gradient = TrainingDefaults { teacher: Teacher::Myopic, imitate_myopic: DEFAULT_IMITATION, imitation_smoothing: DEFAULT_IMITATION_SMOOTHING, iterations: 1000, refine: 0 };
         for training in [Training::Auto, Training::Imitation] {
             assert_eq!(training.defaults(1), imitation(Teacher::Lookahead));
