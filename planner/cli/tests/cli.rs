@@ -207,6 +207,39 @@ fn generated_buildings_validate_and_follow_their_seed() {
 }
 
 #[test]
+fn evaluate_against_policy_pairs_two_policies_of_the_same_sensors() {
+    let json = |args: &[&str]| -> serde_json::Value {
+        let mut all = vec!["evaluate", "--scenario", "paper-det-small", "--sensors", "4,6", "--samples", "400", "--seed", "5", "--json"];
+        all.extend_from_slice(args);
+        let e = imas2(&all);
+        assert!(e.status.success(), "{}", stderr(&e));
+        serde_json::from_str(&stdout(&e)).unwrap()
+    };
+    let same = json(&["--policy", "myopic", "--against-policy", "myopic"]);
+    assert_eq!((same["against"]["difference_bits"].as_f64(), same["against"]["difference_std_error"].as_f64()), (Some(0.0), Some(0.0)));
+    assert_eq!(same["against"]["policies"], serde_json::json!(["myopic", "myopic"]));
+    assert!(same["against"].get("plan").is_none());
+    // Each side is its own evaluation on the shared episodes, and the difference is the mean of theirs.
+    for (mine, theirs) in [("myopic", "cycle,fixed:NE"), ("uniform", "pooled:myopic")] {
+        let r = json(&["--policy", mine, "--against-policy", theirs]);
+        let (this, that) = (json(&["--policy", mine]), json(&["--policy", theirs]));
+        assert_eq!((&r["entropy_bits"], &r["against"]["entropy_bits"]), (&this["entropy_bits"], &that["entropy_bits"]));
+        let d = this["entropy_bits"].as_f64().unwrap() - that["entropy_bits"].as_f64().unwrap();
+        assert!((r["against"]["difference_bits"].as_f64().unwrap() - d).abs() < 1e-12, "{mine} against {theirs}");
+        let (paired, unpaired) = (r["against"]["difference_std_error"].as_f64().unwrap(), this["std_error"].as_f64().unwrap().hypot(that["std_error"].as_f64().unwrap()));
+        assert!(paired > 0.0 && paired.is_finite() && paired != unpaired, "{mine} against {theirs}: {paired} (unpaired {unpaired})");
+    }
+    let text = imas2(&["evaluate", "--scenario", "paper-det-small", "--sensors", "4,6", "--policy", "myopic", "--against-policy", "cycle", "--samples", "50"]);
+    assert!(text.status.success() && stdout(&text).contains("against cycle,cycle (sensors 4,6)"), "{}", stdout(&text));
+    for (bad, says) in [(&["--against-policy", "fixed:UP"][..], "--against-policy: "), (&["--against-policy", "cycle,cycle,cycle"][..], "--against-policy: 3 policies given for 2 sensors")] {
+        let mut args = vec!["evaluate", "--scenario", "paper-det-small", "--sensors", "4,6", "--samples", "10"];
+        args.extend_from_slice(bad);
+        let e = imas2(&args);
+        assert!(!e.status.success() && stderr(&e).contains(says), "{}", stderr(&e));
+    }
+}
+
+#[test]
 fn evaluate_against_pairs_two_plans_on_the_same_episodes() {
     let dir = std::env::temp_dir().join(format!("imas2-against-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);

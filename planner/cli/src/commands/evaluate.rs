@@ -59,6 +59,10 @@ pub struct EvaluateArgs {
     /// objective on the same episodes, and report the paired difference (--plan's minus this one's).
     #[arg(long, requires = "plan")]
     pub against: Option<PathBuf>,
+    /// With --sensors: also evaluate the same sensors under these policies (as --policy takes them) on
+    /// the same episodes, and report the paired difference (--policy's minus these).
+    #[arg(long, conflicts_with = "plan", requires = "sensors")]
+    pub against_policy: Option<String>,
 }
 
 #[derive(Serialize)]
@@ -76,10 +80,15 @@ struct EvaluateReport<'a> {
     against: Option<AgainstReport>,
 }
 
-/// `--against`: the other plan on the same episodes.
+/// `--against` or `--against-policy`: the other plan, or the same sensors under other policies, on the
+/// same episodes.
 #[derive(Serialize)]
 struct AgainstReport {
-    plan: String,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    plan: Option<String>,
+    /// Per sensor, the policy `--against-policy` names.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    policies: Option<Vec<String>>,
     sensors: Vec<u32>,
     entropy_bits: f64,
     std_error: f64,
@@ -130,7 +139,8 @@ pub fn run(a: &EvaluateArgs) -> Result<ExitCode> {
                 let difference = shared::world::Estimate::paired_difference(&shared::world::Outcome::entropies(&mine), &shared::world::Outcome::entropies(&theirs));
                 let other_evaluation = Evaluation::from_outcomes(&model, plan.objective, &theirs);
                 against = Some(AgainstReport {
-                    plan: other_dir.display().to_string(),
+                    plan: Some(other_dir.display().to_string()),
+                    policies: None,
                     sensors: other.selected.clone(),
                     entropy_bits: other_evaluation.entropy_bits,
                     std_error: other_evaluation.std_error,
@@ -178,22 +188,68 @@ pub fn run(a: &EvaluateArgs) -> Result<ExitCode> {
     let scenario = load(c.scenario.as_deref().context("--scenario (or --plan) is required")?)?;
     let model = Model::new(&scenario)?;
     let ids = parse_sensor_ids(a.sensors.as_deref().context("--sensors is required with --scenario (`none` for no sensor)")?, &scenario)?;
-    if a.policy.trim().starts_with(PooledPolicy::PREFIX) {
-        return evaluate_pooled(a, &scenario, &model, &ids);
+    let started = Instant::now();
+    let (names, outcomes, exact) = policy_outcomes(&model, &ids, &a.policy, "--policy", c, a.exact)?;
+    let evaluation = Evaluation::from_outcomes(&model, c.objective, &outcomes);
+    let against = match &a.against_policy {
+        Some(spec) => {
+            let (policies, theirs, _) = policy_outcomes(&model, &ids, spec, "--against-policy", c, false)?;
+            let difference = shared::world::Estimate::paired_difference(&shared::world::Outcome::entropies(&outcomes), &shared::world::Outcome::entropies(&theirs));
+            let other = Evaluation::from_outcomes(&model, c.objective, &theirs);
+            Some(AgainstReport {
+                plan: None,
+                policies: Some(policies),
+                sensors: ids.clone(),
+                entropy_bits: other.entropy_bits,
+                std_error: other.std_error,
+                difference_bits: difference.mean,
+                difference_std_error: difference.std_error,
+            })
+        }
+        None => None,
+    };
+    let report = EvaluateReport {
+        scenario: &scenario.name,
+        scenario_fingerprint: format!("{:016x}", scenario.fingerprint()),
+        sensors: &ids,
+        policies: names,
+        seed: c.seed,
+        evaluation: &evaluation,
+        exact,
+        against,
+    };
+    print_evaluation(&report, c, started.elapsed())
+}
+
+/// The episodes of sensors `ids` under `policy` (the text of `option`: one spec for all, one per
+/// sensor, or a pooled policy for the whole set): each sensor's policy name, the outcomes and, with
+/// `exact`, the exact value.
+fn policy_outcomes(model: &Model, ids: &[u32], policy: &str, option: &str, c: &CommonEval, exact: bool) -> Result<(Vec<String>, Vec<shared::world::Outcome>, Option<ExactReport>)> {
+    if policy.trim().starts_with(PooledPolicy::PREFIX) {
+        let pooled: PooledPolicy = policy.trim().parse().map_err(|e| anyhow::anyhow!("{option}: {e}"))?;
+        if ids.is_empty() {
+            bail!("{option} {pooled}: give at least one sensor");
+        }
+        if exact {
+            bail!("--exact enumerates per-sensor policies only, not {option} {pooled}");
+        }
+        let sensors: Vec<usize> = ids.iter().map(|&id| model.sensor_index(id).expect("checked ids")).collect();
+        let outcomes = planner::pooled::pooled_outcomes(model, &sensors, pooled, c.objective, c.samples, c.seed, crate::progress::reporter(false).as_ref())?;
+        return Ok((ids.iter().map(|_| pooled.to_string()).collect(), outcomes, None));
     }
-    let specs: Vec<&str> = a.policy.split(',').map(str::trim).collect();
+    let specs: Vec<&str> = policy.split(',').map(str::trim).collect();
     if specs.iter().any(|s| s.starts_with(PooledPolicy::PREFIX)) {
-        bail!("--policy: a pooled policy is the whole set's (every sensor on everyone's observations); give it alone, not in a list");
+        bail!("{option}: a pooled policy is the whole set's (every sensor on everyone's observations); give it alone, not in a list");
     }
     if specs.len() != 1 && specs.len() != ids.len() {
-        bail!("--policy: {} policies given for {} sensors (give one, or one per sensor)", specs.len(), ids.len());
+        bail!("{option}: {} policies given for {} sensors (give one, or one per sensor)", specs.len(), ids.len());
     }
     let policies: Vec<Box<dyn SensingPolicy + '_>> = ids
         .iter()
         .enumerate()
         .map(|(i, &id)| {
-            let spec: PolicySpec = specs[if specs.len() == 1 { 0 } else { i }].parse().map_err(|e| anyhow::anyhow!("--policy: {e}"))?;
-            spec.build(&model, model.sensor_index(id).expect("checked ids"), c.objective).with_context(|| format!("--policy {spec} for sensor {id}"))
+            let spec: PolicySpec = specs[if specs.len() == 1 { 0 } else { i }].parse().map_err(|e| anyhow::anyhow!("{option}: {e}"))?;
+            spec.build(model, model.sensor_index(id).expect("checked ids"), c.objective).with_context(|| format!("{option} {spec} for sensor {id}"))
         })
         .collect::<Result<_>>()?;
     let participants: Vec<Participant<'_>> = ids
@@ -201,50 +257,15 @@ pub fn run(a: &EvaluateArgs) -> Result<ExitCode> {
         .zip(&policies)
         .map(|(&id, p)| Participant { sensor: model.sensor_index(id).expect("checked ids"), policy: p.as_ref() })
         .collect();
-    let started = Instant::now();
     // A bar on stderr when it is a terminal (indicatif draws nothing otherwise): long evaluations show their ETA.
-    let outcomes = planner::evaluate::outcomes_reporting(&model, &participants, c.objective, c.samples, c.seed, "", crate::progress::reporter(false).as_ref())?;
-    let evaluation = Evaluation::from_outcomes(&model, c.objective, &outcomes);
-    let elapsed = started.elapsed();
-    let exact = if a.exact {
-        let e = planner::exact::exact(&model, &participants, c.objective, EXACT_MAX_STEPS)?;
+    let outcomes = planner::evaluate::outcomes_reporting(model, &participants, c.objective, c.samples, c.seed, "", crate::progress::reporter(false).as_ref())?;
+    let exact = if exact {
+        let e = planner::exact::exact(model, &participants, c.objective, EXACT_MAX_STEPS)?;
         Some(ExactReport { entropy_bits: e.entropy_bits, accuracy: e.accuracy, sequences: e.leaves })
     } else {
         None
     };
-    print_scenario_evaluation(&scenario, c, &ids, policies.iter().map(|p| p.describe()).collect(), &evaluation, exact, elapsed)
-}
-
-/// Prints the evaluation of sensors `ids` of `scenario` (not of a plan) under `policies` (one name per sensor).
-fn print_scenario_evaluation(scenario: &shared::scenario::Scenario, c: &CommonEval, ids: &[u32], policies: Vec<String>, evaluation: &Evaluation, exact: Option<ExactReport>, elapsed: std::time::Duration) -> Result<ExitCode> {
-    let report = EvaluateReport {
-        scenario: &scenario.name,
-        scenario_fingerprint: format!("{:016x}", scenario.fingerprint()),
-        sensors: ids,
-        policies,
-        seed: c.seed,
-        evaluation,
-        exact,
-        against: None,
-    };
-    print_evaluation(&report, c, elapsed)
-}
-
-/// `--policy pooled:…`: the set as one pooled team ([`planner::pooled`]).
-fn evaluate_pooled(a: &EvaluateArgs, scenario: &shared::scenario::Scenario, model: &Model, ids: &[u32]) -> Result<ExitCode> {
-    let c = &a.common;
-    let policy: PooledPolicy = a.policy.trim().parse().map_err(|e| anyhow::anyhow!("--policy: {e}"))?;
-    if ids.is_empty() {
-        bail!("--policy {policy}: give at least one sensor");
-    }
-    if a.exact {
-        bail!("--exact enumerates per-sensor policies only, not --policy {policy}");
-    }
-    let sensors: Vec<usize> = ids.iter().map(|&id| model.sensor_index(id).expect("checked ids")).collect();
-    let started = Instant::now();
-    let outcomes = planner::pooled::pooled_outcomes(model, &sensors, policy, c.objective, c.samples, c.seed, crate::progress::reporter(false).as_ref())?;
-    let evaluation = Evaluation::from_outcomes(model, c.objective, &outcomes);
-    print_scenario_evaluation(scenario, c, ids, ids.iter().map(|_| policy.to_string()).collect(), &evaluation, None, started.elapsed())
+    Ok((policies.iter().map(|p| p.describe()).collect(), outcomes, exact))
 }
 
 /// The plan's LSTMs stepped through libtorch, where this build has it.
@@ -277,7 +298,12 @@ fn print_evaluation(report: &EvaluateReport<'_>, c: &CommonEval, elapsed: std::t
     }
     if let Some(o) = &report.against {
         let sensors = o.sensors.iter().map(|i| i.to_string()).collect::<Vec<_>>().join(",");
-        writeln!(out, "against {} (sensors {sensors}): {what} = {:.4} ± {:.4} bits; this − that = {:+.4} ± {:.4} bits (paired, the same episodes)", o.plan, o.entropy_bits, o.std_error, o.difference_bits, o.difference_std_error).map_err(crate::stdout_error)?;
+        let that = match (&o.plan, &o.policies) {
+            (Some(plan), _) => plan.clone(),
+            (None, Some(policies)) => policies.join(","),
+            (None, None) => String::new(),
+        };
+        writeln!(out, "against {that} (sensors {sensors}): {what} = {:.4} ± {:.4} bits; this − that = {:+.4} ± {:.4} bits (paired, the same episodes)", o.entropy_bits, o.std_error, o.difference_bits, o.difference_std_error).map_err(crate::stdout_error)?;
     }
     writeln!(out, "confusion (rows: true type, columns: MAP type)").map_err(crate::stdout_error)?;
     let width = evaluation.type_names.iter().map(|n| n.len()).max().unwrap_or(4).max(8);
