@@ -32,7 +32,6 @@ use crate::lstm::{Lstm, LstmShape, TokenMap};
 use crate::myopic::{Lookahead, Myopic};
 use crate::policy::{SensingPolicy, Smoothed};
 use crate::rollout::{teach, teach_myopic, teach_on_team_belief, Branch, Pool, Record, Rollout, Scorer};
-use crate::untrained::LOOKAHEAD_MAX_STATES;
 
 /// Which gradient estimator to use.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -119,9 +118,17 @@ pub const DEFAULT_IMITATION: usize = 300;
 pub const DEFAULT_IMITATION_SMOOTHING: f64 = 0.1;
 
 /// Imitation iterations of [`Training::Imitation`], whichever its teacher (at generated sites 1000
-/// gave up 0.0002–0.0017 bits in every plan measured, for two fifths of the time:
+/// gave up 0.0002–0.0023 bits in every plan measured, for two fifths of the time:
 /// docs/results/policy-quality.md).
 pub const LONG_IMITATION: usize = 3000;
+
+/// The largest model (states) whose default training imitates the two-step lookahead policy, and
+/// whose network has the paper's width ([`default_hidden`]): every paper world is below it, the
+/// generated sites above. There the lookahead teacher would label each candidate's
+/// `LONG_IMITATION · M` episodes at about 12 ms each at 100×100, an hour of CPU per candidate,
+/// where the batched myopic teacher takes minutes; and the lookahead policy was only 0.0003–0.0026
+/// bits below the myopic one there (docs/results/policy-quality.md).
+pub const LOOKAHEAD_MAX_STATES: usize = 1000;
 
 /// The LSTM's hidden width on models of at most [`LOOKAHEAD_MAX_STATES`] states: the paper's.
 pub const PAPER_HIDDEN: usize = 64;

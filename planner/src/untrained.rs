@@ -82,7 +82,7 @@ pub struct StaticReport {
     pub eval_samples: usize,
     /// The user's seed; search and comparison episodes derive from it.
     pub seed: u64,
-    /// Best static, uniform, cycle, myopic, lookahead (small models), the pooled reference and any other
+    /// Best static, uniform, cycle, myopic, lookahead, the pooled reference and any other
     /// policies asked for, on the fresh episodes.
     pub rows: Vec<Row>,
 }
@@ -152,25 +152,13 @@ pub fn best_static(model: &Model, sensors: &[usize], objective: Objective, sampl
     Ok((choice, passes, current))
 }
 
-/// The largest model (states) whose comparisons include the [`Lookahead`]
-/// policy, which costs about six times the myopic policy per step at paper
-/// size: a plan's comparison stays a small part of the plan.
-pub const LOOKAHEAD_MAX_STATES: usize = 1000;
-
-/// The pooled reference of a comparison ([`crate::pooled`]): the lookahead policy on the pooled
-/// belief where the comparison has the lookahead policy (models of at most [`LOOKAHEAD_MAX_STATES`]
-/// states), else the myopic one.
-pub fn pooled_reference(model: &Model) -> PooledPolicy {
-    if model.state_count() <= LOOKAHEAD_MAX_STATES {
-        PooledPolicy::Lookahead(2)
-    } else {
-        PooledPolicy::Myopic
-    }
-}
+/// The pooled reference of a comparison ([`crate::pooled`]): the two-step lookahead policy, the
+/// comparison's strongest decentralised rule, on the pooled belief.
+pub const POOLED_REFERENCE: PooledPolicy = PooledPolicy::Lookahead(2);
 
 /// The best static assignment of `sensors` (ids), then it, uniform, cycle,
-/// myopic, lookahead (on models of at most [`LOOKAHEAD_MAX_STATES`] states), the pooled reference
-/// ([`pooled_reference`]: not a decentralised policy, a mark of what sharing every record would give)
+/// myopic, lookahead, the pooled reference ([`POOLED_REFERENCE`]: not a decentralised policy, a mark
+/// of what sharing every record would give)
 /// and every one of `others` (a name and one policy per sensor, e.g. a
 /// plan's trained LSTMs) on `eval_samples` fresh episodes with paired
 /// differences.
@@ -198,15 +186,13 @@ pub fn static_baseline<'m>(
         ("cycle".into(), sensors.iter().map(|_| SimplePolicy::Cycle.build()).collect()),
     ];
     candidates.push(("myopic".into(), sensors.iter().map(|&s| Box::new(Myopic::new(model, s)) as Box<dyn SensingPolicy>).collect()));
-    if model.state_count() <= LOOKAHEAD_MAX_STATES {
-        candidates.push(("lookahead".into(), sensors.iter().map(|&s| Box::new(Lookahead::new(model, s)) as Box<dyn SensingPolicy>).collect()));
-    }
+    candidates.push(("lookahead".into(), sensors.iter().map(|&s| Box::new(Lookahead::new(model, s)) as Box<dyn SensingPolicy>).collect()));
     let mut scored = Vec::new();
     for (name, policies) in candidates {
         let o = score_reporting(model, &name, &policies, &sensors, objective, eval_samples, fresh, progress)?;
         scored.push((name, o));
     }
-    let pooled = pooled_reference(model);
+    let pooled = POOLED_REFERENCE;
     progress.start(eval_samples as u64, &format!("{pooled}: {eval_samples} episodes"));
     scored.push((pooled.to_string(), pooled_outcomes(model, &sensors, pooled, objective, eval_samples, fresh, progress)?));
     progress.finish();
@@ -307,5 +293,23 @@ mod tests {
         for (label, total, advanced) in &phases {
             assert_eq!(advanced, total, "{label}");
         }
+    }
+
+    /// A site-scale model's comparison has the same rows as a paper world's: the lookahead policy and
+    /// the pooled lookahead reference beside the rest, and the lookahead row is that policy's own
+    /// evaluation on the comparison's episodes.
+    #[test]
+    fn a_site_comparison_has_the_lookahead_rows() {
+        let site = crate::generate::building(&crate::generate::BuildingSpec { width: 24, height: 20, sensors: 4, types: 3, horizon: 12, seed: 3 }).unwrap();
+        let model = Model::new(&site).unwrap();
+        assert!(model.state_count() > crate::train::LOOKAHEAD_MAX_STATES, "{} states", model.state_count());
+        let ids: Vec<u32> = site.sensors.iter().take(2).map(|s| s.id).collect();
+        let report = static_baseline(&model, &site.name, &ids, Objective::Type, 20, 30, 4, Vec::new(), &Quiet).unwrap();
+        let names: Vec<&str> = report.rows.iter().map(|r| r.policy.as_str()).collect();
+        assert_eq!(names, ["best static", "uniform", "cycle", "myopic", "lookahead", "pooled:lookahead"]);
+        let sensors: Vec<usize> = ids.iter().map(|&id| model.sensor_index(id).unwrap()).collect();
+        let lookahead: Vec<Box<dyn SensingPolicy>> = sensors.iter().map(|&s| Box::new(Lookahead::new(&model, s)) as Box<dyn SensingPolicy>).collect();
+        let alone = score_of(&model, &lookahead, &sensors, Objective::Type, 30, derive_seed(4, SeedPurpose::Final, 0)).unwrap();
+        assert_eq!(report.rows[4].score.entropy_bits, Evaluation::from_outcomes(&model, Objective::Type, &alone).entropy_bits);
     }
 }

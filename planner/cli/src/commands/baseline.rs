@@ -22,8 +22,8 @@ pub enum BaselineCommand {
     /// IPG on every k-subset of the candidates; the best found, and the greedy/optimum ratio.
     BruteForce(BruteForceArgs),
     /// The best static assignment of a set (each sensor a fixed view, the cycle or uniform, by coordinate
-    /// descent), then it, uniform, cycle, myopic and (on models of at most 1000 states) the two-step
-    /// lookahead policy on fresh episodes with paired differences.
+    /// descent), then it, uniform, cycle, myopic, the two-step lookahead policy and the pooled reference
+    /// on fresh episodes with paired differences.
     Static(StaticArgs),
     /// The exact Bayes-optimal policy of one sensor alone (dynamic programming over its history tree; tiny
     /// scenarios), beside the exact values of the simple, myopic and lookahead (two and three steps) policies.

@@ -38,7 +38,7 @@ pub struct EvaluateArgs {
     #[arg(long, conflicts_with = "plan")]
     pub sensors: Option<String>,
     /// `uniform`, `cycle`, `fixed:NW|NE|SW|SE`, `myopic` (one-step information gain on the sensor's own
-    /// history), `lookahead` (two-step information gain; for worlds of paper size), `lookahead:N` (N steps
+    /// history), `lookahead` (two-step information gain; about 12 ms per sensor and episode at a 100×100 site), `lookahead:N` (N steps
     /// ahead, 2 to 4; each step more costs about 15 times at paper size) or `optimal` (the
     /// sensor's Bayes-optimal policy alone; tiny scenarios); one for all sensors, or a comma list, one per
     /// sensor. Or, for the whole set, `pooled:myopic`, `pooled:lookahead` or `pooled:lookahead:N`: every
