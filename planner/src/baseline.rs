@@ -256,7 +256,7 @@ pub fn brute_force(
     let greedy = plan(
         &out.join("imas2"),
         scenario,
-        &PlanConfig { candidates: candidates.to_vec(), k, train: *config, eval_samples, seed, refine: 0, schedule: Schedule::Full, lazy_margin_bits: None },
+        &PlanConfig { candidates: candidates.to_vec(), k, train: *config, eval_samples, seed, refine: 0, schedule: Schedule::Full, lazy_margin_bits: None, shortlist: None },
         true,
         progress,
     )?;

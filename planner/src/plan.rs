@@ -67,6 +67,11 @@ pub struct PlanConfig {
     /// [`crate::halving`]); `None`: every remaining candidate races.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub lazy_margin_bits: Option<f64>,
+    /// Each round, train only this many of the remaining candidates: those whose untrained myopic policy
+    /// scores best beside the frozen sensors (`imas2 plan --shortlist K`; [`crate::round::shortlist`]);
+    /// `None`: every remaining candidate is trained.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub shortlist: Option<usize>,
 }
 
 /// How a greedy round spends its training (`imas2 plan --schedule`).
@@ -236,6 +241,25 @@ pub struct Round {
     /// The candidates lazy skipping did not train this round (absent when none).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub skipped: Vec<SkippedCandidate>,
+    /// Under a shortlist, every remaining candidate's screening score, best first (absent when the
+    /// round screened none: no shortlist, or no more candidates than it keeps).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub screening: Vec<ScreenScore>,
+}
+
+/// A candidate's score in a round's screening ([`PlanConfig::shortlist`]): its untrained myopic policy
+/// beside the frozen sensors, on the round's evaluation episodes (those its trained policy is scored
+/// on, so the two pair).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ScreenScore {
+    /// Sensor id.
+    pub sensor: u32,
+    /// Joint objective with the frozen sensors, bits.
+    pub myopic_entropy_bits: f64,
+    /// Its standard error.
+    pub std_error: f64,
+    /// Whether it was among the shortlist's best and so trained this round.
+    pub shortlisted: bool,
 }
 
 /// A Monte-Carlo estimate of the objective.
@@ -407,8 +431,15 @@ pub fn plan_on(executor: &Executor, dir: &Path, scenario: &Scenario, config: &Pl
     for round in 1..=config.k {
         let frozen: Vec<(usize, &Lstm)> = selected.iter().map(|(id, l)| (model.sensor_index(*id).expect("checked"), l)).collect();
         let remaining: Vec<u32> = config.candidates.iter().copied().filter(|c| !selected.iter().any(|s| s.0 == *c)).collect();
-        progress.set_message(&format!("round {round}/{}: {} candidates", config.k, remaining.len()));
         let eval_pool = crate::round::eval_pool(&model, config, &frozen);
+        let (remaining, screening) = match config.shortlist {
+            Some(keep) if remaining.len() > keep => {
+                progress.set_message(&format!("round {round}/{}: screening {} candidates", config.k, remaining.len()));
+                crate::round::shortlist(&model, train.objective, &eval_pool, &remaining, keep)
+            }
+            _ => (remaining, Vec::new()),
+        };
+        progress.set_message(&format!("round {round}/{}: {} candidates", config.k, remaining.len()));
         let mut context = crate::round::RoundContext { model: &model, run: &run, config, round, eval_pool: &eval_pool, train_pool: None, starts: &starts, progress };
         let slurm = match executor {
             Executor::Slurm(slurm) => Some(slurm),
@@ -466,7 +497,7 @@ pub fn plan_on(executor: &Executor, dir: &Path, scenario: &Scenario, config: &Pl
             held_out_entropies.push(outcomes.iter().map(|o| o.entropy_bits).collect::<Vec<f64>>());
             Estimate { entropy_bits: e.entropy_bits, std_error: e.std_error }
         };
-        rounds.push(Round { round, chosen: chosen.sensor, entropy_bits: chosen.entropy_bits, gain_bits: previous - chosen.entropy_bits, held_out: Some(held_out), candidates, skipped });
+        rounds.push(Round { round, chosen: chosen.sensor, entropy_bits: chosen.entropy_bits, gain_bits: previous - chosen.entropy_bits, held_out: Some(held_out), candidates, skipped, screening });
         previous = chosen.entropy_bits;
     }
     let refinement = crate::refine::refine(&model, &run, config, &mut selected, progress)?;
@@ -532,6 +563,9 @@ fn check_config(model: &Model, config: &PlanConfig) -> Result<()> {
         if !margin.is_finite() || margin < 0.0 {
             bail!("--lazy: the margin must be a number of bits, at least 0 (got {margin})");
         }
+    }
+    if config.shortlist == Some(0) {
+        bail!("--shortlist: a round must train at least 1 candidate (got 0)");
     }
     if config.schedule != Schedule::Full && config.train.keep_warm_start {
         bail!("--keep-warm-start applies to --schedule full only (a halving race warm-starts from the previous round instead)");

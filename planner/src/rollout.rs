@@ -702,21 +702,36 @@ fn step_observations(pool: &Pool, e: usize, extra: &[(usize, &Record)], b: usize
 
 /// Outcomes of every pool episode with `extra` LSTMs acting beside the pooled sensors.
 pub fn evaluate_on_pool(model: &Model, objective: Objective, pool: &Pool, extra: &[(usize, &Lstm)]) -> Vec<Outcome> {
+    score_pool_chunks(model, objective, pool, |start, episodes| {
+        extra
+            .iter()
+            .map(|&(sensor, lstm)| {
+                let mut r = Rollout::default();
+                r.run(model, lstm, sensor, pool.seed, episodes.clone(), |b, t| pool.state(start + b, t));
+                (sensor, r.record)
+            })
+            .collect()
+    })
+}
+
+/// Outcomes of every pool episode with the unsmoothed myopic policy of sensor position `sensor` acting
+/// beside the pooled sensors ([`teach_myopic`]'s batched policy, on the sensor's own history), as
+/// [`evaluate_on_pool`] scores an LSTM there: the same episodes, so the two pair.
+pub fn myopic_on_pool(model: &Model, objective: Objective, pool: &Pool, sensor: usize) -> Vec<Outcome> {
+    score_pool_chunks(model, objective, pool, |start, episodes| vec![(sensor, teach_myopic(model, sensor, 0.0, pool.seed, episodes, |b, t| pool.state(start + b, t)))])
+}
+
+/// The pool's episodes scored in chunks of [`CHUNK`] in parallel, each beside the records `act(start,
+/// episodes)` makes for the chunk's pool episodes `start..` (the seed's episode indices `episodes`):
+/// the chunks do not depend on the threads, so neither do the outcomes.
+fn score_pool_chunks(model: &Model, objective: Objective, pool: &Pool, act: impl Fn(usize, Range<u64>) -> Vec<(usize, Record)> + Sync) -> Vec<Outcome> {
     let chunks: Vec<Vec<Outcome>> = (0..pool.len().div_ceil(CHUNK))
         .into_par_iter()
         .map_init(|| Scorer::new(model, objective), |scorer, c| {
             let start = c * CHUNK;
             let len = CHUNK.min(pool.len() - start);
-            let episodes = pool.episode_index(start)..pool.episode_index(start + len);
-            let rollouts: Vec<Rollout> = extra
-                .iter()
-                .map(|&(sensor, lstm)| {
-                    let mut r = Rollout::default();
-                    r.run(model, lstm, sensor, pool.seed, episodes.clone(), |b, t| pool.state(start + b, t));
-                    r
-                })
-                .collect();
-            let with: Vec<(usize, &Record)> = extra.iter().map(|e| e.0).zip(rollouts.iter().map(|r| &r.record)).collect();
+            let records = act(start, pool.episode_index(start)..pool.episode_index(start + len));
+            let with: Vec<(usize, &Record)> = records.iter().map(|(sensor, r)| (*sensor, r)).collect();
             scorer.score(pool, start, len, &with, None)
         })
         .collect();

@@ -153,10 +153,35 @@ impl RoundContext<'_> {
 
 /// The most policy-gradient iterations a round of `candidates` can train under `config`'s schedule.
 pub(crate) fn round_iterations_bound(config: &PlanConfig, candidates: usize) -> u64 {
+    let candidates = config.shortlist.map_or(candidates, |keep| candidates.min(keep));
     match config.schedule {
         Schedule::Full => (candidates * config.train.iterations) as u64,
         Schedule::Halving | Schedule::HalvingWarm => crate::halving::iterations_bound(config.train.iterations, candidates) as u64,
     }
+}
+
+/// The `keep` of `remaining` (ids) whose untrained myopic policy scores best beside the round's frozen
+/// sensors on its evaluation episodes (ties: the lower id), in `remaining`'s order, and every
+/// candidate's score, best first.
+///
+/// A key design decision is the myopic policy as the screen: at the sites, where many candidates make
+/// training each one costly, the trained policies imitate it and end level with it (within a few
+/// thousandths of a bit, docs/results/policy-quality.md), and its batched form scores a candidate for
+/// about the cost of a few imitation iterations. It is a heuristic: a candidate whose trained policy
+/// would beat the shortlist's by more than its myopic policy trails them is left out.
+pub fn shortlist(model: &Model, objective: shared::world::Objective, eval_pool: &Pool, remaining: &[u32], keep: usize) -> (Vec<u32>, Vec<crate::plan::ScreenScore>) {
+    let mut scores: Vec<crate::plan::ScreenScore> = remaining
+        .iter()
+        .map(|&id| {
+            let sensor = model.sensor_index(id).expect("checked");
+            let e = Evaluation::from_outcomes(model, objective, &crate::rollout::myopic_on_pool(model, objective, eval_pool, sensor));
+            crate::plan::ScreenScore { sensor: id, myopic_entropy_bits: e.entropy_bits, std_error: e.std_error, shortlisted: false }
+        })
+        .collect();
+    scores.sort_by(|a, b| a.myopic_entropy_bits.total_cmp(&b.myopic_entropy_bits).then(a.sensor.cmp(&b.sensor)));
+    scores.iter_mut().take(keep).for_each(|s| s.shortlisted = true);
+    let kept = remaining.iter().copied().filter(|id| scores.iter().any(|s| s.sensor == *id && s.shortlisted)).collect();
+    (kept, scores)
 }
 
 /// The round's training episodes, beside the `frozen` sensors: `N · M` of them, or with
@@ -228,13 +253,46 @@ mod tests {
     use shared::scenario::builtin;
     use shared::world::{stream, Objective};
 
+    /// The shortlist keeps the `keep` best by their screening score and lists every candidate best
+    /// first; a score is the myopic policy's beside the frozen network on the round's episodes: within
+    /// four standard errors of the per-episode myopic policy beside the same network in the world loop,
+    /// on other episodes (without the frozen sensor's records it would be far off).
+    #[test]
+    fn a_shortlist_keeps_the_candidates_whose_myopic_policy_scores_best_beside_the_frozen_ones() {
+        use crate::lstm::FrozenLstm;
+        use crate::team::{Participant, PolicyTeam};
+        let model = Model::new(&builtin("paper-stoch-small").unwrap()).unwrap();
+        let frozen = Lstm::init(LstmShape { tokens: TokenMap::of(&model, 2), embedding: 8, hidden: 8 }, &mut stream(1, 2, 0));
+        let episodes = 1500;
+        let pool = Pool::generate(&model, 5, &[(2, &frozen)], 0, episodes);
+        let remaining: Vec<u32> = [8usize, 0, 4, 7].iter().map(|&s| model.sensors()[s].id).collect();
+        let (kept, scores) = shortlist(&model, Objective::Type, &pool, &remaining, 2);
+        assert_eq!(scores.iter().map(|s| s.sensor).collect::<std::collections::BTreeSet<u32>>(), remaining.iter().copied().collect());
+        assert!(scores.windows(2).all(|w| w[0].myopic_entropy_bits <= w[1].myopic_entropy_bits), "best first");
+        assert_eq!(scores.iter().map(|s| s.shortlisted).collect::<Vec<bool>>(), [true, true, false, false]);
+        let expected: Vec<u32> = remaining.iter().copied().filter(|id| scores[..2].iter().any(|s| s.sensor == *id)).collect();
+        assert_eq!(kept, expected, "the kept candidates in the given order");
+        let beside = FrozenLstm::new(frozen.clone());
+        let mut world = shared::world::World::new(&model, Objective::Type);
+        for score in &scores {
+            let sensor = model.sensor_index(score.sensor).unwrap();
+            let myopic = crate::myopic::Myopic::new(&model, sensor);
+            let participants = [Participant { sensor: 2, policy: &beside }, Participant { sensor, policy: &myopic }];
+            let mut team = PolicyTeam::new(&participants);
+            let outcomes: Vec<Outcome> = (0..episodes as u64).map(|e| world.run(&mut team, 77, e, |_, _| ()).unwrap()).collect();
+            let reference = Evaluation::from_outcomes(&model, Objective::Type, &outcomes);
+            let se = reference.std_error.hypot(score.std_error);
+            assert!((reference.entropy_bits - score.myopic_entropy_bits).abs() < 4.0 * se, "sensor {}: screened {} against {} ± {se}", score.sensor, score.myopic_entropy_bits, reference.entropy_bits);
+        }
+    }
+
     /// The team teacher imitates on the round's training episodes, so they are as many as its
     /// imitation takes; the policy gradient's episodes are the same as without it.
     #[test]
     fn the_training_episodes_hold_the_team_teachers_imitation() {
         let model = Model::new(&builtin("paper-stoch-small").unwrap()).unwrap();
         let train = |teacher| TrainConfig { iterations: 3, samples: 4, learning_rate: 1e-3, estimator: Estimator::Stepwise, objective: Objective::Type, embedding: 8, hidden: 8, backend: Default::default(), imitate_myopic: 10, keep_warm_start: false, branch_steps: 1, imitation_learning_rate: None, imitation_smoothing: 0.0, teacher };
-        let config = |teacher| PlanConfig { candidates: vec![2, 4], k: 2, train: train(teacher), eval_samples: 10, seed: 3, refine: 0, schedule: Schedule::Full, lazy_margin_bits: None };
+        let config = |teacher| PlanConfig { candidates: vec![2, 4], k: 2, train: train(teacher), eval_samples: 10, seed: 3, refine: 0, schedule: Schedule::Full, lazy_margin_bits: None, shortlist: None };
         let frozen = Lstm::init(LstmShape { tokens: TokenMap::of(&model, 2), embedding: 8, hidden: 8 }, &mut stream(1, 2, 0));
         let beside = [(2, &frozen)];
         let (team, myopic) = (train_pool(&model, &config(Teacher::Team), 2, &beside), train_pool(&model, &config(Teacher::Myopic), 2, &beside));

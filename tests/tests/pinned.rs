@@ -34,7 +34,7 @@ fn fixtures() -> PathBuf {
 fn produce(dir: &Path) -> Vec<(String, Vec<u8>)> {
     let scenario = builtin("paper-stoch-small").unwrap();
     let train = TrainConfig { iterations: 6, samples: 16, learning_rate: 3e-3, estimator: Estimator::Baseline, objective: Objective::Type, embedding: 8, hidden: 8, backend: Default::default(), imitate_myopic: 0, keep_warm_start: false, branch_steps: 1, imitation_learning_rate: None, imitation_smoothing: 0.0, teacher: Default::default() };
-    let report = plan(dir, &scenario, &PlanConfig { candidates: vec![2, 4, 5], k: 2, train, eval_samples: 100, seed: 3, refine: 0, schedule: Schedule::Full, lazy_margin_bits: None }, false, &Quiet).unwrap();
+    let report = plan(dir, &scenario, &PlanConfig { candidates: vec![2, 4, 5], k: 2, train, eval_samples: 100, seed: 3, refine: 0, schedule: Schedule::Full, lazy_margin_bits: None, shortlist: None }, false, &Quiet).unwrap();
     distill_plan(dir, &DistillConfig { max_nodes: 8, max_classes: 8, rollouts: 100, seed: 1 }, 200, 1).unwrap();
 
     let model = Model::new(&scenario).unwrap();

@@ -22,7 +22,7 @@ fn plan_distil_simulate_multi_process_equals_in_process() {
     let _ = std::fs::remove_dir_all(&dir);
     let scenario = builtin("paper-stoch-small").unwrap();
     let train = TrainConfig { iterations: 40, samples: 40, learning_rate: 3e-3, estimator: Estimator::Baseline, objective: Objective::Type, embedding: 16, hidden: 16, backend: Default::default(), imitate_myopic: 0, keep_warm_start: false, branch_steps: 1, imitation_learning_rate: None, imitation_smoothing: 0.0, teacher: Default::default() };
-    let report = plan(&dir, &scenario, &PlanConfig { candidates: vec![2, 4, 5, 6], k: 3, train, eval_samples: 300, seed: 2, refine: 0, schedule: Schedule::Full, lazy_margin_bits: None }, false, &Quiet).unwrap();
+    let report = plan(&dir, &scenario, &PlanConfig { candidates: vec![2, 4, 5, 6], k: 3, train, eval_samples: 300, seed: 2, refine: 0, schedule: Schedule::Full, lazy_margin_bits: None, shortlist: None }, false, &Quiet).unwrap();
     distill_plan(&dir, &DistillConfig { max_nodes: 12, max_classes: 16, rollouts: 300, seed: 1 }, 500, 1).unwrap();
 
     let model = Model::new(&scenario).unwrap();

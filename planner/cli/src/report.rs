@@ -488,6 +488,18 @@ one stays if it is not more than {} paired standard errors behind the leader and
         }
         let _ = writeln!(h, "</table>");
     }
+    if let Some(keep) = plan.config.shortlist.filter(|_| plan.rounds.iter().any(|r| !r.screening.is_empty())) {
+        let _ = writeln!(
+            h,
+            "<h2>Shortlists</h2><p>Each round with more than {keep} candidates trained only the {keep} whose untrained myopic policy scored best beside the sensors already selected, on the round's evaluation episodes. A heuristic: a candidate left out is never trained that round.</p><table><tr><th>round</th><th>sensor</th><th>myopic {what} bits</th><th>trained</th></tr>"
+        );
+        for r in &plan.rounds {
+            for c in &r.screening {
+                let _ = writeln!(h, "<tr><td>{}</td><td>{}</td><td>{:.4} ± {:.4}</td><td>{}</td></tr>", r.round, c.sensor, c.myopic_entropy_bits, c.std_error, if c.shortlisted { "yes" } else { "no" });
+            }
+        }
+        let _ = writeln!(h, "</table>");
+    }
     if let Some(c) = &plan.comparison {
         let _ = writeln!(
             h,

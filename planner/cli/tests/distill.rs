@@ -20,7 +20,7 @@ fn small_plan_distils_faithfully() {
     // Policies that act on what they saw (a warm start by imitation of the myopic policy, then the
     // gradient), so that a controller must keep their memory to match them.
     let train = TrainConfig { iterations: 80, samples: 50, learning_rate: 3e-3, estimator: Estimator::Stepwise, objective: Objective::Type, embedding: 32, hidden: 32, backend: Default::default(), imitate_myopic: 60, keep_warm_start: false, branch_steps: 1, imitation_learning_rate: None, imitation_smoothing: 0.0, teacher: Default::default() };
-    let report = plan(&dir, &scenario, &PlanConfig { candidates: vec![2, 4, 6], k: 2, train, eval_samples: 500, seed: 3, refine: 0, schedule: Schedule::Full, lazy_margin_bits: None }, false, &Quiet).unwrap();
+    let report = plan(&dir, &scenario, &PlanConfig { candidates: vec![2, 4, 6], k: 2, train, eval_samples: 500, seed: 3, refine: 0, schedule: Schedule::Full, lazy_margin_bits: None, shortlist: None }, false, &Quiet).unwrap();
     let config = DistillConfig { max_nodes: 16, max_classes: 24, rollouts: 600, seed: 1 };
     let f = distill_plan(&dir, &config, 4000, 11).unwrap();
     assert_eq!(f.sensors.len(), 2);

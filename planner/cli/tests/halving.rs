@@ -278,3 +278,56 @@ fn lazy_skipping_skips_by_its_bounds_changes_nothing_with_a_wide_margin_and_resu
         let _ = std::fs::remove_dir_all(d);
     }
 }
+
+/// A shortlist trains only the candidates it keeps: every round lists each remaining candidate's
+/// screening score, best first, and those trained are the best three; each of those trains as it
+/// would without the shortlist; a plan killed in round 2's race resumes to the same plan; 0 is refused.
+#[test]
+fn a_shortlist_trains_only_its_best_screened_candidates_and_resumes() {
+    let short = dir("shortlist");
+    run(&short, "halving", &["--threads", "1", "--shortlist", "3"]);
+    let v = report(&short);
+    let sensor = |c: &serde_json::Value| c["sensor"].as_u64().unwrap();
+    let mut remaining: Vec<u64> = (0..9).collect();
+    for r in v["rounds"].as_array().unwrap() {
+        let screening = r["screening"].as_array().unwrap();
+        let mut screened: Vec<u64> = screening.iter().map(sensor).collect();
+        screened.sort();
+        assert_eq!(screened, remaining, "round {}: every remaining candidate is screened", r["round"]);
+        let bits: Vec<f64> = screening.iter().map(|s| s["myopic_entropy_bits"].as_f64().unwrap()).collect();
+        assert!(bits.windows(2).all(|w| w[0] <= w[1]), "best first: {bits:?}");
+        assert!(screening.iter().enumerate().all(|(i, s)| s["shortlisted"].as_bool().unwrap() == (i < 3)));
+        let mut trained: Vec<u64> = r["candidates"].as_array().unwrap().iter().map(sensor).collect();
+        let mut best: Vec<u64> = screening[..3].iter().map(sensor).collect();
+        trained.sort();
+        best.sort();
+        assert_eq!(trained, best, "round {}: the trained are the shortlist", r["round"]);
+        remaining.retain(|&c| c != r["chosen"].as_u64().unwrap());
+    }
+
+    // Killed in round 2's race, resumed on another thread count: the same plan.
+    let resumed = dir("shortlist-resumed");
+    kill_when(plan(&resumed, "halving", &["--threads", "2", "--shortlist", "3"]), &resumed.join("checkpoints/round-2/cut-0.json"));
+    run(&resumed, "halving", &["--threads", "2", "--shortlist", "3", "--resume"]);
+    assert!(contents(&resumed) == contents(&short), "the resumed shortlist plan differs");
+
+    // Under the full schedule a shortlisted candidate trains and scores as without the shortlist.
+    let (plain, listed) = (dir("shortlist-full-plain"), dir("shortlist-full"));
+    run(&plain, "full", &["--k", "1"]);
+    run(&listed, "full", &["--k", "1", "--shortlist", "3"]);
+    let scores = |out: &Path| -> Vec<(u64, f64)> { report(out)["rounds"][0]["candidates"].as_array().unwrap().iter().map(|c| (sensor(c), c["entropy_bits"].as_f64().unwrap())).collect() };
+    let all = scores(&plain);
+    let kept = scores(&listed);
+    assert_eq!(kept.len(), 3);
+    for c in &kept {
+        assert!(all.contains(c), "sensor {} scored {} with the shortlist, not as without it", c.0, c.1);
+    }
+
+    let out = Command::new(env!("CARGO_BIN_EXE_imas2")).args(["plan", "--scenario", "paper-stoch-large", "--k", "2", "--shortlist", "0", "--out"]).arg(dir("shortlist-refused")).output().unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("--shortlist") && err.contains("at least 1"), "{err}");
+    for d in [short, resumed, plain, listed] {
+        let _ = std::fs::remove_dir_all(d);
+    }
+}

@@ -198,7 +198,7 @@ pub fn paper(out: &Path, budget: Budget, backend: Backend, seed: u64, progress: 
     let train = TrainConfig { backend, ..train };
     let all: Vec<u32> = (0..9).collect();
     let stoch_large = builtin("paper-stoch-large").expect("built-in");
-    let config = |candidates: Vec<u32>, k| PlanConfig { candidates, k, train, eval_samples, seed, refine: 0, schedule: Schedule::Full, lazy_margin_bits: None };
+    let config = |candidates: Vec<u32>, k| PlanConfig { candidates, k, train, eval_samples, seed, refine: 0, schedule: Schedule::Full, lazy_margin_bits: None, shortlist: None };
 
     let imas2 = plan(&out.join("table1/imas2"), &stoch_large, &config(all.clone(), 5), true, progress)?;
     // The paper's three sets (the rows of its Table 1, in order), then our selectors' sets.

@@ -99,7 +99,7 @@ pub fn schedules(out: &Path, budget: Budget, backend: Backend, seed: u64, scenar
         let mut runs = Vec::new();
         for schedule in Schedule::ALL {
             let dir = out.join(name).join(schedule.name());
-            let config = PlanConfig { candidates: (0..9).collect(), k: 5, train, eval_samples, seed, refine: 0, schedule, lazy_margin_bits: None };
+            let config = PlanConfig { candidates: (0..9).collect(), k: 5, train, eval_samples, seed, refine: 0, schedule, lazy_margin_bits: None, shortlist: None };
             let report: PlanReport = plan(&dir, &scenario, &config, true, progress)?;
             let (_, _, policies) = load_plan(&dir)?;
             let outcomes = plan_outcomes(&model, &policies, report.objective, samples, episodes_seed)?;

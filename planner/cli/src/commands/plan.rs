@@ -36,6 +36,12 @@ pub struct PlanArgs {
     /// submodular); off by default. Local executor only.
     #[arg(long, value_name = "MARGIN", allow_negative_numbers = true)]
     pub lazy: Option<f64>,
+    /// Each round, train only the K remaining candidates whose untrained myopic policy scores best beside
+    /// the sensors already selected, on the round's evaluation episodes (each round's scores are in
+    /// plan.json). A heuristic for sites with many candidates, where the trained policies end level with
+    /// the myopic policy and training every candidate is the plan's cost; off by default.
+    #[arg(long, value_name = "K")]
+    pub shortlist: Option<usize>,
     /// Print plan.json instead of a summary.
     #[arg(long)]
     pub json: bool,
@@ -134,7 +140,7 @@ pub fn run(a: &PlanArgs) -> Result<ExitCode> {
     let train = a.train.config(states)?;
     let recorded = if a.resume { planner::plan::recorded_refine(&a.selection.out)? } else { None };
     let refine = a.refine.or(recorded).unwrap_or(a.train.training.defaults(states).refine);
-    let config = PlanConfig { candidates, k: a.selection.k, train, eval_samples: a.train.eval_samples, seed: a.train.seed, refine, schedule: a.schedule, lazy_margin_bits: a.lazy };
+    let config = PlanConfig { candidates, k: a.selection.k, train, eval_samples: a.train.eval_samples, seed: a.train.seed, refine, schedule: a.schedule, lazy_margin_bits: a.lazy, shortlist: a.shortlist };
     let executor = a.executor.executor()?;
     let report = planner::plan::plan_on(&executor, &a.selection.out, &scenario, &config, a.resume, reporter(a.train.quiet).as_ref())?;
     if a.json {
@@ -155,6 +161,8 @@ pub fn run(a: &PlanArgs) -> Result<ExitCode> {
             .collect();
         let held_out = r.held_out.map(|e| format!(" (held out: {} ± {})", fmt4(e.entropy_bits), fmt4(e.std_error))).unwrap_or_default();
         let skipped = if r.skipped.is_empty() { String::new() } else { format!(" skipped {:?}", r.skipped.iter().map(|s| s.sensor).collect::<Vec<u32>>()) };
+        let screened = r.screening.iter().filter(|s| !s.shortlisted).count();
+        let skipped = if screened == 0 { skipped } else { format!("{skipped} ({screened} left out by the shortlist)") };
         outln!("  round {}: sensor {} -> {what} = {} bits{held_out}, gain {} bits   [{}]{skipped}", r.round, r.chosen, fmt4(r.entropy_bits), fmt4(r.gain_bits), others.join(" "));
     }
     for r in &report.refinement {

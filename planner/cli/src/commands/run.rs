@@ -43,6 +43,10 @@ pub struct RunArgs {
     /// Lazy skipping in the halving race, with this margin in bits (see `imas2 plan --help`); off unless asked for.
     #[arg(long, value_name = "MARGIN", allow_negative_numbers = true)]
     lazy: Option<f64>,
+    /// Train only the K candidates of each round whose myopic policy scores best (see `imas2 plan --help`);
+    /// off unless asked for.
+    #[arg(long, value_name = "K")]
+    shortlist: Option<usize>,
     /// Passes of block-coordinate refinement after the greedy rounds (see `imas2 plan --help`). Default: 1
     /// with the paper budget on a model of at most 1000 states (its training is the imitation recipe, whose
     /// refinement step is one iteration), else 0; in a directory that holds a plan, what it was made with.
@@ -81,7 +85,7 @@ pub fn run(a: &RunArgs) -> Result<ExitCode> {
         train.iterations,
         a.schedule.name()
     );
-    let config = PlanConfig { candidates, k, train, eval_samples, seed: a.seed, refine, schedule: a.schedule, lazy_margin_bits: a.lazy };
+    let config = PlanConfig { candidates, k, train, eval_samples, seed: a.seed, refine, schedule: a.schedule, lazy_margin_bits: a.lazy, shortlist: a.shortlist };
     let plan = planner::plan::plan(dir.root(), &scenario, &config, true, progress.as_ref())?;
     eprintln!("[2/4] distil into finite-state controllers");
     if !dir.fidelity_json().exists() {
