@@ -97,6 +97,16 @@ struct AgainstReport {
     difference_std_error: f64,
 }
 
+impl AgainstReport {
+    /// The other evaluation (`theirs`, of `sensors`) beside `mine`, the same episodes in the same order:
+    /// its value and the paired difference.
+    fn of(model: &Model, objective: shared::world::Objective, mine: &[shared::world::Outcome], theirs: &[shared::world::Outcome], plan: Option<String>, policies: Option<Vec<String>>, sensors: Vec<u32>) -> Self {
+        let difference = shared::world::Estimate::paired_difference(&shared::world::Outcome::entropies(mine), &shared::world::Outcome::entropies(theirs));
+        let other = Evaluation::from_outcomes(model, objective, theirs);
+        AgainstReport { plan, policies, sensors, entropy_bits: other.entropy_bits, std_error: other.std_error, difference_bits: difference.mean, difference_std_error: difference.std_error }
+    }
+}
+
 #[derive(Serialize)]
 struct ExactReport {
     entropy_bits: f64,
@@ -136,17 +146,7 @@ pub fn run(a: &EvaluateArgs) -> Result<ExitCode> {
                 let model = Model::new(&scenario)?;
                 let mine = planner::plan::plan_outcomes(&model, &policies, plan.objective, c.samples, c.seed)?;
                 let theirs = planner::plan::plan_outcomes(&model, &other_policies, plan.objective, c.samples, c.seed)?;
-                let difference = shared::world::Estimate::paired_difference(&shared::world::Outcome::entropies(&mine), &shared::world::Outcome::entropies(&theirs));
-                let other_evaluation = Evaluation::from_outcomes(&model, plan.objective, &theirs);
-                against = Some(AgainstReport {
-                    plan: Some(other_dir.display().to_string()),
-                    policies: None,
-                    sensors: other.selected.clone(),
-                    entropy_bits: other_evaluation.entropy_bits,
-                    std_error: other_evaluation.std_error,
-                    difference_bits: difference.mean,
-                    difference_std_error: difference.std_error,
-                });
+                against = Some(AgainstReport::of(&model, plan.objective, &mine, &theirs, Some(other_dir.display().to_string()), None, other.selected.clone()));
                 Evaluation::from_outcomes(&model, plan.objective, &mine)
             }
             Controllers::Lstm => planner::plan::evaluate_plan(&scenario, &policies, plan.objective, c.samples, c.seed)?,
@@ -194,17 +194,7 @@ pub fn run(a: &EvaluateArgs) -> Result<ExitCode> {
     let against = match &a.against_policy {
         Some(spec) => {
             let (policies, theirs, _) = policy_outcomes(&model, &ids, spec, "--against-policy", c, false)?;
-            let difference = shared::world::Estimate::paired_difference(&shared::world::Outcome::entropies(&outcomes), &shared::world::Outcome::entropies(&theirs));
-            let other = Evaluation::from_outcomes(&model, c.objective, &theirs);
-            Some(AgainstReport {
-                plan: None,
-                policies: Some(policies),
-                sensors: ids.clone(),
-                entropy_bits: other.entropy_bits,
-                std_error: other.std_error,
-                difference_bits: difference.mean,
-                difference_std_error: difference.std_error,
-            })
+            Some(AgainstReport::of(&model, c.objective, &outcomes, &theirs, None, Some(policies), ids.clone()))
         }
         None => None,
     };
