@@ -2,7 +2,8 @@
 # One scenario's policy-quality table (docs/results/policy-quality.md): the paper's training, the default
 # training without its refinement pass (`--refine 0`) and the default (with it), each a 5-of-9 plan at the paper budget, then every
 # plan's trained policies and the untrained baselines of its set on the same evaluation episodes, with the
-# pooled reference (every sensor on all the set's observations, which no decentralised policy has).
+# pooled reference (every sensor on all the set's observations, which no decentralised policy has) and the
+# every-view bound (each sensor through all four views at once, which no policy of the set goes below).
 #
 #   scripts/policy-table.sh SCENARIO [SEED] [OUT]      e.g. scripts/policy-table.sh paper-det-small 1
 #
@@ -46,7 +47,7 @@ echo
 echo "| policies | set | H(Z\|Y) bits | accuracy | − best static of its set | − myopic of its set | plan wall |"
 echo "|---|---|---|---|---|---|---|"
 set_default=$(selected "$out/default.log")
-for row in uniform cycle "best static" myopic lookahead pooled:lookahead; do
+for row in uniform cycle "best static" myopic lookahead pooled:lookahead every-view; do
     IFS='|' read -r h acc vs vm < <(field "$out/default.cmp" "$row")
     echo "| $row | $set_default | $h | $acc % | $vs | $vm | |"
 done

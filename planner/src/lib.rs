@@ -17,6 +17,7 @@
 pub mod adam;
 pub mod analysis;
 pub mod baseline;
+pub mod bound;
 pub mod controllers;
 pub mod distill;
 

@@ -1,7 +1,8 @@
 //! Baselines that need no training, which a learned policy must beat on the
 //! same sensors: the best static assignment (each sensor one fixed view, the
 //! cycle or uniform, found by coordinate descent), the myopic and lookahead policies, and for scale
-//! the pooled reference of [`crate::pooled`], which no decentralised policy is expected to reach.
+//! the pooled reference of [`crate::pooled`], which no decentralised policy is expected to reach, and
+//! the every-view bound of [`crate::bound`], which no policy of the set can go below.
 //!
 //! A key design decision made here is that the search and the comparison
 //! use different episodes: the assignment is chosen on one set of episodes
@@ -16,6 +17,7 @@ use shared::model::Model;
 use shared::world::{derive_seed, Estimate, Evaluation, Objective, Outcome, Score, SeedPurpose};
 use shared::ViewAction;
 
+use crate::bound::{every_view_outcomes, EVERY_VIEW};
 use crate::evaluate::outcomes_reporting;
 use crate::myopic::{Lookahead, Myopic};
 use crate::policy::{SensingPolicy, SimplePolicy};
@@ -39,8 +41,8 @@ pub const MAX_PASSES: usize = 20;
 /// One policy of the set on the fresh episodes, against the best static assignment.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Row {
-    /// `best static`, `uniform`, `cycle`, `myopic`, `lookahead`, the pooled reference (`pooled:…`), or
-    /// what the caller adds.
+    /// `best static`, `uniform`, `cycle`, `myopic`, `lookahead`, the pooled reference (`pooled:…`), the
+    /// every-view bound (`every-view`), or what the caller adds.
     pub policy: String,
     /// Its score.
     #[serde(flatten)]
@@ -82,8 +84,8 @@ pub struct StaticReport {
     pub eval_samples: usize,
     /// The user's seed; search and comparison episodes derive from it.
     pub seed: u64,
-    /// Best static, uniform, cycle, myopic, lookahead, the pooled reference and any other
-    /// policies asked for, on the fresh episodes.
+    /// Best static, uniform, cycle, myopic, lookahead, the pooled reference, the every-view bound and
+    /// any other policies asked for, on the fresh episodes.
     pub rows: Vec<Row>,
 }
 
@@ -158,7 +160,8 @@ pub const POOLED_REFERENCE: PooledPolicy = PooledPolicy::Lookahead(2);
 
 /// The best static assignment of `sensors` (ids), then it, uniform, cycle,
 /// myopic, lookahead, the pooled reference ([`POOLED_REFERENCE`]: not a decentralised policy, a mark
-/// of what sharing every record would give)
+/// of what sharing every record would give), the every-view bound ([`crate::bound`]: a floor under
+/// every policy of the set)
 /// and every one of `others` (a name and one policy per sensor, e.g. a
 /// plan's trained LSTMs) on `eval_samples` fresh episodes with paired
 /// differences.
@@ -196,6 +199,7 @@ pub fn static_baseline<'m>(
     progress.start(eval_samples as u64, &format!("{pooled}: {eval_samples} episodes"));
     scored.push((pooled.to_string(), pooled_outcomes(model, &sensors, pooled, objective, eval_samples, fresh, progress)?));
     progress.finish();
+    scored.push((EVERY_VIEW.to_string(), every_view_outcomes(model, &sensors, objective, eval_samples, fresh, progress)?));
     let first_other = scored.len();
     for (name, policies) in others {
         let o = score_reporting(model, &name, &policies, &sensors, objective, eval_samples, fresh, progress)?;
@@ -295,9 +299,9 @@ mod tests {
         }
     }
 
-    /// A site-scale model's comparison has the same rows as a paper world's: the lookahead policy and
-    /// the pooled lookahead reference beside the rest, and the lookahead row is that policy's own
-    /// evaluation on the comparison's episodes.
+    /// A site-scale model's comparison has the same rows as a paper world's: the lookahead policy, the
+    /// pooled lookahead reference and the every-view bound beside the rest, and the lookahead and
+    /// bound rows are their own evaluations on the comparison's episodes.
     #[test]
     fn a_site_comparison_has_the_lookahead_rows() {
         let site = crate::generate::building(&crate::generate::BuildingSpec { width: 24, height: 20, sensors: 4, types: 3, horizon: 12, seed: 3 }).unwrap();
@@ -306,10 +310,12 @@ mod tests {
         let ids: Vec<u32> = site.sensors.iter().take(2).map(|s| s.id).collect();
         let report = static_baseline(&model, &site.name, &ids, Objective::Type, 20, 30, 4, Vec::new(), &Quiet).unwrap();
         let names: Vec<&str> = report.rows.iter().map(|r| r.policy.as_str()).collect();
-        assert_eq!(names, ["best static", "uniform", "cycle", "myopic", "lookahead", "pooled:lookahead"]);
+        assert_eq!(names, ["best static", "uniform", "cycle", "myopic", "lookahead", "pooled:lookahead", "every-view"]);
         let sensors: Vec<usize> = ids.iter().map(|&id| model.sensor_index(id).unwrap()).collect();
         let lookahead: Vec<Box<dyn SensingPolicy>> = sensors.iter().map(|&s| Box::new(Lookahead::new(&model, s)) as Box<dyn SensingPolicy>).collect();
         let alone = score_of(&model, &lookahead, &sensors, Objective::Type, 30, derive_seed(4, SeedPurpose::Final, 0)).unwrap();
         assert_eq!(report.rows[4].score.entropy_bits, Evaluation::from_outcomes(&model, Objective::Type, &alone).entropy_bits);
+        let bound = every_view_outcomes(&model, &sensors, Objective::Type, 30, derive_seed(4, SeedPurpose::Final, 0), &Quiet).unwrap();
+        assert_eq!(report.rows[6].score.entropy_bits, Evaluation::from_outcomes(&model, Objective::Type, &bound).entropy_bits);
     }
 }

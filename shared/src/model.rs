@@ -124,6 +124,25 @@ pub enum InViewEmission<'m> {
     Dense(&'m [f64]),
 }
 
+/// Per free cell of `free_cells`, the `(sensor position, view)` pairs of `sensors` whose view holds it,
+/// by sensor then view ([`Model::views_covering`]), as offsets and one list.
+fn covering(free_cells: usize, sensors: &[SensorModel]) -> (Vec<u32>, Vec<(u32, ViewAction)>) {
+    let mut covering_of: Vec<Vec<(u32, ViewAction)>> = vec![Vec::new(); free_cells];
+    for (i, sensor) in sensors.iter().enumerate() {
+        for a in ViewAction::ALL {
+            for &f in &sensor.views[a.index()].free {
+                covering_of[f as usize].push((i as u32, a));
+            }
+        }
+    }
+    let (mut covering_start, mut covering) = (vec![0u32], Vec::new());
+    for views in covering_of {
+        covering.extend(views);
+        covering_start.push(covering.len() as u32);
+    }
+    (covering_start, covering)
+}
+
 /// The robot's moves, in the order the value iteration considers them.
 const MOVES: [(i64, i64); 5] = [(0, -1), (0, 1), (1, 0), (-1, 0), (0, 0)];
 
@@ -326,19 +345,7 @@ impl Model {
                 }
             })
             .collect::<Vec<SensorModel>>();
-        let mut covering_of: Vec<Vec<(u32, ViewAction)>> = vec![Vec::new(); nf];
-        for (i, sensor) in sensors.iter().enumerate() {
-            for a in ViewAction::ALL {
-                for &f in &sensor.views[a.index()].free {
-                    covering_of[f as usize].push((i as u32, a));
-                }
-            }
-        }
-        let (mut covering_start, mut covering) = (vec![0u32], Vec::new());
-        for views in covering_of {
-            covering.extend(views);
-            covering_start.push(covering.len() as u32);
-        }
+        let (covering_start, covering) = covering(nf, &sensors);
 
         Ok(Model {
             width,
@@ -362,6 +369,34 @@ impl Model {
             covering,
             fingerprint: scenario.fingerprint(),
         })
+    }
+
+    /// The world of this model watched by `sensors` (positions) through every view at once: each
+    /// sensor four times, copy `k` (at position `4 · i + k` for the `i`-th of `sensors`) to be looked
+    /// through [`ViewAction::ALL`]`[k]`. Copy 0 keeps the sensor's id; the others take the smallest
+    /// ids no sensor of this model has, so every copy draws its observations from a stream of its
+    /// own and the four views of a step are independent given the state, as four looks of one
+    /// sensor would be. The chain, the types and the fingerprint are this model's.
+    ///
+    /// Whatever a policy of `sensors` observes is a function of what the copies observe (and of the
+    /// policy's own draws), so no policy of these sensors, coordinated or not, has a lower expected
+    /// `H(Z | y)` than the copies together: the every-view bound.
+    ///
+    /// # Panics
+    /// If a position is not a sensor of this model.
+    pub fn with_every_view(&self, sensors: &[usize]) -> Model {
+        let taken: Vec<u32> = self.sensors.iter().map(|s| s.id).collect();
+        let mut fresh = (0u32..).filter(|id| !taken.contains(id));
+        let mut copies = Vec::with_capacity(4 * sensors.len());
+        for &s in sensors {
+            let sensor = &self.sensors[s];
+            copies.push(sensor.clone());
+            for _ in 1..4 {
+                copies.push(SensorModel { id: fresh.next().expect("fewer than 2^32 ids are taken"), ..sensor.clone() });
+            }
+        }
+        let (covering_start, covering) = covering(self.free_cells.len(), &copies);
+        Model { sensors: copies, covering_start, covering, ..self.clone() }
     }
 
     /// Grid width.
@@ -873,5 +908,49 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// The every-view model has each chosen sensor four times with its views and rates, the copies' ids
+    /// distinct from each other and from every sensor of the model (but copy 0's, the sensor's own), a
+    /// covering that lists exactly the copies of the sensors that cover each cell, and the same chain.
+    #[test]
+    fn every_view_copies_each_sensor_four_times_with_ids_of_their_own() {
+        let model = Model::new(&builtin("paper-stoch-large").unwrap()).unwrap();
+        let set = [6, 2];
+        let copies = model.with_every_view(&set);
+        assert_eq!(copies.sensors().len(), 8);
+        let mut ids: Vec<u32> = copies.sensors().iter().map(|s| s.id).collect();
+        for (i, &s) in set.iter().enumerate() {
+            assert_eq!(ids[4 * i], model.sensors()[s].id);
+            for k in 0..4 {
+                let (copy, original) = (&copies.sensors()[4 * i + k], &model.sensors()[s]);
+                assert_eq!((copy.cell, copy.radius, copy.detection, copy.false_alarm), (original.cell, original.radius, original.detection, original.false_alarm));
+                for a in ViewAction::ALL {
+                    assert_eq!(copy.view_cells(a), original.view_cells(a));
+                }
+                if k > 0 {
+                    assert!(model.sensor_index(copy.id).is_none(), "copy id {} is a sensor of the model", copy.id);
+                }
+            }
+        }
+        ids.sort_unstable();
+        ids.dedup();
+        assert_eq!(ids.len(), 8, "two copies share an id");
+        for f in 0..model.free_cell_count() {
+            let expected: Vec<(u32, ViewAction)> = set
+                .iter()
+                .enumerate()
+                .flat_map(|(i, &s)| model.views_covering(f).iter().filter(move |c| c.0 as usize == s).flat_map(move |&(_, a)| (0..4).map(move |k| ((4 * i + k) as u32, a))))
+                .collect();
+            let mut got = copies.views_covering(f).to_vec();
+            let mut expected = expected;
+            got.sort_unstable_by_key(|c| (c.0, c.1.index()));
+            expected.sort_unstable_by_key(|c| (c.0, c.1.index()));
+            assert_eq!(got, expected, "free cell {f}");
+        }
+        for s in 0..model.state_count() {
+            assert_eq!(copies.transitions(s), model.transitions(s));
+        }
+        assert_eq!((copies.fingerprint(), copies.horizon()), (model.fingerprint(), model.horizon()));
     }
 }

@@ -504,7 +504,7 @@ one stays if it is not more than {} paired standard errors behind the leader and
         let _ = writeln!(
             h,
             "<h2>Against untrained policies of the same sensors</h2><p>On the {} episodes of the final evaluation; differences are paired per episode. \
-The best static assignment was found by coordinate descent on {} other episodes. The <code>pooled:</code> row is a reference, not a baseline: every sensor runs that policy on the belief of all the set's observations, which no decentralised policy has.</p><table><tr><th>policy</th><th>{what} bits</th><th>accuracy</th><th>trained − this (bits)</th></tr>",
+The best static assignment was found by coordinate descent on {} other episodes. The <code>pooled:</code> row is a reference, not a baseline: every sensor runs that policy on the belief of all the set's observations, which no decentralised policy has. The <code>every-view</code> row is a bound: each sensor sees through all four of its views at every step, so no policy of these sensors, coordinated or not, has a lower expected entropy.</p><table><tr><th>policy</th><th>{what} bits</th><th>accuracy</th><th>trained − this (bits)</th></tr>",
             c.eval_samples, c.search_samples
         );
         for r in &c.rows {

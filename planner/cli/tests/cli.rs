@@ -148,6 +148,11 @@ fn optimal_and_untrained_baselines() {
     let e = imas2(&["evaluate", "--scenario", "tiny", "--sensors", "2", "--policy", "optimal", "--exact", "--samples", "10", "--json"]);
     let e: serde_json::Value = serde_json::from_slice(&e.stdout).unwrap();
     assert!((e["exact"]["entropy_bits"].as_f64().unwrap() - optimum).abs() < 1e-12);
+    // The every-view bound of the same sensor, exactly, is below its optimum (by about 0.03 bits).
+    let b = imas2(&["evaluate", "--scenario", "tiny", "--sensors", "2", "--policy", "every-view", "--exact", "--samples", "10", "--json"]);
+    assert!(b.status.success(), "{}", stderr(&b));
+    let b: serde_json::Value = serde_json::from_slice(&b.stdout).unwrap();
+    assert!(b["exact"]["entropy_bits"].as_f64().unwrap() < optimum - 0.01, "bound {} against the optimum {optimum}", b["exact"]);
 
     // The static baseline's comparison: the best static assignment is its own reference.
     let o = imas2(&["baseline", "static", "--scenario", "paper-stoch-small", "--sensors", "2,4", "--samples", "300", "--eval-samples", "400", "--json"]);
@@ -155,7 +160,7 @@ fn optimal_and_untrained_baselines() {
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     let rows = v["rows"].as_array().unwrap();
     let names: Vec<&str> = rows.iter().map(|r| r["policy"].as_str().unwrap()).collect();
-    assert_eq!(names, ["best static", "uniform", "cycle", "myopic", "lookahead", "pooled:lookahead"]);
+    assert_eq!(names, ["best static", "uniform", "cycle", "myopic", "lookahead", "pooled:lookahead", "every-view"]);
     assert_eq!(rows[0]["minus_static_bits"], 0.0);
     assert_eq!(rows[3]["minus_myopic_bits"], 0.0);
     assert_eq!(v["assignment"].as_array().unwrap().len(), 2);
@@ -169,6 +174,8 @@ fn optimal_and_untrained_baselines() {
     assert_eq!(entropy("pooled:lookahead"), entropy("lookahead"));
     let o = imas2(&["evaluate", "--scenario", "paper-stoch-small", "--sensors", "2,4", "--policy", "myopic,pooled:myopic"]);
     assert!(!o.status.success() && stderr(&o).contains("give it alone"), "{}", stderr(&o));
+    let o = imas2(&["evaluate", "--scenario", "paper-stoch-small", "--sensors", "2,4", "--policy", "every-view,myopic"]);
+    assert!(!o.status.success() && stderr(&o).contains("every-view is a bound for the whole set"), "{}", stderr(&o));
 }
 
 #[test]

@@ -68,9 +68,9 @@ fn same_plan_for_any_thread_count_and_after_an_interrupted_run() {
     // loop instead of the batched pool), and every row is paired against it.
     let rows = v["comparison"]["rows"].as_array().unwrap();
     let names: Vec<&str> = rows.iter().map(|r| r["policy"].as_str().unwrap()).collect();
-    assert_eq!(names, ["best static", "uniform", "cycle", "myopic", "lookahead", "pooled:lookahead", "trained"]);
-    assert_eq!(rows[6]["entropy_bits"], v["evaluation"]["entropy_bits"]);
-    assert_eq!(rows[6]["minus_trained_bits"], 0.0);
+    assert_eq!(names, ["best static", "uniform", "cycle", "myopic", "lookahead", "pooled:lookahead", "every-view", "trained"]);
+    assert_eq!(rows[7]["entropy_bits"], v["evaluation"]["entropy_bits"]);
+    assert_eq!(rows[7]["minus_trained_bits"], 0.0);
     // One refinement pass: a step per selected sensor, in selection order, kept only when better by
     // more than two paired standard errors.
     let steps = v["refinement"].as_array().unwrap();

@@ -14,6 +14,7 @@ use shared::scenario::builtin;
 use shared::world::Objective;
 
 use crate::baseline::{ipg, select, BaselineReport, Selector};
+use crate::bound::EVERY_VIEW;
 use crate::lstm::Lstm;
 use crate::plan::{load_plan, plan, plan_outcomes, PlanConfig, PlanReport, Schedule};
 use crate::weights;
@@ -263,6 +264,14 @@ pub fn paper(out: &Path, budget: Budget, backend: Backend, seed: u64, progress: 
             ));
         }
     }
+    for r in imas2.comparison.iter().flat_map(|c| &c.rows).filter(|r| r.policy == EVERY_VIEW) {
+        if let (Some(d), Some(se)) = (r.minus_trained_bits, r.minus_trained_std_error) {
+            trends.push(format!(
+                "The floor under every policy of the same sensors (every-view: each sensor through all four views at once): {:+.4} ± {se:.4} bits, bound − trained, paired",
+                d
+            ));
+        }
+    }
     let markdown = markdown(budget, seed, &imas2, &baselines, &study, &trends);
     let report = ExperimentReport { budget, seed, table1_imas2: imas2, table1_baselines: baselines, table1_paired: paired, study, trends, markdown };
     write_atomically(&out.join("experiment.json"), serde_json::to_string_pretty(&report)?.as_bytes())?;
@@ -353,12 +362,14 @@ Times are ours on this machine (milliseconds), the paper's on an i7-12700 (secon
         imas2.selected, e.entropy_bits, e.std_error, 100.0 * e.accuracy, imas2.ms_per_iteration, imas2.policy_gradient_iterations(), p.1, 100.0 * p.2, p.3
     );
     // The same sensors without training, on the same episodes (the plan's comparison).
-    for row in imas2.comparison.iter().flat_map(|c| c.rows.iter().filter(|r| is_strong_untrained(&r.policy) || is_pooled_reference(&r.policy)).map(move |r| (c, r))) {
+    for row in imas2.comparison.iter().flat_map(|c| c.rows.iter().filter(|r| is_strong_untrained(&r.policy) || is_pooled_reference(&r.policy) || r.policy == EVERY_VIEW).map(move |r| (c, r))) {
         let (c, r) = row;
         let what = if r.policy == "best static" {
             format!("IMAS²'s sensors, best static views [{}]", c.assignment.join(", "))
         } else if is_pooled_reference(&r.policy) {
             format!("IMAS²'s sensors sharing every observation ({}; a reference, not decentralised)", r.policy)
+        } else if r.policy == EVERY_VIEW {
+            "IMAS²'s sensors, each through all four views at once (a bound no policy of them goes below)".to_string()
         } else {
             format!("IMAS²'s sensors, {} policy", r.policy)
         };

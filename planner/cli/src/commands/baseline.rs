@@ -22,8 +22,8 @@ pub enum BaselineCommand {
     /// IPG on every k-subset of the candidates; the best found, and the greedy/optimum ratio.
     BruteForce(BruteForceArgs),
     /// The best static assignment of a set (each sensor a fixed view, the cycle or uniform, by coordinate
-    /// descent), then it, uniform, cycle, myopic, the two-step lookahead policy and the pooled reference
-    /// on fresh episodes with paired differences.
+    /// descent), then it, uniform, cycle, myopic, the two-step lookahead policy, the pooled reference and
+    /// the every-view bound on fresh episodes with paired differences.
     Static(StaticArgs),
     /// The exact Bayes-optimal policy of one sensor alone (dynamic programming over its history tree; tiny
     /// scenarios), beside the exact values of the simple, myopic and lookahead (two and three steps) policies.
@@ -165,7 +165,7 @@ fn static_assignment(a: &StaticArgs) -> Result<ExitCode> {
     }
     let what = a.objective.label();
     outln!("{} sensors {:?}: best static assignment [{}] after {} passes ({what} {} bits on the {} search episodes)", r.scenario, r.sensors, r.assignment.join(", "), r.passes, fmt4(r.search_entropy_bits), r.search_samples);
-    outln!("on {} fresh episodes: {what}, accuracy, and paired differences to the best static assignment and to myopic (pooled: every sensor on all the set's observations, a reference no decentralised policy has):", r.eval_samples);
+    outln!("on {} fresh episodes: {what}, accuracy, and paired differences to the best static assignment and to myopic (pooled: every sensor on all the set's observations, a reference no decentralised policy has; every-view: each sensor through all four views at once, a bound no policy of these sensors goes below):", r.eval_samples);
     for row in &r.rows {
         outln!(
             "  {:<16} {} ± {} bits  {:5.1} %   vs static {:+.4} ± {:.4}   vs myopic {:+.4} ± {:.4}",

@@ -8,6 +8,7 @@ use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
+use planner::bound::EVERY_VIEW;
 use planner::policies::PolicySpec;
 use planner::pooled::PooledPolicy;
 use planner::policy::SensingPolicy;
@@ -43,7 +44,9 @@ pub struct EvaluateArgs {
     /// sensor's Bayes-optimal policy alone; tiny scenarios); one for all sensors, or a comma list, one per
     /// sensor. Or, for the whole set, `pooled:myopic`, `pooled:lookahead` or `pooled:lookahead:N`: every
     /// sensor runs that policy on the belief of all the set's observations (a reference of sensors that
-    /// share their records, which no decentralised policy is expected to reach).
+    /// share their records, which no decentralised policy is expected to reach). Or `every-view`: a
+    /// bound, not a policy: each sensor sees through all four of its views every step, each drawn on
+    /// its own; no policy of the same sensors, coordinated or not, has a lower expected H(Z|Y).
     #[arg(long, default_value = "uniform", conflicts_with = "plan")]
     pub policy: String,
     /// Evaluate the trained policies of this plan directory instead (its scenario and selected sensors).
@@ -212,7 +215,7 @@ pub fn run(a: &EvaluateArgs) -> Result<ExitCode> {
 }
 
 /// The episodes of sensors `ids` under `policy` (the text of `option`: one spec for all, one per
-/// sensor, or a pooled policy for the whole set): each sensor's policy name, the outcomes and, with
+/// sensor, a pooled policy for the whole set, or the every-view bound): each sensor's policy name, the outcomes and, with
 /// `exact`, the exact value.
 fn policy_outcomes(model: &Model, ids: &[u32], policy: &str, option: &str, c: &CommonEval, exact: bool) -> Result<(Vec<String>, Vec<shared::world::Outcome>, Option<ExactReport>)> {
     if policy.trim().starts_with(PooledPolicy::PREFIX) {
@@ -227,9 +230,26 @@ fn policy_outcomes(model: &Model, ids: &[u32], policy: &str, option: &str, c: &C
         let outcomes = planner::pooled::pooled_outcomes(model, &sensors, pooled, c.objective, c.samples, c.seed, crate::progress::reporter(false).as_ref())?;
         return Ok((ids.iter().map(|_| pooled.to_string()).collect(), outcomes, None));
     }
+    if policy.trim() == EVERY_VIEW {
+        if ids.is_empty() {
+            bail!("{option} {EVERY_VIEW}: give at least one sensor");
+        }
+        let sensors: Vec<usize> = ids.iter().map(|&id| model.sensor_index(id).expect("checked ids")).collect();
+        let outcomes = planner::bound::every_view_outcomes(model, &sensors, c.objective, c.samples, c.seed, crate::progress::reporter(false).as_ref())?;
+        let exact = if exact {
+            let e = planner::bound::every_view_exact(model, &sensors, c.objective, EXACT_MAX_STEPS)?;
+            Some(ExactReport { entropy_bits: e.entropy_bits, accuracy: e.accuracy, sequences: e.leaves })
+        } else {
+            None
+        };
+        return Ok((ids.iter().map(|_| EVERY_VIEW.to_string()).collect(), outcomes, exact));
+    }
     let specs: Vec<&str> = policy.split(',').map(str::trim).collect();
     if specs.iter().any(|s| s.starts_with(PooledPolicy::PREFIX)) {
         bail!("{option}: a pooled policy is the whole set's (every sensor on everyone's observations); give it alone, not in a list");
+    }
+    if specs.contains(&EVERY_VIEW) {
+        bail!("{option}: {EVERY_VIEW} is a bound for the whole set (every sensor through all its views); give it alone, not in a list");
     }
     if specs.len() != 1 && specs.len() != ids.len() {
         bail!("{option}: {} policies given for {} sensors (give one, or one per sensor)", specs.len(), ids.len());
