@@ -590,15 +590,15 @@ fn differing_settings(old: &serde_json::Value, new: &serde_json::Value, prefix: 
     }
 }
 
-/// The refinement passes `dir`'s plan was started or last resumed with (its `config.json`), if it
-/// holds one: what a resume without `--refine` goes on with.
-pub fn recorded_refine(dir: &Path) -> Result<Option<usize>> {
+/// The settings `dir`'s plan was started or last resumed with (its `config.json`), if it holds one: a
+/// resume without `--refine` or `--shortlist` goes on with its values, not with today's defaults.
+pub fn recorded_config(dir: &Path) -> Result<Option<PlanConfig>> {
     let path = RunDir::new(dir).config_json();
     if !path.exists() {
         return Ok(None);
     }
     let config: PlanConfig = serde_json::from_slice(&std::fs::read(&path)?).with_context(|| format!("reading {}", path.display()))?;
-    Ok(Some(config.refine))
+    Ok(Some(config))
 }
 
 /// Creates the directory, or on `resume` checks that it holds the same plan.

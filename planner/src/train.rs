@@ -197,6 +197,10 @@ pub struct TrainingDefaults {
     /// under [`Training::Imitation`], none under [`Training::Gradient`], whose step is a whole
     /// candidate's training).
     pub refine: usize,
+    /// Candidates each round trains (`imas2 plan --shortlist`; [`SITE_SHORTLIST`] above
+    /// [`LOOKAHEAD_MAX_STATES`] states under the imitation recipe; `None`: every remaining one, as the
+    /// paper, at paper size and under [`Training::Gradient`]).
+    pub shortlist: Option<usize>,
 }
 
 /// Refinement passes of [`Training::Imitation`], where a step is one policy-gradient iteration: with a
@@ -204,6 +208,14 @@ pub struct TrainingDefaults {
 /// and lowered it by 0.0016 bits (26 paired s.e. on 200,000 fresh episodes) and left the other four
 /// as they were, in seconds (docs/results/policy-quality.md).
 pub const IMITATION_REFINE: usize = 1;
+
+/// Candidates a round of a site plan trains by default: those whose untrained myopic policy scores
+/// best beside the frozen sensors ([`crate::round::shortlist`]). At a site the imitation recipe's
+/// policies end level with the myopic policy they imitate, so the screen ranks the candidates about as
+/// training would, at a hundredth of the cost: in the measured site plans with a shortlist of 4 or 6 the
+/// selection and the policies were those of the plan without it, and each round's winner was first in
+/// its screen (docs/results/schedules.md, "Shortlists"). Eight keeps a margin above those.
+pub const SITE_SHORTLIST: usize = 8;
 
 impl Training {
     /// Every training.
@@ -222,10 +234,12 @@ impl Training {
     pub fn defaults(self, states: usize) -> TrainingDefaults {
         match self {
             Training::Auto | Training::Imitation => {
-                let teacher = if states <= LOOKAHEAD_MAX_STATES { Teacher::Lookahead } else { Teacher::Myopic };
-                TrainingDefaults { teacher, imitate_myopic: LONG_IMITATION, imitation_smoothing: 0.0, iterations: 1, refine: IMITATION_REFINE }
+                let site = states > LOOKAHEAD_MAX_STATES;
+                let teacher = if site { Teacher::Myopic } else { Teacher::Lookahead };
+                let shortlist = site.then_some(SITE_SHORTLIST);
+                TrainingDefaults { teacher, imitate_myopic: LONG_IMITATION, imitation_smoothing: 0.0, iterations: 1, refine: IMITATION_REFINE, shortlist }
             }
-            Training::Gradient => TrainingDefaults { teacher: Teacher::Myopic, imitate_myopic: DEFAULT_IMITATION, imitation_smoothing: DEFAULT_IMITATION_SMOOTHING, iterations: 1000, refine: 0 },
+            Training::Gradient => TrainingDefaults { teacher: Teacher::Myopic, imitate_myopic: DEFAULT_IMITATION, imitation_smoothing: DEFAULT_IMITATION_SMOOTHING, iterations: 1000, refine: 0, shortlist: None },
         }
     }
 }
@@ -849,17 +863,18 @@ mod tests {
     }
 
     /// `auto` is the imitation at every size, whose teacher is the lookahead policy up to the
-    /// lookahead comparison's limit and the myopic one above it, at the boundary too; the gradient
-    /// training does not depend on the model.
+    /// lookahead comparison's limit and the myopic one above it, where its plans shortlist
+    /// [`SITE_SHORTLIST`] candidates a round, at the boundary too; the gradient training does not depend
+    /// on the model.
     #[test]
-    fn the_imitations_teacher_switches_at_the_lookahead_limit() {
-        let imitation = |teacher| TrainingDefaults { teacher, imitate_myopic: LONG_IMITATION, imitation_smoothing: 0.0, iterations: 1, refine: IMITATION_REFINE };
-        let gradient = TrainingDefaults { teacher: Teacher::Myopic, imitate_myopic: DEFAULT_IMITATION, imitation_smoothing: DEFAULT_IMITATION_SMOOTHING, iterations: 1000, refine: 0 };
+    fn the_imitations_teacher_and_shortlist_switch_at_the_lookahead_limit() {
+        let imitation = |teacher, shortlist| TrainingDefaults { teacher, imitate_myopic: LONG_IMITATION, imitation_smoothing: 0.0, iterations: 1, refine: IMITATION_REFINE, shortlist };
+        let gradient = TrainingDefaults { teacher: Teacher::Myopic, imitate_myopic: DEFAULT_IMITATION, imitation_smoothing: DEFAULT_IMITATION_SMOOTHING, iterations: 1000, refine: 0, shortlist: None };
         for training in [Training::Auto, Training::Imitation] {
-            assert_eq!(training.defaults(1), imitation(Teacher::Lookahead));
-            assert_eq!(training.defaults(LOOKAHEAD_MAX_STATES), imitation(Teacher::Lookahead));
-            assert_eq!(training.defaults(LOOKAHEAD_MAX_STATES + 1), imitation(Teacher::Myopic));
-            assert_eq!(training.defaults(100_000), imitation(Teacher::Myopic));
+            assert_eq!(training.defaults(1), imitation(Teacher::Lookahead, None));
+            assert_eq!(training.defaults(LOOKAHEAD_MAX_STATES), imitation(Teacher::Lookahead, None));
+            assert_eq!(training.defaults(LOOKAHEAD_MAX_STATES + 1), imitation(Teacher::Myopic, Some(SITE_SHORTLIST)));
+            assert_eq!(training.defaults(100_000), imitation(Teacher::Myopic, Some(SITE_SHORTLIST)));
         }
         for states in [1, LOOKAHEAD_MAX_STATES + 1, 100_000] {
             assert_eq!(Training::Gradient.defaults(states), gradient);

@@ -8,7 +8,7 @@ use clap::Args;
 use planner::baseline::Selector;
 use planner::experiment::Budget;
 use planner::scenarios::{load, parse_sensor_ids};
-use planner::plan::Schedule;
+use planner::plan::{PlanConfig, Schedule};
 use planner::train::{Backend, Estimator, Teacher, TrainConfig, Training};
 use shared::scenario::Scenario;
 use shared::world::Objective;
@@ -44,6 +44,37 @@ choice!(Training);
 /// A parser accepting exactly the names of `T`, listed by `--help`.
 pub fn choice<T: Choice>() -> impl TypedValueParser<Value = T> {
     PossibleValuesParser::new(T::all().iter().map(|c| c.name())).map(|s| *T::all().iter().find(|c| c.name() == s).expect("the parser admits only these names"))
+}
+
+/// `--shortlist K` or `--shortlist all`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ShortlistArg {
+    /// Train the `K` best screened candidates of each round.
+    Keep(usize),
+    /// Train every remaining candidate (no screen).
+    All,
+}
+
+impl ShortlistArg {
+    /// `all` or a whole number.
+    pub fn parse(s: &str) -> Result<ShortlistArg, String> {
+        match s {
+            "all" => Ok(ShortlistArg::All),
+            _ => s.parse().map(ShortlistArg::Keep).map_err(|_| format!("'{s}': expected a number of candidates or `all`")),
+        }
+    }
+
+    /// The shortlist a plan runs with: the one given, else on a resume the one its directory's plan was
+    /// started with (`recorded`, absent from a plan started before shortlists were a default: none),
+    /// else `default` (the training's, [`planner::train::TrainingDefaults::shortlist`]).
+    pub fn resolve(given: Option<ShortlistArg>, recorded: Option<&PlanConfig>, default: Option<usize>) -> Option<usize> {
+        match (given, recorded) {
+            (Some(ShortlistArg::Keep(k)), _) => Some(k),
+            (Some(ShortlistArg::All), _) => None,
+            (None, Some(config)) => config.shortlist,
+            (None, None) => default,
+        }
+    }
 }
 
 /// The number of states of `scenario`'s model, which the default training depends on.

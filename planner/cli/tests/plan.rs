@@ -232,8 +232,10 @@ fn the_default_training_follows_the_model_size_and_yields_to_each_option() {
         let v = deterministic_part(&d);
         let _ = std::fs::remove_dir_all(d);
         let mut train = v["config"]["train"].clone();
-        // The refinement's default follows the training too; recorded beside it for the checks below.
+        // The refinement's and the shortlist's defaults follow the training too; recorded beside it for
+        // the checks below.
         train["refine (plan)"] = v["config"].get("refine").cloned().unwrap_or(serde_json::json!(0));
+        train["shortlist (plan)"] = v["config"].get("shortlist").cloned().unwrap_or(serde_json::Value::Null);
         train
     };
     let get = |v: &serde_json::Value, key: &str| v.get(key).cloned().unwrap_or(serde_json::Value::Null);
@@ -255,6 +257,27 @@ fn the_default_training_follows_the_model_size_and_yields_to_each_option() {
     assert_eq!((refine(&small), refine(&mixed), refine(&large), refine(&default_imitation)), (1, 1, 1, 1));
     assert_eq!((refine(&gradient), refine(&site_gradient)), (0, 0));
     assert_eq!(refine(&train("training-no-refine", "tiny", &["--imitate-myopic", "2", "--refine", "0"])), 0);
+    // A site plan under the imitation recipe trains the 8 best screened candidates of each round unless
+    // told otherwise; a paper-size one and the gradient training train every candidate.
+    let shortlist = |v: &serde_json::Value| v["shortlist (plan)"].as_u64();
+    assert_eq!((shortlist(&large), shortlist(&default_imitation)), (Some(8), Some(8)));
+    assert_eq!((shortlist(&small), shortlist(&gradient), shortlist(&site_gradient)), (None, None, None));
+    assert_eq!(shortlist(&train("training-site-all", site.to_str().unwrap(), &["--imitate-myopic", "1", "--iterations", "1", "--shortlist", "all"])), None);
+    assert_eq!(shortlist(&train("training-site-3", site.to_str().unwrap(), &["--imitate-myopic", "1", "--iterations", "1", "--shortlist", "3"])), Some(3));
+    // A site plan made without a shortlist (as every plan before shortlists were a default) resumes
+    // without one when none is given, and is refused one on resume.
+    let old = dir("training-site-resumed");
+    let base = ["plan", "--scenario", site.to_str().unwrap(), "--candidates", "0", "--k", "1", "--samples", "4", "--eval-samples", "10", "--imitate-myopic", "1", "--iterations", "1", "--quiet", "--out"];
+    assert!(Command::new(exe).args(base).arg(&old).args(["--shortlist", "all"]).status().unwrap().success());
+    let before = deterministic_part(&old);
+    assert!(Command::new(exe).args(base).arg(&old).arg("--resume").status().unwrap().success(), "resumed without --shortlist");
+    assert_eq!(deterministic_part(&old), before, "the resumed plan changed");
+    let refused = Command::new(exe).args(base).arg(&old).args(["--resume", "--shortlist", "8"]).output().unwrap();
+    let err = String::from_utf8_lossy(&refused.stderr);
+    assert!(!refused.status.success() && err.contains("shortlist"), "{err}");
+    let bad = Command::new(exe).args(base).arg(dir("training-site-bad")).args(["--shortlist", "many"]).output().unwrap();
+    assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("expected a number of candidates or `all`"));
+    let _ = std::fs::remove_dir_all(old);
     // The hidden width follows the model's size, not the training: the paper's on tiny under either.
     let hidden = |v: &serde_json::Value| v["hidden"].as_u64().unwrap();
     assert_eq!((hidden(&small), hidden(&gradient), hidden(&large), hidden(&default_imitation)), (64, 64, 32, 32));

@@ -7,7 +7,7 @@ use clap::Args;
 use planner::plan::{PlanConfig, Schedule};
 use planner::slurm::{Executor, SlurmOptions};
 
-use crate::args::{choice, fmt4, model_states, SelectionArgs, TrainArgs};
+use crate::args::{choice, fmt4, model_states, SelectionArgs, ShortlistArg, TrainArgs};
 use crate::progress::reporter;
 
 #[derive(Args)]
@@ -38,10 +38,12 @@ pub struct PlanArgs {
     pub lazy: Option<f64>,
     /// Each round, train only the K remaining candidates whose untrained myopic policy scores best beside
     /// the sensors already selected, on the round's evaluation episodes (each round's scores are in
-    /// plan.json). A heuristic for sites with many candidates, where the trained policies end level with
-    /// the myopic policy and training every candidate is the plan's cost; off by default.
-    #[arg(long, value_name = "K")]
-    pub shortlist: Option<usize>,
+    /// plan.json); `all`: train every remaining candidate. A heuristic for sites with many candidates,
+    /// where the trained policies end level with the myopic policy and training every candidate is the
+    /// plan's cost. Default: 8 on a model of more than 1000 states under `--training auto` or
+    /// `imitation`, else all; with --resume, what the plan was made with.
+    #[arg(long, value_name = "K|all", value_parser = ShortlistArg::parse)]
+    pub shortlist: Option<ShortlistArg>,
     /// Print plan.json instead of a summary.
     #[arg(long)]
     pub json: bool,
@@ -138,9 +140,11 @@ pub fn run(a: &PlanArgs) -> Result<ExitCode> {
     let (scenario, candidates) = a.selection.resolve()?;
     let states = model_states(&scenario)?;
     let train = a.train.config(states)?;
-    let recorded = if a.resume { planner::plan::recorded_refine(&a.selection.out)? } else { None };
-    let refine = a.refine.or(recorded).unwrap_or(a.train.training.defaults(states).refine);
-    let config = PlanConfig { candidates, k: a.selection.k, train, eval_samples: a.train.eval_samples, seed: a.train.seed, refine, schedule: a.schedule, lazy_margin_bits: a.lazy, shortlist: a.shortlist };
+    let recorded = if a.resume { planner::plan::recorded_config(&a.selection.out)? } else { None };
+    let defaults = a.train.training.defaults(states);
+    let refine = a.refine.or(recorded.as_ref().map(|c| c.refine)).unwrap_or(defaults.refine);
+    let shortlist = ShortlistArg::resolve(a.shortlist, recorded.as_ref(), defaults.shortlist);
+    let config = PlanConfig { candidates, k: a.selection.k, train, eval_samples: a.train.eval_samples, seed: a.train.seed, refine, schedule: a.schedule, lazy_margin_bits: a.lazy, shortlist };
     let executor = a.executor.executor()?;
     let report = planner::plan::plan_on(&executor, &a.selection.out, &scenario, &config, a.resume, reporter(a.train.quiet).as_ref())?;
     if a.json {

@@ -12,7 +12,7 @@ use planner::scenarios::parse_sensor_ids;
 use planner::train::{TrainConfig, Training};
 use shared::run::RunDir;
 
-use crate::args::{choice, model_states, BackendArgs, SelectionArgs};
+use crate::args::{choice, model_states, BackendArgs, SelectionArgs, ShortlistArg};
 use crate::progress::reporter;
 
 #[derive(Args)]
@@ -43,10 +43,11 @@ pub struct RunArgs {
     /// Lazy skipping in the halving race, with this margin in bits (see `imas2 plan --help`); off unless asked for.
     #[arg(long, value_name = "MARGIN", allow_negative_numbers = true)]
     lazy: Option<f64>,
-    /// Train only the K candidates of each round whose myopic policy scores best (see `imas2 plan --help`);
-    /// off unless asked for.
-    #[arg(long, value_name = "K")]
-    shortlist: Option<usize>,
+    /// Train only the K candidates of each round whose myopic policy scores best, or `all` (see `imas2 plan
+    /// --help`). Default: 8 on a model of more than 1000 states, else all; in a directory that holds a
+    /// plan, what it was made with.
+    #[arg(long, value_name = "K|all", value_parser = ShortlistArg::parse)]
+    shortlist: Option<ShortlistArg>,
     /// Passes of block-coordinate refinement after the greedy rounds (see `imas2 plan --help`). Default: 1
     /// with the paper budget on a model of at most 1000 states (its training is the imitation recipe, whose
     /// refinement step is one iteration), else 0; in a directory that holds a plan, what it was made with.
@@ -67,25 +68,26 @@ pub fn run(a: &RunArgs) -> Result<ExitCode> {
     let train = TrainConfig { backend: a.backend.backend()?, ..train };
     let progress = reporter(a.quiet);
     let dir = RunDir::new(&a.selection.out);
+    let defaults = Training::Auto.defaults(model_states(&scenario)?);
     let default_refine = match a.budget {
         Budget::Quick => 0,
-        Budget::Paper => Training::Auto.defaults(model_states(&scenario)?).refine,
+        Budget::Paper => defaults.refine,
     };
-    let refine = match a.refine {
-        Some(refine) => refine,
-        // `run` always resumes what its directory holds.
-        None => planner::plan::recorded_refine(dir.root())?.unwrap_or(default_refine),
-    };
+    // `run` always resumes what its directory holds.
+    let recorded = planner::plan::recorded_config(dir.root())?;
+    let refine = a.refine.or(recorded.as_ref().map(|c| c.refine)).unwrap_or(default_refine);
+    let shortlist = ShortlistArg::resolve(a.shortlist, recorded.as_ref(), defaults.shortlist);
     eprintln!(
-        "[1/4] plan: IMAS², {k} of {:?}, {} budget ({} iterations imitating the {} policy, then {} policy-gradient iterations), {} schedule, {refine} refinement passes",
+        "[1/4] plan: IMAS², {k} of {:?}, {} budget ({} iterations imitating the {} policy, then {} policy-gradient iterations), {} schedule, {refine} refinement passes{}",
         candidates,
         a.budget.name(),
         train.imitate_myopic,
         train.teacher.name(),
         train.iterations,
-        a.schedule.name()
+        a.schedule.name(),
+        shortlist.map(|k| format!(", the {k} best screened candidates of each round trained")).unwrap_or_default()
     );
-    let config = PlanConfig { candidates, k, train, eval_samples, seed: a.seed, refine, schedule: a.schedule, lazy_margin_bits: a.lazy, shortlist: a.shortlist };
+    let config = PlanConfig { candidates, k, train, eval_samples, seed: a.seed, refine, schedule: a.schedule, lazy_margin_bits: a.lazy, shortlist };
     let plan = planner::plan::plan(dir.root(), &scenario, &config, true, progress.as_ref())?;
     eprintln!("[2/4] distil into finite-state controllers");
     if !dir.fidelity_json().exists() {
