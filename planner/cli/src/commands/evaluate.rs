@@ -117,6 +117,12 @@ struct ExactReport {
     sequences: usize,
 }
 
+impl From<planner::exact::Exact> for ExactReport {
+    fn from(e: planner::exact::Exact) -> Self {
+        ExactReport { entropy_bits: e.entropy_bits, accuracy: e.accuracy, sequences: e.leaves }
+    }
+}
+
 /// Filter steps `--exact` may try before it refuses (a few seconds of work).
 const EXACT_MAX_STEPS: usize = 5_000_000;
 
@@ -172,7 +178,7 @@ pub fn run(a: &EvaluateArgs) -> Result<ExitCode> {
             let frozen: Vec<(usize, planner::lstm::FrozenLstm)> = policies.iter().map(|(id, l)| (model.sensor_index(*id).expect("load_plan checked the sensors"), planner::lstm::FrozenLstm::new(l.clone()))).collect();
             let participants: Vec<Participant<'_>> = frozen.iter().map(|(sensor, p)| Participant { sensor: *sensor, policy: p }).collect();
             let e = planner::exact::exact(&model, &participants, plan.objective, EXACT_MAX_STEPS)?;
-            Some(ExactReport { entropy_bits: e.entropy_bits, accuracy: e.accuracy, sequences: e.leaves })
+            Some(e.into())
         } else {
             None
         };
@@ -214,31 +220,34 @@ pub fn run(a: &EvaluateArgs) -> Result<ExitCode> {
     print_evaluation(&report, c, started.elapsed())
 }
 
+/// The model positions of `ids` (checked ids) for a policy or bound of the whole set, named by `what`
+/// in the error when the set is empty.
+fn whole_set(model: &Model, ids: &[u32], what: &str) -> Result<Vec<usize>> {
+    if ids.is_empty() {
+        bail!("{what}: give at least one sensor");
+    }
+    Ok(ids.iter().map(|&id| model.sensor_index(id).expect("checked ids")).collect())
+}
+
 /// The episodes of sensors `ids` under `policy` (the text of `option`: one spec for all, one per
 /// sensor, a pooled policy for the whole set, or the every-view bound): each sensor's policy name, the outcomes and, with
 /// `exact`, the exact value.
 fn policy_outcomes(model: &Model, ids: &[u32], policy: &str, option: &str, c: &CommonEval, exact: bool) -> Result<(Vec<String>, Vec<shared::world::Outcome>, Option<ExactReport>)> {
     if policy.trim().starts_with(PooledPolicy::PREFIX) {
         let pooled: PooledPolicy = policy.trim().parse().map_err(|e| anyhow::anyhow!("{option}: {e}"))?;
-        if ids.is_empty() {
-            bail!("{option} {pooled}: give at least one sensor");
-        }
+        let sensors = whole_set(model, ids, &format!("{option} {pooled}"))?;
         if exact {
             bail!("--exact enumerates per-sensor policies only, not {option} {pooled}");
         }
-        let sensors: Vec<usize> = ids.iter().map(|&id| model.sensor_index(id).expect("checked ids")).collect();
         let outcomes = planner::pooled::pooled_outcomes(model, &sensors, pooled, c.objective, c.samples, c.seed, crate::progress::reporter(false).as_ref())?;
         return Ok((ids.iter().map(|_| pooled.to_string()).collect(), outcomes, None));
     }
     if policy.trim() == EVERY_VIEW {
-        if ids.is_empty() {
-            bail!("{option} {EVERY_VIEW}: give at least one sensor");
-        }
-        let sensors: Vec<usize> = ids.iter().map(|&id| model.sensor_index(id).expect("checked ids")).collect();
+        let sensors = whole_set(model, ids, &format!("{option} {EVERY_VIEW}"))?;
         let outcomes = planner::bound::every_view_outcomes(model, &sensors, c.objective, c.samples, c.seed, crate::progress::reporter(false).as_ref())?;
         let exact = if exact {
             let e = planner::bound::every_view_exact(model, &sensors, c.objective, EXACT_MAX_STEPS)?;
-            Some(ExactReport { entropy_bits: e.entropy_bits, accuracy: e.accuracy, sequences: e.leaves })
+            Some(e.into())
         } else {
             None
         };
@@ -271,7 +280,7 @@ fn policy_outcomes(model: &Model, ids: &[u32], policy: &str, option: &str, c: &C
     let outcomes = planner::evaluate::outcomes_reporting(model, &participants, c.objective, c.samples, c.seed, "", crate::progress::reporter(false).as_ref())?;
     let exact = if exact {
         let e = planner::exact::exact(model, &participants, c.objective, EXACT_MAX_STEPS)?;
-        Some(ExactReport { entropy_bits: e.entropy_bits, accuracy: e.accuracy, sequences: e.leaves })
+        Some(e.into())
     } else {
         None
     };
