@@ -459,11 +459,19 @@ impl<'m> BatchFilter<'m> {
                 // floor in every lane) is skipped, and the single filter adds nothing for it either; a
                 // state none passes mass to leaves the support. The first term is stored, not added to
                 // zero, which rounds the same.
+                // A predecessor lies within the ring's span of `t`, so its slot is `t`'s slot moved by
+                // their distance and wrapped once: one division per state instead of one per predecessor.
                 rows.clear();
+                let slot = t % ring_rows;
                 let (from, p) = model.predecessors(t);
                 for (&s, &p) in from.iter().zip(p) {
-                    if live.contains(s as usize) {
-                        rows.push((s as usize % ring_rows * lanes, p));
+                    let s = s as usize;
+                    if live.contains(s) {
+                        let mut at = (slot + s).wrapping_sub(t);
+                        if at >= ring_rows {
+                            at = if s > t { at - ring_rows } else { at.wrapping_add(ring_rows) };
+                        }
+                        rows.push((at * lanes, p));
                     }
                 }
                 if rows.is_empty() {
