@@ -8,6 +8,26 @@ impl Lstm {
     /// recorded forward pass: accumulates into `grad` (same layout as the
     /// parameters). `dlogits` holds, per step and episode, `∂J/∂logits`.
     pub fn backward(&self, trace: &Trace, table: &InputTable, dlogits: &[f32], grad: &mut [f32], work: &mut BackwardWork) {
+        // The pointwise loops are most of what is not a matrix product; compile them again for AVX2
+        // and pick at run time, as the forward pass's cells. Without FMA contraction both versions
+        // round identically.
+        #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2, checked just above.
+            unsafe { self.backward_avx2(trace, table, dlogits, grad, work) };
+            return;
+        }
+        self.backward_portable(trace, table, dlogits, grad, work);
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn backward_avx2(&self, trace: &Trace, table: &InputTable, dlogits: &[f32], grad: &mut [f32], work: &mut BackwardWork) {
+        self.backward_portable(trace, table, dlogits, grad, work);
+    }
+
+    #[inline(always)]
+    fn backward_portable(&self, trace: &Trace, table: &InputTable, dlogits: &[f32], grad: &mut [f32], work: &mut BackwardWork) {
         let (b, hd, steps) = (trace.batch, self.shape.hidden, trace.steps);
         let g4 = 4 * hd;
         let o = self.offsets;
