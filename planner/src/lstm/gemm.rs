@@ -18,10 +18,10 @@
 const TERMS_PER_BLOCK: usize = 256;
 
 /// The largest right-hand operand the AVX2 tiles take: each 4-row tile reads all of `B` again, which is
-/// cheap while `B` stays in a core's first-level cache (32 KiB on the machines measured). At width 32
-/// (the site width) every product's `B` fits, and a 40×40 site iteration took about 0.9 of the time
-/// it took with `matrixmultiply`; at width 128, where none fits, the tiles were slower
-/// (BENCHMARKS.md).
+/// cheap while `B` stays in a core's first-level cache (32 KiB on the machines measured), and
+/// `matrixmultiply`'s packing pays for itself beyond. At width 32 (the site width) every product's `B`
+/// fits, and a 40×40 site iteration took about 0.9 of the time it took with `matrixmultiply`; at the
+/// paper's width 64 tiles for every product were no faster (BENCHMARKS.md).
 const AVX2_TILED_MAX_RIGHT_BYTES: usize = 32 * 1024;
 
 /// `C ← A·B` (`accumulate` false) or `C ← C + A·B`, with `A` an `m × k` matrix read at
@@ -53,8 +53,8 @@ pub(super) fn multiply(m: usize, k: usize, n: usize, a: &[f32], rsa: usize, csa:
     }
 }
 
-/// One module per vector width: [`super::multiply`] in tiles of up to 4 rows × `MAX_VECTORS` vectors
-/// of columns, each element of the tile in its own register, one FMA per term in index order from zero.
+/// One module per vector width: [`super::multiply`] in tiles of up to 4 rows × `max_vectors` vectors
+/// of columns (as many accumulators as the width's registers hold), each element of the tile in its own register, one FMA per term in index order from zero.
 macro_rules! tiled_multiply {
     ($name:ident, $feature:literal, $vector:ty, $lanes:literal, $max_vectors:literal, $zero:ident, $load:ident, $store:ident, $broadcast:ident, $fma:ident, $add:ident) => {
         #[cfg(target_arch = "x86_64")]
