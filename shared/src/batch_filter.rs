@@ -77,10 +77,10 @@ pub struct BatchFilter<'m> {
     active: usize,
     /// `P(s_t | y_{0:t})` of lane `e` at `s · lanes + e`, up to the factor `inverse[e]`, for the states
     /// in `support`; the rows of other states are stale and never read.
-    alpha: Vec<f64>,
+    alpha: CacheAligned,
     /// The old rows the sweep reads, normalised: row `s` at slot `s % ring_rows`, made once the sweep
     /// reaches the first state that may read it, and read until it is past the last.
-    ring: Vec<f64>,
+    ring: CacheAligned,
     /// The farthest any state's predecessor lies past it (`s − t` for a move `s → t`).
     reach_back: usize,
     /// As many rows as a state's predecessors can span: the farthest a predecessor lies before it,
@@ -98,12 +98,12 @@ pub struct BatchFilter<'m> {
     totals: Vec<f64>,
     /// Per lane, one over the last step's total: the rows of `alpha` are kept unnormalised, and each
     /// is normalised where it is next read, bit for bit as the single filter normalises its belief.
-    inverse: Vec<f64>,
+    inverse: CacheAligned,
     /// `P(Z = z | y)` of lane `e` at `e · types + z`, made when asked for.
     type_posterior: Vec<f64>,
     /// The sums of each type's unnormalised rows, type-major (lane `e` of type `z` at `z · lanes + e`),
     /// made by each step.
-    type_lanes: Vec<f64>,
+    type_lanes: CacheAligned,
     steps: usize,
     /// The step's emissions (see [`BatchFilter::describe_emissions`]): the rank of each model sensor
     /// (`u32::MAX`: not observed this step), the sensors by rank, a factor per lane for each rank's four
@@ -145,8 +145,8 @@ impl<'m> BatchFilter<'m> {
             floor: NEGLIGIBLE_MASS,
             lanes,
             active: lanes,
-            alpha: vec![0.0; n * lanes],
-            ring: vec![0.0; ring_rows * lanes],
+            alpha: CacheAligned::filled(0.0, n * lanes),
+            ring: CacheAligned::filled(0.0, ring_rows * lanes),
             reach_back,
             ring_rows,
             support: StateSet::new(n),
@@ -156,9 +156,9 @@ impl<'m> BatchFilter<'m> {
             shared_log2: vec![0.0; lanes],
             log2_likelihood: vec![0.0; lanes],
             totals: vec![0.0; lanes],
-            inverse: vec![1.0; lanes],
+            inverse: CacheAligned::filled(1.0, lanes),
             type_posterior: vec![0.0; lanes * model.type_count()],
-            type_lanes: vec![0.0; lanes * model.type_count()],
+            type_lanes: CacheAligned::filled(0.0, lanes * model.type_count()),
             steps: 0,
             rank: vec![u32::MAX; model.sensors().len()],
             observed: Vec::new(),
@@ -624,7 +624,7 @@ impl<'m> BatchFilter<'m> {
             if !self.support.contains(s) {
                 continue;
             }
-            for ((o, &a), &inv) in out.iter_mut().zip(&self.alpha[s * lanes..(s + 1) * lanes]).zip(&self.inverse) {
+            for ((o, &a), &inv) in out.iter_mut().zip(&self.alpha[s * lanes..(s + 1) * lanes]).zip(self.inverse.iter()) {
                 // Adding +0 for a state at most the floor changes no sum, and keeps the loop branch-free.
                 let a = a * inv;
                 *o += if a > self.floor { a * p } else { 0.0 };
@@ -714,6 +714,54 @@ fn gather_block<const B: usize, const SUM: bool, const CHECK: bool>(ring: &[f64]
         }
     }
     any
+}
+
+/// `len` numbers, the first on a 64-byte boundary (a cache line). The lane loops read and write
+/// whole vectors of 4 lanes from rows that start at multiples of 4 lanes, so with the buffer aligned
+/// no load or store straddles two cache lines. A `Vec<f64>` is only 8- or 16-byte aligned, so the
+/// allocator chose: on the machine of BENCHMARKS.md, of two identical filters side by side, the one
+/// whose ring started 48 bytes past a line swept 16 % slower than the one whose ring started 32
+/// bytes past.
+#[derive(Debug)]
+struct CacheAligned {
+    storage: Vec<f64>,
+    /// `storage[start..start + len]` is the buffer; `start < 8`.
+    start: usize,
+    len: usize,
+}
+
+impl CacheAligned {
+    const LINE_VALUES: usize = 64 / core::mem::size_of::<f64>();
+
+    fn filled(value: f64, len: usize) -> Self {
+        let storage = vec![value; len + Self::LINE_VALUES - 1];
+        // An f64 allocation is 8-byte aligned, so some start among the first 8 lies on a line.
+        let start = (0..Self::LINE_VALUES).find(|&i| (storage[i..].as_ptr() as usize).is_multiple_of(64)).unwrap_or(0);
+        CacheAligned { storage, start, len }
+    }
+}
+
+impl Clone for CacheAligned {
+    // A clone's storage has its own address, so its start is found again.
+    fn clone(&self) -> Self {
+        let mut copy = CacheAligned::filled(0.0, self.len);
+        copy.copy_from_slice(self);
+        copy
+    }
+}
+
+impl core::ops::Deref for CacheAligned {
+    type Target = [f64];
+
+    fn deref(&self) -> &[f64] {
+        &self.storage[self.start..self.start + self.len]
+    }
+}
+
+impl core::ops::DerefMut for CacheAligned {
+    fn deref_mut(&mut self) -> &mut [f64] {
+        &mut self.storage[self.start..self.start + self.len]
+    }
 }
 
 /// A set of state indices as bits, visited in ascending order.
