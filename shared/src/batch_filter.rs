@@ -54,6 +54,8 @@
 use std::vec;
 use std::vec::Vec;
 
+use aligned_vec::{AVec, ConstAlign};
+
 use crate::entropy::{argmax, entropy_bits};
 use crate::filter::{FilterError, SensorObservation, NEGLIGIBLE_MASS};
 use crate::model::{InViewEmission, Model};
@@ -145,8 +147,8 @@ impl<'m> BatchFilter<'m> {
             floor: NEGLIGIBLE_MASS,
             lanes,
             active: lanes,
-            alpha: CacheAligned::filled(0.0, n * lanes),
-            ring: CacheAligned::filled(0.0, ring_rows * lanes),
+            alpha: cache_aligned(0.0, n * lanes),
+            ring: cache_aligned(0.0, ring_rows * lanes),
             reach_back,
             ring_rows,
             support: StateSet::new(n),
@@ -156,9 +158,9 @@ impl<'m> BatchFilter<'m> {
             shared_log2: vec![0.0; lanes],
             log2_likelihood: vec![0.0; lanes],
             totals: vec![0.0; lanes],
-            inverse: CacheAligned::filled(1.0, lanes),
+            inverse: cache_aligned(1.0, lanes),
             type_posterior: vec![0.0; lanes * model.type_count()],
-            type_lanes: CacheAligned::filled(0.0, lanes * model.type_count()),
+            type_lanes: cache_aligned(0.0, lanes * model.type_count()),
             steps: 0,
             rank: vec![u32::MAX; model.sensors().len()],
             observed: Vec::new(),
@@ -716,52 +718,16 @@ fn gather_block<const B: usize, const SUM: bool, const CHECK: bool>(ring: &[f64]
     any
 }
 
-/// `len` numbers, the first on a 64-byte boundary (a cache line). The lane loops read and write
-/// whole vectors of 4 lanes from rows that start at multiples of 4 lanes, so with the buffer aligned
-/// no load or store straddles two cache lines. A `Vec<f64>` is only 8- or 16-byte aligned, so the
-/// allocator chose: on the machine of BENCHMARKS.md, of two identical filters side by side, the one
-/// whose ring started 48 bytes past a line swept 16 % slower than the one whose ring started 32
-/// bytes past.
-#[derive(Debug)]
-struct CacheAligned {
-    storage: Vec<f64>,
-    /// `storage[start..start + len]` is the buffer; `start < 8`.
-    start: usize,
-    len: usize,
-}
+/// Numbers whose first lies on a 64-byte boundary (a cache line). The lane loops read and write whole
+/// vectors of 4 lanes from rows that start at multiples of 4 lanes, so with the buffer aligned no load
+/// or store straddles two cache lines. A `Vec<f64>` is only 8- or 16-byte aligned, so the allocator
+/// chose: on the machine of BENCHMARKS.md, of two identical filters side by side, the one whose ring
+/// started 48 bytes past a line swept 16 % slower than the one whose ring started 32 bytes past.
+type CacheAligned = AVec<f64, ConstAlign<64>>;
 
-impl CacheAligned {
-    const LINE_VALUES: usize = 64 / core::mem::size_of::<f64>();
-
-    fn filled(value: f64, len: usize) -> Self {
-        let storage = vec![value; len + Self::LINE_VALUES - 1];
-        // An f64 allocation is 8-byte aligned, so some start among the first 8 lies on a line.
-        let start = (0..Self::LINE_VALUES).find(|&i| (storage[i..].as_ptr() as usize).is_multiple_of(64)).unwrap_or(0);
-        CacheAligned { storage, start, len }
-    }
-}
-
-impl Clone for CacheAligned {
-    // A clone's storage has its own address, so its start is found again.
-    fn clone(&self) -> Self {
-        let mut copy = CacheAligned::filled(0.0, self.len);
-        copy.copy_from_slice(self);
-        copy
-    }
-}
-
-impl core::ops::Deref for CacheAligned {
-    type Target = [f64];
-
-    fn deref(&self) -> &[f64] {
-        &self.storage[self.start..self.start + self.len]
-    }
-}
-
-impl core::ops::DerefMut for CacheAligned {
-    fn deref_mut(&mut self) -> &mut [f64] {
-        &mut self.storage[self.start..self.start + self.len]
-    }
+/// `len` copies of `value`, cache-line aligned.
+fn cache_aligned(value: f64, len: usize) -> CacheAligned {
+    AVec::from_iter(64, core::iter::repeat_n(value, len))
 }
 
 /// A set of state indices as bits, visited in ascending order.
