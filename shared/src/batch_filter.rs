@@ -719,8 +719,8 @@ fn gather_block<const B: usize, const SUM: bool, const CHECK: bool>(ring: &[f64]
 }
 
 /// Numbers whose first lies on a 64-byte boundary (a cache line). The lane loops read and write whole
-/// vectors of 4 lanes from rows that start at multiples of 4 lanes, so with the buffer aligned no load
-/// or store straddles two cache lines. A `Vec<f64>` is only 8- or 16-byte aligned, so the allocator
+/// vectors of 4 lanes from rows `lanes` apart, a multiple of 4 wherever the planner makes a filter, so
+/// with the buffer aligned no load or store straddles two cache lines. A `Vec<f64>` is only 8- or 16-byte aligned, so the allocator
 /// chose: on the machine of BENCHMARKS.md, of two identical filters side by side, the one whose ring
 /// started 48 bytes past a line swept 16 % slower than the one whose ring started 32 bytes past.
 type CacheAligned = AVec<f64, ConstAlign<64>>;
