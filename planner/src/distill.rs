@@ -31,7 +31,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
-use shared::blob::{encode, entry_symbol, symbols_per_view, ControllerBody, PROBABILITY_ONE};
+use shared::blob::{encode, entry_symbol, symbols_per_view, ControllerBody, HIDDEN, PROBABILITY_ONE};
 use shared::model::Model;
 use shared::run::RunDir;
 use shared::world::{derive_seed, sensor_pose, Estimate, Evaluation, Outcome, Score, SeedPurpose};
@@ -251,6 +251,15 @@ pub fn distill(model: &Model, sensor: usize, lstm: &Lstm, config: &DistillConfig
     let vocab = ACTIONS * symbols_per_view(radius);
     // The token of each class-table entry; `None` for quadrant cells off the grid, which nothing reaches.
     let symbols: Vec<Option<(ViewAction, Observation)>> = (0..vocab).map(|e| entry_symbol(&pose, radius, e)).collect();
+    // With line of sight, a quadrant cell on the grid that the view does not hold is never observed
+    // either, and the blob says so ([`HIDDEN`]) so that a runtime refuses a reading there.
+    let hidden: Vec<bool> = symbols
+        .iter()
+        .map(|symbol| match *symbol {
+            Some((a, o)) if model.line_of_sight() => o.cell().is_some_and(|c| model.sensors()[sensor].view_cells(a).binary_search(&c).is_err()),
+            _ => false,
+        })
+        .collect();
     // next[e][k]: node reached from node k on the token of entry e.
     let mut next = vec![vec![0u8; nodes]; vocab];
     let mut memory = vec![0.0f32; frozen.memory_len()];
@@ -276,7 +285,7 @@ pub fn distill(model: &Model, sensor: usize, lstm: &Lstm, config: &DistillConfig
     // no group.
     let mut groups: Vec<(Vec<u8>, usize, usize)> = Vec::new(); // (vector, frequency, first token)
     let mut group_of = vec![usize::MAX; vocab];
-    for u in (0..vocab).filter(|&u| symbols[u].is_some()) {
+    for u in (0..vocab).filter(|&u| symbols[u].is_some() && !hidden[u]) {
         match groups.iter().position(|g| g.0 == next[u]) {
             Some(g) => {
                 groups[g].1 += freq[u];
@@ -306,7 +315,13 @@ pub fn distill(model: &Model, sensor: usize, lstm: &Lstm, config: &DistillConfig
     // An entry off the grid is never looked up; it takes its view's null class (entry 0 of its block).
     let per_view = symbols_per_view(radius);
     let class_of = |u: usize| class_of_group[group_of[u]] as u8;
-    let classes: Vec<u8> = (0..vocab).map(|u| if symbols[u].is_some() { class_of(u) } else { class_of(u - u % per_view) }).collect();
+    let classes: Vec<u8> = (0..vocab)
+        .map(|u| match (symbols[u], hidden[u]) {
+            (Some(_), true) => HIDDEN,
+            (Some(_), false) => class_of(u),
+            (None, _) => class_of(u - u % per_view),
+        })
+        .collect();
     let mut transitions = vec![0u8; nodes * class_count];
     for (c, &g) in kept.iter().enumerate() {
         for k in 0..nodes {

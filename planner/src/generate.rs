@@ -115,7 +115,7 @@ pub fn building(spec: &BuildingSpec) -> Result<Scenario> {
             spec.seed
         ),
         horizon: spec.horizon,
-        grid: Grid { width: spec.width, height: spec.height, obstacles },
+        grid: Grid { width: spec.width, height: spec.height, cell_size_m: None, origin: None, line_of_sight: false, obstacles },
         motion: Motion { slip: 0.05 },
         robot_policy: RobotPolicy::Softmax { temperature: 0.5 },
         start: Start::Column(0),

@@ -52,6 +52,9 @@ pub fn summary(b: &ControllerBody<'_>, bytes: usize) -> Summary {
     let mut members = vec![Vec::new(); c];
     for (i, &class) in b.classes.iter().enumerate() {
         let Some((a, o)) = entry_symbol(&b.pose, b.view_radius, i) else { continue };
+        if class == shared::blob::HIDDEN {
+            continue;
+        }
         let shown = match o.cell() {
             None => "null".to_string(),
             Some(cell) => format!("({},{})", cell % b.pose.grid_width, cell / b.pose.grid_width),

@@ -103,6 +103,14 @@ pub fn render_map(scenario: &Scenario, model: &Model) -> String {
         out.push('\n');
     }
     let _ = writeln!(out, "\n  # obstacle   S start cell   x east, y south");
+    let framed = scenario.grid.cell_size_m.is_some();
+    if framed {
+        let [ox, oy] = scenario.grid.origin_m();
+        let _ = writeln!(out, "  map frame: cells of {} m, the grid's lower-left corner at ({ox}, {oy}) m, x east, y north", scenario.grid.cell_size());
+    }
+    if scenario.grid.line_of_sight {
+        let _ = writeln!(out, "  obstacles block views (line of sight)");
+    }
     for (i, t) in scenario.types.iter().enumerate() {
         let _ = writeln!(
             out,
@@ -114,18 +122,22 @@ pub fn render_map(scenario: &Scenario, model: &Model) -> String {
             t.goal[1]
         );
     }
-    let _ = writeln!(out, "\n  sensor  cell      radius  detection  false-alarm  view cells NW/NE/SW/SE");
+    let _ = writeln!(out, "\n  sensor  cell      radius  detection  false-alarm  view cells NW/NE/SW/SE{}", if framed { "  x, y (m)" } else { "" });
     for (s, sm) in scenario.sensors.iter().zip(model.sensors()) {
         let views: Vec<String> = shared::ViewAction::ALL.iter().map(|&a| sm.view_cells(a).len().to_string()).collect();
         let cell = format!("[{}, {}]", s.cell[0], s.cell[1]);
+        let mut views = views.join("/");
+        if framed {
+            let [x, y] = scenario.grid.cell_centre_m(s.cell);
+            views = format!("{views:<22}  {x:.3}, {y:.3}");
+        }
         let _ = writeln!(
             out,
-            "  {:>6}  {cell:<8}  {:>6}  {:>9}  {:>11}  {}",
+            "  {:>6}  {cell:<8}  {:>6}  {:>9}  {:>11}  {views}",
             s.id,
             sm.radius,
             s.detection,
             s.false_alarm,
-            views.join("/"),
         );
     }
     out

@@ -1,6 +1,6 @@
 use micromath::F32Ext;
 use nalgebra::{Matrix2, Vector2};
-use shared::blob::{class_entry, detection_entry, ControllerBody, Reading, SymbolError, PROBABILITY_ROW_LEN};
+use shared::blob::{class_entry, detection_entry, ControllerBody, Reading, SymbolError, HIDDEN, PROBABILITY_ROW_LEN};
 use shared::{Observation, ViewAction};
 
 use crate::decode::{decode_expected, BlobError, Expected};
@@ -25,7 +25,8 @@ pub enum StepError {
         /// The symbol given.
         observation: u16,
     },
-    /// An observation of a cell outside the view just taken (the model gives it probability zero).
+    /// An observation of a cell outside the view just taken, or of a cell of its quadrant that line of
+    /// sight hides ([`HIDDEN`]): the model gives it probability zero.
     OutsideView {
         /// The symbol given, or the one the reading was turned into.
         observation: u16,
@@ -111,6 +112,9 @@ impl<'a> Controller<'a> {
     fn advance(&mut self, entry: usize, observation: Observation) -> Result<Step, StepError> {
         let b = &self.body;
         let class = b.classes.get(entry).copied().ok_or(StepError::Corrupt)?;
+        if class == HIDDEN {
+            return Err(StepError::OutsideView { observation: observation.0, action: self.action });
+        }
         let t = (self.node as usize).checked_mul(b.class_count as usize).and_then(|x| x.checked_add(class as usize));
         let next = t.and_then(|e| b.transitions.get(e)).copied().ok_or(StepError::Corrupt)?;
         let action = self.draw(next).ok_or(StepError::Corrupt)?;

@@ -1,6 +1,6 @@
 use core::fmt;
 
-use shared::blob::{symbols_per_view, ControllerBody, CRC, CRC_LEN, HEADER_LEN, MAGIC, MAX_CLASSES, MAX_NODES, PROBABILITY_ONE, PROBABILITY_ROW_LEN, VERSION};
+use shared::blob::{symbols_per_view, ControllerBody, CRC, CRC_LEN, HEADER_LEN, HIDDEN, MAGIC, MAX_CLASSES, MAX_NODES, PROBABILITY_ONE, PROBABILITY_ROW_LEN, VERSION};
 use shared::ViewAction;
 
 /// A table of the blob body.
@@ -130,7 +130,7 @@ impl fmt::Display for BlobError {
             BlobError::ZeroCellSize => write!(f, "pose.cell_size_mm is 0"),
             BlobError::SensorOffGrid { x, y, width, height } => write!(f, "pose: sensor cell ({x}, {y}) is off its {width}x{height} grid"),
             BlobError::TableSize { table, expected, found } => write!(f, "{table:?} table has {found} bytes, expected {expected}"),
-            BlobError::ClassOutOfRange { entry, value } => write!(f, "classes[{entry}] = {value} is not below class_count"),
+            BlobError::ClassOutOfRange { entry, value } => write!(f, "classes[{entry}] = {value} is neither below class_count nor HIDDEN (255)"),
             BlobError::NodeOutOfRange { entry: Some(e), value } => write!(f, "transitions[{e}] = {value} is not below node_count"),
             BlobError::NodeOutOfRange { entry: None, value } => write!(f, "initial_node {value} is not below node_count"),
             BlobError::ProbabilitiesDoNotSumToOne { node, sum } => write!(f, "node {node}: probabilities sum to {sum}, not {PROBABILITY_ONE}"),
@@ -224,7 +224,7 @@ fn validate(b: &ControllerBody<'_>) -> Result<(), BlobError> {
     if b.initial_node as usize >= nodes {
         return Err(BlobError::NodeOutOfRange { entry: None, value: b.initial_node });
     }
-    if let Some((entry, &value)) = b.classes.iter().enumerate().find(|(_, &c)| c as usize >= classes) {
+    if let Some((entry, &value)) = b.classes.iter().enumerate().find(|(_, &c)| c != HIDDEN && c as usize >= classes) {
         return Err(BlobError::ClassOutOfRange { entry, value });
     }
     if let Some((entry, &value)) = b.transitions.iter().enumerate().find(|(_, &n)| n as usize >= nodes) {

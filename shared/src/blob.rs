@@ -38,6 +38,11 @@ pub const MAX_NODES: usize = 255;
 /// Largest class count the format allows.
 pub const MAX_CLASSES: usize = 255;
 
+/// The `classes` value of a quadrant cell that the view does not hold although the cell is on the
+/// grid, in a scenario whose obstacles block views (`grid.line_of_sight`): no class (every class is
+/// below `class_count` ≤ 255), so a runtime refuses a reading there as outside the view.
+pub const HIDDEN: u8 = 0xFF;
+
 /// The CRC used by blobs: CRC-32/ISO-HDLC (zlib's).
 pub const CRC: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
 
@@ -83,7 +88,7 @@ impl Reading {
 ///
 /// - `classes`: `4 · S` bytes with `S = 1 + (view_radius + 1)²`
 ///   ([`symbols_per_view`]); entry [`class_entry`]`(pose, view_radius, a, o)`
-///   is the class of "took view `a`, observed `o`". Every entry `< class_count`.
+///   is the class of "took view `a`, observed `o`". Every entry `< class_count` or [`HIDDEN`].
 /// - `transitions`: `node_count · class_count` bytes; entry `n · class_count + c`
 ///   is the next node. Every entry `< node_count`.
 /// - `probabilities`: `node_count · 8` bytes: per node four `u16` LE, the

@@ -27,6 +27,7 @@ pub mod blob;
 pub mod golden;
 pub mod link;
 mod observation;
+pub mod sight;
 
 pub use action::{ParseViewActionError, ViewAction};
 pub use observation::Observation;

@@ -44,6 +44,8 @@ pub struct Model {
     covering_start: Vec<u32>,
     covering: Vec<(u32, ViewAction)>,
     fingerprint: u64,
+    cell_size_mm: u32,
+    line_of_sight: bool,
 }
 
 /// One candidate sensor's emission model.
@@ -318,7 +320,12 @@ impl Model {
                                 continue;
                             }
                             let g = grid_index([cx, cy]);
-                            if !blocked[g as usize] {
+                            let seen = || {
+                                crate::sight::visible((x as u16, y as u16), (cx as u16, cy as u16), |bx, by| {
+                                    blocked[by as usize * width as usize + bx as usize]
+                                })
+                            };
+                            if !blocked[g as usize] && (!scenario.grid.line_of_sight || seen()) {
                                 cells.push(g);
                             }
                         }
@@ -368,6 +375,8 @@ impl Model {
             covering_start,
             covering,
             fingerprint: scenario.fingerprint(),
+            cell_size_mm: scenario.grid.cell_size_mm(),
+            line_of_sight: scenario.grid.line_of_sight,
         })
     }
 
@@ -414,6 +423,15 @@ impl Model {
     /// The scenario's fingerprint ([`Scenario::fingerprint`]).
     pub fn fingerprint(&self) -> u64 {
         self.fingerprint
+    }
+    /// Side of one cell in whole millimetres ([`Grid::cell_size_mm`](crate::scenario::Grid::cell_size_mm)).
+    pub fn cell_size_mm(&self) -> u32 {
+        self.cell_size_mm
+    }
+    /// Whether obstacles block views (`grid.line_of_sight`): then a view holds only the cells of its
+    /// quadrant that [`crate::sight::visible`] lets the sensor see.
+    pub fn line_of_sight(&self) -> bool {
+        self.line_of_sight
     }
     /// Number of free cells.
     pub fn free_cell_count(&self) -> usize {

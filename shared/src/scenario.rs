@@ -62,9 +62,66 @@ pub struct Grid {
     pub width: u16,
     /// Number of rows.
     pub height: u16,
+    /// Side of one cell in metres: the grid's place in a site's map frame, with [`Grid::origin`].
+    /// Without it a cell is 1 m and the grid's lower-left corner is at the frame's origin.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cell_size_m: Option<f64>,
+    /// Map-frame coordinates (metres, x east, y north) of the grid's lower-left corner.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub origin: Option<[f64; 2]>,
+    /// Whether obstacles block views: a view then holds only the cells of its quadrant that the
+    /// sensor sees ([`crate::sight`]).
+    #[serde(default, skip_serializing_if = "is_false")]
+    pub line_of_sight: bool,
     /// Cells the robot can never enter. Moving into one leaves the robot in place.
     #[serde(default)]
     pub obstacles: Vec<CellCoord>,
+}
+
+fn is_false(b: &bool) -> bool {
+    !*b
+}
+
+/// Smallest accepted `grid.cell_size_m`: a blob measures cells in whole millimetres.
+pub const MIN_CELL_SIZE_M: f64 = 0.001;
+/// Largest accepted `grid.cell_size_m`.
+pub const MAX_CELL_SIZE_M: f64 = 1000.0;
+/// Largest accepted magnitude of a `grid.origin` coordinate, metres.
+pub const MAX_ORIGIN_M: f64 = 1e7;
+
+impl Grid {
+    /// Side of one cell, metres (1 without [`Grid::cell_size_m`]).
+    pub fn cell_size(&self) -> f64 {
+        self.cell_size_m.unwrap_or(1.0)
+    }
+
+    /// Side of one cell in whole millimetres, as blobs carry it.
+    pub fn cell_size_mm(&self) -> u32 {
+        // Validation holds the size to [MIN_CELL_SIZE_M, MAX_CELL_SIZE_M]: 1 ..= 10^6 mm.
+        (self.cell_size() * 1000.0).round() as u32
+    }
+
+    /// Map-frame coordinates of the grid's lower-left corner (`[0, 0]` without [`Grid::origin`]).
+    pub fn origin_m(&self) -> [f64; 2] {
+        self.origin.unwrap_or([0.0, 0.0])
+    }
+
+    /// Map-frame coordinates (metres, x east, y north) of the centre of cell `[x, y]` (y south).
+    pub fn cell_centre_m(&self, cell: CellCoord) -> [f64; 2] {
+        let (size, [ox, oy]) = (self.cell_size(), self.origin_m());
+        [ox + (cell[0] as f64 + 0.5) * size, oy + ((self.height as i64 - 1 - cell[1]) as f64 + 0.5) * size]
+    }
+
+    /// The cell that holds map-frame point `(x, y)`, `None` off the grid. A point on a boundary
+    /// between cells belongs to the cell east or north of it.
+    pub fn cell_at_m(&self, x: f64, y: f64) -> Option<CellCoord> {
+        let (size, [ox, oy]) = (self.cell_size(), self.origin_m());
+        let (cx, up) = (((x - ox) / size).floor(), ((y - oy) / size).floor());
+        if !(cx >= 0.0 && up >= 0.0 && cx < self.width as f64 && up < self.height as f64) {
+            return None;
+        }
+        Some([cx as i64, self.height as i64 - 1 - up as i64])
+    }
 }
 
 /// Motion noise of the robot.
@@ -327,6 +384,21 @@ impl Scenario {
         let Grid { width, height, .. } = self.grid;
         if width == 0 || height == 0 || width > MAX_GRID_SIDE || height > MAX_GRID_SIDE {
             return Err(ScenarioError::GridSize { width, height, max: MAX_GRID_SIDE });
+        }
+        if let Some(size) = self.grid.cell_size_m {
+            if !(size.is_finite() && (MIN_CELL_SIZE_M..=MAX_CELL_SIZE_M).contains(&size)) {
+                return Err(ScenarioError::OutOfRange { field: "grid.cell_size_m".to_string(), value: size, expected: "[0.001, 1000] metres" });
+            }
+        }
+        if let Some(origin) = self.grid.origin {
+            if self.grid.cell_size_m.is_none() {
+                return Err(ScenarioError::Empty { field: "grid.origin".to_string(), why: "an origin needs grid.cell_size_m" });
+            }
+            for (axis, v) in ["grid.origin[0]", "grid.origin[1]"].into_iter().zip(origin) {
+                if !(v.is_finite() && v.abs() <= MAX_ORIGIN_M) {
+                    return Err(ScenarioError::OutOfRange { field: axis.to_string(), value: v, expected: "[-1e7, 1e7] metres" });
+                }
+            }
         }
         if self.horizon == 0 || self.horizon > MAX_HORIZON {
             return Err(ScenarioError::Horizon(self.horizon));

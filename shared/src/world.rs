@@ -330,14 +330,11 @@ impl From<&Evaluation> for Score {
     }
 }
 
-/// Edge of one grid cell in the front-end's measurement frame, millimetres.
-pub const CELL_SIZE_MM: u32 = 1000;
-
-/// The pose of sensor position `sensor` written into its blob: its cell, the
-/// grid, cells of [`CELL_SIZE_MM`], heading 0 (the sensor's x axis points east).
+/// The pose of sensor position `sensor` written into its blob: its cell, the grid, the scenario's
+/// cell size ([`Model::cell_size_mm`]), heading 0 (the sensor's x axis points east).
 pub fn sensor_pose(model: &Model, sensor: usize) -> SensorPose {
     let s = &model.sensors()[sensor];
-    SensorPose { cell_x: s.cell.0, cell_y: s.cell.1, grid_width: model.width(), grid_height: model.height(), cell_size_mm: CELL_SIZE_MM, heading_mrad: 0 }
+    SensorPose { cell_x: s.cell.0, cell_y: s.cell.1, grid_width: model.width(), grid_height: model.height(), cell_size_mm: model.cell_size_mm(), heading_mrad: 0 }
 }
 
 /// The front-end reading that produces observation `o` for a sensor at `pose`.
