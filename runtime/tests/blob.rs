@@ -268,3 +268,24 @@ proptest! {
         prop_assert!(decode(&bad).is_err());
     }
 }
+
+#[test]
+fn hidden_cells_decode_and_are_refused_as_outside_the_view() {
+    let mut t = tables();
+    t.classes.iter_mut().for_each(|c| *c %= 2);
+    // NW block (entries 0..10): entry 1 + j·3 + i; (i, j) = (1, 0) is cell (3, 4).
+    t.classes[2] = shared::blob::HIDDEN;
+    let blob = encode(&body(&t));
+    let mut c = Controller::from_blob(&blob).unwrap();
+    assert_eq!(c.reset(1), ViewAction::NW);
+    let hidden = Observation(4 * 10 + 3 + 1);
+    assert_eq!(c.observe(hidden), Err(StepError::OutsideView { observation: hidden.0, action: ViewAction::NW }));
+    assert_eq!(c.node(), 0, "a refused observation does not move the controller");
+    let reading = reading_for_cell(&pose(), 3, 4);
+    assert_eq!(c.step(reading), Err(StepError::OutsideView { observation: hidden.0, action: ViewAction::NW }));
+    // The cell beside it is seen.
+    assert!(c.observe(Observation(4 * 10 + 4 + 1)).is_ok());
+    // Any other value at or above class_count is still refused.
+    t.classes[2] = 254;
+    assert_eq!(decode(&encode(&body(&t))).unwrap_err(), BlobError::ClassOutOfRange { entry: 2, value: 254 });
+}
