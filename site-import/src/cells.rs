@@ -57,7 +57,7 @@ impl CellGrid {
             let smallest = pixels.width.max(pixels.height) / (max + 1) + 1;
             return Err(ImportError::option(
                 "--cell",
-                format!("{cell} m makes a {w}x{h} grid, over the scenario format's {max} cells a side; the smallest --cell that fits is {} m", f64::from(smallest) * res),
+                format!("{cell} m makes a {w}x{h} grid, over the scenario format's {max} cells a side; the smallest --cell that fits is {} m", (f64::from(smallest) * res * 1e6).round() / 1e6),
             ));
         }
         // The image's top rows that make no whole cell.
