@@ -32,6 +32,7 @@ pub mod learner;
 pub mod lstm;
 pub mod myopic;
 pub mod optimal;
+pub mod placement;
 pub mod plan;
 pub mod policies;
 pub mod policy;

@@ -336,6 +336,9 @@ pub struct PlanReport {
     pub config: PlanConfig,
     /// Selected sensor ids, in selection order.
     pub selected: Vec<u32>,
+    /// Where the selected sensors go in the scenario's map frame, in selection order.
+    #[serde(default)]
+    pub placements: Vec<crate::placement::Placement>,
     /// Objective with no sensor (`H(Z)` exactly for the type; estimated for the trajectory), bits.
     pub prior_entropy_bits: f64,
     /// Every round.
@@ -527,6 +530,7 @@ pub fn plan_on(executor: &Executor, dir: &Path, scenario: &Scenario, config: &Pl
         objective: train.objective,
         config: config.clone(),
         selected: selected.iter().map(|s| s.0).collect(),
+        placements: crate::placement::placements(scenario, &ids)?,
         prior_entropy_bits: prior,
         certificate: certificate(prior, &held_out_entropies, config.k, train.objective),
         rounds,

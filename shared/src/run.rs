@@ -126,6 +126,11 @@ impl RunDir {
         self.root.join("fidelity.json")
     }
 
+    /// `deployment.yaml`: where each selected sensor goes, in metres, and its blob (written by `imas2 run`).
+    pub fn deployment_yaml(&self) -> PathBuf {
+        self.root.join("deployment.yaml")
+    }
+
     /// `simulation.json`: the simulator's [`SimulationSummary`].
     pub fn simulation_json(&self) -> PathBuf {
         self.root.join("simulation.json")

@@ -40,7 +40,8 @@ fn hex(c: RGBColor) -> String {
 /// The grid with obstacles, start cells, goals, all candidates, and the
 /// selected sensors numbered in selection order with their view regions.
 fn map_svg(scenario: &shared::scenario::Scenario, model: &Model, selected: &[u32]) -> String {
-    let cell = 44.0;
+    // Site-scale grids get smaller cells, so that the picture stays a page wide.
+    let cell = (1200.0 / f64::from(model.width().max(model.height()))).clamp(8.0, 44.0);
     let (w, h) = (model.width() as f64, model.height() as f64);
     let (left, top) = (30.0, 30.0);
     let legend = 260.0;
@@ -420,6 +421,17 @@ th{{background:#f0f0f0}}td:first-child,th:first-child{{text-align:left}}img{{max
         plan.selected, plan.candidates, plan.k, plan.objective, plan.prior_entropy_bits, e.entropy_bits, e.std_error, 100.0 * e.accuracy, e.samples, plan.scenario_fingerprint
     );
     let _ = writeln!(h, "<h2>The world and the selection</h2><img src='map.svg' alt='grid map'>");
+    let frame = if scenario.grid.cell_size_m.is_some() { "the site's map frame" } else { "cells of 1 m from the grid's lower-left corner (the scenario has no map frame)" };
+    let _ = writeln!(
+        h,
+        "<h3>Where the sensors go</h3><p>Positions in {frame}: metres, x east, y north; each view covers the bearings shown, degrees counter-clockwise from east{}.</p><table><tr><th>#</th><th>sensor</th><th>x (m)</th><th>y (m)</th><th>cell</th><th>views</th></tr>",
+        if scenario.grid.line_of_sight { ", less what walls hide" } else { "" }
+    );
+    for (order, p) in planner::placement::placements(&scenario, &plan.selected)?.iter().enumerate() {
+        let views: Vec<String> = p.views.iter().map(|v| format!("{} {}–{}°", v.view, v.from_deg, v.to_deg)).collect();
+        let _ = writeln!(h, "<tr><td>{}</td><td>{}</td><td>{:.3}</td><td>{:.3}</td><td>[{}, {}]</td><td>{}</td></tr>", order + 1, p.sensor, p.x_m, p.y_m, p.cell[0], p.cell[1], views.join(", "));
+    }
+    let _ = writeln!(h, "</table>");
     let _ = writeln!(h, "<h2>Greedy progress</h2><img src='greedy.svg' alt='greedy progress'>");
     let cert = &plan.certificate;
     let _ = writeln!(

@@ -153,6 +153,10 @@ pub fn run(a: &PlanArgs) -> Result<ExitCode> {
     }
     let what = report.objective.label();
     outln!("scenario {}: selected {:?} from {:?} ({} bits with no sensor)", report.scenario, report.selected, report.candidates, fmt4(report.prior_entropy_bits));
+    for p in &report.placements {
+        let views: Vec<String> = p.views.iter().map(|v| format!("{} {}-{}°", v.view, v.from_deg, v.to_deg)).collect();
+        outln!("  sensor {} at ({:.3}, {:.3}) m, cell [{}, {}]; views {}", p.sensor, p.x_m, p.y_m, p.cell[0], p.cell[1], views.join(", "));
+    }
     for r in &report.rounds {
         // A candidate that left a halving race shows the iterations it had.
         let others: Vec<String> = r

@@ -94,6 +94,9 @@ pub fn run(a: &RunArgs) -> Result<ExitCode> {
         let rollouts = if a.budget == Budget::Quick { 1000 } else { 2000 };
         planner::distill::distill_plan(dir.root(), &planner::distill::DistillConfig { max_nodes: 32, max_classes: 32, rollouts, seed: a.seed }, 2 * eval_samples, a.seed)?;
     }
+    if !dir.deployment_yaml().exists() {
+        shared::run::write_atomically(&dir.deployment_yaml(), planner::placement::deployment_yaml(&scenario, &planner::placement::placements(&scenario, &plan.selected)?).as_bytes())?;
+    }
     eprintln!("[3/4] simulate: one sensor-node process per controller, {} episodes", a.episodes);
     if !dir.simulation_json().exists() {
         let exe = std::env::current_exe()?.with_file_name("sim-host");
@@ -145,6 +148,7 @@ pub fn run(a: &RunArgs) -> Result<ExitCode> {
         sim.latency.p50_us
     );
     outln!("  certificate: {}", plan.certificate.statement);
+    outln!("  deployment: {}", dir.deployment_yaml().display());
     outln!("  report: {}", index.display());
     Ok(ExitCode::SUCCESS)
 }
