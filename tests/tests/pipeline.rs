@@ -13,16 +13,35 @@ use planner::train::{Estimator, TrainConfig};
 use shared::model::Model;
 use shared::scenario::builtin;
 use shared::world::Objective;
+use shared::ViewAction;
 use sim_host::ipc::{IpcLink, NodeSpec};
 use sim_host::{simulate, InProcess};
 
 #[test]
 fn plan_distil_simulate_multi_process_equals_in_process() {
-    let dir = std::env::temp_dir().join(format!("imas2-e2e-{}", std::process::id()));
+    pipeline(&builtin("paper-stoch-small").unwrap(), &[2, 4, 5, 6], "paper");
+}
+
+/// The same on a generated building whose walls block views, in a map frame of 0.5 m cells.
+#[test]
+fn with_line_of_sight_too() {
+    let mut scenario = planner::generate::building(&planner::generate::BuildingSpec { width: 16, height: 12, sensors: 5, types: 2, horizon: 14, seed: 5 }).unwrap();
+    scenario.grid.line_of_sight = true;
+    scenario.grid.cell_size_m = Some(0.5);
+    scenario.grid.origin = Some([-3.0, 7.5]);
+    scenario.validate().unwrap();
+    let model = Model::new(&scenario).unwrap();
+    let hidden = (0..5).any(|s| ViewAction::ALL.iter().any(|&a| model.sensors()[s].view_cells(a).len() < Model::new(&shared::scenario::Scenario { grid: shared::scenario::Grid { line_of_sight: false, ..scenario.grid.clone() }, ..scenario.clone() }).unwrap().sensors()[s].view_cells(a).len()));
+    assert!(hidden, "some wall hides some cell");
+    pipeline(&scenario, &[0, 1, 2, 3], "sight");
+}
+
+fn pipeline(scenario: &shared::scenario::Scenario, candidates: &[u32], tag: &str) {
+    let dir = std::env::temp_dir().join(format!("imas2-e2e-{tag}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    let scenario = builtin("paper-stoch-small").unwrap();
+    let scenario = scenario.clone();
     let train = TrainConfig { iterations: 40, samples: 40, learning_rate: 3e-3, estimator: Estimator::Baseline, objective: Objective::Type, embedding: 16, hidden: 16, backend: Default::default(), imitate_myopic: 0, keep_warm_start: false, branch_steps: 1, imitation_learning_rate: None, imitation_smoothing: 0.0, teacher: Default::default() };
-    let report = plan(&dir, &scenario, &PlanConfig { candidates: vec![2, 4, 5, 6], k: 3, train, eval_samples: 300, seed: 2, refine: 0, schedule: Schedule::Full, lazy_margin_bits: None, shortlist: None }, false, &Quiet).unwrap();
+    let report = plan(&dir, &scenario, &PlanConfig { candidates: candidates.to_vec(), k: 3, train, eval_samples: 300, seed: 2, refine: 0, schedule: Schedule::Full, lazy_margin_bits: None, shortlist: None }, false, &Quiet).unwrap();
     distill_plan(&dir, &DistillConfig { max_nodes: 12, max_classes: 16, rollouts: 300, seed: 1 }, 500, 1).unwrap();
 
     let model = Model::new(&scenario).unwrap();
