@@ -126,6 +126,11 @@ impl RunDir {
         self.root.join("fidelity.json")
     }
 
+    /// `site.png`: the site's map image under the scenario's grid (`imas2 run --map`, `imas2 report --map`), drawn by the report.
+    pub fn site_png(&self) -> PathBuf {
+        self.root.join("site.png")
+    }
+
     /// `deployment.yaml`: where each selected sensor goes, in metres, and its blob (written by `imas2 run`).
     pub fn deployment_yaml(&self) -> PathBuf {
         self.root.join("deployment.yaml")

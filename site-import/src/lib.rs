@@ -93,3 +93,51 @@ pub fn import(map_yaml: &Path, options: &Options) -> Result<Imported, ImportErro
     let (scenario, unreachable_cells) = build::scenario(grid, &meta, options)?;
     Ok(Imported { scenario, image_size: (pixels.width, pixels.height), meta, unreachable_cells })
 }
+
+/// The map image of `map_yaml` cut to the extent of `grid` (a scenario imported from that map with the
+/// same cell side), as a grey PNG: free white, occupied black, unknown grey, values in between shaded,
+/// at most [`MAX_PICTURE_SIDE`] pixels a side (every `n`-th pixel of a larger map).
+///
+/// # Errors
+/// The map cannot be read, or its frame is not the grid's: another origin, a cell side that is not a
+/// whole number of its pixels, or a grid larger than the image.
+pub fn grid_picture(map_yaml: &Path, grid: &shared::scenario::Grid) -> Result<Vec<u8>, ImportError> {
+    let meta = meta::MapMeta::read(map_yaml)?;
+    let pixels = occupancy::read(&meta)?;
+    let mismatch = |why: String| ImportError::Yaml { path: map_yaml.to_path_buf(), why: format!("{why}: not the map of this scenario") };
+    let (Some(cell), Some(origin)) = (grid.cell_size_m, grid.origin) else {
+        return Err(mismatch("the scenario has no map frame (grid.cell_size_m, grid.origin)".into()));
+    };
+    if (origin[0] - meta.origin[0]).abs() > 1e-9 || (origin[1] - meta.origin[1]).abs() > 1e-9 {
+        return Err(mismatch(format!("origin ({}, {}) m, the scenario's grid.origin ({}, {}) m", meta.origin[0], meta.origin[1], origin[0], origin[1])));
+    }
+    let k = (cell / meta.resolution).round();
+    if !(k >= 1.0 && (cell / meta.resolution - k).abs() <= 1e-6 * k) {
+        return Err(mismatch(format!("resolution {} m does not divide the scenario's cells of {cell} m", meta.resolution)));
+    }
+    let k = k as u32;
+    let (w, h) = (u32::from(grid.width) * k, u32::from(grid.height) * k);
+    if w > pixels.width || h > pixels.height {
+        return Err(mismatch(format!("{}x{} pixels, fewer than the scenario's {}x{} cells of {k} pixels", pixels.width, pixels.height, grid.width, grid.height)));
+    }
+    let skip = pixels.height - h;
+    let step = w.max(h).div_ceil(MAX_PICTURE_SIDE).max(1);
+    let (pw, ph) = (w.div_ceil(step), h.div_ceil(step));
+    let mut grey = Vec::with_capacity(pw as usize * ph as usize);
+    for row in (0..h).step_by(step as usize) {
+        for column in (0..w).step_by(step as usize) {
+            let v = pixels.values[(skip + row) as usize * pixels.width as usize + column as usize];
+            grey.push(match v {
+                -1 => 205,
+                v => 254 - (f64::from(v.clamp(0, 100)) * 2.54).round() as u8,
+            });
+        }
+    }
+    let mut png = Vec::new();
+    image::ImageEncoder::write_image(image::codecs::png::PngEncoder::new(&mut png), &grey, pw, ph, image::ExtendedColorType::L8)
+        .map_err(|e| ImportError::Image { path: meta.image.clone(), why: format!("writing its picture: {e}") })?;
+    Ok(png)
+}
+
+/// Largest side of [`grid_picture`]'s image, pixels.
+pub const MAX_PICTURE_SIDE: u32 = 2048;

@@ -98,6 +98,9 @@ enum Command {
         /// Run or plan directory.
         #[arg(long)]
         dir: PathBuf,
+        /// The site's ROS map (map.yaml) the scenario was imported from: drawn under the grid (kept in DIR/site.png).
+        #[arg(long)]
+        map: Option<PathBuf>,
     },
     /// Write a controller blob's graph as Graphviz (dot) or Cassandra's policy graph (pg).
     ExportGraph {
@@ -137,7 +140,7 @@ fn dispatch(command: Command) -> Result<ExitCode> {
         Command::Inspect { file, json } => blob::inspect(&file, json),
         Command::Golden { plan, out, episodes, seed } => blob::golden(&plan, &out, episodes, seed),
         Command::Run(a) => run::run(&a),
-        Command::Report { dir } => report::run(&dir),
+        Command::Report { dir, map } => report::run(&dir, map.as_deref()),
         Command::ExportGraph { file, format } => blob::export_graph(&file, format),
     }
 }

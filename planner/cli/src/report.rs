@@ -39,7 +39,9 @@ fn hex(c: RGBColor) -> String {
 
 /// The grid with obstacles, start cells, goals, all candidates, and the
 /// selected sensors numbered in selection order with their view regions.
-fn map_svg(scenario: &shared::scenario::Scenario, model: &Model, selected: &[u32]) -> String {
+/// The grid, its start cells, goals and sensors, and the cells each selected sensor's views hold; with
+/// `site`, the map image `site.png` beside it under the grid, the grid's own cells drawn see-through.
+fn map_svg(scenario: &shared::scenario::Scenario, model: &Model, selected: &[u32], site: bool) -> String {
     // Site-scale grids get smaller cells, so that the picture stays a page wide.
     let cell = (1200.0 / f64::from(model.width().max(model.height()))).clamp(8.0, 44.0);
     let (w, h) = (model.width() as f64, model.height() as f64);
@@ -57,16 +59,22 @@ fn map_svg(scenario: &shared::scenario::Scenario, model: &Model, selected: &[u32
         let _ = writeln!(s, "<text x='{}' y='{}' text-anchor='middle' fill='#555'>{y}</text>", left - 14.0, top + (y as f64 + 0.6) * cell);
     }
     let starts: Vec<[i64; 2]> = scenario.start_cells().into_iter().filter(|c| c.1 > 0.0).map(|c| c.0).collect();
+    if site {
+        let _ = writeln!(s, "<image href='site.png' x='{left}' y='{top}' width='{}' height='{}' preserveAspectRatio='none' style='image-rendering:pixelated'/>", w * cell, h * cell);
+    }
+    let obstacles: std::collections::HashSet<[i64; 2]> = scenario.grid.obstacles.iter().copied().collect();
+    // Over the map image the grid's cells are see-through, so that both show.
+    let opacity = if site { "0.35" } else { "1" };
     for y in 0..model.height() as i64 {
         for x in 0..model.width() as i64 {
-            let fill = if scenario.grid.obstacles.contains(&[x, y]) {
+            let fill = if obstacles.contains(&[x, y]) {
                 "#444"
             } else if starts.contains(&[x, y]) {
                 "#dff5df"
             } else {
                 "#fafafa"
             };
-            let _ = writeln!(s, "<rect x='{}' y='{}' width='{cell}' height='{cell}' fill='{fill}' stroke='#ccc'/>", left + x as f64 * cell, top + y as f64 * cell);
+            let _ = writeln!(s, "<rect x='{}' y='{}' width='{cell}' height='{cell}' fill='{fill}' fill-opacity='{opacity}' stroke='#ccc'/>", left + x as f64 * cell, top + y as f64 * cell);
         }
     }
     // View regions of the selected sensors (union of the four quadrants).
@@ -361,6 +369,15 @@ fn esc(s: &str) -> String {
     s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;")
 }
 
+/// Draws the site's map `map` (the ROS map the run's scenario was imported from) into `DIR/site.png`,
+/// which every later report draws under the grid.
+pub fn keep_site_picture(dir: &Path, map: &Path) -> Result<()> {
+    let run = RunDir::new(dir);
+    let scenario = run.read_scenario()?;
+    write_atomically(&run.site_png(), &site_import::grid_picture(map, &scenario.grid)?)?;
+    Ok(())
+}
+
 /// Writes `DIR/report/`. Returns the path of `index.html`.
 pub fn write_report(dir: &Path) -> Result<std::path::PathBuf> {
     let run = RunDir::new(dir);
@@ -370,7 +387,15 @@ pub fn write_report(dir: &Path) -> Result<std::path::PathBuf> {
     let out = run.report_dir();
     std::fs::create_dir_all(out.join("graphs")).with_context(|| format!("creating {}", out.display()))?;
     let csv = String::from_utf8(read(&run.training_curves_csv(), Some("written by imas2 plan"))?).with_context(|| format!("{}", run.training_curves_csv().display()))?;
-    write_atomically(&out.join("map.svg"), map_svg(&scenario, &model, &plan.selected).as_bytes())?;
+    let site = match std::fs::read(run.site_png()) {
+        Ok(png) => {
+            write_atomically(&out.join("site.png"), &png)?;
+            true
+        }
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => false,
+        Err(e) => return Err(e).with_context(|| format!("reading {}", run.site_png().display())),
+    };
+    write_atomically(&out.join("map.svg"), map_svg(&scenario, &model, &plan.selected, site).as_bytes())?;
     let warm_start_csv = match std::fs::read_to_string(run.warm_start_curves_csv()) {
         Ok(text) => Some(text),
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => None,
@@ -599,7 +624,10 @@ The best static assignment was found by coordinate descent on {} other episodes.
 }
 
 /// Runs `imas2 report`.
-pub fn run(dir: &Path) -> Result<std::process::ExitCode> {
+pub fn run(dir: &Path, map: Option<&Path>) -> Result<std::process::ExitCode> {
+    if let Some(map) = map {
+        keep_site_picture(dir, map)?;
+    }
     outln!("{}", write_report(dir)?.display());
     Ok(std::process::ExitCode::SUCCESS)
 }

@@ -50,7 +50,7 @@ fn a_ros_map_goes_from_import_to_deployment() {
     assert!(String::from_utf8_lossy(&show.stdout).contains("-0.250, 4.750"), "show lists positions in metres");
 
     let out = tmp.path().join("run");
-    let o = imas2(&["run", "--scenario", site.to_str().unwrap(), "--k", "3", "--episodes", "20", "--seed", "1", "--quiet", "--out", out.to_str().unwrap()]);
+    let o = imas2(&["run", "--scenario", site.to_str().unwrap(), "--k", "3", "--episodes", "20", "--seed", "1", "--quiet", "--map", yaml.to_str().unwrap(), "--out", out.to_str().unwrap()]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let plan: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("plan.json")).unwrap()).unwrap();
     let selected: Vec<u64> = plan["selected"].as_array().unwrap().iter().map(|v| v.as_u64().unwrap()).collect();
@@ -59,6 +59,18 @@ fn a_ros_map_goes_from_import_to_deployment() {
     let deployment = std::fs::read_to_string(out.join("deployment.yaml")).unwrap();
     let html = std::fs::read_to_string(out.join("report/index.html")).unwrap();
     assert!(html.contains("Where the sensors go"));
+    // The map image under the grid: 32 x 16 pixels, the inner wall black at pixel column 16.
+    let map_svg = std::fs::read_to_string(out.join("report/map.svg")).unwrap();
+    assert!(map_svg.contains("<image href='site.png'"));
+    let picture = image::load_from_memory(&std::fs::read(out.join("report/site.png")).unwrap()).unwrap().to_luma8();
+    assert_eq!(picture.dimensions(), (32, 16));
+    assert_eq!((picture.get_pixel(16, 3).0[0], picture.get_pixel(15, 3).0[0]), (0, 254));
+    // Another map than the scenario's is refused before any work.
+    let other = tmp.path().join("other.yaml");
+    std::fs::write(&other, std::fs::read_to_string(&yaml).unwrap().replace("[-4.0, 2.0, 0.0]", "[0.0, 0.0, 0.0]")).unwrap();
+    let o = imas2(&["run", "--scenario", site.to_str().unwrap(), "--k", "3", "--map", other.to_str().unwrap(), "--out", tmp.path().join("other").to_str().unwrap()]);
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("origin"), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(!tmp.path().join("other/plan.json").exists());
     for (p, id) in placements.iter().zip(&selected) {
         assert_eq!(p["sensor"].as_u64(), Some(*id));
         let cell = [p["cell"][0].as_i64().unwrap(), p["cell"][1].as_i64().unwrap()];

@@ -55,6 +55,9 @@ pub struct RunArgs {
     refine: Option<usize>,
     #[command(flatten)]
     backend: BackendArgs,
+    /// The site's ROS map (map.yaml) the scenario was imported from: the report draws it under the grid.
+    #[arg(long)]
+    map: Option<std::path::PathBuf>,
     /// No progress bars.
     #[arg(long)]
     quiet: bool,
@@ -88,7 +91,12 @@ pub fn run(a: &RunArgs) -> Result<ExitCode> {
         shortlist.map(|k| format!(", the {k} best screened candidates of each round trained")).unwrap_or_default()
     );
     let config = PlanConfig { candidates, k, train, eval_samples, seed: a.seed, refine, schedule: a.schedule, lazy_margin_bits: a.lazy, shortlist };
+    // Checked before the work: a map that is not the scenario's is refused at once.
+    let site_picture = a.map.as_deref().map(|m| site_import::grid_picture(m, &scenario.grid)).transpose()?;
     let plan = planner::plan::plan(dir.root(), &scenario, &config, true, progress.as_ref())?;
+    if let Some(png) = site_picture {
+        shared::run::write_atomically(&dir.site_png(), &png)?;
+    }
     eprintln!("[2/4] distil into finite-state controllers");
     if !dir.fidelity_json().exists() {
         let rollouts = if a.budget == Budget::Quick { 1000 } else { 2000 };
