@@ -417,6 +417,58 @@ pub struct SensorFidelity {
     pub actions: ActionFidelity,
 }
 
+/// The controller sizes [`distill_plan_sized`] tries, `(max_nodes, max_classes)`, in order of their
+/// largest tables (`nodes · classes + 8 · nodes` bytes): the first that meets the goal within the byte
+/// budget is kept.
+pub const SIZE_LADDER: [(usize, usize); 7] = [(32, 32), (64, 64), (128, 64), (128, 128), (255, 64), (255, 128), (255, 255)];
+/// Default goal: the blobs lose at most this much against the trained LSTMs, bits (paired, held out).
+pub const DEFAULT_MAX_DELTA_BITS: f64 = 0.01;
+/// Default budget: no blob larger than this, bytes (a small share of a Cortex-M4's flash).
+pub const DEFAULT_MAX_BLOB_BYTES: usize = 16 * 1024;
+
+/// What [`distill_plan_sized`] aims for.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SizeGoal {
+    /// Largest accepted `fsc − lstm` entropy, bits.
+    pub max_delta_bits: f64,
+    /// Largest accepted blob, bytes.
+    pub max_blob_bytes: usize,
+    /// Rollout episodes for clustering.
+    pub rollouts: usize,
+    /// Seed of the rollouts and of k-means.
+    pub seed: u64,
+}
+
+/// One size tried.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SizeTrial {
+    /// Node budget.
+    pub max_nodes: usize,
+    /// Class budget.
+    pub max_classes: usize,
+    /// The largest blob of the plan at this size, bytes.
+    pub largest_blob_bytes: usize,
+    /// `fsc − lstm` entropy, bits (absent when the blobs were over the budget and not evaluated).
+    pub delta_entropy_bits: Option<f64>,
+    /// Its paired standard error.
+    pub delta_std_error: Option<f64>,
+}
+
+/// How the controllers' size was chosen, and whether the goal was met.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SizeChoice {
+    /// The goal.
+    pub goal: SizeGoal,
+    /// Every size tried, in order.
+    pub trials: Vec<SizeTrial>,
+    /// Index into `trials` of the size written.
+    pub chosen: usize,
+    /// Whether the written controllers meet the goal within the budget.
+    pub met: bool,
+    /// In words: what was chosen and why, or by how much the goal was missed.
+    pub verdict: String,
+}
+
 /// `fidelity.json`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct FidelityReport {
@@ -437,36 +489,156 @@ pub struct FidelityReport {
     pub delta_entropy_bits: f64,
     /// Its paired standard error (per episode: the two runs share robot and sensor streams).
     pub delta_std_error: f64,
+    /// The plan's best static assignment of the same sensors on the same episodes (absent for plans
+    /// without a comparison, and for a fixed size).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub best_static: Option<Score>,
+    /// `fsc − best static` entropy, paired, bits, and its standard error.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub minus_best_static: Option<(f64, f64)>,
+    /// How the size was chosen ([`distill_plan_sized`]; absent for a fixed size).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub size_choice: Option<SizeChoice>,
 }
 
 /// Distils every selected policy of the plan in `dir`: writes
 /// `blobs/sensor-<id>.fsc` and `fidelity.json`.
 pub fn distill_plan(dir: &std::path::Path, config: &DistillConfig, samples: usize, seed: u64) -> Result<FidelityReport> {
-    let run = RunDir::new(dir);
     let (plan, scenario, policies) = crate::plan::load_plan(dir)?;
     let model = Model::new(&scenario)?;
-    let mut sensors = Vec::new();
-    let mut blobs = Vec::new();
-    let distilled: Vec<(u32, usize, Fsc)> = policies
+    let lstm = crate::plan::plan_outcomes(&model, &policies, plan.objective, samples, seed)?;
+    let size = distill_size(&model, &policies, config, plan.objective, samples, seed)?;
+    write_distilled(dir, &model, plan.objective, &policies, config, size, &lstm, samples, seed, None)
+}
+
+/// [`distill_plan`] at the smallest size of [`SIZE_LADDER`] whose blobs lose at most
+/// `goal.max_delta_bits` against the LSTMs (paired, on `samples` held-out episodes of `seed`) with no
+/// blob over `goal.max_blob_bytes`. Where no size within the budget meets the goal, the one within the
+/// budget that loses least is written, and [`SizeChoice::met`] is false with the shortfall in its
+/// verdict; where even the smallest is over the budget, the smallest is written. `fidelity.json` also
+/// holds the plan's best static assignment on the same episodes.
+pub fn distill_plan_sized(dir: &std::path::Path, goal: &SizeGoal, samples: usize, seed: u64, progress: &dyn crate::progress::Progress) -> Result<FidelityReport> {
+    let (plan, scenario, policies) = crate::plan::load_plan(dir)?;
+    let model = Model::new(&scenario)?;
+    let lstm = crate::plan::plan_outcomes(&model, &policies, plan.objective, samples, seed)?;
+    let mut trials = Vec::new();
+    let mut sized: Vec<Option<Distilled>> = Vec::new();
+    progress.start(SIZE_LADDER.len() as u64, "distillation: the smallest controllers that keep the trained quality");
+    for (max_nodes, max_classes) in SIZE_LADDER {
+        let config = DistillConfig { max_nodes, max_classes, rollouts: goal.rollouts, seed: goal.seed };
+        let size = distill_size(&model, &policies, &config, plan.objective, 0, seed)?;
+        let largest = size.blobs.iter().map(|b| b.1.len()).max().unwrap_or(0);
+        let mut trial = SizeTrial { max_nodes, max_classes, largest_blob_bytes: largest, delta_entropy_bits: None, delta_std_error: None };
+        progress.advance(1);
+        if largest > goal.max_blob_bytes {
+            trials.push(trial);
+            sized.push(None);
+            continue;
+        }
+        let fsc = controller_outcomes(&model, &size.blobs, plan.objective, samples, seed)?;
+        let delta = Estimate::paired_difference(&Outcome::entropies(&fsc), &Outcome::entropies(&lstm));
+        (trial.delta_entropy_bits, trial.delta_std_error) = (Some(delta.mean), Some(delta.std_error));
+        trials.push(trial);
+        sized.push(Some(Distilled { fsc: Some(fsc), ..size }));
+        if delta.mean <= goal.max_delta_bits {
+            break;
+        }
+    }
+    progress.finish();
+    let met_at = trials.iter().position(|t| t.delta_entropy_bits.is_some_and(|d| d <= goal.max_delta_bits));
+    let best = trials.iter().enumerate().filter_map(|(i, t)| t.delta_entropy_bits.map(|d| (i, d))).min_by(|a, b| a.1.total_cmp(&b.1)).map(|(i, _)| i);
+    let (chosen, met) = match (met_at, best) {
+        (Some(i), _) => (i, true),
+        (None, Some(i)) => (i, false),
+        (None, None) => (0, false),
+    };
+    let t = &trials[chosen];
+    let verdict = match (met, t.delta_entropy_bits) {
+        (true, Some(d)) => format!(
+            "{} nodes, {} classes: the smallest size tried whose blobs lose at most {} bits (ΔH {d:+.4} ± {:.4}), largest blob {} bytes of at most {}",
+            t.max_nodes, t.max_classes, goal.max_delta_bits, t.delta_std_error.unwrap_or(0.0), t.largest_blob_bytes, goal.max_blob_bytes
+        ),
+        (false, Some(d)) => format!(
+            "goal missed: no size within {} bytes loses at most {} bits; the best, {} nodes and {} classes, loses {d:+.4} ± {:.4} bits, {:.4} bits over the goal",
+            goal.max_blob_bytes, goal.max_delta_bits, t.max_nodes, t.max_classes, t.delta_std_error.unwrap_or(0.0), d - goal.max_delta_bits
+        ),
+        _ => format!("goal missed: even {} nodes and {} classes make a blob of {} bytes, over the budget of {}", t.max_nodes, t.max_classes, t.largest_blob_bytes, goal.max_blob_bytes),
+    };
+    let (max_nodes, max_classes) = (t.max_nodes, t.max_classes);
+    let config = DistillConfig { max_nodes, max_classes, rollouts: goal.rollouts, seed: goal.seed };
+    let size = match sized.swap_remove(chosen) {
+        Some(size) => size,
+        None => distill_size(&model, &policies, &config, plan.objective, 0, seed)?,
+    };
+    let choice = SizeChoice { goal: *goal, trials, chosen, met, verdict };
+    let static_assignment = plan.comparison.as_ref().map(|c| c.assignment.iter().map(|p| p.parse::<crate::policy::SimplePolicy>().map_err(|e| anyhow::anyhow!("plan.json: comparison.assignment {p:?}: {e}"))).collect::<Result<Vec<_>>>()).transpose()?;
+    write_distilled(dir, &model, plan.objective, &policies, &config, size, &lstm, samples, seed, Some((choice, static_assignment)))
+}
+
+/// One size's controllers for every selected sensor: (id, model sensor, FSC), their blobs and, once
+/// evaluated, their outcomes.
+struct Distilled {
+    fscs: Vec<(u32, usize, Fsc)>,
+    blobs: Vec<(usize, Vec<u8>)>,
+    fsc: Option<Vec<Outcome>>,
+}
+
+/// Distils every policy at `config`'s size; with `samples > 0` also plays the blobs on `samples`
+/// episodes of `seed`.
+fn distill_size(model: &Model, policies: &[(u32, Lstm)], config: &DistillConfig, objective: shared::world::Objective, samples: usize, seed: u64) -> Result<Distilled> {
+    let fscs: Vec<(u32, usize, Fsc)> = policies
         .par_iter()
         .map(|(id, lstm)| {
             let sensor = model.sensor_index(*id).expect("plans name scenario sensors");
-            (*id, sensor, distill(&model, sensor, lstm, config))
+            (*id, sensor, distill(model, sensor, lstm, config))
         })
         .collect();
-    for ((id, sensor, fsc), (_, lstm)) in distilled.iter().zip(&policies) {
-        let blob = fsc.to_blob(&model, *sensor);
-        let rel = RunDir::blob_name(*id);
-        shared::run::write_atomically(&run.blob(*id), &blob)?;
+    let blobs: Vec<(usize, Vec<u8>)> = fscs.iter().map(|(_, sensor, fsc)| (*sensor, fsc.to_blob(model, *sensor))).collect();
+    let fsc = if samples > 0 { Some(controller_outcomes(model, &blobs, objective, samples, seed)?) } else { None };
+    Ok(Distilled { fscs, blobs, fsc })
+}
+
+/// Writes one size's blobs and `fidelity.json`.
+#[allow(clippy::too_many_arguments)]
+fn write_distilled(
+    dir: &std::path::Path,
+    model: &Model,
+    objective: shared::world::Objective,
+    policies: &[(u32, Lstm)],
+    config: &DistillConfig,
+    size: Distilled,
+    lstm: &[Outcome],
+    samples: usize,
+    seed: u64,
+    choice: Option<(SizeChoice, Option<Vec<crate::policy::SimplePolicy>>)>,
+) -> Result<FidelityReport> {
+    let run = RunDir::new(dir);
+    let mut sensors = Vec::new();
+    for ((id, sensor, fsc), ((_, blob), (_, lstm_policy))) in size.fscs.iter().zip(size.blobs.iter().zip(policies)) {
+        shared::run::write_atomically(&run.blob(*id), blob)?;
         // Held-out rollouts: another seed than the clustering's.
-        let actions = fidelity(&model, *sensor, lstm, fsc, config.rollouts.max(500), derive_seed(config.seed, SeedPurpose::DistillFidelity, 0));
-        sensors.push(SensorFidelity { sensor: *id, blob: rel, nodes: fsc.node_count, classes: fsc.class_count, bytes: blob.len(), actions });
-        blobs.push((*sensor, blob));
+        let actions = fidelity(model, *sensor, lstm_policy, fsc, config.rollouts.max(500), derive_seed(config.seed, SeedPurpose::DistillFidelity, 0));
+        sensors.push(SensorFidelity { sensor: *id, blob: RunDir::blob_name(*id), nodes: fsc.node_count, classes: fsc.class_count, bytes: blob.len(), actions });
     }
     // The same episodes for both (robot and sensor streams), none of them the clustering's.
-    let lstm = crate::plan::plan_outcomes(&model, &policies, plan.objective, samples, seed)?;
-    let fsc = controller_outcomes(&model, &blobs, plan.objective, samples, seed)?;
-    let delta = Estimate::paired_difference(&Outcome::entropies(&fsc), &Outcome::entropies(&lstm));
+    let fsc = match size.fsc {
+        Some(fsc) => fsc,
+        None => controller_outcomes(model, &size.blobs, objective, samples, seed)?,
+    };
+    let delta = Estimate::paired_difference(&Outcome::entropies(&fsc), &Outcome::entropies(lstm));
+    let (size_choice, assignment) = match choice {
+        Some((c, a)) => (Some(c), a),
+        None => (None, None),
+    };
+    let (best_static, minus_best_static) = match assignment {
+        Some(assignment) => {
+            let ids: Vec<usize> = size.fscs.iter().map(|f| f.1).collect();
+            let outcomes = crate::untrained::simple_outcomes(model, &ids, &assignment, objective, samples, seed)?;
+            let d = Estimate::paired_difference(&Outcome::entropies(&fsc), &Outcome::entropies(&outcomes));
+            (Some((&Evaluation::from_outcomes(model, objective, &outcomes)).into()), Some((d.mean, d.std_error)))
+        }
+        None => (None, None),
+    };
     let report = FidelityReport {
         config: *config,
         sensors,
@@ -474,10 +646,12 @@ pub fn distill_plan(dir: &std::path::Path, config: &DistillConfig, samples: usiz
         seed,
         delta_entropy_bits: delta.mean,
         delta_std_error: delta.std_error,
-        lstm: (&Evaluation::from_outcomes(&model, plan.objective, &lstm)).into(),
-        fsc: (&Evaluation::from_outcomes(&model, plan.objective, &fsc)).into(),
+        lstm: (&Evaluation::from_outcomes(model, objective, lstm)).into(),
+        fsc: (&Evaluation::from_outcomes(model, objective, &fsc)).into(),
+        best_static,
+        minus_best_static,
+        size_choice,
     };
     run.write_json(&run.fidelity_json(), &report)?;
     Ok(report)
 }
-

@@ -100,6 +100,20 @@ fn score_reporting(model: &Model, name: &str, policies: &[Box<dyn SensingPolicy 
     outcomes_reporting(model, &participants, objective, samples, seed, name, progress)
 }
 
+/// Episodes `0..samples` of `seed` with model sensors `sensors` running `assignment` (one simple policy
+/// each, as a static report's `assignment` names them): the episodes every other team of `seed` sees.
+///
+/// # Errors
+/// The filter's, for an observation a view cannot make.
+///
+/// # Panics
+/// If `assignment` and `sensors` differ in length.
+pub fn simple_outcomes(model: &Model, sensors: &[usize], assignment: &[SimplePolicy], objective: Objective, samples: usize, seed: u64) -> Result<Vec<Outcome>, FilterError> {
+    assert_eq!(sensors.len(), assignment.len(), "one policy per sensor");
+    let policies: Vec<Box<dyn SensingPolicy>> = assignment.iter().map(|p| p.build()).collect();
+    score_of(model, &policies, sensors, objective, samples, seed)
+}
+
 fn mean(outcomes: &[Outcome]) -> f64 {
     Estimate::of(outcomes.iter().map(|o| o.entropy_bits)).mean
 }

@@ -65,3 +65,42 @@ fn small_plan_distils_faithfully() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("CRC-32"), "{}", String::from_utf8_lossy(&o.stderr));
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The chosen size: the first of the ladder that meets the goal; where none within the byte budget
+/// does, the best within it, the shortfall said; sizes over the budget never written.
+#[test]
+fn the_size_is_the_smallest_that_meets_the_goal_within_the_budget() {
+    use planner::distill::{distill_plan_sized, SizeGoal, SIZE_LADDER};
+    let dir = std::env::temp_dir().join(format!("imas2-distill-sized-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let scenario = builtin("paper-stoch-small").unwrap();
+    let train = TrainConfig { iterations: 20, samples: 30, learning_rate: 3e-3, estimator: Estimator::Baseline, objective: Objective::Type, embedding: 16, hidden: 16, backend: Default::default(), imitate_myopic: 20, keep_warm_start: false, branch_steps: 1, imitation_learning_rate: None, imitation_smoothing: 0.0, teacher: Default::default() };
+    plan(&dir, &scenario, &PlanConfig { candidates: vec![2, 4, 5], k: 2, train, eval_samples: 200, seed: 1, refine: 0, schedule: Schedule::Full, lazy_margin_bits: None, shortlist: None }, false, &Quiet).unwrap();
+    // A goal any size meets: the first.
+    let easy = SizeGoal { max_delta_bits: 10.0, max_blob_bytes: 16 * 1024, rollouts: 300, seed: 1 };
+    let f = distill_plan_sized(&dir, &easy, 400, 2, &Quiet).unwrap();
+    let c = f.size_choice.clone().unwrap();
+    assert!(c.met && c.chosen == 0 && c.trials.len() == 1, "{c:?}");
+    assert_eq!((f.config.max_nodes, f.config.max_classes), SIZE_LADDER[0]);
+    assert!(f.best_static.is_some() && f.minus_best_static.is_some(), "compared with the best static assignment");
+    // A goal none meets, in a budget that only the smallest sizes fit: every size tried in order,
+    // the best evaluated one written, the others over the budget never evaluated.
+    let budget = c.trials[0].largest_blob_bytes + 1500;
+    let hard = SizeGoal { max_delta_bits: -1.0, max_blob_bytes: budget, ..easy };
+    let f = distill_plan_sized(&dir, &hard, 400, 2, &Quiet).unwrap();
+    let c = f.size_choice.clone().unwrap();
+    assert!(!c.met && c.verdict.contains("goal missed"), "{c:?}");
+    assert_eq!(c.trials.len(), SIZE_LADDER.len(), "every size tried");
+    for (t, &(n, k)) in c.trials.iter().zip(&SIZE_LADDER) {
+        assert_eq!((t.max_nodes, t.max_classes), (n, k));
+        assert_eq!(t.delta_entropy_bits.is_some(), t.largest_blob_bytes <= budget, "evaluated exactly when within the budget: {t:?}");
+    }
+    let best = c.trials.iter().filter_map(|t| t.delta_entropy_bits).fold(f64::INFINITY, f64::min);
+    assert_eq!(c.trials[c.chosen].delta_entropy_bits, Some(best));
+    assert_eq!(f.delta_entropy_bits, best, "the written blobs are the chosen size's");
+    for s in &f.sensors {
+        assert!(s.bytes <= budget);
+        assert_eq!(std::fs::read(dir.join(&s.blob)).unwrap().len(), s.bytes);
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -12,12 +12,19 @@ pub struct DistillArgs {
     /// Plan directory.
     #[arg(long)]
     plan: std::path::PathBuf,
-    /// Largest number of nodes per controller.
-    #[arg(long, default_value_t = 32)]
-    max_nodes: usize,
-    /// Largest number of observation classes per controller.
-    #[arg(long, default_value_t = 32)]
-    max_classes: usize,
+    /// Nodes per controller, at most; with --max-classes a fixed size (by default the size is chosen:
+    /// the smallest that keeps the trained quality within --max-delta-bits and --max-blob-bytes).
+    #[arg(long)]
+    max_nodes: Option<usize>,
+    /// Observation classes per controller, at most (a fixed size, as --max-nodes).
+    #[arg(long)]
+    max_classes: Option<usize>,
+    /// When the size is chosen: the most the blobs may lose against the trained LSTMs, bits (paired, held out).
+    #[arg(long, default_value_t = planner::distill::DEFAULT_MAX_DELTA_BITS)]
+    max_delta_bits: f64,
+    /// When the size is chosen: the largest blob accepted, bytes.
+    #[arg(long, default_value_t = planner::distill::DEFAULT_MAX_BLOB_BYTES)]
+    max_blob_bytes: usize,
     /// Rollout episodes for clustering (and as many held out for fidelity).
     #[arg(long, default_value_t = 2000)]
     rollouts: usize,
@@ -38,12 +45,14 @@ pub struct DistillArgs {
 /// Runs `imas2 distill`.
 pub fn run(a: &DistillArgs) -> Result<ExitCode> {
     with_threads(a.threads, || {
-        let config = planner::distill::DistillConfig { max_nodes: a.max_nodes, max_classes: a.max_classes, rollouts: a.rollouts, seed: a.seed };
         // The blob format counts nodes and classes in one byte each.
         for (option, value) in [("--max-nodes", a.max_nodes), ("--max-classes", a.max_classes)] {
-            if !(1..=255).contains(&value) {
+            if let Some(value) = value.filter(|v| !(1..=255).contains(v)) {
                 bail!("{option} {value}: must be 1 to 255 (the blob format counts them in one byte)");
             }
+        }
+        if !(a.max_delta_bits.is_finite() && a.max_delta_bits >= 0.0) {
+            bail!("--max-delta-bits {}: must be a finite number of bits, at least 0", a.max_delta_bits);
         }
         if a.rollouts == 0 {
             bail!("--rollouts must be at least 1");
@@ -51,7 +60,16 @@ pub fn run(a: &DistillArgs) -> Result<ExitCode> {
         if a.eval_samples < 2 {
             bail!("--eval-samples {}: must be at least 2 (a standard error needs two episodes)", a.eval_samples);
         }
-        let r = planner::distill::distill_plan(&a.plan, &config, a.eval_samples, a.seed)?;
+        let r = match (a.max_nodes, a.max_classes) {
+            (None, None) => {
+                let goal = planner::distill::SizeGoal { max_delta_bits: a.max_delta_bits, max_blob_bytes: a.max_blob_bytes, rollouts: a.rollouts, seed: a.seed };
+                planner::distill::distill_plan_sized(&a.plan, &goal, a.eval_samples, a.seed, crate::progress::reporter(false).as_ref())?
+            }
+            (nodes, classes) => {
+                let config = planner::distill::DistillConfig { max_nodes: nodes.unwrap_or(32), max_classes: classes.unwrap_or(32), rollouts: a.rollouts, seed: a.seed };
+                planner::distill::distill_plan(&a.plan, &config, a.eval_samples, a.seed)?
+            }
+        };
         if a.json {
             outln!("{}", serde_json::to_string_pretty(&r)?);
         } else {
@@ -65,7 +83,23 @@ pub fn run(a: &DistillArgs) -> Result<ExitCode> {
                 "plan ({} episodes): LSTM {:.4} ± {:.4} bits ({:.1} %), FSC {:.4} ± {:.4} bits ({:.1} %); ΔH = {:+.4} ± {:.4} bits",
                 r.samples, r.lstm.entropy_bits, r.lstm.std_error, 100.0 * r.lstm.accuracy, r.fsc.entropy_bits, r.fsc.std_error, 100.0 * r.fsc.accuracy, r.delta_entropy_bits, r.delta_std_error
             );
+            print_choice(&r)?;
         }
         Ok(ExitCode::SUCCESS)
     })
+}
+
+/// The size choice and the comparison with the best static assignment, when made.
+pub fn print_choice(r: &planner::distill::FidelityReport) -> Result<()> {
+    if let (Some(s), Some((d, se))) = (&r.best_static, r.minus_best_static) {
+        let verdict = if d > 2.0 * se { "worse than" } else if d < -2.0 * se { "better than" } else { "level with" };
+        outln!("  against the best static assignment of the same sensors: {:.4} ± {:.4} bits; FSC − static {d:+.4} ± {se:.4}: {verdict} it", s.entropy_bits, s.std_error);
+    }
+    if let Some(c) = &r.size_choice {
+        outln!("  size: {}", c.verdict);
+        if !c.met {
+            eprintln!("warning: the distilled controllers miss their goal: {}", c.verdict);
+        }
+    }
+    Ok(())
 }

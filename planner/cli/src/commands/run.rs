@@ -100,7 +100,12 @@ pub fn run(a: &RunArgs) -> Result<ExitCode> {
     eprintln!("[2/4] distil into finite-state controllers");
     if !dir.fidelity_json().exists() {
         let rollouts = if a.budget == Budget::Quick { 1000 } else { 2000 };
-        planner::distill::distill_plan(dir.root(), &planner::distill::DistillConfig { max_nodes: 32, max_classes: 32, rollouts, seed: a.seed }, 2 * eval_samples, a.seed)?;
+        let goal = planner::distill::SizeGoal { max_delta_bits: planner::distill::DEFAULT_MAX_DELTA_BITS, max_blob_bytes: planner::distill::DEFAULT_MAX_BLOB_BYTES, rollouts, seed: a.seed };
+        planner::distill::distill_plan_sized(dir.root(), &goal, 2 * eval_samples, a.seed, progress.as_ref())?;
+    }
+    let fidelity: planner::distill::FidelityReport = dir.read_json(&dir.fidelity_json(), "written by imas2 distill")?;
+    if let Some(c) = fidelity.size_choice.as_ref().filter(|c| !c.met) {
+        eprintln!("warning: the distilled controllers miss their goal: {}", c.verdict);
     }
     if !dir.deployment_yaml().exists() {
         shared::run::write_atomically(&dir.deployment_yaml(), planner::placement::deployment_yaml(&scenario, &planner::placement::placements(&scenario, &plan.selected)?).as_bytes())?;
@@ -155,6 +160,7 @@ pub fn run(a: &RunArgs) -> Result<ExitCode> {
         100.0 * sim.accuracy,
         sim.latency.p50_us
     );
+    outln!("  controllers: ΔH = {:+.4} ± {:.4} bits against the trained LSTMs{}", fidelity.delta_entropy_bits, fidelity.delta_std_error, fidelity.size_choice.as_ref().map(|c| format!("; {}", c.verdict)).unwrap_or_default());
     outln!("  certificate: {}", plan.certificate.statement);
     outln!("  deployment: {}", dir.deployment_yaml().display());
     outln!("  report: {}", index.display());
