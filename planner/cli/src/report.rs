@@ -610,6 +610,20 @@ The best static assignment was found by coordinate descent on {} other episodes.
             f.delta_std_error,
             f.samples
         );
+        if let (Some(s), Some((d, se))) = (&f.best_static, f.minus_best_static) {
+            let _ = writeln!(h, "<p>The best static assignment of the same sensors on the same episodes: {:.4} ± {:.4} bits; FSC − static = {d:+.4} ± {se:.4} bits (paired).</p>", s.entropy_bits, s.std_error);
+        }
+        if let Some(c) = &f.size_choice {
+            let tried: Vec<String> = c
+                .trials
+                .iter()
+                .map(|t| match t.delta_entropy_bits {
+                    Some(d) => format!("{}/{}: ΔH {d:+.4}, {} bytes", t.max_nodes, t.max_classes, t.largest_blob_bytes),
+                    None => format!("{}/{}: {} bytes, over the budget", t.max_nodes, t.max_classes, t.largest_blob_bytes),
+                })
+                .collect();
+            let _ = writeln!(h, "<p>Size{}: {}. Tried (nodes/classes): {}.</p>", if c.met { "" } else { " <b>(goal missed)</b>" }, esc(&c.verdict), esc(&tried.join("; ")));
+        }
     }
     h.push_str("</body></html>\n");
     let index = out.join("index.html");
