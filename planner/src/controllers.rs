@@ -45,6 +45,7 @@ impl<'a> ControllerTeam<'a> {
             .map(|(sensor, blob)| {
                 let expected = runtime::Expected { scenario_fingerprint: Some(model.fingerprint()), sensor_id: Some(model.sensors()[*sensor].id) };
                 let c = runtime::Controller::from_blob_expecting(blob, expected).map_err(|e| anyhow::anyhow!("blob of sensor {}: {e}", model.sensors()[*sensor].id))?;
+                shared::world::check_blob_pose(model, *sensor, &c.body().pose, c.body().view_radius).map_err(|e| anyhow::anyhow!("blob of sensor {}: {e}", model.sensors()[*sensor].id))?;
                 Ok((c, sensor_pose(model, *sensor)))
             })
             .collect::<Result<_>>()?;
@@ -86,7 +87,7 @@ pub fn load_blobs(dir: &std::path::Path, model: &Model, selected: &[u32]) -> Res
     selected
         .iter()
         .map(|id| {
-            let blob = shared::run::read_blob(&RunDir::new(dir).blob(*id), Some("run `imas2 distill` first"))?;
+            let blob = RunDir::new(dir).read_recorded_blob(*id)?;
             Ok((model.sensor_index(*id).ok_or_else(|| anyhow::anyhow!("the scenario has no sensor {id}"))?, blob))
         })
         .collect()

@@ -428,6 +428,7 @@ pub struct FidelityReport {
 /// `blobs/sensor-<id>.fsc` and `fidelity.json`.
 pub fn distill_plan(dir: &std::path::Path, config: &DistillConfig, samples: usize, seed: u64) -> Result<FidelityReport> {
     let run = RunDir::new(dir);
+    let _lock = run.lock()?;
     let (plan, scenario, policies) = crate::plan::load_plan(dir)?;
     let model = Model::new(&scenario)?;
     let mut sensors = Vec::new();
@@ -463,6 +464,9 @@ pub fn distill_plan(dir: &std::path::Path, config: &DistillConfig, samples: usiz
         fsc: (&Evaluation::from_outcomes(&model, plan.objective, &fsc)).into(),
     };
     run.write_json(&run.fidelity_json(), &report)?;
+    let mut written: Vec<std::path::PathBuf> = policies.iter().map(|(id, _)| run.blob(*id)).collect();
+    written.push(run.fidelity_json());
+    run.record(&written)?;
     Ok(report)
 }
 

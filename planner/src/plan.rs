@@ -26,7 +26,7 @@
 //!   `checkpoints/round-<i>/cut-<j>.json` — a halving race's decisions;
 //!   `checkpoints/round-<i>/skipped.json` — lazy skipping's (`--lazy`).
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
@@ -382,14 +382,8 @@ impl PlanReport {
     }
 }
 
-/// Where a selected policy is stored.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct PolicyFile {
-    /// Sensor id.
-    pub sensor: u32,
-    /// Path relative to the plan directory.
-    pub weights: String,
-}
+/// Where a selected policy is stored (its path relative to the plan directory).
+pub type PolicyFile = shared::run::PolicyEntry;
 
 /// Runs IMAS² into `dir`, training in this process. With `resume`, reuses the checkpoints a previous run
 /// with the same scenario and configuration left there.
@@ -406,6 +400,12 @@ pub fn plan_on(executor: &Executor, dir: &Path, scenario: &Scenario, config: &Pl
     if let Executor::Slurm(slurm) = executor {
         slurm.check(config)?;
     }
+    if dir.exists() && !dir.is_dir() {
+        bail!("--out {}: a file of that name exists, and the plan needs a directory", dir.display());
+    }
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    // One writer at a time: a second plan (or a resume) of this directory is refused while this one runs.
+    let _lock = RunDir::new(dir).lock()?;
     prepare_dir(dir, scenario, config, resume)?;
     // Tasks on other nodes find the directory by its absolute path.
     let dir = &std::fs::canonicalize(dir).with_context(|| format!("--out {}", dir.display()))?;
@@ -504,13 +504,20 @@ pub fn plan_on(executor: &Executor, dir: &Path, scenario: &Scenario, config: &Pl
     progress.finish();
 
     let mut policies = Vec::new();
+    let mut written = Vec::new();
     for (id, lstm) in &selected {
         let rel = RunDir::policy_name(*id);
         weights::save(&run.policy(*id), lstm, &WeightsInfo { sensor: *id, scenario_fingerprint: model.fingerprint(), shape: lstm.shape() })?;
         policies.push(PolicyFile { sensor: *id, weights: rel });
+        written.push(run.policy(*id));
     }
     write_atomically(&run.training_curves_csv(), curves.as_bytes())?;
-    write_warm_start_curves(&run, &config.candidates)?;
+    written.push(run.training_curves_csv());
+    if write_warm_start_curves(&run, &config.candidates)? {
+        written.push(run.warm_start_curves_csv());
+    }
+    // Every later stage checks what it reads of these against the digests recorded here.
+    run.record(&written)?;
     let final_pool = Pool::generate(&model, derive_seed(config.seed, SeedPurpose::Final, 0), &[], 0, config.eval_samples);
     let with: Vec<(usize, &Lstm)> = selected.iter().map(|(id, l)| (model.sensor_index(*id).expect("checked"), l)).collect();
     let evaluation = Evaluation::from_outcomes(&model, train.objective, &evaluate_on_pool(&model, train.objective, &final_pool, &with));
@@ -593,12 +600,18 @@ fn differing_settings(old: &serde_json::Value, new: &serde_json::Value, prefix: 
 /// The settings `dir`'s plan was started or last resumed with (its `config.json`), if it holds one: a
 /// resume without `--refine` or `--shortlist` goes on with its values, not with today's defaults.
 pub fn recorded_config(dir: &Path) -> Result<Option<PlanConfig>> {
-    let path = RunDir::new(dir).config_json();
+    let run = RunDir::new(dir);
+    let path = run.config_json();
     if !path.exists() {
         return Ok(None);
     }
-    let config: PlanConfig = serde_json::from_slice(&std::fs::read(&path)?).with_context(|| format!("reading {}", path.display()))?;
-    Ok(Some(config))
+    Ok(Some(run.read_recorded_json(&path, "written by imas2 plan")?))
+}
+
+/// What `dir` holds of a plan but its settings (`config.json`): the scenario, the manifest, checkpoints,
+/// policies, the report.
+fn plan_files_without_config(run: &RunDir) -> Vec<PathBuf> {
+    [run.scenario_toml(), run.manifest_json(), run.plan_json(), run.root().join("checkpoints"), run.root().join("policies"), run.root().join("slurm")].into_iter().filter(|p| p.exists()).collect()
 }
 
 /// Creates the directory, or on `resume` checks that it holds the same plan.
@@ -611,15 +624,15 @@ fn prepare_dir(dir: &Path, scenario: &Scenario, config: &PlanConfig, resume: boo
         if !resume {
             bail!("{} already holds a plan: pass --resume to continue it, or choose another --out", dir.display());
         }
-        let old: PlanConfig = serde_json::from_slice(&std::fs::read(&config_path)?).with_context(|| format!("reading {}", config_path.display()))?;
+        let old: PlanConfig = run.read_recorded_json(&config_path, "written by imas2 plan")?;
         // The refinement runs after every round and its pass `p` reads only passes before it, so a
         // finished or interrupted plan may be resumed with more or fewer refinement passes.
         if (PlanConfig { refine: config.refine, ..old.clone() }) != *config {
             let differ = differing_settings(&serde_json::to_value(&old)?, &serde_json::to_value(config)?, "");
             bail!("--resume: {} was started with other settings ({}): {}; use the same arguments or another --out", dir.display(), config_path.display(), differ.join(", "));
         }
-        let old_scenario = std::fs::read_to_string(run.scenario_toml()).with_context(|| format!("reading {}", run.scenario_toml().display()))?;
-        if Scenario::from_toml(&old_scenario)?.fingerprint() != scenario.fingerprint() {
+        let old_scenario = String::from_utf8(run.read_recorded(&run.scenario_toml(), "written by imas2 plan")?).with_context(|| format!("reading {}", run.scenario_toml().display()))?;
+        if Scenario::from_toml(&old_scenario).with_context(|| format!("reading {}", run.scenario_toml().display()))?.fingerprint() != scenario.fingerprint() {
             bail!("--resume: {} was started for another scenario", dir.display());
         }
         if old.refine != config.refine {
@@ -628,15 +641,25 @@ fn prepare_dir(dir: &Path, scenario: &Scenario, config: &PlanConfig, resume: boo
                 bail!("--resume with --refine {} (it was {}): {} holds {}, made from the policies this would change; use another --out", config.refine, old.refine, dir.display(), made.display());
             }
             write_atomically(&config_path, config_json.as_bytes())?;
+            run.record(&[config_path])?;
         }
         return Ok(());
     }
-    if dir.exists() && !dir.is_dir() {
-        bail!("--out {}: a file of that name exists, and the plan needs a directory", dir.display());
+    let found = plan_files_without_config(&run);
+    if !found.is_empty() {
+        let found: Vec<String> = found.iter().map(|p| p.display().to_string()).collect();
+        bail!(
+            "{}{}: {} is missing, but the directory holds a plan's files ({}): the settings they were made with are unknown; use another --out",
+            if resume { "--resume: " } else { "" },
+            dir.display(),
+            config_path.display(),
+            found.join(", ")
+        );
     }
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     write_atomically(&run.scenario_toml(), scenario_toml.as_bytes())?;
     write_atomically(&config_path, config_json.as_bytes())?;
+    run.record(&[run.scenario_toml(), config_path])?;
     Ok(())
 }
 
@@ -680,8 +703,12 @@ pub type LoadedPlan = (PlanReport, Scenario, Vec<(u32, Lstm)>);
 pub fn load_plan(dir: &Path) -> Result<LoadedPlan> {
     let (report, scenario) = read_plan(dir)?;
     let mut policies = Vec::new();
+    let run = RunDir::new(dir);
     for p in &report.policies {
-        let (lstm, info) = weights::load(&dir.join(&p.weights))?;
+        // `read_scenario` checked that the policies are those of `selected`, each at its own path.
+        let path = run.policy(p.sensor);
+        let bytes = run.read_recorded(&path, "written by imas2 plan")?;
+        let (lstm, info) = weights::from_bytes(&bytes).with_context(|| format!("weights file {}", path.display()))?;
         if info.sensor != p.sensor || info.scenario_fingerprint != scenario.fingerprint() {
             bail!("{}: weights belong to sensor {} of scenario {:016x}", p.weights, info.sensor, info.scenario_fingerprint);
         }
@@ -707,8 +734,8 @@ pub fn plan_outcomes(model: &Model, policies: &[(u32, Lstm)], objective: Objecti
 }
 
 /// Gathers the candidates' warm-start curves (`checkpoints/warm-start/`) into `warm_start_curves.csv`,
-/// in candidate order; writes nothing when no candidate had one.
-fn write_warm_start_curves(run: &RunDir, candidates: &[u32]) -> Result<()> {
+/// in candidate order; writes nothing when no candidate had one. Whether it wrote the file.
+fn write_warm_start_curves(run: &RunDir, candidates: &[u32]) -> Result<bool> {
     let mut csv = String::from("sensor,iteration,entropy_bits\n");
     let mut any = false;
     for &c in candidates {
@@ -730,7 +757,7 @@ fn write_warm_start_curves(run: &RunDir, candidates: &[u32]) -> Result<()> {
     if any {
         write_atomically(&run.warm_start_curves_csv(), csv.as_bytes())?;
     }
-    Ok(())
+    Ok(any)
 }
 
 #[cfg(test)]

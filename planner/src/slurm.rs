@@ -555,8 +555,8 @@ pub fn run_task(dir: &Path, round: usize, sensor: u32, cut: Option<usize>) -> Re
     if !inputs_path.exists() {
         bail!("{} is not there on node {}: {UNSEEN}", inputs_path.display(), node_name());
     }
-    let config: PlanConfig = run.read_json(&run.config_json(), "written by imas2 plan")?;
-    let text = String::from_utf8(shared::run::read(&run.scenario_toml(), Some("written by imas2 plan"))?).with_context(|| format!("{}", run.scenario_toml().display()))?;
+    let config: PlanConfig = run.read_recorded_json(&run.config_json(), "written by imas2 plan")?;
+    let text = String::from_utf8(run.read_recorded(&run.scenario_toml(), "written by imas2 plan")?).with_context(|| format!("{}", run.scenario_toml().display()))?;
     let scenario = Scenario::from_toml(&text).with_context(|| format!("{}", run.scenario_toml().display()))?;
     let model = Model::new(&scenario)?;
     let inputs: RoundInputs = run.read_json(&inputs_path, "written by imas2 plan --executor slurm")?;

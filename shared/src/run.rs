@@ -12,6 +12,7 @@
 //! [`write_atomically`]: a file is written beside its final name and renamed,
 //! so a reader (or a resumed run) sees a complete artefact or none.
 
+use std::collections::BTreeMap;
 use std::format;
 use std::path::{Path, PathBuf};
 use std::string::{String, ToString};
@@ -50,6 +51,126 @@ pub enum RunDirError {
         /// What is wrong, naming the field where possible.
         message: String,
     },
+    /// The file's digest is not the one the stage that wrote it recorded.
+    #[error("{}: its SHA-256 is {actual}, but {} records {expected}: the file was changed after {} wrote it", path.display(), MANIFEST, written_by(path))]
+    Tampered {
+        /// The file.
+        path: PathBuf,
+        /// The digest recorded, hex.
+        expected: String,
+        /// The file's digest, hex.
+        actual: String,
+    },
+    /// The file is not among those the run directory's manifest records.
+    #[error("{}: not recorded in {} (the stage that writes it, {}, records every file it writes)", path.display(), MANIFEST, written_by(path))]
+    Unrecorded {
+        /// The file.
+        path: PathBuf,
+    },
+    /// Another process holds the lock of a run directory or log.
+    #[error("{}: {holder} is writing to it; wait for it to end, or use another directory", path.display())]
+    Locked {
+        /// The directory or file.
+        path: PathBuf,
+        /// Who holds it (`process 1234 (imas2 plan …)`), as far as the system says.
+        holder: String,
+    },
+}
+
+/// The name of the run directory's digests file.
+pub const MANIFEST: &str = "manifest.json";
+
+/// The command that writes a run-directory file, by its name.
+fn written_by(path: &Path) -> &'static str {
+    let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("");
+    let parent = path.parent().and_then(|p| p.file_name()).and_then(|n| n.to_str()).unwrap_or("");
+    match (parent, name) {
+        ("blobs", _) | (_, "fidelity.json") => "imas2 distill",
+        (_, "simulation.json" | "episodes.jsonl") => "imas2 run",
+        _ => "imas2 plan",
+    }
+}
+
+/// `manifest.json`: the SHA-256 of every artefact a later stage reads, recorded by the stage that wrote
+/// it (plan: `config.json`, `scenario.toml`, `policies/`, the curves; distill: `blobs/`,
+/// `fidelity.json`; run: `simulation.json`, `episodes.jsonl`). `plan.json`, whose wall-clock fields
+/// change from run to run, is checked by its consistency instead ([`RunDir::read_plan_head`]).
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Manifest {
+    /// `imas2-manifest/1`.
+    pub format: String,
+    /// Relative path (`/`-separated) → SHA-256, lower-case hex.
+    pub sha256: BTreeMap<String, String>,
+}
+
+/// The format [`Manifest`] writes and reads.
+pub const MANIFEST_FORMAT: &str = "imas2-manifest/1";
+
+/// The SHA-256 of `bytes`, lower-case hex.
+pub fn sha256_hex(bytes: &[u8]) -> String {
+    use sha2::Digest;
+    sha2::Sha256::digest(bytes).iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// Who holds the `flock` lock of the file or directory `path`, from `/proc/locks` and the holder's
+/// command line (`process 1234 (imas2 plan …)`), or `another process` where the system does not say.
+pub fn lock_holder(path: &Path) -> String {
+    use std::os::unix::fs::MetadataExt;
+    let Ok(meta) = std::fs::metadata(path) else { return "another process".into() };
+    let (inode, dev) = (meta.ino(), meta.dev());
+    // Device numbers in /proc/locks are `major:minor` in hex.
+    let (major, minor) = (((dev >> 8) & 0xfff) | ((dev >> 32) & !0xfff), (dev & 0xff) | ((dev >> 12) & !0xff));
+    let wanted = format!("{major:02x}:{minor:02x}:{inode}");
+    let pid = std::fs::read_to_string("/proc/locks").ok().and_then(|locks| {
+        locks.lines().find_map(|line| {
+            let fields: Vec<&str> = line.split_whitespace().collect();
+            let at = fields.iter().position(|f| *f == "FLOCK")?;
+            (fields.get(at + 4) == Some(&wanted.as_str())).then(|| fields.get(at + 3)?.parse::<u32>().ok()).flatten()
+        })
+    });
+    match pid {
+        Some(pid) => {
+            let command = std::fs::read(format!("/proc/{pid}/cmdline")).map(|c| c.split(|b| *b == 0).filter(|a| !a.is_empty()).map(|a| String::from_utf8_lossy(a).into_owned()).collect::<Vec<_>>().join(" ")).unwrap_or_default();
+            if command.is_empty() {
+                format!("process {pid}")
+            } else {
+                format!("process {pid} ({})", escape_control(&command))
+            }
+        }
+        None => "another process".into(),
+    }
+}
+
+/// `text` with every control character written as an escape (`\u{1b}`), so that a name from a file
+/// cannot move the cursor, ring the bell or retitle the terminal it is printed on.
+pub fn escape_control(text: &str) -> String {
+    let mut out = String::with_capacity(text.len());
+    for c in text.chars() {
+        if c.is_control() {
+            out.extend(c.escape_default());
+        } else {
+            out.push(c);
+        }
+    }
+    out
+}
+
+/// Takes the exclusive `flock` lock of `file` (opened on `path`) without waiting: refused, naming the
+/// holder, while another process holds it. The system releases it when the file is closed or the
+/// process ends, however it ends.
+pub fn lock_exclusively(file: &std::fs::File, path: &Path) -> Result<(), RunDirError> {
+    match file.try_lock() {
+        Ok(()) => Ok(()),
+        Err(std::fs::TryLockError::WouldBlock) => Err(RunDirError::Locked { path: path.to_path_buf(), holder: lock_holder(path) }),
+        Err(std::fs::TryLockError::Error(source)) => Err(RunDirError::Io { path: path.to_path_buf(), source }),
+    }
+}
+
+/// The lock a writer of a run directory holds ([`RunDir::lock`]); dropping it releases it.
+#[derive(Debug)]
+pub struct RunLock {
+    _dir: std::fs::File,
 }
 
 /// A run directory. Paths it returns are inside `root`.
@@ -234,27 +355,131 @@ impl RunDir {
         write_atomically(path, text.as_bytes())
     }
 
-    /// The plan's scenario, checked against the fingerprint `plan.json` records.
+    /// The plan's scenario, checked against its digest in `manifest.json` and the fingerprint
+    /// `plan.json` records; every sensor `plan.json` selects must be one of its sensors.
     pub fn read_scenario(&self) -> Result<Scenario, RunDirError> {
         let head = self.read_plan_head()?;
         let path = self.scenario_toml();
-        let text = String::from_utf8(read(&path, Some("written by imas2 plan"))?).map_err(|e| RunDirError::Malformed { path: path.clone(), message: e.to_string() })?;
+        let text = String::from_utf8(self.read_recorded(&path, "written by imas2 plan")?).map_err(|e| RunDirError::Malformed { path: path.clone(), message: e.to_string() })?;
         let scenario = Scenario::from_toml(&text).map_err(|e| RunDirError::Malformed { path: path.clone(), message: e.to_string() })?;
         let fingerprint = format!("{:016x}", scenario.fingerprint());
         if fingerprint != head.scenario_fingerprint {
             return Err(RunDirError::Malformed { path, message: format!("scenario fingerprint {fingerprint} is not the plan's {}", head.scenario_fingerprint) });
         }
+        if let Some(id) = head.selected.iter().find(|id| !scenario.sensors.iter().any(|s| s.id == **id)) {
+            return Err(RunDirError::Malformed { path: self.plan_json(), message: format!("selected: sensor {id} is not a sensor of the plan's scenario ({})", self.scenario_toml().display()) });
+        }
         Ok(scenario)
     }
 
-    /// The part of `plan.json` that every later stage needs.
+    /// The part of `plan.json` that every later stage needs, checked for consistency: the selection
+    /// is not empty, names no sensor twice, and lists the same sensors in the same order as
+    /// `policies`, each with its file under `policies/`.
     pub fn read_plan_head(&self) -> Result<PlanHead, RunDirError> {
-        self.read_json(&self.plan_json(), "run `imas2 plan` first")
+        let path = self.plan_json();
+        let head: PlanHead = self.read_json(&path, "run `imas2 plan` first")?;
+        let bad = |message: String| Err(RunDirError::Malformed { path: path.clone(), message });
+        if head.selected.is_empty() {
+            return bad("selected: no sensor".into());
+        }
+        for (i, id) in head.selected.iter().enumerate() {
+            if head.selected[..i].contains(id) {
+                return bad(format!("selected: sensor {id} is listed twice"));
+            }
+        }
+        let listed: Vec<u32> = head.policies.iter().map(|p| p.sensor).collect();
+        if listed != head.selected {
+            return bad(format!("selected: {:?} are not the sensors whose policies the plan wrote (policies: {listed:?})", head.selected));
+        }
+        if let Some(p) = head.policies.iter().find(|p| p.weights != Self::policy_name(p.sensor)) {
+            return bad(format!("policies: sensor {}'s weights are '{}', not {}", p.sensor, escape_control(&p.weights), Self::policy_name(p.sensor)));
+        }
+        Ok(head)
     }
 
-    /// `simulation.json`.
+    /// `simulation.json`, checked against its digest.
     pub fn read_simulation(&self) -> Result<SimulationSummary, RunDirError> {
-        self.read_json(&self.simulation_json(), "run `sim-host --plan DIR --json` first")
+        self.read_recorded_json(&self.simulation_json(), "run `imas2 run`, or `sim-host --plan DIR --json`, first")
+    }
+
+    /// `manifest.json`: the digests of the directory's artefacts.
+    pub fn manifest_json(&self) -> PathBuf {
+        self.root.join(MANIFEST)
+    }
+
+    /// The manifest; [`RunDirError::Missing`] when the directory has none.
+    pub fn read_manifest(&self) -> Result<Manifest, RunDirError> {
+        let path = self.manifest_json();
+        let manifest: Manifest = self.read_json(&path, "written by imas2 plan; a directory planned by an older version must be planned again")?;
+        if manifest.format != MANIFEST_FORMAT {
+            return Err(RunDirError::Malformed { path, message: format!("format: '{}', expected '{MANIFEST_FORMAT}'", escape_control(&manifest.format)) });
+        }
+        Ok(manifest)
+    }
+
+    /// `path` relative to the directory, `/`-separated, as the manifest names it.
+    fn relative(&self, path: &Path) -> Result<String, RunDirError> {
+        let rel = path.strip_prefix(&self.root).map_err(|_| RunDirError::Malformed { path: path.to_path_buf(), message: format!("not inside the run directory {}", self.root.display()) })?;
+        Ok(rel.components().map(|c| c.as_os_str().to_string_lossy().into_owned()).collect::<Vec<_>>().join("/"))
+    }
+
+    /// Records the digests of the files `paths` (inside the directory, already written) in the
+    /// manifest, keeping what it records of other files.
+    pub fn record(&self, paths: &[PathBuf]) -> Result<(), RunDirError> {
+        let mut manifest = match self.read_manifest() {
+            Ok(m) => m,
+            Err(RunDirError::Missing { .. }) => Manifest { format: MANIFEST_FORMAT.into(), sha256: BTreeMap::new() },
+            Err(e) => return Err(e),
+        };
+        for path in paths {
+            let bytes = read(path, None)?;
+            manifest.sha256.insert(self.relative(path)?, sha256_hex(&bytes));
+        }
+        self.write_json(&self.manifest_json(), &manifest)
+    }
+
+    /// Checks `bytes`, read from `path`, against the digest the manifest records for it.
+    pub fn verify(&self, path: &Path, bytes: &[u8]) -> Result<(), RunDirError> {
+        let manifest = self.read_manifest()?;
+        let expected = manifest.sha256.get(&self.relative(path)?).ok_or_else(|| RunDirError::Unrecorded { path: path.to_path_buf() })?;
+        let actual = sha256_hex(bytes);
+        if actual != *expected {
+            return Err(RunDirError::Tampered { path: path.to_path_buf(), expected: escape_control(expected), actual });
+        }
+        Ok(())
+    }
+
+    /// Reads an artefact ([`read`]) and checks it against its recorded digest.
+    pub fn read_recorded(&self, path: &Path, hint: &'static str) -> Result<Vec<u8>, RunDirError> {
+        let bytes = read(path, Some(hint))?;
+        self.verify(path, &bytes)?;
+        Ok(bytes)
+    }
+
+    /// [`read_json`](Self::read_json) of an artefact checked against its recorded digest.
+    pub fn read_recorded_json<T: DeserializeOwned>(&self, path: &Path, hint: &'static str) -> Result<T, RunDirError> {
+        let bytes = self.read_recorded(path, hint)?;
+        serde_json::from_slice(&bytes).map_err(|e| RunDirError::Malformed { path: path.to_path_buf(), message: e.to_string() })
+    }
+
+    /// A selected sensor's blob ([`read_blob`]), checked against its recorded digest.
+    pub fn read_recorded_blob(&self, sensor: u32) -> Result<Vec<u8>, RunDirError> {
+        let path = self.blob(sensor);
+        let bytes = read_blob(&path, Some("run `imas2 distill` first"))?;
+        self.verify(&path, &bytes)?;
+        Ok(bytes)
+    }
+
+    /// The lock of a writer of the directory (an exclusive `flock` on the directory itself): refused,
+    /// naming the holder, while another plan, distill, simulation or report writes to it. Released
+    /// when dropped or when the process ends, however it ends.
+    pub fn lock(&self) -> Result<RunLock, RunDirError> {
+        let dir = std::fs::File::open(&self.root).map_err(|source| match source.kind() {
+            std::io::ErrorKind::NotFound => RunDirError::Missing { path: self.root.clone(), hint: Some("run `imas2 plan` first") },
+            _ => RunDirError::Io { path: self.root.clone(), source },
+        })?;
+        lock_exclusively(&dir, &self.root)?;
+        Ok(RunLock { _dir: dir })
     }
 }
 
@@ -350,6 +575,17 @@ pub struct PlanHead {
     pub objective: Objective,
     /// Selected sensor ids, in selection order.
     pub selected: Vec<u32>,
+    /// The selected policies' files, in selection order.
+    pub policies: Vec<PolicyEntry>,
+}
+
+/// One selected policy in `plan.json`.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct PolicyEntry {
+    /// Sensor id.
+    pub sensor: u32,
+    /// Its weights, relative to the run directory (`policies/sensor-<id>.safetensors`).
+    pub weights: String,
 }
 
 /// What went wrong with a simulated sensor node.

@@ -20,7 +20,8 @@
 //! draws at [`Team::begin`], then per step whatever [`Team::act`] draws and
 //! the two uniforms of its observation.
 
-use std::string::String;
+use std::format;
+use std::string::{String, ToString};
 use std::vec;
 use std::vec::Vec;
 
@@ -338,6 +339,46 @@ pub const CELL_SIZE_MM: u32 = 1000;
 pub fn sensor_pose(model: &Model, sensor: usize) -> SensorPose {
     let s = &model.sensors()[sensor];
     SensorPose { cell_x: s.cell.0, cell_y: s.cell.1, grid_width: model.width(), grid_height: model.height(), cell_size_mm: CELL_SIZE_MM, heading_mrad: 0 }
+}
+
+/// A controller blob's pose or view radius contradicts the scenario's sensor.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("the blob's {field} is {blob}, the scenario's sensor {sensor} has {scenario}")]
+pub struct PoseMismatch {
+    /// Sensor id.
+    pub sensor: u32,
+    /// The field that differs (`cell`, `grid`, `cell_size_mm`, `heading_mrad`, `view_radius`).
+    pub field: &'static str,
+    /// Its value in the blob.
+    pub blob: String,
+    /// Its value for the scenario.
+    pub scenario: String,
+}
+
+/// The one check of a blob's geometry against the scenario, for every host that runs blobs
+/// (`evaluate --controllers fsc`, `sim-host`, `golden`): its pose must be [`sensor_pose`] of sensor
+/// position `sensor` and its view radius the sensor's, or the readings the host makes would mean
+/// other cells to the controller than to the model.
+pub fn check_blob_pose(model: &Model, sensor: usize, pose: &SensorPose, view_radius: u16) -> Result<(), PoseMismatch> {
+    let want = sensor_pose(model, sensor);
+    let s = &model.sensors()[sensor];
+    let differ = |field: &'static str, blob: String, scenario: String| Err(PoseMismatch { sensor: s.id, field, blob, scenario });
+    if (pose.cell_x, pose.cell_y) != (want.cell_x, want.cell_y) {
+        return differ("cell", format!("[{}, {}]", pose.cell_x, pose.cell_y), format!("[{}, {}]", want.cell_x, want.cell_y));
+    }
+    if (pose.grid_width, pose.grid_height) != (want.grid_width, want.grid_height) {
+        return differ("grid", format!("{} × {}", pose.grid_width, pose.grid_height), format!("{} × {}", want.grid_width, want.grid_height));
+    }
+    if pose.cell_size_mm != want.cell_size_mm {
+        return differ("cell_size_mm", pose.cell_size_mm.to_string(), want.cell_size_mm.to_string());
+    }
+    if pose.heading_mrad != want.heading_mrad {
+        return differ("heading_mrad", pose.heading_mrad.to_string(), want.heading_mrad.to_string());
+    }
+    if view_radius != s.radius {
+        return differ("view_radius", view_radius.to_string(), s.radius.to_string());
+    }
+    Ok(())
 }
 
 /// The front-end reading that produces observation `o` for a sensor at `pose`.

@@ -12,6 +12,7 @@
 
 use std::io::Read;
 use std::path::{Path, PathBuf};
+use std::os::unix::process::CommandExt;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
@@ -245,6 +246,9 @@ impl IpcLink {
     fn spawn(&mut self, k: usize) -> Result<()> {
         let p = &mut self.nodes[k];
         let mut child = Command::new(&self.node_exe)
+            // A group of its own: the terminal's Ctrl-C reaches the host, which ends the run and its nodes
+            // cleanly, not the nodes in the middle of an episode (they still end with their host).
+            .process_group(0)
             .args(["--prefix", &self.prefix, "--index", &k.to_string(), "--sensor", &p.sensor.to_string()])
             .args(["--fingerprint", &format!("{:016x}", self.fingerprint), "--blob"])
             .arg(&p.blob)

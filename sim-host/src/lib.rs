@@ -191,7 +191,14 @@ impl Team for LinkTeam<'_> {
 /// Runs `episodes` episodes of `seed`; `sensors[k]` is node `k`'s model
 /// position. Writes one JSON line per episode to `log`, flushed per episode.
 #[allow(clippy::too_many_arguments)]
-pub fn simulate(model: &Model, sensors: &[usize], link: &mut dyn Link, objective: Objective, episodes: usize, seed: u64, mut log: Option<&mut dyn Write>, mode: &str) -> Result<Summary> {
+pub fn simulate(model: &Model, sensors: &[usize], link: &mut dyn Link, objective: Objective, episodes: usize, seed: u64, log: Option<&mut dyn Write>, mode: &str) -> Result<Summary> {
+    simulate_until(model, sensors, link, objective, episodes, seed, log, mode, &|| false)
+}
+
+/// [`simulate`], ending early, after the episode under way, once `stop` says so: the summary then
+/// covers the episodes that finished (an error when none did).
+#[allow(clippy::too_many_arguments)]
+pub fn simulate_until(model: &Model, sensors: &[usize], link: &mut dyn Link, objective: Objective, episodes: usize, seed: u64, mut log: Option<&mut dyn Write>, mode: &str, stop: &dyn Fn() -> bool) -> Result<Summary> {
     let started = Instant::now();
     let ids: Vec<u32> = sensors.iter().map(|&s| model.sensors()[s].id).collect();
     let mut team = LinkTeam {
@@ -207,10 +214,15 @@ pub fn simulate(model: &Model, sensors: &[usize], link: &mut dyn Link, objective
         latencies: Vec::new(),
     };
     let mut world = World::new(model, objective);
-    let mut outcomes = Vec::with_capacity(episodes);
+    // Grown as episodes finish: a run may be ended before the count asked for.
+    let mut outcomes = Vec::with_capacity(episodes.min(1 << 16));
     let mut all_faults = Vec::new();
     let names = model.type_names();
-    for e in 0..episodes as u32 {
+    let episodes = u32::try_from(episodes).map_err(|_| anyhow::anyhow!("{episodes} episodes: at most {} fit an episode number", u32::MAX))?;
+    for e in 0..episodes {
+        if stop() {
+            break;
+        }
         let mut posterior = Vec::new();
         let outcome = world.run(&mut team, seed, e as u64, |_, filter| posterior.push(filter.type_posterior().to_vec()))?;
         let faults = std::mem::take(&mut team.faults);
@@ -232,6 +244,10 @@ pub fn simulate(model: &Model, sensors: &[usize], link: &mut dyn Link, objective
         all_faults.extend(faults);
         outcomes.push(outcome);
     }
+    if outcomes.is_empty() {
+        anyhow::bail!("ended before any episode finished");
+    }
+    let episodes = outcomes.len();
     let ev = Evaluation::from_outcomes(model, objective, &outcomes);
     let latencies = &mut team.latencies;
     latencies.sort_by(f64::total_cmp);

@@ -20,7 +20,7 @@ use shared::model::Model;
 use shared::run::{PlanHead, RunDir};
 use sim_host::placement::{first_allowed_cpu, pin_to, Placement};
 use sim_host::ipc::NodeSpec;
-use sim_host::{simulate, InProcess, Link, Summary};
+use sim_host::{simulate_until, InProcess, Link, Summary};
 
 #[derive(Parser)]
 #[command(name = "sim-host", version, about = "Hardware-in-the-loop simulation of a distilled IMAS² plan.")]
@@ -28,9 +28,10 @@ struct Args {
     /// Plan directory (with blobs/ from `imas2 distill`).
     #[arg(long)]
     plan: PathBuf,
-    /// Episodes.
-    #[arg(long, default_value_t = 1000)]
-    episodes: usize,
+    /// Episodes, at most 100000000 (the summary keeps each one's outcome; a run can be interrupted
+    /// with SIGINT or SIGTERM and still reports the episodes it finished).
+    #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(1..=MAX_EPISODES))]
+    episodes: u64,
     /// Seed of the world (robot and sensor draws).
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -46,8 +47,8 @@ struct Args {
     /// Respawn a node that died, at the next episode.
     #[arg(long)]
     restart: bool,
-    /// How long to wait for every node's answer to a step.
-    #[arg(long, default_value_t = 250)]
+    /// How long to wait for every node's answer to a step, at most 3600000 (an hour).
+    #[arg(long, default_value_t = 250, value_parser = clap::value_parser!(u64).range(..=3_600_000))]
     deadline_ms: u64,
     /// The sensor-node executable (default: beside this one).
     #[arg(long)]
@@ -102,22 +103,60 @@ impl<W> NamedWriter<W> {
 
 /// Exit status of a run that completed but lost a sensor for good.
 const LOST_A_SENSOR: u8 = 3;
+/// Exit status of a run ended by SIGINT (128 + 2), after its summary of the finished episodes.
+const INTERRUPTED: u8 = 130;
+/// Exit status of a run ended by SIGTERM (128 + 15), after its summary of the finished episodes.
+const TERMINATED: u8 = 143;
+/// Most episodes of one run.
+const MAX_EPISODES: u64 = 100_000_000;
+
+/// Every blob of the plan's selection, read and checked as `imas2 evaluate --controllers fsc` checks it
+/// (decoded for this scenario and sensor, its pose and view radius the scenario's:
+/// `shared::world::check_blob_pose`), then against the digest `imas2 distill` recorded.
+fn checked_blobs(dir: &RunDir, model: &Model, plan: &PlanHead) -> Result<Vec<(u32, Vec<u8>)>> {
+    plan.selected
+        .iter()
+        .map(|id| {
+            let path = dir.blob(*id);
+            let blob = shared::run::read_blob(&path, Some("run `imas2 distill` first"))?;
+            let expected = runtime::Expected { scenario_fingerprint: Some(model.fingerprint()), sensor_id: Some(*id) };
+            let c = runtime::Controller::from_blob_expecting(&blob, expected).map_err(|e| anyhow::anyhow!("{}: blob of sensor {id}: {e}", path.display()))?;
+            let sensor = model.sensor_index(*id).context("read_scenario checked the selection")?;
+            shared::world::check_blob_pose(model, sensor, &c.body().pose, c.body().view_radius).map_err(|e| anyhow::anyhow!("{}: blob of sensor {id}: {e}", path.display()))?;
+            dir.verify(&path, &blob)?;
+            Ok((*id, blob))
+        })
+        .collect()
+}
 
 fn run(a: Args) -> Result<ExitCode> {
-    if a.episodes == 0 {
-        bail!("--episodes must be at least 1");
-    }
     if a.deadline_ms == 0 {
         bail!("--deadline-ms must be at least 1 (a node cannot answer in no time)");
     }
+    let episodes = a.episodes as usize;
     let dir = RunDir::new(&a.plan);
     let plan = dir.read_plan_head()?;
     let model = Model::new(&dir.read_scenario()?)?;
     let sensors: Vec<usize> = plan.selected.iter().map(|id| model.sensor_index(*id).context("plan names a sensor the scenario lacks")).collect::<Result<_>>()?;
+    let blobs = checked_blobs(&dir, &model, &plan)?;
     let mut log_file = match &a.log {
-        Some(p) => Some(NamedWriter { inner: std::io::BufWriter::new(std::fs::File::create(p).with_context(|| format!("creating {}", p.display()))?), path: p.clone() }),
+        Some(p) => {
+            // Opened without truncating, locked, then emptied: a second run given the same log is refused
+            // before it touches what the first one writes.
+            let file = std::fs::OpenOptions::new().write(true).create(true).truncate(false).open(p).with_context(|| format!("creating {}", p.display()))?;
+            shared::run::lock_exclusively(&file, p).context("--log")?;
+            if file.metadata().is_ok_and(|m| m.is_file()) {
+                file.set_len(0).with_context(|| format!("emptying {}", p.display()))?;
+            }
+            Some(NamedWriter { inner: std::io::BufWriter::new(file), path: p.clone() })
+        }
         None => None,
     };
+    // SIGINT and SIGTERM end the run after the episode under way: the summary covers the finished ones.
+    let interrupt = std::sync::Arc::new(std::sync::atomic::AtomicUsize::new(0));
+    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register_usize(signal, interrupt.clone(), signal as usize).context("installing the signal handlers")?;
+    }
     let log: Option<&mut dyn Write> = log_file.as_mut().map(|f| f as &mut dyn Write);
     let cpu = match a.cpu {
         Some(Placement::Any) => None,
@@ -127,19 +166,13 @@ fn run(a: Args) -> Result<ExitCode> {
     if let Some(c) = cpu {
         pin_to(c)?;
     }
+    let stop = Stop(interrupt.clone());
     let mut summary = if a.in_process {
-        let blobs: Vec<(u32, Vec<u8>)> = plan
-            .selected
-            .iter()
-            .map(|id| {
-                Ok((*id, shared::run::read_blob(&dir.blob(*id), Some("run `imas2 distill` first"))?))
-            })
-            .collect::<Result<_>>()?;
         if !a.firmware.is_empty() || !a.serial.is_empty() {
             bail!("--firmware and --serial run controllers outside this process; leave out --in-process");
         }
         let mut link = InProcess::new(&blobs, model.fingerprint())?;
-        run_link(&model, &sensors, &mut link, &plan, &a, log, "in-process")?
+        run_link(&model, &sensors, &mut link, &plan, &a, episodes, &stop, log, "in-process")?
     } else {
         let exe = match &a.node_exe {
             Some(p) => p.clone(),
@@ -175,7 +208,7 @@ fn run(a: Args) -> Result<ExitCode> {
         }
         elsewhere.sort();
         let mode = if elsewhere.is_empty() { "multi-process".to_string() } else { format!("multi-process, {}", elsewhere.into_iter().map(|(_, e)| e).collect::<Vec<_>>().join(", ")) };
-        let summary = run_link(&model, &sensors, &mut link, &plan, &a, log, &mode);
+        let summary = run_link(&model, &sensors, &mut link, &plan, &a, episodes, &stop, log, &mode);
         let prefix = link.prefix().to_string();
         drop(link);
         sim_host::ipc::remove_run_files(&prefix);
@@ -197,6 +230,13 @@ fn run(a: Args) -> Result<ExitCode> {
         for f in summary.faults.iter().take(20) {
             let step = f.step.map(|t| format!("step {t}")).unwrap_or_else(|| "at its reset".into());
             outln!("  fault: episode {} {step}, node {} (sensor {}): {} — {}", f.episode, f.node, f.sensor, f.kind, f.detail);
+        }
+    }
+    match interrupt.load(std::sync::atomic::Ordering::Relaxed) {
+        0 => {}
+        signal => {
+            eprintln!("error: {} ended the run after {} of {episodes} episodes; the summary covers those", if signal == signal_hook::consts::SIGINT as usize { "SIGINT" } else { "SIGTERM" }, summary.episodes);
+            return Ok(ExitCode::from(if signal == signal_hook::consts::SIGINT as usize { INTERRUPTED } else { TERMINATED }));
         }
     }
     if !summary.lost.is_empty() {
@@ -221,6 +261,16 @@ fn parse_node_target(option: &str, value: &str, selected: &[u32]) -> Result<(u32
     Ok((id, PathBuf::from(path)))
 }
 
-fn run_link(model: &Model, sensors: &[usize], link: &mut dyn Link, plan: &PlanHead, a: &Args, log: Option<&mut dyn Write>, mode: &str) -> Result<Summary> {
-    simulate(model, sensors, link, plan.objective, a.episodes, a.seed, log, mode)
+/// Whether a signal asked the run to end.
+struct Stop(std::sync::Arc<std::sync::atomic::AtomicUsize>);
+
+impl Stop {
+    fn asked(&self) -> bool {
+        self.0.load(std::sync::atomic::Ordering::Relaxed) != 0
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn run_link(model: &Model, sensors: &[usize], link: &mut dyn Link, plan: &PlanHead, a: &Args, episodes: usize, stop: &Stop, log: Option<&mut dyn Write>, mode: &str) -> Result<Summary> {
+    simulate_until(model, sensors, link, plan.objective, episodes, a.seed, log, mode, &|| stop.asked())
 }

@@ -10,7 +10,8 @@ use std::time::{Duration, Instant};
 /// fixture so that the simulator is tested without the planner: written by
 /// `imas2 plan --scenario paper-det-small --candidates 2,4,6 --k 3 --iterations 30 --samples 30
 /// --learning-rate 3e-3 --estimator baseline --imitate-myopic 0 --embedding 16 --hidden 16 --eval-samples 200 --seed 4`
-/// and `imas2 distill --max-nodes 8 --max-classes 8`; only `plan.json`, `scenario.toml` and `blobs/` kept.
+/// and `imas2 distill --max-nodes 8 --max-classes 8`; only `plan.json`, `scenario.toml`, `blobs/` and
+/// `manifest.json` (their digests only) kept.
 fn plan_dir() -> &'static Path {
     Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/plan-det-small"))
 }

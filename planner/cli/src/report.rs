@@ -18,7 +18,7 @@ use shared::run::write_atomically;
 
 use planner::distill::FidelityReport;
 use planner::plan::{read_plan, PlanReport};
-use shared::run::{read, RunDir, SimulationSummary};
+use shared::run::{RunDir, SimulationSummary};
 
 const PALETTE: [RGBColor; 10] = [
     RGBColor(31, 119, 180),
@@ -330,16 +330,17 @@ fn confusion_svg(names: &[String], confusion: &[Vec<u64>], title: &str) -> Strin
     let n = names.len();
     let (cell, left, top) = (90.0, 110.0, 60.0);
     let mut s = format!(
-        "<svg xmlns='http://www.w3.org/2000/svg' width='{}' height='{}' font-family='sans-serif' font-size='13'>\n<rect width='100%' height='100%' fill='white'/>\n<text x='{}' y='22' text-anchor='middle' font-size='15'>{title}</text>\n",
+        "<svg xmlns='http://www.w3.org/2000/svg' width='{}' height='{}' font-family='sans-serif' font-size='13'>\n<rect width='100%' height='100%' fill='white'/>\n<text x='{}' y='22' text-anchor='middle' font-size='15'>{}</text>\n",
         left + n as f64 * cell + 20.0,
         top + n as f64 * cell + 40.0,
-        left + n as f64 * cell / 2.0
+        left + n as f64 * cell / 2.0,
+        esc(title)
     );
     let _ = writeln!(s, "<text x='{}' y='44' text-anchor='middle' fill='#555'>estimated type</text>", left + n as f64 * cell / 2.0);
     let _ = writeln!(s, "<text x='16' y='{}' transform='rotate(-90 16 {})' text-anchor='middle' fill='#555'>true type</text>", top + n as f64 * cell / 2.0, top + n as f64 * cell / 2.0);
     for (i, row) in confusion.iter().enumerate() {
         let total: u64 = row.iter().sum::<u64>().max(1);
-        let _ = writeln!(s, "<text x='{}' y='{}' text-anchor='end'>{}</text>", left - 8.0, top + (i as f64 + 0.55) * cell, names[i]);
+        let _ = writeln!(s, "<text x='{}' y='{}' text-anchor='end'>{}</text>", left - 8.0, top + (i as f64 + 0.55) * cell, esc(names.get(i).map_or("", |n| n.as_str())));
         for (j, &v) in row.iter().enumerate() {
             let share = v as f64 / total as f64;
             let shade = (255.0 - 200.0 * share) as u8;
@@ -350,30 +351,55 @@ fn confusion_svg(names: &[String], confusion: &[Vec<u64>], title: &str) -> Strin
         }
     }
     for (j, name) in names.iter().enumerate() {
-        let _ = writeln!(s, "<text x='{}' y='{}' text-anchor='middle'>{name}</text>", left + (j as f64 + 0.5) * cell, top + n as f64 * cell + 18.0);
+        let _ = writeln!(s, "<text x='{}' y='{}' text-anchor='middle'>{}</text>", left + (j as f64 + 0.5) * cell, top + n as f64 * cell + 18.0, esc(name));
     }
     s.push_str("</svg>\n");
     s
 }
 
+/// `s` as HTML or XML text or attribute value: markup characters as entities, and the control
+/// characters XML 1.0 does not allow (all but tab, line feed and carriage return) as visible escapes.
 fn esc(s: &str) -> String {
-    s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;")
+    let mut out = String::with_capacity(s.len());
+    for c in s.chars() {
+        match c {
+            '&' => out.push_str("&amp;"),
+            '<' => out.push_str("&lt;"),
+            '>' => out.push_str("&gt;"),
+            '"' => out.push_str("&quot;"),
+            '\'' => out.push_str("&#39;"),
+            c if c.is_control() => out.extend(c.escape_default()),
+            c => out.push(c),
+        }
+    }
+    out
+}
+
+/// A JSON artefact checked against its recorded digest, or `None` when it is not there.
+fn recorded_if_present<T: serde::de::DeserializeOwned>(run: &RunDir, path: &Path) -> Result<Option<T>> {
+    match run.read_recorded_json(path, "") {
+        Ok(v) => Ok(Some(v)),
+        Err(shared::run::RunDirError::Missing { .. }) => Ok(None),
+        Err(e) => Err(e.into()),
+    }
 }
 
 /// Writes `DIR/report/`. Returns the path of `index.html`.
 pub fn write_report(dir: &Path) -> Result<std::path::PathBuf> {
     let run = RunDir::new(dir);
+    // One writer at a time: refused while a plan, distillation or another report writes here.
+    let _lock = run.lock()?;
     let (plan, scenario) = read_plan(dir)?;
     let model = Model::new(&scenario)?;
     let what = plan.objective.label();
     let out = run.report_dir();
     std::fs::create_dir_all(out.join("graphs")).with_context(|| format!("creating {}", out.display()))?;
-    let csv = String::from_utf8(read(&run.training_curves_csv(), Some("written by imas2 plan"))?).with_context(|| format!("{}", run.training_curves_csv().display()))?;
+    let csv = String::from_utf8(run.read_recorded(&run.training_curves_csv(), "written by imas2 plan")?).with_context(|| format!("{}", run.training_curves_csv().display()))?;
     write_atomically(&out.join("map.svg"), map_svg(&scenario, &model, &plan.selected).as_bytes())?;
-    let warm_start_csv = match std::fs::read_to_string(run.warm_start_curves_csv()) {
-        Ok(text) => Some(text),
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => None,
-        Err(e) => return Err(e).with_context(|| format!("reading {}", run.warm_start_curves_csv().display())),
+    let warm_start_csv = match run.read_recorded(&run.warm_start_curves_csv(), "written by imas2 plan") {
+        Ok(bytes) => Some(String::from_utf8(bytes).with_context(|| format!("{}", run.warm_start_curves_csv().display()))?),
+        Err(shared::run::RunDirError::Missing { .. }) => None,
+        Err(e) => return Err(e.into()),
     };
     write_atomically(&out.join("curves.svg"), curves_svg(&plan, &csv, warm_start_csv.as_deref())?.as_bytes())?;
     write_atomically(&out.join("greedy.svg"), greedy_svg(&plan)?.as_bytes())?;
@@ -381,9 +407,18 @@ pub fn write_report(dir: &Path) -> Result<std::path::PathBuf> {
     if raced {
         write_atomically(&out.join("race.svg"), race_svg(&plan)?.as_bytes())?;
     }
-    let fidelity: Option<FidelityReport> = run.read_json_if_present(&run.fidelity_json())?;
-    let simulation: Option<SimulationSummary> = run.read_json_if_present(&run.simulation_json())?;
+    let fidelity: Option<FidelityReport> = recorded_if_present(&run, &run.fidelity_json())?;
+    let simulation: Option<SimulationSummary> = recorded_if_present(&run, &run.simulation_json())?;
     let e = &plan.evaluation;
+    if let Some(sim) = &simulation {
+        let types = model.type_names().len();
+        if sim.confusion.len() != types || sim.confusion.iter().any(|row| row.len() != types) {
+            anyhow::bail!("{}: confusion is not a {types} × {types} matrix (the scenario has {types} types)", run.simulation_json().display());
+        }
+        if sim.sensors != plan.selected {
+            anyhow::bail!("{}: sensors {:?} are not the plan's selection {:?}", run.simulation_json().display(), sim.sensors, plan.selected);
+        }
+    }
     let (confusion, confusion_title): (Vec<Vec<u64>>, String) = match &simulation {
         Some(sim) => (sim.confusion.clone(), format!("simulation, {} episodes", sim.episodes)),
         None => (e.confusion.clone(), format!("planner evaluation, {} episodes", e.samples)),
@@ -394,7 +429,10 @@ pub fn write_report(dir: &Path) -> Result<std::path::PathBuf> {
     let has_dot = std::process::Command::new("dot").arg("-V").output().is_ok();
     for id in &plan.selected {
         let path = run.blob(*id);
-        let Ok(bytes) = std::fs::read(&path) else { continue };
+        if !path.exists() {
+            continue;
+        }
+        let bytes = run.read_recorded_blob(*id)?;
         let body = runtime::decode(&bytes).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
         let dot_path = out.join(format!("graphs/sensor-{id}.dot"));
         write_atomically(&dot_path, planner::graph::dot(&body).as_bytes())?;

@@ -60,6 +60,19 @@ pub struct RunArgs {
     quiet: bool,
 }
 
+/// A simulation this directory holds is whole: `simulation.json` and `episodes.jsonl` as `run` recorded
+/// them, one log line per episode the summary counts.
+fn check_simulation(dir: &RunDir) -> Result<()> {
+    let summary = dir.read_simulation()?;
+    let log = dir.episodes_jsonl();
+    let text = String::from_utf8(dir.read_recorded(&log, "written by imas2 run")?).with_context(|| format!("{}", log.display()))?;
+    let lines = text.lines().count();
+    if lines != summary.episodes {
+        bail!("{}: {lines} episodes, but {} counts {}; remove both to simulate again", log.display(), dir.simulation_json().display(), summary.episodes);
+    }
+    Ok(())
+}
+
 /// Runs `imas2 run`.
 pub fn run(a: &RunArgs) -> Result<ExitCode> {
     let (scenario, candidates) = a.selection.resolve()?;
@@ -95,7 +108,10 @@ pub fn run(a: &RunArgs) -> Result<ExitCode> {
         planner::distill::distill_plan(dir.root(), &planner::distill::DistillConfig { max_nodes: 32, max_classes: 32, rollouts, seed: a.seed }, 2 * eval_samples, a.seed)?;
     }
     eprintln!("[3/4] simulate: one sensor-node process per controller, {} episodes", a.episodes);
-    if !dir.simulation_json().exists() {
+    if dir.simulation_json().exists() {
+        check_simulation(&dir)?;
+    } else {
+        let _lock = dir.lock()?;
         let exe = std::env::current_exe()?.with_file_name("sim-host");
         if !exe.exists() {
             bail!("{} not found: build it beside imas2 with `cargo build --release -p sim-host`", exe.display());
@@ -109,6 +125,8 @@ pub fn run(a: &RunArgs) -> Result<ExitCode> {
             bail!("sim-host failed ({})", out.status);
         }
         shared::run::write_atomically(&dir.simulation_json(), &out.stdout)?;
+        dir.record(&[dir.simulation_json(), dir.episodes_jsonl()])?;
+        check_simulation(&dir)?;
     }
     if a.baselines || a.baseline_set.is_some() {
         eprintln!("[+] IPG baselines on the same budgets and evaluation episodes");
