@@ -153,7 +153,9 @@ pub fn pg(b: &ControllerBody<'_>) -> String {
 pub fn golden_vectors(model: &shared::model::Model, sensor: usize, blob: &[u8], episodes: usize, seed: u64) -> anyhow::Result<Vec<u8>> {
     use rand::Rng;
     use shared::golden::{GoldenStep, GoldenWriter, Outcome};
-    let mut c = runtime::Controller::from_blob(blob).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let expected = runtime::Expected { scenario_fingerprint: Some(model.fingerprint()), sensor_id: Some(model.sensors()[sensor].id) };
+    let mut c = runtime::Controller::from_blob_expecting(blob, expected).map_err(|e| anyhow::anyhow!("{e}"))?;
+    shared::world::check_blob_pose(model, sensor, &c.body().pose, c.body().view_radius)?;
     let pose = shared::world::sensor_pose(model, sensor);
     let mut rng = shared::world::stream(seed, model.sensors()[sensor].id as u64, 0);
     let ctrl_seed: u32 = rng.random();

@@ -7,19 +7,45 @@ use anyhow::{bail, Context, Result};
 use shared::model::Model;
 use shared::scenario::{builtin, Scenario, BUILTIN};
 
-/// The built-in scenario called `name_or_path`, or else the scenario file at that path.
-pub fn load(name_or_path: &str) -> Result<Scenario> {
-    if let Some(s) = builtin(name_or_path) {
-        return Ok(s);
-    }
+/// Where a scenario named on the command line comes from.
+pub enum Source {
+    /// A built-in scenario: its name and TOML text.
+    Builtin(&'static str, &'static str),
+    /// A file.
+    File(std::path::PathBuf),
+}
+
+/// Whether `name_or_path` names a built-in scenario or a file: a built-in name that is also the name
+/// of a file in the working directory is refused as ambiguous (`./NAME` names the file), and a path
+/// that is there but cannot be followed (a symbolic link loop, a dangling link) is a file whose reading
+/// then fails with the system's reason.
+pub fn resolve(name_or_path: &str) -> Result<Source> {
     let path = Path::new(name_or_path);
-    if !path.exists() {
-        let names: Vec<&str> = BUILTIN.iter().map(|b| b.0).collect();
-        bail!("no built-in scenario or file named '{name_or_path}' (built-ins: {})", names.join(", "));
+    // `symlink_metadata`, not `exists`: a link that cannot be followed is still there.
+    let there = std::fs::symlink_metadata(path).is_ok();
+    match BUILTIN.iter().find(|b| b.0 == name_or_path) {
+        Some(_) if there => bail!("'{name_or_path}' is both a built-in scenario and a file here: write ./{name_or_path} for the file, or rename it"),
+        Some((name, text)) => Ok(Source::Builtin(name, text)),
+        None if there => Ok(Source::File(path.to_path_buf())),
+        None => {
+            let names: Vec<&str> = BUILTIN.iter().map(|b| b.0).collect();
+            bail!("no built-in scenario or file named '{name_or_path}' (built-ins: {})", names.join(", "))
+        }
     }
+}
+
+/// The text of a scenario file (at most 16 MiB, a regular file, UTF-8).
+pub fn read_file(path: &Path) -> Result<String> {
     let bytes = shared::run::read_limited(path, 16 << 20, None)?;
-    let text = String::from_utf8(bytes).with_context(|| format!("scenario file {}: not UTF-8 text", path.display()))?;
-    Scenario::from_toml(&text).with_context(|| format!("scenario file {}", path.display()))
+    String::from_utf8(bytes).with_context(|| format!("scenario file {}: not UTF-8 text", path.display()))
+}
+
+/// The built-in scenario called `name_or_path`, or else the scenario file at that path ([`resolve`]).
+pub fn load(name_or_path: &str) -> Result<Scenario> {
+    match resolve(name_or_path)? {
+        Source::Builtin(name, _) => builtin(name).with_context(|| format!("built-in scenario {name}")),
+        Source::File(path) => Scenario::from_toml(&read_file(&path)?).with_context(|| format!("scenario file {}", path.display())),
+    }
 }
 
 /// Parses a sensor-id list — `none`, `all`, `0,3,5`, `0-4` or a mix such as `0-2,5` —

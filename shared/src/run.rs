@@ -483,6 +483,28 @@ impl RunDir {
     }
 }
 
+/// The memory this machine has available for a new allocation, bytes (`MemAvailable` of
+/// /proc/meminfo), or `None` where the system does not say.
+pub fn available_memory() -> Option<u64> {
+    let info = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let line = info.lines().find(|l| l.starts_with("MemAvailable:"))?;
+    let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    kib.checked_mul(1024)
+}
+
+/// Whether this process was started with its standard output closed. The standard library opens
+/// `/dev/null` read-write on a closed descriptor 1 before `main`, so the sign is a `/dev/null` open for
+/// reading and writing, which a shell's `> /dev/null` (write-only) never gives; Linux only (`/proc`).
+pub fn stdout_was_closed() -> bool {
+    let is_null = std::fs::read_link("/proc/self/fd/1").is_ok_and(|p| p == Path::new("/dev/null"));
+    let read_write = std::fs::read_to_string("/proc/self/fdinfo/1")
+        .ok()
+        .and_then(|info| info.lines().find_map(|l| l.strip_prefix("flags:").map(|f| f.trim().to_string())))
+        .and_then(|f| u32::from_str_radix(&f, 8).ok())
+        .is_some_and(|flags| flags & 3 == 2);
+    is_null && read_write
+}
+
 /// Largest file [`read`] accepts.
 pub const MAX_FILE_LEN: u64 = 256 << 20;
 /// Largest controller blob [`read_blob`] accepts (a blob of the format's

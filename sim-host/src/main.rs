@@ -71,6 +71,11 @@ struct Args {
 }
 
 fn main() -> ExitCode {
+    // Output written to a closed standard output would be lost without a word.
+    if shared::run::stdout_was_closed() {
+        eprintln!("error: standard output is closed: give it a file or a pipe, e.g. `> out.txt` or `> /dev/null`");
+        return ExitCode::FAILURE;
+    }
     match run(Args::parse()) {
         Ok(code) => code,
         Err(e) => {
@@ -138,6 +143,13 @@ fn run(a: Args) -> Result<ExitCode> {
     let plan = dir.read_plan_head()?;
     let model = Model::new(&dir.read_scenario()?)?;
     let sensors: Vec<usize> = plan.selected.iter().map(|id| model.sensor_index(*id).context("plan names a sensor the scenario lacks")).collect::<Result<_>>()?;
+    // Kept per episode: its outcome; per step: its latency.
+    let need = episodes as f64 * (24.0 + 8.0 * model.horizon() as f64);
+    if let Some(available) = shared::run::available_memory() {
+        if need > available as f64 {
+            bail!("--episodes {episodes}: needs about {:.1} GiB of memory, and this machine has {:.1} GiB available", need / (1u64 << 30) as f64, available as f64 / (1u64 << 30) as f64);
+        }
+    }
     let blobs = checked_blobs(&dir, &model, &plan)?;
     let mut log_file = match &a.log {
         Some(p) => {

@@ -82,6 +82,40 @@ pub fn model_states(scenario: &Scenario) -> Result<usize> {
     Ok(shared::model::Model::new(scenario)?.state_count())
 }
 
+/// Most worker threads (`--threads`).
+pub const MAX_THREADS: u64 = 1024;
+/// Most episodes of one evaluation or simulation (`--samples`, `--eval-samples`, `--episodes`).
+pub const MAX_EPISODES: u64 = 100_000_000;
+/// Most training iterations (`--iterations`, `--imitate-myopic`) and episodes per iteration (`--samples`).
+pub const MAX_ITERATIONS: u64 = 10_000_000;
+/// Widest LSTM layer (`--hidden`, `--embedding`).
+pub const MAX_WIDTH: u64 = 4096;
+
+/// A count option's parser: a `usize` in `range`, refused by clap with the range otherwise.
+pub fn count(range: std::ops::RangeInclusive<u64>) -> clap::builder::RangedU64ValueParser<usize> {
+    clap::builder::RangedU64ValueParser::<usize>::new().range(range)
+}
+
+/// Refuses work whose memory estimate, `bytes`, exceeds what the machine has available
+/// (`MemAvailable` of /proc/meminfo), naming `what` (the options that size it).
+pub fn check_memory(what: &str, bytes: f64) -> Result<()> {
+    if let Some(available) = shared::run::available_memory() {
+        if bytes > available as f64 {
+            bail!("{what}: needs about {} of memory, and this machine has {} available; ask for less", gib(bytes), gib(available as f64));
+        }
+    }
+    Ok(())
+}
+
+/// A number of bytes in GiB (or MiB below one GiB).
+fn gib(bytes: f64) -> String {
+    if bytes >= (1u64 << 30) as f64 {
+        format!("{:.1} GiB", bytes / (1u64 << 30) as f64)
+    } else {
+        format!("{:.0} MiB", bytes / (1u64 << 20) as f64)
+    }
+}
+
 /// Runs `f` on `threads` worker threads (all cores when `None`).
 pub fn with_threads<T: Send>(threads: Option<usize>, f: impl FnOnce() -> Result<T> + Send) -> Result<T> {
     match threads {
@@ -101,7 +135,7 @@ pub struct SelectionArgs {
     #[arg(long, default_value = "all")]
     pub candidates: String,
     /// Sensors to select.
-    #[arg(long)]
+    #[arg(long, value_parser = count(0..=MAX_ITERATIONS))]
     pub k: usize,
     /// Output directory.
     #[arg(long)]
@@ -129,11 +163,11 @@ pub struct TrainArgs {
     /// today `imitation`). Each of those four options, given, replaces its value.
     #[arg(long, value_parser = choice::<Training>(), default_value = "auto")]
     pub training: Training,
-    /// Policy-gradient iterations per training (N) [default: from --training].
-    #[arg(long)]
+    /// Policy-gradient iterations per training (N), at most 10000000 [default: from --training].
+    #[arg(long, value_parser = count(0..=MAX_ITERATIONS))]
     pub iterations: Option<usize>,
-    /// Episodes per iteration (M).
-    #[arg(long, default_value_t = 100)]
+    /// Episodes per iteration (M), at most 10000000 (with N, bounded by the machine's memory).
+    #[arg(long, default_value_t = 100, value_parser = count(0..=MAX_ITERATIONS))]
     pub samples: usize,
     /// Adam learning rate.
     #[arg(long, default_value_t = 1e-3)]
@@ -147,17 +181,17 @@ pub struct TrainArgs {
     /// What to infer: the type (H(Z|Y)) or the whole trajectory (H(X_e|Y)).
     #[arg(long, value_parser = choice::<Objective>(), default_value = "type")]
     pub objective: Objective,
-    /// LSTM hidden width [default: 64, the paper's, on models of at most 1000 states; 32 on larger
-    /// ones, where it trained as well and a stepwise iteration costs about two thirds].
-    #[arg(long)]
+    /// LSTM hidden width, at most 4096 [default: 64, the paper's, on models of at most 1000 states; 32
+    /// on larger ones, where it trained as well and a stepwise iteration costs about two thirds].
+    #[arg(long, value_parser = count(0..=MAX_WIDTH))]
     pub hidden: Option<usize>,
-    /// Embedding width.
-    #[arg(long, default_value_t = 64)]
+    /// Embedding width, at most 4096.
+    #[arg(long, default_value_t = 64, value_parser = count(0..=MAX_WIDTH))]
     pub embedding: usize,
     /// Warm start: iterations of supervised imitation of the --teacher policy before the policy
     /// gradient (each on --samples episodes of its own); 0 starts from the random initial network, as
-    /// the paper does [default: from --training].
-    #[arg(long)]
+    /// the paper does; at most 10000000 [default: from --training].
+    #[arg(long, value_parser = count(0..=MAX_ITERATIONS))]
     pub imitate_myopic: Option<usize>,
     /// Adam learning rate of the warm start's imitation, its own setting: lowering --learning-rate for
     /// the policy gradient leaves the warm start as it was.
@@ -181,19 +215,19 @@ pub struct TrainArgs {
     #[arg(long)]
     pub keep_warm_start: bool,
     /// `--estimator counterfactual`: distinct steps per episode at which every other view is played
-    /// (each costs three more episodes per episode).
-    #[arg(long, default_value_t = 1)]
+    /// (each costs three more episodes per episode); at most 1000.
+    #[arg(long, default_value_t = 1, value_parser = count(0..=1000))]
     pub branch_steps: usize,
-    /// Episodes scoring each trained candidate, and in the final evaluation.
-    #[arg(long, default_value_t = 2000)]
+    /// Episodes scoring each trained candidate, and in the final evaluation; at most 100000000.
+    #[arg(long, default_value_t = 2000, value_parser = count(0..=MAX_EPISODES))]
     pub eval_samples: usize,
     #[command(flatten)]
     pub backend: BackendArgs,
     /// Seed of every random draw.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Worker threads (default: all cores). Results do not depend on it.
-    #[arg(long)]
+    /// Worker threads, at most 1024 (default: all cores). Results do not depend on it.
+    #[arg(long, value_parser = count(1..=MAX_THREADS))]
     pub threads: Option<usize>,
     /// No progress bar.
     #[arg(long)]
@@ -275,8 +309,8 @@ pub struct CommonEval {
     /// Built-in scenario name or TOML file.
     #[arg(long)]
     pub scenario: Option<String>,
-    /// Episodes to sample.
-    #[arg(long, default_value_t = 2000)]
+    /// Episodes to sample, at most 100000000 (and what the machine's memory holds).
+    #[arg(long, default_value_t = 2000, value_parser = count(0..=MAX_EPISODES))]
     pub samples: usize,
     /// Seed of every random draw.
     #[arg(long, default_value_t = 0)]
@@ -284,8 +318,8 @@ pub struct CommonEval {
     /// What to infer: the type (H(Z|Y)) or the whole trajectory (H(X_e|Y)).
     #[arg(long, value_parser = choice::<Objective>(), default_value = "type")]
     pub objective: Objective,
-    /// Worker threads (default: all cores). Results do not depend on it.
-    #[arg(long)]
+    /// Worker threads, at most 1024 (default: all cores). Results do not depend on it.
+    #[arg(long, value_parser = count(1..=MAX_THREADS))]
     pub threads: Option<usize>,
     /// Print one JSON object instead of text.
     #[arg(long)]

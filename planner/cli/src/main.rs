@@ -10,7 +10,7 @@
 macro_rules! outln {
     ($($arg:tt)*) => {{
         use std::io::Write as _;
-        writeln!(std::io::stdout().lock(), $($arg)*).map_err($crate::stdout_error)?
+        writeln!(std::io::stdout().lock(), "{}", $crate::terminal_safe(&format!($($arg)*))).map_err($crate::stdout_error)?
     }};
 }
 
@@ -19,7 +19,7 @@ macro_rules! out {
     ($($arg:tt)*) => {{
         use std::io::Write as _;
         let mut stdout = std::io::stdout().lock();
-        write!(stdout, $($arg)*).and_then(|()| stdout.flush()).map_err($crate::stdout_error)?
+        write!(stdout, "{}", $crate::terminal_safe(&format!($($arg)*))).and_then(|()| stdout.flush()).map_err($crate::stdout_error)?
     }};
 }
 
@@ -84,8 +84,8 @@ enum Command {
         /// Output directory: `sensor-<id>.fsc`, `sensor-<id>.vec` and cases.rs.
         #[arg(long)]
         out: PathBuf,
-        /// Episodes per sensor.
-        #[arg(long, default_value_t = 20)]
+        /// Episodes per sensor, at most 100000 (the vectors are held in memory, then written).
+        #[arg(long, default_value_t = 20, value_parser = crate::args::count(0..=100_000))]
         episodes: usize,
         /// Seed.
         #[arg(long, default_value_t = 0)]
@@ -110,13 +110,37 @@ enum Command {
 }
 
 fn main() -> ExitCode {
-    match dispatch(Cli::parse().command) {
+    // Output written to a closed standard output would be lost without a word.
+    if shared::run::stdout_was_closed() {
+        eprintln!("error: standard output is closed: give it a file or a pipe, e.g. `> out.txt` or `> /dev/null`");
+        return ExitCode::FAILURE;
+    }
+    let cli = Cli::parse();
+    match dispatch(cli.command) {
         Ok(code) => code,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            eprintln!("error: {}", terminal_safe(&format!("{e:#}")));
             ExitCode::FAILURE
         }
     }
+}
+
+/// `text` for a terminal: every control character but line feed and tab written as an escape
+/// (`\u{1b}`), so that a name from a scenario or plan cannot move the cursor, ring the bell or
+/// retitle the window. What is printed as JSON or TOML is escaped by its format already.
+pub fn terminal_safe(text: &str) -> std::borrow::Cow<'_, str> {
+    if !text.chars().any(|c| c.is_control() && c != '\n' && c != '\t') {
+        return std::borrow::Cow::Borrowed(text);
+    }
+    let mut out = String::with_capacity(text.len() + 8);
+    for c in text.chars() {
+        if c.is_control() && c != '\n' && c != '\t' {
+            out.extend(c.escape_default());
+        } else {
+            out.push(c);
+        }
+    }
+    std::borrow::Cow::Owned(out)
 }
 
 /// The error of a failed write to standard output.

@@ -357,8 +357,9 @@ fn confusion_svg(names: &[String], confusion: &[Vec<u64>], title: &str) -> Strin
     s
 }
 
-/// `s` as HTML or XML text or attribute value: markup characters as entities, and the control
-/// characters XML 1.0 does not allow (all but tab, line feed and carriage return) as visible escapes.
+/// `s` as the text of an HTML or XML element (every use here; no attribute takes a name): markup
+/// characters as entities, and control characters, which XML 1.0 mostly does not allow, as visible
+/// escapes.
 fn esc(s: &str) -> String {
     let mut out = String::with_capacity(s.len());
     for c in s.chars() {
@@ -366,8 +367,6 @@ fn esc(s: &str) -> String {
             '&' => out.push_str("&amp;"),
             '<' => out.push_str("&lt;"),
             '>' => out.push_str("&gt;"),
-            '"' => out.push_str("&quot;"),
-            '\'' => out.push_str("&#39;"),
             c if c.is_control() => out.extend(c.escape_default()),
             c => out.push(c),
         }

@@ -53,6 +53,80 @@ fn resume_copy(name: &str) -> (PathBuf, Command) {
     (dir, c)
 }
 
+/// The finished plan distilled (small controllers), made once; cases tamper with copies.
+fn distilled_plan() -> &'static Path {
+    static DIR: OnceLock<PathBuf> = OnceLock::new();
+    DIR.get_or_init(|| {
+        let dir = scratch("distilled").join("p");
+        assert!(Command::new("cp").arg("-r").arg(finished_plan()).arg(&dir).status().unwrap().success());
+        distill(&dir, "4");
+        dir
+    })
+}
+
+fn distill(dir: &Path, nodes: &str) {
+    let o = imas2().args(["distill", "--max-nodes", nodes, "--max-classes", "4", "--rollouts", "100", "--eval-samples", "40", "--plan"]).arg(dir).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}
+
+/// A copy of `from` under the scratch directory `name`.
+fn copy_of(from: &Path, name: &str) -> PathBuf {
+    let dir = scratch(name).join("p");
+    assert!(Command::new("cp").arg("-r").arg(from).arg(&dir).status().unwrap().success());
+    dir
+}
+
+/// The plan's selected sensor (the plans here select one).
+fn selected(dir: &Path) -> u64 {
+    let plan: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("plan.json")).unwrap()).unwrap();
+    plan["selected"][0].as_u64().unwrap()
+}
+
+/// A copy of the distilled plan whose selected policy has one weight set to 1e30.
+fn with_edited_policy(name: &str) -> PathBuf {
+    let dir = copy_of(distilled_plan(), name);
+    let path = dir.join(format!("policies/sensor-{}.safetensors", selected(&dir)));
+    let mut bytes = std::fs::read(&path).unwrap();
+    let n = bytes.len();
+    bytes[n - 4..].copy_from_slice(&1e30f32.to_le_bytes());
+    std::fs::write(&path, bytes).unwrap();
+    dir
+}
+
+/// A copy of the distilled plan whose blob is another valid distillation of the same policy (other
+/// settings): CRC-valid, for the right sensor and scenario, but not the blob `distill` recorded.
+fn with_swapped_blob(name: &str) -> PathBuf {
+    let dir = copy_of(distilled_plan(), name);
+    let other = copy_of(finished_plan(), &format!("{name}-other"));
+    distill(&other, "2");
+    let blob = format!("blobs/sensor-{}.fsc", selected(&dir));
+    assert!(std::fs::read(other.join(&blob)).unwrap() != std::fs::read(dir.join(&blob)).unwrap(), "the two distillations differ");
+    std::fs::copy(other.join(&blob), dir.join(&blob)).unwrap();
+    dir
+}
+
+/// A copy of the distilled plan with `plan.json` edited by `edit`.
+fn with_edited_plan_json(name: &str, edit: fn(&mut serde_json::Value)) -> PathBuf {
+    let dir = copy_of(distilled_plan(), name);
+    let path = dir.join("plan.json");
+    let mut v: serde_json::Value = serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
+    edit(&mut v);
+    std::fs::write(&path, serde_json::to_vec_pretty(&v).unwrap()).unwrap();
+    dir
+}
+
+fn evaluate_plan(dir: &Path) -> Command {
+    let mut c = imas2();
+    c.args(["evaluate", "--samples", "20", "--plan"]).arg(dir);
+    c
+}
+
+fn report(dir: &Path) -> Command {
+    let mut c = imas2();
+    c.args(["report", "--dir"]).arg(dir);
+    c
+}
+
 struct Case {
     name: &'static str,
     /// Builds the command to run.
@@ -220,6 +294,205 @@ const CASES: &[Case] = &[
         },
         expected: "a file of that name exists",
     },
+    // Tampered artefacts: every stage checks what it reads against the digests in manifest.json.
+    Case { name: "a policy's weight set to 1e30, evaluated", run: || evaluate_plan(&with_edited_policy("policy-eval")), expected: ".safetensors: its SHA-256 is" },
+    Case {
+        name: "a policy's weight set to 1e30, distilled",
+        run: || {
+            let mut c = imas2();
+            c.args(["distill", "--plan"]).arg(with_edited_policy("policy-distill"));
+            c
+        },
+        expected: ".safetensors: its SHA-256 is",
+    },
+    Case {
+        name: "a blob swapped for another valid one, evaluated",
+        run: || {
+            let mut c = evaluate_plan(&with_swapped_blob("blob-eval"));
+            c.args(["--controllers", "fsc"]);
+            c
+        },
+        expected: ".fsc: its SHA-256 is",
+    },
+    Case { name: "a blob swapped for another valid one, reported", run: || report(&with_swapped_blob("blob-report")), expected: ".fsc: its SHA-256 is" },
+    Case {
+        name: "a blob swapped for another valid one, golden vectors",
+        run: || {
+            let dir = with_swapped_blob("blob-golden");
+            let mut c = imas2();
+            c.args(["golden", "--plan"]).arg(&dir).arg("--out").arg(dir.join("golden"));
+            c
+        },
+        expected: ".fsc: its SHA-256 is",
+    },
+    Case {
+        name: "--resume without config.json",
+        run: || {
+            let (dir, mut c) = resume_copy("no-config");
+            std::fs::remove_file(dir.join("config.json")).unwrap();
+            c.args(["--seed", "5"]);
+            c
+        },
+        expected: "config.json is missing, but the directory holds a plan's files",
+    },
+    Case {
+        name: "--resume after config.json was edited to the new seed",
+        run: || {
+            let (dir, mut c) = resume_copy("edited-config");
+            let path = dir.join("config.json");
+            let text = std::fs::read_to_string(&path).unwrap().replace("\"seed\": 0", "\"seed\": 5");
+            std::fs::write(&path, text).unwrap();
+            c.args(["--seed", "5"]);
+            c
+        },
+        expected: "config.json: its SHA-256 is",
+    },
+    Case {
+        name: "a hand-written simulation.json",
+        run: || {
+            let dir = copy_of(distilled_plan(), "fake-simulation");
+            let summary = serde_json::json!({"mode": "in-process", "episodes": 1, "sensors": [selected(&dir)], "entropy_bits": 0.0, "std_error": 0.0, "accuracy": 1.0,
+                "confusion": [[1, 0], [0, 0]], "faults": [], "latency": {"p50_us": 0.0, "p90_us": 0.0, "p99_us": 0.0}, "episodes_per_second": 1.0, "cpu": null});
+            std::fs::write(dir.join("simulation.json"), serde_json::to_vec(&summary).unwrap()).unwrap();
+            report(&dir)
+        },
+        expected: "simulation.json: not recorded in manifest.json",
+    },
+    // plan.json is checked for consistency.
+    Case {
+        name: "plan.json's selection edited, evaluated",
+        run: || evaluate_plan(&with_edited_plan_json("selected-eval", |v| v["selected"] = serde_json::json!([7, 9]))),
+        expected: "plan.json: selected: [7, 9] are not the sensors whose policies the plan wrote",
+    },
+    Case {
+        name: "plan.json's selection edited, reported",
+        run: || report(&with_edited_plan_json("selected-report", |v| v["selected"] = serde_json::json!([7, 9]))),
+        expected: "plan.json: selected: [7, 9] are not the sensors whose policies the plan wrote",
+    },
+    Case {
+        name: "plan.json selecting a sensor the scenario lacks",
+        run: || {
+            report(&with_edited_plan_json("selected-missing", |v| {
+                v["selected"] = serde_json::json!([7]);
+                v["policies"] = serde_json::json!([{"sensor": 7, "weights": "policies/sensor-7.safetensors"}]);
+            }))
+        },
+        expected: "plan.json: selected: sensor 7 is not a sensor of the plan's scenario",
+    },
+    Case {
+        name: "plan.json's policy path pointing elsewhere",
+        run: || evaluate_plan(&with_edited_plan_json("policy-path", |v| v["policies"][0]["weights"] = serde_json::json!("../../../etc/passwd"))),
+        expected: "weights are '../../../etc/passwd'",
+    },
+    // One writer per run directory.
+    Case {
+        name: "a report while another process writes the directory",
+        run: || {
+            let dir = copy_of(distilled_plan(), "locked");
+            let holder = File::open(&dir).unwrap();
+            holder.try_lock().unwrap();
+            // Held until this test process ends.
+            std::mem::forget(holder);
+            report(&dir)
+        },
+        expected: "is writing to it",
+    },
+    // Bounds, refused before any work.
+    Case {
+        name: "--threads 100000",
+        run: || {
+            let mut c = imas2();
+            c.args(["plan", "--scenario", "tiny", "--k", "1", "--threads", "100000", "--out"]).arg(scratch("threads").join("out"));
+            c
+        },
+        expected: "100000 is not in 1..=1024",
+    },
+    Case {
+        name: "--iterations u64::MAX",
+        run: || {
+            let mut c = imas2();
+            c.args(["plan", "--scenario", "tiny", "--k", "1", "--iterations", "18446744073709551615", "--out"]).arg(scratch("iterations").join("out"));
+            c
+        },
+        expected: "18446744073709551615 is not in 0..=10000000",
+    },
+    Case {
+        name: "--hidden 100000000",
+        run: || {
+            let mut c = imas2();
+            c.args(["plan", "--scenario", "tiny", "--k", "1", "--hidden", "100000000", "--out"]).arg(scratch("hidden").join("out"));
+            c
+        },
+        expected: "100000000 is not in 0..=4096",
+    },
+    Case {
+        name: "a training pool larger than the machine's memory",
+        run: || {
+            let mut c = imas2();
+            c.args(["plan", "--scenario", "tiny", "--k", "1", "--iterations", "10000000", "--samples", "10000000", "--out"]).arg(scratch("pool").join("out"));
+            c
+        },
+        expected: "--iterations 10000000 × --samples 10000000, --eval-samples 2000, --hidden 64, --embedding 64: needs about",
+    },
+    Case {
+        name: "evaluate --samples u64::MAX",
+        run: || {
+            let mut c = imas2();
+            c.args(["evaluate", "--scenario", "tiny", "--sensors", "0", "--samples", "18446744073709551615"]);
+            c
+        },
+        expected: "18446744073709551615 is not in 0..=100000000",
+    },
+    Case {
+        name: "golden --episodes huge",
+        run: || {
+            let mut c = imas2();
+            c.args(["golden", "--episodes", "1000000000", "--out", "/nonexistent", "--plan"]).arg(distilled_plan());
+            c
+        },
+        expected: "1000000000 is not in 0..=100000",
+    },
+    Case {
+        name: "run --episodes 0, refused before planning",
+        run: || {
+            let mut c = imas2();
+            c.args(["run", "--scenario", "tiny", "--k", "1", "--episodes", "0", "--out"]).arg(scratch("run-0").join("out"));
+            c
+        },
+        expected: "0 is not in 1..=100000000",
+    },
+    // Messages.
+    Case {
+        name: "a closed standard output",
+        run: || {
+            let mut c = Command::new("sh");
+            c.args(["-c", "exec \"$0\" scenario list >&-", env!("CARGO_BIN_EXE_imas2")]);
+            c
+        },
+        expected: "standard output is closed",
+    },
+    Case {
+        name: "a file named like a built-in scenario",
+        run: || {
+            let dir = scratch("ambiguous");
+            std::fs::write(dir.join("tiny"), "name = \"other\"\n").unwrap();
+            let mut c = imas2();
+            c.args(["scenario", "show", "tiny"]).current_dir(dir);
+            c
+        },
+        expected: "'tiny' is both a built-in scenario and a file here: write ./tiny for the file",
+    },
+    Case {
+        name: "a scenario that is a symbolic link loop",
+        run: || {
+            let link = scratch("loop").join("loop.toml");
+            std::os::unix::fs::symlink(&link, &link).unwrap();
+            let mut c = imas2();
+            c.args(["scenario", "show"]).arg(link);
+            c
+        },
+        expected: "loop.toml: Too many levels of symbolic links",
+    },
 ];
 
 #[test]
@@ -245,4 +518,45 @@ fn an_untouched_copy_resumes() {
     let (_, mut c) = resume_copy("untouched");
     let o = c.output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}
+
+/// Hostile names in a scenario: markup in the report stays text (every SVG parses as XML and holds no
+/// element the names spell), and control characters reach no terminal raw.
+#[test]
+fn hostile_names_are_escaped_in_the_report_and_on_the_terminal() {
+    let text = String::from_utf8(imas2().args(["scenario", "export", "tiny"]).output().unwrap().stdout).unwrap();
+    let text = text
+        .replace("name = \"tiny\"", "name = \"tiny\\u001b]0;owned\\u0007\\u001b[2J\"")
+        .replace("name = \"north\"", "name = \"<script>alert(3)</script>\"")
+        .replace("name = \"south\"", "name = \"<img src=x onerror=alert(1)>\\u001b[31m\\u0007\"");
+    let dir = scratch("hostile-names");
+    let scenario = dir.join("s.toml");
+    std::fs::write(&scenario, text).unwrap();
+    let raw = |bytes: &[u8]| bytes.iter().any(|&b| b == 0x1b || b == 0x07);
+    for args in [&["scenario", "validate"][..], &["scenario", "show"][..]] {
+        let o = imas2().args(args).arg(&scenario).output().unwrap();
+        assert!(o.status.success(), "{args:?}: {}", String::from_utf8_lossy(&o.stderr));
+        assert!(!raw(&o.stdout), "{args:?} printed a control character raw: {:?}", String::from_utf8_lossy(&o.stdout));
+    }
+    let validated = imas2().args(["scenario", "validate"]).arg(&scenario).output().unwrap();
+    assert!(String::from_utf8_lossy(&validated.stdout).contains("tiny\\u{1b}]0;owned\\u{7}"), "{}", String::from_utf8_lossy(&validated.stdout));
+
+    let out = dir.join("p");
+    let o = imas2().args(["plan", "--scenario"]).arg(&scenario).args(&PLAN[3..]).arg("--out").arg(&out).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(!raw(&o.stdout), "plan printed a control character raw: {:?}", String::from_utf8_lossy(&o.stdout));
+    let o = imas2().args(["report", "--dir"]).arg(&out).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let report = out.join("report");
+    for svg in ["map.svg", "confusion.svg", "curves.svg", "greedy.svg"] {
+        let text = std::fs::read_to_string(report.join(svg)).unwrap();
+        let doc = roxmltree::Document::parse(&text).unwrap_or_else(|e| panic!("{svg} is not XML: {e}"));
+        let tags: Vec<&str> = doc.descendants().filter(|n| n.is_element()).map(|n| n.tag_name().name()).collect();
+        assert!(!tags.iter().any(|t| *t == "script" || *t == "img"), "{svg} holds a <script> or <img> element: {tags:?}");
+        assert!(!raw(text.as_bytes()), "{svg} holds a control character");
+    }
+    let confusion = std::fs::read_to_string(report.join("confusion.svg")).unwrap();
+    assert!(confusion.contains("&lt;script&gt;alert(3)&lt;/script&gt;"), "the name is shown as text");
+    let html = std::fs::read_to_string(report.join("index.html")).unwrap();
+    assert!(!html.contains("<script") && !html.contains("<img src=x") && !raw(html.as_bytes()), "index.html carries the markup");
 }

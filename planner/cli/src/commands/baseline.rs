@@ -53,8 +53,8 @@ pub struct StaticArgs {
     /// Seed of every random draw.
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Worker threads (default: all cores). Results do not depend on it.
-    #[arg(long)]
+    /// Worker threads, at most 1024 (default: all cores). Results do not depend on it.
+    #[arg(long, value_parser = crate::args::count(1..=crate::args::MAX_THREADS))]
     threads: Option<usize>,
     /// Print the report as JSON.
     #[arg(long)]

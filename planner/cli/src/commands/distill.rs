@@ -27,8 +27,8 @@ pub struct DistillArgs {
     /// Seed.
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Worker threads (default: all cores).
-    #[arg(long)]
+    /// Worker threads, at most 1024 (default: all cores).
+    #[arg(long, value_parser = crate::args::count(1..=crate::args::MAX_THREADS))]
     threads: Option<usize>,
     /// Print fidelity.json.
     #[arg(long)]

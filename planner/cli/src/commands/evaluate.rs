@@ -126,6 +126,13 @@ impl From<planner::exact::Exact> for ExactReport {
 /// Filter steps `--exact` may try before it refuses (a few seconds of work).
 const EXACT_MAX_STEPS: usize = 5_000_000;
 
+/// Refuses an evaluation whose episodes would not fit in the machine's memory: per episode and run its
+/// outcome and, while it is scored, its robot path and every sensor's actions and observations.
+fn check_evaluation_memory(scenario: &shared::scenario::Scenario, sensors: usize, samples: usize, runs: usize) -> Result<()> {
+    let episode = 24.0 + scenario.horizon as f64 * (4.0 + 3.0 * sensors as f64);
+    crate::args::check_memory(&format!("--samples {samples}"), 2.0 * runs as f64 * samples as f64 * episode)
+}
+
 /// Runs `imas2 evaluate`.
 pub fn run(a: &EvaluateArgs) -> Result<ExitCode> {
     let c = &a.common;
@@ -134,6 +141,7 @@ pub fn run(a: &EvaluateArgs) -> Result<ExitCode> {
     }
     if let Some(dir) = &a.plan {
         let (plan, scenario, policies) = planner::plan::load_plan(dir)?;
+        check_evaluation_memory(&scenario, plan.selected.len(), c.samples, if a.against.is_some() { 2 } else { 1 })?;
         if a.exact && a.controllers != Controllers::Lstm {
             bail!("--exact with --plan enumerates the plan's LSTM policies only (--controllers lstm, the default)");
         }
@@ -197,6 +205,7 @@ pub fn run(a: &EvaluateArgs) -> Result<ExitCode> {
     let scenario = load(c.scenario.as_deref().context("--scenario (or --plan) is required")?)?;
     let model = Model::new(&scenario)?;
     let ids = parse_sensor_ids(a.sensors.as_deref().context("--sensors is required with --scenario (`none` for no sensor)")?, &scenario)?;
+    check_evaluation_memory(&scenario, ids.len(), c.samples, if a.against_policy.is_some() { 2 } else { 1 })?;
     let started = Instant::now();
     let (names, outcomes, exact) = policy_outcomes(&model, &ids, &a.policy, "--policy", c, a.exact)?;
     let evaluation = Evaluation::from_outcomes(&model, c.objective, &outcomes);

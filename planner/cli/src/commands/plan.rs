@@ -135,6 +135,28 @@ pub fn run_task(a: &PlanTaskArgs) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
+/// Refuses a plan whose training pool, evaluation pools and networks would not fit in the machine's
+/// memory, before any of them is made.
+pub fn check_plan_memory(scenario: &shared::scenario::Scenario, config: &PlanConfig) -> Result<()> {
+    let t = &config.train;
+    let horizon = scenario.horizon as f64;
+    // Per episode: the robot's state (u32) and, per frozen sensor, its action and observation (3 bytes).
+    let episode = horizon * (4.0 + 3.0 * config.k.saturating_sub(1) as f64);
+    let pools = (t.iterations as f64 * t.samples as f64 + 3.0 * config.eval_samples as f64) * episode;
+    // Per network: its parameters, gradient and Adam's two moments (f32); per candidate trained at once:
+    // the batch's trace (gates, cell and hidden state per step), four times over for the counterfactual
+    // estimator's branches.
+    let (h, e) = (t.hidden as f64, t.embedding as f64);
+    let parameters = 4.0 * h * (e + h + 2.0) + 4.0 * h + 4.0 + 64.0 * e;
+    let networks = config.candidates.len() as f64 * parameters * 4.0 * 4.0;
+    let at_once = (config.candidates.len().min(rayon::current_num_threads())) as f64;
+    let traces = at_once * 4.0 * t.samples.max(200) as f64 * horizon * 6.0 * h * 4.0;
+    crate::args::check_memory(
+        &format!("--iterations {} × --samples {}, --eval-samples {}, --hidden {}, --embedding {}", t.iterations, t.samples, config.eval_samples, t.hidden, t.embedding),
+        pools + networks + traces,
+    )
+}
+
 /// Runs `imas2 plan`.
 pub fn run(a: &PlanArgs) -> Result<ExitCode> {
     let (scenario, candidates) = a.selection.resolve()?;
@@ -146,6 +168,7 @@ pub fn run(a: &PlanArgs) -> Result<ExitCode> {
     let shortlist = ShortlistArg::resolve(a.shortlist, recorded.as_ref(), defaults.shortlist);
     let config = PlanConfig { candidates, k: a.selection.k, train, eval_samples: a.train.eval_samples, seed: a.train.seed, refine, schedule: a.schedule, lazy_margin_bits: a.lazy, shortlist };
     let executor = a.executor.executor()?;
+    check_plan_memory(&scenario, &config)?;
     let report = planner::plan::plan_on(&executor, &a.selection.out, &scenario, &config, a.resume, reporter(a.train.quiet).as_ref())?;
     if a.json {
         outln!("{}", serde_json::to_string_pretty(&report)?);

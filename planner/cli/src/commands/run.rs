@@ -27,8 +27,8 @@ pub struct RunArgs {
     /// Seed of every random draw.
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Simulated episodes.
-    #[arg(long, default_value_t = 1000)]
+    /// Simulated episodes, 1 to 100000000 (checked before any stage runs).
+    #[arg(long, default_value_t = 1000, value_parser = crate::args::count(1..=crate::args::MAX_EPISODES))]
     episodes: usize,
     /// Also train IPG baselines on the random and visibility sets (and --baseline-set), for a Table 1-style comparison.
     #[arg(long)]
@@ -101,6 +101,7 @@ pub fn run(a: &RunArgs) -> Result<ExitCode> {
         shortlist.map(|k| format!(", the {k} best screened candidates of each round trained")).unwrap_or_default()
     );
     let config = PlanConfig { candidates, k, train, eval_samples, seed: a.seed, refine, schedule: a.schedule, lazy_margin_bits: a.lazy, shortlist };
+    crate::commands::plan::check_plan_memory(&scenario, &config)?;
     let plan = planner::plan::plan(dir.root(), &scenario, &config, true, progress.as_ref())?;
     eprintln!("[2/4] distil into finite-state controllers");
     if !dir.fidelity_json().exists() {

@@ -2,7 +2,7 @@
 
 use std::process::ExitCode;
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use clap::Subcommand;
 use planner::scenarios::{load, render_map};
 use shared::model::Model;
@@ -19,7 +19,7 @@ pub enum ScenarioCommand {
     },
     /// Exit 0 if the file is a valid scenario, else print the error and exit 1.
     Validate {
-        /// TOML file.
+        /// TOML file, or a built-in name (`./NAME` for a file named like a built-in).
         file: String,
     },
     /// Print a scenario as TOML (accepted by `validate`).
@@ -72,11 +72,14 @@ pub fn run(c: ScenarioCommand) -> Result<ExitCode> {
             out!("{}", render_map(&s, &m));
         }
         ScenarioCommand::Validate { file } => {
-            let text = String::from_utf8(shared::run::read_limited(std::path::Path::new(&file), 16 << 20, None)?).with_context(|| format!("{file}: not UTF-8 text"))?;
+            let text = match planner::scenarios::resolve(&file)? {
+                planner::scenarios::Source::Builtin(_, text) => text.to_string(),
+                planner::scenarios::Source::File(path) => planner::scenarios::read_file(&path)?,
+            };
             match Scenario::from_toml(&text) {
                 Ok(s) => outln!("{file}: valid scenario '{}', fingerprint {:016x}", s.name, s.fingerprint()),
                 Err(e) => {
-                    eprintln!("{file}: invalid scenario: {e}");
+                    eprintln!("{}", crate::terminal_safe(&format!("{file}: invalid scenario: {e}")));
                     return Ok(ExitCode::FAILURE);
                 }
             }
