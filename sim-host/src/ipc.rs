@@ -146,7 +146,12 @@ struct NodeProcess {
     publisher: Publisher<Lockstep, NodeRequest, ()>,
     notifier: Notifier<Lockstep>,
     alive: bool,
+    /// Consecutive deadlines it let pass without a word.
+    missed: u32,
 }
+
+/// Consecutive deadlines a node may miss without a word before it is declared lost (`--lost-after`).
+pub const DEFAULT_LOST_AFTER: u32 = 5;
 
 /// The host side of the multi-process link.
 pub struct IpcLink {
@@ -155,6 +160,7 @@ pub struct IpcLink {
     node_exe: PathBuf,
     deadline: Duration,
     restart: bool,
+    lost_after: u32,
     nodes: Vec<NodeProcess>,
     subscriber: Subscriber<Lockstep, NodeResponse, ()>,
     listener: Listener<Lockstep>,
@@ -228,9 +234,10 @@ impl IpcLink {
                 publisher: req.publisher_builder().create().map_err(|e| anyhow!("publisher: {e:?}"))?,
                 notifier: ev.notifier_builder().create().map_err(|e| anyhow!("notifier: {e:?}"))?,
                 alive: false,
+                missed: 0,
             });
         }
-        let mut link = IpcLink { prefix, fingerprint, node_exe: node_exe.to_path_buf(), deadline, restart, nodes, subscriber, listener, faults: Vec::new(), episode: 0, _node: node };
+        let mut link = IpcLink { prefix, fingerprint, node_exe: node_exe.to_path_buf(), deadline, restart, lost_after: DEFAULT_LOST_AFTER, nodes, subscriber, listener, faults: Vec::new(), episode: 0, _node: node };
         for k in 0..n {
             link.spawn(k)?;
         }
@@ -281,6 +288,7 @@ impl IpcLink {
         p.stderr = buffer;
         p.child = Some(child);
         p.alive = false;
+        p.missed = 0;
         Ok(())
     }
 
@@ -353,6 +361,8 @@ impl IpcLink {
             }
         }
         let mut gone = vec![false; n];
+        // Whether each node said anything at all, even for another step.
+        let mut heard = vec![false; n];
         let start = Instant::now();
         while (0..n).any(|k| waiting[k] && !gone[k]) {
             let left = self.deadline.saturating_sub(start.elapsed());
@@ -375,6 +385,8 @@ impl IpcLink {
                 if k >= n {
                     continue;
                 }
+                heard[k] = true;
+                self.nodes[k].missed = 0;
                 if r.episode != episode || r.step != step || !waiting[k] {
                     self.faults.push(Fault {
                         episode,
@@ -406,7 +418,23 @@ impl IpcLink {
                     let said = if words.is_empty() { String::new() } else { format!(", saying {words:?}") };
                     (FaultKind::Exited, format!("process exited ({status}){said}; its sensor is left out"))
                 }
-                None => (FaultKind::Timeout, format!("no answer within {:?}", self.deadline)),
+                None if !heard[k] && p.missed + 1 >= self.lost_after => {
+                    // Stopped or hung: ended, so that the run goes on at full speed without it (and
+                    // `--restart` replaces it at the next episode).
+                    p.missed = 0;
+                    p.alive = false;
+                    if let Some(c) = p.child.as_mut() {
+                        let _ = c.kill();
+                        let _ = c.wait();
+                    }
+                    (FaultKind::Exited, format!("no word within {:?} for {} consecutive deadlines (--lost-after): declared lost and ended; its sensor is left out", self.deadline, self.lost_after))
+                }
+                None => {
+                    if !heard[k] {
+                        p.missed += 1;
+                    }
+                    (FaultKind::Timeout, format!("no answer within {:?}", self.deadline))
+                }
             };
             self.faults.push(Fault { episode, step: (step != u32::MAX).then_some(step), node: k, sensor: p.sensor, kind, detail });
         }
@@ -435,6 +463,12 @@ impl IpcLink {
 }
 
 impl IpcLink {
+    /// Declares a node lost once it has let `k` consecutive deadlines pass without a word (at least 1;
+    /// [`DEFAULT_LOST_AFTER`] unless set): its process is ended and a fault of kind `exited` says why.
+    pub fn set_lost_after(&mut self, k: u32) {
+        self.lost_after = k.max(1);
+    }
+
     /// The run's iceoryx2 prefix (see [`remove_run_files`]).
     pub fn prefix(&self) -> &str {
         &self.prefix

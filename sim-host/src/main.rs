@@ -50,6 +50,11 @@ struct Args {
     /// How long to wait for every node's answer to a step, at most 3600000 (an hour).
     #[arg(long, default_value_t = 250, value_parser = clap::value_parser!(u64).range(..=3_600_000))]
     deadline_ms: u64,
+    /// Declare a node lost once it lets this many consecutive step deadlines pass without a word (a
+    /// stopped or hung process): it is ended, reported in `lost`, and the run goes on without it
+    /// (`--restart` replaces it at the next episode). 1 to 1000000.
+    #[arg(long, value_name = "K", default_value_t = sim_host::ipc::DEFAULT_LOST_AFTER, value_parser = clap::value_parser!(u32).range(1..=1_000_000))]
+    lost_after: u32,
     /// The sensor-node executable (default: beside this one).
     #[arg(long)]
     node_exe: Option<PathBuf>,
@@ -214,6 +219,7 @@ fn run(a: Args) -> Result<ExitCode> {
             }
         }
         let mut link = sim_host::ipc::IpcLink::start(&specs, model.fingerprint(), &exe, Duration::from_millis(a.deadline_ms), a.restart)?;
+        link.set_lost_after(a.lost_after);
         eprintln!("host pid {}", std::process::id());
         for (k, pid) in link.pids().iter().enumerate() {
             eprintln!("node {k}: sensor {}, pid {}", plan.selected[k], pid.map(|p| p.to_string()).unwrap_or_else(|| "-".into()));

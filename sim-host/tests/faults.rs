@@ -320,3 +320,169 @@ fn nodes_end_when_their_host_is_killed() {
         std::thread::sleep(Duration::from_millis(10));
     }
 }
+
+/// Rewrites a blob of a plan copy with `edit` applied to its body: re-encoded, so CRC-valid.
+fn rewrite_blob(dir: &Path, sensor: u32, edit: fn(&mut shared::blob::ControllerBody)) {
+    let path = dir.join(format!("blobs/sensor-{sensor}.fsc"));
+    let bytes = std::fs::read(&path).unwrap();
+    let mut body = runtime::decode(&bytes).unwrap();
+    edit(&mut body);
+    std::fs::write(&path, shared::blob::encode(&body)).unwrap();
+}
+
+struct Refusal {
+    name: &'static str,
+    /// Tampers with a copy of the fixture plan.
+    prepare: fn(&Path),
+    /// Arguments after `--plan DIR`.
+    args: &'static [&'static str],
+    /// A substring of stderr.
+    expected: &'static str,
+}
+
+const REFUSALS: &[Refusal] = &[
+    Refusal { name: "a blob whose cell is not the sensor's", prepare: |d| rewrite_blob(d, 4, |b| b.pose.cell_x ^= 1), args: &[], expected: "blob of sensor 4: the blob's cell is [" },
+    Refusal {
+        name: "a blob whose heading is i32::MAX",
+        prepare: |d| rewrite_blob(d, 4, |b| b.pose.heading_mrad = i32::MAX),
+        args: &[],
+        expected: "blob of sensor 4: the blob's heading_mrad is 2147483647, the scenario's sensor 4 has 0",
+    },
+    Refusal { name: "a blob for a larger grid", prepare: |d| rewrite_blob(d, 6, |b| b.pose.grid_width += 1), args: &[], expected: "blob of sensor 6: the blob's grid is 11 × 10" },
+    Refusal {
+        name: "a blob of view radius 0",
+        prepare: |d| {
+            rewrite_blob(d, 2, |b| {
+                b.view_radius = 0;
+                b.classes = &b.classes[..4 * shared::blob::symbols_per_view(0)];
+            })
+        },
+        args: &[],
+        expected: "blob of sensor 2: the blob's view_radius is 0",
+    },
+    Refusal {
+        name: "a valid blob that is not the one distilled",
+        prepare: |d| rewrite_blob(d, 4, |b| b.initial_node = (b.initial_node + 1) % b.node_count),
+        args: &[],
+        expected: "sensor-4.fsc: its SHA-256 is",
+    },
+    Refusal {
+        name: "scenario.toml edited",
+        prepare: |d| {
+            let mut text = std::fs::read_to_string(d.join("scenario.toml")).unwrap();
+            text.push_str("# edited\n");
+            std::fs::write(d.join("scenario.toml"), text).unwrap();
+        },
+        args: &[],
+        expected: "scenario.toml: its SHA-256 is",
+    },
+    Refusal {
+        name: "plan.json's selection edited",
+        prepare: |d| {
+            let path = d.join("plan.json");
+            let mut v: serde_json::Value = serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
+            v["selected"] = serde_json::json!([7, 9]);
+            std::fs::write(&path, serde_json::to_vec(&v).unwrap()).unwrap();
+        },
+        args: &[],
+        expected: "plan.json: selected: [7, 9] are not the sensors whose policies the plan wrote",
+    },
+    Refusal { name: "--episodes u64::MAX in process", prepare: |_| {}, args: &["--episodes", "18446744073709551615"], expected: "18446744073709551615 is not in 1..=100000000" },
+    Refusal { name: "--lost-after 0", prepare: |_| {}, args: &["--lost-after", "0"], expected: "0 is not in 1..=1000000" },
+];
+
+#[test]
+fn tampered_plans_and_unbounded_arguments_are_refused_by_name() {
+    let mut failures = Vec::new();
+    for case in REFUSALS {
+        let dir = copy_plan("refusal");
+        (case.prepare)(&dir);
+        let episodes: &[&str] = if case.args.contains(&"--episodes") { &[] } else { &["--episodes", "3"] };
+        let out = sim_host().args(["--plan", dir.to_str().unwrap(), "--in-process"]).args(episodes).args(case.args).output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        eprintln!("{}: {}", case.name, err.trim());
+        if out.status.success() || !err.contains(case.expected) || err.contains("panicked") {
+            failures.push(format!("{}: exit {:?}, stderr {err:?}", case.name, out.status.code()));
+        }
+    }
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+}
+
+/// The number of files of the run whose host had process id `pid`, anywhere under iceoryx2's directories.
+fn files_of(pid: u32) -> usize {
+    let stem = format!("{}{pid}_", sim_host::ipc::PREFIX_STEM);
+    let (mut n, mut stack) = (0, sim_host::ipc::resource_dirs());
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).into_iter().flatten().flatten() {
+            if e.file_type().is_ok_and(|t| t.is_dir()) {
+                stack.push(e.path());
+            } else if e.file_name().to_string_lossy().starts_with(&stem) {
+                n += 1;
+            }
+        }
+    }
+    n
+}
+
+fn wait_for_lines(log: &Path, n: usize) {
+    let started = Instant::now();
+    while std::fs::read_to_string(log).map(|s| s.lines().count()).unwrap_or(0) < n {
+        assert!(started.elapsed() < Duration::from_secs(120), "no episodes logged");
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+#[test]
+fn sigterm_ends_the_run_with_a_summary_of_the_finished_episodes() {
+    let dir = copy_plan("sigterm");
+    let log = dir.join("episodes.jsonl");
+    let child = sim_host().args(["--plan", dir.to_str().unwrap(), "--episodes", "1000000", "--json", "--log", log.to_str().unwrap()]).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
+    wait_for_lines(&log, 20);
+    assert!(Command::new("kill").args(["-TERM", &child.id().to_string()]).status().unwrap().success());
+    let host = child.id();
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(143), "{stderr}");
+    assert!(stderr.contains("SIGTERM ended the run after"), "{stderr}");
+    let summary: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("no summary ({e}): {stderr}"));
+    let logged = std::fs::read_to_string(&log).unwrap().lines().count();
+    assert!(logged >= 20 && summary["episodes"] == logged, "the summary counts the {logged} logged episodes: {}", summary["episodes"]);
+    assert_eq!(files_of(host), 0, "the run's shared memory is removed");
+}
+
+#[test]
+fn a_stopped_node_is_declared_lost_and_the_run_goes_on() {
+    let started = Instant::now();
+    let (status, summary, log, stderr) = signal_node_1_mid_run("lost-after", &["--lost-after", "3"], |pid| {
+        assert!(Command::new("kill").args(["-STOP", &pid.to_string()]).status().unwrap().success());
+    });
+    assert!(started.elapsed() < Duration::from_secs(60), "the run crawled on at a deadline per step");
+    assert_eq!(status.code(), Some(3), "{stderr}");
+    assert_eq!(summary["lost"], serde_json::json!([6]), "{summary}");
+    let faults = summary["faults"].as_array().unwrap();
+    assert!(faults.iter().any(|f| f["kind"] == "exited" && f["detail"].as_str().unwrap().contains("3 consecutive deadlines (--lost-after)")), "{faults:?}");
+    assert_eq!(faults.iter().filter(|f| f["kind"] == "timeout").count(), 2, "two deadlines missed before the third declared it lost: {faults:?}");
+    assert_eq!(log.len(), 300);
+}
+
+#[test]
+fn a_second_run_on_the_same_log_is_refused_naming_the_first() {
+    let dir = copy_plan("one-log");
+    let log = dir.join("episodes.jsonl");
+    let mut first = sim_host().args(["--plan", dir.to_str().unwrap(), "--episodes", "1000000", "--log", log.to_str().unwrap()]).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
+    wait_for_lines(&log, 5);
+    let second = sim_host().args(["--plan", dir.to_str().unwrap(), "--episodes", "5", "--in-process", "--log", log.to_str().unwrap()]).output().unwrap();
+    let first_pid = first.id();
+    first.kill().unwrap();
+    first.wait().unwrap();
+    let err = String::from_utf8_lossy(&second.stderr);
+    assert!(!second.status.success(), "{err}");
+    assert!(err.contains("episodes.jsonl: process") && err.contains(&first_pid.to_string()) && err.contains("is writing to it"), "{err}");
+    // The first run's lines are whole JSON.
+    for line in std::fs::read_to_string(&log).unwrap().lines() {
+        if serde_json::from_str::<serde_json::Value>(line).is_err() {
+            // Only the line being written when the first run was killed may be cut short.
+            assert!(!line.ends_with('}'), "an invalid line: {line}");
+        }
+    }
+}
