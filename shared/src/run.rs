@@ -36,12 +36,13 @@ pub enum RunDirError {
         hint: Option<&'static str>,
     },
     /// Reading or writing failed.
-    #[error("{}: {source}", path.display())]
+    #[error("{}: {error}", path.display())]
     Io {
         /// The file.
         path: PathBuf,
-        /// The system's error.
-        source: std::io::Error,
+        /// The system's error: in the message, and not a `source` as well, so that a chain of
+        /// errors (anyhow's `{:#}`) says it once.
+        error: std::io::Error,
     },
     /// The file is there but does not hold what it should.
     #[error("{}: {message}", path.display())]
@@ -163,7 +164,7 @@ pub fn lock_exclusively(file: &std::fs::File, path: &Path) -> Result<(), RunDirE
     match file.try_lock() {
         Ok(()) => Ok(()),
         Err(std::fs::TryLockError::WouldBlock) => Err(RunDirError::Locked { path: path.to_path_buf(), holder: lock_holder(path) }),
-        Err(std::fs::TryLockError::Error(source)) => Err(RunDirError::Io { path: path.to_path_buf(), source }),
+        Err(std::fs::TryLockError::Error(error)) => Err(RunDirError::Io { path: path.to_path_buf(), error }),
     }
 }
 
@@ -476,7 +477,7 @@ impl RunDir {
     pub fn lock(&self) -> Result<RunLock, RunDirError> {
         let dir = std::fs::File::open(&self.root).map_err(|source| match source.kind() {
             std::io::ErrorKind::NotFound => RunDirError::Missing { path: self.root.clone(), hint: Some("run `imas2 plan` first") },
-            _ => RunDirError::Io { path: self.root.clone(), source },
+            _ => RunDirError::Io { path: self.root.clone(), error: source },
         })?;
         lock_exclusively(&dir, &self.root)?;
         Ok(RunLock { _dir: dir })
@@ -529,7 +530,7 @@ pub fn read_limited(path: &Path, limit: u64, hint: Option<&'static str>) -> Resu
     use std::io::Read;
     let io = |source: std::io::Error| match source.kind() {
         std::io::ErrorKind::NotFound => RunDirError::Missing { path: path.to_path_buf(), hint },
-        _ => RunDirError::Io { path: path.to_path_buf(), source },
+        _ => RunDirError::Io { path: path.to_path_buf(), error: source },
     };
     let meta = std::fs::metadata(path).map_err(io)?;
     if !meta.is_file() {
@@ -573,7 +574,7 @@ pub fn from_checked_postcard<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, Str
 /// creating the directory first.
 pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), RunDirError> {
     fn io(path: &Path) -> impl FnOnce(std::io::Error) -> RunDirError + '_ {
-        move |source| RunDirError::Io { path: path.to_path_buf(), source }
+        move |error| RunDirError::Io { path: path.to_path_buf(), error }
     }
     if let Some(dir) = path.parent() {
         std::fs::create_dir_all(dir).map_err(io(dir))?;

@@ -262,6 +262,22 @@ pub enum ScenarioError {
         /// The allowed range, in words.
         expected: &'static str,
     },
+    /// A nonzero probability too small for the filter's arithmetic.
+    #[error("{field}: {value:e} is a nonzero probability below {MIN_PROBABILITY:e}: the filter's likelihoods, products of such factors, would underflow to 0 (a subnormal or nearly so); write 0 or a larger value")]
+    Underflow {
+        /// Field path.
+        field: String,
+        /// The number given.
+        value: f64,
+    },
+    /// A value the file gives that the scenario would not use.
+    #[error("{field}: {reason}")]
+    Ignored {
+        /// Field path.
+        field: String,
+        /// Why it is not used.
+        reason: String,
+    },
     /// More candidate sensors than [`MAX_SENSORS`].
     #[error("sensors: {0} sensors, more than the {MAX_SENSORS} a scenario may have")]
     TooManySensors(usize),
@@ -296,7 +312,10 @@ pub enum ScenarioError {
 impl Scenario {
     /// Parses TOML text and validates it.
     pub fn from_toml(text: &str) -> Result<Scenario, ScenarioError> {
-        let scenario: Scenario = toml::from_str(text).map_err(|e| ScenarioError::Parse(e.to_string()))?;
+        let table: toml::Table = toml::from_str(text).map_err(|e| ScenarioError::Parse(e.to_string()))?;
+        let scenario = Scenario::deserialize(table.clone()).map_err(|e| ScenarioError::Parse(e.to_string()))?;
+        let read_back = toml::Table::try_from(&scenario).map_err(|e| ScenarioError::Parse(e.to_string()))?;
+        nothing_ignored(&toml::Value::Table(table), &toml::Value::Table(read_back), "")?;
         scenario.validate()?;
         Ok(scenario)
     }
@@ -351,6 +370,9 @@ impl Scenario {
             }
             Ok(())
         };
+        if self.motion.slip > 0.0 && self.motion.slip < MIN_PROBABILITY {
+            return Err(ScenarioError::Underflow { field: "motion.slip".to_string(), value: self.motion.slip });
+        }
         if !(self.motion.slip.is_finite() && (0.0..0.5).contains(&self.motion.slip)) {
             // 0.5 would leave the intended move probability 0: a corridor could trap the robot.
             return Err(ScenarioError::OutOfRange { field: "motion.slip".to_string(), value: self.motion.slip, expected: "[0, 0.5)" });
@@ -517,8 +539,44 @@ impl Scenario {
     }
 }
 
+/// Smallest nonzero probability a scenario may give.
+pub const MIN_PROBABILITY: f64 = 1e-100;
+
+/// Refuses what parsing accepted but the scenario does not hold: array entries beyond a fixed-length
+/// array's (`cell = [2, 1, 99]`), and fields a tagged choice ignores (`temperature` under
+/// `kind = "argmax"`). `given` is the file's TOML, `kept` the parsed scenario's.
+fn nothing_ignored(given: &toml::Value, kept: &toml::Value, path: &str) -> Result<(), ScenarioError> {
+    let ignored = |reason: String| Err(ScenarioError::Ignored { field: path.to_string(), reason });
+    match (given, kept) {
+        (toml::Value::Array(a), toml::Value::Array(b)) => {
+            if a.len() > b.len() {
+                return ignored(format!("{} entries given, {} expected", a.len(), b.len()));
+            }
+            for (i, (x, y)) in a.iter().zip(b).enumerate() {
+                nothing_ignored(x, y, &format!("{path}[{i}]"))?;
+            }
+        }
+        (toml::Value::Table(a), toml::Value::Table(b)) => {
+            for (key, x) in a {
+                let field = if path.is_empty() { key.clone() } else { format!("{path}.{key}") };
+                match b.get(key) {
+                    Some(y) => nothing_ignored(x, y, &field)?,
+                    None => {
+                        let kind = a.get("kind").and_then(|k| k.as_str()).map(|k| format!(" under kind = \"{k}\"")).unwrap_or_default();
+                        return Err(ScenarioError::Ignored { field, reason: format!("not used{kind}; remove it") });
+                    }
+                }
+            }
+        }
+        _ => {}
+    }
+    Ok(())
+}
+
 fn check_probability(field: &str, v: f64, max: f64, expected: &'static str) -> Result<(), ScenarioError> {
-    if v.is_finite() && (0.0..=max).contains(&v) {
+    if v > 0.0 && v < MIN_PROBABILITY {
+        Err(ScenarioError::Underflow { field: field.to_string(), value: v })
+    } else if v.is_finite() && (0.0..=max).contains(&v) {
         Ok(())
     } else {
         Err(ScenarioError::OutOfRange { field: field.to_string(), value: v, expected })

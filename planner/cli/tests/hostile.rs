@@ -127,6 +127,17 @@ fn report(dir: &Path) -> Command {
     c
 }
 
+/// `scenario validate` of the tiny scenario with `from` replaced by `to`.
+fn validate_tiny_with(name: &str, from: &str, to: &str) -> Command {
+    let text = String::from_utf8(imas2().args(["scenario", "export", "tiny"]).output().unwrap().stdout).unwrap();
+    assert!(text.contains(from), "{from}");
+    let path = scratch(name).join("s.toml");
+    std::fs::write(&path, text.replace(from, to)).unwrap();
+    let mut c = imas2();
+    c.args(["scenario", "validate"]).arg(path);
+    c
+}
+
 struct Case {
     name: &'static str,
     /// Builds the command to run.
@@ -461,6 +472,19 @@ const CASES: &[Case] = &[
         },
         expected: "0 is not in 1..=100000000",
     },
+    // Scenario fields that parse but would not be used as written.
+    Case { name: "a sensor cell of five numbers", run: || validate_tiny_with("cell-5", "cell = [2, 1]", "cell = [2, 1, 99, 99, 99]"), expected: "invalid length 5" },
+    Case {
+        name: "a temperature under kind = argmax",
+        run: || validate_tiny_with("argmax-temperature", "kind = \"softmax\"", "kind = \"argmax\""),
+        expected: "robot_policy.temperature: not used under kind = \"argmax\"",
+    },
+    Case {
+        name: "a subnormal detection probability",
+        run: || validate_tiny_with("subnormal", "detection = 0.7", "detection = 5e-324"),
+        expected: "sensors[0].detection: 5e-324 is a nonzero probability below 1e-100",
+    },
+    Case { name: "a slip of 1e-300", run: || validate_tiny_with("tiny-slip", "slip = 0.1", "slip = 1e-300"), expected: "motion.slip: 1e-300 is a nonzero probability below 1e-100" },
     // Messages.
     Case {
         name: "a closed standard output",
