@@ -584,3 +584,53 @@ fn hostile_names_are_escaped_in_the_report_and_on_the_terminal() {
     let html = std::fs::read_to_string(report.join("index.html")).unwrap();
     assert!(!html.contains("<script") && !html.contains("<img src=x") && !raw(html.as_bytes()), "index.html carries the markup");
 }
+
+/// `imas2 run` takes a simulation for finished only when its summary and log are those the run
+/// recorded, with one log line per episode counted.
+#[test]
+fn run_does_not_take_a_truncated_episode_log_for_a_finished_simulation() {
+    let out = scratch("run-truncated").join("p");
+    let args = ["run", "--scenario", "tiny", "--candidates", "0,2", "--k", "1", "--episodes", "20", "--quiet", "--out"];
+    let run = shared::run::RunDir::new(&out);
+    let first = imas2().args(args).arg(&out).output().unwrap();
+    if !first.status.success() {
+        // No sim-host beside imas2 in this build: the simulation's files written as `run` writes them.
+        let err = String::from_utf8_lossy(&first.stderr);
+        assert!(err.contains("sim-host") && err.contains("not found"), "{err}");
+        let summary = serde_json::json!({"mode": "multi-process", "episodes": 20, "sensors": [selected(&out)], "entropy_bits": 0.5, "std_error": 0.1, "accuracy": 0.8,
+            "confusion": [[8, 2], [2, 8]], "faults": [], "latency": {"p50_us": 1.0, "p90_us": 1.0, "p99_us": 1.0}, "episodes_per_second": 1.0, "cpu": null});
+        std::fs::write(run.simulation_json(), serde_json::to_vec_pretty(&summary).unwrap()).unwrap();
+        std::fs::write(run.episodes_jsonl(), "{}\n".repeat(20)).unwrap();
+        run.record(&[run.simulation_json(), run.episodes_jsonl()]).unwrap();
+    }
+    let log = std::fs::read_to_string(run.episodes_jsonl()).unwrap();
+    assert_eq!(log.lines().count(), 20);
+    let truncated: String = log.lines().take(6).map(|l| format!("{l}\n")).collect::<String>() + "garbage\n";
+    std::fs::write(run.episodes_jsonl(), &truncated).unwrap();
+    let again = imas2().args(args).arg(&out).output().unwrap();
+    let err = String::from_utf8_lossy(&again.stderr);
+    assert!(!again.status.success() && err.contains("episodes.jsonl: its SHA-256 is"), "{err}");
+    // Even recorded as it now is, the log is shorter than the summary says.
+    run.record(&[run.episodes_jsonl()]).unwrap();
+    let again = imas2().args(args).arg(&out).output().unwrap();
+    let err = String::from_utf8_lossy(&again.stderr);
+    assert!(!again.status.success() && err.contains("episodes.jsonl: 7 episodes, but") && err.contains("simulation.json counts 20"), "{err}");
+}
+
+/// An OS error is said once, and `golden` on a tampered blob leaves no output behind.
+#[test]
+fn os_errors_are_said_once_and_golden_leaves_nothing_behind() {
+    let dir = copy_of(finished_plan(), "blobs-a-file");
+    std::fs::write(dir.join("blobs"), "").unwrap();
+    let o = imas2().args(["distill", "--max-nodes", "4", "--rollouts", "100", "--eval-samples", "40", "--plan"]).arg(&dir).output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.matches("(os error").count() == 1, "{err}");
+    assert!(err.contains("blobs"), "the file is named: {err}");
+
+    let dir = with_swapped_blob("golden-nothing");
+    let golden = dir.join("golden");
+    let o = imas2().args(["golden", "--plan"]).arg(&dir).arg("--out").arg(&golden).output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains(&format!("blobs/sensor-{}.fsc", selected(&dir))), "{err}");
+    assert!(!golden.exists(), "golden left {} behind", golden.display());
+}
