@@ -157,6 +157,11 @@ pub fn escape_control(text: &str) -> String {
     out
 }
 
+/// `text` for a terminal: [`escape_control`] but for line feed and tab, which keep a message's lines.
+pub fn escape_terminal(text: &str) -> String {
+    text.split('\n').map(|line| line.split('\t').map(escape_control).collect::<Vec<_>>().join("\t")).collect::<Vec<_>>().join("\n")
+}
+
 /// Takes the exclusive `flock` lock of `file` (opened on `path`) without waiting: refused, naming the
 /// holder, while another process holds it. The system releases it when the file is closed or the
 /// process ends, however it ends.

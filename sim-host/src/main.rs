@@ -84,7 +84,7 @@ fn main() -> ExitCode {
     match run(Args::parse()) {
         Ok(code) => code,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            eprintln!("error: {}", shared::run::escape_terminal(&format!("{e:#}")));
             ExitCode::FAILURE
         }
     }

@@ -486,3 +486,13 @@ fn a_second_run_on_the_same_log_is_refused_naming_the_first() {
         }
     }
 }
+
+#[test]
+fn a_closed_standard_output_is_an_error() {
+    let out = Command::new("sh")
+        .args(["-c", "exec \"$0\" --plan \"$1\" --episodes 3 --in-process --json >&-", env!("CARGO_BIN_EXE_sim-host"), plan_dir().to_str().unwrap()])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("standard output is closed"), "{err}");
+}

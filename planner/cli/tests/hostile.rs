@@ -408,6 +408,17 @@ const CASES: &[Case] = &[
         },
         expected: "is writing to it",
     },
+    Case {
+        name: "a --resume while another process writes the directory",
+        run: || {
+            let (dir, c) = resume_copy("locked-resume");
+            let holder = File::open(&dir).unwrap();
+            holder.try_lock().unwrap();
+            std::mem::forget(holder);
+            c
+        },
+        expected: "is writing to it",
+    },
     // Bounds, refused before any work.
     Case {
         name: "--threads 100000",
