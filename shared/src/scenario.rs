@@ -559,12 +559,12 @@ fn nothing_ignored(given: &toml::Value, kept: &toml::Value, path: &str) -> Resul
         (toml::Value::Table(a), toml::Value::Table(b)) => {
             for (key, x) in a {
                 let field = if path.is_empty() { key.clone() } else { format!("{path}.{key}") };
-                match b.get(key) {
-                    Some(y) => nothing_ignored(x, y, &field)?,
-                    None => {
-                        let kind = a.get("kind").and_then(|k| k.as_str()).map(|k| format!(" under kind = \"{k}\"")).unwrap_or_default();
-                        return Err(ScenarioError::Ignored { field, reason: format!("not used{kind}; remove it") });
-                    }
+                match (b.get(key), a.get("kind").and_then(|k| k.as_str())) {
+                    (Some(y), _) => nothing_ignored(x, y, &field)?,
+                    // Only a tagged choice (`kind = …`) ignores fields: every other table refuses unknown
+                    // ones when parsed, and may leave out of its output a field equal to its default.
+                    (None, Some(kind)) => return Err(ScenarioError::Ignored { field, reason: format!("not used under kind = \"{kind}\"; remove it") }),
+                    (None, None) => {}
                 }
             }
         }
