@@ -189,6 +189,10 @@ fn ipg_in_phase(
         }
         write_atomically(&run.baseline_curve_csv(), csv.as_bytes())?;
         run.write_json(&run.baseline_json(), &report)?;
+        // The baseline's directory has a manifest of its own: `report` checks what it reads of it.
+        let mut written: Vec<std::path::PathBuf> = set.iter().map(|id| run.policy(*id)).collect();
+        written.extend([run.baseline_curve_csv(), run.baseline_json()]);
+        run.record(&written)?;
     }
     Ok(report)
 }

@@ -86,6 +86,7 @@ fn written_by(path: &Path) -> &'static str {
     let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("");
     let parent = path.parent().and_then(|p| p.file_name()).and_then(|n| n.to_str()).unwrap_or("");
     match (parent, name) {
+        _ if name == "baseline.json" || name == "training_curve.csv" || path.components().any(|c| c.as_os_str() == "baselines") => "imas2 baseline ipg",
         ("blobs", _) | (_, "fidelity.json") => "imas2 distill",
         (_, "simulation.json" | "episodes.jsonl") => "imas2 run",
         _ => "imas2 plan",

@@ -572,7 +572,8 @@ The best static assignment was found by coordinate descent on {} other episodes.
         let mut paths: Vec<_> = entries.flatten().map(|e| RunDir::new(e.path()).baseline_json()).filter(|p| p.exists()).collect();
         paths.sort();
         for p in paths {
-            baselines.push(run.read_json(&p, "written by imas2 baseline ipg")?);
+            let baseline = RunDir::new(p.parent().unwrap_or(dir));
+            baselines.push(baseline.read_recorded_json(&p, "written by imas2 baseline ipg")?);
         }
     }
     if !baselines.is_empty() {

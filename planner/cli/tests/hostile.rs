@@ -369,6 +369,25 @@ const CASES: &[Case] = &[
         },
         expected: "simulation.json: not recorded in manifest.json",
     },
+    Case {
+        name: "a baseline's result edited",
+        run: || {
+            let dir = copy_of(distilled_plan(), "baseline-edited");
+            let out = dir.join("baselines/fixed");
+            let o = imas2()
+                .args(["baseline", "ipg", "--scenario", "tiny", "--set", "0", "--iterations", "2", "--samples", "4", "--eval-samples", "20", "--imitate-myopic", "0", "--estimator", "baseline", "--quiet", "--out"])
+                .arg(&out)
+                .output()
+                .unwrap();
+            assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+            let path = out.join("baseline.json");
+            let mut v: serde_json::Value = serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
+            v["evaluation"]["entropy_bits"] = serde_json::json!(0.0001);
+            std::fs::write(&path, serde_json::to_vec_pretty(&v).unwrap()).unwrap();
+            report(&dir)
+        },
+        expected: "baseline.json: its SHA-256 is",
+    },
     // plan.json is checked for consistency.
     Case {
         name: "plan.json's selection edited, evaluated",

@@ -291,7 +291,7 @@ fn paired_with_baselines(out: &Path, scenario: &shared::scenario::Scenario, base
         .iter()
         .map(|b| {
             let dir = RunDir::new(out.join(format!("table1/ipg-{}", b.selector)));
-            let policies: Vec<(u32, Lstm)> = b.set.iter().map(|&id| Ok((id, weights::load(&dir.policy(id))?.0))).collect::<Result<_>>()?;
+            let policies: Vec<(u32, Lstm)> = b.set.iter().map(|&id| Ok((id, weights::from_bytes(&dir.read_recorded(&dir.policy(id), "written by imas2 baseline ipg")?)?.0))).collect::<Result<_>>()?;
             let theirs = plan_outcomes(&model, &policies, plan.objective, eval_samples, final_seed)?;
             let h = Estimate::paired_difference(&Outcome::entropies(&ours), &Outcome::entropies(&theirs));
             let a = Estimate::paired_difference(&correct(&ours), &correct(&theirs));
