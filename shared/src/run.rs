@@ -490,13 +490,24 @@ impl RunDir {
     }
 }
 
-/// The memory this machine has available for a new allocation, bytes (`MemAvailable` of
-/// /proc/meminfo), or `None` where the system does not say.
+/// The memory this process may still allocate, bytes, or `None` where the system does not say: the
+/// least of the machine's `MemAvailable` (/proc/meminfo), what the process's address-space limit
+/// (`ulimit -v`, /proc/self/limits) leaves beside what it maps already, and what its cgroup's
+/// `memory.max` leaves beside `memory.current`.
 pub fn available_memory() -> Option<u64> {
-    let info = std::fs::read_to_string("/proc/meminfo").ok()?;
-    let line = info.lines().find(|l| l.starts_with("MemAvailable:"))?;
-    let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
-    kib.checked_mul(1024)
+    let kib_field = |text: &str, key: &str| -> Option<u64> { text.lines().find(|l| l.starts_with(key))?.split_whitespace().nth(1)?.parse::<u64>().ok()?.checked_mul(1024) };
+    let machine = std::fs::read_to_string("/proc/meminfo").ok().and_then(|t| kib_field(&t, "MemAvailable:"));
+    let address_space = std::fs::read_to_string("/proc/self/limits").ok().and_then(|limits| {
+        let soft: u64 = limits.lines().find(|l| l.starts_with("Max address space"))?.split_whitespace().nth(3)?.parse().ok()?;
+        let mapped = std::fs::read_to_string("/proc/self/status").ok().and_then(|t| kib_field(&t, "VmSize:")).unwrap_or(0);
+        Some(soft.saturating_sub(mapped))
+    });
+    let cgroup = (|| {
+        let max: u64 = std::fs::read_to_string("/sys/fs/cgroup/memory.max").ok()?.trim().parse().ok()?;
+        let current: u64 = std::fs::read_to_string("/sys/fs/cgroup/memory.current").ok()?.trim().parse().ok()?;
+        Some(max.saturating_sub(current))
+    })();
+    [machine, address_space, cgroup].into_iter().flatten().min()
 }
 
 /// Whether this process was started with its standard output closed. The standard library opens

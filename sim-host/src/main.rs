@@ -152,7 +152,7 @@ fn run(a: Args) -> Result<ExitCode> {
     let need = episodes as f64 * (24.0 + 8.0 * model.horizon() as f64);
     if let Some(available) = shared::run::available_memory() {
         if need > available as f64 {
-            bail!("--episodes {episodes}: needs about {:.1} GiB of memory, and this machine has {:.1} GiB available", need / (1u64 << 30) as f64, available as f64 / (1u64 << 30) as f64);
+            bail!("--episodes {episodes}: needs about {:.1} GiB of memory, and this process has {:.1} GiB available (the least of the machine's free memory, `ulimit -v` and its cgroup's limit)", need / (1u64 << 30) as f64, available as f64 / (1u64 << 30) as f64);
         }
     }
     let blobs = checked_blobs(&dir, &model, &plan)?;

@@ -101,7 +101,7 @@ pub fn count(range: std::ops::RangeInclusive<u64>) -> clap::builder::RangedU64Va
 pub fn check_memory(what: &str, bytes: f64) -> Result<()> {
     if let Some(available) = shared::run::available_memory() {
         if bytes > available as f64 {
-            bail!("{what}: needs about {} of memory, and this machine has {} available; ask for less", gib(bytes), gib(available as f64));
+            bail!("{what}: needs about {} of memory, and this process has {} available (the least of the machine's free memory, `ulimit -v` and its cgroup's limit); ask for less", gib(bytes), gib(available as f64));
         }
     }
     Ok(())

@@ -476,6 +476,15 @@ const CASES: &[Case] = &[
         expected: "--iterations 10000000 × --samples 10000000, --eval-samples 2000, --hidden 64, --embedding 64: needs about",
     },
     Case {
+        name: "a training pool beyond a 3 GB address-space limit",
+        run: || {
+            let mut c = Command::new("sh");
+            c.args(["-c", "ulimit -v 3000000 && exec \"$0\" plan --scenario tiny --k 1 --iterations 10000000 --out \"$1\"", env!("CARGO_BIN_EXE_imas2")]).arg(scratch("ulimit").join("out"));
+            c
+        },
+        expected: "--iterations 10000000 × --samples 100, --eval-samples 2000, --hidden 64, --embedding 64: needs about 14.9 GiB of memory, and this process has",
+    },
+    Case {
         name: "evaluate --samples u64::MAX",
         run: || {
             let mut c = imas2();
