@@ -608,10 +608,15 @@ pub fn recorded_config(dir: &Path) -> Result<Option<PlanConfig>> {
     Ok(Some(run.read_recorded_json(&path, "written by imas2 plan")?))
 }
 
-/// What `dir` holds of a plan but its settings (`config.json`): the scenario, the manifest, checkpoints,
-/// policies, the report.
-fn plan_files_without_config(run: &RunDir) -> Vec<PathBuf> {
-    [run.scenario_toml(), run.manifest_json(), run.plan_json(), run.root().join("checkpoints"), run.root().join("policies"), run.root().join("slurm")].into_iter().filter(|p| p.exists()).collect()
+/// What `dir` holds of a plan but its settings (`config.json`): the scenario and the manifest (a plan
+/// writes them with its settings, before anything else), the report, the policies, and with `resume`
+/// checkpoints and Slurm's files too.
+fn plan_files_without_config(run: &RunDir, resume: bool) -> Vec<PathBuf> {
+    let mut paths = vec![run.scenario_toml(), run.manifest_json(), run.plan_json(), run.root().join("policies")];
+    if resume {
+        paths.extend([run.root().join("checkpoints"), run.root().join("slurm")]);
+    }
+    paths.into_iter().filter(|p| p.exists()).collect()
 }
 
 /// Creates the directory, or on `resume` checks that it holds the same plan.
@@ -645,7 +650,7 @@ fn prepare_dir(dir: &Path, scenario: &Scenario, config: &PlanConfig, resume: boo
         }
         return Ok(());
     }
-    let found = plan_files_without_config(&run);
+    let found = plan_files_without_config(&run, resume);
     if !found.is_empty() {
         let found: Vec<String> = found.iter().map(|p| p.display().to_string()).collect();
         bail!(

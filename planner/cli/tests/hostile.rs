@@ -625,33 +625,46 @@ fn hostile_names_are_escaped_in_the_report_and_on_the_terminal() {
 }
 
 /// `imas2 run` takes a simulation for finished only when its summary and log are those the run
-/// recorded, with one log line per episode counted.
+/// recorded, with one log line per episode counted. The run uses a copy of imas2 with a stand-in
+/// `sim-host` beside it (the simulator is another package's binary), which writes the log and prints
+/// the summary as `sim-host --json --log` does.
 #[test]
 fn run_does_not_take_a_truncated_episode_log_for_a_finished_simulation() {
+    let bin = scratch("run-bin");
+    let exe = bin.join("imas2");
+    std::fs::copy(env!("CARGO_BIN_EXE_imas2"), &exe).unwrap();
     let out = scratch("run-truncated").join("p");
     let args = ["run", "--scenario", "tiny", "--candidates", "0,2", "--k", "1", "--episodes", "20", "--quiet", "--out"];
+    // Without a simulator, refused before any stage runs.
+    let o = Command::new(&exe).args(args).arg(&out).output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("sim-host not found"), "{err}");
+    assert!(!out.join("plan.json").exists(), "planned before finding the simulator");
+    let fake = bin.join("sim-host");
+    let script = r#"#!/bin/sh
+while [ $# -gt 0 ]; do case $1 in --plan) plan=$2;; --log) log=$2;; --episodes) n=$2;; esac; shift; done
+sel=$(tr -d ' \n' < "$plan/plan.json" | sed 's/.*"selected":\[\([0-9,]*\)\].*/\1/')
+: > "$log"; i=0; while [ $i -lt $n ]; do echo '{}' >> "$log"; i=$((i+1)); done
+echo "{\"mode\": \"multi-process\", \"episodes\": $n, \"sensors\": [$sel], \"entropy_bits\": 0.5, \"std_error\": 0.1, \"accuracy\": 0.8, \"confusion\": [[8, 2], [2, 8]], \"faults\": [], \"latency\": {\"p50_us\": 1.0, \"p90_us\": 1.0, \"p99_us\": 1.0}, \"episodes_per_second\": 1.0, \"cpu\": null}"
+"#;
+    std::fs::write(&fake, script).unwrap();
+    assert!(Command::new("chmod").arg("+x").arg(&fake).status().unwrap().success());
+    let first = Command::new(&exe).args(args).arg(&out).output().unwrap();
+    assert!(first.status.success(), "{}", String::from_utf8_lossy(&first.stderr));
+    // Again: every stage's output is there and whole, so nothing runs and the same summary is printed.
+    let again = Command::new(&exe).args(args).arg(&out).output().unwrap();
+    assert!(again.status.success() && again.stdout == first.stdout, "{}", String::from_utf8_lossy(&again.stderr));
     let run = shared::run::RunDir::new(&out);
-    let first = imas2().args(args).arg(&out).output().unwrap();
-    if !first.status.success() {
-        // No sim-host beside imas2 in this build: the simulation's files written as `run` writes them.
-        let err = String::from_utf8_lossy(&first.stderr);
-        assert!(err.contains("sim-host") && err.contains("not found"), "{err}");
-        let summary = serde_json::json!({"mode": "multi-process", "episodes": 20, "sensors": [selected(&out)], "entropy_bits": 0.5, "std_error": 0.1, "accuracy": 0.8,
-            "confusion": [[8, 2], [2, 8]], "faults": [], "latency": {"p50_us": 1.0, "p90_us": 1.0, "p99_us": 1.0}, "episodes_per_second": 1.0, "cpu": null});
-        std::fs::write(run.simulation_json(), serde_json::to_vec_pretty(&summary).unwrap()).unwrap();
-        std::fs::write(run.episodes_jsonl(), "{}\n".repeat(20)).unwrap();
-        run.record(&[run.simulation_json(), run.episodes_jsonl()]).unwrap();
-    }
     let log = std::fs::read_to_string(run.episodes_jsonl()).unwrap();
     assert_eq!(log.lines().count(), 20);
     let truncated: String = log.lines().take(6).map(|l| format!("{l}\n")).collect::<String>() + "garbage\n";
     std::fs::write(run.episodes_jsonl(), &truncated).unwrap();
-    let again = imas2().args(args).arg(&out).output().unwrap();
+    let again = Command::new(&exe).args(args).arg(&out).output().unwrap();
     let err = String::from_utf8_lossy(&again.stderr);
     assert!(!again.status.success() && err.contains("episodes.jsonl: its SHA-256 is"), "{err}");
     // Even recorded as it now is, the log is shorter than the summary says.
     run.record(&[run.episodes_jsonl()]).unwrap();
-    let again = imas2().args(args).arg(&out).output().unwrap();
+    let again = Command::new(&exe).args(args).arg(&out).output().unwrap();
     let err = String::from_utf8_lossy(&again.stderr);
     assert!(!again.status.success() && err.contains("episodes.jsonl: 7 episodes, but") && err.contains("simulation.json counts 20"), "{err}");
 }

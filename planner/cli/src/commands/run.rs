@@ -101,6 +101,11 @@ pub fn run(a: &RunArgs) -> Result<ExitCode> {
         shortlist.map(|k| format!(", the {k} best screened candidates of each round trained")).unwrap_or_default()
     );
     let config = PlanConfig { candidates, k, train, eval_samples, seed: a.seed, refine, schedule: a.schedule, lazy_margin_bits: a.lazy, shortlist };
+    // The simulator is looked for before any stage runs, not after planning and distilling.
+    let sim_host = std::env::current_exe()?.with_file_name("sim-host");
+    if !dir.simulation_json().exists() && !sim_host.exists() {
+        bail!("{} not found: build it beside imas2 with `cargo build --release -p sim-host`", sim_host.display());
+    }
     crate::commands::plan::check_plan_memory(&scenario, &config)?;
     let plan = planner::plan::plan(dir.root(), &scenario, &config, true, progress.as_ref())?;
     eprintln!("[2/4] distil into finite-state controllers");
@@ -113,11 +118,8 @@ pub fn run(a: &RunArgs) -> Result<ExitCode> {
         check_simulation(&dir)?;
     } else {
         let _lock = dir.lock()?;
-        let exe = std::env::current_exe()?.with_file_name("sim-host");
-        if !exe.exists() {
-            bail!("{} not found: build it beside imas2 with `cargo build --release -p sim-host`", exe.display());
-        }
-        let out = std::process::Command::new(&exe)
+        let exe = &sim_host;
+        let out = std::process::Command::new(exe)
             .args(["--plan".as_ref(), dir.root().as_os_str(), "--episodes".as_ref(), a.episodes.to_string().as_ref(), "--seed".as_ref(), a.seed.to_string().as_ref(), "--json".as_ref(), "--log".as_ref(), dir.episodes_jsonl().as_os_str()])
             .stderr(std::process::Stdio::inherit())
             .output()
