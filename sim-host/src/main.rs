@@ -170,9 +170,15 @@ fn run(a: Args) -> Result<ExitCode> {
         None => None,
     };
     // SIGINT and SIGTERM end the run after the episode under way: the summary covers the finished ones.
+    // A second signal ends the process at once, with the same status (the next run removes what it
+    // leaves in shared memory).
     let interrupt = std::sync::Arc::new(std::sync::atomic::AtomicUsize::new(0));
+    let asked = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        signal_hook::flag::register_usize(signal, interrupt.clone(), signal as usize).context("installing the signal handlers")?;
+        let installed = signal_hook::flag::register_conditional_shutdown(signal, 128 + signal, asked.clone())
+            .and_then(|_| signal_hook::flag::register(signal, asked.clone()))
+            .and_then(|_| signal_hook::flag::register_usize(signal, interrupt.clone(), signal as usize));
+        installed.context("installing the signal handlers")?;
     }
     let log: Option<&mut dyn Write> = log_file.as_mut().map(|f| f as &mut dyn Write);
     let cpu = match a.cpu {

@@ -134,8 +134,8 @@ pub struct SelectionArgs {
     /// Candidate sensor ids (`0-4`, `0,2,5`, `all`).
     #[arg(long, default_value = "all")]
     pub candidates: String,
-    /// Sensors to select.
-    #[arg(long, value_parser = count(0..=MAX_ITERATIONS))]
+    /// Sensors to select, at most 256 (the most candidates a scenario has).
+    #[arg(long, value_parser = count(0..=shared::scenario::MAX_SENSORS as u64))]
     pub k: usize,
     /// Output directory.
     #[arg(long)]
