@@ -504,6 +504,7 @@ pub struct FidelityReport {
 /// Distils every selected policy of the plan in `dir`: writes
 /// `blobs/sensor-<id>.fsc` and `fidelity.json`.
 pub fn distill_plan(dir: &std::path::Path, config: &DistillConfig, samples: usize, seed: u64) -> Result<FidelityReport> {
+    let _lock = RunDir::new(dir).lock()?;
     let (plan, scenario, policies) = crate::plan::load_plan(dir)?;
     let model = Model::new(&scenario)?;
     let lstm = crate::plan::plan_outcomes(&model, &policies, plan.objective, samples, seed)?;
@@ -518,6 +519,7 @@ pub fn distill_plan(dir: &std::path::Path, config: &DistillConfig, samples: usiz
 /// verdict; where even the smallest is over the budget, the smallest is written. `fidelity.json` also
 /// holds the plan's best static assignment on the same episodes.
 pub fn distill_plan_sized(dir: &std::path::Path, goal: &SizeGoal, samples: usize, seed: u64, progress: &dyn crate::progress::Progress) -> Result<FidelityReport> {
+    let _lock = RunDir::new(dir).lock()?;
     let (plan, scenario, policies) = crate::plan::load_plan(dir)?;
     let model = Model::new(&scenario)?;
     let lstm = crate::plan::plan_outcomes(&model, &policies, plan.objective, samples, seed)?;
@@ -653,5 +655,8 @@ fn write_distilled(
         size_choice,
     };
     run.write_json(&run.fidelity_json(), &report)?;
+    let mut written: Vec<std::path::PathBuf> = policies.iter().map(|(id, _)| run.blob(*id)).collect();
+    written.push(run.fidelity_json());
+    run.record(&written)?;
     Ok(report)
 }

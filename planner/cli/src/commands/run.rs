@@ -27,8 +27,8 @@ pub struct RunArgs {
     /// Seed of every random draw.
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Simulated episodes.
-    #[arg(long, default_value_t = 1000)]
+    /// Simulated episodes, 1 to 100000000 (checked before any stage runs).
+    #[arg(long, default_value_t = 1000, value_parser = crate::args::count(1..=crate::args::MAX_EPISODES))]
     episodes: usize,
     /// Also train IPG baselines on the random and visibility sets (and --baseline-set), for a Table 1-style comparison.
     #[arg(long)]
@@ -63,6 +63,19 @@ pub struct RunArgs {
     quiet: bool,
 }
 
+/// A simulation this directory holds is whole: `simulation.json` and `episodes.jsonl` as `run` recorded
+/// them, one log line per episode the summary counts.
+fn check_simulation(dir: &RunDir) -> Result<()> {
+    let summary = dir.read_simulation()?;
+    let log = dir.episodes_jsonl();
+    let text = String::from_utf8(dir.read_recorded(&log, "written by imas2 run")?).with_context(|| format!("{}", log.display()))?;
+    let lines = text.lines().count();
+    if lines != summary.episodes {
+        bail!("{}: {lines} episodes, but {} counts {}; remove both to simulate again", log.display(), dir.simulation_json().display(), summary.episodes);
+    }
+    Ok(())
+}
+
 /// Runs `imas2 run`.
 pub fn run(a: &RunArgs) -> Result<ExitCode> {
     let (scenario, candidates) = a.selection.resolve()?;
@@ -91,11 +104,19 @@ pub fn run(a: &RunArgs) -> Result<ExitCode> {
         shortlist.map(|k| format!(", the {k} best screened candidates of each round trained")).unwrap_or_default()
     );
     let config = PlanConfig { candidates, k, train, eval_samples, seed: a.seed, refine, schedule: a.schedule, lazy_margin_bits: a.lazy, shortlist };
-    // Checked before the work: a map that is not the scenario's is refused at once.
+    // Checked before the work: a map that is not the scenario's is refused at once, and the simulator is
+    // looked for before any stage runs, not after planning and distilling.
     let site_picture = a.map.as_deref().map(|m| site_import::grid_picture(m, &scenario.grid)).transpose()?;
+    let sim_host = std::env::current_exe()?.with_file_name("sim-host");
+    if !dir.simulation_json().exists() && !sim_host.exists() {
+        bail!("{} not found: build it beside imas2 with `cargo build --release -p sim-host`", sim_host.display());
+    }
+    crate::commands::plan::check_plan_memory(&scenario, &config)?;
     let plan = planner::plan::plan(dir.root(), &scenario, &config, true, progress.as_ref())?;
     if let Some(png) = site_picture {
+        let _lock = dir.lock()?;
         shared::run::write_atomically(&dir.site_png(), &png)?;
+        dir.record(&[dir.site_png()])?;
     }
     eprintln!("[2/4] distil into finite-state controllers");
     if !dir.fidelity_json().exists() {
@@ -103,20 +124,22 @@ pub fn run(a: &RunArgs) -> Result<ExitCode> {
         let goal = planner::distill::SizeGoal { max_delta_bits: planner::distill::DEFAULT_MAX_DELTA_BITS, max_blob_bytes: planner::distill::DEFAULT_MAX_BLOB_BYTES, rollouts, seed: a.seed };
         planner::distill::distill_plan_sized(dir.root(), &goal, 2 * eval_samples, a.seed, progress.as_ref())?;
     }
-    let fidelity: planner::distill::FidelityReport = dir.read_json(&dir.fidelity_json(), "written by imas2 distill")?;
+    let fidelity: planner::distill::FidelityReport = dir.read_recorded_json(&dir.fidelity_json(), "written by imas2 distill")?;
     if let Some(c) = fidelity.size_choice.as_ref().filter(|c| !c.met) {
         eprintln!("warning: the distilled controllers miss their goal: {}", c.verdict);
     }
     if !dir.deployment_yaml().exists() {
+        let _lock = dir.lock()?;
         shared::run::write_atomically(&dir.deployment_yaml(), planner::placement::deployment_yaml(&scenario, &planner::placement::placements(&scenario, &plan.selected)?).as_bytes())?;
+        dir.record(&[dir.deployment_yaml()])?;
     }
     eprintln!("[3/4] simulate: one sensor-node process per controller, {} episodes", a.episodes);
-    if !dir.simulation_json().exists() {
-        let exe = std::env::current_exe()?.with_file_name("sim-host");
-        if !exe.exists() {
-            bail!("{} not found: build it beside imas2 with `cargo build --release -p sim-host`", exe.display());
-        }
-        let out = std::process::Command::new(&exe)
+    if dir.simulation_json().exists() {
+        check_simulation(&dir)?;
+    } else {
+        let _lock = dir.lock()?;
+        let exe = &sim_host;
+        let out = std::process::Command::new(exe)
             .args(["--plan".as_ref(), dir.root().as_os_str(), "--episodes".as_ref(), a.episodes.to_string().as_ref(), "--seed".as_ref(), a.seed.to_string().as_ref(), "--json".as_ref(), "--log".as_ref(), dir.episodes_jsonl().as_os_str()])
             .stderr(std::process::Stdio::inherit())
             .output()
@@ -125,6 +148,8 @@ pub fn run(a: &RunArgs) -> Result<ExitCode> {
             bail!("sim-host failed ({})", out.status);
         }
         shared::run::write_atomically(&dir.simulation_json(), &out.stdout)?;
+        dir.record(&[dir.simulation_json(), dir.episodes_jsonl()])?;
+        check_simulation(&dir)?;
     }
     if a.baselines || a.baseline_set.is_some() {
         eprintln!("[+] IPG baselines on the same budgets and evaluation episodes");
