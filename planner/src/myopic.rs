@@ -1,6 +1,7 @@
 //! The one-step information-gain policy: each sensor keeps the posterior
 //! over environment states given its own history, and takes the view whose
-//! next observation minimises the expected `H(Z)`.
+//! next observation minimises the expected `H(Z)` (for the trajectory objective, the view whose
+//! next observation tells most about the robot's state, which is what it adds to `H(X_e)`'s fall).
 //!
 //! It is decentralised (a sensor sees only its own record, as a trained
 //! policy does), so an LSTM can represent it; it is greedy in time, so it
@@ -13,7 +14,9 @@ use shared::filter::SensorObservation;
 use shared::model::Model;
 use shared::{Observation, ViewAction};
 
-use crate::fastmath::{sum, x_log2_x_in_place};
+use shared::world::Objective;
+
+use crate::fastmath::{sum, x_log2_x, x_log2_x_in_place};
 use crate::policy::SensingPolicy;
 
 /// The myopic policy of model sensor `sensor`. Per-episode memory: the
@@ -22,6 +25,7 @@ use crate::policy::SensingPolicy;
 pub struct Myopic<'m> {
     model: &'m Model,
     sensor: usize,
+    objective: Objective,
 }
 
 impl Myopic<'_> {
@@ -30,9 +34,18 @@ impl Myopic<'_> {
 }
 
 impl<'m> Myopic<'m> {
-    /// The policy of model sensor `sensor`.
+    /// The policy of model sensor `sensor` for the type objective.
     pub fn new(model: &'m Model, sensor: usize) -> Self {
-        Myopic { model, sensor }
+        Self::for_objective(model, sensor, Objective::Type)
+    }
+
+    /// The policy of model sensor `sensor` for `objective`: for [`Objective::Type`] the view of least
+    /// expected `H(Z)` after its observation; for [`Objective::Trajectory`] the view whose observation
+    /// `O_t` has the most mutual information with the state `X_t` given the sensor's history, which,
+    /// `O_t` depending on the trajectory through `X_t` alone, is exactly what it takes off
+    /// `H(X_e | history)`.
+    pub fn for_objective(model: &'m Model, sensor: usize, objective: Objective) -> Self {
+        Myopic { model, sensor, objective }
     }
 
     /// The view of least expected `H(Z)` from the predicted belief `belief` (normalised; ties go to the
@@ -79,8 +92,15 @@ impl<'m> Myopic<'m> {
     /// `totals`, and `cell_mass(view, type, i)`, its mass of that type at the view's `i`-th cell (views
     /// by index in [`ViewAction::ALL`]). A caller that keeps the belief elsewhere than in one dense
     /// vector (many episodes side by side, say) reads the masses from there.
+    ///
+    /// For [`Objective::Trajectory`] the value is instead `E_o[H(X_t | b·o)] − H_b(X_t)`, the expected
+    /// change of the state's entropy, `−I(X_t; O_t)` (the view-independent `H_b(X_t)` left out), in
+    /// the same scaling by `Σ b`.
     pub(crate) fn expected_per_view_from(&self, totals: &[f64], cell_mass: impl Fn(usize, usize, usize) -> f64) -> [f64; ViewAction::COUNT] {
         let sensor = &self.model.sensors()[self.sensor];
+        if self.objective == Objective::Trajectory {
+            return ViewAction::ALL.map(|a| state_information_loss(totals, sensor.view_cells(a).len(), sensor.detection, sensor.false_alarm, |z, i| cell_mass(a.index(), z, i)));
+        }
         let (mut terms, mut missed) = (Vec::new(), vec![0.0; totals.len()]);
         let views = ViewAction::ALL.map(|a| {
             let n = sensor.view_cells(a).len();
@@ -139,6 +159,27 @@ fn push_entropy_terms(totals: &[f64], n: usize, d: f64, q: f64, cell_mass: impl 
     for (p, types) in seen.iter_mut().zip(masses.chunks_exact(nt)) {
         *p = types.iter().sum();
     }
+}
+
+/// `−I(X_t; O_t)` for a view of `n` cells with detection `d` and false alarm `q`, times `Σ b`, from
+/// the sums of the predicted belief `b` that decide it: per type its total `totals[z]` and its mass at
+/// the view's `i`-th cell, `cell_mass(z, i)`.
+///
+/// `I(X_t; O_t) = H(O_t) − H(O_t | X_t)`. The observation's distribution is that of
+/// [`push_entropy_terms`] summed over the types; given the state, the observation's entropy depends
+/// only on whether the robot is in view: in view at cell `c`, a detection at `c` has `d + (1 − d) q/n`,
+/// each other cell `(1 − d) q/n` and nothing `(1 − d)(1 − q)`; out of view, nothing `1 − q` and each
+/// cell `q/n` (the likelihoods of [`Model::apply_emission`]). For a `b` of total `T`, in view `V`:
+/// `T · I(b / T) = T log2 T − Σ_o p_o log2 p_o − V h_in − (T − V) h_out`.
+fn state_information_loss(totals: &[f64], n: usize, d: f64, q: f64, cell_mass: impl Fn(usize, usize) -> f64) -> f64 {
+    let t: f64 = totals.iter().sum();
+    let cells: Vec<f64> = (0..n).map(|i| (0..totals.len()).map(|z| cell_mass(z, i)).sum()).collect();
+    let v: f64 = cells.iter().sum();
+    let (missed, base) = (t - d * v, q / n.max(1) as f64);
+    let seen = x_log2_x((1.0 - q) * missed) + cells.iter().map(|&m| x_log2_x(d * m + base * missed)).sum::<f64>();
+    let h_in = -(x_log2_x(d + (1.0 - d) * base) + n.saturating_sub(1) as f64 * x_log2_x((1.0 - d) * base) + x_log2_x((1.0 - d) * (1.0 - q)));
+    let h_out = -(x_log2_x(1.0 - q) + n as f64 * x_log2_x(base));
+    seen - x_log2_x(t) + v * h_in + (t - v) * h_out
 }
 
 /// The expectation whose terms [`push_entropy_terms`] laid out for a view of `n` cells and `types`
@@ -303,6 +344,19 @@ impl<'m> Lookahead<'m> {
     /// # Panics
     /// If `depth` is below 2 (the myopic policy is [`Myopic`]).
     pub fn with_depth(model: &'m Model, sensor: usize, depth: usize) -> Self {
+        Self::for_objective(model, sensor, depth, Objective::Type)
+    }
+
+    /// [`with_depth`](Self::with_depth) for `objective`. For [`Objective::Trajectory`] a view's value is
+    /// what its observation and the next ones, each view after the first chosen per observation, take
+    /// off `H(X_e | history)` in expectation: by the chain rule the sum of each observation's mutual
+    /// information with the state it sees, given the observations before it (`Myopic`'s per-step
+    /// value, summed along the tree), every step filtering a copy of the belief per view and
+    /// observation.
+    ///
+    /// # Panics
+    /// If `depth` is below 2.
+    pub fn for_objective(model: &'m Model, sensor: usize, depth: usize, objective: Objective) -> Self {
         assert!(depth >= 2, "a lookahead of {depth} steps: the one-step policy is Myopic");
         let views: [Vec<usize>; ViewAction::COUNT] = ViewAction::ALL.map(|a| model.sensors()[sensor].view_cells(a).iter().map(|&c| model.free_index(c).expect("view cells are free")).collect());
         let mut covered: Vec<usize> = views.iter().flatten().copied().collect();
@@ -315,7 +369,7 @@ impl<'m> Lookahead<'m> {
                 in_view[f] |= 1 << a;
             }
         }
-        Lookahead { myopic: Myopic::new(model, sensor), views, covered, positions, in_view, depth }
+        Lookahead { myopic: Myopic::for_objective(model, sensor, objective), views, covered, positions, in_view, depth }
     }
 
     /// The inflows of the states at covered cells from the predicted belief `belief`.
@@ -414,23 +468,27 @@ impl<'m> Lookahead<'m> {
 
     /// For each view, the expected `H(Z)` after `steps` (at least 1) more observations, the views after
     /// the first chosen per observation, from the predicted belief `belief` (of any mass: the values
-    /// scale with it).
+    /// scale with it). For the trajectory objective, the expected change of `H(X_e)` those
+    /// observations make (negative: what they take off it).
     fn expected_per_view(&self, belief: &[f64], steps: usize) -> [f64; ViewAction::COUNT] {
         let model = self.myopic.model;
         let nf = model.free_cell_count();
         let totals: Vec<f64> = belief.chunks_exact(nf).map(sum).collect();
+        let trajectory = self.myopic.objective == Objective::Trajectory;
         match steps {
             0 | 1 => self.myopic.expected_per_view(belief, &totals),
-            2 => {
+            2 if !trajectory => {
                 let inflows = self.inflows(belief);
                 ViewAction::ALL.map(|a| self.expected_two_step_entropy(belief, &totals, &inflows, a))
             }
             _ => {
                 let sensor = self.myopic.sensor;
                 let (mut posterior, mut predicted) = (vec![0.0; belief.len()], vec![0.0; belief.len()]);
+                // The type's entropy is read at the end; the trajectory's falls by each step's information.
+                let now = if trajectory { self.myopic.expected_per_view(belief, &totals) } else { [0.0; ViewAction::COUNT] };
                 ViewAction::ALL.map(|a| {
                     let cells = model.sensors()[sensor].view_cells(a);
-                    let mut expected = 0.0;
+                    let mut expected = now[a.index()];
                     for o in std::iter::once(Observation::NULL).chain(cells.iter().map(|&c| Observation(c + 1))) {
                         posterior.copy_from_slice(belief);
                         model.apply_emission(sensor, a, o, &mut posterior).expect("the view's own observations");
@@ -504,6 +562,64 @@ mod tests {
             }
         }
         expected
+    }
+
+    /// `E_o[H(X_t | b·o)] − H_b(X_t)` over every state, by filtering a copy of `belief` (normalised)
+    /// for each observation of view `action`.
+    fn dense_state_entropy_change(model: &Model, sensor: usize, belief: &[f64], action: ViewAction) -> f64 {
+        let cells = model.sensors()[sensor].view_cells(action);
+        let mut expected = -entropy_bits(belief);
+        for o in std::iter::once(Observation::NULL).chain(cells.iter().map(|&c| Observation(c + 1))) {
+            let mut scratch = belief.to_vec();
+            model.apply_emission(sensor, action, o, &mut scratch).unwrap();
+            let p: f64 = scratch.iter().sum();
+            if p > 0.0 {
+                scratch.iter_mut().for_each(|t| *t /= p);
+                expected += p * entropy_bits(&scratch);
+            }
+        }
+        expected
+    }
+
+    /// For the trajectory objective a view's value, from the belief's sums, is what its observation
+    /// takes off the state's entropy, computed by filtering densely.
+    #[test]
+    fn trajectory_value_from_sums_is_the_fall_of_the_states_entropy() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+        for (name, model) in varied_models() {
+            for sensor in 0..model.sensors().len() {
+                for _ in 0..5 {
+                    let mut belief: Vec<f64> = (0..model.state_count()).map(|_| if rng.random::<f64>() < 0.3 { 0.0 } else { rng.random() }).collect();
+                    let total: f64 = belief.iter().sum();
+                    belief.iter_mut().for_each(|b| *b /= total);
+                    let totals: Vec<f64> = belief.chunks_exact(model.free_cell_count()).map(|b| b.iter().sum()).collect();
+                    let fast = Myopic::for_objective(&model, sensor, Objective::Trajectory).expected_per_view(&belief, &totals);
+                    for a in ViewAction::ALL {
+                        let dense = dense_state_entropy_change(&model, sensor, &belief, a);
+                        assert!((fast[a.index()] - dense).abs() <= 1e-9, "{name} sensor {sensor} {a}: {} against {dense}", fast[a.index()]);
+                    }
+                }
+            }
+        }
+    }
+
+    /// On tiny, alone, the trajectory objective's myopic and lookahead policies are each sensor's Bayes
+    /// optimum for that objective (exact values), where the type objective's are not: on sensor 2 its
+    /// lookahead policy is 0.024 bits above it.
+    #[test]
+    fn the_trajectory_policies_reach_tinys_trajectory_optimum() {
+        let model = Model::new(&builtin("tiny").unwrap()).unwrap();
+        let value = |sensor, policy: &dyn SensingPolicy| exact(&model, &[Participant { sensor, policy }], Objective::Trajectory, 1_000_000).unwrap().entropy_bits;
+        for sensor in 0..model.sensors().len() {
+            let optimum = optimal(&model, sensor, Objective::Trajectory, 1_000_000).unwrap().entropy_bits;
+            for depth in [1, 2, 3] {
+                let h = if depth == 1 { value(sensor, &Myopic::for_objective(&model, sensor, Objective::Trajectory)) } else { value(sensor, &Lookahead::for_objective(&model, sensor, depth, Objective::Trajectory)) };
+                assert!((h - optimum).abs() < 1e-9, "sensor {sensor}, depth {depth}: {h} against the optimum {optimum}");
+            }
+        }
+        let optimum = optimal(&model, 2, Objective::Trajectory, 1_000_000).unwrap().entropy_bits;
+        assert!(value(2, &Lookahead::new(&model, 2)) > optimum + 0.02);
     }
 
     /// Three built-in worlds with their sensors' detection and false-alarm rates varied.

@@ -44,8 +44,8 @@ impl PolicySpec {
     pub fn build<'m>(self, model: &'m Model, sensor: usize, objective: Objective) -> Result<Box<dyn SensingPolicy + 'm>, OptimalError> {
         Ok(match self {
             PolicySpec::Simple(p) => p.build(),
-            PolicySpec::Myopic => Box::new(Myopic::new(model, sensor)),
-            PolicySpec::Lookahead { depth } => Box::new(Lookahead::with_depth(model, sensor, depth)),
+            PolicySpec::Myopic => Box::new(Myopic::for_objective(model, sensor, objective)),
+            PolicySpec::Lookahead { depth } => Box::new(Lookahead::for_objective(model, sensor, depth, objective)),
             PolicySpec::Optimal => Box::new(optimal(model, sensor, objective, OPTIMAL_MAX_NODES)?.policy),
         })
     }

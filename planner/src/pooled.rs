@@ -124,9 +124,9 @@ impl<P: BeliefPolicy> Team for PooledTeam<P> {
 /// If `sensors` is empty.
 pub fn pooled_outcomes(model: &Model, sensors: &[usize], policy: PooledPolicy, objective: Objective, samples: usize, seed: u64, progress: &dyn Progress) -> Result<Vec<Outcome>, FilterError> {
     match policy {
-        PooledPolicy::Myopic => team_outcomes(model, objective, || PooledTeam::new(sensors.iter().map(|&s| Myopic::new(model, s)).collect(), sensors.to_vec()), samples, seed, progress),
+        PooledPolicy::Myopic => team_outcomes(model, objective, || PooledTeam::new(sensors.iter().map(|&s| Myopic::for_objective(model, s, objective)).collect(), sensors.to_vec()), samples, seed, progress),
         PooledPolicy::Lookahead(depth) => {
-            let members: Vec<Lookahead> = sensors.iter().map(|&s| Lookahead::with_depth(model, s, depth)).collect();
+            let members: Vec<Lookahead> = sensors.iter().map(|&s| Lookahead::for_objective(model, s, depth, objective)).collect();
             team_outcomes(model, objective, || PooledTeam::new(members.clone(), sensors.to_vec()), samples, seed, progress)
         }
     }

@@ -298,12 +298,12 @@ const TIE_BITS: f64 = 1e-12;
 /// same but where two views' expected entropies lie within rounding of each other (a test holds every
 /// choice to the least expected entropy of a dense `f64` filter of the sensor's history). Among views
 /// tied within [`TIE_BITS`] it draws evenly, where the per-episode policy breaks ties by its rounding.
-pub fn teach_myopic(model: &Model, sensor: usize, smoothing: f64, seed: u64, episodes: Range<u64>, state: impl Fn(usize, usize) -> usize) -> Record {
+pub fn teach_myopic(model: &Model, sensor: usize, objective: Objective, smoothing: f64, seed: u64, episodes: Range<u64>, state: impl Fn(usize, usize) -> usize) -> Record {
     let b = (episodes.end - episodes.start) as usize;
     let mut draws = Draws::default();
     let mut record = Record::default();
     draws.start(model, sensor, seed, episodes, &mut record);
-    let myopic = crate::myopic::Myopic::new(model, sensor);
+    let myopic = crate::myopic::Myopic::for_objective(model, sensor, objective);
     let (nf, nt) = (model.free_cell_count(), model.type_count());
     // The free cells some view covers, and where each view's cells are among them.
     let views = myopic.view_free_cells();
@@ -362,11 +362,11 @@ pub fn teach_myopic(model: &Model, sensor: usize, smoothing: f64, seed: u64, epi
 ///
 /// A sensor cannot follow it, since it does not see the others' records; imitated from the sensor's own
 /// history, it teaches the sensor where the frozen sensors tend to look already.
-pub fn teach_on_team_belief(model: &Model, sensor: usize, smoothing: f64, pool: &Pool, first: usize, m: usize) -> Record {
+pub fn teach_on_team_belief(model: &Model, sensor: usize, objective: Objective, smoothing: f64, pool: &Pool, first: usize, m: usize) -> Record {
     let mut draws = Draws::default();
     let mut record = Record::default();
     draws.start(model, sensor, pool.seed(), pool.episode_index(first)..pool.episode_index(first + m), &mut record);
-    let myopic = crate::myopic::Myopic::new(model, sensor);
+    let myopic = crate::myopic::Myopic::for_objective(model, sensor, objective);
     let mut beliefs: Vec<Vec<f64>> = (0..m).map(|_| model.initial().to_vec()).collect();
     let mut probs = vec![0.0f32; m * ACTIONS];
     for t in 0..model.horizon() {
@@ -718,7 +718,7 @@ pub fn evaluate_on_pool(model: &Model, objective: Objective, pool: &Pool, extra:
 /// beside the pooled sensors ([`teach_myopic`]'s batched policy, on the sensor's own history), as
 /// [`evaluate_on_pool`] scores an LSTM there: the same episodes, so the two pair.
 pub fn myopic_on_pool(model: &Model, objective: Objective, pool: &Pool, sensor: usize) -> Vec<Outcome> {
-    score_pool_chunks(model, objective, pool, |start, episodes| vec![(sensor, teach_myopic(model, sensor, 0.0, pool.seed, episodes, |b, t| pool.state(start + b, t)))])
+    score_pool_chunks(model, objective, pool, |start, episodes| vec![(sensor, teach_myopic(model, sensor, objective, 0.0, pool.seed, episodes, |b, t| pool.state(start + b, t)))])
 }
 
 /// The pool's episodes scored in chunks of [`CHUNK`] in parallel, each beside the records `act(start,
@@ -755,7 +755,7 @@ mod tests {
         let frozen = network(&model, 8, 8, 5);
         let pool = Pool::generate(&model, 11, &[(5, &frozen)], 0, 40);
         let (first, m) = (5, 30);
-        let record = teach_on_team_belief(&model, 4, 0.0, &pool, first, m);
+        let record = teach_on_team_belief(&model, 4, Objective::Type, 0.0, &pool, first, m);
         let myopic = crate::myopic::Myopic::new(&model, 4);
         let nf = model.free_cell_count();
         let mut looked_elsewhere = 0;
@@ -820,7 +820,7 @@ mod tests {
                 (off, where_all_tie, detections)
             };
             let episodes = robot.episode_index(0)..robot.episode_index(m);
-            let (off, where_all_tie, detections) = walk(&teach_myopic(&model, sensor, 0.0, robot.seed(), episodes.clone(), |b, t| robot.state(b, t)));
+            let (off, where_all_tie, detections) = walk(&teach_myopic(&model, sensor, Objective::Type, 0.0, robot.seed(), episodes.clone(), |b, t| robot.state(b, t)));
             assert_eq!(off, 0, "every view is a least one");
             assert!(detections > m / 4, "the records hold detections ({detections})");
             let all_tied: usize = where_all_tie.iter().sum();
@@ -829,7 +829,7 @@ mod tests {
                 assert!((n as f64 - all_tied as f64 / 4.0).abs() <= 4.0 * (all_tied as f64 * 3.0 / 16.0).sqrt() + 1.0, "views taken where all tie: {where_all_tie:?}");
             }
             // Smoothed by 0.2, about 0.2 · 3/4 of the steps with one least view take another.
-            let (off, _, _) = walk(&teach_myopic(&model, sensor, 0.2, robot.seed(), episodes, |b, t| robot.state(b, t)));
+            let (off, _, _) = walk(&teach_myopic(&model, sensor, Objective::Type, 0.2, robot.seed(), episodes, |b, t| robot.state(b, t)));
             let share = off as f64 / (m * model.horizon()) as f64;
             assert!((0.02..0.2).contains(&share), "share of steps off a least view: {share}");
         }

@@ -69,7 +69,8 @@ impl Estimator {
     }
 }
 
-/// Which policy the warm start imitates ([`TrainConfig::imitate_myopic`]).
+/// Which policy the warm start imitates ([`TrainConfig::imitate_myopic`]), each for the training's
+/// objective ([`Myopic::for_objective`], [`Lookahead::for_objective`]).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Teacher {
@@ -168,7 +169,9 @@ pub fn default_hidden(states: usize) -> usize {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Training {
-    /// The measured best for the model: today [`Training::Imitation`] at every size.
+    /// The measured best for the model: today [`Training::Imitation`] at every size and for either
+    /// objective (its teacher the objective's own: for the trajectory objective the type's lookahead
+    /// teacher stopped its students 0.024 bits above tiny's sensor 2 optimum, the trajectory's reaches it).
     #[default]
     Auto,
     /// The policy gradient (1000 iterations) after a warm start of [`DEFAULT_IMITATION`] iterations
@@ -230,7 +233,8 @@ impl Training {
         }
     }
 
-    /// Its values for a model of `states` states.
+    /// Its values for a model of `states` states, for either objective: the teacher it names is the
+    /// training's objective's ([`Teacher`]).
     pub fn defaults(self, states: usize) -> TrainingDefaults {
         match self {
             Training::Auto | Training::Imitation => {
@@ -621,14 +625,14 @@ pub fn warm_start(model: &Model, config: &TrainConfig, sensor: usize, init_seed:
         let m = config.samples;
         return imitate_records(lstm, config, config.imitate_myopic, trace, |it| {
             let first = it * m;
-            teach_myopic(model, sensor, config.imitation_smoothing, robot.seed(), robot.episode_index(first)..robot.episode_index(first + m), |b, t| robot.state(first + b, t))
+            teach_myopic(model, sensor, config.objective, config.imitation_smoothing, robot.seed(), robot.episode_index(first)..robot.episode_index(first + m), |b, t| robot.state(first + b, t))
         });
     }
     // Only the teacher imitated is built.
     let teacher: Box<dyn SensingPolicy> = match config.teacher {
-        Teacher::Myopic | Teacher::Team => Box::new(Myopic::new(model, sensor)),
-        Teacher::Lookahead => Box::new(Lookahead::new(model, sensor)),
-        Teacher::LookaheadThree => Box::new(Lookahead::with_depth(model, sensor, 3)),
+        Teacher::Myopic | Teacher::Team => Box::new(Myopic::for_objective(model, sensor, config.objective)),
+        Teacher::Lookahead => Box::new(Lookahead::for_objective(model, sensor, 2, config.objective)),
+        Teacher::LookaheadThree => Box::new(Lookahead::for_objective(model, sensor, 3, config.objective)),
     };
     let teacher = Smoothed::new(teacher.as_ref(), config.imitation_smoothing);
     let m = config.samples;
@@ -648,7 +652,7 @@ pub fn starting_network_beside(model: &Model, config: &TrainConfig, sensor: usiz
     }
     let m = config.samples;
     let iterations = config.imitate_myopic.min(pool.len() / m);
-    imitate_records(initial_network(model, config, sensor, init_seed), config, iterations, None, |it| teach_on_team_belief(model, sensor, config.imitation_smoothing, pool, it * m, m)).0
+    imitate_records(initial_network(model, config, sensor, init_seed), config, iterations, None, |it| teach_on_team_belief(model, sensor, config.objective, config.imitation_smoothing, pool, it * m, m)).0
 }
 
 /// Behaviour cloning (maximising the log-likelihood of a teacher's actions) on the teacher's records `record(0)`, `record(1)`, … (one batch of

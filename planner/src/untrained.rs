@@ -188,8 +188,8 @@ pub fn static_baseline<'m>(
         ("uniform".into(), sensors.iter().map(|_| SimplePolicy::Uniform.build()).collect()),
         ("cycle".into(), sensors.iter().map(|_| SimplePolicy::Cycle.build()).collect()),
     ];
-    candidates.push(("myopic".into(), sensors.iter().map(|&s| Box::new(Myopic::new(model, s)) as Box<dyn SensingPolicy>).collect()));
-    candidates.push(("lookahead".into(), sensors.iter().map(|&s| Box::new(Lookahead::new(model, s)) as Box<dyn SensingPolicy>).collect()));
+    candidates.push(("myopic".into(), sensors.iter().map(|&s| Box::new(Myopic::for_objective(model, s, objective)) as Box<dyn SensingPolicy>).collect()));
+    candidates.push(("lookahead".into(), sensors.iter().map(|&s| Box::new(Lookahead::for_objective(model, s, 2, objective)) as Box<dyn SensingPolicy>).collect()));
     let mut scored = Vec::new();
     for (name, policies) in candidates {
         let o = score_reporting(model, &name, &policies, &sensors, objective, eval_samples, fresh, progress)?;
@@ -317,5 +317,25 @@ mod tests {
         assert_eq!(report.rows[4].score.entropy_bits, Evaluation::from_outcomes(&model, Objective::Type, &alone).entropy_bits);
         let bound = every_view_outcomes(&model, &sensors, Objective::Type, 30, derive_seed(4, SeedPurpose::Final, 0), &Quiet).unwrap();
         assert_eq!(report.rows[6].score.entropy_bits, Evaluation::from_outcomes(&model, Objective::Type, &bound).entropy_bits);
+    }
+
+    /// For the trajectory objective every row of the comparison is that objective's: the myopic,
+    /// lookahead and pooled rows are the trajectory objective's policies (not the type's, which on
+    /// tiny's sensor 2 choose other views), each scored on `H(X_e | y)` on the comparison's episodes.
+    #[test]
+    fn a_trajectory_comparison_is_the_trajectory_objectives() {
+        let model = Model::new(&shared::scenario::builtin("tiny").unwrap()).unwrap();
+        let report = static_baseline(&model, "tiny", &[2], Objective::Trajectory, 50, 400, 5, Vec::new(), &Quiet).unwrap();
+        assert_eq!(report.objective, Objective::Trajectory);
+        let fresh = derive_seed(5, SeedPurpose::Final, 0);
+        let entropy = |policy: Box<dyn SensingPolicy + '_>| Evaluation::from_outcomes(&model, Objective::Trajectory, &score_of(&model, &[policy], &[2], Objective::Trajectory, 400, fresh).unwrap()).entropy_bits;
+        let (myopic, lookahead) = (entropy(Box::new(Myopic::for_objective(&model, 2, Objective::Trajectory))), entropy(Box::new(Lookahead::for_objective(&model, 2, 2, Objective::Trajectory))));
+        assert_eq!(report.rows[3].score.entropy_bits, myopic);
+        assert_eq!(report.rows[4].score.entropy_bits, lookahead);
+        assert_ne!(myopic, entropy(Box::new(Myopic::new(&model, 2))), "the type's myopic policy looks elsewhere");
+        assert_ne!(lookahead, entropy(Box::new(Lookahead::new(&model, 2))), "the type's lookahead policy looks elsewhere");
+        let pooled = pooled_outcomes(&model, &[2], POOLED_REFERENCE, Objective::Trajectory, 400, fresh, &Quiet).unwrap();
+        assert_eq!(report.rows[5].score.entropy_bits, Evaluation::from_outcomes(&model, Objective::Trajectory, &pooled).entropy_bits);
+        assert_eq!(report.rows[5].score.entropy_bits, lookahead, "a pooled team of one is its own lookahead policy");
     }
 }
