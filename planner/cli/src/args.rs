@@ -1,6 +1,6 @@
 //! Argument groups shared by several subcommands, and their parsers.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 use clap::builder::{PossibleValuesParser, TypedValueParser};
@@ -126,7 +126,8 @@ pub struct TrainArgs {
     /// --imitate-myopic 3000 --imitation-smoothing 0 --iterations 1; the measured best at every size
     /// measured), `gradient` (the policy gradient after a short warm start: --teacher myopic
     /// --imitate-myopic 300 --imitation-smoothing 0.1 --iterations 1000) or `auto` (the measured best:
-    /// today `imitation`). Each of those four options, given, replaces its value.
+    /// today `imitation`, for either objective). The teacher is the --objective's own policy. Each of
+    /// those four options, given, replaces its value.
     #[arg(long, value_parser = choice::<Training>(), default_value = "auto")]
     pub training: Training,
     /// Policy-gradient iterations per training (N) [default: from --training].
@@ -144,9 +145,10 @@ pub struct TrainArgs {
     /// iteration; the measured best). docs/results/policy-quality.md compares them.
     #[arg(long, value_parser = choice::<Estimator>(), default_value = "counterfactual")]
     pub estimator: Estimator,
-    /// What to infer: the type (H(Z|Y)) or the whole trajectory (H(X_e|Y)).
-    #[arg(long, value_parser = choice::<Objective>(), default_value = "type")]
-    pub objective: Objective,
+    /// What to infer: the type (H(Z|Y)) or the whole trajectory (H(X_e|Y)) [default: type; with
+    /// --resume, what the plan infers].
+    #[arg(long, value_parser = choice::<Objective>())]
+    pub objective: Option<Objective>,
     /// LSTM hidden width [default: 64, the paper's, on models of at most 1000 states; 32 on larger
     /// ones, where it trained as well and a stepwise iteration costs about two thirds].
     #[arg(long)]
@@ -172,7 +174,8 @@ pub struct TrainArgs {
     /// history), `lookahead` (two steps; about six times the cost per step at paper size),
     /// `lookahead:3` (three steps; about fifteen times the two-step cost) or
     /// `team` (the myopic policy on the belief of everything it and the frozen sensors saw, imitated
-    /// from the sensor's own history on each round's training episodes) [default: from --training].
+    /// from the sensor's own history on each round's training episodes); each the --objective's
+    /// [default: from --training].
     #[arg(long, value_parser = choice::<Teacher>())]
     pub teacher: Option<Teacher>,
     /// With a warm start, keep a candidate's imitated network when it scores better on the evaluation
@@ -201,16 +204,22 @@ pub struct TrainArgs {
 }
 
 impl TrainArgs {
-    /// The training configuration for a model of `states` states, once this build and machine can run
-    /// its backend.
-    pub fn config(&self, states: usize) -> Result<TrainConfig> {
+    /// The objective to train for: `--objective`, else `recorded` (the objective of the plan resumed),
+    /// else the type.
+    pub fn objective(&self, recorded: Option<Objective>) -> Objective {
+        self.objective.or(recorded).unwrap_or(Objective::Type)
+    }
+
+    /// The training configuration for `objective` on a model of `states` states, once this build and
+    /// machine can run its backend.
+    pub fn config(&self, states: usize, objective: Objective) -> Result<TrainConfig> {
         let d = self.training.defaults(states);
         Ok(TrainConfig {
             iterations: self.iterations.unwrap_or(d.iterations),
             samples: self.samples,
             learning_rate: self.learning_rate,
             estimator: self.estimator,
-            objective: self.objective,
+            objective,
             embedding: self.embedding,
             hidden: self.hidden.unwrap_or(planner::train::default_hidden(states)),
             backend: self.backend.backend()?,
@@ -281,15 +290,41 @@ pub struct CommonEval {
     /// Seed of every random draw.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// What to infer: the type (H(Z|Y)) or the whole trajectory (H(X_e|Y)).
-    #[arg(long, value_parser = choice::<Objective>(), default_value = "type")]
-    pub objective: Objective,
+    /// What to infer: the type (H(Z|Y)) or the whole trajectory (H(X_e|Y)) [default: type; with
+    /// --plan, what the plan infers, and another one only with --objective-override].
+    #[arg(long, value_parser = choice::<Objective>())]
+    pub objective: Option<Objective>,
     /// Worker threads (default: all cores). Results do not depend on it.
     #[arg(long)]
     pub threads: Option<usize>,
     /// Print one JSON object instead of text.
     #[arg(long)]
     pub json: bool,
+}
+
+impl CommonEval {
+    /// The objective of an evaluation given no plan: `--objective`, else the type.
+    pub fn chosen_objective(&self) -> Objective {
+        self.objective.unwrap_or(Objective::Type)
+    }
+}
+
+/// The objective a command scores a plan on (the plan in `dir`, trained to infer `recorded`): the
+/// plan's own when `--objective` is not given (`given`) or names it; another one only when
+/// `overridden` (`--objective-override`), and otherwise an error naming both.
+pub fn plan_objective(given: Option<Objective>, overridden: bool, recorded: Objective, dir: &Path) -> Result<Objective> {
+    match given {
+        None => Ok(recorded),
+        Some(o) if o == recorded || overridden => Ok(o),
+        Some(o) => bail!(
+            "--objective {}: the plan in {} infers {} (--objective {}); leave --objective out to score it on the plan's objective, or add --objective-override to score it on {} all the same",
+            o.name(),
+            dir.display(),
+            recorded.label(),
+            recorded.name(),
+            o.label()
+        ),
+    }
 }
 
 /// `x` with four decimals.

@@ -277,3 +277,61 @@ fn evaluate_against_pairs_two_plans_on_the_same_episodes() {
     assert!(!foreign.status.success() && stderr(&foreign).contains("is not --plan's"), "{}", stderr(&foreign));
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// Every command given a plan scores it on the plan's objective; `--objective` naming another is refused
+/// with both named, unless `--objective-override` asks for it.
+#[test]
+fn commands_given_a_plan_take_its_objective() {
+    let dir = temp_dir();
+    let plan = |name: &str, objective: &str| {
+        let out = dir.path().join(name);
+        let p = imas2(&["plan", "--scenario", "tiny", "--candidates", "2", "--k", "1", "--objective", objective, "--iterations", "3", "--samples", "8", "--imitate-myopic", "2", "--eval-samples", "20", "--seed", "3", "--quiet", "--out", out.to_str().unwrap()]);
+        assert!(p.status.success(), "{}", stderr(&p));
+        out.to_str().unwrap().to_string()
+    };
+    let (trajectory, by_type) = (plan("trajectory", "trajectory"), plan("type", "type"));
+    let t = trajectory.as_str();
+    let plan_json: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.path().join("trajectory/plan.json")).unwrap()).unwrap();
+    assert_eq!(plan_json["objective"], "trajectory");
+    assert_eq!(plan_json["comparison"]["objective"], "trajectory", "plan.json's comparison is scored on the plan's objective");
+    let evaluate = ["evaluate", "--plan", t, "--samples", "50", "--seed", "2", "--json"];
+    let static_ = ["baseline", "static", "--plan", t, "--samples", "20", "--eval-samples", "20", "--json"];
+    let with = |base: &[&str], more: &[&str]| -> Vec<String> { base.iter().chain(more).map(|s| s.to_string()).collect() };
+    let refused = "infers H(X_e|Y) (--objective trajectory); leave --objective out";
+    // (arguments, the objective the JSON reports, or a part of the error).
+    let table: Vec<(Vec<String>, Result<&str, &str>)> = vec![
+        (with(&evaluate, &[]), Ok("trajectory")),
+        (with(&evaluate, &["--objective", "trajectory"]), Ok("trajectory")),
+        (with(&evaluate, &["--objective", "type"]), Err(refused)),
+        (with(&evaluate, &["--objective", "type", "--objective-override"]), Ok("type")),
+        (with(&evaluate, &["--exact"]), Ok("trajectory")),
+        (with(&evaluate, &["--against", t]), Ok("trajectory")),
+        (with(&evaluate, &["--against", &by_type]), Err("it infers H(Z|Y), --plan infers H(X_e|Y)")),
+        (with(&evaluate, &["--objective-override"]), Err("--objective")),
+        (with(&static_, &[]), Ok("trajectory")),
+        (with(&static_, &["--objective", "trajectory"]), Ok("trajectory")),
+        (with(&static_, &["--objective", "type"]), Err(refused)),
+        (with(&static_, &["--objective", "type", "--objective-override"]), Ok("type")),
+        (vec!["plan".into(), "--scenario".into(), "tiny".into(), "--candidates".into(), "2".into(), "--k".into(), "1".into(), "--iterations".into(), "3".into(), "--samples".into(), "8".into(), "--imitate-myopic".into(), "2".into(), "--eval-samples".into(), "20".into(), "--seed".into(), "3".into(), "--quiet".into(), "--json".into(), "--resume".into(), "--out".into(), t.into()], Ok("trajectory")),
+    ];
+    for (args, expected) in &table {
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        let o = imas2(&args);
+        match expected {
+            Ok(objective) => {
+                assert!(o.status.success(), "{args:?}: {}", stderr(&o));
+                let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+                assert_eq!(v["objective"], *objective, "{args:?}");
+                if let Some(rows) = v["rows"].as_array() {
+                    // The trained row too: on tiny a trajectory's entropy is above a bit, the type's below.
+                    let trained = rows.iter().find(|r| r["policy"] == "trained").expect("the plan's own row");
+                    assert_eq!(trained["entropy_bits"].as_f64().unwrap() > 1.0, *objective == "trajectory", "{args:?}: {trained}");
+                }
+            }
+            Err(part) => assert!(!o.status.success() && stderr(&o).contains(part), "{args:?}: {}", stderr(&o)),
+        }
+    }
+    // A resumed plan keeps its objective; another one is a different plan.
+    let o = imas2(&["plan", "--scenario", "tiny", "--candidates", "2", "--k", "1", "--objective", "type", "--iterations", "3", "--samples", "8", "--imitate-myopic", "2", "--eval-samples", "20", "--seed", "3", "--quiet", "--resume", "--out", t]);
+    assert!(!o.status.success() && stderr(&o).contains("objective"), "{}", stderr(&o));
+}

@@ -42,7 +42,7 @@ pub fn run(command: AnalyzeCommand) -> Result<ExitCode> {
                     &model,
                     &ids,
                     policy.as_ref(),
-                    common.objective,
+                    common.chosen_objective(),
                     max_set_size,
                     common.samples,
                     common.seed,
@@ -52,7 +52,7 @@ pub fn run(command: AnalyzeCommand) -> Result<ExitCode> {
                 } else {
                     outln!(
                         "{}: {} triples (U, j, k) with |U|+2 <= {}, objective {:?}, policy {}, {} episodes each",
-                        scenario.name, report.triples, max_set_size, common.objective, policy.describe(), common.samples
+                        scenario.name, report.triples, max_set_size, common.chosen_objective(), policy.describe(), common.samples
                     );
                     outln!(
                         "gain of j grew when k joined U: {} triples ({} by more than 3 standard errors); largest growth {:.5} bits",

@@ -12,7 +12,7 @@ use serde::Serialize;
 use shared::model::Model;
 use shared::world::Objective;
 
-use crate::args::{choice, fmt4, model_states, with_threads, TrainArgs};
+use crate::args::{choice, fmt4, model_states, plan_objective, with_threads, TrainArgs};
 use crate::progress::reporter;
 
 #[derive(Subcommand)]
@@ -47,9 +47,13 @@ pub struct StaticArgs {
     /// Fresh episodes of the comparison.
     #[arg(long, default_value_t = 4000)]
     eval_samples: usize,
-    /// What to infer: the type (H(Z|Y)) or the whole trajectory (H(X_e|Y)).
-    #[arg(long, value_parser = choice::<Objective>(), default_value = "type")]
-    objective: Objective,
+    /// What to infer: the type (H(Z|Y)) or the whole trajectory (H(X_e|Y)) [default: type; with
+    /// --plan, what the plan infers, and another one only with --objective-override].
+    #[arg(long, value_parser = choice::<Objective>())]
+    objective: Option<Objective>,
+    /// With --plan: score every row on --objective even where the plan infers another.
+    #[arg(long, requires_all = ["plan", "objective"])]
+    objective_override: bool,
     /// Seed of every random draw.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -142,15 +146,16 @@ fn static_assignment(a: &StaticArgs) -> Result<ExitCode> {
     if a.samples < 2 || a.eval_samples < 2 {
         bail!("--samples and --eval-samples must be at least 2");
     }
-    let (scenario, ids, lstms) = match &a.plan {
+    let (scenario, ids, lstms, objective) = match &a.plan {
         Some(dir) => {
             let (plan, scenario, policies) = planner::plan::load_plan(dir)?;
-            (scenario, plan.selected, policies)
+            let objective = plan_objective(a.objective, a.objective_override, plan.objective, dir)?;
+            (scenario, plan.selected, policies, objective)
         }
         None => {
             let scenario = load(a.scenario.as_deref().expect("clap requires it"))?;
             let ids = parse_sensor_ids(a.sensors.as_deref().expect("clap requires it"), &scenario)?;
-            (scenario, ids, Vec::new())
+            (scenario, ids, Vec::new(), a.objective.unwrap_or(Objective::Type))
         }
     };
     let model = Model::new(&scenario)?;
@@ -158,12 +163,12 @@ fn static_assignment(a: &StaticArgs) -> Result<ExitCode> {
     if !lstms.is_empty() {
         others.push(("trained".to_string(), lstms.into_iter().map(|(_, l)| Box::new(planner::lstm::FrozenLstm::new(l)) as Box<dyn planner::policy::SensingPolicy>).collect()));
     }
-    let r = planner::untrained::static_baseline(&model, &scenario.name, &ids, a.objective, a.samples, a.eval_samples, a.seed, others, reporter(false).as_ref())?;
+    let r = planner::untrained::static_baseline(&model, &scenario.name, &ids, objective, a.samples, a.eval_samples, a.seed, others, reporter(false).as_ref())?;
     if a.json {
         outln!("{}", serde_json::to_string_pretty(&r)?);
         return Ok(ExitCode::SUCCESS);
     }
-    let what = a.objective.label();
+    let what = objective.label();
     outln!("{} sensors {:?}: best static assignment [{}] after {} passes ({what} {} bits on the {} search episodes)", r.scenario, r.sensors, r.assignment.join(", "), r.passes, fmt4(r.search_entropy_bits), r.search_samples);
     outln!("on {} fresh episodes: {what}, accuracy, and paired differences to the best static assignment and to myopic (pooled: every sensor on all the set's observations, a reference no decentralised policy has; every-view: each sensor through all four views at once, a bound no policy of these sensors goes below):", r.eval_samples);
     for row in &r.rows {
@@ -234,7 +239,7 @@ fn optimal(a: &OptimalArgs) -> Result<ExitCode> {
 
 fn ipg(a: &IpgArgs) -> Result<ExitCode> {
     let scenario = load(&a.scenario)?;
-    let train = a.train.config(model_states(&scenario)?)?;
+    let train = a.train.config(model_states(&scenario)?, a.train.objective(None))?;
     let set = match (&a.set, a.selector) {
         (Some(s), None) => parse_sensor_ids(s, &scenario)?,
         (None, Some(sel)) => {
@@ -260,7 +265,7 @@ fn ipg(a: &IpgArgs) -> Result<ExitCode> {
 
 fn brute_force(a: &BruteForceArgs) -> Result<ExitCode> {
     let scenario = load(&a.scenario)?;
-    let train = a.train.config(model_states(&scenario)?)?;
+    let train = a.train.config(model_states(&scenario)?, a.train.objective(None))?;
     let candidates = parse_sensor_ids(&a.candidates, &scenario)?;
     let report = planner::baseline::brute_force(&a.out, &scenario, &candidates, a.k, &train, a.train.eval_samples, a.train.seed, reporter(a.train.quiet).as_ref())?;
     if a.json {

@@ -19,7 +19,7 @@ use serde::Serialize;
 use shared::model::Model;
 use shared::world::{Evaluation, Objective};
 
-use crate::args::CommonEval;
+use crate::args::{plan_objective, CommonEval};
 
 #[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum Controllers {
@@ -46,7 +46,10 @@ pub struct EvaluateArgs {
     /// sensor runs that policy on the belief of all the set's observations (a reference of sensors that
     /// share their records, which no decentralised policy is expected to reach). Or `every-view`: a
     /// bound, not a policy: each sensor sees through all four of its views every step, each drawn on
-    /// its own; no policy of the same sensors, coordinated or not, has a lower expected H(Z|Y).
+    /// its own; no policy of the same sensors, coordinated or not, has a lower expected entropy. The
+    /// information-gain policies are the --objective's: for the trajectory objective a view's gain is
+    /// its observation's information about the robot's state (the trajectory objective's lookahead
+    /// costs more: each step past the first filters the belief per view and observation).
     #[arg(long, default_value = "uniform", conflicts_with = "plan")]
     pub policy: String,
     /// Evaluate the trained policies of this plan directory instead (its scenario and selected sensors).
@@ -62,6 +65,9 @@ pub struct EvaluateArgs {
     /// objective on the same episodes, and report the paired difference (--plan's minus this one's).
     #[arg(long, requires = "plan")]
     pub against: Option<PathBuf>,
+    /// With --plan: score the plan (and --against's) on --objective even where the plan infers another.
+    #[arg(long, requires_all = ["plan", "objective"])]
+    pub objective_override: bool,
     /// With --sensors: also evaluate the same sensors under these policies (as --policy takes them) on
     /// the same episodes, and report the paired difference (--policy's minus these).
     #[arg(long, conflicts_with = "plan", requires = "sensors")]
@@ -134,6 +140,7 @@ pub fn run(a: &EvaluateArgs) -> Result<ExitCode> {
     }
     if let Some(dir) = &a.plan {
         let (plan, scenario, policies) = planner::plan::load_plan(dir)?;
+        let objective = plan_objective(c.objective, a.objective_override, plan.objective, dir)?;
         if a.exact && a.controllers != Controllers::Lstm {
             bail!("--exact with --plan enumerates the plan's LSTM policies only (--controllers lstm, the default)");
         }
@@ -153,18 +160,18 @@ pub fn run(a: &EvaluateArgs) -> Result<ExitCode> {
                     bail!("--against {}: it infers {}, --plan infers {}", other_dir.display(), other.objective.label(), plan.objective.label());
                 }
                 let model = Model::new(&scenario)?;
-                let mine = planner::plan::plan_outcomes(&model, &policies, plan.objective, c.samples, c.seed)?;
-                let theirs = planner::plan::plan_outcomes(&model, &other_policies, plan.objective, c.samples, c.seed)?;
-                against = Some(AgainstReport::of(&model, plan.objective, &mine, &theirs, Some(other_dir.display().to_string()), None, other.selected.clone()));
-                Evaluation::from_outcomes(&model, plan.objective, &mine)
+                let mine = planner::plan::plan_outcomes(&model, &policies, objective, c.samples, c.seed)?;
+                let theirs = planner::plan::plan_outcomes(&model, &other_policies, objective, c.samples, c.seed)?;
+                against = Some(AgainstReport::of(&model, objective, &mine, &theirs, Some(other_dir.display().to_string()), None, other.selected.clone()));
+                Evaluation::from_outcomes(&model, objective, &mine)
             }
-            Controllers::Lstm => planner::plan::evaluate_plan(&scenario, &policies, plan.objective, c.samples, c.seed)?,
+            Controllers::Lstm => planner::plan::evaluate_plan(&scenario, &policies, objective, c.samples, c.seed)?,
             Controllers::Fsc => {
                 let model = Model::new(&scenario)?;
                 let blobs = planner::controllers::load_blobs(dir, &model, &plan.selected)?;
-                planner::controllers::evaluate_controllers(&model, &blobs, plan.objective, c.samples, c.seed)?
+                planner::controllers::evaluate_controllers(&model, &blobs, objective, c.samples, c.seed)?
             }
-            Controllers::LstmTorch => evaluate_on_torch(&scenario, &policies, plan.objective, c.samples, c.seed)?,
+            Controllers::LstmTorch => evaluate_on_torch(&scenario, &policies, objective, c.samples, c.seed)?,
         };
         let elapsed = started.elapsed();
         let ids = plan.selected.clone();
@@ -177,7 +184,7 @@ pub fn run(a: &EvaluateArgs) -> Result<ExitCode> {
             let model = Model::new(&scenario)?;
             let frozen: Vec<(usize, planner::lstm::FrozenLstm)> = policies.iter().map(|(id, l)| (model.sensor_index(*id).expect("load_plan checked the sensors"), planner::lstm::FrozenLstm::new(l.clone()))).collect();
             let participants: Vec<Participant<'_>> = frozen.iter().map(|(sensor, p)| Participant { sensor: *sensor, policy: p }).collect();
-            let e = planner::exact::exact(&model, &participants, plan.objective, EXACT_MAX_STEPS)?;
+            let e = planner::exact::exact(&model, &participants, objective, EXACT_MAX_STEPS)?;
             Some(e.into())
         } else {
             None
@@ -198,12 +205,13 @@ pub fn run(a: &EvaluateArgs) -> Result<ExitCode> {
     let model = Model::new(&scenario)?;
     let ids = parse_sensor_ids(a.sensors.as_deref().context("--sensors is required with --scenario (`none` for no sensor)")?, &scenario)?;
     let started = Instant::now();
-    let (names, outcomes, exact) = policy_outcomes(&model, &ids, &a.policy, "--policy", c, a.exact)?;
-    let evaluation = Evaluation::from_outcomes(&model, c.objective, &outcomes);
+    let objective = c.chosen_objective();
+    let (names, outcomes, exact) = policy_outcomes(&model, &ids, &a.policy, "--policy", c, objective, a.exact)?;
+    let evaluation = Evaluation::from_outcomes(&model, objective, &outcomes);
     let against = match &a.against_policy {
         Some(spec) => {
-            let (policies, theirs, _) = policy_outcomes(&model, &ids, spec, "--against-policy", c, false)?;
-            Some(AgainstReport::of(&model, c.objective, &outcomes, &theirs, None, Some(policies), ids.clone()))
+            let (policies, theirs, _) = policy_outcomes(&model, &ids, spec, "--against-policy", c, objective, false)?;
+            Some(AgainstReport::of(&model, objective, &outcomes, &theirs, None, Some(policies), ids.clone()))
         }
         None => None,
     };
@@ -230,23 +238,23 @@ fn whole_set(model: &Model, ids: &[u32], what: &str) -> Result<Vec<usize>> {
 }
 
 /// The episodes of sensors `ids` under `policy` (the text of `option`: one spec for all, one per
-/// sensor, a pooled policy for the whole set, or the every-view bound): each sensor's policy name, the outcomes and, with
-/// `exact`, the exact value.
-fn policy_outcomes(model: &Model, ids: &[u32], policy: &str, option: &str, c: &CommonEval, exact: bool) -> Result<(Vec<String>, Vec<shared::world::Outcome>, Option<ExactReport>)> {
+/// sensor, a pooled policy for the whole set, or the every-view bound), scored on `objective`: each
+/// sensor's policy name, the outcomes and, with `exact`, the exact value.
+fn policy_outcomes(model: &Model, ids: &[u32], policy: &str, option: &str, c: &CommonEval, objective: Objective, exact: bool) -> Result<(Vec<String>, Vec<shared::world::Outcome>, Option<ExactReport>)> {
     if policy.trim().starts_with(PooledPolicy::PREFIX) {
         let pooled: PooledPolicy = policy.trim().parse().map_err(|e| anyhow::anyhow!("{option}: {e}"))?;
         let sensors = whole_set(model, ids, &format!("{option} {pooled}"))?;
         if exact {
             bail!("--exact enumerates per-sensor policies only, not {option} {pooled}");
         }
-        let outcomes = planner::pooled::pooled_outcomes(model, &sensors, pooled, c.objective, c.samples, c.seed, crate::progress::reporter(false).as_ref())?;
+        let outcomes = planner::pooled::pooled_outcomes(model, &sensors, pooled, objective, c.samples, c.seed, crate::progress::reporter(false).as_ref())?;
         return Ok((ids.iter().map(|_| pooled.to_string()).collect(), outcomes, None));
     }
     if policy.trim() == EVERY_VIEW {
         let sensors = whole_set(model, ids, &format!("{option} {EVERY_VIEW}"))?;
-        let outcomes = planner::bound::every_view_outcomes(model, &sensors, c.objective, c.samples, c.seed, crate::progress::reporter(false).as_ref())?;
+        let outcomes = planner::bound::every_view_outcomes(model, &sensors, objective, c.samples, c.seed, crate::progress::reporter(false).as_ref())?;
         let exact = if exact {
-            let e = planner::bound::every_view_exact(model, &sensors, c.objective, EXACT_MAX_STEPS)?;
+            let e = planner::bound::every_view_exact(model, &sensors, objective, EXACT_MAX_STEPS)?;
             Some(e.into())
         } else {
             None
@@ -268,7 +276,7 @@ fn policy_outcomes(model: &Model, ids: &[u32], policy: &str, option: &str, c: &C
         .enumerate()
         .map(|(i, &id)| {
             let spec: PolicySpec = specs[if specs.len() == 1 { 0 } else { i }].parse().map_err(|e| anyhow::anyhow!("{option}: {e}"))?;
-            spec.build(model, model.sensor_index(id).expect("checked ids"), c.objective).with_context(|| format!("{option} {spec} for sensor {id}"))
+            spec.build(model, model.sensor_index(id).expect("checked ids"), objective).with_context(|| format!("{option} {spec} for sensor {id}"))
         })
         .collect::<Result<_>>()?;
     let participants: Vec<Participant<'_>> = ids
@@ -277,9 +285,9 @@ fn policy_outcomes(model: &Model, ids: &[u32], policy: &str, option: &str, c: &C
         .map(|(&id, p)| Participant { sensor: model.sensor_index(id).expect("checked ids"), policy: p.as_ref() })
         .collect();
     // A bar on stderr when it is a terminal (indicatif draws nothing otherwise): long evaluations show their ETA.
-    let outcomes = planner::evaluate::outcomes_reporting(model, &participants, c.objective, c.samples, c.seed, "", crate::progress::reporter(false).as_ref())?;
+    let outcomes = planner::evaluate::outcomes_reporting(model, &participants, objective, c.samples, c.seed, "", crate::progress::reporter(false).as_ref())?;
     let exact = if exact {
-        let e = planner::exact::exact(model, &participants, c.objective, EXACT_MAX_STEPS)?;
+        let e = planner::exact::exact(model, &participants, objective, EXACT_MAX_STEPS)?;
         Some(e.into())
     } else {
         None

@@ -139,8 +139,9 @@ pub fn run_task(a: &PlanTaskArgs) -> Result<ExitCode> {
 pub fn run(a: &PlanArgs) -> Result<ExitCode> {
     let (scenario, candidates) = a.selection.resolve()?;
     let states = model_states(&scenario)?;
-    let train = a.train.config(states)?;
     let recorded = if a.resume { planner::plan::recorded_config(&a.selection.out)? } else { None };
+    let objective = a.train.objective(recorded.as_ref().map(|c| c.train.objective));
+    let train = a.train.config(states, objective)?;
     let defaults = a.train.training.defaults(states);
     let refine = a.refine.or(recorded.as_ref().map(|c| c.refine)).unwrap_or(defaults.refine);
     let shortlist = ShortlistArg::resolve(a.shortlist, recorded.as_ref(), defaults.shortlist);
