@@ -351,8 +351,7 @@ impl<'m> Lookahead<'m> {
     /// what its observation and the next ones, each view after the first chosen per observation, take
     /// off `H(X_e | history)` in expectation: by the chain rule the sum of each observation's mutual
     /// information with the state it sees, given the observations before it (`Myopic`'s per-step
-    /// value, summed along the tree), every step filtering a copy of the belief per view and
-    /// observation.
+    /// value, summed along the tree), the second step read off the same inflows as the type's.
     ///
     /// # Panics
     /// If `depth` is below 2.
@@ -408,7 +407,8 @@ impl<'m> Lookahead<'m> {
     }
 
     /// `E_o1[min_a2 E_o2[H(Z | b·o1·o2)]]` for first view `action`, from the normalised predicted belief `b`,
-    /// its mass per type and its [`Inflows`].
+    /// its mass per type and its [`Inflows`]. For the trajectory objective, the first observation's
+    /// [`state_information_loss`] plus the expected least second one's, from the same predictions.
     fn expected_two_step_entropy(&self, belief: &[f64], totals: &[f64], inflows: &Inflows, action: ViewAction) -> f64 {
         let model = self.myopic.model;
         let (nf, nt, nc) = (model.free_cell_count(), model.type_count(), self.covered.len());
@@ -423,6 +423,8 @@ impl<'m> Lookahead<'m> {
             .map(|j| inflows.entries[inflows.starts[j]..inflows.starts[j + 1]].iter().map(|&(f, w)| if self.in_view[f] & bit != 0 { (1.0 - d) * w } else { w }).sum())
             .collect();
         let (mut after, mut predicted, mut missed_next) = (vec![0.0; nt], vec![0.0; nt * nc], vec![0.0; nt]);
+        let trajectory = self.myopic.objective == Objective::Trajectory;
+        let mut trajectory_change = if trajectory { state_information_loss(totals, first.len(), d, q, |z, i| belief[z * nf + first[i]]) } else { 0.0 };
         // Every first observation's four second views' terms, turned into `x log2 x` in one pass.
         let per_observation: usize = self.positions.iter().map(|at| (at.len() + 1) * (nt + 1)).sum();
         let (mut terms, mut possible) = (Vec::with_capacity((first.len() + 1) * per_observation), 0);
@@ -448,10 +450,21 @@ impl<'m> Lookahead<'m> {
                     predicted[j] += d * w;
                 }
             }
+            if trajectory {
+                let second = ViewAction::ALL.map(|a| {
+                    let at = &self.positions[a.index()];
+                    state_information_loss(&after, at.len(), d, q, |z, i| predicted[z * nc + at[i]])
+                });
+                trajectory_change += second.into_iter().fold(f64::INFINITY, f64::min);
+                continue;
+            }
             for a in ViewAction::ALL {
                 let at = &self.positions[a.index()];
                 push_entropy_terms(&after, at.len(), d, q, |z, i| predicted[z * nc + at[i]], &mut missed_next, &mut terms);
             }
+        }
+        if trajectory {
+            return trajectory_change;
         }
         x_log2_x_in_place(&mut terms);
         let mut rest = &terms[..];
@@ -477,7 +490,7 @@ impl<'m> Lookahead<'m> {
         let trajectory = self.myopic.objective == Objective::Trajectory;
         match steps {
             0 | 1 => self.myopic.expected_per_view(belief, &totals),
-            2 if !trajectory => {
+            2 => {
                 let inflows = self.inflows(belief);
                 ViewAction::ALL.map(|a| self.expected_two_step_entropy(belief, &totals, &inflows, a))
             }
@@ -598,6 +611,51 @@ mod tests {
                     for a in ViewAction::ALL {
                         let dense = dense_state_entropy_change(&model, sensor, &belief, a);
                         assert!((fast[a.index()] - dense).abs() <= 1e-9, "{name} sensor {sensor} {a}: {} against {dense}", fast[a.index()]);
+                    }
+                }
+            }
+        }
+    }
+
+    /// The trajectory objective's expectation `steps` observations ahead by filtering densely: the
+    /// first observation's fall of the state's entropy plus, per observation, the best of the dense
+    /// expectations one step shorter from the predicted belief, weighted by its probability.
+    fn dense_trajectory_lookahead(model: &Model, sensor: usize, belief: &[f64], action: ViewAction, steps: usize) -> f64 {
+        let mut expected = dense_state_entropy_change(model, sensor, belief, action);
+        if steps == 1 {
+            return expected;
+        }
+        let cells = model.sensors()[sensor].view_cells(action);
+        for o in std::iter::once(Observation::NULL).chain(cells.iter().map(|&c| Observation(c + 1))) {
+            let mut posterior = belief.to_vec();
+            model.apply_emission(sensor, action, o, &mut posterior).unwrap();
+            let p: f64 = posterior.iter().sum();
+            if p <= 0.0 {
+                continue;
+            }
+            let mut predicted = vec![0.0; belief.len()];
+            predict(model, &posterior, p, &mut predicted);
+            expected += p * ViewAction::ALL.iter().map(|&a| dense_trajectory_lookahead(model, sensor, &predicted, a, steps - 1)).fold(f64::INFINITY, f64::min);
+        }
+        expected
+    }
+
+    /// The trajectory objective's two-step values from the inflows, and its three-step ones, are the
+    /// dense recursion's.
+    #[test]
+    fn trajectory_lookahead_equals_the_dense_recursion() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(12);
+        for (name, model) in varied_models() {
+            for sensor in [0, model.sensors().len() - 1] {
+                let mut belief: Vec<f64> = (0..model.state_count()).map(|_| if rng.random::<f64>() < 0.3 { 0.0 } else { rng.random() }).collect();
+                let total: f64 = belief.iter().sum();
+                belief.iter_mut().for_each(|b| *b /= total);
+                for steps in [2, 3] {
+                    let fast = Lookahead::for_objective(&model, sensor, steps, Objective::Trajectory).expected_per_view(&belief, steps);
+                    for a in ViewAction::ALL {
+                        let dense = dense_trajectory_lookahead(&model, sensor, &belief, a, steps);
+                        assert!((fast[a.index()] - dense).abs() <= 1e-9 * (1.0 + dense.abs()), "{name} sensor {sensor} {a}, {steps} steps: {} against {dense}", fast[a.index()]);
                     }
                 }
             }

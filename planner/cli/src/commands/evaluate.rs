@@ -48,8 +48,7 @@ pub struct EvaluateArgs {
     /// bound, not a policy: each sensor sees through all four of its views every step, each drawn on
     /// its own; no policy of the same sensors, coordinated or not, has a lower expected entropy. The
     /// information-gain policies are the --objective's: for the trajectory objective a view's gain is
-    /// its observation's information about the robot's state (the trajectory objective's lookahead
-    /// costs more: each step past the first filters the belief per view and observation).
+    /// its observation's information about the robot's state.
     #[arg(long, default_value = "uniform", conflicts_with = "plan")]
     pub policy: String,
     /// Evaluate the trained policies of this plan directory instead (its scenario and selected sensors).
