@@ -1,7 +1,7 @@
 //! The one-step information-gain policy: each sensor keeps the posterior
 //! over environment states given its own history, and takes the view whose
 //! next observation minimises the expected `H(Z)` (for the trajectory objective, the view whose
-//! next observation tells most about the robot's state, which is what it adds to `H(X_e)`'s fall).
+//! next observation tells most about the robot's state: what it takes off `H(X_e)`).
 //!
 //! It is decentralised (a sensor sees only its own record, as a trained
 //! policy does), so an LSTM can represent it; it is greedy in time, so it
