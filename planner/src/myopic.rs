@@ -598,14 +598,12 @@ mod tests {
     /// takes off the state's entropy, computed by filtering densely.
     #[test]
     fn trajectory_value_from_sums_is_the_fall_of_the_states_entropy() {
-        use rand::{Rng, SeedableRng};
+        use rand::SeedableRng;
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
         for (name, model) in varied_models() {
             for sensor in 0..model.sensors().len() {
                 for _ in 0..5 {
-                    let mut belief: Vec<f64> = (0..model.state_count()).map(|_| if rng.random::<f64>() < 0.3 { 0.0 } else { rng.random() }).collect();
-                    let total: f64 = belief.iter().sum();
-                    belief.iter_mut().for_each(|b| *b /= total);
+                    let belief = random_belief(&model, &mut rng);
                     let totals: Vec<f64> = belief.chunks_exact(model.free_cell_count()).map(|b| b.iter().sum()).collect();
                     let fast = Myopic::for_objective(&model, sensor, Objective::Trajectory).expected_per_view(&belief, &totals);
                     for a in ViewAction::ALL {
@@ -644,13 +642,11 @@ mod tests {
     /// dense recursion's.
     #[test]
     fn trajectory_lookahead_equals_the_dense_recursion() {
-        use rand::{Rng, SeedableRng};
+        use rand::SeedableRng;
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(12);
         for (name, model) in varied_models() {
             for sensor in [0, model.sensors().len() - 1] {
-                let mut belief: Vec<f64> = (0..model.state_count()).map(|_| if rng.random::<f64>() < 0.3 { 0.0 } else { rng.random() }).collect();
-                let total: f64 = belief.iter().sum();
-                belief.iter_mut().for_each(|b| *b /= total);
+                let belief = random_belief(&model, &mut rng);
                 for steps in [2, 3] {
                     let fast = Lookahead::for_objective(&model, sensor, steps, Objective::Trajectory).expected_per_view(&belief, steps);
                     for a in ViewAction::ALL {
@@ -681,6 +677,14 @@ mod tests {
     }
 
     /// Three built-in worlds with their sensors' detection and false-alarm rates varied.
+    /// A belief over `model`'s states, about 30 % of them zero, drawn from `rng`.
+    fn random_belief(model: &Model, rng: &mut impl rand::Rng) -> Vec<f64> {
+        let mut belief: Vec<f64> = (0..model.state_count()).map(|_| if rng.random::<f64>() < 0.3 { 0.0 } else { rng.random() }).collect();
+        let total: f64 = belief.iter().sum();
+        belief.iter_mut().for_each(|b| *b /= total);
+        belief
+    }
+
     fn varied_models() -> Vec<(&'static str, Model)> {
         ["tiny", "paper-stoch-large", "paper-det-small"]
             .map(|name| {
@@ -696,14 +700,12 @@ mod tests {
 
     #[test]
     fn expected_entropy_from_sums_equals_the_dense_update() {
-        use rand::{Rng, SeedableRng};
+        use rand::SeedableRng;
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
         for (name, model) in varied_models() {
             for sensor in 0..model.sensors().len() {
                 for _ in 0..5 {
-                    let mut belief: Vec<f64> = (0..model.state_count()).map(|_| if rng.random::<f64>() < 0.3 { 0.0 } else { rng.random() }).collect();
-                    let total: f64 = belief.iter().sum();
-                    belief.iter_mut().for_each(|b| *b /= total);
+                    let belief = random_belief(&model, &mut rng);
                     let nf = model.free_cell_count();
                     let totals: Vec<f64> = belief.chunks_exact(nf).map(|b| b.iter().sum()).collect();
                     for a in ViewAction::ALL {
@@ -801,14 +803,12 @@ mod tests {
     /// Three steps ahead: the dense recursion, one level up from the two-step test's.
     #[test]
     fn three_step_expectation_equals_the_dense_recursion() {
-        use rand::{Rng, SeedableRng};
+        use rand::SeedableRng;
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(6);
         for (name, model) in varied_models() {
             for sensor in 0..model.sensors().len().min(3) {
                 let lookahead = Lookahead::with_depth(&model, sensor, 3);
-                let mut belief: Vec<f64> = (0..model.state_count()).map(|_| if rng.random::<f64>() < 0.3 { 0.0 } else { rng.random() }).collect();
-                let total: f64 = belief.iter().sum();
-                belief.iter_mut().for_each(|b| *b /= total);
+                let belief = random_belief(&model, &mut rng);
                 let fast = lookahead.expected_per_view(&belief, 3);
                 for a in ViewAction::ALL {
                     let dense = dense_lookahead(&model, sensor, &belief, a, 3);
