@@ -71,25 +71,25 @@ pub struct RosMapArgs {
     /// map_server's YAML file (image, resolution, origin, negate, occupied_thresh, free_thresh, mode).
     pub map: PathBuf,
     /// Side of a grid cell, metres: a whole multiple of the map's resolution.
-    #[arg(long)]
+    #[arg(long, value_name = "METRES")]
     pub cell: f64,
     /// Where the robot enters: X,Y (the cell there) or X0,Y0:X1,Y1 (the free cells in that rectangle). Repeatable.
-    #[arg(long, required = true, allow_hyphen_values = true, value_parser = parse_region)]
+    #[arg(long, required = true, allow_hyphen_values = true, value_name = "X,Y|X0,Y0:X1,Y1", value_parser = parse_region)]
     pub entry: Vec<Region>,
     /// A robot type and its goal: NAME=X,Y. Repeatable, one type each.
-    #[arg(long = "goal", required = true, value_parser = site_import::build::named::<Point>)]
+    #[arg(long = "goal", required = true, value_name = "NAME=X,Y", value_parser = site_import::build::named::<Point>)]
     pub goals: Vec<(String, Point)>,
     /// A type's prior: NAME=P. Types without one share what the others leave equally.
-    #[arg(long = "prior", value_parser = site_import::build::named::<f64>)]
+    #[arg(long = "prior", value_name = "NAME=P", value_parser = site_import::build::named::<f64>)]
     pub priors: Vec<(String, f64)>,
     /// A candidate sensor at X,Y (ids 0, 1, … in the order given). Repeatable.
-    #[arg(long = "sensor-at", allow_hyphen_values = true, value_parser = parse_point)]
+    #[arg(long = "sensor-at", allow_hyphen_values = true, value_name = "X,Y", value_parser = parse_point)]
     pub sensors_at: Vec<Point>,
     /// Candidate sensors drawn on free cells beside a wall (ids after the --sensor-at ones).
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, value_name = "N", default_value_t = 0)]
     pub sensors: usize,
     /// Reach of a view, metres (its radius in cells is this over --cell, rounded, at least 1).
-    #[arg(long, default_value_t = 3.0)]
+    #[arg(long, value_name = "METRES", default_value_t = 3.0)]
     pub sensor_range: f64,
     /// Detection probability of every sensor.
     #[arg(long, default_value_t = 0.9)]
