@@ -176,21 +176,6 @@ fn bad_arguments_and_an_unwritable_log_are_named() {
 
 #[test]
 fn a_clean_run_leaves_no_file_behind() {
-    // Files of the run whose host had process id `pid`, anywhere under iceoryx2's directories.
-    let files_of = |pid: u32| -> usize {
-        let stem = format!("{}{pid}_", sim_host::ipc::PREFIX_STEM);
-        let (mut n, mut stack) = (0, sim_host::ipc::resource_dirs());
-        while let Some(d) = stack.pop() {
-            for e in std::fs::read_dir(&d).into_iter().flatten().flatten() {
-                if e.file_type().is_ok_and(|t| t.is_dir()) {
-                    stack.push(e.path());
-                } else if e.file_name().to_string_lossy().starts_with(&stem) {
-                    n += 1;
-                }
-            }
-        }
-        n
-    };
     let dir = copy_plan("clean");
     let out = sim_host().args(["--plan", dir.to_str().unwrap(), "--episodes", "5"]).output().unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);
