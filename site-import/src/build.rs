@@ -155,8 +155,8 @@ pub fn scenario(mut grid: CellGrid, meta: &MapMeta, o: &Options) -> Result<(Scen
             Region::Point(p) => starts.push(locate(&frame, &grid, &grid.free, "--entry", p)?),
             Region::Rectangle(a, b) => {
                 let (x0, x1, y0, y1) = (a.x.min(b.x), a.x.max(b.x), a.y.min(b.y), a.y.max(b.y));
-                let inside: Vec<CellCoord> = (0..i64::from(grid.height))
-                    .flat_map(|y| (0..i64::from(grid.width)).map(move |x| [x, y]))
+                let inside: Vec<CellCoord> = grid
+                    .cells()
                     .filter(|&c| {
                         let [cx, cy] = frame.cell_centre_m(c);
                         grid.is_free(c) && (x0..=x1).contains(&cx) && (y0..=y1).contains(&cy)
@@ -236,8 +236,8 @@ pub fn scenario(mut grid: CellGrid, meta: &MapMeta, o: &Options) -> Result<(Scen
         cells.push(locate(&frame, &grid, &map_free, "--sensor-at", *p)?);
     }
     if o.sensors > 0 {
-        let mut mounts: Vec<CellCoord> = (0..i64::from(grid.height))
-            .flat_map(|y| (0..i64::from(grid.width)).map(move |x| [x, y]))
+        let mut mounts: Vec<CellCoord> = grid
+            .cells()
             .filter(|&c| grid.is_free(c) && !cells.contains(&c))
             .filter(|&[x, y]| [[x + 1, y], [x - 1, y], [x, y + 1], [x, y - 1]].iter().any(|&n| !grid.is_free(n)))
             .collect();
@@ -260,7 +260,7 @@ pub fn scenario(mut grid: CellGrid, meta: &MapMeta, o: &Options) -> Result<(Scen
         .enumerate()
         .map(|(id, &cell)| Sensor { id: id as u32, cell, range: Range::Radius(radius), detection: o.detection, false_alarm: o.false_alarm })
         .collect();
-    let obstacles = (0..i64::from(grid.height)).flat_map(|y| (0..i64::from(grid.width)).map(move |x| [x, y])).filter(|&c| !grid.is_free(c)).collect();
+    let obstacles = grid.cells().filter(|&c| !grid.is_free(c)).collect();
     let scenario = Scenario {
         name: o.name.clone(),
         description: format!(

@@ -38,15 +38,12 @@ impl CellGrid {
     /// that fits).
     pub fn new(pixels: &Pixels, meta: &MapMeta, cell: f64) -> Result<CellGrid, ImportError> {
         let res = meta.resolution;
-        let ratio = cell / res;
-        let k = ratio.round();
-        if !(cell.is_finite() && cell > 0.0 && k >= 1.0 && (ratio - k).abs() <= 1e-6 * k) {
+        let Some(k) = pixels_per_cell(cell, res) else {
             return Err(ImportError::option("--cell", format!("{cell} m is not a whole multiple of the map's resolution {res} m ({})", meta.yaml.display())));
-        }
-        if k > f64::from(pixels.width.max(pixels.height)) {
+        };
+        if k > pixels.width.max(pixels.height) {
             return Err(ImportError::option("--cell", format!("{cell} m is larger than the {}x{} pixel map", pixels.width, pixels.height)));
         }
-        let k = k as u32;
         let (w, h) = (pixels.width / k, pixels.height / k);
         if w == 0 || h == 0 {
             return Err(ImportError::option("--cell", format!("{cell} m leaves no whole cell on the {}x{} pixel map", pixels.width, pixels.height)));
@@ -72,6 +69,12 @@ impl CellGrid {
             }
         }
         Ok(CellGrid { width: w as u16, height: h as u16, cell: f64::from(k) * res, pixels_per_cell: k, origin: meta.origin, free })
+    }
+
+    /// Every cell `[x, y]` of the grid, row by row.
+    pub fn cells(&self) -> impl Iterator<Item = [i64; 2]> {
+        let w = i64::from(self.width);
+        (0..i64::from(self.height)).flat_map(move |y| (0..w).map(move |x| [x, y]))
     }
 
     /// Whether cell `[x, y]` is on the grid and free.
@@ -105,4 +108,12 @@ impl CellGrid {
         }
         seen
     }
+}
+
+/// Pixels a side of a cell of `cell` metres on a map of `resolution` metres a pixel: `None` unless
+/// `cell` is a positive whole multiple of it (to a relative 10⁻⁶, the precision maps state it with).
+pub fn pixels_per_cell(cell: f64, resolution: f64) -> Option<u32> {
+    let ratio = cell / resolution;
+    let k = ratio.round();
+    (cell.is_finite() && cell > 0.0 && k >= 1.0 && k <= f64::from(u32::MAX) && (ratio - k).abs() <= 1e-6 * k).then_some(k as u32)
 }

@@ -111,11 +111,9 @@ pub fn grid_picture(map_yaml: &Path, grid: &shared::scenario::Grid) -> Result<Ve
     if (origin[0] - meta.origin[0]).abs() > 1e-9 || (origin[1] - meta.origin[1]).abs() > 1e-9 {
         return Err(mismatch(format!("origin ({}, {}) m, the scenario's grid.origin ({}, {}) m", meta.origin[0], meta.origin[1], origin[0], origin[1])));
     }
-    let k = (cell / meta.resolution).round();
-    if !(k >= 1.0 && (cell / meta.resolution - k).abs() <= 1e-6 * k) {
+    let Some(k) = cells::pixels_per_cell(cell, meta.resolution) else {
         return Err(mismatch(format!("resolution {} m does not divide the scenario's cells of {cell} m", meta.resolution)));
-    }
-    let k = k as u32;
+    };
     let (w, h) = (u32::from(grid.width) * k, u32::from(grid.height) * k);
     if w > pixels.width || h > pixels.height {
         return Err(mismatch(format!("{}x{} pixels, fewer than the scenario's {}x{} cells of {k} pixels", pixels.width, pixels.height, grid.width, grid.height)));
