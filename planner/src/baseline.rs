@@ -19,7 +19,7 @@ use shared::world::{derive_seed, SeedPurpose};
 use crate::lstm::Lstm;
 use crate::plan::{plan, PlanConfig, Schedule};
 use crate::progress::Progress;
-use crate::rollout::{evaluate_on_pool, Pool};
+use crate::rollout::{evaluate_on_pool, Episodes, Pool};
 use crate::train::{train_independent, Estimator, TrainConfig};
 use crate::weights::{self, WeightsInfo};
 
@@ -159,7 +159,7 @@ fn ipg_in_phase(
         .iter()
         .map(|&id| model.sensor_index(id).ok_or_else(|| anyhow::anyhow!("the scenario has no sensor {id}")))
         .collect::<Result<_>>()?;
-    let robot = Pool::generate(&model, derive_seed(seed, SeedPurpose::Train, 0), &[], 0, config.iterations * config.samples);
+    let robot = Episodes::new(&model, derive_seed(seed, SeedPurpose::Train, 0), &[], config.iterations * config.samples, config.samples);
     let trained = train_independent(&model, &robot, &positions, config, derive_seed(seed, SeedPurpose::Init, 0), &|| progress.advance(1));
     let final_pool = Pool::generate(&model, derive_seed(seed, SeedPurpose::Final, 0), &[], 0, eval_samples);
     let with: Vec<(usize, &Lstm)> = positions.iter().copied().zip(trained.iter().map(|t| &t.lstm)).collect();

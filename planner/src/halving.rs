@@ -332,7 +332,7 @@ pub(crate) fn race(context: &RoundContext<'_>, remaining: &[u32], warm: &[(u32, 
                         Some(w) => w.1.clone(),
                         None => context.starting_network(sensor)?,
                     };
-                    Some(CandidateTrainer::from_network(model, context.train_pool(), sensor, &config.train, start))
+                    Some(CandidateTrainer::from_network(model, context.train_episodes(), sensor, &config.train, start))
                 }
             };
             let cuts = history.iter().filter(|h| h.0 == id).map(|h| h.1.clone()).collect();
@@ -479,7 +479,7 @@ pub(crate) fn train_slice(context: &RoundContext<'_>, remaining: &[u32], id: u32
         }
         None => (warm.map_or_else(|| context.starting_network(sensor), Ok)?, 0, None),
     };
-    let mut trainer = CandidateTrainer::from_network(model, context.train_pool(), sensor, &config.train, start);
+    let mut trainer = CandidateTrainer::from_network(model, context.train_episodes(), sensor, &config.train, start);
     if let Some(state) = optimiser {
         trainer.restore_optimiser(state).map_err(|e| anyhow::anyhow!("sensor {id}'s slice before cut {cut}: {e}"))?;
     }

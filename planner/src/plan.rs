@@ -443,7 +443,7 @@ pub fn plan_on(executor: &Executor, dir: &Path, scenario: &Scenario, config: &Pl
             _ => (remaining, Vec::new()),
         };
         progress.set_message(&format!("round {round}/{}: {} candidates", config.k, remaining.len()));
-        let mut context = crate::round::RoundContext { model: &model, run: &run, config, round, eval_pool: &eval_pool, train_pool: None, starts: &starts, progress };
+        let mut context = crate::round::RoundContext { model: &model, run: &run, config, round, eval_pool: &eval_pool, train_episodes: None, starts: &starts, progress };
         let slurm = match executor {
             Executor::Slurm(slurm) => Some(slurm),
             Executor::Local => None,
@@ -456,8 +456,8 @@ pub fn plan_on(executor: &Executor, dir: &Path, scenario: &Scenario, config: &Pl
         }
         // A round whose checkpoints are all there, or whose training Slurm tasks do, needs no training pool here.
         let all_done = remaining.iter().all(|&c| run.checkpoint(round, c).1.exists());
-        let train_pool = if all_done || slurm.is_some() { None } else { Some(crate::round::train_pool(&model, config, round, &frozen)) };
-        context.train_pool = train_pool.as_ref();
+        let train_episodes = if all_done || slurm.is_some() { None } else { Some(crate::round::train_episodes(&model, config, round, &frozen)) };
+        context.train_episodes = train_episodes.as_ref();
         let remote = slurm.map(|slurm| crate::halving::Remote { slurm, selected: &selected });
         let lazy = config.lazy_margin_bits.map(|margin_bits| crate::halving::Lazy { base_bits: previous, margin_bits, bounds: &bounds });
         let (results, skipped) = match config.schedule {

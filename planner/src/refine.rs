@@ -9,7 +9,7 @@ use shared::world::{derive_seed, Estimate, Evaluation, Outcome, SeedPurpose};
 use crate::lstm::Lstm;
 use crate::plan::{PlanConfig, RefineStep};
 use crate::progress::Progress;
-use crate::rollout::{evaluate_on_pool, Pool};
+use crate::rollout::{evaluate_on_pool, Episodes};
 use crate::round::{checksum, read_checkpoint};
 use crate::train::train_from;
 use crate::weights::{self, WeightsInfo};
@@ -58,8 +58,8 @@ pub(crate) fn refine(model: &Model, run: &RunDir, config: &PlanConfig, selected:
                 continue;
             }
             let others: Vec<(usize, &Lstm)> = selected.iter().enumerate().filter(|(j, _)| *j != i).map(|(_, (id, l))| (model.sensor_index(*id).expect("checked"), l)).collect();
-            let pool = Pool::generate(model, derive_seed(config.seed, SeedPurpose::Refine, ((pass as u64) << 32) | i as u64), &others, 0, train.iterations * train.samples);
-            let trained = train_from(model, &pool, sensor, &train, selected[i].1.clone(), &|| progress.advance(1));
+            let episodes = Episodes::new(model, derive_seed(config.seed, SeedPurpose::Refine, ((pass as u64) << 32) | i as u64), &others, train.iterations * train.samples, train.samples);
+            let trained = train_from(model, &episodes, sensor, &train, selected[i].1.clone(), &|| progress.advance(1));
             let eval_pool = crate::round::eval_pool(model, config, &others);
             let score = |lstm: &Lstm| evaluate_on_pool(model, train.objective, &eval_pool, &[(sensor, lstm)]);
             let (before, after) = (score(&selected[i].1), score(&trained.lstm));

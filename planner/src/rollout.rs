@@ -164,6 +164,159 @@ impl Pool {
     }
 }
 
+/// The episodes one training run draws from: `count` episodes of one seed with a fixed set of frozen
+/// sensors acting, handed out a batch at a time ([`batch`](Self::batch)).
+///
+/// A key design decision is that where they are held is not the caller's concern: when all of them fit
+/// in a quarter of the memory available (and at most [`WHOLE_POOL_BYTES`]) they are sampled once, up
+/// front, as one [`Pool`] that every candidate of a round shares; otherwise they are sampled a block
+/// at a time as training reaches them, the last few blocks kept for the candidates training beside
+/// each other. Episode `i` is the same either way (it depends only on the seed, `i` and the frozen
+/// sensors), so what is trained does not depend on the memory of the machine; only the time spent
+/// sampling again does.
+pub struct Episodes<'a> {
+    model: &'a Model,
+    seed: u64,
+    frozen: Vec<(usize, &'a Lstm)>,
+    sensors: Vec<usize>,
+    count: usize,
+    /// Episodes per block: a whole number of batches.
+    block: usize,
+    whole: Option<Pool>,
+    recent: std::sync::Mutex<std::collections::VecDeque<(usize, std::sync::Arc<Pool>)>>,
+}
+
+/// The most bytes of episodes sampled up front ([`Episodes`]).
+pub const WHOLE_POOL_BYTES: f64 = 4.0 * (1u64 << 30) as f64;
+/// The bytes of one block of episodes sampled as training reaches it ([`Episodes`]).
+const BLOCK_BYTES: f64 = 64.0 * (1u64 << 20) as f64;
+
+/// A batch of [`Episodes`]: a pool, and where in it the batch's first episode is.
+pub struct Batch<'a> {
+    pool: BatchPool<'a>,
+    /// Pool position of the batch's first episode.
+    pub first: usize,
+}
+
+enum BatchPool<'a> {
+    Whole(&'a Pool),
+    Block(std::sync::Arc<Pool>),
+}
+
+impl std::ops::Deref for Batch<'_> {
+    type Target = Pool;
+    fn deref(&self) -> &Pool {
+        match &self.pool {
+            BatchPool::Whole(pool) => pool,
+            BatchPool::Block(pool) => pool,
+        }
+    }
+}
+
+impl<'a> Episodes<'a> {
+    /// Episodes `0 .. count` of `seed` with the `frozen` sensors (model position, policy) acting,
+    /// handed out in batches of `batch` episodes.
+    pub fn new(model: &'a Model, seed: u64, frozen: &[(usize, &'a Lstm)], count: usize, batch: usize) -> Self {
+        Self::within(model, seed, frozen, count, batch, Self::whole_limit(), BLOCK_BYTES)
+    }
+
+    /// The most bytes held whole: a quarter of the memory available, at most [`WHOLE_POOL_BYTES`].
+    fn whole_limit() -> f64 {
+        shared::run::available_memory().map_or(WHOLE_POOL_BYTES, |a| (a as f64 / 4.0).min(WHOLE_POOL_BYTES))
+    }
+
+    /// The most bytes [`new`](Self::new) would hold at once for `count` episodes with `frozen` sensors in
+    /// batches of `batch`, without sampling them.
+    pub fn resident_estimate(horizon: usize, frozen: usize, count: usize, batch: usize) -> f64 {
+        let per = Self::bytes_per_episode(horizon, frozen);
+        match count as f64 * per <= Self::whole_limit() {
+            true => count as f64 * per,
+            false => (rayon::current_num_threads() + 1) as f64 * BLOCK_BYTES.max(batch as f64 * per),
+        }
+    }
+
+    /// [`new`](Self::new) with the episodes held whole up to `whole_bytes`, else in blocks of about `block_bytes`.
+    pub fn within(model: &'a Model, seed: u64, frozen: &[(usize, &'a Lstm)], count: usize, batch: usize, whole_bytes: f64, block_bytes: f64) -> Self {
+        let batch = batch.max(1);
+        let bytes = Self::bytes_per_episode(model.horizon(), frozen.len());
+        let whole = (count as f64 * bytes <= whole_bytes).then(|| Pool::generate(model, seed, frozen, 0, count));
+        let block = ((block_bytes / bytes / batch as f64) as usize).max(1) * batch;
+        Episodes { model, seed, frozen: frozen.to_vec(), sensors: frozen.iter().map(|f| f.0).collect(), count, block, whole, recent: Default::default() }
+    }
+
+    /// The episodes of `pool`, held whole (as sampled elsewhere, e.g. by the process that wrote it).
+    pub fn of_pool(model: &'a Model, pool: Pool) -> Self {
+        Episodes { model, seed: pool.seed, frozen: Vec::new(), sensors: pool.sensors.clone(), count: pool.count, block: pool.count.max(1), whole: Some(pool), recent: Default::default() }
+    }
+
+    /// What one episode of `horizon` steps with `frozen` sensors takes in a [`Pool`]: the robot's state
+    /// per step (4 bytes) and each frozen sensor's action and observation (3 bytes).
+    pub fn bytes_per_episode(horizon: usize, frozen: usize) -> f64 {
+        horizon as f64 * (4.0 + 3.0 * frozen as f64)
+    }
+
+    /// The most bytes these episodes hold at once.
+    pub fn resident_bytes(&self) -> f64 {
+        let per = Self::bytes_per_episode(self.model.horizon(), self.sensors.len());
+        match self.whole {
+            Some(_) => self.count as f64 * per,
+            None => self.kept_blocks() as f64 * self.block as f64 * per,
+        }
+    }
+
+    fn kept_blocks(&self) -> usize {
+        rayon::current_num_threads() + 1
+    }
+
+    /// Number of episodes.
+    pub fn len(&self) -> usize {
+        self.count
+    }
+
+    /// Whether there is no episode.
+    pub fn is_empty(&self) -> bool {
+        self.count == 0
+    }
+
+    /// Model positions of the frozen sensors.
+    pub fn sensors(&self) -> &[usize] {
+        &self.sensors
+    }
+
+    /// All the episodes as one pool, when they are held whole.
+    pub fn whole(&self) -> Option<&Pool> {
+        self.whole.as_ref()
+    }
+
+    /// Episodes `first .. first + m`.
+    ///
+    /// # Panics
+    /// If they run past [`len`](Self::len), or when held in blocks, if they cross a block (a batch
+    /// of the size given to [`new`](Self::new) never does).
+    pub fn batch(&self, first: usize, m: usize) -> Batch<'_> {
+        assert!(first + m <= self.count, "{} episodes have none at {first}..{}", self.count, first + m);
+        if let Some(pool) = &self.whole {
+            return Batch { pool: BatchPool::Whole(pool), first };
+        }
+        let start = first / self.block * self.block;
+        assert!(first + m <= start + self.block, "episodes {first}..{} cross a block of {}", first + m, self.block);
+        let found = self.recent.lock().expect("no panic while held").iter().find(|(s, _)| *s == start).map(|(_, p)| p.clone());
+        let pool = found.unwrap_or_else(|| {
+            // Sampled outside the lock: two trainers may both sample a block, and both get the same episodes.
+            let pool = std::sync::Arc::new(Pool::generate(self.model, self.seed, &self.frozen, start as u64, self.block.min(self.count - start)));
+            let mut recent = self.recent.lock().expect("no panic while held");
+            if !recent.iter().any(|(s, _)| *s == start) {
+                if recent.len() >= self.kept_blocks() {
+                    recent.pop_front();
+                }
+                recent.push_back((start, pool.clone()));
+            }
+            pool
+        });
+        Batch { pool: BatchPool::Block(pool), first: first - start }
+    }
+}
+
 /// What one sensor did in a batch of episodes, step-major: entry `t · batch + b`
 /// is step `t` of batch episode `b`.
 #[derive(Clone, Debug, Default, PartialEq, Eq)]

@@ -14,7 +14,7 @@ use shared::world::{derive_seed, Evaluation, Outcome, SeedPurpose};
 use crate::lstm::Lstm;
 use crate::plan::{CandidateScore, PlanConfig, Schedule};
 use crate::progress::Progress;
-use crate::rollout::{evaluate_on_pool, Pool};
+use crate::rollout::{evaluate_on_pool, Episodes, Pool};
 use crate::train::{starting_network_beside, train_from, warm_start, Teacher};
 use crate::weights::{self, WeightsInfo};
 
@@ -67,7 +67,7 @@ pub(crate) struct RoundContext<'a> {
     /// Episodes scoring every candidate (the frozen sensors recorded).
     pub eval_pool: &'a Pool,
     /// The round's training episodes; `None` when every candidate has its checkpoint.
-    pub train_pool: Option<&'a Pool>,
+    pub train_episodes: Option<&'a Episodes<'a>>,
     /// The starting networks made so far, for every round.
     pub starts: &'a StartCache,
     pub progress: &'a dyn Progress,
@@ -84,8 +84,8 @@ impl RoundContext<'_> {
     ///
     /// # Panics
     /// If the round was started without them (every checkpoint was there).
-    pub fn train_pool(&self) -> &Pool {
-        self.train_pool.expect("generated when a checkpoint is missing")
+    pub fn train_episodes(&self) -> &Episodes<'_> {
+        self.train_episodes.expect("made when a checkpoint is missing")
     }
 
     /// The network a candidate starts a round from without a warm start: the same in every round (a
@@ -94,13 +94,13 @@ impl RoundContext<'_> {
     /// round's training episodes, so made each time (and no curve written).
     ///
     /// # Panics
-    /// With [`Teacher::Team`] beside frozen sensors, as [`train_pool`](Self::train_pool).
+    /// With [`Teacher::Team`] beside frozen sensors, as [`train_episodes`](Self::train_episodes).
     pub fn starting_network(&self, sensor: usize) -> Result<Lstm> {
         let id = self.model.sensors()[sensor].id;
         let train = &self.config.train;
         if train.teacher == Teacher::Team && train.imitate_myopic > 0 && !self.eval_pool.sensors().is_empty() {
             // Beside frozen sensors this warm start depends on them, so it is made per round.
-            return Ok(starting_network_beside(self.model, train, sensor, derive_seed(self.config.seed, SeedPurpose::Init, 0), self.train_pool()));
+            return Ok(starting_network_beside(self.model, train, sensor, derive_seed(self.config.seed, SeedPurpose::Init, 0), self.train_episodes()));
         }
         if let Some(lstm) = self.starts.lock().expect("no panic while held").get(&id) {
             return Ok(lstm.clone());
@@ -188,10 +188,10 @@ pub fn shortlist(model: &Model, objective: shared::world::Objective, eval_pool: 
 /// [`Teacher::Team`] beside frozen sensors as many as its imitation takes where that is more (it
 /// imitates on these episodes). Each episode is the same whatever the count, so the policy gradient's
 /// first `N · M` do not depend on it.
-pub(crate) fn train_pool(model: &Model, config: &PlanConfig, round: usize, frozen: &[(usize, &Lstm)]) -> Pool {
+pub(crate) fn train_episodes<'a>(model: &'a Model, config: &PlanConfig, round: usize, frozen: &[(usize, &'a Lstm)]) -> Episodes<'a> {
     let train = &config.train;
     let imitation = if train.teacher == Teacher::Team && !frozen.is_empty() { train.imitate_myopic } else { 0 };
-    Pool::generate(model, derive_seed(config.seed, SeedPurpose::Train, round as u64), frozen, 0, train.iterations.max(imitation) * train.samples)
+    Episodes::new(model, derive_seed(config.seed, SeedPurpose::Train, round as u64), frozen, train.iterations.max(imitation) * train.samples, train.samples)
 }
 
 /// The episodes scoring every candidate of a round beside the `frozen` sensors (the same seed in every round).
@@ -218,7 +218,7 @@ pub(crate) fn train_candidate(context: &RoundContext<'_>, c: u32) -> Result<Cand
     let keep = train.imitate_myopic > 0 && train.keep_warm_start;
     // The start is only needed again when it may be kept.
     let kept_start = keep.then(|| start.clone());
-    let mut trained = train_from(model, context.train_pool(), sensor, &train, start, &|| progress.advance(1));
+    let mut trained = train_from(model, context.train_episodes(), sensor, &train, start, &|| progress.advance(1));
     let mut e = Evaluation::from_outcomes(model, train.objective, &context.score(sensor, &trained.lstm));
     // Asked for: the policy gradient must not lose what the warm start knew; keep the better of the two.
     let mut kept_warm_start = false;
@@ -295,9 +295,10 @@ mod tests {
         let config = |teacher| PlanConfig { candidates: vec![2, 4], k: 2, train: train(teacher), eval_samples: 10, seed: 3, refine: 0, schedule: Schedule::Full, lazy_margin_bits: None, shortlist: None };
         let frozen = Lstm::init(LstmShape { tokens: TokenMap::of(&model, 2), embedding: 8, hidden: 8 }, &mut stream(1, 2, 0));
         let beside = [(2, &frozen)];
-        let (team, myopic) = (train_pool(&model, &config(Teacher::Team), 2, &beside), train_pool(&model, &config(Teacher::Myopic), 2, &beside));
+        let (team, myopic) = (train_episodes(&model, &config(Teacher::Team), 2, &beside), train_episodes(&model, &config(Teacher::Myopic), 2, &beside));
         assert_eq!((team.len(), myopic.len()), (40, 12));
-        assert_eq!(train_pool(&model, &config(Teacher::Team), 1, &[]).len(), 12, "alone the team teacher is the myopic one");
+        assert_eq!(train_episodes(&model, &config(Teacher::Team), 1, &[]).len(), 12, "alone the team teacher is the myopic one");
+        let (team, myopic) = (team.whole().unwrap(), myopic.whole().unwrap());
         for e in 0..myopic.len() {
             for t in 0..model.horizon() {
                 assert_eq!((team.state(e, t), team.record(e, t)), (myopic.state(e, t), myopic.record(e, t)));

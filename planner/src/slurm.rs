@@ -68,8 +68,8 @@ use crate::adam::AdamState;
 use crate::lstm::Lstm;
 use crate::plan::PlanConfig;
 use crate::progress::Quiet;
-use crate::rollout::Pool;
-use crate::round::{train_candidate, train_pool, RoundContext, StartCache};
+use crate::rollout::{Episodes, Pool};
+use crate::round::{train_candidate, train_episodes, RoundContext, StartCache};
 use crate::weights::{self, WeightsInfo};
 
 /// Where a plan's candidates are trained.
@@ -410,9 +410,21 @@ impl SlurmOptions {
         if context.run.read_json_if_present::<RoundInputs>(&inputs_path).ok().flatten().is_some_and(|old| old == inputs) {
             return Ok(());
         }
-        // The frozen policies act only through the pools, which every task would otherwise make again.
+        // The frozen policies act only through the pools, which every task would otherwise make again;
+        // training episodes too many to hold are sampled by each task from the frozen networks instead.
         let frozen: Vec<(usize, &Lstm)> = selected.iter().map(|(id, l)| (model.sensor_index(*id).expect("checked"), l)).collect();
-        write_atomically(&dir.join("train.pool"), &train_pool(model, config, round, &frozen).to_bytes())?;
+        let train_path = dir.join("train.pool");
+        match train_episodes(model, config, round, &frozen).whole() {
+            Some(pool) => write_atomically(&train_path, &pool.to_bytes())?,
+            None => {
+                if train_path.exists() {
+                    std::fs::remove_file(&train_path).with_context(|| format!("removing {}", train_path.display()))?;
+                }
+                for (id, lstm) in selected {
+                    weights::save(&dir.join("frozen").join(format!("sensor-{id}.safetensors")), lstm, &WeightsInfo { sensor: *id, scenario_fingerprint: model.fingerprint(), shape: lstm.shape() })?;
+                }
+            }
+        }
         write_atomically(&dir.join("eval.pool"), &context.eval_pool.to_bytes())?;
         for (id, lstm) in warm {
             weights::save(&dir.join("warm").join(format!("sensor-{id}.safetensors")), lstm, &WeightsInfo { sensor: *id, scenario_fingerprint: model.fingerprint(), shape: lstm.shape() })?;
@@ -579,12 +591,22 @@ pub fn run_task(dir: &Path, round: usize, sensor: u32, cut: Option<usize>) -> Re
         let path = round_dir.join(name);
         Pool::from_bytes(&shared::run::read(&path, Some("written by imas2 plan --executor slurm"))?, &model).map_err(|e| anyhow!("{}: {e}", path.display()))
     };
-    let (train, eval) = (pool("train.pool")?, pool("eval.pool")?);
     let selected: Vec<usize> = inputs.selected.iter().map(|&id| model.sensor_index(id).with_context(|| format!("the scenario has no sensor {id}"))).collect::<Result<_>>()?;
+    // Without the round's training pool (too many episodes to hold), this task samples them from the frozen networks.
+    let pooled = round_dir.join("train.pool").exists();
+    let frozen: Vec<Lstm> = match pooled {
+        true => Vec::new(),
+        false => inputs.selected.iter().map(|&id| load_weights(&round_dir.join("frozen").join(format!("sensor-{id}.safetensors")), id, &model)).collect::<Result<_>>()?,
+    };
+    let train = match pooled {
+        true => Episodes::of_pool(&model, pool("train.pool")?),
+        false => train_episodes(&model, &config, round, &selected.iter().copied().zip(&frozen).collect::<Vec<_>>()),
+    };
+    let eval = pool("eval.pool")?;
     if train.sensors() != selected || eval.sensors() != selected {
         bail!("{}: the round's episodes were not recorded with the sensors selected before it", round_dir.display());
     }
-    let context = RoundContext { model: &model, run: &run, config: &config, round, eval_pool: &eval, train_pool: Some(&train), starts: &starts, progress: &Quiet };
+    let context = RoundContext { model: &model, run: &run, config: &config, round, eval_pool: &eval, train_episodes: Some(&train), starts: &starts, progress: &Quiet };
     let entropy_bits = match cut {
         None => train_candidate(&context, sensor)?.0.entropy_bits,
         Some(cut) => {

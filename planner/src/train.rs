@@ -31,7 +31,7 @@ use crate::learner::{Direction, Learner, NativeLearner};
 use crate::lstm::{Lstm, LstmShape, TokenMap};
 use crate::myopic::{Lookahead, Myopic};
 use crate::policy::{SensingPolicy, Smoothed};
-use crate::rollout::{teach, teach_myopic, teach_on_team_belief, Branch, Pool, Record, Rollout, Scorer};
+use crate::rollout::{teach, teach_myopic, teach_on_team_belief, Branch, Episodes, Pool, Record, Rollout, Scorer};
 
 /// Which gradient estimator to use.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -616,16 +616,17 @@ pub fn warm_start(model: &Model, config: &TrainConfig, sensor: usize, init_seed:
         outcomes.iter().map(|o| o.entropy_bits).sum::<f64>() / outcomes.len() as f64
     };
     let trace: Option<&dyn Fn(&Lstm) -> f64> = if traced { Some(&objective) } else { None };
-    let robot = Pool::generate(model, derive_seed(init_seed, SeedPurpose::Imitation, 0), &[], 0, config.imitate_myopic * config.samples);
+    let m = config.samples;
+    let robot = Episodes::new(model, derive_seed(init_seed, SeedPurpose::Imitation, 0), &[], config.imitate_myopic * m, m);
     if matches!(config.teacher, Teacher::Myopic | Teacher::Team) && model.state_count() > LOOKAHEAD_MAX_STATES {
         // On site-scale models the myopic teacher keeps every episode's belief in batched filters, in
         // about a fifth of the time, and draws evenly among tied views (which the per-episode policy
         // breaks by its rounding; its students were worse in BENCHMARKS.md's comparison). Smaller
         // models keep the per-episode policy, and their plans their bits.
-        let m = config.samples;
         return imitate_records(lstm, config, config.imitate_myopic, trace, |it| {
-            let first = it * m;
-            teach_myopic(model, sensor, config.objective, config.imitation_smoothing, robot.seed(), robot.episode_index(first)..robot.episode_index(first + m), |b, t| robot.state(first + b, t))
+            let batch = robot.batch(it * m, m);
+            let first = batch.first;
+            teach_myopic(model, sensor, config.objective, config.imitation_smoothing, batch.seed(), batch.episode_index(first)..batch.episode_index(first + m), |b, t| batch.state(first + b, t))
         });
     }
     // Only the teacher imitated is built.
@@ -635,24 +636,28 @@ pub fn warm_start(model: &Model, config: &TrainConfig, sensor: usize, init_seed:
         Teacher::LookaheadThree => Box::new(Lookahead::for_objective(model, sensor, 3, config.objective)),
     };
     let teacher = Smoothed::new(teacher.as_ref(), config.imitation_smoothing);
-    let m = config.samples;
     imitate_records(lstm, config, config.imitate_myopic, trace, |it| {
-        let first = it * m;
-        teach(model, &teacher, sensor, robot.seed(), robot.episode_index(first)..robot.episode_index(first + m), |b, t| robot.state(first + b, t))
+        let batch = robot.batch(it * m, m);
+        let first = batch.first;
+        teach(model, &teacher, sensor, batch.seed(), batch.episode_index(first)..batch.episode_index(first + m), |b, t| batch.state(first + b, t))
     })
 }
 
-/// [`starting_network`] for a candidate beside the frozen sensors of `pool`: with [`Teacher::Team`] and
-/// frozen sensors, the initial network imitates the myopic policy on the team's belief on `pool`'s first
-/// episodes (as many of `config.imitate_myopic` iterations as `pool` holds); otherwise
+/// [`starting_network`] for a candidate beside the frozen sensors of `episodes`: with [`Teacher::Team`] and
+/// frozen sensors, the initial network imitates the myopic policy on the team's belief on the first
+/// episodes (as many of `config.imitate_myopic` iterations as there are); otherwise
 /// [`starting_network`] itself.
-pub fn starting_network_beside(model: &Model, config: &TrainConfig, sensor: usize, init_seed: u64, pool: &Pool) -> Lstm {
-    if config.teacher != Teacher::Team || config.imitate_myopic == 0 || pool.sensors().is_empty() {
+pub fn starting_network_beside(model: &Model, config: &TrainConfig, sensor: usize, init_seed: u64, episodes: &Episodes<'_>) -> Lstm {
+    if config.teacher != Teacher::Team || config.imitate_myopic == 0 || episodes.sensors().is_empty() {
         return starting_network(model, config, sensor, init_seed);
     }
     let m = config.samples;
-    let iterations = config.imitate_myopic.min(pool.len() / m);
-    imitate_records(initial_network(model, config, sensor, init_seed), config, iterations, None, |it| teach_on_team_belief(model, sensor, config.objective, config.imitation_smoothing, pool, it * m, m)).0
+    let iterations = config.imitate_myopic.min(episodes.len() / m);
+    imitate_records(initial_network(model, config, sensor, init_seed), config, iterations, None, |it| {
+        let batch = episodes.batch(it * m, m);
+        teach_on_team_belief(model, sensor, config.objective, config.imitation_smoothing, &batch, batch.first, m)
+    })
+    .0
 }
 
 /// Behaviour cloning (maximising the log-likelihood of a teacher's actions) on the teacher's records `record(0)`, `record(1)`, … (one batch of
@@ -699,7 +704,7 @@ pub fn learner(lstm: Lstm, config: &TrainConfig, learning_rate: f32) -> Box<dyn 
 /// One candidate's training state: its learner and reusable buffers.
 pub struct CandidateTrainer<'a> {
     model: &'a Model,
-    pool: &'a Pool,
+    episodes: &'a Episodes<'a>,
     sensor: usize,
     config: TrainConfig,
     learner: Box<dyn Learner + Send>,
@@ -708,33 +713,33 @@ pub struct CandidateTrainer<'a> {
 }
 
 impl<'a> CandidateTrainer<'a> {
-    /// A fresh network for the candidate at model position `sensor`, beside the pool's frozen sensors.
+    /// A fresh network for the candidate at model position `sensor`, beside the episodes' frozen sensors.
     ///
     /// # Panics
     /// As [`learner`].
-    pub fn new(model: &'a Model, pool: &'a Pool, sensor: usize, config: &TrainConfig, init_seed: u64) -> Self {
-        Self::from_network(model, pool, sensor, config, starting_network(model, config, sensor, init_seed))
+    pub fn new(model: &'a Model, episodes: &'a Episodes<'a>, sensor: usize, config: &TrainConfig, init_seed: u64) -> Self {
+        Self::from_network(model, episodes, sensor, config, starting_network(model, config, sensor, init_seed))
     }
 
-    /// Training of `lstm` as the candidate at model position `sensor`, beside the pool's frozen sensors.
+    /// Training of `lstm` as the candidate at model position `sensor`, beside the episodes' frozen sensors.
     ///
     /// # Panics
     /// As [`learner`].
-    pub fn from_network(model: &'a Model, pool: &'a Pool, sensor: usize, config: &TrainConfig, lstm: Lstm) -> Self {
+    pub fn from_network(model: &'a Model, episodes: &'a Episodes<'a>, sensor: usize, config: &TrainConfig, lstm: Lstm) -> Self {
         let learner = learner(lstm, config, config.learning_rate);
-        CandidateTrainer { model, pool, sensor, config: *config, learner, scorer: Scorer::new(model, config.objective), tracks: Tracks::default() }
+        CandidateTrainer { model, episodes, sensor, config: *config, learner, scorer: Scorer::new(model, config.objective), tracks: Tracks::default() }
     }
 
-    /// Iteration `it`: samples pool episodes `it·M … (it+1)·M − 1` with the
+    /// Iteration `it`: samples episodes `it·M … (it+1)·M − 1` with the
     /// current policy, estimates the gradient and takes one Adam step.
     /// Returns the batch estimate of the objective, bits.
     ///
     /// # Panics
-    /// If the pool does not hold those episodes.
+    /// If there are not that many episodes.
     pub fn iteration(&mut self, it: usize) -> f64 {
-        let (model, pool, m) = (self.model, self.pool, self.config.samples);
-        let first = it * m;
-        assert!(pool.len() >= first + m, "pool of {} episodes has no iteration {it} of {m}", pool.len());
+        let (model, m) = (self.model, self.config.samples);
+        let batch = self.episodes.batch(it * m, m);
+        let (pool, first) = (&*batch, batch.first);
         self.learner.act(model, self.sensor, pool.seed(), pool.episode_index(first)..pool.episode_index(first + m), &|b, t| pool.state(first + b, t));
         let (h, direction) = estimate(&self.config, model, pool, first, self.sensor, &*self.learner, &mut self.scorer, &mut self.tracks);
         self.learner.descend(&direction);
@@ -767,16 +772,16 @@ impl<'a> CandidateTrainer<'a> {
     }
 }
 
-/// Trains the candidate at model position `sensor` beside the pool's frozen
-/// sensors for `config.iterations` iterations; the pool must hold
+/// Trains the candidate at model position `sensor` beside the episodes' frozen
+/// sensors for `config.iterations` iterations; there must be
 /// `iterations · samples` episodes. Calls `progress` after every iteration.
-pub fn train_candidate(model: &Model, pool: &Pool, sensor: usize, config: &TrainConfig, init_seed: u64, progress: &(dyn Fn() + Sync)) -> Trained {
-    train_from(model, pool, sensor, config, starting_network(model, config, sensor, init_seed), progress)
+pub fn train_candidate(model: &Model, episodes: &Episodes<'_>, sensor: usize, config: &TrainConfig, init_seed: u64, progress: &(dyn Fn() + Sync)) -> Trained {
+    train_from(model, episodes, sensor, config, starting_network(model, config, sensor, init_seed), progress)
 }
 
 /// [`train_candidate`] from the given network instead of a fresh one.
-pub fn train_from(model: &Model, pool: &Pool, sensor: usize, config: &TrainConfig, lstm: Lstm, progress: &(dyn Fn() + Sync)) -> Trained {
-    let mut trainer = CandidateTrainer::from_network(model, pool, sensor, config, lstm);
+pub fn train_from(model: &Model, episodes: &Episodes<'_>, sensor: usize, config: &TrainConfig, lstm: Lstm, progress: &(dyn Fn() + Sync)) -> Trained {
+    let mut trainer = CandidateTrainer::from_network(model, episodes, sensor, config, lstm);
     let mut curve = Vec::with_capacity(config.iterations);
     let mut times = Vec::with_capacity(config.iterations);
     for it in 0..config.iterations {
@@ -790,13 +795,13 @@ pub fn train_from(model: &Model, pool: &Pool, sensor: usize, config: &TrainConfi
 
 /// Independent policy gradient (the paper's IPG baseline): all `sensors`
 /// train at once, each on its own log-probability term, against the joint
-/// `H(Z | y)`. `robot` is a pool without sensors holding at least
-/// `iterations · samples` episodes.
+/// `H(Z | y)`. `robot` are episodes without frozen sensors, at least
+/// `iterations · samples` of them.
 ///
 /// # Panics
 /// As [`learner`], or if `robot` is too short or holds sensors, or for [`Estimator::Counterfactual`]
 /// (which branches one trained sensor's episodes).
-pub fn train_independent(model: &Model, robot: &Pool, sensors: &[usize], config: &TrainConfig, init_seed: u64, progress: &(dyn Fn() + Sync)) -> Vec<Trained> {
+pub fn train_independent(model: &Model, robot: &Episodes<'_>, sensors: &[usize], config: &TrainConfig, init_seed: u64, progress: &(dyn Fn() + Sync)) -> Vec<Trained> {
     let m = config.samples;
     assert!(robot.len() >= config.iterations * m && robot.sensors().is_empty());
     assert!(config.estimator != Estimator::Counterfactual, "independent policy gradient takes no counterfactual estimator");
@@ -806,13 +811,14 @@ pub fn train_independent(model: &Model, robot: &Pool, sensors: &[usize], config:
     let mut times = Vec::with_capacity(config.iterations);
     for it in 0..config.iterations {
         let started = Instant::now();
-        let first = it * m;
-        let episodes = robot.episode_index(first)..robot.episode_index(first + m);
+        let batch = robot.batch(it * m, m);
+        let (pool, first) = (&*batch, batch.first);
+        let episodes = pool.episode_index(first)..pool.episode_index(first + m);
         for (l, &s) in learners.iter_mut().zip(sensors) {
-            l.act(model, s, robot.seed(), episodes.clone(), &|b, t| robot.state(first + b, t));
+            l.act(model, s, pool.seed(), episodes.clone(), &|b, t| pool.state(first + b, t));
         }
         let with: Vec<(usize, &Record)> = sensors.iter().copied().zip(learners.iter().map(|l| l.record())).collect();
-        let h = score_batch(config.estimator, robot, first, m, &with, &mut scorer, &mut tracks.before);
+        let h = score_batch(config.estimator, pool, first, m, &with, &mut scorer, &mut tracks.before);
         curve.push(h.iter().sum::<f64>() / m as f64);
         let direction = direction(config.estimator, &h, &tracks, model.horizon());
         for l in &mut learners {
@@ -911,5 +917,36 @@ mod tests {
             assert_eq!(curve.last().unwrap().1, objective(&plain));
             assert!(curve.iter().any(|p| p.1 != curve[0].1), "the imitation moved the network: {curve:?}");
         }
+    }
+
+    /// Episodes sampled a block at a time as training reaches them are the episodes held whole: the
+    /// same batches, and so the same training, beside a frozen sensor, with a block of two batches
+    /// kept at a time (so that every block is sampled again on the second pass).
+    #[test]
+    fn training_on_episodes_sampled_in_blocks_is_training_on_them_whole() {
+        use crate::lstm::{LstmShape, TokenMap};
+        let model = Model::new(&shared::scenario::builtin("paper-stoch-small").unwrap()).unwrap();
+        let frozen = Lstm::init(LstmShape { tokens: TokenMap::of(&model, 2), embedding: 8, hidden: 8 }, &mut stream(1, 2, 0));
+        let config = TrainConfig { iterations: 6, samples: 4, embedding: 8, hidden: 8, ..TrainConfig::paper(Objective::Type, Estimator::Stepwise) };
+        let (m, count) = (config.samples, config.iterations * config.samples);
+        let whole = Episodes::within(&model, 3, &[(2, &frozen)], count, m, f64::INFINITY, 0.0);
+        let block_bytes = 2.0 * m as f64 * Episodes::bytes_per_episode(model.horizon(), 1);
+        let blocks = Episodes::within(&model, 3, &[(2, &frozen)], count, m, 0.0, block_bytes);
+        assert!(whole.whole().is_some() && blocks.whole().is_none());
+        for pass in 0..2 {
+            for it in 0..config.iterations {
+                let (a, b) = (whole.batch(it * m, m), blocks.batch(it * m, m));
+                assert_eq!(b.len(), 2 * m, "a block of two batches");
+                for e in 0..m {
+                    assert_eq!(a.episode_index(a.first + e), b.episode_index(b.first + e), "pass {pass}");
+                    for t in 0..model.horizon() {
+                        assert_eq!((a.state(a.first + e, t), a.record(a.first + e, t)), (b.state(b.first + e, t), b.record(b.first + e, t)));
+                    }
+                }
+            }
+        }
+        let start = starting_network(&model, &config, 4, 9);
+        let (on_whole, on_blocks) = (train_from(&model, &whole, 4, &config, start.clone(), &|| ()), train_from(&model, &blocks, 4, &config, start, &|| ()));
+        assert_eq!((on_whole.lstm, on_whole.curve), (on_blocks.lstm, on_blocks.curve));
     }
 }

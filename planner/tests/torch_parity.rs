@@ -70,7 +70,7 @@ fn short_trainings_with_either_backend_reach_the_same_entropy() {
     // the native network's replay of the batch, not from the learner's own trace.
     for estimator in [Estimator::Baseline, Estimator::Counterfactual] {
         let base = TrainConfig { iterations: 150, samples: 50, learning_rate: 3e-3, embedding: 32, hidden: 32, ..TrainConfig::paper(Objective::Type, estimator) };
-        let pool = Pool::generate(&model, 5, &[], 0, base.iterations * base.samples);
+        let pool = planner::rollout::Episodes::new(&model, 5, &[], base.iterations * base.samples, base.samples);
         let eval = Pool::generate(&model, 77, &[], 0, 3000);
         let entropies = |lstm: &planner::lstm::Lstm| -> Vec<f64> { evaluate_on_pool(&model, Objective::Type, &eval, &[(sensor, lstm)]).iter().map(|o| o.entropy_bits).collect() };
         let untrained = entropies(&initial_network(&model, &base, sensor, 1));
@@ -214,7 +214,7 @@ fn independent_training_runs_on_either_backend() {
     let model = Model::new(&builtin("paper-det-small").unwrap()).unwrap();
     let sensors = [model.sensor_index(2).unwrap(), model.sensor_index(4).unwrap()];
     let base = TrainConfig { iterations: 60, samples: 50, learning_rate: 3e-3, embedding: 16, hidden: 16, ..TrainConfig::paper(Objective::Type, Estimator::Baseline) };
-    let robot = Pool::generate(&model, 6, &[], 0, base.iterations * base.samples);
+    let robot = planner::rollout::Episodes::new(&model, 6, &[], base.iterations * base.samples, base.samples);
     let curves: Vec<Vec<f64>> = [Backend::Native, Backend::TorchCpu]
         .into_iter()
         .map(|backend| train_independent(&model, &robot, &sensors, &TrainConfig { backend, ..base }, 2, &|| {}).remove(0).curve)

@@ -3,7 +3,7 @@
 
 use planner::baseline::{brute_force, ipg, select, Selector};
 use planner::progress::Quiet;
-use planner::rollout::{evaluate_on_pool, Pool};
+use planner::rollout::{evaluate_on_pool, Episodes, Pool};
 use planner::train::{initial_network, train_candidate, Estimator, TrainConfig};
 use shared::model::Model;
 use shared::scenario::builtin;
@@ -20,7 +20,7 @@ fn training_lowers_the_entropy_for_both_estimators_and_objectives() {
     let eval = Pool::generate(&model, 77, &[], 0, 3000);
     for (objective, estimator) in [(Objective::Type, Estimator::Baseline), (Objective::Type, Estimator::Paper), (Objective::Trajectory, Estimator::Baseline)] {
         let config = TrainConfig { iterations: 250, samples: 100, learning_rate: 3e-3, estimator, objective, embedding: 32, hidden: 32, backend: Default::default(), imitate_myopic: 0, keep_warm_start: false, branch_steps: 1, imitation_learning_rate: None, imitation_smoothing: 0.0, teacher: Default::default() };
-        let pool = Pool::generate(&model, 5, &[], 0, config.iterations * config.samples);
+        let pool = Episodes::new(&model, 5, &[], config.iterations * config.samples, config.samples);
         let before = initial_network(&model, &config, sensor, 1);
         let trained = train_candidate(&model, &pool, sensor, &config, 1, &|| {});
         let h0 = evaluate_on_pool(&model, objective, &eval, &[(sensor, &before)]);
@@ -90,7 +90,7 @@ fn a_training_handed_over_with_its_optimiser_state_goes_on_exactly() {
     let model = Model::new(&builtin("paper-stoch-small").unwrap()).unwrap();
     let sensor = model.sensor_index(2).unwrap();
     let config = TrainConfig { iterations: 12, samples: 30, learning_rate: 3e-3, estimator: Estimator::Stepwise, objective: Objective::Type, embedding: 8, hidden: 8, backend: Default::default(), imitate_myopic: 0, keep_warm_start: false, branch_steps: 1, imitation_learning_rate: None, imitation_smoothing: 0.0, teacher: Default::default() };
-    let pool = Pool::generate(&model, 5, &[], 0, config.iterations * config.samples);
+    let pool = Episodes::new(&model, 5, &[], config.iterations * config.samples, config.samples);
     let start = initial_network(&model, &config, sensor, 1);
     let mut whole = CandidateTrainer::from_network(&model, &pool, sensor, &config, start.clone());
     let whole_curve: Vec<f64> = (0..12).map(|it| whole.iteration(it)).collect();

@@ -476,13 +476,13 @@ const CASES: &[Case] = &[
         expected: "--iterations 10000000 × --samples 10000000, --eval-samples 2000, --hidden 64, --embedding 64: needs about",
     },
     Case {
-        name: "a training pool beyond a 3 GB address-space limit",
+        name: "evaluation pools beyond a 3 GB address-space limit",
         run: || {
             let mut c = Command::new("sh");
-            c.args(["-c", "ulimit -v 3000000 && exec \"$0\" plan --scenario tiny --k 1 --iterations 10000000 --out \"$1\"", env!("CARGO_BIN_EXE_imas2")]).arg(scratch("ulimit").join("out"));
+            c.args(["-c", "ulimit -v 3000000 && exec \"$0\" plan --scenario tiny --k 1 --eval-samples 100000000 --out \"$1\"", env!("CARGO_BIN_EXE_imas2")]).arg(scratch("ulimit").join("out"));
             c
         },
-        expected: "--iterations 10000000 × --samples 100, --eval-samples 2000, --hidden 64, --embedding 64: needs about 14.9 GiB of memory, and this process has",
+        expected: "--eval-samples 100000000, --hidden 64, --embedding 64: needs about 4.5 GiB of memory, and this process has",
     },
     Case {
         name: "evaluate --samples u64::MAX",
@@ -557,6 +557,16 @@ const CASES: &[Case] = &[
         expected: "loop.toml: Too many levels of symbolic links",
     },
 ];
+
+/// Training episodes too many to hold are sampled as training reaches them: a plan whose training
+/// episodes alone would take 15 GiB trains under a 3 GB address-space limit, until it is stopped (an
+/// abort on allocation, or a refusal, would end it first with another status).
+#[test]
+fn a_plan_with_more_training_episodes_than_memory_trains_within_it() {
+    let out = scratch("ulimit-train").join("out");
+    let status = Command::new("sh").args(["-c", "ulimit -v 3000000 && exec timeout 8 \"$0\" plan --scenario tiny --k 1 --iterations 10000000 --quiet --out \"$1\"", env!("CARGO_BIN_EXE_imas2")]).arg(&out).output().unwrap();
+    assert_eq!(status.status.code(), Some(124), "stopped by the timeout, not ended: {}", String::from_utf8_lossy(&status.stderr));
+}
 
 #[test]
 fn every_hostile_case_gets_its_named_error() {

@@ -140,9 +140,10 @@ pub fn run_task(a: &PlanTaskArgs) -> Result<ExitCode> {
 pub fn check_plan_memory(scenario: &shared::scenario::Scenario, config: &PlanConfig) -> Result<()> {
     let t = &config.train;
     let horizon = scenario.horizon as f64;
-    // Per episode: the robot's state (u32) and, per frozen sensor, its action and observation (3 bytes).
-    let episode = horizon * (4.0 + 3.0 * config.k.saturating_sub(1) as f64);
-    let pools = (t.iterations as f64 * t.samples as f64 + 3.0 * config.eval_samples as f64) * episode;
+    let frozen = config.k.saturating_sub(1);
+    // The evaluation pools are held whole; the training episodes as much as they fit.
+    let training = planner::rollout::Episodes::resident_estimate(scenario.horizon as usize, frozen, t.iterations.saturating_mul(t.samples), t.samples);
+    let pools = training + 3.0 * config.eval_samples as f64 * planner::rollout::Episodes::bytes_per_episode(scenario.horizon as usize, frozen);
     // Per network: its parameters, gradient and Adam's two moments (f32); per candidate trained at once:
     // the batch's trace (gates, cell and hidden state per step), four times over for the counterfactual
     // estimator's branches.
