@@ -3,11 +3,11 @@
 //! comparisons' baselines), whose decisions cost more than the filter.
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use planner::evaluate::evaluate;
+use planner::evaluation::evaluate;
 use planner::generate::{building, BuildingSpec};
-use planner::myopic::{Lookahead, Myopic};
+use planner::policy::myopic::{Lookahead, Myopic};
 use planner::policy::{SensingPolicy, Uniform};
-use planner::team::Participant;
+use planner::policy::team::Participant;
 use shared::model::Model;
 use shared::scenario::builtin;
 use shared::world::Objective;

@@ -3,9 +3,9 @@
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use planner::generate::{building, BuildingSpec};
-use planner::lstm::Lstm;
-use planner::rollout::Pool;
-use planner::train::{default_hidden, initial_network, CandidateTrainer, Estimator, TrainConfig};
+use planner::training::lstm::Lstm;
+use planner::training::rollout::{Episodes, Pool};
+use planner::training::train::{default_hidden, initial_network, CandidateTrainer, Estimator, TrainConfig};
 use shared::model::Model;
 use shared::scenario::builtin;
 use shared::world::Objective;
@@ -33,7 +33,7 @@ fn bench_iteration(c: &mut Criterion, name: &str, horizon: u32, frozen: &[u32], 
 
 fn bench_model_iteration(c: &mut Criterion, name: &str, model: Model, nets: Vec<(usize, Lstm)>, candidate_id: u32, config: TrainConfig) {
     let with: Vec<(usize, &Lstm)> = nets.iter().map(|(p, l)| (*p, l)).collect();
-    let pool = Pool::generate(&model, 1, &with, 0, POOL_ITERATIONS * config.samples);
+    let pool = Episodes::new(&model, 1, &with, POOL_ITERATIONS * config.samples, config.samples);
     let candidate = model.sensor_index(candidate_id).unwrap();
     let mut trainer = CandidateTrainer::new(&model, &pool, candidate, &config, 3);
     let mut it = 0;
@@ -62,12 +62,12 @@ fn iterations(c: &mut Criterion) {
     #[cfg(feature = "torch")]
     {
         tch::set_num_threads(1);
-        let torch = TrainConfig { backend: planner::train::Backend::TorchCpu, ..paper };
+        let torch = TrainConfig { backend: planner::training::train::Backend::TorchCpu, ..paper };
         bench_iteration(c, "pg_iteration/paper_M100_T15_H64_4_frozen_torch_cpu", 15, &[2, 3, 6, 8], torch);
         // Where libtorch's per-operator overhead is spread over more work.
         let large = TrainConfig { samples: 1000, hidden: 128, embedding: 128, ..paper };
         bench_iteration(c, "pg_iteration/large_M1000_T15_H128_4_frozen", 15, &[2, 3, 6, 8], large);
-        bench_iteration(c, "pg_iteration/large_M1000_T15_H128_4_frozen_torch_cpu", 15, &[2, 3, 6, 8], TrainConfig { backend: planner::train::Backend::TorchCpu, ..large });
+        bench_iteration(c, "pg_iteration/large_M1000_T15_H128_4_frozen_torch_cpu", 15, &[2, 3, 6, 8], TrainConfig { backend: planner::training::train::Backend::TorchCpu, ..large });
     }
 
     // A generated site (`scenario generate building --size 100x100 --sensors 60 --types 3 --horizon 80

@@ -7,7 +7,7 @@
 //! against `f64` in the tests), which keeps the analytic gradients consistent
 //! with the forward pass.
 //!
-//! The information-gain policies ([`crate::myopic`]) spend theirs in `log2`, thousands of calls per
+//! The information-gain policies ([`crate::policy::myopic`]) spend theirs in `log2`, thousands of calls per
 //! decision. [`x_log2_x`] is made of the basic operations only (no fused multiply-add, which Rust
 //! never contracts to), so its vectorised builds round exactly as the scalar one: a policy's choices do
 //! not depend on the machine.

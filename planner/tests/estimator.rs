@@ -1,10 +1,10 @@
 //! The Monte-Carlo estimator against exact enumeration, and the set-function
 //! properties the paper proves for fixed policies, checked exactly.
 
-use planner::evaluate::evaluate;
-use planner::exact::exact;
+use planner::evaluation::evaluate;
+use planner::evaluation::exact::exact;
 use planner::policy::{Cycle, Fixed, SensingPolicy, Uniform};
-use planner::team::Participant;
+use planner::policy::team::Participant;
 use shared::ViewAction;
 use shared::model::Model;
 use shared::scenario::builtin;

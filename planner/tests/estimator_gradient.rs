@@ -4,11 +4,11 @@
 //! central finite differences of exact enumeration, for a sensor alone and
 //! beside a frozen one.
 
-use planner::exact::exact;
-use planner::lstm::{FrozenLstm, Lstm, LstmShape, TokenMap};
-use planner::rollout::Pool;
-use planner::team::Participant;
-use planner::train::{estimated_gradient, Estimator, TrainConfig};
+use planner::evaluation::exact::exact;
+use planner::training::lstm::{FrozenLstm, Lstm, LstmShape, TokenMap};
+use planner::training::rollout::Pool;
+use planner::policy::team::Participant;
+use planner::training::train::{estimated_gradient, Estimator, TrainConfig};
 use rand::{Rng, SeedableRng};
 use shared::model::Model;
 use shared::scenario::builtin;

@@ -2,7 +2,7 @@
 //! forward values, and back-propagation through time against central finite
 //! differences of the reference.
 
-use planner::lstm::{BackwardWork, FrozenLstm, InputTable, Lstm, LstmShape, TokenMap, Trace, ACTIONS};
+use planner::training::lstm::{BackwardWork, FrozenLstm, InputTable, Lstm, LstmShape, TokenMap, Trace, ACTIONS};
 use planner::policy::SensingPolicy;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;

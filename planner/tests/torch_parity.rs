@@ -3,10 +3,10 @@
 //! of the paper's estimator.
 #![cfg(feature = "torch")]
 
-use planner::lstm::{BackwardWork, ACTIONS};
-use planner::torch_lstm::TorchLstm;
-use planner::rollout::{Pool, Rollout, Scorer};
-use planner::train::{initial_network, Estimator, TrainConfig};
+use planner::training::lstm::{BackwardWork, ACTIONS};
+use planner::training::torch_lstm::TorchLstm;
+use planner::training::rollout::{Pool, Rollout, Scorer};
+use planner::training::train::{initial_network, Estimator, TrainConfig};
 use shared::model::Model;
 use shared::scenario::builtin;
 use shared::world::{Estimate, Objective};
@@ -61,8 +61,8 @@ fn log_probabilities_and_gradients_agree() {
 
 #[test]
 fn short_trainings_with_either_backend_reach_the_same_entropy() {
-    use planner::rollout::evaluate_on_pool;
-    use planner::train::{train_candidate, Backend};
+    use planner::training::rollout::evaluate_on_pool;
+    use planner::training::train::{train_candidate, Backend};
     tch::set_num_threads(1);
     let model = Model::new(&builtin("paper-det-small").unwrap()).unwrap();
     let sensor = model.sensor_index(4).unwrap();
@@ -70,9 +70,9 @@ fn short_trainings_with_either_backend_reach_the_same_entropy() {
     // the native network's replay of the batch, not from the learner's own trace.
     for estimator in [Estimator::Baseline, Estimator::Counterfactual] {
         let base = TrainConfig { iterations: 150, samples: 50, learning_rate: 3e-3, embedding: 32, hidden: 32, ..TrainConfig::paper(Objective::Type, estimator) };
-        let pool = planner::rollout::Episodes::new(&model, 5, &[], base.iterations * base.samples, base.samples);
+        let pool = planner::training::rollout::Episodes::new(&model, 5, &[], base.iterations * base.samples, base.samples);
         let eval = Pool::generate(&model, 77, &[], 0, 3000);
-        let entropies = |lstm: &planner::lstm::Lstm| -> Vec<f64> { evaluate_on_pool(&model, Objective::Type, &eval, &[(sensor, lstm)]).iter().map(|o| o.entropy_bits).collect() };
+        let entropies = |lstm: &planner::training::lstm::Lstm| -> Vec<f64> { evaluate_on_pool(&model, Objective::Type, &eval, &[(sensor, lstm)]).iter().map(|o| o.entropy_bits).collect() };
         let untrained = entropies(&initial_network(&model, &base, sensor, 1));
         let mut results = Vec::new();
         for backend in [Backend::Native, Backend::TorchCpu] {
@@ -95,7 +95,7 @@ fn short_trainings_with_either_backend_reach_the_same_entropy() {
 /// the same actions and take the same first Adam step.
 #[test]
 fn learners_act_and_step_alike() {
-    use planner::train::{learner, Backend};
+    use planner::training::train::{learner, Backend};
     tch::set_num_threads(1);
     let model = Model::new(&builtin("paper-stoch-large").unwrap()).unwrap();
     let config = TrainConfig { learning_rate: 1e-2, ..TrainConfig::paper(Objective::Type, Estimator::Baseline) };
@@ -106,7 +106,7 @@ fn learners_act_and_step_alike() {
     // One weight per step and episode, step-major, varying along both; and an exact term over the views.
     let sampled: Vec<f64> = (0..m * model.horizon()).map(|i| (((i % m) * 37 % 11 + i / m) as f64 - 5.0) / 50.0).collect();
     let views: Vec<f64> = (0..m * model.horizon() * 4).map(|i| ((i * 13 % 7) as f64 - 3.0) / 40.0).collect();
-    let weights = planner::learner::Direction { sampled, views };
+    let weights = planner::training::learner::Direction { sampled, views };
     let mut after = Vec::new();
     let mut records = Vec::new();
     for backend in [Backend::Native, Backend::TorchCpu] {
@@ -122,7 +122,7 @@ fn learners_act_and_step_alike() {
     assert_eq!(records[0].batch, m);
     assert_eq!(records[0].actions.len(), m * model.horizon());
     if differing == 0 {
-        let step = |l: &planner::lstm::Lstm| -> Vec<f32> { l.parameters().iter().zip(start.parameters()).map(|(a, b)| a - b).collect() };
+        let step = |l: &planner::training::lstm::Lstm| -> Vec<f32> { l.parameters().iter().zip(start.parameters()).map(|(a, b)| a - b).collect() };
         let (native, torch) = (step(&after[0]), step(&after[1]));
         let e = relative(&native, &torch);
         eprintln!("first Adam step: relative difference {e:.2e}");
@@ -135,9 +135,9 @@ fn learners_act_and_step_alike() {
 /// like the native [`FrozenLstm`].
 #[test]
 fn torch_policy_steps_like_the_frozen_lstm() {
-    use planner::lstm::FrozenLstm;
+    use planner::training::lstm::FrozenLstm;
     use planner::policy::{draw_action, SensingPolicy};
-    use planner::torch_lstm::TorchPolicy;
+    use planner::training::torch_lstm::TorchPolicy;
     use rand::{Rng, SeedableRng};
     let model = Model::new(&builtin("paper-stoch-small").unwrap()).unwrap();
     let config = TrainConfig { embedding: 24, hidden: 16, ..TrainConfig::paper(Objective::Type, Estimator::Paper) };
@@ -170,7 +170,7 @@ fn torch_policy_steps_like_the_frozen_lstm() {
 /// safetensors reader into the PyTorch names, shapes and values.
 #[test]
 fn weights_load_in_libtorch() {
-    use planner::weights::{load, save, WeightsInfo};
+    use planner::training::weights::{load, save, WeightsInfo};
     let model = Model::new(&builtin("paper-det-small").unwrap()).unwrap();
     let config = TrainConfig { embedding: 8, hidden: 12, ..TrainConfig::paper(Objective::Type, Estimator::Paper) };
     let lstm = initial_network(&model, &config, 3, 2);
@@ -185,7 +185,7 @@ fn weights_load_in_libtorch() {
         assert_eq!(Vec::<f32>::try_from(t.flatten(0, -1)).unwrap(), lstm.parameters()[range].to_vec(), "{name}");
     }
     // And back: the libtorch network converts to the same native one.
-    let back = planner::torch_lstm::TorchLstm::from_native(&load(&path).unwrap().0, tch::Device::Cpu).to_native();
+    let back = planner::training::torch_lstm::TorchLstm::from_native(&load(&path).unwrap().0, tch::Device::Cpu).to_native();
     assert_eq!(back.parameters(), lstm.parameters());
     std::fs::remove_dir_all(&dir).unwrap();
 }
@@ -197,9 +197,9 @@ fn plan_evaluation_agrees_between_backends() {
     let scenario = builtin("paper-stoch-small").unwrap();
     let model = Model::new(&scenario).unwrap();
     let config = TrainConfig { embedding: 16, hidden: 16, ..TrainConfig::paper(Objective::Type, Estimator::Paper) };
-    let policies: Vec<(u32, planner::lstm::Lstm)> = [2u32, 5].iter().map(|&id| (id, initial_network(&model, &config, model.sensor_index(id).unwrap(), id as u64))).collect();
-    let native = planner::plan::evaluate_plan(&scenario, &policies, Objective::Type, 400, 3).unwrap();
-    let torch = planner::torch_lstm::evaluate_plan(&scenario, &policies, Objective::Type, 400, 3).unwrap();
+    let policies: Vec<(u32, planner::training::lstm::Lstm)> = [2u32, 5].iter().map(|&id| (id, initial_network(&model, &config, model.sensor_index(id).unwrap(), id as u64))).collect();
+    let native = planner::selection::plan::evaluate_plan(&scenario, &policies, Objective::Type, 400, 3).unwrap();
+    let torch = planner::training::torch_lstm::evaluate_plan(&scenario, &policies, Objective::Type, 400, 3).unwrap();
     eprintln!("native {} bits, torch {} bits", native.entropy_bits, torch.entropy_bits);
     assert!((native.entropy_bits - torch.entropy_bits).abs() <= 1e-4, "{} vs {}", native.entropy_bits, torch.entropy_bits);
     assert_eq!(native.accuracy, torch.accuracy);
@@ -209,12 +209,12 @@ fn plan_evaluation_agrees_between_backends() {
 /// after a short training entropies that agree within noise.
 #[test]
 fn independent_training_runs_on_either_backend() {
-    use planner::train::{train_independent, Backend};
+    use planner::training::train::{train_independent, Backend};
     tch::set_num_threads(1);
     let model = Model::new(&builtin("paper-det-small").unwrap()).unwrap();
     let sensors = [model.sensor_index(2).unwrap(), model.sensor_index(4).unwrap()];
     let base = TrainConfig { iterations: 60, samples: 50, learning_rate: 3e-3, embedding: 16, hidden: 16, ..TrainConfig::paper(Objective::Type, Estimator::Baseline) };
-    let robot = planner::rollout::Episodes::new(&model, 6, &[], base.iterations * base.samples, base.samples);
+    let robot = planner::training::rollout::Episodes::new(&model, 6, &[], base.iterations * base.samples, base.samples);
     let curves: Vec<Vec<f64>> = [Backend::Native, Backend::TorchCpu]
         .into_iter()
         .map(|backend| train_independent(&model, &robot, &sensors, &TrainConfig { backend, ..base }, 2, &|| {}).remove(0).curve)

@@ -1,10 +1,10 @@
 //! Training does what it claims: the entropy of a trained policy is lower than
 //! the untrained one's, and the baselines run end to end.
 
-use planner::baseline::{brute_force, ipg, select, Selector};
+use planner::selection::baseline::{brute_force, ipg, select, Selector};
 use planner::progress::Quiet;
-use planner::rollout::{evaluate_on_pool, Episodes, Pool};
-use planner::train::{initial_network, train_candidate, Estimator, TrainConfig};
+use planner::training::rollout::{evaluate_on_pool, Episodes, Pool};
+use planner::training::train::{initial_network, train_candidate, Estimator, TrainConfig};
 use shared::model::Model;
 use shared::scenario::builtin;
 use shared::world::Objective;
@@ -67,9 +67,9 @@ fn ipg_and_brute_force_run_end_to_end() {
     // The saved policies are the evaluated ones: re-evaluated from their files on the same final episodes,
     // they give the report's numbers exactly.
     let model = Model::new(&s).unwrap();
-    let policies: Vec<(u32, planner::lstm::Lstm)> = [2u32, 4].iter().map(|&id| (id, planner::weights::load(&out.join(format!("ipg/policies/sensor-{id}.safetensors"))).unwrap().0)).collect();
+    let policies: Vec<(u32, planner::training::lstm::Lstm)> = [2u32, 4].iter().map(|&id| (id, planner::training::weights::load(&out.join(format!("ipg/policies/sensor-{id}.safetensors"))).unwrap().0)).collect();
     let final_seed = shared::world::derive_seed(1, shared::world::SeedPurpose::Final, 0);
-    let again = shared::world::Evaluation::from_outcomes(&model, Objective::Type, &planner::plan::plan_outcomes(&model, &policies, Objective::Type, 400, final_seed).unwrap());
+    let again = shared::world::Evaluation::from_outcomes(&model, Objective::Type, &planner::selection::plan::plan_outcomes(&model, &policies, Objective::Type, 400, final_seed).unwrap());
     assert_eq!(again, r.evaluation);
     let bf = brute_force(&out.join("bf"), &s, &[2, 4, 6], 2, &config, 400, 1, &Quiet).unwrap();
     assert_eq!(bf.sets.len(), 3);
@@ -86,7 +86,7 @@ fn ipg_and_brute_force_run_end_to_end() {
 
 #[test]
 fn a_training_handed_over_with_its_optimiser_state_goes_on_exactly() {
-    use planner::train::CandidateTrainer;
+    use planner::training::train::CandidateTrainer;
     let model = Model::new(&builtin("paper-stoch-small").unwrap()).unwrap();
     let sensor = model.sensor_index(2).unwrap();
     let config = TrainConfig { iterations: 12, samples: 30, learning_rate: 3e-3, estimator: Estimator::Stepwise, objective: Objective::Type, embedding: 8, hidden: 8, backend: Default::default(), imitate_myopic: 0, keep_warm_start: false, branch_steps: 1, imitation_learning_rate: None, imitation_smoothing: 0.0, teacher: Default::default() };

@@ -197,7 +197,7 @@ impl RunDir {
         &self.root
     }
 
-    /// `plan.json`: the plan's report (`planner::plan::PlanReport`).
+    /// `plan.json`: the plan's report (`planner::selection::plan::PlanReport`).
     pub fn plan_json(&self) -> PathBuf {
         self.root.join("plan.json")
     }
@@ -218,7 +218,7 @@ impl RunDir {
     }
 
     /// `warm_start_curves.csv`: `sensor,iteration,entropy_bits`, every candidate's warm start
-    /// (`planner::train::warm_start`); absent when the plan had none.
+    /// (`planner::training::train::warm_start`); absent when the plan had none.
     pub fn warm_start_curves_csv(&self) -> PathBuf {
         self.root.join("warm_start_curves.csv")
     }
@@ -249,7 +249,7 @@ impl RunDir {
         self.root.join(Self::blob_name(sensor))
     }
 
-    /// `fidelity.json`: the distillation's report (`planner::distill::FidelityReport`).
+    /// `fidelity.json`: the distillation's report (`planner::deployment::distill::FidelityReport`).
     pub fn fidelity_json(&self) -> PathBuf {
         self.root.join("fidelity.json")
     }
@@ -284,7 +284,7 @@ impl RunDir {
         RunDir::new(self.baselines_dir().join(name))
     }
 
-    /// `baseline.json` of a baseline's directory (`planner::baseline::BaselineReport`).
+    /// `baseline.json` of a baseline's directory (`planner::selection::baseline::BaselineReport`).
     pub fn baseline_json(&self) -> PathBuf {
         self.root.join("baseline.json")
     }
@@ -329,7 +329,7 @@ impl RunDir {
     /// round's tasks and what it keeps of them: `inputs.json` (the round's
     /// candidates and the sensors selected before it), `train.pool` and
     /// `eval.pool` (the round's episodes with those sensors' records,
-    /// `planner::rollout::Pool::to_bytes`), `warm/sensor-<id>.safetensors`
+    /// `planner::training::rollout::Pool::to_bytes`), `warm/sensor-<id>.safetensors`
     /// (`halving-warm`'s starts), `race/` (a halving race's slices),
     /// `task.sh` (the batch script), `jobs.json` (the arrays
     /// submitted), `events.log` (every task that failed and what became of
@@ -340,7 +340,7 @@ impl RunDir {
 
     /// `slurm/round-<round>/race/sensor-<id>.cut-<cut>.bin`: what the task
     /// that trained candidate `sensor` to cut `cut` of a halving race handed
-    /// back (`planner::slurm`'s slice result: its network, optimiser state,
+    /// back (`planner::execution::slurm`'s slice result: its network, optimiser state,
     /// curve and scores; postcard with a CRC-32).
     pub fn slurm_slice(&self, round: usize, sensor: u32, cut: usize) -> PathBuf {
         self.slurm_round(round).join("race").join(format!("sensor-{sensor}.cut-{cut}.bin"))
@@ -576,7 +576,7 @@ pub fn read_limited(path: &Path, limit: u64, hint: Option<&'static str>) -> Resu
 }
 
 /// `value` as the run directory's binary files hold it: postcard, then the
-/// CRC-32 of those bytes, little-endian (`planner::rollout::Pool`, a halving
+/// CRC-32 of those bytes, little-endian (`planner::training::rollout::Pool`, a halving
 /// slice's result).
 ///
 /// # Panics

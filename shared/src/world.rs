@@ -7,7 +7,7 @@
 //! episodes through [`World::run`]; they differ only in their [`Team`]. The
 //! batched trainer replays the same draws through [`stream`] and
 //! [`sample_robot`] (one batch of episodes in lockstep, see
-//! `planner::train`), and a test holds it to this loop.
+//! `planner::training::train`), and a test holds it to this loop.
 //!
 //! A key design decision made here is that randomness is addressed, not
 //! consumed: every draw comes from a ChaCha8 [`Stream`] keyed by

@@ -5,11 +5,12 @@
 use std::path::PathBuf;
 use std::time::Duration;
 
-use planner::controllers::{evaluate_controllers, load_blobs};
-use planner::distill::{distill_plan, DistillConfig};
-use planner::plan::{plan, PlanConfig, Schedule};
+use planner::deployment::controllers::{evaluate_controllers, load_blobs};
+use planner::deployment::distill::{distill_plan, DistillConfig};
+use planner::selection::plan::plan;
+use planner::selection::config::{PlanConfig, Schedule};
 use planner::progress::Quiet;
-use planner::train::{Estimator, TrainConfig};
+use planner::training::train::{Estimator, TrainConfig};
 use shared::model::Model;
 use shared::scenario::builtin;
 use shared::world::Objective;

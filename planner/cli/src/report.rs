@@ -16,8 +16,9 @@ use shared::ViewAction;
 use shared::model::Model;
 use shared::run::write_atomically;
 
-use planner::distill::FidelityReport;
-use planner::plan::{read_plan, PlanReport};
+use planner::deployment::distill::FidelityReport;
+use planner::selection::plan::read_plan;
+use planner::selection::report::PlanReport;
 use shared::run::{RunDir, SimulationSummary};
 
 const PALETTE: [RGBColor; 10] = [
@@ -246,7 +247,7 @@ fn race_svg(plan: &PlanReport) -> Result<String> {
         let root = SVGBackend::with_string(&mut svg, (420 * cols as u32, 300 * rows as u32)).into_drawing_area();
         root.fill(&WHITE)?;
         let panels = root.split_evenly((rows, cols));
-        let points = |c: &planner::plan::CandidateScore| -> Vec<(f64, f64)> {
+        let points = |c: &planner::selection::report::CandidateScore| -> Vec<(f64, f64)> {
             let mut p: Vec<(f64, f64)> = c.cuts.iter().map(|x| (x.iteration as f64, x.entropy_bits)).collect();
             if c.dropped.is_none() {
                 p.push((c.iterations.unwrap_or(n) as f64, c.entropy_bits));
@@ -463,7 +464,7 @@ pub fn write_report(dir: &Path) -> Result<std::path::PathBuf> {
         let bytes = run.read_recorded_blob(*id)?;
         let body = runtime::decode(&bytes).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
         let dot_path = out.join(format!("graphs/sensor-{id}.dot"));
-        write_atomically(&dot_path, planner::graph::dot(&body).as_bytes())?;
+        write_atomically(&dot_path, planner::deployment::graph::dot(&body).as_bytes())?;
         let svg_path = out.join(format!("graphs/sensor-{id}.svg"));
         let rendered = has_dot && std::process::Command::new("dot").arg("-Tsvg").arg(&dot_path).arg("-o").arg(&svg_path).status().map(|s| s.success()).unwrap_or(false);
         graphs.push((*id, rendered));
@@ -492,7 +493,7 @@ th{{background:#f0f0f0}}td:first-child,th:first-child{{text-align:left}}img{{max
         "<h3>Where the sensors go</h3><p>Positions in {frame}: metres, x east, y north; each view covers the bearings shown, degrees counter-clockwise from east{}.</p><table><tr><th>#</th><th>sensor</th><th>x (m)</th><th>y (m)</th><th>cell</th><th>views</th></tr>",
         if scenario.grid.line_of_sight { ", less what walls hide" } else { "" }
     );
-    for (order, p) in planner::placement::placements(&scenario, &plan.selected)?.iter().enumerate() {
+    for (order, p) in planner::deployment::placement::placements(&scenario, &plan.selected)?.iter().enumerate() {
         let views: Vec<String> = p.views.iter().map(|v| format!("{} {}–{}°", v.view, v.from_deg, v.to_deg)).collect();
         let _ = writeln!(h, "<tr><td>{}</td><td>{}</td><td>{:.3}</td><td>{:.3}</td><td>[{}, {}]</td><td>{}</td></tr>", order + 1, p.sensor, p.x_m, p.y_m, p.cell[0], p.cell[1], views.join(", "));
     }
@@ -537,7 +538,7 @@ th{{background:#f0f0f0}}td:first-child,th:first-child{{text-align:left}}img{{max
             " Before it, each candidate imitated the {} policy for {} iterations{smoothing}; the first panel shows the network under imitation acting alone, its {what} on {} fresh episodes (the same at every point), the selected sensors thicker.",
             train.teacher.name(),
             train.imitate_myopic,
-            planner::train::WARM_START_CURVE_EPISODES
+            planner::training::train::WARM_START_CURVE_EPISODES
         )
     };
     let _ = writeln!(h, "</table><h2>Training curves</h2><p>Batch estimate of {what} per policy-gradient iteration (moving average), every candidate of every round; the chosen one is thicker (with more than {LEGEND_ROWS} candidates only the chosen and selected ones are named). Median {:.2} ms per iteration; {} policy-gradient iterations in all.{warm_start}</p><img src='curves.svg' alt='training curves'>", plan.ms_per_iteration, plan.policy_gradient_iterations());
@@ -546,7 +547,7 @@ th{{background:#f0f0f0}}td:first-child,th:first-child{{text-align:left}}img{{max
             h,
             "<h2>Halving races</h2><p>Schedule <code>halving</code>: at each cut every candidate still in the race is scored on the round's evaluation episodes; \
 one stays if it is not more than {} paired standard errors behind the leader and among the best half. The chosen one is thicker; a cross marks where a candidate left.</p><img src='race.svg' alt='halving races'>",
-            planner::halving::CLEARLY_WORSE_STD_ERRORS
+            planner::selection::halving::CLEARLY_WORSE_STD_ERRORS
         );
         if let Some(margin) = plan.config.lazy_margin_bits {
             let _ = writeln!(
@@ -607,7 +608,7 @@ The best static assignment was found by coordinate descent on {} other episodes.
             sim.episodes_per_second
         );
     }
-    let mut baselines: Vec<planner::baseline::BaselineReport> = Vec::new();
+    let mut baselines: Vec<planner::selection::baseline::BaselineReport> = Vec::new();
     if let Ok(entries) = std::fs::read_dir(run.baselines_dir()) {
         let mut paths: Vec<_> = entries.flatten().map(|e| RunDir::new(e.path()).baseline_json()).filter(|p| p.exists()).collect();
         paths.sort();

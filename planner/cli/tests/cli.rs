@@ -77,8 +77,8 @@ fn evaluate_json_is_deterministic_and_complete() {
     // The command's number is the library's for the same sensors, policy, episodes and seed.
     let model = shared::model::Model::new(&shared::scenario::builtin("paper-stoch-large").unwrap()).unwrap();
     let uniform = planner::policy::Uniform;
-    let participants: Vec<planner::team::Participant<'_>> = [0, 3, 5].iter().map(|&id| planner::team::Participant { sensor: model.sensor_index(id).unwrap(), policy: &uniform }).collect();
-    let library = planner::evaluate::evaluate(&model, &participants, shared::world::Objective::Type, 3000, 9).unwrap();
+    let participants: Vec<planner::policy::team::Participant<'_>> = [0, 3, 5].iter().map(|&id| planner::policy::team::Participant { sensor: model.sensor_index(id).unwrap(), policy: &uniform }).collect();
+    let library = planner::evaluation::evaluate(&model, &participants, shared::world::Objective::Type, 3000, 9).unwrap();
     assert_eq!(v["entropy_bits"].as_f64().unwrap(), library.entropy_bits);
     assert_eq!(v["std_error"].as_f64().unwrap(), library.std_error);
     assert_eq!(v["accuracy"].as_f64().unwrap(), library.accuracy);

@@ -3,11 +3,12 @@
 
 use std::process::Command;
 
-use planner::controllers::{evaluate_controllers, load_blobs};
-use planner::distill::{distill_plan, DistillConfig};
-use planner::plan::{plan, PlanConfig, Schedule};
+use planner::deployment::controllers::{evaluate_controllers, load_blobs};
+use planner::deployment::distill::{distill_plan, DistillConfig};
+use planner::selection::plan::plan;
+use planner::selection::config::{PlanConfig, Schedule};
 use planner::progress::Quiet;
-use planner::train::{Estimator, TrainConfig};
+use planner::training::train::{Estimator, TrainConfig};
 use shared::model::Model;
 use shared::scenario::builtin;
 use shared::world::Objective;
@@ -70,7 +71,7 @@ fn small_plan_distils_faithfully() {
 /// does, the best within it, the shortfall said; sizes over the budget never written.
 #[test]
 fn the_size_is_the_smallest_that_meets_the_goal_within_the_budget() {
-    use planner::distill::{distill_plan_sized, SizeGoal, SIZE_LADDER};
+    use planner::deployment::distill::{distill_plan_sized, SizeGoal, SIZE_LADDER};
     let dir = std::env::temp_dir().join(format!("imas2-distill-sized-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let scenario = builtin("paper-stoch-small").unwrap();

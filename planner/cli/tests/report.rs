@@ -1,9 +1,10 @@
 //! The report of a small plan: every picture is written, is SVG, and is referenced by index.html.
 
-use planner::distill::{distill_plan, DistillConfig};
-use planner::plan::{plan, PlanConfig, Schedule};
+use planner::deployment::distill::{distill_plan, DistillConfig};
+use planner::selection::plan::plan;
+use planner::selection::config::{PlanConfig, Schedule};
 use planner::progress::Quiet;
-use planner::train::{Estimator, TrainConfig};
+use planner::training::train::{Estimator, TrainConfig};
 use shared::scenario::builtin;
 use shared::world::Objective;
 
@@ -14,7 +15,7 @@ fn report_has_every_picture() {
     let train = TrainConfig { iterations: 20, samples: 30, learning_rate: 3e-3, estimator: Estimator::Paper, objective: Objective::Type, embedding: 16, hidden: 16, backend: Default::default(), imitate_myopic: 2, keep_warm_start: false, branch_steps: 1, imitation_learning_rate: None, imitation_smoothing: 0.0, teacher: Default::default() };
     let p = plan(&dir, &builtin("paper-det-large").unwrap(), &PlanConfig { candidates: vec![2, 3, 4], k: 2, train, eval_samples: 200, seed: 1, refine: 0, schedule: Schedule::Full, lazy_margin_bits: None, shortlist: None }, false, &Quiet).unwrap();
     distill_plan(&dir, &DistillConfig { max_nodes: 6, max_classes: 6, rollouts: 100, seed: 1 }, 200, 1).unwrap();
-    planner::baseline::ipg(Some(&dir.join("baselines/fixed")), &builtin("paper-det-large").unwrap(), &[3, 4], "fixed", &train, 200, 1, &Quiet).unwrap();
+    planner::selection::baseline::ipg(Some(&dir.join("baselines/fixed")), &builtin("paper-det-large").unwrap(), &[3, 4], "fixed", &train, 200, 1, &Quiet).unwrap();
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_imas2")).args(["report", "--dir", dir.to_str().unwrap()]).output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let index = std::path::PathBuf::from(String::from_utf8(out.stdout).unwrap().trim());

@@ -13,15 +13,17 @@ use shared::run::write_atomically;
 use shared::scenario::builtin;
 use shared::world::Objective;
 
-use crate::baseline::{ipg, select, BaselineReport, Selector};
-use crate::bound::EVERY_VIEW;
-use crate::lstm::Lstm;
-use crate::plan::{load_plan, plan, plan_outcomes, PlanConfig, PlanReport, Schedule};
-use crate::weights;
+use crate::selection::baseline::{ipg, select, BaselineReport, Selector};
+use crate::policy::bound::EVERY_VIEW;
+use crate::training::lstm::Lstm;
+use crate::selection::plan::{load_plan, plan, plan_outcomes};
+use crate::selection::config::{PlanConfig, Schedule};
+use crate::selection::report::PlanReport;
+use crate::training::weights;
 use shared::run::RunDir;
 use shared::world::{derive_seed, Estimate, Outcome, SeedPurpose};
 use crate::progress::Progress;
-use crate::train::{default_hidden, Backend, Estimator, TrainConfig, Training, DEFAULT_IMITATION, DEFAULT_IMITATION_SMOOTHING};
+use crate::training::train::{default_hidden, Backend, Estimator, TrainConfig, Training, DEFAULT_IMITATION, DEFAULT_IMITATION_SMOOTHING};
 
 pub mod schedules;
 
@@ -424,9 +426,9 @@ fn is_strong_untrained(policy: &str) -> bool {
     matches!(policy, "best static" | "myopic" | "lookahead")
 }
 
-/// The comparison's pooled reference ([`crate::pooled`]): listed for scale, never a verdict's baseline.
+/// The comparison's pooled reference ([`crate::policy::pooled`]): listed for scale, never a verdict's baseline.
 fn is_pooled_reference(policy: &str) -> bool {
-    policy.starts_with(crate::pooled::PooledPolicy::PREFIX)
+    policy.starts_with(crate::policy::pooled::PooledPolicy::PREFIX)
 }
 
 #[cfg(test)]

@@ -17,9 +17,11 @@ use shared::scenario::builtin;
 use shared::world::{derive_seed, Estimate, Evaluation, Outcome, SeedPurpose};
 
 use super::Budget;
-use crate::plan::{load_plan, plan, plan_outcomes, PlanConfig, PlanReport, Schedule};
+use crate::selection::plan::{load_plan, plan, plan_outcomes};
+use crate::selection::config::{PlanConfig, Schedule};
+use crate::selection::report::PlanReport;
 use crate::progress::Progress;
-use crate::train::{Backend, TrainConfig};
+use crate::training::train::{Backend, TrainConfig};
 
 /// The scenarios compared, in order.
 pub const SCENARIOS: [&str; 4] = ["paper-stoch-large", "paper-det-small", "paper-stoch-small", "paper-det-large"];

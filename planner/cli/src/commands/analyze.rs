@@ -38,7 +38,7 @@ pub fn run(command: AnalyzeCommand) -> Result<ExitCode> {
                 let ids = parse_sensor_ids(&candidates, &scenario)?;
                 let policy = policy.build();
                 let started = Instant::now();
-                let report = planner::analysis::diminishing_gains(
+                let report = planner::evaluation::analysis::diminishing_gains(
                     &model,
                     &ids,
                     policy.as_ref(),

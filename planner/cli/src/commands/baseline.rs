@@ -4,10 +4,10 @@ use std::process::ExitCode;
 
 use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
-use planner::baseline::Selector;
-use planner::policies::PolicySpec;
+use planner::selection::baseline::Selector;
+use planner::policy::named::PolicySpec;
 use planner::scenarios::{load, parse_sensor_ids};
-use planner::team::Participant;
+use planner::policy::team::Participant;
 use serde::Serialize;
 use shared::model::Model;
 use shared::world::Objective;
@@ -77,7 +77,7 @@ pub struct OptimalArgs {
     #[arg(long, value_parser = choice::<Objective>(), default_value = "type")]
     objective: Objective,
     /// Refuse (before searching) a history tree that may hold more nodes.
-    #[arg(long, default_value_t = planner::policies::OPTIMAL_MAX_NODES)]
+    #[arg(long, default_value_t = planner::policy::named::OPTIMAL_MAX_NODES)]
     max_nodes: usize,
     /// Print JSON.
     #[arg(long)]
@@ -148,7 +148,7 @@ fn static_assignment(a: &StaticArgs) -> Result<ExitCode> {
     }
     let (scenario, ids, lstms, objective) = match &a.plan {
         Some(dir) => {
-            let (plan, scenario, policies) = planner::plan::load_plan(dir)?;
+            let (plan, scenario, policies) = planner::selection::plan::load_plan(dir)?;
             let objective = plan_objective(a.objective, a.objective_override, plan.objective, dir)?;
             (scenario, plan.selected, policies, objective)
         }
@@ -161,9 +161,9 @@ fn static_assignment(a: &StaticArgs) -> Result<ExitCode> {
     let model = Model::new(&scenario)?;
     let mut others = Vec::new();
     if !lstms.is_empty() {
-        others.push(("trained".to_string(), lstms.into_iter().map(|(_, l)| Box::new(planner::lstm::FrozenLstm::new(l)) as Box<dyn planner::policy::SensingPolicy>).collect()));
+        others.push(("trained".to_string(), lstms.into_iter().map(|(_, l)| Box::new(planner::training::lstm::FrozenLstm::new(l)) as Box<dyn planner::policy::SensingPolicy>).collect()));
     }
-    let r = planner::untrained::static_baseline(&model, &scenario.name, &ids, objective, a.samples, a.eval_samples, a.seed, others, reporter(false).as_ref())?;
+    let r = planner::policy::untrained::static_baseline(&model, &scenario.name, &ids, objective, a.samples, a.eval_samples, a.seed, others, reporter(false).as_ref())?;
     if a.json {
         outln!("{}", serde_json::to_string_pretty(&r)?);
         return Ok(ExitCode::SUCCESS);
@@ -204,13 +204,13 @@ fn optimal(a: &OptimalArgs) -> Result<ExitCode> {
     let scenario = load(&a.scenario)?;
     let model = Model::new(&scenario)?;
     let sensor = model.sensor_index(a.sensor).with_context(|| format!("--sensor: the scenario has no sensor {}", a.sensor))?;
-    let opt = planner::optimal::optimal(&model, sensor, a.objective, a.max_nodes)?;
+    let opt = planner::policy::optimal::optimal(&model, sensor, a.objective, a.max_nodes)?;
     let mut others = Vec::new();
-    let mut names: Vec<PolicySpec> = planner::untrained::STATIC_OPTIONS.iter().map(|&p| PolicySpec::Simple(p)).collect();
+    let mut names: Vec<PolicySpec> = planner::policy::untrained::STATIC_OPTIONS.iter().map(|&p| PolicySpec::Simple(p)).collect();
     names.extend([PolicySpec::Myopic, PolicySpec::Lookahead { depth: 2 }, PolicySpec::Lookahead { depth: 3 }]);
     for spec in names {
         let policy = spec.build(&model, sensor, a.objective)?;
-        let e = planner::exact::exact(&model, &[Participant { sensor, policy: policy.as_ref() }], a.objective, a.max_nodes)?;
+        let e = planner::evaluation::exact::exact(&model, &[Participant { sensor, policy: policy.as_ref() }], a.objective, a.max_nodes)?;
         others.push((spec.to_string(), e.entropy_bits));
     }
     let r = OptimalReport {
@@ -245,12 +245,12 @@ fn ipg(a: &IpgArgs) -> Result<ExitCode> {
         (None, Some(sel)) => {
             let k = a.k.context("--k is required with --selector")?;
             let candidates = parse_sensor_ids(&a.candidates, &scenario)?;
-            planner::baseline::select(&scenario, &candidates, k, sel, a.train.seed)?
+            planner::selection::baseline::select(&scenario, &candidates, k, sel, a.train.seed)?
         }
         _ => bail!("give exactly one of --set or --selector"),
     };
     let selector = a.selector.map(|s| s.name()).unwrap_or("fixed");
-    let report = planner::baseline::ipg(a.out.as_deref(), &scenario, &set, selector, &train, a.train.eval_samples, a.train.seed, reporter(a.train.quiet).as_ref())?;
+    let report = planner::selection::baseline::ipg(a.out.as_deref(), &scenario, &set, selector, &train, a.train.eval_samples, a.train.seed, reporter(a.train.quiet).as_ref())?;
     if a.json {
         outln!("{}", serde_json::to_string_pretty(&report)?);
     } else {
@@ -267,7 +267,7 @@ fn brute_force(a: &BruteForceArgs) -> Result<ExitCode> {
     let scenario = load(&a.scenario)?;
     let train = a.train.config(model_states(&scenario)?, a.train.objective(None))?;
     let candidates = parse_sensor_ids(&a.candidates, &scenario)?;
-    let report = planner::baseline::brute_force(&a.out, &scenario, &candidates, a.k, &train, a.train.eval_samples, a.train.seed, reporter(a.train.quiet).as_ref())?;
+    let report = planner::selection::baseline::brute_force(&a.out, &scenario, &candidates, a.k, &train, a.train.eval_samples, a.train.seed, reporter(a.train.quiet).as_ref())?;
     if a.json {
         outln!("{}", serde_json::to_string_pretty(&report)?);
     } else {

@@ -20,10 +20,10 @@ pub struct DistillArgs {
     #[arg(long)]
     max_classes: Option<usize>,
     /// When the size is chosen: the most the blobs may lose against the trained LSTMs, bits (paired, held out).
-    #[arg(long, default_value_t = planner::distill::DEFAULT_MAX_DELTA_BITS)]
+    #[arg(long, default_value_t = planner::deployment::distill::DEFAULT_MAX_DELTA_BITS)]
     max_delta_bits: f64,
     /// When the size is chosen: the largest blob accepted, bytes.
-    #[arg(long, default_value_t = planner::distill::DEFAULT_MAX_BLOB_BYTES)]
+    #[arg(long, default_value_t = planner::deployment::distill::DEFAULT_MAX_BLOB_BYTES)]
     max_blob_bytes: usize,
     /// Rollout episodes for clustering (and as many held out for fidelity).
     #[arg(long, default_value_t = 2000)]
@@ -62,12 +62,12 @@ pub fn run(a: &DistillArgs) -> Result<ExitCode> {
         }
         let r = match (a.max_nodes, a.max_classes) {
             (None, None) => {
-                let goal = planner::distill::SizeGoal { max_delta_bits: a.max_delta_bits, max_blob_bytes: a.max_blob_bytes, rollouts: a.rollouts, seed: a.seed };
-                planner::distill::distill_plan_sized(&a.plan, &goal, a.eval_samples, a.seed, crate::progress::reporter(false).as_ref())?
+                let goal = planner::deployment::distill::SizeGoal { max_delta_bits: a.max_delta_bits, max_blob_bytes: a.max_blob_bytes, rollouts: a.rollouts, seed: a.seed };
+                planner::deployment::distill::distill_plan_sized(&a.plan, &goal, a.eval_samples, a.seed, crate::progress::reporter(false).as_ref())?
             }
             (nodes, classes) => {
-                let config = planner::distill::DistillConfig { max_nodes: nodes.unwrap_or(32), max_classes: classes.unwrap_or(32), rollouts: a.rollouts, seed: a.seed };
-                planner::distill::distill_plan(&a.plan, &config, a.eval_samples, a.seed)?
+                let config = planner::deployment::distill::DistillConfig { max_nodes: nodes.unwrap_or(32), max_classes: classes.unwrap_or(32), rollouts: a.rollouts, seed: a.seed };
+                planner::deployment::distill::distill_plan(&a.plan, &config, a.eval_samples, a.seed)?
             }
         };
         if a.json {
@@ -90,7 +90,7 @@ pub fn run(a: &DistillArgs) -> Result<ExitCode> {
 }
 
 /// The size choice and the comparison with the best static assignment, when made.
-pub fn print_choice(r: &planner::distill::FidelityReport) -> Result<()> {
+pub fn print_choice(r: &planner::deployment::distill::FidelityReport) -> Result<()> {
     if let (Some(s), Some((d, se))) = (&r.best_static, r.minus_best_static) {
         let verdict = if d > 2.0 * se { "worse than" } else if d < -2.0 * se { "better than" } else { "level with" };
         outln!("  against the best static assignment of the same sensors: {:.4} ± {:.4} bits; FSC − static {d:+.4} ± {se:.4}: {verdict} it", s.entropy_bits, s.std_error);

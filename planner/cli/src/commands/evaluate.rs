@@ -8,13 +8,13 @@ use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use planner::bound::EVERY_VIEW;
-use planner::policies::PolicySpec;
-use planner::pooled::PooledPolicy;
+use planner::policy::bound::EVERY_VIEW;
+use planner::policy::named::PolicySpec;
+use planner::policy::pooled::PooledPolicy;
 use planner::policy::SensingPolicy;
 use planner::scenarios::{load, parse_sensor_ids};
-use planner::team::Participant;
-use planner::train::Backend;
+use planner::policy::team::Participant;
+use planner::training::train::Backend;
 use serde::Serialize;
 use shared::model::Model;
 use shared::world::{Evaluation, Objective};
@@ -122,8 +122,8 @@ struct ExactReport {
     sequences: usize,
 }
 
-impl From<planner::exact::Exact> for ExactReport {
-    fn from(e: planner::exact::Exact) -> Self {
+impl From<planner::evaluation::exact::Exact> for ExactReport {
+    fn from(e: planner::evaluation::exact::Exact) -> Self {
         ExactReport { entropy_bits: e.entropy_bits, accuracy: e.accuracy, sequences: e.leaves }
     }
 }
@@ -145,7 +145,7 @@ pub fn run(a: &EvaluateArgs) -> Result<ExitCode> {
         bail!("--samples must be at least 1");
     }
     if let Some(dir) = &a.plan {
-        let (plan, scenario, policies) = planner::plan::load_plan(dir)?;
+        let (plan, scenario, policies) = planner::selection::plan::load_plan(dir)?;
         check_evaluation_memory(&scenario, plan.selected.len(), c.samples, if a.against.is_some() { 2 } else { 1 })?;
         let objective = plan_objective(c.objective, a.objective_override, plan.objective, dir)?;
         if a.exact && a.controllers != Controllers::Lstm {
@@ -159,7 +159,7 @@ pub fn run(a: &EvaluateArgs) -> Result<ExitCode> {
         let evaluation = match a.controllers {
             Controllers::Lstm if a.against.is_some() => {
                 let other_dir = a.against.as_ref().expect("checked");
-                let (other, _, other_policies) = planner::plan::load_plan(other_dir).with_context(|| format!("--against {}", other_dir.display()))?;
+                let (other, _, other_policies) = planner::selection::plan::load_plan(other_dir).with_context(|| format!("--against {}", other_dir.display()))?;
                 if other.scenario_fingerprint != plan.scenario_fingerprint {
                     bail!("--against {}: its scenario (fingerprint {}) is not --plan's ({})", other_dir.display(), other.scenario_fingerprint, plan.scenario_fingerprint);
                 }
@@ -167,16 +167,16 @@ pub fn run(a: &EvaluateArgs) -> Result<ExitCode> {
                     bail!("--against {}: it infers {}, --plan infers {}", other_dir.display(), other.objective.label(), plan.objective.label());
                 }
                 let model = Model::new(&scenario)?;
-                let mine = planner::plan::plan_outcomes(&model, &policies, objective, c.samples, c.seed)?;
-                let theirs = planner::plan::plan_outcomes(&model, &other_policies, objective, c.samples, c.seed)?;
+                let mine = planner::selection::plan::plan_outcomes(&model, &policies, objective, c.samples, c.seed)?;
+                let theirs = planner::selection::plan::plan_outcomes(&model, &other_policies, objective, c.samples, c.seed)?;
                 against = Some(AgainstReport::of(&model, objective, &mine, &theirs, Some(other_dir.display().to_string()), None, other.selected.clone()));
                 Evaluation::from_outcomes(&model, objective, &mine)
             }
-            Controllers::Lstm => planner::plan::evaluate_plan(&scenario, &policies, objective, c.samples, c.seed)?,
+            Controllers::Lstm => planner::selection::plan::evaluate_plan(&scenario, &policies, objective, c.samples, c.seed)?,
             Controllers::Fsc => {
                 let model = Model::new(&scenario)?;
-                let blobs = planner::controllers::load_blobs(dir, &model, &plan.selected)?;
-                planner::controllers::evaluate_controllers(&model, &blobs, objective, c.samples, c.seed)?
+                let blobs = planner::deployment::controllers::load_blobs(dir, &model, &plan.selected)?;
+                planner::deployment::controllers::evaluate_controllers(&model, &blobs, objective, c.samples, c.seed)?
             }
             Controllers::LstmTorch => evaluate_on_torch(&scenario, &policies, objective, c.samples, c.seed)?,
         };
@@ -189,9 +189,9 @@ pub fn run(a: &EvaluateArgs) -> Result<ExitCode> {
         };
         let exact = if a.exact {
             let model = Model::new(&scenario)?;
-            let frozen: Vec<(usize, planner::lstm::FrozenLstm)> = policies.iter().map(|(id, l)| (model.sensor_index(*id).expect("load_plan checked the sensors"), planner::lstm::FrozenLstm::new(l.clone()))).collect();
+            let frozen: Vec<(usize, planner::training::lstm::FrozenLstm)> = policies.iter().map(|(id, l)| (model.sensor_index(*id).expect("load_plan checked the sensors"), planner::training::lstm::FrozenLstm::new(l.clone()))).collect();
             let participants: Vec<Participant<'_>> = frozen.iter().map(|(sensor, p)| Participant { sensor: *sensor, policy: p }).collect();
-            let e = planner::exact::exact(&model, &participants, objective, EXACT_MAX_STEPS)?;
+            let e = planner::evaluation::exact::exact(&model, &participants, objective, EXACT_MAX_STEPS)?;
             Some(e.into())
         } else {
             None
@@ -255,14 +255,14 @@ fn policy_outcomes(model: &Model, ids: &[u32], policy: &str, option: &str, c: &C
         if exact {
             bail!("--exact enumerates per-sensor policies only, not {option} {pooled}");
         }
-        let outcomes = planner::pooled::pooled_outcomes(model, &sensors, pooled, objective, c.samples, c.seed, crate::progress::reporter(false).as_ref())?;
+        let outcomes = planner::policy::pooled::pooled_outcomes(model, &sensors, pooled, objective, c.samples, c.seed, crate::progress::reporter(false).as_ref())?;
         return Ok((ids.iter().map(|_| pooled.to_string()).collect(), outcomes, None));
     }
     if policy.trim() == EVERY_VIEW {
         let sensors = whole_set(model, ids, &format!("{option} {EVERY_VIEW}"))?;
-        let outcomes = planner::bound::every_view_outcomes(model, &sensors, objective, c.samples, c.seed, crate::progress::reporter(false).as_ref())?;
+        let outcomes = planner::policy::bound::every_view_outcomes(model, &sensors, objective, c.samples, c.seed, crate::progress::reporter(false).as_ref())?;
         let exact = if exact {
-            let e = planner::bound::every_view_exact(model, &sensors, objective, EXACT_MAX_STEPS)?;
+            let e = planner::policy::bound::every_view_exact(model, &sensors, objective, EXACT_MAX_STEPS)?;
             Some(e.into())
         } else {
             None
@@ -293,9 +293,9 @@ fn policy_outcomes(model: &Model, ids: &[u32], policy: &str, option: &str, c: &C
         .map(|(&id, p)| Participant { sensor: model.sensor_index(id).expect("checked ids"), policy: p.as_ref() })
         .collect();
     // A bar on stderr when it is a terminal (indicatif draws nothing otherwise): long evaluations show their ETA.
-    let outcomes = planner::evaluate::outcomes_reporting(model, &participants, objective, c.samples, c.seed, "", crate::progress::reporter(false).as_ref())?;
+    let outcomes = planner::evaluation::outcomes_reporting(model, &participants, objective, c.samples, c.seed, "", crate::progress::reporter(false).as_ref())?;
     let exact = if exact {
-        let e = planner::exact::exact(model, &participants, objective, EXACT_MAX_STEPS)?;
+        let e = planner::evaluation::exact::exact(model, &participants, objective, EXACT_MAX_STEPS)?;
         Some(e.into())
     } else {
         None
@@ -304,10 +304,10 @@ fn policy_outcomes(model: &Model, ids: &[u32], policy: &str, option: &str, c: &C
 }
 
 /// The plan's LSTMs stepped through libtorch, where this build has it.
-fn evaluate_on_torch(scenario: &shared::scenario::Scenario, policies: &[(u32, planner::lstm::Lstm)], objective: Objective, samples: usize, seed: u64) -> Result<shared::world::Evaluation> {
+fn evaluate_on_torch(scenario: &shared::scenario::Scenario, policies: &[(u32, planner::training::lstm::Lstm)], objective: Objective, samples: usize, seed: u64) -> Result<shared::world::Evaluation> {
     Backend::TorchCpu.check().map_err(anyhow::Error::msg)?;
     #[cfg(feature = "torch")]
-    return planner::torch_lstm::evaluate_plan(scenario, policies, objective, samples, seed);
+    return planner::training::torch_lstm::evaluate_plan(scenario, policies, objective, samples, seed);
     #[cfg(not(feature = "torch"))]
     {
         let _ = (scenario, policies, objective, samples, seed);

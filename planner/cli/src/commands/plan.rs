@@ -4,8 +4,8 @@ use std::process::ExitCode;
 
 use anyhow::Result;
 use clap::Args;
-use planner::plan::{PlanConfig, Schedule};
-use planner::slurm::{Executor, SlurmOptions};
+use planner::selection::config::{PlanConfig, Schedule};
+use planner::execution::slurm::{Executor, SlurmOptions};
 
 use crate::args::{choice, fmt4, model_states, SelectionArgs, ShortlistArg, TrainArgs};
 use crate::progress::reporter;
@@ -129,7 +129,7 @@ pub struct PlanTaskArgs {
 
 /// Runs `imas2 plan-task`.
 pub fn run_task(a: &PlanTaskArgs) -> Result<ExitCode> {
-    let entropy = planner::slurm::run_task(&a.dir, a.round, a.sensor, a.cut)?;
+    let entropy = planner::execution::slurm::run_task(&a.dir, a.round, a.sensor, a.cut)?;
     let what = a.cut.map(|j| format!("slice to cut {j}")).unwrap_or_else(|| "checkpoint".into());
     outln!("round {}, sensor {}: {what} written, {} bits on the round's evaluation episodes", a.round, a.sensor, fmt4(entropy));
     Ok(ExitCode::SUCCESS)
@@ -142,8 +142,8 @@ pub fn check_plan_memory(scenario: &shared::scenario::Scenario, config: &PlanCon
     let horizon = scenario.horizon as f64;
     let frozen = config.k.saturating_sub(1);
     // The evaluation pools are held whole; the training episodes as much as they fit.
-    let training = planner::rollout::Episodes::resident_estimate(scenario.horizon as usize, frozen, t.iterations.saturating_mul(t.samples), t.samples);
-    let pools = training + 3.0 * config.eval_samples as f64 * planner::rollout::Episodes::bytes_per_episode(scenario.horizon as usize, frozen);
+    let training = planner::training::rollout::Episodes::resident_estimate(scenario.horizon as usize, frozen, t.iterations.saturating_mul(t.samples), t.samples);
+    let pools = training + 3.0 * config.eval_samples as f64 * planner::training::rollout::Episodes::bytes_per_episode(scenario.horizon as usize, frozen);
     // Per network: its parameters, gradient and Adam's two moments (f32); per candidate trained at once:
     // the batch's trace (gates, cell and hidden state per step), four times over for the counterfactual
     // estimator's branches.
@@ -162,7 +162,7 @@ pub fn check_plan_memory(scenario: &shared::scenario::Scenario, config: &PlanCon
 pub fn run(a: &PlanArgs) -> Result<ExitCode> {
     let (scenario, candidates) = a.selection.resolve()?;
     let states = model_states(&scenario)?;
-    let recorded = if a.resume { planner::plan::recorded_config(&a.selection.out)? } else { None };
+    let recorded = if a.resume { planner::selection::plan::recorded_config(&a.selection.out)? } else { None };
     let objective = a.train.objective(recorded.as_ref().map(|c| c.train.objective));
     let train = a.train.config(states, objective)?;
     let defaults = a.train.training.defaults(states);
@@ -171,7 +171,7 @@ pub fn run(a: &PlanArgs) -> Result<ExitCode> {
     let config = PlanConfig { candidates, k: a.selection.k, train, eval_samples: a.train.eval_samples, seed: a.train.seed, refine, schedule: a.schedule, lazy_margin_bits: a.lazy, shortlist };
     let executor = a.executor.executor()?;
     check_plan_memory(&scenario, &config)?;
-    let report = planner::plan::plan_on(&executor, &a.selection.out, &scenario, &config, a.resume, reporter(a.train.quiet).as_ref())?;
+    let report = planner::selection::plan::plan_on(&executor, &a.selection.out, &scenario, &config, a.resume, reporter(a.train.quiet).as_ref())?;
     if a.json {
         outln!("{}", serde_json::to_string_pretty(&report)?);
         return Ok(ExitCode::SUCCESS);

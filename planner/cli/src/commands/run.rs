@@ -5,11 +5,11 @@ use std::process::ExitCode;
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use planner::baseline::Selector;
+use planner::selection::baseline::Selector;
 use planner::experiment::Budget;
-use planner::plan::{PlanConfig, Schedule};
+use planner::selection::config::{PlanConfig, Schedule};
 use planner::scenarios::parse_sensor_ids;
-use planner::train::{TrainConfig, Training};
+use planner::training::train::{TrainConfig, Training};
 use shared::run::RunDir;
 
 use crate::args::{choice, model_states, BackendArgs, SelectionArgs, ShortlistArg};
@@ -90,7 +90,7 @@ pub fn run(a: &RunArgs) -> Result<ExitCode> {
         Budget::Paper => defaults.refine,
     };
     // `run` always resumes what its directory holds.
-    let recorded = planner::plan::recorded_config(dir.root())?;
+    let recorded = planner::selection::plan::recorded_config(dir.root())?;
     let refine = a.refine.or(recorded.as_ref().map(|c| c.refine)).unwrap_or(default_refine);
     let shortlist = ShortlistArg::resolve(a.shortlist, recorded.as_ref(), defaults.shortlist);
     eprintln!(
@@ -112,7 +112,7 @@ pub fn run(a: &RunArgs) -> Result<ExitCode> {
         bail!("{} not found: build it beside imas2 with `cargo build --release -p sim-host`", sim_host.display());
     }
     crate::commands::plan::check_plan_memory(&scenario, &config)?;
-    let plan = planner::plan::plan(dir.root(), &scenario, &config, true, progress.as_ref())?;
+    let plan = planner::selection::plan::plan(dir.root(), &scenario, &config, true, progress.as_ref())?;
     if let Some(png) = site_picture {
         let _lock = dir.lock()?;
         shared::run::write_atomically(&dir.site_png(), &png)?;
@@ -121,16 +121,16 @@ pub fn run(a: &RunArgs) -> Result<ExitCode> {
     eprintln!("[2/4] distil into finite-state controllers");
     if !dir.fidelity_json().exists() {
         let rollouts = if a.budget == Budget::Quick { 1000 } else { 2000 };
-        let goal = planner::distill::SizeGoal { max_delta_bits: planner::distill::DEFAULT_MAX_DELTA_BITS, max_blob_bytes: planner::distill::DEFAULT_MAX_BLOB_BYTES, rollouts, seed: a.seed };
-        planner::distill::distill_plan_sized(dir.root(), &goal, 2 * eval_samples, a.seed, progress.as_ref())?;
+        let goal = planner::deployment::distill::SizeGoal { max_delta_bits: planner::deployment::distill::DEFAULT_MAX_DELTA_BITS, max_blob_bytes: planner::deployment::distill::DEFAULT_MAX_BLOB_BYTES, rollouts, seed: a.seed };
+        planner::deployment::distill::distill_plan_sized(dir.root(), &goal, 2 * eval_samples, a.seed, progress.as_ref())?;
     }
-    let fidelity: planner::distill::FidelityReport = dir.read_recorded_json(&dir.fidelity_json(), "written by imas2 distill")?;
+    let fidelity: planner::deployment::distill::FidelityReport = dir.read_recorded_json(&dir.fidelity_json(), "written by imas2 distill")?;
     if let Some(c) = fidelity.size_choice.as_ref().filter(|c| !c.met) {
         eprintln!("warning: the distilled controllers miss their goal: {}", c.verdict);
     }
     if !dir.deployment_yaml().exists() {
         let _lock = dir.lock()?;
-        shared::run::write_atomically(&dir.deployment_yaml(), planner::placement::deployment_yaml(&scenario, &planner::placement::placements(&scenario, &plan.selected)?).as_bytes())?;
+        shared::run::write_atomically(&dir.deployment_yaml(), planner::deployment::placement::deployment_yaml(&scenario, &planner::deployment::placement::placements(&scenario, &plan.selected)?).as_bytes())?;
         dir.record(&[dir.deployment_yaml()])?;
     }
     eprintln!("[3/4] simulate: one sensor-node process per controller, {} episodes", a.episodes);
@@ -158,12 +158,12 @@ pub fn run(a: &RunArgs) -> Result<ExitCode> {
             sets.push(("fixed", parse_sensor_ids(spec, &scenario)?));
         }
         for selector in Selector::ALL {
-            sets.push((selector.name(), planner::baseline::select(&scenario, &config.candidates, k, selector, a.seed)?));
+            sets.push((selector.name(), planner::selection::baseline::select(&scenario, &config.candidates, k, selector, a.seed)?));
         }
         for (name, set) in sets {
             let out = dir.baseline(name);
             if !out.baseline_json().exists() {
-                planner::baseline::ipg(Some(out.root()), &scenario, &set, name, &train, eval_samples, a.seed, progress.as_ref())?;
+                planner::selection::baseline::ipg(Some(out.root()), &scenario, &set, name, &train, eval_samples, a.seed, progress.as_ref())?;
             }
         }
     }

@@ -37,10 +37,10 @@ use shared::run::RunDir;
 use shared::world::{derive_seed, sensor_pose, Estimate, Evaluation, Outcome, Score, SeedPurpose};
 use shared::{Observation, ViewAction};
 
-use crate::controllers::controller_outcomes;
-use crate::lstm::{FrozenLstm, Lstm, ACTIONS};
+use crate::deployment::controllers::controller_outcomes;
+use crate::training::lstm::{FrozenLstm, Lstm, ACTIONS};
 use crate::policy::SensingPolicy;
-use crate::rollout::{Pool, Rollout};
+use crate::training::rollout::{Pool, Rollout};
 
 /// Distillation settings.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -505,9 +505,9 @@ pub struct FidelityReport {
 /// `blobs/sensor-<id>.fsc` and `fidelity.json`.
 pub fn distill_plan(dir: &std::path::Path, config: &DistillConfig, samples: usize, seed: u64) -> Result<FidelityReport> {
     let _lock = RunDir::new(dir).lock()?;
-    let (plan, scenario, policies) = crate::plan::load_plan(dir)?;
+    let (plan, scenario, policies) = crate::selection::plan::load_plan(dir)?;
     let model = Model::new(&scenario)?;
-    let lstm = crate::plan::plan_outcomes(&model, &policies, plan.objective, samples, seed)?;
+    let lstm = crate::selection::plan::plan_outcomes(&model, &policies, plan.objective, samples, seed)?;
     let size = distill_size(&model, &policies, config, plan.objective, samples, seed)?;
     write_distilled(dir, &model, plan.objective, &policies, config, size, &lstm, samples, seed, None)
 }
@@ -520,9 +520,9 @@ pub fn distill_plan(dir: &std::path::Path, config: &DistillConfig, samples: usiz
 /// holds the plan's best static assignment on the same episodes.
 pub fn distill_plan_sized(dir: &std::path::Path, goal: &SizeGoal, samples: usize, seed: u64, progress: &dyn crate::progress::Progress) -> Result<FidelityReport> {
     let _lock = RunDir::new(dir).lock()?;
-    let (plan, scenario, policies) = crate::plan::load_plan(dir)?;
+    let (plan, scenario, policies) = crate::selection::plan::load_plan(dir)?;
     let model = Model::new(&scenario)?;
-    let lstm = crate::plan::plan_outcomes(&model, &policies, plan.objective, samples, seed)?;
+    let lstm = crate::selection::plan::plan_outcomes(&model, &policies, plan.objective, samples, seed)?;
     let mut trials = Vec::new();
     let mut sized: Vec<Option<Distilled>> = Vec::new();
     progress.start(SIZE_LADDER.len() as u64, "distillation: the smallest controllers that keep the trained quality");
@@ -635,7 +635,7 @@ fn write_distilled(
     let (best_static, minus_best_static) = match assignment {
         Some(assignment) => {
             let ids: Vec<usize> = size.fscs.iter().map(|f| f.1).collect();
-            let outcomes = crate::untrained::simple_outcomes(model, &ids, &assignment, objective, samples, seed)?;
+            let outcomes = crate::policy::untrained::simple_outcomes(model, &ids, &assignment, objective, samples, seed)?;
             let d = Estimate::paired_difference(&Outcome::entropies(&fsc), &Outcome::entropies(&outcomes));
             (Some((&Evaluation::from_outcomes(model, objective, &outcomes)).into()), Some((d.mean, d.std_error)))
         }

@@ -13,18 +13,18 @@
 //! views of the copies of [`Model::with_every_view`], rather than by a filter of its own: the copies'
 //! robot is the other rows' robot (the same chain and seed), so a comparison's every row, the bound
 //! included, is scored on the same trajectories and paired per episode, and the exact enumeration of
-//! [`crate::exact`] applies to it unchanged.
+//! [`crate::evaluation::exact`] applies to it unchanged.
 
 use shared::filter::FilterError;
 use shared::model::Model;
 use shared::world::{Objective, Outcome};
 use shared::ViewAction;
 
-use crate::evaluate::outcomes_reporting;
-use crate::exact::{exact, Exact, ExactError};
+use crate::evaluation::outcomes_reporting;
+use crate::evaluation::exact::{exact, Exact, ExactError};
 use crate::policy::{SensingPolicy, SimplePolicy};
 use crate::progress::Progress;
-use crate::team::Participant;
+use crate::policy::team::Participant;
 
 /// The bound's name on the command line (`evaluate --policy every-view`) and in comparisons.
 pub const EVERY_VIEW: &str = "every-view";
@@ -57,8 +57,8 @@ pub fn every_view_exact(model: &Model, sensors: &[usize], objective: Objective, 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::evaluate::outcomes;
-    use crate::optimal::optimal;
+    use crate::evaluation::outcomes;
+    use crate::policy::optimal::optimal;
     use crate::progress::Quiet;
     use shared::scenario::builtin;
     use shared::world::Estimate;

@@ -5,9 +5,9 @@ use std::ops::Range;
 
 use shared::model::Model;
 
-use crate::adam::{Adam, AdamState};
-use crate::lstm::{BackwardWork, Lstm, ACTIONS};
-use crate::rollout::{Record, Rollout};
+use crate::training::adam::{Adam, AdamState};
+use crate::training::lstm::{BackwardWork, Lstm, ACTIONS};
+use crate::training::rollout::{Record, Rollout};
 
 /// A sensing policy under training, in one [`Backend`].
 ///
@@ -71,7 +71,7 @@ impl Direction {
     }
 }
 
-/// The hand-written BPTT of [`crate::lstm`].
+/// The hand-written BPTT of [`crate::training::lstm`].
 pub struct NativeLearner {
     lstm: Lstm,
     adam: Adam,

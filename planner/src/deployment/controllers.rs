@@ -24,7 +24,7 @@ pub fn evaluate_controllers(model: &Model, blobs: &[(usize, Vec<u8>)], objective
 /// The per-episode outcomes behind [`evaluate_controllers`], in episode order.
 pub fn controller_outcomes(model: &Model, blobs: &[(usize, Vec<u8>)], objective: Objective, samples: usize, seed: u64) -> Result<Vec<Outcome>> {
     let team = ControllerTeam::new(model, blobs)?;
-    crate::evaluate::team_outcomes(model, objective, || team.clone(), samples, seed, &crate::progress::Quiet)
+    crate::evaluation::team_outcomes(model, objective, || team.clone(), samples, seed, &crate::progress::Quiet)
 }
 
 /// Distilled controllers as a [`Team`]: each is seeded by the first `u32` of

@@ -4,6 +4,21 @@
 //! policy remembers within an episode lives in a caller-owned memory slice, so
 //! one policy object serves any number of parallel episodes without locks or
 //! allocation.
+//!
+//! This folder holds every policy that needs no training and what scores sets of them: the simple
+//! ones here, the myopic and lookahead heuristics ([`myopic`]), the Bayes optimum of one sensor
+//! ([`optimal`]), the pooled reference ([`pooled`]), the every-view bound ([`bound`]), the untrained
+//! baselines a learned policy must beat ([`untrained`]), the one parser of their names ([`named`]) and
+//! policies as a team of the world loop ([`team`]). It is not for learned policies (`crate::training`)
+//! nor for controllers distilled from them (`crate::deployment`).
+
+pub mod bound;
+pub mod myopic;
+pub mod named;
+pub mod optimal;
+pub mod pooled;
+pub mod team;
+pub mod untrained;
 
 use std::fmt;
 use std::str::FromStr;

@@ -1,6 +1,6 @@
 //! The LSTM sensing policy on libtorch (feature `torch`, host only).
 //!
-//! This module provides the same network as [`crate::lstm`], built from the
+//! This module provides the same network as [`crate::training::lstm`], built from the
 //! same flat parameters in PyTorch's layout, in three forms:
 //! - [`TorchLstm`]: the parameters as tensors, with a single-step cell
 //!   (`lstm_cell`) and a whole-batch, whole-horizon log-likelihood through
@@ -9,7 +9,7 @@
 //!   moments resident on the device for the whole training
 //!   (`imas2 plan|baseline … --backend torch [--device cuda]`);
 //! - [`TorchPolicy`]: a [`SensingPolicy`], like the native
-//!   [`FrozenLstm`](crate::lstm::FrozenLstm), for evaluation
+//!   [`FrozenLstm`](crate::training::lstm::FrozenLstm), for evaluation
 //!   (`imas2 evaluate --plan DIR --controllers lstm-torch`).
 //!
 //! A key design decision made here is that sampling stays on the host:
@@ -33,11 +33,11 @@ use shared::{Observation, ViewAction};
 use tch::nn::{self, OptimizerConfig};
 use tch::{Device, Kind, Tensor};
 
-use crate::lstm::{Lstm, LstmShape, ACTIONS, START_TOKEN};
+use crate::training::lstm::{Lstm, LstmShape, ACTIONS, START_TOKEN};
 use crate::policy::SensingPolicy;
-use crate::team::Participant;
-use crate::learner::{Direction, Learner};
-use crate::rollout::{Draws, Record};
+use crate::policy::team::Participant;
+use crate::training::learner::{Direction, Learner};
+use crate::training::rollout::{Draws, Record};
 
 /// An LSTM whose parameters are libtorch tensors on one device.
 ///
@@ -167,7 +167,7 @@ impl TorchLearner {
     ///
     /// # Panics
     /// If libtorch cannot allocate on `device` (e.g. no CUDA device; callers
-    /// check with [`Backend::check`](crate::train::Backend::check)).
+    /// check with [`Backend::check`](crate::training::train::Backend::check)).
     pub fn new(lstm: &Lstm, learning_rate: f32, device: Device) -> TorchLearner {
         let store = nn::VarStore::new(device);
         let net = TorchLstm::in_store(lstm, &store);
@@ -220,7 +220,7 @@ impl Learner for TorchLearner {
 }
 
 /// A trained LSTM acting through libtorch, one step at a time, on the CPU:
-/// the [`SensingPolicy`] counterpart of [`FrozenLstm`](crate::lstm::FrozenLstm),
+/// the [`SensingPolicy`] counterpart of [`FrozenLstm`](crate::training::lstm::FrozenLstm),
 /// with the same per-episode memory layout (`h`, `c`, action probabilities).
 ///
 /// libtorch tensors are not `Sync`, so calls are serialised by a lock: this
@@ -270,9 +270,9 @@ impl SensingPolicy for TorchPolicy {
     }
 }
 
-/// [`crate::plan::evaluate_plan`] with every LSTM stepped through
+/// [`crate::selection::plan::evaluate_plan`] with every LSTM stepped through
 /// [`TorchPolicy`] and the general episode sampler
-/// ([`crate::evaluate::evaluate`]) instead of the native batched rollout: the
+/// ([`crate::evaluation::evaluate`]) instead of the native batched rollout: the
 /// same episodes, so the two agree up to rounding.
 pub fn evaluate_plan(scenario: &Scenario, policies: &[(u32, Lstm)], objective: Objective, samples: usize, seed: u64) -> anyhow::Result<Evaluation> {
     let model = Model::new(scenario)?;
@@ -281,7 +281,7 @@ pub fn evaluate_plan(scenario: &Scenario, policies: &[(u32, Lstm)], objective: O
         .map(|(id, l)| Ok((model.sensor_index(*id).with_context(|| format!("the scenario has no sensor {id}"))?, TorchPolicy::new(l))))
         .collect::<anyhow::Result<_>>()?;
     let participants: Vec<Participant<'_>> = nets.iter().map(|(sensor, policy)| Participant { sensor: *sensor, policy }).collect();
-    Ok(crate::evaluate::evaluate(&model, &participants, objective, samples, seed)?)
+    Ok(crate::evaluation::evaluate(&model, &participants, objective, samples, seed)?)
 }
 
 /// Loads libtorch's CUDA library into the process, once.

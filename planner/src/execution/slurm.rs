@@ -12,7 +12,7 @@
 //! `sbatch --array=<ids>%N`, whose task `i` runs the hidden subcommand
 //! `imas2 plan-task --dir DIR --round R --sensor i`, and waits by polling
 //! `squeue` every [`SlurmOptions::poll`]. A task trains candidate `i` as a
-//! local round would ([`crate::round::train_candidate`]) and writes its
+//! local round would ([`crate::selection::round::train_candidate`]) and writes its
 //! checkpoint atomically. A task that leaves the queue without its checkpoint
 //! — failed, cancelled, timed out, its node lost — is resubmitted up to
 //! [`SlurmOptions::retries`] times, each failure written with Slurm's state,
@@ -64,13 +64,13 @@ use shared::run::{write_atomically, RunDir};
 use shared::scenario::Scenario;
 use shared::world::Outcome;
 
-use crate::adam::AdamState;
-use crate::lstm::Lstm;
-use crate::plan::PlanConfig;
+use crate::training::adam::AdamState;
+use crate::training::lstm::Lstm;
+use crate::selection::config::PlanConfig;
 use crate::progress::Quiet;
-use crate::rollout::{Episodes, Pool};
-use crate::round::{train_candidate, train_episodes, RoundContext, StartCache};
-use crate::weights::{self, WeightsInfo};
+use crate::training::rollout::{Episodes, Pool};
+use crate::selection::round::{train_candidate, train_episodes, RoundContext, StartCache};
+use crate::training::weights::{self, WeightsInfo};
 
 /// Where a plan's candidates are trained.
 #[derive(Clone, Debug, Default)]
@@ -223,7 +223,7 @@ impl SlurmOptions {
         if config.lazy_margin_bits.is_some() {
             bail!("--executor slurm --lazy: lazy skipping trains a round's candidates a few at a time, which runs on the local executor only");
         }
-        if config.schedule != crate::plan::Schedule::Full && config.train.backend != crate::train::Backend::Native {
+        if config.schedule != crate::selection::config::Schedule::Full && config.train.backend != crate::training::train::Backend::Native {
             bail!("--executor slurm --schedule {}: a race's slices hand the optimiser's state from task to task, which only --backend native can", config.schedule.name());
         }
         slurm_command("squeue", &["--version".into()])?;
@@ -250,7 +250,7 @@ impl SlurmOptions {
 
     /// Trains the racers `racers` (sensor, iterations done) of a halving race in the round of `context` to
     /// cut `cut` on Slurm, a task each, until each has its slice result; advances the progress by the
-    /// iterations each slice trains. `remaining`, `selected` and `warm` as for [`crate::halving::race`].
+    /// iterations each slice trains. `remaining`, `selected` and `warm` as for [`crate::selection::halving::race`].
     #[allow(clippy::too_many_arguments)]
     pub(crate) fn run_slice(&self, context: &RoundContext<'_>, remaining: &[u32], selected: &[(u32, Lstm)], warm: &[(u32, Lstm)], cut: usize, target: usize, racers: &[(u32, usize)]) -> Result<()> {
         let (run, round) = (context.run, context.round);
@@ -579,7 +579,7 @@ pub fn run_task(dir: &Path, round: usize, sensor: u32, cut: Option<usize>) -> Re
     if !inputs.candidates.contains(&sensor) {
         bail!("sensor {sensor} is not a candidate of round {round} (its candidates are {:?})", inputs.candidates);
     }
-    if (cut.is_some()) == (config.schedule == crate::plan::Schedule::Full) {
+    if (cut.is_some()) == (config.schedule == crate::selection::config::Schedule::Full) {
         bail!("--cut applies to the halving schedules' races, and this plan's schedule is {}", config.schedule.name());
     }
     let starts = StartCache::default();
@@ -612,7 +612,7 @@ pub fn run_task(dir: &Path, round: usize, sensor: u32, cut: Option<usize>) -> Re
         Some(cut) => {
             let warm_path = round_dir.join("warm").join(format!("sensor-{sensor}.safetensors"));
             let warm = if warm_path.exists() { Some(load_weights(&warm_path, sensor, &model)?) } else { None };
-            let slice = crate::halving::train_slice(&context, &inputs.candidates, sensor, cut, warm)?;
+            let slice = crate::selection::halving::train_slice(&context, &inputs.candidates, sensor, cut, warm)?;
             write_atomically(&run.slurm_slice(round, sensor, cut), &slice.to_bytes())?;
             shared::world::Evaluation::from_outcomes(&model, config.train.objective, &slice.outcomes).entropy_bits
         }

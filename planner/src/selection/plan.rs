@@ -9,8 +9,8 @@
 //! the thread count or the order in which candidates finish), scores each
 //! trained candidate's joint objective on the same `E` evaluation episodes,
 //! and keeps the lowest (ties: the lower sensor id). How much each candidate
-//! trains is the [`Schedule`]'s: all `N` iterations ([`crate::round`]), or a
-//! halving race ([`crate::halving`]) in which only the winner has all `N`.
+//! trains is the [`Schedule`]'s: all `N` iterations ([`crate::selection::round`]), or a
+//! halving race ([`crate::selection::halving`]) in which only the winner has all `N`.
 //!
 //! Output directory:
 //! - `plan.json` — the selection, every round's scores and gains, the
@@ -19,7 +19,7 @@
 //! - `policies/sensor-<id>.safetensors` — each selected policy.
 //! - `training_curves.csv` — `round,sensor,iteration,entropy_bits` for every candidate.
 //! - `warm_start_curves.csv` — `sensor,iteration,entropy_bits`, every candidate's warm start (the
-//!   network under imitation alone on one batch, [`crate::train::warm_start`]), when it had one.
+//!   network under imitation alone on one batch, [`crate::training::train::warm_start`]), when it had one.
 //! - `checkpoints/warm-start/sensor-<id>.csv` — one candidate's warm-start curve, written when made.
 //! - `checkpoints/round-<i>/sensor-<id>.{safetensors,json}` — one per trained
 //!   candidate; the JSON is written last and marks the checkpoint complete;
@@ -30,363 +30,20 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
-use serde::{Deserialize, Serialize};
 use shared::model::Model;
 use shared::run::{write_atomically, RunDir};
 use shared::scenario::Scenario;
 use shared::world::{Evaluation, Objective, Outcome};
 use shared::world::{derive_seed, SeedPurpose};
 
-use crate::lstm::Lstm;
+use crate::selection::config::{PlanConfig, Schedule};
+use crate::selection::report::{Certificate, Difference, Estimate, GainBound, PlanReport, PolicyFile, Round};
+use crate::training::lstm::Lstm;
 use crate::progress::Progress;
-use crate::rollout::{evaluate_on_pool, Pool};
-use crate::slurm::Executor;
-use crate::train::{median, TrainConfig};
-use crate::weights::{self, WeightsInfo};
-
-/// Everything that determines a plan's result.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct PlanConfig {
-    /// Candidate sensor ids, in the order given.
-    pub candidates: Vec<u32>,
-    /// Number of sensors to select.
-    pub k: usize,
-    /// Training hyper-parameters of every candidate.
-    pub train: TrainConfig,
-    /// Episodes scoring each trained candidate, and in the final evaluation.
-    pub eval_samples: usize,
-    /// The user's seed.
-    pub seed: u64,
-    /// Passes of block-coordinate refinement after the greedy selection (0: none, as the paper).
-    #[serde(default, skip_serializing_if = "is_zero")]
-    pub refine: usize,
-    /// How each round spends its training.
-    #[serde(default, skip_serializing_if = "Schedule::is_full")]
-    pub schedule: Schedule,
-    /// Lazy skipping in a halving race, with this margin in bits (`imas2 plan --lazy MARGIN`; see
-    /// [`crate::halving`]); `None`: every remaining candidate races.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub lazy_margin_bits: Option<f64>,
-    /// Each round, train only this many of the remaining candidates: those whose untrained myopic policy
-    /// scores best beside the frozen sensors (`imas2 plan --shortlist K`; [`crate::round::shortlist`]);
-    /// `None`: every remaining candidate is trained.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub shortlist: Option<usize>,
-}
-
-/// How a greedy round spends its training (`imas2 plan --schedule`).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum Schedule {
-    /// The paper's: every remaining candidate trained for the full `N` iterations from a fresh start.
-    #[default]
-    Full,
-    /// Successive halving, each candidate starting every round from the same network as under `full`:
-    /// see [`crate::halving`].
-    Halving,
-    /// Successive halving, each candidate starting from its own network at the end of the previous round.
-    HalvingWarm,
-}
-
-impl Schedule {
-    /// Every schedule.
-    pub const ALL: [Schedule; 3] = [Schedule::Full, Schedule::Halving, Schedule::HalvingWarm];
-
-    /// The name in files and on the command line.
-    pub fn name(self) -> &'static str {
-        match self {
-            Schedule::Full => "full",
-            Schedule::Halving => "halving",
-            Schedule::HalvingWarm => "halving-warm",
-        }
-    }
-
-    fn is_full(&self) -> bool {
-        *self == Schedule::Full
-    }
-}
-
-fn is_zero(n: &usize) -> bool {
-    *n == 0
-}
-
-/// One refinement step: a selected policy retrained with all the others frozen.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct RefineStep {
-    /// 1-based pass.
-    pub pass: usize,
-    /// Sensor id.
-    pub sensor: u32,
-    /// Joint objective with its policy before the step, on the evaluation episodes, bits.
-    pub before_bits: f64,
-    /// The same with the retrained policy, bits.
-    pub after_bits: f64,
-    /// Standard error of `after_bits − before_bits`, paired on the evaluation episodes (0 in plans
-    /// written before it was recorded).
-    #[serde(default)]
-    pub difference_std_error: f64,
-    /// Whether the retrained policy was kept: `after_bits − before_bits` is below zero by more than
-    /// [`crate::refine::ACCEPT_STD_ERRORS`] times `difference_std_error`.
-    pub accepted: bool,
-    /// Mean training estimate over the last 10 % of the step's iterations, bits.
-    pub final_training_entropy_bits: f64,
-}
-
-/// One candidate's result in one round.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct CandidateScore {
-    /// Sensor id.
-    pub sensor: u32,
-    /// Joint objective with the frozen sensors, on the round's evaluation episodes, bits.
-    pub entropy_bits: f64,
-    /// Its standard error.
-    pub std_error: f64,
-    /// MAP accuracy on the same episodes.
-    pub accuracy: f64,
-    /// Mean training estimate over the last 10 % of iterations, bits.
-    pub final_training_entropy_bits: f64,
-    /// Median wall time of one training iteration, ms (not deterministic).
-    pub ms_per_iteration: f64,
-    /// Whether the warm start (the imitated network) scored better on the round's evaluation episodes
-    /// than the policy gradient's result and was kept instead (absent when false).
-    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
-    pub kept_warm_start: bool,
-    /// Policy-gradient iterations it had this round (absent: the full `N`).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub iterations: Option<usize>,
-    /// Its scores at the cuts of a halving race it passed or left at (absent under the full schedule).
-    #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    pub cuts: Vec<CutScore>,
-    /// Why it left a halving race before the end (absent for a finalist). A candidate that left is never
-    /// chosen: its score is that of a shorter training.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub dropped: Option<String>,
-}
-
-/// A candidate's score at one cut of a halving race, on the round's evaluation episodes.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct CutScore {
-    /// Policy-gradient iterations it had at the cut.
-    pub iteration: usize,
-    /// Joint objective with the frozen sensors, bits.
-    pub entropy_bits: f64,
-    /// Its standard error.
-    pub std_error: f64,
-    /// The leader at the cut: the candidate with the lowest objective.
-    pub leader: u32,
-    /// This candidate's objective minus the leader's, on the same episodes, bits.
-    pub minus_leader_bits: f64,
-    /// Its paired standard error.
-    pub minus_leader_std_error: f64,
-}
-
-/// A bound on a candidate's gain in a round: its gain when it was last scored, at the first cut of that
-/// round's race (a greedy objective whose gains only shrink as sensors are added makes it an upper bound;
-/// the type objective's gains only approximately do).
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-pub struct GainBound {
-    /// The round it was scored in.
-    pub round: usize,
-    /// Policy-gradient iterations it had then.
-    pub iteration: usize,
-    /// That round's objective before it minus its score, bits.
-    pub gain_bits: f64,
-}
-
-/// A candidate lazy skipping left out of a round: its bound is below the gain of a candidate already
-/// trained to the race's first cut by more than the margin.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct SkippedCandidate {
-    /// Sensor id.
-    pub sensor: u32,
-    /// Its gain when it was last scored.
-    pub bound: GainBound,
-    /// The candidate with the largest gain at the first cut when it was skipped.
-    pub leader: u32,
-    /// That gain: the round's objective before it minus the leader's score at the cut, bits.
-    pub leader_gain_bits: f64,
-    /// The iterations of the cut.
-    pub leader_iteration: usize,
-}
-
-impl SkippedCandidate {
-    /// Why it was skipped, in words, for lazy skipping's `margin_bits`.
-    pub fn reason(&self, margin_bits: f64) -> String {
-        format!(
-            "skipped: its gain in round {} was {:+.4} bits (at {} iterations), below sensor {}'s {:+.4} at the first cut ({} iterations) by more than the margin of {margin_bits} bits",
-            self.bound.round, self.bound.gain_bits, self.bound.iteration, self.leader, self.leader_gain_bits, self.leader_iteration
-        )
-    }
-}
-
-/// One greedy round.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct Round {
-    /// 1-based round number.
-    pub round: usize,
-    /// The sensor selected.
-    pub chosen: u32,
-    /// Joint objective after adding it, bits: the winning score on the
-    /// round's evaluation episodes. Being the smallest of several noisy
-    /// scores, it is biased low; see `held_out`.
-    pub entropy_bits: f64,
-    /// Marginal gain `Δ_i`: the previous round's objective minus this one, bits.
-    pub gain_bits: f64,
-    /// The selection so far re-evaluated on episodes that chose nothing, so
-    /// free of the selection's bias (absent in plans from earlier versions).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub held_out: Option<Estimate>,
-    /// Every candidate trained this round.
-    pub candidates: Vec<CandidateScore>,
-    /// The candidates lazy skipping did not train this round (absent when none).
-    #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    pub skipped: Vec<SkippedCandidate>,
-    /// Under a shortlist, every remaining candidate's screening score, best first (absent when the
-    /// round screened none: no shortlist, or no more candidates than it keeps).
-    #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    pub screening: Vec<ScreenScore>,
-}
-
-/// A candidate's score in a round's screening ([`PlanConfig::shortlist`]): its untrained myopic policy
-/// beside the frozen sensors, on the round's evaluation episodes (those its trained policy is scored
-/// on, so the two pair).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct ScreenScore {
-    /// Sensor id.
-    pub sensor: u32,
-    /// Joint objective with the frozen sensors, bits.
-    pub myopic_entropy_bits: f64,
-    /// Its standard error.
-    pub std_error: f64,
-    /// Whether it was among the shortlist's best and so trained this round.
-    pub shortlisted: bool,
-}
-
-/// A Monte-Carlo estimate of the objective.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-pub struct Estimate {
-    /// Mean, bits.
-    pub entropy_bits: f64,
-    /// Its standard error.
-    pub std_error: f64,
-}
-
-/// A difference of two estimates on the same episodes, and its paired standard error.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-pub struct Difference {
-    /// Mean, bits.
-    pub bits: f64,
-    /// Paired standard error.
-    pub std_error: f64,
-}
-
-impl From<shared::world::Estimate> for Difference {
-    fn from(e: shared::world::Estimate) -> Difference {
-        Difference { bits: e.mean, std_error: e.std_error }
-    }
-}
-
-/// The check of Prop. 1 and Theorem 1 on the estimated gains.
-///
-/// The gains are those of the held-out re-evaluations: every round's selection
-/// so far on one common set of episodes that chose nothing, so consecutive
-/// gains are paired differences and free of the selection's bias.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct Certificate {
-    /// Prop. 1: `Δ_{i+1} ≤ Δ_i` for every round, on the point estimates.
-    pub gains_non_increasing: bool,
-    /// `(k + 1) / k`.
-    pub ratio_bound: f64,
-    /// `Δ_i / Δ_{i+1}` for `i = 1 … k−1`, on the point estimates; `None` (`null`) where `Δ_{i+1}` is not
-    /// positive, as when a later sensor adds nothing measurable, and the ratio is undefined.
-    pub ratios: Vec<Option<f64>>,
-    /// Whether every gain is positive and every ratio within the bound, on the point estimates.
-    pub holds: bool,
-    /// What holding means for this objective.
-    pub statement: String,
-    /// The held-out gains `Δ_i` with paired standard errors (absent in plans from earlier versions).
-    #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    pub held_out_gains: Vec<Difference>,
-    /// `Δ_{i+1} − Δ_i` with paired standard errors: Prop. 1 is violated beyond noise where one is more
-    /// than two standard errors above zero.
-    #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    pub gain_increases: Vec<Difference>,
-    /// Prop. 1 on the held-out gains: `violated` (some gain increases by more than two paired standard
-    /// errors), `inconclusive` (some increases, but within two standard errors) or `holds` (none increases).
-    #[serde(default, skip_serializing_if = "String::is_empty")]
-    pub non_increasing_verdict: String,
-}
-
-/// `plan.json`.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct PlanReport {
-    /// Format tag, `imas2-plan/1`.
-    pub format: String,
-    /// Scenario name.
-    pub scenario: String,
-    /// Scenario fingerprint, hex.
-    pub scenario_fingerprint: String,
-    /// Candidate sensor ids.
-    pub candidates: Vec<u32>,
-    /// Sensors selected.
-    pub k: usize,
-    /// Objective.
-    pub objective: Objective,
-    /// All settings.
-    pub config: PlanConfig,
-    /// Selected sensor ids, in selection order.
-    pub selected: Vec<u32>,
-    /// Where the selected sensors go in the scenario's map frame, in selection order.
-    #[serde(default)]
-    pub placements: Vec<crate::placement::Placement>,
-    /// Objective with no sensor (`H(Z)` exactly for the type; estimated for the trajectory), bits.
-    pub prior_entropy_bits: f64,
-    /// Every round.
-    pub rounds: Vec<Round>,
-    /// Every refinement step, in order (absent when none was asked for).
-    #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    pub refinement: Vec<RefineStep>,
-    /// Prop. 1 / Theorem 1 check.
-    pub certificate: Certificate,
-    /// The selected policies on fresh episodes.
-    pub evaluation: Evaluation,
-    /// The same sensors' best static assignment, uniform, cycle, myopic, lookahead (small models) and trained policies on the
-    /// final evaluation's episodes, with paired differences (absent in plans from earlier versions).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub comparison: Option<crate::untrained::StaticReport>,
-    /// Selected policies' weights, relative to the plan directory.
-    pub policies: Vec<PolicyFile>,
-    /// Median ms per training iteration over all candidates (the only
-    /// fields, with `wall_seconds`, that differ between identical runs).
-    pub ms_per_iteration: f64,
-    /// Wall time of this invocation, s.
-    pub wall_seconds: f64,
-}
-
-impl PlanReport {
-    /// Policy-gradient iterations of every candidate of every round and of every refinement step
-    /// (imitation excluded).
-    pub fn policy_gradient_iterations(&self) -> usize {
-        let n = self.config.train.iterations;
-        self.rounds.iter().flat_map(|r| &r.candidates).map(|c| c.iterations.unwrap_or(n)).sum::<usize>() + self.refinement.len() * n
-    }
-
-    /// Iterations of imitation of the myopic policy before the policy gradient: once per candidate, whose
-    /// starting network serves every round.
-    pub fn imitation_iterations(&self) -> usize {
-        self.config.candidates.len() * self.config.train.imitate_myopic
-    }
-
-    /// Sum over candidates of the median time per policy-gradient iteration times its iterations, s
-    /// (not deterministic).
-    pub fn training_seconds(&self) -> f64 {
-        let n = self.config.train.iterations;
-        self.rounds.iter().flat_map(|r| &r.candidates).map(|c| c.ms_per_iteration * c.iterations.unwrap_or(n) as f64 / 1e3).sum()
-    }
-}
-
-/// Where a selected policy is stored (its path relative to the plan directory).
-pub type PolicyFile = shared::run::PolicyEntry;
+use crate::training::rollout::{evaluate_on_pool, Pool};
+use crate::execution::slurm::Executor;
+use crate::training::train::median;
+use crate::training::weights::{self, WeightsInfo};
 
 /// Runs IMAS² into `dir`, training in this process. With `resume`, reuses the checkpoints a previous run
 /// with the same scenario and configuration left there.
@@ -415,7 +72,7 @@ pub fn plan_on(executor: &Executor, dir: &Path, scenario: &Scenario, config: &Pl
     let run = RunDir::new(dir);
     let train = config.train;
 
-    let total: u64 = (0..config.k).map(|i| crate::round::round_iterations_bound(config, config.candidates.len() - i)).sum::<u64>() + (config.refine * config.k * train.iterations) as u64;
+    let total: u64 = (0..config.k).map(|i| crate::selection::round::round_iterations_bound(config, config.candidates.len() - i)).sum::<u64>() + (config.refine * config.k * train.iterations) as u64;
     progress.start(total, "");
 
     let mut selected: Vec<(u32, Lstm)> = Vec::new();
@@ -428,22 +85,22 @@ pub fn plan_on(executor: &Executor, dir: &Path, scenario: &Scenario, config: &Pl
     let mut ms = Vec::new();
     // Every candidate's network at the end of the previous round (`halving-warm`'s starts).
     let mut last_round: Vec<(u32, Lstm)> = Vec::new();
-    let starts = crate::round::StartCache::default();
+    let starts = crate::selection::round::StartCache::default();
     // Each candidate's gain when it was last scored (lazy skipping's bounds).
     let mut bounds: std::collections::BTreeMap<u32, GainBound> = std::collections::BTreeMap::new();
     for round in 1..=config.k {
         let frozen: Vec<(usize, &Lstm)> = selected.iter().map(|(id, l)| (model.sensor_index(*id).expect("checked"), l)).collect();
         let remaining: Vec<u32> = config.candidates.iter().copied().filter(|c| !selected.iter().any(|s| s.0 == *c)).collect();
-        let eval_pool = crate::round::eval_pool(&model, config, &frozen);
+        let eval_pool = crate::selection::round::eval_pool(&model, config, &frozen);
         let (remaining, screening) = match config.shortlist {
             Some(keep) if remaining.len() > keep => {
                 progress.set_message(&format!("round {round}/{}: screening {} candidates", config.k, remaining.len()));
-                crate::round::shortlist(&model, train.objective, &eval_pool, &remaining, keep)
+                crate::selection::round::shortlist(&model, train.objective, &eval_pool, &remaining, keep)
             }
             _ => (remaining, Vec::new()),
         };
         progress.set_message(&format!("round {round}/{}: {} candidates", config.k, remaining.len()));
-        let mut context = crate::round::RoundContext { model: &model, run: &run, config, round, eval_pool: &eval_pool, train_episodes: None, starts: &starts, progress };
+        let mut context = crate::selection::round::RoundContext { model: &model, run: &run, config, round, eval_pool: &eval_pool, train_episodes: None, starts: &starts, progress };
         let slurm = match executor {
             Executor::Slurm(slurm) => Some(slurm),
             Executor::Local => None,
@@ -456,14 +113,14 @@ pub fn plan_on(executor: &Executor, dir: &Path, scenario: &Scenario, config: &Pl
         }
         // A round whose checkpoints are all there, or whose training Slurm tasks do, needs no training pool here.
         let all_done = remaining.iter().all(|&c| run.checkpoint(round, c).1.exists());
-        let train_episodes = if all_done || slurm.is_some() { None } else { Some(crate::round::train_episodes(&model, config, round, &frozen)) };
+        let train_episodes = if all_done || slurm.is_some() { None } else { Some(crate::selection::round::train_episodes(&model, config, round, &frozen)) };
         context.train_episodes = train_episodes.as_ref();
-        let remote = slurm.map(|slurm| crate::halving::Remote { slurm, selected: &selected });
-        let lazy = config.lazy_margin_bits.map(|margin_bits| crate::halving::Lazy { base_bits: previous, margin_bits, bounds: &bounds });
+        let remote = slurm.map(|slurm| crate::selection::halving::Remote { slurm, selected: &selected });
+        let lazy = config.lazy_margin_bits.map(|margin_bits| crate::selection::halving::Lazy { base_bits: previous, margin_bits, bounds: &bounds });
         let (results, skipped) = match config.schedule {
-            Schedule::Full => (crate::round::full_round(&context, &remaining)?, Vec::new()),
-            Schedule::Halving => crate::halving::race(&context, &remaining, &[], remote, lazy.as_ref())?,
-            Schedule::HalvingWarm => crate::halving::race(&context, &remaining, &last_round, remote, lazy.as_ref())?,
+            Schedule::Full => (crate::selection::round::full_round(&context, &remaining)?, Vec::new()),
+            Schedule::Halving => crate::selection::halving::race(&context, &remaining, &[], remote, lazy.as_ref())?,
+            Schedule::HalvingWarm => crate::selection::halving::race(&context, &remaining, &last_round, remote, lazy.as_ref())?,
         };
         for (score, _, _) in &results {
             let (iteration, entropy_bits) = match score.cuts.first() {
@@ -474,7 +131,7 @@ pub fn plan_on(executor: &Executor, dir: &Path, scenario: &Scenario, config: &Pl
         }
         let done: u64 = results.iter().map(|r| r.0.iterations.unwrap_or(train.iterations) as u64).sum();
         // The bar's total assumed the most a race can train.
-        progress.advance(crate::round::round_iterations_bound(config, remaining.len()).saturating_sub(done));
+        progress.advance(crate::selection::round::round_iterations_bound(config, remaining.len()).saturating_sub(done));
         let best = results
             .iter()
             .enumerate()
@@ -503,7 +160,7 @@ pub fn plan_on(executor: &Executor, dir: &Path, scenario: &Scenario, config: &Pl
         rounds.push(Round { round, chosen: chosen.sensor, entropy_bits: chosen.entropy_bits, gain_bits: previous - chosen.entropy_bits, held_out: Some(held_out), candidates, skipped, screening });
         previous = chosen.entropy_bits;
     }
-    let refinement = crate::refine::refine(&model, &run, config, &mut selected, progress)?;
+    let refinement = crate::selection::refine::refine(&model, &run, config, &mut selected, progress)?;
     progress.finish();
 
     let mut policies = Vec::new();
@@ -525,9 +182,9 @@ pub fn plan_on(executor: &Executor, dir: &Path, scenario: &Scenario, config: &Pl
     let with: Vec<(usize, &Lstm)> = selected.iter().map(|(id, l)| (model.sensor_index(*id).expect("checked"), l)).collect();
     let evaluation = Evaluation::from_outcomes(&model, train.objective, &evaluate_on_pool(&model, train.objective, &final_pool, &with));
     // The trained policies beside the untrained ones of the same sensors, on the final evaluation's episodes.
-    let frozen: Vec<Box<dyn crate::policy::SensingPolicy>> = selected.iter().map(|(_, l)| Box::new(crate::lstm::FrozenLstm::new(l.clone())) as Box<dyn crate::policy::SensingPolicy>).collect();
+    let frozen: Vec<Box<dyn crate::policy::SensingPolicy>> = selected.iter().map(|(_, l)| Box::new(crate::training::lstm::FrozenLstm::new(l.clone())) as Box<dyn crate::policy::SensingPolicy>).collect();
     let ids: Vec<u32> = selected.iter().map(|s| s.0).collect();
-    let comparison = crate::untrained::static_baseline(&model, &scenario.name, &ids, train.objective, config.eval_samples, config.eval_samples, config.seed, vec![("trained".into(), frozen)], progress)?;
+    let comparison = crate::policy::untrained::static_baseline(&model, &scenario.name, &ids, train.objective, config.eval_samples, config.eval_samples, config.seed, vec![("trained".into(), frozen)], progress)?;
     let report = PlanReport {
         format: "imas2-plan/1".into(),
         scenario: scenario.name.clone(),
@@ -537,7 +194,7 @@ pub fn plan_on(executor: &Executor, dir: &Path, scenario: &Scenario, config: &Pl
         objective: train.objective,
         config: config.clone(),
         selected: selected.iter().map(|s| s.0).collect(),
-        placements: crate::placement::placements(scenario, &ids)?,
+        placements: crate::deployment::placement::placements(scenario, &ids)?,
         prior_entropy_bits: prior,
         certificate: certificate(prior, &held_out_entropies, config.k, train.objective),
         rounds,

@@ -15,7 +15,7 @@ use shared::model::Model;
 use shared::world::Objective;
 use shared::{Observation, ViewAction};
 
-use crate::team::Participant;
+use crate::policy::team::Participant;
 
 /// The exact value of the objective and of the MAP accuracy.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -194,9 +194,9 @@ fn flatten(tree: Subtree, nodes: &mut Vec<TreeNode>) -> u32 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::exact::exact;
+    use crate::evaluation::exact::exact;
     use crate::policy::{Cycle, Fixed, Uniform};
-    use crate::team::Participant;
+    use crate::policy::team::Participant;
     use shared::scenario::builtin;
 
     #[test]

@@ -6,13 +6,14 @@ use shared::model::Model;
 use shared::run::{write_atomically, RunDir};
 use shared::world::{derive_seed, Estimate, Evaluation, Outcome, SeedPurpose};
 
-use crate::lstm::Lstm;
-use crate::plan::{PlanConfig, RefineStep};
+use crate::training::lstm::Lstm;
+use crate::selection::config::PlanConfig;
+use crate::selection::report::RefineStep;
 use crate::progress::Progress;
-use crate::rollout::{evaluate_on_pool, Episodes};
-use crate::round::{checksum, read_checkpoint};
-use crate::train::train_from;
-use crate::weights::{self, WeightsInfo};
+use crate::training::rollout::{evaluate_on_pool, Episodes};
+use crate::selection::round::{checksum, read_checkpoint};
+use crate::training::train::train_from;
+use crate::training::weights::{self, WeightsInfo};
 
 /// A refinement step's record, written after the kept weights; `checksum` as in a round's checkpoint.
 #[derive(Serialize, Deserialize)]
@@ -60,7 +61,7 @@ pub(crate) fn refine(model: &Model, run: &RunDir, config: &PlanConfig, selected:
             let others: Vec<(usize, &Lstm)> = selected.iter().enumerate().filter(|(j, _)| *j != i).map(|(_, (id, l))| (model.sensor_index(*id).expect("checked"), l)).collect();
             let episodes = Episodes::new(model, derive_seed(config.seed, SeedPurpose::Refine, ((pass as u64) << 32) | i as u64), &others, train.iterations * train.samples, train.samples);
             let trained = train_from(model, &episodes, sensor, &train, selected[i].1.clone(), &|| progress.advance(1));
-            let eval_pool = crate::round::eval_pool(model, config, &others);
+            let eval_pool = crate::selection::round::eval_pool(model, config, &others);
             let score = |lstm: &Lstm| evaluate_on_pool(model, train.objective, &eval_pool, &[(sensor, lstm)]);
             let (before, after) = (score(&selected[i].1), score(&trained.lstm));
             let mean = |o: &[Outcome]| Evaluation::from_outcomes(model, train.objective, o).entropy_bits;

@@ -1,8 +1,8 @@
 //! Baselines that need no training, which a learned policy must beat on the
 //! same sensors: the best static assignment (each sensor one fixed view, the
 //! cycle or uniform, found by coordinate descent), the myopic and lookahead policies, and for scale
-//! the pooled reference of [`crate::pooled`], which no decentralised policy is expected to reach, and
-//! the every-view bound of [`crate::bound`], which no policy of the set can go below.
+//! the pooled reference of [`crate::policy::pooled`], which no decentralised policy is expected to reach, and
+//! the every-view bound of [`crate::policy::bound`], which no policy of the set can go below.
 //!
 //! A key design decision made here is that the search and the comparison
 //! use different episodes: the assignment is chosen on one set of episodes
@@ -17,13 +17,13 @@ use shared::model::Model;
 use shared::world::{derive_seed, Estimate, Evaluation, Objective, Outcome, Score, SeedPurpose};
 use shared::ViewAction;
 
-use crate::bound::{every_view_outcomes, EVERY_VIEW};
-use crate::evaluate::outcomes_reporting;
-use crate::myopic::{Lookahead, Myopic};
+use crate::policy::bound::{every_view_outcomes, EVERY_VIEW};
+use crate::evaluation::outcomes_reporting;
+use crate::policy::myopic::{Lookahead, Myopic};
 use crate::policy::{SensingPolicy, SimplePolicy};
-use crate::pooled::{pooled_outcomes, PooledPolicy};
+use crate::policy::pooled::{pooled_outcomes, PooledPolicy};
 use crate::progress::{Progress, Quiet};
-use crate::team::Participant;
+use crate::policy::team::Participant;
 
 /// The static policies a sensor may be assigned, in the order they are tried.
 pub const STATIC_OPTIONS: [SimplePolicy; 6] = [
@@ -168,13 +168,13 @@ pub fn best_static(model: &Model, sensors: &[usize], objective: Objective, sampl
     Ok((choice, passes, current))
 }
 
-/// The pooled reference of a comparison ([`crate::pooled`]): the two-step lookahead policy, the
+/// The pooled reference of a comparison ([`crate::policy::pooled`]): the two-step lookahead policy, the
 /// comparison's strongest decentralised rule, on the pooled belief.
 pub const POOLED_REFERENCE: PooledPolicy = PooledPolicy::Lookahead(2);
 
 /// The best static assignment of `sensors` (ids), then it, uniform, cycle,
 /// myopic, lookahead, the pooled reference ([`POOLED_REFERENCE`]: not a decentralised policy, a mark
-/// of what sharing every record would give), the every-view bound ([`crate::bound`]: a floor under
+/// of what sharing every record would give), the every-view bound ([`crate::policy::bound`]: a floor under
 /// every policy of the set)
 /// and every one of `others` (a name and one policy per sensor, e.g. a
 /// plan's trained LSTMs) on `eval_samples` fresh episodes with paired
@@ -320,7 +320,7 @@ mod tests {
     fn a_site_comparison_has_the_lookahead_rows() {
         let site = crate::generate::building(&crate::generate::BuildingSpec { width: 24, height: 20, sensors: 4, types: 3, horizon: 12, seed: 3 }).unwrap();
         let model = Model::new(&site).unwrap();
-        assert!(model.state_count() > crate::train::LOOKAHEAD_MAX_STATES, "{} states", model.state_count());
+        assert!(model.state_count() > crate::training::train::LOOKAHEAD_MAX_STATES, "{} states", model.state_count());
         let ids: Vec<u32> = site.sensors.iter().take(2).map(|s| s.id).collect();
         let report = static_baseline(&model, &site.name, &ids, Objective::Type, 20, 30, 4, Vec::new(), &Quiet).unwrap();
         let names: Vec<&str> = report.rows.iter().map(|r| r.policy.as_str()).collect();

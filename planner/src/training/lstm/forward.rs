@@ -298,7 +298,7 @@ impl Trace {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::lstm::{LstmShape, TokenMap};
+    use crate::training::lstm::{LstmShape, TokenMap};
     use rand::{Rng, SeedableRng};
 
     /// The AVX2 and AVX-512 builds of the pointwise kernel round exactly like the portable one.

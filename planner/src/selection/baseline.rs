@@ -16,12 +16,13 @@ use shared::scenario::Scenario;
 use shared::world::{Evaluation, Score};
 use shared::world::{derive_seed, SeedPurpose};
 
-use crate::lstm::Lstm;
-use crate::plan::{plan, PlanConfig, Schedule};
+use crate::training::lstm::Lstm;
+use crate::selection::plan::plan;
+use crate::selection::config::{PlanConfig, Schedule};
 use crate::progress::Progress;
-use crate::rollout::{evaluate_on_pool, Episodes, Pool};
-use crate::train::{train_independent, Estimator, TrainConfig};
-use crate::weights::{self, WeightsInfo};
+use crate::training::rollout::{evaluate_on_pool, Episodes, Pool};
+use crate::training::train::{train_independent, Estimator, TrainConfig};
+use crate::training::weights::{self, WeightsInfo};
 
 
 /// How a baseline picks its set.

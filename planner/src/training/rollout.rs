@@ -25,7 +25,7 @@ use shared::model::Model;
 use shared::world::{sample_robot, stream, Objective, Outcome, Stream};
 use shared::{Observation, ViewAction};
 
-use crate::lstm::{InputTable, Lstm, TokenMap, Trace, ACTIONS, START_TOKEN};
+use crate::training::lstm::{InputTable, Lstm, TokenMap, Trace, ACTIONS, START_TOKEN};
 use crate::policy::{draw_action, smooth, SensingPolicy};
 
 /// Episodes sampled together by one worker.
@@ -447,7 +447,7 @@ const TIE_BITS: f64 = 1e-12;
 /// belief per episode and step; at a 100×100 site this takes the warm start's wall time down about
 /// five times (BENCHMARKS.md).
 ///
-/// The beliefs are `f64` where [`Myopic`](crate::myopic::Myopic)'s memory is `f32`: the views are the
+/// The beliefs are `f64` where [`Myopic`](crate::policy::myopic::Myopic)'s memory is `f32`: the views are the
 /// same but where two views' expected entropies lie within rounding of each other (a test holds every
 /// choice to the least expected entropy of a dense `f64` filter of the sensor's history). Among views
 /// tied within [`TIE_BITS`] it draws evenly, where the per-episode policy breaks ties by its rounding.
@@ -456,7 +456,7 @@ pub fn teach_myopic(model: &Model, sensor: usize, objective: Objective, smoothin
     let mut draws = Draws::default();
     let mut record = Record::default();
     draws.start(model, sensor, seed, episodes, &mut record);
-    let myopic = crate::myopic::Myopic::for_objective(model, sensor, objective);
+    let myopic = crate::policy::myopic::Myopic::for_objective(model, sensor, objective);
     let (nf, nt) = (model.free_cell_count(), model.type_count());
     // The free cells some view covers, and where each view's cells are among them.
     let views = myopic.view_free_cells();
@@ -519,7 +519,7 @@ pub fn teach_on_team_belief(model: &Model, sensor: usize, objective: Objective, 
     let mut draws = Draws::default();
     let mut record = Record::default();
     draws.start(model, sensor, pool.seed(), pool.episode_index(first)..pool.episode_index(first + m), &mut record);
-    let myopic = crate::myopic::Myopic::for_objective(model, sensor, objective);
+    let myopic = crate::policy::myopic::Myopic::for_objective(model, sensor, objective);
     let mut beliefs: Vec<Vec<f64>> = (0..m).map(|_| model.initial().to_vec()).collect();
     let mut probs = vec![0.0f32; m * ACTIONS];
     for t in 0..model.horizon() {
@@ -536,7 +536,7 @@ pub fn teach_on_team_belief(model: &Model, sensor: usize, objective: Objective, 
             let own = SensorObservation { sensor, action: record.actions[i], observation: record.observations[i] };
             let mut seen = vec![own];
             step_observations(pool, first + k, &[], k, t, |o| seen.push(o));
-            crate::myopic::Myopic::fold(model, belief, seen);
+            crate::policy::myopic::Myopic::fold(model, belief, seen);
         }
     }
     record
@@ -894,8 +894,8 @@ fn score_pool_chunks(model: &Model, objective: Objective, pool: &Pool, act: impl
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::lstm::{FrozenLstm, LstmShape};
-    use crate::team::{Participant, PolicyTeam};
+    use crate::training::lstm::{FrozenLstm, LstmShape};
+    use crate::policy::team::{Participant, PolicyTeam};
     use shared::scenario::builtin;
     use shared::world::World;
 
@@ -909,7 +909,7 @@ mod tests {
         let pool = Pool::generate(&model, 11, &[(5, &frozen)], 0, 40);
         let (first, m) = (5, 30);
         let record = teach_on_team_belief(&model, 4, Objective::Type, 0.0, &pool, first, m);
-        let myopic = crate::myopic::Myopic::new(&model, 4);
+        let myopic = crate::policy::myopic::Myopic::new(&model, 4);
         let nf = model.free_cell_count();
         let mut looked_elsewhere = 0;
         for k in 0..m {
@@ -933,7 +933,7 @@ mod tests {
                     }
                 }
                 // Its own filter alone would take another view somewhere: the frozen records matter.
-                looked_elsewhere += usize::from(record.actions[i] != crate::myopic::Myopic::new(&model, 4).best_view(&own_belief(&model, &record, k, m, t)));
+                looked_elsewhere += usize::from(record.actions[i] != crate::policy::myopic::Myopic::new(&model, 4).best_view(&own_belief(&model, &record, k, m, t)));
             }
         }
         assert!(looked_elsewhere > 0, "the frozen sensor's records never changed a view");
@@ -949,7 +949,7 @@ mod tests {
         let site = crate::generate::building(&crate::generate::BuildingSpec { width: 24, height: 20, sensors: 4, types: 3, horizon: 25, seed: 3 }).unwrap();
         for (model, sensor, m) in [(Model::new(&builtin("paper-stoch-large").unwrap()).unwrap(), 4, LANES + 20), (Model::new(&site).unwrap(), 2, 40)] {
             let robot = Pool::generate(&model, 7, &[], 0, m);
-            let myopic = crate::myopic::Myopic::new(&model, sensor);
+            let myopic = crate::policy::myopic::Myopic::new(&model, sensor);
             let nf = model.free_cell_count();
             // Per record: the steps off a least view, the views taken where all four tie, the detections.
             let walk = |record: &Record| {
@@ -967,7 +967,7 @@ mod tests {
                             where_all_tie[record.actions[i].index()] += 1;
                         }
                         detections += usize::from(record.observations[i] != Observation::NULL);
-                        crate::myopic::Myopic::fold(&model, &mut predicted, [SensorObservation { sensor, action: record.actions[i], observation: record.observations[i] }]);
+                        crate::policy::myopic::Myopic::fold(&model, &mut predicted, [SensorObservation { sensor, action: record.actions[i], observation: record.observations[i] }]);
                     }
                 }
                 (off, where_all_tie, detections)
@@ -993,7 +993,7 @@ mod tests {
         let mut belief = model.initial().to_vec();
         for s in 0..t {
             let i = s * m + k;
-            crate::myopic::Myopic::fold(model, &mut belief, [SensorObservation { sensor: 4, action: record.actions[i], observation: record.observations[i] }]);
+            crate::policy::myopic::Myopic::fold(model, &mut belief, [SensorObservation { sensor: 4, action: record.actions[i], observation: record.observations[i] }]);
         }
         belief
     }
@@ -1011,7 +1011,7 @@ mod tests {
         let outcomes = evaluate_on_pool(&model, Objective::Type, &pool, &[(4, &b)]);
         let (fa, fb) = (FrozenLstm::new(a), FrozenLstm::new(b));
         let participants = [Participant { sensor: 2, policy: &fa }, Participant { sensor: 4, policy: &fb }];
-        let mut team = crate::team::Recorder { inner: PolicyTeam::new(&participants), actions: Vec::new(), observations: Vec::new() };
+        let mut team = crate::policy::team::Recorder { inner: PolicyTeam::new(&participants), actions: Vec::new(), observations: Vec::new() };
         let mut world = World::new(&model, Objective::Type);
         for (e, o) in outcomes.iter().enumerate() {
             let outcome = world.run(&mut team, 9, 10 + e as u64, |_, _| ()).unwrap();

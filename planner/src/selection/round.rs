@@ -1,6 +1,6 @@
 //! One greedy round's shared machinery: the candidates' checkpoints, the
 //! [`RoundContext`] every schedule trains in, and the paper's full round.
-//! The halving race is in [`crate::halving`].
+//! The halving race is in [`crate::selection::halving`].
 
 use std::path::Path;
 
@@ -11,12 +11,13 @@ use shared::model::Model;
 use shared::run::{write_atomically, RunDir};
 use shared::world::{derive_seed, Evaluation, Outcome, SeedPurpose};
 
-use crate::lstm::Lstm;
-use crate::plan::{CandidateScore, PlanConfig, Schedule};
+use crate::training::lstm::Lstm;
+use crate::selection::report::CandidateScore;
+use crate::selection::config::{PlanConfig, Schedule};
 use crate::progress::Progress;
-use crate::rollout::{evaluate_on_pool, Episodes, Pool};
-use crate::train::{starting_network_beside, train_from, warm_start, Teacher};
-use crate::weights::{self, WeightsInfo};
+use crate::training::rollout::{evaluate_on_pool, Episodes, Pool};
+use crate::training::train::{starting_network_beside, train_from, warm_start, Teacher};
+use crate::training::weights::{self, WeightsInfo};
 
 /// A trained candidate's record, written after its weights. `checksum` is the
 /// CRC-32 of the weights file's bytes followed by the JSON of `round`,
@@ -156,7 +157,7 @@ pub(crate) fn round_iterations_bound(config: &PlanConfig, candidates: usize) -> 
     let candidates = config.shortlist.map_or(candidates, |keep| candidates.min(keep));
     match config.schedule {
         Schedule::Full => (candidates * config.train.iterations) as u64,
-        Schedule::Halving | Schedule::HalvingWarm => crate::halving::iterations_bound(config.train.iterations, candidates) as u64,
+        Schedule::Halving | Schedule::HalvingWarm => crate::selection::halving::iterations_bound(config.train.iterations, candidates) as u64,
     }
 }
 
@@ -169,13 +170,13 @@ pub(crate) fn round_iterations_bound(config: &PlanConfig, candidates: usize) -> 
 /// thousandths of a bit, docs/results/policy-quality.md), and its batched form scores a candidate for
 /// about the cost of a few imitation iterations. It is a heuristic: a candidate whose trained policy
 /// would beat the shortlist's by more than its myopic policy trails them is left out.
-pub fn shortlist(model: &Model, objective: shared::world::Objective, eval_pool: &Pool, remaining: &[u32], keep: usize) -> (Vec<u32>, Vec<crate::plan::ScreenScore>) {
-    let mut scores: Vec<crate::plan::ScreenScore> = remaining
+pub fn shortlist(model: &Model, objective: shared::world::Objective, eval_pool: &Pool, remaining: &[u32], keep: usize) -> (Vec<u32>, Vec<crate::selection::report::ScreenScore>) {
+    let mut scores: Vec<crate::selection::report::ScreenScore> = remaining
         .iter()
         .map(|&id| {
             let sensor = model.sensor_index(id).expect("checked");
-            let e = Evaluation::from_outcomes(model, objective, &crate::rollout::myopic_on_pool(model, objective, eval_pool, sensor));
-            crate::plan::ScreenScore { sensor: id, myopic_entropy_bits: e.entropy_bits, std_error: e.std_error, shortlisted: false }
+            let e = Evaluation::from_outcomes(model, objective, &crate::training::rollout::myopic_on_pool(model, objective, eval_pool, sensor));
+            crate::selection::report::ScreenScore { sensor: id, myopic_entropy_bits: e.entropy_bits, std_error: e.std_error, shortlisted: false }
         })
         .collect();
     scores.sort_by(|a, b| a.myopic_entropy_bits.total_cmp(&b.myopic_entropy_bits).then(a.sensor.cmp(&b.sensor)));
@@ -247,9 +248,9 @@ pub(crate) fn train_candidate(context: &RoundContext<'_>, c: u32) -> Result<Cand
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::lstm::{LstmShape, TokenMap};
-    use crate::plan::Schedule;
-    use crate::train::{Estimator, TrainConfig};
+    use crate::training::lstm::{LstmShape, TokenMap};
+    use crate::selection::config::Schedule;
+    use crate::training::train::{Estimator, TrainConfig};
     use shared::scenario::builtin;
     use shared::world::{stream, Objective};
 
@@ -259,8 +260,8 @@ mod tests {
     /// on other episodes (without the frozen sensor's records it would be far off).
     #[test]
     fn a_shortlist_keeps_the_candidates_whose_myopic_policy_scores_best_beside_the_frozen_ones() {
-        use crate::lstm::FrozenLstm;
-        use crate::team::{Participant, PolicyTeam};
+        use crate::training::lstm::FrozenLstm;
+        use crate::policy::team::{Participant, PolicyTeam};
         let model = Model::new(&builtin("paper-stoch-small").unwrap()).unwrap();
         let frozen = Lstm::init(LstmShape { tokens: TokenMap::of(&model, 2), embedding: 8, hidden: 8 }, &mut stream(1, 2, 0));
         let episodes = 1500;
@@ -276,7 +277,7 @@ mod tests {
         let mut world = shared::world::World::new(&model, Objective::Type);
         for score in &scores {
             let sensor = model.sensor_index(score.sensor).unwrap();
-            let myopic = crate::myopic::Myopic::new(&model, sensor);
+            let myopic = crate::policy::myopic::Myopic::new(&model, sensor);
             let participants = [Participant { sensor: 2, policy: &beside }, Participant { sensor, policy: &myopic }];
             let mut team = PolicyTeam::new(&participants);
             let outcomes: Vec<Outcome> = (0..episodes as u64).map(|e| world.run(&mut team, 77, e, |_, _| ()).unwrap()).collect();

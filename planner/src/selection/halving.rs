@@ -68,12 +68,12 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use shared::world::{Estimate, Evaluation, Outcome};
 
-use crate::lstm::Lstm;
-use crate::plan::{CandidateScore, CutScore, GainBound, SkippedCandidate};
-use crate::round::{CandidateResult, RoundContext};
-use crate::slurm::{SliceResult, SlurmOptions};
-use crate::train::{median, CandidateTrainer, Trained};
-use crate::weights::{self, WeightsInfo};
+use crate::training::lstm::Lstm;
+use crate::selection::report::{CandidateScore, CutScore, GainBound, SkippedCandidate};
+use crate::selection::round::{CandidateResult, RoundContext};
+use crate::execution::slurm::{SliceResult, SlurmOptions};
+use crate::training::train::{median, CandidateTrainer, Trained};
+use crate::training::weights::{self, WeightsInfo};
 
 /// How many paired standard errors behind the leader make a candidate clearly worse.
 pub const CLEARLY_WORSE_STD_ERRORS: f64 = 2.0;

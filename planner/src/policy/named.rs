@@ -8,8 +8,8 @@ use std::str::FromStr;
 use shared::model::Model;
 use shared::world::Objective;
 
-use crate::myopic::{Lookahead, Myopic};
-use crate::optimal::{optimal, OptimalError};
+use crate::policy::myopic::{Lookahead, Myopic};
+use crate::policy::optimal::{optimal, OptimalError};
 use crate::policy::{SensingPolicy, SimplePolicy};
 
 /// The deepest lookahead a user can name: each step more costs `4 · (1 + |view|)` times the one before

@@ -12,7 +12,7 @@ use std::path::Path;
 use anyhow::{bail, Context, Result};
 use safetensors::tensor::{Dtype, SafeTensors, TensorView};
 
-use crate::lstm::{Lstm, LstmShape, TokenMap};
+use crate::training::lstm::{Lstm, LstmShape, TokenMap};
 
 /// What a weights file says besides the tensors.
 #[derive(Clone, Debug, PartialEq, Eq)]

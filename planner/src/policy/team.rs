@@ -124,9 +124,9 @@ mod tests {
     #[test]
     fn batched_episodes_score_as_single_ones() {
         let model = Model::new(&builtin("paper-stoch-large").unwrap()).unwrap();
-        let config = crate::train::TrainConfig { embedding: 8, hidden: 8, ..crate::train::TrainConfig::paper(Objective::Type, crate::train::Estimator::Paper) };
-        let lstm = crate::lstm::FrozenLstm::new(crate::train::initial_network(&model, &config, 5, 3));
-        let (u, m) = (Uniform, crate::myopic::Myopic::new(&model, 4));
+        let config = crate::training::train::TrainConfig { embedding: 8, hidden: 8, ..crate::training::train::TrainConfig::paper(Objective::Type, crate::training::train::Estimator::Paper) };
+        let lstm = crate::training::lstm::FrozenLstm::new(crate::training::train::initial_network(&model, &config, 5, 3));
+        let (u, m) = (Uniform, crate::policy::myopic::Myopic::new(&model, 4));
         let team = [Participant { sensor: 4, policy: &m }, Participant { sensor: 5, policy: &lstm }, Participant { sensor: 7, policy: &u }];
         let mut world = World::new(&model, Objective::Type);
         let single: Vec<_> = (3..40).map(|e| world.run(&mut PolicyTeam::new(&team), 11, e, |_, _| ()).unwrap()).collect();

@@ -15,8 +15,8 @@
 //! one step, on the same robot path and random streams, compares the views
 //! directly; the estimate stays unbiased (`tests/estimator_gradient.rs`).
 //!
-//! The pieces below both backends live in [`crate::rollout`] (batches of
-//! episodes) and [`crate::learner`] (the [`Learner`] trait and the native
+//! The pieces below both backends live in [`crate::training::rollout`] (batches of
+//! episodes) and [`crate::training::learner`] (the [`Learner`] trait and the native
 //! learner); this module picks a backend ([`learner`]) and runs the loops.
 
 use std::time::Instant;
@@ -27,11 +27,11 @@ use shared::model::Model;
 use shared::world::{derive_seed, stream, Objective, SeedPurpose};
 use shared::ViewAction;
 
-use crate::learner::{Direction, Learner, NativeLearner};
-use crate::lstm::{Lstm, LstmShape, TokenMap};
-use crate::myopic::{Lookahead, Myopic};
+use crate::training::learner::{Direction, Learner, NativeLearner};
+use crate::training::lstm::{Lstm, LstmShape, TokenMap};
+use crate::policy::myopic::{Lookahead, Myopic};
 use crate::policy::{SensingPolicy, Smoothed};
-use crate::rollout::{teach, teach_myopic, teach_on_team_belief, Branch, Episodes, Pool, Record, Rollout, Scorer};
+use crate::training::rollout::{teach, teach_myopic, teach_on_team_belief, Branch, Episodes, Pool, Record, Rollout, Scorer};
 
 /// Which gradient estimator to use.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -83,7 +83,7 @@ pub enum Teacher {
     /// [`Lookahead`] three steps ahead (about fifteen times the two-step cost per step).
     #[serde(rename = "lookahead:3")]
     LookaheadThree,
-    /// The myopic policy on the team's belief (`crate::rollout::teach_on_team_belief`): in each round
+    /// The myopic policy on the team's belief (`crate::training::rollout::teach_on_team_belief`): in each round
     /// the candidate imitates, from its own history, the views it would take if it also saw the frozen
     /// sensors' records, on the round's training episodes. Alone (round 1) it is [`Teacher::Myopic`].
     Team,
@@ -213,7 +213,7 @@ pub struct TrainingDefaults {
 pub const IMITATION_REFINE: usize = 1;
 
 /// Candidates a round of a site plan trains by default: those whose untrained myopic policy scores
-/// best beside the frozen sensors ([`crate::round::shortlist`]). At a site the imitation recipe's
+/// best beside the frozen sensors ([`crate::selection::round::shortlist`]). At a site the imitation recipe's
 /// policies end level with the myopic policy they imitate, so the screen ranks the candidates about as
 /// training would, at a hundredth of the cost: in the measured site plans with a shortlist of 4 or 6 the
 /// selection and the policies were those of the plan without it, and each round's winner was first in
@@ -252,7 +252,7 @@ impl Training {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Backend {
-    /// The hand-written LSTM and BPTT of [`crate::lstm`].
+    /// The hand-written LSTM and BPTT of [`crate::training::lstm`].
     #[default]
     Native,
     /// The same network on libtorch, on the CPU (feature `torch`).
@@ -270,7 +270,7 @@ impl Backend {
             Backend::TorchCpu => Ok(()),
             #[cfg(feature = "torch")]
             Backend::TorchCuda => {
-                crate::torch_lstm::load_cuda().map_err(|e| format!("--device cuda: {e}"))?;
+                crate::training::torch_lstm::load_cuda().map_err(|e| format!("--device cuda: {e}"))?;
                 if tch::Cuda::is_available() {
                     Ok(())
                 } else {
@@ -315,7 +315,7 @@ pub struct TrainConfig {
     /// Which implementation trains the policies.
     #[serde(default)]
     pub backend: Backend,
-    /// Iterations of supervised imitation of the myopic policy (`crate::myopic`) before the policy
+    /// Iterations of supervised imitation of the myopic policy (`crate::policy::myopic`) before the policy
     /// gradient, each on `samples` episodes of its own; 0: start from the random initial network.
     #[serde(default, skip_serializing_if = "is_zero")]
     pub imitate_myopic: usize,
@@ -612,7 +612,7 @@ pub fn warm_start(model: &Model, config: &TrainConfig, sensor: usize, init_seed:
     }
     let batch = traced.then(|| Pool::generate(model, derive_seed(init_seed, SeedPurpose::Imitation, 1), &[], 0, WARM_START_CURVE_EPISODES));
     let objective = |lstm: &Lstm| {
-        let outcomes = crate::rollout::evaluate_on_pool(model, config.objective, batch.as_ref().expect("traced"), &[(sensor, lstm)]);
+        let outcomes = crate::training::rollout::evaluate_on_pool(model, config.objective, batch.as_ref().expect("traced"), &[(sensor, lstm)]);
         outcomes.iter().map(|o| o.entropy_bits).sum::<f64>() / outcomes.len() as f64
     };
     let trace: Option<&dyn Fn(&Lstm) -> f64> = if traced { Some(&objective) } else { None };
@@ -693,9 +693,9 @@ pub fn learner(lstm: Lstm, config: &TrainConfig, learning_rate: f32) -> Box<dyn 
     match config.backend {
         Backend::Native => Box::new(NativeLearner::new(lstm, learning_rate)),
         #[cfg(feature = "torch")]
-        Backend::TorchCpu => Box::new(crate::torch_lstm::TorchLearner::new(&lstm, learning_rate, tch::Device::Cpu)),
+        Backend::TorchCpu => Box::new(crate::training::torch_lstm::TorchLearner::new(&lstm, learning_rate, tch::Device::Cpu)),
         #[cfg(feature = "torch")]
-        Backend::TorchCuda => Box::new(crate::torch_lstm::TorchLearner::new(&lstm, learning_rate, tch::Device::Cuda(0))),
+        Backend::TorchCuda => Box::new(crate::training::torch_lstm::TorchLearner::new(&lstm, learning_rate, tch::Device::Cuda(0))),
         #[cfg(not(feature = "torch"))]
         Backend::TorchCpu | Backend::TorchCuda => panic!("{}", Backend::check(config.backend).unwrap_err()),
     }
@@ -762,12 +762,12 @@ impl<'a> CandidateTrainer<'a> {
 
     /// The optimiser's state (`None` for a backend that cannot hand it over): with [`network`](Self::network),
     /// what [`restore_optimiser`](Self::restore_optimiser) needs to go on elsewhere exactly as here.
-    pub fn optimiser_state(&self) -> Option<crate::adam::AdamState> {
+    pub fn optimiser_state(&self) -> Option<crate::training::adam::AdamState> {
         self.learner.optimiser_state()
     }
 
     /// Goes on from `state`, taken from a trainer of the same candidate whose network this one was made from.
-    pub fn restore_optimiser(&mut self, state: crate::adam::AdamState) -> Result<(), String> {
+    pub fn restore_optimiser(&mut self, state: crate::training::adam::AdamState) -> Result<(), String> {
         self.learner.restore_optimiser(state)
     }
 }
@@ -912,7 +912,7 @@ mod tests {
             assert!(traced == plain && none.is_empty(), "tracing changed the warm start");
             assert_eq!(curve.iter().map(|p| p.0).collect::<Vec<_>>(), points);
             let batch = Pool::generate(&model, derive_seed(9, SeedPurpose::Imitation, 1), &[], 0, WARM_START_CURVE_EPISODES);
-            let objective = |lstm: &Lstm| crate::rollout::evaluate_on_pool(&model, Objective::Type, &batch, &[(1, lstm)]).iter().map(|o| o.entropy_bits).sum::<f64>() / WARM_START_CURVE_EPISODES as f64;
+            let objective = |lstm: &Lstm| crate::training::rollout::evaluate_on_pool(&model, Objective::Type, &batch, &[(1, lstm)]).iter().map(|o| o.entropy_bits).sum::<f64>() / WARM_START_CURVE_EPISODES as f64;
             assert_eq!(curve[0].1, objective(&initial_network(&model, &config, 1, 9)));
             assert_eq!(curve.last().unwrap().1, objective(&plain));
             assert!(curve.iter().any(|p| p.1 != curve[0].1), "the imitation moved the network: {curve:?}");
@@ -924,7 +924,7 @@ mod tests {
     /// kept at a time (so that every block is sampled again on the second pass).
     #[test]
     fn training_on_episodes_sampled_in_blocks_is_training_on_them_whole() {
-        use crate::lstm::{LstmShape, TokenMap};
+        use crate::training::lstm::{LstmShape, TokenMap};
         let model = Model::new(&shared::scenario::builtin("paper-stoch-small").unwrap()).unwrap();
         let frozen = Lstm::init(LstmShape { tokens: TokenMap::of(&model, 2), embedding: 8, hidden: 8 }, &mut stream(1, 2, 0));
         let config = TrainConfig { iterations: 6, samples: 4, embedding: 8, hidden: 8, ..TrainConfig::paper(Objective::Type, Estimator::Stepwise) };

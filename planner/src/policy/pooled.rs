@@ -11,7 +11,7 @@
 //! A key design decision made here is that the pooled belief is kept exactly as each policy keeps its
 //! own (the predicted belief in `f32`, each step folded in `f64`, through the policy's own
 //! [`BeliefPolicy::observe_all`]), and that each member draws its view from its own stream as a
-//! [`crate::team::PolicyTeam`] member does: with one sensor the pooled team is that sensor's policy,
+//! [`crate::policy::team::PolicyTeam`] member does: with one sensor the pooled team is that sensor's policy,
 //! to the bit, which is what the tests hold it to.
 
 use std::fmt;
@@ -23,9 +23,9 @@ use shared::model::Model;
 use shared::world::{Objective, Outcome, Stream, Team};
 use shared::{Observation, ViewAction};
 
-use crate::evaluate::team_outcomes;
-use crate::myopic::{BeliefPolicy, Lookahead, Myopic};
-use crate::policies::PolicySpec;
+use crate::evaluation::team_outcomes;
+use crate::policy::myopic::{BeliefPolicy, Lookahead, Myopic};
+use crate::policy::named::PolicySpec;
 use crate::policy::draw_action;
 use crate::progress::Progress;
 
@@ -135,9 +135,9 @@ pub fn pooled_outcomes(model: &Model, sensors: &[usize], policy: PooledPolicy, o
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::evaluate::outcomes;
+    use crate::evaluation::outcomes;
     use crate::progress::Quiet;
-    use crate::team::{Participant, Recorder};
+    use crate::policy::team::{Participant, Recorder};
     use shared::scenario::builtin;
     use shared::world::World;
 

@@ -8,6 +8,13 @@
 //! ([`World::run_batch`], the same numbers as one episode at a time), and
 //! reduced in episode order, so the result is bit-identical for any number
 //! of threads.
+//!
+//! Beside the Monte-Carlo estimate: its exact counterpart for tiny scenarios ([`exact`]) and empirical
+//! checks of the set function's properties ([`analysis`]). Not for training's own batch estimates
+//! (`crate::training`), which score pools of episodes.
+
+pub mod analysis;
+pub mod exact;
 
 use rayon::prelude::*;
 use shared::batch_filter::{BatchFilter, LANES};
@@ -16,7 +23,7 @@ use shared::model::Model;
 use shared::world::{Evaluation, Objective, Outcome, Team, World};
 
 use crate::progress::{Progress, Quiet};
-use crate::team::{Participant, PolicyTeam};
+use crate::policy::team::{Participant, PolicyTeam};
 
 /// Runs episodes `0..samples` of `seed` with `participants` and scores each, in parallel, in order.
 pub fn outcomes(model: &Model, participants: &[Participant<'_>], objective: Objective, samples: usize, seed: u64) -> Result<Vec<Outcome>, FilterError> {

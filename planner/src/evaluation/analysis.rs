@@ -15,9 +15,9 @@ use shared::filter::FilterError;
 use shared::model::Model;
 use shared::world::Objective;
 
-use crate::evaluate::outcomes;
+use crate::evaluation::outcomes;
 use crate::policy::SensingPolicy;
-use crate::team::Participant;
+use crate::policy::team::Participant;
 
 /// One `(U, k, j)` triple whose gain grew.
 #[derive(Clone, Debug, Serialize)]

@@ -214,7 +214,7 @@ impl SensingPolicy for Myopic<'_> {
 }
 
 /// An information-gain policy whose memory is a predicted belief over states, into which any
-/// sensors' observations fold: [`crate::pooled::PooledTeam`] keeps one such memory for a whole set.
+/// sensors' observations fold: [`crate::policy::pooled::PooledTeam`] keeps one such memory for a whole set.
 pub trait BeliefPolicy: SensingPolicy {
     /// Folds one step's observations `seen`, of any sensors of the model, into `memory` and predicts
     /// the next step: what [`SensingPolicy::observe`] does with the sensor's own observation alone.
@@ -717,10 +717,10 @@ mod tests {
             }
         }
     }
-    use crate::exact::exact;
-    use crate::optimal::optimal;
+    use crate::evaluation::exact::exact;
+    use crate::policy::optimal::optimal;
     use crate::policy::Fixed;
-    use crate::team::Participant;
+    use crate::policy::team::Participant;
     use shared::scenario::builtin;
     use shared::world::Objective;
 
