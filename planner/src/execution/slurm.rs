@@ -64,23 +64,14 @@ use shared::run::{write_atomically, RunDir};
 use shared::scenario::Scenario;
 use shared::world::Outcome;
 
-use crate::training::adam::AdamState;
 use crate::training::lstm::Lstm;
 use crate::selection::config::PlanConfig;
 use crate::progress::Quiet;
 use crate::training::rollout::{Episodes, Pool};
-use crate::selection::round::{train_candidate, train_episodes, RoundContext, StartCache};
+use crate::execution::{Executor, Local, Race};
+use crate::selection::round::{train_candidate, train_episodes, CandidateResult, RoundContext, StartCache};
+use crate::selection::slice::{Racer, SliceResult};
 use crate::training::weights::{self, WeightsInfo};
-
-/// Where a plan's candidates are trained.
-#[derive(Clone, Debug, Default)]
-pub enum Executor {
-    /// In this process, in parallel over candidates.
-    #[default]
-    Local,
-    /// One Slurm job array per round.
-    Slurm(SlurmOptions),
-}
 
 /// How rounds are submitted to Slurm.
 #[derive(Clone, Debug)]
@@ -123,48 +114,6 @@ struct Submission {
     /// The halving cut the tasks train to (absent: the whole round).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     cut: Option<usize>,
-}
-
-/// What the task that trained a candidate to one cut of a halving race hands back: enough to score it at the
-/// cut and for the next slice to go on exactly as one process would.
-#[derive(Clone, Debug, Serialize, Deserialize)]
-pub(crate) struct SliceResult {
-    pub round: usize,
-    pub cut: usize,
-    pub sensor: u32,
-    /// Iterations trained in all, `cuts[cut]`.
-    pub iteration: usize,
-    /// This slice's training estimates, one per iteration.
-    pub curve: Vec<f64>,
-    /// This slice's wall time per iteration, ms.
-    pub times: Vec<f64>,
-    /// The candidate's outcomes on the round's evaluation episodes at the cut.
-    pub outcomes: Vec<Outcome>,
-    /// The network at the cut, as a weights file.
-    pub network: Vec<u8>,
-    pub optimiser: AdamState,
-}
-
-impl SliceResult {
-    fn to_bytes(&self) -> Vec<u8> {
-        shared::run::to_checked_postcard(self)
-    }
-
-    /// The slice result of `sensor` at `cut` of `round` in `run`, refused when it is damaged or another's.
-    pub(crate) fn read(run: &RunDir, round: usize, sensor: u32, cut: usize, iteration: usize) -> Result<SliceResult> {
-        let path = run.slurm_slice(round, sensor, cut);
-        let refuse = |why: String| anyhow!("{}: {why}; delete it to train that slice again", path.display());
-        let slice: SliceResult = shared::run::from_checked_postcard(&shared::run::read(&path, Some("written by imas2 plan-task"))?).map_err(refuse)?;
-        if (slice.round, slice.sensor, slice.cut, slice.iteration) != (round, sensor, cut, iteration) {
-            return Err(refuse(format!("it is sensor {}'s slice to iteration {} at cut {} of round {}", slice.sensor, slice.iteration, slice.cut, slice.round)));
-        }
-        Ok(slice)
-    }
-
-    /// Its network.
-    pub(crate) fn lstm(&self) -> Result<Lstm> {
-        Ok(weights::from_bytes(&self.network)?.0)
-    }
 }
 
 /// A task's state as `squeue` shows it.
@@ -213,7 +162,7 @@ impl SlurmOptions {
     }
 
     /// Checks, before anything is trained, that Slurm answers and that the plan can be run there.
-    pub(crate) fn check(&self, config: &PlanConfig) -> Result<()> {
+    fn check_plan(&self, config: &PlanConfig) -> Result<()> {
         if self.max_parallel == Some(0) {
             bail!("--max-parallel must be at least 1");
         }
@@ -235,7 +184,7 @@ impl SlurmOptions {
     /// Runs the round of `context` (which needs no training pool) on Slurm until every candidate of
     /// `remaining` has its checkpoint. `selected` are the sensors chosen before the round with their
     /// policies. Advances the context's progress by `N` for every candidate with its checkpoint.
-    pub(crate) fn run_round(&self, context: &RoundContext<'_>, remaining: &[u32], selected: &[(u32, Lstm)]) -> Result<()> {
+    fn run_round(&self, context: &RoundContext<'_>, remaining: &[u32], selected: &[(u32, Lstm)]) -> Result<()> {
         let (run, round) = (context.run, context.round);
         let n = context.config.train.iterations as u64;
         let has_checkpoint = |c: u32| run.checkpoint(round, c).1.exists();
@@ -252,7 +201,7 @@ impl SlurmOptions {
     /// cut `cut` on Slurm, a task each, until each has its slice result; advances the progress by the
     /// iterations each slice trains. `remaining`, `selected` and `warm` as for [`crate::selection::halving::race`].
     #[allow(clippy::too_many_arguments)]
-    pub(crate) fn run_slice(&self, context: &RoundContext<'_>, remaining: &[u32], selected: &[(u32, Lstm)], warm: &[(u32, Lstm)], cut: usize, target: usize, racers: &[(u32, usize)]) -> Result<()> {
+    fn run_slice(&self, context: &RoundContext<'_>, remaining: &[u32], selected: &[(u32, Lstm)], warm: &[(u32, Lstm)], cut: usize, target: usize, racers: &[(u32, usize)]) -> Result<()> {
         let (run, round) = (context.run, context.round);
         let has_slice = |c: u32| run.slurm_slice(round, c, cut).exists();
         let units = |c: u32| racers.iter().find(|r| r.0 == c).map_or(0, |r| (target - r.1) as u64);
@@ -546,6 +495,39 @@ impl SlurmOptions {
 }
 
 /// Adds a submission to `jobs.json` (written at once, so a coordinator that dies leaves it behind).
+/// One Slurm job array per round, or per slice of a round's race.
+impl Executor for SlurmOptions {
+    fn check(&self, config: &PlanConfig) -> Result<()> {
+        self.check_plan(config)
+    }
+
+    fn trains_here(&self) -> bool {
+        false
+    }
+
+    fn full_round(&self, context: &RoundContext<'_>, remaining: &[u32], selected: &[(u32, Lstm)]) -> Result<Vec<CandidateResult>> {
+        self.run_round(context, remaining, selected)?;
+        // The tasks wrote every checkpoint, counted as they finished.
+        Local.full_round(&RoundContext { progress: &Quiet, ..*context }, remaining, selected)
+    }
+
+    fn race_to(&self, context: &RoundContext<'_>, race: &Race<'_>, racers: &mut [Racer<'_>], cut: usize) -> Result<Vec<Vec<Outcome>>> {
+        let target = race.cuts[cut];
+        let at: Vec<(u32, usize)> = racers.iter().map(|r| (r.id, r.done)).collect();
+        self.run_slice(context, race.remaining, race.selected, race.warm, cut, target, &at)?;
+        racers.iter_mut().map(|r| r.take_slice(SliceResult::read(context.run, context.round, r.id, cut, target)?)).collect()
+    }
+
+    fn catch_up(&self, context: &RoundContext<'_>, race: &Race<'_>, racers: &mut [Racer<'_>], cut: usize) -> Result<()> {
+        for r in racers {
+            for (j, &iteration) in race.cuts.iter().enumerate().take(cut + 1) {
+                r.take_slice(SliceResult::read(context.run, context.round, r.id, j, iteration)?)?;
+            }
+        }
+        Ok(())
+    }
+}
+
 fn record(jobs: &mut Jobs, path: &Path, job: &str, sensors: &[u32], cut: Option<usize>) -> Result<()> {
     jobs.submissions.push(Submission { job: job.to_string(), sensors: sensors.to_vec(), cut });
     Ok(write_atomically(path, serde_json::to_string_pretty(jobs)?.as_bytes())?)
@@ -612,7 +594,7 @@ pub fn run_task(dir: &Path, round: usize, sensor: u32, cut: Option<usize>) -> Re
         Some(cut) => {
             let warm_path = round_dir.join("warm").join(format!("sensor-{sensor}.safetensors"));
             let warm = if warm_path.exists() { Some(load_weights(&warm_path, sensor, &model)?) } else { None };
-            let slice = crate::selection::halving::train_slice(&context, &inputs.candidates, sensor, cut, warm)?;
+            let slice = crate::selection::slice::train_slice(&context, &inputs.candidates, sensor, cut, warm)?;
             write_atomically(&run.slurm_slice(round, sensor, cut), &slice.to_bytes())?;
             shared::world::Evaluation::from_outcomes(&model, config.train.objective, &slice.outcomes).entropy_bits
         }

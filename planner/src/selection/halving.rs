@@ -61,43 +61,21 @@
 //! (deterministically, so identically: the optimiser's state is not saved),
 //! and goes on.
 
-use std::time::Instant;
 
-use anyhow::{bail, Context, Result};
+use anyhow::{bail, Result};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
-use shared::world::{Estimate, Evaluation, Outcome};
+use shared::world::{Estimate, Outcome};
 
-use crate::training::lstm::Lstm;
-use crate::selection::report::{CandidateScore, CutScore, GainBound, SkippedCandidate};
+use crate::execution::{Executor, Race};
+use crate::selection::report::{CutScore, GainBound, SkippedCandidate};
 use crate::selection::round::{CandidateResult, RoundContext};
-use crate::execution::slurm::{SliceResult, SlurmOptions};
-use crate::training::train::{median, CandidateTrainer, Trained};
-use crate::training::weights::{self, WeightsInfo};
+use crate::selection::slice::{cuts, Racer};
+use crate::training::lstm::Lstm;
+use crate::training::train::CandidateTrainer;
 
 /// How many paired standard errors behind the leader make a candidate clearly worse.
 pub const CLEARLY_WORSE_STD_ERRORS: f64 = 2.0;
-
-/// The iterations at which a race of `candidates` with a budget of
-/// `iterations` is cut, ascending; the last is `iterations`.
-pub fn cuts(iterations: usize, candidates: usize) -> Vec<usize> {
-    let r = candidates.max(1).next_power_of_two().trailing_zeros();
-    let mut cuts: Vec<usize> = (0..=r).map(|j| iterations.div_ceil(1 << (r - j)).max(1)).collect();
-    cuts.dedup();
-    cuts
-}
-
-/// The most iterations a race of `candidates` can train: every cut keeping
-/// the best half.
-pub fn iterations_bound(iterations: usize, candidates: usize) -> usize {
-    let (mut alive, mut done, mut total) = (candidates, 0, 0);
-    for c in cuts(iterations, candidates) {
-        total += alive * (c - done);
-        done = c;
-        alive = alive.div_ceil(2);
-    }
-    total
-}
 
 /// Candidates trained to the first cut together under lazy skipping, before the bounds are checked again:
 /// a fixed number, so that the plan does not depend on the threads.
@@ -154,110 +132,21 @@ impl CutRecord {
     }
 }
 
-/// One candidate in the race.
-struct Racer<'a> {
-    id: u32,
-    sensor: usize,
-    /// Its training, in this process; `None` when Slurm tasks train it, slice by slice.
-    trainer: Option<CandidateTrainer<'a>>,
-    /// Its network after the last slice a Slurm task trained.
-    network: Option<Lstm>,
-    done: usize,
-    curve: Vec<f64>,
-    times: Vec<f64>,
-    cuts: Vec<CutScore>,
-    /// Its scores on the round's evaluation episodes after the iterations given, when taken before its cut.
-    scored: Option<(usize, Vec<Outcome>)>,
-}
-
-impl Racer<'_> {
-    /// Trains to `target` iterations, calling `progress` after each.
-    ///
-    /// # Panics
-    /// If it is trained by Slurm tasks.
-    fn train_to(&mut self, target: usize, progress: &(dyn Fn() + Sync)) {
-        let trainer = self.trainer.as_mut().expect("trained in this process");
-        while self.done < target {
-            let started = Instant::now();
-            self.curve.push(trainer.iteration(self.done));
-            self.times.push(started.elapsed().as_secs_f64() * 1e3);
-            self.done += 1;
-            progress();
-        }
-        // Every racer of a round waits between slices; only those training hold a batch filter's beliefs.
-        trainer.release_buffers();
-    }
-
-    /// Its scores on the round's evaluation episodes after `target` iterations (it has had them), taken once.
-    fn score(&mut self, context: &RoundContext<'_>, target: usize) -> Vec<Outcome> {
-        debug_assert_eq!(self.done, target, "trained to the cut");
-        match &self.scored {
-            Some((at, outcomes)) if *at == target => outcomes.clone(),
-            _ => {
-                let outcomes = context.score(self.sensor, &self.network());
-                self.scored = Some((target, outcomes.clone()));
-                outcomes
-            }
-        }
-    }
-
-    /// Its network as trained so far.
-    fn network(&self) -> Lstm {
-        match &self.trainer {
-            Some(t) => t.network(),
-            None => self.network.clone().expect("a slice was taken"),
-        }
-    }
-
-    /// Takes the result of a slice a Slurm task trained; returns its scores at the cut.
-    fn take_slice(&mut self, slice: SliceResult) -> Result<Vec<Outcome>> {
-        self.network = Some(slice.lstm()?);
-        self.curve.extend(slice.curve);
-        self.times.extend(slice.times);
-        self.done = slice.iteration;
-        Ok(slice.outcomes)
-    }
-
-    /// Its result, scored by `outcomes` (on the round's evaluation episodes).
-    fn result(mut self, context: &RoundContext<'_>, outcomes: &[Outcome], dropped: Option<String>) -> CandidateResult {
-        let e = Evaluation::from_outcomes(context.model, context.config.train.objective, outcomes);
-        let trained = Trained { lstm: self.network(), curve: self.curve, ms_per_iteration: median(&mut self.times) };
-        let score = CandidateScore {
-            sensor: self.id,
-            entropy_bits: e.entropy_bits,
-            std_error: e.std_error,
-            accuracy: e.accuracy,
-            final_training_entropy_bits: trained.final_training_entropy_bits(),
-            ms_per_iteration: trained.ms_per_iteration,
-            kept_warm_start: false,
-            iterations: Some(self.done),
-            cuts: self.cuts,
-            dropped,
-        };
-        (score, trained.curve, trained.lstm)
-    }
-}
-
-/// A race whose slices Slurm tasks train (`imas2 plan --executor slurm`).
-pub(crate) struct Remote<'a> {
-    pub slurm: &'a SlurmOptions,
-    /// The sensors selected before the round, with their policies.
-    pub selected: &'a [(u32, Lstm)],
-}
-
 /// Runs round `context.round` as a halving race over `remaining`, each
-/// candidate starting from its network in `warm` when it has one there, in
-/// this process or, with `remote`, a Slurm array per slice; with `lazy`, from
-/// round 2 on, skipping the candidates whose bound is too low. Returns the
-/// result of every candidate trained, in `remaining`'s order (only finalists
-/// have `dropped == None`), and those skipped.
+/// candidate starting from its network in `warm` when it has one there, its
+/// slices trained by `executor` (`selected`: the sensors chosen before the
+/// round, with their policies); with `lazy`, from round 2 on, skipping the
+/// candidates whose bound is too low. Returns the result of every candidate
+/// trained, in `remaining`'s order (only finalists have `dropped == None`),
+/// and those skipped.
 ///
 /// # Panics
-/// With both `remote` and `lazy` (the plan refuses them together).
-pub(crate) fn race(context: &RoundContext<'_>, remaining: &[u32], warm: &[(u32, Lstm)], remote: Option<Remote<'_>>, lazy: Option<&Lazy<'_>>) -> Result<(Vec<CandidateResult>, Vec<SkippedCandidate>)> {
-    assert!(remote.is_none() || lazy.is_none(), "lazy skipping runs on the local executor only");
+/// With `lazy` on an executor that does not train here (the plan refuses them together).
+pub(crate) fn race(context: &RoundContext<'_>, executor: &dyn Executor, remaining: &[u32], warm: &[(u32, Lstm)], selected: &[(u32, Lstm)], lazy: Option<&Lazy<'_>>) -> Result<(Vec<CandidateResult>, Vec<SkippedCandidate>)> {
+    assert!(executor.trains_here() || lazy.is_none(), "lazy skipping runs on the local executor only");
     let (model, config, progress) = (context.model, context.config, context.progress);
     let cuts = cuts(config.train.iterations, remaining.len());
+    let race = Race { remaining, warm, selected, cuts: &cuts };
     let (run, round) = (context.run, context.round);
     let lazy = lazy.filter(|_| round > 1 && cuts.len() > 1);
     // Lazy skipping's decision, when an interrupted run took it.
@@ -325,9 +214,9 @@ pub(crate) fn race(context: &RoundContext<'_>, remaining: &[u32], warm: &[(u32, 
         .par_iter()
         .map(|&id| {
             let sensor = model.sensor_index(id).expect("checked");
-            let trainer = match remote {
-                Some(_) => None,
-                None => {
+            let trainer = match executor.trains_here() {
+                false => None,
+                true => {
                     let start = match warm.iter().find(|w| w.0 == id) {
                         Some(w) => w.1.clone(),
                         None => context.starting_network(sensor)?,
@@ -342,16 +231,7 @@ pub(crate) fn race(context: &RoundContext<'_>, remaining: &[u32], warm: &[(u32, 
     // Back to the last decided cut: the same training again (or the slices Slurm tasks trained), not counted
     // as progress.
     if next_cut > 0 {
-        match remote {
-            None => racers.par_iter_mut().for_each(|r| r.train_to(cuts[next_cut - 1], &|| ())),
-            Some(_) => {
-                for r in &mut racers {
-                    for (j, &iteration) in cuts.iter().enumerate().take(next_cut) {
-                        r.take_slice(SliceResult::read(run, round, r.id, j, iteration)?)?;
-                    }
-                }
-            }
-        }
+        executor.catch_up(context, &race, &mut racers, next_cut - 1)?;
     }
 
     if let (Some(lazy), false, 0) = (lazy, skip_decided, next_cut) {
@@ -368,17 +248,7 @@ pub(crate) fn race(context: &RoundContext<'_>, remaining: &[u32], warm: &[(u32, 
             j = cuts.len() - 1;
         }
         let (target, last) = (cuts[j], j + 1 == cuts.len());
-        let outcomes: Vec<Vec<Outcome>> = match &remote {
-            None => {
-                racers.par_iter_mut().for_each(|r| r.train_to(target, &|| progress.advance(1)));
-                racers.par_iter_mut().map(|r| r.score(context, target)).collect()
-            }
-            Some(remote) => {
-                let at: Vec<(u32, usize)> = racers.iter().map(|r| (r.id, r.done)).collect();
-                remote.slurm.run_slice(context, remaining, remote.selected, warm, j, target, &at)?;
-                racers.iter_mut().map(|r| r.take_slice(SliceResult::read(run, round, r.id, j, target)?)).collect::<Result<_>>()?
-            }
-        };
+        let outcomes = executor.race_to(context, &race, &mut racers, j)?;
         if last {
             finished.extend(racers.into_iter().zip(&outcomes).map(|(r, o)| r.result(context, o, None)));
             break;
@@ -461,37 +331,6 @@ fn skip_lazily(context: &RoundContext<'_>, lazy: &Lazy<'_>, racers: &mut Vec<Rac
     skipped
 }
 
-/// Trains candidate `id` of the halving race over `remaining` in the round of `context` to cut `cut`, in a
-/// process of its own (a Slurm task): from its slice result at the latest earlier cut that has one, with
-/// the optimiser's state, else from `warm` or its starting network; then scores it on the round's
-/// evaluation episodes.
-pub(crate) fn train_slice(context: &RoundContext<'_>, remaining: &[u32], id: u32, cut: usize, warm: Option<Lstm>) -> Result<SliceResult> {
-    let (model, config, run, round) = (context.model, context.config, context.run, context.round);
-    let cuts = cuts(config.train.iterations, remaining.len());
-    if cut >= cuts.len() {
-        bail!("--cut {cut}: a race of {} candidates over {} iterations has cuts 0 to {}", remaining.len(), config.train.iterations, cuts.len() - 1);
-    }
-    let sensor = model.sensor_index(id).with_context(|| format!("the scenario has no sensor {id}"))?;
-    let (start, done, optimiser) = match (0..cut).rev().find(|&j| run.slurm_slice(round, id, j).exists()) {
-        Some(j) => {
-            let slice = SliceResult::read(run, round, id, j, cuts[j])?;
-            (slice.lstm()?, cuts[j], Some(slice.optimiser))
-        }
-        None => (warm.map_or_else(|| context.starting_network(sensor), Ok)?, 0, None),
-    };
-    let mut trainer = CandidateTrainer::from_network(model, context.train_episodes(), sensor, &config.train, start);
-    if let Some(state) = optimiser {
-        trainer.restore_optimiser(state).map_err(|e| anyhow::anyhow!("sensor {id}'s slice before cut {cut}: {e}"))?;
-    }
-    let mut racer = Racer { id, sensor, trainer: Some(trainer), network: None, done, curve: Vec::new(), times: Vec::new(), cuts: Vec::new(), scored: None };
-    racer.train_to(cuts[cut], &|| ());
-    let trainer = racer.trainer.as_ref().expect("trained here");
-    let network = trainer.network();
-    let optimiser = trainer.optimiser_state().context("the training backend cannot hand its optimiser state from one slice to the next: run a halving schedule on Slurm with --backend native")?;
-    let info = WeightsInfo { sensor: id, scenario_fingerprint: model.fingerprint(), shape: network.shape() };
-    Ok(SliceResult { round, cut, sensor: id, iteration: cuts[cut], curve: racer.curve, times: racer.times, outcomes: context.score(sensor, &network), network: weights::to_bytes(&network, &info)?, optimiser })
-}
-
 /// Every racer's score at the cut at `iteration`, and for each `None` if it
 /// stays or why it leaves.
 fn decide(racers: &[Racer<'_>], outcomes: &[Vec<Outcome>], iteration: usize) -> (Vec<CutScore>, Vec<Option<String>>) {
@@ -529,25 +368,4 @@ fn decide(racers: &[Racer<'_>], outcomes: &[Vec<Outcome>], iteration: usize) -> 
         })
         .collect();
     (scores, why)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn cut_points_double_and_end_at_the_budget() {
-        assert_eq!(cuts(1000, 9), vec![63, 125, 250, 500, 1000]);
-        assert_eq!(cuts(1000, 8), vec![125, 250, 500, 1000]);
-        assert_eq!(cuts(1000, 5), vec![125, 250, 500, 1000]);
-        assert_eq!(cuts(1000, 2), vec![500, 1000]);
-        assert_eq!(cuts(1000, 1), vec![1000]);
-        assert_eq!(cuts(3, 9), vec![1, 2, 3]);
-        // 9 candidates: 9·63 + 5·62 + 3·125 + 2·250 + 1·500.
-        assert_eq!(iterations_bound(1000, 9), 567 + 310 + 375 + 500 + 500);
-        assert_eq!(iterations_bound(1000, 1), 1000);
-        let full: usize = (5..=9).map(|n| n * 1000).sum();
-        let halving: usize = (5..=9).map(|n| iterations_bound(1000, n)).sum();
-        assert!(halving * 100 <= full * 35, "{halving} of {full}");
-    }
 }

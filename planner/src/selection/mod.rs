@@ -12,3 +12,4 @@ pub mod plan;
 pub mod report;
 pub mod refine;
 pub mod round;
+pub mod slice;

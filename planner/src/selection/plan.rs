@@ -41,25 +41,23 @@ use crate::selection::report::{Certificate, Difference, Estimate, GainBound, Pla
 use crate::training::lstm::Lstm;
 use crate::progress::Progress;
 use crate::training::rollout::{evaluate_on_pool, Pool};
-use crate::execution::slurm::Executor;
+use crate::execution::{Executor, Local};
 use crate::training::train::median;
 use crate::training::weights::{self, WeightsInfo};
 
 /// Runs IMAS² into `dir`, training in this process. With `resume`, reuses the checkpoints a previous run
 /// with the same scenario and configuration left there.
 pub fn plan(dir: &Path, scenario: &Scenario, config: &PlanConfig, resume: bool, progress: &dyn Progress) -> Result<PlanReport> {
-    plan_on(&Executor::Local, dir, scenario, config, resume, progress)
+    plan_on(&Local, dir, scenario, config, resume, progress)
 }
 
 /// [`plan`], with each round's candidates trained by `executor`. The result does not depend on it (but for
 /// wall-clock fields).
-pub fn plan_on(executor: &Executor, dir: &Path, scenario: &Scenario, config: &PlanConfig, resume: bool, progress: &dyn Progress) -> Result<PlanReport> {
+pub fn plan_on(executor: &dyn Executor, dir: &Path, scenario: &Scenario, config: &PlanConfig, resume: bool, progress: &dyn Progress) -> Result<PlanReport> {
     let started = Instant::now();
     let model = Model::new(scenario)?;
     check_config(&model, config)?;
-    if let Executor::Slurm(slurm) = executor {
-        slurm.check(config)?;
-    }
+    executor.check(config)?;
     if dir.exists() && !dir.is_dir() {
         bail!("--out {}: a file of that name exists, and the plan needs a directory", dir.display());
     }
@@ -72,7 +70,7 @@ pub fn plan_on(executor: &Executor, dir: &Path, scenario: &Scenario, config: &Pl
     let run = RunDir::new(dir);
     let train = config.train;
 
-    let total: u64 = (0..config.k).map(|i| crate::selection::round::round_iterations_bound(config, config.candidates.len() - i)).sum::<u64>() + (config.refine * config.k * train.iterations) as u64;
+    let total: u64 = (0..config.k).map(|i| round_iterations_bound(config, config.candidates.len() - i)).sum::<u64>() + (config.refine * config.k * train.iterations) as u64;
     progress.start(total, "");
 
     let mut selected: Vec<(u32, Lstm)> = Vec::new();
@@ -100,27 +98,15 @@ pub fn plan_on(executor: &Executor, dir: &Path, scenario: &Scenario, config: &Pl
             _ => (remaining, Vec::new()),
         };
         progress.set_message(&format!("round {round}/{}: {} candidates", config.k, remaining.len()));
-        let mut context = crate::selection::round::RoundContext { model: &model, run: &run, config, round, eval_pool: &eval_pool, train_episodes: None, starts: &starts, progress };
-        let slurm = match executor {
-            Executor::Slurm(slurm) => Some(slurm),
-            Executor::Local => None,
-        };
-        // On Slurm a full round's tasks write every checkpoint, which the local round below reads (and counts
-        // no progress for: the tasks were counted as they finished).
-        if let (Some(slurm), Schedule::Full) = (slurm, config.schedule) {
-            slurm.run_round(&context, &remaining, &selected)?;
-            context.progress = &crate::progress::Quiet;
-        }
-        // A round whose checkpoints are all there, or whose training Slurm tasks do, needs no training pool here.
+        // A round whose checkpoints are all there, or whose candidates train elsewhere, needs no training episodes here.
         let all_done = remaining.iter().all(|&c| run.checkpoint(round, c).1.exists());
-        let train_episodes = if all_done || slurm.is_some() { None } else { Some(crate::selection::round::train_episodes(&model, config, round, &frozen)) };
-        context.train_episodes = train_episodes.as_ref();
-        let remote = slurm.map(|slurm| crate::selection::halving::Remote { slurm, selected: &selected });
+        let train_episodes = (!all_done && executor.trains_here()).then(|| crate::selection::round::train_episodes(&model, config, round, &frozen));
+        let context = crate::selection::round::RoundContext { model: &model, run: &run, config, round, eval_pool: &eval_pool, train_episodes: train_episodes.as_ref(), starts: &starts, progress };
         let lazy = config.lazy_margin_bits.map(|margin_bits| crate::selection::halving::Lazy { base_bits: previous, margin_bits, bounds: &bounds });
         let (results, skipped) = match config.schedule {
-            Schedule::Full => (crate::selection::round::full_round(&context, &remaining)?, Vec::new()),
-            Schedule::Halving => crate::selection::halving::race(&context, &remaining, &[], remote, lazy.as_ref())?,
-            Schedule::HalvingWarm => crate::selection::halving::race(&context, &remaining, &last_round, remote, lazy.as_ref())?,
+            Schedule::Full => (executor.full_round(&context, &remaining, &selected)?, Vec::new()),
+            Schedule::Halving => crate::selection::halving::race(&context, executor, &remaining, &[], &selected, lazy.as_ref())?,
+            Schedule::HalvingWarm => crate::selection::halving::race(&context, executor, &remaining, &last_round, &selected, lazy.as_ref())?,
         };
         for (score, _, _) in &results {
             let (iteration, entropy_bits) = match score.cuts.first() {
@@ -131,7 +117,7 @@ pub fn plan_on(executor: &Executor, dir: &Path, scenario: &Scenario, config: &Pl
         }
         let done: u64 = results.iter().map(|r| r.0.iterations.unwrap_or(train.iterations) as u64).sum();
         // The bar's total assumed the most a race can train.
-        progress.advance(crate::selection::round::round_iterations_bound(config, remaining.len()).saturating_sub(done));
+        progress.advance(round_iterations_bound(config, remaining.len()).saturating_sub(done));
         let best = results
             .iter()
             .enumerate()
@@ -207,6 +193,15 @@ pub fn plan_on(executor: &Executor, dir: &Path, scenario: &Scenario, config: &Pl
     };
     write_atomically(&run.plan_json(), serde_json::to_string_pretty(&report)?.as_bytes())?;
     Ok(report)
+}
+
+/// The most policy-gradient iterations a round of `candidates` can train under `config`'s schedule.
+fn round_iterations_bound(config: &PlanConfig, candidates: usize) -> u64 {
+    let candidates = config.shortlist.map_or(candidates, |keep| candidates.min(keep));
+    match config.schedule {
+        Schedule::Full => (candidates * config.train.iterations) as u64,
+        Schedule::Halving | Schedule::HalvingWarm => crate::selection::slice::iterations_bound(config.train.iterations, candidates) as u64,
+    }
 }
 
 fn check_config(model: &Model, config: &PlanConfig) -> Result<()> {

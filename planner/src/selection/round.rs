@@ -5,7 +5,6 @@
 use std::path::Path;
 
 use anyhow::{Context, Result};
-use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use shared::model::Model;
 use shared::run::{write_atomically, RunDir};
@@ -13,7 +12,7 @@ use shared::world::{derive_seed, Evaluation, Outcome, SeedPurpose};
 
 use crate::training::lstm::Lstm;
 use crate::selection::report::CandidateScore;
-use crate::selection::config::{PlanConfig, Schedule};
+use crate::selection::config::PlanConfig;
 use crate::progress::Progress;
 use crate::training::rollout::{evaluate_on_pool, Episodes, Pool};
 use crate::training::train::{starting_network_beside, train_from, warm_start, Teacher};
@@ -59,9 +58,12 @@ pub(crate) fn read_checkpoint<T: serde::de::DeserializeOwned + Serialize>(weight
 
 
 /// What every candidate of one round shares.
-pub(crate) struct RoundContext<'a> {
+pub struct RoundContext<'a> {
+    /// The scenario's model.
     pub model: &'a Model,
+    /// The plan's run directory.
     pub run: &'a RunDir,
+    /// The plan's settings.
     pub config: &'a PlanConfig,
     /// 1-based round.
     pub round: usize,
@@ -71,14 +73,15 @@ pub(crate) struct RoundContext<'a> {
     pub train_episodes: Option<&'a Episodes<'a>>,
     /// The starting networks made so far, for every round.
     pub starts: &'a StartCache,
+    /// Where the round's training reports its iterations.
     pub progress: &'a dyn Progress,
 }
 
 /// Each candidate's starting network (the same in every round), made once.
-pub(crate) type StartCache = std::sync::Mutex<std::collections::BTreeMap<u32, Lstm>>;
+pub type StartCache = std::sync::Mutex<std::collections::BTreeMap<u32, Lstm>>;
 
 /// A candidate's result in one round: its score, training curve and network.
-pub(crate) type CandidateResult = (CandidateScore, Vec<f64>, Lstm);
+pub type CandidateResult = (CandidateScore, Vec<f64>, Lstm);
 
 impl RoundContext<'_> {
     /// The training episodes.
@@ -152,15 +155,6 @@ impl RoundContext<'_> {
     }
 }
 
-/// The most policy-gradient iterations a round of `candidates` can train under `config`'s schedule.
-pub(crate) fn round_iterations_bound(config: &PlanConfig, candidates: usize) -> u64 {
-    let candidates = config.shortlist.map_or(candidates, |keep| candidates.min(keep));
-    match config.schedule {
-        Schedule::Full => (candidates * config.train.iterations) as u64,
-        Schedule::Halving | Schedule::HalvingWarm => crate::selection::halving::iterations_bound(config.train.iterations, candidates) as u64,
-    }
-}
-
 /// The `keep` of `remaining` (ids) whose untrained myopic policy scores best beside the round's frozen
 /// sensors on its evaluation episodes (ties: the lower id), in `remaining`'s order, and every
 /// candidate's score, best first.
@@ -198,11 +192,6 @@ pub(crate) fn train_episodes<'a>(model: &'a Model, config: &PlanConfig, round: u
 /// The episodes scoring every candidate of a round beside the `frozen` sensors (the same seed in every round).
 pub(crate) fn eval_pool(model: &Model, config: &PlanConfig, frozen: &[(usize, &Lstm)]) -> Pool {
     Pool::generate(model, derive_seed(config.seed, SeedPurpose::Eval, 0), frozen, 0, config.eval_samples)
-}
-
-/// The paper's round: every candidate trained for `N` iterations from a fresh start.
-pub(crate) fn full_round(context: &RoundContext<'_>, remaining: &[u32]) -> Result<Vec<CandidateResult>> {
-    remaining.par_iter().map(|&c| train_candidate(context, c)).collect()
 }
 
 /// One candidate of the paper's round: its checkpoint when there is one, else trained for `N` iterations from

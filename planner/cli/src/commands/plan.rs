@@ -5,7 +5,8 @@ use std::process::ExitCode;
 use anyhow::Result;
 use clap::Args;
 use planner::selection::config::{PlanConfig, Schedule};
-use planner::execution::slurm::{Executor, SlurmOptions};
+use planner::execution::slurm::SlurmOptions;
+use planner::execution::{Executor, Local};
 
 use crate::args::{choice, fmt4, model_states, SelectionArgs, ShortlistArg, TrainArgs};
 use crate::progress::reporter;
@@ -88,13 +89,13 @@ pub enum ExecutorKind {
 
 impl ExecutorArgs {
     /// The executor, refusing Slurm options without `--executor slurm`.
-    pub fn executor(&self) -> Result<Executor> {
+    pub fn executor(&self) -> Result<Box<dyn Executor>> {
         if self.executor == ExecutorKind::Local {
             let given = [(self.partition.is_some(), "--partition"), (!self.sbatch_args.is_empty(), "--sbatch-arg"), (self.max_parallel.is_some(), "--max-parallel")];
             if let Some((_, name)) = given.iter().find(|g| g.0) {
                 anyhow::bail!("{name} applies to --executor slurm only");
             }
-            return Ok(Executor::Local);
+            return Ok(Box::new(Local));
         }
         if !(self.poll_seconds > 0.0 && self.poll_seconds.is_finite()) {
             anyhow::bail!("--poll-seconds must be a positive number of seconds");
@@ -106,7 +107,7 @@ impl ExecutorArgs {
         options.max_parallel = self.max_parallel;
         options.retries = self.retries;
         options.poll = std::time::Duration::from_secs_f64(self.poll_seconds);
-        Ok(Executor::Slurm(options))
+        Ok(Box::new(options))
     }
 }
 
@@ -171,7 +172,7 @@ pub fn run(a: &PlanArgs) -> Result<ExitCode> {
     let config = PlanConfig { candidates, k: a.selection.k, train, eval_samples: a.train.eval_samples, seed: a.train.seed, refine, schedule: a.schedule, lazy_margin_bits: a.lazy, shortlist };
     let executor = a.executor.executor()?;
     check_plan_memory(&scenario, &config)?;
-    let report = planner::selection::plan::plan_on(&executor, &a.selection.out, &scenario, &config, a.resume, reporter(a.train.quiet).as_ref())?;
+    let report = planner::selection::plan::plan_on(executor.as_ref(), &a.selection.out, &scenario, &config, a.resume, reporter(a.train.quiet).as_ref())?;
     if a.json {
         outln!("{}", serde_json::to_string_pretty(&report)?);
         return Ok(ExitCode::SUCCESS);
