@@ -4,8 +4,10 @@
 use criterion::{criterion_group, criterion_main, Criterion};
 use planner::generate::{building, BuildingSpec};
 use planner::training::lstm::Lstm;
-use planner::training::rollout::{Episodes, Pool};
-use planner::training::train::{default_hidden, initial_network, CandidateTrainer, Estimator, TrainConfig};
+use planner::training::episodes::{Episodes, Pool};
+use planner::training::train::CandidateTrainer;
+use planner::training::config::{default_hidden, Estimator, TrainConfig};
+use planner::training::warm_start::initial_network;
 use shared::model::Model;
 use shared::scenario::builtin;
 use shared::world::Objective;
@@ -62,12 +64,12 @@ fn iterations(c: &mut Criterion) {
     #[cfg(feature = "torch")]
     {
         tch::set_num_threads(1);
-        let torch = TrainConfig { backend: planner::training::train::Backend::TorchCpu, ..paper };
+        let torch = TrainConfig { backend: planner::training::config::Backend::TorchCpu, ..paper };
         bench_iteration(c, "pg_iteration/paper_M100_T15_H64_4_frozen_torch_cpu", 15, &[2, 3, 6, 8], torch);
         // Where libtorch's per-operator overhead is spread over more work.
         let large = TrainConfig { samples: 1000, hidden: 128, embedding: 128, ..paper };
         bench_iteration(c, "pg_iteration/large_M1000_T15_H128_4_frozen", 15, &[2, 3, 6, 8], large);
-        bench_iteration(c, "pg_iteration/large_M1000_T15_H128_4_frozen_torch_cpu", 15, &[2, 3, 6, 8], TrainConfig { backend: planner::training::train::Backend::TorchCpu, ..large });
+        bench_iteration(c, "pg_iteration/large_M1000_T15_H128_4_frozen_torch_cpu", 15, &[2, 3, 6, 8], TrainConfig { backend: planner::training::config::Backend::TorchCpu, ..large });
     }
 
     // A generated site (`scenario generate building --size 100x100 --sensors 60 --types 3 --horizon 80

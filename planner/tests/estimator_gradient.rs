@@ -6,9 +6,10 @@
 
 use planner::evaluation::exact::exact;
 use planner::training::lstm::{FrozenLstm, Lstm, LstmShape, TokenMap};
-use planner::training::rollout::Pool;
+use planner::training::episodes::Pool;
 use planner::policy::team::Participant;
-use planner::training::train::{estimated_gradient, Estimator, TrainConfig};
+use planner::training::estimators::estimated_gradient;
+use planner::training::config::{Estimator, TrainConfig};
 use rand::{Rng, SeedableRng};
 use shared::model::Model;
 use shared::scenario::builtin;

@@ -5,8 +5,11 @@
 
 use planner::training::lstm::{BackwardWork, ACTIONS};
 use planner::training::torch_lstm::TorchLstm;
-use planner::training::rollout::{Pool, Rollout, Scorer};
-use planner::training::train::{initial_network, Estimator, TrainConfig};
+use planner::training::rollout::Rollout;
+use planner::training::episodes::Pool;
+use planner::training::scorer::Scorer;
+use planner::training::warm_start::initial_network;
+use planner::training::config::{Estimator, TrainConfig};
 use shared::model::Model;
 use shared::scenario::builtin;
 use shared::world::{Estimate, Objective};
@@ -61,8 +64,9 @@ fn log_probabilities_and_gradients_agree() {
 
 #[test]
 fn short_trainings_with_either_backend_reach_the_same_entropy() {
-    use planner::training::rollout::evaluate_on_pool;
-    use planner::training::train::{train_candidate, Backend};
+    use planner::training::scorer::evaluate_on_pool;
+    use planner::training::train::train_candidate;
+    use planner::training::config::Backend;
     tch::set_num_threads(1);
     let model = Model::new(&builtin("paper-det-small").unwrap()).unwrap();
     let sensor = model.sensor_index(4).unwrap();
@@ -70,7 +74,7 @@ fn short_trainings_with_either_backend_reach_the_same_entropy() {
     // the native network's replay of the batch, not from the learner's own trace.
     for estimator in [Estimator::Baseline, Estimator::Counterfactual] {
         let base = TrainConfig { iterations: 150, samples: 50, learning_rate: 3e-3, embedding: 32, hidden: 32, ..TrainConfig::paper(Objective::Type, estimator) };
-        let pool = planner::training::rollout::Episodes::new(&model, 5, &[], base.iterations * base.samples, base.samples);
+        let pool = planner::training::episodes::Episodes::new(&model, 5, &[], base.iterations * base.samples, base.samples);
         let eval = Pool::generate(&model, 77, &[], 0, 3000);
         let entropies = |lstm: &planner::training::lstm::Lstm| -> Vec<f64> { evaluate_on_pool(&model, Objective::Type, &eval, &[(sensor, lstm)]).iter().map(|o| o.entropy_bits).collect() };
         let untrained = entropies(&initial_network(&model, &base, sensor, 1));
@@ -95,7 +99,7 @@ fn short_trainings_with_either_backend_reach_the_same_entropy() {
 /// the same actions and take the same first Adam step.
 #[test]
 fn learners_act_and_step_alike() {
-    use planner::training::train::{learner, Backend};
+    use planner::training::config::{learner, Backend};
     tch::set_num_threads(1);
     let model = Model::new(&builtin("paper-stoch-large").unwrap()).unwrap();
     let config = TrainConfig { learning_rate: 1e-2, ..TrainConfig::paper(Objective::Type, Estimator::Baseline) };
@@ -209,12 +213,13 @@ fn plan_evaluation_agrees_between_backends() {
 /// after a short training entropies that agree within noise.
 #[test]
 fn independent_training_runs_on_either_backend() {
-    use planner::training::train::{train_independent, Backend};
+    use planner::training::train::train_independent;
+    use planner::training::config::Backend;
     tch::set_num_threads(1);
     let model = Model::new(&builtin("paper-det-small").unwrap()).unwrap();
     let sensors = [model.sensor_index(2).unwrap(), model.sensor_index(4).unwrap()];
     let base = TrainConfig { iterations: 60, samples: 50, learning_rate: 3e-3, embedding: 16, hidden: 16, ..TrainConfig::paper(Objective::Type, Estimator::Baseline) };
-    let robot = planner::training::rollout::Episodes::new(&model, 6, &[], base.iterations * base.samples, base.samples);
+    let robot = planner::training::episodes::Episodes::new(&model, 6, &[], base.iterations * base.samples, base.samples);
     let curves: Vec<Vec<f64>> = [Backend::Native, Backend::TorchCpu]
         .into_iter()
         .map(|backend| train_independent(&model, &robot, &sensors, &TrainConfig { backend, ..base }, 2, &|| {}).remove(0).curve)

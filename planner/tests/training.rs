@@ -3,8 +3,11 @@
 
 use planner::selection::baseline::{brute_force, ipg, select, Selector};
 use planner::progress::Quiet;
-use planner::training::rollout::{evaluate_on_pool, Episodes, Pool};
-use planner::training::train::{initial_network, train_candidate, Estimator, TrainConfig};
+use planner::training::scorer::evaluate_on_pool;
+use planner::training::episodes::{Episodes, Pool};
+use planner::training::train::train_candidate;
+use planner::training::warm_start::initial_network;
+use planner::training::config::{Estimator, TrainConfig};
 use shared::model::Model;
 use shared::scenario::builtin;
 use shared::world::Objective;

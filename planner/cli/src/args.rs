@@ -9,7 +9,7 @@ use planner::selection::baseline::Selector;
 use planner::experiment::Budget;
 use planner::scenarios::{load, parse_sensor_ids};
 use planner::selection::config::{PlanConfig, Schedule};
-use planner::training::train::{Backend, Estimator, Teacher, TrainConfig, Training};
+use planner::training::config::{Backend, Estimator, Teacher, TrainConfig, Training};
 use shared::scenario::Scenario;
 use shared::world::Objective;
 
@@ -66,7 +66,7 @@ impl ShortlistArg {
 
     /// The shortlist a plan runs with: the one given, else on a resume the one its directory's plan was
     /// started with (`recorded`, absent from a plan started before shortlists were a default: none),
-    /// else `default` (the training's, [`planner::training::train::TrainingDefaults::shortlist`]).
+    /// else `default` (the training's, [`planner::training::config::TrainingDefaults::shortlist`]).
     pub fn resolve(given: Option<ShortlistArg>, recorded: Option<&PlanConfig>, default: Option<usize>) -> Option<usize> {
         match (given, recorded) {
             (Some(ShortlistArg::Keep(k)), _) => Some(k),
@@ -255,7 +255,7 @@ impl TrainArgs {
             estimator: self.estimator,
             objective,
             embedding: self.embedding,
-            hidden: self.hidden.unwrap_or(planner::training::train::default_hidden(states)),
+            hidden: self.hidden.unwrap_or(planner::training::config::default_hidden(states)),
             backend: self.backend.backend()?,
             imitate_myopic: self.imitate_myopic.unwrap_or(d.imitate_myopic),
             keep_warm_start: self.keep_warm_start,

@@ -538,7 +538,7 @@ th{{background:#f0f0f0}}td:first-child,th:first-child{{text-align:left}}img{{max
             " Before it, each candidate imitated the {} policy for {} iterations{smoothing}; the first panel shows the network under imitation acting alone, its {what} on {} fresh episodes (the same at every point), the selected sensors thicker.",
             train.teacher.name(),
             train.imitate_myopic,
-            planner::training::train::WARM_START_CURVE_EPISODES
+            planner::training::warm_start::WARM_START_CURVE_EPISODES
         )
     };
     let _ = writeln!(h, "</table><h2>Training curves</h2><p>Batch estimate of {what} per policy-gradient iteration (moving average), every candidate of every round; the chosen one is thicker (with more than {LEGEND_ROWS} candidates only the chosen and selected ones are named). Median {:.2} ms per iteration; {} policy-gradient iterations in all.{warm_start}</p><img src='curves.svg' alt='training curves'>", plan.ms_per_iteration, plan.policy_gradient_iterations());

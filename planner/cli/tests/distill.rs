@@ -8,7 +8,7 @@ use planner::deployment::distill::{distill_plan, DistillConfig};
 use planner::selection::plan::plan;
 use planner::selection::config::{PlanConfig, Schedule};
 use planner::progress::Quiet;
-use planner::training::train::{Estimator, TrainConfig};
+use planner::training::config::{Estimator, TrainConfig};
 use shared::model::Model;
 use shared::scenario::builtin;
 use shared::world::Objective;

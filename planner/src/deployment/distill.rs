@@ -40,7 +40,8 @@ use shared::{Observation, ViewAction};
 use crate::deployment::controllers::controller_outcomes;
 use crate::training::lstm::{FrozenLstm, Lstm, ACTIONS};
 use crate::policy::SensingPolicy;
-use crate::training::rollout::{Pool, Rollout};
+use crate::training::rollout::Rollout;
+use crate::training::episodes::Pool;
 
 /// Distillation settings.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]

@@ -67,7 +67,7 @@ use shared::world::Outcome;
 use crate::training::lstm::Lstm;
 use crate::selection::config::PlanConfig;
 use crate::progress::Quiet;
-use crate::training::rollout::{Episodes, Pool};
+use crate::training::episodes::{Episodes, Pool};
 use crate::execution::{Executor, Local, Race};
 use crate::selection::round::{train_candidate, train_episodes, CandidateResult, RoundContext, StartCache};
 use crate::selection::slice::{Racer, SliceResult};
@@ -172,7 +172,7 @@ impl SlurmOptions {
         if config.lazy_margin_bits.is_some() {
             bail!("--executor slurm --lazy: lazy skipping trains a round's candidates a few at a time, which runs on the local executor only");
         }
-        if config.schedule != crate::selection::config::Schedule::Full && config.train.backend != crate::training::train::Backend::Native {
+        if config.schedule != crate::selection::config::Schedule::Full && config.train.backend != crate::training::config::Backend::Native {
             bail!("--executor slurm --schedule {}: a race's slices hand the optimiser's state from task to task, which only --backend native can", config.schedule.name());
         }
         slurm_command("squeue", &["--version".into()])?;

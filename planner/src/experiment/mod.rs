@@ -23,7 +23,7 @@ use crate::training::weights;
 use shared::run::RunDir;
 use shared::world::{derive_seed, Estimate, Outcome, SeedPurpose};
 use crate::progress::Progress;
-use crate::training::train::{default_hidden, Backend, Estimator, TrainConfig, Training, DEFAULT_IMITATION, DEFAULT_IMITATION_SMOOTHING};
+use crate::training::config::{default_hidden, Backend, Estimator, TrainConfig, Training, DEFAULT_IMITATION, DEFAULT_IMITATION_SMOOTHING};
 
 pub mod schedules;
 

@@ -21,7 +21,7 @@ use crate::selection::plan::{load_plan, plan, plan_outcomes};
 use crate::selection::config::{PlanConfig, Schedule};
 use crate::selection::report::PlanReport;
 use crate::progress::Progress;
-use crate::training::train::{Backend, TrainConfig};
+use crate::training::config::{Backend, TrainConfig};
 
 /// The scenarios compared, in order.
 pub const SCENARIOS: [&str; 4] = ["paper-stoch-large", "paper-det-small", "paper-stoch-small", "paper-det-large"];

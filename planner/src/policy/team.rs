@@ -124,8 +124,8 @@ mod tests {
     #[test]
     fn batched_episodes_score_as_single_ones() {
         let model = Model::new(&builtin("paper-stoch-large").unwrap()).unwrap();
-        let config = crate::training::train::TrainConfig { embedding: 8, hidden: 8, ..crate::training::train::TrainConfig::paper(Objective::Type, crate::training::train::Estimator::Paper) };
-        let lstm = crate::training::lstm::FrozenLstm::new(crate::training::train::initial_network(&model, &config, 5, 3));
+        let config = crate::training::config::TrainConfig { embedding: 8, hidden: 8, ..crate::training::config::TrainConfig::paper(Objective::Type, crate::training::config::Estimator::Paper) };
+        let lstm = crate::training::lstm::FrozenLstm::new(crate::training::warm_start::initial_network(&model, &config, 5, 3));
         let (u, m) = (Uniform, crate::policy::myopic::Myopic::new(&model, 4));
         let team = [Participant { sensor: 4, policy: &m }, Participant { sensor: 5, policy: &lstm }, Participant { sensor: 7, policy: &u }];
         let mut world = World::new(&model, Objective::Type);

@@ -320,7 +320,7 @@ mod tests {
     fn a_site_comparison_has_the_lookahead_rows() {
         let site = crate::generate::building(&crate::generate::BuildingSpec { width: 24, height: 20, sensors: 4, types: 3, horizon: 12, seed: 3 }).unwrap();
         let model = Model::new(&site).unwrap();
-        assert!(model.state_count() > crate::training::train::LOOKAHEAD_MAX_STATES, "{} states", model.state_count());
+        assert!(model.state_count() > crate::training::config::LOOKAHEAD_MAX_STATES, "{} states", model.state_count());
         let ids: Vec<u32> = site.sensors.iter().take(2).map(|s| s.id).collect();
         let report = static_baseline(&model, &site.name, &ids, Objective::Type, 20, 30, 4, Vec::new(), &Quiet).unwrap();
         let names: Vec<&str> = report.rows.iter().map(|r| r.policy.as_str()).collect();

@@ -20,8 +20,10 @@ use crate::training::lstm::Lstm;
 use crate::selection::plan::plan;
 use crate::selection::config::{PlanConfig, Schedule};
 use crate::progress::Progress;
-use crate::training::rollout::{evaluate_on_pool, Episodes, Pool};
-use crate::training::train::{train_independent, Estimator, TrainConfig};
+use crate::training::scorer::evaluate_on_pool;
+use crate::training::episodes::{Episodes, Pool};
+use crate::training::train::train_independent;
+use crate::training::config::{Estimator, TrainConfig};
 use crate::training::weights::{self, WeightsInfo};
 
 

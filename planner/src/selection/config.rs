@@ -3,7 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::training::train::TrainConfig;
+use crate::training::config::TrainConfig;
 
 /// Everything that determines a plan's result.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

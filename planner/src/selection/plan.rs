@@ -19,7 +19,7 @@
 //! - `policies/sensor-<id>.safetensors` — each selected policy.
 //! - `training_curves.csv` — `round,sensor,iteration,entropy_bits` for every candidate.
 //! - `warm_start_curves.csv` — `sensor,iteration,entropy_bits`, every candidate's warm start (the
-//!   network under imitation alone on one batch, [`crate::training::train::warm_start`]), when it had one.
+//!   network under imitation alone on one batch, [`crate::training::warm_start::warm_start`]), when it had one.
 //! - `checkpoints/warm-start/sensor-<id>.csv` — one candidate's warm-start curve, written when made.
 //! - `checkpoints/round-<i>/sensor-<id>.{safetensors,json}` — one per trained
 //!   candidate; the JSON is written last and marks the checkpoint complete;
@@ -40,7 +40,8 @@ use crate::selection::config::{PlanConfig, Schedule};
 use crate::selection::report::{Certificate, Difference, Estimate, GainBound, PlanReport, PolicyFile, Round};
 use crate::training::lstm::Lstm;
 use crate::progress::Progress;
-use crate::training::rollout::{evaluate_on_pool, Pool};
+use crate::training::scorer::evaluate_on_pool;
+use crate::training::episodes::Pool;
 use crate::execution::{Executor, Local};
 use crate::training::train::median;
 use crate::training::weights::{self, WeightsInfo};

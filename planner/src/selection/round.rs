@@ -14,8 +14,11 @@ use crate::training::lstm::Lstm;
 use crate::selection::report::CandidateScore;
 use crate::selection::config::PlanConfig;
 use crate::progress::Progress;
-use crate::training::rollout::{evaluate_on_pool, Episodes, Pool};
-use crate::training::train::{starting_network_beside, train_from, warm_start, Teacher};
+use crate::training::scorer::evaluate_on_pool;
+use crate::training::episodes::{Episodes, Pool};
+use crate::training::train::train_from;
+use crate::training::warm_start::{starting_network_beside, warm_start};
+use crate::training::config::Teacher;
 use crate::training::weights::{self, WeightsInfo};
 
 /// A trained candidate's record, written after its weights. `checksum` is the
@@ -169,7 +172,7 @@ pub fn shortlist(model: &Model, objective: shared::world::Objective, eval_pool: 
         .iter()
         .map(|&id| {
             let sensor = model.sensor_index(id).expect("checked");
-            let e = Evaluation::from_outcomes(model, objective, &crate::training::rollout::myopic_on_pool(model, objective, eval_pool, sensor));
+            let e = Evaluation::from_outcomes(model, objective, &crate::training::scorer::myopic_on_pool(model, objective, eval_pool, sensor));
             crate::selection::report::ScreenScore { sensor: id, myopic_entropy_bits: e.entropy_bits, std_error: e.std_error, shortlisted: false }
         })
         .collect();
@@ -239,7 +242,7 @@ mod tests {
     use super::*;
     use crate::training::lstm::{LstmShape, TokenMap};
     use crate::selection::config::Schedule;
-    use crate::training::train::{Estimator, TrainConfig};
+    use crate::training::config::{Estimator, TrainConfig};
     use shared::scenario::builtin;
     use shared::world::{stream, Objective};
 

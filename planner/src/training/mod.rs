@@ -8,10 +8,16 @@
 //! (`crate::execution`): a training here is one candidate beside fixed, frozen sensors.
 
 pub mod adam;
+pub mod config;
+pub mod episodes;
+pub mod estimators;
 pub mod learner;
 pub mod lstm;
 pub mod rollout;
+pub mod scorer;
+pub mod teach;
 #[cfg(feature = "torch")]
 pub mod torch_lstm;
 pub mod train;
+pub mod warm_start;
 pub mod weights;

@@ -167,7 +167,7 @@ impl TorchLearner {
     ///
     /// # Panics
     /// If libtorch cannot allocate on `device` (e.g. no CUDA device; callers
-    /// check with [`Backend::check`](crate::training::train::Backend::check)).
+    /// check with [`Backend::check`](crate::training::config::Backend::check)).
     pub fn new(lstm: &Lstm, learning_rate: f32, device: Device) -> TorchLearner {
         let store = nn::VarStore::new(device);
         let net = TorchLstm::in_store(lstm, &store);

@@ -14,7 +14,7 @@ use planner::policy::pooled::PooledPolicy;
 use planner::policy::SensingPolicy;
 use planner::scenarios::{load, parse_sensor_ids};
 use planner::policy::team::Participant;
-use planner::training::train::Backend;
+use planner::training::config::Backend;
 use serde::Serialize;
 use shared::model::Model;
 use shared::world::{Evaluation, Objective};

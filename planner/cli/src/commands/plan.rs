@@ -143,8 +143,8 @@ pub fn check_plan_memory(scenario: &shared::scenario::Scenario, config: &PlanCon
     let horizon = scenario.horizon as f64;
     let frozen = config.k.saturating_sub(1);
     // The evaluation pools are held whole; the training episodes as much as they fit.
-    let training = planner::training::rollout::Episodes::resident_estimate(scenario.horizon as usize, frozen, t.iterations.saturating_mul(t.samples), t.samples);
-    let pools = training + 3.0 * config.eval_samples as f64 * planner::training::rollout::Episodes::bytes_per_episode(scenario.horizon as usize, frozen);
+    let training = planner::training::episodes::Episodes::resident_estimate(scenario.horizon as usize, frozen, t.iterations.saturating_mul(t.samples), t.samples);
+    let pools = training + 3.0 * config.eval_samples as f64 * planner::training::episodes::Episodes::bytes_per_episode(scenario.horizon as usize, frozen);
     // Per network: its parameters, gradient and Adam's two moments (f32); per candidate trained at once:
     // the batch's trace (gates, cell and hidden state per step), four times over for the counterfactual
     // estimator's branches.

@@ -9,7 +9,7 @@ use planner::selection::baseline::Selector;
 use planner::experiment::Budget;
 use planner::selection::config::{PlanConfig, Schedule};
 use planner::scenarios::parse_sensor_ids;
-use planner::training::train::{TrainConfig, Training};
+use planner::training::config::{TrainConfig, Training};
 use shared::run::RunDir;
 
 use crate::args::{choice, model_states, BackendArgs, SelectionArgs, ShortlistArg};
