@@ -224,6 +224,27 @@ pub fn quantise(p: [f64; ViewAction::COUNT]) -> [u16; ViewAction::COUNT] {
     q
 }
 
+/// `next[e][k]`: the node reached from node `k` (its centroid's hidden state, its mean cell state
+/// over its `visits`) on the token of class-table entry `e` (`None`: an entry nothing reaches, which
+/// stays at node 0).
+fn next_nodes(frozen: &FrozenLstm, centroids: &[f32], cell: &[f64], visits: &[usize], symbols: &[Option<(ViewAction, Observation)>]) -> Vec<Vec<u8>> {
+    let (hd, nodes) = (frozen.lstm().shape().hidden, visits.len());
+    let mut next = vec![vec![0u8; nodes]; symbols.len()];
+    let mut memory = vec![0.0f32; frozen.memory_len()];
+    for k in 0..nodes {
+        for (row, symbol) in next.iter_mut().zip(symbols) {
+            let Some((a, o)) = *symbol else { continue };
+            memory[..hd].copy_from_slice(&centroids[k * hd..(k + 1) * hd]);
+            for (m, c) in memory[hd..2 * hd].iter_mut().zip(&cell[k * hd..(k + 1) * hd]) {
+                *m = (*c / visits[k].max(1) as f64) as f32;
+            }
+            frozen.observe(&mut memory, a, o);
+            row[k] = nearest(&memory[..hd], centroids, hd) as u8;
+        }
+    }
+    next
+}
+
 /// Distils `lstm`, the policy of sensor position `sensor`.
 pub fn distill(model: &Model, sensor: usize, lstm: &Lstm, config: &DistillConfig) -> Fsc {
     let hd = lstm.shape().hidden;
@@ -261,20 +282,7 @@ pub fn distill(model: &Model, sensor: usize, lstm: &Lstm, config: &DistillConfig
             _ => false,
         })
         .collect();
-    // next[e][k]: node reached from node k on the token of entry e.
-    let mut next = vec![vec![0u8; nodes]; vocab];
-    let mut memory = vec![0.0f32; frozen.memory_len()];
-    for k in 0..nodes {
-        for (row, symbol) in next.iter_mut().zip(&symbols) {
-            let Some((a, o)) = *symbol else { continue };
-            memory[..hd].copy_from_slice(&centroids[k * hd..(k + 1) * hd]);
-            for (m, c) in memory[hd..2 * hd].iter_mut().zip(&cell[k * hd..(k + 1) * hd]) {
-                *m = (*c / visits_per_node[k].max(1) as f64) as f32;
-            }
-            frozen.observe(&mut memory, a, o);
-            row[k] = nearest(&memory[..hd], &centroids, hd) as u8;
-        }
-    }
+    let next = next_nodes(&frozen, &centroids, &cell, &visits_per_node, &symbols);
     // Token frequencies in the rollouts.
     let mut freq = vec![0usize; vocab];
     for &t in &v.next_token {

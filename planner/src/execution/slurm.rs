@@ -218,6 +218,26 @@ impl SlurmOptions {
 
     /// Submits `sensors`' tasks of the round (to `cut` of its race, or whole), resubmits those that fail,
     /// and returns once each is `done`; advances the progress by `units` of each as it is.
+    /// The tasks of `sensors` (to `cut`) that an earlier coordinator submitted and that are still queued
+    /// or running, with their jobs: they are waited for, not submitted again.
+    fn still_queued(&self, jobs: &Jobs, cut: Option<usize>, sensors: &[u32]) -> Result<BTreeMap<u32, String>> {
+        let mut live: BTreeMap<u32, String> = BTreeMap::new();
+        let earlier: Vec<&Submission> = jobs.submissions.iter().filter(|s| s.cut == cut).collect();
+        if earlier.is_empty() {
+            return Ok(live);
+        }
+        let ids: Vec<String> = earlier.iter().map(|s| s.job.clone()).collect();
+        let states = self.states(&ids)?;
+        for s in earlier {
+            for &c in &s.sensors {
+                if sensors.contains(&c) && states.get(&(s.job.clone(), c)).is_some_and(|t| !t.ended()) {
+                    live.insert(c, s.job.clone());
+                }
+            }
+        }
+        Ok(live)
+    }
+
     fn run_array(&self, context: &RoundContext<'_>, cut: Option<usize>, sensors: &[u32], done: &dyn Fn(u32) -> bool, units: &dyn Fn(u32) -> u64) -> Result<()> {
         let (run, round, progress) = (context.run, context.round, context.progress);
         let dir = run.slurm_round(round);
@@ -227,21 +247,7 @@ impl SlurmOptions {
         };
         let jobs_path = dir.join("jobs.json");
         let mut jobs: Jobs = run.read_json_if_present(&jobs_path)?.unwrap_or_default();
-
-        // Tasks an earlier coordinator left in the queue are waited for, not submitted again.
-        let mut live: BTreeMap<u32, String> = BTreeMap::new();
-        let earlier: Vec<&Submission> = jobs.submissions.iter().filter(|s| s.cut == cut).collect();
-        if !earlier.is_empty() {
-            let ids: Vec<String> = earlier.iter().map(|s| s.job.clone()).collect();
-            let states = self.states(&ids)?;
-            for s in earlier {
-                for &c in &s.sensors {
-                    if sensors.contains(&c) && states.get(&(s.job.clone(), c)).is_some_and(|t| !t.ended()) {
-                        live.insert(c, s.job.clone());
-                    }
-                }
-            }
-        }
+        let mut live = self.still_queued(&jobs, cut, sensors)?;
         let mut attempts: BTreeMap<u32, usize> = sensors.iter().map(|&c| (c, usize::from(live.contains_key(&c)))).collect();
         let first: Vec<u32> = sensors.iter().copied().filter(|c| !live.contains_key(c)).collect();
         if !first.is_empty() {

@@ -103,11 +103,28 @@ struct SkipRecord {
 }
 
 impl SkipRecord {
+    /// The decision written at `path`, refused unless it is round `round`'s among `remaining` and checks.
+    fn read(path: &std::path::Path, round: usize, remaining: &[u32]) -> Result<Vec<SkippedCandidate>> {
+        let refuse = |why: &str| anyhow::anyhow!("{}: {why}; delete it and the round's cut files to run the round's race again", path.display());
+        let record: SkipRecord = serde_json::from_slice(&std::fs::read(path)?).map_err(|e| refuse(&e.to_string()))?;
+        if record.sum()? != record.checksum {
+            return Err(refuse("its checksum does not match its contents"));
+        }
+        if record.round != round || record.remaining != remaining {
+            return Err(refuse(&format!("it is not the decision of round {round} among {remaining:?}")));
+        }
+        Ok(record.skipped)
+    }
+
     fn sum(&self) -> Result<u32> {
         let unsummed = serde_json::json!([self.round, self.remaining, self.skipped]);
         Ok(shared::blob::CRC.checksum(&serde_json::to_vec(&unsummed)?))
     }
 }
+
+/// What [`CutRecord::replay`] finds: the candidates still in the race, the scores of the decided
+/// cuts (candidate, score), and the first cut not decided.
+type Replayed = (Vec<u32>, Vec<(u32, CutScore)>, usize);
 
 /// A cut's decision, as written to `checkpoints/round-<i>/cut-<j>.json`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -126,6 +143,31 @@ struct CutRecord {
 }
 
 impl CutRecord {
+    /// The cut decisions an interrupted race among `alive` wrote, in order: the candidates still in the
+    /// race after them, every score they hold, and the first cut not decided.
+    fn replay(context: &RoundContext<'_>, cuts: &[usize], mut alive: Vec<u32>) -> Result<Replayed> {
+        let mut history: Vec<(u32, CutScore)> = Vec::new();
+        let mut next_cut = 0;
+        while next_cut + 1 < cuts.len() {
+            let path = context.run.race_cut(context.round, next_cut);
+            if !path.exists() {
+                break;
+            }
+            let refuse = |why: &str| anyhow::anyhow!("{}: {why}; delete it and the round's later cut files to run the race on from the cut before", path.display());
+            let record: CutRecord = serde_json::from_slice(&std::fs::read(&path)?).map_err(|e| refuse(&e.to_string()))?;
+            if record.sum()? != record.checksum {
+                return Err(refuse("its checksum does not match its contents"));
+            }
+            if record.round != context.round || record.cut != next_cut || record.iteration != cuts[next_cut] || record.alive != alive {
+                return Err(refuse(&format!("it is not the decision of cut {next_cut} (iteration {}) among {alive:?} here", cuts[next_cut])));
+            }
+            history.extend(record.alive.iter().copied().zip(record.scores));
+            alive = record.survivors;
+            next_cut += 1;
+        }
+        Ok((alive, history, next_cut))
+    }
+
     fn sum(&self) -> Result<u32> {
         let unsummed = serde_json::json!([self.round, self.cut, self.iteration, self.alive, self.scores, self.survivors]);
         Ok(shared::blob::CRC.checksum(&serde_json::to_vec(&unsummed)?))
@@ -144,26 +186,19 @@ impl CutRecord {
 /// With `lazy` on an executor that does not train here (the plan refuses them together).
 pub(crate) fn race(context: &RoundContext<'_>, executor: &dyn Executor, remaining: &[u32], warm: &[(u32, Lstm)], selected: &[(u32, Lstm)], lazy: Option<&Lazy<'_>>) -> Result<(Vec<CandidateResult>, Vec<SkippedCandidate>)> {
     assert!(executor.trains_here() || lazy.is_none(), "lazy skipping runs on the local executor only");
-    let (model, config, progress) = (context.model, context.config, context.progress);
+    let (config, progress) = (context.config, context.progress);
     let cuts = cuts(config.train.iterations, remaining.len());
     let race = Race { remaining, warm, selected, cuts: &cuts };
     let (run, round) = (context.run, context.round);
     let lazy = lazy.filter(|_| round > 1 && cuts.len() > 1);
     // Lazy skipping's decision, when an interrupted run took it.
     let skip_path = run.race_skipped(round);
-    let mut skipped: Vec<SkippedCandidate> = Vec::new();
-    let mut skip_decided = false;
-    if lazy.is_some() && skip_path.exists() {
-        let refuse = |why: &str| anyhow::anyhow!("{}: {why}; delete it and the round's cut files to run the round's race again", skip_path.display());
-        let record: SkipRecord = serde_json::from_slice(&std::fs::read(&skip_path)?).map_err(|e| refuse(&e.to_string()))?;
-        if record.sum()? != record.checksum {
-            return Err(refuse("its checksum does not match its contents"));
-        }
-        if record.round != round || record.remaining != remaining {
-            return Err(refuse(&format!("it is not the decision of round {round} among {remaining:?}")));
-        }
-        (skipped, skip_decided) = (record.skipped, true);
-    }
+    let decided = match lazy.is_some() && skip_path.exists() {
+        true => Some(SkipRecord::read(&skip_path, round, remaining)?),
+        false => None,
+    };
+    let skip_decided = decided.is_some();
+    let mut skipped: Vec<SkippedCandidate> = decided.unwrap_or_default();
     let is_skipped = |c: u32| skipped.iter().any(|s| s.sensor == c);
     let mut finished: Vec<CandidateResult> = Vec::new();
     for &c in remaining {
@@ -181,26 +216,7 @@ pub(crate) fn race(context: &RoundContext<'_>, executor: &dyn Executor, remainin
     }
 
     // The decisions an interrupted run took.
-    let mut alive: Vec<u32> = remaining.iter().copied().filter(|&c| !is_skipped(c)).collect();
-    let mut history: Vec<(u32, CutScore)> = Vec::new();
-    let mut next_cut = 0;
-    while next_cut + 1 < cuts.len() {
-        let path = context.run.race_cut(context.round, next_cut);
-        if !path.exists() {
-            break;
-        }
-        let refuse = |why: &str| anyhow::anyhow!("{}: {why}; delete it and the round's later cut files to run the race on from the cut before", path.display());
-        let record: CutRecord = serde_json::from_slice(&std::fs::read(&path)?).map_err(|e| refuse(&e.to_string()))?;
-        if record.sum()? != record.checksum {
-            return Err(refuse("its checksum does not match its contents"));
-        }
-        if record.round != context.round || record.cut != next_cut || record.iteration != cuts[next_cut] || record.alive != alive {
-            return Err(refuse(&format!("it is not the decision of cut {next_cut} (iteration {}) among {alive:?} here", cuts[next_cut])));
-        }
-        history.extend(record.alive.iter().copied().zip(record.scores));
-        alive = record.survivors;
-        next_cut += 1;
-    }
+    let (mut alive, history, next_cut) = CutRecord::replay(context, &cuts, remaining.iter().copied().filter(|&c| !is_skipped(c)).collect())?;
     // A finalist's checkpoint is final; a checkpoint of a candidate dropped at a cut whose decision was not
     // written is taken again with that decision (deterministically, the same).
     alive.retain(|c| !finished.iter().any(|f| f.0.sensor == *c && f.0.dropped.is_none()));
@@ -209,8 +225,33 @@ pub(crate) fn race(context: &RoundContext<'_>, executor: &dyn Executor, remainin
         bail!("round {}: its cut files and checkpoints disagree; delete checkpoints/round-{} to run the round again", context.round, context.round);
     }
 
-    // In parallel: a candidate's first start is its warm start's training (imitation of the myopic policy).
-    let mut racers: Vec<Racer<'_>> = alive
+    let mut racers = start_racers(context, executor, &alive, warm, &history)?;
+    // Back to the last decided cut: the same training again (or the slices Slurm tasks trained), not counted
+    // as progress.
+    if next_cut > 0 {
+        executor.catch_up(context, &race, &mut racers, next_cut - 1)?;
+    }
+
+    if let (Some(lazy), false, 0) = (lazy, skip_decided, next_cut) {
+        skipped = skip_lazily(context, lazy, &mut racers, cuts[0]);
+        let mut record = SkipRecord { round, remaining: remaining.to_vec(), skipped: skipped.clone(), checksum: 0 };
+        record.checksum = record.sum()?;
+        shared::run::write_atomically(&skip_path, &serde_json::to_vec_pretty(&record)?)?;
+    }
+
+    run_cuts(context, executor, &race, racers, next_cut, &mut finished)?;
+    for r in finished.iter().filter(|r| r.0.dropped.is_none() && !context.run.checkpoint(context.round, r.0.sensor).1.exists()) {
+        context.write_checkpoint(&r.0, &r.1, &r.2)?;
+    }
+    Ok((in_order(finished), skipped))
+}
+
+/// The racers `alive`, each with the scores `history` holds of it; trained here, each with its trainer
+/// from its network in `warm` or its starting network (made in parallel: a first start is its warm
+/// start's imitation).
+fn start_racers<'a>(context: &'a RoundContext<'_>, executor: &dyn Executor, alive: &[u32], warm: &[(u32, Lstm)], history: &[(u32, CutScore)]) -> Result<Vec<Racer<'a>>> {
+    let (model, config) = (context.model, context.config);
+    alive
         .par_iter()
         .map(|&id| {
             let sensor = model.sensor_index(id).expect("checked");
@@ -227,20 +268,13 @@ pub(crate) fn race(context: &RoundContext<'_>, executor: &dyn Executor, remainin
             let cuts = history.iter().filter(|h| h.0 == id).map(|h| h.1.clone()).collect();
             Ok(Racer { id, sensor, trainer, network: None, done: 0, curve: Vec::new(), times: Vec::new(), cuts, scored: None })
         })
-        .collect::<Result<_>>()?;
-    // Back to the last decided cut: the same training again (or the slices Slurm tasks trained), not counted
-    // as progress.
-    if next_cut > 0 {
-        executor.catch_up(context, &race, &mut racers, next_cut - 1)?;
-    }
+        .collect()
+}
 
-    if let (Some(lazy), false, 0) = (lazy, skip_decided, next_cut) {
-        skipped = skip_lazily(context, lazy, &mut racers, cuts[0]);
-        let mut record = SkipRecord { round, remaining: remaining.to_vec(), skipped: skipped.clone(), checksum: 0 };
-        record.checksum = record.sum()?;
-        shared::run::write_atomically(&skip_path, &serde_json::to_vec_pretty(&record)?)?;
-    }
-
+/// The race from cut `next_cut` on: `racers` trained to each cut, the cut decided and written, those
+/// dropped checkpointed; every candidate's result pushed to `finished` as it leaves or ends the race.
+fn run_cuts(context: &RoundContext<'_>, executor: &dyn Executor, race: &Race<'_>, mut racers: Vec<Racer<'_>>, next_cut: usize, finished: &mut Vec<CandidateResult>) -> Result<()> {
+    let (cuts, run, round) = (race.cuts, context.run, context.round);
     let mut j = next_cut;
     while j < cuts.len() {
         // Alone, a racer trains on to the end without being scored at the cuts between.
@@ -248,7 +282,7 @@ pub(crate) fn race(context: &RoundContext<'_>, executor: &dyn Executor, remainin
             j = cuts.len() - 1;
         }
         let (target, last) = (cuts[j], j + 1 == cuts.len());
-        let outcomes = executor.race_to(context, &race, &mut racers, j)?;
+        let outcomes = executor.race_to(context, race, &mut racers, j)?;
         if last {
             finished.extend(racers.into_iter().zip(&outcomes).map(|(r, o)| r.result(context, o, None)));
             break;
@@ -274,10 +308,7 @@ pub(crate) fn race(context: &RoundContext<'_>, executor: &dyn Executor, remainin
         shared::run::write_atomically(&run.race_cut(round, j), &serde_json::to_vec_pretty(&record)?)?;
         j += 1;
     }
-    for r in finished.iter().filter(|r| r.0.dropped.is_none() && !context.run.checkpoint(context.round, r.0.sensor).1.exists()) {
-        context.write_checkpoint(&r.0, &r.1, &r.2)?;
-    }
-    Ok((in_order(finished), skipped))
+    Ok(())
 }
 
 /// Trains `racers` to the first cut at `target` iterations in chunks of [`LAZY_CHUNK`], in the order of

@@ -73,98 +73,16 @@ pub fn plan_on(executor: &dyn Executor, dir: &Path, scenario: &Scenario, config:
 
     let total: u64 = (0..config.k).map(|i| round_iterations_bound(config, config.candidates.len() - i)).sum::<u64>() + (config.refine * config.k * train.iterations) as u64;
     progress.start(total, "");
-
-    let mut selected: Vec<(u32, Lstm)> = Vec::new();
-    let mut rounds = Vec::new();
-    let mut curves = String::from("round,sensor,iteration,entropy_bits\n");
     let prior = train.objective.prior_entropy_bits(&model);
-    let mut previous = prior;
-    let held_out_pool = Pool::generate(&model, derive_seed(config.seed, SeedPurpose::HeldOut, 0), &[], 0, config.eval_samples);
-    let mut held_out_entropies: Vec<Vec<f64>> = Vec::new();
-    let mut ms = Vec::new();
-    // Every candidate's network at the end of the previous round (`halving-warm`'s starts).
-    let mut last_round: Vec<(u32, Lstm)> = Vec::new();
-    let starts = crate::selection::round::StartCache::default();
-    // Each candidate's gain when it was last scored (lazy skipping's bounds).
-    let mut bounds: std::collections::BTreeMap<u32, GainBound> = std::collections::BTreeMap::new();
+    let mut greedy = Greedy::new(&model, &run, config, prior, progress);
     for round in 1..=config.k {
-        let frozen: Vec<(usize, &Lstm)> = selected.iter().map(|(id, l)| (model.sensor_index(*id).expect("checked"), l)).collect();
-        let remaining: Vec<u32> = config.candidates.iter().copied().filter(|c| !selected.iter().any(|s| s.0 == *c)).collect();
-        let eval_pool = crate::selection::round::eval_pool(&model, config, &frozen);
-        let (remaining, screening) = match config.shortlist {
-            Some(keep) if remaining.len() > keep => {
-                progress.set_message(&format!("round {round}/{}: screening {} candidates", config.k, remaining.len()));
-                crate::selection::round::shortlist(&model, train.objective, &eval_pool, &remaining, keep)
-            }
-            _ => (remaining, Vec::new()),
-        };
-        progress.set_message(&format!("round {round}/{}: {} candidates", config.k, remaining.len()));
-        // A round whose checkpoints are all there, or whose candidates train elsewhere, needs no training episodes here.
-        let all_done = remaining.iter().all(|&c| run.checkpoint(round, c).1.exists());
-        let train_episodes = (!all_done && executor.trains_here()).then(|| crate::selection::round::train_episodes(&model, config, round, &frozen));
-        let context = crate::selection::round::RoundContext { model: &model, run: &run, config, round, eval_pool: &eval_pool, train_episodes: train_episodes.as_ref(), starts: &starts, progress };
-        let lazy = config.lazy_margin_bits.map(|margin_bits| crate::selection::halving::Lazy { base_bits: previous, margin_bits, bounds: &bounds });
-        let (results, skipped) = match config.schedule {
-            Schedule::Full => (executor.full_round(&context, &remaining, &selected)?, Vec::new()),
-            Schedule::Halving => crate::selection::halving::race(&context, executor, &remaining, &[], &selected, lazy.as_ref())?,
-            Schedule::HalvingWarm => crate::selection::halving::race(&context, executor, &remaining, &last_round, &selected, lazy.as_ref())?,
-        };
-        for (score, _, _) in &results {
-            let (iteration, entropy_bits) = match score.cuts.first() {
-                Some(cut) => (cut.iteration, cut.entropy_bits),
-                None => (score.iterations.unwrap_or(train.iterations), score.entropy_bits),
-            };
-            bounds.insert(score.sensor, GainBound { round, iteration, gain_bits: previous - entropy_bits });
-        }
-        let done: u64 = results.iter().map(|r| r.0.iterations.unwrap_or(train.iterations) as u64).sum();
-        // The bar's total assumed the most a race can train.
-        progress.advance(round_iterations_bound(config, remaining.len()).saturating_sub(done));
-        let best = results
-            .iter()
-            .enumerate()
-            .filter(|r| r.1 .0.dropped.is_none())
-            .min_by(|a, b| a.1 .0.entropy_bits.total_cmp(&b.1 .0.entropy_bits).then(a.1 .0.sensor.cmp(&b.1 .0.sensor)))
-            .map(|(i, _)| i)
-            .expect("at least one candidate remains");
-        for (score, curve, _) in &results {
-            ms.push(score.ms_per_iteration);
-            for (it, h) in curve.iter().enumerate() {
-                curves.push_str(&format!("{round},{},{it},{h}\n", score.sensor));
-            }
-        }
-        let chosen = results[best].0.clone();
-        let candidates = results.iter().map(|r| r.0.clone()).collect();
-        last_round = results.into_iter().map(|r| (r.0.sensor, r.2)).collect();
-        selected.push((chosen.sensor, last_round[best].1.clone()));
-        let held_out = {
-            // One set of held-out episodes for every round, so that consecutive rounds pair.
-            let with: Vec<(usize, &Lstm)> = selected.iter().map(|(id, l)| (model.sensor_index(*id).expect("checked"), l)).collect();
-            let outcomes = evaluate_on_pool(&model, train.objective, &held_out_pool, &with);
-            let e = Evaluation::from_outcomes(&model, train.objective, &outcomes);
-            held_out_entropies.push(outcomes.iter().map(|o| o.entropy_bits).collect::<Vec<f64>>());
-            Estimate { entropy_bits: e.entropy_bits, std_error: e.std_error }
-        };
-        rounds.push(Round { round, chosen: chosen.sensor, entropy_bits: chosen.entropy_bits, gain_bits: previous - chosen.entropy_bits, held_out: Some(held_out), candidates, skipped, screening });
-        previous = chosen.entropy_bits;
+        greedy.round(executor, round)?;
     }
+    let Greedy { mut selected, rounds, curves, held_out_entropies, mut ms, .. } = greedy;
     let refinement = crate::selection::refine::refine(&model, &run, config, &mut selected, progress)?;
     progress.finish();
 
-    let mut policies = Vec::new();
-    let mut written = Vec::new();
-    for (id, lstm) in &selected {
-        let rel = RunDir::policy_name(*id);
-        weights::save(&run.policy(*id), lstm, &WeightsInfo { sensor: *id, scenario_fingerprint: model.fingerprint(), shape: lstm.shape() })?;
-        policies.push(PolicyFile { sensor: *id, weights: rel });
-        written.push(run.policy(*id));
-    }
-    write_atomically(&run.training_curves_csv(), curves.as_bytes())?;
-    written.push(run.training_curves_csv());
-    if write_warm_start_curves(&run, &config.candidates)? {
-        written.push(run.warm_start_curves_csv());
-    }
-    // Every later stage checks what it reads of these against the digests recorded here.
-    run.record(&written)?;
+    let policies = write_selection(&model, &run, config, &selected, &curves)?;
     let final_pool = Pool::generate(&model, derive_seed(config.seed, SeedPurpose::Final, 0), &[], 0, config.eval_samples);
     let with: Vec<(usize, &Lstm)> = selected.iter().map(|(id, l)| (model.sensor_index(*id).expect("checked"), l)).collect();
     let evaluation = Evaluation::from_outcomes(&model, train.objective, &evaluate_on_pool(&model, train.objective, &final_pool, &with));
@@ -180,7 +98,7 @@ pub fn plan_on(executor: &dyn Executor, dir: &Path, scenario: &Scenario, config:
         k: config.k,
         objective: train.objective,
         config: config.clone(),
-        selected: selected.iter().map(|s| s.0).collect(),
+        selected: ids.clone(),
         placements: crate::deployment::placement::placements(scenario, &ids)?,
         prior_entropy_bits: prior,
         certificate: certificate(prior, &held_out_entropies, config.k, train.objective),
@@ -194,6 +112,142 @@ pub fn plan_on(executor: &dyn Executor, dir: &Path, scenario: &Scenario, config:
     };
     write_atomically(&run.plan_json(), serde_json::to_string_pretty(&report)?.as_bytes())?;
     Ok(report)
+}
+
+/// The greedy selection as it goes, round after round.
+struct Greedy<'a> {
+    model: &'a Model,
+    run: &'a RunDir,
+    config: &'a PlanConfig,
+    progress: &'a dyn Progress,
+    /// The sensors selected so far, in order, with their policies.
+    selected: Vec<(u32, Lstm)>,
+    rounds: Vec<Round>,
+    /// `training_curves.csv`.
+    curves: String,
+    /// The objective before the next round: the last winner's score, or the prior.
+    previous: f64,
+    /// One set of held-out episodes for every round, so that consecutive rounds pair.
+    held_out_pool: Pool,
+    /// Each round's selection so far on the held-out episodes, per episode.
+    held_out_entropies: Vec<Vec<f64>>,
+    /// Every candidate's median ms per iteration.
+    ms: Vec<f64>,
+    /// Every candidate's network at the end of the previous round (`halving-warm`'s starts).
+    last_round: Vec<(u32, Lstm)>,
+    starts: crate::selection::round::StartCache,
+    /// Each candidate's gain when it was last scored (lazy skipping's bounds).
+    bounds: std::collections::BTreeMap<u32, GainBound>,
+}
+
+impl<'a> Greedy<'a> {
+    fn new(model: &'a Model, run: &'a RunDir, config: &'a PlanConfig, prior: f64, progress: &'a dyn Progress) -> Self {
+        let held_out_pool = Pool::generate(model, derive_seed(config.seed, SeedPurpose::HeldOut, 0), &[], 0, config.eval_samples);
+        Greedy {
+            model,
+            run,
+            config,
+            progress,
+            selected: Vec::new(),
+            rounds: Vec::new(),
+            curves: String::from("round,sensor,iteration,entropy_bits\n"),
+            previous: prior,
+            held_out_pool,
+            held_out_entropies: Vec::new(),
+            ms: Vec::new(),
+            last_round: Vec::new(),
+            starts: Default::default(),
+            bounds: Default::default(),
+        }
+    }
+
+    /// Round `round`: its candidates trained by `executor` under the plan's schedule, the best selected.
+    fn round(&mut self, executor: &dyn Executor, round: usize) -> Result<()> {
+        let (model, run, config, progress, train) = (self.model, self.run, self.config, self.progress, self.config.train);
+        let frozen: Vec<(usize, &Lstm)> = self.selected.iter().map(|(id, l)| (model.sensor_index(*id).expect("checked"), l)).collect();
+        let remaining: Vec<u32> = config.candidates.iter().copied().filter(|c| !self.selected.iter().any(|s| s.0 == *c)).collect();
+        let eval_pool = crate::selection::round::eval_pool(model, config, &frozen);
+        let (remaining, screening) = match config.shortlist {
+            Some(keep) if remaining.len() > keep => {
+                progress.set_message(&format!("round {round}/{}: screening {} candidates", config.k, remaining.len()));
+                crate::selection::round::shortlist(model, train.objective, &eval_pool, &remaining, keep)
+            }
+            _ => (remaining, Vec::new()),
+        };
+        progress.set_message(&format!("round {round}/{}: {} candidates", config.k, remaining.len()));
+        // A round whose checkpoints are all there, or whose candidates train elsewhere, needs no training episodes here.
+        let all_done = remaining.iter().all(|&c| run.checkpoint(round, c).1.exists());
+        let train_episodes = (!all_done && executor.trains_here()).then(|| crate::selection::round::train_episodes(model, config, round, &frozen));
+        let context = crate::selection::round::RoundContext { model, run, config, round, eval_pool: &eval_pool, train_episodes: train_episodes.as_ref(), starts: &self.starts, progress };
+        let lazy = config.lazy_margin_bits.map(|margin_bits| crate::selection::halving::Lazy { base_bits: self.previous, margin_bits, bounds: &self.bounds });
+        let (results, skipped) = match config.schedule {
+            Schedule::Full => (executor.full_round(&context, &remaining, &self.selected)?, Vec::new()),
+            Schedule::Halving => crate::selection::halving::race(&context, executor, &remaining, &[], &self.selected, lazy.as_ref())?,
+            Schedule::HalvingWarm => crate::selection::halving::race(&context, executor, &remaining, &self.last_round, &self.selected, lazy.as_ref())?,
+        };
+        for (score, _, _) in &results {
+            let (iteration, entropy_bits) = match score.cuts.first() {
+                Some(cut) => (cut.iteration, cut.entropy_bits),
+                None => (score.iterations.unwrap_or(train.iterations), score.entropy_bits),
+            };
+            self.bounds.insert(score.sensor, GainBound { round, iteration, gain_bits: self.previous - entropy_bits });
+        }
+        let done: u64 = results.iter().map(|r| r.0.iterations.unwrap_or(train.iterations) as u64).sum();
+        // The bar's total assumed the most a race can train.
+        progress.advance(round_iterations_bound(config, remaining.len()).saturating_sub(done));
+        let best = results
+            .iter()
+            .enumerate()
+            .filter(|r| r.1 .0.dropped.is_none())
+            .min_by(|a, b| a.1 .0.entropy_bits.total_cmp(&b.1 .0.entropy_bits).then(a.1 .0.sensor.cmp(&b.1 .0.sensor)))
+            .map(|(i, _)| i)
+            .expect("at least one candidate remains");
+        for (score, curve, _) in &results {
+            self.ms.push(score.ms_per_iteration);
+            for (it, h) in curve.iter().enumerate() {
+                self.curves.push_str(&format!("{round},{},{it},{h}\n", score.sensor));
+            }
+        }
+        let chosen = results[best].0.clone();
+        let candidates = results.iter().map(|r| r.0.clone()).collect();
+        self.last_round = results.into_iter().map(|r| (r.0.sensor, r.2)).collect();
+        self.selected.push((chosen.sensor, self.last_round[best].1.clone()));
+        let held_out = self.score_held_out();
+        self.rounds.push(Round { round, chosen: chosen.sensor, entropy_bits: chosen.entropy_bits, gain_bits: self.previous - chosen.entropy_bits, held_out: Some(held_out), candidates, skipped, screening });
+        self.previous = chosen.entropy_bits;
+        Ok(())
+    }
+
+    /// The selection so far on the held-out episodes.
+    fn score_held_out(&mut self) -> Estimate {
+        let (model, objective) = (self.model, self.config.train.objective);
+        let with: Vec<(usize, &Lstm)> = self.selected.iter().map(|(id, l)| (model.sensor_index(*id).expect("checked"), l)).collect();
+        let outcomes = evaluate_on_pool(model, objective, &self.held_out_pool, &with);
+        let e = Evaluation::from_outcomes(model, objective, &outcomes);
+        self.held_out_entropies.push(outcomes.iter().map(|o| o.entropy_bits).collect::<Vec<f64>>());
+        Estimate { entropy_bits: e.entropy_bits, std_error: e.std_error }
+    }
+}
+
+/// Writes the selected policies, the training curves and the warm starts' curves, and records their
+/// digests; returns the policies' entries.
+fn write_selection(model: &Model, run: &RunDir, config: &PlanConfig, selected: &[(u32, Lstm)], curves: &str) -> Result<Vec<PolicyFile>> {
+    let mut policies = Vec::new();
+    let mut written = Vec::new();
+    for (id, lstm) in selected {
+        let rel = RunDir::policy_name(*id);
+        weights::save(&run.policy(*id), lstm, &WeightsInfo { sensor: *id, scenario_fingerprint: model.fingerprint(), shape: lstm.shape() })?;
+        policies.push(PolicyFile { sensor: *id, weights: rel });
+        written.push(run.policy(*id));
+    }
+    write_atomically(&run.training_curves_csv(), curves.as_bytes())?;
+    written.push(run.training_curves_csv());
+    if write_warm_start_curves(run, &config.candidates)? {
+        written.push(run.warm_start_curves_csv());
+    }
+    // Every later stage checks what it reads of these against the digests recorded here.
+    run.record(&written)?;
+    Ok(policies)
 }
 
 /// The most policy-gradient iterations a round of `candidates` can train under `config`'s schedule.
