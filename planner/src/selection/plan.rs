@@ -71,7 +71,7 @@ pub fn plan_on(executor: &dyn Executor, dir: &Path, scenario: &Scenario, config:
     let run = RunDir::new(dir);
     let train = config.train;
 
-    let total: u64 = (0..config.k).map(|i| round_iterations_bound(config, config.candidates.len() - i)).sum::<u64>() + (config.refine * config.k * train.iterations) as u64;
+    let total: u64 = (0..config.k).map(|i| crate::selection::round_iterations_bound(config, config.candidates.len() - i)).sum::<u64>() + (config.refine * config.k * train.iterations) as u64;
     progress.start(total, "");
     let prior = train.objective.prior_entropy_bits(&model);
     let mut greedy = Greedy::new(&model, &run, config, prior, progress);
@@ -180,11 +180,7 @@ impl<'a> Greedy<'a> {
         let train_episodes = (!all_done && executor.trains_here()).then(|| crate::selection::round::train_episodes(model, config, round, &frozen));
         let context = crate::selection::round::RoundContext { model, run, config, round, eval_pool: &eval_pool, train_episodes: train_episodes.as_ref(), starts: &self.starts, progress };
         let lazy = config.lazy_margin_bits.map(|margin_bits| crate::selection::halving::Lazy { base_bits: self.previous, margin_bits, bounds: &self.bounds });
-        let (results, skipped) = match config.schedule {
-            Schedule::Full => (executor.full_round(&context, &remaining, &self.selected)?, Vec::new()),
-            Schedule::Halving => crate::selection::halving::race(&context, executor, &remaining, &[], &self.selected, lazy.as_ref())?,
-            Schedule::HalvingWarm => crate::selection::halving::race(&context, executor, &remaining, &self.last_round, &self.selected, lazy.as_ref())?,
-        };
+        let (results, skipped) = crate::selection::run_round(&context, executor, &remaining, &self.selected, &self.last_round, lazy.as_ref())?;
         for (score, _, _) in &results {
             let (iteration, entropy_bits) = match score.cuts.first() {
                 Some(cut) => (cut.iteration, cut.entropy_bits),
@@ -194,7 +190,7 @@ impl<'a> Greedy<'a> {
         }
         let done: u64 = results.iter().map(|r| r.0.iterations.unwrap_or(train.iterations) as u64).sum();
         // The bar's total assumed the most a race can train.
-        progress.advance(round_iterations_bound(config, remaining.len()).saturating_sub(done));
+        progress.advance(crate::selection::round_iterations_bound(config, remaining.len()).saturating_sub(done));
         let best = results
             .iter()
             .enumerate()
@@ -248,15 +244,6 @@ fn write_selection(model: &Model, run: &RunDir, config: &PlanConfig, selected: &
     // Every later stage checks what it reads of these against the digests recorded here.
     run.record(&written)?;
     Ok(policies)
-}
-
-/// The most policy-gradient iterations a round of `candidates` can train under `config`'s schedule.
-fn round_iterations_bound(config: &PlanConfig, candidates: usize) -> u64 {
-    let candidates = config.shortlist.map_or(candidates, |keep| candidates.min(keep));
-    match config.schedule {
-        Schedule::Full => (candidates * config.train.iterations) as u64,
-        Schedule::Halving | Schedule::HalvingWarm => crate::selection::slice::iterations_bound(config.train.iterations, candidates) as u64,
-    }
 }
 
 fn check_config(model: &Model, config: &PlanConfig) -> Result<()> {
