@@ -141,15 +141,31 @@ fn shell_quote(text: &str) -> String {
     format!("'{}'", text.replace('\'', r"'\''"))
 }
 
+/// What can stop a plan on Slurm, by what the user does about it: the options are wrong, Slurm cannot
+/// be reached, or candidates' tasks failed (their finished work kept for `--resume`). Other failures —
+/// the run directory's files — keep their own errors.
+#[derive(Debug, thiserror::Error)]
+pub enum SlurmError {
+    /// The options or the plan's settings cannot run on Slurm.
+    #[error("{0}")]
+    Options(String),
+    /// A Slurm command is missing, could not run, or failed.
+    #[error("{0}")]
+    Command(String),
+    /// Tasks failed more often than the retries allow, or could not see the run directory.
+    #[error("{0}")]
+    Tasks(String),
+}
+
 /// Runs a Slurm command and returns its standard output; an error names the command and carries its stderr.
-fn slurm_command(program: &str, args: &[String]) -> Result<String> {
+fn slurm_command(program: &str, args: &[String]) -> Result<String, SlurmError> {
     let line = || format!("{program} {}", args.join(" "));
     let output = Command::new(program).args(args).output().map_err(|e| match e.kind() {
-        std::io::ErrorKind::NotFound => anyhow!("`{program}` was not found: --executor slurm needs Slurm's commands (sbatch, squeue, scontrol) on PATH"),
-        _ => anyhow!("running `{}`: {e}", line()),
+        std::io::ErrorKind::NotFound => SlurmError::Command(format!("`{program}` was not found: --executor slurm needs Slurm's commands (sbatch, squeue, scontrol) on PATH")),
+        _ => SlurmError::Command(format!("running `{}`: {e}", line())),
     })?;
     if !output.status.success() {
-        bail!("`{}` failed ({}): {}", line(), output.status, String::from_utf8_lossy(&output.stderr).trim());
+        return Err(SlurmError::Command(format!("`{}` failed ({}): {}", line(), output.status, String::from_utf8_lossy(&output.stderr).trim())));
     }
     Ok(String::from_utf8_lossy(&output.stdout).into_owned())
 }
@@ -163,17 +179,18 @@ impl SlurmOptions {
 
     /// Checks, before anything is trained, that Slurm answers and that the plan can be run there.
     fn check_plan(&self, config: &PlanConfig) -> Result<()> {
+        let refuse = |why: String| Err(SlurmError::Options(why).into());
         if self.max_parallel == Some(0) {
-            bail!("--max-parallel must be at least 1");
+            return refuse("--max-parallel must be at least 1".into());
         }
         if !self.binary.is_absolute() || !self.binary.is_file() {
-            bail!("--executor slurm: the tasks' binary {} is not a file at an absolute path", self.binary.display());
+            return refuse(format!("--executor slurm: the tasks' binary {} is not a file at an absolute path", self.binary.display()));
         }
         if config.lazy_margin_bits.is_some() {
-            bail!("--executor slurm --lazy: lazy skipping trains a round's candidates a few at a time, which runs on the local executor only");
+            return refuse("--executor slurm --lazy: lazy skipping trains a round's candidates a few at a time, which runs on the local executor only".into());
         }
         if config.schedule != crate::selection::config::Schedule::Full && config.train.backend != crate::training::config::Backend::Native {
-            bail!("--executor slurm --schedule {}: a race's slices hand the optimiser's state from task to task, which only --backend native can", config.schedule.name());
+            return refuse(format!("--executor slurm --schedule {}: a race's slices hand the optimiser's state from task to task, which only --backend native can", config.schedule.name()));
         }
         slurm_command("squeue", &["--version".into()])?;
         slurm_command("sbatch", &["--version".into()])?;
@@ -308,7 +325,7 @@ impl SlurmOptions {
                 if !jobs.is_empty() {
                     let _ = slurm_command("scancel", &jobs);
                 }
-                bail!("{what}: the task of candidate sensor {c} could not use the run directory {}: {why}", run.root().display());
+                return Err(SlurmError::Tasks(format!("{what}: the task of candidate sensor {c} could not use the run directory {}: {why}", run.root().display())).into());
             }
             if !again.is_empty() {
                 let job = self.submit(&dir, round, cut, &again)?;
@@ -332,10 +349,11 @@ impl SlurmOptions {
         }
         if let Some((c, why)) = failed.first() {
             let others = if failed.len() > 1 { format!(" (and {} more: see {})", failed.len() - 1, dir.join("events.log").display()) } else { String::new() };
-            bail!(
+            return Err(SlurmError::Tasks(format!(
                 "{what}: candidate sensor {c} failed on Slurm {} times{others}; last: {why}. The work of the tasks that finished is kept: fix the cause and run the same command with --resume",
                 self.retries + 1
-            );
+            ))
+            .into());
         }
         Ok(())
     }
@@ -441,7 +459,7 @@ impl SlurmOptions {
                         tries += 1;
                         std::thread::sleep(self.poll.max(Duration::from_secs(1)));
                     }
-                    Err(e) => return Err(e.context("polling Slurm for the round's tasks")),
+                    Err(e) => return Err(anyhow::Error::from(e).context("polling Slurm for the round's tasks")),
                 }
             };
             for line in out.lines() {
@@ -620,4 +638,25 @@ fn load_weights(path: &Path, sensor: u32, model: &Model) -> Result<Lstm> {
         bail!("{}: weights of sensor {} of scenario {:016x}, not of sensor {sensor} here; delete it to make it again", path.display(), info.sensor, info.scenario_fingerprint);
     }
     Ok(lstm)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::selection::config::Schedule;
+    use crate::training::config::{Estimator, TrainConfig};
+    use shared::world::Objective;
+
+    /// A caller tells options Slurm cannot run from a cluster that does not answer by the error's kind,
+    /// whose text is the message the command line prints.
+    #[test]
+    fn options_slurm_cannot_run_are_refused_as_such() {
+        let config = PlanConfig { candidates: vec![0], k: 1, train: TrainConfig::paper(Objective::Type, Estimator::Stepwise), eval_samples: 10, seed: 0, refine: 0, schedule: Schedule::Full, lazy_margin_bits: None, shortlist: None };
+        let relative = SlurmOptions::new(PathBuf::from("imas2"));
+        let e = relative.check(&config).unwrap_err();
+        assert!(matches!(e.downcast_ref::<SlurmError>(), Some(SlurmError::Options(_))), "{e:?}");
+        assert_eq!(e.to_string(), "--executor slurm: the tasks' binary imas2 is not a file at an absolute path");
+        let e = slurm_command("/nonexistent/sbatch", &[]).unwrap_err();
+        assert!(matches!(e, SlurmError::Command(_)) && e.to_string().contains("was not found"), "{e}");
+    }
 }
