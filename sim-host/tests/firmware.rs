@@ -215,3 +215,52 @@ fn bad_firmware_and_serial_arguments_are_refused_with_the_reason() {
     let not_firmware = format!("2={}", plan_dir().join("plan.json").display());
     refused(&["--firmware", &not_firmware, "--qemu", "/nonexistent/qemu-system-arm"], "starting /nonexistent/qemu-system-arm for");
 }
+
+/// The largest blob `imas2 distill` makes by default (its byte budget, which is also the firmware's
+/// storage) runs on the firmware as on host nodes: sensor 4's blob grown to 255 nodes and as many classes
+/// as fit in 16 KiB (its pose, views and class table kept, transitions and node distributions filled from
+/// its own), the plan's manifest recorded anew.
+#[test]
+fn the_largest_default_blob_runs_on_the_firmware_as_on_host_nodes() {
+    let Some(elf) = firmware() else { return };
+    const BUDGET: usize = 16 * 1024;
+    let dir = tempfile::tempdir().unwrap();
+    for name in ["plan.json", "scenario.toml", "manifest.json"] {
+        std::fs::copy(plan_dir().join(name), dir.path().join(name)).unwrap();
+    }
+    std::fs::create_dir(dir.path().join("blobs")).unwrap();
+    for s in [2, 4, 6] {
+        std::fs::copy(plan_dir().join(format!("blobs/sensor-{s}.fsc")), dir.path().join(format!("blobs/sensor-{s}.fsc"))).unwrap();
+    }
+    let small = std::fs::read(plan_dir().join("blobs/sensor-4.fsc")).unwrap();
+    let body = runtime::decode(&small).unwrap();
+    let nodes = 255usize;
+    let row = shared::blob::PROBABILITY_ROW_LEN;
+    let probabilities: Vec<u8> = (0..nodes).flat_map(|k| body.probabilities[(k % body.node_count as usize) * row..][..row].to_vec()).collect();
+    let grown = |classes: usize| {
+        let transitions: Vec<u8> = (0..nodes * classes).map(|i| ((i * 7 + i / classes) % nodes) as u8).collect();
+        shared::blob::encode(&shared::blob::ControllerBody { node_count: nodes as u8, class_count: classes as u8, transitions: &transitions, probabilities: &probabilities, ..body })
+    };
+    let classes = (body.class_count as usize..=255).take_while(|&c| grown(c).len() <= BUDGET).last().unwrap();
+    let blob = grown(classes);
+    assert!(blob.len() > BUDGET - nodes, "{} bytes with {classes} classes: within one class of the budget", blob.len());
+    std::fs::write(dir.path().join("blobs/sensor-4.fsc"), &blob).unwrap();
+    let run_dir = shared::run::RunDir::new(dir.path());
+    run_dir.record(&[run_dir.blob(4)]).unwrap();
+    let run = |args: &[&str]| {
+        let out = Command::new(env!("CARGO_BIN_EXE_sim-host"))
+            .args(["--node-exe", env!("CARGO_BIN_EXE_sensor-node"), "--plan", dir.path().to_str().unwrap(), "--episodes", "10", "--seed", "3", "--json", "--deadline-ms", "5000"])
+            .args(args)
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{args:?}: {}", String::from_utf8_lossy(&out.stderr));
+        let mut summary: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        for timing in ["mode", "latency", "episodes_per_second", "cpu"] {
+            summary.as_object_mut().unwrap().remove(timing);
+        }
+        summary
+    };
+    let host = run(&[]);
+    assert_eq!(host["faults"].as_array().map(Vec::len), Some(0), "{host}");
+    assert_eq!(run(&["--firmware", &format!("4={}", elf.display())]), host);
+}
