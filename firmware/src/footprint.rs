@@ -7,7 +7,7 @@
 use cortex_m_rt::entry;
 use cortex_m_semihosting::debug;
 use panic_semihosting as _;
-use runtime::{Controller, Reading};
+use runtime::{Controller, Reading, ViewAction};
 
 static BLOB: &[u8] = include_bytes!("../golden/sensor-4.fsc");
 
@@ -26,7 +26,7 @@ fn main() -> ! {
             }
             range = 500 + (range * 7 + 13) % 2500;
         }
-        ok = a.index() < 4;
+        ok = a.index() < ViewAction::COUNT;
     }
     debug::exit(if ok { debug::EXIT_SUCCESS } else { debug::EXIT_FAILURE });
     loop {}

@@ -25,7 +25,7 @@ fn random_view_records(model: &Model, lanes: usize, rng: &mut ChaCha8Rng) -> Vec
                     }
                     (0..model.sensors().len())
                         .map(|i| {
-                            let action = ViewAction::from_index(rng.random_range(0..4)).unwrap();
+                            let action = ViewAction::from_index(rng.random_range(0..ViewAction::COUNT)).unwrap();
                             SensorObservation { sensor: i, action, observation: model.sample_observation(i, action, state, rng) }
                         })
                         .collect()

@@ -105,7 +105,7 @@ fn learners_act_and_step_alike() {
     let pool = Pool::generate(&model, 4, &[], 0, m);
     // One weight per step and episode, step-major, varying along both; and an exact term over the views.
     let sampled: Vec<f64> = (0..m * model.horizon()).map(|i| (((i % m) * 37 % 11 + i / m) as f64 - 5.0) / 50.0).collect();
-    let views: Vec<f64> = (0..m * model.horizon() * 4).map(|i| ((i * 13 % 7) as f64 - 3.0) / 40.0).collect();
+    let views: Vec<f64> = (0..m * model.horizon() * shared::ViewAction::COUNT).map(|i| ((i * 13 % 7) as f64 - 3.0) / 40.0).collect();
     let weights = planner::learner::Direction { sampled, views };
     let mut after = Vec::new();
     let mut records = Vec::new();

@@ -20,7 +20,7 @@ struct Tables {
     probabilities: Vec<u8>,
 }
 
-fn probabilities(rows: &[[u16; 4]]) -> Vec<u8> {
+fn probabilities(rows: &[[u16; ViewAction::COUNT]]) -> Vec<u8> {
     rows.iter().flat_map(|r| r.iter().flat_map(|p| p.to_le_bytes())).collect()
 }
 
@@ -28,7 +28,7 @@ fn probabilities(rows: &[[u16; 4]]) -> Vec<u8> {
 const RADIUS: u16 = 2;
 
 fn tables() -> Tables {
-    let classes = (0..4 * 10).map(|i| (i % 3) as u8).collect();
+    let classes = (0..ViewAction::COUNT * 10).map(|i| (i % 3) as u8).collect();
     let transitions = vec![1, 2, 0, 2, 0, 1];
     let probabilities = probabilities(&[[65535, 0, 0, 0], [16384, 16384, 16384, 16383], [0, 0, 30000, 35535]]);
     Tables { classes, transitions, probabilities }
@@ -199,7 +199,7 @@ fn actions_follow_the_stored_probabilities() {
     let blob = encode(&body(&t));
     let mut c = Controller::from_blob(&blob).unwrap();
     c.reset(12345);
-    let mut counts = [0usize; 4];
+    let mut counts = [0usize; ViewAction::COUNT];
     let n = 200_000;
     for _ in 0..n {
         counts[c.observe(Observation::NULL).unwrap().action.index()] += 1;
@@ -219,7 +219,7 @@ fn actions_follow_the_stored_probabilities() {
 }
 
 #[allow(clippy::type_complexity)]
-fn arb_controller() -> impl Strategy<Value = (u16, u16, u16, u8, u8, Vec<u8>, Vec<u8>, Vec<[u16; 4]>, u64, u32)> {
+fn arb_controller() -> impl Strategy<Value = (u16, u16, u16, u8, u8, Vec<u8>, Vec<u8>, Vec<[u16; ViewAction::COUNT]>, u64, u32)> {
     (1u16..12, 1u16..12, 0u16..6, 1u8..40, 1u8..20).prop_flat_map(|(w, h, r, nodes, classes)| {
         (
             Just(w),
@@ -227,7 +227,7 @@ fn arb_controller() -> impl Strategy<Value = (u16, u16, u16, u8, u8, Vec<u8>, Ve
             Just(r),
             Just(nodes),
             Just(classes),
-            proptest::collection::vec(0..classes, 4 * shared::blob::symbols_per_view(r)),
+            proptest::collection::vec(0..classes, ViewAction::COUNT * shared::blob::symbols_per_view(r)),
             proptest::collection::vec(0..nodes, nodes as usize * classes as usize),
             proptest::collection::vec(
                 (0u16..=PROBABILITY_ONE, 0u16..=PROBABILITY_ONE, 0u16..=PROBABILITY_ONE).prop_map(|(a, b, c)| {

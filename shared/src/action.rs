@@ -22,7 +22,7 @@ impl ViewAction {
     /// Number of view actions.
     pub const COUNT: usize = 4;
     /// All actions in index order.
-    pub const ALL: [ViewAction; 4] = [ViewAction::NW, ViewAction::NE, ViewAction::SW, ViewAction::SE];
+    pub const ALL: [ViewAction; Self::COUNT] = [ViewAction::NW, ViewAction::NE, ViewAction::SW, ViewAction::SE];
 
     /// The action's index, `0..4`.
     pub const fn index(self) -> usize {

@@ -59,6 +59,7 @@ use aligned_vec::{AVec, ConstAlign};
 use crate::entropy::{argmax, entropy_bits};
 use crate::filter::{FilterError, SensorObservation, NEGLIGIBLE_MASS};
 use crate::model::{InViewEmission, Model};
+use crate::ViewAction;
 
 /// Most episodes one pass serves where the caller may choose: enough to spread the cost of each
 /// state's bookkeeping over many lanes, few enough that the beliefs stay small
@@ -108,7 +109,7 @@ pub struct BatchFilter<'m> {
     type_lanes: CacheAligned,
     steps: usize,
     /// The step's emissions (see [`BatchFilter::describe_emissions`]): the rank of each model sensor
-    /// (`u32::MAX`: not observed this step), the sensors by rank, a factor per lane for each rank's four
+    /// (`u32::MAX`: not observed this step), the sensors by rank, a factor per lane for each of a rank's
     /// views, the detected cells' factors, and per lane the rank of its last observation.
     rank: Vec<u32>,
     observed: Vec<usize>,
@@ -377,14 +378,14 @@ impl<'m> BatchFilter<'m> {
             if self.rank[o.sensor] == u32::MAX {
                 self.rank[o.sensor] = self.observed.len() as u32;
                 self.observed.push(o.sensor);
-                self.factors.resize(self.factors.len() + 4 * lanes, 1.0);
+                self.factors.resize(self.factors.len() + ViewAction::COUNT * lanes, 1.0);
             }
             let rank = self.rank[o.sensor];
             if self.last_rank[lane] != u32::MAX && rank <= self.last_rank[lane] {
                 return Ok(false);
             }
             self.last_rank[lane] = rank;
-            let view = rank * 4 + o.action.index() as u32;
+            let view = rank * ViewAction::COUNT as u32 + o.action.index() as u32;
             match emission {
                 InViewEmission::Scale { miss, hit, shared, .. } => {
                     self.factors[view as usize * lanes + lane] = miss;
@@ -494,7 +495,7 @@ impl<'m> BatchFilter<'m> {
                 for &(sensor, action) in model.views_covering(cell) {
                     let r = rank[sensor as usize];
                     if r != u32::MAX {
-                        order.push(r * 4 + action.index() as u32);
+                        order.push(r * ViewAction::COUNT as u32 + action.index() as u32);
                     }
                 }
                 let type_sums = &mut sums[z * lanes..z * lanes + width];
@@ -655,7 +656,7 @@ fn normalise_row(row: &[f64], inverse: &[f64], floor: f64, out: &mut [f64]) -> b
     bits != 0
 }
 
-/// A detected cell's own factor: in view `view` (a rank · 4 + view index of
+/// A detected cell's own factor: in view `view` (rank · `ViewAction::COUNT` + view index, of
 /// [`BatchFilter::describe_emissions`]), lane `lane`'s states on free cell `cell` are multiplied by
 /// `factor` instead of the view's factor for the lane.
 #[derive(Clone, Copy, Debug)]

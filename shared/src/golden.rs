@@ -76,7 +76,7 @@ impl core::fmt::Display for GoldenError {
         match self {
             GoldenError::TooShort => write!(f, "shorter than the {HEADER_LEN}-byte header"),
             GoldenError::BadMagic => write!(f, "does not start with GVEC"),
-            GoldenError::BadAction { offset } => write!(f, "byte {offset}: not a view action (0..4)"),
+            GoldenError::BadAction { offset } => write!(f, "byte {offset}: not a view action (0..{})", crate::ViewAction::COUNT),
             GoldenError::BadKind { offset } => write!(f, "byte {offset}: step kind is neither 0 nor 1"),
             GoldenError::WrongLength { count, len } => write!(f, "{len} bytes, but the header announces {count} steps"),
         }

@@ -61,7 +61,7 @@ pub struct SensorModel {
     pub detection: f64,
     /// False-alarm probability when not detected.
     pub false_alarm: f64,
-    views: [View; 4],
+    views: [View; ViewAction::COUNT],
 }
 
 #[derive(Clone, Debug)]
@@ -381,7 +381,7 @@ impl Model {
     }
 
     /// The world of this model watched by `sensors` (positions) through every view at once: each
-    /// sensor four times, copy `k` (at position `4 · i + k` for the `i`-th of `sensors`) to be looked
+    /// sensor once per view, copy `k` (at position `ViewAction::COUNT · i + k` for the `i`-th of `sensors`) to be looked
     /// through [`ViewAction::ALL`]`[k]`. Copy 0 keeps the sensor's id; the others take the smallest
     /// ids no sensor of this model has, so every copy draws its observations from a stream of its
     /// own and the four views of a step are independent given the state, as four looks of one
@@ -396,11 +396,11 @@ impl Model {
     pub fn with_every_view(&self, sensors: &[usize]) -> Model {
         let taken: Vec<u32> = self.sensors.iter().map(|s| s.id).collect();
         let mut fresh = (0u32..).filter(|id| !taken.contains(id));
-        let mut copies = Vec::with_capacity(4 * sensors.len());
+        let mut copies = Vec::with_capacity(ViewAction::COUNT * sensors.len());
         for &s in sensors {
             let sensor = &self.sensors[s];
             copies.push(sensor.clone());
-            for _ in 1..4 {
+            for _ in 1..ViewAction::COUNT {
                 copies.push(SensorModel { id: fresh.next().expect("fewer than 2^32 ids are taken"), ..sensor.clone() });
             }
         }
@@ -939,9 +939,9 @@ mod tests {
         assert_eq!(copies.sensors().len(), 8);
         let mut ids: Vec<u32> = copies.sensors().iter().map(|s| s.id).collect();
         for (i, &s) in set.iter().enumerate() {
-            assert_eq!(ids[4 * i], model.sensors()[s].id);
-            for k in 0..4 {
-                let (copy, original) = (&copies.sensors()[4 * i + k], &model.sensors()[s]);
+            assert_eq!(ids[ViewAction::COUNT * i], model.sensors()[s].id);
+            for k in 0..ViewAction::COUNT {
+                let (copy, original) = (&copies.sensors()[ViewAction::COUNT * i + k], &model.sensors()[s]);
                 assert_eq!((copy.cell, copy.radius, copy.detection, copy.false_alarm), (original.cell, original.radius, original.detection, original.false_alarm));
                 for a in ViewAction::ALL {
                     assert_eq!(copy.view_cells(a), original.view_cells(a));
@@ -958,7 +958,7 @@ mod tests {
             let expected: Vec<(u32, ViewAction)> = set
                 .iter()
                 .enumerate()
-                .flat_map(|(i, &s)| model.views_covering(f).iter().filter(move |c| c.0 as usize == s).flat_map(move |&(_, a)| (0..4).map(move |k| ((4 * i + k) as u32, a))))
+                .flat_map(|(i, &s)| model.views_covering(f).iter().filter(move |c| c.0 as usize == s).flat_map(move |&(_, a)| (0..ViewAction::COUNT).map(move |k| ((ViewAction::COUNT * i + k) as u32, a))))
                 .collect();
             let mut got = copies.views_covering(f).to_vec();
             let mut expected = expected;

@@ -24,7 +24,7 @@ fn record(model: &Model, sensors: &[usize], rng: &mut ChaCha8Rng) -> Vec<Vec<Sen
             sensors
                 .iter()
                 .map(|&i| {
-                    let action = ViewAction::from_index(rng.random_range(0..4)).unwrap();
+                    let action = ViewAction::from_index(rng.random_range(0..ViewAction::COUNT)).unwrap();
                     SensorObservation { sensor: i, action, observation: model.sample_observation(i, action, s, rng) }
                 })
                 .collect()

@@ -53,7 +53,7 @@ fn every_observation_the_model_allows_has_its_own_entry_and_no_other_does() {
 
 #[test]
 fn a_32_node_blob_for_range_3_fits_4_kib_on_the_largest_grid() {
-    let (classes, transitions, probabilities) = (vec![0u8; 4 * symbols_per_view(3)], vec![0u8; 32 * 32], vec![0u8; 32 * 8]);
+    let (classes, transitions, probabilities) = (vec![0u8; ViewAction::COUNT * symbols_per_view(3)], vec![0u8; 32 * 32], vec![0u8; 32 * shared::blob::PROBABILITY_ROW_LEN]);
     let size = |side: u16| {
         let pose = SensorPose { cell_x: side / 2, cell_y: side / 2, grid_width: side, grid_height: side, cell_size_mm: 1000, heading_mrad: 0 };
         let body = ControllerBody {

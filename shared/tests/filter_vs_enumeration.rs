@@ -44,7 +44,7 @@ fn sample_record(model: &Model, sensors: &[usize], horizon: usize, rng: &mut Cha
         let step = sensors
             .iter()
             .map(|&i| {
-                let action = ViewAction::from_index(rng.random_range(0..4)).unwrap();
+                let action = ViewAction::from_index(rng.random_range(0..ViewAction::COUNT)).unwrap();
                 SensorObservation { sensor: i, action, observation: model.sample_observation(i, action, s, rng) }
             })
             .collect();

@@ -192,7 +192,7 @@ impl FirmwareLink {
     }
 
     fn view(&self, index: u8) -> Result<ViewAction> {
-        ViewAction::from_index(index as usize).ok_or_else(|| anyhow!("{} chose view {index}, not one of 0..4 (frame {})", self.what, self.frames_read))
+        ViewAction::from_index(index as usize).ok_or_else(|| anyhow!("{} chose view {index}, not one of 0..{} (frame {})", self.what, ViewAction::COUNT, self.frames_read))
     }
 
     fn ask(&mut self, frame: &HostFrame) -> Result<SensorFrame> {

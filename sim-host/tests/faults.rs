@@ -339,7 +339,7 @@ const REFUSALS: &[Refusal] = &[
         prepare: |d| {
             rewrite_blob(d, 2, |b| {
                 b.view_radius = 0;
-                b.classes = &b.classes[..4 * shared::blob::symbols_per_view(0)];
+                b.classes = &b.classes[..shared::ViewAction::COUNT * shared::blob::symbols_per_view(0)];
             })
         },
         args: &[],

@@ -125,7 +125,7 @@ fn map_svg(scenario: &shared::scenario::Scenario, model: &Model, selected: &[u32
     items.push((Box::new(move |y| format!("<circle cx='{}' cy='{y}' r='8' fill='white' stroke='#777' stroke-dasharray='3,2'/>", lx + 9.0)), "candidate sensor (id)".into()));
     let b = blue.clone();
     items.push((Box::new(move |y| format!("<circle cx='{}' cy='{y}' r='8' fill='{b}' stroke='black'/>", lx + 9.0)), "selected (#selection order)".into()));
-    items.push((Box::new(move |y| format!("<rect x='{lx}' y='{}' width='18' height='14' fill='{blue}' fill-opacity='0.25'/>", y - 8.0)), "its view cells (all 4 views)".into()));
+    items.push((Box::new(move |y| format!("<rect x='{lx}' y='{}' width='18' height='14' fill='{blue}' fill-opacity='0.25'/>", y - 8.0)), format!("its view cells (all {} views)", ViewAction::COUNT)));
     for (i, (swatch, text)) in items.iter().enumerate() {
         let y = top + 10.0 + 24.0 * i as f64;
         let _ = writeln!(s, "{}<text x='{}' y='{}'>{}</text>", swatch(y), lx + 28.0, y + 4.0, esc(text));

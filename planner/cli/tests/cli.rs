@@ -203,7 +203,7 @@ fn generated_buildings_validate_and_follow_their_seed() {
     let fidelity: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("fidelity.json")).unwrap()).unwrap();
     let blob = std::fs::read(out.join(fidelity["sensors"][0]["blob"].as_str().unwrap())).unwrap();
     let body = runtime::decode(&blob).unwrap();
-    assert_eq!(body.classes.len(), 4 * shared::blob::symbols_per_view(body.view_radius));
+    assert_eq!(body.classes.len(), shared::ViewAction::COUNT * shared::blob::symbols_per_view(body.view_radius));
     assert!(blob.len() <= 4096, "{} bytes", blob.len());
     let e = imas2(&["evaluate", "--plan", out.to_str().unwrap(), "--controllers", "fsc", "--samples", "20"]);
     assert!(e.status.success(), "{}", stderr(&e));

@@ -6,6 +6,7 @@ use anyhow::Result;
 use clap::Args;
 use planner::plan::{PlanConfig, Schedule};
 use planner::slurm::{Executor, SlurmOptions};
+use shared::ViewAction;
 
 use crate::args::{choice, fmt4, model_states, SelectionArgs, ShortlistArg, TrainArgs};
 use crate::progress::reporter;
@@ -144,13 +145,13 @@ pub fn check_plan_memory(scenario: &shared::scenario::Scenario, config: &PlanCon
     let episode = horizon * (4.0 + 3.0 * config.k.saturating_sub(1) as f64);
     let pools = (t.iterations as f64 * t.samples as f64 + 3.0 * config.eval_samples as f64) * episode;
     // Per network: its parameters, gradient and Adam's two moments (f32); per candidate trained at once:
-    // the batch's trace (gates, cell and hidden state per step), four times over for the counterfactual
-    // estimator's branches.
-    let (h, e) = (t.hidden as f64, t.embedding as f64);
-    let parameters = 4.0 * h * (e + h + 2.0) + 4.0 * h + 4.0 + 64.0 * e;
+    // the batch's trace (gates, cell and hidden state per step), once per view for the counterfactual
+    // estimator (the episode and its branches through the other views); the head has a row per view.
+    let (h, e, views) = (t.hidden as f64, t.embedding as f64, ViewAction::COUNT as f64);
+    let parameters = 4.0 * h * (e + h + 2.0) + views * h + views + 64.0 * e;
     let networks = config.candidates.len() as f64 * parameters * 4.0 * 4.0;
     let at_once = (config.candidates.len().min(rayon::current_num_threads())) as f64;
-    let traces = at_once * 4.0 * t.samples.max(200) as f64 * horizon * 6.0 * h * 4.0;
+    let traces = at_once * views * t.samples.max(200) as f64 * horizon * 6.0 * h * 4.0;
     crate::args::check_memory(
         &format!("--iterations {} × --samples {}, --eval-samples {}, --hidden {}, --embedding {}", t.iterations, t.samples, config.eval_samples, t.hidden, t.embedding),
         pools + networks + traces,
