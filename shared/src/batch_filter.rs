@@ -462,21 +462,7 @@ impl<'m> BatchFilter<'m> {
                 // floor in every lane) is skipped, and the single filter adds nothing for it either; a
                 // state none passes mass to leaves the support. The first term is stored, not added to
                 // zero, which rounds the same.
-                // A predecessor lies within the ring's span of `t`, so its slot is `t`'s slot moved by
-                // their distance and wrapped once: one division per state instead of one per predecessor.
-                rows.clear();
-                let slot = t % ring_rows;
-                let (from, p) = model.predecessors(t);
-                for (&s, &p) in from.iter().zip(p) {
-                    let s = s as usize;
-                    if live.contains(s) {
-                        let mut at = (slot + s).wrapping_sub(t);
-                        if at >= ring_rows {
-                            at = if s > t { at - ring_rows } else { at.wrapping_add(ring_rows) };
-                        }
-                        rows.push((at * lanes, p));
-                    }
-                }
+                predecessor_rows(model, t, &live, ring_rows, lanes, rows);
                 if rows.is_empty() {
                     *word &= !(1u64 << b);
                     continue;
@@ -491,13 +477,7 @@ impl<'m> BatchFilter<'m> {
                 // observations come (a lane's factor is 1 in the views it does not look through, and
                 // multiplying by 1 is exact).
                 let (cell, z) = (t % nf, t / nf);
-                order.clear();
-                for &(sensor, action) in model.views_covering(cell) {
-                    let r = rank[sensor as usize];
-                    if r != u32::MAX {
-                        order.push(r * ViewAction::COUNT as u32 + action.index() as u32);
-                    }
-                }
+                observed_views(model, cell, rank, order);
                 let type_sums = &mut sums[z * lanes..z * lanes + width];
                 // Most states: no emission, so the row is summed as it is made. Its predecessors in the
                 // support have mass (rows without are pruned where they are made), so it has mass too
@@ -513,42 +493,14 @@ impl<'m> BatchFilter<'m> {
                 }
                 gather_rows::<false, false>(ring, rows, out, &mut []);
                 order.sort_unstable();
-                for &view in order.iter() {
-                    let factor = &factors[view as usize * lanes..view as usize * lanes + width];
-                    let here = if exceptions.is_empty() {
-                        &exceptions[..0]
-                    } else {
-                        let from = exceptions.partition_point(|e| (e.cell, e.view) < (cell as u32, view));
-                        let to = from + exceptions[from..].partition_point(|e| (e.cell, e.view) == (cell as u32, view));
-                        &exceptions[from..to]
-                    };
-                    saved.clear();
-                    saved.extend(here.iter().map(|e| out[e.lane as usize]));
-                    for (o, &f) in out.iter_mut().zip(factor) {
-                        *o *= f;
-                    }
-                    for (e, &v) in here.iter().zip(saved.iter()) {
-                        out[e.lane as usize] = v * e.factor;
-                    }
-                }
+                apply_views(out, order, factors, exceptions, saved, cell as u32, lanes);
                 // A collapsed lane is zero on every state but its detected cell's.
                 for &lane in collapsed.iter() {
                     if collapsed_at[lane] != cell {
                         out[lane] = 0.0;
                     }
                 }
-                if !zeroing {
-                    for (u, &a) in type_sums.iter_mut().zip(out.iter()) {
-                        *u += a;
-                    }
-                    continue;
-                }
-                let mut any = false;
-                for (u, &a) in type_sums.iter_mut().zip(out.iter()) {
-                    *u += a;
-                    any |= a != 0.0;
-                }
-                if !any {
+                if !add_to_sums(type_sums, out, zeroing) {
                     *word &= !(1u64 << b);
                 }
             }
@@ -654,6 +606,84 @@ fn normalise_row(row: &[f64], inverse: &[f64], floor: f64, out: &mut [f64]) -> b
         bits |= v.to_bits();
     }
     bits != 0
+}
+
+/// The predecessors of state `t` that pass mass on (`live`), as the offsets of their normalised rows
+/// in the ring (`ring_rows` rows of `lanes`) and their probabilities of moving to `t`, into `rows`.
+/// A predecessor lies within the ring's span of `t`, so its slot is `t`'s slot moved by their distance
+/// and wrapped once: one division per state instead of one per predecessor.
+#[inline(always)]
+fn predecessor_rows(model: &Model, t: usize, live: &StateSet, ring_rows: usize, lanes: usize, rows: &mut Vec<(usize, f64)>) {
+    rows.clear();
+    let slot = t % ring_rows;
+    let (from, p) = model.predecessors(t);
+    for (&s, &p) in from.iter().zip(p) {
+        let s = s as usize;
+        if live.contains(s) {
+            let mut at = (slot + s).wrapping_sub(t);
+            if at >= ring_rows {
+                at = if s > t { at - ring_rows } else { at.wrapping_add(ring_rows) };
+            }
+            rows.push((at * lanes, p));
+        }
+    }
+}
+
+/// Into `order`, the views of the step's observed sensors (`rank · ViewAction::COUNT + view`, see
+/// [`BatchFilter::describe_emissions`]) that hold free cell `cell`.
+#[inline(always)]
+fn observed_views(model: &Model, cell: usize, rank: &[u32], order: &mut Vec<u32>) {
+    order.clear();
+    for &(sensor, action) in model.views_covering(cell) {
+        let r = rank[sensor as usize];
+        if r != u32::MAX {
+            order.push(r * ViewAction::COUNT as u32 + action.index() as u32);
+        }
+    }
+}
+
+/// Adds the new row `out` to its type's sums, lane by lane. With `zeroing` (an emission may have
+/// zeroed the row), whether any lane kept mass in it; without, the row has mass.
+#[inline(always)]
+fn add_to_sums(type_sums: &mut [f64], out: &[f64], zeroing: bool) -> bool {
+    if !zeroing {
+        for (u, &a) in type_sums.iter_mut().zip(out.iter()) {
+            *u += a;
+        }
+        return true;
+    }
+    let mut any = false;
+    for (u, &a) in type_sums.iter_mut().zip(out.iter()) {
+        *u += a;
+        any |= a != 0.0;
+    }
+    any
+}
+
+/// Multiplies the new row `out` of a state on free cell `cell` by the factor of each view of `order`
+/// (ascending: the order of the lanes' observations) in every lane, but by an [`Exception`]'s own
+/// factor in its lane; `saved` is scratch.
+#[inline(always)]
+fn apply_views(out: &mut [f64], order: &[u32], factors: &[f64], exceptions: &[Exception], saved: &mut Vec<f64>, cell: u32, lanes: usize) {
+    let width = out.len();
+    for &view in order {
+        let factor = &factors[view as usize * lanes..view as usize * lanes + width];
+        let here = if exceptions.is_empty() {
+            &exceptions[..0]
+        } else {
+            let from = exceptions.partition_point(|e| (e.cell, e.view) < (cell, view));
+            let to = from + exceptions[from..].partition_point(|e| (e.cell, e.view) == (cell, view));
+            &exceptions[from..to]
+        };
+        saved.clear();
+        saved.extend(here.iter().map(|e| out[e.lane as usize]));
+        for (o, &f) in out.iter_mut().zip(factor) {
+            *o *= f;
+        }
+        for (e, &v) in here.iter().zip(saved.iter()) {
+            out[e.lane as usize] = v * e.factor;
+        }
+    }
 }
 
 /// A detected cell's own factor: in view `view` (rank · `ViewAction::COUNT` + view index, of

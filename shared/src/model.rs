@@ -145,6 +145,241 @@ fn covering(free_cells: usize, sensors: &[SensorModel]) -> (Vec<u32>, Vec<(u32, 
     (covering_start, covering)
 }
 
+/// The grid's cells: which are obstacles, and the numbering of the free ones (ascending grid index).
+struct Cells {
+    width: u16,
+    height: u16,
+    blocked: Vec<bool>,
+    /// Grid indices of the free cells, ascending.
+    free: Vec<u16>,
+    /// Per grid index, its free-cell number (`u32::MAX` for an obstacle).
+    index: Vec<u32>,
+}
+
+impl Cells {
+    fn of(scenario: &Scenario) -> Cells {
+        let (width, height) = (scenario.grid.width, scenario.grid.height);
+        let cell_count = width as usize * height as usize;
+        let mut cells = Cells { width, height, blocked: vec![false; cell_count], free: Vec::new(), index: vec![u32::MAX; cell_count] };
+        for &o in &scenario.grid.obstacles {
+            let g = cells.grid_index(o);
+            cells.blocked[g as usize] = true;
+        }
+        cells.free = (0..cell_count as u16).filter(|&i| !cells.blocked[i as usize]).collect();
+        for (f, &g) in cells.free.iter().enumerate() {
+            cells.index[g as usize] = f as u32;
+        }
+        cells
+    }
+
+    fn grid_index(&self, c: [i64; 2]) -> u16 {
+        (c[1] as usize * self.width as usize + c[0] as usize) as u16
+    }
+}
+
+/// Per free cell and move of [`MOVES`]: the outcome distribution (free cell, probability), a move
+/// slipping sideways with probability `slip` each way and one off the grid or into an obstacle staying.
+fn move_outcomes(cells: &Cells, slip: f64) -> Vec<Vec<Vec<(u32, f64)>>> {
+    let (width, height, free_index) = (cells.width, cells.height, &cells.index);
+    cells
+        .free
+        .iter()
+        .map(|&g| {
+            let (x, y) = ((g % width) as i64, (g / width) as i64);
+            let target = |dx: i64, dy: i64| -> u32 {
+                let (nx, ny) = (x + dx, y + dy);
+                if nx < 0 || ny < 0 || nx >= width as i64 || ny >= height as i64 {
+                    return free_index[g as usize];
+                }
+                let n = free_index[(ny as usize) * width as usize + nx as usize];
+                if n == u32::MAX { free_index[g as usize] } else { n }
+            };
+            MOVES
+                .iter()
+                .map(|&(dx, dy)| {
+                    let mut out: Vec<(u32, f64)> = Vec::with_capacity(3);
+                    let mut add = |to: u32, p: f64| {
+                        if p <= 0.0 {
+                            return;
+                        }
+                        match out.iter_mut().find(|(t, _)| *t == to) {
+                            Some(e) => e.1 += p,
+                            None => out.push((to, p)),
+                        }
+                    };
+                    if (dx, dy) == (0, 0) {
+                        add(target(0, 0), 1.0);
+                    } else {
+                        add(target(dx, dy), 1.0 - 2.0 * slip);
+                        add(target(dy, dx), slip);
+                        add(target(-dy, -dx), slip);
+                    }
+                    out
+                })
+                .collect()
+        })
+        .collect()
+}
+
+/// The robot's chain towards free cell `goal`, per free cell its successors (ascending) and their
+/// probabilities: each move weighed by `policy` on its expected steps to the goal
+/// ([`shortest_path_values`]); the goal, and a cell that cannot reach it, keep the robot where it is.
+fn robot_chain(outcomes: &[Vec<Vec<(u32, f64)>>], goal: usize, policy: &RobotPolicy) -> Vec<Vec<(u32, f64)>> {
+    let values = shortest_path_values(outcomes, goal);
+    let mut chain = Vec::with_capacity(outcomes.len());
+    for f in 0..outcomes.len() {
+        if f == goal || !values[f].is_finite() {
+            chain.push(vec![(f as u32, 1.0)]);
+            continue;
+        }
+        let q: Vec<f64> = outcomes[f]
+            .iter()
+            .map(|o| 1.0 + o.iter().map(|&(to, p)| p * values[to as usize]).sum::<f64>())
+            .collect();
+        let q_min = q.iter().cloned().fold(f64::INFINITY, f64::min);
+        let weights: Vec<f64> = q
+            .iter()
+            .map(|&qa| match *policy {
+                RobotPolicy::Softmax { temperature } => (-(qa - q_min) / temperature).exp(),
+                RobotPolicy::Argmax => {
+                    if qa <= q_min + 1e-9 { 1.0 } else { 0.0 }
+                }
+            })
+            .collect();
+        let total: f64 = weights.iter().sum();
+        let mut next: Vec<(u32, f64)> = Vec::new();
+        for (m, w) in weights.iter().enumerate() {
+            for &(to, p) in &outcomes[f][m] {
+                let p = p * w / total;
+                if p <= 0.0 {
+                    continue;
+                }
+                match next.iter_mut().find(|(t, _)| *t == to) {
+                    Some(e) => e.1 += p,
+                    None => next.push((to, p)),
+                }
+            }
+        }
+        next.sort_by_key(|e| e.0);
+        chain.push(next);
+    }
+    chain
+}
+
+/// The chains of every type (`chains[z]`, over `nf` free cells) as one sparse chain over the states
+/// `z · nf + f`: row offsets, successors and probabilities (CSR).
+fn sparse_chain(chains: &[Vec<Vec<(u32, f64)>>], nf: usize) -> (Vec<u32>, Vec<u32>, Vec<f64>) {
+    let mut row_start = Vec::with_capacity(chains.len() * nf + 1);
+    let mut successor = Vec::new();
+    let mut probability = Vec::new();
+    row_start.push(0);
+    for (z, chain) in chains.iter().enumerate() {
+        for row in chain {
+            for &(to, p) in row {
+                successor.push((z * nf) as u32 + to);
+                probability.push(p);
+            }
+            row_start.push(successor.len() as u32);
+        }
+    }
+    (row_start, successor, probability)
+}
+
+/// The sparse chain `(row_start, successor, probability)` transposed: per state its predecessors in
+/// ascending order and the probability of each moving to it, in the same layout.
+fn transposed(row_start: &[u32], successor: &[u32], probability: &[f64]) -> (Vec<u32>, Vec<u32>, Vec<f64>) {
+    let state_count = row_start.len() - 1;
+    let mut into: Vec<Vec<(u32, f64)>> = vec![Vec::new(); state_count];
+    for s in 0..state_count {
+        for k in row_start[s] as usize..row_start[s + 1] as usize {
+            into[successor[k] as usize].push((s as u32, probability[k]));
+        }
+    }
+    let mut predecessor_start = Vec::with_capacity(state_count + 1);
+    let (mut predecessor, mut predecessor_probability) = (Vec::with_capacity(successor.len()), Vec::with_capacity(successor.len()));
+    predecessor_start.push(0);
+    for list in into {
+        for (s, p) in list {
+            predecessor.push(s);
+            predecessor_probability.push(p);
+        }
+        predecessor_start.push(predecessor.len() as u32);
+    }
+    (predecessor_start, predecessor, predecessor_probability)
+}
+
+/// The distribution of `s_0` (each type's prior spread over the start cells by their weights) and its
+/// running sums, which [`Model::sample_initial`] searches.
+fn initial_distribution(scenario: &Scenario, cells: &Cells) -> (Vec<f64>, Vec<f64>) {
+    let (types, nf) = (&scenario.types, cells.free.len());
+    let starts = scenario.start_cells();
+    let start_total: f64 = starts.iter().map(|s| s.1).sum();
+    let mut initial = vec![0.0; types.len() * nf];
+    for (z, t) in types.iter().enumerate() {
+        for &(c, w) in &starts {
+            let f = cells.index[cells.grid_index(c) as usize] as usize;
+            initial[z * nf + f] += t.prior * w / start_total;
+        }
+    }
+    let mut acc = 0.0;
+    let initial_cdf = initial
+        .iter()
+        .map(|p| {
+            acc += p;
+            acc
+        })
+        .collect();
+    (initial, initial_cdf)
+}
+
+impl SensorModel {
+    /// The emission model of scenario sensor `s` on `cells`, its views honouring obstacles when
+    /// `line_of_sight` is set.
+    fn new(s: &crate::scenario::Sensor, cells: &Cells, line_of_sight: bool) -> SensorModel {
+        let r = s.range.radius();
+        SensorModel {
+            id: s.id,
+            cell: (s.cell[0] as u16, s.cell[1] as u16),
+            radius: r as u16,
+            detection: s.detection,
+            false_alarm: s.false_alarm,
+            views: ViewAction::ALL.map(|a| View::new(s, a, cells, line_of_sight)),
+        }
+    }
+}
+
+impl View {
+    /// The free cells of `action`'s quadrant within sensor `s`'s radius (that it sees, under
+    /// `line_of_sight`), and each free cell's likelihood of the null observation through it.
+    fn new(s: &crate::scenario::Sensor, action: ViewAction, cells: &Cells, line_of_sight: bool) -> View {
+        let (x, y, r) = (s.cell[0], s.cell[1], s.range.radius());
+        let (width, height, blocked) = (cells.width, cells.height, &cells.blocked);
+        let (sx, sy) = action.signs();
+        let mut in_quadrant: Vec<u16> = Vec::new();
+        for j in 0..=r {
+            for i in 0..=r {
+                let (cx, cy) = (x + sx as i64 * i, y + sy as i64 * j);
+                if cx < 0 || cy < 0 || cx >= width as i64 || cy >= height as i64 {
+                    continue;
+                }
+                let g = cells.grid_index([cx, cy]);
+                let seen = || crate::sight::visible((x as u16, y as u16), (cx as u16, cy as u16), |bx, by| blocked[by as usize * width as usize + bx as usize]);
+                if !blocked[g as usize] && (!line_of_sight || seen()) {
+                    in_quadrant.push(g);
+                }
+            }
+        }
+        in_quadrant.sort_unstable();
+        let mut in_view = vec![false; cells.free.len()];
+        for &g in &in_quadrant {
+            in_view[cells.index[g as usize] as usize] = true;
+        }
+        let null_likelihood = in_view.iter().map(|&v| (1.0 - s.false_alarm) * if v { 1.0 - s.detection } else { 1.0 }).collect();
+        let free = in_quadrant.iter().map(|&g| cells.index[g as usize]).collect();
+        View { cells: in_quadrant, free, in_view, null_likelihood }
+    }
+}
+
 /// The robot's moves, in the order the value iteration considers them.
 const MOVES: [(i64, i64); 5] = [(0, -1), (0, 1), (1, 0), (-1, 0), (0, 0)];
 
@@ -152,208 +387,18 @@ impl Model {
     /// Validates `scenario` and compiles it.
     pub fn new(scenario: &Scenario) -> Result<Model, ScenarioError> {
         scenario.validate()?;
-        let (width, height) = (scenario.grid.width, scenario.grid.height);
-        let cell_count = width as usize * height as usize;
-        let grid_index = |c: [i64; 2]| (c[1] as usize * width as usize + c[0] as usize) as u16;
-        let mut blocked = vec![false; cell_count];
-        for &o in &scenario.grid.obstacles {
-            blocked[grid_index(o) as usize] = true;
-        }
-        let free_cells: Vec<u16> = (0..cell_count as u16).filter(|&i| !blocked[i as usize]).collect();
-        let mut free_index = vec![u32::MAX; cell_count];
-        for (f, &g) in free_cells.iter().enumerate() {
-            free_index[g as usize] = f as u32;
-        }
-        let nf = free_cells.len();
+        let cells = Cells::of(scenario);
+        let nf = cells.free.len();
         let types = &scenario.types;
-
-        // Per free cell and move: the outcome distribution (free cell, probability).
-        let slip = scenario.motion.slip;
-        let outcomes: Vec<Vec<Vec<(u32, f64)>>> = free_cells
-            .iter()
-            .map(|&g| {
-                let (x, y) = ((g % width) as i64, (g / width) as i64);
-                let target = |dx: i64, dy: i64| -> u32 {
-                    let (nx, ny) = (x + dx, y + dy);
-                    if nx < 0 || ny < 0 || nx >= width as i64 || ny >= height as i64 {
-                        return free_index[g as usize];
-                    }
-                    let n = free_index[(ny as usize) * width as usize + nx as usize];
-                    if n == u32::MAX { free_index[g as usize] } else { n }
-                };
-                MOVES
-                    .iter()
-                    .map(|&(dx, dy)| {
-                        let mut out: Vec<(u32, f64)> = Vec::with_capacity(3);
-                        let mut add = |to: u32, p: f64| {
-                            if p <= 0.0 {
-                                return;
-                            }
-                            match out.iter_mut().find(|(t, _)| *t == to) {
-                                Some(e) => e.1 += p,
-                                None => out.push((to, p)),
-                            }
-                        };
-                        if (dx, dy) == (0, 0) {
-                            add(target(0, 0), 1.0);
-                        } else {
-                            add(target(dx, dy), 1.0 - 2.0 * slip);
-                            add(target(dy, dx), slip);
-                            add(target(-dy, -dx), slip);
-                        }
-                        out
-                    })
-                    .collect()
-            })
-            .collect();
-
-        let mut goals = Vec::with_capacity(types.len());
-        // Per type and free cell: distribution over successor free cells.
-        let mut chains: Vec<Vec<Vec<(u32, f64)>>> = Vec::with_capacity(types.len());
-        for t in types {
-            let goal = free_index[grid_index(t.goal) as usize] as usize;
-            goals.push(grid_index(t.goal));
-            let values = shortest_path_values(&outcomes, goal);
-            let mut chain = Vec::with_capacity(nf);
-            for f in 0..nf {
-                if f == goal || !values[f].is_finite() {
-                    chain.push(vec![(f as u32, 1.0)]);
-                    continue;
-                }
-                let q: Vec<f64> = outcomes[f]
-                    .iter()
-                    .map(|o| 1.0 + o.iter().map(|&(to, p)| p * values[to as usize]).sum::<f64>())
-                    .collect();
-                let q_min = q.iter().cloned().fold(f64::INFINITY, f64::min);
-                let weights: Vec<f64> = q
-                    .iter()
-                    .map(|&qa| match scenario.robot_policy {
-                        RobotPolicy::Softmax { temperature } => (-(qa - q_min) / temperature).exp(),
-                        RobotPolicy::Argmax => {
-                            if qa <= q_min + 1e-9 { 1.0 } else { 0.0 }
-                        }
-                    })
-                    .collect();
-                let total: f64 = weights.iter().sum();
-                let mut next: Vec<(u32, f64)> = Vec::new();
-                for (m, w) in weights.iter().enumerate() {
-                    for &(to, p) in &outcomes[f][m] {
-                        let p = p * w / total;
-                        if p <= 0.0 {
-                            continue;
-                        }
-                        match next.iter_mut().find(|(t, _)| *t == to) {
-                            Some(e) => e.1 += p,
-                            None => next.push((to, p)),
-                        }
-                    }
-                }
-                next.sort_by_key(|e| e.0);
-                chain.push(next);
-            }
-            chains.push(chain);
-        }
-
-        let mut row_start = Vec::with_capacity(types.len() * nf + 1);
-        let mut successor = Vec::new();
-        let mut probability = Vec::new();
-        row_start.push(0);
-        for (z, chain) in chains.iter().enumerate() {
-            for row in chain {
-                for &(to, p) in row {
-                    successor.push((z * nf) as u32 + to);
-                    probability.push(p);
-                }
-                row_start.push(successor.len() as u32);
-            }
-        }
-
-        let state_count = row_start.len() - 1;
-        let mut into: Vec<Vec<(u32, f64)>> = vec![Vec::new(); state_count];
-        for s in 0..state_count {
-            for k in row_start[s] as usize..row_start[s + 1] as usize {
-                into[successor[k] as usize].push((s as u32, probability[k]));
-            }
-        }
-        let mut predecessor_start = Vec::with_capacity(state_count + 1);
-        let (mut predecessor, mut predecessor_probability) = (Vec::with_capacity(successor.len()), Vec::with_capacity(successor.len()));
-        predecessor_start.push(0);
-        for list in into {
-            for (s, p) in list {
-                predecessor.push(s);
-                predecessor_probability.push(p);
-            }
-            predecessor_start.push(predecessor.len() as u32);
-        }
-
-        let starts = scenario.start_cells();
-        let start_total: f64 = starts.iter().map(|s| s.1).sum();
-        let mut initial = vec![0.0; types.len() * nf];
-        for (z, t) in types.iter().enumerate() {
-            for &(c, w) in &starts {
-                let f = free_index[grid_index(c) as usize] as usize;
-                initial[z * nf + f] += t.prior * w / start_total;
-            }
-        }
-        let mut acc = 0.0;
-        let initial_cdf = initial
-            .iter()
-            .map(|p| {
-                acc += p;
-                acc
-            })
-            .collect();
-
-        let sensors = scenario
-            .sensors
-            .iter()
-            .map(|s| {
-                let (x, y) = (s.cell[0], s.cell[1]);
-                let r = s.range.radius();
-                let views = ViewAction::ALL.map(|a| {
-                    let (sx, sy) = a.signs();
-                    let mut cells: Vec<u16> = Vec::new();
-                    for j in 0..=r {
-                        for i in 0..=r {
-                            let (cx, cy) = (x + sx as i64 * i, y + sy as i64 * j);
-                            if cx < 0 || cy < 0 || cx >= width as i64 || cy >= height as i64 {
-                                continue;
-                            }
-                            let g = grid_index([cx, cy]);
-                            let seen = || {
-                                crate::sight::visible((x as u16, y as u16), (cx as u16, cy as u16), |bx, by| {
-                                    blocked[by as usize * width as usize + bx as usize]
-                                })
-                            };
-                            if !blocked[g as usize] && (!scenario.grid.line_of_sight || seen()) {
-                                cells.push(g);
-                            }
-                        }
-                    }
-                    cells.sort_unstable();
-                    let mut in_view = vec![false; nf];
-                    for &g in &cells {
-                        in_view[free_index[g as usize] as usize] = true;
-                    }
-                    let null_likelihood = in_view
-                        .iter()
-                        .map(|&v| (1.0 - s.false_alarm) * if v { 1.0 - s.detection } else { 1.0 })
-                        .collect();
-                    let free = cells.iter().map(|&g| free_index[g as usize]).collect();
-                    View { cells, free, in_view, null_likelihood }
-                });
-                SensorModel {
-                    id: s.id,
-                    cell: (x as u16, y as u16),
-                    radius: r as u16,
-                    detection: s.detection,
-                    false_alarm: s.false_alarm,
-                    views,
-                }
-            })
-            .collect::<Vec<SensorModel>>();
+        let outcomes = move_outcomes(&cells, scenario.motion.slip);
+        let goals: Vec<u16> = types.iter().map(|t| cells.grid_index(t.goal)).collect();
+        let chains: Vec<Vec<Vec<(u32, f64)>>> = goals.iter().map(|&g| robot_chain(&outcomes, cells.index[g as usize] as usize, &scenario.robot_policy)).collect();
+        let (row_start, successor, probability) = sparse_chain(&chains, nf);
+        let (predecessor_start, predecessor, predecessor_probability) = transposed(&row_start, &successor, &probability);
+        let (initial, initial_cdf) = initial_distribution(scenario, &cells);
+        let sensors: Vec<SensorModel> = scenario.sensors.iter().map(|s| SensorModel::new(s, &cells, scenario.grid.line_of_sight)).collect();
         let (covering_start, covering) = covering(nf, &sensors);
-
+        let Cells { width, height, free: free_cells, index: free_index, .. } = cells;
         Ok(Model {
             width,
             height,

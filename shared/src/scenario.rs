@@ -400,6 +400,20 @@ impl Scenario {
     /// Checks every rule of `docs/scenario-format.md`, in document order,
     /// and reports the first one broken.
     pub fn validate(&self) -> Result<(), ScenarioError> {
+        self.check_grid()?;
+        if self.horizon == 0 || self.horizon > MAX_HORIZON {
+            return Err(ScenarioError::Horizon(self.horizon));
+        }
+        let obstacles = self.check_obstacles()?;
+        self.check_motion()?;
+        self.check_start(&obstacles)?;
+        self.check_types(&obstacles)?;
+        self.check_sensors(&obstacles)?;
+        self.check_reachable(&obstacles)
+    }
+
+    /// The grid's size, cell size and origin.
+    fn check_grid(&self) -> Result<(), ScenarioError> {
         let Grid { width, height, .. } = self.grid;
         if width == 0 || height == 0 || width > MAX_GRID_SIDE || height > MAX_GRID_SIDE {
             return Err(ScenarioError::GridSize { width, height, max: MAX_GRID_SIDE });
@@ -419,9 +433,11 @@ impl Scenario {
                 }
             }
         }
-        if self.horizon == 0 || self.horizon > MAX_HORIZON {
-            return Err(ScenarioError::Horizon(self.horizon));
-        }
+        Ok(())
+    }
+
+    /// The obstacles, each on the grid and listed once; they are returned as a set.
+    fn check_obstacles(&self) -> Result<HashSet<CellCoord>, ScenarioError> {
         let mut obstacles = HashSet::new();
         for (i, &c) in self.grid.obstacles.iter().enumerate() {
             let field = format!("grid.obstacles[{i}]");
@@ -435,13 +451,11 @@ impl Scenario {
                 });
             }
         }
-        let free = |field: &str, c: CellCoord| -> Result<(), ScenarioError> {
-            self.check_on_grid(field, c)?;
-            if obstacles.contains(&c) {
-                return Err(ScenarioError::CellOnObstacle { field: field.to_string(), cell: c });
-            }
-            Ok(())
-        };
+        Ok(obstacles)
+    }
+
+    /// The motion's slip and the robot policy's temperature.
+    fn check_motion(&self) -> Result<(), ScenarioError> {
         if self.motion.slip > 0.0 && self.motion.slip < MIN_PROBABILITY {
             return Err(ScenarioError::Underflow { field: "motion.slip".to_string(), value: self.motion.slip });
         }
@@ -458,17 +472,22 @@ impl Scenario {
                 });
             }
         }
-        let start_cells = self.start_cells();
+        Ok(())
+    }
+
+    /// The start: a column of the grid with a free cell, or free cells listed once with finite
+    /// weights that are not all zero.
+    fn check_start(&self, obstacles: &HashSet<CellCoord>) -> Result<(), ScenarioError> {
         match &self.start {
             Start::Column(x) => {
-                if *x < 0 || *x >= width as i64 {
+                if *x < 0 || *x >= self.grid.width as i64 {
                     return Err(ScenarioError::OutOfRange {
                         field: "start.column".to_string(),
                         value: *x as f64,
                         expected: "the grid's columns",
                     });
                 }
-                if start_cells.is_empty() {
+                if self.start_cells().is_empty() {
                     return Err(ScenarioError::Empty {
                         field: "start.column".to_string(),
                         why: "every cell of this column is an obstacle",
@@ -483,7 +502,7 @@ impl Scenario {
                 let mut total = 0.0;
                 for (i, wc) in cells.iter().enumerate() {
                     let field = format!("start.cells[{i}].cell");
-                    free(&field, wc.cell)?;
+                    self.check_free(&field, wc.cell, obstacles)?;
                     if !seen.insert(wc.cell) {
                         let first = cells.iter().position(|o| o.cell == wc.cell).unwrap_or(0);
                         return Err(ScenarioError::Duplicate {
@@ -513,6 +532,12 @@ impl Scenario {
                 }
             }
         }
+        Ok(())
+    }
+
+    /// The robot types: at least one, named once each, priors that are probabilities summing to
+    /// one, goals on free cells.
+    fn check_types(&self, obstacles: &HashSet<CellCoord>) -> Result<(), ScenarioError> {
         if self.types.is_empty() {
             return Err(ScenarioError::Empty { field: "types".to_string(), why: "at least one robot type is needed" });
         }
@@ -530,11 +555,17 @@ impl Scenario {
             }
             check_probability(&format!("types[{i}].prior"), t.prior, 1.0, "[0, 1]")?;
             sum += t.prior;
-            free(&format!("types[{i}].goal"), t.goal)?;
+            self.check_free(&format!("types[{i}].goal"), t.goal, obstacles)?;
         }
         if (sum - 1.0).abs() > 1e-9 {
             return Err(ScenarioError::PriorSum { sum });
         }
+        Ok(())
+    }
+
+    /// The candidate sensors: at most [`MAX_SENSORS`], ids listed once, on free cells, ranges
+    /// and rates in bounds.
+    fn check_sensors(&self, obstacles: &HashSet<CellCoord>) -> Result<(), ScenarioError> {
         if self.sensors.len() > MAX_SENSORS {
             return Err(ScenarioError::TooManySensors(self.sensors.len()));
         }
@@ -546,7 +577,7 @@ impl Scenario {
                     first: format!("sensors[{first}].id"),
                 });
             }
-            free(&format!("sensors[{i}].cell"), s.cell)?;
+            self.check_free(&format!("sensors[{i}].cell"), s.cell, obstacles)?;
             let r = s.range.radius();
             if !(1..=MAX_GRID_SIDE as i64).contains(&r) {
                 return Err(ScenarioError::OutOfRange {
@@ -558,10 +589,16 @@ impl Scenario {
             check_probability(&format!("sensors[{i}].detection"), s.detection, 1.0, "[0, 1]")?;
             check_probability(&format!("sensors[{i}].false_alarm"), s.false_alarm, 1.0, "[0, 1]")?;
         }
+        Ok(())
+    }
+
+    /// Every type's goal reachable from every start cell of positive weight.
+    fn check_reachable(&self, obstacles: &HashSet<CellCoord>) -> Result<(), ScenarioError> {
+        let start_cells = self.start_cells();
         // Reachability: the grid's moves are reversible, so one search from
         // each goal decides it for every start cell.
         for (i, t) in self.types.iter().enumerate() {
-            let reach = self.reachable_from(t.goal, &obstacles);
+            let reach = self.reachable_from(t.goal, obstacles);
             for &(c, w) in &start_cells {
                 if w > 0.0 && !reach.contains(&c) {
                     return Err(ScenarioError::GoalUnreachable {
@@ -587,6 +624,15 @@ impl Scenario {
                 .collect(),
             Start::Cells(cells) => cells.iter().map(|wc| (wc.cell, wc.weight)).collect(),
         }
+    }
+
+    /// `c` on the grid and not an obstacle.
+    fn check_free(&self, field: &str, c: CellCoord, obstacles: &HashSet<CellCoord>) -> Result<(), ScenarioError> {
+        self.check_on_grid(field, c)?;
+        if obstacles.contains(&c) {
+            return Err(ScenarioError::CellOnObstacle { field: field.to_string(), cell: c });
+        }
+        Ok(())
     }
 
     fn check_on_grid(&self, field: &str, c: CellCoord) -> Result<(), ScenarioError> {

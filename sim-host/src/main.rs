@@ -156,30 +156,8 @@ fn run(a: Args) -> Result<ExitCode> {
         }
     }
     let blobs = checked_blobs(&dir, &model, &plan)?;
-    let mut log_file = match &a.log {
-        Some(p) => {
-            // Opened without truncating, locked, then emptied: a second run given the same log is refused
-            // before it touches what the first one writes.
-            let file = std::fs::OpenOptions::new().write(true).create(true).truncate(false).open(p).with_context(|| format!("creating {}", p.display()))?;
-            shared::run::lock_exclusively(&file, p).context("--log")?;
-            if file.metadata().is_ok_and(|m| m.is_file()) {
-                file.set_len(0).with_context(|| format!("emptying {}", p.display()))?;
-            }
-            Some(NamedWriter { inner: std::io::BufWriter::new(file), path: p.clone() })
-        }
-        None => None,
-    };
-    // SIGINT and SIGTERM end the run after the episode under way: the summary covers the finished ones.
-    // A second signal ends the process at once, with the same status (the next run removes what it
-    // leaves in shared memory).
-    let interrupt = std::sync::Arc::new(std::sync::atomic::AtomicUsize::new(0));
-    let asked = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        let installed = signal_hook::flag::register_conditional_shutdown(signal, 128 + signal, asked.clone())
-            .and_then(|_| signal_hook::flag::register(signal, asked.clone()))
-            .and_then(|_| signal_hook::flag::register_usize(signal, interrupt.clone(), signal as usize));
-        installed.context("installing the signal handlers")?;
-    }
+    let mut log_file = open_log(a.log.as_ref())?;
+    let interrupt = stop_on_signals()?;
     let log: Option<&mut dyn Write> = log_file.as_mut().map(|f| f as &mut dyn Write);
     let cpu = match a.cpu {
         Some(Placement::Any) => None,
@@ -197,65 +175,10 @@ fn run(a: Args) -> Result<ExitCode> {
         let mut link = InProcess::new(&blobs, model.fingerprint())?;
         run_link(&model, &sensors, &mut link, &plan, &a, episodes, &stop, log, "in-process")?
     } else {
-        let exe = match &a.node_exe {
-            Some(p) => p.clone(),
-            None => std::env::current_exe()?.with_file_name("sensor-node"),
-        };
-        let mut specs: Vec<NodeSpec> = plan.selected.iter().map(|id| NodeSpec::host(*id, dir.blob(*id))).collect();
-        for spec in &specs {
-            if !spec.blob.exists() {
-                bail!("{} is missing for sensor {} (run `imas2 distill --plan {}` first)", spec.blob.display(), spec.sensor, a.plan.display());
-            }
-        }
-        // Where the sensors that do not run on host nodes run, for the summary's mode.
-        let mut elsewhere = Vec::new();
-        for (option, values) in [("--firmware", &a.firmware), ("--serial", &a.serial)] {
-            for value in values {
-                let (id, path) = parse_node_target(option, value, &plan.selected)?;
-                let spec = specs.iter_mut().find(|s| s.sensor == id).context("a selected sensor")?;
-                if !spec.args.is_empty() {
-                    bail!("{option} {value}: sensor {id} already runs elsewhere ({})", spec.args.iter().map(|a| a.to_string_lossy()).collect::<Vec<_>>().join(" "));
-                }
-                let node = plan.selected.iter().position(|&s| s == id).context("a selected sensor")?;
-                elsewhere.push((node, format!("sensor {id} on {}", option.trim_start_matches("--"))));
-                spec.args = vec![option.into(), path.into_os_string()];
-                if option == "--firmware" {
-                    spec.args.extend(["--qemu".into(), a.qemu.clone().into_os_string()]);
-                }
-            }
-        }
-        let mut link = sim_host::ipc::IpcLink::start(&specs, model.fingerprint(), &exe, Duration::from_millis(a.deadline_ms), a.restart)?;
-        link.set_lost_after(a.lost_after);
-        eprintln!("host pid {}", std::process::id());
-        for (k, pid) in link.pids().iter().enumerate() {
-            eprintln!("node {k}: sensor {}, pid {}", plan.selected[k], pid.map(|p| p.to_string()).unwrap_or_else(|| "-".into()));
-        }
-        elsewhere.sort();
-        let mode = if elsewhere.is_empty() { "multi-process".to_string() } else { format!("multi-process, {}", elsewhere.into_iter().map(|(_, e)| e).collect::<Vec<_>>().join(", ")) };
-        let summary = run_link(&model, &sensors, &mut link, &plan, &a, episodes, &stop, log, &mode);
-        let prefix = link.prefix().to_string();
-        drop(link);
-        sim_host::ipc::remove_run_files(&prefix);
-        summary?
+        run_nodes(&model, &sensors, &dir, &plan, &a, &stop, log)?
     };
     summary.cpu = cpu;
-    if a.json {
-        outln!("{}", serde_json::to_string_pretty(&summary)?);
-    } else {
-        outln!(
-            "{} episodes ({}), sensors {:?}: H = {:.4} ± {:.4} bits, accuracy {:.1} %, {} faults",
-            summary.episodes, summary.mode, summary.sensors, summary.entropy_bits, summary.std_error, 100.0 * summary.accuracy, summary.faults.len()
-        );
-        let placement = cpu.map(|c| format!("all on CPU {c}")).unwrap_or_else(|| "CPUs chosen by the OS".into());
-        outln!(
-            "step latency p50 {:.1} µs, p90 {:.1} µs, p99 {:.1} µs; {:.0} episodes/s ({placement})",
-            summary.latency.p50_us, summary.latency.p90_us, summary.latency.p99_us, summary.episodes_per_second
-        );
-        for f in summary.faults.iter().take(20) {
-            let step = f.step.map(|t| format!("step {t}")).unwrap_or_else(|| "at its reset".into());
-            outln!("  fault: episode {} {step}, node {} (sensor {}): {} — {}", f.episode, f.node, f.sensor, f.kind, f.detail);
-        }
-    }
+    print_summary(&summary, a.json)?;
     match interrupt.load(std::sync::atomic::Ordering::Relaxed) {
         0 => {}
         signal => {
@@ -268,6 +191,107 @@ fn run(a: Args) -> Result<ExitCode> {
         return Ok(ExitCode::from(LOST_A_SENSOR));
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// The episode log `--log`, if given: opened without truncating, locked, then emptied, so that a
+/// second run given the same log is refused before it touches what the first one writes.
+fn open_log(path: Option<&PathBuf>) -> Result<Option<NamedWriter<std::io::BufWriter<std::fs::File>>>> {
+    let Some(p) = path else { return Ok(None) };
+    let file = std::fs::OpenOptions::new().write(true).create(true).truncate(false).open(p).with_context(|| format!("creating {}", p.display()))?;
+    shared::run::lock_exclusively(&file, p).context("--log")?;
+    if file.metadata().is_ok_and(|m| m.is_file()) {
+        file.set_len(0).with_context(|| format!("emptying {}", p.display()))?;
+    }
+    Ok(Some(NamedWriter { inner: std::io::BufWriter::new(file), path: p.clone() }))
+}
+
+/// SIGINT and SIGTERM end the run after the episode under way: the summary covers the finished ones.
+/// A second signal ends the process at once, with the same status (the next run removes what it
+/// leaves in shared memory). Returns the number of the signal that asked, 0 until one does.
+fn stop_on_signals() -> Result<std::sync::Arc<std::sync::atomic::AtomicUsize>> {
+    let interrupt = std::sync::Arc::new(std::sync::atomic::AtomicUsize::new(0));
+    let asked = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        let installed = signal_hook::flag::register_conditional_shutdown(signal, 128 + signal, asked.clone())
+            .and_then(|_| signal_hook::flag::register(signal, asked.clone()))
+            .and_then(|_| signal_hook::flag::register_usize(signal, interrupt.clone(), signal as usize));
+        installed.context("installing the signal handlers")?;
+    }
+    Ok(interrupt)
+}
+
+/// The run on one `sensor-node` process per sensor: host nodes, but for the sensors `--firmware` and
+/// `--serial` place elsewhere. The run's shared-memory files are removed after it, however it ends.
+fn run_nodes(model: &Model, sensors: &[usize], dir: &RunDir, plan: &PlanHead, a: &Args, stop: &Stop, log: Option<&mut dyn Write>) -> Result<Summary> {
+    let exe = match &a.node_exe {
+        Some(p) => p.clone(),
+        None => std::env::current_exe()?.with_file_name("sensor-node"),
+    };
+    let (specs, mode) = node_specs(dir, plan, a)?;
+    let mut link = sim_host::ipc::IpcLink::start(&specs, model.fingerprint(), &exe, Duration::from_millis(a.deadline_ms), a.restart)?;
+    link.set_lost_after(a.lost_after);
+    eprintln!("host pid {}", std::process::id());
+    for (k, pid) in link.pids().iter().enumerate() {
+        eprintln!("node {k}: sensor {}, pid {}", plan.selected[k], pid.map(|p| p.to_string()).unwrap_or_else(|| "-".into()));
+    }
+    let summary = run_link(model, sensors, &mut link, plan, a, a.episodes as usize, stop, log, &mode);
+    let prefix = link.prefix().to_string();
+    drop(link);
+    sim_host::ipc::remove_run_files(&prefix);
+    summary
+}
+
+/// Each selected sensor's node: a host node on its blob, or one whose controller runs in a firmware
+/// (`--firmware`, under QEMU) or on a board (`--serial`); and the summary's mode, naming those.
+fn node_specs(dir: &RunDir, plan: &PlanHead, a: &Args) -> Result<(Vec<NodeSpec>, String)> {
+    let mut specs: Vec<NodeSpec> = plan.selected.iter().map(|id| NodeSpec::host(*id, dir.blob(*id))).collect();
+    for spec in &specs {
+        if !spec.blob.exists() {
+            bail!("{} is missing for sensor {} (run `imas2 distill --plan {}` first)", spec.blob.display(), spec.sensor, a.plan.display());
+        }
+    }
+    // Where the sensors that do not run on host nodes run, for the summary's mode.
+    let mut elsewhere = Vec::new();
+    for (option, values) in [("--firmware", &a.firmware), ("--serial", &a.serial)] {
+        for value in values {
+            let (id, path) = parse_node_target(option, value, &plan.selected)?;
+            let spec = specs.iter_mut().find(|s| s.sensor == id).context("a selected sensor")?;
+            if !spec.args.is_empty() {
+                bail!("{option} {value}: sensor {id} already runs elsewhere ({})", spec.args.iter().map(|a| a.to_string_lossy()).collect::<Vec<_>>().join(" "));
+            }
+            let node = plan.selected.iter().position(|&s| s == id).context("a selected sensor")?;
+            elsewhere.push((node, format!("sensor {id} on {}", option.trim_start_matches("--"))));
+            spec.args = vec![option.into(), path.into_os_string()];
+            if option == "--firmware" {
+                spec.args.extend(["--qemu".into(), a.qemu.clone().into_os_string()]);
+            }
+        }
+    }
+    elsewhere.sort();
+    let mode = if elsewhere.is_empty() { "multi-process".to_string() } else { format!("multi-process, {}", elsewhere.into_iter().map(|(_, e)| e).collect::<Vec<_>>().join(", ")) };
+    Ok((specs, mode))
+}
+
+/// The summary on standard output: JSON with `json`, else in words with its first faults.
+fn print_summary(summary: &Summary, json: bool) -> Result<()> {
+    if json {
+        outln!("{}", serde_json::to_string_pretty(summary)?);
+        return Ok(());
+    }
+    outln!(
+        "{} episodes ({}), sensors {:?}: H = {:.4} ± {:.4} bits, accuracy {:.1} %, {} faults",
+        summary.episodes, summary.mode, summary.sensors, summary.entropy_bits, summary.std_error, 100.0 * summary.accuracy, summary.faults.len()
+    );
+    let placement = summary.cpu.map(|c| format!("all on CPU {c}")).unwrap_or_else(|| "CPUs chosen by the OS".into());
+    outln!(
+        "step latency p50 {:.1} µs, p90 {:.1} µs, p99 {:.1} µs; {:.0} episodes/s ({placement})",
+        summary.latency.p50_us, summary.latency.p90_us, summary.latency.p99_us, summary.episodes_per_second
+    );
+    for f in summary.faults.iter().take(20) {
+        let step = f.step.map(|t| format!("step {t}")).unwrap_or_else(|| "at its reset".into());
+        outln!("  fault: episode {} {step}, node {} (sensor {}): {} — {}", f.episode, f.node, f.sensor, f.kind, f.detail);
+    }
+    Ok(())
 }
 
 /// `ID=PATH` of `option`: a sensor of the plan and the path.

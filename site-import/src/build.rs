@@ -145,116 +145,13 @@ pub fn scenario(mut grid: CellGrid, meta: &MapMeta, o: &Options) -> Result<(Scen
         line_of_sight: o.line_of_sight,
         obstacles: Vec::new(),
     };
-    // The entry.
-    if o.entry.is_empty() {
-        return Err(ImportError::option("--entry", "give at least one entry point or rectangle (X,Y or X0,Y0:X1,Y1)"));
-    }
-    let mut starts: Vec<CellCoord> = Vec::new();
-    for region in &o.entry {
-        match *region {
-            Region::Point(p) => starts.push(locate(&frame, &grid, &grid.free, "--entry", p)?),
-            Region::Rectangle(a, b) => {
-                let (x0, x1, y0, y1) = (a.x.min(b.x), a.x.max(b.x), a.y.min(b.y), a.y.max(b.y));
-                let inside: Vec<CellCoord> = grid
-                    .cells()
-                    .filter(|&c| {
-                        let [cx, cy] = frame.cell_centre_m(c);
-                        grid.is_free(c) && (x0..=x1).contains(&cx) && (y0..=y1).contains(&cy)
-                    })
-                    .collect();
-                if inside.is_empty() {
-                    return Err(ImportError::option("--entry", format!("the rectangle {a} to {b} holds the centre of no free cell")));
-                }
-                starts.extend(inside);
-            }
-        }
-    }
-    starts.sort_unstable_by_key(|c| (c[1], c[0]));
-    starts.dedup();
+    let starts = entry_cells(&frame, &grid, o)?;
     let reach = grid.reachable(&starts);
     let unreachable = grid.free.iter().zip(&reach).filter(|(f, r)| **f && !**r).count();
     let map_free = std::mem::replace(&mut grid.free, reach);
-    // Goals and priors.
-    if o.goals.is_empty() {
-        return Err(ImportError::option("--goal", "give at least one robot type as NAME=X,Y"));
-    }
-    if o.goals.len() > 26 {
-        return Err(ImportError::option("--goal", format!("{} types, more than 26", o.goals.len())));
-    }
-    let mut types = Vec::with_capacity(o.goals.len());
-    for (i, (name, p)) in o.goals.iter().enumerate() {
-        if o.goals[..i].iter().any(|(n, _)| n == name) {
-            return Err(ImportError::option("--goal", format!("type {name:?} is given twice")));
-        }
-        let c = locate(&frame, &grid, &map_free, "--goal", *p).map_err(|e| match e {
-            ImportError::Option { option, why } => ImportError::Option { option, why: format!("{name}={why}") },
-            e => e,
-        })?;
-        types.push(RobotType { name: name.clone(), prior: f64::NAN, goal: c });
-    }
-    let mut given = 0.0;
-    for (name, p) in &o.priors {
-        let t = types.iter_mut().find(|t| &t.name == name).ok_or_else(|| ImportError::option("--prior", format!("{name}: no --goal names this type")))?;
-        if !(p.is_finite() && (0.0..=1.0).contains(p)) {
-            return Err(ImportError::option("--prior", format!("{name}={p} is outside [0, 1]")));
-        }
-        if !t.prior.is_nan() {
-            return Err(ImportError::option("--prior", format!("{name} is given twice")));
-        }
-        t.prior = *p;
-        given += p;
-    }
-    let rest = types.iter().filter(|t| t.prior.is_nan()).count();
-    if given > 1.0 + 1e-9 || (rest == 0 && (given - 1.0).abs() > 1e-9) {
-        return Err(ImportError::option("--prior", format!("the priors given sum to {given}, not 1")));
-    }
-    for t in types.iter_mut().filter(|t| t.prior.is_nan()) {
-        t.prior = (1.0 - given) / rest as f64;
-    }
-    // Sensors.
-    let radius = (o.sensor_range / grid.cell).round();
-    if !(o.sensor_range.is_finite() && o.sensor_range > 0.0 && radius <= f64::from(MAX_GRID_SIDE)) {
-        return Err(ImportError::option("--sensor-range", format!("{} m is not a positive reach of at most {MAX_GRID_SIDE} cells of {} m", o.sensor_range, grid.cell)));
-    }
-    let radius = radius.max(1.0) as i64;
-    for (option, v) in [("--detection", o.detection), ("--false-alarm", o.false_alarm)] {
-        if !(v.is_finite() && (0.0..=1.0).contains(&v)) {
-            return Err(ImportError::option(option, format!("{v} is outside [0, 1]")));
-        }
-    }
-    if !(1..=MAX_HORIZON).contains(&o.horizon) {
-        return Err(ImportError::option("--horizon", format!("{} is outside 1..={MAX_HORIZON}", o.horizon)));
-    }
-    if !(o.slip.is_finite() && (0.0..0.5).contains(&o.slip)) {
-        return Err(ImportError::option("--slip", format!("{} is outside [0, 0.5)", o.slip)));
-    }
-    if !(o.temperature.is_finite() && o.temperature > 0.0) {
-        return Err(ImportError::option("--temperature", format!("{} is not positive", o.temperature)));
-    }
-    let mut cells: Vec<CellCoord> = Vec::new();
-    for p in &o.sensors_at {
-        cells.push(locate(&frame, &grid, &map_free, "--sensor-at", *p)?);
-    }
-    if o.sensors > 0 {
-        let mut mounts: Vec<CellCoord> = grid
-            .cells()
-            .filter(|&c| grid.is_free(c) && !cells.contains(&c))
-            .filter(|&[x, y]| [[x + 1, y], [x - 1, y], [x, y + 1], [x, y - 1]].iter().any(|&n| !grid.is_free(n)))
-            .collect();
-        if o.sensors > mounts.len() {
-            return Err(ImportError::option("--sensors", format!("{} mount points asked for, the map has {} (free cells beside a wall)", o.sensors, mounts.len())));
-        }
-        mounts.shuffle(&mut ChaCha8Rng::seed_from_u64(o.seed));
-        let mut drawn = mounts[..o.sensors].to_vec();
-        drawn.sort_unstable_by_key(|c| (c[1], c[0]));
-        cells.extend(drawn);
-    }
-    if cells.is_empty() {
-        return Err(ImportError::option("--sensors", "give --sensor-at X,Y or --sensors N: the scenario needs candidate sensors"));
-    }
-    if cells.len() > MAX_SENSORS {
-        return Err(ImportError::option("--sensors", format!("{} sensors, more than the {MAX_SENSORS} a scenario may have", cells.len())));
-    }
+    let types = robot_types(&frame, &grid, &map_free, o)?;
+    let radius = check_robot_and_sensor_numbers(&grid, o)?;
+    let cells = sensor_cells(&frame, &grid, &map_free, o)?;
     let sensors = cells
         .iter()
         .enumerate()
@@ -284,6 +181,134 @@ pub fn scenario(mut grid: CellGrid, meta: &MapMeta, o: &Options) -> Result<(Scen
     // Every rule was checked above, naming its option; the format's own check stays the last word.
     scenario.validate().map_err(|e| ImportError::option("the scenario", e.to_string()))?;
     Ok((scenario, unreachable))
+}
+
+/// The robot's start cells (`--entry`): the cells of its points and the free cells whose centres its
+/// rectangles hold, in row order, each once.
+fn entry_cells(frame: &Grid, grid: &CellGrid, o: &Options) -> Result<Vec<CellCoord>, ImportError> {
+    if o.entry.is_empty() {
+        return Err(ImportError::option("--entry", "give at least one entry point or rectangle (X,Y or X0,Y0:X1,Y1)"));
+    }
+    let mut starts: Vec<CellCoord> = Vec::new();
+    for region in &o.entry {
+        match *region {
+            Region::Point(p) => starts.push(locate(frame, grid, &grid.free, "--entry", p)?),
+            Region::Rectangle(a, b) => {
+                let (x0, x1, y0, y1) = (a.x.min(b.x), a.x.max(b.x), a.y.min(b.y), a.y.max(b.y));
+                let inside: Vec<CellCoord> = grid
+                    .cells()
+                    .filter(|&c| {
+                        let [cx, cy] = frame.cell_centre_m(c);
+                        grid.is_free(c) && (x0..=x1).contains(&cx) && (y0..=y1).contains(&cy)
+                    })
+                    .collect();
+                if inside.is_empty() {
+                    return Err(ImportError::option("--entry", format!("the rectangle {a} to {b} holds the centre of no free cell")));
+                }
+                starts.extend(inside);
+            }
+        }
+    }
+    starts.sort_unstable_by_key(|c| (c[1], c[0]));
+    starts.dedup();
+    Ok(starts)
+}
+
+/// One robot type per `--goal`, each goal a cell the entry reaches (`grid.free`) and free on the map
+/// (`map_free`); priors as `--prior` gives them, the types without one sharing what the others leave.
+fn robot_types(frame: &Grid, grid: &CellGrid, map_free: &[bool], o: &Options) -> Result<Vec<RobotType>, ImportError> {
+    if o.goals.is_empty() {
+        return Err(ImportError::option("--goal", "give at least one robot type as NAME=X,Y"));
+    }
+    if o.goals.len() > 26 {
+        return Err(ImportError::option("--goal", format!("{} types, more than 26", o.goals.len())));
+    }
+    let mut types = Vec::with_capacity(o.goals.len());
+    for (i, (name, p)) in o.goals.iter().enumerate() {
+        if o.goals[..i].iter().any(|(n, _)| n == name) {
+            return Err(ImportError::option("--goal", format!("type {name:?} is given twice")));
+        }
+        let c = locate(frame, grid, map_free, "--goal", *p).map_err(|e| match e {
+            ImportError::Option { option, why } => ImportError::Option { option, why: format!("{name}={why}") },
+            e => e,
+        })?;
+        types.push(RobotType { name: name.clone(), prior: f64::NAN, goal: c });
+    }
+    let mut given = 0.0;
+    for (name, p) in &o.priors {
+        let t = types.iter_mut().find(|t| &t.name == name).ok_or_else(|| ImportError::option("--prior", format!("{name}: no --goal names this type")))?;
+        if !(p.is_finite() && (0.0..=1.0).contains(p)) {
+            return Err(ImportError::option("--prior", format!("{name}={p} is outside [0, 1]")));
+        }
+        if !t.prior.is_nan() {
+            return Err(ImportError::option("--prior", format!("{name} is given twice")));
+        }
+        t.prior = *p;
+        given += p;
+    }
+    let rest = types.iter().filter(|t| t.prior.is_nan()).count();
+    if given > 1.0 + 1e-9 || (rest == 0 && (given - 1.0).abs() > 1e-9) {
+        return Err(ImportError::option("--prior", format!("the priors given sum to {given}, not 1")));
+    }
+    for t in types.iter_mut().filter(|t| t.prior.is_nan()) {
+        t.prior = (1.0 - given) / rest as f64;
+    }
+    Ok(types)
+}
+
+/// The numbers of the robot's and the sensors' models, each in its range, naming its option; returns
+/// the views' radius in cells.
+fn check_robot_and_sensor_numbers(grid: &CellGrid, o: &Options) -> Result<i64, ImportError> {
+    let radius = (o.sensor_range / grid.cell).round();
+    if !(o.sensor_range.is_finite() && o.sensor_range > 0.0 && radius <= f64::from(MAX_GRID_SIDE)) {
+        return Err(ImportError::option("--sensor-range", format!("{} m is not a positive reach of at most {MAX_GRID_SIDE} cells of {} m", o.sensor_range, grid.cell)));
+    }
+    let radius = radius.max(1.0) as i64;
+    for (option, v) in [("--detection", o.detection), ("--false-alarm", o.false_alarm)] {
+        if !(v.is_finite() && (0.0..=1.0).contains(&v)) {
+            return Err(ImportError::option(option, format!("{v} is outside [0, 1]")));
+        }
+    }
+    if !(1..=MAX_HORIZON).contains(&o.horizon) {
+        return Err(ImportError::option("--horizon", format!("{} is outside 1..={MAX_HORIZON}", o.horizon)));
+    }
+    if !(o.slip.is_finite() && (0.0..0.5).contains(&o.slip)) {
+        return Err(ImportError::option("--slip", format!("{} is outside [0, 0.5)", o.slip)));
+    }
+    if !(o.temperature.is_finite() && o.temperature > 0.0) {
+        return Err(ImportError::option("--temperature", format!("{} is not positive", o.temperature)));
+    }
+    Ok(radius)
+}
+
+/// The candidate sensors' cells: those of `--sensor-at`, then `--sensors` mount points (free cells
+/// beside a wall) drawn from `--seed`, in row order; at least one, at most [`MAX_SENSORS`].
+fn sensor_cells(frame: &Grid, grid: &CellGrid, map_free: &[bool], o: &Options) -> Result<Vec<CellCoord>, ImportError> {
+    let mut cells: Vec<CellCoord> = Vec::new();
+    for p in &o.sensors_at {
+        cells.push(locate(frame, grid, map_free, "--sensor-at", *p)?);
+    }
+    if o.sensors > 0 {
+        let mut mounts: Vec<CellCoord> = grid
+            .cells()
+            .filter(|&c| grid.is_free(c) && !cells.contains(&c))
+            .filter(|&[x, y]| [[x + 1, y], [x - 1, y], [x, y + 1], [x, y - 1]].iter().any(|&n| !grid.is_free(n)))
+            .collect();
+        if o.sensors > mounts.len() {
+            return Err(ImportError::option("--sensors", format!("{} mount points asked for, the map has {} (free cells beside a wall)", o.sensors, mounts.len())));
+        }
+        mounts.shuffle(&mut ChaCha8Rng::seed_from_u64(o.seed));
+        let mut drawn = mounts[..o.sensors].to_vec();
+        drawn.sort_unstable_by_key(|c| (c[1], c[0]));
+        cells.extend(drawn);
+    }
+    if cells.is_empty() {
+        return Err(ImportError::option("--sensors", "give --sensor-at X,Y or --sensors N: the scenario needs candidate sensors"));
+    }
+    if cells.len() > MAX_SENSORS {
+        return Err(ImportError::option("--sensors", format!("{} sensors, more than the {MAX_SENSORS} a scenario may have", cells.len())));
+    }
+    Ok(cells)
 }
 
 /// The free cell holding map-frame point `p`, given for `option`: refused off the map, outside the

@@ -411,9 +411,58 @@ pub fn write_report(dir: &Path) -> Result<std::path::PathBuf> {
     let _lock = run.lock()?;
     let (plan, scenario) = read_plan(dir)?;
     let model = Model::new(&scenario)?;
-    let what = plan.objective.label();
     let out = run.report_dir();
     std::fs::create_dir_all(out.join("graphs")).with_context(|| format!("creating {}", out.display()))?;
+    write_plan_pictures(&run, &plan, &scenario, &model)?;
+    let fidelity: Option<FidelityReport> = recorded_if_present(&run, &run.fidelity_json())?;
+    let simulation: Option<SimulationSummary> = recorded_if_present(&run, &run.simulation_json())?;
+    if let Some(sim) = &simulation {
+        check_simulation(&run, &plan, &model, sim)?;
+    }
+    let e = &plan.evaluation;
+    let (confusion, confusion_title): (Vec<Vec<u64>>, String) = match &simulation {
+        Some(sim) => (sim.confusion.clone(), format!("simulation, {} episodes", sim.episodes)),
+        None => (e.confusion.clone(), format!("planner evaluation, {} episodes", e.samples)),
+    };
+    write_atomically(&out.join("confusion.svg"), confusion_svg(model.type_names(), &confusion, &confusion_title).as_bytes())?;
+    let graphs = write_graphs(&run, &plan)?;
+
+    let mut h = String::new();
+    selection_html(&mut h, &plan, &scenario)?;
+    greedy_html(&mut h, &plan);
+    training_html(&mut h, &plan);
+    if raced(&plan) {
+        race_html(&mut h, &plan);
+    }
+    shortlist_html(&mut h, &plan);
+    comparison_html(&mut h, &plan);
+    inference_html(&mut h, &plan, simulation.as_ref());
+    let baselines = read_baselines(&run)?;
+    baselines_html(&mut h, &plan, &baselines);
+    if let Some(f) = &fidelity {
+        fidelity_html(&mut h, f, &graphs);
+    }
+    h.push_str("</body></html>\n");
+    let index = out.join("index.html");
+    write_atomically(&index, h.as_bytes())?;
+    let numbers = json!({
+        "scenario": plan.scenario, "selected": plan.selected, "prior_entropy_bits": plan.prior_entropy_bits,
+        "rounds": plan.rounds, "certificate": plan.certificate, "evaluation": plan.evaluation,
+        "ms_per_iteration": plan.ms_per_iteration, "fidelity": fidelity, "simulation": simulation, "baselines": baselines,
+    });
+    write_atomically(&out.join("report.json"), serde_json::to_string_pretty(&numbers)?.as_bytes())?;
+    Ok(index)
+}
+
+/// Whether a round of the plan raced its candidates (`--schedule halving`).
+fn raced(plan: &PlanReport) -> bool {
+    plan.rounds.iter().any(|r| r.candidates.iter().any(|c| !c.cuts.is_empty()))
+}
+
+/// The pictures of the plan alone: the map (over the site's picture, when the run keeps one), the
+/// training curves, greedy progress and, for a raced plan, the races.
+fn write_plan_pictures(run: &RunDir, plan: &PlanReport, scenario: &shared::scenario::Scenario, model: &Model) -> Result<()> {
+    let out = run.report_dir();
     let csv = String::from_utf8(run.read_recorded(&run.training_curves_csv(), "written by imas2 plan")?).with_context(|| format!("{}", run.training_curves_csv().display()))?;
     let site = match run.read_recorded(&run.site_png(), "written by imas2 run --map or imas2 report --map") {
         Ok(png) => {
@@ -423,36 +472,37 @@ pub fn write_report(dir: &Path) -> Result<std::path::PathBuf> {
         Err(shared::run::RunDirError::Missing { .. }) => false,
         Err(e) => return Err(e.into()),
     };
-    write_atomically(&out.join("map.svg"), map_svg(&scenario, &model, &plan.selected, site).as_bytes())?;
+    write_atomically(&out.join("map.svg"), map_svg(scenario, model, &plan.selected, site).as_bytes())?;
     let warm_start_csv = match run.read_recorded(&run.warm_start_curves_csv(), "written by imas2 plan") {
         Ok(bytes) => Some(String::from_utf8(bytes).with_context(|| format!("{}", run.warm_start_curves_csv().display()))?),
         Err(shared::run::RunDirError::Missing { .. }) => None,
         Err(e) => return Err(e.into()),
     };
-    write_atomically(&out.join("curves.svg"), curves_svg(&plan, &csv, warm_start_csv.as_deref())?.as_bytes())?;
-    write_atomically(&out.join("greedy.svg"), greedy_svg(&plan)?.as_bytes())?;
-    let raced = plan.rounds.iter().any(|r| r.candidates.iter().any(|c| !c.cuts.is_empty()));
-    if raced {
-        write_atomically(&out.join("race.svg"), race_svg(&plan)?.as_bytes())?;
+    write_atomically(&out.join("curves.svg"), curves_svg(plan, &csv, warm_start_csv.as_deref())?.as_bytes())?;
+    write_atomically(&out.join("greedy.svg"), greedy_svg(plan)?.as_bytes())?;
+    if raced(plan) {
+        write_atomically(&out.join("race.svg"), race_svg(plan)?.as_bytes())?;
     }
-    let fidelity: Option<FidelityReport> = recorded_if_present(&run, &run.fidelity_json())?;
-    let simulation: Option<SimulationSummary> = recorded_if_present(&run, &run.simulation_json())?;
-    let e = &plan.evaluation;
-    if let Some(sim) = &simulation {
-        let types = model.type_names().len();
-        if sim.confusion.len() != types || sim.confusion.iter().any(|row| row.len() != types) {
-            anyhow::bail!("{}: confusion is not a {types} × {types} matrix (the scenario has {types} types)", run.simulation_json().display());
-        }
-        if sim.sensors != plan.selected {
-            anyhow::bail!("{}: sensors {:?} are not the plan's selection {:?}", run.simulation_json().display(), sim.sensors, plan.selected);
-        }
-    }
-    let (confusion, confusion_title): (Vec<Vec<u64>>, String) = match &simulation {
-        Some(sim) => (sim.confusion.clone(), format!("simulation, {} episodes", sim.episodes)),
-        None => (e.confusion.clone(), format!("planner evaluation, {} episodes", e.samples)),
-    };
-    write_atomically(&out.join("confusion.svg"), confusion_svg(model.type_names(), &confusion, &confusion_title).as_bytes())?;
+    Ok(())
+}
 
+/// Refuses a simulation summary that does not fit the plan: its confusion matrix not over the
+/// scenario's types, or its sensors not the plan's selection.
+fn check_simulation(run: &RunDir, plan: &PlanReport, model: &Model, sim: &SimulationSummary) -> Result<()> {
+    let types = model.type_names().len();
+    if sim.confusion.len() != types || sim.confusion.iter().any(|row| row.len() != types) {
+        anyhow::bail!("{}: confusion is not a {types} × {types} matrix (the scenario has {types} types)", run.simulation_json().display());
+    }
+    if sim.sensors != plan.selected {
+        anyhow::bail!("{}: sensors {:?} are not the plan's selection {:?}", run.simulation_json().display(), sim.sensors, plan.selected);
+    }
+    Ok(())
+}
+
+/// Each selected sensor's blob as Graphviz (`graphs/sensor-<id>.dot`), and as SVG where `dot` is
+/// installed: per blob present, its sensor and whether the SVG was made.
+fn write_graphs(run: &RunDir, plan: &PlanReport) -> Result<Vec<(u32, bool)>> {
+    let out = run.report_dir();
     let mut graphs = Vec::new();
     let has_dot = std::process::Command::new("dot").arg("-V").output().is_ok();
     for id in &plan.selected {
@@ -469,7 +519,12 @@ pub fn write_report(dir: &Path) -> Result<std::path::PathBuf> {
         graphs.push((*id, rendered));
     }
 
-    let mut h = String::new();
+    Ok(graphs)
+}
+
+/// The page's head, the summary of the selection, the map and where the sensors go.
+fn selection_html(h: &mut String, plan: &PlanReport, scenario: &shared::scenario::Scenario) -> Result<()> {
+    let e = &plan.evaluation;
     let _ = write!(
         h,
         "<!doctype html><html><head><meta charset='utf-8'><title>IMAS² report: {name}</title><style>\
@@ -492,11 +547,16 @@ th{{background:#f0f0f0}}td:first-child,th:first-child{{text-align:left}}img{{max
         "<h3>Where the sensors go</h3><p>Positions in {frame}: metres, x east, y north; each view covers the bearings shown, degrees counter-clockwise from east{}.</p><table><tr><th>#</th><th>sensor</th><th>x (m)</th><th>y (m)</th><th>cell</th><th>views</th></tr>",
         if scenario.grid.line_of_sight { ", less what walls hide" } else { "" }
     );
-    for (order, p) in planner::placement::placements(&scenario, &plan.selected)?.iter().enumerate() {
+    for (order, p) in planner::placement::placements(scenario, &plan.selected)?.iter().enumerate() {
         let views: Vec<String> = p.views.iter().map(|v| format!("{} {}–{}°", v.view, v.from_deg, v.to_deg)).collect();
         let _ = writeln!(h, "<tr><td>{}</td><td>{}</td><td>{:.3}</td><td>{:.3}</td><td>[{}, {}]</td><td>{}</td></tr>", order + 1, p.sensor, p.x_m, p.y_m, p.cell[0], p.cell[1], views.join(", "));
     }
     let _ = writeln!(h, "</table>");
+    Ok(())
+}
+
+/// Greedy progress: the certificate and every round's scores.
+fn greedy_html(h: &mut String, plan: &PlanReport) {
     let _ = writeln!(h, "<h2>Greedy progress</h2><img src='greedy.svg' alt='greedy progress'>");
     let cert = &plan.certificate;
     let _ = writeln!(
@@ -528,6 +588,11 @@ th{{background:#f0f0f0}}td:first-child,th:first-child{{text-align:left}}img{{max
         let gain = cert.held_out_gains.get(i).map(|g| format!("{:.4} ± {:.4}", g.bits, g.std_error)).unwrap_or_else(|| "–".into());
         let _ = writeln!(h, "<tr><td>{}</td><td>{}</td><td>{:.4}</td><td>{:.4}</td><td>{held_out}</td><td>{gain}</td><td>{}</td></tr>", r.round, r.chosen, r.entropy_bits, r.gain_bits, all.join(", "));
     }
+}
+
+/// The training curves and how the candidates were trained.
+fn training_html(h: &mut String, plan: &PlanReport) {
+    let what = plan.objective.label();
     let train = &plan.config.train;
     let warm_start = if train.imitate_myopic == 0 {
         String::new()
@@ -541,30 +606,38 @@ th{{background:#f0f0f0}}td:first-child,th:first-child{{text-align:left}}img{{max
         )
     };
     let _ = writeln!(h, "</table><h2>Training curves</h2><p>Batch estimate of {what} per policy-gradient iteration (moving average), every candidate of every round; the chosen one is thicker (with more than {LEGEND_ROWS} candidates only the chosen and selected ones are named). Median {:.2} ms per iteration; {} policy-gradient iterations in all.{warm_start}</p><img src='curves.svg' alt='training curves'>", plan.ms_per_iteration, plan.policy_gradient_iterations());
-    if raced {
+}
+
+/// Halving races: the rule, lazy skipping, and who left each race and why.
+fn race_html(h: &mut String, plan: &PlanReport) {
+    let _ = writeln!(
+        h,
+        "<h2>Halving races</h2><p>Schedule <code>halving</code>: at each cut every candidate still in the race is scored on the round's evaluation episodes; \
+one stays if it is not more than {} paired standard errors behind the leader and among the best half. The chosen one is thicker; a cross marks where a candidate left.</p><img src='race.svg' alt='halving races'>",
+        planner::halving::CLEARLY_WORSE_STD_ERRORS
+    );
+    if let Some(margin) = plan.config.lazy_margin_bits {
         let _ = writeln!(
             h,
-            "<h2>Halving races</h2><p>Schedule <code>halving</code>: at each cut every candidate still in the race is scored on the round's evaluation episodes; \
-one stays if it is not more than {} paired standard errors behind the leader and among the best half. The chosen one is thicker; a cross marks where a candidate left.</p><img src='race.svg' alt='halving races'>",
-            planner::halving::CLEARLY_WORSE_STD_ERRORS
+            "<p>Lazy skipping, margin {margin} bits: from round 2 on, the candidates were trained to the first cut a few at a time, highest gain when last scored first, and one whose gain then was below the best gain confirmed at the cut by more than the margin was not trained (0 iterations below). A heuristic: the objective is only approximately submodular.</p>"
         );
-        if let Some(margin) = plan.config.lazy_margin_bits {
-            let _ = writeln!(
-                h,
-                "<p>Lazy skipping, margin {margin} bits: from round 2 on, the candidates were trained to the first cut a few at a time, highest gain when last scored first, and one whose gain then was below the best gain confirmed at the cut by more than the margin was not trained (0 iterations below). A heuristic: the objective is only approximately submodular.</p>"
-            );
-        }
-        let _ = writeln!(h, "<table><tr><th>round</th><th>sensor</th><th>iterations</th><th>left because</th></tr>");
-        for r in &plan.rounds {
-            for c in r.candidates.iter().filter(|c| c.dropped.is_some()) {
-                let _ = writeln!(h, "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>", r.round, c.sensor, c.iterations.unwrap_or(0), esc(c.dropped.as_deref().unwrap_or("")));
-            }
-            for c in &r.skipped {
-                let _ = writeln!(h, "<tr><td>{}</td><td>{}</td><td>0</td><td>{}</td></tr>", r.round, c.sensor, esc(&c.reason(plan.config.lazy_margin_bits.unwrap_or(0.0))));
-            }
-        }
-        let _ = writeln!(h, "</table>");
     }
+    let _ = writeln!(h, "<table><tr><th>round</th><th>sensor</th><th>iterations</th><th>left because</th></tr>");
+    for r in &plan.rounds {
+        for c in r.candidates.iter().filter(|c| c.dropped.is_some()) {
+            let _ = writeln!(h, "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>", r.round, c.sensor, c.iterations.unwrap_or(0), esc(c.dropped.as_deref().unwrap_or("")));
+        }
+        for c in &r.skipped {
+            let _ = writeln!(h, "<tr><td>{}</td><td>{}</td><td>0</td><td>{}</td></tr>", r.round, c.sensor, esc(&c.reason(plan.config.lazy_margin_bits.unwrap_or(0.0))));
+        }
+    }
+    let _ = writeln!(h, "</table>");
+}
+
+
+/// Shortlists: each round's screening by the untrained myopic policy, when the plan had one.
+fn shortlist_html(h: &mut String, plan: &PlanReport) {
+    let what = plan.objective.label();
     if let Some(keep) = plan.config.shortlist.filter(|_| plan.rounds.iter().any(|r| !r.screening.is_empty())) {
         let _ = writeln!(
             h,
@@ -577,6 +650,11 @@ one stays if it is not more than {} paired standard errors behind the leader and
         }
         let _ = writeln!(h, "</table>");
     }
+}
+
+/// The comparison with untrained policies of the same sensors, when the plan made one.
+fn comparison_html(h: &mut String, plan: &PlanReport) {
+    let what = plan.objective.label();
     if let Some(c) = &plan.comparison {
         let _ = writeln!(
             h,
@@ -591,8 +669,13 @@ The best static assignment was found by coordinate descent on {} other episodes.
         }
         let _ = writeln!(h, "</table>");
     }
+}
+
+/// Inference: the confusion matrix and, when the run simulated, the simulation's numbers.
+fn inference_html(h: &mut String, plan: &PlanReport, simulation: Option<&SimulationSummary>) {
+    let what = plan.objective.label();
     let _ = writeln!(h, "<h2>Inference</h2><img src='confusion.svg' alt='confusion matrix'>");
-    if let Some(sim) = &simulation {
+    if let Some(sim) = simulation {
         let _ = writeln!(
             h,
             "<p>Hardware-in-the-loop simulation ({}): {} episodes, {what} = {:.4} ± {:.4} bits, accuracy {:.1} %, {} faults, step latency p50 {:.1} µs / p99 {:.1} µs, {:.0} episodes/s.</p>",
@@ -607,75 +690,78 @@ The best static assignment was found by coordinate descent on {} other episodes.
             sim.episodes_per_second
         );
     }
+}
+
+/// The IPG baselines the run keeps (`DIR/baselines/*/baseline.json`), in path order.
+fn read_baselines(run: &RunDir) -> Result<Vec<planner::baseline::BaselineReport>> {
     let mut baselines: Vec<planner::baseline::BaselineReport> = Vec::new();
     if let Ok(entries) = std::fs::read_dir(run.baselines_dir()) {
         let mut paths: Vec<_> = entries.flatten().map(|e| RunDir::new(e.path()).baseline_json()).filter(|p| p.exists()).collect();
         paths.sort();
         for p in paths {
-            let baseline = RunDir::new(p.parent().unwrap_or(dir));
+            let baseline = RunDir::new(p.parent().unwrap_or(run.root()));
             baselines.push(baseline.read_recorded_json(&p, "written by imas2 baseline ipg")?);
         }
     }
+    Ok(baselines)
+}
+
+/// IMAS² against the IPG baselines, when there are any.
+fn baselines_html(h: &mut String, plan: &PlanReport, baselines: &[planner::baseline::BaselineReport]) {
+    let (what, e) = (plan.objective.label(), &plan.evaluation);
     if !baselines.is_empty() {
         let _ = writeln!(h, "<h2>IMAS² against independent policy gradient (Table 1 style)</h2><table><tr><th>method</th><th>set</th><th>{what} bits</th><th>accuracy</th><th>ms / iteration</th></tr>");
         let _ = writeln!(h, "<tr><td>IMAS²</td><td>{:?}</td><td>{:.4} ± {:.4}</td><td>{:.1} %</td><td>{:.2} (per candidate)</td></tr>", plan.selected, e.entropy_bits, e.std_error, 100.0 * e.accuracy, plan.ms_per_iteration);
-        for b in &baselines {
+        for b in baselines {
             let be = &b.evaluation;
             let _ = writeln!(h, "<tr><td>IPG, {} set</td><td>{:?}</td><td>{:.4} ± {:.4}</td><td>{:.1} %</td><td>{:.2} (all policies)</td></tr>", esc(&b.selector), b.set, be.entropy_bits, be.std_error, 100.0 * be.accuracy, b.ms_per_iteration);
         }
         let _ = writeln!(h, "</table><p>Same training budget, same final evaluation episodes (seed {}).</p>", plan.config.seed);
     }
-    if let Some(f) = &fidelity {
-        let _ = writeln!(h, "<h2>Distilled controllers: LSTM vs FSC</h2><table><tr><th>sensor</th><th>nodes</th><th>classes</th><th>bytes</th><th>action agreement</th><th>mean TV distance</th><th>graph</th></tr>");
-        for s in &f.sensors {
-            let id = s.sensor;
-            let link = match graphs.iter().find(|g| g.0 == id) {
-                Some((_, true)) => format!("<a href='graphs/sensor-{id}.svg'>svg</a> · <a href='graphs/sensor-{id}.dot'>dot</a>"),
-                Some((_, false)) => format!("<a href='graphs/sensor-{id}.dot'>dot</a> (install graphviz to render)"),
-                None => "—".into(),
-            };
-            let _ = writeln!(
-                h,
-                "<tr><td>{id}</td><td>{}</td><td>{}</td><td>{}</td><td>{:.1} %</td><td>{:.3}</td><td>{link}</td></tr>",
-                s.nodes, s.classes, s.bytes, 100.0 * s.actions.argmax_agreement, s.actions.mean_total_variation
-            );
-        }
+}
+
+/// The distilled controllers against the LSTMs, with links to their graphs (`graphs`: per blob, its
+/// sensor and whether its SVG was made).
+fn fidelity_html(h: &mut String, f: &FidelityReport, graphs: &[(u32, bool)]) {
+    let _ = writeln!(h, "<h2>Distilled controllers: LSTM vs FSC</h2><table><tr><th>sensor</th><th>nodes</th><th>classes</th><th>bytes</th><th>action agreement</th><th>mean TV distance</th><th>graph</th></tr>");
+    for s in &f.sensors {
+        let id = s.sensor;
+        let link = match graphs.iter().find(|g| g.0 == id) {
+            Some((_, true)) => format!("<a href='graphs/sensor-{id}.svg'>svg</a> · <a href='graphs/sensor-{id}.dot'>dot</a>"),
+            Some((_, false)) => format!("<a href='graphs/sensor-{id}.dot'>dot</a> (install graphviz to render)"),
+            None => "—".into(),
+        };
         let _ = writeln!(
             h,
-            "</table><p>Plan with LSTMs: {:.4} ± {:.4} bits; with FSC blobs run by the runtime: {:.4} ± {:.4} bits; ΔH = {:+.4} ± {:.4} bits ({} episodes, same seed).</p>",
-            f.lstm.entropy_bits,
-            f.lstm.std_error,
-            f.fsc.entropy_bits,
-            f.fsc.std_error,
-            f.delta_entropy_bits,
-            f.delta_std_error,
-            f.samples
+            "<tr><td>{id}</td><td>{}</td><td>{}</td><td>{}</td><td>{:.1} %</td><td>{:.3}</td><td>{link}</td></tr>",
+            s.nodes, s.classes, s.bytes, 100.0 * s.actions.argmax_agreement, s.actions.mean_total_variation
         );
-        if let (Some(s), Some((d, se))) = (&f.best_static, f.minus_best_static) {
-            let _ = writeln!(h, "<p>The best static assignment of the same sensors on the same episodes: {:.4} ± {:.4} bits; FSC − static = {d:+.4} ± {se:.4} bits (paired).</p>", s.entropy_bits, s.std_error);
-        }
-        if let Some(c) = &f.size_choice {
-            let tried: Vec<String> = c
-                .trials
-                .iter()
-                .map(|t| match t.delta_entropy_bits {
-                    Some(d) => format!("{}/{}: ΔH {d:+.4}, {} bytes", t.max_nodes, t.max_classes, t.largest_blob_bytes),
-                    None => format!("{}/{}: {} bytes, over the budget", t.max_nodes, t.max_classes, t.largest_blob_bytes),
-                })
-                .collect();
-            let _ = writeln!(h, "<p>Size{}: {}. Tried (nodes/classes): {}.</p>", if c.met { "" } else { " <b>(goal missed)</b>" }, esc(&c.verdict), esc(&tried.join("; ")));
-        }
     }
-    h.push_str("</body></html>\n");
-    let index = out.join("index.html");
-    write_atomically(&index, h.as_bytes())?;
-    let numbers = json!({
-        "scenario": plan.scenario, "selected": plan.selected, "prior_entropy_bits": plan.prior_entropy_bits,
-        "rounds": plan.rounds, "certificate": plan.certificate, "evaluation": plan.evaluation,
-        "ms_per_iteration": plan.ms_per_iteration, "fidelity": fidelity, "simulation": simulation, "baselines": baselines,
-    });
-    write_atomically(&out.join("report.json"), serde_json::to_string_pretty(&numbers)?.as_bytes())?;
-    Ok(index)
+    let _ = writeln!(
+        h,
+        "</table><p>Plan with LSTMs: {:.4} ± {:.4} bits; with FSC blobs run by the runtime: {:.4} ± {:.4} bits; ΔH = {:+.4} ± {:.4} bits ({} episodes, same seed).</p>",
+        f.lstm.entropy_bits,
+        f.lstm.std_error,
+        f.fsc.entropy_bits,
+        f.fsc.std_error,
+        f.delta_entropy_bits,
+        f.delta_std_error,
+        f.samples
+    );
+    if let (Some(s), Some((d, se))) = (&f.best_static, f.minus_best_static) {
+        let _ = writeln!(h, "<p>The best static assignment of the same sensors on the same episodes: {:.4} ± {:.4} bits; FSC − static = {d:+.4} ± {se:.4} bits (paired).</p>", s.entropy_bits, s.std_error);
+    }
+    if let Some(c) = &f.size_choice {
+        let tried: Vec<String> = c
+            .trials
+            .iter()
+            .map(|t| match t.delta_entropy_bits {
+                Some(d) => format!("{}/{}: ΔH {d:+.4}, {} bytes", t.max_nodes, t.max_classes, t.largest_blob_bytes),
+                None => format!("{}/{}: {} bytes, over the budget", t.max_nodes, t.max_classes, t.largest_blob_bytes),
+            })
+            .collect();
+        let _ = writeln!(h, "<p>Size{}: {}. Tried (nodes/classes): {}.</p>", if c.met { "" } else { " <b>(goal missed)</b>" }, esc(&c.verdict), esc(&tried.join("; ")));
+    }
 }
 
 /// Runs `imas2 report`.

@@ -79,12 +79,45 @@ fn check_simulation(dir: &RunDir) -> Result<()> {
 /// Runs `imas2 run`.
 pub fn run(a: &RunArgs) -> Result<ExitCode> {
     let (scenario, candidates) = a.selection.resolve()?;
-    let k = a.selection.k;
-    let (train, eval_samples) = a.budget.best_settings(model_states(&scenario)?);
-    let train = TrainConfig { backend: a.backend.backend()?, ..train };
-    let progress = reporter(a.quiet);
     let dir = RunDir::new(&a.selection.out);
-    let defaults = Training::Auto.defaults(model_states(&scenario)?);
+    let (config, eval_samples) = plan_config(a, &scenario, candidates, &dir)?;
+    let progress = reporter(a.quiet);
+    // Checked before the work: a map that is not the scenario's is refused at once, and the simulator is
+    // looked for before any stage runs, not after planning and distilling.
+    let site_picture = a.map.as_deref().map(|m| site_import::grid_picture(m, &scenario.grid)).transpose()?;
+    let sim_host = std::env::current_exe()?.with_file_name("sim-host");
+    if !dir.simulation_json().exists() && !sim_host.exists() {
+        bail!("{} not found: build it beside imas2 with `cargo build --release -p sim-host`", sim_host.display());
+    }
+    crate::commands::plan::check_plan_memory(&scenario, &config)?;
+    let plan = planner::plan::plan(dir.root(), &scenario, &config, true, progress.as_ref())?;
+    if let Some(png) = site_picture {
+        let _lock = dir.lock()?;
+        shared::run::write_atomically(&dir.site_png(), &png)?;
+        dir.record(&[dir.site_png()])?;
+    }
+    let fidelity = distil(a, &dir, eval_samples, progress.as_ref())?;
+    if !dir.deployment_yaml().exists() {
+        let _lock = dir.lock()?;
+        shared::run::write_atomically(&dir.deployment_yaml(), planner::placement::deployment_yaml(&scenario, &planner::placement::placements(&scenario, &plan.selected)?).as_bytes())?;
+        dir.record(&[dir.deployment_yaml()])?;
+    }
+    simulate(a, &dir, &sim_host)?;
+    if a.baselines || a.baseline_set.is_some() {
+        train_baselines(a, &dir, &scenario, &config, eval_samples, progress.as_ref())?;
+    }
+    eprintln!("[4/4] report");
+    let index = crate::report::write_report(dir.root())?;
+    print_summary(&dir, &plan, &fidelity, &index)
+}
+
+/// The plan `run` makes (or resumes) with its budget, and the evaluation episodes of that budget; says so
+/// on standard error.
+fn plan_config(a: &RunArgs, scenario: &shared::scenario::Scenario, candidates: Vec<u32>, dir: &RunDir) -> Result<(PlanConfig, usize)> {
+    let k = a.selection.k;
+    let (train, eval_samples) = a.budget.best_settings(model_states(scenario)?);
+    let train = TrainConfig { backend: a.backend.backend()?, ..train };
+    let defaults = Training::Auto.defaults(model_states(scenario)?);
     let default_refine = match a.budget {
         Budget::Quick => 0,
         Budget::Paper => defaults.refine,
@@ -103,72 +136,68 @@ pub fn run(a: &RunArgs) -> Result<ExitCode> {
         a.schedule.name(),
         shortlist.map(|k| format!(", the {k} best screened candidates of each round trained")).unwrap_or_default()
     );
-    let config = PlanConfig { candidates, k, train, eval_samples, seed: a.seed, refine, schedule: a.schedule, lazy_margin_bits: a.lazy, shortlist };
-    // Checked before the work: a map that is not the scenario's is refused at once, and the simulator is
-    // looked for before any stage runs, not after planning and distilling.
-    let site_picture = a.map.as_deref().map(|m| site_import::grid_picture(m, &scenario.grid)).transpose()?;
-    let sim_host = std::env::current_exe()?.with_file_name("sim-host");
-    if !dir.simulation_json().exists() && !sim_host.exists() {
-        bail!("{} not found: build it beside imas2 with `cargo build --release -p sim-host`", sim_host.display());
-    }
-    crate::commands::plan::check_plan_memory(&scenario, &config)?;
-    let plan = planner::plan::plan(dir.root(), &scenario, &config, true, progress.as_ref())?;
-    if let Some(png) = site_picture {
-        let _lock = dir.lock()?;
-        shared::run::write_atomically(&dir.site_png(), &png)?;
-        dir.record(&[dir.site_png()])?;
-    }
+    Ok((PlanConfig { candidates, k, train, eval_samples, seed: a.seed, refine, schedule: a.schedule, lazy_margin_bits: a.lazy, shortlist }, eval_samples))
+}
+
+/// The distillation stage, unless `fidelity.json` is there: the controllers at the size chosen by
+/// default. Returns the fidelity report, warning when the size missed its goal.
+fn distil(a: &RunArgs, dir: &RunDir, eval_samples: usize, progress: &dyn planner::progress::Progress) -> Result<planner::distill::FidelityReport> {
     eprintln!("[2/4] distil into finite-state controllers");
     if !dir.fidelity_json().exists() {
         let rollouts = if a.budget == Budget::Quick { 1000 } else { 2000 };
         let goal = planner::distill::SizeGoal { max_delta_bits: planner::distill::DEFAULT_MAX_DELTA_BITS, max_blob_bytes: planner::distill::DEFAULT_MAX_BLOB_BYTES, rollouts, seed: a.seed };
-        planner::distill::distill_plan_sized(dir.root(), &goal, 2 * eval_samples, a.seed, progress.as_ref())?;
+        planner::distill::distill_plan_sized(dir.root(), &goal, 2 * eval_samples, a.seed, progress)?;
     }
     let fidelity: planner::distill::FidelityReport = dir.read_recorded_json(&dir.fidelity_json(), "written by imas2 distill")?;
     if let Some(c) = fidelity.size_choice.as_ref().filter(|c| !c.met) {
         eprintln!("warning: the distilled controllers miss their goal: {}", c.verdict);
     }
-    if !dir.deployment_yaml().exists() {
-        let _lock = dir.lock()?;
-        shared::run::write_atomically(&dir.deployment_yaml(), planner::placement::deployment_yaml(&scenario, &planner::placement::placements(&scenario, &plan.selected)?).as_bytes())?;
-        dir.record(&[dir.deployment_yaml()])?;
-    }
+    Ok(fidelity)
+}
+
+/// The simulation stage: the `sim-host` binary `exe` on the plan's controllers, unless the directory
+/// holds a whole simulation already.
+fn simulate(a: &RunArgs, dir: &RunDir, exe: &std::path::Path) -> Result<()> {
     eprintln!("[3/4] simulate: one sensor-node process per controller, {} episodes", a.episodes);
     if dir.simulation_json().exists() {
-        check_simulation(&dir)?;
-    } else {
-        let _lock = dir.lock()?;
-        let exe = &sim_host;
-        let out = std::process::Command::new(exe)
-            .args(["--plan".as_ref(), dir.root().as_os_str(), "--episodes".as_ref(), a.episodes.to_string().as_ref(), "--seed".as_ref(), a.seed.to_string().as_ref(), "--json".as_ref(), "--log".as_ref(), dir.episodes_jsonl().as_os_str()])
-            .stderr(std::process::Stdio::inherit())
-            .output()
-            .with_context(|| format!("running {}", exe.display()))?;
-        if !out.status.success() {
-            bail!("sim-host failed ({})", out.status);
-        }
-        shared::run::write_atomically(&dir.simulation_json(), &out.stdout)?;
-        dir.record(&[dir.simulation_json(), dir.episodes_jsonl()])?;
-        check_simulation(&dir)?;
+        return check_simulation(dir);
     }
-    if a.baselines || a.baseline_set.is_some() {
-        eprintln!("[+] IPG baselines on the same budgets and evaluation episodes");
-        let mut sets = Vec::new();
-        if let Some(spec) = &a.baseline_set {
-            sets.push(("fixed", parse_sensor_ids(spec, &scenario)?));
-        }
-        for selector in Selector::ALL {
-            sets.push((selector.name(), planner::baseline::select(&scenario, &config.candidates, k, selector, a.seed)?));
-        }
-        for (name, set) in sets {
-            let out = dir.baseline(name);
-            if !out.baseline_json().exists() {
-                planner::baseline::ipg(Some(out.root()), &scenario, &set, name, &train, eval_samples, a.seed, progress.as_ref())?;
-            }
+    let _lock = dir.lock()?;
+    let out = std::process::Command::new(exe)
+        .args(["--plan".as_ref(), dir.root().as_os_str(), "--episodes".as_ref(), a.episodes.to_string().as_ref(), "--seed".as_ref(), a.seed.to_string().as_ref(), "--json".as_ref(), "--log".as_ref(), dir.episodes_jsonl().as_os_str()])
+        .stderr(std::process::Stdio::inherit())
+        .output()
+        .with_context(|| format!("running {}", exe.display()))?;
+    if !out.status.success() {
+        bail!("sim-host failed ({})", out.status);
+    }
+    shared::run::write_atomically(&dir.simulation_json(), &out.stdout)?;
+    dir.record(&[dir.simulation_json(), dir.episodes_jsonl()])?;
+    check_simulation(dir)
+}
+
+/// IPG baselines on `--baseline-set` and each selector's set, with the plan's budget, each unless the
+/// directory holds it.
+fn train_baselines(a: &RunArgs, dir: &RunDir, scenario: &shared::scenario::Scenario, config: &PlanConfig, eval_samples: usize, progress: &dyn planner::progress::Progress) -> Result<()> {
+    eprintln!("[+] IPG baselines on the same budgets and evaluation episodes");
+    let mut sets = Vec::new();
+    if let Some(spec) = &a.baseline_set {
+        sets.push(("fixed", parse_sensor_ids(spec, scenario)?));
+    }
+    for selector in Selector::ALL {
+        sets.push((selector.name(), planner::baseline::select(scenario, &config.candidates, config.k, selector, a.seed)?));
+    }
+    for (name, set) in sets {
+        let out = dir.baseline(name);
+        if !out.baseline_json().exists() {
+            planner::baseline::ipg(Some(out.root()), scenario, &set, name, &config.train, eval_samples, a.seed, progress)?;
         }
     }
-    eprintln!("[4/4] report");
-    let index = crate::report::write_report(dir.root())?;
+    Ok(())
+}
+
+/// What the run found, on standard output.
+fn print_summary(dir: &RunDir, plan: &planner::plan::PlanReport, fidelity: &planner::distill::FidelityReport, index: &std::path::Path) -> Result<ExitCode> {
     let sim = dir.read_simulation()?;
     let what = plan.objective.label();
     outln!("scenario {}: selected {:?}", plan.scenario, plan.selected);
