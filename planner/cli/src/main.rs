@@ -28,14 +28,13 @@ mod commands;
 mod progress;
 mod report;
 
-use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
 
 use crate::args::with_threads;
-use crate::commands::{analyze, baseline, blob, distill, evaluate, experiment, plan, run, scenario};
+use crate::commands::{analyze, baseline, distill, evaluate, experiment, export_graph, golden, inspect, plan, plan_task, run, scenario};
 
 /// Joint sensor selection and information-theoretic sensing policies (IMAS²).
 #[derive(Parser)]
@@ -59,7 +58,7 @@ enum Command {
     Plan(plan::PlanArgs),
     /// One candidate of one round of a plan on Slurm: what `plan --executor slurm`'s array tasks run.
     #[command(hide = true)]
-    PlanTask(plan::PlanTaskArgs),
+    PlanTask(plan_task::PlanTaskArgs),
     /// Baselines: independent policy gradient on a fixed set, and brute force over all sets.
     #[command(subcommand)]
     Baseline(baseline::BaselineCommand),
@@ -69,47 +68,15 @@ enum Command {
     /// Distil a plan's LSTM policies into finite-state controller blobs (DIR/blobs/, DIR/fidelity.json).
     Distill(distill::DistillArgs),
     /// Show a controller blob's header and tables; exits non-zero with the decoder's error on a bad blob.
-    Inspect {
-        /// The .fsc file.
-        file: PathBuf,
-        /// Print JSON.
-        #[arg(long)]
-        json: bool,
-    },
+    Inspect(inspect::InspectArgs),
     /// Write golden test vectors (readings and the host runtime's outputs) for a plan's blobs, for firmware tests.
-    Golden {
-        /// Plan directory with blobs/.
-        #[arg(long)]
-        plan: PathBuf,
-        /// Output directory: `sensor-<id>.fsc`, `sensor-<id>.vec` and cases.rs.
-        #[arg(long)]
-        out: PathBuf,
-        /// Episodes per sensor, at most 100000 (the vectors are held in memory, then written).
-        #[arg(long, default_value_t = 20, value_parser = crate::args::count(0..=100_000))]
-        episodes: usize,
-        /// Seed.
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-    },
+    Golden(golden::GoldenArgs),
     /// The whole pipeline: plan, distil, multi-process simulation (sim-host), report. Every stage resumes from --out.
     Run(run::RunArgs),
     /// Write DIR/report/index.html (and report.json) from what the stages left in DIR.
-    Report {
-        /// Run or plan directory.
-        #[arg(long)]
-        dir: PathBuf,
-        /// The site's ROS map (map.yaml) the scenario was imported from: drawn under the grid (kept in DIR/site.png).
-        #[arg(long)]
-        map: Option<PathBuf>,
-    },
+    Report(commands::report::ReportArgs),
     /// Write a controller blob's graph as Graphviz (dot) or Cassandra's policy graph (pg).
-    ExportGraph {
-        /// The .fsc file.
-        file: PathBuf,
-        /// Output format.
-        #[arg(long, value_enum, default_value_t = blob::GraphFormat::Dot)]
-        format: blob::GraphFormat,
-    },
+    ExportGraph(export_graph::ExportGraphArgs),
 }
 
 fn main() -> ExitCode {
@@ -149,14 +116,14 @@ fn dispatch(command: Command) -> Result<ExitCode> {
         Command::Evaluate(a) => with_threads(a.common.threads, || evaluate::run(&a)),
         Command::Analyze(c) => analyze::run(c),
         Command::Plan(a) => with_threads(a.train.threads, || plan::run(&a)),
-        Command::PlanTask(a) => plan::run_task(&a),
+        Command::PlanTask(a) => plan_task::run(&a),
         Command::Baseline(c) => baseline::run(c),
         Command::Experiment(c) => experiment::run(c),
         Command::Distill(a) => distill::run(&a),
-        Command::Inspect { file, json } => blob::inspect(&file, json),
-        Command::Golden { plan, out, episodes, seed } => blob::golden(&plan, &out, episodes, seed),
+        Command::Inspect(a) => inspect::run(&a),
+        Command::Golden(a) => golden::run(&a),
         Command::Run(a) => run::run(&a),
-        Command::Report { dir, map } => report::run(&dir, map.as_deref()),
-        Command::ExportGraph { file, format } => blob::export_graph(&file, format),
+        Command::Report(a) => commands::report::run(&a),
+        Command::ExportGraph(a) => export_graph::run(&a),
     }
 }

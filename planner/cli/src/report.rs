@@ -763,12 +763,3 @@ fn fidelity_html(h: &mut String, f: &FidelityReport, graphs: &[(u32, bool)]) {
         let _ = writeln!(h, "<p>Size{}: {}. Tried (nodes/classes): {}.</p>", if c.met { "" } else { " <b>(goal missed)</b>" }, esc(&c.verdict), esc(&tried.join("; ")));
     }
 }
-
-/// Runs `imas2 report`.
-pub fn run(dir: &Path, map: Option<&Path>) -> Result<std::process::ExitCode> {
-    if let Some(map) = map {
-        keep_site_picture(dir, map)?;
-    }
-    outln!("{}", write_report(dir)?.display());
-    Ok(std::process::ExitCode::SUCCESS)
-}

@@ -2,10 +2,14 @@
 
 pub mod analyze;
 pub mod baseline;
-pub mod blob;
 pub mod distill;
 pub mod evaluate;
 pub mod experiment;
+pub mod export_graph;
+pub mod golden;
+pub mod inspect;
 pub mod plan;
+pub mod plan_task;
+pub mod report;
 pub mod run;
 pub mod scenario;

@@ -1,53 +1,34 @@
-//! Controller blobs: `imas2 inspect`, `imas2 export-graph` and `imas2 golden`.
+//! `imas2 golden`: test vectors of a plan's blobs (readings and the host runtime's outputs) for the
+//! firmware's tests.
 
-use std::path::Path;
+use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::{bail, Context, Result};
+use clap::Args;
 use shared::model::Model;
 use shared::run::RunDir;
 
-/// `--format` of `export-graph`.
-#[derive(Clone, Copy, clap::ValueEnum)]
-pub enum GraphFormat {
-    /// Graphviz.
-    Dot,
-    /// Cassandra's .pg policy graph (argmax action per node, classes as observations).
-    Pg,
-}
-
-/// Runs `imas2 inspect`.
-pub fn inspect(file: &Path, json: bool) -> Result<ExitCode> {
-    let bytes = shared::run::read_blob(file, None)?;
-    let body = match runtime::decode(&bytes) {
-        Ok(b) => b,
-        Err(e) => {
-            eprintln!("{}: invalid controller blob: {e}", file.display());
-            return Ok(ExitCode::FAILURE);
-        }
-    };
-    let summary = planner::graph::summary(&body, bytes.len());
-    if json {
-        outln!("{}", serde_json::to_string_pretty(&summary)?);
-    } else {
-        out!("{}", planner::graph::describe(&summary));
-    }
-    Ok(ExitCode::SUCCESS)
-}
-
-/// Runs `imas2 export-graph`.
-pub fn export_graph(file: &Path, format: GraphFormat) -> Result<ExitCode> {
-    let bytes = shared::run::read_blob(file, None)?;
-    let body = runtime::decode(&bytes).map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
-    out!("{}", match format {
-        GraphFormat::Dot => planner::graph::dot(&body),
-        GraphFormat::Pg => planner::graph::pg(&body),
-    });
-    Ok(ExitCode::SUCCESS)
+/// `imas2 golden`: golden test vectors of a plan's blobs.
+#[derive(Args)]
+pub struct GoldenArgs {
+    /// Plan directory with blobs/.
+    #[arg(long)]
+    plan: PathBuf,
+    /// Output directory: `sensor-<id>.fsc`, `sensor-<id>.vec` and cases.rs.
+    #[arg(long)]
+    out: PathBuf,
+    /// Episodes per sensor, at most 100000 (the vectors are held in memory, then written).
+    #[arg(long, default_value_t = 20, value_parser = crate::args::count(0..=100_000))]
+    episodes: usize,
+    /// Seed.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
 }
 
 /// Runs `imas2 golden`: test vectors of a plan's blobs for the firmware.
-pub fn golden(plan: &Path, out: &Path, episodes: usize, seed: u64) -> Result<ExitCode> {
+pub fn run(a: &GoldenArgs) -> Result<ExitCode> {
+    let (plan, out, episodes, seed) = (a.plan.as_path(), a.out.as_path(), a.episodes, a.seed);
     if episodes == 0 {
         bail!("--episodes must be at least 1");
     }
