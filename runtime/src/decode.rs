@@ -116,6 +116,9 @@ pub enum BlobError {
     },
 }
 
+/// No `source`: every variant says all it knows in its message.
+impl core::error::Error for BlobError {}
+
 impl fmt::Display for BlobError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match *self {

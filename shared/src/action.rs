@@ -77,6 +77,8 @@ impl fmt::Display for ParseViewActionError {
     }
 }
 
+impl core::error::Error for ParseViewActionError {}
+
 impl FromStr for ViewAction {
     type Err = ParseViewActionError;
     fn from_str(s: &str) -> Result<Self, Self::Err> {

@@ -202,10 +202,18 @@ impl core::fmt::Display for Objective {
     }
 }
 
+/// The text given names no [`Objective`].
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("unknown objective {given:?}: expected type or trajectory")]
+pub struct ParseObjectiveError {
+    /// The text given.
+    pub given: String,
+}
+
 impl core::str::FromStr for Objective {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        Objective::ALL.into_iter().find(|o| o.name() == s).ok_or_else(|| std::format!("unknown objective {s:?}: expected type or trajectory"))
+    type Err = ParseObjectiveError;
+    fn from_str(s: &str) -> Result<Self, ParseObjectiveError> {
+        Objective::ALL.into_iter().find(|o| o.name() == s).ok_or_else(|| ParseObjectiveError { given: s.into() })
     }
 }
 

@@ -25,12 +25,20 @@ pub enum Placement {
     Any,
 }
 
+/// The text given is neither a CPU number nor `any`.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("'{given}' is neither a CPU number nor `any`")]
+pub struct ParsePlacementError {
+    /// The text given.
+    pub given: String,
+}
+
 impl std::str::FromStr for Placement {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
+    type Err = ParsePlacementError;
+    fn from_str(s: &str) -> Result<Self, ParsePlacementError> {
         match s {
             "any" => Ok(Placement::Any),
-            _ => s.parse().map(Placement::Cpu).map_err(|_| format!("'{s}' is neither a CPU number nor `any`")),
+            _ => s.parse().map(Placement::Cpu).map_err(|_| ParsePlacementError { given: s.into() }),
         }
     }
 }

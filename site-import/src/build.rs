@@ -26,11 +26,30 @@ pub struct Point {
     pub y: f64,
 }
 
+/// Why a map-frame point (`X,Y`) or region (`X0,Y0:X1,Y1`) does not parse; each names the point's text.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum ParsePointError {
+    /// No comma between the coordinates.
+    #[error("{given:?}: expected X,Y in metres")]
+    NotAPair {
+        /// The point's text.
+        given: String,
+    },
+    /// A coordinate that is not a finite number.
+    #[error("{given:?}: {coordinate:?} is not a finite number of metres")]
+    NotANumber {
+        /// The point's text.
+        given: String,
+        /// The coordinate's text.
+        coordinate: String,
+    },
+}
+
 impl FromStr for Point {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Point, String> {
-        let (x, y) = s.split_once(',').ok_or_else(|| format!("{s:?}: expected X,Y in metres"))?;
-        let number = |v: &str| v.trim().parse::<f64>().ok().filter(|v| v.is_finite()).ok_or_else(|| format!("{s:?}: {:?} is not a finite number of metres", v.trim()));
+    type Err = ParsePointError;
+    fn from_str(s: &str) -> Result<Point, ParsePointError> {
+        let (x, y) = s.split_once(',').ok_or_else(|| ParsePointError::NotAPair { given: s.into() })?;
+        let number = |v: &str| v.trim().parse::<f64>().ok().filter(|v| v.is_finite()).ok_or_else(|| ParsePointError::NotANumber { given: s.into(), coordinate: v.trim().into() });
         Ok(Point { x: number(x)?, y: number(y)? })
     }
 }
@@ -51,8 +70,8 @@ pub enum Region {
 }
 
 impl FromStr for Region {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Region, String> {
+    type Err = ParsePointError;
+    fn from_str(s: &str) -> Result<Region, ParsePointError> {
         match s.split_once(':') {
             Some((a, b)) => Ok(Region::Rectangle(a.parse()?, b.parse()?)),
             None => Ok(Region::Point(s.parse()?)),

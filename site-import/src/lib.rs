@@ -23,7 +23,7 @@ pub mod occupancy;
 
 use std::path::{Path, PathBuf};
 
-pub use build::{Options, Point, Region};
+pub use build::{Options, ParsePointError, Point, Region};
 use shared::scenario::Scenario;
 
 /// Why a map could not be imported.

@@ -117,11 +117,11 @@ pub struct RosMapArgs {
     pub name: Option<String>,
 }
 
-fn parse_region(s: &str) -> Result<Region, String> {
+fn parse_region(s: &str) -> Result<Region, site_import::ParsePointError> {
     s.parse()
 }
 
-fn parse_point(s: &str) -> Result<Point, String> {
+fn parse_point(s: &str) -> Result<Point, site_import::ParsePointError> {
     s.parse()
 }
 
