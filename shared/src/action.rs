@@ -22,7 +22,7 @@ impl ViewAction {
     /// Number of view actions.
     pub const COUNT: usize = 4;
     /// All actions in index order.
-    pub const ALL: [ViewAction; 4] = [ViewAction::NW, ViewAction::NE, ViewAction::SW, ViewAction::SE];
+    pub const ALL: [ViewAction; Self::COUNT] = [ViewAction::NW, ViewAction::NE, ViewAction::SW, ViewAction::SE];
 
     /// The action's index, `0..4`.
     pub const fn index(self) -> usize {
@@ -76,6 +76,8 @@ impl fmt::Display for ParseViewActionError {
         f.write_str("expected one of NW, NE, SW, SE")
     }
 }
+
+impl core::error::Error for ParseViewActionError {}
 
 impl FromStr for ViewAction {
     type Err = ParseViewActionError;

@@ -7,6 +7,7 @@ use clap::Args;
 use planner::selection::config::{PlanConfig, Schedule};
 use planner::execution::slurm::SlurmOptions;
 use planner::execution::{Executor, Local};
+use shared::ViewAction;
 
 use crate::args::{choice, fmt4, model_states, SelectionArgs, ShortlistArg, TrainArgs};
 use crate::progress::reporter;
@@ -111,31 +112,6 @@ impl ExecutorArgs {
     }
 }
 
-/// `imas2 plan-task`: one candidate of one round of a plan on Slurm (run by the array's tasks).
-#[derive(Args)]
-pub struct PlanTaskArgs {
-    /// The plan's directory.
-    #[arg(long)]
-    pub dir: std::path::PathBuf,
-    /// 1-based round.
-    #[arg(long)]
-    pub round: usize,
-    /// The candidate's sensor id.
-    #[arg(long)]
-    pub sensor: u32,
-    /// Under a halving schedule: train to this 0-based cut of the round's race, from the candidate's previous one.
-    #[arg(long)]
-    pub cut: Option<usize>,
-}
-
-/// Runs `imas2 plan-task`.
-pub fn run_task(a: &PlanTaskArgs) -> Result<ExitCode> {
-    let entropy = planner::execution::slurm::run_task(&a.dir, a.round, a.sensor, a.cut)?;
-    let what = a.cut.map(|j| format!("slice to cut {j}")).unwrap_or_else(|| "checkpoint".into());
-    outln!("round {}, sensor {}: {what} written, {} bits on the round's evaluation episodes", a.round, a.sensor, fmt4(entropy));
-    Ok(ExitCode::SUCCESS)
-}
-
 /// Refuses a plan whose training pool, evaluation pools and networks would not fit in the machine's
 /// memory, before any of them is made.
 pub fn check_plan_memory(scenario: &shared::scenario::Scenario, config: &PlanConfig) -> Result<()> {
@@ -146,13 +122,13 @@ pub fn check_plan_memory(scenario: &shared::scenario::Scenario, config: &PlanCon
     let training = planner::training::episodes::Episodes::resident_estimate(scenario.horizon as usize, frozen, t.iterations.saturating_mul(t.samples), t.samples);
     let pools = training + 3.0 * config.eval_samples as f64 * planner::training::episodes::Episodes::bytes_per_episode(scenario.horizon as usize, frozen);
     // Per network: its parameters, gradient and Adam's two moments (f32); per candidate trained at once:
-    // the batch's trace (gates, cell and hidden state per step), four times over for the counterfactual
-    // estimator's branches.
-    let (h, e) = (t.hidden as f64, t.embedding as f64);
-    let parameters = 4.0 * h * (e + h + 2.0) + 4.0 * h + 4.0 + 64.0 * e;
+    // the batch's trace (gates, cell and hidden state per step), once per view for the counterfactual
+    // estimator (the episode and its branches through the other views); the head has a row per view.
+    let (h, e, views) = (t.hidden as f64, t.embedding as f64, ViewAction::COUNT as f64);
+    let parameters = 4.0 * h * (e + h + 2.0) + views * h + views + 64.0 * e;
     let networks = config.candidates.len() as f64 * parameters * 4.0 * 4.0;
     let at_once = (config.candidates.len().min(rayon::current_num_threads())) as f64;
-    let traces = at_once * 4.0 * t.samples.max(200) as f64 * horizon * 6.0 * h * 4.0;
+    let traces = at_once * views * t.samples.max(200) as f64 * horizon * 6.0 * h * 4.0;
     crate::args::check_memory(
         &format!("--iterations {} × --samples {}, --eval-samples {}, --hidden {}, --embedding {}", t.iterations, t.samples, config.eval_samples, t.hidden, t.embedding),
         pools + networks + traces,

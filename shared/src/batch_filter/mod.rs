@@ -50,15 +50,25 @@
 //!
 //! Only the type objective is tracked; the trajectory entropy needs the single
 //! filter.
+//!
+//! The parts: this module owns [`BatchFilter`], its lanes and what it reads out (posteriors,
+//! entropies, likelihoods, the predicted mass at a state) and the plain path of a step; `sweep` the
+//! fused step (the emissions described as factors, then prediction, emissions, sums and pruning in one
+//! pass, and the kernels of that pass); `storage` the cache-aligned buffers and the support's bit set.
+//!
+//! Not for: the trajectory objective, or one episode alone ([`crate::filter`] has both).
+
+mod storage;
+mod sweep;
 
 use std::vec;
 use std::vec::Vec;
 
-use aligned_vec::{AVec, ConstAlign};
-
 use crate::entropy::{argmax, entropy_bits};
 use crate::filter::{FilterError, SensorObservation, NEGLIGIBLE_MASS};
-use crate::model::{InViewEmission, Model};
+use crate::model::Model;
+use storage::{cache_aligned, CacheAligned, StateSet};
+use sweep::Exception;
 
 /// Most episodes one pass serves where the caller may choose: enough to spread the cost of each
 /// state's bookkeeping over many lanes, few enough that the beliefs stay small
@@ -108,7 +118,7 @@ pub struct BatchFilter<'m> {
     type_lanes: CacheAligned,
     steps: usize,
     /// The step's emissions (see [`BatchFilter::describe_emissions`]): the rank of each model sensor
-    /// (`u32::MAX`: not observed this step), the sensors by rank, a factor per lane for each rank's four
+    /// (`u32::MAX`: not observed this step), the sensors by rank, a factor per lane for each of a rank's
     /// views, the detected cells' factors, and per lane the rank of its last observation.
     rank: Vec<u32>,
     observed: Vec<usize>,
@@ -350,213 +360,6 @@ impl<'m> BatchFilter<'m> {
         }
     }
 
-    /// Turns the step's observations into factors for [`predict`](Self::predict): per active sensor
-    /// (ranked by first appearance) and view, a factor per lane (`1` for the lanes not looking there);
-    /// the detected cells' own factors as exceptions; the lanes a detection collapses onto a cell; and
-    /// the shared factors' logarithms. `false` when the plain path must apply them instead: a dense
-    /// emission, a lane that collapses onto two cells (it is impossible, and the plain path says so), or
-    /// a lane whose sensors come in another order than the step's ranks (the factors of one state would
-    /// be multiplied in another order than the single filter's).
-    fn describe_emissions(&mut self, observations: &[(usize, SensorObservation)]) -> Result<bool, (usize, FilterError)> {
-        let (model, step, lanes) = (self.model, self.steps, self.lanes);
-        for &sensor in &self.observed {
-            self.rank[sensor] = u32::MAX;
-        }
-        self.observed.clear();
-        self.factors.clear();
-        self.exceptions.clear();
-        self.collapsed.clear();
-        self.collapsed_at.fill(usize::MAX);
-        self.last_rank.fill(u32::MAX);
-        self.zeroing = false;
-        for &(lane, o) in observations {
-            if o.sensor >= model.sensors().len() {
-                return Err((lane, FilterError::UnknownSensor { step, sensor: o.sensor }));
-            }
-            let emission = model.emission_in_view(o.sensor, o.action, o.observation).map_err(|source| (lane, FilterError::OutsideView { step, source }))?;
-            if self.rank[o.sensor] == u32::MAX {
-                self.rank[o.sensor] = self.observed.len() as u32;
-                self.observed.push(o.sensor);
-                self.factors.resize(self.factors.len() + 4 * lanes, 1.0);
-            }
-            let rank = self.rank[o.sensor];
-            if self.last_rank[lane] != u32::MAX && rank <= self.last_rank[lane] {
-                return Ok(false);
-            }
-            self.last_rank[lane] = rank;
-            let view = rank * 4 + o.action.index() as u32;
-            match emission {
-                InViewEmission::Scale { miss, hit, shared, .. } => {
-                    self.factors[view as usize * lanes + lane] = miss;
-                    self.zeroing |= miss == 0.0 || hit.is_some_and(|(_, h)| h == 0.0);
-                    if let Some((cell, h)) = hit {
-                        self.exceptions.push(Exception { cell: cell as u32, view, lane: lane as u32, factor: h });
-                    }
-                    if shared != 1.0 {
-                        self.shared_log2[lane] += shared.log2();
-                    }
-                }
-                InViewEmission::Collapse { cell, detection } => {
-                    self.zeroing = true;
-                    match self.collapsed_at[lane] {
-                        usize::MAX => {
-                            self.collapsed_at[lane] = cell;
-                            self.collapsed.push(lane);
-                        }
-                        c if c == cell => {}
-                        _ => return Ok(false),
-                    }
-                    self.exceptions.push(Exception { cell: cell as u32, view, lane: lane as u32, factor: detection });
-                }
-                InViewEmission::Dense(_) => return Ok(false),
-            }
-        }
-        self.exceptions.sort_unstable_by_key(|e| (e.cell, e.view, e.lane));
-        Ok(true)
-    }
-
-    /// Advances the support and the beliefs one step of the chain. With `fused`, also applies the
-    /// step's emissions ([`describe_emissions`](Self::describe_emissions)) to each new row as it is
-    /// made, sums the totals and prunes the rows every lane zeroed, in the same pass.
-    #[inline(always)]
-    fn predict(&mut self, fused: bool) {
-        let (model, lanes, active) = (self.model, self.lanes, self.active);
-        // Up to a whole vector of lanes: the lanes past `active` (free, or a pass's last) cost nothing
-        // more there, and they gather zeros (see `reset_with`) or numbers nobody reads.
-        let width = active.next_multiple_of(4).min(lanes);
-        let mut next = std::mem::replace(&mut self.next_support, StateSet::new(0));
-        next.clear();
-        let mut live = std::mem::replace(&mut self.live, StateSet::new(0));
-        live.clear();
-        for s in self.support.iter() {
-            for &t in model.transitions(s).0 {
-                next.insert(t as usize);
-            }
-        }
-        let (alpha, ring, support, rows, inverse) = (&mut self.alpha, &mut self.ring, &self.support, &mut self.rows, &self.inverse[..width]);
-        let (ring_rows, reach_back, floor) = (self.ring_rows, self.reach_back, self.floor);
-        let mut ahead = support.iter().peekable();
-        let (collapsed, collapsed_at, sums, zeroing) = (&self.collapsed, &self.collapsed_at, &mut self.type_lanes, self.zeroing);
-        let (rank, factors, exceptions, saved, order) = (&self.rank, &self.factors, &self.exceptions, &mut self.saved, &mut self.order);
-        let nf = model.free_cell_count();
-        sums.fill(0.0);
-        for (i, word) in next.words.iter_mut().enumerate() {
-            let mut bits = *word;
-            while bits != 0 {
-                let b = bits.trailing_zeros();
-                bits &= bits - 1;
-                let t = i * 64 + b as usize;
-                // Every old row `t` may read (and old row `t` itself) is normalised into the ring first,
-                // so the new row can be written over the old one while both are in cache.
-                while let Some(&s) = ahead.peek() {
-                    if s > t + reach_back {
-                        break;
-                    }
-                    if normalise_row(&alpha[s * lanes..s * lanes + width], inverse, floor, &mut ring[s % ring_rows * lanes..][..width]) {
-                        live.insert(s);
-                    }
-                    ahead.next();
-                }
-                // A predecessor that passes no mass on in any lane (outside the support, or at most the
-                // floor in every lane) is skipped, and the single filter adds nothing for it either; a
-                // state none passes mass to leaves the support. The first term is stored, not added to
-                // zero, which rounds the same.
-                // A predecessor lies within the ring's span of `t`, so its slot is `t`'s slot moved by
-                // their distance and wrapped once: one division per state instead of one per predecessor.
-                rows.clear();
-                let slot = t % ring_rows;
-                let (from, p) = model.predecessors(t);
-                for (&s, &p) in from.iter().zip(p) {
-                    let s = s as usize;
-                    if live.contains(s) {
-                        let mut at = (slot + s).wrapping_sub(t);
-                        if at >= ring_rows {
-                            at = if s > t { at - ring_rows } else { at.wrapping_add(ring_rows) };
-                        }
-                        rows.push((at * lanes, p));
-                    }
-                }
-                if rows.is_empty() {
-                    *word &= !(1u64 << b);
-                    continue;
-                }
-                let ring = &*ring;
-                let out = &mut alpha[t * lanes..t * lanes + width];
-                if !fused {
-                    gather_rows::<false, false>(ring, rows, out, &mut []);
-                    continue;
-                }
-                // The views of the step's sensors that hold this cell, in the order each lane's
-                // observations come (a lane's factor is 1 in the views it does not look through, and
-                // multiplying by 1 is exact).
-                let (cell, z) = (t % nf, t / nf);
-                order.clear();
-                for &(sensor, action) in model.views_covering(cell) {
-                    let r = rank[sensor as usize];
-                    if r != u32::MAX {
-                        order.push(r * 4 + action.index() as u32);
-                    }
-                }
-                let type_sums = &mut sums[z * lanes..z * lanes + width];
-                // Most states: no emission, so the row is summed as it is made. Its predecessors in the
-                // support have mass (rows without are pruned where they are made), so it has mass too
-                // unless an emission zeroes it; pruning is only looked for then (a row whose mass
-                // underflows keeps its bit, which a set bit may).
-                if order.is_empty() && collapsed.is_empty() {
-                    if !zeroing {
-                        gather_rows::<true, false>(ring, rows, out, type_sums);
-                    } else if !gather_rows::<true, true>(ring, rows, out, type_sums) {
-                        *word &= !(1u64 << b);
-                    }
-                    continue;
-                }
-                gather_rows::<false, false>(ring, rows, out, &mut []);
-                order.sort_unstable();
-                for &view in order.iter() {
-                    let factor = &factors[view as usize * lanes..view as usize * lanes + width];
-                    let here = if exceptions.is_empty() {
-                        &exceptions[..0]
-                    } else {
-                        let from = exceptions.partition_point(|e| (e.cell, e.view) < (cell as u32, view));
-                        let to = from + exceptions[from..].partition_point(|e| (e.cell, e.view) == (cell as u32, view));
-                        &exceptions[from..to]
-                    };
-                    saved.clear();
-                    saved.extend(here.iter().map(|e| out[e.lane as usize]));
-                    for (o, &f) in out.iter_mut().zip(factor) {
-                        *o *= f;
-                    }
-                    for (e, &v) in here.iter().zip(saved.iter()) {
-                        out[e.lane as usize] = v * e.factor;
-                    }
-                }
-                // A collapsed lane is zero on every state but its detected cell's.
-                for &lane in collapsed.iter() {
-                    if collapsed_at[lane] != cell {
-                        out[lane] = 0.0;
-                    }
-                }
-                if !zeroing {
-                    for (u, &a) in type_sums.iter_mut().zip(out.iter()) {
-                        *u += a;
-                    }
-                    continue;
-                }
-                let mut any = false;
-                for (u, &a) in type_sums.iter_mut().zip(out.iter()) {
-                    *u += a;
-                    any |= a != 0.0;
-                }
-                if !any {
-                    *word &= !(1u64 << b);
-                }
-            }
-        }
-        drop(ahead);
-        self.live = live;
-        self.next_support = std::mem::replace(&mut self.support, next);
-    }
-
     /// `P(Z | y_{0:t})` of every lane, lane-major (`lanes × types`). Before the first step, the prior.
     pub fn type_posteriors(&mut self) -> &[f64] {
         let types = self.model.type_count();
@@ -637,148 +440,5 @@ impl<'m> BatchFilter<'m> {
     /// Number of states in the support kept (an upper bound on those with mass in some lane).
     pub fn support_size(&self) -> usize {
         self.support.len()
-    }
-}
-
-/// `out[e] = row[e] · inverse[e]`, or 0 where that is at most `floor`: an old row as the single
-/// filter's normalised belief passes it on. Tells whether any lane passes mass on.
-#[inline(always)]
-fn normalise_row(row: &[f64], inverse: &[f64], floor: f64, out: &mut [f64]) -> bool {
-    // The bits of non-negative numbers are all zero only for +0, and an OR of them vectorises.
-    let mut bits = 0u64;
-    for ((o, &a), &inv) in out.iter_mut().zip(row).zip(inverse) {
-        let v = a * inv;
-        let v = if v <= floor { 0.0 } else { v };
-        *o = v;
-        bits |= v.to_bits();
-    }
-    bits != 0
-}
-
-/// A detected cell's own factor: in view `view` (a rank · 4 + view index of
-/// [`BatchFilter::describe_emissions`]), lane `lane`'s states on free cell `cell` are multiplied by
-/// `factor` instead of the view's factor for the lane.
-#[derive(Clone, Copy, Debug)]
-struct Exception {
-    cell: u32,
-    view: u32,
-    lane: u32,
-    factor: f64,
-}
-
-/// `out[e] = Σ_k ring[rows[k].0 + e] · rows[k].1`: each normalised row times its transition
-/// probability, the terms added in order to the first product, lane by lane; `rows` is not empty.
-/// Blocks of lanes are summed in registers, every row read once per block. With `SUM`, also adds `out`
-/// to `sums`; with `CHECK` too, tells whether any lane is not zero (else `false`; without `CHECK`,
-/// `false` always).
-#[inline(always)]
-fn gather_rows<const SUM: bool, const CHECK: bool>(ring: &[f64], rows: &[(usize, f64)], out: &mut [f64], sums: &mut [f64]) -> bool {
-    let lanes = out.len();
-    let (mut lane, mut any) = (0, false);
-    while lane + 16 <= lanes {
-        any |= gather_block::<16, SUM, CHECK>(ring, rows, lane, out, sums);
-        lane += 16;
-    }
-    while lane + 4 <= lanes {
-        any |= gather_block::<4, SUM, CHECK>(ring, rows, lane, out, sums);
-        lane += 4;
-    }
-    while lane < lanes {
-        any |= gather_block::<1, SUM, CHECK>(ring, rows, lane, out, sums);
-        lane += 1;
-    }
-    any
-}
-
-#[inline(always)]
-fn gather_block<const B: usize, const SUM: bool, const CHECK: bool>(ring: &[f64], rows: &[(usize, f64)], lane: usize, out: &mut [f64], sums: &mut [f64]) -> bool {
-    let (&(first, p), rest) = rows.split_first().expect("a row to gather");
-    let row: &[f64; B] = ring[first + lane..first + lane + B].try_into().expect("B lanes");
-    let mut sum = [0.0; B];
-    for k in 0..B {
-        sum[k] = row[k] * p;
-    }
-    for &(from, p) in rest {
-        let row: &[f64; B] = ring[from + lane..from + lane + B].try_into().expect("B lanes");
-        for k in 0..B {
-            sum[k] += row[k] * p;
-        }
-    }
-    out[lane..lane + B].copy_from_slice(&sum);
-    let mut any = false;
-    if SUM {
-        let sums: &mut [f64; B] = (&mut sums[lane..lane + B]).try_into().expect("B lanes");
-        for k in 0..B {
-            sums[k] += sum[k];
-            if CHECK {
-                any |= sum[k] != 0.0;
-            }
-        }
-    }
-    any
-}
-
-/// Numbers whose first lies on a 64-byte boundary (a cache line). The lane loops read and write whole
-/// vectors of 4 lanes from rows `lanes` apart, a multiple of 4 wherever the planner makes a filter, so
-/// with the buffer aligned no load or store straddles two cache lines. A `Vec<f64>` is only 8- or 16-byte aligned, so the allocator
-/// chose: on the machine of BENCHMARKS.md, of two identical filters side by side, the one whose ring
-/// started 48 bytes past a line swept 16 % slower than the one whose ring started 32 bytes past.
-type CacheAligned = AVec<f64, ConstAlign<64>>;
-
-/// `len` copies of `value`, cache-line aligned.
-fn cache_aligned(value: f64, len: usize) -> CacheAligned {
-    AVec::from_iter(64, core::iter::repeat_n(value, len))
-}
-
-/// A set of state indices as bits, visited in ascending order.
-#[derive(Clone, Debug, PartialEq, Eq)]
-struct StateSet {
-    words: Vec<u64>,
-}
-
-impl StateSet {
-    fn new(states: usize) -> Self {
-        StateSet { words: vec![0; states.div_ceil(64)] }
-    }
-
-    fn clear(&mut self) {
-        self.words.fill(0);
-    }
-
-    #[inline(always)]
-    fn insert(&mut self, s: usize) {
-        self.words[s / 64] |= 1 << (s % 64);
-    }
-
-    #[inline(always)]
-    fn contains(&self, s: usize) -> bool {
-        self.words[s / 64] & (1 << (s % 64)) != 0
-    }
-
-    fn len(&self) -> usize {
-        self.words.iter().map(|w| w.count_ones() as usize).sum()
-    }
-
-    /// The states in ascending order.
-    #[inline(always)]
-    fn iter(&self) -> impl Iterator<Item = usize> + '_ {
-        self.words.iter().enumerate().flat_map(|(i, &word)| Bits(word).map(move |b| i * 64 + b))
-    }
-}
-
-/// The set bits of a word, lowest first.
-struct Bits(u64);
-
-impl Iterator for Bits {
-    type Item = usize;
-
-    #[inline(always)]
-    fn next(&mut self) -> Option<usize> {
-        if self.0 == 0 {
-            return None;
-        }
-        let b = self.0.trailing_zeros() as usize;
-        self.0 &= self.0 - 1;
-        Some(b)
     }
 }
