@@ -12,6 +12,8 @@ export IMAS2_REQUIRE_SLURM=1
 # and the runtime must pass its no-panic lints there.
 cargo build --locked -p shared -p runtime --target thumbv7em-none-eabihf
 cargo clippy --locked -p runtime --target thumbv7em-none-eabihf -- -D warnings
+# No import cycle between the modules of any crate (long modules and functions are only reported).
+python3 scripts/structure.py
 # Every host crate, its tests and benches included, without a lint warning.
 cargo clippy --locked --workspace --all-targets -- -D warnings
 # The sensor firmware, for the simulator's firmware-in-the-loop tests (sim-host/tests/firmware.rs),

@@ -27,7 +27,7 @@ pub struct PlanTaskArgs {
 
 /// Runs `imas2 plan-task`.
 pub fn run(a: &PlanTaskArgs) -> Result<ExitCode> {
-    let entropy = planner::execution::slurm::run_task(&a.dir, a.round, a.sensor, a.cut)?;
+    let entropy = planner::execution::slurm::task::run_task(&a.dir, a.round, a.sensor, a.cut)?;
     let what = a.cut.map(|j| format!("slice to cut {j}")).unwrap_or_else(|| "checkpoint".into());
     outln!("round {}, sensor {}: {what} written, {} bits on the round's evaluation episodes", a.round, a.sensor, fmt4(entropy));
     Ok(ExitCode::SUCCESS)

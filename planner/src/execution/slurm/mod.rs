@@ -57,21 +57,20 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Duration;
 
-use anyhow::{anyhow, bail, Context, Result};
+use anyhow::{bail, Context, Result};
 use serde::{Deserialize, Serialize};
-use shared::model::Model;
-use shared::run::{write_atomically, RunDir};
-use shared::scenario::Scenario;
+use shared::run::write_atomically;
 use shared::world::Outcome;
 
 use crate::training::lstm::Lstm;
 use crate::selection::config::PlanConfig;
 use crate::progress::Quiet;
-use crate::training::episodes::{Episodes, Pool};
 use crate::execution::{Executor, Local, Race};
-use crate::selection::round::{train_candidate, train_episodes, CandidateResult, RoundContext, StartCache};
+use crate::selection::round::{train_episodes, CandidateResult, RoundContext};
 use crate::selection::slice::{Racer, SliceResult};
 use crate::training::weights::{self, WeightsInfo};
+
+pub mod task;
 
 /// How rounds are submitted to Slurm.
 #[derive(Clone, Debug)]
@@ -92,13 +91,13 @@ pub struct SlurmOptions {
 
 /// What a round's tasks are given beside the plan's `config.json` and `scenario.toml`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-struct RoundInputs {
-    round: usize,
-    scenario_fingerprint: String,
+pub(super) struct RoundInputs {
+    pub(super) round: usize,
+    pub(super) scenario_fingerprint: String,
     /// The round's candidates, in the plan's order.
-    candidates: Vec<u32>,
+    pub(super) candidates: Vec<u32>,
     /// The sensors selected before the round, in selection order (the pools hold their records).
-    selected: Vec<u32>,
+    pub(super) selected: Vec<u32>,
 }
 
 /// The arrays submitted for a round, so that a resumed coordinator waits for the tasks still in the queue.
@@ -134,7 +133,7 @@ impl TaskState {
 }
 
 /// How a task says that it cannot see the run directory, and how the coordinator recognises it.
-const UNSEEN: &str = "the run directory must be on a filesystem that the coordinator and every node see";
+pub(super) const UNSEEN: &str = "the run directory must be on a filesystem that the coordinator and every node see";
 
 /// `'text'` for a POSIX shell.
 fn shell_quote(text: &str) -> String {
@@ -555,89 +554,6 @@ impl Executor for SlurmOptions {
 fn record(jobs: &mut Jobs, path: &Path, job: &str, sensors: &[u32], cut: Option<usize>) -> Result<()> {
     jobs.submissions.push(Submission { job: job.to_string(), sensors: sensors.to_vec(), cut });
     Ok(write_atomically(path, serde_json::to_string_pretty(jobs)?.as_bytes())?)
-}
-
-/// The node this process runs on, for errors.
-fn node_name() -> String {
-    std::env::var("SLURMD_NODENAME").ok().or_else(|| std::fs::read_to_string("/proc/sys/kernel/hostname").ok().map(|h| h.trim().to_string())).unwrap_or_else(|| "this node".into())
-}
-
-/// `imas2 plan-task`: trains candidate `sensor` of round `round` of the plan in `dir` and writes its
-/// checkpoint (nothing when it is there already), or with `cut`, trains it to that cut of the round's halving
-/// race and writes its slice result. Returns the candidate's objective on the round's evaluation episodes,
-/// bits.
-pub fn run_task(dir: &Path, round: usize, sensor: u32, cut: Option<usize>) -> Result<f64> {
-    let run = RunDir::new(dir);
-    let round_dir = run.slurm_round(round);
-    let inputs_path = round_dir.join("inputs.json");
-    if !inputs_path.exists() {
-        bail!("{} is not there on node {}: {UNSEEN}", inputs_path.display(), node_name());
-    }
-    let config: PlanConfig = run.read_recorded_json(&run.config_json(), "written by imas2 plan")?;
-    let text = String::from_utf8(run.read_recorded(&run.scenario_toml(), "written by imas2 plan")?).with_context(|| format!("{}", run.scenario_toml().display()))?;
-    let scenario = Scenario::from_toml(&text).with_context(|| format!("{}", run.scenario_toml().display()))?;
-    let model = Model::new(&scenario)?;
-    let inputs: RoundInputs = run.read_json(&inputs_path, "written by imas2 plan --executor slurm")?;
-    let fingerprint = format!("{:016x}", model.fingerprint());
-    if inputs.round != round || inputs.scenario_fingerprint != fingerprint {
-        bail!("{}: the inputs of round {} of scenario {}, not of round {round} of {fingerprint}", inputs_path.display(), inputs.round, inputs.scenario_fingerprint);
-    }
-    if !inputs.candidates.contains(&sensor) {
-        bail!("sensor {sensor} is not a candidate of round {round} (its candidates are {:?})", inputs.candidates);
-    }
-    if (cut.is_some()) == (config.schedule == crate::selection::config::Schedule::Full) {
-        bail!("--cut applies to the halving schedules' races, and this plan's schedule is {}", config.schedule.name());
-    }
-    let starts = StartCache::default();
-    let start_path = run.slurm_start(sensor);
-    if start_path.exists() {
-        starts.lock().expect("not poisoned").insert(sensor, load_weights(&start_path, sensor, &model)?);
-    }
-    let pool = |name: &str| -> Result<Pool> {
-        let path = round_dir.join(name);
-        Pool::from_bytes(&shared::run::read(&path, Some("written by imas2 plan --executor slurm"))?, &model).map_err(|e| anyhow!("{}: {e}", path.display()))
-    };
-    let selected: Vec<usize> = inputs.selected.iter().map(|&id| model.sensor_index(id).with_context(|| format!("the scenario has no sensor {id}"))).collect::<Result<_>>()?;
-    // Without the round's training pool (too many episodes to hold), this task samples them from the frozen networks.
-    let pooled = round_dir.join("train.pool").exists();
-    let frozen: Vec<Lstm> = match pooled {
-        true => Vec::new(),
-        false => inputs.selected.iter().map(|&id| load_weights(&round_dir.join("frozen").join(format!("sensor-{id}.safetensors")), id, &model)).collect::<Result<_>>()?,
-    };
-    let train = match pooled {
-        true => Episodes::of_pool(&model, pool("train.pool")?),
-        false => train_episodes(&model, &config, round, &selected.iter().copied().zip(&frozen).collect::<Vec<_>>()),
-    };
-    let eval = pool("eval.pool")?;
-    if train.sensors() != selected || eval.sensors() != selected {
-        bail!("{}: the round's episodes were not recorded with the sensors selected before it", round_dir.display());
-    }
-    let context = RoundContext { model: &model, run: &run, config: &config, round, eval_pool: &eval, train_episodes: Some(&train), starts: &starts, progress: &Quiet };
-    let entropy_bits = match cut {
-        None => train_candidate(&context, sensor)?.0.entropy_bits,
-        Some(cut) => {
-            let warm_path = round_dir.join("warm").join(format!("sensor-{sensor}.safetensors"));
-            let warm = if warm_path.exists() { Some(load_weights(&warm_path, sensor, &model)?) } else { None };
-            let slice = crate::selection::slice::train_slice(&context, &inputs.candidates, sensor, cut, warm)?;
-            write_atomically(&run.slurm_slice(round, sensor, cut), &slice.to_bytes())?;
-            shared::world::Evaluation::from_outcomes(&model, config.train.objective, &slice.outcomes).entropy_bits
-        }
-    };
-    if !start_path.exists() {
-        if let Some(lstm) = starts.lock().expect("not poisoned").get(&sensor) {
-            weights::save(&start_path, lstm, &WeightsInfo { sensor, scenario_fingerprint: model.fingerprint(), shape: lstm.shape() })?;
-        }
-    }
-    Ok(entropy_bits)
-}
-
-/// A weights file that must be `sensor`'s of this scenario.
-fn load_weights(path: &Path, sensor: u32, model: &Model) -> Result<Lstm> {
-    let (lstm, info) = weights::load(path)?;
-    if info.sensor != sensor || info.scenario_fingerprint != model.fingerprint() {
-        bail!("{}: weights of sensor {} of scenario {:016x}, not of sensor {sensor} here; delete it to make it again", path.display(), info.sensor, info.scenario_fingerprint);
-    }
-    Ok(lstm)
 }
 
 #[cfg(test)]
