@@ -163,7 +163,7 @@ def simulator(quick, rounds, work):
             out = run([SIM_HOST, "--plan", FIXTURE, "--episodes", str(episodes), "--seed", "1", "--json", *extra]).stdout
             summary = json.loads(out)
             lat = summary["latency"]
-            rows.append({"mode": mode, "episodes": episodes, "p50": lat["p50"], "p90": lat["p90"], "p99": lat["p99"],
+            rows.append({"mode": mode, "episodes": episodes, "p50_us": lat["p50_us"], "p90_us": lat["p90_us"], "p99_us": lat["p99_us"],
                          "episodes_per_second": summary["episodes_per_second"]})
     return rows
 
