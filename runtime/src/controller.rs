@@ -171,13 +171,12 @@ impl<'a> Controller<'a> {
     fn draw(&mut self, node: u8) -> Option<ViewAction> {
         let start = (node as usize).checked_mul(PROBABILITY_ROW_LEN)?;
         let row: &[u8; PROBABILITY_ROW_LEN] = self.body.probabilities.get(start..start.checked_add(PROBABILITY_ROW_LEN)?)?.try_into().ok()?;
-        let [a0, a1, b0, b1, c0, c1, d0, d1] = *row;
-        let probabilities = [[a0, a1], [b0, b1], [c0, c1], [d0, d1]].map(|p| u32::from(u16::from_le_bytes(p)));
         let r = u32::from(self.rng.next_unit());
-        // Four u16 below 65536 each: the running sum cannot overflow a u32.
+        // One u16 below 65536 per view: the running sum cannot overflow a u32.
         let mut cumulative = 0u32;
         let mut last = ViewAction::NW;
-        for (a, p) in ViewAction::ALL.into_iter().zip(probabilities) {
+        for (a, p) in ViewAction::ALL.into_iter().zip(row.chunks_exact(2)) {
+            let p = u32::from(u16::from_le_bytes(p.try_into().ok()?));
             if p == 0 {
                 continue;
             }
