@@ -49,15 +49,19 @@ use crate::training::weights::{self, WeightsInfo};
 /// Runs IMAS² into `dir`, training in this process. With `resume`, reuses the checkpoints a previous run
 /// with the same scenario and configuration left there.
 pub fn plan(dir: &Path, scenario: &Scenario, config: &PlanConfig, resume: bool, progress: &dyn Progress) -> Result<PlanReport> {
-    plan_on(&Local, dir, scenario, config, resume, progress)
+    plan_on(&Local, dir, scenario, &Model::new(scenario)?, config, resume, progress)
 }
 
-/// [`plan`], with each round's candidates trained by `executor`. The result does not depend on it (but for
-/// wall-clock fields).
-pub fn plan_on(executor: &dyn Executor, dir: &Path, scenario: &Scenario, config: &PlanConfig, resume: bool, progress: &dyn Progress) -> Result<PlanReport> {
+/// [`plan`] on `scenario`'s `model` (made once by the caller, who also needs it), with each round's
+/// candidates trained by `executor`. The result does not depend on the executor (but for wall-clock
+/// fields).
+///
+/// # Panics
+/// If `model` is not `scenario`'s.
+pub fn plan_on(executor: &dyn Executor, dir: &Path, scenario: &Scenario, model: &Model, config: &PlanConfig, resume: bool, progress: &dyn Progress) -> Result<PlanReport> {
+    assert_eq!(model.fingerprint(), scenario.fingerprint(), "the model of the scenario planned for");
     let started = Instant::now();
-    let model = Model::new(scenario)?;
-    check_config(&model, config)?;
+    check_config(model, config)?;
     executor.check(config)?;
     if dir.exists() && !dir.is_dir() {
         bail!("--out {}: a file of that name exists, and the plan needs a directory", dir.display());
@@ -73,23 +77,23 @@ pub fn plan_on(executor: &dyn Executor, dir: &Path, scenario: &Scenario, config:
 
     let total: u64 = (0..config.k).map(|i| crate::selection::round_iterations_bound(config, config.candidates.len() - i)).sum::<u64>() + (config.refine * config.k * train.iterations) as u64;
     progress.start(total, "");
-    let prior = train.objective.prior_entropy_bits(&model);
-    let mut greedy = Greedy::new(&model, &run, config, prior, progress);
+    let prior = train.objective.prior_entropy_bits(model);
+    let mut greedy = Greedy::new(model, &run, config, prior, progress);
     for round in 1..=config.k {
         greedy.round(executor, round)?;
     }
     let Greedy { mut selected, rounds, curves, held_out_entropies, mut ms, .. } = greedy;
-    let refinement = crate::selection::refine::refine(&model, &run, config, &mut selected, progress)?;
+    let refinement = crate::selection::refine::refine(model, &run, config, &mut selected, progress)?;
     progress.finish();
 
-    let policies = write_selection(&model, &run, config, &selected, &curves)?;
-    let final_pool = Pool::generate(&model, derive_seed(config.seed, SeedPurpose::Final, 0), &[], 0, config.eval_samples);
+    let policies = write_selection(model, &run, config, &selected, &curves)?;
+    let final_pool = Pool::generate(model, derive_seed(config.seed, SeedPurpose::Final, 0), &[], 0, config.eval_samples);
     let with: Vec<(usize, &Lstm)> = selected.iter().map(|(id, l)| (model.sensor_index(*id).expect("checked"), l)).collect();
-    let evaluation = Evaluation::from_outcomes(&model, train.objective, &evaluate_on_pool(&model, train.objective, &final_pool, &with));
+    let evaluation = Evaluation::from_outcomes(model, train.objective, &evaluate_on_pool(model, train.objective, &final_pool, &with));
     // The trained policies beside the untrained ones of the same sensors, on the final evaluation's episodes.
     let frozen: Vec<Box<dyn crate::policy::SensingPolicy>> = selected.iter().map(|(_, l)| Box::new(crate::training::lstm::FrozenLstm::new(l.clone())) as Box<dyn crate::policy::SensingPolicy>).collect();
     let ids: Vec<u32> = selected.iter().map(|s| s.0).collect();
-    let comparison = crate::policy::untrained::static_baseline(&model, &scenario.name, &ids, train.objective, config.eval_samples, config.eval_samples, config.seed, vec![("trained".into(), frozen)], progress)?;
+    let comparison = crate::policy::untrained::static_baseline(model, &scenario.name, &ids, train.objective, config.eval_samples, config.eval_samples, config.seed, vec![("trained".into(), frozen)], progress)?;
     let report = PlanReport {
         format: "imas2-plan/1".into(),
         scenario: scenario.name.clone(),

@@ -9,7 +9,7 @@ use planner::execution::slurm::SlurmOptions;
 use planner::execution::{Executor, Local};
 use shared::ViewAction;
 
-use crate::args::{choice, fmt4, model_states, SelectionArgs, ShortlistArg, TrainArgs};
+use crate::args::{choice, fmt4, SelectionArgs, ShortlistArg, TrainArgs};
 use crate::progress::reporter;
 
 #[derive(Args)]
@@ -138,7 +138,8 @@ pub fn check_plan_memory(scenario: &shared::scenario::Scenario, config: &PlanCon
 /// Runs `imas2 plan`.
 pub fn run(a: &PlanArgs) -> Result<ExitCode> {
     let (scenario, candidates) = a.selection.resolve()?;
-    let states = model_states(&scenario)?;
+    let model = shared::model::Model::new(&scenario)?;
+    let states = model.state_count();
     let recorded = if a.resume { planner::selection::plan::recorded_config(&a.selection.out)? } else { None };
     let objective = a.train.objective(recorded.as_ref().map(|c| c.train.objective));
     let train = a.train.config(states, objective)?;
@@ -148,7 +149,7 @@ pub fn run(a: &PlanArgs) -> Result<ExitCode> {
     let config = PlanConfig { candidates, k: a.selection.k, train, eval_samples: a.train.eval_samples, seed: a.train.seed, refine, schedule: a.schedule, lazy_margin_bits: a.lazy, shortlist };
     let executor = a.executor.executor()?;
     check_plan_memory(&scenario, &config)?;
-    let report = planner::selection::plan::plan_on(executor.as_ref(), &a.selection.out, &scenario, &config, a.resume, reporter(a.train.quiet).as_ref())?;
+    let report = planner::selection::plan::plan_on(executor.as_ref(), &a.selection.out, &scenario, &model, &config, a.resume, reporter(a.train.quiet).as_ref())?;
     if a.json {
         outln!("{}", serde_json::to_string_pretty(&report)?);
         return Ok(ExitCode::SUCCESS);

@@ -12,7 +12,7 @@ use planner::scenarios::parse_sensor_ids;
 use planner::training::config::{TrainConfig, Training};
 use shared::run::RunDir;
 
-use crate::args::{choice, model_states, BackendArgs, SelectionArgs, ShortlistArg};
+use crate::args::{choice, BackendArgs, SelectionArgs, ShortlistArg};
 use crate::progress::reporter;
 
 #[derive(Args)]
@@ -80,7 +80,8 @@ fn check_simulation(dir: &RunDir) -> Result<()> {
 pub fn run(a: &RunArgs) -> Result<ExitCode> {
     let (scenario, candidates) = a.selection.resolve()?;
     let dir = RunDir::new(&a.selection.out);
-    let (config, eval_samples) = plan_config(a, &scenario, candidates, &dir)?;
+    let model = shared::model::Model::new(&scenario)?;
+    let (config, eval_samples) = plan_config(a, &model, candidates, &dir)?;
     let progress = reporter(a.quiet);
     // Checked before the work: a map that is not the scenario's is refused at once, and the simulator is
     // looked for before any stage runs, not after planning and distilling.
@@ -90,7 +91,7 @@ pub fn run(a: &RunArgs) -> Result<ExitCode> {
         bail!("{} not found: build it beside imas2 with `cargo build --release -p sim-host`", sim_host.display());
     }
     crate::commands::plan::check_plan_memory(&scenario, &config)?;
-    let plan = planner::selection::plan::plan(dir.root(), &scenario, &config, true, progress.as_ref())?;
+    let plan = planner::selection::plan::plan_on(&planner::execution::Local, dir.root(), &scenario, &model, &config, true, progress.as_ref())?;
     if let Some(png) = site_picture {
         let _lock = dir.lock()?;
         shared::run::write_atomically(&dir.site_png(), &png)?;
@@ -113,11 +114,11 @@ pub fn run(a: &RunArgs) -> Result<ExitCode> {
 
 /// The plan `run` makes (or resumes) with its budget, and the evaluation episodes of that budget; says so
 /// on standard error.
-fn plan_config(a: &RunArgs, scenario: &shared::scenario::Scenario, candidates: Vec<u32>, dir: &RunDir) -> Result<(PlanConfig, usize)> {
+fn plan_config(a: &RunArgs, model: &shared::model::Model, candidates: Vec<u32>, dir: &RunDir) -> Result<(PlanConfig, usize)> {
     let k = a.selection.k;
-    let (train, eval_samples) = a.budget.best_settings(model_states(scenario)?);
+    let (train, eval_samples) = a.budget.best_settings(model.state_count());
     let train = TrainConfig { backend: a.backend.backend()?, ..train };
-    let defaults = Training::Auto.defaults(model_states(scenario)?);
+    let defaults = Training::Auto.defaults(model.state_count());
     let default_refine = match a.budget {
         Budget::Quick => 0,
         Budget::Paper => defaults.refine,
