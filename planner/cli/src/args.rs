@@ -127,6 +127,7 @@ pub fn with_threads<T: Send>(threads: Option<usize>, f: impl FnOnce() -> Result<
 
 /// What to select from, how many, and where the results go (`plan` and `run`).
 #[derive(Args)]
+#[command(next_help_heading = "Selection")]
 pub struct SelectionArgs {
     /// Built-in scenario name or TOML file.
     #[arg(long)]
@@ -151,89 +152,71 @@ impl SelectionArgs {
     }
 }
 
-/// Training settings (`plan`, `baseline`).
+/// Training settings (`plan`, `baseline`). docs/guide/training.md gives every default and why.
 #[derive(Args, Clone)]
+#[command(next_help_heading = "Training")]
 pub struct TrainArgs {
-    /// How each candidate is trained: `imitation` (a long imitation of the two-step lookahead policy
-    /// on models of at most 1000 states, of the myopic policy on larger ones, where the lookahead
-    /// would take days, then one policy-gradient iteration: --teacher lookahead|myopic
-    /// --imitate-myopic 3000 --imitation-smoothing 0 --iterations 1; the measured best at every size
-    /// measured), `gradient` (the policy gradient after a short warm start: --teacher myopic
-    /// --imitate-myopic 300 --imitation-smoothing 0.1 --iterations 1000) or `auto` (the measured best:
-    /// today `imitation`, for either objective). The teacher is the --objective's own policy. Each of
-    /// those four options, given, replaces its value.
+    /// Recipe: `imitation` (long imitation of the lookahead or myopic policy, then one gradient
+    /// iteration), `gradient` (short warm start, then the policy gradient) or `auto` (the measured best).
     #[arg(long, value_parser = choice::<Training>(), default_value = "auto")]
     pub training: Training,
     /// Policy-gradient iterations per training (N), at most 10000000 [default: from --training].
     #[arg(long, value_parser = count(0..=MAX_ITERATIONS))]
     pub iterations: Option<usize>,
-    /// Episodes per iteration (M), at most 10000000 (with N, bounded by the machine's memory).
+    /// Episodes per iteration (M), at most 10000000.
     #[arg(long, default_value_t = 100, value_parser = count(0..=MAX_ITERATIONS))]
     pub samples: usize,
-    /// Adam learning rate.
+    /// Adam learning rate of the policy gradient.
     #[arg(long, default_value_t = 1e-3)]
     pub learning_rate: f32,
-    /// Gradient estimator: `paper` (exactly eq. 11–12), `baseline` (less a leave-one-out batch mean),
-    /// `stepwise` (less the entropy before each step as well) or `counterfactual` (every view compared at
-    /// one step per episode, by playing the episode again with each; 4 times the episodes per
-    /// iteration; the measured best). docs/results/policy-quality.md compares them.
+    /// Gradient estimator: `paper` (eq. 11–12), `baseline`, `stepwise` or `counterfactual` (every view
+    /// compared at one step; the measured best).
     #[arg(long, value_parser = choice::<Estimator>(), default_value = "counterfactual")]
     pub estimator: Estimator,
     /// What to infer: the type (H(Z|Y)) or the whole trajectory (H(X_e|Y)) [default: type; with
-    /// --resume, what the plan infers].
+    /// --resume, the plan's].
     #[arg(long, value_parser = choice::<Objective>())]
     pub objective: Option<Objective>,
-    /// LSTM hidden width, at most 4096 [default: 64, the paper's, on models of at most 1000 states; 32
-    /// on larger ones, where it trained as well and a stepwise iteration costs about two thirds].
+    /// LSTM hidden width, at most 4096 [default: 64 up to 1000 states, 32 above].
     #[arg(long, value_parser = count(0..=MAX_WIDTH))]
     pub hidden: Option<usize>,
     /// Embedding width, at most 4096.
     #[arg(long, default_value_t = 64, value_parser = count(0..=MAX_WIDTH))]
     pub embedding: usize,
-    /// Warm start: iterations of supervised imitation of the --teacher policy before the policy
-    /// gradient (each on --samples episodes of its own); 0 starts from the random initial network, as
-    /// the paper does; at most 10000000 [default: from --training].
+    /// Warm start: iterations imitating the --teacher before the policy gradient (0: none, as the
+    /// paper) [default: from --training].
     #[arg(long, value_parser = count(0..=MAX_ITERATIONS))]
     pub imitate_myopic: Option<usize>,
-    /// Adam learning rate of the warm start's imitation, its own setting: lowering --learning-rate for
-    /// the policy gradient leaves the warm start as it was.
+    /// Adam learning rate of the warm start's imitation.
     #[arg(long, default_value_t = 1e-3)]
     pub imitation_learning_rate: f32,
-    /// Share of the imitated policy's probability spread evenly over the views, so that the warm
-    /// start stays stochastic and the policy gradient can still move it (0: imitate the teacher
-    /// itself) [default: from --training].
+    /// Share of the teacher's probability spread evenly over the views while imitating [default: from
+    /// --training].
     #[arg(long)]
     pub imitation_smoothing: Option<f64>,
-    /// The policy the warm start imitates: `myopic` (one-step information gain on the sensor's own
-    /// history), `lookahead` (two steps; about six times the cost per step at paper size),
-    /// `lookahead:3` (three steps; about fifteen times the two-step cost) or
-    /// `team` (the myopic policy on the belief of everything it and the frozen sensors saw, imitated
-    /// from the sensor's own history on each round's training episodes); each the --objective's
-    /// [default: from --training].
+    /// The policy the warm start imitates: `myopic`, `lookahead`, `lookahead:3` or `team`, each the
+    /// --objective's [default: from --training].
     #[arg(long, value_parser = choice::<Teacher>())]
     pub teacher: Option<Teacher>,
-    /// With a warm start, keep a candidate's imitated network when it scores better on the evaluation
-    /// episodes than the policy gradient's result (helps on the deterministic worlds, hurts on
-    /// paper-stoch-large: docs/results/policy-quality.md).
+    /// Keep a candidate's imitated network when it scores better than its policy-gradient result.
     #[arg(long)]
     pub keep_warm_start: bool,
-    /// `--estimator counterfactual`: distinct steps per episode at which every other view is played
-    /// (each costs three more episodes per episode); at most 1000.
+    /// `--estimator counterfactual`: steps per episode at which every other view is played, at most 1000.
     #[arg(long, default_value_t = 1, value_parser = count(0..=1000))]
     pub branch_steps: usize,
     /// Episodes scoring each trained candidate, and in the final evaluation; at most 100000000.
-    #[arg(long, default_value_t = 2000, value_parser = count(0..=MAX_EPISODES))]
+    #[arg(long, default_value_t = 2000, value_parser = count(0..=MAX_EPISODES), help_heading = "Evaluation")]
     pub eval_samples: usize,
     #[command(flatten)]
     pub backend: BackendArgs,
     /// Seed of every random draw.
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = 0, help_heading = "Output")]
     pub seed: u64,
     /// Worker threads, at most 1024 (default: all cores). Results do not depend on it.
-    #[arg(long, value_parser = count(1..=MAX_THREADS))]
+    #[arg(long, value_parser = count(1..=MAX_THREADS), help_heading = "Output")]
     pub threads: Option<usize>,
     /// No progress bar.
-    #[arg(long)]
+    #[arg(long, help_heading = "Output")]
     pub quiet: bool,
 }
 

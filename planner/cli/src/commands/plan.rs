@@ -17,49 +17,39 @@ pub struct PlanArgs {
     #[command(flatten)]
     pub selection: SelectionArgs,
     /// Continue an interrupted run in --out from its checkpoints.
-    #[arg(long)]
+    #[arg(long, help_heading = "Selection")]
     pub resume: bool,
-    /// After the greedy selection, this many passes of block-coordinate refinement: each selected policy
-    /// retrained from its own weights with all the others frozen, kept only if it lowers the joint objective on
-    /// the evaluation episodes by more than two paired standard errors. Default: 1 where the training is the
-    /// imitation recipe (`--training auto` up to 1000 states, or `imitation`: a step is one iteration), else 0;
-    /// with --resume, what the plan was made with.
-    #[arg(long)]
+    /// Passes of block-coordinate refinement after the greedy rounds [default: 1 under the imitation
+    /// recipe, else 0; with --resume, the plan's].
+    #[arg(long, help_heading = "Selection")]
     pub refine: Option<usize>,
-    /// How each round trains its candidates: `full` (the paper's: every candidate for --iterations), `halving`
-    /// (successive halving on the evaluation episodes: the best half, and none clearly worse than the leader,
-    /// go on at each cut; the winner of a round has had all --iterations) or `halving-warm` (the same, each
-    /// candidate starting from its network of the previous round).
-    #[arg(long, value_parser = choice::<Schedule>(), default_value = "full")]
+    /// How each round trains its candidates: `full` (the paper's), `halving` or `halving-warm`
+    /// (successive halving; docs/guide/schedules.md).
+    #[arg(long, value_parser = choice::<Schedule>(), default_value = "full", help_heading = "Schedule")]
     pub schedule: Schedule,
-    /// Under a halving schedule, from round 2 on: train the candidates to the race's first cut a few at a
-    /// time, highest gain when last scored first, and skip every one whose gain then is below the best gain
-    /// confirmed at the cut by more than MARGIN bits. A heuristic (the type objective is only approximately
-    /// submodular); off by default. Local executor only.
-    #[arg(long, value_name = "MARGIN", allow_negative_numbers = true)]
+    /// Under a halving schedule, skip candidates whose last gain is below the best confirmed one by
+    /// more than MARGIN bits (a heuristic; local executor only).
+    #[arg(long, value_name = "MARGIN", allow_negative_numbers = true, help_heading = "Schedule")]
     pub lazy: Option<f64>,
-    /// Each round, train only the K remaining candidates whose untrained myopic policy scores best beside
-    /// the sensors already selected, on the round's evaluation episodes (each round's scores are in
-    /// plan.json); `all`: train every remaining candidate. A heuristic for sites with many candidates,
-    /// where the trained policies end level with the myopic policy and training every candidate is the
-    /// plan's cost. Default: 8 on a model of more than 1000 states under `--training auto` or
-    /// `imitation`, else all; with --resume, what the plan was made with.
-    #[arg(long, value_name = "K|all", value_parser = ShortlistArg::parse)]
+    /// Train only the K remaining candidates whose untrained myopic policy scores best, or `all`
+    /// [default: 8 above 1000 states under the imitation recipe, else all].
+    #[arg(long, value_name = "K|all", value_parser = ShortlistArg::parse, help_heading = "Schedule")]
     pub shortlist: Option<ShortlistArg>,
-    /// Print plan.json instead of a summary.
-    #[arg(long)]
-    pub json: bool,
     #[command(flatten)]
     pub executor: ExecutorArgs,
     #[command(flatten)]
     pub train: TrainArgs,
+    /// Print plan.json instead of a summary.
+    #[arg(long, help_heading = "Output")]
+    pub json: bool,
 }
 
 /// Where the candidates of each round are trained.
 #[derive(Args)]
+#[command(next_help_heading = "Executor")]
 pub struct ExecutorArgs {
-    /// `local` (in this process) or `slurm` (each round one Slurm job array, a task per candidate; --out must be
-    /// on a filesystem every node sees, and this binary at the same path on every node). The plan is the same.
+    /// Where candidates train: `local` or `slurm` (a job array per round; docs/guide/slurm.md). The
+    /// plan is the same.
     #[arg(long, value_enum, default_value = "local")]
     pub executor: ExecutorKind,
     /// Slurm partition of the arrays (default: the cluster's default partition).

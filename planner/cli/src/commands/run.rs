@@ -11,6 +11,7 @@ use planner::selection::config::{PlanConfig, Schedule};
 use planner::scenarios::parse_sensor_ids;
 use planner::training::config::{TrainConfig, Training};
 use shared::run::RunDir;
+use shared::world::Objective;
 
 use crate::args::{choice, BackendArgs, SelectionArgs, ShortlistArg};
 use crate::progress::reporter;
@@ -19,47 +20,47 @@ use crate::progress::reporter;
 pub struct RunArgs {
     #[command(flatten)]
     selection: SelectionArgs,
-    /// `quick` (the policy gradient, N = 100 after 100 imitation iterations, M = 50; seconds) or `paper`
-    /// (M = 100, trained as `imas2 plan --training auto`: on models of at most 1000 states 3000
-    /// iterations imitating the lookahead policy, on larger ones N = 1000 after 300 imitating the myopic one).
-    #[arg(long, value_parser = choice::<Budget>(), default_value = "quick")]
+    /// `quick` (the policy gradient after a short imitation, M = 50; seconds) or `paper` (M = 100,
+    /// trained as `imas2 plan --training auto`).
+    #[arg(long, value_parser = choice::<Budget>(), default_value = "quick", help_heading = "Training")]
     budget: Budget,
-    /// Seed of every random draw.
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
-    /// Simulated episodes, 1 to 100000000 (checked before any stage runs).
-    #[arg(long, default_value_t = 1000, value_parser = crate::args::count(1..=crate::args::MAX_EPISODES))]
-    episodes: usize,
-    /// Also train IPG baselines on the random and visibility sets (and --baseline-set), for a Table 1-style comparison.
-    #[arg(long)]
-    baselines: bool,
-    /// A fixed set for the IPG baseline, e.g. `1,3,5,6,7` (implies --baselines).
-    #[arg(long)]
-    baseline_set: Option<String>,
-    /// How each greedy round trains its candidates (see `imas2 plan --help`); `halving` measured within a
-    /// thousandth of a bit of `full`, or better, with a quarter of the iterations.
-    #[arg(long, value_parser = choice::<Schedule>(), default_value = planner::experiment::BEST_SCHEDULE.name())]
-    schedule: Schedule,
-    /// Lazy skipping in the halving race, with this margin in bits (see `imas2 plan --help`); off unless asked for.
-    #[arg(long, value_name = "MARGIN", allow_negative_numbers = true)]
-    lazy: Option<f64>,
-    /// Train only the K candidates of each round whose myopic policy scores best, or `all` (see `imas2 plan
-    /// --help`). Default: 8 on a model of more than 1000 states, else all; in a directory that holds a
-    /// plan, what it was made with.
-    #[arg(long, value_name = "K|all", value_parser = ShortlistArg::parse)]
-    shortlist: Option<ShortlistArg>,
-    /// Passes of block-coordinate refinement after the greedy rounds (see `imas2 plan --help`). Default: 1
-    /// with the paper budget on a model of at most 1000 states (its training is the imitation recipe, whose
-    /// refinement step is one iteration), else 0; in a directory that holds a plan, what it was made with.
-    #[arg(long)]
-    refine: Option<usize>,
+    /// What to infer: the type (H(Z|Y)) or the whole trajectory (H(X_e|Y)) [default: type; in a
+    /// directory that holds a plan, the plan's].
+    #[arg(long, value_parser = choice::<Objective>(), help_heading = "Training")]
+    objective: Option<Objective>,
     #[command(flatten)]
     backend: BackendArgs,
-    /// The site's ROS map (map.yaml) the scenario was imported from: the report draws it under the grid.
-    #[arg(long)]
+    /// How each greedy round trains its candidates. Unlike `imas2 plan` (the paper's `full`), `halving`:
+    /// measured level with `full` at a quarter of the iterations (docs/results/schedules.md).
+    #[arg(long, value_parser = choice::<Schedule>(), default_value = planner::experiment::BEST_SCHEDULE.name(), help_heading = "Schedule")]
+    schedule: Schedule,
+    /// Lazy skipping in the halving race, with this margin in bits (as `imas2 plan --lazy`).
+    #[arg(long, value_name = "MARGIN", allow_negative_numbers = true, help_heading = "Schedule")]
+    lazy: Option<f64>,
+    /// Train only the K best-screened candidates of each round, or `all` (as `imas2 plan --shortlist`).
+    #[arg(long, value_name = "K|all", value_parser = ShortlistArg::parse, help_heading = "Schedule")]
+    shortlist: Option<ShortlistArg>,
+    /// Passes of refinement after the greedy rounds [default: as `imas2 plan` under the paper budget,
+    /// 0 under the quick one].
+    #[arg(long, help_heading = "Selection")]
+    refine: Option<usize>,
+    /// Also train IPG baselines on the random and visibility sets (and --baseline-set).
+    #[arg(long, help_heading = "Evaluation")]
+    baselines: bool,
+    /// A fixed set for the IPG baseline, e.g. `1,3,5,6,7` (implies --baselines).
+    #[arg(long, help_heading = "Evaluation")]
+    baseline_set: Option<String>,
+    /// Simulated episodes, 1 to 100000000.
+    #[arg(long, default_value_t = 1000, value_parser = crate::args::count(1..=crate::args::MAX_EPISODES), help_heading = "Evaluation")]
+    episodes: usize,
+    /// Seed of every random draw.
+    #[arg(long, default_value_t = 0, help_heading = "Output")]
+    seed: u64,
+    /// The site's ROS map (map.yaml) the scenario was imported from, drawn under the grid in the report.
+    #[arg(long, help_heading = "Output")]
     map: Option<std::path::PathBuf>,
     /// No progress bars.
-    #[arg(long)]
+    #[arg(long, help_heading = "Output")]
     quiet: bool,
 }
 
@@ -116,15 +117,16 @@ pub fn run(a: &RunArgs) -> Result<ExitCode> {
 /// on standard error.
 fn plan_config(a: &RunArgs, model: &shared::model::Model, candidates: Vec<u32>, dir: &RunDir) -> Result<(PlanConfig, usize)> {
     let k = a.selection.k;
+    // `run` always resumes what its directory holds.
+    let recorded = planner::selection::plan::recorded_config(dir.root())?;
+    let objective = a.objective.or(recorded.as_ref().map(|c| c.train.objective)).unwrap_or(Objective::Type);
     let (train, eval_samples) = a.budget.best_settings(model.state_count());
-    let train = TrainConfig { backend: a.backend.backend()?, ..train };
+    let train = TrainConfig { backend: a.backend.backend()?, objective, ..train };
     let defaults = Training::Auto.defaults(model.state_count());
     let default_refine = match a.budget {
         Budget::Quick => 0,
         Budget::Paper => defaults.refine,
     };
-    // `run` always resumes what its directory holds.
-    let recorded = planner::selection::plan::recorded_config(dir.root())?;
     let refine = a.refine.or(recorded.as_ref().map(|c| c.refine)).unwrap_or(default_refine);
     let shortlist = ShortlistArg::resolve(a.shortlist, recorded.as_ref(), defaults.shortlist);
     eprintln!(
