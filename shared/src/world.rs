@@ -209,7 +209,8 @@ impl core::str::FromStr for Objective {
     }
 }
 
-/// What one episode contributes to an estimate.
+/// What one episode contributes to an estimate: a single sample, where an [`Estimate`] or an
+/// [`Evaluation`] is the reduction of many.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Outcome {
     /// `H(Z | y)` or `H(X_e | y)` for this episode's observations, bits.
@@ -229,6 +230,10 @@ impl Outcome {
 
 /// A Monte-Carlo estimate: the mean of `samples` values and its standard
 /// error (sample standard deviation / √samples; 0 for fewer than two).
+///
+/// The one estimate of every kind of value, objectives and paired differences of them alike; what a
+/// value is in is the caller's to say. [`Evaluation`] and [`Score`] are not estimates of one value:
+/// they carry the MAP accuracy beside the objective.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Estimate {
     /// Mean.
@@ -266,7 +271,8 @@ impl Estimate {
     }
 }
 
-/// The Monte-Carlo estimate of an objective and of MAP accuracy.
+/// The Monte-Carlo estimate of an objective and of MAP accuracy, with the confusion they come from:
+/// the whole of what a set of [`Outcome`]s says, where an [`Estimate`] is one value's mean.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Evaluation {
     /// Which entropy `entropy_bits` is.
@@ -314,7 +320,7 @@ impl Evaluation {
 }
 
 /// What reports record of an [`Evaluation`]: the objective, its standard
-/// error and the MAP accuracy.
+/// error and the MAP accuracy (so not an [`Estimate`], which is of one value).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Score {
     /// Objective, bits.

@@ -322,7 +322,7 @@ fn greedy_svg(plan: &PlanReport) -> Result<String> {
             .label("H after i sensors")
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], PALETTE[0].stroke_width(3)));
         chart.draw_series(points.iter().map(|&(x, y)| Circle::new((x, y), 4, PALETTE[0].filled())))?;
-        let held_out: Vec<(f64, f64, f64)> = plan.rounds.iter().filter_map(|r| r.held_out.map(|h| (r.round as f64, h.entropy_bits, h.std_error))).collect();
+        let held_out: Vec<(f64, f64, f64)> = plan.rounds.iter().filter_map(|r| r.held_out.map(|h| (r.round as f64, h.mean, h.std_error))).collect();
         if !held_out.is_empty() {
             chart
                 .draw_series(held_out.iter().map(|&(x, y, se)| ErrorBar::new_vertical(x + 0.08, y - 2.0 * se, y, y + 2.0 * se, PALETTE[2].stroke_width(2), 8)))?
@@ -525,8 +525,8 @@ th{{background:#f0f0f0}}td:first-child,th:first-child{{text-align:left}}img{{max
                 _ => format!("{} {:.3}", c.sensor, c.entropy_bits),
             })
             .collect();
-        let held_out = r.held_out.map(|e| format!("{:.4} ± {:.4}", e.entropy_bits, e.std_error)).unwrap_or_else(|| "–".into());
-        let gain = cert.held_out_gains.get(i).map(|g| format!("{:.4} ± {:.4}", g.bits, g.std_error)).unwrap_or_else(|| "–".into());
+        let held_out = r.held_out.map(|e| format!("{:.4} ± {:.4}", e.mean, e.std_error)).unwrap_or_else(|| "–".into());
+        let gain = cert.held_out_gains.get(i).map(|g| format!("{:.4} ± {:.4}", g.mean, g.std_error)).unwrap_or_else(|| "–".into());
         let _ = writeln!(h, "<tr><td>{}</td><td>{}</td><td>{:.4}</td><td>{:.4}</td><td>{held_out}</td><td>{gain}</td><td>{}</td></tr>", r.round, r.chosen, r.entropy_bits, r.gain_bits, all.join(", "));
     }
     let train = &plan.config.train;

@@ -33,11 +33,11 @@ use anyhow::{bail, Context, Result};
 use shared::model::Model;
 use shared::run::{write_atomically, RunDir};
 use shared::scenario::Scenario;
-use shared::world::{Evaluation, Objective, Outcome};
+use shared::world::{Estimate, Evaluation, Objective, Outcome};
 use shared::world::{derive_seed, SeedPurpose};
 
 use crate::selection::config::{PlanConfig, Schedule};
-use crate::selection::report::{Certificate, Difference, Estimate, GainBound, PlanReport, PolicyFile, Round};
+use crate::selection::report::{Certificate, GainBound, PlanReport, PolicyFile, Round};
 use crate::training::lstm::Lstm;
 use crate::progress::Progress;
 use crate::training::scorer::evaluate_on_pool;
@@ -142,7 +142,7 @@ pub fn plan_on(executor: &dyn Executor, dir: &Path, scenario: &Scenario, config:
             let outcomes = evaluate_on_pool(&model, train.objective, &held_out_pool, &with);
             let e = Evaluation::from_outcomes(&model, train.objective, &outcomes);
             held_out_entropies.push(outcomes.iter().map(|o| o.entropy_bits).collect::<Vec<f64>>());
-            Estimate { entropy_bits: e.entropy_bits, std_error: e.std_error }
+            Estimate { mean: e.entropy_bits, std_error: e.std_error, samples: e.samples }
         };
         rounds.push(Round { round, chosen: chosen.sensor, entropy_bits: chosen.entropy_bits, gain_bits: previous - chosen.entropy_bits, held_out: Some(held_out), candidates, skipped, screening });
         previous = chosen.entropy_bits;
@@ -333,16 +333,16 @@ fn certificate(prior: f64, held_out: &[Vec<f64>], k: usize, objective: Objective
     let per_episode: Vec<Vec<f64>> = (0..held_out.len())
         .map(|i| held_out[i].iter().enumerate().map(|(e, h)| if i == 0 { prior - h } else { held_out[i - 1][e] - h }).collect())
         .collect();
-    let gains: Vec<Difference> = per_episode.iter().map(|g| shared::world::Estimate::of(g.iter().copied()).into()).collect();
-    let increases: Vec<Difference> = per_episode.windows(2).map(|w| shared::world::Estimate::paired_difference(&w[1], &w[0]).into()).collect();
-    let points: Vec<f64> = gains.iter().map(|g| g.bits).collect();
+    let gains: Vec<Estimate> = per_episode.iter().map(|g| Estimate::of(g.iter().copied())).collect();
+    let increases: Vec<Estimate> = per_episode.windows(2).map(|w| Estimate::paired_difference(&w[1], &w[0])).collect();
+    let points: Vec<f64> = gains.iter().map(|g| g.mean).collect();
     let bound = (k as f64 + 1.0) / k as f64;
     let ratios: Vec<Option<f64>> = points.windows(2).map(|w| (w[1] > 0.0).then(|| w[0] / w[1])).collect();
     let non_increasing = points.windows(2).all(|w| w[1] <= w[0]);
     let holds = points.iter().all(|&g| g > 0.0) && ratios.iter().all(|r| r.is_some_and(|r| r <= bound));
-    let verdict = if increases.iter().any(|d| d.bits > 2.0 * d.std_error) {
+    let verdict = if increases.iter().any(|d| d.mean > 2.0 * d.std_error) {
         "violated"
-    } else if increases.iter().any(|d| d.bits > 0.0) {
+    } else if increases.iter().any(|d| d.mean > 0.0) {
         "inconclusive"
     } else {
         "holds"

@@ -2,7 +2,7 @@
 //! refinement and certificate). Not for how a plan is made (`crate::selection::plan`).
 
 use serde::{Deserialize, Serialize};
-use shared::world::{Evaluation, Objective};
+use shared::world::{Estimate, Evaluation, Objective};
 
 use crate::selection::config::PlanConfig;
 
@@ -129,8 +129,9 @@ pub struct Round {
     /// Marginal gain `Δ_i`: the previous round's objective minus this one, bits.
     pub gain_bits: f64,
     /// The selection so far re-evaluated on episodes that chose nothing, so
-    /// free of the selection's bias (absent in plans from earlier versions).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    /// free of the selection's bias (absent in plans from earlier versions), bits. The file keeps its
+    /// mean and standard error as `entropy_bits` and `std_error`; read back, its `samples` is 0.
+    #[serde(default, skip_serializing_if = "Option::is_none", with = "entropy_shape")]
     pub held_out: Option<Estimate>,
     /// Every candidate trained this round.
     pub candidates: Vec<CandidateScore>,
@@ -158,27 +159,50 @@ pub struct ScreenScore {
     pub shortlisted: bool,
 }
 
-/// A Monte-Carlo estimate of the objective.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-pub struct Estimate {
-    /// Mean, bits.
-    pub entropy_bits: f64,
-    /// Its standard error.
-    pub std_error: f64,
+/// How `plan.json` writes a [`Round::held_out`](crate::selection::report::Round::held_out) estimate: `{"entropy_bits": .., "std_error": ..}`.
+///
+/// The file records no episode count, so an estimate read back has `samples` 0; the episodes it was
+/// made on are the plan's held-out episodes, [`PlanConfig::eval_samples`](crate::selection::config::PlanConfig::eval_samples) of them.
+mod entropy_shape {
+    use serde::{Deserialize, Deserializer, Serialize, Serializer};
+    use shared::world::Estimate;
+
+    #[derive(Serialize, Deserialize)]
+    struct Shape {
+        entropy_bits: f64,
+        std_error: f64,
+    }
+
+    pub fn serialize<S: Serializer>(value: &Option<Estimate>, s: S) -> Result<S::Ok, S::Error> {
+        value.map(|e| Shape { entropy_bits: e.mean, std_error: e.std_error }).serialize(s)
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Option<Estimate>, D::Error> {
+        Ok(Option::<Shape>::deserialize(d)?.map(|e| Estimate { mean: e.entropy_bits, std_error: e.std_error, samples: 0 }))
+    }
 }
 
-/// A difference of two estimates on the same episodes, and its paired standard error.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-pub struct Difference {
-    /// Mean, bits.
-    pub bits: f64,
-    /// Paired standard error.
-    pub std_error: f64,
-}
+/// How `plan.json` writes the [`Certificate`](crate::selection::report::Certificate)'s gains and their increases, each a paired difference:
+/// `{"bits": .., "std_error": ..}`.
+///
+/// The file records no episode count, so a difference read back has `samples` 0; the episodes it was
+/// made on are the plan's held-out episodes, [`PlanConfig::eval_samples`](crate::selection::config::PlanConfig::eval_samples) of them.
+mod difference_shape {
+    use serde::{Deserialize, Deserializer, Serialize, Serializer};
+    use shared::world::Estimate;
 
-impl From<shared::world::Estimate> for Difference {
-    fn from(e: shared::world::Estimate) -> Difference {
-        Difference { bits: e.mean, std_error: e.std_error }
+    #[derive(Serialize, Deserialize)]
+    struct Shape {
+        bits: f64,
+        std_error: f64,
+    }
+
+    pub fn serialize<S: Serializer>(values: &[Estimate], s: S) -> Result<S::Ok, S::Error> {
+        s.collect_seq(values.iter().map(|e| Shape { bits: e.mean, std_error: e.std_error }))
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<Estimate>, D::Error> {
+        Ok(Vec::<Shape>::deserialize(d)?.into_iter().map(|e| Estimate { mean: e.bits, std_error: e.std_error, samples: 0 }).collect())
     }
 }
 
@@ -187,7 +211,7 @@ impl From<shared::world::Estimate> for Difference {
 /// The gains are those of the held-out re-evaluations: every round's selection
 /// so far on one common set of episodes that chose nothing, so consecutive
 /// gains are paired differences and free of the selection's bias.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Certificate {
     /// Prop. 1: `Δ_{i+1} ≤ Δ_i` for every round, on the point estimates.
     pub gains_non_increasing: bool,
@@ -200,17 +224,36 @@ pub struct Certificate {
     pub holds: bool,
     /// What holding means for this objective.
     pub statement: String,
-    /// The held-out gains `Δ_i` with paired standard errors (absent in plans from earlier versions).
-    #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    pub held_out_gains: Vec<Difference>,
+    /// The held-out gains `Δ_i` with paired standard errors, bits (absent in plans from earlier versions).
+    /// The file keeps each one's mean and standard error as `bits` and `std_error`; read back, its
+    /// `samples` is 0, as for [`gain_increases`](Self::gain_increases).
+    #[serde(default, skip_serializing_if = "Vec::is_empty", with = "difference_shape")]
+    pub held_out_gains: Vec<Estimate>,
     /// `Δ_{i+1} − Δ_i` with paired standard errors: Prop. 1 is violated beyond noise where one is more
     /// than two standard errors above zero.
-    #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    pub gain_increases: Vec<Difference>,
+    #[serde(default, skip_serializing_if = "Vec::is_empty", with = "difference_shape")]
+    pub gain_increases: Vec<Estimate>,
     /// Prop. 1 on the held-out gains: `violated` (some gain increases by more than two paired standard
     /// errors), `inconclusive` (some increases, but within two standard errors) or `holds` (none increases).
     #[serde(default, skip_serializing_if = "String::is_empty")]
     pub non_increasing_verdict: String,
+}
+
+/// Two certificates are equal when `plan.json` records them alike: the episode count of each gain,
+/// which the file does not keep, is left out, so that a certificate read back equals the one written.
+impl PartialEq for Certificate {
+    fn eq(&self, other: &Certificate) -> bool {
+        let Certificate { gains_non_increasing, ratio_bound, ratios, holds, statement, held_out_gains, gain_increases, non_increasing_verdict } = self;
+        let recorded = |a: &[Estimate], b: &[Estimate]| a.len() == b.len() && a.iter().zip(b).all(|(a, b)| (a.mean, a.std_error) == (b.mean, b.std_error));
+        *gains_non_increasing == other.gains_non_increasing
+            && *ratio_bound == other.ratio_bound
+            && *ratios == other.ratios
+            && *holds == other.holds
+            && *statement == other.statement
+            && recorded(held_out_gains, &other.held_out_gains)
+            && recorded(gain_increases, &other.gain_increases)
+            && *non_increasing_verdict == other.non_increasing_verdict
+    }
 }
 
 /// `plan.json`.
@@ -283,3 +326,23 @@ impl PlanReport {
 
 /// Where a selected policy is stored (its path relative to the plan directory).
 pub type PolicyFile = shared::run::PolicyEntry;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Estimates keep the shapes plan.json has always had, and read back as written but for the count.
+    #[test]
+    fn estimates_keep_their_shapes_in_the_file() {
+        let e = Estimate { mean: 0.25, std_error: 0.5, samples: 7 };
+        let round = Round { round: 1, chosen: 2, entropy_bits: 1.0, gain_bits: 0.5, held_out: Some(e), candidates: Vec::new(), skipped: Vec::new(), screening: Vec::new() };
+        let json = serde_json::to_string(&round).unwrap();
+        assert!(json.contains(r#""held_out":{"entropy_bits":0.25,"std_error":0.5}"#), "{json}");
+        assert_eq!(serde_json::from_str::<Round>(&json).unwrap().held_out, Some(Estimate { samples: 0, ..e }));
+        let certificate = Certificate { gains_non_increasing: true, ratio_bound: 1.5, ratios: Vec::new(), holds: true, statement: String::new(), held_out_gains: vec![e], gain_increases: vec![e, e], non_increasing_verdict: "holds".into() };
+        let json = serde_json::to_string(&certificate).unwrap();
+        assert!(json.contains(r#""held_out_gains":[{"bits":0.25,"std_error":0.5}],"gain_increases":[{"bits":0.25,"std_error":0.5},{"bits":0.25,"std_error":0.5}]"#), "{json}");
+        let read: Certificate = serde_json::from_str(&json).unwrap();
+        assert_eq!((read.held_out_gains[0].samples, &read), (0, &certificate));
+    }
+}

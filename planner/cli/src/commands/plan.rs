@@ -193,7 +193,7 @@ pub fn run(a: &PlanArgs) -> Result<ExitCode> {
                 _ => format!("{}:{}", c.sensor, fmt4(c.entropy_bits)),
             })
             .collect();
-        let held_out = r.held_out.map(|e| format!(" (held out: {} ± {})", fmt4(e.entropy_bits), fmt4(e.std_error))).unwrap_or_default();
+        let held_out = r.held_out.map(|e| format!(" (held out: {} ± {})", fmt4(e.mean), fmt4(e.std_error))).unwrap_or_default();
         let skipped = if r.skipped.is_empty() { String::new() } else { format!(" skipped {:?}", r.skipped.iter().map(|s| s.sensor).collect::<Vec<u32>>()) };
         let screened = r.screening.iter().filter(|s| !s.shortlisted).count();
         let skipped = if screened == 0 { skipped } else { format!("{skipped} ({screened} left out by the shortlist)") };
@@ -211,7 +211,7 @@ pub fn run(a: &PlanArgs) -> Result<ExitCode> {
     }
     let cert = &report.certificate;
     if !cert.held_out_gains.is_empty() {
-        let gains: Vec<String> = cert.held_out_gains.iter().map(|g| format!("{} ± {}", fmt4(g.bits), fmt4(g.std_error))).collect();
+        let gains: Vec<String> = cert.held_out_gains.iter().map(|g| format!("{} ± {}", fmt4(g.mean), fmt4(g.std_error))).collect();
         outln!("  held-out gains (common episodes, paired): {}; Prop. 1 (gains do not increase) on them: {}", gains.join(", "), cert.non_increasing_verdict);
     }
     outln!("  certificate: {}", cert.statement);
