@@ -25,6 +25,8 @@ use std::str::FromStr;
 
 use shared::{Observation, ViewAction};
 
+use crate::policy::named::{Expected, PolicyNameError, PolicySpec};
+
 /// A sensor's decision rule `π(a_t | o_{0:t-1}, a_{0:t-1})`.
 ///
 /// Protocol per episode: [`reset`](Self::reset) the memory, then at every step
@@ -50,7 +52,7 @@ pub struct Uniform;
 
 impl SensingPolicy for Uniform {
     fn describe(&self) -> String {
-        "uniform".into()
+        named::UNIFORM.into()
     }
     fn memory_len(&self) -> usize {
         0
@@ -68,7 +70,7 @@ pub struct Fixed(pub ViewAction);
 
 impl SensingPolicy for Fixed {
     fn describe(&self) -> String {
-        format!("fixed:{}", self.0)
+        format!("{}{}", named::FIXED_PREFIX, self.0)
     }
     fn memory_len(&self) -> usize {
         0
@@ -90,7 +92,7 @@ const CLOCKWISE: [ViewAction; ViewAction::COUNT] = [ViewAction::NW, ViewAction::
 
 impl SensingPolicy for Cycle {
     fn describe(&self) -> String {
-        "cycle".into()
+        named::CYCLE.into()
     }
     fn memory_len(&self) -> usize {
         1
@@ -137,18 +139,13 @@ impl fmt::Display for SimplePolicy {
 }
 
 impl FromStr for SimplePolicy {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        match s {
-            "uniform" => Ok(SimplePolicy::Uniform),
-            "cycle" => Ok(SimplePolicy::Cycle),
-            _ => match s.strip_prefix("fixed:") {
-                Some(a) => a
-                    .parse()
-                    .map(SimplePolicy::Fixed)
-                    .map_err(|e| format!("policy '{s}': {e}")),
-                None => Err(format!("unknown policy '{s}': expected uniform, cycle or fixed:NW|NE|SW|SE")),
-            },
+    type Err = PolicyNameError;
+    /// A simple policy's name, read by [`named::read`]: any other policy's name is unknown here.
+    fn from_str(s: &str) -> Result<Self, PolicyNameError> {
+        match named::read(s) {
+            Ok(PolicySpec::Simple(p)) => Ok(p),
+            Err(e @ PolicyNameError::View { .. }) => Err(e),
+            Ok(_) | Err(_) => Err(PolicyNameError::Unknown { name: s.into(), expected: Expected::Simple }),
         }
     }
 }

@@ -30,7 +30,7 @@ pub struct Myopic<'m> {
 
 impl Myopic<'_> {
     /// The policy's name, in reports and on the command line.
-    pub const NAME: &'static str = "myopic";
+    pub const NAME: &'static str = crate::policy::named::MYOPIC;
 }
 
 impl<'m> Myopic<'m> {
@@ -325,8 +325,8 @@ impl Lookahead<'_> {
     /// `lookahead` (two) or `lookahead:N`.
     pub fn name(depth: usize) -> String {
         match depth {
-            2 => "lookahead".into(),
-            d => format!("lookahead:{d}"),
+            2 => crate::policy::named::LOOKAHEAD.into(),
+            d => format!("{}{d}", crate::policy::named::LOOKAHEAD_PREFIX),
         }
     }
 }

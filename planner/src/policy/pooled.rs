@@ -25,7 +25,7 @@ use shared::{Observation, ViewAction};
 
 use crate::evaluation::team_outcomes;
 use crate::policy::myopic::{BeliefPolicy, Lookahead, Myopic};
-use crate::policy::named::PolicySpec;
+use crate::policy::named::{PolicyNameError, PolicySpec};
 use crate::policy::draw_action;
 use crate::progress::Progress;
 
@@ -41,28 +41,32 @@ pub enum PooledPolicy {
 impl PooledPolicy {
     /// The prefix of the policy's name on the command line and in reports.
     pub const PREFIX: &'static str = "pooled:";
-}
 
-impl fmt::Display for PooledPolicy {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+    /// What every member runs, as a policy of its own.
+    pub fn policy(self) -> PolicySpec {
         match self {
-            PooledPolicy::Myopic => write!(f, "{}{}", Self::PREFIX, Myopic::NAME),
-            PooledPolicy::Lookahead(d) => write!(f, "{}{}", Self::PREFIX, Lookahead::name(*d)),
+            PooledPolicy::Myopic => PolicySpec::Myopic,
+            PooledPolicy::Lookahead(depth) => PolicySpec::Lookahead { depth },
         }
     }
 }
 
+impl fmt::Display for PooledPolicy {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}{}", Self::PREFIX, self.policy())
+    }
+}
+
 impl FromStr for PooledPolicy {
-    type Err = String;
+    type Err = PolicyNameError;
     /// `pooled:` and a policy of [`PolicySpec`] that keeps a belief: `myopic`, `lookahead` or
     /// `lookahead:N`.
-    fn from_str(s: &str) -> Result<Self, String> {
-        let expected = "pooled:myopic, pooled:lookahead or pooled:lookahead:N";
-        let inner = s.strip_prefix(Self::PREFIX).ok_or_else(|| format!("'{s}' is not a pooled policy ({expected})"))?;
-        match inner.parse::<PolicySpec>().map_err(|e| format!("'{s}': {e}"))? {
+    fn from_str(s: &str) -> Result<Self, PolicyNameError> {
+        let inner = s.strip_prefix(Self::PREFIX).ok_or_else(|| PolicyNameError::NotPooled(s.into()))?;
+        match inner.parse::<PolicySpec>().map_err(|e| PolicyNameError::Pooled { name: s.into(), inner: Box::new(e) })? {
             PolicySpec::Myopic => Ok(PooledPolicy::Myopic),
             PolicySpec::Lookahead { depth } => Ok(PooledPolicy::Lookahead(depth)),
-            other => Err(format!("'{s}': {other} keeps no belief to pool; expected {expected}")),
+            policy => Err(PolicyNameError::NoBelief { name: s.into(), policy }),
         }
     }
 }

@@ -7,6 +7,7 @@ use serde::{Deserialize, Serialize};
 use shared::model::Model;
 use shared::world::Objective;
 
+use crate::policy::named::{self, PolicyNameError, PolicySpec};
 use crate::training::learner::{Learner, NativeLearner};
 use crate::training::lstm::{Lstm, LstmShape, TokenMap};
 
@@ -48,8 +49,10 @@ impl Estimator {
 
 /// Which policy the warm start imitates ([`TrainConfig::imitate_myopic`]), each for the training's
 /// objective ([`Myopic::for_objective`], [`Lookahead::for_objective`]).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
+///
+/// Files and the command line name it as the policy it imitates is named ([`crate::policy::named`]),
+/// or `team`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
 pub enum Teacher {
     /// [`Myopic`]: one-step information gain on the sensor's own history.
     #[default]
@@ -58,7 +61,6 @@ pub enum Teacher {
     /// myopic policy's cost per step; for worlds of paper size).
     Lookahead,
     /// [`Lookahead`] three steps ahead (about fifteen times the two-step cost per step).
-    #[serde(rename = "lookahead:3")]
     LookaheadThree,
     /// The myopic policy on the team's belief (`crate::training::teach::teach_on_team_belief`): in each round
     /// the candidate imitates, from its own history, the views it would take if it also saw the frozen
@@ -71,17 +73,95 @@ impl Teacher {
     pub const ALL: [Teacher; 4] = [Teacher::Myopic, Teacher::Lookahead, Teacher::LookaheadThree, Teacher::Team];
 
     /// The name in files and on the command line.
-    pub fn name(self) -> &'static str {
+    pub const fn name(self) -> &'static str {
         match self {
-            Teacher::Myopic => "myopic",
-            Teacher::Lookahead => "lookahead",
-            Teacher::LookaheadThree => "lookahead:3",
+            Teacher::Myopic => named::MYOPIC,
+            Teacher::Lookahead => named::LOOKAHEAD,
+            Teacher::LookaheadThree => LOOKAHEAD_THREE,
             Teacher::Team => "team",
+        }
+    }
+
+    /// The policy it imitates, where that is one policy (not [`Teacher::Team`], whose views come from
+    /// the team's belief).
+    pub fn policy(self) -> Option<PolicySpec> {
+        match self {
+            Teacher::Myopic => Some(PolicySpec::Myopic),
+            Teacher::Lookahead => Some(PolicySpec::Lookahead { depth: 2 }),
+            Teacher::LookaheadThree => Some(PolicySpec::Lookahead { depth: 3 }),
+            Teacher::Team => None,
         }
     }
 
     fn is_default(&self) -> bool {
         *self == Teacher::default()
+    }
+}
+
+/// [`Teacher::LookaheadThree`]'s name: the three-step lookahead's, which [`crate::policy::named`]
+/// reads (a `&'static str`, as a choice of the command line is).
+const LOOKAHEAD_THREE: &str = "lookahead:3";
+
+impl std::str::FromStr for Teacher {
+    type Err = PolicyNameError;
+    /// Exactly a teacher's [`name`](Teacher::name).
+    fn from_str(s: &str) -> Result<Teacher, PolicyNameError> {
+        Teacher::ALL.into_iter().find(|t| t.name() == s).ok_or_else(|| PolicyNameError::Teacher(s.into()))
+    }
+}
+
+/// Every teacher's name, in [`Teacher::ALL`]'s order (a variant's index in a file's format).
+const TEACHER_NAMES: [&str; Teacher::ALL.len()] = {
+    let mut names = [""; Teacher::ALL.len()];
+    let mut i = 0;
+    while i < names.len() {
+        names[i] = Teacher::ALL[i].name();
+        i += 1;
+    }
+    names
+};
+
+/// A teacher is written as a unit variant named by [`Teacher::name`], as a derived enum would be.
+impl Serialize for Teacher {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        let index = Teacher::ALL.iter().position(|t| t == self).expect("every teacher is in ALL");
+        s.serialize_unit_variant("Teacher", index as u32, self.name())
+    }
+}
+
+/// A teacher is read as a unit variant whose name [`Teacher::from_str`](std::str::FromStr) reads,
+/// so that a file's unknown teacher is refused as a derived enum's unknown variant is, where it stands.
+impl<'de> Deserialize<'de> for Teacher {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Teacher, D::Error> {
+        struct Name(Teacher);
+        impl<'de> Deserialize<'de> for Name {
+            fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Name, D::Error> {
+                struct Read;
+                impl serde::de::Visitor<'_> for Read {
+                    type Value = Name;
+                    fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                        f.write_str("variant identifier")
+                    }
+                    fn visit_str<E: serde::de::Error>(self, s: &str) -> Result<Name, E> {
+                        s.parse().map(Name).map_err(E::custom)
+                    }
+                }
+                d.deserialize_identifier(Read)
+            }
+        }
+        struct Unit;
+        impl<'de> serde::de::Visitor<'de> for Unit {
+            type Value = Teacher;
+            fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.write_str("enum Teacher")
+            }
+            fn visit_enum<A: serde::de::EnumAccess<'de>>(self, data: A) -> Result<Teacher, A::Error> {
+                let (Name(teacher), variant) = data.variant()?;
+                serde::de::VariantAccess::unit_variant(variant)?;
+                Ok(teacher)
+            }
+        }
+        d.deserialize_enum("Teacher", &TEACHER_NAMES, Unit)
     }
 }
 
@@ -410,6 +490,23 @@ mod tests {
         for states in [1, LOOKAHEAD_MAX_STATES + 1, 100_000] {
             assert_eq!(Training::Gradient.defaults(states), gradient);
         }
+    }
+
+    /// Every teacher's name is that of the policy it imitates, read back by the policies' reader, and
+    /// reads back as the teacher, in a file too; any other name is refused as the file's unknown value.
+    #[test]
+    fn teachers_are_named_as_their_policies() {
+        for teacher in Teacher::ALL {
+            assert_eq!(teacher.name().parse(), Ok(teacher));
+            assert_eq!(serde_json::from_str::<Teacher>(&serde_json::to_string(&teacher).unwrap()).unwrap(), teacher);
+            if let Some(policy) = teacher.policy() {
+                assert_eq!((teacher.name().parse::<PolicySpec>(), policy.to_string()), (Ok(policy), teacher.name().to_string()));
+            }
+        }
+        assert_eq!(serde_json::to_string(&Teacher::LookaheadThree).unwrap(), "\"lookahead:3\"");
+        let e = serde_json::from_str::<Teacher>("\"lookahead:2\"").unwrap_err().to_string();
+        assert_eq!(e, "unknown variant `lookahead:2`, expected one of `myopic`, `lookahead`, `lookahead:3`, `team` at line 1 column 13");
+        assert_eq!(serde_json::from_str::<Teacher>("{\"team\": null}").unwrap(), Teacher::Team);
     }
 
     /// The paper's width up to the same limit, whatever the training, and the site's above it.
