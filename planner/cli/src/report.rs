@@ -586,7 +586,7 @@ The best static assignment was found by coordinate descent on {} other episodes.
             c.eval_samples, c.search_samples
         );
         for r in &c.rows {
-            let label = if r.policy == "best static" { format!("best static ({})", c.assignment.join(", ")) } else { r.policy.clone() };
+            let label = if r.untrained() == Some(planner::policy::untrained::UntrainedRow::BestStatic) { format!("best static ({})", c.assignment.join(", ")) } else { r.policy.clone() };
             let (d, se) = (r.minus_trained_bits.unwrap_or(0.0), r.minus_trained_std_error.unwrap_or(0.0));
             let _ = writeln!(h, "<tr><td>{}</td><td>{:.4} ± {:.4}</td><td>{:.1} %</td><td>{:+.4} ± {:.4}</td></tr>", esc(&label), r.score.entropy_bits, r.score.std_error, 100.0 * r.score.accuracy, 0.0 - d, se);
         }

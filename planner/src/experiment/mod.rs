@@ -13,8 +13,8 @@ use shared::run::write_atomically;
 use shared::scenario::builtin;
 use shared::world::Objective;
 
+use crate::policy::untrained::{Row, UntrainedRow};
 use crate::selection::baseline::{ipg, select, BaselineReport, Selector};
-use crate::policy::bound::EVERY_VIEW;
 use crate::training::lstm::Lstm;
 use crate::selection::plan::{load_plan, plan, plan_outcomes};
 use crate::selection::config::{PlanConfig, Schedule};
@@ -248,7 +248,7 @@ pub fn paper(out: &Path, budget: Budget, backend: Backend, seed: u64, progress: 
     let paired = paired_with_baselines(out, &stoch_large, &baselines, eval_samples, seed)?;
     let mut trends = trends(&study, &paired);
     // The trained policies against the strongest untrained ones of the same sensors.
-    for r in imas2.comparison.iter().flat_map(|c| &c.rows).filter(|r| is_strong_untrained(&r.policy)) {
+    for r in imas2.comparison.iter().flat_map(|c| &c.rows).filter(|r| is_strong_untrained(r)) {
         if let (Some(d), Some(se)) = (r.minus_trained_bits, r.minus_trained_std_error) {
             trends.push(format!(
                 "IMAS²'s trained policies vs the {} policy of the same sensors, paired: entropy {:+.4} ± {se:.4} bits ({})",
@@ -258,7 +258,7 @@ pub fn paper(out: &Path, budget: Budget, backend: Backend, seed: u64, progress: 
             ));
         }
     }
-    for r in imas2.comparison.iter().flat_map(|c| &c.rows).filter(|r| is_pooled_reference(&r.policy)) {
+    for r in imas2.comparison.iter().flat_map(|c| &c.rows).filter(|r| r.untrained() == Some(UntrainedRow::Pooled)) {
         if let (Some(d), Some(se)) = (r.minus_trained_bits, r.minus_trained_std_error) {
             trends.push(format!(
                 "For scale, the same sensors sharing every observation ({}, a reference no decentralised policy can follow): {:+.4} ± {se:.4} bits, pooled − trained, paired",
@@ -266,7 +266,7 @@ pub fn paper(out: &Path, budget: Budget, backend: Backend, seed: u64, progress: 
             ));
         }
     }
-    for r in imas2.comparison.iter().flat_map(|c| &c.rows).filter(|r| r.policy == EVERY_VIEW) {
+    for r in imas2.comparison.iter().flat_map(|c| &c.rows).filter(|r| r.untrained() == Some(UntrainedRow::EveryView)) {
         if let (Some(d), Some(se)) = (r.minus_trained_bits, r.minus_trained_std_error) {
             trends.push(format!(
                 "The floor under every policy of the same sensors (every-view: each sensor through all four views at once): {:+.4} ± {se:.4} bits, bound − trained, paired",
@@ -364,16 +364,13 @@ Times are ours on this machine (milliseconds), the paper's on an i7-12700 (secon
         imas2.selected, e.entropy_bits, e.std_error, 100.0 * e.accuracy, imas2.ms_per_iteration, imas2.policy_gradient_iterations(), p.1, 100.0 * p.2, p.3
     );
     // The same sensors without training, on the same episodes (the plan's comparison).
-    for row in imas2.comparison.iter().flat_map(|c| c.rows.iter().filter(|r| is_strong_untrained(&r.policy) || is_pooled_reference(&r.policy) || r.policy == EVERY_VIEW).map(move |r| (c, r))) {
+    for row in imas2.comparison.iter().flat_map(|c| c.rows.iter().filter(|r| is_strong_untrained(r) || matches!(r.untrained(), Some(UntrainedRow::Pooled | UntrainedRow::EveryView))).map(move |r| (c, r))) {
         let (c, r) = row;
-        let what = if r.policy == "best static" {
-            format!("IMAS²'s sensors, best static views [{}]", c.assignment.join(", "))
-        } else if is_pooled_reference(&r.policy) {
-            format!("IMAS²'s sensors sharing every observation ({}; a reference, not decentralised)", r.policy)
-        } else if r.policy == EVERY_VIEW {
-            "IMAS²'s sensors, each through all four views at once (a bound no policy of them goes below)".to_string()
-        } else {
-            format!("IMAS²'s sensors, {} policy", r.policy)
+        let what = match r.untrained() {
+            Some(UntrainedRow::BestStatic) => format!("IMAS²'s sensors, best static views [{}]", c.assignment.join(", ")),
+            Some(UntrainedRow::Pooled) => format!("IMAS²'s sensors sharing every observation ({}; a reference, not decentralised)", r.policy),
+            Some(UntrainedRow::EveryView) => "IMAS²'s sensors, each through all four views at once (a bound no policy of them goes below)".to_string(),
+            _ => format!("IMAS²'s sensors, {} policy", r.policy),
         };
         let _ = writeln!(m, "| {what} | {:?} | {:.3} ± {:.3} | {:.1} % | — | 0 (no training) | — | — | — | — |", c.sensors, r.score.entropy_bits, r.score.std_error, 100.0 * r.score.accuracy);
     }
@@ -421,14 +418,10 @@ Times measured while other trainings ran in parallel on the same cores.\n"
 
 
 /// The untrained rows of a plan's comparison that its trained policies are measured against: the best
-/// static assignment and the two adaptive heuristics.
-fn is_strong_untrained(policy: &str) -> bool {
-    matches!(policy, "best static" | "myopic" | "lookahead")
-}
-
-/// The comparison's pooled reference ([`crate::policy::pooled`]): listed for scale, never a verdict's baseline.
-fn is_pooled_reference(policy: &str) -> bool {
-    policy.starts_with(crate::policy::pooled::PooledPolicy::PREFIX)
+/// static assignment and the two adaptive heuristics (the pooled reference, [`crate::policy::pooled`],
+/// is listed for scale and never a verdict's baseline).
+fn is_strong_untrained(row: &Row) -> bool {
+    matches!(row.untrained(), Some(UntrainedRow::BestStatic | UntrainedRow::Myopic | UntrainedRow::Lookahead))
 }
 
 #[cfg(test)]

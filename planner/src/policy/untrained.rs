@@ -20,6 +20,7 @@ use shared::ViewAction;
 use crate::policy::bound::{every_view_outcomes, EVERY_VIEW};
 use crate::evaluation::outcomes_reporting;
 use crate::policy::myopic::{Lookahead, Myopic};
+use crate::policy::named;
 use crate::policy::{SensingPolicy, SimplePolicy};
 use crate::policy::pooled::{pooled_outcomes, PooledPolicy};
 use crate::progress::{Progress, Quiet};
@@ -38,11 +39,66 @@ pub const STATIC_OPTIONS: [SimplePolicy; 6] = [
 /// Most coordinate-descent passes before the search stops anyway.
 pub const MAX_PASSES: usize = 20;
 
+/// The rows every comparison has, before the caller's: their order and labels are these, and every
+/// reader of a comparison finds a row by them.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum UntrainedRow {
+    /// `best static`: the best static assignment, found on episodes of its own ([`best_static`]).
+    BestStatic,
+    /// `uniform`.
+    Uniform,
+    /// `cycle`.
+    Cycle,
+    /// `myopic`, for the comparison's objective.
+    Myopic,
+    /// `lookahead` (two steps), for the comparison's objective.
+    Lookahead,
+    /// The pooled reference, [`POOLED_REFERENCE`]: labelled `pooled:` and the policy it pools.
+    Pooled,
+    /// The every-view bound, [`EVERY_VIEW`].
+    EveryView,
+}
+
+impl UntrainedRow {
+    /// Every row, in the comparison's order: [`index`](Self::index) is a row's position among
+    /// [`StaticReport::rows`].
+    pub const ALL: [UntrainedRow; 7] = [UntrainedRow::BestStatic, UntrainedRow::Uniform, UntrainedRow::Cycle, UntrainedRow::Myopic, UntrainedRow::Lookahead, UntrainedRow::Pooled, UntrainedRow::EveryView];
+
+    /// Its label, the [`Row::policy`] a comparison writes.
+    pub fn label(self) -> String {
+        match self {
+            UntrainedRow::BestStatic => BEST_STATIC.into(),
+            UntrainedRow::Uniform => named::UNIFORM.into(),
+            UntrainedRow::Cycle => named::CYCLE.into(),
+            UntrainedRow::Myopic => named::MYOPIC.into(),
+            UntrainedRow::Lookahead => Lookahead::name(2),
+            UntrainedRow::Pooled => POOLED_REFERENCE.to_string(),
+            UntrainedRow::EveryView => EVERY_VIEW.into(),
+        }
+    }
+
+    /// Its position among a comparison's rows, as [`static_baseline`] writes them.
+    pub fn index(self) -> usize {
+        self as usize
+    }
+
+    /// The row `policy` labels, if it is one of these: any `pooled:` label is the pooled reference, so
+    /// that a comparison that pooled another policy reads as one.
+    pub fn of(policy: &str) -> Option<UntrainedRow> {
+        if policy.starts_with(PooledPolicy::PREFIX) {
+            return Some(UntrainedRow::Pooled);
+        }
+        UntrainedRow::ALL.into_iter().find(|r| *r != UntrainedRow::Pooled && r.label() == policy)
+    }
+}
+
+/// [`UntrainedRow::BestStatic`]'s label.
+const BEST_STATIC: &str = "best static";
+
 /// One policy of the set on the fresh episodes, against the best static assignment.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Row {
-    /// `best static`, `uniform`, `cycle`, `myopic`, `lookahead`, the pooled reference (`pooled:…`), the
-    /// every-view bound (`every-view`), or what the caller adds.
+    /// The label of an [`UntrainedRow`] or what the caller adds.
     pub policy: String,
     /// Its score.
     #[serde(flatten)]
@@ -61,6 +117,13 @@ pub struct Row {
     /// Standard error of that paired difference.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub minus_trained_std_error: Option<f64>,
+}
+
+impl Row {
+    /// Which of the comparison's own rows it is (`None`: one the caller added).
+    pub fn untrained(&self) -> Option<UntrainedRow> {
+        UntrainedRow::of(&self.policy)
+    }
 }
 
 /// `imas2 baseline static`.
@@ -172,11 +235,10 @@ pub fn best_static(model: &Model, sensors: &[usize], objective: Objective, sampl
 /// comparison's strongest decentralised rule, on the pooled belief.
 pub const POOLED_REFERENCE: PooledPolicy = PooledPolicy::Lookahead(2);
 
-/// The best static assignment of `sensors` (ids), then it, uniform, cycle,
-/// myopic, lookahead, the pooled reference ([`POOLED_REFERENCE`]: not a decentralised policy, a mark
-/// of what sharing every record would give), the every-view bound ([`crate::policy::bound`]: a floor under
-/// every policy of the set)
-/// and every one of `others` (a name and one policy per sensor, e.g. a
+/// The best static assignment of `sensors` (ids), then every [`UntrainedRow`] in order: it, uniform,
+/// cycle, myopic, lookahead, the pooled reference ([`POOLED_REFERENCE`]: not a decentralised policy, a
+/// mark of what sharing every record would give), the every-view bound ([`crate::policy::bound`]: a
+/// floor under every policy of the set), and every one of `others` (a name and one policy per sensor, e.g. a
 /// plan's trained LSTMs) on `eval_samples` fresh episodes with paired
 /// differences.
 #[allow(clippy::too_many_arguments)]
@@ -197,29 +259,32 @@ pub fn static_baseline<'m>(
     }
     let (assignment, passes, search_entropy_bits) = best_static(model, &sensors, objective, samples, seed, progress)?;
     let fresh = derive_seed(seed, SeedPurpose::Final, 0);
-    let mut candidates: Vec<(String, Vec<Box<dyn SensingPolicy + '_>>)> = vec![
-        ("best static".into(), assignment.iter().map(|p| p.build()).collect()),
-        ("uniform".into(), sensors.iter().map(|_| SimplePolicy::Uniform.build()).collect()),
-        ("cycle".into(), sensors.iter().map(|_| SimplePolicy::Cycle.build()).collect()),
-    ];
-    candidates.push(("myopic".into(), sensors.iter().map(|&s| Box::new(Myopic::for_objective(model, s, objective)) as Box<dyn SensingPolicy>).collect()));
-    candidates.push(("lookahead".into(), sensors.iter().map(|&s| Box::new(Lookahead::for_objective(model, s, 2, objective)) as Box<dyn SensingPolicy>).collect()));
     let mut scored = Vec::new();
-    for (name, policies) in candidates {
-        let o = score_reporting(model, &name, &policies, &sensors, objective, eval_samples, fresh, progress)?;
+    for row in UntrainedRow::ALL {
+        let name = row.label();
+        let team = |policies: Vec<Box<dyn SensingPolicy + '_>>| score_reporting(model, &name, &policies, &sensors, objective, eval_samples, fresh, progress);
+        let o = match row {
+            UntrainedRow::BestStatic => team(assignment.iter().map(|p| p.build()).collect())?,
+            UntrainedRow::Uniform => team(sensors.iter().map(|_| SimplePolicy::Uniform.build()).collect())?,
+            UntrainedRow::Cycle => team(sensors.iter().map(|_| SimplePolicy::Cycle.build()).collect())?,
+            UntrainedRow::Myopic => team(sensors.iter().map(|&s| Box::new(Myopic::for_objective(model, s, objective)) as Box<dyn SensingPolicy>).collect())?,
+            UntrainedRow::Lookahead => team(sensors.iter().map(|&s| Box::new(Lookahead::for_objective(model, s, 2, objective)) as Box<dyn SensingPolicy>).collect())?,
+            UntrainedRow::Pooled => {
+                progress.start(eval_samples as u64, &format!("{name}: {eval_samples} episodes"));
+                let o = pooled_outcomes(model, &sensors, POOLED_REFERENCE, objective, eval_samples, fresh, progress)?;
+                progress.finish();
+                o
+            }
+            UntrainedRow::EveryView => every_view_outcomes(model, &sensors, objective, eval_samples, fresh, progress)?,
+        };
         scored.push((name, o));
     }
-    let pooled = POOLED_REFERENCE;
-    progress.start(eval_samples as u64, &format!("{pooled}: {eval_samples} episodes"));
-    scored.push((pooled.to_string(), pooled_outcomes(model, &sensors, pooled, objective, eval_samples, fresh, progress)?));
-    progress.finish();
-    scored.push((EVERY_VIEW.to_string(), every_view_outcomes(model, &sensors, objective, eval_samples, fresh, progress)?));
     let first_other = scored.len();
     for (name, policies) in others {
         let o = score_reporting(model, &name, &policies, &sensors, objective, eval_samples, fresh, progress)?;
         scored.push((name, o));
     }
-    let (best, myopic) = (Outcome::entropies(&scored[0].1), Outcome::entropies(&scored[3].1));
+    let (best, myopic) = (Outcome::entropies(&scored[UntrainedRow::BestStatic.index()].1), Outcome::entropies(&scored[UntrainedRow::Myopic.index()].1));
     let trained = scored.get(first_other).map(|s| Outcome::entropies(&s.1));
     let rows = scored
         .into_iter()
@@ -277,6 +342,16 @@ mod tests {
                 assert!(value(&trial) >= h, "sensor {k}: {option} improves on {choice:?}");
             }
         }
+    }
+
+    /// Each row's label reads back as that row, at its index; a label the caller adds is none of them.
+    #[test]
+    fn the_rows_labels_read_back_in_order() {
+        for (i, row) in UntrainedRow::ALL.into_iter().enumerate() {
+            assert_eq!((UntrainedRow::of(&row.label()), row.index()), (Some(row), i));
+        }
+        assert_eq!(UntrainedRow::of("pooled:myopic"), Some(UntrainedRow::Pooled));
+        assert_eq!(UntrainedRow::of("trained"), None);
     }
 
     /// Phases as [`Progress`] receives them: label, total, units advanced.

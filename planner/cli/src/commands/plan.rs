@@ -223,7 +223,7 @@ pub fn run(a: &PlanArgs) -> Result<ExitCode> {
     if let Some(c) = &report.comparison {
         outln!("the same sensors on the final evaluation's episodes (trained − this, paired; pooled: every sensor on all the set's observations, a reference no decentralised policy has; every-view: each sensor through all four views at once, a bound no policy of these sensors goes below):");
         for r in &c.rows {
-            let label = if r.policy == "best static" { format!("best static [{}]", c.assignment.join(", ")) } else { r.policy.clone() };
+            let label = if r.untrained() == Some(planner::policy::untrained::UntrainedRow::BestStatic) { format!("best static [{}]", c.assignment.join(", ")) } else { r.policy.clone() };
             let (d, se) = (r.minus_trained_bits.unwrap_or(0.0), r.minus_trained_std_error.unwrap_or(0.0));
             // No difference prints as +0, not −0.
             outln!("  {label:<48} {} ± {} bits   {:+.4} ± {:.4}", fmt4(r.score.entropy_bits), fmt4(r.score.std_error), 0.0 - d, se);
