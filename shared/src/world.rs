@@ -462,8 +462,10 @@ impl<'m> World<'m> {
     /// [`run`](Self::run) gives it. An observation the model calls impossible is reported after its pass
     /// has been played, not at its step. The trajectory objective scores each episode as `run` does.
     pub fn run_batch<T: Team + ?Sized>(&mut self, team: &mut T, seed: u64, episodes: std::ops::Range<u64>, filter: &mut BatchFilter<'m>) -> Result<Vec<Outcome>, T::Error> {
-        if self.objective == Objective::Trajectory {
-            return episodes.map(|e| self.run(team, seed, e, |_, _| ())).collect();
+        match self.objective {
+            Objective::Trajectory => return episodes.map(|e| self.run(team, seed, e, |_, _| ())).collect(),
+            // Below: the type objective's batched filter.
+            Objective::Type => {}
         }
         let (model, lanes) = (self.model, filter.lanes());
         let mut outcomes = Vec::with_capacity((episodes.end - episodes.start) as usize);

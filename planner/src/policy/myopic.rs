@@ -98,8 +98,10 @@ impl<'m> Myopic<'m> {
     /// the same scaling by `Σ b`.
     pub(crate) fn expected_per_view_from(&self, totals: &[f64], cell_mass: impl Fn(usize, usize, usize) -> f64) -> [f64; ViewAction::COUNT] {
         let sensor = &self.model.sensors()[self.sensor];
-        if self.objective == Objective::Trajectory {
-            return ViewAction::ALL.map(|a| state_information_loss(totals, sensor.view_cells(a).len(), sensor.detection, sensor.false_alarm, |z, i| cell_mass(a.index(), z, i)));
+        match self.objective {
+            Objective::Trajectory => return ViewAction::ALL.map(|a| state_information_loss(totals, sensor.view_cells(a).len(), sensor.detection, sensor.false_alarm, |z, i| cell_mass(a.index(), z, i))),
+            // Below: the type's expected entropy.
+            Objective::Type => {}
         }
         let (mut terms, mut missed) = (Vec::new(), vec![0.0; totals.len()]);
         let views = ViewAction::ALL.map(|a| {
@@ -110,6 +112,15 @@ impl<'m> Myopic<'m> {
         x_log2_x_in_place(&mut terms);
         let mut rest = &terms[..];
         views.map(|n| expected_from_terms(&mut rest, n, totals.len()))
+    }
+}
+
+/// Whether `objective` is the trajectory's, whose value a lookahead adds up step by step (the type's
+/// is read once at the end); matched whole, so that another objective must say which it is.
+fn is_trajectory(objective: Objective) -> bool {
+    match objective {
+        Objective::Trajectory => true,
+        Objective::Type => false,
     }
 }
 
@@ -423,7 +434,7 @@ impl<'m> Lookahead<'m> {
             .map(|j| inflows.entries[inflows.starts[j]..inflows.starts[j + 1]].iter().map(|&(f, w)| if self.in_view[f] & bit != 0 { (1.0 - d) * w } else { w }).sum())
             .collect();
         let (mut after, mut predicted, mut missed_next) = (vec![0.0; nt], vec![0.0; nt * nc], vec![0.0; nt]);
-        let trajectory = self.myopic.objective == Objective::Trajectory;
+        let trajectory = is_trajectory(self.myopic.objective);
         let mut trajectory_change = if trajectory { state_information_loss(totals, first.len(), d, q, |z, i| belief[z * nf + first[i]]) } else { 0.0 };
         // Every first observation's four second views' terms, turned into `x log2 x` in one pass.
         let per_observation: usize = self.positions.iter().map(|at| (at.len() + 1) * (nt + 1)).sum();
@@ -487,7 +498,7 @@ impl<'m> Lookahead<'m> {
         let model = self.myopic.model;
         let nf = model.free_cell_count();
         let totals: Vec<f64> = belief.chunks_exact(nf).map(sum).collect();
-        let trajectory = self.myopic.objective == Objective::Trajectory;
+        let trajectory = is_trajectory(self.myopic.objective);
         match steps {
             0 | 1 => self.myopic.expected_per_view(belief, &totals),
             2 => {

@@ -80,10 +80,14 @@ impl<'m> Scorer<'m> {
         let m = episodes.len();
         let (model, horizon) = (self.model, self.model.horizon());
         assert!(branches.iter().all(|b| b.of < m && b.at < horizon), "a branch outside the batch's {m} episodes of {horizon} steps");
-        if self.objective == Objective::Trajectory {
-            let scored = (0..m).map(|b| self.score_one(pool, episodes[b], extra, b, before.as_deref_mut())).collect();
-            let branched = branches.iter().enumerate().map(|(j, branch)| self.score_one(pool, episodes[branch.of], own, j, None)).collect();
-            return (scored, branched);
+        match self.objective {
+            Objective::Trajectory => {
+                let scored = (0..m).map(|b| self.score_one(pool, episodes[b], extra, b, before.as_deref_mut())).collect();
+                let branched = branches.iter().enumerate().map(|(j, branch)| self.score_one(pool, episodes[branch.of], own, j, None)).collect();
+                return (scored, branched);
+            }
+            // Below: the type objective's batched filter.
+            Objective::Type => {}
         }
         // As few passes as LANES allows, their lanes evened out and rounded up to whole vectors.
         let lanes = m.div_ceil(m.div_ceil(LANES).max(1)).max(1).next_multiple_of(4).min(LANES);
