@@ -314,7 +314,7 @@ mod tests {
         let c_prev: Vec<f32> = (0..b * 24).map(|_| rng.random_range(-3.0..3.0)).collect();
         let gates0: Vec<f32> = (0..b * 96).map(|_| rng.random_range(-6.0..6.0)).collect();
         let run = |kernel: &str| {
-            let (mut c, mut h, mut gates, mut tanh_c, mut probs) = (vec![0.0; b * 24], vec![0.0; b * 24], gates0.clone(), vec![0.0; b * 24], vec![0.0; b * 4]);
+            let (mut c, mut h, mut gates, mut tanh_c, mut probs) = (vec![0.0; b * 24], vec![0.0; b * 24], gates0.clone(), vec![0.0; b * 24], vec![0.0; b * ACTIONS]);
             let cells = Cells { table: &table, rows: &rows, c_prev: &c_prev, c: &mut c, h: &mut h, gates: &mut gates, tanh_c: &mut tanh_c, probs: &mut probs };
             match kernel {
                 // SAFETY: each is called only where its features were detected.
