@@ -160,7 +160,7 @@ pub fn run(a: &PlanArgs) -> Result<ExitCode> {
                 _ => format!("{}:{}", c.sensor, fmt4(c.entropy_bits)),
             })
             .collect();
-        let held_out = r.held_out.map(|e| format!(" (held out: {} ± {})", fmt4(e.entropy_bits), fmt4(e.std_error))).unwrap_or_default();
+        let held_out = r.held_out.map(|e| format!(" (held out: {} ± {})", fmt4(e.mean), fmt4(e.std_error))).unwrap_or_default();
         let skipped = if r.skipped.is_empty() { String::new() } else { format!(" skipped {:?}", r.skipped.iter().map(|s| s.sensor).collect::<Vec<u32>>()) };
         let screened = r.screening.iter().filter(|s| !s.shortlisted).count();
         let skipped = if screened == 0 { skipped } else { format!("{skipped} ({screened} left out by the shortlist)") };
@@ -178,7 +178,7 @@ pub fn run(a: &PlanArgs) -> Result<ExitCode> {
     }
     let cert = &report.certificate;
     if !cert.held_out_gains.is_empty() {
-        let gains: Vec<String> = cert.held_out_gains.iter().map(|g| format!("{} ± {}", fmt4(g.bits), fmt4(g.std_error))).collect();
+        let gains: Vec<String> = cert.held_out_gains.iter().map(|g| format!("{} ± {}", fmt4(g.mean), fmt4(g.std_error))).collect();
         outln!("  held-out gains (common episodes, paired): {}; Prop. 1 (gains do not increase) on them: {}", gains.join(", "), cert.non_increasing_verdict);
     }
     outln!("  certificate: {}", cert.statement);
@@ -190,7 +190,7 @@ pub fn run(a: &PlanArgs) -> Result<ExitCode> {
     if let Some(c) = &report.comparison {
         outln!("the same sensors on the final evaluation's episodes (trained − this, paired; pooled: every sensor on all the set's observations, a reference no decentralised policy has; every-view: each sensor through all four views at once, a bound no policy of these sensors goes below):");
         for r in &c.rows {
-            let label = if r.policy == "best static" { format!("best static [{}]", c.assignment.join(", ")) } else { r.policy.clone() };
+            let label = if r.untrained() == Some(planner::policy::untrained::UntrainedRow::BestStatic) { format!("best static [{}]", c.assignment.join(", ")) } else { r.policy.clone() };
             let (d, se) = (r.minus_trained_bits.unwrap_or(0.0), r.minus_trained_std_error.unwrap_or(0.0));
             // No difference prints as +0, not −0.
             outln!("  {label:<48} {} ± {} bits   {:+.4} ± {:.4}", fmt4(r.score.entropy_bits), fmt4(r.score.std_error), 0.0 - d, se);

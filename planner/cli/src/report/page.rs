@@ -77,8 +77,8 @@ pub(super) fn greedy_html(h: &mut String, plan: &PlanReport) {
                 _ => format!("{} {:.3}", c.sensor, c.entropy_bits),
             })
             .collect();
-        let held_out = r.held_out.map(|e| format!("{:.4} ± {:.4}", e.entropy_bits, e.std_error)).unwrap_or_else(|| "–".into());
-        let gain = cert.held_out_gains.get(i).map(|g| format!("{:.4} ± {:.4}", g.bits, g.std_error)).unwrap_or_else(|| "–".into());
+        let held_out = r.held_out.map(|e| format!("{:.4} ± {:.4}", e.mean, e.std_error)).unwrap_or_else(|| "–".into());
+        let gain = cert.held_out_gains.get(i).map(|g| format!("{:.4} ± {:.4}", g.mean, g.std_error)).unwrap_or_else(|| "–".into());
         let _ = writeln!(h, "<tr><td>{}</td><td>{}</td><td>{:.4}</td><td>{:.4}</td><td>{held_out}</td><td>{gain}</td><td>{}</td></tr>", r.round, r.chosen, r.entropy_bits, r.gain_bits, all.join(", "));
     }
 }
@@ -156,7 +156,7 @@ The best static assignment was found by coordinate descent on {} other episodes.
             c.eval_samples, c.search_samples
         );
         for r in &c.rows {
-            let label = if r.policy == "best static" { format!("best static ({})", c.assignment.join(", ")) } else { r.policy.clone() };
+            let label = if r.untrained() == Some(planner::policy::untrained::UntrainedRow::BestStatic) { format!("best static ({})", c.assignment.join(", ")) } else { r.policy.clone() };
             let (d, se) = (r.minus_trained_bits.unwrap_or(0.0), r.minus_trained_std_error.unwrap_or(0.0));
             let _ = writeln!(h, "<tr><td>{}</td><td>{:.4} ± {:.4}</td><td>{:.1} %</td><td>{:+.4} ± {:.4}</td></tr>", esc(&label), r.score.entropy_bits, r.score.std_error, 100.0 * r.score.accuracy, 0.0 - d, se);
         }

@@ -317,7 +317,7 @@ pub(super) fn greedy_svg(plan: &PlanReport) -> Result<String> {
             .label("H after i sensors")
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], PALETTE[0].stroke_width(3)));
         chart.draw_series(points.iter().map(|&(x, y)| Circle::new((x, y), 4, PALETTE[0].filled())))?;
-        let held_out: Vec<(f64, f64, f64)> = plan.rounds.iter().filter_map(|r| r.held_out.map(|h| (r.round as f64, h.entropy_bits, h.std_error))).collect();
+        let held_out: Vec<(f64, f64, f64)> = plan.rounds.iter().filter_map(|r| r.held_out.map(|h| (r.round as f64, h.mean, h.std_error))).collect();
         if !held_out.is_empty() {
             chart
                 .draw_series(held_out.iter().map(|&(x, y, se)| ErrorBar::new_vertical(x + 0.08, y - 2.0 * se, y, y + 2.0 * se, PALETTE[2].stroke_width(2), 8)))?
