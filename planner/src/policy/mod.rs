@@ -15,6 +15,7 @@
 pub mod bound;
 pub mod myopic;
 pub mod named;
+pub mod names;
 pub mod optimal;
 pub mod pooled;
 pub mod team;
@@ -52,7 +53,7 @@ pub struct Uniform;
 
 impl SensingPolicy for Uniform {
     fn describe(&self) -> String {
-        named::UNIFORM.into()
+        names::UNIFORM.into()
     }
     fn memory_len(&self) -> usize {
         0
@@ -70,7 +71,7 @@ pub struct Fixed(pub ViewAction);
 
 impl SensingPolicy for Fixed {
     fn describe(&self) -> String {
-        format!("{}{}", named::FIXED_PREFIX, self.0)
+        format!("{}{}", names::FIXED_PREFIX, self.0)
     }
     fn memory_len(&self) -> usize {
         0
@@ -92,7 +93,7 @@ const CLOCKWISE: [ViewAction; ViewAction::COUNT] = [ViewAction::NW, ViewAction::
 
 impl SensingPolicy for Cycle {
     fn describe(&self) -> String {
-        named::CYCLE.into()
+        names::CYCLE.into()
     }
     fn memory_len(&self) -> usize {
         1

@@ -30,7 +30,7 @@ pub struct Myopic<'m> {
 
 impl Myopic<'_> {
     /// The policy's name, in reports and on the command line.
-    pub const NAME: &'static str = crate::policy::named::MYOPIC;
+    pub const NAME: &'static str = crate::policy::names::MYOPIC;
 }
 
 impl<'m> Myopic<'m> {
@@ -336,8 +336,8 @@ impl Lookahead<'_> {
     /// `lookahead` (two) or `lookahead:N`.
     pub fn name(depth: usize) -> String {
         match depth {
-            2 => crate::policy::named::LOOKAHEAD.into(),
-            d => format!("{}{d}", crate::policy::named::LOOKAHEAD_PREFIX),
+            2 => crate::policy::names::LOOKAHEAD.into(),
+            d => format!("{}{d}", crate::policy::names::LOOKAHEAD_PREFIX),
         }
     }
 }

@@ -13,6 +13,7 @@ use shared::world::Objective;
 
 use crate::policy::myopic::{Lookahead, Myopic};
 use crate::policy::optimal::{optimal, OptimalError};
+use crate::policy::names::{CYCLE, FIXED_PREFIX, LOOKAHEAD, LOOKAHEAD_PREFIX, MYOPIC, OPTIMAL, UNIFORM};
 use crate::policy::{SensingPolicy, SimplePolicy};
 
 /// The deepest lookahead a user can name: each step more costs `4 · (1 + |view|)` times the one before
@@ -76,20 +77,6 @@ impl FromStr for PolicySpec {
     }
 }
 
-/// `uniform`: a random view each step ([`crate::policy::Uniform`]).
-pub const UNIFORM: &str = "uniform";
-/// `cycle`: a clockwise sweep ([`crate::policy::Cycle`]).
-pub const CYCLE: &str = "cycle";
-/// What a fixed view's name starts with, before the view: `fixed:NW` ([`crate::policy::Fixed`]).
-pub const FIXED_PREFIX: &str = "fixed:";
-/// `myopic` ([`Myopic`]).
-pub const MYOPIC: &str = "myopic";
-/// `lookahead`: the two-step [`Lookahead`].
-pub const LOOKAHEAD: &str = "lookahead";
-/// What a lookahead's name at another depth starts with, before the depth: `lookahead:3`.
-pub const LOOKAHEAD_PREFIX: &str = "lookahead:";
-/// `optimal` ([`PolicySpec::Optimal`]).
-pub const OPTIMAL: &str = "optimal";
 
 /// The one reader of the policy names: `uniform`, `cycle`, `fixed:NW|NE|SW|SE` (the view in any case),
 /// `myopic`, `lookahead`, `lookahead:N` (`N` in `2..=`[`MAX_LOOKAHEAD_DEPTH`]) and `optimal`. Every
@@ -180,8 +167,13 @@ pub enum PolicyNameError {
         policy: PolicySpec,
     },
     /// No warm start's teacher has the name (worded as a file's unknown value is).
-    #[error("unknown variant `{0}`, expected one of {list}", list = crate::training::config::Teacher::ALL.map(|t| format!("`{}`", t.name())).join(", "))]
-    Teacher(String),
+    #[error("unknown variant `{name}`, expected one of {expected}")]
+    Teacher {
+        /// The name given.
+        name: String,
+        /// The teachers' names, quoted, as the reader of the teachers lists them.
+        expected: String,
+    },
 }
 
 #[cfg(test)]

@@ -17,10 +17,10 @@ use shared::model::Model;
 use shared::world::{derive_seed, Estimate, Evaluation, Objective, Outcome, Score, SeedPurpose};
 use shared::ViewAction;
 
+use crate::policy::names;
 use crate::policy::bound::{every_view_outcomes, EVERY_VIEW};
 use crate::evaluation::outcomes_reporting;
 use crate::policy::myopic::{Lookahead, Myopic};
-use crate::policy::named;
 use crate::policy::{SensingPolicy, SimplePolicy};
 use crate::policy::pooled::{pooled_outcomes, PooledPolicy};
 use crate::progress::{Progress, Quiet};
@@ -68,9 +68,9 @@ impl UntrainedRow {
     pub fn label(self) -> String {
         match self {
             UntrainedRow::BestStatic => BEST_STATIC.into(),
-            UntrainedRow::Uniform => named::UNIFORM.into(),
-            UntrainedRow::Cycle => named::CYCLE.into(),
-            UntrainedRow::Myopic => named::MYOPIC.into(),
+            UntrainedRow::Uniform => names::UNIFORM.into(),
+            UntrainedRow::Cycle => names::CYCLE.into(),
+            UntrainedRow::Myopic => names::MYOPIC.into(),
             UntrainedRow::Lookahead => Lookahead::name(2),
             UntrainedRow::Pooled => POOLED_REFERENCE.to_string(),
             UntrainedRow::EveryView => EVERY_VIEW.into(),

@@ -7,7 +7,8 @@ use serde::{Deserialize, Serialize};
 use shared::model::Model;
 use shared::world::Objective;
 
-use crate::policy::named::{self, PolicyNameError, PolicySpec};
+use crate::policy::names;
+use crate::policy::named::{PolicyNameError, PolicySpec};
 use crate::training::learner::{Learner, NativeLearner};
 use crate::training::lstm::{Lstm, LstmShape, TokenMap};
 
@@ -75,8 +76,8 @@ impl Teacher {
     /// The name in files and on the command line.
     pub const fn name(self) -> &'static str {
         match self {
-            Teacher::Myopic => named::MYOPIC,
-            Teacher::Lookahead => named::LOOKAHEAD,
+            Teacher::Myopic => names::MYOPIC,
+            Teacher::Lookahead => names::LOOKAHEAD,
             Teacher::LookaheadThree => LOOKAHEAD_THREE,
             Teacher::Team => "team",
         }
@@ -106,7 +107,7 @@ impl std::str::FromStr for Teacher {
     type Err = PolicyNameError;
     /// Exactly a teacher's [`name`](Teacher::name).
     fn from_str(s: &str) -> Result<Teacher, PolicyNameError> {
-        Teacher::ALL.into_iter().find(|t| t.name() == s).ok_or_else(|| PolicyNameError::Teacher(s.into()))
+        Teacher::ALL.into_iter().find(|t| t.name() == s).ok_or_else(|| PolicyNameError::Teacher { name: s.into(), expected: Teacher::ALL.map(|t| format!("`{}`", t.name())).join(", ") })
     }
 }
 
