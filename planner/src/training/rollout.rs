@@ -96,7 +96,7 @@ impl Draws {
         let map = self.map.expect("Draws::start before Draws::step");
         for (k, rng) in self.rngs.iter_mut().enumerate() {
             let p = &probs[k * ACTIONS..(k + 1) * ACTIONS];
-            let p = [p[0] as f64, p[1] as f64, p[2] as f64, p[3] as f64];
+            let p: [f64; ACTIONS] = std::array::from_fn(|a| p[a] as f64);
             let drawn = draw_action(&p, rng.random());
             let action = self.forced.get(k).and_then(|f| f.get(t)).copied().unwrap_or(drawn);
             let o = model.sample_observation(self.sensor, action, state(k, t), rng);
@@ -227,7 +227,7 @@ impl Rollout {
             std::mem::swap(&mut c, &mut c_next);
             for (j, &k) in order[..active].iter().enumerate() {
                 let p = &probs[j * ACTIONS..(j + 1) * ACTIONS];
-                let a = draw_action(&[p[0] as f64, p[1] as f64, p[2] as f64, p[3] as f64], rngs[j].random());
+                let a = draw_action(&std::array::from_fn::<f64, ACTIONS, _>(|a| p[a] as f64), rngs[j].random());
                 let o = model.sample_observation(sensor, a, state(k, t), &mut rngs[j]);
                 record.actions[t * n + k] = a;
                 record.observations[t * n + k] = o;

@@ -54,7 +54,7 @@ impl SensingPolicy for FrozenLstm {
     }
     fn action_probabilities(&self, memory: &[f32]) -> [f64; ACTIONS] {
         let p = &memory[2 * self.lstm.shape.hidden..];
-        [p[0] as f64, p[1] as f64, p[2] as f64, p[3] as f64]
+        std::array::from_fn(|a| p[a] as f64)
     }
     fn observe(&self, memory: &mut [f32], action: ViewAction, observation: Observation) {
         self.advance(memory, self.lstm.shape.tokens.token(action, observation));
