@@ -209,7 +209,9 @@ def main():
     ap.add_argument("benches", nargs="*", help="'table', then benchmark names; default all")
     ap.add_argument("--quick", action="store_true", help="tiny workloads: a smoke test")
     ap.add_argument("--rounds", type=int, default=5, help="repetitions of each timed command (default 5)")
+    ap.add_argument("--out", default=OUT, help="where the JSON goes (default out/bench)")
     a = ap.parse_args()
+    out = a.out
     names = a.benches
     print_only = bool(names) and names[0] == "table"
     if print_only:
@@ -218,7 +220,7 @@ def main():
     for n in names:
         if n not in RUNNERS:
             sys.exit(f"bench.py: unknown benchmark {n!r}; one of {', '.join(BENCHES)}")
-    os.makedirs(OUT, exist_ok=True)
+    os.makedirs(out, exist_ok=True)
     if not print_only:
         if not os.access(IMAS2, os.X_OK):
             sys.exit("bench.py: build first: cargo build --release -p imas2-cli -p sim-host")
@@ -228,11 +230,11 @@ def main():
                 rows = RUNNERS[n](a.quick, a.rounds, work)
                 doc = {"benchmark": n, "machine": machine(), "date": datetime.date.today().isoformat(),
                        "quick": a.quick, "seconds": round(time.monotonic() - start, 1), "rows": rows}
-                with open(os.path.join(OUT, f"{n}.json"), "w") as f:
+                with open(os.path.join(out, f"{n}.json"), "w") as f:
                     json.dump(doc, f, indent=1)
-                print(f"bench.py: {n} in {doc['seconds']} s -> out/bench/{n}.json", file=sys.stderr)
+                print(f"bench.py: {n} in {doc['seconds']} s -> {os.path.join(out, n)}.json", file=sys.stderr)
     for n in names:
-        path = os.path.join(OUT, f"{n}.json")
+        path = os.path.join(out, f"{n}.json")
         if os.path.exists(path):
             with open(path) as f:
                 print(table(n, json.load(f)))

@@ -21,5 +21,8 @@ cargo clippy --locked --workspace --all-targets -- -D warnings
 (cd firmware && cargo build --locked --release --bin sensor)
 export IMAS2_REQUIRE_FIRMWARE=1
 cargo test --locked --workspace
+# BENCHMARKS.md's script, quick mode on the test build's binaries: a smoke test of every command it times
+# (about 20 s; its figures are not the document's).
+IMAS2="$PWD/target/debug/imas2" python3 scripts/bench.py --quick --out "$(mktemp -d)" site-goals growth simulator paper-plan > /dev/null
 # The runtime on an emulated Cortex-M4F: golden vectors from the host and corrupted blobs.
 (cd firmware && cargo run --locked --release --bin golden)

@@ -277,4 +277,63 @@ impl RunDir {
     pub fn slurm_start(&self, sensor: u32) -> PathBuf {
         self.root.join("slurm").join("starts").join(format!("sensor-{sensor}.safetensors"))
     }
+
+    /// The files of [`slurm_round`](Self::slurm_round)`(round)`, each by name.
+    pub fn slurm_files(&self, round: usize) -> SlurmRoundFiles {
+        SlurmRoundFiles { dir: self.slurm_round(round) }
+    }
+}
+
+/// The files of one round under `imas2 plan --executor slurm` ([`RunDir::slurm_round`] says what each holds).
+#[derive(Clone, Debug)]
+pub struct SlurmRoundFiles {
+    dir: PathBuf,
+}
+
+impl SlurmRoundFiles {
+    /// `slurm/round-<round>/`.
+    pub fn dir(&self) -> &Path {
+        &self.dir
+    }
+    /// `inputs.json`, written last of the round's inputs.
+    pub fn inputs(&self) -> PathBuf {
+        self.dir.join("inputs.json")
+    }
+    /// `jobs.json`: the arrays submitted.
+    pub fn jobs(&self) -> PathBuf {
+        self.dir.join("jobs.json")
+    }
+    /// `train.pool`: the round's training episodes, when they are held whole.
+    pub fn train_pool(&self) -> PathBuf {
+        self.dir.join("train.pool")
+    }
+    /// `eval.pool`: the round's evaluation episodes.
+    pub fn eval_pool(&self) -> PathBuf {
+        self.dir.join("eval.pool")
+    }
+    /// `frozen/sensor-<id>.safetensors`: a sensor selected before the round, from which each task
+    /// samples training episodes too many to hold.
+    pub fn frozen(&self, sensor: u32) -> PathBuf {
+        self.dir.join("frozen").join(format!("sensor-{sensor}.safetensors"))
+    }
+    /// `warm/sensor-<id>.safetensors`: `halving-warm`'s start of a candidate.
+    pub fn warm(&self, sensor: u32) -> PathBuf {
+        self.dir.join("warm").join(format!("sensor-{sensor}.safetensors"))
+    }
+    /// `task.sh`: the batch script.
+    pub fn task_script(&self) -> PathBuf {
+        self.dir.join("task.sh")
+    }
+    /// `events.log`: every task that failed and what became of it.
+    pub fn events(&self) -> PathBuf {
+        self.dir.join("events.log")
+    }
+    /// `logs/`: each task's output.
+    pub fn logs(&self) -> PathBuf {
+        self.dir.join("logs")
+    }
+    /// `logs/sensor-<id>.job-<job>.log`: one task's output (`%a` and `%A` make Slurm's pattern of them).
+    pub fn log(&self, sensor: &str, job: &str) -> PathBuf {
+        self.logs().join(format!("sensor-{sensor}.job-{job}.log"))
+    }
 }

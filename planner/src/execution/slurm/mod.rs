@@ -59,7 +59,7 @@ use std::time::Duration;
 
 use anyhow::{bail, Context, Result};
 use serde::{Deserialize, Serialize};
-use shared::run::write_atomically;
+use shared::run::{write_atomically, SlurmRoundFiles};
 use shared::world::Outcome;
 
 use crate::training::lstm::Lstm;
@@ -256,12 +256,12 @@ impl SlurmOptions {
 
     fn run_array(&self, context: &RoundContext<'_>, cut: Option<usize>, sensors: &[u32], done: &dyn Fn(u32) -> bool, units: &dyn Fn(u32) -> u64) -> Result<()> {
         let (run, round, progress) = (context.run, context.round, context.progress);
-        let dir = run.slurm_round(round);
+        let dir = run.slurm_files(round);
         let what = match cut {
             Some(j) => format!("round {round}, cut {j}"),
             None => format!("round {round}"),
         };
-        let jobs_path = dir.join("jobs.json");
+        let jobs_path = dir.jobs();
         let mut jobs: Jobs = run.read_json_if_present(&jobs_path)?.unwrap_or_default();
         let mut live = self.still_queued(&jobs, cut, sensors)?;
         let mut attempts: BTreeMap<u32, usize> = sensors.iter().map(|&c| (c, usize::from(live.contains_key(&c)))).collect();
@@ -347,7 +347,7 @@ impl SlurmOptions {
             std::thread::sleep(self.poll);
         }
         if let Some((c, why)) = failed.first() {
-            let others = if failed.len() > 1 { format!(" (and {} more: see {})", failed.len() - 1, dir.join("events.log").display()) } else { String::new() };
+            let others = if failed.len() > 1 { format!(" (and {} more: see {})", failed.len() - 1, dir.events().display()) } else { String::new() };
             return Err(SlurmError::Tasks(format!(
                 "{what}: candidate sensor {c} failed on Slurm {} times{others}; last: {why}. The work of the tasks that finished is kept: fix the cause and run the same command with --resume",
                 self.retries + 1
@@ -376,16 +376,16 @@ impl SlurmOptions {
     /// `halving-warm`'s starts, the batch script, and `inputs.json`, written last.
     fn ensure_inputs(&self, context: &RoundContext<'_>, remaining: &[u32], selected: &[(u32, Lstm)], warm: &[(u32, Lstm)]) -> Result<()> {
         let (model, config, round) = (context.model, context.config, context.round);
-        let dir = context.run.slurm_round(round);
+        let dir = context.run.slurm_files(round);
         let inputs = RoundInputs { round, scenario_fingerprint: format!("{:016x}", model.fingerprint()), candidates: remaining.to_vec(), selected: selected.iter().map(|s| s.0).collect() };
-        let inputs_path = dir.join("inputs.json");
+        let inputs_path = dir.inputs();
         if context.run.read_json_if_present::<RoundInputs>(&inputs_path).ok().flatten().is_some_and(|old| old == inputs) {
             return Ok(());
         }
         // The frozen policies act only through the pools, which every task would otherwise make again;
         // training episodes too many to hold are sampled by each task from the frozen networks instead.
         let frozen: Vec<(usize, &Lstm)> = selected.iter().map(|(id, l)| (model.sensor_index(*id).expect("checked"), l)).collect();
-        let train_path = dir.join("train.pool");
+        let train_path = dir.train_pool();
         match train_episodes(model, config, round, &frozen).whole() {
             Some(pool) => write_atomically(&train_path, &pool.to_bytes())?,
             None => {
@@ -393,13 +393,13 @@ impl SlurmOptions {
                     std::fs::remove_file(&train_path).with_context(|| format!("removing {}", train_path.display()))?;
                 }
                 for (id, lstm) in selected {
-                    weights::save(&dir.join("frozen").join(format!("sensor-{id}.safetensors")), lstm, &WeightsInfo { sensor: *id, scenario_fingerprint: model.fingerprint(), shape: lstm.shape() })?;
+                    weights::save(&dir.frozen(*id), lstm, &WeightsInfo { sensor: *id, scenario_fingerprint: model.fingerprint(), shape: lstm.shape() })?;
                 }
             }
         }
-        write_atomically(&dir.join("eval.pool"), &context.eval_pool.to_bytes())?;
+        write_atomically(&dir.eval_pool(), &context.eval_pool.to_bytes())?;
         for (id, lstm) in warm {
-            weights::save(&dir.join("warm").join(format!("sensor-{id}.safetensors")), lstm, &WeightsInfo { sensor: *id, scenario_fingerprint: model.fingerprint(), shape: lstm.shape() })?;
+            weights::save(&dir.warm(*id), lstm, &WeightsInfo { sensor: *id, scenario_fingerprint: model.fingerprint(), shape: lstm.shape() })?;
         }
         let run_dir = context.run.root();
         let script = format!(
@@ -407,28 +407,28 @@ impl SlurmOptions {
             shell_quote(&self.binary.to_string_lossy()),
             shell_quote(&run_dir.to_string_lossy())
         );
-        write_atomically(&dir.join("task.sh"), script.as_bytes())?;
-        std::fs::create_dir_all(dir.join("logs")).with_context(|| format!("creating {}", dir.join("logs").display()))?;
+        write_atomically(&dir.task_script(), script.as_bytes())?;
+        std::fs::create_dir_all(dir.logs()).with_context(|| format!("creating {}", dir.logs().display()))?;
         write_atomically(&inputs_path, serde_json::to_string_pretty(&inputs)?.as_bytes())?;
         Ok(())
     }
 
     /// Submits one array of `sensors`' tasks; returns its job id.
-    fn submit(&self, dir: &Path, round: usize, cut: Option<usize>, sensors: &[u32]) -> Result<String> {
+    fn submit(&self, dir: &SlurmRoundFiles, round: usize, cut: Option<usize>, sensors: &[u32]) -> Result<String> {
         let list: Vec<String> = sensors.iter().map(u32::to_string).collect();
         let throttle = self.max_parallel.map(|n| format!("%{n}")).unwrap_or_default();
         let mut args: Vec<String> = vec![
             "--parsable".into(),
             format!("--job-name=imas2-round-{round}{}", cut.map(|j| format!("-cut-{j}")).unwrap_or_default()),
             format!("--array={}{throttle}", list.join(",")),
-            format!("--output={}", dir.join("logs").join("sensor-%a.job-%A.log").display()),
+            format!("--output={}", dir.log("%a", "%A").display()),
             "--cpus-per-task=1".into(),
         ];
         if let Some(p) = &self.partition {
             args.push(format!("--partition={p}"));
         }
         args.extend(self.sbatch_args.iter().cloned());
-        args.push(dir.join("task.sh").display().to_string());
+        args.push(dir.task_script().display().to_string());
         if let Some(j) = cut {
             args.extend(["--cut".to_string(), j.to_string()]);
         }
@@ -477,7 +477,7 @@ impl SlurmOptions {
     /// Why the task of `sensor` in `job` left without its result: Slurm's state, reason and exit code, and
     /// the end of its log; and whether the task could not see the run directory (no log, or its own
     /// complaint), which no retry mends.
-    fn why_failed(&self, dir: &Path, job: &str, sensor: u32, state: Option<&TaskState>) -> (String, bool) {
+    fn why_failed(&self, dir: &SlurmRoundFiles, job: &str, sensor: u32, state: Option<&TaskState>) -> (String, bool) {
         let mut why = match state {
             Some(s) => format!("ended {} (reason {})", s.state, s.reason),
             None => "left Slurm's queue".to_string(),
@@ -488,7 +488,7 @@ impl SlurmOptions {
             }
         }
         why.push_str(" without writing its checkpoint");
-        let log = dir.join("logs").join(format!("sensor-{sensor}.job-{job}.log"));
+        let log = dir.log(&sensor.to_string(), job);
         match std::fs::read_to_string(&log) {
             Ok(text) => {
                 let tail: Vec<&str> = text.lines().filter(|l| !l.trim().is_empty()).collect();
@@ -508,9 +508,9 @@ impl SlurmOptions {
     }
 
     /// Appends a line to the round's `events.log`.
-    fn event(&self, dir: &Path, line: &str) -> Result<()> {
+    fn event(&self, dir: &SlurmRoundFiles, line: &str) -> Result<()> {
         use std::io::Write as _;
-        let path = dir.join("events.log");
+        let path = dir.events();
         let mut file = std::fs::OpenOptions::new().create(true).append(true).open(&path).with_context(|| format!("opening {}", path.display()))?;
         writeln!(file, "{line}").with_context(|| format!("writing {}", path.display()))?;
         Ok(())

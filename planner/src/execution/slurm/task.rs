@@ -29,8 +29,8 @@ fn node_name() -> String {
 /// bits.
 pub fn run_task(dir: &Path, round: usize, sensor: u32, cut: Option<usize>) -> Result<f64> {
     let run = RunDir::new(dir);
-    let round_dir = run.slurm_round(round);
-    let inputs_path = round_dir.join("inputs.json");
+    let files = run.slurm_files(round);
+    let inputs_path = files.inputs();
     if !inputs_path.exists() {
         bail!("{} is not there on node {}: {UNSEEN}", inputs_path.display(), node_name());
     }
@@ -54,30 +54,29 @@ pub fn run_task(dir: &Path, round: usize, sensor: u32, cut: Option<usize>) -> Re
     if start_path.exists() {
         starts.lock().expect("not poisoned").insert(sensor, load_weights(&start_path, sensor, &model)?);
     }
-    let pool = |name: &str| -> Result<Pool> {
-        let path = round_dir.join(name);
+    let pool = |path: std::path::PathBuf| -> Result<Pool> {
         Pool::from_bytes(&shared::run::read(&path, Some("written by imas2 plan --executor slurm"))?, &model).map_err(|e| anyhow!("{}: {e}", path.display()))
     };
     let selected: Vec<usize> = inputs.selected.iter().map(|&id| model.sensor_index(id).with_context(|| format!("the scenario has no sensor {id}"))).collect::<Result<_>>()?;
     // Without the round's training pool (too many episodes to hold), this task samples them from the frozen networks.
-    let pooled = round_dir.join("train.pool").exists();
+    let pooled = files.train_pool().exists();
     let frozen: Vec<Lstm> = match pooled {
         true => Vec::new(),
-        false => inputs.selected.iter().map(|&id| load_weights(&round_dir.join("frozen").join(format!("sensor-{id}.safetensors")), id, &model)).collect::<Result<_>>()?,
+        false => inputs.selected.iter().map(|&id| load_weights(&files.frozen(id), id, &model)).collect::<Result<_>>()?,
     };
     let train = match pooled {
-        true => Episodes::of_pool(&model, pool("train.pool")?),
+        true => Episodes::of_pool(&model, pool(files.train_pool())?),
         false => train_episodes(&model, &config, round, &selected.iter().copied().zip(&frozen).collect::<Vec<_>>()),
     };
-    let eval = pool("eval.pool")?;
+    let eval = pool(files.eval_pool())?;
     if train.sensors() != selected || eval.sensors() != selected {
-        bail!("{}: the round's episodes were not recorded with the sensors selected before it", round_dir.display());
+        bail!("{}: the round's episodes were not recorded with the sensors selected before it", files.dir().display());
     }
     let context = RoundContext { model: &model, run: &run, config: &config, round, eval_pool: &eval, train_episodes: Some(&train), starts: &starts, progress: &Quiet };
     let entropy_bits = match cut {
         None => train_candidate(&context, sensor)?.0.entropy_bits,
         Some(cut) => {
-            let warm_path = round_dir.join("warm").join(format!("sensor-{sensor}.safetensors"));
+            let warm_path = files.warm(sensor);
             let warm = if warm_path.exists() { Some(load_weights(&warm_path, sensor, &model)?) } else { None };
             let slice = crate::selection::slice::train_slice(&context, &inputs.candidates, sensor, cut, warm)?;
             write_atomically(&run.slurm_slice(round, sensor, cut), &slice.to_bytes())?;
