@@ -175,8 +175,8 @@ impl<'a> Controller<'a> {
         // One u16 below 65536 per view: the running sum cannot overflow a u32.
         let mut cumulative = 0u32;
         let mut last = ViewAction::NW;
-        for (a, p) in ViewAction::ALL.into_iter().zip(row.chunks_exact(2)) {
-            let p = u32::from(u16::from_le_bytes(p.try_into().ok()?));
+        for (a, p) in ViewAction::ALL.into_iter().zip(row.as_chunks::<2>().0) {
+            let p = u32::from(u16::from_le_bytes(*p));
             if p == 0 {
                 continue;
             }
