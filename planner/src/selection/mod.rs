@@ -3,7 +3,7 @@
 //! after the rounds ([`refine`]), and the selection baselines (independent policy gradient, set
 //! selectors, brute force: [`baseline`]).
 //!
-//! A key design decision is that the schedules meet in one place, [`run_round`]: the plan asks it for a
+//! A key design decision is that the schedules meet in one place, `run_round`: the plan asks it for a
 //! round's results and does not know which schedule made them, so a new schedule is its module, its
 //! variant of [`config::Schedule`] and its arms here.
 //!

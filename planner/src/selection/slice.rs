@@ -1,6 +1,6 @@
 //! One candidate of a halving race: the cut points of a race ([`cuts`]), the [`Racer`] that trains a
 //! candidate from cut to cut in this process, and what a slice trained in a process of its own hands
-//! back ([`SliceResult`], [`train_slice`]).
+//! back ([`SliceResult`], `train_slice`).
 //!
 //! Not for the race's decisions (`crate::selection::halving`) nor for where slices train
 //! (`crate::execution`).

@@ -49,19 +49,19 @@ impl Estimator {
 }
 
 /// Which policy the warm start imitates ([`TrainConfig::imitate_myopic`]), each for the training's
-/// objective ([`Myopic::for_objective`], [`Lookahead::for_objective`]).
+/// objective ([`Myopic::for_objective`](crate::policy::myopic::Myopic::for_objective), [`Lookahead::for_objective`](crate::policy::myopic::Lookahead::for_objective)).
 ///
 /// Files and the command line name it as the policy it imitates is named ([`crate::policy::named`]),
 /// or `team`.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
 pub enum Teacher {
-    /// [`Myopic`]: one-step information gain on the sensor's own history.
+    /// [`Myopic`](crate::policy::myopic::Myopic): one-step information gain on the sensor's own history.
     #[default]
     Myopic,
-    /// [`Lookahead`]: two-step information gain on the sensor's own history (about six times the
+    /// [`Lookahead`](crate::policy::myopic::Lookahead): two-step information gain on the sensor's own history (about six times the
     /// myopic policy's cost per step; for worlds of paper size).
     Lookahead,
-    /// [`Lookahead`] three steps ahead (about fifteen times the two-step cost per step).
+    /// [`Lookahead`](crate::policy::myopic::Lookahead) three steps ahead (about fifteen times the two-step cost per step).
     LookaheadThree,
     /// The myopic policy on the team's belief (`crate::training::teach::teach_on_team_belief`): in each round
     /// the candidate imitates, from its own history, the views it would take if it also saw the frozen

@@ -9,13 +9,13 @@ use crate::training::adam::{Adam, AdamState};
 use crate::training::lstm::{BackwardWork, Lstm, ACTIONS};
 use crate::training::rollout::{Record, Rollout};
 
-/// A sensing policy under training, in one [`Backend`].
+/// A sensing policy under training, in one [`Backend`](crate::training::config::Backend).
 ///
 /// Each iteration, [`act`](Self::act) runs the policy in a batch of
 /// episodes, then [`descend`](Self::descend) takes one Adam step along
 /// `∇ Σ_b w_b Σ_t log π(a_t^b | history)` over that batch, which with the
-/// weights of the [`Estimator`] is the estimate of `∇ H(Z | Y)`. Both backends
-/// draw through [`Draws`] and use Adam with PyTorch's defaults, so they
+/// weights of the [`Estimator`](crate::training::config::Estimator) is the estimate of `∇ H(Z | Y)`. Both backends
+/// draw through [`Draws`](crate::training::rollout::Draws) and use Adam with PyTorch's defaults, so they
 /// differ only in floating-point rounding.
 pub trait Learner {
     /// Runs the policy as model sensor `sensor` in `episodes` of `seed`,

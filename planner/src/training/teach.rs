@@ -61,7 +61,7 @@ const TIE_BITS: f64 = 1e-12;
 /// The beliefs are `f64` where [`Myopic`](crate::policy::myopic::Myopic)'s memory is `f32`: the views are the
 /// same but where two views' expected entropies lie within rounding of each other (a test holds every
 /// choice to the least expected entropy of a dense `f64` filter of the sensor's history). Among views
-/// tied within [`TIE_BITS`] it draws evenly, where the per-episode policy breaks ties by its rounding.
+/// tied within `TIE_BITS` it draws evenly, where the per-episode policy breaks ties by its rounding.
 pub fn teach_myopic(model: &Model, sensor: usize, objective: Objective, smoothing: f64, seed: u64, episodes: Range<u64>, state: impl Fn(usize, usize) -> usize) -> Record {
     let b = (episodes.end - episodes.start) as usize;
     let mut draws = Draws::default();

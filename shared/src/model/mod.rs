@@ -109,7 +109,7 @@ impl Model {
     pub fn horizon(&self) -> usize {
         self.horizon
     }
-    /// The scenario's fingerprint ([`Scenario::fingerprint`]).
+    /// The scenario's fingerprint ([`Scenario::fingerprint`](crate::scenario::Scenario::fingerprint)).
     pub fn fingerprint(&self) -> u64 {
         self.fingerprint
     }

@@ -12,7 +12,7 @@
 //! `sbatch --array=<ids>%N`, whose task `i` runs the hidden subcommand
 //! `imas2 plan-task --dir DIR --round R --sensor i`, and waits by polling
 //! `squeue` every [`SlurmOptions::poll`]. A task trains candidate `i` as a
-//! local round would ([`crate::selection::round::train_candidate`]) and writes its
+//! local round would (`crate::selection::round::train_candidate`) and writes its
 //! checkpoint atomically. A task that leaves the queue without its checkpoint
 //! — failed, cancelled, timed out, its node lost — is resubmitted up to
 //! [`SlurmOptions::retries`] times, each failure written with Slurm's state,
