@@ -14,6 +14,9 @@ cargo build --locked -p shared -p runtime --target thumbv7em-none-eabihf
 cargo clippy --locked -p runtime --target thumbv7em-none-eabihf -- -D warnings
 # No import cycle between the modules of any crate (long modules and functions are only reported).
 python3 scripts/structure.py
+# The library docs' links resolve.
+RUSTDOCFLAGS="-D warnings" cargo doc --locked --no-deps -p planner
+RUSTDOCFLAGS="-D warnings" cargo doc --locked --no-deps -p shared --features std
 # Every host crate, its tests and benches included, without a lint warning.
 cargo clippy --locked --workspace --all-targets -- -D warnings
 # The sensor firmware, for the simulator's firmware-in-the-loop tests (sim-host/tests/firmware.rs),
