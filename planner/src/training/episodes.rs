@@ -240,7 +240,7 @@ impl<'a> Episodes<'a> {
         let per = Self::bytes_per_episode(horizon, frozen);
         match count as f64 * per <= Self::whole_limit() {
             true => count as f64 * per,
-            false => (rayon::current_num_threads() + 1) as f64 * BLOCK_BYTES.max(batch as f64 * per),
+            false => Self::kept_blocks() as f64 * BLOCK_BYTES.max(batch as f64 * per),
         }
     }
 
@@ -264,16 +264,8 @@ impl<'a> Episodes<'a> {
         horizon as f64 * (4.0 + 3.0 * frozen as f64)
     }
 
-    /// The most bytes these episodes hold at once.
-    pub fn resident_bytes(&self) -> f64 {
-        let per = Self::bytes_per_episode(self.model.horizon(), self.sensors.len());
-        match self.whole {
-            Some(_) => self.count as f64 * per,
-            None => self.kept_blocks() as f64 * self.block as f64 * per,
-        }
-    }
-
-    fn kept_blocks(&self) -> usize {
+    /// How many blocks are kept at once: one per worker thread, and one being sampled.
+    fn kept_blocks() -> usize {
         rayon::current_num_threads() + 1
     }
 
@@ -315,7 +307,7 @@ impl<'a> Episodes<'a> {
             let pool = std::sync::Arc::new(Pool::generate(self.model, self.seed, &self.frozen, start as u64, self.block.min(self.count - start)));
             let mut recent = self.recent.lock().expect("no panic while held");
             if !recent.iter().any(|(s, _)| *s == start) {
-                if recent.len() >= self.kept_blocks() {
+                if recent.len() >= Self::kept_blocks() {
                     recent.pop_front();
                 }
                 recent.push_back((start, pool.clone()));
