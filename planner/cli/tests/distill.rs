@@ -3,7 +3,7 @@
 
 use std::process::Command;
 
-use planner::deployment::controllers::{evaluate_controllers, load_blobs};
+use planner::deployment::controllers::{deployed_outcomes, evaluate_controllers, load_blobs, Deployed};
 use planner::deployment::distill::{distill_plan, DistillConfig};
 use planner::selection::plan::plan;
 use planner::selection::config::{PlanConfig, Schedule};
@@ -40,6 +40,24 @@ fn small_plan_distils_faithfully() {
     let blobs = load_blobs(&dir, &model, &report.selected).unwrap();
     let again = evaluate_controllers(&model, &blobs, Objective::Type, 4000, 11).unwrap();
     assert_eq!(again.entropy_bits, f.fsc.entropy_bits);
+
+    // Each blob beside the other sensor's LSTM: the LSTMs of a deployed team act exactly as in the
+    // plan's evaluation (so the per-sensor differences pair episode by episode), and each per-sensor
+    // difference is recomputed here from the teams themselves.
+    let (_, _, policies) = planner::selection::plan::load_plan(&dir).unwrap();
+    let frozen: Vec<planner::training::lstm::FrozenLstm> = policies.iter().map(|(_, l)| planner::training::lstm::FrozenLstm::new(l.clone())).collect();
+    let lstm = planner::selection::plan::plan_outcomes(&model, &policies, Objective::Type, 4000, 11).unwrap();
+    let as_policies: Vec<(usize, Deployed)> = blobs.iter().zip(&frozen).map(|((sensor, _), p)| (*sensor, Deployed::Policy(p))).collect();
+    assert_eq!(deployed_outcomes(&model, &as_policies, Objective::Type, 4000, 11).unwrap(), lstm, "the LSTMs of a deployed team act as in the plan's evaluation");
+    for (k, s) in f.sensors.iter().enumerate() {
+        let mut members = as_policies.clone();
+        members[k].1 = Deployed::Blob(&blobs[k].1);
+        let mixed = deployed_outcomes(&model, &members, Objective::Type, 4000, 11).unwrap();
+        let d = shared::world::Estimate::paired_difference(&shared::world::Outcome::entropies(&mixed), &shared::world::Outcome::entropies(&lstm));
+        let beside = s.delta_beside_trained.expect("measured for every sensor");
+        assert_eq!((beside.bits, beside.std_error), (d.mean, d.std_error), "sensor {}", s.sensor);
+        assert!(mixed != lstm, "sensor {}'s blob changes some episode", s.sensor);
+    }
     let exe = env!("CARGO_BIN_EXE_imas2");
     let o = Command::new(exe).args(["evaluate", "--plan", dir.to_str().unwrap(), "--controllers", "fsc", "--samples", "4000", "--seed", "11", "--json"]).output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
@@ -82,6 +100,9 @@ fn the_size_is_the_smallest_that_meets_the_goal_within_the_budget() {
     let f = distill_plan_sized(&dir, &easy, 400, 2, &Quiet).unwrap();
     let c = f.size_choice.clone().unwrap();
     assert!(c.met && c.chosen == 0 && c.trials.len() == 1, "{c:?}");
+    for s in &f.sensors {
+        assert!(s.delta_beside_trained.is_some_and(|d| d.bits.is_finite() && d.std_error > 0.0), "sensor {}: {:?}", s.sensor, s.delta_beside_trained);
+    }
     assert_eq!((f.config.max_nodes, f.config.max_classes), SIZE_LADDER[0]);
     assert!(f.best_static.is_some() && f.minus_best_static.is_some(), "compared with the best static assignment");
     // A goal none meets, in a budget that only the smallest sizes fit: every size tried in order,

@@ -1,5 +1,6 @@
 //! Distilled controllers in the world: their blobs run by the `runtime`
-//! crate, exactly as sensors run them, as a [`Team`] of the one world loop.
+//! crate, exactly as sensors run them, as a [`Team`] of the one world loop,
+//! alone or beside trained policies of other sensors.
 
 use anyhow::{bail, Result};
 use rand::Rng;
@@ -8,6 +9,8 @@ use shared::model::Model;
 use shared::run::RunDir;
 use shared::world::{reading_for, sensor_pose, Evaluation, Objective, Outcome, Stream, Team};
 use shared::{Observation, ViewAction};
+
+use crate::policy::{draw_action, SensingPolicy};
 
 /// Estimates the objective with every sensor run by its controller blob
 /// through the `runtime` crate, exactly as a sensor would: the controller
@@ -23,60 +26,105 @@ pub fn evaluate_controllers(model: &Model, blobs: &[(usize, Vec<u8>)], objective
 
 /// The per-episode outcomes behind [`evaluate_controllers`], in episode order.
 pub fn controller_outcomes(model: &Model, blobs: &[(usize, Vec<u8>)], objective: Objective, samples: usize, seed: u64) -> Result<Vec<Outcome>> {
-    let team = ControllerTeam::new(model, blobs)?;
+    let members: Vec<(usize, Deployed)> = blobs.iter().map(|(sensor, blob)| (*sensor, Deployed::Blob(blob))).collect();
+    deployed_outcomes(model, &members, objective, samples, seed)
+}
+
+/// How one sensor of a [`deployed_outcomes`] team acts.
+#[derive(Clone, Copy)]
+pub enum Deployed<'a> {
+    /// Its controller blob, run by the `runtime` crate.
+    Blob(&'a [u8]),
+    /// A policy on the host, drawing its view with one uniform from its sensor's stream per step as
+    /// every evaluation of trained policies does ([`crate::policy::team::PolicyTeam`]): a trained
+    /// LSTM acts here exactly as in the plan's own evaluation of the same seed.
+    Policy(&'a dyn SensingPolicy),
+}
+
+/// The per-episode outcomes of a team whose sensors (model positions) act each as `members` says:
+/// with every member a [`Deployed::Blob`] this is [`controller_outcomes`], with every member a trained
+/// LSTM it is the plan's evaluation, and in between it tells what one sensor's blob costs beside the
+/// others' trained policies, paired on the same episodes.
+pub fn deployed_outcomes(model: &Model, members: &[(usize, Deployed)], objective: Objective, samples: usize, seed: u64) -> Result<Vec<Outcome>> {
+    let team = DeployedTeam::new(model, members)?;
     crate::evaluation::team_outcomes(model, objective, || team.clone(), samples, seed, &crate::progress::Quiet)
 }
 
-/// Distilled controllers as a [`Team`]: each is seeded by the first `u32` of
-/// its stream, draws its views with its own generator, and must read every
-/// front-end reading as the model's observation.
+/// One member of a [`DeployedTeam`] with its per-episode state.
 #[derive(Clone)]
-struct ControllerTeam<'a> {
-    model: &'a Model,
-    sensors: Vec<usize>,
-    controllers: Vec<(runtime::Controller<'a>, SensorPose)>,
-    next: Vec<ViewAction>,
+enum Member<'a> {
+    /// A blob's controller, where the sensor stands, and the view it picked for the next step.
+    Blob { controller: runtime::Controller<'a>, pose: SensorPose, next: ViewAction },
+    /// A host policy and its memory.
+    Policy { policy: &'a dyn SensingPolicy, memory: Vec<f32> },
 }
 
-impl<'a> ControllerTeam<'a> {
-    fn new(model: &'a Model, blobs: &'a [(usize, Vec<u8>)]) -> Result<Self> {
-        let controllers = blobs
+/// [`deployed_outcomes`]'s team: each controller is seeded by the first `u32` of its stream, draws
+/// its views with its own generator, and must read every front-end reading as the model's
+/// observation.
+#[derive(Clone)]
+struct DeployedTeam<'a> {
+    model: &'a Model,
+    sensors: Vec<usize>,
+    members: Vec<Member<'a>>,
+}
+
+impl<'a> DeployedTeam<'a> {
+    fn new(model: &'a Model, members: &[(usize, Deployed<'a>)]) -> Result<Self> {
+        let built = members
             .iter()
-            .map(|(sensor, blob)| {
-                let expected = runtime::Expected { scenario_fingerprint: Some(model.fingerprint()), sensor_id: Some(model.sensors()[*sensor].id) };
-                let c = runtime::Controller::from_blob_expecting(blob, expected).map_err(|e| anyhow::anyhow!("blob of sensor {}: {e}", model.sensors()[*sensor].id))?;
-                shared::world::check_blob_pose(model, *sensor, &c.body().pose, c.body().view_radius).map_err(|e| anyhow::anyhow!("blob of sensor {}: {e}", model.sensors()[*sensor].id))?;
-                Ok((c, sensor_pose(model, *sensor)))
+            .map(|&(sensor, how)| match how {
+                Deployed::Blob(blob) => {
+                    let id = model.sensors()[sensor].id;
+                    let expected = runtime::Expected { scenario_fingerprint: Some(model.fingerprint()), sensor_id: Some(id) };
+                    let controller = runtime::Controller::from_blob_expecting(blob, expected).map_err(|e| anyhow::anyhow!("blob of sensor {id}: {e}"))?;
+                    shared::world::check_blob_pose(model, sensor, &controller.body().pose, controller.body().view_radius).map_err(|e| anyhow::anyhow!("blob of sensor {id}: {e}"))?;
+                    Ok(Member::Blob { controller, pose: sensor_pose(model, sensor), next: ViewAction::NW })
+                }
+                Deployed::Policy(policy) => Ok(Member::Policy { policy, memory: vec![0.0; policy.memory_len()] }),
             })
             .collect::<Result<_>>()?;
-        Ok(ControllerTeam { model, sensors: blobs.iter().map(|b| b.0).collect(), controllers, next: Vec::new() })
+        Ok(DeployedTeam { model, sensors: members.iter().map(|m| m.0).collect(), members: built })
     }
 }
 
-impl Team for ControllerTeam<'_> {
+impl Team for DeployedTeam<'_> {
     type Error = anyhow::Error;
     fn sensors(&self) -> &[usize] {
         &self.sensors
     }
     fn begin(&mut self, _: u64, streams: &mut [Stream]) -> Result<()> {
-        self.next = self.controllers.iter_mut().zip(streams).map(|((c, _), rng)| c.reset(rng.random::<u32>())).collect();
-        Ok(())
-    }
-    fn act(&mut self, _: usize, _: &mut [Stream], views: &mut [Option<ViewAction>]) -> Result<()> {
-        for (v, a) in views.iter_mut().zip(&self.next) {
-            *v = Some(*a);
+        for (member, rng) in self.members.iter_mut().zip(streams) {
+            match member {
+                Member::Blob { controller, next, .. } => *next = controller.reset(rng.random::<u32>()),
+                Member::Policy { policy, memory } => policy.reset(memory),
+            }
         }
         Ok(())
     }
-    fn observe(&mut self, _: usize, _: &[Option<ViewAction>], observations: &[Option<Observation>], _: &mut [bool]) -> Result<()> {
-        for (k, ((c, pose), o)) in self.controllers.iter_mut().zip(observations).enumerate() {
-            let o = o.expect("every controller acts at every step");
-            let id = self.model.sensors()[self.sensors[k]].id;
-            let out = c.step(reading_for(self.model, pose, o)).map_err(|err| anyhow::anyhow!("sensor {id}: {err:?}"))?;
-            if out.observation != o {
-                bail!("sensor {id}: the runtime read {o:?} as {:?}", out.observation);
+    fn act(&mut self, _: usize, streams: &mut [Stream], views: &mut [Option<ViewAction>]) -> Result<()> {
+        for ((v, member), rng) in views.iter_mut().zip(&self.members).zip(streams) {
+            *v = Some(match member {
+                Member::Blob { next, .. } => *next,
+                Member::Policy { policy, memory } => draw_action(&policy.action_probabilities(memory), rng.random()),
+            });
+        }
+        Ok(())
+    }
+    fn observe(&mut self, _: usize, views: &[Option<ViewAction>], observations: &[Option<Observation>], _: &mut [bool]) -> Result<()> {
+        for (k, member) in self.members.iter_mut().enumerate() {
+            let (Some(a), Some(o)) = (views[k], observations[k]) else { bail!("sensor {}: every member acts at every step", self.model.sensors()[self.sensors[k]].id) };
+            match member {
+                Member::Blob { controller, pose, next } => {
+                    let id = self.model.sensors()[self.sensors[k]].id;
+                    let out = controller.step(reading_for(self.model, pose, o)).map_err(|err| anyhow::anyhow!("sensor {id}: {err:?}"))?;
+                    if out.observation != o {
+                        bail!("sensor {id}: the runtime read {o:?} as {:?}", out.observation);
+                    }
+                    *next = out.action;
+                }
+                Member::Policy { policy, memory } => policy.observe(memory, a, o),
             }
-            self.next[k] = out.action;
         }
         Ok(())
     }

@@ -37,7 +37,7 @@ use shared::run::RunDir;
 use shared::world::{derive_seed, sensor_pose, Estimate, Evaluation, Outcome, Score, SeedPurpose};
 use shared::{Observation, ViewAction};
 
-use crate::deployment::controllers::controller_outcomes;
+use crate::deployment::controllers::{controller_outcomes, deployed_outcomes, Deployed};
 use crate::training::lstm::{FrozenLstm, Lstm, ACTIONS};
 use crate::policy::SensingPolicy;
 use crate::training::rollout::Rollout;
@@ -424,12 +424,30 @@ pub struct SensorFidelity {
     pub bytes: usize,
     /// Agreement with the LSTM on held-out rollouts.
     pub actions: ActionFidelity,
+    /// What this blob costs where it matters, beside the others: the plan with this sensor run from
+    /// its blob and every other selected sensor on its trained LSTM, minus the plan with all on their
+    /// LSTMs, bits, paired on the plan-level comparison's episodes (with one sensor, the plan's ΔH).
+    /// Absent in a `fidelity.json` that did not measure it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub delta_beside_trained: Option<PairedDelta>,
+}
+
+/// A paired difference of entropies and its standard error, bits.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PairedDelta {
+    /// Mean difference, bits.
+    pub bits: f64,
+    /// Its paired standard error.
+    pub std_error: f64,
 }
 
 /// The controller sizes [`distill_plan_sized`] tries, `(max_nodes, max_classes)`, in order of their
 /// largest tables (`nodes · classes + 8 · nodes` bytes): the first that meets the goal within the byte
-/// budget is kept.
-pub const SIZE_LADDER: [(usize, usize); 7] = [(32, 32), (64, 64), (128, 64), (128, 128), (255, 64), (255, 128), (255, 255)];
+/// budget is kept. The rungs between 128 and 255 nodes are there because the default budget falls
+/// between them: at a 40×40 site 128 nodes lost 0.016 bits, 192 and 224 nodes (14.0 and 16.3 KB)
+/// 0.0079 and 0.0069, 255 nodes (18.5 KB, over 16 KiB) 0.0061; a second 64 classes at 128 nodes
+/// changed nothing (docs/results/distillation-at-sites.md).
+pub const SIZE_LADDER: [(usize, usize); 9] = [(32, 32), (64, 64), (128, 64), (192, 64), (224, 64), (128, 128), (255, 64), (255, 128), (255, 255)];
 /// Default goal: the blobs lose at most this much against the trained LSTMs, bits (paired, held out).
 pub const DEFAULT_MAX_DELTA_BITS: f64 = 0.01;
 /// Default budget: no blob larger than this, bytes (a small share of a Cortex-M4's flash).
@@ -609,6 +627,41 @@ fn distill_size(model: &Model, policies: &[(u32, Lstm)], config: &DistillConfig,
     Ok(Distilled { fscs, blobs, fsc })
 }
 
+/// Per selected sensor, in plan order: the plan with that sensor on its blob and the others on their
+/// trained LSTMs, minus `lstm` (the plan with all on their LSTMs, on `samples` episodes of `seed`),
+/// paired. The LSTMs beside the blob draw from their sensors' streams exactly as in `lstm`'s
+/// evaluation, so every difference is the one blob's. With one sensor the team is the all-blob one,
+/// whose difference `all_blobs` already is.
+#[allow(clippy::too_many_arguments)]
+fn deltas_beside_trained(
+    model: &Model,
+    objective: shared::world::Objective,
+    policies: &[(u32, Lstm)],
+    blobs: &[(usize, Vec<u8>)],
+    lstm: &[Outcome],
+    all_blobs: Estimate,
+    samples: usize,
+    seed: u64,
+) -> Result<Vec<Estimate>> {
+    if blobs.len() == 1 {
+        return Ok(vec![all_blobs]);
+    }
+    let frozen: Vec<FrozenLstm> = policies.iter().map(|(_, l)| FrozenLstm::new(l.clone())).collect();
+    let lstm = Outcome::entropies(lstm);
+    (0..blobs.len())
+        .map(|on_blob| {
+            let members: Vec<(usize, Deployed)> = blobs
+                .iter()
+                .zip(&frozen)
+                .enumerate()
+                .map(|(k, ((sensor, blob), policy))| (*sensor, if k == on_blob { Deployed::Blob(blob) } else { Deployed::Policy(policy) }))
+                .collect();
+            let mixed = deployed_outcomes(model, &members, objective, samples, seed)?;
+            Ok(Estimate::paired_difference(&Outcome::entropies(&mixed), &lstm))
+        })
+        .collect()
+}
+
 /// Writes one size's blobs and `fidelity.json`.
 #[allow(clippy::too_many_arguments)]
 fn write_distilled(
@@ -624,19 +677,21 @@ fn write_distilled(
     choice: Option<(SizeChoice, Option<Vec<crate::policy::SimplePolicy>>)>,
 ) -> Result<FidelityReport> {
     let run = RunDir::new(dir);
-    let mut sensors = Vec::new();
-    for ((id, sensor, fsc), ((_, blob), (_, lstm_policy))) in size.fscs.iter().zip(size.blobs.iter().zip(policies)) {
-        shared::run::write_atomically(&run.blob(*id), blob)?;
-        // Held-out rollouts: another seed than the clustering's.
-        let actions = fidelity(model, *sensor, lstm_policy, fsc, config.rollouts.max(500), derive_seed(config.seed, SeedPurpose::DistillFidelity, 0));
-        sensors.push(SensorFidelity { sensor: *id, blob: RunDir::blob_name(*id), nodes: fsc.node_count, classes: fsc.class_count, bytes: blob.len(), actions });
-    }
     // The same episodes for both (robot and sensor streams), none of them the clustering's.
     let fsc = match size.fsc {
         Some(fsc) => fsc,
         None => controller_outcomes(model, &size.blobs, objective, samples, seed)?,
     };
     let delta = Estimate::paired_difference(&Outcome::entropies(&fsc), &Outcome::entropies(lstm));
+    let beside = deltas_beside_trained(model, objective, policies, &size.blobs, lstm, delta, samples, seed)?;
+    let mut sensors = Vec::new();
+    for (((id, sensor, fsc), ((_, blob), (_, lstm_policy))), beside) in size.fscs.iter().zip(size.blobs.iter().zip(policies)).zip(beside) {
+        shared::run::write_atomically(&run.blob(*id), blob)?;
+        // Held-out rollouts: another seed than the clustering's.
+        let actions = fidelity(model, *sensor, lstm_policy, fsc, config.rollouts.max(500), derive_seed(config.seed, SeedPurpose::DistillFidelity, 0));
+        let delta_beside_trained = Some(PairedDelta { bits: beside.mean, std_error: beside.std_error });
+        sensors.push(SensorFidelity { sensor: *id, blob: RunDir::blob_name(*id), nodes: fsc.node_count, classes: fsc.class_count, bytes: blob.len(), actions, delta_beside_trained });
+    }
     let (size_choice, assignment) = match choice {
         Some((c, a)) => (Some(c), a),
         None => (None, None),

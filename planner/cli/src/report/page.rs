@@ -202,7 +202,7 @@ pub(super) fn baselines_html(h: &mut String, plan: &PlanReport, baselines: &[pla
 /// The distilled controllers against the LSTMs, with links to their graphs (`graphs`: per blob, its
 /// sensor and whether its SVG was made).
 pub(super) fn fidelity_html(h: &mut String, f: &FidelityReport, graphs: &[(u32, bool)]) {
-    let _ = writeln!(h, "<h2>Distilled controllers: LSTM vs FSC</h2><table><tr><th>sensor</th><th>nodes</th><th>classes</th><th>bytes</th><th>action agreement</th><th>mean TV distance</th><th>graph</th></tr>");
+    let _ = writeln!(h, "<h2>Distilled controllers: LSTM vs FSC</h2><table><tr><th>sensor</th><th>nodes</th><th>classes</th><th>bytes</th><th>action agreement</th><th>mean TV distance</th><th>ΔH beside the others' LSTMs, bits</th><th>graph</th></tr>");
     for s in &f.sensors {
         let id = s.sensor;
         let link = match graphs.iter().find(|g| g.0 == id) {
@@ -210,9 +210,10 @@ pub(super) fn fidelity_html(h: &mut String, f: &FidelityReport, graphs: &[(u32, 
             Some((_, false)) => format!("<a href='graphs/sensor-{id}.dot'>dot</a> (install graphviz to render)"),
             None => "—".into(),
         };
+        let beside = s.delta_beside_trained.map_or_else(|| "—".into(), |d| format!("{:+.4} ± {:.4}", d.bits, d.std_error));
         let _ = writeln!(
             h,
-            "<tr><td>{id}</td><td>{}</td><td>{}</td><td>{}</td><td>{:.1} %</td><td>{:.3}</td><td>{link}</td></tr>",
+            "<tr><td>{id}</td><td>{}</td><td>{}</td><td>{}</td><td>{:.1} %</td><td>{:.3}</td><td>{beside}</td><td>{link}</td></tr>",
             s.nodes, s.classes, s.bytes, 100.0 * s.actions.argmax_agreement, s.actions.mean_total_variation
         );
     }
