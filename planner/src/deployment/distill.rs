@@ -224,22 +224,21 @@ pub fn quantise(p: [f64; ViewAction::COUNT]) -> [u16; ViewAction::COUNT] {
     q
 }
 
-/// `next[e][k]`: the node reached from node `k` (its centroid's hidden state, its mean cell state
-/// over its `visits`) on the token of class-table entry `e` (`None`: an entry nothing reaches, which
-/// stays at node 0).
-fn next_nodes(frozen: &FrozenLstm, centroids: &[f32], cell: &[f64], visits: &[usize], symbols: &[Option<(ViewAction, Observation)>]) -> Vec<Vec<u8>> {
-    let (hd, nodes) = (frozen.lstm().shape().hidden, visits.len());
+/// `next[e][k]`: the node reached from node `k` (its centroid: an LSTM state `(h, c)`) on the token of
+/// class-table entry `e` (`None`: an entry nothing reaches, which stays at node 0): the nearest
+/// centroid to the state the network steps to from node `k`'s.
+fn next_nodes(frozen: &FrozenLstm, centroids: &[f32], symbols: &[Option<(ViewAction, Observation)>]) -> Vec<Vec<u8>> {
+    let state = 2 * frozen.lstm().shape().hidden;
+    let nodes = centroids.len() / state;
     let mut next = vec![vec![0u8; nodes]; symbols.len()];
     let mut memory = vec![0.0f32; frozen.memory_len()];
-    for k in 0..nodes {
+    for (k, centroid) in centroids.chunks_exact(state).enumerate() {
         for (row, symbol) in next.iter_mut().zip(symbols) {
             let Some((a, o)) = *symbol else { continue };
-            memory[..hd].copy_from_slice(&centroids[k * hd..(k + 1) * hd]);
-            for (m, c) in memory[hd..2 * hd].iter_mut().zip(&cell[k * hd..(k + 1) * hd]) {
-                *m = (*c / visits[k].max(1) as f64) as f32;
-            }
+            // A FrozenLstm's memory starts with its state, `h` then `c`.
+            memory[..state].copy_from_slice(centroid);
             frozen.observe(&mut memory, a, o);
-            row[k] = nearest(&memory[..hd], centroids, hd) as u8;
+            row[k] = nearest(&memory[..state], centroids, state) as u8;
         }
     }
     next
@@ -251,17 +250,23 @@ pub fn distill(model: &Model, sensor: usize, lstm: &Lstm, config: &DistillConfig
     let v = visits(model, sensor, lstm, config.rollouts, derive_seed(config.seed, SeedPurpose::DistillRollouts, 0));
     let n = v.next_token.len();
     let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
-    let (centroids, assign) = kmeans(&v.hidden, hd, config.max_nodes.clamp(1, 255), &mut rng);
-    let nodes = centroids.len() / hd;
-    // Mean cell state, action distribution and visits per node.
-    let mut cell = vec![0.0f64; nodes * hd];
+    // Nodes are clusters of the network's whole state, `h` and `c`: the action depends on `h` alone,
+    // but what the network does next depends on `c` too, and clusters of `h` alone stepped from their
+    // mean `c` lost 0.016 bits at a 40×40 site where clusters of both lose 0.010
+    // (docs/results/distillation-at-sites.md).
+    let state = 2 * hd;
+    let mut points = Vec::with_capacity(n * state);
+    for (h, c) in v.hidden.chunks_exact(hd).zip(v.cell.chunks_exact(hd)) {
+        points.extend_from_slice(h);
+        points.extend_from_slice(c);
+    }
+    let (centroids, assign) = kmeans(&points, state, config.max_nodes.clamp(1, 255), &mut rng);
+    let nodes = centroids.len() / state;
+    // Action distribution and visits per node.
     let mut probs = vec![[0.0f64; ViewAction::COUNT]; nodes];
     let mut visits_per_node = vec![0usize; nodes];
     for (i, &k) in assign.iter().enumerate().take(n) {
         visits_per_node[k] += 1;
-        for (c, &x) in cell[k * hd..(k + 1) * hd].iter_mut().zip(&v.cell[i * hd..(i + 1) * hd]) {
-            *c += x as f64;
-        }
         for (p, &x) in probs[k].iter_mut().zip(&v.probs[i * ACTIONS..i * ACTIONS + ViewAction::COUNT]) {
             *p += x as f64;
         }
@@ -282,7 +287,7 @@ pub fn distill(model: &Model, sensor: usize, lstm: &Lstm, config: &DistillConfig
             _ => false,
         })
         .collect();
-    let next = next_nodes(&frozen, &centroids, &cell, &visits_per_node, &symbols);
+    let next = next_nodes(&frozen, &centroids, &symbols);
     // Token frequencies in the rollouts.
     let mut freq = vec![0usize; vocab];
     for &t in &v.next_token {
