@@ -107,16 +107,29 @@ fn the_size_is_the_smallest_that_meets_the_goal_within_the_budget() {
     assert!(f.best_static.is_some() && f.minus_best_static.is_some(), "compared with the best static assignment");
     // A goal none meets, in a budget that only the smallest sizes fit: every size tried in order,
     // the best evaluated one written, the others over the budget never evaluated.
-    let budget = c.trials[0].largest_blob_bytes + 1500;
+    let model = Model::new(&scenario).unwrap();
+    let sensors: Vec<usize> = f.sensors.iter().map(|s| model.sensor_index(s.sensor).unwrap()).collect();
+    let bound = |(n, k): (usize, usize)| sensors.iter().map(|&s| planner::deployment::distill::Fsc::largest_blob_bytes(&model, s, n, k)).max().unwrap();
+    // The two smallest sizes fit whatever their blobs; the third may not.
+    let budget = bound(SIZE_LADDER[1]);
+    assert!(bound(SIZE_LADDER[2]) > budget);
     let hard = SizeGoal { max_delta_bits: -1.0, max_blob_bytes: budget, ..easy };
     let f = distill_plan_sized(&dir, &hard, 400, 2, &Quiet).unwrap();
     let c = f.size_choice.clone().unwrap();
     assert!(!c.met && c.verdict.contains("goal missed"), "{c:?}");
     assert_eq!(c.trials.len(), SIZE_LADDER.len(), "every size tried");
-    for (t, &(n, k)) in c.trials.iter().zip(&SIZE_LADDER) {
+    for (i, (t, &(n, k))) in c.trials.iter().zip(&SIZE_LADDER).enumerate() {
         assert_eq!((t.max_nodes, t.max_classes), (n, k));
         assert_eq!(t.delta_entropy_bits.is_some(), t.largest_blob_bytes <= budget, "evaluated exactly when within the budget: {t:?}");
+        let bound = bound((n, k));
+        assert!(t.largest_blob_bytes <= bound, "{t:?} within its bound {bound}");
+        // Only a size that may fit is distilled (the first always).
+        assert_eq!(t.distilled, i == 0 || bound <= budget, "{t:?}, bound {bound}");
+        if !t.distilled {
+            assert_eq!(t.largest_blob_bytes, bound);
+        }
     }
+    assert_eq!(c.trials.iter().filter(|t| t.distilled).count(), 2, "{:?}", c.trials);
     let best = c.trials.iter().filter_map(|t| t.delta_entropy_bits).fold(f64::INFINITY, f64::min);
     assert_eq!(c.trials[c.chosen].delta_entropy_bits, Some(best));
     assert_eq!(f.delta_entropy_bits, best, "the written blobs are the chosen size's");

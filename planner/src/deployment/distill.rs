@@ -76,6 +76,24 @@ pub struct Fsc {
 }
 
 impl Fsc {
+    /// The bytes of the largest blob a controller of at most `max_nodes` nodes and `max_classes` classes
+    /// (each at most 255) can have for sensor position `sensor` of `model`: the tables' sizes are those
+    /// counts', and nothing else in a blob depends on them.
+    pub fn largest_blob_bytes(model: &Model, sensor: usize, max_nodes: usize, max_classes: usize) -> usize {
+        let (nodes, classes) = (max_nodes.clamp(1, 255), max_classes.clamp(1, 255));
+        let view_radius = model.sensors()[sensor].radius;
+        let fsc = Fsc {
+            node_count: nodes,
+            class_count: classes,
+            initial_node: 0,
+            view_radius,
+            classes: vec![0; ViewAction::COUNT * symbols_per_view(view_radius)],
+            transitions: vec![0; nodes * classes],
+            probabilities: vec![[0; ViewAction::COUNT]; nodes],
+        };
+        fsc.to_blob(model, sensor).len()
+    }
+
     /// The blob for sensor position `sensor` of `model`.
     pub fn to_blob(&self, model: &Model, sensor: usize) -> Vec<u8> {
         let s = &model.sensors()[sensor];
@@ -224,21 +242,22 @@ pub fn quantise(p: [f64; ViewAction::COUNT]) -> [u16; ViewAction::COUNT] {
     q
 }
 
-/// `next[e][k]`: the node reached from node `k` (its centroid: an LSTM state `(h, c)`) on the token of
-/// class-table entry `e` (`None`: an entry nothing reaches, which stays at node 0): the nearest
-/// centroid to the state the network steps to from node `k`'s.
-fn next_nodes(frozen: &FrozenLstm, centroids: &[f32], symbols: &[Option<(ViewAction, Observation)>]) -> Vec<Vec<u8>> {
-    let state = 2 * frozen.lstm().shape().hidden;
-    let nodes = centroids.len() / state;
+/// `next[e][k]`: the node reached from node `k` (its centroid's hidden state, its mean cell state
+/// over its `visits`) on the token of class-table entry `e` (`None`: an entry nothing reaches, which
+/// stays at node 0).
+fn next_nodes(frozen: &FrozenLstm, centroids: &[f32], cell: &[f64], visits: &[usize], symbols: &[Option<(ViewAction, Observation)>]) -> Vec<Vec<u8>> {
+    let (hd, nodes) = (frozen.lstm().shape().hidden, visits.len());
     let mut next = vec![vec![0u8; nodes]; symbols.len()];
     let mut memory = vec![0.0f32; frozen.memory_len()];
-    for (k, centroid) in centroids.chunks_exact(state).enumerate() {
+    for k in 0..nodes {
         for (row, symbol) in next.iter_mut().zip(symbols) {
             let Some((a, o)) = *symbol else { continue };
-            // A FrozenLstm's memory starts with its state, `h` then `c`.
-            memory[..state].copy_from_slice(centroid);
+            memory[..hd].copy_from_slice(&centroids[k * hd..(k + 1) * hd]);
+            for (m, c) in memory[hd..2 * hd].iter_mut().zip(&cell[k * hd..(k + 1) * hd]) {
+                *m = (*c / visits[k].max(1) as f64) as f32;
+            }
             frozen.observe(&mut memory, a, o);
-            row[k] = nearest(&memory[..state], centroids, state) as u8;
+            row[k] = nearest(&memory[..hd], centroids, hd) as u8;
         }
     }
     next
@@ -250,23 +269,17 @@ pub fn distill(model: &Model, sensor: usize, lstm: &Lstm, config: &DistillConfig
     let v = visits(model, sensor, lstm, config.rollouts, derive_seed(config.seed, SeedPurpose::DistillRollouts, 0));
     let n = v.next_token.len();
     let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
-    // Nodes are clusters of the network's whole state, `h` and `c`: the action depends on `h` alone,
-    // but what the network does next depends on `c` too, and clusters of `h` alone stepped from their
-    // mean `c` lost 0.016 bits at a 40×40 site where clusters of both lose 0.010
-    // (docs/results/distillation-at-sites.md).
-    let state = 2 * hd;
-    let mut points = Vec::with_capacity(n * state);
-    for (h, c) in v.hidden.chunks_exact(hd).zip(v.cell.chunks_exact(hd)) {
-        points.extend_from_slice(h);
-        points.extend_from_slice(c);
-    }
-    let (centroids, assign) = kmeans(&points, state, config.max_nodes.clamp(1, 255), &mut rng);
-    let nodes = centroids.len() / state;
-    // Action distribution and visits per node.
+    let (centroids, assign) = kmeans(&v.hidden, hd, config.max_nodes.clamp(1, 255), &mut rng);
+    let nodes = centroids.len() / hd;
+    // Mean cell state, action distribution and visits per node.
+    let mut cell = vec![0.0f64; nodes * hd];
     let mut probs = vec![[0.0f64; ViewAction::COUNT]; nodes];
     let mut visits_per_node = vec![0usize; nodes];
     for (i, &k) in assign.iter().enumerate().take(n) {
         visits_per_node[k] += 1;
+        for (c, &x) in cell[k * hd..(k + 1) * hd].iter_mut().zip(&v.cell[i * hd..(i + 1) * hd]) {
+            *c += x as f64;
+        }
         for (p, &x) in probs[k].iter_mut().zip(&v.probs[i * ACTIONS..i * ACTIONS + ViewAction::COUNT]) {
             *p += x as f64;
         }
@@ -287,7 +300,7 @@ pub fn distill(model: &Model, sensor: usize, lstm: &Lstm, config: &DistillConfig
             _ => false,
         })
         .collect();
-    let next = next_nodes(&frozen, &centroids, &symbols);
+    let next = next_nodes(&frozen, &centroids, &cell, &visits_per_node, &symbols);
     // Token frequencies in the rollouts.
     let mut freq = vec![0usize; vocab];
     for &t in &v.next_token {
@@ -478,12 +491,21 @@ pub struct SizeTrial {
     pub max_nodes: usize,
     /// Class budget.
     pub max_classes: usize,
-    /// The largest blob of the plan at this size, bytes.
+    /// The largest blob of the plan at this size, bytes; for a size not distilled, the largest it could
+    /// make.
     pub largest_blob_bytes: usize,
+    /// Whether it was distilled: a size whose largest possible blob is over the budget is not.
+    #[serde(default = "distilled_by_default")]
+    pub distilled: bool,
     /// `fsc − lstm` entropy, bits (absent when the blobs were over the budget and not evaluated).
     pub delta_entropy_bits: Option<f64>,
     /// Its paired standard error.
     pub delta_std_error: Option<f64>,
+}
+
+/// A `fidelity.json` without [`SizeTrial::distilled`] distilled every size it tried.
+fn distilled_by_default() -> bool {
+    true
 }
 
 /// How the controllers' size was chosen, and whether the goal was met.
@@ -548,8 +570,9 @@ pub fn distill_plan(dir: &std::path::Path, config: &DistillConfig, samples: usiz
 /// `goal.max_delta_bits` against the LSTMs (paired, on `samples` held-out episodes of `seed`) with no
 /// blob over `goal.max_blob_bytes`. Where no size within the budget meets the goal, the one within the
 /// budget that loses least is written, and [`SizeChoice::met`] is false with the shortfall in its
-/// verdict; where even the smallest is over the budget, the smallest is written. `fidelity.json` also
-/// holds the plan's best static assignment on the same episodes.
+/// verdict; where even the smallest is over the budget, the smallest is written. A size after the first
+/// whose largest possible blob ([`Fsc::largest_blob_bytes`]) is over the budget is not distilled.
+/// `fidelity.json` also holds the plan's best static assignment on the same episodes.
 pub fn distill_plan_sized(dir: &std::path::Path, goal: &SizeGoal, samples: usize, seed: u64, progress: &dyn crate::progress::Progress) -> Result<FidelityReport> {
     let _lock = RunDir::new(dir).lock()?;
     let (plan, scenario, policies) = crate::selection::plan::load_plan(dir)?;
@@ -558,11 +581,21 @@ pub fn distill_plan_sized(dir: &std::path::Path, goal: &SizeGoal, samples: usize
     let mut trials = Vec::new();
     let mut sized: Vec<Option<Distilled>> = Vec::new();
     progress.start(SIZE_LADDER.len() as u64, "distillation: the smallest controllers that keep the trained quality");
+    let sensors: Vec<usize> = policies.iter().map(|(id, _)| model.sensor_index(*id).expect("plans name scenario sensors")).collect();
     for (max_nodes, max_classes) in SIZE_LADDER {
+        let bound = sensors.iter().map(|&s| Fsc::largest_blob_bytes(&model, s, max_nodes, max_classes)).max().unwrap_or(0);
+        if bound > goal.max_blob_bytes && !trials.is_empty() {
+            // Distilling a size only to measure blobs that may not fit cost as much as evaluating one
+            // (255 nodes: most of a site's distillation), and k-means seldom leaves nodes unused.
+            trials.push(SizeTrial { max_nodes, max_classes, largest_blob_bytes: bound, distilled: false, delta_entropy_bits: None, delta_std_error: None });
+            sized.push(None);
+            progress.advance(1);
+            continue;
+        }
         let config = DistillConfig { max_nodes, max_classes, rollouts: goal.rollouts, seed: goal.seed };
         let size = distill_size(&model, &policies, &config, plan.objective, 0, seed)?;
         let largest = size.blobs.iter().map(|b| b.1.len()).max().unwrap_or(0);
-        let mut trial = SizeTrial { max_nodes, max_classes, largest_blob_bytes: largest, delta_entropy_bits: None, delta_std_error: None };
+        let mut trial = SizeTrial { max_nodes, max_classes, largest_blob_bytes: largest, distilled: true, delta_entropy_bits: None, delta_std_error: None };
         progress.advance(1);
         if largest > goal.max_blob_bytes {
             trials.push(trial);

@@ -237,7 +237,8 @@ pub(super) fn fidelity_html(h: &mut String, f: &FidelityReport, graphs: &[(u32, 
             .iter()
             .map(|t| match t.delta_entropy_bits {
                 Some(d) => format!("{}/{}: ΔH {d:+.4}, {} bytes", t.max_nodes, t.max_classes, t.largest_blob_bytes),
-                None => format!("{}/{}: {} bytes, over the budget", t.max_nodes, t.max_classes, t.largest_blob_bytes),
+                None if t.distilled => format!("{}/{}: {} bytes, over the budget", t.max_nodes, t.max_classes, t.largest_blob_bytes),
+                None => format!("{}/{}: up to {} bytes, over the budget, not distilled", t.max_nodes, t.max_classes, t.largest_blob_bytes),
             })
             .collect();
         let _ = writeln!(h, "<p>Size{}: {}. Tried (nodes/classes): {}.</p>", if c.met { "" } else { " <b>(goal missed)</b>" }, esc(&c.verdict), esc(&tried.join("; ")));
