@@ -55,7 +55,7 @@ fn small_plan_distils_faithfully() {
         let mixed = deployed_outcomes(&model, &members, Objective::Type, 4000, 11).unwrap();
         let d = shared::world::Estimate::paired_difference(&shared::world::Outcome::entropies(&mixed), &shared::world::Outcome::entropies(&lstm));
         let beside = s.delta_beside_trained.expect("measured for every sensor");
-        assert_eq!((beside.bits, beside.std_error), (d.mean, d.std_error), "sensor {}", s.sensor);
+        assert_eq!((beside.mean, beside.std_error), (d.mean, d.std_error), "sensor {}", s.sensor);
         assert!(mixed != lstm, "sensor {}'s blob changes some episode", s.sensor);
     }
     let exe = env!("CARGO_BIN_EXE_imas2");
@@ -101,7 +101,7 @@ fn the_size_is_the_smallest_that_meets_the_goal_within_the_budget() {
     let c = f.size_choice.clone().unwrap();
     assert!(c.met && c.chosen == 0 && c.trials.len() == 1, "{c:?}");
     for s in &f.sensors {
-        assert!(s.delta_beside_trained.is_some_and(|d| d.bits.is_finite() && d.std_error > 0.0), "sensor {}: {:?}", s.sensor, s.delta_beside_trained);
+        assert!(s.delta_beside_trained.is_some_and(|d| d.mean.is_finite() && d.std_error > 0.0), "sensor {}: {:?}", s.sensor, s.delta_beside_trained);
     }
     assert_eq!((f.config.max_nodes, f.config.max_classes), SIZE_LADDER[0]);
     assert!(f.best_static.is_some() && f.minus_best_static.is_some(), "compared with the best static assignment");

@@ -445,18 +445,10 @@ pub struct SensorFidelity {
     /// What this blob costs where it matters, beside the others: the plan with this sensor run from
     /// its blob and every other selected sensor on its trained LSTM, minus the plan with all on their
     /// LSTMs, bits, paired on the plan-level comparison's episodes (with one sensor, the plan's ΔH).
-    /// Absent in a `fidelity.json` that did not measure it.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub delta_beside_trained: Option<PairedDelta>,
-}
-
-/// A paired difference of entropies and its standard error, bits.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-pub struct PairedDelta {
-    /// Mean difference, bits.
-    pub bits: f64,
-    /// Its paired standard error.
-    pub std_error: f64,
+    /// Absent in a `fidelity.json` that did not measure it; written as `{"bits", "std_error"}`, so
+    /// read back with `samples` 0.
+    #[serde(default, skip_serializing_if = "Option::is_none", with = "crate::selection::report::difference_shape::option")]
+    pub delta_beside_trained: Option<Estimate>,
 }
 
 /// The controller sizes [`distill_plan_sized`] tries, `(max_nodes, max_classes)`, in order of their
@@ -727,8 +719,7 @@ fn write_distilled(
         shared::run::write_atomically(&run.blob(*id), blob)?;
         // Held-out rollouts: another seed than the clustering's.
         let actions = fidelity(model, *sensor, lstm_policy, fsc, config.rollouts.max(500), derive_seed(config.seed, SeedPurpose::DistillFidelity, 0));
-        let delta_beside_trained = Some(PairedDelta { bits: beside.mean, std_error: beside.std_error });
-        sensors.push(SensorFidelity { sensor: *id, blob: RunDir::blob_name(*id), nodes: fsc.node_count, classes: fsc.class_count, bytes: blob.len(), actions, delta_beside_trained });
+        sensors.push(SensorFidelity { sensor: *id, blob: RunDir::blob_name(*id), nodes: fsc.node_count, classes: fsc.class_count, bytes: blob.len(), actions, delta_beside_trained: Some(beside) });
     }
     let (size_choice, assignment) = match choice {
         Some((c, a)) => (Some(c), a),

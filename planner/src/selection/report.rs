@@ -183,11 +183,11 @@ mod entropy_shape {
 }
 
 /// How `plan.json` writes the [`Certificate`](crate::selection::report::Certificate)'s gains and their increases, each a paired difference:
-/// `{"bits": .., "std_error": ..}`.
+/// `{"bits": .., "std_error": ..}` (and, through `option`, `fidelity.json` one blob's loss).
 ///
 /// The file records no episode count, so a difference read back has `samples` 0; the episodes it was
 /// made on are the plan's held-out episodes, [`PlanConfig::eval_samples`](crate::selection::config::PlanConfig::eval_samples) of them.
-mod difference_shape {
+pub(crate) mod difference_shape {
     use serde::{Deserialize, Deserializer, Serialize, Serializer};
     use shared::world::Estimate;
 
@@ -203,6 +203,22 @@ mod difference_shape {
 
     pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<Estimate>, D::Error> {
         Ok(Vec::<Shape>::deserialize(d)?.into_iter().map(|e| Estimate { mean: e.bits, std_error: e.std_error, samples: 0 }).collect())
+    }
+
+    /// The same shape for one difference that may be absent.
+    pub(crate) mod option {
+        use serde::{Deserialize, Deserializer, Serialize, Serializer};
+        use shared::world::Estimate;
+
+        use super::Shape;
+
+        pub fn serialize<S: Serializer>(value: &Option<Estimate>, s: S) -> Result<S::Ok, S::Error> {
+            value.map(|e| Shape { bits: e.mean, std_error: e.std_error }).serialize(s)
+        }
+
+        pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Option<Estimate>, D::Error> {
+            Ok(Option::<Shape>::deserialize(d)?.map(|e| Estimate { mean: e.bits, std_error: e.std_error, samples: 0 }))
+        }
     }
 }
 

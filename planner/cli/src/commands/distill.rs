@@ -74,7 +74,7 @@ pub fn run(a: &DistillArgs) -> Result<ExitCode> {
             outln!("{}", serde_json::to_string_pretty(&r)?);
         } else {
             for s in &r.sensors {
-                let beside = s.delta_beside_trained.map(|d| format!("; ΔH beside the others' LSTMs {:+.4} ± {:.4}", d.bits, d.std_error)).unwrap_or_default();
+                let beside = s.delta_beside_trained.map(|d| format!("; ΔH beside the others' LSTMs {:+.4} ± {:.4}", d.mean, d.std_error)).unwrap_or_default();
                 outln!(
                     "sensor {}: {} nodes, {} classes, {} bytes; action agreement {:.1} %, mean TV {:.3}{beside}  -> {}",
                     s.sensor, s.nodes, s.classes, s.bytes, 100.0 * s.actions.argmax_agreement, s.actions.mean_total_variation, s.blob
