@@ -13,15 +13,21 @@ use shared::model::Model;
 use shared::scenario::builtin;
 use shared::world::Objective;
 
+/// A 2-of-3 plan of paper-det-small in `dir` whose policies act on what they saw (a warm start by
+/// imitation of the myopic policy, then the gradient), so that a controller must keep their memory to
+/// match them.
+fn small_plan(dir: &std::path::Path) -> (shared::scenario::Scenario, planner::selection::report::PlanReport) {
+    let scenario = builtin("paper-det-small").unwrap();
+    let train = TrainConfig { iterations: 80, samples: 50, learning_rate: 3e-3, estimator: Estimator::Stepwise, objective: Objective::Type, embedding: 32, hidden: 32, backend: Default::default(), imitate_myopic: 60, keep_warm_start: false, branch_steps: 1, imitation_learning_rate: None, imitation_smoothing: 0.0, teacher: Default::default() };
+    let report = plan(dir, &scenario, &PlanConfig { candidates: vec![2, 4, 6], k: 2, train, eval_samples: 500, seed: 3, refine: 0, schedule: Schedule::Full, lazy_margin_bits: None, shortlist: None }, false, &Quiet).unwrap();
+    (scenario, report)
+}
+
 #[test]
 fn small_plan_distils_faithfully() {
     let dir = std::env::temp_dir().join(format!("imas2-distill-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    let scenario = builtin("paper-det-small").unwrap();
-    // Policies that act on what they saw (a warm start by imitation of the myopic policy, then the
-    // gradient), so that a controller must keep their memory to match them.
-    let train = TrainConfig { iterations: 80, samples: 50, learning_rate: 3e-3, estimator: Estimator::Stepwise, objective: Objective::Type, embedding: 32, hidden: 32, backend: Default::default(), imitate_myopic: 60, keep_warm_start: false, branch_steps: 1, imitation_learning_rate: None, imitation_smoothing: 0.0, teacher: Default::default() };
-    let report = plan(&dir, &scenario, &PlanConfig { candidates: vec![2, 4, 6], k: 2, train, eval_samples: 500, seed: 3, refine: 0, schedule: Schedule::Full, lazy_margin_bits: None, shortlist: None }, false, &Quiet).unwrap();
+    let (scenario, report) = small_plan(&dir);
     let config = DistillConfig { max_nodes: 16, max_classes: 24, rollouts: 600, seed: 1 };
     let f = distill_plan(&dir, &config, 4000, 11).unwrap();
     assert_eq!(f.sensors.len(), 2);
@@ -132,10 +138,79 @@ fn the_size_is_the_smallest_that_meets_the_goal_within_the_budget() {
     assert_eq!(c.trials.iter().filter(|t| t.distilled).count(), 2, "{:?}", c.trials);
     let best = c.trials.iter().filter_map(|t| t.delta_entropy_bits).fold(f64::INFINITY, f64::min);
     assert_eq!(c.trials[c.chosen].delta_entropy_bits, Some(best));
-    assert_eq!(f.delta_entropy_bits, best, "the written blobs are the chosen size's");
+    if f.sensors.iter().all(|s| s.held_view.is_none()) {
+        assert_eq!(f.delta_entropy_bits, best, "the written blobs are the chosen size's");
+    }
     for s in &f.sensors {
         assert!(s.bytes <= budget);
         assert_eq!(std::fs::read(dir.join(&s.blob)).unwrap().len(), s.bytes);
     }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A sensor holds its static view exactly when its distilled controller, beside the others' LSTMs,
+/// loses more than holding that view by over two paired s.e.; a one-view blob plays as the fixed view.
+#[test]
+fn a_sensor_holds_its_static_view_only_where_its_controller_loses_clearly_more() {
+    use planner::deployment::distill::{distill_plan_sized, holds_view, Fsc, SizeGoal};
+    use planner::policy::SimplePolicy;
+    use shared::world::{Estimate, Outcome};
+    let dir = std::env::temp_dir().join(format!("imas2-distill-held-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let (scenario, report) = small_plan(&dir);
+    let assignment: Vec<SimplePolicy> = report.comparison.as_ref().unwrap().assignment.iter().map(|p| p.parse().unwrap()).collect();
+    let model = Model::new(&scenario).unwrap();
+    let (_, _, policies) = planner::selection::plan::load_plan(&dir).unwrap();
+    let frozen: Vec<planner::training::lstm::FrozenLstm> = policies.iter().map(|(_, l)| planner::training::lstm::FrozenLstm::new(l.clone())).collect();
+    let (samples, seed) = (2000, 2);
+    let lstm = Outcome::entropies(&planner::selection::plan::plan_outcomes(&model, &policies, Objective::Type, samples, seed).unwrap());
+    let (mut held_count, mut kept_count) = (0, 0);
+    // Controllers clustered from a single rollout, which are poor, and from 600.
+    for rollouts in [1, 600] {
+        let goal = SizeGoal { max_delta_bits: 10.0, max_blob_bytes: 16 * 1024, rollouts, seed: 1 };
+        let f = distill_plan_sized(&dir, &goal, samples, seed, &Quiet).unwrap();
+        let blobs = load_blobs(&dir, &model, &report.selected).unwrap();
+        let beside = |k: usize, blob: &[u8]| {
+            let mut members: Vec<(usize, Deployed)> = blobs.iter().zip(&frozen).map(|((sensor, _), p)| (*sensor, Deployed::Policy(p))).collect();
+            members[k].1 = Deployed::Blob(blob);
+            Outcome::entropies(&deployed_outcomes(&model, &members, Objective::Type, samples, seed).unwrap())
+        };
+        // The team's loss is that of the blobs written, held views and all.
+        let team = Outcome::entropies(&planner::deployment::controllers::controller_outcomes(&model, &blobs, Objective::Type, samples, seed).unwrap());
+        assert_eq!(Estimate::paired_difference(&team, &lstm).mean, f.delta_entropy_bits);
+        for (k, s) in f.sensors.iter().enumerate() {
+            let SimplePolicy::Fixed(view) = assignment[k] else { panic!("a static assignment holds views") };
+            let sensor = blobs[k].0;
+            let holding = Fsc::holding(&model, sensor, view).to_blob(&model, sensor);
+            let held = beside(k, &holding);
+            let d = Estimate::paired_difference(&held, &lstm);
+            match &s.held_view {
+                Some(h) => {
+                    assert_eq!(blobs[k].1, holding, "sensor {}: the written blob holds view {view:?}", s.sensor);
+                    assert_eq!((s.nodes, s.classes, h.view), (1, 1, view));
+                    assert!(holds_view(&h.held_minus_distilled), "{h:?}");
+                    held_count += 1;
+                    let written = s.delta_beside_trained.unwrap();
+                    assert_eq!((written.mean, written.std_error), (d.mean, d.std_error), "sensor {}", s.sensor);
+                }
+                None => {
+                    let distilled = beside(k, &blobs[k].1);
+                    assert!(!holds_view(&Estimate::paired_difference(&held, &distilled)), "sensor {} keeps a controller that holding beats", s.sensor);
+                    kept_count += 1;
+                }
+            }
+            // A one-view blob takes its view from any seed and after every reading the view can give.
+            let mut c = runtime::Controller::from_blob(&holding).unwrap();
+            for seed in 0..16 {
+                assert_eq!(c.reset(seed), view);
+                let cells = model.sensors()[sensor].view_cells(view).to_vec();
+                for o in std::iter::once(shared::Observation::NULL).chain(cells.into_iter().filter_map(shared::Observation::detected)) {
+                    assert_eq!(c.observe(o).unwrap().action, view, "sensor {}, {o:?}", s.sensor);
+                }
+            }
+        }
+    }
+    eprintln!("{held_count} held, {kept_count} kept");
+    assert!(held_count > 0 && kept_count > 0, "both cases met: {held_count} held, {kept_count} kept");
     let _ = std::fs::remove_dir_all(&dir);
 }

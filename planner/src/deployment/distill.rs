@@ -94,6 +94,23 @@ impl Fsc {
         fsc.to_blob(model, sensor).len()
     }
 
+    /// The one-node controller of sensor position `sensor` that always takes `view`: it reads every
+    /// reading the sensor can make (and refuses, as a distilled one does, cells its views never hold).
+    pub fn holding(model: &Model, sensor: usize, view: ViewAction) -> Fsc {
+        let (_, hidden) = class_table_entries(model, sensor);
+        let mut probabilities = [0; ViewAction::COUNT];
+        probabilities[view.index()] = PROBABILITY_ONE;
+        Fsc {
+            node_count: 1,
+            class_count: 1,
+            initial_node: 0,
+            view_radius: model.sensors()[sensor].radius,
+            classes: hidden.iter().map(|&h| if h { HIDDEN } else { 0 }).collect(),
+            transitions: vec![0],
+            probabilities: vec![probabilities],
+        }
+    }
+
     /// The blob for sensor position `sensor` of `model`.
     pub fn to_blob(&self, model: &Model, sensor: usize) -> Vec<u8> {
         let s = &model.sensors()[sensor];
@@ -263,6 +280,23 @@ fn next_nodes(frozen: &FrozenLstm, centroids: &[f32], cell: &[f64], visits: &[us
     next
 }
 
+/// The token of each class-table entry of sensor position `sensor` (`None` for quadrant cells off the
+/// grid, which nothing reaches), and whether the entry is one the sensor never observes.
+fn class_table_entries(model: &Model, sensor: usize) -> (Vec<Option<(ViewAction, Observation)>>, Vec<bool>) {
+    let (pose, radius) = (sensor_pose(model, sensor), model.sensors()[sensor].radius);
+    let symbols: Vec<Option<(ViewAction, Observation)>> = (0..ACTIONS * symbols_per_view(radius)).map(|e| entry_symbol(&pose, radius, e)).collect();
+    // With line of sight, a quadrant cell on the grid that the view does not hold is never observed
+    // either, and the blob says so ([`HIDDEN`]) so that a runtime refuses a reading there.
+    let hidden = symbols
+        .iter()
+        .map(|symbol| match *symbol {
+            Some((a, o)) if model.line_of_sight() => o.cell().is_some_and(|c| model.sensors()[sensor].view_cells(a).binary_search(&c).is_err()),
+            _ => false,
+        })
+        .collect();
+    (symbols, hidden)
+}
+
 /// Distils `lstm`, the policy of sensor position `sensor`.
 pub fn distill(model: &Model, sensor: usize, lstm: &Lstm, config: &DistillConfig) -> Fsc {
     let hd = lstm.shape().hidden;
@@ -287,19 +321,9 @@ pub fn distill(model: &Model, sensor: usize, lstm: &Lstm, config: &DistillConfig
     // Step 0 of every episode is the start state.
     let initial_node = assign[0];
     let frozen = FrozenLstm::new(lstm.clone());
-    let (pose, radius) = (sensor_pose(model, sensor), model.sensors()[sensor].radius);
-    let vocab = ACTIONS * symbols_per_view(radius);
-    // The token of each class-table entry; `None` for quadrant cells off the grid, which nothing reaches.
-    let symbols: Vec<Option<(ViewAction, Observation)>> = (0..vocab).map(|e| entry_symbol(&pose, radius, e)).collect();
-    // With line of sight, a quadrant cell on the grid that the view does not hold is never observed
-    // either, and the blob says so ([`HIDDEN`]) so that a runtime refuses a reading there.
-    let hidden: Vec<bool> = symbols
-        .iter()
-        .map(|symbol| match *symbol {
-            Some((a, o)) if model.line_of_sight() => o.cell().is_some_and(|c| model.sensors()[sensor].view_cells(a).binary_search(&c).is_err()),
-            _ => false,
-        })
-        .collect();
+    let radius = model.sensors()[sensor].radius;
+    let (symbols, hidden) = class_table_entries(model, sensor);
+    let vocab = symbols.len();
     let next = next_nodes(&frozen, &centroids, &cell, &visits_per_node, &symbols);
     // Token frequencies in the rollouts.
     let mut freq = vec![0usize; vocab];
@@ -449,6 +473,40 @@ pub struct SensorFidelity {
     /// read back with `samples` 0.
     #[serde(default, skip_serializing_if = "Option::is_none", with = "crate::selection::report::difference_shape::option")]
     pub delta_beside_trained: Option<Estimate>,
+    /// Present when the blob holds one view ([`Fsc::holding`]) instead of the distilled controller,
+    /// because that controller, beside the others' LSTMs, lost clearly more than holding the sensor's
+    /// view of the plan's best static assignment ([`holds_view`]); `nodes`, `classes`, `bytes`,
+    /// `actions` and `delta_beside_trained` are then those of the one-view blob.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub held_view: Option<HeldView>,
+}
+
+/// A sensor deployed holding one view, and the distilled controller it replaced.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct HeldView {
+    /// The view held: the sensor's in the plan's best static assignment.
+    pub view: ViewAction,
+    /// The distilled controller's nodes.
+    pub distilled_nodes: usize,
+    /// The distilled controller's classes.
+    pub distilled_classes: usize,
+    /// The distilled controller's blob size.
+    pub distilled_bytes: usize,
+    /// The distilled controller beside the others' LSTMs, minus all on their LSTMs (as
+    /// [`SensorFidelity::delta_beside_trained`]).
+    #[serde(with = "crate::selection::report::difference_shape::one")]
+    pub distilled_beside_trained: Estimate,
+    /// Holding the view minus the distilled controller, each beside the others' LSTMs, paired.
+    #[serde(with = "crate::selection::report::difference_shape::one")]
+    pub held_minus_distilled: Estimate,
+}
+
+/// Whether a sensor holds its view instead of its distilled controller, given `held − distilled`, both
+/// beside the others' LSTMs and paired on the same episodes: only when holding is better by more than
+/// two paired standard errors, so that noise does not trade a controller that reacts for one that
+/// does not.
+pub fn holds_view(held_minus_distilled: &Estimate) -> bool {
+    held_minus_distilled.mean < -2.0 * held_minus_distilled.std_error
 }
 
 /// The controller sizes [`distill_plan_sized`] tries, `(max_nodes, max_classes)`, in order of their
@@ -657,42 +715,10 @@ fn distill_size(model: &Model, policies: &[(u32, Lstm)], config: &DistillConfig,
     Ok(Distilled { fscs, blobs, fsc })
 }
 
-/// Per selected sensor, in plan order: the plan with that sensor on its blob and the others on their
-/// trained LSTMs, minus `lstm` (the plan with all on their LSTMs, on `samples` episodes of `seed`),
-/// paired. The LSTMs beside the blob draw from their sensors' streams exactly as in `lstm`'s
-/// evaluation, so every difference is the one blob's. With one sensor the team is the all-blob one,
-/// whose difference `all_blobs` already is.
-#[allow(clippy::too_many_arguments)]
-fn deltas_beside_trained(
-    model: &Model,
-    objective: shared::world::Objective,
-    policies: &[(u32, Lstm)],
-    blobs: &[(usize, Vec<u8>)],
-    lstm: &[Outcome],
-    all_blobs: Estimate,
-    samples: usize,
-    seed: u64,
-) -> Result<Vec<Estimate>> {
-    if blobs.len() == 1 {
-        return Ok(vec![all_blobs]);
-    }
-    let frozen: Vec<FrozenLstm> = policies.iter().map(|(_, l)| FrozenLstm::new(l.clone())).collect();
-    let lstm = Outcome::entropies(lstm);
-    (0..blobs.len())
-        .map(|on_blob| {
-            let members: Vec<(usize, Deployed)> = blobs
-                .iter()
-                .zip(&frozen)
-                .enumerate()
-                .map(|(k, ((sensor, blob), policy))| (*sensor, if k == on_blob { Deployed::Blob(blob) } else { Deployed::Policy(policy) }))
-                .collect();
-            let mixed = deployed_outcomes(model, &members, objective, samples, seed)?;
-            Ok(Estimate::paired_difference(&Outcome::entropies(&mixed), &lstm))
-        })
-        .collect()
-}
-
-/// Writes one size's blobs and `fidelity.json`.
+/// Writes one size's blobs and `fidelity.json`. With `choice` (the size chosen and the plan's best
+/// static assignment), a sensor whose distilled controller loses clearly more than its static view
+/// ([`holds_view`], both beside the others' LSTMs) is deployed holding that view, and the whole team is
+/// measured again.
 #[allow(clippy::too_many_arguments)]
 fn write_distilled(
     dir: &std::path::Path,
@@ -700,7 +726,7 @@ fn write_distilled(
     objective: shared::world::Objective,
     policies: &[(u32, Lstm)],
     config: &DistillConfig,
-    size: Distilled,
+    mut size: Distilled,
     lstm: &[Outcome],
     samples: usize,
     seed: u64,
@@ -708,23 +734,87 @@ fn write_distilled(
 ) -> Result<FidelityReport> {
     let run = RunDir::new(dir);
     // The same episodes for both (robot and sensor streams), none of them the clustering's.
-    let fsc = match size.fsc {
+    let mut fsc = match size.fsc.take() {
         Some(fsc) => fsc,
         None => controller_outcomes(model, &size.blobs, objective, samples, seed)?,
     };
-    let delta = Estimate::paired_difference(&Outcome::entropies(&fsc), &Outcome::entropies(lstm));
-    let beside = deltas_beside_trained(model, objective, policies, &size.blobs, lstm, delta, samples, seed)?;
-    let mut sensors = Vec::new();
-    for (((id, sensor, fsc), ((_, blob), (_, lstm_policy))), beside) in size.fscs.iter().zip(size.blobs.iter().zip(policies)).zip(beside) {
-        shared::run::write_atomically(&run.blob(*id), blob)?;
-        // Held-out rollouts: another seed than the clustering's.
-        let actions = fidelity(model, *sensor, lstm_policy, fsc, config.rollouts.max(500), derive_seed(config.seed, SeedPurpose::DistillFidelity, 0));
-        sensors.push(SensorFidelity { sensor: *id, blob: RunDir::blob_name(*id), nodes: fsc.node_count, classes: fsc.class_count, bytes: blob.len(), actions, delta_beside_trained: Some(beside) });
-    }
-    let (size_choice, assignment) = match choice {
+    let lstm_entropies = Outcome::entropies(lstm);
+    let frozen: Vec<FrozenLstm> = policies.iter().map(|(_, l)| FrozenLstm::new(l.clone())).collect();
+    let positions: Vec<usize> = size.blobs.iter().map(|b| b.0).collect();
+    // The per-episode entropies of the plan with sensor `on_blob` (in plan order) run from `blob` and
+    // every other selected sensor on its trained LSTM. The LSTMs beside the blob draw from their
+    // sensors' streams exactly as in the plan's own evaluation of `seed`, so its difference from the
+    // all-LSTM plan is the one blob's.
+    let beside_trained = |on_blob: usize, blob: &[u8]| -> Result<Vec<f64>> {
+        let members: Vec<(usize, Deployed)> =
+            positions.iter().zip(&frozen).enumerate().map(|(k, (sensor, policy))| (*sensor, if k == on_blob { Deployed::Blob(blob) } else { Deployed::Policy(policy) })).collect();
+        Ok(Outcome::entropies(&deployed_outcomes(model, &members, objective, samples, seed)?))
+    };
+    let count = size.blobs.len();
+    // Per sensor, the plan with that one sensor on its blob; with one sensor that is the all-blob plan.
+    let mut beside: Vec<Vec<f64>> = if count == 1 { vec![Outcome::entropies(&fsc)] } else { (0..count).map(|k| beside_trained(k, &size.blobs[k].1)).collect::<Result<_>>()? };
+    let (mut size_choice, assignment) = match choice {
         Some((c, a)) => (Some(c), a),
         None => (None, None),
     };
+    let mut held: Vec<Option<HeldView>> = vec![None; count];
+    for (k, policy) in assignment.iter().flatten().enumerate() {
+        let crate::policy::SimplePolicy::Fixed(view) = *policy else { continue };
+        let sensor = size.fscs[k].1;
+        let holding = Fsc::holding(model, sensor, view);
+        let blob = holding.to_blob(model, sensor);
+        let held_entropies = beside_trained(k, &blob)?;
+        let held_minus_distilled = Estimate::paired_difference(&held_entropies, &beside[k]);
+        if holds_view(&held_minus_distilled) {
+            let distilled = &size.fscs[k].2;
+            held[k] = Some(HeldView {
+                view,
+                distilled_nodes: distilled.node_count,
+                distilled_classes: distilled.class_count,
+                distilled_bytes: size.blobs[k].1.len(),
+                distilled_beside_trained: Estimate::paired_difference(&beside[k], &lstm_entropies),
+                held_minus_distilled,
+            });
+            (size.fscs[k].2, size.blobs[k].1, beside[k]) = (holding, blob, held_entropies);
+        }
+    }
+    if held.iter().any(Option::is_some) {
+        fsc = controller_outcomes(model, &size.blobs, objective, samples, seed)?;
+    }
+    let delta = Estimate::paired_difference(&Outcome::entropies(&fsc), &lstm_entropies);
+    if let Some(c) = size_choice.as_mut() {
+        let holding: Vec<u32> = size.fscs.iter().zip(&held).filter(|(_, h)| h.is_some()).map(|(f, _)| f.0).collect();
+        if !holding.is_empty() {
+            let largest = size.blobs.iter().map(|b| b.1.len()).max().unwrap_or(0);
+            c.met = delta.mean <= c.goal.max_delta_bits && largest <= c.goal.max_blob_bytes;
+            let t = &c.trials[c.chosen];
+            let outcome = if c.met {
+                format!("within the goal of {} bits", c.goal.max_delta_bits)
+            } else {
+                format!("goal missed by {:.4} bits", delta.mean - c.goal.max_delta_bits)
+            };
+            c.verdict = format!(
+                "{} nodes, {} classes ({}), with sensor{} {} holding {} view of the best static assignment instead (each distilled controller lost more, beside the others' LSTMs, by over two paired s.e.): the blobs lose {:+.4} ± {:.4} bits, {outcome}; largest blob {largest} bytes of at most {}",
+                t.max_nodes,
+                t.max_classes,
+                t.delta_entropy_bits.map_or_else(|| "not evaluated alone".to_string(), |d| format!("ΔH {d:+.4} with every blob distilled")),
+                if holding.len() == 1 { "" } else { "s" },
+                holding.iter().map(|id| id.to_string()).collect::<Vec<_>>().join(", "),
+                if holding.len() == 1 { "its" } else { "their" },
+                delta.mean,
+                delta.std_error,
+                c.goal.max_blob_bytes
+            );
+        }
+    }
+    let mut sensors = Vec::new();
+    for ((((id, sensor, fsc), ((_, blob), (_, lstm_policy))), beside), held_view) in size.fscs.iter().zip(size.blobs.iter().zip(policies)).zip(&beside).zip(held) {
+        shared::run::write_atomically(&run.blob(*id), blob)?;
+        // Held-out rollouts: another seed than the clustering's.
+        let actions = fidelity(model, *sensor, lstm_policy, fsc, config.rollouts.max(500), derive_seed(config.seed, SeedPurpose::DistillFidelity, 0));
+        let delta_beside_trained = Some(Estimate::paired_difference(beside, &lstm_entropies));
+        sensors.push(SensorFidelity { sensor: *id, blob: RunDir::blob_name(*id), nodes: fsc.node_count, classes: fsc.class_count, bytes: blob.len(), actions, delta_beside_trained, held_view });
+    }
     let (best_static, minus_best_static) = match assignment {
         Some(assignment) => {
             let ids: Vec<usize> = size.fscs.iter().map(|f| f.1).collect();

@@ -205,6 +205,23 @@ pub(crate) mod difference_shape {
         Ok(Vec::<Shape>::deserialize(d)?.into_iter().map(|e| Estimate { mean: e.bits, std_error: e.std_error, samples: 0 }).collect())
     }
 
+    /// The same shape for one difference.
+    pub(crate) mod one {
+        use serde::{Deserialize, Deserializer, Serialize, Serializer};
+        use shared::world::Estimate;
+
+        use super::Shape;
+
+        pub fn serialize<S: Serializer>(e: &Estimate, s: S) -> Result<S::Ok, S::Error> {
+            Shape { bits: e.mean, std_error: e.std_error }.serialize(s)
+        }
+
+        pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Estimate, D::Error> {
+            let e = Shape::deserialize(d)?;
+            Ok(Estimate { mean: e.bits, std_error: e.std_error, samples: 0 })
+        }
+    }
+
     /// The same shape for one difference that may be absent.
     pub(crate) mod option {
         use serde::{Deserialize, Deserializer, Serialize, Serializer};

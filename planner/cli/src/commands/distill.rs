@@ -79,6 +79,9 @@ pub fn run(a: &DistillArgs) -> Result<ExitCode> {
                     "sensor {}: {} nodes, {} classes, {} bytes; action agreement {:.1} %, mean TV {:.3}{beside}  -> {}",
                     s.sensor, s.nodes, s.classes, s.bytes, 100.0 * s.actions.argmax_agreement, s.actions.mean_total_variation, s.blob
                 );
+                if let Some(h) = &s.held_view {
+                    outln!("  {}", held_view_words(h));
+                }
             }
             outln!(
                 "plan ({} episodes): LSTM {:.4} ± {:.4} bits ({:.1} %), FSC {:.4} ± {:.4} bits ({:.1} %); ΔH = {:+.4} ± {:.4} bits",
@@ -88,6 +91,21 @@ pub fn run(a: &DistillArgs) -> Result<ExitCode> {
         }
         Ok(ExitCode::SUCCESS)
     })
+}
+
+/// Why a sensor holds one view, in words.
+pub fn held_view_words(h: &planner::deployment::distill::HeldView) -> String {
+    format!(
+        "holds view {:?} (its view in the best static assignment) instead of its distilled controller of {} nodes, {} classes, {} bytes, which lost {:+.4} ± {:.4} beside the others' LSTMs; holding − distilled {:+.4} ± {:.4}",
+        h.view,
+        h.distilled_nodes,
+        h.distilled_classes,
+        h.distilled_bytes,
+        h.distilled_beside_trained.mean,
+        h.distilled_beside_trained.std_error,
+        h.held_minus_distilled.mean,
+        h.held_minus_distilled.std_error
+    )
 }
 
 /// The size choice and the comparison with the best static assignment, when made.

@@ -219,7 +219,11 @@ fn print_summary(dir: &RunDir, plan: &planner::selection::report::PlanReport, fi
     );
     outln!("  controllers: ΔH = {:+.4} ± {:.4} bits against the trained LSTMs{}", fidelity.delta_entropy_bits, fidelity.delta_std_error, fidelity.size_choice.as_ref().map(|c| format!("; {}", c.verdict)).unwrap_or_default());
     if fidelity.sensors.len() > 1 {
-        let each: Vec<String> = fidelity.sensors.iter().filter_map(|s| s.delta_beside_trained.map(|d| format!("sensor {} {:+.4} ± {:.4}", s.sensor, d.mean, d.std_error))).collect();
+        let each: Vec<String> = fidelity
+            .sensors
+            .iter()
+            .filter_map(|s| s.delta_beside_trained.map(|d| format!("sensor {} {:+.4} ± {:.4}{}", s.sensor, d.mean, d.std_error, s.held_view.as_ref().map_or_else(String::new, |h| format!(" (holds view {:?})", h.view)))))
+            .collect();
         outln!("  each blob beside the others' LSTMs: {}", each.join(", "));
     }
     outln!("  certificate: {}", plan.certificate.statement);

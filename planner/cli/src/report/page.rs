@@ -210,7 +210,11 @@ pub(super) fn fidelity_html(h: &mut String, f: &FidelityReport, graphs: &[(u32, 
             Some((_, false)) => format!("<a href='graphs/sensor-{id}.dot'>dot</a> (install graphviz to render)"),
             None => "—".into(),
         };
-        let beside = s.delta_beside_trained.map_or_else(|| "—".into(), |d| format!("{:+.4} ± {:.4}", d.mean, d.std_error));
+        let mut beside = s.delta_beside_trained.map_or_else(|| "—".into(), |d| format!("{:+.4} ± {:.4}", d.mean, d.std_error));
+        if let Some(held) = &s.held_view {
+            let d = held.distilled_beside_trained;
+            let _ = write!(beside, " (holds view {:?}: its distilled controller of {} nodes lost {:+.4} ± {:.4})", held.view, held.distilled_nodes, d.mean, d.std_error);
+        }
         let _ = writeln!(
             h,
             "<tr><td>{id}</td><td>{}</td><td>{}</td><td>{}</td><td>{:.1} %</td><td>{:.3}</td><td>{beside}</td><td>{link}</td></tr>",
