@@ -97,6 +97,9 @@ pub enum SeedPurpose {
     Comparison = 11,
     /// The step of each training episode that the counterfactual estimator branches at.
     Branch = 12,
+    /// Episodes on which distillation decides which sensors hold one view instead of their distilled
+    /// controllers (never those that then measure the blobs).
+    DistillHeldViews = 13,
 }
 
 /// A seed for `purpose`, derived from the user's seed (SplitMix64 mixing).

@@ -170,11 +170,13 @@ fn a_sensor_holds_its_static_view_only_where_its_controller_loses_clearly_more()
         let goal = SizeGoal { max_delta_bits: 10.0, max_blob_bytes: 16 * 1024, rollouts, seed: 1 };
         let f = distill_plan_sized(&dir, &goal, samples, seed, &Quiet).unwrap();
         let blobs = load_blobs(&dir, &model, &report.selected).unwrap();
-        let beside = |k: usize, blob: &[u8]| {
+        let beside = |k: usize, blob: &[u8], seed: u64| {
             let mut members: Vec<(usize, Deployed)> = blobs.iter().zip(&frozen).map(|((sensor, _), p)| (*sensor, Deployed::Policy(p))).collect();
             members[k].1 = Deployed::Blob(blob);
             Outcome::entropies(&deployed_outcomes(&model, &members, Objective::Type, samples, seed).unwrap())
         };
+        // The choice's own episodes.
+        let choice = shared::world::derive_seed(seed, shared::world::SeedPurpose::DistillHeldViews, 0);
         // The team's loss is that of the blobs written, held views and all.
         let team = Outcome::entropies(&planner::deployment::controllers::controller_outcomes(&model, &blobs, Objective::Type, samples, seed).unwrap());
         assert_eq!(Estimate::paired_difference(&team, &lstm).mean, f.delta_entropy_bits);
@@ -182,8 +184,7 @@ fn a_sensor_holds_its_static_view_only_where_its_controller_loses_clearly_more()
             let SimplePolicy::Fixed(view) = assignment[k] else { panic!("a static assignment holds views") };
             let sensor = blobs[k].0;
             let holding = Fsc::holding(&model, sensor, view).to_blob(&model, sensor);
-            let held = beside(k, &holding);
-            let d = Estimate::paired_difference(&held, &lstm);
+            let d = Estimate::paired_difference(&beside(k, &holding, seed), &lstm);
             match &s.held_view {
                 Some(h) => {
                     assert_eq!(blobs[k].1, holding, "sensor {}: the written blob holds view {view:?}", s.sensor);
@@ -194,7 +195,7 @@ fn a_sensor_holds_its_static_view_only_where_its_controller_loses_clearly_more()
                     assert_eq!((written.mean, written.std_error), (d.mean, d.std_error), "sensor {}", s.sensor);
                 }
                 None => {
-                    let distilled = beside(k, &blobs[k].1);
+                    let (held, distilled) = (beside(k, &holding, choice), beside(k, &blobs[k].1, choice));
                     assert!(!holds_view(&Estimate::paired_difference(&held, &distilled)), "sensor {} keeps a controller that holding beats", s.sensor);
                     kept_count += 1;
                 }

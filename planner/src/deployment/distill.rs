@@ -496,13 +496,14 @@ pub struct HeldView {
     /// [`SensorFidelity::delta_beside_trained`]).
     #[serde(with = "crate::selection::report::difference_shape::one")]
     pub distilled_beside_trained: Estimate,
-    /// Holding the view minus the distilled controller, each beside the others' LSTMs, paired.
+    /// Holding the view minus the distilled controller, each beside the others' LSTMs, paired on the
+    /// episodes the choice was made on (not the comparison's).
     #[serde(with = "crate::selection::report::difference_shape::one")]
     pub held_minus_distilled: Estimate,
 }
 
 /// Whether a sensor holds its view instead of its distilled controller, given `held − distilled`, both
-/// beside the others' LSTMs and paired on the same episodes: only when holding is better by more than
+/// beside the others' LSTMs and paired on episodes of their own: only when holding is better by more than
 /// two paired standard errors, so that noise does not trade a controller that reacts for one that
 /// does not.
 pub fn holds_view(held_minus_distilled: &Estimate) -> bool {
@@ -745,27 +746,30 @@ fn write_distilled(
     // every other selected sensor on its trained LSTM. The LSTMs beside the blob draw from their
     // sensors' streams exactly as in the plan's own evaluation of `seed`, so its difference from the
     // all-LSTM plan is the one blob's.
-    let beside_trained = |on_blob: usize, blob: &[u8]| -> Result<Vec<f64>> {
+    let beside_trained = |on_blob: usize, blob: &[u8], seed: u64| -> Result<Vec<f64>> {
         let members: Vec<(usize, Deployed)> =
             positions.iter().zip(&frozen).enumerate().map(|(k, (sensor, policy))| (*sensor, if k == on_blob { Deployed::Blob(blob) } else { Deployed::Policy(policy) })).collect();
         Ok(Outcome::entropies(&deployed_outcomes(model, &members, objective, samples, seed)?))
     };
     let count = size.blobs.len();
     // Per sensor, the plan with that one sensor on its blob; with one sensor that is the all-blob plan.
-    let mut beside: Vec<Vec<f64>> = if count == 1 { vec![Outcome::entropies(&fsc)] } else { (0..count).map(|k| beside_trained(k, &size.blobs[k].1)).collect::<Result<_>>()? };
+    let mut beside: Vec<Vec<f64>> = if count == 1 { vec![Outcome::entropies(&fsc)] } else { (0..count).map(|k| beside_trained(k, &size.blobs[k].1, seed)).collect::<Result<_>>()? };
     let (mut size_choice, assignment) = match choice {
         Some((c, a)) => (Some(c), a),
         None => (None, None),
     };
     let mut held: Vec<Option<HeldView>> = vec![None; count];
+    // Which sensors hold their view is decided on episodes of their own, so that the figures written
+    // (on `seed`'s episodes) are not those the choice was made on.
+    let choice_seed = derive_seed(seed, SeedPurpose::DistillHeldViews, 0);
     for (k, policy) in assignment.iter().flatten().enumerate() {
         let crate::policy::SimplePolicy::Fixed(view) = *policy else { continue };
         let sensor = size.fscs[k].1;
         let holding = Fsc::holding(model, sensor, view);
         let blob = holding.to_blob(model, sensor);
-        let held_entropies = beside_trained(k, &blob)?;
-        let held_minus_distilled = Estimate::paired_difference(&held_entropies, &beside[k]);
+        let held_minus_distilled = Estimate::paired_difference(&beside_trained(k, &blob, choice_seed)?, &beside_trained(k, &size.blobs[k].1, choice_seed)?);
         if holds_view(&held_minus_distilled) {
+            let held_entropies = beside_trained(k, &blob, seed)?;
             let distilled = &size.fscs[k].2;
             held[k] = Some(HeldView {
                 view,
