@@ -22,6 +22,12 @@
 //!    distribution over the rollout states in it, quantised to units of
 //!    1/65535 by largest remainder.
 //!
+//! 5. **Held views** (the default, sized distillation only). A sensor whose controller, beside the
+//!    others' trained LSTMs, loses clearly more than holding its view of the plan's best static
+//!    assignment ([`holds_view`], decided on episodes of their own) is deployed with the one-node
+//!    controller [`Fsc::holding`] instead: a controller that reacts is kept unless the data say a
+//!    fixed view is better, and the deployed team never carries a blob that a fixed view beats.
+//!
 //! Fidelity is measured, not assumed: [`fidelity`] compares the FSC with the
 //! LSTM on held-out rollouts (same histories), and the plan-level entropy is
 //! compared in the `distill` command.
