@@ -636,7 +636,7 @@ fn hostile_names_are_escaped_in_the_report_and_on_the_terminal() {
 
 /// `imas2 run` takes a simulation for finished only when its summary and log are those the run
 /// recorded, with one log line per episode counted. The run uses a copy of imas2 with a stand-in
-/// `sim-host` beside it (the simulator is another package's binary), which writes the log and prints
+/// `sim-host` (and `sensor-node`) beside it (the simulator is another package's binary), which writes the log and prints
 /// the summary as `sim-host --json --log` does.
 #[test]
 fn run_does_not_take_a_truncated_episode_log_for_a_finished_simulation() {
@@ -659,6 +659,12 @@ echo "{\"mode\": \"multi-process\", \"episodes\": $n, \"sensors\": [$sel], \"ent
 "#;
     std::fs::write(&fake, script).unwrap();
     assert!(Command::new("chmod").arg("+x").arg(&fake).status().unwrap().success());
+    // Nor without the sensor-node executable the simulator starts beside it.
+    let o = Command::new(&exe).args(args).arg(&out).output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("sensor-node not found"), "{err}");
+    assert!(!out.join("plan.json").exists(), "planned before finding the sensor nodes");
+    std::fs::write(bin.join("sensor-node"), "a stand-in: the fake simulator starts no node").unwrap();
     let first = Command::new(&exe).args(args).arg(&out).output().unwrap();
     assert!(first.status.success(), "{}", String::from_utf8_lossy(&first.stderr));
     // Again: every stage's output is there and whole, so nothing runs and the same summary is printed.

@@ -88,8 +88,14 @@ pub fn run(a: &RunArgs) -> Result<ExitCode> {
     // looked for before any stage runs, not after planning and distilling.
     let site_picture = a.map.as_deref().map(|m| site_import::grid_picture(m, &scenario.grid)).transpose()?;
     let sim_host = std::env::current_exe()?.with_file_name("sim-host");
-    if !dir.simulation_json().exists() && !sim_host.exists() {
-        bail!("{} not found: build it beside imas2 with `cargo build --release -p sim-host`", sim_host.display());
+    // sim-host starts the sensor-node executable beside it, one process per controller.
+    let sensor_node = sim_host.with_file_name("sensor-node");
+    if !dir.simulation_json().exists() {
+        for exe in [&sim_host, &sensor_node] {
+            if !exe.exists() {
+                bail!("{} not found: build it beside imas2 with `cargo build --release -p sim-host`", exe.display());
+            }
+        }
     }
     crate::commands::plan::check_plan_memory(&scenario, &config)?;
     let plan = planner::selection::plan::plan_on(&planner::execution::Local, dir.root(), &scenario, &model, &config, true, progress.as_ref())?;
