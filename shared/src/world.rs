@@ -100,6 +100,9 @@ pub enum SeedPurpose {
     /// Episodes on which distillation decides which sensors hold one view instead of their distilled
     /// controllers (never those that then measure the blobs).
     DistillHeldViews = 13,
+    /// Episodes on which a plan decides whether to sharpen its selected policies (`planner`'s
+    /// `selection::sharpen`).
+    Sharpening = 14,
 }
 
 /// A seed for `purpose`, derived from the user's seed (SplitMix64 mixing).

@@ -1,6 +1,6 @@
 //! Choosing the sensors: IMAS²'s greedy rounds ([`plan`]), what every candidate of a round shares and
 //! the paper's full round ([`round`]), the halving schedules ([`halving`]), block-coordinate refinement
-//! after the rounds ([`refine`]), and the selection baselines (independent policy gradient, set
+//! after the rounds ([`refine`]), sharpening the selected policies ([`sharpen`]), and the selection baselines (independent policy gradient, set
 //! selectors, brute force: [`baseline`]).
 //!
 //! A key design decision is that the schedules meet in one place, `run_round`: the plan asks it for a
@@ -16,6 +16,7 @@ pub mod plan;
 pub mod report;
 pub mod refine;
 pub mod round;
+pub mod sharpen;
 pub mod slice;
 
 use anyhow::Result;

@@ -84,6 +84,7 @@ pub fn plan_on(executor: &dyn Executor, dir: &Path, scenario: &Scenario, model: 
     }
     let Greedy { mut selected, rounds, curves, held_out_entropies, mut ms, .. } = greedy;
     let refinement = crate::selection::refine::refine(model, &run, config, &mut selected, progress)?;
+    let sharpening = crate::selection::sharpen::sharpen(model, config, &mut selected)?;
     progress.finish();
 
     let policies = write_selection(model, &run, config, &selected, &curves)?;
@@ -108,6 +109,7 @@ pub fn plan_on(executor: &dyn Executor, dir: &Path, scenario: &Scenario, model: 
         certificate: certificate(prior, &held_out_entropies, config.k, train.objective),
         rounds,
         refinement,
+        sharpening,
         evaluation,
         comparison: Some(comparison),
         policies,

@@ -239,6 +239,38 @@ pub(crate) mod difference_shape {
     }
 }
 
+/// What sharpening tried and kept (`plan.json`'s `sharpening`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Sharpening {
+    /// The factor kept: 1 when none was clearly better.
+    pub factor: f32,
+    /// Each factor tried, with the team's objective sharpened by it minus as trained, paired on 20,000
+    /// episodes of `SeedPurpose::Sharpening`, bits.
+    #[serde(with = "sharpening_tried_shape")]
+    pub tried: Vec<(f32, Estimate)>,
+}
+
+/// `tried` as `[{"factor", "bits", "std_error"}]`.
+mod sharpening_tried_shape {
+    use serde::{Deserialize, Deserializer, Serialize, Serializer};
+    use shared::world::Estimate;
+
+    #[derive(Serialize, Deserialize)]
+    struct Shape {
+        factor: f32,
+        bits: f64,
+        std_error: f64,
+    }
+
+    pub fn serialize<S: Serializer>(values: &[(f32, Estimate)], s: S) -> Result<S::Ok, S::Error> {
+        s.collect_seq(values.iter().map(|(factor, e)| Shape { factor: *factor, bits: e.mean, std_error: e.std_error }))
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<(f32, Estimate)>, D::Error> {
+        Ok(Vec::<Shape>::deserialize(d)?.into_iter().map(|e| (e.factor, Estimate { mean: e.bits, std_error: e.std_error, samples: 0 })).collect())
+    }
+}
+
 /// The check of Prop. 1 and Theorem 1 on the estimated gains.
 ///
 /// The gains are those of the held-out re-evaluations: every round's selection
@@ -318,6 +350,10 @@ pub struct PlanReport {
     /// Every refinement step, in order (absent when none was asked for).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub refinement: Vec<RefineStep>,
+    /// Whether the selected policies were sharpened after the rounds and the refinement, and how
+    /// (absent on objectives that are not sharpened).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sharpening: Option<Sharpening>,
     /// Prop. 1 / Theorem 1 check.
     pub certificate: Certificate,
     /// The selected policies on fresh episodes.

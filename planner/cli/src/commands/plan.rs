@@ -176,6 +176,9 @@ pub fn run(a: &PlanArgs) -> Result<ExitCode> {
             if r.accepted { "kept" } else { "dropped (no better)" }
         );
     }
+    if let Some(sharp) = &report.sharpening {
+        outln!("  {}", planner::selection::sharpen::describe(sharp));
+    }
     let cert = &report.certificate;
     if !cert.held_out_gains.is_empty() {
         let gains: Vec<String> = cert.held_out_gains.iter().map(|g| format!("{} ± {}", fmt4(g.mean), fmt4(g.std_error))).collect();

@@ -162,6 +162,9 @@ The best static assignment was found by coordinate descent on {} other episodes.
         }
         let _ = writeln!(h, "</table>");
     }
+    if let Some(sharp) = &plan.sharpening {
+        let _ = writeln!(h, "<p>{}</p>", esc(&planner::selection::sharpen::describe(sharp)));
+    }
 }
 
 /// Inference: the confusion matrix and, when the run simulated, the simulation's numbers.

@@ -236,6 +236,16 @@ impl Lstm {
         &self.params
     }
 
+    /// This network with its action logits multiplied by `factor` (the head's weights and bias scaled,
+    /// an inverse temperature): the same most likely view after every history, each distribution sharper
+    /// for `factor > 1`.
+    pub fn sharpened(&self, factor: f32) -> Lstm {
+        let mut sharp = self.clone();
+        let (from, to) = (self.offsets.w_out, self.offsets.total);
+        sharp.parameters_mut()[from..to].iter_mut().for_each(|p| *p *= factor);
+        sharp
+    }
+
     /// Mutable parameters, for the optimiser.
     pub fn parameters_mut(&mut self) -> &mut [f32] {
         self.w_hh_transposed = Derived::default();
