@@ -4,7 +4,7 @@
 //! A key design decision is to sharpen only on the trajectory objective. There the policies imitate a
 //! near-deterministic teacher (the two-step lookahead policy) and the draws of their softer
 //! distributions cost the team: on the four paper worlds at 5 of 9 every default plan kept factor 8,
-//! 0.0012–0.0095 bits better than as trained on the sharpening's episodes (2.4–4.5 paired s.e.), and
+//! 0.0012–0.0095 bits better than as trained on the sharpening's episodes (2.4–4.4 paired s.e.), and
 //! on fresh episodes the trained rows fell by 0.0018–0.0103 bits (docs/results/policy-quality.md).
 //! The type objective's measured figures were made without it, and the one site measured there
 //! (−0.0007 bits with factor 4) is too little to move them.
