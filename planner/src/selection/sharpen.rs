@@ -23,9 +23,9 @@ use crate::training::scorer::evaluate_on_pool;
 /// The factors tried, after 1 (the policies as trained).
 pub const FACTORS: [f32; 3] = [2.0, 4.0, 8.0];
 
-/// Episodes each factor is tried on: the gains measured were 0.004–0.01 bits, and a plan's 2,000
-/// evaluation episodes give paired standard errors of 0.005–0.011 there, too wide to tell any apart;
-/// 20,000 give 0.0014–0.0037.
+/// Episodes each factor is tried on: on the paper worlds the gains were 0.001–0.01 bits, and a plan's
+/// 2,000 evaluation episodes give paired standard errors of 0.005–0.011 there, too wide to tell any
+/// apart; 20,000 give 0.0005–0.0038.
 pub const SHARPENING_EPISODES: usize = 20_000;
 
 /// The objectives a plan sharpens its policies on (see the module's doc).
