@@ -800,8 +800,10 @@ fn write_distilled(
             let t = &c.trials[c.chosen];
             let outcome = if c.met {
                 format!("within the goal of {} bits", c.goal.max_delta_bits)
-            } else {
+            } else if delta.mean > c.goal.max_delta_bits {
                 format!("goal missed by {:.4} bits", delta.mean - c.goal.max_delta_bits)
+            } else {
+                "goal missed: a blob is over the budget".to_string()
             };
             c.verdict = format!(
                 "{} nodes, {} classes ({}), with sensor{} {} holding {} view of the best static assignment instead (each distilled controller lost more, beside the others' LSTMs, by over two paired s.e.): the blobs lose {:+.4} ± {:.4} bits, {outcome}; largest blob {largest} bytes of at most {}",
