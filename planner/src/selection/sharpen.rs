@@ -6,8 +6,9 @@
 //! distributions cost the team: on the four paper worlds at 5 of 9 every default plan kept factor 8,
 //! 0.0012–0.0095 bits better than as trained on the sharpening's episodes (2.4–4.4 paired s.e.), and
 //! on fresh episodes the trained rows fell by 0.0018–0.0103 bits (docs/results/policy-quality.md).
-//! The type objective's measured figures were made without it, and the one site measured there
-//! (−0.0007 bits with factor 4) is too little to move them.
+//! On the type objective the same factors moved the four paper worlds' default plans by −0.0004 to
+//! +0.0000 bits (20,000 episodes) and a 40×40 site's by −0.0007: too little to change the figures
+//! measured there without it.
 
 use anyhow::Result;
 use shared::model::Model;
