@@ -722,6 +722,34 @@ fn distill_size(model: &Model, policies: &[(u32, Lstm)], config: &DistillConfig,
     Ok(Distilled { fscs, blobs, fsc })
 }
 
+/// Whether the blobs of the size `choice` chose, with the sensors `holding` their views, meet the goal
+/// (their loss `delta`, their largest blob `largest` bytes), and the verdict saying so.
+fn verdict_with_held_views(choice: &SizeChoice, holding: &[u32], delta: Estimate, largest: usize) -> (bool, String) {
+    let goal = &choice.goal;
+    let met = delta.mean <= goal.max_delta_bits && largest <= goal.max_blob_bytes;
+    let t = &choice.trials[choice.chosen];
+    let outcome = if met {
+        format!("within the goal of {} bits", goal.max_delta_bits)
+    } else if delta.mean > goal.max_delta_bits {
+        format!("goal missed by {:.4} bits", delta.mean - goal.max_delta_bits)
+    } else {
+        "goal missed: a blob is over the budget".to_string()
+    };
+    let verdict = format!(
+        "{} nodes, {} classes ({}), with sensor{} {} holding {} view of the best static assignment instead (each distilled controller lost more, beside the others' LSTMs, by over two paired s.e.): the blobs lose {:+.4} ± {:.4} bits, {outcome}; largest blob {largest} bytes of at most {}",
+        t.max_nodes,
+        t.max_classes,
+        t.delta_entropy_bits.map_or_else(|| "not evaluated alone".to_string(), |d| format!("ΔH {d:+.4} with every blob distilled")),
+        if holding.len() == 1 { "" } else { "s" },
+        holding.iter().map(|id| id.to_string()).collect::<Vec<_>>().join(", "),
+        if holding.len() == 1 { "its" } else { "their" },
+        delta.mean,
+        delta.std_error,
+        goal.max_blob_bytes
+    );
+    (met, verdict)
+}
+
 /// Writes one size's blobs and `fidelity.json`. With `choice` (the size chosen and the plan's best
 /// static assignment), a sensor whose distilled controller loses clearly more than its static view
 /// ([`holds_view`], both beside the others' LSTMs) is deployed holding that view, and the whole team is
@@ -796,27 +824,7 @@ fn write_distilled(
         let holding: Vec<u32> = size.fscs.iter().zip(&held).filter(|(_, h)| h.is_some()).map(|(f, _)| f.0).collect();
         if !holding.is_empty() {
             let largest = size.blobs.iter().map(|b| b.1.len()).max().unwrap_or(0);
-            c.met = delta.mean <= c.goal.max_delta_bits && largest <= c.goal.max_blob_bytes;
-            let t = &c.trials[c.chosen];
-            let outcome = if c.met {
-                format!("within the goal of {} bits", c.goal.max_delta_bits)
-            } else if delta.mean > c.goal.max_delta_bits {
-                format!("goal missed by {:.4} bits", delta.mean - c.goal.max_delta_bits)
-            } else {
-                "goal missed: a blob is over the budget".to_string()
-            };
-            c.verdict = format!(
-                "{} nodes, {} classes ({}), with sensor{} {} holding {} view of the best static assignment instead (each distilled controller lost more, beside the others' LSTMs, by over two paired s.e.): the blobs lose {:+.4} ± {:.4} bits, {outcome}; largest blob {largest} bytes of at most {}",
-                t.max_nodes,
-                t.max_classes,
-                t.delta_entropy_bits.map_or_else(|| "not evaluated alone".to_string(), |d| format!("ΔH {d:+.4} with every blob distilled")),
-                if holding.len() == 1 { "" } else { "s" },
-                holding.iter().map(|id| id.to_string()).collect::<Vec<_>>().join(", "),
-                if holding.len() == 1 { "its" } else { "their" },
-                delta.mean,
-                delta.std_error,
-                c.goal.max_blob_bytes
-            );
+            (c.met, c.verdict) = verdict_with_held_views(c, &holding, delta, largest);
         }
     }
     let mut sensors = Vec::new();

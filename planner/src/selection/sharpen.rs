@@ -45,7 +45,7 @@ pub(crate) fn sharpen(model: &Model, config: &PlanConfig, selected: &mut [(u32, 
     }
     let pool = Pool::generate(model, derive_seed(config.seed, SeedPurpose::Sharpening, 0), &[], 0, SHARPENING_EPISODES);
     let team = |factor: f32| -> Vec<f64> {
-        let networks: Vec<(usize, Lstm)> = selected.iter().map(|(id, l)| (model.sensor_index(*id).expect("checked"), if factor == 1.0 { l.clone() } else { l.sharpened(factor) })).collect();
+        let networks: Vec<(usize, Lstm)> = selected.iter().map(|(id, l)| (model.sensor_index(*id).expect("checked"), l.sharpened(factor))).collect();
         let with: Vec<(usize, &Lstm)> = networks.iter().map(|(s, l)| (*s, l)).collect();
         Outcome::entropies(&evaluate_on_pool(model, objective, &pool, &with))
     };
