@@ -8,8 +8,9 @@ office block and patches of unknown space, as map_saver writes them (free 254, o
 The map frame's origin is the image's lower-left corner, at (-2.0, -1.5) m.
 """
 import argparse
-import os
 import random
+
+from rosmap import FREE, UNKNOWN, WALL, Canvas
 
 p = argparse.ArgumentParser()
 p.add_argument("out")
@@ -19,19 +20,8 @@ p.add_argument("--resolution", type=float, default=0.05)
 p.add_argument("--seed", type=int, default=1)
 a = p.parse_args()
 rng = random.Random(a.seed)
-r = a.resolution
-W, H = int(round(a.width_m / r)), int(round(a.height_m / r))
-FREE, WALL, UNKNOWN = 254, 0, 205
-img = [[FREE] * W for _ in range(H)]
-
-
-def box(x0, y0, x1, y1, v):
-    """Fills metres [x0, x1) x [y0, y1), y measured from the top edge."""
-    for y in range(max(0, int(y0 / r)), min(H, int(y1 / r))):
-        row = img[y]
-        for x in range(max(0, int(x0 / r)), min(W, int(x1 / r))):
-            row[x] = v
-
+canvas = Canvas(a.width_m, a.height_m, a.resolution)
+box = canvas.box
 
 t = 0.3  # wall thickness, m
 box(0, 0, a.width_m, t, WALL)
@@ -62,10 +52,5 @@ box(ox, oy + 2.0, ox + 0.3, oy + 3.0, FREE)
 for _ in range(6):
     ux, uy = rng.uniform(5, a.width_m - 8), rng.uniform(2, a.height_m - 4)
     box(ux, uy, ux + rng.uniform(0.3, 1.0), uy + rng.uniform(0.3, 1.0), UNKNOWN)
-os.makedirs(a.out, exist_ok=True)
-with open(os.path.join(a.out, "map.pgm"), "wb") as f:
-    f.write(b"P5\n# warehouse-map.py\n%d %d\n255\n" % (W, H))
-    f.write(bytes(v for row in img for v in row))
-with open(os.path.join(a.out, "map.yaml"), "w") as f:
-    f.write("image: map.pgm\nmode: trinary\nresolution: %g\norigin: [-2.0, -1.5, 0.0]\nnegate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.25\n" % r)
-print(f"{a.out}/map.yaml: {W}x{H} pixels of {r} m")
+canvas.write(a.out, "warehouse-map.py", ("-2.0", "-1.5"))
+print(f"{a.out}/map.yaml: {canvas.W}x{canvas.H} pixels of {a.resolution} m")

@@ -131,6 +131,18 @@ fn same_plan_for_any_thread_count_and_after_an_interrupted_run() {
         assert!(std::fs::read(c.join(file)).unwrap() == std::fs::read(a.join(file)).unwrap(), "resumed {file} differs");
     }
     assert!(policies(&c) == policies(&a), "resumed weights differ");
+    // A finished plan resumed keeps its report, wall-clock fields and all: the rounds and the final
+    // evaluation made again from the checkpoints are those it records, so its comparison is not made again.
+    let finished = std::fs::read(c.join("plan.json")).unwrap();
+    assert!(Command::new(exe).args(args(&c)).arg("--resume").status().unwrap().success());
+    assert!(std::fs::read(c.join("plan.json")).unwrap() == finished, "resuming a finished plan wrote its report again");
+    // A report these checkpoints do not give is written again, comparison and all.
+    let mut edited: serde_json::Value = serde_json::from_slice(&finished).unwrap();
+    edited["evaluation"]["entropy_bits"] = serde_json::json!(0.5);
+    edited["comparison"]["rows"] = serde_json::json!([]);
+    std::fs::write(c.join("plan.json"), serde_json::to_vec_pretty(&edited).unwrap()).unwrap();
+    assert!(Command::new(exe).args(args(&c)).arg("--resume").status().unwrap().success());
+    assert_eq!(deterministic_part(&c), reference, "a report that does not match the checkpoints was kept");
 
     // A plan made without refinement, resumed with a refinement pass, is the plan made with it: the
     // rounds come from the checkpoints and only the refinement runs.

@@ -91,11 +91,8 @@ pub fn plan_on(executor: &dyn Executor, dir: &Path, scenario: &Scenario, model: 
     let final_pool = Pool::generate(model, derive_seed(config.seed, SeedPurpose::Final, 0), &[], 0, config.eval_samples);
     let with: Vec<(usize, &Lstm)> = selected.iter().map(|(id, l)| (model.sensor_index(*id).expect("checked"), l)).collect();
     let evaluation = Evaluation::from_outcomes(model, train.objective, &evaluate_on_pool(model, train.objective, &final_pool, &with));
-    // The trained policies beside the untrained ones of the same sensors, on the final evaluation's episodes.
-    let frozen: Vec<Box<dyn crate::policy::SensingPolicy>> = selected.iter().map(|(_, l)| Box::new(crate::training::lstm::FrozenLstm::new(l.clone())) as Box<dyn crate::policy::SensingPolicy>).collect();
     let ids: Vec<u32> = selected.iter().map(|s| s.0).collect();
-    let comparison = crate::policy::untrained::static_baseline(model, &scenario.name, &ids, train.objective, config.eval_samples, config.eval_samples, config.seed, vec![("trained".into(), frozen)], progress)?;
-    let report = PlanReport {
+    let mut report = PlanReport {
         format: "imas2-plan/1".into(),
         scenario: scenario.name.clone(),
         scenario_fingerprint: format!("{:016x}", model.fingerprint()),
@@ -111,13 +108,36 @@ pub fn plan_on(executor: &dyn Executor, dir: &Path, scenario: &Scenario, model: 
         refinement,
         sharpening,
         evaluation,
-        comparison: Some(comparison),
+        comparison: None,
         policies,
         ms_per_iteration: median(&mut ms),
-        wall_seconds: started.elapsed().as_secs_f64(),
+        wall_seconds: 0.0,
     };
+    if let Some(recorded) = finished_report(&run, &report) {
+        return Ok(recorded);
+    }
+    // The trained policies beside the untrained ones of the same sensors, on the final evaluation's episodes.
+    let frozen: Vec<Box<dyn crate::policy::SensingPolicy>> = selected.iter().map(|(_, l)| Box::new(crate::training::lstm::FrozenLstm::new(l.clone())) as Box<dyn crate::policy::SensingPolicy>).collect();
+    let comparison = crate::policy::untrained::static_baseline(model, &scenario.name, &ids, train.objective, config.eval_samples, config.eval_samples, config.seed, vec![("trained".into(), frozen)], progress)?;
+    report.comparison = Some(comparison);
+    report.wall_seconds = started.elapsed().as_secs_f64();
     write_atomically(&run.plan_json(), serde_json::to_string_pretty(&report)?.as_bytes())?;
     Ok(report)
+}
+
+/// The directory's `plan.json` where it is the report of a finished plan that `made` describes: the
+/// same in every field (the rounds and decisions read back from their checkpoints, the policies, the
+/// final evaluation computed again) but the comparison, which `made` lacks, and the wall-clock fields.
+/// A finished plan resumed (as `imas2 run` resumes whatever its directory holds, before its later
+/// stages) then keeps its report as it is, comparison and all: at site scale the comparison's myopic
+/// and lookahead rows cost more than every other part of a resume. A report that does not parse or
+/// differs from `made` as written is `None`, and the plan writes it again.
+fn finished_report(run: &RunDir, made: &PlanReport) -> Option<PlanReport> {
+    let recorded: PlanReport = run.read_json_if_present(&run.plan_json()).ok().flatten()?;
+    let comparable = PlanReport { comparison: None, ms_per_iteration: made.ms_per_iteration, wall_seconds: made.wall_seconds, ..recorded.clone() };
+    // Compared as written: some fields read back other than they were made (an estimate's sample count).
+    let same = serde_json::to_value(&comparable).ok()? == serde_json::to_value(made).ok()?;
+    (recorded.comparison.is_some() && same).then_some(recorded)
 }
 
 /// The greedy selection as it goes, round after round.
