@@ -91,8 +91,9 @@ fn small_plan_distils_faithfully() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// The chosen size: the first of the ladder that meets the goal; where none within the byte budget
-/// does, the best within it, the shortfall said; sizes over the budget never written.
+/// The chosen size: the first of the ladder that meets the goal and does not lose clearly to the best
+/// static assignment; where none within the byte budget meets the goal, the best within it, the
+/// shortfall said; sizes over the budget never written.
 #[test]
 fn the_size_is_the_smallest_that_meets_the_goal_within_the_budget() {
     use planner::deployment::distill::{distill_plan_sized, SizeGoal, SIZE_LADDER};
@@ -101,15 +102,28 @@ fn the_size_is_the_smallest_that_meets_the_goal_within_the_budget() {
     let scenario = builtin("paper-stoch-small").unwrap();
     let train = TrainConfig { iterations: 20, samples: 30, learning_rate: 3e-3, estimator: Estimator::Baseline, objective: Objective::Type, embedding: 16, hidden: 16, backend: Default::default(), imitate_myopic: 20, keep_warm_start: false, branch_steps: 1, imitation_learning_rate: None, imitation_smoothing: 0.0, teacher: Default::default() };
     plan(&dir, &scenario, &PlanConfig { candidates: vec![2, 4, 5], k: 2, train, eval_samples: 200, seed: 1, refine: 0, schedule: Schedule::Full, lazy_margin_bits: None, shortlist: None }, false, &Quiet).unwrap();
-    // A goal any size meets: the first.
+    // A goal any size meets: the first size whose blobs do not lose clearly (over two paired s.e.) to
+    // the best static assignment; where every size does, the first.
     let easy = SizeGoal { max_delta_bits: 10.0, max_blob_bytes: 16 * 1024, rollouts: 300, seed: 1 };
     let f = distill_plan_sized(&dir, &easy, 400, 2, &Quiet).unwrap();
     let c = f.size_choice.clone().unwrap();
-    assert!(c.met && c.chosen == 0 && c.trials.len() == 1, "{c:?}");
+    let behind = |t: &planner::deployment::distill::SizeTrial| t.minus_best_static.is_some_and(|(m, e)| m > 2.0 * e);
+    assert!(c.trials.iter().filter(|t| t.delta_entropy_bits.is_some()).all(|t| t.minus_best_static.is_some()), "every size evaluated is compared with the static views: {c:?}");
+    let held = f.sensors.iter().any(|s| s.held_view.is_some());
+    match c.trials.iter().position(|t| t.delta_entropy_bits.is_some() && !behind(t)) {
+        Some(i) => {
+            assert!(c.met && c.chosen == i && c.trials.len() == i + 1, "{c:?}");
+            if !held {
+                assert_eq!(f.minus_best_static, c.trials[i].minus_best_static, "the same episodes");
+            }
+        }
+        None => assert!(c.met && c.chosen == 0 && (held || c.verdict.contains("loses to the best static assignment")), "{c:?}"),
+    }
+    eprintln!("easy goal: {} sizes tried, {}", c.trials.len(), c.verdict);
     for s in &f.sensors {
         assert!(s.delta_beside_trained.is_some_and(|d| d.mean.is_finite() && d.std_error > 0.0), "sensor {}: {:?}", s.sensor, s.delta_beside_trained);
     }
-    assert_eq!((f.config.max_nodes, f.config.max_classes), SIZE_LADDER[0]);
+    assert_eq!((f.config.max_nodes, f.config.max_classes), SIZE_LADDER[c.chosen]);
     assert!(f.best_static.is_some() && f.minus_best_static.is_some(), "compared with the best static assignment");
     // A goal none meets, in a budget that only the smallest sizes fit: every size tried in order,
     // the best evaluated one written, the others over the budget never evaluated.

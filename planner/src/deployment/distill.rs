@@ -518,7 +518,7 @@ pub fn holds_view(held_minus_distilled: &Estimate) -> bool {
 
 /// The controller sizes [`distill_plan_sized`] tries, `(max_nodes, max_classes)`, in order of their
 /// largest tables (`nodes · classes + 8 · nodes` bytes): the first that meets the goal within the byte
-/// budget is kept. The rungs between 128 and 255 nodes are there because the default budget falls
+/// budget, and does not lose to the static views, is kept ([`distill_plan_sized`]). The rungs between 128 and 255 nodes are there because the default budget falls
 /// between them: at a 40×40 site 128 nodes lost 0.016 bits, 192 and 224 nodes (14.0 and 16.3 KB)
 /// 0.0079 and 0.0069, 255 nodes (18.5 KB, over 16 KiB) 0.0061; a second 64 classes at 128 nodes
 /// changed nothing (docs/results/distillation-at-sites.md).
@@ -558,6 +558,10 @@ pub struct SizeTrial {
     pub delta_entropy_bits: Option<f64>,
     /// Its paired standard error.
     pub delta_std_error: Option<f64>,
+    /// `fsc − best static` entropy, paired, bits, and its standard error, on the same episodes (absent
+    /// when not evaluated, or for a plan without a comparison).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub minus_best_static: Option<(f64, f64)>,
 }
 
 /// A `fidelity.json` without [`SizeTrial::distilled`] distilled every size it tried.
@@ -625,7 +629,10 @@ pub fn distill_plan(dir: &std::path::Path, config: &DistillConfig, samples: usiz
 
 /// [`distill_plan`] at the smallest size of [`SIZE_LADDER`] whose blobs lose at most
 /// `goal.max_delta_bits` against the LSTMs (paired, on `samples` held-out episodes of `seed`) with no
-/// blob over `goal.max_blob_bytes`. Where no size within the budget meets the goal, the one within the
+/// blob over `goal.max_blob_bytes`, and do not lose clearly (over two paired s.e.) to the plan's best
+/// static assignment on the same episodes: blobs that keep most of the training's gain may still fall
+/// behind views that never move, where the trained policies win little over them. Where every size
+/// meeting the goal loses to the static views, the smallest meeting it. Where no size within the budget meets the goal, the one within the
 /// budget that loses least is written, and [`SizeChoice::met`] is false with the shortfall in its
 /// verdict; where even the smallest is over the budget, the smallest is written. A size after the first
 /// whose largest possible blob ([`Fsc::largest_blob_bytes`]) is over the budget is not distilled.
@@ -637,14 +644,21 @@ pub fn distill_plan_sized(dir: &std::path::Path, goal: &SizeGoal, samples: usize
     let lstm = crate::selection::plan::plan_outcomes(&model, &policies, plan.objective, samples, seed)?;
     let mut trials = Vec::new();
     let mut sized: Vec<Option<Distilled>> = Vec::new();
-    progress.start(SIZE_LADDER.len() as u64, "distillation: the smallest controllers that keep the trained quality");
     let sensors: Vec<usize> = policies.iter().map(|(id, _)| model.sensor_index(*id).expect("plans name scenario sensors")).collect();
+    let static_assignment = plan.comparison.as_ref().map(|c| c.assignment.iter().map(|p| p.parse::<crate::policy::SimplePolicy>().map_err(|e| anyhow::anyhow!("plan.json: comparison.assignment {p:?}: {e}"))).collect::<Result<Vec<_>>>()).transpose()?;
+    // The best static assignment on the same episodes: a size whose blobs lose to it clearly is passed
+    // over while a larger one may not.
+    let static_entropies = match &static_assignment {
+        Some(assignment) => Some(Outcome::entropies(&crate::policy::untrained::simple_outcomes(&model, &sensors, assignment, plan.objective, samples, seed)?)),
+        None => None,
+    };
+    progress.start(SIZE_LADDER.len() as u64, "distillation: the smallest controllers that keep the trained quality");
     for (max_nodes, max_classes) in SIZE_LADDER {
         let bound = sensors.iter().map(|&s| Fsc::largest_blob_bytes(&model, s, max_nodes, max_classes)).max().unwrap_or(0);
         if bound > goal.max_blob_bytes && !trials.is_empty() {
             // Distilling a size only to measure blobs that may not fit cost as much as evaluating one
             // (255 nodes: most of a site's distillation), and k-means seldom leaves nodes unused.
-            trials.push(SizeTrial { max_nodes, max_classes, largest_blob_bytes: bound, distilled: false, delta_entropy_bits: None, delta_std_error: None });
+            trials.push(SizeTrial { max_nodes, max_classes, largest_blob_bytes: bound, distilled: false, delta_entropy_bits: None, delta_std_error: None, minus_best_static: None });
             sized.push(None);
             progress.advance(1);
             continue;
@@ -652,7 +666,7 @@ pub fn distill_plan_sized(dir: &std::path::Path, goal: &SizeGoal, samples: usize
         let config = DistillConfig { max_nodes, max_classes, rollouts: goal.rollouts, seed: goal.seed };
         let size = distill_size(&model, &policies, &config, plan.objective, 0, seed)?;
         let largest = size.blobs.iter().map(|b| b.1.len()).max().unwrap_or(0);
-        let mut trial = SizeTrial { max_nodes, max_classes, largest_blob_bytes: largest, distilled: true, delta_entropy_bits: None, delta_std_error: None };
+        let mut trial = SizeTrial { max_nodes, max_classes, largest_blob_bytes: largest, distilled: true, delta_entropy_bits: None, delta_std_error: None, minus_best_static: None };
         progress.advance(1);
         if largest > goal.max_blob_bytes {
             trials.push(trial);
@@ -662,14 +676,21 @@ pub fn distill_plan_sized(dir: &std::path::Path, goal: &SizeGoal, samples: usize
         let fsc = controller_outcomes(&model, &size.blobs, plan.objective, samples, seed)?;
         let delta = Estimate::paired_difference(&Outcome::entropies(&fsc), &Outcome::entropies(&lstm));
         (trial.delta_entropy_bits, trial.delta_std_error) = (Some(delta.mean), Some(delta.std_error));
+        trial.minus_best_static = static_entropies.as_ref().map(|s| {
+            let d = Estimate::paired_difference(&Outcome::entropies(&fsc), s);
+            (d.mean, d.std_error)
+        });
+        let done = meets_both(&trial, goal);
         trials.push(trial);
         sized.push(Some(Distilled { fsc: Some(fsc), ..size }));
-        if delta.mean <= goal.max_delta_bits {
+        if done {
             break;
         }
     }
     progress.finish();
-    let met_at = trials.iter().position(|t| t.delta_entropy_bits.is_some_and(|d| d <= goal.max_delta_bits));
+    // The smallest size that keeps the trained quality and does not lose to the static views; else the
+    // smallest that keeps the trained quality; else the one that loses least.
+    let met_at = trials.iter().position(|t| meets_both(t, goal)).or_else(|| trials.iter().position(|t| t.delta_entropy_bits.is_some_and(|d| d <= goal.max_delta_bits)));
     let best = trials.iter().enumerate().filter_map(|(i, t)| t.delta_entropy_bits.map(|d| (i, d))).min_by(|a, b| a.1.total_cmp(&b.1)).map(|(i, _)| i);
     let (chosen, met) = match (met_at, best) {
         (Some(i), _) => (i, true),
@@ -677,9 +698,14 @@ pub fn distill_plan_sized(dir: &std::path::Path, goal: &SizeGoal, samples: usize
         (None, None) => (0, false),
     };
     let t = &trials[chosen];
+    let against_static = match t.minus_best_static {
+        Some((m, e)) if meets_both(t, goal) => format!(" and not clearly more than the best static assignment (blobs − static {m:+.4} ± {e:.4})"),
+        Some((m, e)) => format!(", though every such size tried loses to the best static assignment (this one by {m:+.4} ± {e:.4})"),
+        None => String::new(),
+    };
     let verdict = match (met, t.delta_entropy_bits) {
         (true, Some(d)) => format!(
-            "{} nodes, {} classes: the smallest size tried whose blobs lose at most {} bits (ΔH {d:+.4} ± {:.4}), largest blob {} bytes of at most {}",
+            "{} nodes, {} classes: the smallest size tried whose blobs lose at most {} bits (ΔH {d:+.4} ± {:.4}){against_static}, largest blob {} bytes of at most {}",
             t.max_nodes, t.max_classes, goal.max_delta_bits, t.delta_std_error.unwrap_or(0.0), t.largest_blob_bytes, goal.max_blob_bytes
         ),
         (false, Some(d)) => format!(
@@ -695,8 +721,14 @@ pub fn distill_plan_sized(dir: &std::path::Path, goal: &SizeGoal, samples: usize
         None => distill_size(&model, &policies, &config, plan.objective, 0, seed)?,
     };
     let choice = SizeChoice { goal: *goal, trials, chosen, met, verdict };
-    let static_assignment = plan.comparison.as_ref().map(|c| c.assignment.iter().map(|p| p.parse::<crate::policy::SimplePolicy>().map_err(|e| anyhow::anyhow!("plan.json: comparison.assignment {p:?}: {e}"))).collect::<Result<Vec<_>>>()).transpose()?;
     write_distilled(dir, &model, plan.objective, &policies, &config, size, &lstm, samples, seed, Some((choice, static_assignment)))
+}
+
+/// Whether a size's blobs lose at most the goal against the LSTMs and do not lose clearly (by over two
+/// paired s.e., as [`holds_view`] decides) to the best static assignment where that is known.
+fn meets_both(trial: &SizeTrial, goal: &SizeGoal) -> bool {
+    let behind_static = trial.minus_best_static.is_some_and(|(mean, std_error)| holds_view(&Estimate { mean: -mean, std_error, samples: 0 }));
+    trial.delta_entropy_bits.is_some_and(|d| d <= goal.max_delta_bits) && !behind_static
 }
 
 /// One size's controllers for every selected sensor: (id, model sensor, FSC), their blobs and, once
