@@ -163,7 +163,8 @@ fn the_size_is_the_smallest_that_meets_the_goal_within_the_budget() {
 }
 
 /// A sensor holds its static view exactly when its distilled controller, beside the others' LSTMs,
-/// loses more than holding that view by over two paired s.e.; a one-view blob plays as the fixed view.
+/// loses more than holding that view by over two paired s.e., or when the team of blobs loses to the
+/// static views by that much; a static controller plays as its policy (a fixed view, the sweep).
 #[test]
 fn a_sensor_holds_its_static_view_only_where_its_controller_loses_clearly_more() {
     use planner::deployment::distill::{distill_plan_sized, holds_view, Fsc, SizeGoal};
@@ -178,7 +179,7 @@ fn a_sensor_holds_its_static_view_only_where_its_controller_loses_clearly_more()
     let frozen: Vec<planner::training::lstm::FrozenLstm> = policies.iter().map(|(_, l)| planner::training::lstm::FrozenLstm::new(l.clone())).collect();
     let (samples, seed) = (2000, 2);
     let lstm = Outcome::entropies(&planner::selection::plan::plan_outcomes(&model, &policies, Objective::Type, samples, seed).unwrap());
-    let (mut held_count, mut kept_count) = (0, 0);
+    let (mut held_count, mut kept_count, mut teams_held) = (0, 0, 0);
     // Controllers clustered from a single rollout, which are poor, and from 600.
     for rollouts in [1, 600] {
         let goal = SizeGoal { max_delta_bits: 10.0, max_blob_bytes: 16 * 1024, rollouts, seed: 1 };
@@ -194,38 +195,70 @@ fn a_sensor_holds_its_static_view_only_where_its_controller_loses_clearly_more()
         // The team's loss is that of the blobs written, held views and all.
         let team = Outcome::entropies(&planner::deployment::controllers::controller_outcomes(&model, &blobs, Objective::Type, samples, seed).unwrap());
         assert_eq!(Estimate::paired_difference(&team, &lstm).mean, f.delta_entropy_bits);
+        // The team: where it is written holding every view for the team's sake, its blobs had lost to
+        // the static views clearly; otherwise the blobs written do not lose to them clearly, on the
+        // choice's episodes.
+        let sensors: Vec<usize> = blobs.iter().map(|b| b.0).collect();
+        let fixed = Outcome::entropies(&planner::policy::untrained::simple_outcomes(&model, &sensors, &assignment, Objective::Type, samples, choice).unwrap());
+        let team_on_choice = Outcome::entropies(&planner::deployment::controllers::controller_outcomes(&model, &blobs, Objective::Type, samples, choice).unwrap());
+        match f.held_for_the_team {
+            Some((mean, std_error)) => {
+                assert!(f.sensors.iter().all(|s| s.held_view.is_some()), "every sensor holds its view");
+                assert!(mean < -2.0 * std_error, "{mean} ± {std_error}");
+                teams_held += 1;
+            }
+            None if f.sensors.iter().any(|s| s.held_view.is_none()) => {
+                assert!(!holds_view(&Estimate::paired_difference(&fixed, &team_on_choice)), "a team that the static views beat clearly");
+            }
+            None => {}
+        }
         for (k, s) in f.sensors.iter().enumerate() {
-            let SimplePolicy::Fixed(view) = assignment[k] else { panic!("a static assignment holds views") };
+            let policy = assignment[k];
             let sensor = blobs[k].0;
-            let holding = Fsc::holding(&model, sensor, view).to_blob(&model, sensor);
-            let d = Estimate::paired_difference(&beside(k, &holding, seed), &lstm);
+            let playing = Fsc::playing(&model, sensor, policy).expect("a static assignment of views and sweeps").to_blob(&model, sensor);
+            let d = Estimate::paired_difference(&beside(k, &playing, seed), &lstm);
             match &s.held_view {
                 Some(h) => {
-                    assert_eq!(blobs[k].1, holding, "sensor {}: the written blob holds view {view:?}", s.sensor);
-                    assert_eq!((s.nodes, s.classes, h.view), (1, 1, view));
-                    assert!(holds_view(&h.held_minus_distilled), "{h:?}");
+                    assert_eq!(blobs[k].1, playing, "sensor {}: the written blob plays {policy:?}", s.sensor);
+                    assert_eq!(h.sweeps, policy == SimplePolicy::Cycle);
+                    match policy {
+                        SimplePolicy::Fixed(view) => assert_eq!((s.nodes, s.classes, h.view), (1, 1, view)),
+                        _ => assert_eq!((s.nodes, s.classes), (4, 1)),
+                    }
+                    assert!(holds_view(&h.held_minus_distilled) || f.held_for_the_team.is_some(), "{h:?}");
                     held_count += 1;
                     let written = s.delta_beside_trained.unwrap();
                     assert_eq!((written.mean, written.std_error), (d.mean, d.std_error), "sensor {}", s.sensor);
                 }
                 None => {
-                    let (held, distilled) = (beside(k, &holding, choice), beside(k, &blobs[k].1, choice));
-                    assert!(!holds_view(&Estimate::paired_difference(&held, &distilled)), "sensor {} keeps a controller that holding beats", s.sensor);
+                    let (held, distilled) = (beside(k, &playing, choice), beside(k, &blobs[k].1, choice));
+                    assert!(!holds_view(&Estimate::paired_difference(&held, &distilled)), "sensor {} keeps a controller that its static policy beats", s.sensor);
                     kept_count += 1;
                 }
             }
-            // A one-view blob takes its view from any seed and after every reading the view can give.
-            let mut c = runtime::Controller::from_blob(&holding).unwrap();
-            for seed in 0..16 {
-                assert_eq!(c.reset(seed), view);
-                let cells = model.sensors()[sensor].view_cells(view).to_vec();
-                for o in std::iter::once(shared::Observation::NULL).chain(cells.into_iter().filter_map(shared::Observation::detected)) {
-                    assert_eq!(c.observe(o).unwrap().action, view, "sensor {}, {o:?}", s.sensor);
+            // A static controller takes its policy's views from any seed, whatever its views read: this
+            // sensor's, and the sweep whatever the assignment.
+            for policy in [policy, SimplePolicy::Cycle] {
+                let playing = Fsc::playing(&model, sensor, policy).unwrap().to_blob(&model, sensor);
+                let mut c = runtime::Controller::from_blob(&playing).unwrap();
+                let expected = policy.build();
+                for seed in 0..16 {
+                    let mut memory = vec![0.0; expected.memory_len()];
+                    expected.reset(&mut memory);
+                    let mut view = c.reset(seed);
+                    for step in 0..12 {
+                        let p = expected.action_probabilities(&memory);
+                        assert_eq!(p[view.index()], 1.0, "sensor {}, step {step}: {view:?} against {p:?}", s.sensor);
+                        let cells = model.sensors()[sensor].view_cells(view).to_vec();
+                        let reading = std::iter::once(shared::Observation::NULL).chain(cells.into_iter().filter_map(shared::Observation::detected)).nth(step % 3).unwrap_or(shared::Observation::NULL);
+                        expected.observe(&mut memory, view, reading);
+                        view = c.observe(reading).unwrap().action;
+                    }
                 }
             }
         }
     }
-    eprintln!("{held_count} held, {kept_count} kept");
+    eprintln!("{held_count} held, {kept_count} kept, {teams_held} teams held for the team's sake");
     assert!(held_count > 0 && kept_count > 0, "both cases met: {held_count} held, {kept_count} kept");
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -22,11 +22,13 @@
 //!    distribution over the rollout states in it, quantised to units of
 //!    1/65535 by largest remainder.
 //!
-//! 5. **Held views** (the default, sized distillation only). A sensor whose controller, beside the
-//!    others' trained LSTMs, loses clearly more than holding its view of the plan's best static
-//!    assignment ([`holds_view`], decided on episodes of their own) is deployed with the one-node
-//!    controller [`Fsc::holding`] instead: a controller that reacts is kept unless the data say a
-//!    fixed view is better, and the deployed team never carries a blob that a fixed view beats.
+//! 5. **Static policies** (the default, sized distillation only). A sensor whose controller, beside
+//!    the others' trained LSTMs, loses clearly more than its policy of the plan's best static
+//!    assignment ([`holds_view`], decided on episodes of their own) is deployed with the controller
+//!    that plays that policy instead ([`Fsc::playing`]: one node holding a view, or four sweeping); and
+//!    where the team of blobs still loses clearly to the static assignment, every sensor is. A
+//!    controller that reacts is kept unless the data say a static policy is better, and what is
+//!    deployed is never clearly worse than the static views.
 //!
 //! Fidelity is measured, not assumed: [`fidelity`] compares the FSC with the
 //! LSTM on held-out rollouts (same histories), and the plan-level entropy is
@@ -82,6 +84,40 @@ pub struct Fsc {
 }
 
 impl Fsc {
+    /// The four-node controller of sensor position `sensor` that sweeps its views clockwise, one a
+    /// step, as [`crate::policy::Cycle`] does, whatever it reads.
+    pub fn sweeping(model: &Model, sensor: usize) -> Fsc {
+        let (_, hidden) = class_table_entries(model, sensor);
+        let count = crate::policy::CLOCKWISE.len();
+        Fsc {
+            node_count: count,
+            class_count: 1,
+            initial_node: 0,
+            view_radius: model.sensors()[sensor].radius,
+            classes: hidden.iter().map(|&h| if h { HIDDEN } else { 0 }).collect(),
+            transitions: (0..count).map(|n| ((n + 1) % count) as u8).collect(),
+            probabilities: crate::policy::CLOCKWISE
+                .iter()
+                .map(|view| {
+                    let mut p = [0; ViewAction::COUNT];
+                    p[view.index()] = PROBABILITY_ONE;
+                    p
+                })
+                .collect(),
+        }
+    }
+
+    /// The controller that plays sensor position `sensor`'s `policy` of a static assignment: a fixed
+    /// view ([`holding`](Self::holding)) or the clockwise sweep ([`sweeping`](Self::sweeping)); `None`
+    /// for a policy that draws its views.
+    pub fn playing(model: &Model, sensor: usize, policy: crate::policy::SimplePolicy) -> Option<Fsc> {
+        match policy {
+            crate::policy::SimplePolicy::Fixed(view) => Some(Fsc::holding(model, sensor, view)),
+            crate::policy::SimplePolicy::Cycle => Some(Fsc::sweeping(model, sensor)),
+            crate::policy::SimplePolicy::Uniform => None,
+        }
+    }
+
     /// The bytes of the largest blob a controller of at most `max_nodes` nodes and `max_classes` classes
     /// (each at most 255) can have for sensor position `sensor` of `model`: the tables' sizes are those
     /// counts', and nothing else in a blob depends on them.
@@ -487,11 +523,16 @@ pub struct SensorFidelity {
     pub held_view: Option<HeldView>,
 }
 
-/// A sensor deployed holding one view, and the distilled controller it replaced.
+/// A sensor deployed playing its policy of the plan's best static assignment (holding one view, or
+/// sweeping its views), and the distilled controller it replaced.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct HeldView {
-    /// The view held: the sensor's in the plan's best static assignment.
+    /// The view held: the sensor's in the plan's best static assignment; with `sweeps`, the first of
+    /// the sweep.
     pub view: ViewAction,
+    /// Whether the sensor sweeps its views clockwise ([`crate::policy::Cycle`]) instead of holding one.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub sweeps: bool,
     /// The distilled controller's nodes.
     pub distilled_nodes: usize,
     /// The distilled controller's classes.
@@ -506,6 +547,17 @@ pub struct HeldView {
     /// episodes the choice was made on (not the comparison's).
     #[serde(with = "crate::selection::report::difference_shape::one")]
     pub held_minus_distilled: Estimate,
+}
+
+impl HeldView {
+    /// What the sensor does in words: `view NW`, or `the clockwise sweep`.
+    pub fn policy_words(&self) -> String {
+        if self.sweeps {
+            "the clockwise sweep".into()
+        } else {
+            format!("view {:?}", self.view)
+        }
+    }
 }
 
 /// Whether a sensor holds its view instead of its distilled controller, given `held − distilled`, both
@@ -614,6 +666,11 @@ pub struct FidelityReport {
     /// How the size was chosen ([`distill_plan_sized`]; absent for a fixed size).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub size_choice: Option<SizeChoice>,
+    /// Where every sensor holds its view of the best static assignment because the distilled team,
+    /// after any sensor held its view alone, still lost to it by over two paired s.e.: static − blobs
+    /// on the choice's episodes (bits, standard error). Absent otherwise.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub held_for_the_team: Option<(f64, f64)>,
 }
 
 /// Distils every selected policy of the plan in `dir`: writes
@@ -754,9 +811,36 @@ fn distill_size(model: &Model, policies: &[(u32, Lstm)], config: &DistillConfig,
     Ok(Distilled { fscs, blobs, fsc })
 }
 
+/// Deploys sensor `k` (in plan order) of `size` playing its static `policy` ([`Fsc::playing`]; a fixed
+/// view or the sweep) instead of its distilled controller, recording in `held` what that replaced: its
+/// size, and its loss beside the others' LSTMs (`beside`, per episode, against `lstm`) and
+/// `held_minus_distilled` as measured for the choice.
+fn hold_view(model: &Model, size: &mut Distilled, held: &mut Option<HeldView>, k: usize, (policy, held_minus_distilled): (crate::policy::SimplePolicy, Estimate), beside: &[f64], lstm: &[f64]) {
+    let sensor = size.fscs[k].1;
+    let distilled = &size.fscs[k].2;
+    let Some(playing) = Fsc::playing(model, sensor, policy) else { unreachable!("only policies a controller can play are held") };
+    let (view, sweeps) = match policy {
+        crate::policy::SimplePolicy::Fixed(view) => (view, false),
+        _ => (crate::policy::CLOCKWISE[0], true),
+    };
+    *held = Some(HeldView {
+        view,
+        sweeps,
+        distilled_nodes: distilled.node_count,
+        distilled_classes: distilled.class_count,
+        distilled_bytes: size.blobs[k].1.len(),
+        distilled_beside_trained: Estimate::paired_difference(beside, lstm),
+        held_minus_distilled,
+    });
+    size.blobs[k].1 = playing.to_blob(model, sensor);
+    size.fscs[k].2 = playing;
+}
+
 /// Whether the blobs of the size `choice` chose, with the sensors `holding` their views, meet the goal
 /// (their loss `delta`, their largest blob `largest` bytes), and the verdict saying so.
-fn verdict_with_held_views(choice: &SizeChoice, holding: &[u32], delta: Estimate, largest: usize) -> (bool, String) {
+/// With `for_the_team` (static − blobs on the choice's episodes), every sensor holds its view because
+/// the team of blobs lost to the static views.
+fn verdict_with_held_views(choice: &SizeChoice, holding: &[u32], for_the_team: Option<(f64, f64)>, delta: Estimate, largest: usize) -> (bool, String) {
     let goal = &choice.goal;
     let met = delta.mean <= goal.max_delta_bits && largest <= goal.max_blob_bytes;
     let t = &choice.trials[choice.chosen];
@@ -767,14 +851,19 @@ fn verdict_with_held_views(choice: &SizeChoice, holding: &[u32], delta: Estimate
     } else {
         "goal missed: a blob is over the budget".to_string()
     };
+    let why = match for_the_team {
+        Some((m, e)) => format!("the team of distilled controllers lost to the best static assignment by over two paired s.e., static − blobs {m:+.4} ± {e:.4} on episodes of their own"),
+        None => "each distilled controller lost more, beside the others' LSTMs, by over two paired s.e.".to_string(),
+    };
     let verdict = format!(
-        "{} nodes, {} classes ({}), with sensor{} {} holding {} view of the best static assignment instead (each distilled controller lost more, beside the others' LSTMs, by over two paired s.e.): the blobs lose {:+.4} ± {:.4} bits, {outcome}; largest blob {largest} bytes of at most {}",
+        "{} nodes, {} classes ({}), with sensor{} {} playing {} polic{} of the best static assignment instead ({why}): the blobs lose {:+.4} ± {:.4} bits, {outcome}; largest blob {largest} bytes of at most {}",
         t.max_nodes,
         t.max_classes,
         t.delta_entropy_bits.map_or_else(|| "not evaluated alone".to_string(), |d| format!("ΔH {d:+.4} with every blob distilled")),
         if holding.len() == 1 { "" } else { "s" },
         holding.iter().map(|id| id.to_string()).collect::<Vec<_>>().join(", "),
         if holding.len() == 1 { "its" } else { "their" },
+        if holding.len() == 1 { "y" } else { "ies" },
         delta.mean,
         delta.std_error,
         goal.max_blob_bytes
@@ -828,24 +917,35 @@ fn write_distilled(
     // Which sensors hold their view is decided on episodes of their own, so that the figures written
     // (on `seed`'s episodes) are not those the choice was made on.
     let choice_seed = derive_seed(seed, SeedPurpose::DistillHeldViews, 0);
-    for (k, policy) in assignment.iter().flatten().enumerate() {
-        let crate::policy::SimplePolicy::Fixed(view) = *policy else { continue };
+    let mut candidates: Vec<Option<(crate::policy::SimplePolicy, Estimate)>> = vec![None; count];
+    for (k, &policy) in assignment.iter().flatten().enumerate() {
         let sensor = size.fscs[k].1;
-        let holding = Fsc::holding(model, sensor, view);
-        let blob = holding.to_blob(model, sensor);
+        let Some(playing) = Fsc::playing(model, sensor, policy) else { continue };
+        let blob = playing.to_blob(model, sensor);
         let held_minus_distilled = Estimate::paired_difference(&beside_trained(k, &blob, choice_seed)?, &beside_trained(k, &size.blobs[k].1, choice_seed)?);
+        candidates[k] = Some((policy, held_minus_distilled));
         if holds_view(&held_minus_distilled) {
-            let held_entropies = beside_trained(k, &blob, seed)?;
-            let distilled = &size.fscs[k].2;
-            held[k] = Some(HeldView {
-                view,
-                distilled_nodes: distilled.node_count,
-                distilled_classes: distilled.class_count,
-                distilled_bytes: size.blobs[k].1.len(),
-                distilled_beside_trained: Estimate::paired_difference(&beside[k], &lstm_entropies),
-                held_minus_distilled,
-            });
-            (size.fscs[k].2, size.blobs[k].1, beside[k]) = (holding, blob, held_entropies);
+            hold_view(model, &mut size, &mut held[k], k, (policy, held_minus_distilled), &beside[k], &lstm_entropies);
+            beside[k] = beside_trained(k, &size.blobs[k].1, seed)?;
+        }
+    }
+    // The team against the static views, on the choice's episodes: where its blobs still lose to them
+    // clearly, every sensor holds its view, and what is deployed is the best static assignment.
+    let mut held_for_the_team = None;
+    if let Some(assignment) = assignment.as_ref().filter(|_| held.iter().any(Option::is_none) && candidates.iter().all(Option::is_some)) {
+        let ids: Vec<usize> = size.fscs.iter().map(|f| f.1).collect();
+        let fixed = Outcome::entropies(&crate::policy::untrained::simple_outcomes(model, &ids, assignment, objective, samples, choice_seed)?);
+        let team = Outcome::entropies(&controller_outcomes(model, &size.blobs, objective, samples, choice_seed)?);
+        let static_minus_team = Estimate::paired_difference(&fixed, &team);
+        if holds_view(&static_minus_team) {
+            for (k, candidate) in candidates.iter().enumerate() {
+                let Some((policy, held_minus_distilled)) = *candidate else { unreachable!("every sensor has a static controller, checked above") };
+                if held[k].is_none() {
+                    hold_view(model, &mut size, &mut held[k], k, (policy, held_minus_distilled), &beside[k], &lstm_entropies);
+                    beside[k] = beside_trained(k, &size.blobs[k].1, seed)?;
+                }
+            }
+            held_for_the_team = Some((static_minus_team.mean, static_minus_team.std_error));
         }
     }
     if held.iter().any(Option::is_some) {
@@ -856,7 +956,7 @@ fn write_distilled(
         let holding: Vec<u32> = size.fscs.iter().zip(&held).filter(|(_, h)| h.is_some()).map(|(f, _)| f.0).collect();
         if !holding.is_empty() {
             let largest = size.blobs.iter().map(|b| b.1.len()).max().unwrap_or(0);
-            (c.met, c.verdict) = verdict_with_held_views(c, &holding, delta, largest);
+            (c.met, c.verdict) = verdict_with_held_views(c, &holding, held_for_the_team, delta, largest);
         }
     }
     let mut sensors = Vec::new();
@@ -888,6 +988,7 @@ fn write_distilled(
         best_static,
         minus_best_static,
         size_choice,
+        held_for_the_team,
     };
     run.write_json(&run.fidelity_json(), &report)?;
     let mut written: Vec<std::path::PathBuf> = policies.iter().map(|(id, _)| run.blob(*id)).collect();

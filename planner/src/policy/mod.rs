@@ -89,7 +89,8 @@ impl SensingPolicy for Fixed {
 #[derive(Clone, Copy, Debug, Default)]
 pub struct Cycle;
 
-const CLOCKWISE: [ViewAction; ViewAction::COUNT] = [ViewAction::NW, ViewAction::NE, ViewAction::SE, ViewAction::SW];
+/// The views of [`Cycle`], in the order it takes them from the first step.
+pub const CLOCKWISE: [ViewAction; ViewAction::COUNT] = [ViewAction::NW, ViewAction::NE, ViewAction::SE, ViewAction::SW];
 
 impl SensingPolicy for Cycle {
     fn describe(&self) -> String {

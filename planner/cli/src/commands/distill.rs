@@ -93,11 +93,11 @@ pub fn run(a: &DistillArgs) -> Result<ExitCode> {
     })
 }
 
-/// Why a sensor holds one view, in words.
+/// Why a sensor plays its static policy (holds one view, or sweeps), in words.
 pub fn held_view_words(h: &planner::deployment::distill::HeldView) -> String {
     format!(
-        "holds view {:?} (its view in the best static assignment) instead of its distilled controller of {} nodes, {} classes, {} bytes, which lost {:+.4} ± {:.4} beside the others' LSTMs; holding − distilled {:+.4} ± {:.4}",
-        h.view,
+        "plays {} (its policy in the best static assignment) instead of its distilled controller of {} nodes, {} classes, {} bytes, which lost {:+.4} ± {:.4} beside the others' LSTMs; static − distilled {:+.4} ± {:.4}",
+        h.policy_words(),
         h.distilled_nodes,
         h.distilled_classes,
         h.distilled_bytes,

@@ -228,7 +228,7 @@ fn print_summary(dir: &RunDir, plan: &planner::selection::report::PlanReport, fi
         let each: Vec<String> = fidelity
             .sensors
             .iter()
-            .filter_map(|s| s.delta_beside_trained.map(|d| format!("sensor {} {:+.4} ± {:.4}{}", s.sensor, d.mean, d.std_error, s.held_view.as_ref().map_or_else(String::new, |h| format!(" (holds view {:?})", h.view)))))
+            .filter_map(|s| s.delta_beside_trained.map(|d| format!("sensor {} {:+.4} ± {:.4}{}", s.sensor, d.mean, d.std_error, s.held_view.as_ref().map_or_else(String::new, |h| format!(" (plays {})", h.policy_words())))))
             .collect();
         outln!("  each blob beside the others' LSTMs: {}", each.join(", "));
     }

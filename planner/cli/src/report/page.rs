@@ -216,7 +216,7 @@ pub(super) fn fidelity_html(h: &mut String, f: &FidelityReport, graphs: &[(u32, 
         let mut beside = s.delta_beside_trained.map_or_else(|| "—".into(), |d| format!("{:+.4} ± {:.4}", d.mean, d.std_error));
         if let Some(held) = &s.held_view {
             let d = held.distilled_beside_trained;
-            let _ = write!(beside, " (holds view {:?}: its distilled controller of {} nodes lost {:+.4} ± {:.4})", held.view, held.distilled_nodes, d.mean, d.std_error);
+            let _ = write!(beside, " (plays {}: its distilled controller of {} nodes lost {:+.4} ± {:.4})", held.policy_words(), held.distilled_nodes, d.mean, d.std_error);
         }
         let _ = writeln!(
             h,
