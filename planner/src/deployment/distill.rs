@@ -570,8 +570,8 @@ pub fn holds_view(held_minus_distilled: &Estimate) -> bool {
 
 /// The controller sizes [`distill_plan_sized`] tries, `(max_nodes, max_classes)`, in order of their
 /// largest tables (`nodes · classes + 8 · nodes` bytes): the first that meets the goal within the byte
-/// budget, and does not lose to the static views, is kept ([`distill_plan_sized`]). The rungs between 128 and 255 nodes are there because the default budget falls
-/// between them: at a 40×40 site 128 nodes lost 0.016 bits, 192 and 224 nodes (14.0 and 16.3 KB)
+/// budget, and does not lose to the static views, is kept ([`distill_plan_sized`]). The rungs between
+/// 128 and 255 nodes are there because the default budget falls between them: at a 40×40 site 128 nodes lost 0.016 bits, 192 and 224 nodes (14.0 and 16.3 KB)
 /// 0.0079 and 0.0069, 255 nodes (18.5 KB, over 16 KiB) 0.0061; a second 64 classes at 128 nodes
 /// changed nothing (docs/results/distillation-at-sites.md).
 pub const SIZE_LADDER: [(usize, usize); 9] = [(32, 32), (64, 64), (128, 64), (192, 64), (224, 64), (128, 128), (255, 64), (255, 128), (255, 255)];
@@ -666,9 +666,9 @@ pub struct FidelityReport {
     /// How the size was chosen ([`distill_plan_sized`]; absent for a fixed size).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub size_choice: Option<SizeChoice>,
-    /// Where every sensor holds its view of the best static assignment because the distilled team,
-    /// after any sensor held its view alone, still lost to it by over two paired s.e.: static − blobs
-    /// on the choice's episodes (bits, standard error). Absent otherwise.
+    /// Where every sensor plays its policy of the best static assignment because the distilled team,
+    /// after the sensors whose static policy beat their controller alone, still lost to it by over two
+    /// paired s.e.: static − blobs on the choice's episodes (bits, standard error). Absent otherwise.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub held_for_the_team: Option<(f64, f64)>,
 }
@@ -689,7 +689,8 @@ pub fn distill_plan(dir: &std::path::Path, config: &DistillConfig, samples: usiz
 /// blob over `goal.max_blob_bytes`, and do not lose clearly (over two paired s.e.) to the plan's best
 /// static assignment on the same episodes: blobs that keep most of the training's gain may still fall
 /// behind views that never move, where the trained policies win little over them. Where every size
-/// meeting the goal loses to the static views, the smallest meeting it. Where no size within the budget meets the goal, the one within the
+/// meeting the goal loses to the static views, the smallest meeting it. Where no size within the
+/// budget meets the goal, the one within the
 /// budget that loses least is written, and [`SizeChoice::met`] is false with the shortfall in its
 /// verdict; where even the smallest is over the budget, the smallest is written. A size after the first
 /// whose largest possible blob ([`Fsc::largest_blob_bytes`]) is over the budget is not distilled.
@@ -811,14 +812,13 @@ fn distill_size(model: &Model, policies: &[(u32, Lstm)], config: &DistillConfig,
     Ok(Distilled { fscs, blobs, fsc })
 }
 
-/// Deploys sensor `k` (in plan order) of `size` playing its static `policy` ([`Fsc::playing`]; a fixed
-/// view or the sweep) instead of its distilled controller, recording in `held` what that replaced: its
+/// Deploys sensor `k` (in plan order) of `size` playing its static `policy` with `playing` (its
+/// [`Fsc::playing`]: a fixed view or the sweep) instead of its distilled controller, recording in `held` what that replaced: its
 /// size, and its loss beside the others' LSTMs (`beside`, per episode, against `lstm`) and
 /// `held_minus_distilled` as measured for the choice.
-fn hold_view(model: &Model, size: &mut Distilled, held: &mut Option<HeldView>, k: usize, (policy, held_minus_distilled): (crate::policy::SimplePolicy, Estimate), beside: &[f64], lstm: &[f64]) {
+fn hold_view(model: &Model, size: &mut Distilled, held: &mut Option<HeldView>, k: usize, (policy, playing, held_minus_distilled): (crate::policy::SimplePolicy, Fsc, Estimate), beside: &[f64], lstm: &[f64]) {
     let sensor = size.fscs[k].1;
     let distilled = &size.fscs[k].2;
-    let Some(playing) = Fsc::playing(model, sensor, policy) else { unreachable!("only policies a controller can play are held") };
     let (view, sweeps) = match policy {
         crate::policy::SimplePolicy::Fixed(view) => (view, false),
         _ => (crate::policy::CLOCKWISE[0], true),
@@ -838,8 +838,8 @@ fn hold_view(model: &Model, size: &mut Distilled, held: &mut Option<HeldView>, k
 
 /// Whether the blobs of the size `choice` chose, with the sensors `holding` their views, meet the goal
 /// (their loss `delta`, their largest blob `largest` bytes), and the verdict saying so.
-/// With `for_the_team` (static − blobs on the choice's episodes), every sensor holds its view because
-/// the team of blobs lost to the static views.
+/// With `for_the_team` (static − blobs on the choice's episodes), every sensor plays its static policy
+/// because the team of blobs lost to the static views.
 fn verdict_with_held_views(choice: &SizeChoice, holding: &[u32], for_the_team: Option<(f64, f64)>, delta: Estimate, largest: usize) -> (bool, String) {
     let goal = &choice.goal;
     let met = delta.mean <= goal.max_delta_bits && largest <= goal.max_blob_bytes;
@@ -917,31 +917,34 @@ fn write_distilled(
     // Which sensors hold their view is decided on episodes of their own, so that the figures written
     // (on `seed`'s episodes) are not those the choice was made on.
     let choice_seed = derive_seed(seed, SeedPurpose::DistillHeldViews, 0);
-    let mut candidates: Vec<Option<(crate::policy::SimplePolicy, Estimate)>> = vec![None; count];
+    // Per sensor not yet playing it: its static policy, the controller that plays it, and that minus its
+    // distilled controller beside the others' LSTMs.
+    let mut candidates: Vec<Option<(crate::policy::SimplePolicy, Fsc, Estimate)>> = vec![None; count];
     for (k, &policy) in assignment.iter().flatten().enumerate() {
         let sensor = size.fscs[k].1;
         let Some(playing) = Fsc::playing(model, sensor, policy) else { continue };
         let blob = playing.to_blob(model, sensor);
         let held_minus_distilled = Estimate::paired_difference(&beside_trained(k, &blob, choice_seed)?, &beside_trained(k, &size.blobs[k].1, choice_seed)?);
-        candidates[k] = Some((policy, held_minus_distilled));
         if holds_view(&held_minus_distilled) {
-            hold_view(model, &mut size, &mut held[k], k, (policy, held_minus_distilled), &beside[k], &lstm_entropies);
+            hold_view(model, &mut size, &mut held[k], k, (policy, playing, held_minus_distilled), &beside[k], &lstm_entropies);
             beside[k] = beside_trained(k, &size.blobs[k].1, seed)?;
+        } else {
+            candidates[k] = Some((policy, playing, held_minus_distilled));
         }
     }
     // The team against the static views, on the choice's episodes: where its blobs still lose to them
     // clearly, every sensor holds its view, and what is deployed is the best static assignment.
     let mut held_for_the_team = None;
-    if let Some(assignment) = assignment.as_ref().filter(|_| held.iter().any(Option::is_none) && candidates.iter().all(Option::is_some)) {
+    let every_one_playable = held.iter().zip(&candidates).all(|(h, c)| h.is_some() || c.is_some());
+    if let Some(assignment) = assignment.as_ref().filter(|_| held.iter().any(Option::is_none) && every_one_playable) {
         let ids: Vec<usize> = size.fscs.iter().map(|f| f.1).collect();
         let fixed = Outcome::entropies(&crate::policy::untrained::simple_outcomes(model, &ids, assignment, objective, samples, choice_seed)?);
         let team = Outcome::entropies(&controller_outcomes(model, &size.blobs, objective, samples, choice_seed)?);
         let static_minus_team = Estimate::paired_difference(&fixed, &team);
         if holds_view(&static_minus_team) {
-            for (k, candidate) in candidates.iter().enumerate() {
-                let Some((policy, held_minus_distilled)) = *candidate else { unreachable!("every sensor has a static controller, checked above") };
-                if held[k].is_none() {
-                    hold_view(model, &mut size, &mut held[k], k, (policy, held_minus_distilled), &beside[k], &lstm_entropies);
+            for (k, candidate) in candidates.into_iter().enumerate() {
+                if let Some(candidate) = candidate {
+                    hold_view(model, &mut size, &mut held[k], k, candidate, &beside[k], &lstm_entropies);
                     beside[k] = beside_trained(k, &size.blobs[k].1, seed)?;
                 }
             }
