@@ -706,10 +706,11 @@ pub fn distill_plan_sized(dir: &std::path::Path, goal: &SizeGoal, samples: usize
     let static_assignment = plan.comparison.as_ref().map(|c| c.assignment.iter().map(|p| p.parse::<crate::policy::SimplePolicy>().map_err(|e| anyhow::anyhow!("plan.json: comparison.assignment {p:?}: {e}"))).collect::<Result<Vec<_>>>()).transpose()?;
     // The best static assignment on the same episodes: a size whose blobs lose to it clearly is passed
     // over while a larger one may not.
-    let static_entropies = match &static_assignment {
-        Some(assignment) => Some(Outcome::entropies(&crate::policy::untrained::simple_outcomes(&model, &sensors, assignment, plan.objective, samples, seed)?)),
+    let static_outcomes = match &static_assignment {
+        Some(assignment) => Some(crate::policy::untrained::simple_outcomes(&model, &sensors, assignment, plan.objective, samples, seed)?),
         None => None,
     };
+    let static_entropies = static_outcomes.as_deref().map(Outcome::entropies);
     progress.start(SIZE_LADDER.len() as u64, "distillation: the smallest controllers that keep the trained quality");
     for (max_nodes, max_classes) in SIZE_LADDER {
         let bound = sensors.iter().map(|&s| Fsc::largest_blob_bytes(&model, s, max_nodes, max_classes)).max().unwrap_or(0);
@@ -779,7 +780,7 @@ pub fn distill_plan_sized(dir: &std::path::Path, goal: &SizeGoal, samples: usize
         None => distill_size(&model, &policies, &config, plan.objective, 0, seed)?,
     };
     let choice = SizeChoice { goal: *goal, trials, chosen, met, verdict };
-    write_distilled(dir, &model, plan.objective, &policies, &config, size, &lstm, samples, seed, Some((choice, static_assignment)))
+    write_distilled(dir, &model, plan.objective, &policies, &config, size, &lstm, samples, seed, Some((choice, static_assignment.zip(static_outcomes))))
 }
 
 /// Whether a size's blobs lose at most the goal against the LSTMs and do not lose clearly (by over two
@@ -871,8 +872,12 @@ fn verdict_with_held_views(choice: &SizeChoice, holding: &[u32], for_the_team: O
     (met, verdict)
 }
 
-/// Writes one size's blobs and `fidelity.json`. With `choice` (the size chosen and the plan's best
-/// static assignment), a sensor whose distilled controller loses clearly more than its static view
+/// The plan's best static assignment, a policy per selected sensor in plan order, and its outcomes on
+/// the episodes the distillation's figures are measured on.
+type StaticPlay = (Vec<crate::policy::SimplePolicy>, Vec<Outcome>);
+
+/// Writes one size's blobs and `fidelity.json`. With `choice` (the size chosen, and the plan's best
+/// static assignment with its outcomes on `seed`'s `samples` episodes), a sensor whose distilled controller loses clearly more than its static view
 /// ([`holds_view`], both beside the others' LSTMs) is deployed holding that view, and the whole team is
 /// measured again.
 #[allow(clippy::too_many_arguments)]
@@ -886,7 +891,7 @@ fn write_distilled(
     lstm: &[Outcome],
     samples: usize,
     seed: u64,
-    choice: Option<(SizeChoice, Option<Vec<crate::policy::SimplePolicy>>)>,
+    choice: Option<(SizeChoice, Option<StaticPlay>)>,
 ) -> Result<FidelityReport> {
     let run = RunDir::new(dir);
     // The same episodes for both (robot and sensor streams), none of them the clustering's.
@@ -909,9 +914,11 @@ fn write_distilled(
     let count = size.blobs.len();
     // Per sensor, the plan with that one sensor on its blob; with one sensor that is the all-blob plan.
     let mut beside: Vec<Vec<f64>> = if count == 1 { vec![Outcome::entropies(&fsc)] } else { (0..count).map(|k| beside_trained(k, &size.blobs[k].1, seed)).collect::<Result<_>>()? };
-    let (mut size_choice, assignment) = match choice {
-        Some((c, a)) => (Some(c), a),
-        None => (None, None),
+    // The best static assignment, and its outcomes on `seed`'s episodes.
+    let (mut size_choice, assignment, static_outcomes) = match choice {
+        Some((c, Some((a, o)))) => (Some(c), Some(a), Some(o)),
+        Some((c, None)) => (Some(c), None, None),
+        None => (None, None, None),
     };
     let mut held: Vec<Option<HeldView>> = vec![None; count];
     // Which sensors hold their view is decided on episodes of their own, so that the figures written
@@ -970,10 +977,8 @@ fn write_distilled(
         let delta_beside_trained = Some(Estimate::paired_difference(beside, &lstm_entropies));
         sensors.push(SensorFidelity { sensor: *id, blob: RunDir::blob_name(*id), nodes: fsc.node_count, classes: fsc.class_count, bytes: blob.len(), actions, delta_beside_trained, held_view });
     }
-    let (best_static, minus_best_static) = match assignment {
-        Some(assignment) => {
-            let ids: Vec<usize> = size.fscs.iter().map(|f| f.1).collect();
-            let outcomes = crate::policy::untrained::simple_outcomes(model, &ids, &assignment, objective, samples, seed)?;
+    let (best_static, minus_best_static) = match static_outcomes {
+        Some(outcomes) => {
             let d = Estimate::paired_difference(&Outcome::entropies(&fsc), &Outcome::entropies(&outcomes));
             (Some((&Evaluation::from_outcomes(model, objective, &outcomes)).into()), Some((d.mean, d.std_error)))
         }
