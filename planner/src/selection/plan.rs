@@ -129,9 +129,10 @@ pub fn plan_on(executor: &dyn Executor, dir: &Path, scenario: &Scenario, model: 
 /// same in every field (the rounds and decisions read back from their checkpoints, the policies, the
 /// final evaluation computed again) but the comparison, which `made` lacks, and the wall-clock fields.
 /// A finished plan resumed (as `imas2 run` resumes whatever its directory holds, before its later
-/// stages) then keeps its report as it is, comparison and all: at site scale the comparison's myopic
-/// and lookahead rows cost more than every other part of a resume. A report that does not parse or
-/// differs from `made` as written is `None`, and the plan writes it again.
+/// stages) then keeps its report as it is, comparison and all: the comparison (a search over static
+/// assignments, then the myopic and lookahead policies on every evaluation episode) is made again only
+/// when what it is made from changed. A report that does not parse or differs from `made` as written is
+/// `None`, and the plan writes it again.
 fn finished_report(run: &RunDir, made: &PlanReport) -> Option<PlanReport> {
     let recorded: PlanReport = run.read_json_if_present(&run.plan_json()).ok().flatten()?;
     let comparable = PlanReport { comparison: None, ms_per_iteration: made.ms_per_iteration, wall_seconds: made.wall_seconds, ..recorded.clone() };
