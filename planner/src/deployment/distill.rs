@@ -87,16 +87,21 @@ impl Fsc {
     /// The four-node controller of sensor position `sensor` that sweeps its views clockwise, one a
     /// step, as [`crate::policy::Cycle`] does, whatever it reads.
     pub fn sweeping(model: &Model, sensor: usize) -> Fsc {
+        Fsc::taking_in_turn(model, sensor, &crate::policy::CLOCKWISE)
+    }
+
+    /// The controller of sensor position `sensor` that takes `views` in turn from the first, one a
+    /// step, whatever it reads: one node per view and one class for every reading it can make.
+    fn taking_in_turn(model: &Model, sensor: usize, views: &[ViewAction]) -> Fsc {
         let (_, hidden) = class_table_entries(model, sensor);
-        let count = crate::policy::CLOCKWISE.len();
         Fsc {
-            node_count: count,
+            node_count: views.len(),
             class_count: 1,
             initial_node: 0,
             view_radius: model.sensors()[sensor].radius,
             classes: hidden.iter().map(|&h| if h { HIDDEN } else { 0 }).collect(),
-            transitions: (0..count).map(|n| ((n + 1) % count) as u8).collect(),
-            probabilities: crate::policy::CLOCKWISE
+            transitions: (0..views.len()).map(|n| ((n + 1) % views.len()) as u8).collect(),
+            probabilities: views
                 .iter()
                 .map(|view| {
                     let mut p = [0; ViewAction::COUNT];
@@ -139,18 +144,7 @@ impl Fsc {
     /// The one-node controller of sensor position `sensor` that always takes `view`: it reads every
     /// reading the sensor can make (and refuses, as a distilled one does, cells its views never hold).
     pub fn holding(model: &Model, sensor: usize, view: ViewAction) -> Fsc {
-        let (_, hidden) = class_table_entries(model, sensor);
-        let mut probabilities = [0; ViewAction::COUNT];
-        probabilities[view.index()] = PROBABILITY_ONE;
-        Fsc {
-            node_count: 1,
-            class_count: 1,
-            initial_node: 0,
-            view_radius: model.sensors()[sensor].radius,
-            classes: hidden.iter().map(|&h| if h { HIDDEN } else { 0 }).collect(),
-            transitions: vec![0],
-            probabilities: vec![probabilities],
-        }
+        Fsc::taking_in_turn(model, sensor, &[view])
     }
 
     /// The blob for sensor position `sensor` of `model`.
