@@ -16,16 +16,18 @@
 //! whichever thread runs it and however many threads there are, and the
 //! robot's trajectory in episode `i` does not depend on which sensors watch
 //! it or what they do: two sensor sets compared on one seed see common random
-//! numbers. Each sensor's stream serves, in this order, whatever its member
-//! draws at [`Team::begin`], then per step whatever [`Team::act`] draws and
-//! the two uniforms of its observation.
+//! numbers. Each sensor's stream serves, per step, the one uniform its member
+//! draws at [`Team::act`] ([`step_uniform`]), then the two uniforms of its
+//! observation; whatever the member is (a host policy, a controller run by the
+//! runtime, a sensor node), so that teams on one seed also share their
+//! observation noise wherever they take the same views ([`Team`]).
 
 use std::format;
 use std::string::{String, ToString};
 use std::vec;
 use std::vec::Vec;
 
-use rand::SeedableRng;
+use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
@@ -242,6 +244,13 @@ impl Outcome {
     }
 }
 
+/// How many standard errors an estimate's mean must lie from zero for the project to call it one
+/// side of zero: a paired difference beyond it is "clearly" better or worse, within it "level". The
+/// one rule of every decision made on noisy figures (a refinement step kept, a sharpening factor, a
+/// halving cut, a sensor holding its static view) and of every verdict printed; two, so that about
+/// one decision in forty on a true tie goes either way.
+pub const CLEAR_STD_ERRORS: f64 = 2.0;
+
 /// A Monte-Carlo estimate: the mean of `samples` values and its standard
 /// error (sample standard deviation / √samples; 0 for fewer than two).
 ///
@@ -282,6 +291,17 @@ impl Estimate {
     pub fn paired_difference(a: &[f64], b: &[f64]) -> Estimate {
         assert_eq!(a.len(), b.len(), "paired estimates need the same episodes");
         Estimate::of(a.iter().zip(b).map(|(x, y)| x - y))
+    }
+
+    /// Whether the mean is below zero by more than [`CLEAR_STD_ERRORS`] standard errors (for a
+    /// difference `a − b` of entropies: `a` clearly better).
+    pub fn clearly_negative(&self) -> bool {
+        self.mean < -CLEAR_STD_ERRORS * self.std_error
+    }
+
+    /// Whether the mean is above zero by more than [`CLEAR_STD_ERRORS`] standard errors.
+    pub fn clearly_positive(&self) -> bool {
+        self.mean > CLEAR_STD_ERRORS * self.std_error
     }
 }
 
@@ -409,6 +429,24 @@ pub fn reading_for(model: &Model, pose: &SensorPose, o: Observation) -> Reading 
     }
 }
 
+/// The uniform member `k` of a [`Team`] draws from its stream at every step, in
+/// [`act`](Team::act): a policy picks its view with it, a member that picks its views
+/// otherwise (a controller with a generator of its own) draws it all the same and leaves it unused.
+pub fn step_uniform(stream: &mut Stream) -> f64 {
+    stream.random()
+}
+
+/// The seed of a member that picks its views with a generator of its own (a controller, on the host
+/// or on a sensor node), from its stream at the start of an episode: the first word of a sibling
+/// stream (same key, another stream number), so that seeding it draws nothing from `stream` and
+/// has nothing in common with what `stream` draws.
+pub fn controller_seed(stream: &Stream) -> u32 {
+    let mut sibling = stream.clone();
+    sibling.set_stream(stream.get_stream() | 1 << 63);
+    sibling.set_word_pos(0);
+    sibling.random()
+}
+
 /// The sensors of an episode, as the world sees them: member `k` is model
 /// sensor `sensors()[k]` and draws from `streams[k]`, the stream of its id.
 ///
@@ -416,14 +454,22 @@ pub fn reading_for(model: &Model, pose: &SensorPose, o: Observation) -> Reading 
 /// [`act`](Self::act), samples each acting member's observation from its
 /// stream, and calls [`observe`](Self::observe). Members act, observe and are
 /// fused in member order.
+///
+/// A key design decision is that every member draws the same from its stream whatever it is: nothing
+/// in `begin` ([`controller_seed`] seeds a controller without drawing) and exactly one
+/// [`step_uniform`] per step in `act`. The observations are drawn from the same streams after it,
+/// so two teams on one seed see the same robot and the same observation noise wherever they take
+/// the same views, and their outcomes pair: a team of controllers that hold fixed views scores, episode
+/// by episode, exactly as the fixed views played by host policies.
 pub trait Team {
     /// Why a member could not go on.
     type Error: From<FilterError>;
     /// Model positions of the members.
     fn sensors(&self) -> &[usize];
-    /// Starts `episode`; member `k` may draw from `streams[k]`.
+    /// Starts `episode`; member `k` may read `streams[k]` (draws nothing from it: see the trait's doc).
     fn begin(&mut self, episode: u64, streams: &mut [Stream]) -> Result<(), Self::Error>;
-    /// Each member's view at step `t`, or `None` for a member that takes no part.
+    /// Each member's view at step `t`, or `None` for a member that takes no part; member `k` draws one
+    /// [`step_uniform`] from `streams[k]`, acting or not.
     fn act(&mut self, t: usize, streams: &mut [Stream], views: &mut [Option<ViewAction>]) -> Result<(), Self::Error>;
     /// Member `k` observed `observations[k]` (`None` where it took no part);
     /// sets `fused[k]` (preset to whether it acted) to whether that

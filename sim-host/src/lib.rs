@@ -33,10 +33,9 @@ use std::time::Instant;
 
 pub use shared::run::{EpisodeLog, Fault, FaultKind, Latency, SensorLog, SimulationSummary as Summary};
 use anyhow::Result;
-use rand::Rng;
 use shared::blob::{Reading, SensorPose};
 use shared::model::Model;
-use shared::world::{reading_for, sensor_pose, Evaluation, Objective, Stream, Team, World};
+use shared::world::{controller_seed, reading_for, sensor_pose, step_uniform, Evaluation, Objective, Stream, Team, World};
 use shared::{Observation, ViewAction};
 
 /// A controller's answer.
@@ -134,7 +133,7 @@ impl Team for LinkTeam<'_> {
         let e = episode as u32;
         self.episode = e;
         self.link.begin_episode(e);
-        let seeds: Vec<u32> = streams.iter_mut().map(|r| r.random::<u32>()).collect();
+        let seeds: Vec<u32> = streams.iter().map(controller_seed).collect();
         self.next = self
             .link
             .reset(e, &seeds)
@@ -148,7 +147,11 @@ impl Team for LinkTeam<'_> {
         self.faults = self.link.take_faults();
         Ok(())
     }
-    fn act(&mut self, _: usize, _: &mut [Stream], views: &mut [Option<ViewAction>]) -> Result<()> {
+    fn act(&mut self, _: usize, streams: &mut [Stream], views: &mut [Option<ViewAction>]) -> Result<()> {
+        // The nodes pick their views themselves; each stream's draw is left unused, as the world asks.
+        for stream in streams.iter_mut() {
+            let _unused = step_uniform(stream);
+        }
         views.copy_from_slice(&self.next);
         Ok(())
     }

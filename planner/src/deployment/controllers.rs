@@ -3,11 +3,10 @@
 //! alone or beside trained policies of other sensors.
 
 use anyhow::{bail, Result};
-use rand::Rng;
 use shared::blob::SensorPose;
 use shared::model::Model;
 use shared::run::RunDir;
-use shared::world::{reading_for, sensor_pose, Evaluation, Objective, Outcome, Stream, Team};
+use shared::world::{controller_seed, reading_for, sensor_pose, step_uniform, Evaluation, Objective, Outcome, Stream, Team};
 use shared::{Observation, ViewAction};
 
 use crate::policy::{draw_action, SensingPolicy};
@@ -17,9 +16,8 @@ use crate::policy::{draw_action, SensingPolicy};
 /// picks views, the model draws an observation, the front-end reading for it
 /// goes into `Controller::step`, and the filter fuses the symbols.
 ///
-/// Robot trajectories are those of every other evaluation with this seed;
-/// each controller's action stream is seeded per episode from its sensor's
-/// stream.
+/// Robot trajectories and observation noise are those of every other evaluation with this seed
+/// ([`Team`]); each controller's generator is seeded per episode by [`controller_seed`].
 pub fn evaluate_controllers(model: &Model, blobs: &[(usize, Vec<u8>)], objective: Objective, samples: usize, seed: u64) -> Result<Evaluation> {
     Ok(Evaluation::from_outcomes(model, objective, &controller_outcomes(model, blobs, objective, samples, seed)?))
 }
@@ -59,9 +57,9 @@ enum Member<'a> {
     Policy { policy: &'a dyn SensingPolicy, memory: Vec<f32> },
 }
 
-/// [`deployed_outcomes`]'s team: each controller is seeded by the first `u32` of its stream, draws
-/// its views with its own generator, and must read every front-end reading as the model's
-/// observation.
+/// [`deployed_outcomes`]'s team: each controller is seeded by [`controller_seed`], draws its views
+/// with its own generator (its stream's [`step_uniform`] unused), and must read every front-end reading
+/// as the model's observation.
 #[derive(Clone)]
 struct DeployedTeam<'a> {
     model: &'a Model,
@@ -96,7 +94,7 @@ impl Team for DeployedTeam<'_> {
     fn begin(&mut self, _: u64, streams: &mut [Stream]) -> Result<()> {
         for (member, rng) in self.members.iter_mut().zip(streams) {
             match member {
-                Member::Blob { controller, next, .. } => *next = controller.reset(rng.random::<u32>()),
+                Member::Blob { controller, next, .. } => *next = controller.reset(controller_seed(rng)),
                 Member::Policy { policy, memory } => policy.reset(memory),
             }
         }
@@ -104,9 +102,10 @@ impl Team for DeployedTeam<'_> {
     }
     fn act(&mut self, _: usize, streams: &mut [Stream], views: &mut [Option<ViewAction>]) -> Result<()> {
         for ((v, member), rng) in views.iter_mut().zip(&self.members).zip(streams) {
+            let u = step_uniform(rng);
             *v = Some(match member {
                 Member::Blob { next, .. } => *next,
-                Member::Policy { policy, memory } => draw_action(&policy.action_probabilities(memory), rng.random()),
+                Member::Policy { policy, memory } => draw_action(&policy.action_probabilities(memory), u),
             });
         }
         Ok(())

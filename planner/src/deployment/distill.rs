@@ -474,6 +474,95 @@ pub fn fidelity(model: &Model, sensor: usize, lstm: &Lstm, fsc: &Fsc, episodes: 
 mod tests {
     use super::*;
 
+    /// The team rule fires where the blobs lose clearly to the static assignment, and then deploys it
+    /// exactly: here blobs holding the worst fixed views of tiny's sensors against the best ones. Where
+    /// the blobs already play the static assignment, where every sensor is held, or where one sensor
+    /// cannot play its static policy, it does nothing.
+    #[test]
+    fn the_team_plays_the_static_assignment_exactly_when_its_blobs_lose_to_it_clearly() {
+        use crate::policy::untrained::simple_outcomes;
+        use crate::policy::SimplePolicy;
+        use shared::world::Objective;
+        let model = Model::new(&shared::scenario::builtin("tiny").unwrap()).unwrap();
+        let (objective, samples, seed) = (Objective::Type, 2000, 7);
+        let sensors: Vec<usize> = (0..model.sensors().len()).collect();
+        let assignments: Vec<Vec<ViewAction>> = (0..ViewAction::COUNT.pow(sensors.len() as u32))
+            .map(|i| sensors.iter().map(|&s| ViewAction::ALL[i / ViewAction::COUNT.pow(s as u32) % ViewAction::COUNT]).collect())
+            .collect();
+        let fixed = |views: &[ViewAction]| views.iter().map(|&v| SimplePolicy::Fixed(v)).collect::<Vec<_>>();
+        let static_entropies = |views: &[ViewAction]| Outcome::entropies(&simple_outcomes(&model, &sensors, &fixed(views), objective, samples, seed).unwrap());
+        let mean = |views: &[ViewAction]| static_entropies(views).iter().sum::<f64>();
+        let best = assignments.iter().min_by(|a, b| mean(a).total_cmp(&mean(b))).unwrap().clone();
+        let worst = assignments.iter().max_by(|a, b| mean(a).total_cmp(&mean(b))).unwrap().clone();
+        let holding = |views: &[ViewAction]| Distilled {
+            fscs: sensors.iter().map(|&s| (model.sensors()[s].id, s, Fsc::holding(&model, s, views[s]))).collect(),
+            blobs: sensors.iter().map(|&s| (s, Fsc::holding(&model, s, views[s]).to_blob(&model, s))).collect(),
+            fsc: None,
+        };
+        let candidates = |views: &[ViewAction]| -> Vec<Option<StaticCandidate>> {
+            sensors.iter().map(|&s| Some((SimplePolicy::Fixed(views[s]), Fsc::holding(&model, s, views[s]), Estimate { mean: 0.0, std_error: 0.0, samples: 0 }))).collect()
+        };
+        let (beside, lstm) = (vec![static_entropies(&worst); sensors.len()], static_entropies(&best));
+        let rule = |size: &mut Distilled, held: &mut [Option<HeldView>], candidates| hold_for_the_team(&model, objective, size, held, candidates, &fixed(&best), &beside, &lstm, samples, seed).unwrap();
+
+        // Blobs on the worst views: the rule fires, with the figure recomputed here, and every sensor
+        // then plays its best static view, so the team's outcomes are the static assignment's.
+        let mut size = holding(&worst);
+        let mut held = vec![None; sensors.len()];
+        let fired = rule(&mut size, &mut held, candidates(&best)).expect("the worst views lose to the best");
+        let blobs_on_worst = Outcome::entropies(&controller_outcomes(&model, &holding(&worst).blobs, objective, samples, seed).unwrap());
+        let recomputed = Estimate::paired_difference(&static_entropies(&best), &blobs_on_worst);
+        assert_eq!((fired.mean, fired.std_error), (recomputed.mean, recomputed.std_error));
+        assert!(fired.mean < -2.0 * fired.std_error, "{fired:?}");
+        for (s, h) in held.iter().enumerate() {
+            let h = h.as_ref().expect("every sensor plays its static view");
+            assert_eq!((h.view, h.sweeps), (best[s], false));
+            assert_eq!(size.blobs[s].1, Fsc::holding(&model, s, best[s]).to_blob(&model, s));
+            assert_eq!(h.distilled_beside_trained, Estimate::paired_difference(&beside[s], &lstm));
+        }
+        let deployed = Outcome::entropies(&controller_outcomes(&model, &size.blobs, objective, samples, seed).unwrap());
+        assert_eq!(deployed, static_entropies(&best));
+
+        // Blobs already on the best views: static − blobs is exactly zero, and nothing changes.
+        let mut size = holding(&best);
+        let mut held = vec![None; sensors.len()];
+        assert!(rule(&mut size, &mut held, candidates(&best)).is_none());
+        assert!(held.iter().all(Option::is_none));
+        // Every sensor already held, or one sensor without a controller for its static policy: not tried.
+        let mut size = holding(&worst);
+        let mut all_held = vec![Some(HeldView { view: worst[0], sweeps: false, distilled_nodes: 1, distilled_classes: 1, distilled_bytes: 1, distilled_beside_trained: recomputed, held_minus_distilled: recomputed }); sensors.len()];
+        assert!(rule(&mut size, &mut all_held, vec![None; sensors.len()]).is_none());
+        let mut held = vec![None; sensors.len()];
+        let mut one_uniform = candidates(&best);
+        one_uniform[0] = None;
+        assert!(rule(&mut size, &mut held, one_uniform).is_none());
+        assert!(held.iter().all(Option::is_none) && size.blobs == holding(&worst).blobs);
+    }
+
+    /// Controllers that play static policies score, episode by episode, exactly as those policies on
+    /// the host, beside each other and beside host policies: every team on a seed sees the same
+    /// observation noise, so the distillation's differences are paired in it.
+    #[test]
+    fn static_controllers_score_as_their_policies_episode_by_episode() {
+        use crate::deployment::controllers::deployed_outcomes;
+        use crate::policy::untrained::simple_outcomes;
+        use crate::policy::SimplePolicy;
+        use shared::world::Objective;
+        for (name, objective) in [("tiny", Objective::Type), ("paper-stoch-small", Objective::Type), ("paper-det-small", Objective::Trajectory)] {
+            let model = Model::new(&shared::scenario::builtin(name).unwrap()).unwrap();
+            let sensors = [2usize, 0, 1];
+            let policies = [SimplePolicy::Fixed(ViewAction::SE), SimplePolicy::Cycle, SimplePolicy::Fixed(ViewAction::NW)];
+            let host = simple_outcomes(&model, &sensors, &policies, objective, 300, 5).unwrap();
+            let controllers: Vec<Vec<u8>> = sensors.iter().zip(policies).map(|(&s, p)| Fsc::playing(&model, s, p).unwrap().to_blob(&model, s)).collect();
+            let all: Vec<(usize, Deployed)> = sensors.iter().zip(&controllers).map(|(&s, b)| (s, Deployed::Blob(b))).collect();
+            assert_eq!(deployed_outcomes(&model, &all, objective, 300, 5).unwrap(), host, "{name}: every sensor on its controller");
+            let uniform = crate::policy::Uniform;
+            let mixed: Vec<(usize, Deployed)> = vec![(sensors[0], Deployed::Blob(&controllers[0])), (sensors[1], Deployed::Policy(&uniform)), (sensors[2], Deployed::Blob(&controllers[2]))];
+            let with_uniform = [policies[0], SimplePolicy::Uniform, policies[2]];
+            assert_eq!(deployed_outcomes(&model, &mixed, objective, 300, 5).unwrap(), simple_outcomes(&model, &sensors, &with_uniform, objective, 300, 5).unwrap(), "{name}: beside a host policy");
+        }
+    }
+
     #[test]
     fn quantisation_sums_to_one() {
         for p in [[0.25; 4], [1.0, 0.0, 0.0, 0.0], [0.1, 0.2, 0.3, 0.4], [1e-9, 0.5, 0.5 - 1e-9, 0.0], [1.0, 1.0, 1.0, 0.0]] {
@@ -555,11 +644,11 @@ impl HeldView {
 }
 
 /// Whether a sensor holds its view instead of its distilled controller, given `held − distilled`, both
-/// beside the others' LSTMs and paired on episodes of their own: only when holding is better by more than
-/// two paired standard errors, so that noise does not trade a controller that reacts for one that
+/// beside the others' LSTMs and paired on episodes of their own: only when holding is clearly better
+/// ([`Estimate::clearly_negative`]), so that noise does not trade a controller that reacts for one that
 /// does not.
 pub fn holds_view(held_minus_distilled: &Estimate) -> bool {
-    held_minus_distilled.mean < -2.0 * held_minus_distilled.std_error
+    held_minus_distilled.clearly_negative()
 }
 
 /// The controller sizes [`distill_plan_sized`] tries, `(max_nodes, max_classes)`, in order of their
@@ -777,10 +866,10 @@ pub fn distill_plan_sized(dir: &std::path::Path, goal: &SizeGoal, samples: usize
     write_distilled(dir, &model, plan.objective, &policies, &config, size, &lstm, samples, seed, Some((choice, static_assignment.zip(static_outcomes))))
 }
 
-/// Whether a size's blobs lose at most the goal against the LSTMs and do not lose clearly (by over two
-/// paired s.e., as [`holds_view`] decides) to the best static assignment where that is known.
+/// Whether a size's blobs lose at most the goal against the LSTMs and do not lose clearly
+/// ([`Estimate::clearly_positive`]) to the best static assignment where that is known.
 fn meets_both(trial: &SizeTrial, goal: &SizeGoal) -> bool {
-    let behind_static = trial.minus_best_static.is_some_and(|(mean, std_error)| holds_view(&Estimate { mean: -mean, std_error, samples: 0 }));
+    let behind_static = trial.minus_best_static.is_some_and(|(mean, std_error)| Estimate { mean, std_error, samples: 0 }.clearly_positive());
     trial.delta_entropy_bits.is_some_and(|d| d <= goal.max_delta_bits) && !behind_static
 }
 
@@ -829,6 +918,50 @@ fn hold_view(model: &Model, size: &mut Distilled, held: &mut Option<HeldView>, k
     });
     size.blobs[k].1 = playing.to_blob(model, sensor);
     size.fscs[k].2 = playing;
+}
+
+/// A sensor's static policy of the plan's best static assignment, the controller that plays it
+/// ([`Fsc::playing`]), and that controller minus its distilled one beside the others' LSTMs on the
+/// choice's episodes: what [`hold_view`] needs to deploy it.
+type StaticCandidate = (crate::policy::SimplePolicy, Fsc, Estimate);
+
+/// The team rule, after the per-sensor one: where `size`'s blobs (some sensors perhaps already
+/// `held`) lose clearly ([`holds_view`]) to the best static `assignment` (in plan order) on `seed`'s
+/// `samples` episodes, every sensor not yet held plays its static policy (its `candidates` entry,
+/// recorded in `held` with `beside` and `lstm` as [`hold_view`] does), so that what is deployed is the
+/// best static assignment; returns static − blobs where it did. It does nothing where every sensor is
+/// already held or one cannot play its static policy (`uniform` has no controller: its `candidates`
+/// entry is `None`).
+#[allow(clippy::too_many_arguments)]
+fn hold_for_the_team(
+    model: &Model,
+    objective: shared::world::Objective,
+    size: &mut Distilled,
+    held: &mut [Option<HeldView>],
+    candidates: Vec<Option<StaticCandidate>>,
+    assignment: &[crate::policy::SimplePolicy],
+    beside: &[Vec<f64>],
+    lstm: &[f64],
+    samples: usize,
+    seed: u64,
+) -> Result<Option<Estimate>> {
+    let every_one_playable = held.iter().zip(&candidates).all(|(h, c)| h.is_some() || c.is_some());
+    if held.iter().all(Option::is_some) || !every_one_playable {
+        return Ok(None);
+    }
+    let ids: Vec<usize> = size.fscs.iter().map(|f| f.1).collect();
+    let fixed = Outcome::entropies(&crate::policy::untrained::simple_outcomes(model, &ids, assignment, objective, samples, seed)?);
+    let team = Outcome::entropies(&controller_outcomes(model, &size.blobs, objective, samples, seed)?);
+    let static_minus_team = Estimate::paired_difference(&fixed, &team);
+    if !holds_view(&static_minus_team) {
+        return Ok(None);
+    }
+    for (k, candidate) in candidates.into_iter().enumerate() {
+        if let Some(candidate) = candidate.filter(|_| held[k].is_none()) {
+            hold_view(model, size, &mut held[k], k, candidate, &beside[k], lstm);
+        }
+    }
+    Ok(Some(static_minus_team))
 }
 
 /// Whether the blobs of the size `choice` chose, with the sensors `holding` their views, meet the goal
@@ -920,7 +1053,7 @@ fn write_distilled(
     let choice_seed = derive_seed(seed, SeedPurpose::DistillHeldViews, 0);
     // Per sensor not yet playing it: its static policy, the controller that plays it, and that minus its
     // distilled controller beside the others' LSTMs.
-    let mut candidates: Vec<Option<(crate::policy::SimplePolicy, Fsc, Estimate)>> = vec![None; count];
+    let mut candidates: Vec<Option<StaticCandidate>> = vec![None; count];
     for (k, &policy) in assignment.iter().flatten().enumerate() {
         let sensor = size.fscs[k].1;
         let Some(playing) = Fsc::playing(model, sensor, policy) else { continue };
@@ -933,21 +1066,13 @@ fn write_distilled(
             candidates[k] = Some((policy, playing, held_minus_distilled));
         }
     }
-    // The team against the static views, on the choice's episodes: where its blobs still lose to them
-    // clearly, every sensor holds its view, and what is deployed is the best static assignment.
     let mut held_for_the_team = None;
-    let every_one_playable = held.iter().zip(&candidates).all(|(h, c)| h.is_some() || c.is_some());
-    if let Some(assignment) = assignment.as_ref().filter(|_| held.iter().any(Option::is_none) && every_one_playable) {
-        let ids: Vec<usize> = size.fscs.iter().map(|f| f.1).collect();
-        let fixed = Outcome::entropies(&crate::policy::untrained::simple_outcomes(model, &ids, assignment, objective, samples, choice_seed)?);
-        let team = Outcome::entropies(&controller_outcomes(model, &size.blobs, objective, samples, choice_seed)?);
-        let static_minus_team = Estimate::paired_difference(&fixed, &team);
-        if holds_view(&static_minus_team) {
-            for (k, candidate) in candidates.into_iter().enumerate() {
-                if let Some(candidate) = candidate {
-                    hold_view(model, &mut size, &mut held[k], k, candidate, &beside[k], &lstm_entropies);
-                    beside[k] = beside_trained(k, &size.blobs[k].1, seed)?;
-                }
+    if let Some(assignment) = &assignment {
+        let was_held: Vec<bool> = held.iter().map(Option::is_some).collect();
+        let team_rule = hold_for_the_team(model, objective, &mut size, &mut held, candidates, assignment, &beside, &lstm_entropies, samples, choice_seed)?;
+        if let Some(static_minus_team) = team_rule {
+            for k in (0..count).filter(|&k| !was_held[k]) {
+                beside[k] = beside_trained(k, &size.blobs[k].1, seed)?;
             }
             held_for_the_team = Some((static_minus_team.mean, static_minus_team.std_error));
         }

@@ -162,11 +162,13 @@ pub struct PairedComparison {
     pub accuracy_difference_std_error: f64,
 }
 
-/// `better`, `worse` or `inconclusive` for a difference where lower is better: beyond two standard errors or not.
+/// `better`, `worse` or `inconclusive` for a difference where lower is better: beyond
+/// [`shared::world::CLEAR_STD_ERRORS`] standard errors or not.
 pub fn verdict(difference: f64, std_error: f64) -> &'static str {
-    if difference < -2.0 * std_error {
+    let d = Estimate { mean: difference, std_error, samples: 0 };
+    if d.clearly_negative() {
         "better"
-    } else if difference > 2.0 * std_error {
+    } else if d.clearly_positive() {
         "worse"
     } else {
         "inconclusive"

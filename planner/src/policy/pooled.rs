@@ -17,10 +17,9 @@
 use std::fmt;
 use std::str::FromStr;
 
-use rand::Rng;
 use shared::filter::{FilterError, SensorObservation};
 use shared::model::Model;
-use shared::world::{Objective, Outcome, Stream, Team};
+use shared::world::{step_uniform, Objective, Outcome, Stream, Team};
 use shared::{Observation, ViewAction};
 
 use crate::evaluation::team_outcomes;
@@ -104,7 +103,7 @@ impl<P: BeliefPolicy> Team for PooledTeam<P> {
     }
     fn act(&mut self, _: usize, streams: &mut [Stream], views: &mut [Option<ViewAction>]) -> Result<(), FilterError> {
         for (k, p) in self.members.iter().enumerate() {
-            views[k] = Some(draw_action(&p.action_probabilities(&self.memory), streams[k].random()));
+            views[k] = Some(draw_action(&p.action_probabilities(&self.memory), step_uniform(&mut streams[k])));
         }
         Ok(())
     }

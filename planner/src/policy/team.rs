@@ -1,8 +1,7 @@
 //! Sensing policies as a [`Team`] of the one world loop ([`shared::world`]).
 
-use rand::Rng;
 use shared::filter::FilterError;
-use shared::world::{Stream, Team};
+use shared::world::{step_uniform, Stream, Team};
 use shared::{Observation, ViewAction};
 
 use crate::policy::{draw_action, SensingPolicy};
@@ -50,7 +49,7 @@ impl Team for PolicyTeam<'_, '_> {
     fn act(&mut self, _: usize, streams: &mut [Stream], views: &mut [Option<ViewAction>]) -> Result<(), FilterError> {
         for (k, p) in self.participants.iter().enumerate() {
             let probs = p.policy.action_probabilities(&self.memories[k]);
-            views[k] = Some(draw_action(&probs, streams[k].random()));
+            views[k] = Some(draw_action(&probs, step_uniform(&mut streams[k])));
         }
         Ok(())
     }

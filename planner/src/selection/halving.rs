@@ -65,7 +65,7 @@
 use anyhow::{bail, Result};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
-use shared::world::{Estimate, Outcome};
+use shared::world::{Estimate, Outcome, CLEAR_STD_ERRORS};
 
 use crate::execution::{Executor, Race};
 use crate::selection::report::{CutScore, GainBound, SkippedCandidate};
@@ -73,9 +73,6 @@ use crate::selection::round::{CandidateResult, RoundContext};
 use crate::selection::slice::{cuts, Racer};
 use crate::training::lstm::Lstm;
 use crate::training::train::CandidateTrainer;
-
-/// How many paired standard errors behind the leader make a candidate clearly worse.
-pub const CLEARLY_WORSE_STD_ERRORS: f64 = 2.0;
 
 /// Candidates trained to the first cut together under lazy skipping, before the bounds are checked again:
 /// a fixed number, so that the plan does not depend on the threads.
@@ -389,8 +386,8 @@ fn decide(racers: &[Racer<'_>], outcomes: &[Vec<Outcome>], iteration: usize) -> 
             let s = &scores[i];
             let rank = order.iter().position(|&o| o == i).expect("every racer is ranked");
             let behind = format!("{:+.4} ± {:.4} bits behind sensor {}", s.minus_leader_bits, s.minus_leader_std_error, s.leader);
-            if i != leader && s.minus_leader_bits > CLEARLY_WORSE_STD_ERRORS * s.minus_leader_std_error {
-                Some(format!("clearly worse at iteration {iteration}: {behind} (over {CLEARLY_WORSE_STD_ERRORS} standard errors)"))
+            if i != leader && s.minus_leader_bits > CLEAR_STD_ERRORS * s.minus_leader_std_error {
+                Some(format!("clearly worse at iteration {iteration}: {behind} (over {CLEAR_STD_ERRORS} standard errors)"))
             } else if rank >= keep {
                 Some(format!("not among the best {keep} of {} at iteration {iteration}: {behind}", racers.len()))
             } else {

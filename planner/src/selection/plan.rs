@@ -408,7 +408,7 @@ fn certificate(prior: f64, held_out: &[Vec<f64>], k: usize, objective: Objective
     let ratios: Vec<Option<f64>> = points.windows(2).map(|w| (w[1] > 0.0).then(|| w[0] / w[1])).collect();
     let non_increasing = points.windows(2).all(|w| w[1] <= w[0]);
     let holds = points.iter().all(|&g| g > 0.0) && ratios.iter().all(|r| r.is_some_and(|r| r <= bound));
-    let verdict = if increases.iter().any(|d| d.mean > 2.0 * d.std_error) {
+    let verdict = if increases.iter().any(Estimate::clearly_positive) {
         "violated"
     } else if increases.iter().any(|d| d.mean > 0.0) {
         "inconclusive"

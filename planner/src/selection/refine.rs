@@ -23,18 +23,14 @@ struct RefineCheckpoint {
     checksum: u32,
 }
 
-/// How many paired standard errors a retrained policy must lower the joint objective by, on the
-/// evaluation episodes, to be kept. A step is a small change next to its policy, and the evaluation's
-/// 2000 episodes (the default) cannot tell most such changes apart: kept whenever the mean fell, the
-/// steps of one pass made three of the four paper worlds worse (+0.0003 to +0.0009 bits, 3–6 paired
-/// s.e. on 200,000 fresh episodes; docs/results/policy-quality.md).
-pub const ACCEPT_STD_ERRORS: f64 = 2.0;
-
 /// `config.refine` passes over the selection: each policy in selection order
 /// retrained from its own weights for `N` iterations with all the others
 /// frozen, on episodes of its own, and kept when it lowers the joint
-/// objective on the evaluation episodes (common to before and after) by more than
-/// [`ACCEPT_STD_ERRORS`] paired standard errors.
+/// objective on the evaluation episodes (common to before and after) clearly
+/// ([`Estimate::clearly_negative`]). Kept whenever the mean fell, a step is a small change next to its
+/// policy, and the evaluation's 2000 episodes (the default) cannot tell most such changes apart: the
+/// steps of one pass made three of the four paper worlds worse (+0.0003 to +0.0009 bits, 3–6 paired
+/// s.e. on 200,000 fresh episodes; docs/results/policy-quality.md).
 pub(crate) fn refine(model: &Model, run: &RunDir, config: &PlanConfig, selected: &mut [(u32, Lstm)], progress: &dyn Progress) -> Result<Vec<RefineStep>> {
     let train = config.train;
     let mut steps = Vec::new();
@@ -74,7 +70,7 @@ pub(crate) fn refine(model: &Model, run: &RunDir, config: &PlanConfig, selected:
                 before_bits,
                 after_bits,
                 difference_std_error,
-                accepted: after_bits - before_bits < -ACCEPT_STD_ERRORS * difference_std_error,
+                accepted: Estimate { mean: after_bits - before_bits, std_error: difference_std_error, samples: before.len() }.clearly_negative(),
                 final_training_entropy_bits: trained.final_training_entropy_bits(),
             };
             if step.accepted {

@@ -22,7 +22,7 @@ pub struct RefineStep {
     #[serde(default)]
     pub difference_std_error: f64,
     /// Whether the retrained policy was kept: `after_bits − before_bits` is below zero by more than
-    /// [`crate::selection::refine::ACCEPT_STD_ERRORS`] times `difference_std_error`.
+    /// [`shared::world::CLEAR_STD_ERRORS`] times `difference_std_error`.
     pub accepted: bool,
     /// Mean training estimate over the last 10 % of the step's iterations, bits.
     pub final_training_entropy_bits: f64,

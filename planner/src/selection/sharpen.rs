@@ -15,7 +15,6 @@ use shared::model::Model;
 use shared::world::{derive_seed, Estimate, Objective, Outcome, SeedPurpose};
 
 use crate::selection::config::PlanConfig;
-use crate::selection::refine::ACCEPT_STD_ERRORS;
 use crate::selection::report::Sharpening;
 use crate::training::episodes::Pool;
 use crate::training::lstm::Lstm;
@@ -36,7 +35,7 @@ pub fn sharpens(objective: Objective) -> bool {
 
 /// On an objective that [`sharpens`], tries every factor of [`FACTORS`] on the whole selection and
 /// keeps the one with the least objective if it beats the policies as trained by more than
-/// [`ACCEPT_STD_ERRORS`] paired standard errors, replacing `selected`'s networks; `None` on other
+/// [`shared::world::CLEAR_STD_ERRORS`] paired standard errors, replacing `selected`'s networks; `None` on other
 /// objectives.
 pub(crate) fn sharpen(model: &Model, config: &PlanConfig, selected: &mut [(u32, Lstm)]) -> Result<Option<Sharpening>> {
     let objective = config.train.objective;
@@ -52,7 +51,7 @@ pub(crate) fn sharpen(model: &Model, config: &PlanConfig, selected: &mut [(u32, 
     let trained = team(1.0);
     let tried: Vec<(f32, Estimate)> = FACTORS.iter().map(|&f| (f, Estimate::paired_difference(&team(f), &trained))).collect();
     let best = tried.iter().min_by(|a, b| a.1.mean.total_cmp(&b.1.mean)).expect("factors");
-    let factor = if best.1.mean < -ACCEPT_STD_ERRORS * best.1.std_error { best.0 } else { 1.0 };
+    let factor = if best.1.clearly_negative() { best.0 } else { 1.0 };
     if factor != 1.0 {
         for (_, l) in selected.iter_mut() {
             *l = l.sharpened(factor);
@@ -114,7 +113,7 @@ mod tests {
                 assert_eq!((d.mean, d.std_error), (again.mean, again.std_error), "factor {factor}");
             }
             let best = sharpening.tried.iter().min_by(|a, b| a.1.mean.total_cmp(&b.1.mean)).unwrap();
-            let expected = if best.1.mean < -ACCEPT_STD_ERRORS * best.1.std_error { best.0 } else { 1.0 };
+            let expected = if best.1.mean < -2.0 * best.1.std_error { best.0 } else { 1.0 };
             assert_eq!(sharpening.factor, expected, "{sharpening:?}");
             let replaced: Vec<(u32, Lstm)> = trained.iter().map(|(id, l)| (*id, if expected == 1.0 { l.clone() } else { l.sharpened(expected) })).collect();
             assert_eq!(selected, replaced);

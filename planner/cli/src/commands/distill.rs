@@ -111,7 +111,8 @@ pub fn held_view_words(h: &planner::deployment::distill::HeldView) -> String {
 /// The size choice and the comparison with the best static assignment, when made.
 pub fn print_choice(r: &planner::deployment::distill::FidelityReport) -> Result<()> {
     if let (Some(s), Some((d, se))) = (&r.best_static, r.minus_best_static) {
-        let verdict = if d > 2.0 * se { "worse than" } else if d < -2.0 * se { "better than" } else { "level with" };
+        let fsc_minus_static = shared::world::Estimate { mean: d, std_error: se, samples: 0 };
+        let verdict = if fsc_minus_static.clearly_positive() { "worse than" } else if fsc_minus_static.clearly_negative() { "better than" } else { "level with" };
         outln!("  against the best static assignment of the same sensors: {:.4} ± {:.4} bits; FSC − static {d:+.4} ± {se:.4}: {verdict} it", s.entropy_bits, s.std_error);
     }
     if let Some(c) = &r.size_choice {

@@ -107,7 +107,7 @@ pub(super) fn race_html(h: &mut String, plan: &PlanReport) {
         h,
         "<h2>Halving races</h2><p>Schedule <code>halving</code>: at each cut every candidate still in the race is scored on the round's evaluation episodes; \
 one stays if it is not more than {} paired standard errors behind the leader and among the best half. The chosen one is thicker; a cross marks where a candidate left.</p><img src='race.svg' alt='halving races'>",
-        planner::selection::halving::CLEARLY_WORSE_STD_ERRORS
+        shared::world::CLEAR_STD_ERRORS
     );
     if let Some(margin) = plan.config.lazy_margin_bits {
         let _ = writeln!(
