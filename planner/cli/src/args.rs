@@ -230,7 +230,7 @@ impl TrainArgs {
     /// The training configuration for `objective` on a model of `states` states, once this build and
     /// machine can run its backend.
     pub fn config(&self, states: usize, objective: Objective) -> Result<TrainConfig> {
-        let d = self.training.defaults(states);
+        let d = self.training.defaults(states, objective);
         Ok(TrainConfig {
             iterations: self.iterations.unwrap_or(d.iterations),
             samples: self.samples,

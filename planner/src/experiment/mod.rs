@@ -72,17 +72,18 @@ impl Budget {
         (TrainConfig { estimator: Estimator::Counterfactual, imitate_myopic, imitation_learning_rate, imitation_smoothing: DEFAULT_IMITATION_SMOOTHING, ..train }, eval)
     }
 
-    /// The same budget with the measured best training for a model of `states` states (`imas2 run`):
+    /// The same budget with the measured best training for `objective` on a model of `states` states
+    /// (`imas2 run`):
     /// the quick budget's is [`gradient_settings`](Self::gradient_settings), so that its report shows
     /// the policy gradient train; the paper budget's is [`Training::Auto`]'s, with the counterfactual
     /// estimator. Either has the hidden width of the model's size ([`default_hidden`]).
-    pub fn best_settings(self, states: usize) -> (TrainConfig, usize) {
+    pub fn best_settings(self, states: usize, objective: Objective) -> (TrainConfig, usize) {
         let (train, eval) = self.gradient_settings();
-        let train = TrainConfig { hidden: default_hidden(states), ..train };
+        let train = TrainConfig { hidden: default_hidden(states), objective, ..train };
         if self == Budget::Quick {
             return (train, eval);
         }
-        let d = Training::Auto.defaults(states);
+        let d = Training::Auto.defaults(states, objective);
         (TrainConfig { teacher: d.teacher, imitate_myopic: d.imitate_myopic, imitation_smoothing: d.imitation_smoothing, iterations: d.iterations, ..train }, eval)
     }
 }

@@ -181,6 +181,14 @@ pub const DEFAULT_IMITATION_SMOOTHING: f64 = 0.1;
 /// docs/results/policy-quality.md).
 pub const LONG_IMITATION: usize = 3000;
 
+/// Imitation iterations of [`Training::Imitation`] for the trajectory objective on models of at most
+/// [`LOOKAHEAD_MAX_STATES`] states. After [`LONG_IMITATION`] the students of its lookahead teacher,
+/// which acts on the belief over the robot's whole path, had not caught up with it: on
+/// paper-stoch-large and paper-det-large at 5 of 9 they ended 0.013 and 0.006 bits above the teacher
+/// (3.6 and 3.3 paired s.e.), and twice as many iterations lowered those plans to the teacher's level
+/// without changing the small worlds' (docs/results/policy-quality.md, "The trajectory objective").
+pub const TRAJECTORY_IMITATION: usize = 6000;
+
 /// The largest model (states) whose default training imitates the two-step lookahead policy, and
 /// whose network has the paper's width ([`default_hidden`]): every paper world is below it, the
 /// generated sites above. There the lookahead teacher would label each candidate's
@@ -235,7 +243,8 @@ pub enum Training {
     /// The policy gradient (1000 iterations) after a warm start of [`DEFAULT_IMITATION`] iterations
     /// imitating the myopic policy, smoothed by [`DEFAULT_IMITATION_SMOOTHING`].
     Gradient,
-    /// [`LONG_IMITATION`] iterations imitating, unsmoothed, the two-step lookahead policy on
+    /// [`LONG_IMITATION`] iterations ([`TRAJECTORY_IMITATION`] for the trajectory objective at paper
+    /// size) imitating, unsmoothed, the two-step lookahead policy on
     /// models of at most [`LOOKAHEAD_MAX_STATES`] states and the myopic policy on larger ones, then a
     /// single policy-gradient iteration (the least a plan takes): every trained policy measured so
     /// far is, within the noise, its teacher or better, and after this imitation the policy gradient
@@ -291,15 +300,20 @@ impl Training {
         }
     }
 
-    /// Its values for a model of `states` states, for either objective: the teacher it names is the
-    /// training's objective's ([`Teacher`]).
-    pub fn defaults(self, states: usize) -> TrainingDefaults {
+    /// Its values for `objective` on a model of `states` states: the teacher it names is the
+    /// objective's own ([`Teacher`]), and the imitation of the trajectory objective's lookahead teacher
+    /// is longer ([`TRAJECTORY_IMITATION`]).
+    pub fn defaults(self, states: usize, objective: Objective) -> TrainingDefaults {
         match self {
             Training::Auto | Training::Imitation => {
                 let site = states > LOOKAHEAD_MAX_STATES;
                 let teacher = if site { Teacher::Myopic } else { Teacher::Lookahead };
                 let shortlist = site.then_some(SITE_SHORTLIST);
-                TrainingDefaults { teacher, imitate_myopic: LONG_IMITATION, imitation_smoothing: 0.0, iterations: 1, refine: IMITATION_REFINE, shortlist }
+                let imitate_myopic = match (site, objective) {
+                    (false, Objective::Trajectory) => TRAJECTORY_IMITATION,
+                    (false, Objective::Type) | (true, _) => LONG_IMITATION,
+                };
+                TrainingDefaults { teacher, imitate_myopic, imitation_smoothing: 0.0, iterations: 1, refine: IMITATION_REFINE, shortlist }
             }
             Training::Gradient => TrainingDefaults { teacher: Teacher::Myopic, imitate_myopic: DEFAULT_IMITATION, imitation_smoothing: DEFAULT_IMITATION_SMOOTHING, iterations: 1000, refine: 0, shortlist: None },
         }
@@ -480,16 +494,20 @@ mod tests {
     /// on the model.
     #[test]
     fn the_imitations_teacher_and_shortlist_switch_at_the_lookahead_limit() {
-        let imitation = |teacher, shortlist| TrainingDefaults { teacher, imitate_myopic: LONG_IMITATION, imitation_smoothing: 0.0, iterations: 1, refine: IMITATION_REFINE, shortlist };
+        let imitation = |teacher, imitate_myopic, shortlist| TrainingDefaults { teacher, imitate_myopic, imitation_smoothing: 0.0, iterations: 1, refine: IMITATION_REFINE, shortlist };
         let gradient = TrainingDefaults { teacher: Teacher::Myopic, imitate_myopic: DEFAULT_IMITATION, imitation_smoothing: DEFAULT_IMITATION_SMOOTHING, iterations: 1000, refine: 0, shortlist: None };
         for training in [Training::Auto, Training::Imitation] {
-            assert_eq!(training.defaults(1), imitation(Teacher::Lookahead, None));
-            assert_eq!(training.defaults(LOOKAHEAD_MAX_STATES), imitation(Teacher::Lookahead, None));
-            assert_eq!(training.defaults(LOOKAHEAD_MAX_STATES + 1), imitation(Teacher::Myopic, Some(SITE_SHORTLIST)));
-            assert_eq!(training.defaults(100_000), imitation(Teacher::Myopic, Some(SITE_SHORTLIST)));
+            for objective in Objective::ALL {
+                // The trajectory objective's longer imitation is its lookahead teacher's.
+                let paper_imitation = if objective == Objective::Trajectory { TRAJECTORY_IMITATION } else { LONG_IMITATION };
+                assert_eq!(training.defaults(1, objective), imitation(Teacher::Lookahead, paper_imitation, None));
+                assert_eq!(training.defaults(LOOKAHEAD_MAX_STATES, objective), imitation(Teacher::Lookahead, paper_imitation, None));
+                assert_eq!(training.defaults(LOOKAHEAD_MAX_STATES + 1, objective), imitation(Teacher::Myopic, LONG_IMITATION, Some(SITE_SHORTLIST)));
+                assert_eq!(training.defaults(100_000, objective), imitation(Teacher::Myopic, LONG_IMITATION, Some(SITE_SHORTLIST)));
+            }
         }
-        for states in [1, LOOKAHEAD_MAX_STATES + 1, 100_000] {
-            assert_eq!(Training::Gradient.defaults(states), gradient);
+        for (states, objective) in [1, LOOKAHEAD_MAX_STATES + 1, 100_000].into_iter().flat_map(|s| Objective::ALL.map(|o| (s, o))) {
+            assert_eq!(Training::Gradient.defaults(states, objective), gradient);
         }
     }
 

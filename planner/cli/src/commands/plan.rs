@@ -133,7 +133,7 @@ pub fn run(a: &PlanArgs) -> Result<ExitCode> {
     let recorded = if a.resume { planner::selection::plan::recorded_config(&a.selection.out)? } else { None };
     let objective = a.train.objective(recorded.as_ref().map(|c| c.train.objective));
     let train = a.train.config(states, objective)?;
-    let defaults = a.train.training.defaults(states);
+    let defaults = a.train.training.defaults(states, objective);
     let refine = a.refine.or(recorded.as_ref().map(|c| c.refine)).unwrap_or(defaults.refine);
     let shortlist = ShortlistArg::resolve(a.shortlist, recorded.as_ref(), defaults.shortlist);
     let config = PlanConfig { candidates, k: a.selection.k, train, eval_samples: a.train.eval_samples, seed: a.train.seed, refine, schedule: a.schedule, lazy_margin_bits: a.lazy, shortlist };

@@ -126,9 +126,9 @@ fn plan_config(a: &RunArgs, model: &shared::model::Model, candidates: Vec<u32>, 
     // `run` always resumes what its directory holds.
     let recorded = planner::selection::plan::recorded_config(dir.root())?;
     let objective = a.objective.or(recorded.as_ref().map(|c| c.train.objective)).unwrap_or(Objective::Type);
-    let (train, eval_samples) = a.budget.best_settings(model.state_count());
+    let (train, eval_samples) = a.budget.best_settings(model.state_count(), objective);
     let train = TrainConfig { backend: a.backend.backend()?, objective, ..train };
-    let defaults = Training::Auto.defaults(model.state_count());
+    let defaults = Training::Auto.defaults(model.state_count(), objective);
     let default_refine = match a.budget {
         Budget::Quick => 0,
         Budget::Paper => defaults.refine,
