@@ -247,8 +247,8 @@ impl Outcome {
 /// How many standard errors an estimate's mean must lie from zero for the project to call it one
 /// side of zero: a paired difference beyond it is "clearly" better or worse, within it "level". The
 /// one rule of every decision made on noisy figures (a refinement step kept, a sharpening factor, a
-/// halving cut, a sensor holding its static view) and of every verdict printed; two, so that about
-/// one decision in forty on a true tie goes either way.
+/// halving cut, a sensor holding its static view) and of every verdict printed. At two, a true tie
+/// measured on many episodes is called one side or the other about once in twenty-two times.
 pub const CLEAR_STD_ERRORS: f64 = 2.0;
 
 /// A Monte-Carlo estimate: the mean of `samples` values and its standard
