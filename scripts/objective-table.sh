@@ -8,7 +8,9 @@
 #   scripts/objective-table.sh [OBJECTIVE] [SEED] [EVAL_SAMPLES] [SCENARIO...]
 #       e.g. scripts/objective-table.sh trajectory 1 20000
 #
-# Plans stay under out/objective-table/OBJECTIVE-seedSEED/SCENARIO; a plan already there is reused.
+# Plans stay under out/objective-table/OBJECTIVE-seedSEED/SCENARIO; a plan already there is resumed
+# (`plan --resume`: quick when finished, refused naming the setting when it was made with other
+# defaults than today's; remove its directory and its .json to plan it again).
 # Needs a release build (cargo build --release -p imas2-cli); about 5–15 minutes per world on two cores.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -24,7 +26,9 @@ out=out/objective-table/$objective-seed$seed
 mkdir -p "$out"
 
 for s in "${scenarios[@]}"; do
-  if [ ! -f "$out/$s/plan.json" ]; then
+  if [ -f "$out/$s/plan.json" ]; then
+    "$imas2" plan --scenario "$s" --k 5 --objective "$objective" --seed "$seed" --quiet --resume --out "$out/$s" > /dev/null
+  else
     start=$(date +%s)
     "$imas2" plan --scenario "$s" --k 5 --objective "$objective" --seed "$seed" --quiet --out "$out/$s" > "$out/$s.log"
     echo $(($(date +%s) - start)) > "$out/$s.wall"
